@@ -1,0 +1,126 @@
+# voxtet build.
+#
+#   make            debug build with AddressSanitizer + UBSan (what the tests use)
+#   make test       install missing Debian packages (as root), build, run every test
+#   make run        build and start voxtetd on loopback with an embedded data dir
+#   make release    optimised build for benchmarks (MODE=release)
+#   make bench      benchmarks (release build), tables on stdout
+#   make tsan       thread-sanitizer build of the tests
+#   make format / format-check
+#
+# Outputs go under build/$(MODE)/.  Sources are discovered by folder:
+#   core/*.c                 -> libvoxtet.a   (the library, prefix vt_)
+#   server/*.c, api/*.c      -> libvoxsrv.a   (except the two mains and cmd_*.c)
+#   server/voxtet.c + server/cmd_*.c -> voxtet  (offline tool)
+#   server/voxtetd.c         -> voxtetd       (job server)
+#   tests/core/*_test.c, tests/server/*_test.c -> one cmocka binary each
+
+MODE ?= debug
+B := build/$(MODE)
+
+CC ?= cc
+PKGS := libmicrohttpd jansson sqlite3 uuid zlib cairo
+PKG_CFLAGS = $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
+PKG_LIBS = $(shell pkg-config --libs $(PKGS) 2>/dev/null)
+
+WARN := -std=c11 -Wall -Wextra -Wpedantic -Werror -Wshadow -Wstrict-prototypes \
+        -Wmissing-prototypes -Wformat=2 -Wvla
+CPPFLAGS_ALL := -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE -I. -Icore -Iserver -Iapi \
+        -I/usr/include/nifti
+ifeq ($(MODE),release)
+  OPT := -O2 -g -DNDEBUG
+  SAN :=
+else ifeq ($(MODE),tsan)
+  OPT := -O1 -g
+  SAN := -fsanitize=thread
+else
+  OPT := -O1 -g -fno-omit-frame-pointer
+  SAN := -fsanitize=address,undefined -fno-sanitize-recover=all
+endif
+
+CFLAGS_ALL := $(WARN) $(OPT) $(SAN) -pthread -MMD -MP
+LDFLAGS_ALL := $(SAN) -pthread
+LIBS_CORE := -lnifti2 -lznz -lz $(shell pkg-config --libs cairo 2>/dev/null) -lm
+LIBS_SRV := $(PKG_LIBS) $(LIBS_CORE)
+
+CORE_SRC := $(sort $(wildcard core/*.c))
+SRV_SRC := $(filter-out server/voxtet.c server/voxtetd.c server/cmd_%.c,\
+             $(sort $(wildcard server/*.c))) $(sort $(wildcard api/*.c))
+CMD_SRC := $(sort $(wildcard server/cmd_*.c))
+CORE_TESTS := $(patsubst tests/core/%.c,$(B)/tests/core/%,$(wildcard tests/core/*_test.c))
+SRV_TESTS := $(patsubst tests/server/%.c,$(B)/tests/server/%,$(wildcard tests/server/*_test.c))
+BENCH_SRC := $(wildcard tests/bench/*_bench.c)
+BENCHES := $(patsubst tests/bench/%.c,$(B)/tests/bench/%,$(BENCH_SRC))
+
+CORE_OBJ := $(patsubst %.c,$(B)/%.o,$(CORE_SRC))
+SRV_OBJ := $(patsubst %.c,$(B)/%.o,$(SRV_SRC))
+CMD_OBJ := $(patsubst %.c,$(B)/%.o,$(CMD_SRC))
+
+.PHONY: all deps test release bench run tsan format format-check clean valgrind
+
+all: $(B)/voxtet $(B)/voxtetd $(CORE_TESTS) $(SRV_TESTS)
+
+$(B)/%.o: %.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CPPFLAGS_ALL) $(PKG_CFLAGS) $(CFLAGS_ALL) -c $< -o $@
+
+$(B)/libvoxtet.a: $(CORE_OBJ)
+	@rm -f $@
+	ar rcs $@ $^
+
+$(B)/libvoxsrv.a: $(SRV_OBJ)
+	@rm -f $@
+	ar rcs $@ $^
+
+$(B)/voxtet: $(B)/server/voxtet.o $(CMD_OBJ) $(B)/libvoxsrv.a $(B)/libvoxtet.a
+	$(CC) $(LDFLAGS_ALL) -o $@ $^ $(LIBS_SRV)
+
+$(B)/voxtetd: $(B)/server/voxtetd.o $(B)/libvoxsrv.a $(B)/libvoxtet.a
+	$(CC) $(LDFLAGS_ALL) -o $@ $^ $(LIBS_SRV)
+
+$(B)/tests/core/%: $(B)/tests/core/%.o $(B)/libvoxtet.a
+	$(CC) $(LDFLAGS_ALL) -o $@ $^ -lcmocka $(LIBS_CORE)
+
+$(B)/tests/server/%: $(B)/tests/server/%.o $(B)/libvoxsrv.a $(B)/libvoxtet.a
+	$(CC) $(LDFLAGS_ALL) -o $@ $^ -lcmocka $(LIBS_SRV)
+
+$(B)/tests/bench/%: $(B)/tests/bench/%.o $(B)/libvoxsrv.a $(B)/libvoxtet.a
+	$(CC) $(LDFLAGS_ALL) -o $@ $^ $(LIBS_SRV)
+
+deps:
+	@sh deploy/deps.sh
+
+test: deps
+	@$(MAKE) --no-print-directory all MODE=debug
+	@sh tests/run.sh build/debug
+
+release:
+	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd
+
+bench: deps
+	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd \
+	  $(patsubst tests/bench/%.c,build/release/tests/bench/%,$(BENCH_SRC))
+	@sh tests/bench/run.sh build/release
+
+run: deps
+	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd
+	@sh deploy/run-dev.sh build/release
+
+tsan:
+	@$(MAKE) --no-print-directory all MODE=tsan
+
+valgrind:
+	@$(MAKE) --no-print-directory all MODE=release
+	@for t in build/release/tests/core/*_test; do \
+	  valgrind -q --error-exitcode=1 --leak-check=full $$t || exit 1; done
+
+format:
+	clang-format -i core/*.[ch] server/*.[ch] api/*.[ch] tests/*/*.c
+
+format-check:
+	clang-format --dry-run --Werror core/*.[ch] server/*.[ch] api/*.[ch] tests/*/*.c
+
+clean:
+	rm -rf build
+
+-include $(shell find build -name '*.d' 2>/dev/null)

@@ -1,0 +1,167 @@
+/* Job parameters: defaults (the paper's Table I), descriptor table and the
+ * one validator; see params.h. */
+#include "params.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+static const char *const initial_names[] = {"coarse", "dual", NULL};
+static const char *const source_names[] = {"image", "mesh", NULL};
+
+#define P(key, type, field, names, doc)                                                  \
+    {key, type, offsetof(struct vt_params, field), names, doc}
+
+const struct vt_param_desc VT_PARAMS[] = {
+    P("telm", VT_PT_DOUBLE, telm, NULL, "target edge length in the metric, voxels (5)"),
+    P("stretch", VT_PT_DOUBLE, stretch, NULL, "maximum anisotropy ratio, >= 1 (20)"),
+    P("hmin", VT_PT_DOUBLE, hmin_mm, NULL, "smallest edge size in mm, 0 = auto"),
+    P("hmax", VT_PT_DOUBLE, hmax_mm, NULL, "largest edge size in mm, 0 = auto"),
+    P("iso", VT_PT_BOOL, iso, NULL, "isotropic mode (stretch 1)"),
+    P("initial", VT_PT_ENUM, initial, initial_names, "initial mesh: coarse or dual"),
+    P("coarse_spacing", VT_PT_DOUBLE, coarse_mm, NULL,
+      "grid spacing of the coarse initial mesh in mm, 0 = auto"),
+    P("hessian_rings", VT_PT_INT, hessian_rings, NULL, "rings of the quadratic fit, 1 or 2"),
+    P("stages", VT_PT_STAGES, nstages, NULL, "list of TELM values, each stage from the last"),
+    P("metric_source", VT_PT_ENUM, metric_source, source_names,
+      "metric of later stages: image (background) or mesh (fit on the mesh)"),
+    P("global_tol", VT_PT_DOUBLE, global_tol, NULL, "global loop: std of lengths (0.12)"),
+    P("global_max", VT_PT_INT, global_max, NULL, "global loop: max iterations (12)"),
+    P("move_tol", VT_PT_DOUBLE, move_tol, NULL, "moves: mean metric displacement (0.1)"),
+    P("move_max", VT_PT_INT, move_max, NULL, "moves: max sweeps (10)"),
+    P("swap_k", VT_PT_DOUBLE, swap_k, NULL, "swaps: candidates below mean - k std (2)"),
+    P("swap_max", VT_PT_INT, swap_max, NULL, "swaps: max sweeps (20)"),
+    P("refine_len", VT_PT_DOUBLE, refine_len, NULL, "split edges longer than this (1.3)"),
+    P("refine_max", VT_PT_INT, refine_max, NULL, "refinement: max iterations (1)"),
+    P("coarsen_len", VT_PT_DOUBLE, coarsen_len, NULL,
+      "collapse edges shorter than this (0.7)"),
+    P("coarsen_max", VT_PT_INT, coarsen_max, NULL, "coarsening: max iterations (10)"),
+    P("relaxation", VT_PT_DOUBLE, relaxation, NULL, "vertex move relaxation, (0, 2] (1)"),
+    P("threads", VT_PT_INT, threads, NULL, "worker threads (1); output independent of it"),
+};
+#undef P
+
+const size_t VT_NPARAMS = sizeof VT_PARAMS / sizeof VT_PARAMS[0];
+
+void vt_params_default(struct vt_params *p)
+{
+    memset(p, 0, sizeof *p);
+    p->telm = 5.0;
+    p->stretch = 20.0;
+    p->initial = VT_INITIAL_COARSE;
+    p->hessian_rings = 1;
+    p->metric_source = VT_METRIC_SOURCE_IMAGE;
+    p->global_tol = 0.12;
+    p->global_max = 12;
+    p->move_tol = 0.1;
+    p->move_max = 10;
+    p->swap_k = 2.0;
+    p->swap_max = 20;
+    p->refine_len = 1.3;
+    p->refine_max = 1;
+    p->coarsen_len = 0.7;
+    p->coarsen_max = 10;
+    p->relaxation = 1.0;
+    p->threads = 1;
+}
+
+const struct vt_param_desc *vt_params_find(const char *key)
+{
+    for (size_t i = 0; i < VT_NPARAMS; i++)
+        if (strcmp(VT_PARAMS[i].key, key) == 0)
+            return &VT_PARAMS[i];
+    return NULL;
+}
+
+/* A double rule: lo < v (or lo <= v when closed) and v <= hi. */
+static enum vt_status check_range(struct vt_error *err, const char *key, double v,
+                                  double lo, bool lo_closed, double hi)
+{
+    bool ok = isfinite(v) && (lo_closed ? v >= lo : v > lo) && v <= hi;
+    if (ok)
+        return VT_OK;
+    return vt_error_set(err, VT_EPARAM, "%s: must be %s %g and <= %g (got %g)", key,
+                        lo_closed ? ">=" : ">", lo, hi, v);
+}
+
+static enum vt_status check_int(struct vt_error *err, const char *key, int v, int lo,
+                                int hi)
+{
+    if (v >= lo && v <= hi)
+        return VT_OK;
+    return vt_error_set(err, VT_EPARAM, "%s: must be an integer from %d to %d (got %d)",
+                        key, lo, hi, v);
+}
+
+enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *err)
+{
+    enum vt_status st;
+#define TRY(x)                                                                           \
+    do {                                                                                 \
+        if ((st = (x)) != VT_OK)                                                         \
+            return st;                                                                   \
+    } while (0)
+    TRY(check_range(err, "telm", p->telm, 0, false, 1000));
+    TRY(check_range(err, "stretch", p->stretch, 1, true, 1000));
+    TRY(check_range(err, "hmin", p->hmin_mm, 0, true, 1e6));
+    TRY(check_range(err, "hmax", p->hmax_mm, 0, true, 1e6));
+    if (p->hmin_mm > 0 && p->hmax_mm > 0 && p->hmin_mm > p->hmax_mm)
+        return vt_error_set(err, VT_EPARAM, "hmin: must be <= hmax (got hmin %g, hmax %g)",
+                            p->hmin_mm, p->hmax_mm);
+    TRY(check_range(err, "coarse_spacing", p->coarse_mm, 0, true, 1e6));
+    TRY(check_int(err, "hessian_rings", p->hessian_rings, 1, 2));
+    TRY(check_int(err, "initial", p->initial, 0, 1));
+    TRY(check_int(err, "metric_source", p->metric_source, 0, 1));
+    TRY(check_int(err, "stages", p->nstages, 0, VT_MAX_STAGES));
+    for (int s = 0; s < p->nstages; s++)
+        if (!(isfinite(p->stages[s]) && p->stages[s] > 0 && p->stages[s] <= 1000))
+            return vt_error_set(err, VT_EPARAM,
+                                "stages[%d]: every stage TELM must be > 0 and <= 1000 "
+                                "(got %g)",
+                                s, p->stages[s]);
+    TRY(check_range(err, "global_tol", p->global_tol, 0, false, 10));
+    TRY(check_int(err, "global_max", p->global_max, 0, 1000));
+    TRY(check_range(err, "move_tol", p->move_tol, 0, false, 10));
+    TRY(check_int(err, "move_max", p->move_max, 0, 1000));
+    TRY(check_range(err, "swap_k", p->swap_k, 0, true, 100));
+    TRY(check_int(err, "swap_max", p->swap_max, 0, 1000));
+    TRY(check_range(err, "coarsen_len", p->coarsen_len, 0, false, 1));
+    if (p->coarsen_len >= 1)
+        return vt_error_set(err, VT_EPARAM, "coarsen_len: must be < 1 (got %g)",
+                            p->coarsen_len);
+    TRY(check_range(err, "refine_len", p->refine_len, 1, false, 10));
+    TRY(check_int(err, "refine_max", p->refine_max, 0, 1000));
+    TRY(check_int(err, "coarsen_max", p->coarsen_max, 0, 1000));
+    TRY(check_range(err, "relaxation", p->relaxation, 0, false, 2));
+    TRY(check_int(err, "threads", p->threads, 1, 256));
+#undef TRY
+    return VT_OK;
+}
+
+void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol)
+{
+    double hi[3];
+    vt_volume_box(vol, hi);
+    double smin = fmin(vol->spacing_mm[0], fmin(vol->spacing_mm[1], vol->spacing_mm[2]));
+    double ext = fmax(hi[0], fmax(hi[1], hi[2]));
+    if (p->hmin_mm <= 0)
+        p->hmin_mm = smin / 10.0;
+    if (p->hmax_mm <= 0)
+        p->hmax_mm = fmax(ext / 6.0, p->hmin_mm);
+    if (p->hmin_mm > p->hmax_mm)
+        p->hmin_mm = p->hmax_mm;
+    if (p->coarse_mm <= 0)
+        p->coarse_mm = p->hmax_mm;
+    if (p->iso)
+        p->stretch = 1.0;
+}
+
+int vt_params_stage_count(const struct vt_params *p)
+{
+    return p->nstages > 0 ? p->nstages : 1;
+}
+
+double vt_params_stage_telm(const struct vt_params *p, int s)
+{
+    return p->nstages > 0 ? p->stages[s] : p->telm;
+}

@@ -1,0 +1,92 @@
+/* Parameters of a meshing job: one struct, one table, one validator.
+ *
+ * Every threshold and cap of the paper's Table I is a parameter with the
+ * table's value as default.  The descriptor table VT_PARAM_TABLE names each
+ * field, its JSON key, type, default and documentation, so the API layer
+ * can parse and report parameters generically (unknown keys refused) and
+ * the command line can print them; vt_params_validate() is the only place
+ * that states the rules, with a message naming the field and the rule.
+ *
+ * Sizes hmin_mm / hmax_mm / coarse_mm may be 0, meaning "automatic from the
+ * volume": vt_params_resolve() fills them in (hmin = spacing_min / 10,
+ * hmax = box_extent_max / 6, coarse = hmax) and reports the values applied.
+ */
+#ifndef VT_PARAMS_H
+#define VT_PARAMS_H
+
+#include <stdbool.h>
+#include <stddef.h>
+
+#include "status.h"
+#include "volume.h"
+
+#define VT_MAX_STAGES 8
+
+enum vt_initial { VT_INITIAL_COARSE = 0, VT_INITIAL_DUAL = 1 };
+enum vt_metric_source { VT_METRIC_SOURCE_IMAGE = 0, VT_METRIC_SOURCE_MESH = 1 };
+
+struct vt_params {
+    double telm;      /* target edge length in the metric (voxels) */
+    double stretch;   /* max anisotropy ratio, >= 1 */
+    double hmin_mm;   /* smallest size, 0 = auto */
+    double hmax_mm;   /* largest size, 0 = auto */
+    bool iso;         /* isotropic mode: stretch forced to 1 */
+    int initial;      /* enum vt_initial */
+    double coarse_mm; /* spacing of the coarse initial grid, 0 = auto */
+    int hessian_rings; /* 1 or 2 */
+    int nstages;      /* 0: one stage at telm; else stages[0..nstages) */
+    double stages[VT_MAX_STAGES];
+    int metric_source; /* enum vt_metric_source, for stages after the first */
+
+    /* Table I */
+    double global_tol; /* stop when std of edge lengths < global_tol */
+    int global_max;
+    double move_tol; /* stop moving when mean metric displacement < move_tol */
+    int move_max;
+    double swap_k; /* swap candidates: quality < mean - swap_k * std */
+    int swap_max;
+    double refine_len; /* split edges longer than this */
+    int refine_max;
+    double coarsen_len; /* collapse edges shorter than this */
+    int coarsen_max;
+    double relaxation; /* vertex move relaxation factor, (0, 2] */
+
+    int threads; /* worker threads, >= 1; output independent of it */
+};
+
+enum vt_param_type { VT_PT_DOUBLE, VT_PT_INT, VT_PT_BOOL, VT_PT_ENUM, VT_PT_STAGES };
+
+struct vt_param_desc {
+    const char *key;   /* JSON key and long option name */
+    enum vt_param_type type;
+    size_t offset;     /* into struct vt_params */
+    const char *const *enum_names; /* VT_PT_ENUM: NULL-terminated names */
+    const char *doc;
+};
+
+extern const struct vt_param_desc VT_PARAMS[];
+extern const size_t VT_NPARAMS;
+
+/* Table I defaults, telm 5, everything automatic that can be. */
+void vt_params_default(struct vt_params *p);
+
+/* Looks up a descriptor by key; NULL if unknown. */
+const struct vt_param_desc *vt_params_find(const char *key);
+
+/* Checks every rule; VT_EPARAM with "field: rule (got value)" in err.
+ * The rules: telm > 0 and <= 1000; stretch >= 1 and <= 1000; hmin_mm >= 0,
+ * hmax_mm >= 0, and hmin_mm <= hmax_mm when both are set; coarse_mm >= 0;
+ * hessian_rings 1 or 2; initial / metric_source known; 0 <= nstages <=
+ * VT_MAX_STAGES with every stage > 0; global_tol > 0; move_tol > 0;
+ * swap_k >= 0; 0 < coarsen_len < 1 < refine_len <= 10; every cap
+ * >= 0 and <= 1000; 0 < relaxation <= 2; 1 <= threads <= 256. */
+enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *err);
+
+/* Fills the automatic sizes from vol (see above); p must be valid. */
+void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol);
+
+/* Stage count and the TELM of stage s (telm itself when nstages == 0). */
+int vt_params_stage_count(const struct vt_params *p);
+double vt_params_stage_telm(const struct vt_params *p, int s);
+
+#endif
