@@ -62,7 +62,8 @@ all: $(B)/voxtet $(B)/voxtetd $(CORE_TESTS) $(SRV_TESTS)
 
 $(B)/%.o: %.c
 	@mkdir -p $(dir $@)
-	$(CC) $(CPPFLAGS_ALL) $(PKG_CFLAGS) $(CFLAGS_ALL) -c $< -o $@
+	@echo "CC $<"
+	@$(CC) $(CPPFLAGS_ALL) $(PKG_CFLAGS) $(CFLAGS_ALL) -c $< -o $@
 
 $(B)/libvoxtet.a: $(CORE_OBJ)
 	@rm -f $@

@@ -120,6 +120,13 @@ double vt_tet_volume_pts(const double *a, const double *b, const double *c,
                          const double *d);
 double vt_mesh_tet_volume(const struct vt_mesh *m, vt_idx t);
 
+/* Validity of a tet: signed volume above VT_VOLUME_RTOL times the cube of
+ * its longest edge, so that no operator ever creates an inverted or
+ * degenerate tet. */
+#define VT_VOLUME_RTOL 1e-12
+bool vt_mesh_tet_valid_pts(const double *a, const double *b, const double *c,
+                           const double *d);
+
 /* Sum of the volumes of the live tets. */
 double vt_mesh_volume(const struct vt_mesh *m);
 

@@ -1,0 +1,640 @@
+/* Tetrahedral mesh of a box: storage, adjacency, traversal, invariants.
+ *
+ * The arrays grow geometrically; callers keep indices, never pointers.
+ * Adjacency is rebuilt in O(nt) by bucketing faces under their smallest
+ * vertex (a counting sort), then pairing inside each bucket, which stays
+ * small (a vertex is the smallest of a few dozen faces at most).  The
+ * operators in adapt_*.c maintain adjacency locally afterwards.
+ */
+#include "mesh.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+const int VT_FACE[4][3] = {{1, 2, 3}, {0, 2, 3}, {0, 1, 3}, {0, 1, 2}};
+
+static enum vt_status grow(void **p, size_t elem, vt_idx n)
+{
+    void *q = realloc(*p, elem * (size_t)(n > 0 ? n : 1));
+    if (!q)
+        return VT_ENOMEM;
+    *p = q;
+    return VT_OK;
+}
+
+enum vt_status vt_mesh_reserve(struct vt_mesh *m, vt_idx nv, vt_idx nt)
+{
+    if (nv > m->nv_cap) {
+        vt_idx cap = m->nv_cap * 2 > nv ? m->nv_cap * 2 : nv;
+        if (grow((void **)&m->xyz, 3 * sizeof(double), cap) ||
+            grow((void **)&m->met, 6 * sizeof(double), cap) ||
+            grow((void **)&m->val, sizeof(float), cap) ||
+            grow((void **)&m->vbnd, sizeof(uint8_t), cap) ||
+            grow((void **)&m->vflag, sizeof(uint8_t), cap) ||
+            grow((void **)&m->v2t, sizeof(vt_idx), cap))
+            return VT_ENOMEM;
+        m->nv_cap = cap;
+    }
+    if (nt > m->nt_cap) {
+        vt_idx cap = m->nt_cap * 2 > nt ? m->nt_cap * 2 : nt;
+        if (grow((void **)&m->tv, 4 * sizeof(vt_idx), cap) ||
+            grow((void **)&m->tadj, 4 * sizeof(vt_idx), cap))
+            return VT_ENOMEM;
+        m->nt_cap = cap;
+    }
+    return VT_OK;
+}
+
+enum vt_status vt_mesh_create(struct vt_mesh **out, const double box_hi[3], vt_idx nv_cap,
+                              vt_idx nt_cap)
+{
+    struct vt_mesh *m = calloc(1, sizeof *m);
+    if (!m)
+        return VT_ENOMEM;
+    memcpy(m->box_hi, box_hi, sizeof m->box_hi);
+    m->free_head = VT_NONE;
+    if (vt_mesh_reserve(m, nv_cap > 0 ? nv_cap : 16, nt_cap > 0 ? nt_cap : 16)) {
+        vt_mesh_destroy(m);
+        return VT_ENOMEM;
+    }
+    *out = m;
+    return VT_OK;
+}
+
+void vt_mesh_destroy(struct vt_mesh *m)
+{
+    if (!m)
+        return;
+    free(m->xyz);
+    free(m->met);
+    free(m->val);
+    free(m->vbnd);
+    free(m->vflag);
+    free(m->v2t);
+    free(m->tv);
+    free(m->tadj);
+    free(m);
+}
+
+vt_idx vt_mesh_nv_live(const struct vt_mesh *m)
+{
+    vt_idx n = 0;
+    for (vt_idx v = 0; v < m->nv; v++)
+        n += !(m->vflag[v] & VT_VDEAD);
+    return n;
+}
+
+uint8_t vt_mesh_box_planes(const struct vt_mesh *m, const double p[3], double tol)
+{
+    uint8_t b = 0;
+    for (int d = 0; d < 3; d++) {
+        if (fabs(p[d]) <= tol)
+            b |= (uint8_t)(1u << (2 * d));
+        if (fabs(p[d] - m->box_hi[d]) <= tol)
+            b |= (uint8_t)(1u << (2 * d + 1));
+    }
+    return b;
+}
+
+/* Plane tolerance: vertices are placed on planes exactly (coordinates are
+ * copied, never recomputed), so this only absorbs input rounding. */
+static double plane_tol(const struct vt_mesh *m)
+{
+    return 1e-9 * fmax(m->box_hi[0], fmax(m->box_hi[1], m->box_hi[2]));
+}
+
+enum vt_status vt_mesh_add_vertex(struct vt_mesh *m, const double p[3], const double met[6],
+                                  float val, vt_idx *out)
+{
+    static const double ident[6] = {1, 0, 0, 1, 0, 1};
+    if (m->nv == INT32_MAX)
+        return VT_ENOMEM;
+    if (vt_mesh_reserve(m, m->nv + 1, m->nt))
+        return VT_ENOMEM;
+    vt_idx v = m->nv++;
+    memcpy(&m->xyz[3 * v], p, 3 * sizeof(double));
+    memcpy(&m->met[6 * v], met ? met : ident, 6 * sizeof(double));
+    m->val[v] = val;
+    m->vbnd[v] = vt_mesh_box_planes(m, p, plane_tol(m));
+    /* Snap to the planes so that later plane tests are exact. */
+    for (int d = 0; d < 3; d++) {
+        if (m->vbnd[v] & (1u << (2 * d)))
+            m->xyz[3 * v + d] = 0.0;
+        if (m->vbnd[v] & (1u << (2 * d + 1)))
+            m->xyz[3 * v + d] = m->box_hi[d];
+    }
+    m->vflag[v] = 0;
+    m->v2t[v] = VT_NONE;
+    *out = v;
+    return VT_OK;
+}
+
+enum vt_status vt_mesh_add_tet(struct vt_mesh *m, const vt_idx v[4], vt_idx *out)
+{
+    vt_idx t;
+    if (m->free_head != VT_NONE) {
+        t = m->free_head;
+        m->free_head = m->tadj[4 * t];
+        m->nt_free--;
+    } else {
+        if (m->nt == INT32_MAX / 4)
+            return VT_ENOMEM;
+        if (vt_mesh_reserve(m, m->nv, m->nt + 1))
+            return VT_ENOMEM;
+        t = m->nt++;
+    }
+    for (int i = 0; i < 4; i++) {
+        m->tv[4 * t + i] = v[i];
+        m->tadj[4 * t + i] = VT_NONE;
+        m->v2t[v[i]] = t;
+    }
+    *out = t;
+    return VT_OK;
+}
+
+void vt_mesh_free_tet(struct vt_mesh *m, vt_idx t)
+{
+    for (int i = 0; i < 4; i++) {
+        m->tv[4 * t + i] = VT_NONE;
+        m->tadj[4 * t + i] = VT_NONE;
+    }
+    m->tadj[4 * t] = m->free_head;
+    m->free_head = t;
+    m->nt_free++;
+}
+
+/* The three vertices of face f of tet t, sorted ascending. */
+static void face_key(const struct vt_mesh *m, vt_idx t, int f, vt_idx k[3])
+{
+    vt_idx a = m->tv[4 * t + VT_FACE[f][0]], b = m->tv[4 * t + VT_FACE[f][1]],
+           c = m->tv[4 * t + VT_FACE[f][2]], x;
+    if (a > b)
+        x = a, a = b, b = x;
+    if (b > c)
+        x = b, b = c, c = x;
+    if (a > b)
+        x = a, a = b, b = x;
+    k[0] = a, k[1] = b, k[2] = c;
+}
+
+enum vt_status vt_mesh_build_adjacency(struct vt_mesh *m, struct vt_error *err)
+{
+    enum vt_status st = VT_OK;
+    size_t nf = 4 * (size_t)m->nt;
+    vt_idx *start = calloc((size_t)m->nv + 1, sizeof *start);
+    vt_idx *slot = malloc((nf > 0 ? nf : 1) * sizeof *slot);
+    if (!start || !slot) {
+        st = vt_error_set(err, VT_ENOMEM, "adjacency: out of memory for %zu faces", nf);
+        goto fail;
+    }
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        for (int f = 0; f < 4; f++) {
+            vt_idx k[3];
+            face_key(m, t, f, k);
+            start[k[0] + 1]++;
+            m->tadj[4 * t + f] = VT_NONE;
+        }
+        for (int i = 0; i < 4; i++)
+            m->v2t[m->tv[4 * t + i]] = t;
+    }
+    for (vt_idx v = 0; v < m->nv; v++)
+        start[v + 1] += start[v];
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        for (int f = 0; f < 4; f++) {
+            vt_idx k[3];
+            face_key(m, t, f, k);
+            slot[start[k[0]]++] = 4 * t + f;
+        }
+    }
+    /* start[v] now marks the end of bucket v; bucket v begins at start[v-1]. */
+    for (vt_idx v = 0; v < m->nv; v++) {
+        vt_idx lo = v > 0 ? start[v - 1] : 0, hi = start[v];
+        for (vt_idx i = lo; i < hi; i++) {
+            vt_idx tf = slot[i], ki[3];
+            if (m->tadj[tf] != VT_NONE)
+                continue;
+            face_key(m, tf / 4, tf % 4, ki);
+            for (vt_idx j = i + 1; j < hi; j++) {
+                vt_idx tg = slot[j], kj[3];
+                face_key(m, tg / 4, tg % 4, kj);
+                if (kj[1] != ki[1] || kj[2] != ki[2])
+                    continue;
+                if (m->tadj[tf] != VT_NONE || m->tadj[tg] != VT_NONE) {
+                    st = vt_error_set(err, VT_EINVALIDMESH,
+                                      "face (%d %d %d) is shared by more than two tets",
+                                      ki[0], ki[1], ki[2]);
+                    goto fail;
+                }
+                m->tadj[tf] = tg;
+                m->tadj[tg] = tf;
+            }
+        }
+    }
+fail:
+    free(start);
+    free(slot);
+    return st;
+}
+
+enum vt_status vt_mesh_compact(struct vt_mesh *m, vt_idx **vmap_out, vt_idx **tmap_out)
+{
+    vt_idx *vmap = malloc(((size_t)m->nv + 1) * sizeof *vmap);
+    vt_idx *tmap = malloc(((size_t)m->nt + 1) * sizeof *tmap);
+    if (!vmap || !tmap) {
+        free(vmap);
+        free(tmap);
+        return VT_ENOMEM;
+    }
+    vt_idx nv = 0, nt = 0;
+    for (vt_idx v = 0; v < m->nv; v++) {
+        if (m->vflag[v] & VT_VDEAD) {
+            vmap[v] = VT_NONE;
+            continue;
+        }
+        vmap[v] = nv;
+        if (nv != v) {
+            memcpy(&m->xyz[3 * nv], &m->xyz[3 * v], 3 * sizeof(double));
+            memcpy(&m->met[6 * nv], &m->met[6 * v], 6 * sizeof(double));
+            m->val[nv] = m->val[v];
+            m->vbnd[nv] = m->vbnd[v];
+            m->vflag[nv] = m->vflag[v];
+        }
+        nv++;
+    }
+    for (vt_idx t = 0; t < m->nt; t++)
+        tmap[t] = vt_mesh_tet_live(m, t) ? nt++ : VT_NONE;
+    for (vt_idx t = 0; t < m->nt; t++) {
+        vt_idx u = tmap[t];
+        if (u == VT_NONE)
+            continue;
+        for (int i = 0; i < 4; i++) {
+            vt_idx a = m->tadj[4 * t + i];
+            m->tv[4 * u + i] = vmap[m->tv[4 * t + i]];
+            m->tadj[4 * u + i] = a == VT_NONE ? VT_NONE : 4 * tmap[a / 4] + a % 4;
+        }
+    }
+    m->nv = nv;
+    m->nt = nt;
+    m->nt_free = 0;
+    m->free_head = VT_NONE;
+    for (vt_idx v = 0; v < nv; v++)
+        m->v2t[v] = VT_NONE;
+    for (vt_idx t = 0; t < nt; t++)
+        for (int i = 0; i < 4; i++)
+            m->v2t[m->tv[4 * t + i]] = t;
+    if (vmap_out)
+        *vmap_out = vmap;
+    else
+        free(vmap);
+    if (tmap_out)
+        *tmap_out = tmap;
+    else
+        free(tmap);
+    return VT_OK;
+}
+
+double vt_tet_volume_pts(const double *a, const double *b, const double *c, const double *d)
+{
+    double u[3], v[3], w[3];
+    for (int i = 0; i < 3; i++) {
+        u[i] = b[i] - a[i];
+        v[i] = c[i] - a[i];
+        w[i] = d[i] - a[i];
+    }
+    return (u[0] * (v[1] * w[2] - v[2] * w[1]) - u[1] * (v[0] * w[2] - v[2] * w[0]) +
+            u[2] * (v[0] * w[1] - v[1] * w[0])) /
+           6.0;
+}
+
+double vt_mesh_tet_volume(const struct vt_mesh *m, vt_idx t)
+{
+    const vt_idx *v = &m->tv[4 * t];
+    return vt_tet_volume_pts(&m->xyz[3 * v[0]], &m->xyz[3 * v[1]], &m->xyz[3 * v[2]],
+                             &m->xyz[3 * v[3]]);
+}
+
+double vt_mesh_volume(const struct vt_mesh *m)
+{
+    double s = 0;
+    for (vt_idx t = 0; t < m->nt; t++)
+        if (vt_mesh_tet_live(m, t))
+            s += vt_mesh_tet_volume(m, t);
+    return s;
+}
+
+static double longest_edge2(const struct vt_mesh *m, vt_idx t)
+{
+    double l = 0;
+    for (int i = 0; i < 4; i++)
+        for (int j = i + 1; j < 4; j++) {
+            const double *a = &m->xyz[3 * m->tv[4 * t + i]], *b = &m->xyz[3 * m->tv[4 * t + j]];
+            double d2 = (a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
+                        (a[2] - b[2]) * (a[2] - b[2]);
+            l = fmax(l, d2);
+        }
+    return l;
+}
+
+bool vt_mesh_tet_valid_pts(const double *a, const double *b, const double *c,
+                           const double *d)
+{
+    double vol = vt_tet_volume_pts(a, b, c, d);
+    double l2 = 0;
+    const double *p[4] = {a, b, c, d};
+    for (int i = 0; i < 4; i++)
+        for (int j = i + 1; j < 4; j++) {
+            double d2 = 0;
+            for (int k = 0; k < 3; k++)
+                d2 += (p[i][k] - p[j][k]) * (p[i][k] - p[j][k]);
+            l2 = fmax(l2, d2);
+        }
+    return vol > VT_VOLUME_RTOL * l2 * sqrt(l2);
+}
+
+static enum vt_status check_tet(const struct vt_mesh *m, vt_idx t, struct vt_error *err)
+{
+    const vt_idx *v = &m->tv[4 * t];
+    for (int i = 0; i < 4; i++) {
+        if (v[i] < 0 || v[i] >= m->nv || (m->vflag[v[i]] & VT_VDEAD))
+            return vt_error_set(err, VT_EINVALIDMESH, "tet %d: vertex %d is not live", t,
+                                v[i]);
+        for (int j = 0; j < i; j++)
+            if (v[i] == v[j])
+                return vt_error_set(err, VT_EINVALIDMESH, "tet %d: repeated vertex %d", t,
+                                    v[i]);
+    }
+    double vol = vt_mesh_tet_volume(m, t), l2 = longest_edge2(m, t);
+    if (!(vol > VT_VOLUME_RTOL * l2 * sqrt(l2)))
+        return vt_error_set(err, VT_EINVALIDMESH,
+                            "tet %d (%d %d %d %d): volume %.3g is not positive above the "
+                            "tolerance",
+                            t, v[0], v[1], v[2], v[3], vol);
+    for (int f = 0; f < 4; f++) {
+        vt_idx a = m->tadj[4 * t + f];
+        vt_idx k[3], kn[3];
+        face_key(m, t, f, k);
+        if (a == VT_NONE) {
+            uint8_t common = m->vbnd[k[0]] & m->vbnd[k[1]] & m->vbnd[k[2]];
+            if (!common)
+                return vt_error_set(err, VT_EINVALIDMESH,
+                                    "tet %d face %d (%d %d %d) is on the boundary but not on "
+                                    "a box plane",
+                                    t, f, k[0], k[1], k[2]);
+            continue;
+        }
+        vt_idx n = a / 4;
+        if (n < 0 || n >= m->nt || !vt_mesh_tet_live(m, n) || n == t)
+            return vt_error_set(err, VT_EINVALIDMESH, "tet %d face %d: bad neighbour %d", t,
+                                f, n);
+        if (m->tadj[a] != 4 * t + f)
+            return vt_error_set(err, VT_EINVALIDMESH,
+                                "tet %d face %d: adjacency not symmetric (tet %d)", t, f, n);
+        face_key(m, n, a % 4, kn);
+        if (memcmp(k, kn, sizeof k) != 0)
+            return vt_error_set(err, VT_EINVALIDMESH,
+                                "tet %d face %d and tet %d face %d do not share vertices", t,
+                                f, n, a % 4);
+    }
+    return VT_OK;
+}
+
+enum vt_status vt_mesh_check(const struct vt_mesh *m, struct vt_error *err)
+{
+    enum vt_status st;
+    double tol = plane_tol(m);
+    for (vt_idx v = 0; v < m->nv; v++) {
+        if (m->vflag[v] & VT_VDEAD)
+            continue;
+        const double *p = &m->xyz[3 * v];
+        for (int d = 0; d < 3; d++) {
+            if (p[d] < -tol || p[d] > m->box_hi[d] + tol)
+                return vt_error_set(err, VT_EINVALIDMESH, "vertex %d is outside the box", v);
+            if (((m->vbnd[v] >> (2 * d)) & 1) && p[d] != 0.0)
+                return vt_error_set(err, VT_EINVALIDMESH,
+                                    "vertex %d left its plane x%d = 0 (at %.17g)", v, d, p[d]);
+            if (((m->vbnd[v] >> (2 * d + 1)) & 1) && p[d] != m->box_hi[d])
+                return vt_error_set(err, VT_EINVALIDMESH,
+                                    "vertex %d left its plane x%d = hi (at %.17g)", v, d,
+                                    p[d]);
+        }
+        if (vt_mesh_box_planes(m, p, tol) != m->vbnd[v])
+            return vt_error_set(err, VT_EINVALIDMESH,
+                                "vertex %d lies on box planes %#x but is classed %#x", v,
+                                vt_mesh_box_planes(m, p, tol), m->vbnd[v]);
+        vt_idx t = m->v2t[v];
+        if (t == VT_NONE || t < 0 || t >= m->nt || !vt_mesh_tet_live(m, t) ||
+            (m->tv[4 * t] != v && m->tv[4 * t + 1] != v && m->tv[4 * t + 2] != v &&
+             m->tv[4 * t + 3] != v))
+            return vt_error_set(err, VT_EINVALIDMESH, "vertex %d: v2t does not point to an "
+                                                      "incident tet",
+                                v);
+    }
+    double vol = 0;
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        if ((st = check_tet(m, t, err)) != VT_OK)
+            return st;
+        vol += vt_mesh_tet_volume(m, t);
+    }
+    double box = m->box_hi[0] * m->box_hi[1] * m->box_hi[2];
+    if (fabs(vol - box) > 1e-9 * box)
+        return vt_error_set(err, VT_EINVALIDMESH,
+                            "total volume %.15g differs from the box volume %.15g", vol, box);
+    return VT_OK;
+}
+
+enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int n[3])
+{
+    for (int d = 0; d < 3; d++)
+        if (n[d] < 2 || !(hi[d] > 0))
+            return VT_EINVAL;
+    int64_t nv = (int64_t)n[0] * n[1] * n[2];
+    int64_t nt = 6 * (int64_t)(n[0] - 1) * (n[1] - 1) * (n[2] - 1);
+    if (nv >= INT32_MAX || nt >= INT32_MAX / 4)
+        return VT_ETOOLARGE;
+    struct vt_mesh *m;
+    enum vt_status st = vt_mesh_create(&m, hi, (vt_idx)nv, (vt_idx)nt);
+    if (st)
+        return st;
+    double h[3];
+    for (int d = 0; d < 3; d++)
+        h[d] = hi[d] / (n[d] - 1);
+    for (int k = 0; k < n[2]; k++)
+        for (int j = 0; j < n[1]; j++)
+            for (int i = 0; i < n[0]; i++) {
+                /* The last layer is placed at hi exactly, not at (n-1)*h. */
+                double p[3] = {i == n[0] - 1 ? hi[0] : i * h[0],
+                               j == n[1] - 1 ? hi[1] : j * h[1],
+                               k == n[2] - 1 ? hi[2] : k * h[2]};
+                vt_idx v;
+                vt_mesh_add_vertex(m, p, NULL, 0.0f, &v);
+            }
+    /* Kuhn split: one tet per axis permutation, walking from corner 000 to
+     * corner 111 of the cell; the same diagonal everywhere is conforming. */
+    static const int perm[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2},
+                                   {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
+    int off[6][4][3];
+    for (int q = 0; q < 6; q++) {
+        int c[3] = {0, 0, 0};
+        memcpy(off[q][0], c, sizeof c);
+        for (int s = 0; s < 3; s++) {
+            c[perm[q][s]] = 1;
+            memcpy(off[q][s + 1], c, sizeof c);
+        }
+        double pts[4][3];
+        for (int s = 0; s < 4; s++)
+            for (int d = 0; d < 3; d++)
+                pts[s][d] = off[q][s][d];
+        if (vt_tet_volume_pts(pts[0], pts[1], pts[2], pts[3]) < 0) {
+            int tmp[3];
+            memcpy(tmp, off[q][2], sizeof tmp);
+            memcpy(off[q][2], off[q][3], sizeof tmp);
+            memcpy(off[q][3], tmp, sizeof tmp);
+        }
+    }
+    for (int k = 0; k + 1 < n[2]; k++)
+        for (int j = 0; j + 1 < n[1]; j++)
+            for (int i = 0; i + 1 < n[0]; i++)
+                for (int q = 0; q < 6; q++) {
+                    vt_idx v[4], t;
+                    for (int s = 0; s < 4; s++)
+                        v[s] = (vt_idx)((i + off[q][s][0]) +
+                                        (int64_t)n[0] * ((j + off[q][s][1]) +
+                                                         (int64_t)n[1] * (k + off[q][s][2])));
+                    vt_mesh_add_tet(m, v, &t);
+                }
+    if ((st = vt_mesh_build_adjacency(m, NULL)) != VT_OK) {
+        vt_mesh_destroy(m);
+        return st;
+    }
+    *out = m;
+    return VT_OK;
+}
+
+/* Index of vertex v in tet t, or -1. */
+static inline int local_index(const struct vt_mesh *m, vt_idx t, vt_idx v)
+{
+    for (int i = 0; i < 4; i++)
+        if (m->tv[4 * t + i] == v)
+            return i;
+    return -1;
+}
+
+static int push(vt_idx **arr, int *cap, int n, vt_idx x)
+{
+    if (n >= *cap) {
+        int nc = *cap > 0 ? 2 * *cap : 64;
+        vt_idx *p = realloc(*arr, (size_t)nc * sizeof *p);
+        if (!p)
+            return -1;
+        *arr = p;
+        *cap = nc;
+    }
+    (*arr)[n] = x;
+    return n + 1;
+}
+
+int vt_mesh_ball(const struct vt_mesh *m, vt_idx v, vt_idx **ball, int *cap)
+{
+    vt_idx t0 = m->v2t[v];
+    if (t0 == VT_NONE)
+        return 0;
+    int n = push(ball, cap, 0, t0);
+    /* Breadth-first over the faces containing v; balls are small (tens of
+     * tets), so a linear membership test beats any marking scheme. */
+    for (int head = 0; n > 0 && head < n; head++) {
+        vt_idx t = (*ball)[head];
+        int iv = local_index(m, t, v);
+        for (int f = 0; f < 4; f++) {
+            if (f == iv)
+                continue;
+            vt_idx a = m->tadj[4 * t + f];
+            if (a == VT_NONE)
+                continue;
+            vt_idx u = a / 4;
+            bool seen = false;
+            for (int k = 0; k < n && !seen; k++)
+                seen = (*ball)[k] == u;
+            if (!seen && (n = push(ball, cap, n, u)) < 0)
+                return -1;
+        }
+    }
+    return n;
+}
+
+/* The vertex of t that is none of a, b, x. */
+static vt_idx fourth(const struct vt_mesh *m, vt_idx t, vt_idx a, vt_idx b, vt_idx x)
+{
+    for (int i = 0; i < 4; i++) {
+        vt_idx v = m->tv[4 * t + i];
+        if (v != a && v != b && v != x)
+            return v;
+    }
+    return VT_NONE;
+}
+
+/* Turns around edge ab from t0, leaving each tet through the face opposite
+ * x (x being the vertex of the face we entered by), appending the tets met
+ * until the boundary (returns 1) or t0 again (returns 0); -1 on ENOMEM. */
+static int turn(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx t0, vt_idx x,
+                vt_idx **arr, int *cap, int *n)
+{
+    vt_idx t = t0;
+    for (;;) {
+        vt_idx y = fourth(m, t, a, b, x);
+        vt_idx nb = m->tadj[4 * t + local_index(m, t, x)];
+        if (nb == VT_NONE)
+            return 1;
+        t = nb / 4;
+        if (t == t0)
+            return 0;
+        if ((*n = push(arr, cap, *n, t)) < 0)
+            return -1;
+        x = y;
+    }
+}
+
+int vt_mesh_shell(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx **shell, int *cap,
+                  bool *open)
+{
+    *open = false;
+    vt_idx *bl = NULL;
+    int bcap = 0, nb = vt_mesh_ball(m, a, &bl, &bcap);
+    vt_idx t0 = VT_NONE;
+    for (int i = 0; i < nb && t0 == VT_NONE; i++)
+        if (local_index(m, bl[i], b) >= 0)
+            t0 = bl[i];
+    free(bl);
+    if (nb < 0)
+        return -1;
+    if (t0 == VT_NONE)
+        return 0;
+    vt_idx c = fourth(m, t0, a, b, VT_NONE), d = fourth(m, t0, a, b, c);
+    int n = push(shell, cap, 0, t0);
+    if (n < 0)
+        return -1;
+    int r = turn(m, a, b, t0, c, shell, cap, &n);
+    if (r <= 0)
+        return r < 0 ? -1 : n;
+    /* A fan: collect the other side, then put it in front, reversed, so
+     * that consecutive tets share a face throughout. */
+    *open = true;
+    int n0 = n;
+    if (turn(m, a, b, t0, d, shell, cap, &n) < 0)
+        return -1;
+    int nr = n - n0;
+    vt_idx *s = *shell, tmp;
+    for (int i = 0, j = n - 1; i < j; i++, j--)
+        tmp = s[i], s[i] = s[j], s[j] = tmp;
+    /* Now the far side comes first in continuous order, followed by the
+     * near side reversed: reverse that tail back. */
+    for (int i = nr, j = n - 1; i < j; i++, j--)
+        tmp = s[i], s[i] = s[j], s[j] = tmp;
+    return n;
+}

@@ -1,0 +1,216 @@
+/* Tests of the mesh container: grid construction, adjacency, traversal,
+ * compaction and the invariant checker (which must catch each violation). */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <cmocka.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "mesh.h"
+
+static struct vt_mesh *grid(int n)
+{
+    double hi[3] = {3, 3, 3};
+    int nn[3] = {n, n, n};
+    struct vt_mesh *m = NULL;
+    assert_int_equal(vt_mesh_grid(&m, hi, nn), VT_OK);
+    return m;
+}
+
+static void test_grid_counts_volume(void **state)
+{
+    (void)state;
+    struct vt_mesh *m = grid(4);
+    struct vt_error err = {0};
+    assert_int_equal(m->nv, 64);
+    assert_int_equal(vt_mesh_nt_live(m), 6 * 27);
+    assert_int_equal(vt_mesh_check(m, &err), VT_OK);
+    assert_true(fabs(vt_mesh_volume(m) - 27.0) < 1e-12);
+    /* Kuhn tets of a cube of edge 1 have volume 1/6 each. */
+    for (vt_idx t = 0; t < m->nt; t++)
+        assert_true(fabs(vt_mesh_tet_volume(m, t) - 1.0 / 6.0) < 1e-12);
+    /* classes: 8 corners, 12*2 edge vertices, 6*4 face vertices, 8 interior */
+    int cls[4] = {0};
+    for (vt_idx v = 0; v < m->nv; v++)
+        cls[vt_mesh_vclass(m, v)]++;
+    assert_int_equal(cls[VT_CORNER], 8);
+    assert_int_equal(cls[VT_BOXEDGE], 24);
+    assert_int_equal(cls[VT_BOXFACE], 24);
+    assert_int_equal(cls[VT_INTERIOR], 8);
+    /* boundary faces: 6 faces x 9 squares x 2 triangles */
+    int nbf = 0;
+    for (vt_idx t = 0; t < m->nt; t++)
+        for (int f = 0; f < 4; f++)
+            nbf += m->tadj[4 * t + f] == VT_NONE;
+    assert_int_equal(nbf, 108);
+    vt_mesh_destroy(m);
+}
+
+static void test_ball_and_shell(void **state)
+{
+    (void)state;
+    struct vt_mesh *m = grid(4);
+    vt_idx *buf = NULL;
+    int cap = 0;
+    /* interior vertex (1,1,1): in the Kuhn split every vertex has 24 tets */
+    vt_idx v = 1 + 4 * (1 + 4 * 1);
+    int n = vt_mesh_ball(m, v, &buf, &cap);
+    assert_int_equal(n, 24);
+    double vol = 0;
+    for (int i = 0; i < n; i++) {
+        vt_idx t = buf[i];
+        int has = 0;
+        for (int k = 0; k < 4; k++)
+            has |= m->tv[4 * t + k] == v;
+        assert_true(has);
+        vol += vt_mesh_tet_volume(m, t);
+    }
+    assert_true(fabs(vol - 4.0) < 1e-12); /* 24 / 6 */
+    /* corner 0 lies in 1 tet of its cell (the Kuhn split has the diagonal
+     * through corner 000, so all 6 tets of cell 0 contain it) */
+    assert_int_equal(vt_mesh_ball(m, 0, &buf, &cap), 6);
+
+    /* shell of an interior diagonal edge (1,1,1)-(2,2,2): 6 tets, closed */
+    bool open = true;
+    vt_idx w = 2 + 4 * (2 + 4 * 2);
+    n = vt_mesh_shell(m, v, w, &buf, &cap, &open);
+    assert_int_equal(n, 6);
+    assert_false(open);
+    for (int i = 0; i < n; i++) {
+        /* consecutive tets share a face */
+        vt_idx t = buf[i], u = buf[(i + 1) % n];
+        int shared = 0;
+        for (int f = 0; f < 4; f++)
+            shared |= m->tadj[4 * t + f] != VT_NONE && m->tadj[4 * t + f] / 4 == u;
+        assert_true(shared);
+    }
+    /* a box-edge edge (0,0,0)-(1,0,0) lies in a fan, open */
+    n = vt_mesh_shell(m, 0, 1, &buf, &cap, &open);
+    assert_true(n >= 1);
+    assert_true(open);
+    for (int i = 0; i + 1 < n; i++) {
+        vt_idx t = buf[i], u = buf[i + 1];
+        int shared = 0;
+        for (int f = 0; f < 4; f++)
+            shared |= m->tadj[4 * t + f] != VT_NONE && m->tadj[4 * t + f] / 4 == u;
+        assert_true(shared);
+    }
+    /* an open interior-face edge: (1,1,0)-(2,2,0) on the z=0 face */
+    n = vt_mesh_shell(m, 1 + 4 * 1, 2 + 4 * 2, &buf, &cap, &open);
+    assert_int_equal(n, 2);
+    assert_true(open);
+    /* not an edge */
+    assert_int_equal(vt_mesh_shell(m, 0, 63, &buf, &cap, &open), 0);
+    free(buf);
+    vt_mesh_destroy(m);
+}
+
+static void test_check_catches(void **state)
+{
+    (void)state;
+    struct vt_error err = {0};
+    struct vt_mesh *m = grid(3);
+    /* inverted tet */
+    vt_idx t0 = m->tv[0];
+    m->tv[0] = m->tv[1];
+    m->tv[1] = t0;
+    assert_int_equal(vt_mesh_check(m, &err), VT_EINVALIDMESH);
+    assert_non_null(strstr(err.msg, "volume"));
+    m->tv[1] = m->tv[0];
+    m->tv[0] = t0;
+    assert_int_equal(vt_mesh_check(m, &err), VT_OK);
+    /* vertex pushed off its plane */
+    m->xyz[0] = 0.01;
+    assert_int_equal(vt_mesh_check(m, &err), VT_EINVALIDMESH);
+    m->xyz[0] = 0.0;
+    /* broken adjacency symmetry */
+    vt_idx a = m->tadj[4 * 5 + 0];
+    if (a == VT_NONE)
+        a = m->tadj[4 * 5 + 1];
+    vt_idx save = m->tadj[a];
+    m->tadj[a] = VT_NONE;
+    assert_int_equal(vt_mesh_check(m, &err), VT_EINVALIDMESH);
+    m->tadj[a] = save;
+    /* a hole: removing a tet breaks the volume and leaves faces off-plane */
+    vt_idx tv[4];
+    memcpy(tv, &m->tv[4 * 20], sizeof tv);
+    vt_mesh_free_tet(m, 20);
+    assert_int_equal(vt_mesh_build_adjacency(m, &err), VT_OK);
+    assert_int_equal(vt_mesh_check(m, &err), VT_EINVALIDMESH);
+    vt_idx t;
+    assert_int_equal(vt_mesh_add_tet(m, tv, &t), VT_OK);
+    assert_int_equal(t, 20); /* the free slot is reused */
+    assert_int_equal(vt_mesh_build_adjacency(m, &err), VT_OK);
+    assert_int_equal(vt_mesh_check(m, &err), VT_OK);
+    vt_mesh_destroy(m);
+}
+
+static void test_compact(void **state)
+{
+    (void)state;
+    struct vt_error err = {0};
+    struct vt_mesh *m = grid(3);
+    double p[3] = {1.2, 1.3, 1.4};
+    vt_idx v, *vmap = NULL, *tmap = NULL;
+    assert_int_equal(vt_mesh_add_vertex(m, p, NULL, 7.0f, &v), VT_OK);
+    assert_int_equal(vt_mesh_vclass(m, v), VT_INTERIOR);
+    m->vflag[v] |= VT_VDEAD;
+    vt_idx tv[4];
+    memcpy(tv, &m->tv[4 * 3], sizeof tv);
+    vt_mesh_free_tet(m, 3);
+    vt_idx t;
+    assert_int_equal(vt_mesh_add_vertex(m, p, NULL, 0.0f, &t), VT_OK); /* dummy */
+    m->vflag[t] |= VT_VDEAD;
+    assert_int_equal(vt_mesh_add_tet(m, tv, &t), VT_OK);
+    vt_idx tv0[4];
+    memcpy(tv0, &m->tv[0], sizeof tv0);
+    vt_mesh_free_tet(m, 0);
+    vt_idx nt_before = vt_mesh_nt_live(m);
+    assert_int_equal(vt_mesh_compact(m, &vmap, &tmap), VT_OK);
+    assert_int_equal(m->nv, 27);
+    assert_int_equal(m->nt, nt_before);
+    assert_int_equal(vmap[v], VT_NONE);
+    assert_int_equal(tmap[0], VT_NONE);
+    assert_int_equal(tmap[1], 0);
+    assert_int_equal(vt_mesh_build_adjacency(m, &err), VT_OK);
+    /* one tet is missing: the check must fail until it is back */
+    assert_int_equal(vt_mesh_check(m, &err), VT_EINVALIDMESH);
+    /* the grid vertices come first, so compaction kept their ids */
+    for (int i = 0; i < 4; i++)
+        assert_int_equal(vmap[tv0[i]], tv0[i]);
+    assert_int_equal(vt_mesh_add_tet(m, tv0, &t), VT_OK);
+    assert_int_equal(vt_mesh_build_adjacency(m, &err), VT_OK);
+    assert_int_equal(vt_mesh_check(m, &err), VT_OK);
+    assert_true(fabs(vt_mesh_volume(m) - 27.0) < 1e-12);
+    free(vmap);
+    free(tmap);
+    vt_mesh_destroy(m);
+}
+
+static void test_errors(void **state)
+{
+    (void)state;
+    struct vt_mesh *m = NULL;
+    double hi[3] = {1, 1, 1};
+    int n1[3] = {1, 2, 2};
+    assert_int_equal(vt_mesh_grid(&m, hi, n1), VT_EINVAL);
+    double bad[3] = {1, 0, 1};
+    int n2[3] = {2, 2, 2};
+    assert_int_equal(vt_mesh_grid(&m, bad, n2), VT_EINVAL);
+    int huge[3] = {5000, 5000, 5000};
+    assert_int_equal(vt_mesh_grid(&m, hi, huge), VT_ETOOLARGE);
+    vt_mesh_destroy(NULL);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_grid_counts_volume), cmocka_unit_test(test_ball_and_shell),
+        cmocka_unit_test(test_check_catches),      cmocka_unit_test(test_compact),
+        cmocka_unit_test(test_errors),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
