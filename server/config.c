@@ -1,0 +1,150 @@
+/* Configuration parsing; see config.h.  One table drives flags and
+ * environment variables alike, so the two can never disagree. */
+#include "config.h"
+
+#include <errno.h>
+#include <stddef.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+enum opt_kind { OPT_STR, OPT_INT, OPT_I64, OPT_BOOL };
+
+struct opt {
+    const char *flag;
+    const char *env;
+    enum opt_kind kind;
+    size_t offset;
+    size_t size;   /* OPT_STR: capacity */
+    int64_t lo, hi; /* numeric range */
+    const char *doc;
+};
+
+#define O(flag, env, kind, field, lo, hi, doc)                                           \
+    {flag, env, kind, offsetof(struct srv_config, field),                                \
+     sizeof(((struct srv_config *)0)->field), lo, hi, doc}
+
+static const struct opt opts[] = {
+    O("--listen", "VOXTET_LISTEN", OPT_STR, listen, 0, 0, "HOST:PORT to bind (IPv4)"),
+    O("--data-dir", "VOXTET_DATA_DIR", OPT_STR, data_dir, 0, 0, "data directory"),
+    O("--workers", "VOXTET_WORKERS", OPT_INT, workers, 1, 256, "worker threads"),
+    O("--max-upload-mb", "VOXTET_MAX_UPLOAD_MB", OPT_I64, max_upload_mb, 1, 1 << 20,
+      "largest upload, MiB"),
+    O("--max-voxels", "VOXTET_MAX_VOXELS", OPT_I64, max_voxels, 1, INT64_C(1) << 40,
+      "largest volume, voxels"),
+    O("--max-job-memory-mb", "VOXTET_MAX_JOB_MEMORY_MB", OPT_I64, max_job_memory_mb, 1,
+      1 << 24, "largest estimated job memory, MiB"),
+    O("--tls-cert", "VOXTET_TLS_CERT", OPT_STR, tls_cert, 0, 0, "PEM certificate (HTTPS)"),
+    O("--tls-key", "VOXTET_TLS_KEY", OPT_STR, tls_key, 0, 0, "PEM private key (HTTPS)"),
+    O("--log-level", "VOXTET_LOG_LEVEL", OPT_STR, log_level, 0, 0,
+      "debug, info, warn or error"),
+    O("--lease-seconds", "VOXTET_LEASE_SECONDS", OPT_INT, lease_s, 2, 3600,
+      "job lease, renewed by a heartbeat"),
+    O("--max-attempts", "VOXTET_MAX_ATTEMPTS", OPT_INT, max_attempts, 1, 100,
+      "attempts before a lost job fails"),
+    O("--grace-seconds", "VOXTET_GRACE_SECONDS", OPT_INT, grace_s, 0, 3600,
+      "SIGTERM: time running jobs get to finish"),
+    O("--http-threads", "VOXTET_HTTP_THREADS", OPT_INT, http_threads, 1, 64,
+      "HTTP thread pool size"),
+    O("--metrics-auth", "VOXTET_METRICS_AUTH", OPT_BOOL, metrics_auth, 0, 1,
+      "require a token for /metrics (0 or 1)"),
+};
+#undef O
+
+void srv_config_default(struct srv_config *c)
+{
+    memset(c, 0, sizeof *c);
+    strcpy(c->listen, "127.0.0.1:8080");
+    strcpy(c->data_dir, "./var");
+    long n = sysconf(_SC_NPROCESSORS_ONLN);
+    c->workers = n > 0 && n <= 256 ? (int)n : 1;
+    c->max_upload_mb = 512;
+    c->max_voxels = INT64_C(512) * 512 * 512;
+    c->max_job_memory_mb = 4096;
+    strcpy(c->log_level, "info");
+    c->lease_s = 30;
+    c->max_attempts = 3;
+    c->grace_s = 10;
+    c->http_threads = 4;
+}
+
+static enum srv_status set_value(struct srv_config *c, const struct opt *o,
+                                 const char *name, const char *v, struct srv_error *err)
+{
+    char *p = (char *)c + o->offset;
+    if (o->kind == OPT_STR) {
+        if (strlen(v) >= o->size)
+            return srv_error_set(err, SRV_EUSAGE, "%s: value too long", name);
+        strcpy(p, v);
+        return SRV_OK;
+    }
+    errno = 0;
+    char *end;
+    long long x = strtoll(v, &end, 10);
+    if (errno || end == v || *end || x < o->lo || x > o->hi)
+        return srv_error_set(err, SRV_EUSAGE, "%s: expected an integer from %lld to %lld",
+                             name, (long long)o->lo, (long long)o->hi);
+    if (o->kind == OPT_INT)
+        *(int *)(void *)p = (int)x;
+    else if (o->kind == OPT_I64)
+        *(int64_t *)(void *)p = x;
+    else
+        *(bool *)(void *)p = x != 0;
+    return SRV_OK;
+}
+
+static enum srv_status parse_listen(struct srv_config *c, struct srv_error *err)
+{
+    const char *colon = strrchr(c->listen, ':');
+    if (!colon || colon == c->listen || (size_t)(colon - c->listen) >= sizeof c->listen_host)
+        return srv_error_set(err, SRV_EUSAGE, "--listen: expected HOST:PORT (got '%s')",
+                             c->listen);
+    memcpy(c->listen_host, c->listen, (size_t)(colon - c->listen));
+    c->listen_host[colon - c->listen] = '\0';
+    char *end;
+    long port = strtol(colon + 1, &end, 10);
+    if (*end || end == colon + 1 || port < 0 || port > 65535)
+        return srv_error_set(err, SRV_EUSAGE, "--listen: bad port '%s'", colon + 1);
+    c->listen_port = (int)port;
+    return SRV_OK;
+}
+
+enum srv_status srv_config_load(struct srv_config *c, int argc, char **argv, int first,
+                                struct srv_error *err)
+{
+    enum srv_status st;
+    size_t nopt = sizeof opts / sizeof opts[0];
+    for (size_t i = 0; i < nopt; i++) {
+        const char *v = getenv(opts[i].env);
+        if (v && *v && (st = set_value(c, &opts[i], opts[i].env, v, err)) != SRV_OK)
+            return st;
+    }
+    for (int a = first; a < argc; a++) {
+        const char *arg = argv[a];
+        const char *eq = strchr(arg, '=');
+        size_t len = eq ? (size_t)(eq - arg) : strlen(arg);
+        const struct opt *o = NULL;
+        for (size_t i = 0; i < nopt; i++)
+            if (strlen(opts[i].flag) == len && strncmp(opts[i].flag, arg, len) == 0)
+                o = &opts[i];
+        if (!o)
+            return srv_error_set(err, SRV_EUSAGE, "unknown option '%s'", arg);
+        const char *v = eq ? eq + 1 : (a + 1 < argc ? argv[++a] : NULL);
+        if (!v)
+            return srv_error_set(err, SRV_EUSAGE, "%s: missing value", o->flag);
+        if ((st = set_value(c, o, o->flag, v, err)) != SRV_OK)
+            return st;
+    }
+    if ((c->tls_cert[0] != 0) != (c->tls_key[0] != 0))
+        return srv_error_set(err, SRV_EUSAGE, "--tls-cert and --tls-key go together");
+    return parse_listen(c, err);
+}
+
+void srv_config_usage(FILE *f)
+{
+    fprintf(f, "usage: voxtetd [OPTIONS]\n"
+               "       voxtetd token create --name NAME [--data-dir DIR]\n\noptions "
+               "(each also as an environment variable):\n");
+    for (size_t i = 0; i < sizeof opts / sizeof opts[0]; i++)
+        fprintf(f, "  %-20s %-26s %s\n", opts[i].flag, opts[i].env, opts[i].doc);
+}

@@ -1,0 +1,63 @@
+/* Configuration of voxtetd: embedded defaults, then environment variables,
+ * then command-line flags (last wins).
+ *
+ *   flag                  env                      default
+ *   --listen HOST:PORT    VOXTET_LISTEN            127.0.0.1:8080
+ *   --data-dir DIR        VOXTET_DATA_DIR          ./var
+ *   --workers N           VOXTET_WORKERS           number of cores
+ *   --max-upload-mb M     VOXTET_MAX_UPLOAD_MB     512
+ *   --max-voxels V        VOXTET_MAX_VOXELS        134217728 (512^3)
+ *   --max-job-memory-mb M VOXTET_MAX_JOB_MEMORY_MB 4096
+ *   --tls-cert F          VOXTET_TLS_CERT          (none: plain HTTP)
+ *   --tls-key F           VOXTET_TLS_KEY
+ *   --log-level L         VOXTET_LOG_LEVEL         info
+ *   --lease-seconds S     VOXTET_LEASE_SECONDS     30
+ *   --max-attempts N      VOXTET_MAX_ATTEMPTS      3
+ *   --grace-seconds S     VOXTET_GRACE_SECONDS     10
+ *   --http-threads N      VOXTET_HTTP_THREADS      4
+ *   --metrics-auth B      VOXTET_METRICS_AUTH      0 (/metrics open)
+ *
+ * The listen address is numeric IPv4 (loopback by default); a wider bind
+ * is an explicit operator choice.
+ */
+#ifndef SRV_CONFIG_H
+#define SRV_CONFIG_H
+
+#include <stdbool.h>
+#include <stdint.h>
+#include <stdio.h>
+
+#include "error.h"
+
+struct srv_config {
+    char listen[128];
+    char listen_host[64];
+    int listen_port;
+    char data_dir[1024];
+    int workers;
+    int64_t max_upload_mb;
+    int64_t max_voxels;
+    int64_t max_job_memory_mb;
+    char tls_cert[1024];
+    char tls_key[1024];
+    char log_level[16];
+    int lease_s;
+    int max_attempts;
+    int grace_s;
+    int http_threads;
+    bool metrics_auth;
+};
+
+/* Fills the embedded defaults. */
+void srv_config_default(struct srv_config *c);
+
+/* Applies environment variables, then flags argv[first..argc).  Unknown
+ * flags, missing values and out-of-range numbers give SRV_EUSAGE with a
+ * message naming the flag or variable. */
+enum srv_status srv_config_load(struct srv_config *c, int argc, char **argv, int first,
+                                struct srv_error *err);
+
+/* Prints the flag table. */
+void srv_config_usage(FILE *f);
+
+#endif

@@ -1,0 +1,239 @@
+/* The job store: tokens, volumes, jobs and their progress history.
+ *
+ * This header is the only thing the API layer and the workers know about
+ * persistence; jobstore.c implements it on one SQLite file (WAL,
+ * synchronous=FULL so a commit is on disk before the client hears 201,
+ * busy_timeout, BEGIN IMMEDIATE for every write).  A PostgreSQL backend
+ * for several machines would be another implementation of these functions.
+ *
+ * Jobs move queued -> running -> succeeded | failed | cancelled, and
+ * running -> queued when a lease is reclaimed or a draining worker hands a
+ * job back.  A worker owns a job through (id, attempt): claim increments
+ * `attempts` and sets a lease; every later write of that worker carries
+ * the attempt and matches `WHERE id = ? AND attempt = ? AND state =
+ * 'running'`, so a worker whose lease was reclaimed can never overwrite a
+ * newer attempt (it gets SRV_ESTALE and stops).
+ *
+ * Tenants: every client-facing lookup takes the tenant (token id); a row of
+ * another tenant is SRV_ENOTFOUND, indistinguishable from a missing one.
+ * Worker-side calls are not tenant-scoped.
+ *
+ * Thread safety: one srv_jobstore may be used from any number of threads;
+ * calls are serialised internally.  Times are milliseconds since the epoch.
+ */
+#ifndef SRV_JOBSTORE_H
+#define SRV_JOBSTORE_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "error.h"
+
+enum srv_job_state {
+    SRV_JOB_QUEUED = 0,
+    SRV_JOB_RUNNING,
+    SRV_JOB_SUCCEEDED,
+    SRV_JOB_FAILED,
+    SRV_JOB_CANCELLED,
+    SRV_JOB_NSTATES
+};
+
+/* "queued", ...; srv_job_state_parse returns -1 for an unknown name. */
+const char *srv_job_state_name(enum srv_job_state s);
+int srv_job_state_parse(const char *name);
+static inline bool srv_job_state_final(enum srv_job_state s)
+{
+    return s >= SRV_JOB_SUCCEEDED;
+}
+
+struct srv_jobstore;
+
+/* Opens (creating if needed) the database at db_path and applies every
+ * migrations_dir/NNN_*.sql whose NNN exceeds PRAGMA user_version, in order,
+ * each in one transaction that also sets user_version = NNN.  A database
+ * newer than the migrations is refused (SRV_EDB). */
+enum srv_status srv_jobstore_open(struct srv_jobstore **out, const char *db_path,
+                                  const char *migrations_dir, struct srv_error *err);
+void srv_jobstore_close(struct srv_jobstore *s);
+
+/* Schema version (PRAGMA user_version). */
+int srv_jobstore_version(struct srv_jobstore *s);
+
+/* A trivial query: is the database usable? */
+enum srv_status srv_jobstore_ping(struct srv_jobstore *s, struct srv_error *err);
+
+/* ---- tokens ---- */
+
+/* Stores a token hash under a name; *tenant receives the new tenant id. */
+enum srv_status srv_jobstore_token_add(struct srv_jobstore *s, const char *name,
+                                       const char *hash_hex, int64_t now_ms,
+                                       int64_t *tenant, struct srv_error *err);
+/* Tenant of a token hash, or SRV_ENOTFOUND. */
+enum srv_status srv_jobstore_token_find(struct srv_jobstore *s, const char *hash_hex,
+                                        int64_t *tenant, struct srv_error *err);
+/* Number of tokens whose name is `name` (NULL: all). */
+enum srv_status srv_jobstore_token_count(struct srv_jobstore *s, const char *name,
+                                         int64_t *n, struct srv_error *err);
+
+/* ---- volumes ---- */
+
+struct srv_volume_rec {
+    char id[37];
+    int64_t seq;
+    int64_t tenant;
+    int dims[3];
+    double spacing_mm[3];
+    int datatype, nifti_version;
+    int64_t bytes;
+    char sha256[65];
+    bool gz;
+    int64_t created_ms;
+};
+
+enum srv_status srv_jobstore_volume_insert(struct srv_jobstore *s,
+                                           const struct srv_volume_rec *v,
+                                           struct srv_error *err);
+enum srv_status srv_jobstore_volume_get(struct srv_jobstore *s, int64_t tenant,
+                                        const char *id, struct srv_volume_rec *out,
+                                        struct srv_error *err);
+/* Newest first, at most limit rows with seq < before (before <= 0: from the
+ * newest).  *out is malloc'ed (free()), *n its length. */
+enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant, int limit,
+                                         int64_t before, struct srv_volume_rec **out,
+                                         size_t *n, struct srv_error *err);
+/* Deletes the row; SRV_ECONFLICT while a queued or running job uses it. */
+enum srv_status srv_jobstore_volume_delete(struct srv_jobstore *s, int64_t tenant,
+                                           const char *id, struct srv_error *err);
+
+/* ---- jobs ---- */
+
+struct srv_job_rec {
+    char id[37];
+    int64_t seq;
+    int64_t tenant;
+    char volume_id[37];
+    enum srv_job_state state;
+    char *params;  /* JSON object text, defaults filled in (owned) */
+    char *outputs; /* JSON array text of requested formats (owned) */
+    double estimate_bytes;
+    int64_t created_ms, started_ms, finished_ms, lease_until_ms; /* 0 = unset */
+    int attempts;
+    bool cancel_requested;
+    char *error; /* failure reason or NULL (owned) */
+    double progress;
+    int stage, nstages, iteration;
+    char phase[16];
+    char *stats; /* latest statistics JSON or NULL (owned) */
+};
+
+/* Frees the owned strings; the struct itself is the caller's. NULL ok. */
+void srv_job_rec_cleanup(struct srv_job_rec *j);
+
+struct srv_job_new {
+    const char *id;           /* fresh UUID */
+    int64_t tenant;
+    const char *volume_id;
+    const char *params;       /* JSON text */
+    const char *outputs;      /* JSON text */
+    const char *idem_key;     /* Idempotency-Key or NULL */
+    const char *request_hash; /* hash of the canonical request (with idem_key) */
+    double estimate_bytes;
+    int64_t now_ms;
+};
+
+/* Creates a queued job in one transaction.  The volume must belong to the
+ * tenant (SRV_ENOTFOUND).  With an idempotency key already used by the
+ * tenant: same request_hash -> *out is that job and *existed = true; other
+ * hash -> SRV_EIDEMPOTENCY. */
+enum srv_status srv_jobstore_job_create(struct srv_jobstore *s, const struct srv_job_new *n,
+                                        struct srv_job_rec *out, bool *existed,
+                                        struct srv_error *err);
+
+/* tenant < 0: any tenant (worker side). */
+enum srv_status srv_jobstore_job_get(struct srv_jobstore *s, int64_t tenant, const char *id,
+                                     struct srv_job_rec *out, struct srv_error *err);
+
+/* Newest first; state < 0: any; paging as for volumes.  *out is an array of
+ * *n records, freed with srv_job_rec_array_free. */
+enum srv_status srv_jobstore_job_list(struct srv_jobstore *s, int64_t tenant, int state,
+                                      int limit, int64_t before, struct srv_job_rec **out,
+                                      size_t *n, struct srv_error *err);
+void srv_job_rec_array_free(struct srv_job_rec *a, size_t n);
+
+/* Cancels: queued -> cancelled at once; running -> cancel_requested (the
+ * worker stops and records cancelled); final states unchanged.  *state
+ * receives the state after the call. */
+enum srv_status srv_jobstore_job_cancel(struct srv_jobstore *s, int64_t tenant,
+                                        const char *id, int64_t now_ms,
+                                        enum srv_job_state *state, struct srv_error *err);
+
+/* Deletes the job and its progress rows; a worker still running it finds
+ * its next guarded write SRV_ESTALE. */
+enum srv_status srv_jobstore_job_delete(struct srv_jobstore *s, int64_t tenant,
+                                        const char *id, struct srv_error *err);
+
+/* Statistics rows of the job's current attempt, in order: *rows is a
+ * malloc'ed array of *n malloc'ed JSON strings (srv_strings_free). */
+enum srv_status srv_jobstore_progress_list(struct srv_jobstore *s, int64_t tenant,
+                                           const char *id, char ***rows, size_t *n,
+                                           struct srv_error *err);
+void srv_strings_free(char **a, size_t n);
+
+/* Jobs per state and the tenant-independent totals for /metrics. */
+enum srv_status srv_jobstore_counts(struct srv_jobstore *s,
+                                    int64_t counts[SRV_JOB_NSTATES], struct srv_error *err);
+
+/* ---- worker side ---- */
+
+/* Claims the oldest queued job in one transaction: state running,
+ * attempts + 1, lease until now + lease_ms, started set on first claim,
+ * progress rows of earlier attempts dropped.  *found = false when the
+ * queue is empty (SRV_OK). */
+enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms, int64_t lease_ms,
+                                   struct srv_job_rec *out, bool *found,
+                                   struct srv_error *err);
+
+/* Renews the lease of (id, attempt); *cancel receives cancel_requested.
+ * SRV_ESTALE when that attempt no longer owns the job. */
+enum srv_status srv_jobstore_heartbeat(struct srv_jobstore *s, const char *id, int attempt,
+                                       int64_t lease_until_ms, bool *cancel,
+                                       struct srv_error *err);
+
+struct srv_progress {
+    double progress; /* stored as max(stored, this): never decreases */
+    int stage, nstages, iteration;
+    const char *phase;
+    const char *stats; /* JSON text */
+    int64_t now_ms;
+};
+
+/* Appends a statistics row and updates the job's latest view (guarded). */
+enum srv_status srv_jobstore_progress_add(struct srv_jobstore *s, const char *id,
+                                          int attempt, const struct srv_progress *p,
+                                          struct srv_error *err);
+
+/* Records a final state (succeeded, failed or cancelled) for (id, attempt),
+ * with an error text for failed jobs (NULL otherwise); succeeded sets
+ * progress to 1.  Guarded: SRV_ESTALE when the attempt lost the job. */
+enum srv_status srv_jobstore_finish(struct srv_jobstore *s, const char *id, int attempt,
+                                    enum srv_job_state state, const char *error,
+                                    int64_t now_ms, struct srv_error *err);
+
+/* Hands a running job back to the queue (draining worker).  Guarded. */
+enum srv_status srv_jobstore_release(struct srv_jobstore *s, const char *id, int attempt,
+                                     struct srv_error *err);
+
+/* Running jobs whose lease ended before now_ms (all running jobs when
+ * all_running, which is right at start-up because the data-directory lock
+ * proves no other process holds one) go back to queued, or to failed with
+ * a reason once they have used max_attempts attempts.  Counts in *requeued
+ * and *failed (either may be NULL). */
+enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms, bool all_running,
+                                     int max_attempts, int *requeued, int *failed,
+                                     struct srv_error *err);
+
+/* Milliseconds since the epoch. */
+int64_t srv_now_ms(void);
+
+#endif
