@@ -99,7 +99,7 @@ uint8_t vt_mesh_box_planes(const struct vt_mesh *m, const double p[3], double to
 
 /* Plane tolerance: vertices are placed on planes exactly (coordinates are
  * copied, never recomputed), so this only absorbs input rounding. */
-static double plane_tol(const struct vt_mesh *m)
+double vt_mesh_plane_tol(const struct vt_mesh *m)
 {
     return 1e-9 * fmax(m->box_hi[0], fmax(m->box_hi[1], m->box_hi[2]));
 }
@@ -116,7 +116,7 @@ enum vt_status vt_mesh_add_vertex(struct vt_mesh *m, const double p[3], const do
     memcpy(&m->xyz[3 * v], p, 3 * sizeof(double));
     memcpy(&m->met[6 * v], met ? met : ident, 6 * sizeof(double));
     m->val[v] = val;
-    m->vbnd[v] = vt_mesh_box_planes(m, p, plane_tol(m));
+    m->vbnd[v] = vt_mesh_box_planes(m, p, vt_mesh_plane_tol(m));
     /* Snap to the planes so that later plane tests are exact. */
     for (int d = 0; d < 3; d++) {
         if (m->vbnd[v] & (1u << (2 * d)))
@@ -406,7 +406,7 @@ static enum vt_status check_tet(const struct vt_mesh *m, vt_idx t, struct vt_err
 enum vt_status vt_mesh_check(const struct vt_mesh *m, struct vt_error *err)
 {
     enum vt_status st;
-    double tol = plane_tol(m);
+    double tol = vt_mesh_plane_tol(m);
     for (vt_idx v = 0; v < m->nv; v++) {
         if (m->vflag[v] & VT_VDEAD)
             continue;

@@ -88,6 +88,9 @@ static inline int vt_mesh_vclass(const struct vt_mesh *m, vt_idx v)
     return __builtin_popcount(m->vbnd[v]);
 }
 
+/* Tolerance (mm) under which a point counts as lying on a box plane. */
+double vt_mesh_plane_tol(const struct vt_mesh *m);
+
 /* Box planes that point p lies on, with tolerance tol (mm). */
 uint8_t vt_mesh_box_planes(const struct vt_mesh *m, const double p[3], double tol);
 

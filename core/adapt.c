@@ -1,0 +1,458 @@
+/* The adaptation loop: the paper's Algorithm 1 with the caps of Table I
+ * (DESIGN.md section 5).
+ *
+ *   repeat (global loop: until std of metric edge lengths < global_tol,
+ *           at most global_max times)
+ *     smoothing:   swap sweeps (<= swap_max), then move sweeps (<= move_max,
+ *                  until the mean metric displacement < move_tol)
+ *     refinement:  repeat (<= refine_max) { split L > refine_len; swaps; moves }
+ *     coarsening:  repeat (<= coarsen_max) { collapse L < coarsen_len; swaps;
+ *                  moves }
+ *
+ * Swap candidates are the tets whose quality is below mean - swap_k * std.
+ * Split and collapse candidates are gathered, with their integrated
+ * lengths, into one array per pass and processed in a fixed order (longest
+ * first for splits, shortest first for collapses; ties by vertex ids), so
+ * every pass is deterministic.  Statistics go to the progress hook after
+ * every phase; the cancel flag is read between batches of operations.
+ */
+#include "adapt.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "parallel.h"
+#include "remesh.h"
+
+#define CANCEL_EVERY 512
+
+const char *vt_phase_name(enum vt_phase ph)
+{
+    static const char *const names[] = {"init", "smooth", "refine", "coarsen", "done"};
+    return (unsigned)ph <= VT_PHASE_DONE ? names[ph] : "unknown";
+}
+
+struct run {
+    struct vt_remesh r;
+    const struct vt_adapt_hooks *hooks;
+    struct vt_stats st;
+    struct timespec t0;
+    int stage, nstages, iter;
+    double progress;
+};
+
+static double now_since(const struct timespec *t0)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)(t.tv_sec - t0->tv_sec) + 1e-9 * (double)(t.tv_nsec - t0->tv_nsec);
+}
+
+static bool cancelled(const struct run *u)
+{
+    return u->hooks && u->hooks->cancel && atomic_load(u->hooks->cancel);
+}
+
+/* Computes the statistics and reports them; VT_ECANCELLED when asked to stop. */
+static enum vt_status report(struct run *u, enum vt_phase ph)
+{
+    struct vt_remesh *r = &u->r;
+    enum vt_status rc = vt_stats_compute(r->m, r->field, r->p->threads, &u->st);
+    if (rc != VT_OK)
+        return rc;
+    int gmax = r->p->global_max > 0 ? r->p->global_max : 1;
+    double within = (u->iter * 3.0 + (ph == VT_PHASE_SMOOTH    ? 1
+                                      : ph == VT_PHASE_REFINE ? 2
+                                      : ph == VT_PHASE_COARSEN ? 3
+                                                               : 0)) /
+                    (3.0 * gmax);
+    double pr = ph == VT_PHASE_DONE ? 1.0 : (u->stage + fmin(within, 1.0)) / u->nstages;
+    u->progress = fmax(u->progress, fmin(pr, 1.0));
+    u->st.n_split = r->n_split;
+    u->st.n_collapse = r->n_collapse;
+    u->st.n_swap = r->n_swap;
+    u->st.n_move = r->n_move;
+    u->st.elapsed_s = now_since(&u->t0);
+    u->st.stage = u->stage;
+    u->st.nstages = u->nstages;
+    u->st.iteration = u->iter;
+    u->st.phase = ph;
+    u->st.progress = u->progress;
+    if (u->hooks && u->hooks->progress)
+        u->hooks->progress(&u->st, u->hooks->user);
+    return cancelled(u) ? VT_ECANCELLED : VT_OK;
+}
+
+struct qitem {
+    double q;
+    vt_idx t;
+};
+
+static int cmp_qitem(const void *x, const void *y)
+{
+    const struct qitem *a = x, *b = y;
+    if (a->q != b->q)
+        return a->q < b->q ? -1 : 1;
+    return (a->t > b->t) - (a->t < b->t);
+}
+
+/* One sweep of swaps over the tets below mean - k std; returns the number
+ * of swaps done or -1 on cancel/ENOMEM. */
+static int64_t swap_sweep(struct run *u)
+{
+    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    struct vt_remesh *r = &u->r;
+    struct vt_mesh *m = r->m;
+    double s = 0, s2 = 0;
+    int64_t n = 0;
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        double q = vt_remesh_tet_quality(m, t);
+        s += q;
+        s2 += q * q;
+        n++;
+    }
+    if (n == 0)
+        return 0;
+    double mean = s / n, sd = sqrt(fmax(0, s2 / n - mean * mean));
+    double thr = mean - r->p->swap_k * sd;
+    struct qitem *c = malloc((size_t)n * sizeof *c);
+    if (!c)
+        return -1;
+    int64_t nc = 0;
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        double q = vt_remesh_tet_quality(m, t);
+        if (q < thr)
+            c[nc++] = (struct qitem){q, t};
+    }
+    qsort(c, (size_t)nc, sizeof *c, cmp_qitem);
+    int64_t done = 0;
+    for (int64_t i = 0; i < nc; i++) {
+        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+            free(c);
+            return -1;
+        }
+        vt_idx t = c[i].t;
+        /* The slot may have been freed or reused by an earlier swap. */
+        if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_quality(m, t) >= thr)
+            continue;
+        bool ok = false;
+        for (int e = 0; e < 6 && !ok; e++)
+            ok = vt_op_edge_swap(r, m->tv[4 * t + E[e][0]], m->tv[4 * t + E[e][1]]);
+        for (int f = 0; f < 4 && !ok; f++)
+            ok = vt_op_face_swap(r, t, f);
+        done += ok;
+    }
+    free(c);
+    return done;
+}
+
+/* One sweep of moves over every vertex; returns the mean metric
+ * displacement, or -1 on cancel. */
+static double move_sweep(struct run *u)
+{
+    struct vt_mesh *m = u->r.m;
+    double sum = 0;
+    int64_t n = 0;
+    for (vt_idx v = 0; v < m->nv; v++) {
+        if (v % (8 * CANCEL_EVERY) == 0 && cancelled(u))
+            return -1;
+        if ((m->vflag[v] & VT_VDEAD) || vt_mesh_vclass(m, v) == VT_CORNER)
+            continue;
+        double d;
+        vt_op_move(&u->r, v, &d);
+        sum += d;
+        n++;
+    }
+    return n ? sum / n : 0;
+}
+
+static enum vt_status swaps_and_moves(struct run *u)
+{
+    const struct vt_params *p = u->r.p;
+    for (int i = 0; i < p->swap_max; i++) {
+        int64_t k = swap_sweep(u);
+        if (k < 0)
+            return cancelled(u) ? VT_ECANCELLED : VT_ENOMEM;
+        if (k == 0)
+            break;
+    }
+    for (int i = 0; i < p->move_max; i++) {
+        double d = move_sweep(u);
+        if (d < 0)
+            return VT_ECANCELLED;
+        if (d < p->move_tol)
+            break;
+    }
+    return VT_OK;
+}
+
+struct eitem {
+    double len;
+    vt_idx a, b;
+};
+
+static int cmp_long_first(const void *x, const void *y)
+{
+    const struct eitem *a = x, *b = y;
+    if (a->len != b->len)
+        return a->len > b->len ? -1 : 1;
+    if (a->a != b->a)
+        return a->a < b->a ? -1 : 1;
+    return (a->b > b->b) - (a->b < b->b);
+}
+
+static int cmp_short_first(const void *x, const void *y)
+{
+    return -cmp_long_first(x, y);
+}
+
+/* Edges whose integrated length is beyond the threshold (above it when
+ * longer, else below), sorted for processing. */
+static enum vt_status collect_edges(struct run *u, bool longer, double thr,
+                                    struct eitem **out, int64_t *nout)
+{
+    struct vt_remesh *r = &u->r;
+    vt_idx *pairs = NULL;
+    int64_t ne = 0;
+    enum vt_status rc = vt_mesh_edges(r->m, &pairs, &ne);
+    if (rc != VT_OK)
+        return rc;
+    double *len = malloc(((size_t)ne + 1) * sizeof *len);
+    struct eitem *c = malloc(((size_t)ne + 1) * sizeof *c);
+    if (!len || !c) {
+        free(pairs);
+        free(len);
+        free(c);
+        return VT_ENOMEM;
+    }
+    vt_edge_lengths(r->m, r->field, pairs, ne, r->p->threads, len);
+    int64_t n = 0;
+    for (int64_t i = 0; i < ne; i++)
+        if (longer ? len[i] > thr : len[i] < thr)
+            c[n++] = (struct eitem){len[i], pairs[2 * i], pairs[2 * i + 1]};
+    free(pairs);
+    free(len);
+    qsort(c, (size_t)n, sizeof *c, longer ? cmp_long_first : cmp_short_first);
+    *out = c;
+    *nout = n;
+    return VT_OK;
+}
+
+/* One split pass; *done receives the count. */
+static enum vt_status refine_pass(struct run *u, int64_t *done)
+{
+    struct eitem *c;
+    int64_t n;
+    *done = 0;
+    enum vt_status rc = collect_edges(u, true, u->r.p->refine_len, &c, &n);
+    if (rc != VT_OK)
+        return rc;
+    /* Reserve once: each split adds one vertex and at most a shell's worth
+     * of tets. */
+    for (int64_t i = 0; i < n; i++) {
+        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+            free(c);
+            return VT_ECANCELLED;
+        }
+        *done += vt_op_split(&u->r, c[i].a, c[i].b);
+    }
+    free(c);
+    return VT_OK;
+}
+
+static enum vt_status coarsen_pass(struct run *u, int64_t *done)
+{
+    struct vt_remesh *r = &u->r;
+    struct eitem *c;
+    int64_t n;
+    *done = 0;
+    enum vt_status rc = collect_edges(u, false, r->p->coarsen_len, &c, &n);
+    if (rc != VT_OK)
+        return rc;
+    vt_remesh_new_pass(r);
+    for (int64_t i = 0; i < n; i++) {
+        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+            free(c);
+            return VT_ECANCELLED;
+        }
+        vt_idx a = c[i].a, b = c[i].b;
+        if ((r->m->vflag[a] | r->m->vflag[b]) & VT_VDEAD)
+            continue;
+        /* The length was measured before neighbours changed: skip edges
+         * whose surroundings were rewritten in this pass. */
+        if (vt_remesh_touched(r, a) || vt_remesh_touched(r, b))
+            continue;
+        *done += vt_op_collapse(r, a, b);
+    }
+    free(c);
+    return VT_OK;
+}
+
+#define TRY(x)                                                                           \
+    do {                                                                                 \
+        if ((rc = (x)) != VT_OK)                                                         \
+            return rc;                                                                   \
+    } while (0)
+
+static enum vt_status run_stage(struct run *u)
+{
+    const struct vt_params *p = u->r.p;
+    enum vt_status rc;
+    for (u->iter = 0; u->iter < p->global_max; u->iter++) {
+        TRY(swaps_and_moves(u));
+        TRY(report(u, VT_PHASE_SMOOTH));
+        for (int i = 0; i < p->refine_max; i++) {
+            int64_t k;
+            TRY(refine_pass(u, &k));
+            TRY(vt_remesh_sync(&u->r));
+            if (k == 0)
+                break;
+            TRY(swaps_and_moves(u));
+        }
+        TRY(report(u, VT_PHASE_REFINE));
+        for (int i = 0; i < p->coarsen_max; i++) {
+            int64_t k;
+            TRY(coarsen_pass(u, &k));
+            if (k == 0)
+                break;
+            TRY(swaps_and_moves(u));
+        }
+        TRY(report(u, VT_PHASE_COARSEN));
+        if (u->st.len_std < p->global_tol)
+            break;
+    }
+    return VT_OK;
+}
+
+/* The initial mesh of stage 0 with background samples at its vertices. */
+static enum vt_status initial_mesh(const struct vt_volume *vol, const struct vt_params *p,
+                                   struct vt_mesh **out)
+{
+    double hi[3];
+    int n[3];
+    vt_volume_box(vol, hi);
+    const int nv[3] = {vol->nx, vol->ny, vol->nz};
+    for (int d = 0; d < 3; d++) {
+        if (p->initial == VT_INITIAL_DUAL)
+            n[d] = nv[d];
+        else
+            n[d] = (int)fmax(2.0, ceil(hi[d] / p->coarse_mm - 1e-9) + 1.0);
+        if (hi[d] <= 0 || n[d] < 2)
+            return VT_EINVAL;
+    }
+    return vt_mesh_grid(out, hi, n);
+}
+
+static void sample_all(struct vt_remesh *r)
+{
+    for (vt_idx v = 0; v < r->m->nv; v++)
+        if (!(r->m->vflag[v] & VT_VDEAD))
+            vt_remesh_sample_vertex(r, v);
+}
+
+enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
+                            const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
+                            struct vt_stats *final, struct vt_error *err)
+{
+    struct vt_params p = *p_in;
+    enum vt_status rc = vt_params_validate(&p, err);
+    if (rc != VT_OK)
+        return rc;
+    for (int d = 0; d < 3; d++)
+        if ((d == 0 ? vol->nx : d == 1 ? vol->ny : vol->nz) < 2)
+            return vt_error_set(err, VT_EINVAL,
+                                "volume: every dimension must be >= 2 voxels to mesh");
+    vt_params_resolve(&p, vol);
+    struct run u;
+    memset(&u, 0, offsetof(struct run, r));
+    memset(&u.r, 0, offsetof(struct vt_remesh, plan));
+    u.hooks = hooks;
+    u.nstages = vt_params_stage_count(&p);
+    clock_gettime(CLOCK_MONOTONIC, &u.t0);
+    struct vt_mesh *m = NULL;
+    struct vt_metric_field *field = NULL;
+    if ((rc = initial_mesh(vol, &p, &m)) != VT_OK) {
+        vt_error_set(err, rc, "initial mesh: %s", vt_status_message(rc));
+        goto fail;
+    }
+    for (u.stage = 0; u.stage < u.nstages; u.stage++) {
+        struct vt_metric_params mp = {vt_params_stage_telm(&p, u.stage), p.hmin_mm,
+                                      p.hmax_mm, p.stretch};
+        vt_metric_field_destroy(field);
+        field = NULL;
+        if ((rc = vt_metric_field_create(&field, vol, p.hessian_rings, &mp, p.threads))) {
+            vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
+            goto fail;
+        }
+        vt_remesh_cleanup(&u.r);
+        if ((rc = vt_remesh_init(&u.r, m, field, vol, &p)) != VT_OK)
+            goto fail;
+        sample_all(&u.r);
+        u.iter = 0;
+        if ((rc = report(&u, VT_PHASE_INIT)) != VT_OK || (rc = run_stage(&u)) != VT_OK)
+            goto fail;
+    }
+    if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK)
+        goto fail;
+    u.iter = p.global_max;
+    if ((rc = report(&u, VT_PHASE_DONE)) != VT_OK)
+        goto fail;
+    if ((rc = vt_mesh_check(m, err)) != VT_OK)
+        goto fail;
+    if (final)
+        *final = u.st;
+    vt_remesh_cleanup(&u.r);
+    vt_metric_field_destroy(field);
+    *out = m;
+    return VT_OK;
+fail:
+    if (rc == VT_ECANCELLED)
+        vt_error_set(err, rc, "cancelled");
+    else if (err && err->code == VT_OK)
+        vt_error_set(err, rc, "adaptation failed: %s", vt_status_message(rc));
+    vt_remesh_cleanup(&u.r);
+    vt_metric_field_destroy(field);
+    vt_mesh_destroy(m);
+    return rc;
+}
+
+enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p_in,
+                                 struct vt_estimate *out, struct vt_error *err)
+{
+    struct vt_params p = *p_in;
+    enum vt_status rc = vt_params_validate(&p, err);
+    if (rc != VT_OK)
+        return rc;
+    vt_params_resolve(&p, vol);
+    double nvox = (double)vol->nx * vol->ny * vol->nz;
+    double hi[3];
+    vt_volume_box(vol, hi);
+    double boxv = hi[0] * hi[1] * hi[2];
+    /* A unit mesh has one tet per sqrt(2)/12 of metric volume.  Without
+     * the field, bound the metric density by the size limits: the mesh has
+     * at most the tets of a unit mesh at the finest size over the boundary
+     * layers; here the expected size is that of a mesh at hmax over the box
+     * plus one voxel-thick layer per voxel surface of the box at hmin. */
+    double unit = M_SQRT2 / 12.0;
+    double tets_hmax = boxv / (unit * pow(p.hmax_mm, 3));
+    double grid_tets = 0;
+    if (p.initial == VT_INITIAL_DUAL)
+        grid_tets = 6.0 * (vol->nx - 1) * (vol->ny - 1) * (double)(vol->nz - 1);
+    else
+        grid_tets = 6.0 * ceil(hi[0] / p.coarse_mm) * ceil(hi[1] / p.coarse_mm) *
+                    ceil(hi[2] / p.coarse_mm);
+    double expected = fmax(tets_hmax, fmin(grid_tets, 6.0 * nvox));
+    out->expected_tets = expected;
+    out->expected_nv = expected / 5.5;
+    double mesh_tets = fmax(expected, grid_tets);
+    /* per tet: connectivity + adjacency 32 B, quality/non-conformity and
+     * edge work arrays ~ 80 B; per vertex ~ 90 B. */
+    out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 112.0 + mesh_tets / 5.5 * 90.0;
+    return VT_OK;
+}

@@ -1,0 +1,92 @@
+/* Edge collapse (paper Fig. 3d): the coarsening operator.
+ *
+ * Merging a into b is allowed only when a's box planes are a subset of b's
+ * (an interior vertex goes anywhere, a face vertex stays on its face, a
+ * box-edge vertex on its edge, corners never move), so the boundary stays
+ * the box.  The tets holding both die; the rest of a's ball gets b instead
+ * of a and must be valid, keep quality at least min(VT_COLLAPSE_QFLOOR,
+ * the worst replaced), and create no edge longer than refine_len (else the
+ * next refinement would split it again and the loop would oscillate).
+ * Both directions are tried; the better valid one wins.
+ */
+#include "remesh.h"
+
+#include <math.h>
+#include <string.h>
+
+static bool has_vertex(const vt_idx *tv, vt_idx v)
+{
+    return tv[0] == v || tv[1] == v || tv[2] == v || tv[3] == v;
+}
+
+/* Whether c is a vertex of one of the n tets in set. */
+static bool in_tets(const struct vt_mesh *m, const vt_idx *set, int n, vt_idx c)
+{
+    for (int i = 0; i < n; i++)
+        if (has_vertex(&m->tv[4 * set[i]], c))
+            return true;
+    return false;
+}
+
+static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan *pl)
+{
+    struct vt_mesh *m = r->m;
+    if (m->vbnd[a] & ~m->vbnd[b])
+        return false;
+    int n = vt_mesh_ball(m, a, &r->ball, &r->ball_cap);
+    if (n <= 0 || n > VT_CAVITY_MAX)
+        return false;
+    int nb = vt_mesh_ball(m, b, &r->ball2, &r->ball2_cap);
+    if (nb <= 0)
+        return false;
+    double qold = INFINITY, qnew = INFINITY;
+    pl->nold = n;
+    pl->nnew = 0;
+    int nshared = 0;
+    for (int i = 0; i < n; i++) {
+        vt_idx t = r->ball[i];
+        pl->old[i] = t;
+        qold = fmin(qold, vt_remesh_tet_quality(m, t));
+        if (has_vertex(&m->tv[4 * t], b)) {
+            nshared++;
+            continue;
+        }
+        vt_idx *q = &pl->newtv[4 * pl->nnew++];
+        for (int k = 0; k < 4; k++)
+            q[k] = m->tv[4 * t + k] == a ? b : m->tv[4 * t + k];
+        if (!vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]], &m->xyz[3 * q[2]],
+                                   &m->xyz[3 * q[3]]))
+            return false;
+        qnew = fmin(qnew, vt_remesh_quality(m, q[0], q[1], q[2], q[3]));
+    }
+    if (nshared == 0 || qnew < fmin(qold, VT_COLLAPSE_QFLOOR))
+        return false;
+    /* Edges b-c created by the collapse: c a neighbour of a but not of b. */
+    for (int i = 0; i < pl->nnew; i++)
+        for (int k = 0; k < 4; k++) {
+            vt_idx c = pl->newtv[4 * i + k];
+            if (c == b || in_tets(m, r->ball2, nb, c))
+                continue;
+            if (vt_remesh_length(r, b, c) > r->p->refine_len)
+                return false;
+        }
+    pl->qmin = qnew;
+    return true;
+}
+
+bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b)
+{
+    bool ok1 = plan(r, a, b, &r->plan[0]);
+    bool ok2 = plan(r, b, a, &r->plan[1]);
+    if (!ok1 && !ok2)
+        return false;
+    bool use2 = ok2 && (!ok1 || r->plan[1].qmin > r->plan[0].qmin);
+    struct vt_cavity_plan *pl = &r->plan[use2];
+    vt_idx gone = use2 ? b : a;
+    if (vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew) != VT_OK)
+        return false;
+    r->m->vflag[gone] |= VT_VDEAD;
+    r->m->v2t[gone] = VT_NONE;
+    r->n_collapse++;
+    return true;
+}

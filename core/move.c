@@ -1,0 +1,96 @@
+/* Vertex move (paper Fig. 3a): geometric smoothing in the metric.
+ *
+ * The target of v is the average, over its neighbours j, of the point on
+ * the ray from x_j through x_v at unit metric distance from x_j:
+ * x_j + (x_v - x_j) / l_j.  When every edge has metric length 1 the vertex
+ * stays put; a long edge pulls v toward j and a short one pushes it away,
+ * which is the metric centroid of the paper.  The step is scaled by the
+ * relaxation factor, projected onto the vertex's box planes (face vertices
+ * slide in their face, box-edge vertices along their edge, corners stay),
+ * then halved until the ball is valid and its worst quality has not
+ * dropped.  The metric and intensity of v are resampled from the
+ * background at every trial position.
+ */
+#include "remesh.h"
+
+#include <math.h>
+#include <string.h>
+
+#define VT_MOVE_TRIES 3
+
+static double ball_quality(const struct vt_mesh *m, const vt_idx *ball, int n)
+{
+    double q = INFINITY;
+    for (int i = 0; i < n; i++) {
+        const vt_idx *tv = &m->tv[4 * ball[i]];
+        if (!vt_mesh_tet_valid_pts(&m->xyz[3 * tv[0]], &m->xyz[3 * tv[1]],
+                                   &m->xyz[3 * tv[2]], &m->xyz[3 * tv[3]]))
+            return -1.0;
+        q = fmin(q, vt_remesh_tet_quality(m, ball[i]));
+    }
+    return q;
+}
+
+bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
+{
+    struct vt_mesh *m = r->m;
+    *disp = 0;
+    if (vt_mesh_vclass(m, v) == VT_CORNER)
+        return false;
+    int n = vt_mesh_ball(m, v, &r->ball, &r->ball_cap);
+    if (n <= 0)
+        return false;
+    double *xv = &m->xyz[3 * v], *mv = &m->met[6 * v];
+    double target[3] = {0, 0, 0};
+    int count = 0;
+    /* Each neighbour once: a tet's vertex is new unless an earlier tet of
+     * the ball has it. */
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < 4; k++) {
+            vt_idx j = m->tv[4 * r->ball[i] + k];
+            if (j == v)
+                continue;
+            bool seen = false;
+            for (int h = 0; h < i && !seen; h++)
+                for (int kk = 0; kk < 4; kk++)
+                    seen |= m->tv[4 * r->ball[h] + kk] == j;
+            if (seen)
+                continue;
+            const double *xj = &m->xyz[3 * j];
+            double l = vt_metric_length_endpoints(mv, &m->met[6 * j], xv, xj);
+            if (!(l > 0))
+                return false;
+            for (int d = 0; d < 3; d++)
+                target[d] += xj[d] + (xv[d] - xj[d]) / l;
+            count++;
+        }
+    double step[3], x0[3], m0[6];
+    float val0 = m->val[v];
+    for (int d = 0; d < 3; d++) {
+        bool fixed = (m->vbnd[v] >> (2 * d)) & 3u;
+        step[d] = fixed ? 0.0 : r->p->relaxation * (target[d] / count - xv[d]);
+    }
+    memcpy(x0, xv, sizeof x0);
+    memcpy(m0, mv, sizeof m0);
+    double qold = ball_quality(m, r->ball, n);
+    double full = sqrt(vt_metric_dot(m0, step));
+    if (!(full > 1e-6))
+        return false;
+    double s = 1.0;
+    for (int tr = 0; tr < VT_MOVE_TRIES; tr++, s *= 0.5) {
+        for (int d = 0; d < 3; d++)
+            xv[d] = x0[d] + s * step[d];
+        if (vt_mesh_box_planes(m, xv, vt_mesh_plane_tol(m)) != m->vbnd[v])
+            continue; /* would touch a plane it is not on */
+        vt_remesh_sample_vertex(r, v);
+        if (ball_quality(m, r->ball, n) >= qold) {
+            *disp = s * full;
+            r->n_move++;
+            return true;
+        }
+    }
+    memcpy(xv, x0, sizeof x0);
+    memcpy(mv, m0, sizeof m0);
+    m->val[v] = val0;
+    return false;
+}

@@ -1,0 +1,316 @@
+/* What the operators share: context, background sampling, metric quality
+ * and length, edge enumeration, and the cavity replacement that rewires
+ * adjacency locally after every operation (see remesh.h).
+ *
+ * vt_cavity_apply() is the one place where topology changes: it checks,
+ * before writing anything, that the new tets close up exactly against the
+ * outside of the old set, so an operator that would tear or overlap the
+ * mesh is refused instead of corrupting it.
+ */
+#include "remesh.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
+                              const struct vt_metric_field *field,
+                              const struct vt_volume *vol, const struct vt_params *p)
+{
+    memset(r, 0, offsetof(struct vt_remesh, plan));
+    r->m = m;
+    r->field = field;
+    r->vol = vol;
+    r->p = p;
+    r->pass = 1;
+    return vt_remesh_sync(r);
+}
+
+void vt_remesh_cleanup(struct vt_remesh *r)
+{
+    if (!r)
+        return;
+    free(r->vstamp);
+    free(r->ball);
+    free(r->ball2);
+    free(r->shell);
+    r->vstamp = NULL;
+    r->ball = r->ball2 = r->shell = NULL;
+}
+
+enum vt_status vt_remesh_sync(struct vt_remesh *r)
+{
+    if (r->m->nv <= r->vstamp_cap)
+        return VT_OK;
+    vt_idx cap = r->m->nv_cap > r->m->nv ? r->m->nv_cap : r->m->nv;
+    uint32_t *s = realloc(r->vstamp, (size_t)cap * sizeof *s);
+    if (!s)
+        return VT_ENOMEM;
+    memset(s + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *s);
+    r->vstamp = s;
+    r->vstamp_cap = cap;
+    return VT_OK;
+}
+
+void vt_remesh_new_pass(struct vt_remesh *r)
+{
+    if (++r->pass == 0) {
+        memset(r->vstamp, 0, (size_t)r->vstamp_cap * sizeof *r->vstamp);
+        r->pass = 1;
+    }
+}
+
+static void touch(struct vt_remesh *r, vt_idx v)
+{
+    if (v < r->vstamp_cap)
+        r->vstamp[v] = r->pass;
+}
+
+void vt_remesh_sample_vertex(struct vt_remesh *r, vt_idx v)
+{
+    const double *p = &r->m->xyz[3 * v];
+    vt_metric_field_sample(r->field, p, &r->m->met[6 * v]);
+    r->m->val[v] = r->vol ? vt_volume_sample(r->vol, p) : 0.0f;
+}
+
+double vt_remesh_quality(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx c, vt_idx d)
+{
+    double mm[6], p[4][3];
+    vt_metric_mean4(&m->met[6 * a], &m->met[6 * b], &m->met[6 * c], &m->met[6 * d], mm);
+    memcpy(p[0], &m->xyz[3 * a], sizeof p[0]);
+    memcpy(p[1], &m->xyz[3 * b], sizeof p[1]);
+    memcpy(p[2], &m->xyz[3 * c], sizeof p[2]);
+    memcpy(p[3], &m->xyz[3 * d], sizeof p[3]);
+    return vt_metric_tet_quality((const double(*)[3])p, mm);
+}
+
+double vt_remesh_length(const struct vt_remesh *r, vt_idx a, vt_idx b)
+{
+    return vt_metric_length_field(r->field, &r->m->xyz[3 * a], &r->m->xyz[3 * b], NULL);
+}
+
+static void sort3(vt_idx k[3])
+{
+    vt_idx x;
+    if (k[0] > k[1])
+        x = k[0], k[0] = k[1], k[1] = x;
+    if (k[1] > k[2])
+        x = k[1], k[1] = k[2], k[2] = x;
+    if (k[0] > k[1])
+        x = k[0], k[0] = k[1], k[1] = x;
+}
+
+static void tet_face_key(const vt_idx *tv, int f, vt_idx k[3])
+{
+    k[0] = tv[VT_FACE[f][0]];
+    k[1] = tv[VT_FACE[f][1]];
+    k[2] = tv[VT_FACE[f][2]];
+    sort3(k);
+}
+
+static bool in_set(const vt_idx *set, int n, vt_idx t)
+{
+    for (int i = 0; i < n; i++)
+        if (set[i] == t)
+            return true;
+    return false;
+}
+
+/* Whether face k belongs to a live tet outside the cavity `old`. */
+static bool face_outside(struct vt_remesh *r, const vt_idx k[3], const vt_idx *old, int nold)
+{
+    struct vt_mesh *m = r->m;
+    if (m->v2t[k[0]] == VT_NONE)
+        return false;
+    int n = vt_mesh_ball(m, k[0], &r->ball2, &r->ball2_cap);
+    for (int i = 0; i < n; i++) {
+        vt_idx t = r->ball2[i];
+        if (in_set(old, nold, t))
+            continue;
+        int hits = 0;
+        for (int j = 0; j < 4; j++)
+            hits += m->tv[4 * t + j] == k[1] || m->tv[4 * t + j] == k[2];
+        if (hits == 2)
+            return true;
+    }
+    return n < 0; /* allocation failure: refuse, to be safe */
+}
+
+enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
+                               const vt_idx *new_tv, int nnew)
+{
+    struct vt_mesh *m = r->m;
+    if (nold > VT_CAVITY_MAX || nnew > VT_CAVITY_MAX)
+        return VT_EINVALIDMESH;
+    int nf = 0;
+    for (int i = 0; i < nold; i++)
+        for (int f = 0; f < 4; f++) {
+            vt_idx a = m->tadj[4 * old[i] + f];
+            if (a == VT_NONE || in_set(old, nold, a / 4))
+                continue;
+            tet_face_key(&m->tv[4 * old[i]], f, r->faces[nf].k);
+            r->faces[nf].outer = a;
+            r->faces[nf].used = 0;
+            nf++;
+        }
+    /* newadj[4i+f]: >= 0 outer slot, -2 - (4j+g) internal, VT_NONE boundary. */
+    for (int i = 0; i < 4 * nnew; i++)
+        r->newadj[i] = VT_NONE - 1; /* unresolved */
+    for (int i = 0; i < nnew; i++)
+        for (int f = 0; f < 4; f++) {
+            if (r->newadj[4 * i + f] != VT_NONE - 1)
+                continue;
+            vt_idx k[3];
+            tet_face_key(&new_tv[4 * i], f, k);
+            int hit = -1;
+            for (int j = 0; j < nf && hit < 0; j++)
+                if (!memcmp(r->faces[j].k, k, sizeof k))
+                    hit = j;
+            if (hit >= 0) {
+                if (r->faces[hit].used++)
+                    return VT_EINVALIDMESH;
+                r->newadj[4 * i + f] = r->faces[hit].outer;
+                continue;
+            }
+            int partner = -1;
+            for (int j = i; j < nnew; j++)
+                for (int g = 0; g < 4; g++) {
+                    if (j == i && g <= f)
+                        continue;
+                    vt_idx kj[3];
+                    tet_face_key(&new_tv[4 * j], g, kj);
+                    if (memcmp(kj, k, sizeof k))
+                        continue;
+                    if (partner >= 0 || r->newadj[4 * j + g] != VT_NONE - 1)
+                        return VT_EINVALIDMESH; /* a face in three tets */
+                    partner = 4 * j + g;
+                }
+            if (partner >= 0) {
+                r->newadj[4 * i + f] = -2 - partner;
+                r->newadj[partner] = -2 - (4 * i + f);
+                continue;
+            }
+            uint8_t common = m->vbnd[k[0]] & m->vbnd[k[1]] & m->vbnd[k[2]];
+            if (!common || face_outside(r, k, old, nold))
+                return VT_EINVALIDMESH;
+            r->newadj[4 * i + f] = VT_NONE;
+        }
+    for (int j = 0; j < nf; j++)
+        if (r->faces[j].used != 1)
+            return VT_EINVALIDMESH;
+
+    /* Checked: now write.  Reserve first so that nothing can fail midway;
+     * free before adding so that the new tets reuse the slots. */
+    if (vt_mesh_reserve(m, m->nv, m->nt + nnew) != VT_OK)
+        return VT_ENOMEM;
+    vt_idx oldv[4 * VT_CAVITY_MAX];
+    int noldv = 0;
+    for (int i = 0; i < nold; i++) {
+        for (int k = 0; k < 4; k++)
+            oldv[noldv++] = m->tv[4 * old[i] + k];
+        vt_mesh_free_tet(m, old[i]);
+    }
+    vt_idx ids[VT_CAVITY_MAX];
+    for (int i = 0; i < nnew; i++)
+        vt_mesh_add_tet(m, &new_tv[4 * i], &ids[i]); /* capacity reserved above */
+    for (int i = 0; i < nnew; i++)
+        for (int f = 0; f < 4; f++) {
+            vt_idx a = r->newadj[4 * i + f];
+            vt_idx slot = 4 * ids[i] + f;
+            if (a == VT_NONE) {
+                m->tadj[slot] = VT_NONE;
+            } else if (a >= 0) {
+                m->tadj[slot] = a;
+                m->tadj[a] = slot;
+            } else {
+                int pj = -2 - a;
+                m->tadj[slot] = 4 * ids[pj / 4] + pj % 4;
+            }
+            touch(r, new_tv[4 * i + f]);
+        }
+    /* Vertices of the old tets whose v2t died: point them at a new tet, or
+     * at an outer neighbour that contains them. */
+    for (int i = 0; i < noldv; i++) {
+        vt_idx v = oldv[i];
+        if (m->vflag[v] & VT_VDEAD)
+            continue;
+        vt_idx t = m->v2t[v];
+        if (t != VT_NONE && vt_mesh_tet_live(m, t) &&
+            (m->tv[4 * t] == v || m->tv[4 * t + 1] == v || m->tv[4 * t + 2] == v ||
+             m->tv[4 * t + 3] == v))
+            continue;
+        m->v2t[v] = VT_NONE;
+        for (int j = 0; j < nf && m->v2t[v] == VT_NONE; j++) {
+            const vt_idx *k = r->faces[j].k;
+            if (k[0] == v || k[1] == v || k[2] == v)
+                m->v2t[v] = r->faces[j].outer / 4;
+        }
+    }
+    return VT_OK;
+}
+
+enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_t *ne_out)
+{
+    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    /* Bucket every tet edge under its smaller vertex (counting sort), then
+     * sort and deduplicate each small bucket. */
+    int64_t *start = calloc((size_t)m->nv + 1, sizeof *start);
+    vt_idx *other = malloc(((size_t)6 * m->nt + 1) * sizeof *other);
+    vt_idx *pairs = NULL;
+    if (!start || !other)
+        goto fail;
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        for (int e = 0; e < 6; e++) {
+            vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
+            start[(a < b ? a : b) + 1]++;
+        }
+    }
+    for (vt_idx v = 0; v < m->nv; v++)
+        start[v + 1] += start[v];
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        for (int e = 0; e < 6; e++) {
+            vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
+            vt_idx lo = a < b ? a : b, hi = a < b ? b : a;
+            other[start[lo]++] = hi;
+        }
+    }
+    int64_t total = m->nv > 0 ? start[m->nv - 1] : 0;
+    pairs = malloc(((size_t)2 * total + 2) * sizeof *pairs);
+    if (!pairs)
+        goto fail;
+    int64_t ne = 0, lo = 0;
+    for (vt_idx v = 0; v < m->nv; v++) {
+        int64_t hi = start[v];
+        /* insertion sort: buckets hold a few dozen entries */
+        for (int64_t i = lo + 1; i < hi; i++) {
+            vt_idx x = other[i];
+            int64_t j = i;
+            while (j > lo && other[j - 1] > x) {
+                other[j] = other[j - 1];
+                j--;
+            }
+            other[j] = x;
+        }
+        for (int64_t i = lo; i < hi; i++)
+            if (i == lo || other[i] != other[i - 1]) {
+                pairs[2 * ne] = v;
+                pairs[2 * ne + 1] = other[i];
+                ne++;
+            }
+        lo = hi;
+    }
+    free(start);
+    free(other);
+    *pairs_out = pairs;
+    *ne_out = ne;
+    return VT_OK;
+fail:
+    free(start);
+    free(other);
+    free(pairs);
+    return VT_ENOMEM;
+}

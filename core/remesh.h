@@ -1,0 +1,143 @@
+/* The four adaptation operators and what they share (paper section 2.2,
+ * DESIGN.md section 5, ADAPTATION-NOTES.md).
+ *
+ * Every operator has the same shape: gather a cavity (the ball of a vertex
+ * or the shell of an edge), build the candidate replacement tets, check
+ * each is valid (positive volume above VT_VOLUME_RTOL) and good enough in
+ * the metric, then hand old and new tets to vt_cavity_apply(), which
+ * rewires the adjacency locally.  The background metric field is the only
+ * source of metric and intensity for new or moved vertices.
+ *
+ * A remesh context holds the mesh, the background, the parameters and the
+ * scratch buffers, so operators allocate nothing in steady state.  It is
+ * used by one thread at a time.
+ */
+#ifndef VT_REMESH_H
+#define VT_REMESH_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "mesh.h"
+#include "metric.h"
+#include "params.h"
+#include "volume.h"
+
+/* The collapse acceptance floor: a collapse may not leave a tet of quality
+ * below min(VT_COLLAPSE_QFLOOR, worst quality it replaces). */
+#define VT_COLLAPSE_QFLOOR 0.05
+
+/* Most tets a cavity may hold; larger balls are left alone. */
+#define VT_CAVITY_MAX 512
+
+struct vt_cavity_face {
+    vt_idx k[3];  /* sorted vertex ids */
+    vt_idx outer; /* 4*tet+face of the outside neighbour */
+    int used;
+};
+
+/* A prepared replacement: the old tets and the new ones, with the worst
+ * quality of the new set. */
+struct vt_cavity_plan {
+    int nold, nnew;
+    double qmin;
+    vt_idx old[VT_CAVITY_MAX];
+    vt_idx newtv[4 * VT_CAVITY_MAX];
+};
+
+struct vt_remesh {
+    struct vt_mesh *m;
+    const struct vt_metric_field *field;
+    const struct vt_volume *vol; /* intensity background; may be NULL */
+    const struct vt_params *p;
+
+    uint32_t pass;    /* current pass id for stamps */
+    uint32_t *vstamp; /* per vertex: pass in which it was last touched */
+    vt_idx vstamp_cap;
+
+    /* counters over the whole run */
+    int64_t n_split, n_collapse, n_swap, n_move;
+
+    /* scratch */
+    vt_idx *ball, *ball2, *shell;
+    int ball_cap, ball2_cap, shell_cap;
+    struct vt_cavity_plan plan[2];
+    struct vt_cavity_face faces[4 * VT_CAVITY_MAX];
+    vt_idx newt[4 * VT_CAVITY_MAX];
+    vt_idx newadj[4 * VT_CAVITY_MAX];
+};
+
+enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
+                              const struct vt_metric_field *field,
+                              const struct vt_volume *vol, const struct vt_params *p);
+void vt_remesh_cleanup(struct vt_remesh *r);
+
+/* Makes sure vstamp covers every vertex (after vertices were added). */
+enum vt_status vt_remesh_sync(struct vt_remesh *r);
+
+/* Starts a new pass: every vertex becomes untouched. */
+void vt_remesh_new_pass(struct vt_remesh *r);
+
+static inline bool vt_remesh_touched(const struct vt_remesh *r, vt_idx v)
+{
+    return v < r->vstamp_cap && r->vstamp[v] == r->pass;
+}
+
+/* Samples metric and intensity of vertex v from the background. */
+void vt_remesh_sample_vertex(struct vt_remesh *r, vt_idx v);
+
+/* Metric quality of tet (a,b,c,d) with the mean of its vertex metrics. */
+double vt_remesh_quality(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx c, vt_idx d);
+static inline double vt_remesh_tet_quality(const struct vt_mesh *m, vt_idx t)
+{
+    const vt_idx *v = &m->tv[4 * t];
+    return vt_remesh_quality(m, v[0], v[1], v[2], v[3]);
+}
+
+/* Metric length of edge ab, integrated along the edge against the field. */
+double vt_remesh_length(const struct vt_remesh *r, vt_idx a, vt_idx b);
+
+/* Replaces the old tets (all live, distinct) by the nnew tets of new_tv
+ * (4 ids each, positively oriented, already checked valid).  The outer
+ * faces of the old set must each be matched by exactly one new face; a new
+ * face matched by nothing must lie on a box plane and must not be a face of
+ * any tet outside the cavity.  On any mismatch nothing is changed and
+ * VT_EINVALIDMESH is returned (the operator is simply refused).  Touches
+ * (stamps) every vertex of the new tets. */
+enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
+                               const vt_idx *new_tv, int nnew);
+
+/* --- operators; each returns true when it changed the mesh --- */
+
+/* Splits edge ab at the point where its metric length is halved.  The new
+ * vertex lies on the box planes common to a and b. */
+bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b);
+
+/* Collapses edge ab, merging a into b or b into a (the better valid one),
+ * subject to the classes, validity, the quality floor and no created edge
+ * longer than refine_len. */
+bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b);
+
+/* Edge removal: replaces the shell of ab (closed with 3..7 tets, or a fan
+ * of 2..6 tets on a box face) by the best triangulation of its ring, if that
+ * raises the worst quality. */
+bool vt_op_edge_swap(struct vt_remesh *r, vt_idx a, vt_idx b);
+
+/* 2-3 face swap of interior face f of tet t, if it raises the worst quality. */
+bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f);
+
+/* Moves v toward the metric centroid of its neighbours (relaxation p->
+ * relaxation), keeping it on its planes; accepted when the ball stays
+ * valid and its worst quality does not drop.  *disp receives the metric
+ * displacement done (0 when refused). */
+bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp);
+
+/* Unique edges of the live tets as pairs (a < b), a malloc'ed array of
+ * 2 * *ne ids. */
+enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs, int64_t *ne);
+
+/* Integrated metric lengths of the ne edges in pairs, on nthreads threads. */
+enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_metric_field *f,
+                               const vt_idx *pairs, int64_t ne, int nthreads, double *len);
+
+#endif

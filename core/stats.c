@@ -1,0 +1,183 @@
+/* Mesh statistics against the background metric (DESIGN.md section 6).
+ *
+ * Edge lengths are integrated along each edge against the background
+ * field, the same length the split and collapse decisions use, so the
+ * share "in band" is honest (endpoint metrics overstate conformity on a
+ * thin boundary band).  Per-item work runs in fixed chunks on several
+ * threads; sums are reduced in chunk order, so the numbers are bitwise the
+ * same for any thread count.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "adapt.h"
+#include "parallel.h"
+#include "remesh.h"
+
+#define CHUNK 4096
+#define LEN_HIST_MAX 3.0
+
+struct len_ctx {
+    const struct vt_mesh *m;
+    const struct vt_metric_field *f;
+    const vt_idx *pairs;
+    double *len;
+};
+
+static void len_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
+{
+    struct len_ctx *x = vctx;
+    (void)c;
+    for (int64_t i = b; i < e; i++)
+        x->len[i] = vt_metric_length_field(x->f, &x->m->xyz[3 * x->pairs[2 * i]],
+                                           &x->m->xyz[3 * x->pairs[2 * i + 1]], NULL);
+}
+
+enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_metric_field *f,
+                               const vt_idx *pairs, int64_t ne, int nthreads, double *len)
+{
+    struct len_ctx x = {m, f, pairs, len};
+    return vt_parallel_for(nthreads, ne, CHUNK, len_chunk, &x);
+}
+
+struct tet_ctx {
+    const struct vt_mesh *m;
+    double *q, *nc;
+};
+
+static void tet_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
+{
+    struct tet_ctx *x = vctx;
+    const struct vt_mesh *m = x->m;
+    (void)c;
+    for (int64_t t = b; t < e; t++) {
+        if (!vt_mesh_tet_live(m, (vt_idx)t)) {
+            if (x->q)
+                x->q[t] = NAN;
+            if (x->nc)
+                x->nc[t] = NAN;
+            continue;
+        }
+        const vt_idx *v = &m->tv[4 * t];
+        double p[4][3], mm[6];
+        for (int k = 0; k < 4; k++)
+            memcpy(p[k], &m->xyz[3 * v[k]], sizeof p[k]);
+        vt_metric_mean4(&m->met[6 * v[0]], &m->met[6 * v[1]], &m->met[6 * v[2]],
+                        &m->met[6 * v[3]], mm);
+        if (x->q)
+            x->q[t] = vt_metric_tet_quality((const double(*)[3])p, mm);
+        if (x->nc)
+            x->nc[t] = vt_metric_nonconformity((const double(*)[3])p, mm);
+    }
+}
+
+void vt_mesh_cell_measures(const struct vt_mesh *m, double *quality, double *nonconf)
+{
+    struct tet_ctx x = {m, quality, nonconf};
+    tet_chunk(&x, 0, 0, m->nt);
+}
+
+/* k-th smallest of a[0..n) (a is reordered). */
+static double select_kth(double *a, int64_t n, int64_t k)
+{
+    int64_t lo = 0, hi = n - 1;
+    while (lo < hi) {
+        double pivot = a[lo + (hi - lo) / 2];
+        int64_t i = lo, j = hi;
+        while (i <= j) {
+            while (a[i] < pivot)
+                i++;
+            while (a[j] > pivot)
+                j--;
+            if (i <= j) {
+                double t = a[i];
+                a[i] = a[j];
+                a[j] = t;
+                i++;
+                j--;
+            }
+        }
+        if (k <= j)
+            hi = j;
+        else if (k >= i)
+            lo = i;
+        else
+            return a[k];
+    }
+    return a[k];
+}
+
+static int bin(double x, double hi)
+{
+    int b = (int)(x / hi * VT_HIST_BINS);
+    return b < 0 ? 0 : b >= VT_HIST_BINS ? VT_HIST_BINS - 1 : b;
+}
+
+enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_field *f,
+                                int nthreads, struct vt_stats *st)
+{
+    vt_idx *pairs = NULL;
+    int64_t ne = 0;
+    double *len = NULL, *q = NULL, *nc = NULL;
+    enum vt_status rc = vt_mesh_edges(m, &pairs, &ne);
+    if (rc != VT_OK)
+        return rc;
+    len = malloc(((size_t)ne + 1) * sizeof *len);
+    q = malloc(((size_t)m->nt + 1) * sizeof *q);
+    nc = malloc(((size_t)m->nt + 1) * sizeof *nc);
+    if (!len || !q || !nc) {
+        rc = VT_ENOMEM;
+        goto fail;
+    }
+    vt_edge_lengths(m, f, pairs, ne, nthreads, len);
+    struct tet_ctx x = {m, q, nc};
+    vt_parallel_for(nthreads, m->nt, CHUNK, tet_chunk, &x);
+
+    st->nv = vt_mesh_nv_live(m);
+    st->nt = vt_mesh_nt_live(m);
+    st->n_edges = ne;
+    double s = 0, s2 = 0, lmin = INFINITY, lmax = 0;
+    int64_t inband = 0;
+    memset(st->len_hist, 0, sizeof st->len_hist);
+    for (int64_t i = 0; i < ne; i++) {
+        double l = len[i];
+        s += l;
+        s2 += l * l;
+        lmin = fmin(lmin, l);
+        lmax = fmax(lmax, l);
+        inband += l >= M_SQRT1_2 && l <= M_SQRT2;
+        st->len_hist[bin(l, LEN_HIST_MAX)]++;
+    }
+    st->len_mean = ne ? s / ne : 0;
+    st->len_std = ne ? sqrt(fmax(0, s2 / ne - st->len_mean * st->len_mean)) : 0;
+    st->len_min = ne ? lmin : 0;
+    st->len_max = lmax;
+    st->len_in_band = ne ? (double)inband / ne : 0;
+    st->len_hist_max = LEN_HIST_MAX;
+
+    double qs = 0, qmin = INFINITY, ncs = 0, ncmax = 0;
+    int64_t nlive = 0;
+    memset(st->q_hist, 0, sizeof st->q_hist);
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (isnan(q[t]))
+            continue;
+        qs += q[t];
+        qmin = fmin(qmin, q[t]);
+        st->q_hist[bin(q[t], 1.0)]++;
+        ncs += nc[t];
+        ncmax = fmax(ncmax, nc[t]);
+        nc[nlive++] = nc[t];
+    }
+    st->q_mean = nlive ? qs / nlive : 0;
+    st->q_min = nlive ? qmin : 0;
+    st->nc_mean = nlive ? ncs / nlive : 0;
+    st->nc_max = ncmax;
+    st->nc_median = nlive ? select_kth(nc, nlive, nlive / 2) : 0;
+fail:
+    free(pairs);
+    free(len);
+    free(q);
+    free(nc);
+    return rc;
+}
