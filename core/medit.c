@@ -150,10 +150,15 @@ struct medit {
     int seen_v, seen_t;
 };
 
+/* A keyword starts with a letter and is not something strtod reads whole:
+ * "nan" and "inf" are malformed numbers, not sections. */
 static int is_keyword(const struct vt_meshio_tok *t)
 {
-    return !t->eof && (isalpha((unsigned char)t->buf[0]) || t->buf[0] == '_') &&
-           !vt_meshio_tok_isnum(t);
+    char *end;
+    if (t->eof || !(isalpha((unsigned char)t->buf[0]) || t->buf[0] == '_'))
+        return 0;
+    (void)strtod(t->buf, &end);
+    return *end != '\0';
 }
 
 /* A failure in entry i of n of a section: a keyword (or the end) where a
