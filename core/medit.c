@@ -67,7 +67,8 @@ static void write_mesh(struct vt_meshio_out *o, const struct vt_mesh *m,
     }
     vt_meshio_out_printf(o, "\nTetrahedra\n%d\n", (int)m->nt);
     for (vt_idx t = 0; t < m->nt; t++) {
-        const vt_idx *q = &m->tv[4 * t];
+        vt_idx q[4];
+        vt_meshio_xf_tet(x, m, t, q);
         vt_meshio_out_printf(o, "%d %d %d %d 1\n", (int)q[0] + 1, (int)q[1] + 1,
                              (int)q[2] + 1, (int)q[3] + 1);
     }
@@ -81,8 +82,10 @@ static void write_mesh(struct vt_meshio_out *o, const struct vt_mesh *m,
                 const vt_idx *q = &m->tv[4 * t];
                 const int *f = OUT_FACE[i];
                 unsigned common = m->vbnd[q[f[0]]] & m->vbnd[q[f[1]]] & m->vbnd[q[f[2]]];
-                vt_meshio_out_printf(o, "%d %d %d %d\n", (int)q[f[0]] + 1, (int)q[f[1]] + 1,
-                                     (int)q[f[2]] + 1, __builtin_ctz(common) + 1);
+                /* a reflection turns outward into inward */
+                int b = x->flip ? 2 : 1, c = x->flip ? 1 : 2;
+                vt_meshio_out_printf(o, "%d %d %d %d\n", (int)q[f[0]] + 1, (int)q[f[b]] + 1,
+                                     (int)q[f[c]] + 1, __builtin_ctz(common) + 1);
             }
     }
     vt_meshio_out_printf(o, "\nEnd\n");

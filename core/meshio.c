@@ -253,6 +253,7 @@ enum vt_status vt_meshio_xf_init(struct vt_meshio_xf *x, const double xf[3][4],
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++)
             x->ainv[i][j] = c[j][i] / det;
+    x->flip = det < 0;
     if (!xf) /* exact identity: 1/1, not a rounded inverse */
         for (int i = 0; i < 3; i++)
             for (int j = 0; j < 3; j++)
@@ -264,6 +265,16 @@ void vt_meshio_xf_point(const struct vt_meshio_xf *x, const double p[3], double 
 {
     for (int i = 0; i < 3; i++)
         q[i] = x->a[i][0] * p[0] + x->a[i][1] * p[1] + x->a[i][2] * p[2] + x->a[i][3];
+}
+
+void vt_meshio_xf_tet(const struct vt_meshio_xf *x, const struct vt_mesh *m, vt_idx t,
+                      vt_idx q[4])
+{
+    const vt_idx *v = &m->tv[4 * t];
+    q[0] = v[0];
+    q[1] = v[1];
+    q[2] = v[x->flip ? 3 : 2];
+    q[3] = v[x->flip ? 2 : 3];
 }
 
 void vt_meshio_xf_metric(const struct vt_meshio_xf *x, const double met[6], double t[9])

@@ -15,7 +15,9 @@
  * stored in the mesh in the image frame; written next to transformed points
  * it is transformed too, M' = A^-T M A^-1, so that edge lengths measured in
  * the file (e'^T M' e' with e' = A e) equal those of the mesh.  A singular A
- * is refused with VT_EINVAL.
+ * is refused with VT_EINVAL.  When det A < 0 (a reflection, as in many
+ * NIfTI qforms) every tet is written with its last two vertices swapped, so
+ * that the tets of the file are positively oriented in the file's frame.
  *
  * A file is written under a temporary name in the target's directory
  * (path + ".tmp.XXXXXX"), flushed, fsync'ed and renamed over the target, so
@@ -162,10 +164,15 @@ enum vt_status vt_meshio_check_writable(const struct vt_mesh *m, const char *pat
 struct vt_meshio_xf {
     double a[3][4];
     double ainv[3][3];
+    int flip; /* det A < 0: tets are written with two vertices swapped */
 };
 enum vt_status vt_meshio_xf_init(struct vt_meshio_xf *x, const double xf[3][4],
                                  const char *path, struct vt_error *err);
 void vt_meshio_xf_point(const struct vt_meshio_xf *x, const double p[3], double q[3]);
+/* Vertices of tet t as they go to the file, positively oriented in the
+ * file's frame (0-based). */
+void vt_meshio_xf_tet(const struct vt_meshio_xf *x, const struct vt_mesh *m, vt_idx t,
+                      vt_idx q[4]);
 /* Transformed metric as a full row-major 3x3 tensor. */
 void vt_meshio_xf_metric(const struct vt_meshio_xf *x, const double met[6], double t[9]);
 

@@ -71,7 +71,8 @@ static void write_msh(struct vt_meshio_out *o, const struct vt_mesh *m,
     }
     vt_meshio_out_printf(o, "$EndNodes\n$Elements\n1 %d 1 %d\n3 1 4 %d\n", nt, nt, nt);
     for (vt_idx t = 0; t < m->nt; t++) {
-        const vt_idx *q = &m->tv[4 * t];
+        vt_idx q[4];
+        vt_meshio_xf_tet(x, m, t, q);
         vt_meshio_out_printf(o, "%d %d %d %d %d\n", (int)t + 1, (int)q[0] + 1, (int)q[1] + 1,
                              (int)q[2] + 1, (int)q[3] + 1);
     }

@@ -152,8 +152,12 @@ static void write_data(struct enc *e, const struct vt_mesh *m, const struct vt_m
             enc_f64(e, q[d]);
     }
     enc_le(e, size[A_CONN], 8);
-    for (size_t k = 0; k < 4 * (size_t)m->nt; k++)
-        enc_le(e, (uint64_t)(int64_t)m->tv[k], 8);
+    for (vt_idx t = 0; t < m->nt; t++) {
+        vt_idx q[4];
+        vt_meshio_xf_tet(x, m, t, q);
+        for (int k = 0; k < 4; k++)
+            enc_le(e, (uint64_t)(int64_t)q[k], 8);
+    }
     enc_le(e, size[A_OFFS], 8);
     for (uint64_t t = 1; t <= (uint64_t)m->nt; t++)
         enc_le(e, 4 * t, 8);

@@ -28,8 +28,9 @@
 static const double HI[3] = {2.0, 3.0, 4.5};
 
 /* Transform of the scanner-coordinate tests: a rotation by 90 degrees about
- * z with anisotropic scaling, and a translation. */
-static const double XF[3][4] = {{0, -2, 0, 10}, {0.5, 0, 0, -5}, {0, 0, 1.25, 3}};
+ * z, a reflection of z (det < 0, as in many NIfTI qforms), anisotropic
+ * scaling and a translation. */
+static const double XF[3][4] = {{0, -2, 0, 10}, {0.5, 0, 0, -5}, {0, 0, -1.25, 3}};
 
 /* Known fields: every metric component distinct and off-diagonal terms
  * nonzero, so that any component-order mistake changes the values. */
@@ -307,12 +308,21 @@ static void test_transform(void **state)
         double shift[3];
         assert_int_equal(vt_meshio_read(p, &r, shift, &err), VT_OK);
         /* lo of the transformed box: x' = -2y + 10 >= 4, y' = x/2 - 5 >= -5,
-         * z' = 1.25 z + 3 >= 3. */
-        assert_true(shift[0] == 4.0 && shift[1] == -5.0 && shift[2] == 3.0);
+         * z' = 3 - 1.25 z >= -2.625. */
+        assert_true(shift[0] == 4.0 && shift[1] == -5.0 && shift[2] == -2.625);
         assert_true(r->box_hi[0] == 6.0 && r->box_hi[1] == 1.0 && r->box_hi[2] == 5.625);
         check_transformed(f->m, r, shift, 1);
         vt_mesh_destroy(r);
     }
+    /* The reflection is undone in the file: tet 1 is written (a b d c). */
+    char p0[256], want[96];
+    path_in(f, "x.msh", p0, sizeof p0);
+    const vt_idx *q = f->m->tv;
+    snprintf(want, sizeof want, "3 1 4 48\n1 %d %d %d %d\n", q[0] + 1, q[1] + 1, q[3] + 1,
+             q[2] + 1);
+    char *text = read_text(p0);
+    assert_non_null(strstr(text, want));
+    free(text);
     /* A translation only: shift is the translation and the coordinates come
      * back exactly (the values are dyadic). */
     const double tr[3][4] = {{1, 0, 0, 10}, {0, 1, 0, -5}, {0, 0, 1, 3}};
