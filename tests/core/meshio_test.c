@@ -501,6 +501,8 @@ static const struct bad BAD[] = {
     {HDR "Vertices\n5\n0 0 0 0\n1 0 0 0\n0 1 0 0\n1 1 0 0\n0 0 1 0\n" T1, NULL, VT_EINVALIDMESH,
      "tetrahedron 1 (1 2 3 4) is degenerate"},
     {HDR V4 "Tetrahedra\n1\n1 2 3 3 1\n", NULL, VT_EINVALIDMESH, "is degenerate"},
+    {HDR V4 "Tetrahedra\n3\n1 2 3 4 1\n1 2 3 4 1\n1 2 3 4 1\n", NULL, VT_EINVALIDMESH,
+     "is shared by more than two tets"},
     {"MeshVersionFormatted 2\nDimension 2\n" V4 T1, NULL, VT_EUNSUPPORTED,
      "Dimension 2: only 3"},
     {HDR V4, NULL, VT_EFORMAT, "no Tetrahedra section"},
@@ -717,12 +719,14 @@ static void json_array(FILE *fp, const char *key, const double *a, size_t n, int
     fprintf(fp, "]%s\n", last ? "" : ",");
 }
 
+/* Writes the fixture files (to VOXTET_MESHIO_OUT when set, else to the
+ * test's directory) and reads each back. */
 static void test_export(void **state)
 {
     struct fix *f = *state;
     const char *dir = getenv("VOXTET_MESHIO_OUT");
     if (!dir || !*dir)
-        skip();
+        dir = f->dir;
     const struct vt_mesh *m = f->m;
     const char *plain[3] = {"mesh.vtu", "mesh.msh", "mesh.mesh"};
     const char *xfd[2] = {"mesh_xf.vtu", "mesh_xf.msh"};
@@ -760,6 +764,17 @@ static void test_export(void **state)
     assert_int_equal(fclose(fp), 0);
     free(tv);
     free(val);
+    const char *all[5] = {"mesh.vtu", "mesh.msh", "mesh.mesh", "mesh_xf.vtu", "mesh_xf.msh"};
+    for (int k = 0; k < 5; k++) {
+        struct vt_mesh *r = NULL;
+        snprintf(p, sizeof p, "%s/%s", dir, all[k]);
+        assert_int_equal(vt_meshio_read(p, &r, NULL, &err), VT_OK);
+        if (k < 3)
+            assert_same_mesh(m, r, 1, k < 2);
+        else
+            assert_int_equal(vt_mesh_check(r, &err), VT_OK);
+        vt_mesh_destroy(r);
+    }
 }
 
 int main(void)
