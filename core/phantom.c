@@ -143,13 +143,12 @@ enum vt_status vt_phantom_trunk_validate(const struct vt_phantom_trunk_params *p
     const int n[3] = {p->nx, p->ny, p->nz};
     for (int d = 0; d < 3; d++)
         if (n[d] < 1 || n[d] > MAX_DIM)
-            return vt_error_set(err, VT_EPARAM, "dims[%d] = %d: must be in 1..%d", d, n[d],
-                                MAX_DIM);
+            return vt_error_set(err, VT_EPARAM, "dims[%d] = %d: must be in 1..%d", d,
+                                n[d], MAX_DIM);
     enum vt_status st;
     if ((st = check_vec(p->spacing_mm, 3, true, "spacing", err)) != VT_OK ||
         (st = check_vec(p->centre_mm, 3, false, "centre", err)) != VT_OK ||
-        (st = check_vec(p->breast_centre_mm[0], 3, false, "breast_left", err)) !=
-            VT_OK ||
+        (st = check_vec(p->breast_centre_mm[0], 3, false, "breast_left", err)) != VT_OK ||
         (st = check_vec(p->breast_centre_mm[1], 3, false, "breast_right", err)) !=
             VT_OK ||
         (st = check_vec(p->breast_axes_mm, 3, true, "breast_axes", err)) != VT_OK ||
@@ -184,9 +183,9 @@ enum vt_status vt_phantom_trunk_validate(const struct vt_phantom_trunk_params *p
 
 /* The level-set functions at one point. */
 struct trunk_eval {
-    double dt;     /* signed 2D distance to the trunk capsule */
-    double gb[2];  /* breast ellipsoid functions */
-    double go;     /* organ ellipsoid function */
+    double dt;    /* signed 2D distance to the trunk capsule */
+    double gb[2]; /* breast ellipsoid functions */
+    double go;    /* organ ellipsoid function */
 };
 
 static double radius_at(const struct vt_phantom_trunk_params *p, double z)
@@ -265,9 +264,11 @@ static double taper_lipschitz(const struct vt_phantom_trunk_params *p)
     if (p->taper_half_mm <= 0 || p->taper == 0)
         return 1.0;
     double L = (p->nz - 1) * p->spacing_mm[2];
-    double zc = p->centre_mm[2], reach = fabs(zc) > fabs(L - zc) ? fabs(zc) : fabs(L - zc);
+    double zc = p->centre_mm[2],
+           reach = fabs(zc) > fabs(L - zc) ? fabs(zc) : fabs(L - zc);
     reach += p->spacing_mm[2]; /* sub-samples reach half a voxel past the box */
-    double slope = 2.0 * p->radius_mm * p->taper * reach / (p->taper_half_mm * p->taper_half_mm);
+    double slope =
+        2.0 * p->radius_mm * p->taper * reach / (p->taper_half_mm * p->taper_half_mm);
     return sqrt(1.0 + slope * slope);
 }
 
@@ -337,8 +338,8 @@ enum vt_status vt_phantom_trunk(struct vt_volume **image, struct vt_volume **lab
         return st;
     struct vt_volume *img = NULL, *lab = NULL;
     if ((st = vt_volume_create(&img, p->nx, p->ny, p->nz, p->spacing_mm)) != VT_OK ||
-        (labels && (st = vt_volume_create(&lab, p->nx, p->ny, p->nz, p->spacing_mm)) !=
-                       VT_OK)) {
+        (labels &&
+         (st = vt_volume_create(&lab, p->nx, p->ny, p->nz, p->spacing_mm)) != VT_OK)) {
         vt_error_set(err, st, "trunk phantom of %d x %d x %d voxels: %s", p->nx, p->ny,
                      p->nz, vt_status_message(st));
         goto fail;

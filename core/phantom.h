@@ -89,7 +89,7 @@ struct vt_phantom_trunk_params {
     uint64_t seed;      /* noise stream */
     int supersample;    /* sub-samples per axis at boundary voxels, 1..8 */
     /* Geometry, image frame, mm (see the file comment). */
-    double centre_mm[3]; /* cx, cy, zc */
+    double centre_mm[3];   /* cx, cy, zc */
     double half_length_mm; /* w: half the capsule segment, along x */
     double radius_mm;      /* R0 */
     double taper;          /* relative shrink of R at z = zc -/+ taper_half_mm */
@@ -106,7 +106,8 @@ struct vt_phantom_trunk_params {
 void vt_phantom_sphere_defaults(struct vt_phantom_sphere_params *p);
 
 /* Whether image-frame point x (mm) is in the closed ball (distance <= r). */
-bool vt_phantom_sphere_inside(const struct vt_phantom_sphere_params *p, const double x[3]);
+bool vt_phantom_sphere_inside(const struct vt_phantom_sphere_params *p,
+                              const double x[3]);
 
 /* Makes the sphere volume (datatype 0, nifti_version 0).  VT_EPARAM with a
  * message naming the field for n < 2 or n > 4096, non-positive or

@@ -48,9 +48,9 @@
 
 /* Header fields after decoding, whatever the version and byte order. */
 struct nii_hdr {
-    int version;   /* 1 or 2 */
-    int hdr_size;  /* 348 or 540 */
-    bool swap;     /* file byte order differs from ours */
+    int version;  /* 1 or 2 */
+    int hdr_size; /* 348 or 540 */
+    bool swap;    /* file byte order differs from ours */
     int64_t dim[8];
     double pixdim[8];
     int datatype, bitpix;
@@ -296,12 +296,12 @@ static void decode_v2(struct nii_hdr *h, const unsigned char *b)
 /* The geometry of the data: what is read, how much, and where. */
 struct nii_layout {
     int n[3];
-    int64_t nt, t;          /* volumes in the file, volume taken */
-    int64_t nvox;           /* voxels of one 3D volume */
-    int64_t bytes3d;        /* bytes of one 3D volume */
-    int64_t bytes_all;      /* bytes of all volumes */
-    int64_t offset;         /* vox_offset as an integer */
-    int bpv;                /* bytes per voxel */
+    int64_t nt, t;     /* volumes in the file, volume taken */
+    int64_t nvox;      /* voxels of one 3D volume */
+    int64_t bytes3d;   /* bytes of one 3D volume */
+    int64_t bytes_all; /* bytes of all volumes */
+    int64_t offset;    /* vox_offset as an integer */
+    int bpv;           /* bytes per voxel */
     double spacing[3];
 };
 
@@ -368,10 +368,9 @@ static enum vt_status check_dims(const struct nii_hdr *h,
                             "int8, int16, uint16, int32, uint32, float32, float64",
                             h->datatype, nifti_datatype_string(h->datatype));
     if (h->bitpix != 8 * lay->bpv)
-        return vt_error_set(err, VT_EFORMAT,
-                            "bitpix = %d does not match datatype %d (%s, %d bits)",
-                            h->bitpix, h->datatype, nifti_datatype_string(h->datatype),
-                            8 * lay->bpv);
+        return vt_error_set(
+            err, VT_EFORMAT, "bitpix = %d does not match datatype %d (%s, %d bits)",
+            h->bitpix, h->datatype, nifti_datatype_string(h->datatype), 8 * lay->bpv);
     size_t fbytes;
     if (__builtin_mul_overflow(v, (int64_t)lay->bpv, &lay->bytes3d) ||
         __builtin_mul_overflow(all, (int64_t)lay->bpv, &lay->bytes_all) ||
@@ -648,13 +647,13 @@ static void fill_qform(const struct vt_volume *vol, struct nifti_1_header *hd)
         for (int r = 0; r < 3; r++)
             col[c][r] = vol->affine[r][c];
     for (int c = 0; c < 3; c++) {
-        double n = sqrt(col[c][0] * col[c][0] + col[c][1] * col[c][1] +
-                        col[c][2] * col[c][2]);
+        double n =
+            sqrt(col[c][0] * col[c][0] + col[c][1] * col[c][1] + col[c][2] * col[c][2]);
         if (!(fabs(n - vol->spacing_mm[c]) <= 1e-6 * vol->spacing_mm[c]))
             return;
         for (int c2 = 0; c2 < c; c2++) {
-            double dot = col[c][0] * col[c2][0] + col[c][1] * col[c2][1] +
-                         col[c][2] * col[c2][2];
+            double dot =
+                col[c][0] * col[c2][0] + col[c][1] * col[c2][1] + col[c][2] * col[c2][2];
             if (fabs(dot) > 1e-6 * vol->spacing_mm[c] * vol->spacing_mm[c2])
                 return;
         }
@@ -737,8 +736,7 @@ enum vt_status vt_volume_write(const struct vt_volume *vol, const char *path,
                             vol->nx, vol->ny, vol->nz, SHRT_MAX);
     bool gz = ends_with(path, ".gz");
     if (!gz && !ends_with(path, ".nii"))
-        return vt_error_set(err, VT_EINVAL,
-                            "output name must end in .nii or .nii.gz");
+        return vt_error_set(err, VT_EINVAL, "output name must end in .nii or .nii.gz");
     struct nifti_1_header hd;
     fill_header(vol, &hd);
     errno = 0;
@@ -853,8 +851,8 @@ float vt_volume_sample(const struct vt_volume *vol, const double p[3])
     size_t sx = vol->nx > 1 ? 1 : 0;
     size_t sy = vol->ny > 1 ? (size_t)vol->nx : 0;
     size_t sz = vol->nz > 1 ? (size_t)vol->nx * (size_t)vol->ny : 0;
-    const float *c = vol->data + (size_t)i + (size_t)vol->nx * ((size_t)j +
-                                                               (size_t)vol->ny * (size_t)k);
+    const float *c = vol->data + (size_t)i +
+                     (size_t)vol->nx * ((size_t)j + (size_t)vol->ny * (size_t)k);
     double c00 = c[0] + tx * (c[sx] - c[0]);
     double c10 = c[sy] + tx * (c[sy + sx] - c[sy]);
     double c01 = c[sz] + tx * (c[sz + sx] - c[sz]);

@@ -33,22 +33,22 @@
 
 static void usage(FILE *f)
 {
-    fprintf(f,
-            "usage: voxtet phantom sphere -o OUT.nii[.gz] [--n N] [--edge MM] "
-            "[--radius MM]\n"
-            "       voxtet phantom trunk -o OUT.nii[.gz] [--dims NX,NY,NZ] "
-            "[--spacing DX,DY,DZ]\n"
-            "                     [--noise SIGMA] [--seed S] [--supersample K] "
-            "[--labels LABELS.nii[.gz]]\n"
-            "\n"
-            "sphere: n^3 voxels, spacing edge/(n-1), intensity 1 within radius of the\n"
-            "        cube centre (defaults: --n 100 --edge 3 --radius 1).\n"
-            "trunk:  MR-like trunk section (skin, fat, muscle, organ, two breasts) with\n"
-            "        partial volume at the boundaries (defaults: --dims 352,352,70\n"
-            "        --spacing 1,1,3 --noise 0 --seed 1 --supersample 4).  --labels also\n"
-            "        writes the ground-truth labels: 0 background, 1 skin, 2 fat,\n"
-            "        3 muscle, 4 organ, 5 left breast, 6 right breast.\n"
-            "Output is NIfTI-1 float32, gzipped when the name ends in .gz.\n");
+    fprintf(
+        f, "usage: voxtet phantom sphere -o OUT.nii[.gz] [--n N] [--edge MM] "
+           "[--radius MM]\n"
+           "       voxtet phantom trunk -o OUT.nii[.gz] [--dims NX,NY,NZ] "
+           "[--spacing DX,DY,DZ]\n"
+           "                     [--noise SIGMA] [--seed S] [--supersample K] "
+           "[--labels LABELS.nii[.gz]]\n"
+           "\n"
+           "sphere: n^3 voxels, spacing edge/(n-1), intensity 1 within radius of the\n"
+           "        cube centre (defaults: --n 100 --edge 3 --radius 1).\n"
+           "trunk:  MR-like trunk section (skin, fat, muscle, organ, two breasts) with\n"
+           "        partial volume at the boundaries (defaults: --dims 352,352,70\n"
+           "        --spacing 1,1,3 --noise 0 --seed 1 --supersample 4).  --labels also\n"
+           "        writes the ground-truth labels: 0 background, 1 skin, 2 fat,\n"
+           "        3 muscle, 4 organ, 5 left breast, 6 right breast.\n"
+           "Output is NIfTI-1 float32, gzipped when the name ends in .gz.\n");
 }
 
 static int usage_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
@@ -133,7 +133,7 @@ static bool nifti_name(const char *s)
 /* The options of both kinds; each kind refuses the other's. */
 struct opts {
     const char *out, *labels;
-    const char *n, *edge, *radius;                /* sphere */
+    const char *n, *edge, *radius;                  /* sphere */
     const char *dims, *spacing, *noise, *seed, *ss; /* trunk */
 };
 
@@ -281,8 +281,8 @@ static int run_trunk(const struct opts *o)
     if (rc == 0) {
         printf("wrote %s: trunk %d x %d x %d voxels, spacing %g x %g x %g mm, noise %g, "
                "seed %" PRIu64 "\n",
-               o->out, p.nx, p.ny, p.nz, p.spacing_mm[0], p.spacing_mm[1], p.spacing_mm[2],
-               p.noise_sigma, p.seed);
+               o->out, p.nx, p.ny, p.nz, p.spacing_mm[0], p.spacing_mm[1],
+               p.spacing_mm[2], p.noise_sigma, p.seed);
         if (lab)
             printf("wrote %s: labels 0 background, 1 skin, 2 fat, 3 muscle, 4 organ, "
                    "5 left breast, 6 right breast\n",

@@ -11,7 +11,9 @@
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
+/* cmocka needs the four headers above first. */
 #include <cmocka.h>
+
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -237,13 +239,13 @@ static void test_trunk_known_points(void **state)
         int label;
     } pts[] = {
         {{0, 0, 0}, VT_TISSUE_BACKGROUND},
-        {{cx, cy - r + 1.0, zc}, VT_TISSUE_SKIN},      /* 1 mm under the back */
-        {{cx, cy - r + 2.5, zc}, VT_TISSUE_FAT},       /* skin 2, fat 14.04 */
+        {{cx, cy - r + 1.0, zc}, VT_TISSUE_SKIN}, /* 1 mm under the back */
+        {{cx, cy - r + 2.5, zc}, VT_TISSUE_FAT},  /* skin 2, fat 14.04 */
         {{cx, cy - r + 17.0, zc}, VT_TISSUE_MUSCLE},
-        {{cx, cy - 0.1 * r, zc}, VT_TISSUE_ORGAN},     /* organ centre */
+        {{cx, cy - 0.1 * r, zc}, VT_TISSUE_ORGAN}, /* organ centre */
         {{cx - 0.22 * 351, cy + r + 20, zc}, VT_TISSUE_BREAST_LEFT},
         {{cx + 0.22 * 351, cy + r + 20, zc}, VT_TISSUE_BREAST_RIGHT},
-        {{cx, cy + r + 20, zc}, VT_TISSUE_BACKGROUND}, /* between the breasts */
+        {{cx, cy + r + 20, zc}, VT_TISSUE_BACKGROUND},   /* between the breasts */
         {{cx, cy - r + 1.0, 0.0}, VT_TISSUE_BACKGROUND}, /* tapered at the ends */
     };
     for (size_t i = 0; i < sizeof pts / sizeof pts[0]; i++) {

@@ -8,7 +8,9 @@
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
+/* cmocka needs the four headers above first. */
 #include <cmocka.h>
+
 #include <dirent.h>
 #include <math.h>
 #include <stdio.h>
@@ -628,7 +630,8 @@ static void test_transforms(void **state)
     assert_true(v->spacing_mm[0] == 2 && v->spacing_mm[1] == 3 && v->spacing_mm[2] == 4);
     double pt[3] = {2, 3, 4}, s[3]; /* voxel (1,1,1) */
     vt_volume_to_scanner(v, pt, s);
-    assert_true(fabs(s[0] - 7) < 1e-6 && fabs(s[1] - 22) < 1e-6 && fabs(s[2] - 26) < 1e-6);
+    assert_true(fabs(s[0] - 7) < 1e-6 && fabs(s[1] - 22) < 1e-6 &&
+                fabs(s[2] - 26) < 1e-6);
     vt_volume_destroy(v);
 
     h.qform_code = 0;
