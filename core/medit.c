@@ -63,7 +63,8 @@ static void write_mesh(struct vt_meshio_out *o, const struct vt_mesh *m,
     for (vt_idx v = 0; v < m->nv; v++) {
         double q[3];
         vt_meshio_xf_point(x, &m->xyz[3 * v], q);
-        vt_meshio_out_printf(o, "%.17g %.17g %.17g %d\n", q[0], q[1], q[2], (int)m->vbnd[v]);
+        vt_meshio_out_printf(o, "%.17g %.17g %.17g %d\n", q[0], q[1], q[2],
+                             (int)m->vbnd[v]);
     }
     vt_meshio_out_printf(o, "\nTetrahedra\n%d\n", (int)m->nt);
     for (vt_idx t = 0; t < m->nt; t++) {
@@ -84,8 +85,9 @@ static void write_mesh(struct vt_meshio_out *o, const struct vt_mesh *m,
                 unsigned common = m->vbnd[q[f[0]]] & m->vbnd[q[f[1]]] & m->vbnd[q[f[2]]];
                 /* a reflection turns outward into inward */
                 int b = x->flip ? 2 : 1, c = x->flip ? 1 : 2;
-                vt_meshio_out_printf(o, "%d %d %d %d\n", (int)q[f[0]] + 1, (int)q[f[b]] + 1,
-                                     (int)q[f[c]] + 1, __builtin_ctz(common) + 1);
+                vt_meshio_out_printf(o, "%d %d %d %d\n", (int)q[f[0]] + 1,
+                                     (int)q[f[b]] + 1, (int)q[f[c]] + 1,
+                                     __builtin_ctz(common) + 1);
             }
     }
     vt_meshio_out_printf(o, "\nEnd\n");
@@ -94,15 +96,16 @@ static void write_mesh(struct vt_meshio_out *o, const struct vt_mesh *m,
 static void write_sol(struct vt_meshio_out *o, const struct vt_mesh *m,
                       const struct vt_meshio_xf *x)
 {
-    vt_meshio_out_printf(o, "MeshVersionFormatted 2\n\nDimension 3\n\nSolAtVertices\n%d\n1 3\n",
-                         (int)m->nv);
+    vt_meshio_out_printf(
+        o, "MeshVersionFormatted 2\n\nDimension 3\n\nSolAtVertices\n%d\n1 3\n",
+        (int)m->nv);
     for (vt_idx v = 0; v < m->nv; v++) {
         double t[9], s[6];
         vt_meshio_xf_metric(x, &m->met[6 * v], t);
         s[0] = t[0], s[1] = t[1], s[2] = t[2], s[3] = t[4], s[4] = t[5], s[5] = t[8];
-        vt_meshio_out_printf(o, "%.17g %.17g %.17g %.17g %.17g %.17g\n", s[MEDIT_ORDER[0]],
-                             s[MEDIT_ORDER[1]], s[MEDIT_ORDER[2]], s[MEDIT_ORDER[3]],
-                             s[MEDIT_ORDER[4]], s[MEDIT_ORDER[5]]);
+        vt_meshio_out_printf(o, "%.17g %.17g %.17g %.17g %.17g %.17g\n",
+                             s[MEDIT_ORDER[0]], s[MEDIT_ORDER[1]], s[MEDIT_ORDER[2]],
+                             s[MEDIT_ORDER[3]], s[MEDIT_ORDER[4]], s[MEDIT_ORDER[5]]);
     }
     vt_meshio_out_printf(o, "\nEnd\n");
 }
@@ -170,11 +173,11 @@ static enum vt_status entry_fail(const struct vt_meshio_tok *t, const char *sec,
                                  vt_idx n, enum vt_status st, struct vt_error *err)
 {
     if (st == VT_EFORMAT && (t->eof || is_keyword(t)))
-        return vt_error_set(err, VT_EFORMAT,
-                            "%s:%ld: %s: the count says %d entries but entry %d is incomplete "
-                            "(found '%s')",
-                            t->path, t->line, sec, (int)n, (int)i + 1,
-                            t->eof ? "end of file" : t->buf);
+        return vt_error_set(
+            err, VT_EFORMAT,
+            "%s:%ld: %s: the count says %d entries but entry %d is incomplete "
+            "(found '%s')",
+            t->path, t->line, sec, (int)n, (int)i + 1, t->eof ? "end of file" : t->buf);
     return st;
 }
 
@@ -187,9 +190,10 @@ static enum vt_status section_end(struct vt_meshio_tok *t, const char *sec, vt_i
     if (st)
         return st;
     if (!t->eof && !is_keyword(t))
-        return vt_error_set(err, VT_EFORMAT,
-                            "%s:%ld: %s: more entries than the count %d announces (found '%s')",
-                            t->path, t->line, sec, (int)n, t->buf);
+        return vt_error_set(
+            err, VT_EFORMAT,
+            "%s:%ld: %s: more entries than the count %d announces (found '%s')", t->path,
+            t->line, sec, (int)n, t->buf);
     vt_meshio_tok_unget(t);
     return VT_OK;
 }
@@ -216,11 +220,13 @@ static enum vt_status read_header_value(struct vt_meshio_tok *t, const char *kw,
     if (st)
         return st;
     if (!strcasecmp(kw, "Dimension") && x != 3)
-        return vt_error_set(err, VT_EUNSUPPORTED, "%s:%ld: Dimension %lld: only 3 is supported",
-                            t->path, t->line, x);
+        return vt_error_set(err, VT_EUNSUPPORTED,
+                            "%s:%ld: Dimension %lld: only 3 is supported", t->path,
+                            t->line, x);
     if (!strcasecmp(kw, "MeshVersionFormatted") && (x < 1 || x > 4))
-        return vt_error_set(err, VT_EUNSUPPORTED, "%s:%ld: MeshVersionFormatted %lld unknown",
-                            t->path, t->line, x);
+        return vt_error_set(err, VT_EUNSUPPORTED,
+                            "%s:%ld: MeshVersionFormatted %lld unknown", t->path, t->line,
+                            x);
     return VT_OK;
 }
 
@@ -232,10 +238,12 @@ static enum vt_status read_vertices(struct medit *r, struct vt_error *err)
     if (st)
         return st;
     for (vt_idx i = 0; i < n; i++) {
-        if (vt_meshio_grow((void **)&r->xyz, &r->xyz_cap, 3 * (size_t)i + 3, sizeof(double)))
+        if (vt_meshio_grow((void **)&r->xyz, &r->xyz_cap, 3 * (size_t)i + 3,
+                           sizeof(double)))
             return vt_error_set(err, VT_ENOMEM, "%s: out of memory", t->path);
         for (int d = 0; d < 3; d++)
-            if ((st = vt_meshio_next_double(t, "Vertices", &r->xyz[3 * (size_t)i + d], err)))
+            if ((st = vt_meshio_next_double(t, "Vertices", &r->xyz[3 * (size_t)i + d],
+                                            err)))
                 return entry_fail(t, "Vertices", i, n, st, err);
         long long ref;
         if ((st = vt_meshio_next_long(t, "Vertices reference", &ref, err)))
@@ -253,10 +261,12 @@ static enum vt_status read_tetrahedra(struct medit *r, struct vt_error *err)
     if (st)
         return st;
     for (vt_idx i = 0; i < n; i++) {
-        if (vt_meshio_grow((void **)&r->tv, &r->tv_cap, 4 * (size_t)i + 4, sizeof(long long)))
+        if (vt_meshio_grow((void **)&r->tv, &r->tv_cap, 4 * (size_t)i + 4,
+                           sizeof(long long)))
             return vt_error_set(err, VT_ENOMEM, "%s: out of memory", t->path);
         for (int k = 0; k < 4; k++)
-            if ((st = vt_meshio_next_long(t, "Tetrahedra", &r->tv[4 * (size_t)i + k], err)))
+            if ((st = vt_meshio_next_long(t, "Tetrahedra", &r->tv[4 * (size_t)i + k],
+                                          err)))
                 return entry_fail(t, "Tetrahedra", i, n, st, err);
         long long ref;
         if ((st = vt_meshio_next_long(t, "Tetrahedra reference", &ref, err)))
@@ -286,8 +296,8 @@ static enum vt_status parse_mesh(struct medit *r, struct vt_error *err)
             int vert = !strcasecmp(kw, "Vertices");
             int *seen = vert ? &r->seen_v : &r->seen_t;
             if (*seen)
-                return vt_error_set(err, VT_EFORMAT, "%s:%ld: a second %s section", t->path,
-                                    t->line, kw);
+                return vt_error_set(err, VT_EFORMAT, "%s:%ld: a second %s section",
+                                    t->path, t->line, kw);
             *seen = 1;
             st = vert ? read_vertices(r, err) : read_tetrahedra(r, err);
         } else {
@@ -313,9 +323,10 @@ static enum vt_status read_sol_values(struct vt_meshio_tok *t, vt_idx nv, double
     if (st)
         return st;
     if (n != nv)
-        return vt_error_set(err, VT_EFORMAT,
-                            "%s:%ld: SolAtVertices has %d values but the mesh has %d vertices",
-                            t->path, t->line, (int)n, (int)nv);
+        return vt_error_set(
+            err, VT_EFORMAT,
+            "%s:%ld: SolAtVertices has %d values but the mesh has %d vertices", t->path,
+            t->line, (int)n, (int)nv);
     if ((st = vt_meshio_next_long(t, "SolAtVertices number of fields", &nsol, err)))
         return st;
     if (nsol != 1)
@@ -336,8 +347,9 @@ static enum vt_status read_sol_values(struct vt_meshio_tok *t, vt_idx nv, double
         double *m = &met[6 * (size_t)v];
         if (type == 1) {
             if (!(s[0] > 0) || !isfinite(1 / (s[0] * s[0])))
-                return vt_error_set(err, VT_ERANGE, "%s:%ld: vertex %d: size %g is not > 0",
-                                    t->path, t->line, (int)v + 1, s[0]);
+                return vt_error_set(err, VT_ERANGE,
+                                    "%s:%ld: vertex %d: size %g is not > 0", t->path,
+                                    t->line, (int)v + 1, s[0]);
             double q = 1 / (s[0] * s[0]);
             m[0] = m[3] = m[5] = q;
             m[1] = m[2] = m[4] = 0;
@@ -373,8 +385,9 @@ static enum vt_status parse_sol(struct vt_meshio_tok *t, vt_idx nv, double *met,
             st = read_header_value(t, kw, err);
         } else if (!strcasecmp(kw, "SolAtVertices")) {
             if (seen++)
-                return vt_error_set(err, VT_EFORMAT, "%s:%ld: a second SolAtVertices section",
-                                    t->path, t->line);
+                return vt_error_set(err, VT_EFORMAT,
+                                    "%s:%ld: a second SolAtVertices section", t->path,
+                                    t->line);
             st = read_sol_values(t, nv, met, err);
         } else {
             st = skip_section(t, err);
@@ -391,7 +404,7 @@ static FILE *open_input(const char *path, struct vt_error *err)
 {
     FILE *f = fopen(path, "rb");
     if (!f)
-        vt_error_set(err, VT_EIO, "cannot open %s: %s", path, strerror(errno));
+        vt_error_set(err, VT_EIO, "cannot open %s: %s", path, VT_MESHIO_STRERROR(errno));
     return f;
 }
 

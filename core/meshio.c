@@ -53,8 +53,9 @@ enum vt_status vt_meshio_write(const char *path, const struct vt_mesh *m,
         return vt_meshio_write_msh(path, m, xf, quality, nonconf, err);
     if (!strcasecmp(ext, "mesh"))
         return vt_meshio_write_medit(path, m, xf, quality, nonconf, err);
-    return vt_error_set(err, VT_EINVAL, "%s: unknown mesh format '.%s' (use .vtu, .msh or .mesh)",
-                        path, ext);
+    return vt_error_set(err, VT_EINVAL,
+                        "%s: unknown mesh format '.%s' (use .vtu, .msh or .mesh)", path,
+                        ext);
 }
 
 enum vt_status vt_meshio_read(const char *path, struct vt_mesh **out, double shift[3],
@@ -67,8 +68,8 @@ enum vt_status vt_meshio_read(const char *path, struct vt_mesh **out, double shi
         return vt_meshio_read_vtu(path, out, shift, err);
     if (strcasecmp(ext, "mesh"))
         return vt_error_set(err, VT_EUNSUPPORTED,
-                            "%s: unknown mesh format '.%s' (use .vtu, .msh or .mesh)", path,
-                            ext);
+                            "%s: unknown mesh format '.%s' (use .vtu, .msh or .mesh)",
+                            path, ext);
     char *sol = vt_meshio_sol_path(path);
     if (!sol)
         return vt_error_set(err, VT_ENOMEM, "%s: out of memory", path);
@@ -111,8 +112,8 @@ enum vt_status vt_meshio_out_open(struct vt_meshio_out *o, const char *path,
         int e = errno;
         free(o->tmp);
         o->tmp = NULL;
-        return vt_error_set(err, VT_EIO, "cannot create a temporary file for %s: %s", path,
-                            strerror(e));
+        return vt_error_set(err, VT_EIO, "cannot create a temporary file for %s: %s",
+                            path, VT_MESHIO_STRERROR(e));
     }
     /* mkstemp creates 0600; a mesh is meant to be read by others. */
     (void)fchmod(fd, 0644);
@@ -121,7 +122,8 @@ enum vt_status vt_meshio_out_open(struct vt_meshio_out *o, const char *path,
         int e = errno;
         close(fd);
         vt_meshio_out_abort(o);
-        return vt_error_set(err, VT_EIO, "cannot open %s: %s", path, strerror(e));
+        return vt_error_set(err, VT_EIO, "cannot open %s: %s", path,
+                            VT_MESHIO_STRERROR(e));
     }
     (void)setvbuf(o->f, NULL, _IOFBF, 1 << 16);
     return VT_OK;
@@ -158,7 +160,8 @@ enum vt_status vt_meshio_out_finish(struct vt_meshio_out *o, struct vt_error *er
     if (o->errnum) {
         int e = o->errnum;
         vt_meshio_out_abort(o);
-        return vt_error_set(err, VT_EIO, "cannot write %s: %s", o->path, strerror(e));
+        return vt_error_set(err, VT_EIO, "cannot write %s: %s", o->path,
+                            VT_MESHIO_STRERROR(e));
     }
     return VT_OK;
 }
@@ -184,7 +187,7 @@ enum vt_status vt_meshio_out_commit(struct vt_meshio_out *o, struct vt_error *er
         int e = errno;
         vt_meshio_out_abort(o);
         return vt_error_set(err, VT_EIO, "cannot write %s: rename failed: %s", o->path,
-                            strerror(e));
+                            VT_MESHIO_STRERROR(e));
     }
     free(o->tmp);
     o->tmp = NULL;
@@ -219,7 +222,8 @@ enum vt_status vt_meshio_check_writable(const struct vt_mesh *m, const char *pat
     for (vt_idx v = 0; v < m->nv; v++)
         if (m->vflag[v] & VT_VDEAD)
             return vt_error_set(err, VT_EINVAL,
-                                "%s: vertex %d is dead: compact the mesh first", path, (int)v);
+                                "%s: vertex %d is dead: compact the mesh first", path,
+                                (int)v);
     return VT_OK;
 }
 
@@ -240,16 +244,16 @@ enum vt_status vt_meshio_xf_init(struct vt_meshio_xf *x, const double xf[3][4],
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 4; j++) {
             if (!isfinite(a[i][j]))
-                return vt_error_set(err, VT_EINVAL, "%s: the transform has a non-finite entry",
-                                    path);
+                return vt_error_set(err, VT_EINVAL,
+                                    "%s: the transform has a non-finite entry", path);
             if (j < 3)
                 amax = fmax(amax, fabs(a[i][j]));
         }
     /* Relative to the scale of A, so that a transform in metres or microns
      * is not mistaken for a singular one. */
     if (!(fabs(det) > 1e-12 * amax * amax * amax))
-        return vt_error_set(err, VT_EINVAL, "%s: the transform is singular (det %g)", path,
-                            det);
+        return vt_error_set(err, VT_EINVAL, "%s: the transform is singular (det %g)",
+                            path, det);
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++)
             x->ainv[i][j] = c[j][i] / det;
@@ -333,15 +337,17 @@ static enum vt_status infer_box(vt_idx nv, double *xyz, double lo[3], double hi[
         for (int d = 0; d < 3; d++) {
             double c = xyz[3 * v + d];
             if (!isfinite(c))
-                return vt_error_set(err, VT_EFORMAT, "%s: vertex %d has a non-finite coordinate",
-                                    path, (int)v + 1);
+                return vt_error_set(err, VT_EFORMAT,
+                                    "%s: vertex %d has a non-finite coordinate", path,
+                                    (int)v + 1);
             lo[d] = fmin(lo[d], c);
             hi[d] = fmax(hi[d], c);
         }
     for (int d = 0; d < 3; d++) {
         if (!(hi[d] - lo[d] > 0))
             return vt_error_set(err, VT_EINVALIDMESH,
-                                "%s: the vertices are flat along axis %d: no box", path, d);
+                                "%s: the vertices are flat along axis %d: no box", path,
+                                d);
         hi[d] -= lo[d];
     }
     /* x - lo is exact for the extreme vertices (0 and hi - lo), so they lie
@@ -352,9 +358,10 @@ static enum vt_status infer_box(vt_idx nv, double *xyz, double lo[3], double hi[
     return VT_OK;
 }
 
-enum vt_status vt_meshio_build(vt_idx nv, double *xyz, const double *met, const float *val,
-                               vt_idx nt, vt_idx *tv, struct vt_mesh **out, double shift[3],
-                               const char *path, struct vt_error *err)
+enum vt_status vt_meshio_build(vt_idx nv, double *xyz, const double *met,
+                               const float *val, vt_idx nt, vt_idx *tv,
+                               struct vt_mesh **out, double shift[3], const char *path,
+                               struct vt_error *err)
 {
     if (nv <= 0)
         return vt_error_set(err, VT_EFORMAT, "%s: no vertices", path);
@@ -369,8 +376,8 @@ enum vt_status vt_meshio_build(vt_idx nv, double *xyz, const double *met, const 
         return vt_error_set(err, VT_ENOMEM, "%s: out of memory", path);
     for (vt_idx v = 0; v < nv; v++) {
         vt_idx id;
-        if (vt_mesh_add_vertex(m, &xyz[3 * v], met ? &met[6 * v] : NULL, val ? val[v] : 0.0f,
-                               &id) != VT_OK) {
+        if (vt_mesh_add_vertex(m, &xyz[3 * v], met ? &met[6 * v] : NULL,
+                               val ? val[v] : 0.0f, &id) != VT_OK) {
             st = vt_error_set(err, VT_ENOMEM, "%s: out of memory", path);
             goto fail;
         }
@@ -440,7 +447,8 @@ enum vt_status vt_meshio_tok_next(struct vt_meshio_tok *t, struct vt_error *err)
     t->buf[0] = '\0';
     if (c == EOF) {
         if (ferror(t->f))
-            return vt_error_set(err, VT_EIO, "%s: read error: %s", t->path, strerror(errno));
+            return vt_error_set(err, VT_EIO, "%s: read error: %s", t->path,
+                                VT_MESHIO_STRERROR(errno));
         t->eof = 1;
         return VT_OK;
     }
@@ -450,8 +458,9 @@ enum vt_status vt_meshio_tok_next(struct vt_meshio_tok *t, struct vt_error *err)
         c = getc(t->f);
     while (c != EOF && (quoted ? c != '"' && c != '\n' : !isspace(c))) {
         if (n + 1 >= sizeof t->buf)
-            return vt_error_set(err, VT_EFORMAT, "%s:%ld: token longer than %zu characters",
-                                t->path, t->line, sizeof t->buf - 1);
+            return vt_error_set(err, VT_EFORMAT,
+                                "%s:%ld: token longer than %zu characters", t->path,
+                                t->line, sizeof t->buf - 1);
         t->buf[n++] = (char)c;
         c = getc(t->f);
     }
@@ -460,23 +469,14 @@ enum vt_status vt_meshio_tok_next(struct vt_meshio_tok *t, struct vt_error *err)
     if (c == '\n')
         ungetc(c, t->f);
     if (c == EOF && ferror(t->f))
-        return vt_error_set(err, VT_EIO, "%s: read error: %s", t->path, strerror(errno));
+        return vt_error_set(err, VT_EIO, "%s: read error: %s", t->path,
+                            VT_MESHIO_STRERROR(errno));
     return VT_OK;
 }
 
 void vt_meshio_tok_unget(struct vt_meshio_tok *t)
 {
     t->held = 1;
-}
-
-int vt_meshio_tok_isnum(const struct vt_meshio_tok *t)
-{
-    char *end;
-    if (t->eof || !t->buf[0])
-        return 0;
-    errno = 0;
-    double x = strtod(t->buf, &end);
-    return *end == '\0' && isfinite(x);
 }
 
 enum vt_status vt_meshio_tok_double(struct vt_meshio_tok *t, const char *what, double *x,
@@ -500,8 +500,8 @@ enum vt_status vt_meshio_tok_long(struct vt_meshio_tok *t, const char *what, lon
     errno = 0;
     long long v = strtoll(t->buf, &end, 10);
     if (!t->buf[0] || *end != '\0' || errno == ERANGE)
-        return vt_error_set(err, VT_EFORMAT, "%s:%ld: %s: '%s' is not an integer", t->path,
-                            t->line, what, t->buf);
+        return vt_error_set(err, VT_EFORMAT, "%s:%ld: %s: '%s' is not an integer",
+                            t->path, t->line, what, t->buf);
     *x = v;
     return VT_OK;
 }
@@ -513,8 +513,8 @@ static enum vt_status need_token(struct vt_meshio_tok *t, const char *what,
     if (st)
         return st;
     if (t->eof)
-        return vt_error_set(err, VT_EFORMAT, "%s:%ld: %s: unexpected end of file", t->path,
-                            t->line, what);
+        return vt_error_set(err, VT_EFORMAT, "%s:%ld: %s: unexpected end of file",
+                            t->path, t->line, what);
     return VT_OK;
 }
 
@@ -525,8 +525,8 @@ enum vt_status vt_meshio_next_double(struct vt_meshio_tok *t, const char *what, 
     return st ? st : vt_meshio_tok_double(t, what, x, err);
 }
 
-enum vt_status vt_meshio_next_long(struct vt_meshio_tok *t, const char *what, long long *x,
-                                   struct vt_error *err)
+enum vt_status vt_meshio_next_long(struct vt_meshio_tok *t, const char *what,
+                                   long long *x, struct vt_error *err)
 {
     enum vt_status st = need_token(t, what, err);
     return st ? st : vt_meshio_tok_long(t, what, x, err);
@@ -543,10 +543,19 @@ enum vt_status vt_meshio_next_count(struct vt_meshio_tok *t, const char *what, v
         return vt_error_set(err, VT_EFORMAT, "%s:%ld: %s: negative count %lld", t->path,
                             t->line, what, x);
     if (x > VT_MESHIO_MAX_COUNT)
-        return vt_error_set(err, VT_ETOOLARGE, "%s:%ld: %s: count %lld exceeds the limit %d",
-                            t->path, t->line, what, x, VT_MESHIO_MAX_COUNT);
+        return vt_error_set(err, VT_ETOOLARGE,
+                            "%s:%ld: %s: count %lld exceeds the limit %d", t->path,
+                            t->line, what, x, VT_MESHIO_MAX_COUNT);
     *n = (vt_idx)x;
     return VT_OK;
+}
+
+const char *vt_meshio_strerror(int e, struct vt_meshio_errbuf *b)
+{
+    /* XSI strerror_r (no _GNU_SOURCE here): fills the buffer, returns 0. */
+    if (strerror_r(e, b->s, sizeof b->s) != 0)
+        snprintf(b->s, sizeof b->s, "error %d", e);
+    return b->s;
 }
 
 enum vt_status vt_meshio_grow(void **p, size_t *cap, size_t need, size_t elem)

@@ -179,9 +179,10 @@ void vt_meshio_xf_metric(const struct vt_meshio_xf *x, const double met[6], doub
 /* Builds a mesh from what a reader parsed (see "Readers" above).  tv is
  * modified (negative tets flipped); met (6 per vertex) and val may be NULL.
  * Indices must already be checked against nv. */
-enum vt_status vt_meshio_build(vt_idx nv, double *xyz, const double *met, const float *val,
-                               vt_idx nt, vt_idx *tv, struct vt_mesh **out, double shift[3],
-                               const char *path, struct vt_error *err);
+enum vt_status vt_meshio_build(vt_idx nv, double *xyz, const double *met,
+                               const float *val, vt_idx nt, vt_idx *tv,
+                               struct vt_mesh **out, double shift[3], const char *path,
+                               struct vt_error *err);
 
 /* true when met (xx xy xz yy yz zz) is symmetric positive definite by
  * Sylvester's criterion and finite. */
@@ -203,8 +204,6 @@ struct vt_meshio_tok {
 enum vt_status vt_meshio_tok_next(struct vt_meshio_tok *t, struct vt_error *err);
 /* Gives the current token back: the next call returns it again. */
 void vt_meshio_tok_unget(struct vt_meshio_tok *t);
-/* true when the current token parses completely as a finite number. */
-int vt_meshio_tok_isnum(const struct vt_meshio_tok *t);
 /* Strict conversions of t->buf; they record a message naming what was being
  * read and return the status. */
 enum vt_status vt_meshio_tok_double(struct vt_meshio_tok *t, const char *what, double *x,
@@ -214,11 +213,21 @@ enum vt_status vt_meshio_tok_long(struct vt_meshio_tok *t, const char *what, lon
 /* Reads the next token as a number (a missing token is an error). */
 enum vt_status vt_meshio_next_double(struct vt_meshio_tok *t, const char *what, double *x,
                                      struct vt_error *err);
-enum vt_status vt_meshio_next_long(struct vt_meshio_tok *t, const char *what, long long *x,
-                                   struct vt_error *err);
+enum vt_status vt_meshio_next_long(struct vt_meshio_tok *t, const char *what,
+                                   long long *x, struct vt_error *err);
 /* Reads a count in [0, VT_MESHIO_MAX_COUNT]. */
 enum vt_status vt_meshio_next_count(struct vt_meshio_tok *t, const char *what, vt_idx *n,
                                     struct vt_error *err);
+
+/* Text of errno value e, thread-safe (workers write meshes concurrently);
+ * the text lives in the caller's struct. */
+struct vt_meshio_errbuf {
+    char s[128];
+};
+const char *vt_meshio_strerror(int e, struct vt_meshio_errbuf *b);
+/* For use as a printf argument: the buffer lives until the end of the
+ * enclosing block. */
+#define VT_MESHIO_STRERROR(e) vt_meshio_strerror((e), &(struct vt_meshio_errbuf){{0}})
 
 /* Grows *p (elements of elem bytes) so that it holds need elements. */
 enum vt_status vt_meshio_grow(void **p, size_t *cap, size_t need, size_t elem);

@@ -26,10 +26,11 @@
 
 /* ---- writer -------------------------------------------------------------- */
 
-static void write_view(struct vt_meshio_out *o, const char *sec, const char *name, int ncomp,
-                       vt_idx n)
+static void write_view(struct vt_meshio_out *o, const char *sec, const char *name,
+                       int ncomp, vt_idx n)
 {
-    vt_meshio_out_printf(o, "$%s\n1\n\"%s\"\n1\n0\n3\n0\n%d\n%d\n", sec, name, ncomp, (int)n);
+    vt_meshio_out_printf(o, "$%s\n1\n\"%s\"\n1\n0\n3\n0\n%d\n%d\n", sec, name, ncomp,
+                         (int)n);
 }
 
 static void write_cell_view(struct vt_meshio_out *o, const char *name, const double *a,
@@ -47,7 +48,8 @@ static void write_msh(struct vt_meshio_out *o, const struct vt_mesh *m,
                       const struct vt_meshio_xf *x, const double *quality,
                       const double *nonconf)
 {
-    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    double lo[3] = {INFINITY, INFINITY, INFINITY},
+           hi[3] = {-INFINITY, -INFINITY, -INFINITY};
     for (vt_idx v = 0; v < m->nv; v++) {
         double q[3];
         vt_meshio_xf_point(x, &m->xyz[3 * v], q);
@@ -58,8 +60,9 @@ static void write_msh(struct vt_meshio_out *o, const struct vt_mesh *m,
     }
     int nv = (int)m->nv, nt = (int)m->nt;
     vt_meshio_out_printf(o, "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n");
-    vt_meshio_out_printf(o, "$Entities\n0 0 0 1\n1 %.17g %.17g %.17g %.17g %.17g %.17g 0 0\n"
-                            "$EndEntities\n",
+    vt_meshio_out_printf(o,
+                         "$Entities\n0 0 0 1\n1 %.17g %.17g %.17g %.17g %.17g %.17g 0 0\n"
+                         "$EndEntities\n",
                          lo[0], lo[1], lo[2], hi[0], hi[1], hi[2]);
     vt_meshio_out_printf(o, "$Nodes\n1 %d 1 %d\n3 1 0 %d\n", nv, nv, nv);
     for (int v = 0; v < nv; v++)
@@ -73,8 +76,8 @@ static void write_msh(struct vt_meshio_out *o, const struct vt_mesh *m,
     for (vt_idx t = 0; t < m->nt; t++) {
         vt_idx q[4];
         vt_meshio_xf_tet(x, m, t, q);
-        vt_meshio_out_printf(o, "%d %d %d %d %d\n", (int)t + 1, (int)q[0] + 1, (int)q[1] + 1,
-                             (int)q[2] + 1, (int)q[3] + 1);
+        vt_meshio_out_printf(o, "%d %d %d %d %d\n", (int)t + 1, (int)q[0] + 1,
+                             (int)q[1] + 1, (int)q[2] + 1, (int)q[3] + 1);
     }
     vt_meshio_out_printf(o, "$EndElements\n");
     write_view(o, "NodeData", "intensity", 1, m->nv);
@@ -129,7 +132,8 @@ struct msh {
     double *met;
 };
 
-static enum vt_status expect(struct vt_meshio_tok *t, const char *word, struct vt_error *err)
+static enum vt_status expect(struct vt_meshio_tok *t, const char *word,
+                             struct vt_error *err)
 {
     enum vt_status st = vt_meshio_tok_next(t, err);
     if (st)
@@ -150,8 +154,9 @@ static enum vt_status read_format(struct vt_meshio_tok *t, struct vt_error *err)
         (st = vt_meshio_next_long(t, "$MeshFormat data size", &size, err)))
         return st;
     if (version != 4.1)
-        return vt_error_set(err, VT_EUNSUPPORTED, "%s:%ld: MSH version %g: only 4.1 is read",
-                            t->path, t->line, version);
+        return vt_error_set(err, VT_EUNSUPPORTED,
+                            "%s:%ld: MSH version %g: only 4.1 is read", t->path, t->line,
+                            version);
     if (type != 0)
         return vt_error_set(err, VT_EUNSUPPORTED, "%s:%ld: binary MSH is not supported",
                             t->path, t->line);
@@ -210,7 +215,8 @@ static enum vt_status read_nodes(struct msh *r, struct vt_error *err)
             return st;
         if (param != 0)
             return vt_error_set(err, VT_EUNSUPPORTED,
-                                "%s:%ld: parametric nodes are not supported", t->path, t->line);
+                                "%s:%ld: parametric nodes are not supported", t->path,
+                                t->line);
         if ((size_t)n > (size_t)total - nread)
             return vt_error_set(err, VT_EFORMAT,
                                 "%s:%ld: the node blocks hold more than numNodes = %d",
@@ -226,15 +232,16 @@ static enum vt_status read_nodes(struct msh *r, struct vt_error *err)
             if (vt_meshio_grow((void **)&r->xyz, &r->xyz_cap, 3 * nread + k + 1,
                                sizeof(double)))
                 return vt_error_set(err, VT_ENOMEM, "%s: out of memory", t->path);
-            if ((st = vt_meshio_next_double(t, "$Nodes coordinate", &r->xyz[3 * nread + k],
-                                            err)))
+            if ((st = vt_meshio_next_double(t, "$Nodes coordinate",
+                                            &r->xyz[3 * nread + k], err)))
                 return st;
         }
         nread += (size_t)n;
     }
     if (nread != (size_t)total)
-        return vt_error_set(err, VT_EFORMAT, "%s:%ld: numNodes = %d but the blocks hold %zu",
-                            t->path, t->line, (int)total, nread);
+        return vt_error_set(err, VT_EFORMAT,
+                            "%s:%ld: numNodes = %d but the blocks hold %zu", t->path,
+                            t->line, (int)total, nread);
     r->nv = total;
     if ((st = nodes_by_tag(r, err)))
         return st;
@@ -245,15 +252,24 @@ static enum vt_status read_nodes(struct msh *r, struct vt_error *err)
 static int type_nodes(long long type)
 {
     switch (type) {
-    case 1: return 2;  /* line */
-    case 2: return 3;  /* triangle */
-    case 3: return 4;  /* quadrangle */
-    case 4: return 4;  /* tetrahedron */
-    case 5: return 8;  /* hexahedron */
-    case 6: return 6;  /* prism */
-    case 7: return 5;  /* pyramid */
-    case 15: return 1; /* point */
-    default: return 0;
+    case 1:
+        return 2; /* line */
+    case 2:
+        return 3; /* triangle */
+    case 3:
+        return 4; /* quadrangle */
+    case 4:
+        return 4; /* tetrahedron */
+    case 5:
+        return 8; /* hexahedron */
+    case 6:
+        return 6; /* prism */
+    case 7:
+        return 5; /* pyramid */
+    case 15:
+        return 1; /* point */
+    default:
+        return 0;
     }
 }
 
@@ -282,9 +298,10 @@ static enum vt_status read_elements(struct msh *r, struct vt_error *err)
             return vt_error_set(err, VT_EUNSUPPORTED, "%s:%ld: element type %lld",
                                 t->path, t->line, type);
         if ((size_t)n > (size_t)total - nread)
-            return vt_error_set(err, VT_EFORMAT,
-                                "%s:%ld: the element blocks hold more than numElements = %d",
-                                t->path, t->line, (int)total);
+            return vt_error_set(
+                err, VT_EFORMAT,
+                "%s:%ld: the element blocks hold more than numElements = %d", t->path,
+                t->line, (int)total);
         for (vt_idx i = 0; i < n; i++) {
             if ((st = vt_meshio_next_long(t, "$Elements elementTag", &x, err)))
                 return st;
@@ -321,7 +338,8 @@ static enum vt_status skip_to_end(struct vt_meshio_tok *t, const char *name,
         if (st)
             return st;
         if (t->eof)
-            return vt_error_set(err, VT_EFORMAT, "%s: end of file before %s", t->path, end);
+            return vt_error_set(err, VT_EFORMAT, "%s: end of file before %s", t->path,
+                                end);
         if (!strcmp(t->buf, end))
             return VT_OK;
     }
@@ -368,11 +386,11 @@ static enum vt_status read_node_data(struct msh *r, struct vt_error *err)
         return skip_to_end(t, "NodeData", err);
     if (ni < 3 || itag[2] != r->nv)
         return vt_error_set(err, VT_EFORMAT,
-                            "%s:%ld: view '%s' has %lld values but there are %d nodes", t->path,
-                            t->line, name, itag[2], (int)r->nv);
+                            "%s:%ld: view '%s' has %lld values but there are %d nodes",
+                            t->path, t->line, name, itag[2], (int)r->nv);
     if (intensity ? r->val != NULL : r->met != NULL)
-        return vt_error_set(err, VT_EFORMAT, "%s:%ld: a second view '%s'", t->path, t->line,
-                            name);
+        return vt_error_set(err, VT_EFORMAT, "%s:%ld: a second view '%s'", t->path,
+                            t->line, name);
     float *val = intensity ? malloc((size_t)r->nv * sizeof *val + 1) : NULL;
     double *met = metric ? malloc(6 * (size_t)r->nv * sizeof *met + 1) : NULL;
     if (intensity)
@@ -385,8 +403,9 @@ static enum vt_status read_node_data(struct msh *r, struct vt_error *err)
         if ((st = vt_meshio_next_long(t, "$NodeData nodeTag", &x, err)))
             return st;
         if (x < 1 || x > r->nv)
-            return vt_error_set(err, VT_ERANGE, "%s:%ld: node tag %lld out of range 1..%d",
-                                t->path, t->line, x, (int)r->nv);
+            return vt_error_set(err, VT_ERANGE,
+                                "%s:%ld: node tag %lld out of range 1..%d", t->path,
+                                t->line, x, (int)r->nv);
         double c[9];
         for (int k = 0; k < (intensity ? 1 : 9); k++)
             if ((st = vt_meshio_next_double(t, "$NodeData value", &c[k], err)))
@@ -417,16 +436,18 @@ static enum vt_status parse_msh(struct msh *r, struct vt_error *err)
         if (t->eof)
             break;
         if (t->buf[0] != '$')
-            return vt_error_set(err, VT_EFORMAT, "%s:%ld: expected a $Section, found '%s'",
-                                t->path, t->line, t->buf);
+            return vt_error_set(err, VT_EFORMAT,
+                                "%s:%ld: expected a $Section, found '%s'", t->path,
+                                t->line, t->buf);
         const char *sec = t->buf + 1;
         if (!seen_format && strcmp(sec, "MeshFormat"))
-            return vt_error_set(err, VT_EFORMAT, "%s:%ld: the file must begin with $MeshFormat",
-                                t->path, t->line);
+            return vt_error_set(err, VT_EFORMAT,
+                                "%s:%ld: the file must begin with $MeshFormat", t->path,
+                                t->line);
         if (!strcmp(sec, "MeshFormat")) {
             if (seen_format++)
-                return vt_error_set(err, VT_EFORMAT, "%s:%ld: a second $MeshFormat", t->path,
-                                    t->line);
+                return vt_error_set(err, VT_EFORMAT, "%s:%ld: a second $MeshFormat",
+                                    t->path, t->line);
             st = read_format(t, err);
         } else if (!strcmp(sec, "Nodes") || !strcmp(sec, "Elements")) {
             int nodes = !strcmp(sec, "Nodes");
@@ -462,7 +483,8 @@ enum vt_status vt_meshio_read_msh(const char *path, struct vt_mesh **out, double
     enum vt_status st;
     r.t.f = fopen(path, "rb");
     if (!r.t.f)
-        return vt_error_set(err, VT_EIO, "cannot open %s: %s", path, strerror(errno));
+        return vt_error_set(err, VT_EIO, "cannot open %s: %s", path,
+                            VT_MESHIO_STRERROR(errno));
     r.t.path = path;
     r.t.line = 1;
     if ((st = parse_msh(&r, err)))
@@ -475,8 +497,8 @@ enum vt_status vt_meshio_read_msh(const char *path, struct vt_mesh **out, double
     for (size_t k = 0; k < 4 * (size_t)r.nt; k++) {
         if (r.tv[k] < 1 || r.tv[k] > r.nv) {
             st = vt_error_set(err, VT_ERANGE,
-                              "%s: tetrahedron %zu: node tag %lld out of range 1..%d", path,
-                              k / 4 + 1, r.tv[k], (int)r.nv);
+                              "%s: tetrahedron %zu: node tag %lld out of range 1..%d",
+                              path, k / 4 + 1, r.tv[k], (int)r.nv);
             goto fail;
         }
         tv[k] = (vt_idx)(r.tv[k] - 1);

@@ -64,10 +64,20 @@ static void enc_f32(struct enc *e, float x)
 }
 
 /* Byte counts of the arrays, in file order. */
-enum { A_INTENSITY, A_METRIC, A_QUALITY, A_NONCONF, A_POINTS, A_CONN, A_OFFS, A_TYPES, A_N };
+enum {
+    A_INTENSITY,
+    A_METRIC,
+    A_QUALITY,
+    A_NONCONF,
+    A_POINTS,
+    A_CONN,
+    A_OFFS,
+    A_TYPES,
+    A_N
+};
 
-static void array_sizes(const struct vt_mesh *m, const double *quality, const double *nonconf,
-                        uint64_t size[A_N], uint64_t off[A_N])
+static void array_sizes(const struct vt_mesh *m, const double *quality,
+                        const double *nonconf, uint64_t size[A_N], uint64_t off[A_N])
 {
     uint64_t nv = (uint64_t)m->nv, nt = (uint64_t)m->nt;
     size[A_INTENSITY] = 4 * nv;
@@ -87,17 +97,20 @@ static void array_sizes(const struct vt_mesh *m, const double *quality, const do
 }
 
 static void write_header(struct vt_meshio_out *o, const struct vt_mesh *m,
-                         const double *quality, const double *nonconf, const uint64_t off[A_N])
+                         const double *quality, const double *nonconf,
+                         const uint64_t off[A_N])
 {
-#define DA "        <DataArray type=\"%s\" Name=\"%s\" NumberOfComponents=\"%d\" " \
-           "format=\"appended\" offset=\"%llu\"/>\n"
+#define DA                                                                               \
+    "        <DataArray type=\"%s\" Name=\"%s\" NumberOfComponents=\"%d\" "              \
+    "format=\"appended\" offset=\"%llu\"/>\n"
 #define OFF(a) (unsigned long long)off[a]
-    vt_meshio_out_printf(o, "<?xml version=\"1.0\"?>\n"
-                            "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" "
-                            "byte_order=\"LittleEndian\" header_type=\"UInt64\">\n"
-                            "  <UnstructuredGrid>\n"
-                            "    <Piece NumberOfPoints=\"%d\" NumberOfCells=\"%d\">\n"
-                            "      <PointData Scalars=\"intensity\" Tensors=\"metric\">\n",
+    vt_meshio_out_printf(o,
+                         "<?xml version=\"1.0\"?>\n"
+                         "<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" "
+                         "byte_order=\"LittleEndian\" header_type=\"UInt64\">\n"
+                         "  <UnstructuredGrid>\n"
+                         "    <Piece NumberOfPoints=\"%d\" NumberOfCells=\"%d\">\n"
+                         "      <PointData Scalars=\"intensity\" Tensors=\"metric\">\n",
                          (int)m->nv, (int)m->nt);
     vt_meshio_out_printf(o, DA, "Float32", "intensity", 1, OFF(A_INTENSITY));
     vt_meshio_out_printf(o, DA, "Float64", "metric", 9, OFF(A_METRIC));
@@ -123,8 +136,9 @@ static void write_header(struct vt_meshio_out *o, const struct vt_mesh *m,
 #undef DA
 }
 
-static void write_data(struct enc *e, const struct vt_mesh *m, const struct vt_meshio_xf *x,
-                       const double *quality, const double *nonconf, const uint64_t size[A_N])
+static void write_data(struct enc *e, const struct vt_mesh *m,
+                       const struct vt_meshio_xf *x, const double *quality,
+                       const double *nonconf, const uint64_t size[A_N])
 {
     enc_le(e, size[A_INTENSITY], 8);
     for (vt_idx v = 0; v < m->nv; v++)
@@ -210,7 +224,8 @@ static enum vt_status slurp(struct vtu *r, struct vt_error *err)
 {
     FILE *f = fopen(r->path, "rb");
     if (!f)
-        return vt_error_set(err, VT_EIO, "cannot open %s: %s", r->path, strerror(errno));
+        return vt_error_set(err, VT_EIO, "cannot open %s: %s", r->path,
+                            VT_MESHIO_STRERROR(errno));
     size_t cap = 0;
     enum vt_status st = VT_OK;
     for (;;) {
@@ -223,7 +238,7 @@ static enum vt_status slurp(struct vtu *r, struct vt_error *err)
         if (n == 0) {
             if (ferror(f))
                 st = vt_error_set(err, VT_EIO, "cannot read %s: %s", r->path,
-                                  strerror(errno));
+                                  VT_MESHIO_STRERROR(errno));
             break;
         }
     }
@@ -273,8 +288,8 @@ static enum vt_status block(const struct vtu *r, const char *tag_s, const char *
     char v[32], *end;
     if (!attr(tag_s, tag_e, "offset", v, sizeof v) ||
         !attr_is(tag_s, tag_e, "format", "appended"))
-        return vt_error_set(err, VT_EUNSUPPORTED, "%s: array '%s' is not appended raw data",
-                            r->path, name);
+        return vt_error_set(err, VT_EUNSUPPORTED,
+                            "%s: array '%s' is not appended raw data", r->path, name);
     errno = 0;
     unsigned long long off = strtoull(v, &end, 10);
     size_t avail = r->len - r->data;
@@ -284,9 +299,10 @@ static enum vt_status block(const struct vtu *r, const char *tag_s, const char *
     const unsigned char *p = r->buf + r->data + off;
     uint64_t n = get_le(p, 8);
     if (n != want || n > avail - off - 8)
-        return vt_error_set(err, VT_EFORMAT,
-                            "%s: array '%s' has %llu bytes, expected %llu within the file",
-                            r->path, name, (unsigned long long)n, (unsigned long long)want);
+        return vt_error_set(
+            err, VT_EFORMAT,
+            "%s: array '%s' has %llu bytes, expected %llu within the file", r->path, name,
+            (unsigned long long)n, (unsigned long long)want);
     *out = p + 8;
     return VT_OK;
 }
@@ -296,14 +312,16 @@ struct vtu_arrays {
 };
 
 /* Checks a DataArray's type and components; VT_EUNSUPPORTED otherwise. */
-static enum vt_status typed(const struct vtu *r, const char *s, const char *e, const char *name,
-                            const char *type, int ncomp, struct vt_error *err)
+static enum vt_status typed(const struct vtu *r, const char *s, const char *e,
+                            const char *name, const char *type, int ncomp,
+                            struct vt_error *err)
 {
     char nc[16] = "1";
     attr(s, e, "NumberOfComponents", nc, sizeof nc);
     if (!attr_is(s, e, "type", type) || atoi(nc) != ncomp)
-        return vt_error_set(err, VT_EUNSUPPORTED, "%s: array '%s' must be %s with %d components",
-                            r->path, name, type, ncomp);
+        return vt_error_set(err, VT_EUNSUPPORTED,
+                            "%s: array '%s' must be %s with %d components", r->path, name,
+                            type, ncomp);
     return VT_OK;
 }
 
@@ -322,7 +340,8 @@ static enum vt_status find_arrays(const struct vtu *r, vt_idx nv, vt_idx nt,
             sec = S_POINTS;
         else if (!strncmp(p, "<Cells", 6))
             sec = S_CELLS;
-        else if (!strncmp(p, "</", 2) || !strncmp(p, "<CellData", 9))
+        else if ((!strncmp(p, "</", 2) && strncmp(p, "</DataArray", 11)) ||
+                 !strncmp(p, "<CellData", 9))
             sec = S_NONE;
         if (strncmp(p, "<DataArray", 10) || sec == S_NONE)
             continue;
@@ -350,12 +369,14 @@ static enum vt_status find_arrays(const struct vtu *r, vt_idx nv, vt_idx nt,
             slot = &a->metric, want = 72 * (uint64_t)nv;
             st = typed(r, p, e, name, "Float64", 9, err);
         }
-        if (st || (slot && (st = block(r, p, e, name[0] ? name : "Points", want, slot, err))))
+        if (st ||
+            (slot && (st = block(r, p, e, name[0] ? name : "Points", want, slot, err))))
             return st;
     }
     if (!a->points || !a->conn || !a->offs || !a->types)
         return vt_error_set(err, VT_EFORMAT,
-                            "%s: Points, connectivity, offsets and types are required", r->path);
+                            "%s: Points, connectivity, offsets and types are required",
+                            r->path);
     return VT_OK;
 }
 
@@ -370,7 +391,8 @@ static int contains(const char *h, size_t n, const char *needle)
 }
 
 /* Locates the header and the appended data; checks the file attributes. */
-static enum vt_status parse_header(struct vtu *r, vt_idx *nv, vt_idx *nt, struct vt_error *err)
+static enum vt_status parse_header(struct vtu *r, vt_idx *nv, vt_idx *nt,
+                                   struct vt_error *err)
 {
     const char *h = (const char *)r->buf;
     const char *ad = strstr(h, "<AppendedData");
@@ -385,7 +407,8 @@ static enum vt_status parse_header(struct vtu *r, vt_idx *nv, vt_idx *nt, struct
     if (!attr_is(vf, vfe, "type", "UnstructuredGrid") ||
         !attr_is(vf, vfe, "byte_order", "LittleEndian") ||
         !attr_is(vf, vfe, "header_type", "UInt64") ||
-        contains(h, (size_t)(ad - h), "compressor=") || !attr_is(ad, ade, "encoding", "raw"))
+        contains(h, (size_t)(ad - h), "compressor=") ||
+        !attr_is(ad, ade, "encoding", "raw"))
         return vt_error_set(err, VT_EUNSUPPORTED,
                             "%s: only uncompressed LittleEndian UInt64-header raw "
                             "UnstructuredGrid files are read",
@@ -396,7 +419,8 @@ static enum vt_status parse_header(struct vtu *r, vt_idx *nv, vt_idx *nt, struct
     for (int i = 0; i < 2; i++) {
         char *end;
         if (!attr(pc, pce, names[i], v, sizeof v))
-            return vt_error_set(err, VT_EFORMAT, "%s: Piece has no %s", r->path, names[i]);
+            return vt_error_set(err, VT_EFORMAT, "%s: Piece has no %s", r->path,
+                                names[i]);
         errno = 0;
         n[i] = strtoll(v, &end, 10);
         if (*end || errno || n[i] < 0)
@@ -409,8 +433,8 @@ static enum vt_status parse_header(struct vtu *r, vt_idx *nv, vt_idx *nt, struct
     while (*u == ' ' || *u == '\n' || *u == '\r' || *u == '\t')
         u++;
     if (*u != '_')
-        return vt_error_set(err, VT_EFORMAT, "%s: the appended data does not start with '_'",
-                            r->path);
+        return vt_error_set(err, VT_EFORMAT,
+                            "%s: the appended data does not start with '_'", r->path);
     r->hdr = (size_t)(ad - h);
     r->data = (size_t)(u + 1 - h);
     *nv = (vt_idx)n[0];
@@ -430,12 +454,13 @@ static enum vt_status decode(const struct vtu *r, const struct vtu_arrays *a, vt
         int64_t id = (int64_t)get_le(a->conn + 8 * k, 8);
         if (id < 0 || id >= nv)
             return vt_error_set(err, VT_ERANGE,
-                                "%s: cell %zu: point index %lld out of range 0..%d", r->path,
-                                k / 4, (long long)id, (int)nv - 1);
+                                "%s: cell %zu: point index %lld out of range 0..%d",
+                                r->path, k / 4, (long long)id, (int)nv - 1);
         tv[k] = (vt_idx)id;
     }
     for (vt_idx t = 0; t < nt; t++)
-        if (get_le(a->offs + 8 * (size_t)t, 8) != 4 * ((uint64_t)t + 1) || a->types[t] != 10)
+        if (get_le(a->offs + 8 * (size_t)t, 8) != 4 * ((uint64_t)t + 1) ||
+            a->types[t] != 10)
             return vt_error_set(err, VT_EUNSUPPORTED, "%s: cell %d is not a tetrahedron",
                                 r->path, (int)t);
     for (vt_idx v = 0; a->intensity && v < nv; v++) {
@@ -451,9 +476,10 @@ static enum vt_status decode(const struct vtu *r, const struct vtu_arrays *a, vt
         double *m = &met[6 * (size_t)v];
         m[0] = c[0], m[1] = c[1], m[2] = c[2], m[3] = c[4], m[4] = c[5], m[5] = c[8];
         if (!vt_meshio_spd(m))
-            return vt_error_set(err, VT_ERANGE,
-                                "%s: point %d: the metric is not symmetric positive definite",
-                                r->path, (int)v);
+            return vt_error_set(
+                err, VT_ERANGE,
+                "%s: point %d: the metric is not symmetric positive definite", r->path,
+                (int)v);
     }
     return VT_OK;
 }

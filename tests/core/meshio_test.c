@@ -12,7 +12,9 @@
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
+
 #include <cmocka.h>
+
 #include <dirent.h>
 #include <math.h>
 #include <stdio.h>
@@ -36,12 +38,12 @@ static const double XF[3][4] = {{0, -2, 0, 10}, {0.5, 0, 0, -5}, {0, 0, -1.25, 3
  * nonzero, so that any component-order mistake changes the values. */
 static void fixture_metric(vt_idx v, double m[6])
 {
-    m[0] = 4.0 + 0.25 * v;  /* xx */
-    m[1] = 0.5 + 0.01 * v;  /* xy */
+    m[0] = 4.0 + 0.25 * v;   /* xx */
+    m[1] = 0.5 + 0.01 * v;   /* xy */
     m[2] = -0.3 - 0.002 * v; /* xz */
-    m[3] = 9.0 + 0.1 * v;   /* yy */
-    m[4] = 0.2 + 0.001 * v; /* yz */
-    m[5] = 16.5 + 0.3 * v;  /* zz */
+    m[3] = 9.0 + 0.1 * v;    /* yy */
+    m[4] = 0.2 + 0.001 * v;  /* yz */
+    m[5] = 16.5 + 0.3 * v;   /* zz */
 }
 
 static float fixture_val(vt_idx v)
@@ -168,8 +170,8 @@ static char *read_text(const char *path)
 
 /* A read-back mesh equals the fixture: same counts, coordinates, tets and
  * (when the format carries them) metric and intensity, bit for bit. */
-static void assert_same_mesh(const struct vt_mesh *a, const struct vt_mesh *b, int has_met,
-                             int has_val)
+static void assert_same_mesh(const struct vt_mesh *a, const struct vt_mesh *b,
+                             int has_met, int has_val)
 {
     assert_int_equal(b->nv, a->nv);
     assert_int_equal(b->nt, a->nt);
@@ -207,8 +209,9 @@ static void test_medit_roundtrip(void **state)
     assert_non_null(strstr(text, "\nTriangles\n48\n"));
     free(text);
     text = read_text(sol);
-    assert_non_null(strstr(text, "SolAtVertices\n27\n1 3\n4 0.5 9 -0.29999999999999999 0.20000000000000001 "
-                                 "16.5\n"));
+    assert_non_null(strstr(
+        text, "SolAtVertices\n27\n1 3\n4 0.5 9 -0.29999999999999999 0.20000000000000001 "
+              "16.5\n"));
     free(text);
     /* The dispatching reader finds the .sol beside the .mesh. */
     assert_int_equal(vt_meshio_read(p, &r, NULL, &err), VT_OK);
@@ -232,7 +235,8 @@ static void test_msh_roundtrip(void **state)
     assert_non_null(strstr(text, "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n"));
     assert_non_null(strstr(text, "$Nodes\n1 27 1 27\n3 1 0 27\n1\n2\n"));
     assert_non_null(strstr(text, "$Elements\n1 48 1 48\n3 1 4 48\n1 "));
-    assert_non_null(strstr(text, "\"quality\"\n1\n0\n3\n0\n1\n48\n1 0.5\n2 0.51000000000000001\n"));
+    assert_non_null(
+        strstr(text, "\"quality\"\n1\n0\n3\n0\n1\n48\n1 0.5\n2 0.51000000000000001\n"));
     assert_non_null(strstr(text, "\"nonconformity\"\n1\n0\n3\n0\n1\n48\n1 1\n2 0.5\n"));
     free(text);
 }
@@ -494,12 +498,13 @@ static const struct bad BAD[] = {
     {HDR "Vertices\n3\n0 0 0 0\n1 0 0 0\n0 1 0 0\n0 0 1 0\n" T1, NULL, VT_EFORMAT,
      "Vertices: more entries than the count 3 announces"},
     {HDR V4 "Tetrahedra\n2\n1 2 3 4 1\n", NULL, VT_EFORMAT,
-     "Tetrahedra: the count says 2 entries but entry 2 is incomplete (found 'end of file')"},
+     "Tetrahedra: the count says 2 entries but entry 2 is incomplete (found 'end of "
+     "file')"},
     {HDR "Vertices\n200000000\n0 0 0 0\n", NULL, VT_ETOOLARGE,
      "count 200000000 exceeds the limit 100000000"},
     {HDR "Vertices\n-4\n", NULL, VT_EFORMAT, "negative count"},
-    {HDR "Vertices\n5\n0 0 0 0\n1 0 0 0\n0 1 0 0\n1 1 0 0\n0 0 1 0\n" T1, NULL, VT_EINVALIDMESH,
-     "tetrahedron 1 (1 2 3 4) is degenerate"},
+    {HDR "Vertices\n5\n0 0 0 0\n1 0 0 0\n0 1 0 0\n1 1 0 0\n0 0 1 0\n" T1, NULL,
+     VT_EINVALIDMESH, "tetrahedron 1 (1 2 3 4) is degenerate"},
     {HDR V4 "Tetrahedra\n1\n1 2 3 3 1\n", NULL, VT_EINVALIDMESH, "is degenerate"},
     {HDR V4 "Tetrahedra\n3\n1 2 3 4 1\n1 2 3 4 1\n1 2 3 4 1\n", NULL, VT_EINVALIDMESH,
      "is shared by more than two tets"},
@@ -538,10 +543,11 @@ static void test_medit_errors(void **state)
         write_text(p, BAD[k].mesh);
         if (BAD[k].sol)
             write_text(s, BAD[k].sol);
-        enum vt_status st = vt_meshio_read_medit(p, BAD[k].sol ? s : NULL, &r, NULL, &err);
+        enum vt_status st =
+            vt_meshio_read_medit(p, BAD[k].sol ? s : NULL, &r, NULL, &err);
         if (st != BAD[k].st || !strstr(err.msg, BAD[k].msg))
-            fail_msg("case %zu: got %s '%s', want %s '%s'", k, vt_status_name(st), err.msg,
-                     vt_status_name(BAD[k].st), BAD[k].msg);
+            fail_msg("case %zu: got %s '%s', want %s '%s'", k, vt_status_name(st),
+                     err.msg, vt_status_name(BAD[k].st), BAD[k].msg);
         assert_null(r);
         assert_int_equal(err.code, BAD[k].st);
     }
@@ -629,7 +635,8 @@ static void test_msh_errors(void **state)
         {"$MeshFormat\n2.2 0 8\n$EndMeshFormat\n", NULL, VT_EUNSUPPORTED, "version 2.2"},
         {"$MeshFormat\n4.1 1 8\n$EndMeshFormat\n", NULL, VT_EUNSUPPORTED, "binary"},
         {"$Nodes\n", NULL, VT_EFORMAT, "must begin with $MeshFormat"},
-        {"$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Nodes\n1 2 1 2\n3 1 0 2\n1\n3\n0 0 0\n1 1 "
+        {"$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Nodes\n1 2 1 2\n3 1 0 2\n1\n3\n0 0 0\n1 "
+         "1 "
          "1\n$EndNodes\n",
          NULL, VT_EFORMAT, "node tag 3: the tags must be 1..2"},
         {"$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Nodes\n1 4 1 4\n3 1 0 4\n1\n2\n3\n4\n"
@@ -656,20 +663,21 @@ static void test_msh_errors(void **state)
         write_text(p, MBAD[k].mesh);
         enum vt_status st = vt_meshio_read_msh(p, &r, NULL, &err);
         if (st != MBAD[k].st || !strstr(err.msg, MBAD[k].msg))
-            fail_msg("case %zu: got %s '%s', want %s '%s'", k, vt_status_name(st), err.msg,
-                     vt_status_name(MBAD[k].st), MBAD[k].msg);
+            fail_msg("case %zu: got %s '%s', want %s '%s'", k, vt_status_name(st),
+                     err.msg, vt_status_name(MBAD[k].st), MBAD[k].msg);
         assert_null(r);
     }
     /* what Gmsh itself writes for a volume: extra point/surface blocks,
      * nodes in two blocks out of order, comments */
     struct vt_error err = {0};
     struct vt_mesh *r = NULL;
-    write_text(p, "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Comments\nhi\n$EndComments\n"
-                  "$Entities\n1 0 0 1\n1 0 0 0 0\n1 0 0 0 1 1 1 0 0\n$EndEntities\n"
-                  "$Nodes\n2 4 1 4\n0 1 0 1\n3\n0 1 0\n3 1 0 3\n4\n1\n2\n0 0 1\n0 0 0\n1 0 "
-                  "0\n$EndNodes\n$Elements\n2 2 1 2\n0 1 15 1\n1 3\n3 1 4 1\n2 1 2 3 "
-                  "4\n$EndElements\n$NodeData\n1\n\"other\"\n1\n0\n3\n0\n1\n4\n1 1\n2 2\n3 3\n4 "
-                  "4\n$EndNodeData\n");
+    write_text(
+        p, "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$Comments\nhi\n$EndComments\n"
+           "$Entities\n1 0 0 1\n1 0 0 0 0\n1 0 0 0 1 1 1 0 0\n$EndEntities\n"
+           "$Nodes\n2 4 1 4\n0 1 0 1\n3\n0 1 0\n3 1 0 3\n4\n1\n2\n0 0 1\n0 0 0\n1 0 "
+           "0\n$EndNodes\n$Elements\n2 2 1 2\n0 1 15 1\n1 3\n3 1 4 1\n2 1 2 3 "
+           "4\n$EndElements\n$NodeData\n1\n\"other\"\n1\n0\n3\n0\n1\n4\n1 1\n2 2\n3 3\n4 "
+           "4\n$EndNodeData\n");
     assert_int_equal(vt_meshio_read_msh(p, &r, NULL, &err), VT_OK);
     assert_int_equal(r->nv, 4);
     assert_int_equal(r->nt, 1);
@@ -751,7 +759,8 @@ static void test_export(void **state)
         tv[k] = m->tv[k];
     for (size_t v = 0; v < nv; v++)
         val[v] = m->val[v];
-    fprintf(fp, "{\n  \"nv\": %zu,\n  \"nt\": %zu,\n  \"boundary_triangles\": 48,\n", nv, nt);
+    fprintf(fp, "{\n  \"nv\": %zu,\n  \"nt\": %zu,\n  \"boundary_triangles\": 48,\n", nv,
+            nt);
     fprintf(fp, "  \"metric_order\": \"xx xy xz yy yz zz\",\n");
     json_array(fp, "xf", &XF[0][0], 12, 0);
     json_array(fp, "points", m->xyz, 3 * nv, 0);
@@ -764,7 +773,8 @@ static void test_export(void **state)
     assert_int_equal(fclose(fp), 0);
     free(tv);
     free(val);
-    const char *all[5] = {"mesh.vtu", "mesh.msh", "mesh.mesh", "mesh_xf.vtu", "mesh_xf.msh"};
+    const char *all[5] = {"mesh.vtu", "mesh.msh", "mesh.mesh", "mesh_xf.vtu",
+                          "mesh_xf.msh"};
     for (int k = 0; k < 5; k++) {
         struct vt_mesh *r = NULL;
         snprintf(p, sizeof p, "%s/%s", dir, all[k]);
