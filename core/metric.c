@@ -1,0 +1,506 @@
+/* The image metric: from Hessian to metric tensor, the background field on
+ * the voxel grid, metric lengths, quality and non-conformity (DESIGN.md
+ * section 3; paper Eqs. 6-9).  See metric.h for the contract.
+ *
+ * Field construction is the hot loop of a job (8.7 million voxels for the
+ * paper's trunk).  The Hessian (hessian.c) is produced row by row and turned
+ * into the metric at once, so no Hessian volume is ever stored: the field is
+ * its 24 bytes per voxel plus per-thread scratch of O(nx ny).  Threads take
+ * contiguous z-slab ranges; every voxel's arithmetic is the same whatever
+ * the split, so the field is bitwise independent of nthreads.
+ *
+ * Per voxel, the eigen-decomposition is skipped when the spectral radius,
+ * bounded by ||H||_F, is at most half of what the lower clamp needs: all
+ * three eigenvalues are then clamped to 1/hmax^2 whatever the solver's
+ * rounding, and the result 1/hmax^2 I is what the full path returns too,
+ * because three equal processed eigenvalues are always recomposed exactly as
+ * a multiple of I (R c I R^T = c I).  In piecewise-constant images that is
+ * most voxels.
+ *
+ * Lengths use the closed form for a geometric variation of the length scale
+ * between two points, l = (la - lb) / ln(la / lb), evaluated as
+ * la x / log1p(x), x = (lb - la) / la, which is exact to rounding for
+ * la ~ lb, where the quotient form cancels.
+ */
+#include "metric.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <stdint.h>
+#include <stdlib.h>
+
+#include "eigen.h"
+#include "hessian.h"
+
+/* Constants of vt_metric_from_hessian for one parameter set. */
+struct metric_consts {
+    double k;      /* VT_METRIC_SCALE / telm^2 */
+    double lo, hi; /* 1/hmax^2, 1/hmin^2 */
+    double inv_s2; /* 1/stretch^2 */
+    double skip2;  /* ||H||_F^2 below which every eigenvalue clamps to lo */
+};
+
+static void metric_consts_init(struct metric_consts *c, const struct vt_metric_params *mp)
+{
+    c->k = VT_METRIC_SCALE / (mp->telm * mp->telm);
+    c->lo = 1.0 / (mp->hmax_mm * mp->hmax_mm);
+    c->hi = 1.0 / (mp->hmin_mm * mp->hmin_mm);
+    c->inv_s2 = 1.0 / (mp->stretch * mp->stretch);
+    double t = 0.5 * c->lo / c->k;
+    c->skip2 = t * t;
+}
+
+static void metric_from_hessian(const double h[6], const struct metric_consts *c,
+                                double m[6])
+{
+    double f2 = h[0] * h[0] + h[3] * h[3] + h[5] * h[5] +
+                2.0 * (h[1] * h[1] + h[2] * h[2] + h[4] * h[4]);
+    double lp[3];
+    double w[3], r[9];
+    if (f2 <= c->skip2) {
+        lp[0] = lp[1] = lp[2] = c->lo;
+    } else {
+        vt_sym3_eigen_fast(h, w, r);
+        double lmax = 0;
+        for (int i = 0; i < 3; i++) {
+            double v = fabs(w[i]) * c->k;
+            /* Written so that a NaN or infinite product lands on a bound. */
+            v = v < c->hi ? v : c->hi;
+            v = v > c->lo ? v : c->lo;
+            lp[i] = v;
+            lmax = v > lmax ? v : lmax;
+        }
+        double floor = lmax * c->inv_s2;
+        for (int i = 0; i < 3; i++)
+            lp[i] = lp[i] > floor ? lp[i] : floor;
+    }
+    if (lp[0] == lp[1] && lp[1] == lp[2]) {
+        m[0] = m[3] = m[5] = lp[0];
+        m[1] = m[2] = m[4] = 0;
+        return;
+    }
+    static const int idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
+    for (int q = 0; q < 6; q++) {
+        const double *ri = r + 3 * idx[q][0], *rj = r + 3 * idx[q][1];
+        m[q] = ri[0] * lp[0] * rj[0] + ri[1] * lp[1] * rj[1] + ri[2] * lp[2] * rj[2];
+    }
+}
+
+void vt_metric_from_hessian(const double h[6], const struct vt_metric_params *mp,
+                            double m[6])
+{
+    struct metric_consts c;
+    metric_consts_init(&c, mp);
+    metric_from_hessian(h, &c, m);
+}
+
+static bool params_valid(const struct vt_metric_params *mp)
+{
+    return mp && mp->telm > 0 && isfinite(mp->telm) && mp->hmin_mm > 0 &&
+           isfinite(mp->hmax_mm) && mp->hmax_mm >= mp->hmin_mm && mp->stretch >= 1 &&
+           isfinite(mp->stretch);
+}
+
+struct field_job {
+    const struct vt_hessian_plan *plan;
+    const struct vt_volume *vol;
+    const struct metric_consts *c;
+    float *m;
+    double offset, scale;
+    int k0, k1;
+    enum vt_status st;
+};
+
+static void metric_row(void *ctx, int j, int k, const double *const h[6])
+{
+    const struct field_job *job = ctx;
+    int nx = job->vol->nx;
+    float *o = job->m + 6 * (size_t)nx * ((size_t)j + (size_t)job->vol->ny * (size_t)k);
+    for (int i = 0; i < nx; i++) {
+        double hv[6] = {h[0][i], h[1][i], h[2][i], h[3][i], h[4][i], h[5][i]}, mv[6];
+        metric_from_hessian(hv, job->c, mv);
+        for (int q = 0; q < 6; q++)
+            o[6 * i + q] = (float)mv[q];
+    }
+}
+
+static void *field_worker(void *arg)
+{
+    struct field_job *job = arg;
+    job->st = vt_hessian_grid_rows(job->plan, job->vol->data, job->offset, job->scale,
+                                   job->k0, job->k1, metric_row, job);
+    return NULL;
+}
+
+enum { MAX_THREADS = 256 };
+
+static enum vt_status run_jobs(struct field_job *jobs, int nt)
+{
+    pthread_t tid[MAX_THREADS];
+    bool started[MAX_THREADS] = {false};
+    for (int t = 1; t < nt; t++)
+        started[t] = pthread_create(&tid[t], NULL, field_worker, &jobs[t]) == 0;
+    field_worker(&jobs[0]);
+    /* A thread that could not start is run here: same slabs, same bits. */
+    for (int t = 1; t < nt; t++) {
+        if (started[t])
+            pthread_join(tid[t], NULL);
+        else
+            field_worker(&jobs[t]);
+    }
+    for (int t = 0; t < nt; t++)
+        if (jobs[t].st != VT_OK)
+            return jobs[t].st;
+    return VT_OK;
+}
+
+enum vt_status vt_metric_field_create(struct vt_metric_field **out,
+                                      const struct vt_volume *vol, int rings,
+                                      const struct vt_metric_params *mp, int nthreads)
+{
+    if (!out || !vol || !vol->data || vol->nx < 1 || vol->ny < 1 || vol->nz < 1 ||
+        (rings != 1 && rings != 2) || !params_valid(mp) || nthreads < 1)
+        return VT_EINVAL;
+    size_t nv = (size_t)vol->nx * (size_t)vol->ny * (size_t)vol->nz;
+    if (nv > SIZE_MAX / (6 * sizeof(float)))
+        return VT_ENOMEM;
+    enum vt_status st = VT_ENOMEM;
+    struct vt_hessian_plan *plan = NULL;
+    struct field_job *jobs = NULL;
+    struct vt_metric_field *f = calloc(1, sizeof *f);
+    if (!f)
+        goto fail;
+    f->vol = vol;
+    f->m = malloc(nv * 6 * sizeof(float));
+    if (!f->m)
+        goto fail;
+    st = vt_hessian_plan_create(&plan, vol->nx, vol->ny, vol->nz, vol->spacing_mm, rings);
+    if (st != VT_OK)
+        goto fail;
+    struct metric_consts c;
+    metric_consts_init(&c, mp);
+    int nt = nthreads < vol->nz ? nthreads : vol->nz;
+    nt = nt < MAX_THREADS ? nt : MAX_THREADS;
+    st = VT_ENOMEM;
+    jobs = calloc((size_t)nt, sizeof *jobs);
+    if (!jobs)
+        goto fail;
+    /* Same normalisation as vt_volume_norm, in double. */
+    double range = (double)vol->vmax - (double)vol->vmin;
+    for (int t = 0; t < nt; t++) {
+        jobs[t] = (struct field_job){plan, vol, &c, f->m, vol->vmin, range > 0 ? 1.0 / range : 0,
+                                     (int)((int64_t)vol->nz * t / nt),
+                                     (int)((int64_t)vol->nz * (t + 1) / nt), VT_OK};
+    }
+    st = run_jobs(jobs, nt);
+    if (st != VT_OK)
+        goto fail;
+    free(jobs);
+    vt_hessian_plan_destroy(plan);
+    *out = f;
+    return VT_OK;
+fail:
+    free(jobs);
+    vt_hessian_plan_destroy(plan);
+    vt_metric_field_destroy(f);
+    return st;
+}
+
+void vt_metric_field_destroy(struct vt_metric_field *f)
+{
+    if (!f)
+        return;
+    free(f->m);
+    free(f);
+}
+
+/* Cell index and fraction of coordinate x on an axis of n samples. */
+static void cell(double x, double h, int n, int *i0, double *t)
+{
+    double u = x / h;
+    double top = (double)(n - 1);
+    u = u > 0 ? u : 0; /* NaN ends at 0 */
+    u = u < top ? u : top;
+    if (n < 2) {
+        *i0 = 0, *t = 0;
+        return;
+    }
+    int i = (int)u;
+    if (i > n - 2)
+        i = n - 2;
+    *i0 = i;
+    *t = u - i;
+}
+
+void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
+                            double m[6])
+{
+    const struct vt_volume *vol = f->vol;
+    int i, j, k;
+    double tx, ty, tz;
+    cell(p[0], vol->spacing_mm[0], vol->nx, &i, &tx);
+    cell(p[1], vol->spacing_mm[1], vol->ny, &j, &ty);
+    cell(p[2], vol->spacing_mm[2], vol->nz, &k, &tz);
+    size_t sx = vol->nx > 1 ? 6 : 0, sy = vol->ny > 1 ? 6 * (size_t)vol->nx : 0,
+           sz = vol->nz > 1 ? 6 * (size_t)vol->nx * (size_t)vol->ny : 0;
+    const float *b = f->m + 6 * ((size_t)i + (size_t)vol->nx * ((size_t)j +
+                                                                (size_t)vol->ny * (size_t)k));
+    double wx[2] = {1 - tx, tx}, wy[2] = {1 - ty, ty}, wz[2] = {1 - tz, tz};
+    for (int q = 0; q < 6; q++)
+        m[q] = 0;
+    for (int c = 0; c < 8; c++) {
+        int a = c & 1, bb = (c >> 1) & 1, cc = c >> 2;
+        double w = wx[a] * wy[bb] * wz[cc];
+        const float *v = b + a * sx + bb * sy + cc * sz;
+        for (int q = 0; q < 6; q++)
+            m[q] += w * (double)v[q];
+    }
+}
+
+double vt_metric_dot(const double m[6], const double e[3])
+{
+    return m[0] * e[0] * e[0] + m[3] * e[1] * e[1] + m[5] * e[2] * e[2] +
+           2.0 * (m[1] * e[0] * e[1] + m[2] * e[0] * e[2] + m[4] * e[1] * e[2]);
+}
+
+/* (la - lb) / ln(la / lb) without cancellation; 0 when either is 0. */
+static double geometric_mean_length(double la, double lb)
+{
+    if (la == lb)
+        return la;
+    if (!(la > 0) || !(lb > 0))
+        return 0;
+    double x = (lb - la) / la;
+    return la * x / log1p(x);
+}
+
+static double point_length(const double m[6], const double e[3])
+{
+    double d = vt_metric_dot(m, e);
+    return d > 0 ? sqrt(d) : 0;
+}
+
+double vt_metric_length_endpoints(const double ma[6], const double mb[6], const double a[3],
+                                  const double b[3])
+{
+    double e[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
+    return geometric_mean_length(point_length(ma, e), point_length(mb, e));
+}
+
+enum { LEN_BUF = 256, MAX_SUBSEG = 1 << 22 };
+
+/* Length of sub-segment point q of k along a + t e: sqrt(e^T M e) / k. */
+static double sample_length(const struct vt_metric_field *f, const double a[3],
+                            const double e[3], int q, int k)
+{
+    double t = (double)q / k, p[3] = {a[0] + t * e[0], a[1] + t * e[1], a[2] + t * e[2]},
+           m[6];
+    vt_metric_field_sample(f, p, m);
+    return point_length(m, e) / k;
+}
+
+double vt_metric_length_field(const struct vt_metric_field *f, const double a[3],
+                              const double b[3], double *t_half)
+{
+    const double *sp = f->vol->spacing_mm;
+    double e[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
+    double eu = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+    double hmin = fmin(sp[0], fmin(sp[1], sp[2]));
+    double kd = ceil(eu / hmin);
+    int k = kd >= 1 ? (kd < MAX_SUBSEG ? (int)kd : MAX_SUBSEG) : 1; /* NaN -> 1 */
+    double buf[LEN_BUF + 1];
+    bool stored = k <= LEN_BUF;
+    double total = 0, prev = sample_length(f, a, e, 0, k);
+    if (stored)
+        buf[0] = prev;
+    for (int q = 1; q <= k; q++) {
+        double cur = sample_length(f, a, e, q, k);
+        if (stored)
+            buf[q] = cur;
+        total += geometric_mean_length(prev, cur);
+        prev = cur;
+    }
+    if (!t_half)
+        return total;
+    *t_half = 0.5;
+    if (!(total > 0))
+        return total;
+    /* Walk again (from the buffer, or re-sampling the same points, which
+     * gives the same values) to the sub-segment holding half the length. */
+    double half = 0.5 * total, cum = 0;
+    prev = stored ? buf[0] : sample_length(f, a, e, 0, k);
+    for (int q = 1; q <= k; q++) {
+        double cur = stored ? buf[q] : sample_length(f, a, e, q, k);
+        double l = geometric_mean_length(prev, cur);
+        if (cum + l >= half || q == k) {
+            double frac = l > 0 ? (half - cum) / l : 0.5;
+            frac = frac < 0 ? 0 : (frac > 1 ? 1 : frac);
+            *t_half = (q - 1 + frac) / k;
+            break;
+        }
+        cum += l;
+        prev = cur;
+    }
+    return total;
+}
+
+double vt_metric_tet_quality(const double p[4][3], const double m[6])
+{
+    double e[6][3];
+    static const int ev[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    double sum = 0;
+    for (int q = 0; q < 6; q++) {
+        for (int d = 0; d < 3; d++)
+            e[q][d] = p[ev[q][1]][d] - p[ev[q][0]][d];
+        sum += vt_metric_dot(m, e[q]);
+    }
+    double v6 = e[0][0] * (e[1][1] * e[2][2] - e[1][2] * e[2][1]) -
+                e[0][1] * (e[1][0] * e[2][2] - e[1][2] * e[2][0]) +
+                e[0][2] * (e[1][0] * e[2][1] - e[1][1] * e[2][0]);
+    double det = vt_sym3_det(m);
+    if (!(sum > 0) || !(det > 0))
+        return 0;
+    double vm = fabs(v6) / 6.0 * sqrt(det);
+    double c = cbrt(3.0 * vm);
+    double q = 12.0 * c * c / sum;
+    return v6 < 0 ? -q : q;
+}
+
+void vt_metric_mean4(const double *m0, const double *m1, const double *m2,
+                     const double *m3, double out[6])
+{
+    for (int q = 0; q < 6; q++)
+        out[q] = 0.25 * (m0[q] + m1[q] + m2[q] + m3[q]);
+}
+
+/* Solves the 6x6 system a x = b by Gaussian elimination with partial
+ * pivoting; false when a pivot is below tol (rows are O(1) here). */
+static bool solve6(double a[6][6], double b[6], double x[6], double tol)
+{
+    for (int c = 0; c < 6; c++) {
+        int piv = c;
+        for (int r = c + 1; r < 6; r++)
+            if (fabs(a[r][c]) > fabs(a[piv][c]))
+                piv = r;
+        if (!(fabs(a[piv][c]) > tol))
+            return false;
+        if (piv != c) {
+            for (int q = 0; q < 6; q++) {
+                double t = a[c][q];
+                a[c][q] = a[piv][q];
+                a[piv][q] = t;
+            }
+            double t = b[c];
+            b[c] = b[piv];
+            b[piv] = t;
+        }
+        for (int r = c + 1; r < 6; r++) {
+            double f = a[r][c] / a[c][c];
+            for (int q = c; q < 6; q++)
+                a[r][q] -= f * a[c][q];
+            b[r] -= f * b[c];
+        }
+    }
+    for (int c = 5; c >= 0; c--) {
+        double s = b[c];
+        for (int q = c + 1; q < 6; q++)
+            s -= a[c][q] * x[q];
+        x[c] = s / a[c][c];
+    }
+    return true;
+}
+
+static void sym_to_full(const double s[6], double f[3][3])
+{
+    f[0][0] = s[0], f[0][1] = f[1][0] = s[1], f[0][2] = f[2][0] = s[2];
+    f[1][1] = s[3], f[1][2] = f[2][1] = s[4], f[2][2] = s[5];
+}
+
+/* The metric in which the tet is regular with unit edges: e^T M e = 1 on
+ * its six edges.  Edges are scaled by the longest so the system is O(1).
+ * For any non-degenerate tet M = (E T^-1)^-T (E T^-1)^-1 with E its edge
+ * matrix and T a unit regular tet's, hence SPD; a non-SPD or singular
+ * solution only comes from a (nearly) flat tet, reported as false. */
+static bool unit_metric(const double p[4][3], double mk[6])
+{
+    static const int ev[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    double e[6][3], L = 0;
+    for (int q = 0; q < 6; q++) {
+        for (int d = 0; d < 3; d++)
+            e[q][d] = p[ev[q][1]][d] - p[ev[q][0]][d];
+        L = fmax(L, sqrt(e[q][0] * e[q][0] + e[q][1] * e[q][1] + e[q][2] * e[q][2]));
+    }
+    if (!(L > 0) || !isfinite(L))
+        return false;
+    double v6 = (e[0][0] * (e[1][1] * e[2][2] - e[1][2] * e[2][1]) -
+                 e[0][1] * (e[1][0] * e[2][2] - e[1][2] * e[2][0]) +
+                 e[0][2] * (e[1][0] * e[2][1] - e[1][1] * e[2][0])) /
+                (L * L * L);
+    if (!(fabs(v6) > 1e-12))
+        return false;
+    double a[6][6], b[6], x[6];
+    for (int q = 0; q < 6; q++) {
+        double u = e[q][0] / L, v = e[q][1] / L, w = e[q][2] / L;
+        double row[6] = {u * u, 2 * u * v, 2 * u * w, v * v, 2 * v * w, w * w};
+        for (int c = 0; c < 6; c++)
+            a[q][c] = row[c];
+        b[q] = 1;
+    }
+    if (!solve6(a, b, x, 1e-14))
+        return false;
+    double s = 1.0 / (L * L);
+    for (int q = 0; q < 6; q++)
+        mk[q] = x[q] * s;
+    double m2 = mk[0] * mk[3] - mk[1] * mk[1];
+    return mk[0] > 0 && m2 > 0 && vt_sym3_det(mk) > 0;
+}
+
+double vt_metric_nonconformity(const double p[4][3], const double ms[6])
+{
+    double mk[6], msi[6], mki[6];
+    if (!unit_metric(p, mk) || !vt_sym3_inverse(ms, msi) || !vt_sym3_inverse(mk, mki))
+        return INFINITY;
+    double A[3][3], B[3][3], S[3][3], K[3][3], SI[3][3], KI[3][3];
+    sym_to_full(ms, S);
+    sym_to_full(mk, K);
+    sym_to_full(msi, SI);
+    sym_to_full(mki, KI);
+    double fro = 0;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            A[i][j] = SI[i][0] * K[0][j] + SI[i][1] * K[1][j] + SI[i][2] * K[2][j];
+            B[i][j] = KI[i][0] * S[0][j] + KI[i][1] * S[1][j] + KI[i][2] * S[2][j];
+            double d = A[i][j] + B[i][j] - (i == j ? 2.0 : 0.0);
+            fro += d * d;
+        }
+    return sqrt(fro);
+}
+
+double vt_sym3_det(const double a[6])
+{
+    return a[0] * (a[3] * a[5] - a[4] * a[4]) - a[1] * (a[1] * a[5] - a[4] * a[2]) +
+           a[2] * (a[1] * a[4] - a[3] * a[2]);
+}
+
+bool vt_sym3_inverse(const double a[6], double inv[6])
+{
+    double c0 = a[3] * a[5] - a[4] * a[4];
+    double c1 = a[2] * a[4] - a[1] * a[5];
+    double c2 = a[1] * a[4] - a[2] * a[3];
+    double det = a[0] * c0 + a[1] * c1 + a[2] * c2;
+    if (det == 0 || !isfinite(det))
+        return false;
+    double r = 1.0 / det;
+    double out[6] = {c0 * r,
+                     c1 * r,
+                     c2 * r,
+                     (a[0] * a[5] - a[2] * a[2]) * r,
+                     (a[1] * a[2] - a[0] * a[4]) * r,
+                     (a[0] * a[3] - a[1] * a[1]) * r};
+    for (int q = 0; q < 6; q++) {
+        if (!isfinite(out[q]))
+            return false;
+        inv[q] = out[q];
+    }
+    return true;
+}
