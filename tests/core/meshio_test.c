@@ -258,6 +258,13 @@ static void test_vtu_roundtrip(void **state)
     long payload = 27 * (4 + 72 + 24) + 48 * (8 + 8 + 32 + 8 + 1) + 8 * 8;
     assert_true(sb.st_size > payload && sb.st_size < payload + 2000);
     assert_int_equal(sb.st_mode & 0777, 0644);
+    /* Little endian whatever the host: the first block count, 27 * 4 = 108
+     * bytes of intensities, then the first intensity 100.0f = 0x42c80000. */
+    char *text = read_text(p);
+    const unsigned char *u = (const unsigned char *)strstr(text, "   _") + 4;
+    const unsigned char want[12] = {108, 0, 0, 0, 0, 0, 0, 0, 0x00, 0x00, 0xc8, 0x42};
+    assert_memory_equal(u, want, sizeof want);
+    free(text);
 }
 
 /* Written in scanner coordinates and read back: positions are A p + b
