@@ -507,7 +507,25 @@ static enum vt_status bad_voxel(int64_t idx, const int n[3], double raw, double 
                         (long long)i, (long long)j, (long long)k, v, raw);
 }
 
-static enum vt_status read_data(gzFile f, const struct nii_hdr *h,
+/* zlib's gzerror() starts its message with the file name; messages here
+ * never carry paths (they may reach an HTTP client), so that is cut off.
+ * System errors give VT_EIO, a corrupt stream VT_EFORMAT. */
+static enum vt_status gz_fail(gzFile f, const char *path, enum vt_status code,
+                              const char *what, struct vt_error *err)
+{
+    int zerr = Z_OK;
+    const char *msg = gzerror(f, &zerr);
+    if (zerr == Z_ERRNO)
+        return vt_error_set(err, VT_EIO, "%s: %s", what, strerror(errno));
+    size_t n = strlen(path);
+    if (msg && strncmp(msg, path, n) == 0 && msg[n] == ':')
+        for (msg += n + 1; *msg == ' ';)
+            msg++;
+    return vt_error_set(err, code, "%s: %s", what,
+                        msg && *msg ? msg : "unknown zlib error");
+}
+
+static enum vt_status read_data(gzFile f, const char *path, const struct nii_hdr *h,
                                 const struct nii_layout *lay, float *out,
                                 struct vt_error *err)
 {
@@ -532,10 +550,7 @@ static enum vt_status read_data(gzFile f, const struct nii_hdr *h,
             want = CHUNK_BYTES;
         int got = gzread(f, buf, (unsigned)want);
         if (got < 0) {
-            int zerr;
-            const char *msg = gzerror(f, &zerr);
-            st = vt_error_set(err, VT_EFORMAT, "gzip stream error in the data: %s",
-                              msg ? msg : "unknown");
+            st = gz_fail(f, path, VT_EFORMAT, "gzip stream error in the data", err);
             goto fail;
         }
         if (got < want) {
@@ -570,12 +585,8 @@ static enum vt_status parse_header(gzFile f, const char *path,
     unsigned char buf[HDR2_SIZE];
     memset(buf, 0, sizeof buf);
     int got = gzread(f, buf, sizeof buf);
-    if (got < 0) {
-        int zerr;
-        const char *msg = gzerror(f, &zerr);
-        return vt_error_set(err, VT_EFORMAT, "gzip stream error in the header: %s",
-                            msg ? msg : "unknown");
-    }
+    if (got < 0)
+        return gz_fail(f, path, VT_EFORMAT, "cannot read the header", err);
     enum vt_status st = detect_version(h, buf, got, err);
     if (st != VT_OK)
         return st;
@@ -616,7 +627,7 @@ enum vt_status vt_volume_read(struct vt_volume **out, const char *path,
         goto fail;
     }
     if ((st = make_affine(&h, &lay, vol->affine, err)) != VT_OK ||
-        (st = read_data(f, &h, &lay, vol->data, err)) != VT_OK)
+        (st = read_data(f, path, &h, &lay, vol->data, err)) != VT_OK)
         goto fail;
     vol->datatype = h.datatype;
     vol->nifti_version = h.version;
@@ -708,17 +719,14 @@ static void fill_header(const struct vt_volume *vol, struct nifti_1_header *hd)
     memcpy(hd->magic, "n+1", 4);
 }
 
-static enum vt_status write_all(gzFile f, const void *p, size_t n, struct vt_error *err)
+static enum vt_status write_all(gzFile f, const char *path, const void *p, size_t n,
+                                struct vt_error *err)
 {
     const unsigned char *b = p;
     while (n > 0) {
         unsigned part = n > CHUNK_BYTES ? CHUNK_BYTES : (unsigned)n;
-        if (gzwrite(f, b, part) != (int)part) {
-            int zerr;
-            const char *msg = gzerror(f, &zerr);
-            return vt_error_set(err, VT_EIO, "write failed: %s",
-                                zerr == Z_ERRNO ? strerror(errno) : msg);
-        }
+        if (gzwrite(f, b, part) != (int)part)
+            return gz_fail(f, path, VT_EIO, "write failed", err);
         b += part;
         n -= part;
     }
@@ -746,11 +754,11 @@ enum vt_status vt_volume_write(const struct vt_volume *vol, const char *path,
                             errno ? strerror(errno) : "out of memory");
     static const unsigned char ext[4] = {0, 0, 0, 0};
     size_t n = (size_t)vol->nx * (size_t)vol->ny * (size_t)vol->nz;
-    enum vt_status st = write_all(f, &hd, sizeof hd, err);
+    enum vt_status st = write_all(f, path, &hd, sizeof hd, err);
     if (st == VT_OK)
-        st = write_all(f, ext, sizeof ext, err);
+        st = write_all(f, path, ext, sizeof ext, err);
     if (st == VT_OK)
-        st = write_all(f, vol->data, n * sizeof(float), err);
+        st = write_all(f, path, vol->data, n * sizeof(float), err);
     int zst = gzclose(f);
     if (st == VT_OK && zst != Z_OK)
         st = vt_error_set(err, VT_EIO, "write failed when closing the file: %s",

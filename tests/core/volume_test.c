@@ -246,6 +246,16 @@ static void test_corrupt_gzip_stream(void **state)
     assert_int_equal(fwrite(junk, 1, sizeof junk, fp), sizeof junk);
     fclose(fp);
     expect_fail(p, NULL, VT_EFORMAT, "gzip");
+    /* zlib puts the file name in its messages; ours never carry paths. */
+    struct fix *f = *state;
+    struct vt_volume *v = NULL;
+    struct vt_error err = {0};
+    assert_int_equal(vt_volume_read(&v, p, NULL, &err), VT_EFORMAT);
+    assert_null(strstr(err.msg, f->dir));
+    assert_int_equal(vt_volume_read(&v, f->dir, NULL, &err), VT_EIO);
+    assert_non_null(strstr(err.msg, "Is a directory"));
+    assert_null(strstr(err.msg, f->dir));
+    assert_null(v);
 }
 
 static void test_bad_magic(void **state)
