@@ -516,12 +516,12 @@ static enum vt_status gz_fail(gzFile f, const char *path, enum vt_status code,
     int zerr = Z_OK;
     const char *msg = gzerror(f, &zerr);
     if (zerr == Z_ERRNO)
-        return vt_error_set(err, VT_EIO, "%s: %s", what, strerror(errno));
+        return vt_error_set(err, VT_EIO, "error %s: %s", what, strerror(errno));
     size_t n = strlen(path);
     if (msg && strncmp(msg, path, n) == 0 && msg[n] == ':')
         for (msg += n + 1; *msg == ' ';)
             msg++;
-    return vt_error_set(err, code, "%s: %s", what,
+    return vt_error_set(err, code, "gzip stream error %s: %s", what,
                         msg && *msg ? msg : "unknown zlib error");
 }
 
@@ -550,7 +550,7 @@ static enum vt_status read_data(gzFile f, const char *path, const struct nii_hdr
             want = CHUNK_BYTES;
         int got = gzread(f, buf, (unsigned)want);
         if (got < 0) {
-            st = gz_fail(f, path, VT_EFORMAT, "gzip stream error in the data", err);
+            st = gz_fail(f, path, VT_EFORMAT, "reading the data", err);
             goto fail;
         }
         if (got < want) {
@@ -586,7 +586,7 @@ static enum vt_status parse_header(gzFile f, const char *path,
     memset(buf, 0, sizeof buf);
     int got = gzread(f, buf, sizeof buf);
     if (got < 0)
-        return gz_fail(f, path, VT_EFORMAT, "cannot read the header", err);
+        return gz_fail(f, path, VT_EFORMAT, "reading the header", err);
     enum vt_status st = detect_version(h, buf, got, err);
     if (st != VT_OK)
         return st;
@@ -726,7 +726,7 @@ static enum vt_status write_all(gzFile f, const char *path, const void *p, size_
     while (n > 0) {
         unsigned part = n > CHUNK_BYTES ? CHUNK_BYTES : (unsigned)n;
         if (gzwrite(f, b, part) != (int)part)
-            return gz_fail(f, path, VT_EIO, "write failed", err);
+            return gz_fail(f, path, VT_EIO, "writing", err);
         b += part;
         n -= part;
     }
