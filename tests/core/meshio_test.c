@@ -218,6 +218,17 @@ static void test_medit_roundtrip(void **state)
     assert_same_mesh(f->m, r, 1, 0);
     vt_mesh_destroy(r);
     assert_int_equal(count_entries(f->dir, ".tmp."), 0);
+    /* Adjacency never built (all VT_NONE): interior faces would pass for
+     * boundary ones, so no Triangles are written at all. */
+    struct vt_mesh *m = fixture_mesh();
+    for (size_t k = 0; k < 4 * (size_t)m->nt; k++)
+        m->tadj[k] = VT_NONE;
+    assert_int_equal(vt_meshio_write(p, m, NULL, NULL, NULL, &err), VT_OK);
+    text = read_text(p);
+    assert_null(strstr(text, "Triangles"));
+    assert_non_null(strstr(text, "Tetrahedra\n48\n"));
+    free(text);
+    vt_mesh_destroy(m);
 }
 
 static void test_msh_roundtrip(void **state)
