@@ -57,8 +57,10 @@
  * writing with xf = [I | shift] puts the mesh back where it was.  Tets with
  * negative orientation are flipped (two vertices swapped); degenerate tets
  * (|6V| <= 1e-12 l^3, l the longest edge) are refused; the adjacency is
- * built.  Vertices without a metric get the identity, without an intensity
- * 0.  Counts above VT_MESHIO_MAX_COUNT are refused.  Malformed input never
+ * built.  Vertices and tets keep the file's order (so ids are file ids - 1);
+ * vertices within vt_mesh_add_vertex's tolerance of a box plane are snapped
+ * onto it; vertices used by no tet are kept.  Vertices without a metric get
+ * the identity, without an intensity 0.  Counts above VT_MESHIO_MAX_COUNT are refused.  Malformed input never
  * crashes: memory grows with the data actually read, not with the counts a
  * file announces.
  *
