@@ -60,9 +60,9 @@
  * built.  Vertices and tets keep the file's order (so ids are file ids - 1);
  * vertices within vt_mesh_add_vertex's tolerance of a box plane are snapped
  * onto it; vertices used by no tet are kept.  Vertices without a metric get
- * the identity, without an intensity 0.  Counts above VT_MESHIO_MAX_COUNT are refused.  Malformed input never
- * crashes: memory grows with the data actually read, not with the counts a
- * file announces.
+ * the identity, without an intensity 0.  Counts above VT_MESHIO_MAX_COUNT
+ * are refused.  Malformed input never crashes: memory grows with the data
+ * actually read, not with the counts a file announces.
  *
  * Statuses of the readers: VT_EIO (cannot open or read), VT_EFORMAT
  * (malformed number, missing or duplicated section, counts that do not
