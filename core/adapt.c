@@ -356,6 +356,53 @@ static void sample_all(struct vt_remesh *r)
             vt_remesh_sample_vertex(r, v);
 }
 
+static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nstages)
+{
+    memset(u, 0, offsetof(struct run, r));
+    memset(&u->r, 0, offsetof(struct vt_remesh, plan));
+    u->hooks = hooks;
+    u->nstages = nstages;
+    clock_gettime(CLOCK_MONOTONIC, &u->t0);
+}
+
+/* One stage on mesh m against field: samples, adapts, reports. */
+static enum vt_status stage(struct run *u, struct vt_mesh *m,
+                            const struct vt_metric_field *field, const struct vt_volume *vol,
+                            const struct vt_params *p)
+{
+    enum vt_status rc;
+    vt_remesh_cleanup(&u->r);
+    if ((rc = vt_remesh_init(&u->r, m, field, vol, p)) != VT_OK)
+        return rc;
+    sample_all(&u->r);
+    u->iter = 0;
+    if ((rc = report(u, VT_PHASE_INIT)) != VT_OK)
+        return rc;
+    return run_stage(u);
+}
+
+/* Compacts, reports the end, checks the invariants. */
+static enum vt_status finish(struct run *u, struct vt_mesh *m, const struct vt_params *p,
+                             struct vt_error *err)
+{
+    enum vt_status rc;
+    if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK)
+        return rc;
+    u->iter = p->global_max;
+    if ((rc = report(u, VT_PHASE_DONE)) != VT_OK)
+        return rc;
+    return vt_mesh_check(m, err);
+}
+
+static enum vt_status fail_message(enum vt_status rc, struct vt_error *err)
+{
+    if (rc == VT_ECANCELLED)
+        vt_error_set(err, rc, "cancelled");
+    else if (err && err->code == VT_OK)
+        vt_error_set(err, rc, "adaptation failed: %s", vt_status_message(rc));
+    return rc;
+}
+
 enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
                             const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
                             struct vt_stats *final, struct vt_error *err)
@@ -364,17 +411,12 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     enum vt_status rc = vt_params_validate(&p, err);
     if (rc != VT_OK)
         return rc;
-    for (int d = 0; d < 3; d++)
-        if ((d == 0 ? vol->nx : d == 1 ? vol->ny : vol->nz) < 2)
-            return vt_error_set(err, VT_EINVAL,
-                                "volume: every dimension must be >= 2 voxels to mesh");
+    if (vol->nx < 2 || vol->ny < 2 || vol->nz < 2)
+        return vt_error_set(err, VT_EINVAL,
+                            "volume: every dimension must be >= 2 voxels to mesh");
     vt_params_resolve(&p, vol);
     struct run u;
-    memset(&u, 0, offsetof(struct run, r));
-    memset(&u.r, 0, offsetof(struct vt_remesh, plan));
-    u.hooks = hooks;
-    u.nstages = vt_params_stage_count(&p);
-    clock_gettime(CLOCK_MONOTONIC, &u.t0);
+    run_init(&u, hooks, vt_params_stage_count(&p));
     struct vt_mesh *m = NULL;
     struct vt_metric_field *field = NULL;
     if ((rc = initial_mesh(vol, &p, &m)) != VT_OK) {
@@ -390,20 +432,10 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
             vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
             goto fail;
         }
-        vt_remesh_cleanup(&u.r);
-        if ((rc = vt_remesh_init(&u.r, m, field, vol, &p)) != VT_OK)
-            goto fail;
-        sample_all(&u.r);
-        u.iter = 0;
-        if ((rc = report(&u, VT_PHASE_INIT)) != VT_OK || (rc = run_stage(&u)) != VT_OK)
+        if ((rc = stage(&u, m, field, vol, &p)) != VT_OK)
             goto fail;
     }
-    if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK)
-        goto fail;
-    u.iter = p.global_max;
-    if ((rc = report(&u, VT_PHASE_DONE)) != VT_OK)
-        goto fail;
-    if ((rc = vt_mesh_check(m, err)) != VT_OK)
+    if ((rc = finish(&u, m, &p, err)) != VT_OK)
         goto fail;
     if (final)
         *final = u.st;
@@ -412,14 +444,31 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     *out = m;
     return VT_OK;
 fail:
-    if (rc == VT_ECANCELLED)
-        vt_error_set(err, rc, "cancelled");
-    else if (err && err->code == VT_OK)
-        vt_error_set(err, rc, "adaptation failed: %s", vt_status_message(rc));
     vt_remesh_cleanup(&u.r);
     vt_metric_field_destroy(field);
     vt_mesh_destroy(m);
-    return rc;
+    return fail_message(rc, err);
+}
+
+enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *field,
+                             const struct vt_volume *vol, const struct vt_params *p,
+                             const struct vt_adapt_hooks *hooks, struct vt_stats *final,
+                             struct vt_error *err)
+{
+    enum vt_status rc = vt_params_validate(p, err);
+    if (rc != VT_OK)
+        return rc;
+    struct run u;
+    run_init(&u, hooks, 1);
+    rc = stage(&u, m, field, vol, p);
+    if (rc == VT_OK)
+        rc = finish(&u, m, p, err);
+    vt_remesh_cleanup(&u.r);
+    if (rc != VT_OK)
+        return fail_message(rc, err);
+    if (final)
+        *final = u.st;
+    return VT_OK;
 }
 
 enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p_in,

@@ -81,6 +81,15 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
                             const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
                             struct vt_stats *final, struct vt_error *err);
 
+/* Adapts mesh m in place to a given background (metric field, and vol for
+ * intensities, which may be NULL): one stage of Algorithm 1 with the loop
+ * parameters of p (its metric parameters are not used: the metric is
+ * given).  On success m is compacted and checked. */
+enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *field,
+                             const struct vt_volume *vol, const struct vt_params *p,
+                             const struct vt_adapt_hooks *hooks, struct vt_stats *final,
+                             struct vt_error *err);
+
 /* Statistics of mesh m against field f (edge lengths integrated along each
  * edge), with nthreads threads (result independent of nthreads).  Fills the
  * geometric fields of st; leaves the counters and phase fields alone. */

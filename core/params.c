@@ -2,8 +2,10 @@
  * one validator; see params.h. */
 #include "params.h"
 
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 static const char *const initial_names[] = {"coarse", "dual", NULL};
@@ -71,6 +73,81 @@ const struct vt_param_desc *vt_params_find(const char *key)
         if (strcmp(VT_PARAMS[i].key, key) == 0)
             return &VT_PARAMS[i];
     return NULL;
+}
+
+static bool parse_double(const char *s, double *out)
+{
+    char *end;
+    errno = 0;
+    double v = strtod(s, &end);
+    if (end == s || *end != '\0' || errno == ERANGE || !isfinite(v))
+        return false;
+    *out = v;
+    return true;
+}
+
+enum vt_status vt_params_set(struct vt_params *p, const char *key, const char *value,
+                             struct vt_error *err)
+{
+    const struct vt_param_desc *d = vt_params_find(key);
+    if (!d)
+        return vt_error_set(err, VT_EPARAM, "%s: unknown parameter", key);
+    char *field = (char *)p + d->offset;
+    double x;
+    switch (d->type) {
+    case VT_PT_DOUBLE:
+        if (!parse_double(value, &x))
+            return vt_error_set(err, VT_EPARAM, "%s: expected a number (got '%s')", key,
+                                value);
+        *(double *)field = x;
+        return VT_OK;
+    case VT_PT_INT:
+        if (!parse_double(value, &x) || x != floor(x) || fabs(x) > 1e9)
+            return vt_error_set(err, VT_EPARAM, "%s: expected an integer (got '%s')", key,
+                                value);
+        *(int *)field = (int)x;
+        return VT_OK;
+    case VT_PT_BOOL:
+        if (!strcmp(value, "true") || !strcmp(value, "1"))
+            *(bool *)field = true;
+        else if (!strcmp(value, "false") || !strcmp(value, "0"))
+            *(bool *)field = false;
+        else
+            return vt_error_set(err, VT_EPARAM, "%s: expected true or false (got '%s')",
+                                key, value);
+        return VT_OK;
+    case VT_PT_ENUM:
+        for (int i = 0; d->enum_names[i]; i++)
+            if (!strcmp(value, d->enum_names[i])) {
+                *(int *)field = i;
+                return VT_OK;
+            }
+        return vt_error_set(err, VT_EPARAM, "%s: unknown value '%s'", key, value);
+    case VT_PT_STAGES: {
+        int n = 0;
+        const char *s = value;
+        while (*s) {
+            char buf[64];
+            size_t len = strcspn(s, ",");
+            if (len == 0 || len >= sizeof buf || n >= VT_MAX_STAGES)
+                return vt_error_set(err, VT_EPARAM,
+                                    "stages: expected up to %d comma-separated numbers "
+                                    "(got '%s')",
+                                    VT_MAX_STAGES, value);
+            memcpy(buf, s, len);
+            buf[len] = '\0';
+            if (!parse_double(buf, &p->stages[n]))
+                return vt_error_set(err, VT_EPARAM, "stages: '%s' is not a number", buf);
+            n++;
+            s += len;
+            if (*s == ',')
+                s++;
+        }
+        p->nstages = n;
+        return VT_OK;
+    }
+    }
+    return vt_error_set(err, VT_EINTERNAL, "%s: bad descriptor", key);
 }
 
 /* A double rule: lo < v (or lo <= v when closed) and v <= hi. */

@@ -73,6 +73,12 @@ void vt_params_default(struct vt_params *p);
 /* Looks up a descriptor by key; NULL if unknown. */
 const struct vt_param_desc *vt_params_find(const char *key);
 
+/* Sets one parameter from its text form ("5", "true", "dual", "3,5,10"),
+ * as the command line gives it.  VT_EPARAM with "key: ..." in err for an
+ * unknown key or a malformed value (the range rules are vt_params_validate's). */
+enum vt_status vt_params_set(struct vt_params *p, const char *key, const char *value,
+                             struct vt_error *err);
+
 /* Checks every rule; VT_EPARAM with "field: rule (got value)" in err.
  * The rules: telm > 0 and <= 1000; stretch >= 1 and <= 1000; hmin_mm >= 0,
  * hmax_mm >= 0, and hmin_mm <= hmax_mm when both are set; coarse_mm >= 0;

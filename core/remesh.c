@@ -153,12 +153,14 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
             r->faces[nf].used = 0;
             nf++;
         }
-    /* newadj[4i+f]: >= 0 outer slot, -2 - (4j+g) internal, VT_NONE boundary. */
+    /* newadj[4i+f]: >= 0 outer slot, -2 - (4j+g) internal, VT_NONE boundary,
+     * UNRESOLVED until decided. */
+    const vt_idx UNRESOLVED = INT32_MIN;
     for (int i = 0; i < 4 * nnew; i++)
-        r->newadj[i] = VT_NONE - 1; /* unresolved */
+        r->newadj[i] = UNRESOLVED;
     for (int i = 0; i < nnew; i++)
         for (int f = 0; f < 4; f++) {
-            if (r->newadj[4 * i + f] != VT_NONE - 1)
+            if (r->newadj[4 * i + f] != UNRESOLVED)
                 continue;
             vt_idx k[3];
             tet_face_key(&new_tv[4 * i], f, k);
@@ -181,7 +183,7 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
                     tet_face_key(&new_tv[4 * j], g, kj);
                     if (memcmp(kj, k, sizeof k))
                         continue;
-                    if (partner >= 0 || r->newadj[4 * j + g] != VT_NONE - 1)
+                    if (partner >= 0 || r->newadj[4 * j + g] != UNRESOLVED)
                         return VT_EINVALIDMESH; /* a face in three tets */
                     partner = 4 * j + g;
                 }

@@ -1,0 +1,95 @@
+/* voxtet mesh: a volume in, an adapted mesh out (the whole pipeline). */
+#include <stdio.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "adapt.h"
+#include "cmd_util.h"
+#include "commands.h"
+#include "output.h"
+#include "volume.h"
+
+static void usage(FILE *f)
+{
+    fprintf(f, "usage: voxtet mesh IN.nii[.gz] -o OUT.{vtu,msh,mesh} [--telm 5] [--stretch S]\n"
+               "         [--hmin H] [--hmax H] [--iso] [--initial coarse|dual] "
+               "[--stages 3,5]\n"
+               "         [--threads N] [--json] [--quiet] [--volume-index T]\n\n");
+    srv_cli_param_help(f);
+}
+
+int srv_cmd_mesh(int argc, char **argv)
+{
+    const char *in = NULL, *out = NULL;
+    bool json = false, quiet = false;
+    struct vt_params p;
+    struct vt_volume_read_opts ro = {0};
+    vt_params_default(&p);
+    for (int i = 1; i < argc; i++) {
+        int r = srv_cli_param(&p, argc, argv, &i);
+        if (r < 0)
+            return 2;
+        if (r > 0)
+            continue;
+        if (!strcmp(argv[i], "-o") && i + 1 < argc) {
+            out = argv[++i];
+        } else if (!strcmp(argv[i], "--json")) {
+            json = true;
+        } else if (!strcmp(argv[i], "--quiet")) {
+            quiet = true;
+        } else if (!strcmp(argv[i], "--volume-index") && i + 1 < argc) {
+            if (!srv_parse_int(argv[++i], &ro.t_index)) {
+                fprintf(stderr, "voxtet mesh: --volume-index needs an integer >= 0\n");
+                return 2;
+            }
+            ro.allow_4d = true;
+        } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
+            usage(stdout);
+            return 0;
+        } else if (argv[i][0] == '-' || in) {
+            fprintf(stderr, "voxtet mesh: unexpected argument '%s'\n", argv[i]);
+            usage(stderr);
+            return 2;
+        } else {
+            in = argv[i];
+        }
+    }
+    if (!in || !out) {
+        usage(stderr);
+        return 2;
+    }
+    struct vt_error err = {0};
+    if (vt_params_validate(&p, &err) != VT_OK) {
+        fprintf(stderr, "voxtet mesh: %s\n", err.msg);
+        return 2;
+    }
+    struct vt_volume *vol = NULL;
+    struct vt_mesh *m = NULL;
+    int rc = 1;
+    if (vt_volume_read(&vol, in, &ro, &err) != VT_OK) {
+        fprintf(stderr, "voxtet mesh: %s: %s\n", in, err.msg);
+        return 1;
+    }
+    struct srv_progress pr = {isatty(2) != 0, quiet};
+    struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL};
+    struct vt_stats st;
+    if (vt_adapt_run(vol, &p, &hooks, &m, &st, &err) != VT_OK) {
+        fprintf(stderr, "voxtet mesh: %s\n", err.msg);
+        goto done;
+    }
+    if (vt_output_write(out, m, vol, &err) != VT_OK) {
+        fprintf(stderr, "voxtet mesh: %s\n", err.msg);
+        goto done;
+    }
+    if (json) {
+        json_t *j = srv_stats_json(&st);
+        json_dumpf(j, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(10));
+        fputc('\n', stdout);
+        json_decref(j);
+    }
+    rc = 0;
+done:
+    vt_mesh_destroy(m);
+    vt_volume_destroy(vol);
+    return rc;
+}

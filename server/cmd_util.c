@@ -1,0 +1,128 @@
+/* Shared pieces of the voxtet subcommands; see cmd_util.h. */
+#include "cmd_util.h"
+
+#include <errno.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+bool srv_parse_int(const char *s, int *out)
+{
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (end == s || *end || errno || v < 0 || v > 1000000000)
+        return false;
+    *out = (int)v;
+    return true;
+}
+
+bool srv_parse_double(const char *s, double *out)
+{
+    char *end;
+    errno = 0;
+    double v = strtod(s, &end);
+    if (end == s || *end || errno || !isfinite(v))
+        return false;
+    *out = v;
+    return true;
+}
+
+int srv_cli_param(struct vt_params *p, int argc, char **argv, int *i)
+{
+    const char *opt = argv[*i];
+    if (strncmp(opt, "--", 2) != 0)
+        return 0;
+    char key[64];
+    size_t n = strlen(opt + 2);
+    if (n == 0 || n >= sizeof key)
+        return 0;
+    for (size_t k = 0; k <= n; k++)
+        key[k] = opt[2 + k] == '-' ? '_' : opt[2 + k];
+    const struct vt_param_desc *d = vt_params_find(key);
+    if (!d)
+        return 0;
+    const char *val;
+    if (d->type == VT_PT_BOOL) {
+        val = "true";
+        if (*i + 1 < argc &&
+            (!strcmp(argv[*i + 1], "true") || !strcmp(argv[*i + 1], "false")))
+            val = argv[++*i];
+    } else {
+        if (*i + 1 >= argc) {
+            fprintf(stderr, "voxtet: %s needs a value\n", opt);
+            return -1;
+        }
+        val = argv[++*i];
+    }
+    struct vt_error err = {0};
+    if (vt_params_set(p, key, val, &err) != VT_OK) {
+        fprintf(stderr, "voxtet: %s\n", err.msg);
+        return -1;
+    }
+    return 1;
+}
+
+void srv_cli_param_help(FILE *f)
+{
+    fprintf(f, "parameters (each also a job parameter of the server):\n");
+    for (size_t i = 0; i < VT_NPARAMS; i++) {
+        char opt[64];
+        snprintf(opt, sizeof opt, "--%s", VT_PARAMS[i].key);
+        for (char *c = opt + 2; *c; c++)
+            if (*c == '_')
+                *c = '-';
+        fprintf(f, "  %-18s %s\n", opt, VT_PARAMS[i].doc);
+    }
+}
+
+static json_t *hist(const int64_t *h)
+{
+    json_t *a = json_array();
+    for (int i = 0; i < VT_HIST_BINS; i++)
+        json_array_append_new(a, json_integer(h[i]));
+    return a;
+}
+
+json_t *srv_stats_json(const struct vt_stats *st)
+{
+    return json_pack(
+        "{s:I, s:I, s:{s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:o}, s:{s:f, s:f, s:o},"
+        " s:{s:f, s:f, s:f}, s:{s:I, s:I, s:I, s:I}, s:f, s:i, s:i, s:i, s:s, s:f}",
+        "vertices", (json_int_t)st->nv, "tets", (json_int_t)st->nt, "edge_length", "count",
+        (json_int_t)st->n_edges, "mean", st->len_mean, "std", st->len_std, "min",
+        st->len_min, "max", st->len_max, "in_band", st->len_in_band, "histogram_max",
+        st->len_hist_max, "histogram", hist(st->len_hist), "quality", "min", st->q_min,
+        "mean", st->q_mean, "histogram", hist(st->q_hist), "nonconformity", "mean",
+        st->nc_mean, "median", st->nc_median, "max", st->nc_max, "operations", "splits",
+        (json_int_t)st->n_split, "collapses", (json_int_t)st->n_collapse, "swaps",
+        (json_int_t)st->n_swap, "moves", (json_int_t)st->n_move, "elapsed_s", st->elapsed_s,
+        "stage", st->stage, "stages", st->nstages, "iteration", st->iteration, "phase",
+        vt_phase_name(st->phase), "progress", st->progress);
+}
+
+void srv_progress_print(const struct vt_stats *st, void *user)
+{
+    const struct srv_progress *pr = user;
+    if (pr->quiet)
+        return;
+    if (pr->tty) {
+        int w = 30, k = (int)lround(st->progress * w);
+        fprintf(stderr, "\r[%.*s%*s] %3.0f%% stage %d/%d it %2d %-7s %7lld verts %8lld tets "
+                        "in-band %4.1f%%",
+                k, "##############################", w - k, "", 100 * st->progress,
+                st->stage + 1, st->nstages, st->iteration, vt_phase_name(st->phase),
+                (long long)st->nv, (long long)st->nt, 100 * st->len_in_band);
+        if (st->phase == VT_PHASE_DONE)
+            fputc('\n', stderr);
+    } else {
+        fprintf(stderr,
+                "stage %d/%d iter %d %-7s progress %.3f vertices %lld tets %lld len mean "
+                "%.3f std %.3f in-band %.3f qmin %.3f nc mean %.3f (%.1f s)\n",
+                st->stage + 1, st->nstages, st->iteration, vt_phase_name(st->phase),
+                st->progress, (long long)st->nv, (long long)st->nt, st->len_mean,
+                st->len_std, st->len_in_band, st->q_min, st->nc_mean, st->elapsed_s);
+    }
+    fflush(stderr);
+}

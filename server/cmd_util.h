@@ -1,0 +1,37 @@
+/* Helpers shared by the voxtet subcommands: parameter options, progress
+ * printing, statistics as JSON. */
+#ifndef SRV_CMD_UTIL_H
+#define SRV_CMD_UTIL_H
+
+#include <jansson.h>
+#include <stdbool.h>
+#include <stdio.h>
+
+#include "adapt.h"
+#include "params.h"
+
+/* If opt is "--KEY" for a parameter of VT_PARAMS (dashes or underscores),
+ * sets it from the next argument (*i advances past it; booleans take no
+ * argument unless it is true/false) and returns 1; returns 0 when opt is
+ * not a parameter option; -1 with a message on stderr when the value is bad. */
+int srv_cli_param(struct vt_params *p, int argc, char **argv, int *i);
+
+/* Prints the parameter options, one line each, for --help. */
+void srv_cli_param_help(FILE *f);
+
+/* Parses a whole non-negative integer / finite double; false when malformed. */
+bool srv_parse_int(const char *s, int *out);
+bool srv_parse_double(const char *s, double *out);
+
+/* The statistics as a JSON object (new reference). */
+json_t *srv_stats_json(const struct vt_stats *st);
+
+/* Progress hook for the command line: a bar on a terminal, one line per
+ * phase otherwise (stderr).  user is a struct srv_progress. */
+struct srv_progress {
+    bool tty;
+    bool quiet;
+};
+void srv_progress_print(const struct vt_stats *st, void *user);
+
+#endif

@@ -1,0 +1,468 @@
+/* Tests of the adaptation operators on small hand-built meshes of the box
+ * [0,3]^3, with vt_mesh_check() and volume conservation after every
+ * operation, and a random-operations stress test. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <cmocka.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "remesh.h"
+
+struct fixture {
+    struct vt_volume *vol;
+    struct vt_metric_field field;
+    struct vt_mesh *m;
+    struct vt_params p;
+    struct vt_remesh r;
+};
+
+/* A background on a 31^3 grid over [0,3]^3 holding the metric met(x). */
+typedef void (*metric_fn)(const double x[3], double m[6]);
+
+static void identity(const double x[3], double m[6])
+{
+    (void)x;
+    m[0] = m[3] = m[5] = 1.0;
+    m[1] = m[2] = m[4] = 0.0;
+}
+
+/* Identity plus a strong component along the cube diagonal. */
+static void diagonal(const double x[3], double m[6])
+{
+    (void)x;
+    double c = 30.0 / 3.0;
+    m[0] = m[3] = m[5] = 1.0 + c;
+    m[1] = m[2] = m[4] = c;
+}
+
+static void setup_with(struct fixture *fx, metric_fn fn, int n)
+{
+    double sp[3] = {0.1, 0.1, 0.1};
+    assert_int_equal(vt_volume_create(&fx->vol, 31, 31, 31, sp), VT_OK);
+    fx->field.vol = fx->vol;
+    fx->field.m = malloc(6 * sizeof(float) * 31 * 31 * 31);
+    assert_non_null(fx->field.m);
+    for (int k = 0; k < 31; k++)
+        for (int j = 0; j < 31; j++)
+            for (int i = 0; i < 31; i++) {
+                double x[3] = {0.1 * i, 0.1 * j, 0.1 * k}, mm[6];
+                fn(x, mm);
+                for (int c = 0; c < 6; c++)
+                    fx->field.m[6 * (i + 31 * (j + 31 * k)) + c] = (float)mm[c];
+            }
+    double hi[3] = {3, 3, 3};
+    int nn[3] = {n, n, n};
+    assert_int_equal(vt_mesh_grid(&fx->m, hi, nn), VT_OK);
+    vt_params_default(&fx->p);
+    assert_int_equal(vt_remesh_init(&fx->r, fx->m, &fx->field, fx->vol, &fx->p), VT_OK);
+    for (vt_idx v = 0; v < fx->m->nv; v++)
+        vt_remesh_sample_vertex(&fx->r, v);
+}
+
+static void teardown_fx(struct fixture *fx)
+{
+    vt_remesh_cleanup(&fx->r);
+    vt_mesh_destroy(fx->m);
+    free(fx->field.m);
+    vt_volume_destroy(fx->vol);
+}
+
+static void assert_valid(const struct vt_mesh *m)
+{
+    struct vt_error err = {0};
+    enum vt_status st = vt_mesh_check(m, &err);
+    if (st != VT_OK)
+        fail_msg("mesh_check: %s", err.msg);
+    assert_true(fabs(vt_mesh_volume(m) - 27.0) < 27.0 * 1e-9);
+}
+
+static vt_idx vid(int n, int i, int j, int k)
+{
+    return i + n * (j + n * k);
+}
+
+/* Fills the background with the constant metric mm, resamples. */
+static void set_metric(struct fixture *fx, const double mm[6])
+{
+    for (int i = 0; i < 31 * 31 * 31; i++)
+        for (int k = 0; k < 6; k++)
+            fx->field.m[6 * i + k] = (float)mm[k];
+    for (vt_idx v = 0; v < fx->m->nv; v++)
+        if (!(fx->m->vflag[v] & VT_VDEAD))
+            vt_remesh_sample_vertex(&fx->r, v);
+}
+
+/* I + c u u^T for the unit direction of segment pq. */
+static void set_uniaxial(struct fixture *fx, vt_idx p, vt_idx q, double c)
+{
+    const double *x = &fx->m->xyz[3 * p], *y = &fx->m->xyz[3 * q];
+    double u[3] = {y[0] - x[0], y[1] - x[1], y[2] - x[2]};
+    double l = sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+    for (int d = 0; d < 3; d++)
+        u[d] /= l;
+    double mm[6] = {1 + c * u[0] * u[0], c * u[0] * u[1], c * u[0] * u[2],
+                    1 + c * u[1] * u[1], c * u[1] * u[2], 1 + c * u[2] * u[2]};
+    set_metric(fx, mm);
+}
+
+/* Moves the interior grid vertices by a deterministic jitter of up to
+ * +-amp/2 per axis, so the Kuhn grid loses its coplanar configurations. */
+static void jitter(struct fixture *fx, double amp)
+{
+    uint64_t s = 7;
+    for (vt_idx v = 0; v < fx->m->nv; v++)
+        if (fx->m->vbnd[v] == 0)
+            for (int d = 0; d < 3; d++) {
+                s = s * 6364136223846793005ull + 1442695040888963407ull;
+                fx->m->xyz[3 * v + d] += amp * ((double)(s >> 11) / 9007199254740992.0 - 0.5);
+            }
+}
+
+static double plan_min_quality(const struct fixture *fx)
+{
+    const struct vt_cavity_plan *pl = &fx->r.plan[0];
+    double q = INFINITY;
+    for (int i = 0; i < pl->nnew; i++) {
+        const vt_idx *t = &pl->newtv[4 * i];
+        q = fmin(q, vt_remesh_quality(fx->m, t[0], t[1], t[2], t[3]));
+    }
+    return q;
+}
+
+static void test_split_classes(void **state)
+{
+    (void)state;
+    struct fixture fx;
+    setup_with(&fx, identity, 4);
+    struct vt_mesh *m = fx.m;
+    /* interior diagonal edge: shell of 6, new vertex interior */
+    vt_idx nv0 = m->nv, nt0 = vt_mesh_nt_live(m);
+    assert_true(vt_op_split(&fx.r, vid(4, 1, 1, 1), vid(4, 2, 2, 2)));
+    assert_valid(m);
+    assert_int_equal(m->nv, nv0 + 1);
+    assert_int_equal(vt_mesh_nt_live(m), nt0 + 6);
+    assert_int_equal(vt_mesh_vclass(m, nv0), VT_INTERIOR);
+    /* constant metric: the split point is the midpoint */
+    assert_true(fabs(m->xyz[3 * nv0] - 1.5) < 1e-9);
+    /* a box-face edge (z = 0 plane): a face vertex exactly on z = 0 */
+    assert_true(vt_op_split(&fx.r, vid(4, 1, 1, 0), vid(4, 2, 2, 0)));
+    assert_valid(m);
+    assert_int_equal(vt_mesh_vclass(m, nv0 + 1), VT_BOXFACE);
+    assert_true(m->xyz[3 * (nv0 + 1) + 2] == 0.0);
+    /* a box edge (x axis): a box-edge vertex */
+    assert_true(vt_op_split(&fx.r, vid(4, 0, 0, 0), vid(4, 1, 0, 0)));
+    assert_valid(m);
+    assert_int_equal(vt_mesh_vclass(m, nv0 + 2), VT_BOXEDGE);
+    /* not an edge: refused, nothing changes */
+    assert_false(vt_op_split(&fx.r, vid(4, 0, 0, 0), vid(4, 3, 3, 3)));
+    assert_valid(m);
+    assert_int_equal(fx.r.n_split, 3);
+    teardown_fx(&fx);
+}
+
+static void test_collapse_rules(void **state)
+{
+    (void)state;
+    struct fixture fx;
+    setup_with(&fx, identity, 4);
+    struct vt_mesh *m = fx.m;
+    /* A collapse of a grid vertex onto its neighbour flattens the tets of
+     * the link faces through the neighbour: refused, mesh untouched. */
+    size_t tvbytes = 4 * sizeof(vt_idx) * (size_t)m->nt;
+    vt_idx *before = malloc(tvbytes);
+    memcpy(before, m->tv, tvbytes);
+    assert_false(vt_op_collapse(&fx.r, vid(4, 1, 1, 1), vid(4, 2, 1, 1)));
+    assert_memory_equal(before, m->tv, tvbytes);
+    free(before);
+    /* Split an edge, then collapse the new vertex back: valid (with a metric
+     * in which the restored diagonal is shorter than refine_len). */
+    const double quarter[6] = {0.25, 0, 0, 0.25, 0, 0.25};
+    set_metric(&fx, quarter);
+    vt_idx a = vid(4, 1, 1, 1), b = vid(4, 2, 2, 2), w = m->nv;
+    assert_true(vt_op_split(&fx.r, a, b));
+    vt_idx nt_split = vt_mesh_nt_live(m);
+    assert_true(vt_op_collapse(&fx.r, w, a));
+    assert_valid(m);
+    assert_int_equal(vt_mesh_nt_live(m), nt_split - 6);
+    assert_true((m->vflag[w] & VT_VDEAD) || (m->vflag[a] & VT_VDEAD));
+    /* A face vertex may not merge into an interior vertex, a corner never
+     * moves: split a face edge, then try to pull the face vertex inside. */
+    vt_idx f0 = vid(4, 1, 1, 0), f1 = vid(4, 2, 2, 0);
+    w = m->nv;
+    assert_true(vt_op_split(&fx.r, f0, f1));
+    /* its interior neighbours: any vertex with z > 0 sharing a tet */
+    vt_idx *ball = NULL;
+    int cap = 0, n = vt_mesh_ball(m, w, &ball, &cap);
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < 4; k++) {
+            vt_idx u = m->tv[4 * ball[i] + k];
+            if (u != w && vt_mesh_vclass(m, u) == VT_INTERIOR) {
+                struct vt_remesh *r = &fx.r;
+                /* w onto u is forbidden; u onto w is the only direction */
+                vt_idx nt0 = vt_mesh_nt_live(m);
+                bool ok = vt_op_collapse(r, w, u);
+                if (ok) {
+                    assert_true(m->vflag[u] & VT_VDEAD);
+                    assert_false(m->vflag[w] & VT_VDEAD);
+                    assert_true(m->xyz[3 * w + 2] == 0.0);
+                } else {
+                    assert_int_equal(vt_mesh_nt_live(m), nt0);
+                }
+                assert_valid(m);
+                i = n;
+                break;
+            }
+        }
+    free(ball);
+    /* corners: a corner can absorb nothing that is not a corner itself and
+     * never moves */
+    assert_false(vt_op_collapse(&fx.r, vid(4, 0, 0, 0), vid(4, 3, 0, 0)));
+    double c0[3];
+    memcpy(c0, &m->xyz[0], sizeof c0);
+    double d;
+    assert_false(vt_op_move(&fx.r, 0, &d));
+    assert_memory_equal(c0, &m->xyz[0], sizeof c0);
+    teardown_fx(&fx);
+}
+
+static void test_face_swap_and_edge_removal(void **state)
+{
+    (void)state;
+    struct fixture fx;
+    setup_with(&fx, identity, 4);
+    struct vt_mesh *m = fx.m;
+    jitter(&fx, 0.3);
+    assert_valid(m);
+    /* Pull the apex d of a tet toward the middle of its face f, making the
+     * tet a sliver, as far as d's ball stays valid: then the 2-3 swap of
+     * that face (around d and the apex e across it) must pay. */
+    vt_idx t = VT_NONE, d = VT_NONE, e = VT_NONE;
+    int f = -1;
+    double qold = 0;
+    vt_idx nt0 = vt_mesh_nt_live(m);
+    for (vt_idx s = 0; s < m->nt && t == VT_NONE; s++)
+        for (int g = 0; g < 4 && t == VT_NONE; g++) {
+            vt_idx adj = m->tadj[4 * s + g], dd = m->tv[4 * s + g];
+            if (adj == VT_NONE || m->vbnd[dd])
+                continue;
+            double c[3] = {0, 0, 0}, x0[3];
+            for (int k = 0; k < 3; k++)
+                for (int q = 0; q < 3; q++)
+                    c[q] += m->xyz[3 * m->tv[4 * s + VT_FACE[g][k]] + q] / 3.0;
+            memcpy(x0, &m->xyz[3 * dd], sizeof x0);
+            for (double w = 0.1; w < 0.5 && t == VT_NONE; w += 0.1) {
+                for (int q = 0; q < 3; q++)
+                    m->xyz[3 * dd + q] = c[q] + w * (x0[q] - c[q]);
+                vt_remesh_sample_vertex(&fx.r, dd);
+                if (vt_mesh_check(m, NULL) != VT_OK)
+                    continue;
+                double q0 = fmin(vt_remesh_tet_quality(m, s), vt_remesh_tet_quality(m, adj / 4));
+                vt_idx ee = m->tv[adj];
+                if (vt_op_face_swap(&fx.r, s, g)) {
+                    t = s, f = g, d = dd, e = ee, qold = q0;
+                }
+            }
+            if (t == VT_NONE) {
+                memcpy(&m->xyz[3 * dd], x0, sizeof x0);
+                vt_remesh_sample_vertex(&fx.r, dd);
+            }
+        }
+    assert_true(t != VT_NONE);
+    (void)f;
+    assert_valid(m);
+    assert_int_equal(vt_mesh_nt_live(m), nt0 + 1);
+    assert_true(plan_min_quality(&fx) > qold);
+    bool open;
+    assert_int_equal(vt_mesh_shell(m, d, e, &fx.r.shell, &fx.r.shell_cap, &open), 3);
+    assert_false(open);
+    /* Now stretch the metric along de: the edge is long, removing it
+     * (3 -> 2) must pay and give the two tets back. */
+    set_uniaxial(&fx, d, e, 50.0);
+    qold = INFINITY;
+    for (int i = 0; i < 3; i++)
+        qold = fmin(qold, vt_remesh_tet_quality(m, fx.r.shell[i]));
+    assert_true(vt_op_edge_swap(&fx.r, d, e));
+    assert_valid(m);
+    assert_int_equal(vt_mesh_nt_live(m), nt0);
+    assert_true(plan_min_quality(&fx) > qold);
+    assert_int_equal(vt_mesh_shell(m, d, e, &fx.r.shell, &fx.r.shell_cap, &open), 0);
+    /* and nothing more to gain: the same edge removal is refused now */
+    assert_false(vt_op_edge_swap(&fx.r, d, e));
+    teardown_fx(&fx);
+}
+
+static void test_boundary_flip(void **state)
+{
+    (void)state;
+    struct fixture fx;
+    setup_with(&fx, identity, 4);
+    struct vt_mesh *m = fx.m;
+    /* The face diagonal (1,1,0)-(2,2,0) on z = 0 has a fan of 2 tets.  With
+     * the metric stretched along it the 2-2 flip to the other diagonal
+     * (2,1,0)-(1,2,0) must pay, and the face stays the box face. */
+    vt_idx a = vid(4, 1, 1, 0), b = vid(4, 2, 2, 0);
+    set_uniaxial(&fx, a, b, 20.0);
+    bool open;
+    assert_int_equal(vt_mesh_shell(m, a, b, &fx.r.shell, &fx.r.shell_cap, &open), 2);
+    assert_true(open);
+    assert_true(vt_op_edge_swap(&fx.r, a, b));
+    assert_valid(m);
+    assert_int_equal(vt_mesh_shell(m, a, b, &fx.r.shell, &fx.r.shell_cap, &open), 0);
+    assert_int_equal(vt_mesh_shell(m, vid(4, 2, 1, 0), vid(4, 1, 2, 0), &fx.r.shell,
+                                   &fx.r.shell_cap, &open),
+                     2);
+    /* a box edge is never swapped away */
+    assert_false(vt_op_edge_swap(&fx.r, vid(4, 0, 0, 0), vid(4, 1, 0, 0)));
+    teardown_fx(&fx);
+}
+
+static double ball_min_quality(struct fixture *fx, vt_idx v)
+{
+    vt_idx *ball = NULL;
+    int cap = 0, n = vt_mesh_ball(fx->m, v, &ball, &cap);
+    double q = INFINITY;
+    for (int i = 0; i < n; i++)
+        q = fmin(q, vt_remesh_tet_quality(fx->m, ball[i]));
+    free(ball);
+    return q;
+}
+
+static void test_move(void **state)
+{
+    (void)state;
+    struct fixture fx;
+    setup_with(&fx, identity, 4);
+    struct vt_mesh *m = fx.m;
+    vt_idx v = vid(4, 1, 1, 1);
+    double *x = &m->xyz[3 * v];
+    x[0] = 1.3, x[1] = 1.2, x[2] = 1.1;
+    vt_remesh_sample_vertex(&fx.r, v);
+    double q0 = ball_min_quality(&fx, v), d0 = sqrt(0.09 + 0.04 + 0.01), disp;
+    assert_true(vt_op_move(&fx.r, v, &disp));
+    assert_true(disp > 0);
+    assert_valid(m);
+    double d1 = sqrt((x[0] - 1) * (x[0] - 1) + (x[1] - 1) * (x[1] - 1) +
+                     (x[2] - 1) * (x[2] - 1));
+    assert_true(d1 < d0);
+    assert_true(ball_min_quality(&fx, v) >= q0);
+    /* a face vertex slides within its face: z stays exactly 0 */
+    vt_idx w = vid(4, 1, 2, 0);
+    m->xyz[3 * w] = 1.25;
+    vt_remesh_sample_vertex(&fx.r, w);
+    assert_true(vt_op_move(&fx.r, w, &disp));
+    assert_valid(m);
+    assert_true(m->xyz[3 * w + 2] == 0.0);
+    assert_true(fabs(m->xyz[3 * w] - 1.0) < 0.25);
+    /* a box-edge vertex moves along its edge only */
+    vt_idx e = vid(4, 1, 0, 0);
+    m->xyz[3 * e] = 1.3;
+    vt_remesh_sample_vertex(&fx.r, e);
+    assert_true(vt_op_move(&fx.r, e, &disp));
+    assert_valid(m);
+    assert_true(m->xyz[3 * e + 1] == 0.0 && m->xyz[3 * e + 2] == 0.0);
+    teardown_fx(&fx);
+}
+
+static uint64_t next_rand(uint64_t *s)
+{
+    uint64_t z = (*s += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+}
+
+static void varying(const double x[3], double m[6])
+{
+    m[0] = 1.0 + 4.0 * x[0] * x[0];
+    m[1] = 0.5 * x[1];
+    m[2] = 0.0;
+    m[3] = 2.0 + x[2];
+    m[4] = 0.3;
+    m[5] = 1.0 + x[0] * x[1];
+}
+
+/* Strongly anisotropic and varying: the diagonal metric plus a shear that
+ * grows along x, so that many configurations are worth swapping. */
+static void varying_aniso(const double x[3], double m[6])
+{
+    diagonal(x, m);
+    double v[6];
+    varying(x, v);
+    for (int c = 0; c < 6; c++)
+        m[c] += v[c];
+    m[1] += 0.8 * x[0];
+    m[0] += x[0];
+    m[3] += x[0];
+}
+
+static void test_random_operations(void **state)
+{
+    (void)state;
+    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    struct fixture fx;
+    setup_with(&fx, varying_aniso, 5);
+    struct vt_mesh *m = fx.m;
+    uint64_t seed = 12345;
+    int64_t ok[5] = {0};
+    for (int it = 0; it < 3000; it++) {
+        vt_idx t;
+        do
+            t = (vt_idx)(next_rand(&seed) % (uint64_t)m->nt);
+        while (!vt_mesh_tet_live(m, t));
+        int e = (int)(next_rand(&seed) % 6), kind = (int)(next_rand(&seed) % 5);
+        vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
+        bool done = false;
+        double d;
+        switch (kind) {
+        case 0:
+            done = vt_mesh_nv_live(m) < 600 && vt_op_split(&fx.r, a, b);
+            break;
+        case 1:
+            /* the shortest edge of the tet: long ones would create long edges */
+            for (int k = 0; k < 6; k++) {
+                vt_idx c = m->tv[4 * t + E[k][0]], d2 = m->tv[4 * t + E[k][1]];
+                if (vt_remesh_length(&fx.r, c, d2) < vt_remesh_length(&fx.r, a, b))
+                    a = c, b = d2;
+            }
+            done = vt_op_collapse(&fx.r, a, b);
+            break;
+        case 2:
+            done = vt_op_edge_swap(&fx.r, a, b);
+            break;
+        case 3:
+            done = vt_op_face_swap(&fx.r, t, e % 4);
+            break;
+        default:
+            done = vt_op_move(&fx.r, a, &d);
+            break;
+        }
+        assert_int_equal(vt_remesh_sync(&fx.r), VT_OK);
+        ok[kind] += done;
+        if (done)
+            assert_valid(m);
+    }
+    for (int k = 0; k < 5; k++)
+        print_message("operator %d acted %lld times\n", k, (long long)ok[k]);
+    /* each operator must have acted, or the test proves nothing (2-3 face
+     * swaps pay rarely on these meshes; they also have their own test) */
+    for (int k = 0; k < 5; k++)
+        assert_true(ok[k] >= (k == 3 ? 3 : 10));
+    teardown_fx(&fx);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_split_classes),
+        cmocka_unit_test(test_collapse_rules),
+        cmocka_unit_test(test_face_swap_and_edge_removal),
+        cmocka_unit_test(test_boundary_flip),
+        cmocka_unit_test(test_move),
+        cmocka_unit_test(test_random_operations),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
