@@ -6,6 +6,7 @@
 #include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 enum opt_kind { OPT_STR, OPT_INT, OPT_I64, OPT_BOOL };
@@ -48,6 +49,8 @@ static const struct opt opts[] = {
       "HTTP thread pool size"),
     O("--metrics-auth", "VOXTET_METRICS_AUTH", OPT_BOOL, metrics_auth, 0, 1,
       "require a token for /metrics (0 or 1)"),
+    O("--migrations-dir", "VOXTET_MIGRATIONS_DIR", OPT_STR, migrations_dir, 0, 0,
+      "schema migrations (default: found beside the binary)"),
 };
 #undef O
 
@@ -147,4 +150,42 @@ void srv_config_usage(FILE *f)
                "(each also as an environment variable):\n");
     for (size_t i = 0; i < sizeof opts / sizeof opts[0]; i++)
         fprintf(f, "  %-20s %-26s %s\n", opts[i].flag, opts[i].env, opts[i].doc);
+}
+
+static bool is_dir(const char *p)
+{
+    struct stat sb;
+    return stat(p, &sb) == 0 && S_ISDIR(sb.st_mode);
+}
+
+enum srv_status srv_config_find_migrations(struct srv_config *c, struct srv_error *err)
+{
+    if (c->migrations_dir[0])
+        return is_dir(c->migrations_dir)
+                   ? SRV_OK
+                   : srv_error_set(err, SRV_EIO, "--migrations-dir %s: not a directory",
+                                   c->migrations_dir);
+    char exe[900];
+    ssize_t n = readlink("/proc/self/exe", exe, sizeof exe - 1);
+    if (n > 0) {
+        exe[n] = '\0';
+        char *slash = strrchr(exe, '/');
+        if (slash)
+            *slash = '\0';
+        static const char *const rel[] = {"/../../migrations", "/../share/voxtet/migrations"};
+        for (int i = 0; i < 2; i++) {
+            char p[1024];
+            snprintf(p, sizeof p, "%s%s", exe, rel[i]);
+            if (is_dir(p)) {
+                snprintf(c->migrations_dir, sizeof c->migrations_dir, "%s", p);
+                return SRV_OK;
+            }
+        }
+    }
+    if (is_dir("migrations")) {
+        strcpy(c->migrations_dir, "migrations");
+        return SRV_OK;
+    }
+    return srv_error_set(err, SRV_EIO,
+                         "cannot find the migrations directory; pass --migrations-dir");
 }

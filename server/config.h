@@ -16,6 +16,7 @@
  *   --grace-seconds S     VOXTET_GRACE_SECONDS     10
  *   --http-threads N      VOXTET_HTTP_THREADS      4
  *   --metrics-auth B      VOXTET_METRICS_AUTH      0 (/metrics open)
+ *   --migrations-dir D    VOXTET_MIGRATIONS_DIR    found beside the binary
  *
  * The listen address is numeric IPv4 (loopback by default); a wider bind
  * is an explicit operator choice.
@@ -46,6 +47,7 @@ struct srv_config {
     int grace_s;
     int http_threads;
     bool metrics_auth;
+    char migrations_dir[1024]; /* empty: srv_config_find_migrations() */
 };
 
 /* Fills the embedded defaults. */
@@ -56,6 +58,11 @@ void srv_config_default(struct srv_config *c);
  * message naming the flag or variable. */
 enum srv_status srv_config_load(struct srv_config *c, int argc, char **argv, int first,
                                 struct srv_error *err);
+
+/* Fills c->migrations_dir when empty: the first of EXE/../../migrations
+ * (the build tree), EXE/../share/voxtet/migrations, ./migrations that
+ * exists.  SRV_EIO when none does. */
+enum srv_status srv_config_find_migrations(struct srv_config *c, struct srv_error *err);
 
 /* Prints the flag table. */
 void srv_config_usage(FILE *f);

@@ -1,8 +1,210 @@
-/* voxtetd: the job server (in progress). */
+/* voxtetd: the job server.
+ *
+ * Wires the pieces together and owns their lifetimes: configuration, log,
+ * data directory (exclusive lock), job store, metrics, worker pool, HTTP.
+ * Signals are blocked in every thread and taken synchronously here with
+ * sigwait(), so no handler runs in async-signal context.  On SIGTERM or
+ * SIGINT: /readyz turns 503, the listening socket is closed, workers get
+ * --grace-seconds to finish and the rest are handed back to the queue,
+ * in-flight requests complete, and everything is freed (the sanitizer build
+ * reports no leak on a clean exit).
+ *
+ *   voxtetd [OPTIONS]                     serve (see server/config.h)
+ *   voxtetd token create --name NAME      print a new token once, store its hash
+ */
+#include <signal.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
 
-int main(void)
+#include "api.h"
+#include "config.h"
+#include "files.h"
+#include "jobstore.h"
+#include "log.h"
+#include "metrics.h"
+#include "token.h"
+#include "workers.h"
+
+static int fail_msg(const char *what, const struct srv_error *err)
 {
-    fprintf(stderr, "voxtetd: the job server is not built yet\n");
+    fprintf(stderr, "voxtetd: %s: %s\n", what, err->msg);
     return 1;
+}
+
+/* Opens the store of cfg without taking the daemon's lock: SQLite's own
+ * locking serialises this short write with a running daemon. */
+static int open_store(struct srv_config *cfg, struct srv_files **files,
+                      struct srv_jobstore **store, bool lock)
+{
+    struct srv_error err;
+    srv_error_clear(&err);
+    char db[1200];
+    if (srv_files_open(files, cfg->data_dir, lock, &err) != SRV_OK)
+        return fail_msg("data directory", &err);
+    srv_files_db_path(*files, db, sizeof db);
+    if (srv_config_find_migrations(cfg, &err) != SRV_OK ||
+        srv_jobstore_open(store, db, cfg->migrations_dir, &err) != SRV_OK) {
+        srv_files_close(*files);
+        *files = NULL;
+        return fail_msg("job store", &err);
+    }
+    return 0;
+}
+
+static int cmd_token(int argc, char **argv)
+{
+    const char *name = NULL;
+    struct srv_config cfg;
+    srv_config_default(&cfg);
+    const char *dd = getenv("VOXTET_DATA_DIR");
+    if (dd && *dd)
+        snprintf(cfg.data_dir, sizeof cfg.data_dir, "%s", dd);
+    if (argc < 3 || strcmp(argv[2], "create") != 0)
+        goto usage;
+    for (int i = 3; i < argc; i++) {
+        if (strcmp(argv[i], "--name") == 0 && i + 1 < argc)
+            name = argv[++i];
+        else if (strcmp(argv[i], "--data-dir") == 0 && i + 1 < argc)
+            snprintf(cfg.data_dir, sizeof cfg.data_dir, "%s", argv[++i]);
+        else if (strcmp(argv[i], "--migrations-dir") == 0 && i + 1 < argc)
+            snprintf(cfg.migrations_dir, sizeof cfg.migrations_dir, "%s", argv[++i]);
+        else
+            goto usage;
+    }
+    if (!name || !*name || strlen(name) > 100)
+        goto usage;
+    struct srv_files *files = NULL;
+    struct srv_jobstore *store = NULL;
+    if (open_store(&cfg, &files, &store, false) != 0)
+        return 1;
+    char token[SRV_TOKEN_LEN + 1], hash[65];
+    struct srv_error err;
+    int64_t tenant = 0;
+    int rc = 0;
+    if (srv_token_generate(token, &err) != SRV_OK)
+        rc = fail_msg("token", &err);
+    if (rc == 0) {
+        srv_token_hash(token, hash);
+        if (srv_jobstore_token_add(store, name, hash, srv_now_ms(), &tenant, &err) != SRV_OK)
+            rc = fail_msg("token", &err);
+    }
+    if (rc == 0)
+        printf("%s\n", token);
+    srv_jobstore_close(store);
+    srv_files_close(files);
+    return rc;
+usage:
+    fprintf(stderr, "usage: voxtetd token create --name NAME [--data-dir DIR]\n");
+    return 2;
+}
+
+struct daemon {
+    struct srv_config cfg;
+    struct srv_log *log;
+    struct srv_files *files;
+    struct srv_jobstore *store;
+    struct srv_metrics *metrics;
+    struct srv_workers *workers;
+    struct api_server *http;
+    struct api_deps deps;
+};
+
+static void daemon_free(struct daemon *d)
+{
+    api_server_stop(d->http);
+    srv_workers_destroy(d->workers);
+    srv_metrics_destroy(d->metrics);
+    srv_jobstore_close(d->store);
+    srv_files_close(d->files);
+    srv_log_destroy(d->log);
+}
+
+static int daemon_start(struct daemon *d)
+{
+    struct srv_error err;
+    srv_error_clear(&err);
+    if (open_store(&d->cfg, &d->files, &d->store, true) != 0)
+        return 1;
+    srv_files_clean_tmp(d->files);
+    if (srv_metrics_create(&d->metrics) != SRV_OK)
+        return 1;
+    /* We hold the data-directory lock, so no other process runs any job:
+     * every job still marked running was abandoned by a crash. */
+    int rq = 0, fl = 0;
+    if (srv_jobstore_reclaim(d->store, srv_now_ms(), true, d->cfg.max_attempts, &rq, &fl,
+                             &err) != SRV_OK)
+        return fail_msg("reclaim", &err);
+    srv_metrics_reclaims(d->metrics, rq + fl);
+    if (rq + fl)
+        srv_log_event(d->log, SRV_LOG_WARN, NULL, "startup_reclaim",
+                      json_pack("{si si}", "requeued", rq, "failed", fl));
+    struct srv_workers_opts wo = {.store = d->store, .files = d->files, .log = d->log,
+                                  .metrics = d->metrics, .nworkers = d->cfg.workers,
+                                  .lease_ms = (int64_t)d->cfg.lease_s * 1000,
+                                  .max_attempts = d->cfg.max_attempts,
+                                  .max_voxels = d->cfg.max_voxels,
+                                  .progress_interval_ms = 100};
+    if (srv_workers_start(&d->workers, &wo, &err) != SRV_OK)
+        return fail_msg("workers", &err);
+    d->deps = (struct api_deps){.cfg = &d->cfg, .store = d->store, .files = d->files,
+                                .workers = d->workers, .metrics = d->metrics, .log = d->log};
+    atomic_init(&d->deps.draining, 0);
+    if (api_server_start(&d->http, &d->deps, &err) != SRV_OK)
+        return fail_msg("http", &err);
+    srv_log_event(d->log, SRV_LOG_INFO, NULL, "listening",
+                  json_pack("{ss ss si si ss}", "listen", d->cfg.listen, "scheme",
+                            d->cfg.tls_cert[0] ? "https" : "http", "workers", d->cfg.workers,
+                            "schema_version", srv_jobstore_version(d->store), "data_dir",
+                            d->cfg.data_dir));
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    if (argc >= 2 && strcmp(argv[1], "token") == 0)
+        return cmd_token(argc, argv);
+    if (argc >= 2 && (strcmp(argv[1], "--help") == 0 || strcmp(argv[1], "-h") == 0)) {
+        srv_config_usage(stdout);
+        return 0;
+    }
+    static struct daemon d;
+    struct srv_error err;
+    srv_error_clear(&err);
+    srv_config_default(&d.cfg);
+    if (srv_config_load(&d.cfg, argc, argv, 1, &err) != SRV_OK) {
+        fprintf(stderr, "voxtetd: %s\n", err.msg);
+        srv_config_usage(stderr);
+        return 2;
+    }
+    int lvl = srv_log_level_parse(d.cfg.log_level);
+    if (lvl < 0 || srv_log_create(&d.log, stderr, (enum srv_log_level)lvl) != SRV_OK) {
+        fprintf(stderr, "voxtetd: bad --log-level '%s'\n", d.cfg.log_level);
+        return 2;
+    }
+    /* Block before any thread exists, so every thread inherits the mask. */
+    sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGTERM);
+    sigaddset(&set, SIGINT);
+    pthread_sigmask(SIG_BLOCK, &set, NULL);
+    signal(SIGPIPE, SIG_IGN);
+    if (daemon_start(&d) != 0) {
+        daemon_free(&d);
+        return 1;
+    }
+    int sig = 0;
+    sigwait(&set, &sig);
+    atomic_store(&d.deps.draining, 1);
+    api_server_quiesce(d.http);
+    srv_log_event(d.log, SRV_LOG_INFO, NULL, "draining",
+                  json_pack("{ss si si}", "signal", sig == SIGTERM ? "SIGTERM" : "SIGINT",
+                            "running", srv_workers_running(d.workers), "grace_s",
+                            d.cfg.grace_s));
+    srv_workers_drain(d.workers, (int64_t)d.cfg.grace_s * 1000);
+    api_server_stop(d.http);
+    d.http = NULL;
+    srv_log_event(d.log, SRV_LOG_INFO, NULL, "stopped", NULL);
+    daemon_free(&d);
+    return 0;
 }

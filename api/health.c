@@ -1,0 +1,63 @@
+/* /healthz (alive: no database access, so a slow disk never makes the
+ * orchestrator kill a healthy process), /readyz (database reachable and not
+ * draining; 503 otherwise) and /metrics (Prometheus text format). */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "http.h"
+
+enum MHD_Result api_health_live(struct api_req *r)
+{
+    return api_reply_json(r, 200, json_pack("{ss}", "status", "ok"), NULL, NULL);
+}
+
+enum MHD_Result api_health_ready(struct api_req *r)
+{
+    if (atomic_load(&r->deps->draining))
+        return api_problem(r, 503, NULL, "the server is shutting down");
+    struct srv_error err;
+    if (srv_jobstore_ping(r->deps->store, &err) != SRV_OK) {
+        srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "readyz_db", "%s", err.msg);
+        return api_problem(r, 503, NULL, "the job store is not reachable");
+    }
+    return api_reply_json(r, 200, json_pack("{ss}", "status", "ready"), NULL, NULL);
+}
+
+enum MHD_Result api_health_metrics(struct api_req *r)
+{
+    int64_t counts[SRV_JOB_NSTATES];
+    struct srv_error err;
+    char head[2048];
+    size_t n = 0;
+    if (srv_jobstore_counts(r->deps->store, counts, &err) != SRV_OK)
+        return api_problem_srv(r, SRV_EDB, &err, "metrics");
+    n += (size_t)snprintf(head + n, sizeof head - n,
+                          "# HELP voxtet_jobs Jobs in the store by status.\n"
+                          "# TYPE voxtet_jobs gauge\n");
+    for (int s = 0; s < SRV_JOB_NSTATES; s++)
+        n += (size_t)snprintf(head + n, sizeof head - n, "voxtet_jobs{status=\"%s\"} %lld\n",
+                              srv_job_state_name((enum srv_job_state)s),
+                              (long long)counts[s]);
+    n += (size_t)snprintf(head + n, sizeof head - n,
+                          "# HELP voxtet_queue_depth Jobs waiting for a worker.\n"
+                          "# TYPE voxtet_queue_depth gauge\nvoxtet_queue_depth %lld\n"
+                          "# HELP voxtet_workers_busy Jobs running in this process.\n"
+                          "# TYPE voxtet_workers_busy gauge\nvoxtet_workers_busy %d\n"
+                          "# HELP voxtet_draining 1 while shutting down.\n"
+                          "# TYPE voxtet_draining gauge\nvoxtet_draining %d\n",
+                          (long long)counts[SRV_JOB_QUEUED],
+                          srv_workers_running(r->deps->workers),
+                          atomic_load(&r->deps->draining) ? 1 : 0);
+    char *text = srv_metrics_render(r->deps->metrics, head);
+    if (!text)
+        return api_problem(r, 500, NULL, "out of memory");
+    struct MHD_Response *resp =
+        MHD_create_response_from_buffer(strlen(text), text, MHD_RESPMEM_MUST_FREE);
+    if (!resp) {
+        free(text);
+        return MHD_NO;
+    }
+    MHD_add_response_header(resp, "Content-Type", "text/plain; version=0.0.4; charset=utf-8");
+    return api_reply(r, 200, resp);
+}

@@ -1,0 +1,130 @@
+/* Internal contract of the api/ files: one request, its route, and the
+ * reply helpers every handler uses.  Not for use outside api/.
+ *
+ * A handler runs once the whole request is in (the JSON body buffered, an
+ * upload streamed to a temporary file) and must reply exactly once through
+ * one of the api_reply_* functions, which also record the status for the
+ * access log and the metrics.
+ */
+#ifndef API_HTTP_H
+#define API_HTTP_H
+
+#include <jansson.h>
+#include <microhttpd.h>
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "api.h"
+#include "sha256.h"
+
+#define API_MAX_JSON_BODY (1024 * 1024)
+
+enum api_body { API_BODY_NONE, API_BODY_JSON, API_BODY_UPLOAD };
+
+struct api_req;
+typedef enum MHD_Result (*api_handler)(struct api_req *r);
+
+struct api_route {
+    const char *method;
+    const char *pattern; /* "/v1/jobs/{}/outputs/{}": {} is one path segment */
+    api_handler handler;
+    enum api_body body;
+    bool auth;           /* needs a bearer token */
+};
+
+struct api_req {
+    struct api_deps *deps;
+    struct MHD_Connection *conn;
+    char id[24];      /* request id, also sent as X-Request-Id */
+    char method[12];
+    const struct api_route *route;
+    char arg[2][64];  /* the {} segments of the path */
+    int64_t tenant;   /* token's tenant when route->auth */
+    double t0;
+    int status;       /* reply status, 0 before the reply */
+    bool replied;
+    /* JSON body */
+    char *body;
+    size_t body_len, body_cap;
+    bool body_too_large;
+    /* upload */
+    int up_fd;
+    char up_path[1200];
+    struct srv_sha256 up_sha;
+    int64_t up_bytes;
+    int64_t up_limit;
+    unsigned char up_head[4];
+    bool up_failed;    /* a write error; answered with 500 */
+    bool up_too_large; /* over up_limit: the rest is discarded, 413 at the end */
+    bool up_bad_magic; /* first bytes are not NIfTI or gzip: discarded, 422 */
+};
+
+/* Header value of the request or NULL. */
+const char *api_header(struct api_req *r, const char *name);
+/* Query-string argument or NULL. */
+const char *api_query(struct api_req *r, const char *name);
+
+/* Queues resp (destroyed here) with the X-Request-Id header. */
+enum MHD_Result api_reply(struct api_req *r, int status, struct MHD_Response *resp);
+/* JSON reply; body is stolen.  etag and location may be NULL. */
+enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body, const char *etag,
+                               const char *location);
+/* 204 No Content. */
+enum MHD_Result api_reply_empty(struct api_req *r, int status);
+
+/* RFC 9457 problem (api/problem.c).  The detail must be client-safe: no
+ * paths, SQL or pointers.  ext (may be NULL, stolen) adds members. */
+enum MHD_Result api_problem(struct api_req *r, int status, json_t *ext, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+/* As api_problem with a specific problem type slug (see api/problem.c). */
+enum MHD_Result api_problem_typed(struct api_req *r, int status, const char *slug,
+                                  json_t *ext, const char *fmt, ...)
+    __attribute__((format(printf, 5, 6)));
+/* The problem response itself, for callers that add headers (416's
+ * Content-Range); ext is stolen.  NULL when out of memory. */
+struct MHD_Response *api_problem_build(struct api_req *r, int status, const char *slug,
+                                      json_t *ext, const char *detail);
+/* A server-layer failure: maps the status to HTTP, logs err->msg with the
+ * request id, and sends a generic detail (what is safe to say). */
+enum MHD_Result api_problem_srv(struct api_req *r, enum srv_status st,
+                                const struct srv_error *err, const char *what);
+/* The HTTP status for a server-layer status. */
+int api_status_for_srv(enum srv_status st);
+
+/* JSON helpers (api/json.c). */
+json_t *api_time(int64_t ms);        /* RFC 3339 UTC string, null for 0 */
+bool api_is_uuid(const char *s);     /* canonical lowercase 8-4-4-4-12 */
+void api_new_uuid(char out[37]);
+/* Strong ETag of a byte string: a quoted SHA-256 prefix into out[40]. */
+void api_etag(const char *data, size_t n, char out[40]);
+/* true when an If-None-Match header value matches etag. */
+bool api_etag_match(const char *if_none_match, const char *etag);
+/* Parses limit (1..100, default def) and cursor (a positive integer, or
+ * absent); on a bad value replies 400 and returns false. */
+bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor, enum MHD_Result *rc);
+
+/* Handlers. */
+enum MHD_Result api_volumes_create(struct api_req *r);
+enum MHD_Result api_volumes_get(struct api_req *r);
+enum MHD_Result api_volumes_list(struct api_req *r);
+enum MHD_Result api_volumes_delete(struct api_req *r);
+enum MHD_Result api_jobs_create(struct api_req *r);
+enum MHD_Result api_jobs_get(struct api_req *r);
+enum MHD_Result api_jobs_list(struct api_req *r);
+enum MHD_Result api_jobs_progress(struct api_req *r);
+enum MHD_Result api_jobs_cancel(struct api_req *r);
+enum MHD_Result api_jobs_delete(struct api_req *r);
+enum MHD_Result api_outputs_get(struct api_req *r);
+enum MHD_Result api_health_live(struct api_req *r);
+enum MHD_Result api_health_ready(struct api_req *r);
+enum MHD_Result api_health_metrics(struct api_req *r);
+
+/* Upload plumbing used by the router for API_BODY_UPLOAD routes
+ * (api/volumes.c): called on the first call (headers only) to check the
+ * request up front; returns false after replying. */
+bool api_volumes_upload_begin(struct api_req *r, enum MHD_Result *rc);
+void api_volumes_upload_data(struct api_req *r, const char *data, size_t n);
+void api_volumes_upload_cleanup(struct api_req *r);
+
+#endif

@@ -1,0 +1,477 @@
+/* /v1/jobs: create, inspect, list, follow, cancel and delete meshing jobs.
+ *
+ * Creation validates everything a client can get wrong before anything is
+ * stored: the JSON shape (unknown keys refused, every field's type), each
+ * parameter through the core's descriptor table and vt_params_validate(),
+ * the outputs, the volume's ownership, and the size: the volume is read
+ * and vt_adapt_estimate() must fit --max-job-memory-mb and --max-voxels,
+ * otherwise 422 with the estimate and the limit, so that a job that could
+ * not finish is never started.  The parameters are stored as applied:
+ * defaults and the automatic sizes (vt_params_resolve) filled in.
+ *
+ * Idempotency-Key: the key and a SHA-256 of the canonical body (sorted
+ * keys, compact) are stored with the job, inside the same transaction as
+ * the insert; a replay gets the same job (200), a different body 422.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "adapt.h"
+#include "http.h"
+#include "paramjson.h"
+#include "volume.h"
+
+static const char *const output_formats[] = {"vtu", "msh", "mesh"};
+
+static json_t *output_links(const struct srv_job_rec *j)
+{
+    json_t *links = json_object();
+    if (!links || j->state != SRV_JOB_SUCCEEDED)
+        return links;
+    json_t *outs = json_loads(j->outputs, 0, NULL);
+    char url[128];
+    size_t i;
+    json_t *v;
+    json_array_foreach(outs, i, v)
+    {
+        const char *f = json_string_value(v);
+        if (!f)
+            continue;
+        char name[16];
+        snprintf(name, sizeof name, "mesh.%s", f);
+        snprintf(url, sizeof url, "/v1/jobs/%s/outputs/%s", j->id, name);
+        json_object_set_new(links, name, json_string(url));
+        if (strcmp(f, "mesh") == 0) {
+            snprintf(url, sizeof url, "/v1/jobs/%s/outputs/mesh.sol", j->id);
+            json_object_set_new(links, "mesh.sol", json_string(url));
+        }
+    }
+    json_decref(outs);
+    snprintf(url, sizeof url, "/v1/jobs/%s/outputs/stats.json", j->id);
+    json_object_set_new(links, "stats.json", json_string(url));
+    return links;
+}
+
+static json_t *job_doc(const struct srv_job_rec *j)
+{
+    char self[64];
+    snprintf(self, sizeof self, "/v1/jobs/%s", j->id);
+    json_t *params = json_loads(j->params, 0, NULL);
+    json_t *requested = json_loads(j->outputs, 0, NULL);
+    json_t *stats = j->stats ? json_loads(j->stats, 0, NULL) : NULL;
+    return json_pack("{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} ss}", "id",
+                     j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
+                     "progress", j->progress, "stage", j->stage, "nstages", j->nstages,
+                     "iteration", j->iteration, "phase", j->phase[0] ? j->phase : NULL,
+                     "stats", stats, "params", params ? params : json_object(), "outputs",
+                     output_links(j), "requested_outputs", requested, "created",
+                     api_time(j->created_ms), "started", api_time(j->started_ms), "finished",
+                     api_time(j->finished_ms), "attempts", j->attempts, "cancel_requested",
+                     j->cancel_requested, "error", j->error, "estimate", "peak_bytes",
+                     j->estimate_bytes, "self", self);
+}
+
+/* Replies with the job document and its ETag (304 when it matches). */
+static enum MHD_Result reply_job(struct api_req *r, int status, const struct srv_job_rec *j,
+                                 const char *location)
+{
+    json_t *doc = job_doc(j);
+    char *text = doc ? json_dumps(doc, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
+    if (!text) {
+        json_decref(doc);
+        return api_problem(r, 500, NULL, "out of memory building the reply");
+    }
+    char etag[40];
+    api_etag(text, strlen(text), etag);
+    free(text);
+    if (status == 200 && api_etag_match(api_header(r, "If-None-Match"), etag)) {
+        json_decref(doc);
+        struct MHD_Response *resp =
+            MHD_create_response_from_buffer(0, NULL, MHD_RESPMEM_PERSISTENT);
+        if (!resp)
+            return MHD_NO;
+        MHD_add_response_header(resp, "ETag", etag);
+        return api_reply(r, 304, resp);
+    }
+    return api_reply_json(r, status, doc, etag, location);
+}
+
+/* ---- creation ---- */
+
+struct job_request {
+    const char *volume_id;
+    struct vt_params params;
+    json_t *outputs; /* borrowed from the body */
+};
+
+static bool parse_outputs(struct api_req *r, json_t *o, enum MHD_Result *rc)
+{
+    if (!json_is_array(o) || json_array_size(o) == 0) {
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "outputs: expected a non-empty array of \"vtu\", \"msh\", "
+                                "\"mesh\"");
+        return false;
+    }
+    size_t i;
+    json_t *v;
+    unsigned seen = 0;
+    json_array_foreach(o, i, v)
+    {
+        int k = -1;
+        for (int f = 0; f < 3; f++)
+            if (json_is_string(v) && strcmp(json_string_value(v), output_formats[f]) == 0)
+                k = f;
+        if (k < 0) {
+            *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                    "outputs[%zu]: must be \"vtu\", \"msh\" or \"mesh\"", i);
+            return false;
+        }
+        if (seen & (1u << k)) {
+            *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                    "outputs[%zu]: \"%s\" is listed twice", i,
+                                    output_formats[k]);
+            return false;
+        }
+        seen |= 1u << k;
+    }
+    return true;
+}
+
+static bool parse_request(struct api_req *r, json_t *body, struct job_request *q,
+                          enum MHD_Result *rc)
+{
+    if (!json_is_object(body)) {
+        *rc = api_problem_typed(r, 400, "malformed-json", NULL,
+                                "the body must be a JSON object with volume_id, params and "
+                                "outputs");
+        return false;
+    }
+    const char *key;
+    json_t *v;
+    json_object_foreach(body, key, v)
+    {
+        if (strcmp(key, "volume_id") != 0 && strcmp(key, "params") != 0 &&
+            strcmp(key, "outputs") != 0) {
+            *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                    "%.100s: unknown field (expected volume_id, params, "
+                                    "outputs)",
+                                    key);
+            return false;
+        }
+    }
+    json_t *vid = json_object_get(body, "volume_id");
+    if (!json_is_string(vid) || !api_is_uuid(json_string_value(vid))) {
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "volume_id: required, the id returned by POST /v1/volumes");
+        return false;
+    }
+    q->volume_id = json_string_value(vid);
+    vt_params_default(&q->params);
+    char msg[400];
+    if (srv_params_from_json(json_object_get(body, "params"), &q->params, msg, sizeof msg)) {
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL, "%s", msg);
+        return false;
+    }
+    struct vt_error ve;
+    vt_error_clear(&ve);
+    if (vt_params_validate(&q->params, &ve) != VT_OK) {
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL, "params.%s", ve.msg);
+        return false;
+    }
+    q->outputs = json_object_get(body, "outputs");
+    if (q->outputs && !parse_outputs(r, q->outputs, rc))
+        return false;
+    return true;
+}
+
+/* Reads the volume, fills the automatic sizes and checks the limits. */
+static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
+                       struct vt_params *p, double *peak, enum MHD_Result *rc)
+{
+    const struct srv_config *c = r->deps->cfg;
+    int64_t nvox = (int64_t)vr->dims[0] * vr->dims[1] * vr->dims[2];
+    if (nvox > c->max_voxels) {
+        *rc = api_problem_typed(r, 422, "job-too-large",
+                                json_pack("{s{sI} s{sI}}", "estimate", "voxels",
+                                          (json_int_t)nvox, "limit", "max_voxels",
+                                          (json_int_t)c->max_voxels),
+                                "the volume has %lld voxels; this server takes at most %lld",
+                                (long long)nvox, (long long)c->max_voxels);
+        return false;
+    }
+    char path[1200];
+    srv_files_volume_path(r->deps->files, vr->id, vr->gz, path, sizeof path);
+    struct vt_volume *vol = NULL;
+    struct vt_volume_read_opts ro = {.t_index = 0, .max_voxels = c->max_voxels};
+    struct vt_error ve;
+    vt_error_clear(&ve);
+    if (vt_volume_read(&vol, path, &ro, &ve) != VT_OK) {
+        srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "volume_reread_failed", "%s", ve.msg);
+        *rc = api_problem(r, 500, NULL, "the stored volume could not be read; request id %s",
+                          r->id);
+        return false;
+    }
+    vt_params_resolve(p, vol);
+    struct vt_estimate est;
+    memset(&est, 0, sizeof est);
+    enum vt_status st = vt_adapt_estimate(vol, p, &est, &ve);
+    vt_volume_destroy(vol);
+    if (st != VT_OK) {
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "the parameters cannot be applied to this volume: %s",
+                                ve.msg[0] ? ve.msg : vt_status_message(st));
+        return false;
+    }
+    double limit = (double)c->max_job_memory_mb * 1024.0 * 1024.0;
+    if (!(est.peak_bytes <= limit)) {
+        *rc = api_problem_typed(
+            r, 422, "job-too-large",
+            json_pack("{s{sf sf sf sf} s{sI}}", "estimate", "peak_bytes", est.peak_bytes,
+                      "peak_mb", est.peak_bytes / 1048576.0, "expected_tets",
+                      est.expected_tets, "expected_vertices", est.expected_nv, "limit",
+                      "max_job_memory_mb", (json_int_t)c->max_job_memory_mb),
+            "the job would need about %.0f MiB (about %.3g tetrahedra); this server allows "
+            "%lld MiB per job: raise telm or hmin, or lower stretch",
+            est.peak_bytes / 1048576.0, est.expected_tets, (long long)c->max_job_memory_mb);
+        return false;
+    }
+    *peak = est.peak_bytes;
+    return true;
+}
+
+static bool idem_key_ok(const char *k)
+{
+    size_t n = strlen(k);
+    if (n == 0 || n > 200)
+        return false;
+    for (size_t i = 0; i < n; i++)
+        if (k[i] < 0x21 || k[i] > 0x7e)
+            return false;
+    return true;
+}
+
+static enum MHD_Result create_stored(struct api_req *r, json_t *body, struct job_request *q,
+                                     double peak)
+{
+    const char *key = api_header(r, "Idempotency-Key");
+    char *canon = json_dumps(body, JSON_COMPACT | JSON_SORT_KEYS);
+    json_t *pj = srv_params_to_json(&q->params);
+    char *params = pj ? json_dumps(pj, JSON_COMPACT | JSON_PRESERVE_ORDER) : NULL;
+    json_decref(pj);
+    json_t *outs = q->outputs ? json_incref(q->outputs) : json_pack("[s]", "vtu");
+    char *outputs = outs ? json_dumps(outs, JSON_COMPACT) : NULL;
+    json_decref(outs);
+    enum MHD_Result rc;
+    if (!canon || !params || !outputs) {
+        rc = api_problem(r, 500, NULL, "out of memory");
+        goto done;
+    }
+    char hash[65], id[37];
+    srv_sha256_hex(canon, strlen(canon), hash);
+    api_new_uuid(id);
+    struct srv_job_new n = {.id = id, .tenant = r->tenant, .volume_id = q->volume_id,
+                            .params = params, .outputs = outputs, .idem_key = key,
+                            .request_hash = hash, .estimate_bytes = peak,
+                            .now_ms = srv_now_ms()};
+    struct srv_job_rec j;
+    bool existed = false;
+    struct srv_error err;
+    enum srv_status st = srv_jobstore_job_create(r->deps->store, &n, &j, &existed, &err);
+    if (st == SRV_ENOTFOUND) {
+        rc = api_problem(r, 404, NULL, "volume_id: no volume %s", q->volume_id);
+        goto done;
+    }
+    if (st != SRV_OK) {
+        rc = api_problem_srv(r, st, &err, "creating the job");
+        goto done;
+    }
+    if (!existed) {
+        srv_workers_notify(r->deps->workers);
+        srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "job_created",
+                      json_pack("{ss ss sf}", "job_id", j.id, "volume_id", j.volume_id,
+                                "estimate_mb", peak / 1048576.0));
+    }
+    char loc[64];
+    snprintf(loc, sizeof loc, "/v1/jobs/%s", j.id);
+    rc = reply_job(r, existed ? 200 : 201, &j, loc);
+    srv_job_rec_cleanup(&j);
+done:
+    free(canon);
+    free(params);
+    free(outputs);
+    return rc;
+}
+
+enum MHD_Result api_jobs_create(struct api_req *r)
+{
+    enum MHD_Result rc;
+    const char *key = api_header(r, "Idempotency-Key");
+    if (key && !idem_key_ok(key))
+        return api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                 "Idempotency-Key: 1 to 200 visible ASCII characters");
+    if (!r->body || r->body_len == 0)
+        return api_problem_typed(r, 400, "malformed-json", NULL,
+                                 "the body must be a JSON object with volume_id, params and "
+                                 "outputs");
+    json_error_t je;
+    json_t *body = json_loadb(r->body, r->body_len, JSON_REJECT_DUPLICATES, &je);
+    if (!body)
+        return api_problem_typed(r, 400, "malformed-json", NULL,
+                                 "malformed JSON at line %d, column %d: %s", je.line,
+                                 je.column, je.text);
+    struct job_request q;
+    memset(&q, 0, sizeof q);
+    struct srv_volume_rec vr;
+    struct srv_error err;
+    double peak = 0;
+    if (!parse_request(r, body, &q, &rc))
+        goto done;
+    enum srv_status st =
+        srv_jobstore_volume_get(r->deps->store, r->tenant, q.volume_id, &vr, &err);
+    if (st == SRV_ENOTFOUND) {
+        rc = api_problem(r, 404, NULL, "volume_id: no volume %s", q.volume_id);
+        goto done;
+    }
+    if (st != SRV_OK) {
+        rc = api_problem_srv(r, st, &err, "volume");
+        goto done;
+    }
+    if (!check_size(r, &vr, &q.params, &peak, &rc))
+        goto done;
+    rc = create_stored(r, body, &q, peak);
+done:
+    json_decref(body);
+    return rc;
+}
+
+/* ---- reading ---- */
+
+static bool load(struct api_req *r, struct srv_job_rec *j, enum MHD_Result *rc)
+{
+    struct srv_error err;
+    if (!api_is_uuid(r->arg[0])) {
+        *rc = api_problem(r, 404, NULL, "job: not found");
+        return false;
+    }
+    enum srv_status st = srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], j, &err);
+    if (st != SRV_OK) {
+        *rc = api_problem_srv(r, st, &err, "job");
+        return false;
+    }
+    return true;
+}
+
+enum MHD_Result api_jobs_get(struct api_req *r)
+{
+    struct srv_job_rec j;
+    enum MHD_Result rc;
+    if (!load(r, &j, &rc))
+        return rc;
+    rc = reply_job(r, 200, &j, NULL);
+    srv_job_rec_cleanup(&j);
+    return rc;
+}
+
+enum MHD_Result api_jobs_list(struct api_req *r)
+{
+    int limit, state = -1;
+    int64_t cursor;
+    enum MHD_Result rc;
+    const char *status = api_query(r, "status");
+    if (status && (state = srv_job_state_parse(status)) < 0)
+        return api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                 "status: must be queued, running, succeeded, failed or "
+                                 "cancelled");
+    if (!api_paging(r, 20, &limit, &cursor, &rc))
+        return rc;
+    struct srv_job_rec *a = NULL;
+    size_t n = 0;
+    struct srv_error err;
+    enum srv_status st =
+        srv_jobstore_job_list(r->deps->store, r->tenant, state, limit, cursor, &a, &n, &err);
+    if (st != SRV_OK)
+        return api_problem_srv(r, st, &err, "listing jobs");
+    json_t *items = json_array();
+    for (size_t i = 0; items && i < n; i++)
+        json_array_append_new(items, job_doc(&a[i]));
+    json_t *next = NULL;
+    if (n == (size_t)limit) {
+        char c[32];
+        snprintf(c, sizeof c, "%lld", (long long)a[n - 1].seq);
+        next = json_string(c);
+    }
+    srv_job_rec_array_free(a, n);
+    return api_reply_json(r, 200,
+                          json_pack("{so so}", "items", items, "next_cursor",
+                                    next ? next : json_null()),
+                          NULL, NULL);
+}
+
+enum MHD_Result api_jobs_progress(struct api_req *r)
+{
+    char **rows = NULL;
+    size_t n = 0;
+    struct srv_error err;
+    if (!api_is_uuid(r->arg[0]))
+        return api_problem(r, 404, NULL, "job: not found");
+    enum srv_status st =
+        srv_jobstore_progress_list(r->deps->store, r->tenant, r->arg[0], &rows, &n, &err);
+    if (st != SRV_OK)
+        return api_problem_srv(r, st, &err, "job");
+    json_t *items = json_array();
+    for (size_t i = 0; items && i < n; i++) {
+        json_t *row = json_loads(rows[i], 0, NULL);
+        json_array_append_new(items, row ? row : json_null());
+    }
+    srv_strings_free(rows, n);
+    return api_reply_json(r, 200,
+                          json_pack("{ss sI so}", "job_id", r->arg[0], "count",
+                                    (json_int_t)n, "items", items),
+                          NULL, NULL);
+}
+
+/* ---- cancel and delete ---- */
+
+enum MHD_Result api_jobs_cancel(struct api_req *r)
+{
+    struct srv_error err;
+    enum srv_job_state state;
+    if (!api_is_uuid(r->arg[0]))
+        return api_problem(r, 404, NULL, "job: not found");
+    enum srv_status st = srv_jobstore_job_cancel(r->deps->store, r->tenant, r->arg[0],
+                                                 srv_now_ms(), &state, &err);
+    if (st != SRV_OK)
+        return api_problem_srv(r, st, &err, "job");
+    if (state == SRV_JOB_SUCCEEDED || state == SRV_JOB_FAILED)
+        return api_problem(r, 409, NULL, "the job has already %s; nothing to cancel",
+                           state == SRV_JOB_SUCCEEDED ? "succeeded" : "failed");
+    if (state == SRV_JOB_RUNNING)
+        srv_workers_cancel(r->deps->workers, r->arg[0]);
+    struct srv_job_rec j;
+    enum MHD_Result rc;
+    if (!load(r, &j, &rc))
+        return rc;
+    rc = reply_job(r, 202, &j, NULL);
+    srv_job_rec_cleanup(&j);
+    return rc;
+}
+
+enum MHD_Result api_jobs_delete(struct api_req *r)
+{
+    struct srv_error err;
+    enum srv_job_state state;
+    if (!api_is_uuid(r->arg[0]))
+        return api_problem(r, 404, NULL, "job: not found");
+    enum srv_status st = srv_jobstore_job_cancel(r->deps->store, r->tenant, r->arg[0],
+                                                 srv_now_ms(), &state, &err);
+    if (st != SRV_OK)
+        return api_problem_srv(r, st, &err, "job");
+    if (state == SRV_JOB_RUNNING)
+        srv_workers_cancel(r->deps->workers, r->arg[0]);
+    if ((st = srv_jobstore_job_delete(r->deps->store, r->tenant, r->arg[0], &err)) != SRV_OK)
+        return api_problem_srv(r, st, &err, "job");
+    srv_files_remove_job(r->deps->files, r->arg[0]);
+    return api_reply_empty(r, 204);
+}

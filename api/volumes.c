@@ -1,0 +1,282 @@
+/* /v1/volumes: upload, inspect, list and delete NIfTI volumes.
+ *
+ * An upload is streamed to DIR/tmp as it arrives (never held in memory),
+ * hashed on the way (SHA-256), and cut short at --max-upload-mb: the rest
+ * of the body is read and dropped, so the client still gets a clean 413.
+ * The first four bytes are checked as soon as they arrive (gzip magic, or
+ * sizeof_hdr 348 / 540 in either byte order); then the core reader
+ * validates the whole file and its message becomes the 422 detail.  Only
+ * a valid volume is renamed into DIR/volumes and recorded.
+ *
+ * Privacy: the NIfTI text fields (descrip, aux_file, intent_name) are never
+ * read into a reply or a log line; the reader's messages name header
+ * fields and numbers only, and any path in them is replaced before they
+ * reach the client.
+ */
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "http.h"
+#include "volume.h"
+
+bool api_volumes_upload_begin(struct api_req *r, enum MHD_Result *rc)
+{
+    const struct srv_config *c = r->deps->cfg;
+    const char *ct = api_header(r, "Content-Type");
+    if (!ct || strncmp(ct, "application/octet-stream", 24) != 0 ||
+        (ct[24] != '\0' && ct[24] != ';')) {
+        *rc = api_problem(r, 415, NULL,
+                          "upload the NIfTI file (.nii or .nii.gz) as the raw body with "
+                          "Content-Type: application/octet-stream");
+        return false;
+    }
+    r->up_limit = c->max_upload_mb * 1024 * 1024;
+    const char *cl = api_header(r, "Content-Length");
+    if (cl && strtoll(cl, NULL, 10) > r->up_limit) {
+        *rc = api_problem(r, 413, NULL, "the upload is larger than this server's limit of "
+                          "%lld MiB", (long long)c->max_upload_mb);
+        return false;
+    }
+    struct srv_error err;
+    if (srv_files_temp(r->deps->files, ".nii", r->up_path, sizeof r->up_path, &r->up_fd,
+                       &err) != SRV_OK) {
+        r->up_path[0] = '\0';
+        *rc = api_problem_srv(r, SRV_EIO, &err, "storing the upload");
+        return false;
+    }
+    srv_sha256_init(&r->up_sha);
+    return true;
+}
+
+static bool head_ok(const unsigned char h[4])
+{
+    if (h[0] == 0x1f && h[1] == 0x8b)
+        return true;
+    uint32_t le = (uint32_t)h[0] | (uint32_t)h[1] << 8 | (uint32_t)h[2] << 16 |
+                  (uint32_t)h[3] << 24;
+    uint32_t be = (uint32_t)h[3] | (uint32_t)h[2] << 8 | (uint32_t)h[1] << 16 |
+                  (uint32_t)h[0] << 24;
+    return le == 348 || le == 540 || be == 348 || be == 540;
+}
+
+static void drop_file(struct api_req *r)
+{
+    if (r->up_fd >= 0)
+        close(r->up_fd);
+    r->up_fd = -1;
+    if (r->up_path[0])
+        unlink(r->up_path);
+    r->up_path[0] = '\0';
+}
+
+void api_volumes_upload_data(struct api_req *r, const char *data, size_t n)
+{
+    if (r->up_failed || r->up_too_large || r->up_bad_magic)
+        return;
+    if (r->up_bytes + (int64_t)n > r->up_limit) {
+        r->up_too_large = true;
+        drop_file(r);
+        return;
+    }
+    for (size_t i = 0; i < n && r->up_bytes + (int64_t)i < 4; i++)
+        r->up_head[r->up_bytes + (int64_t)i] = (unsigned char)data[i];
+    if (r->up_bytes < 4 && r->up_bytes + (int64_t)n >= 4 && !head_ok(r->up_head)) {
+        r->up_bad_magic = true;
+        drop_file(r);
+        return;
+    }
+    srv_sha256_update(&r->up_sha, data, n);
+    size_t off = 0;
+    while (off < n) {
+        ssize_t k = write(r->up_fd, data + off, n - off);
+        if (k < 0 && errno == EINTR)
+            continue;
+        if (k <= 0) {
+            srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "upload_write_failed", "%s",
+                     strerror(errno));
+            r->up_failed = true;
+            drop_file(r);
+            return;
+        }
+        off += (size_t)k;
+    }
+    r->up_bytes += (int64_t)n;
+}
+
+void api_volumes_upload_cleanup(struct api_req *r)
+{
+    drop_file(r);
+}
+
+/* Replaces every occurrence of needle in s (cap bytes) by rep. */
+static void redact(char *s, size_t cap, const char *needle, const char *rep)
+{
+    size_t nl = strlen(needle), rl = strlen(rep);
+    if (!nl)
+        return;
+    char *p;
+    while ((p = strstr(s, needle)) != NULL) {
+        size_t tail = strlen(p + nl);
+        if ((size_t)(p - s) + rl + tail + 1 > cap)
+            break;
+        memmove(p + rl, p + nl, tail + 1);
+        memcpy(p, rep, rl);
+    }
+}
+
+static json_t *volume_doc(const struct srv_volume_rec *v)
+{
+    char self[64];
+    snprintf(self, sizeof self, "/v1/volumes/%s", v->id);
+    return json_pack("{ss s[iii] s[fff] si si sI ss ss so ss}", "id", v->id, "dims",
+                     v->dims[0], v->dims[1], v->dims[2], "spacing_mm", v->spacing_mm[0],
+                     v->spacing_mm[1], v->spacing_mm[2], "datatype", v->datatype,
+                     "nifti_version", v->nifti_version, "bytes", (json_int_t)v->bytes,
+                     "sha256", v->sha256, "encoding", v->gz ? "gzip" : "identity", "created",
+                     api_time(v->created_ms), "self", self);
+}
+
+static enum MHD_Result reject_read(struct api_req *r, enum vt_status st, struct vt_error *ve)
+{
+    char msg[sizeof ve->msg];
+    snprintf(msg, sizeof msg, "%s", ve->msg[0] ? ve->msg : vt_status_message(st));
+    redact(msg, sizeof msg, r->up_path, "the upload");
+    redact(msg, sizeof msg, r->deps->cfg->data_dir, "");
+    if (st == VT_ETOOLARGE)
+        return api_problem_typed(r, 422, "volume-too-large", NULL, "%s", msg);
+    if (st == VT_ENOMEM)
+        return api_problem(r, 503, NULL, "not enough memory to validate the volume now");
+    return api_problem_typed(r, 422, "invalid-volume", NULL, "not a valid NIfTI volume: %s",
+                             msg);
+}
+
+enum MHD_Result api_volumes_create(struct api_req *r)
+{
+    struct srv_error err;
+    if (r->up_too_large)
+        return api_problem(r, 413, NULL,
+                           "the upload is larger than this server's limit of %lld MiB",
+                           (long long)r->deps->cfg->max_upload_mb);
+    if (r->up_failed)
+        return api_problem(r, 500, NULL, "the upload could not be stored; request id %s",
+                           r->id);
+    if (r->up_bad_magic)
+        return api_problem_typed(r, 422, "invalid-volume", NULL,
+                                 "not a NIfTI file: it starts neither with a gzip header nor "
+                                 "with sizeof_hdr 348 (NIfTI-1) or 540 (NIfTI-2)");
+    if (r->up_bytes < 4)
+        return api_problem_typed(r, 422, "invalid-volume", NULL,
+                                 "the body is empty or too short to be a NIfTI file (%lld "
+                                 "bytes)",
+                                 (long long)r->up_bytes);
+    close(r->up_fd);
+    r->up_fd = -1;
+    bool gz = r->up_head[0] == 0x1f && r->up_head[1] == 0x8b;
+    if (gz) {
+        char gzpath[sizeof r->up_path];
+        snprintf(gzpath, sizeof gzpath, "%.1190s.gz", r->up_path);
+        if (rename(r->up_path, gzpath) != 0)
+            return api_problem_srv(r, SRV_EIO, NULL, "storing the upload");
+        memcpy(r->up_path, gzpath, sizeof gzpath);
+    }
+    struct vt_volume *vol = NULL;
+    struct vt_volume_read_opts ro = {.t_index = 0, .max_voxels = r->deps->cfg->max_voxels};
+    struct vt_error ve;
+    vt_error_clear(&ve);
+    enum vt_status vst = vt_volume_read(&vol, r->up_path, &ro, &ve);
+    if (vst != VT_OK)
+        return reject_read(r, vst, &ve);
+    struct srv_volume_rec v;
+    memset(&v, 0, sizeof v);
+    api_new_uuid(v.id);
+    v.tenant = r->tenant;
+    v.dims[0] = vol->nx;
+    v.dims[1] = vol->ny;
+    v.dims[2] = vol->nz;
+    memcpy(v.spacing_mm, vol->spacing_mm, sizeof v.spacing_mm);
+    v.datatype = vol->datatype;
+    v.nifti_version = vol->nifti_version;
+    v.bytes = r->up_bytes;
+    v.gz = gz;
+    v.created_ms = srv_now_ms();
+    vt_volume_destroy(vol);
+    uint8_t digest[32];
+    srv_sha256_final(&r->up_sha, digest);
+    srv_hex(digest, 32, v.sha256);
+    char final[1200];
+    srv_files_volume_path(r->deps->files, v.id, gz, final, sizeof final);
+    enum srv_status st = srv_files_commit(r->up_path, final, &err);
+    if (st != SRV_OK)
+        return api_problem_srv(r, st, &err, "storing the volume");
+    r->up_path[0] = '\0'; /* renamed: nothing left to clean up */
+    if ((st = srv_jobstore_volume_insert(r->deps->store, &v, &err)) != SRV_OK) {
+        unlink(final);
+        return api_problem_srv(r, st, &err, "recording the volume");
+    }
+    srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "volume_created",
+                  json_pack("{ss sI s[iii]}", "volume_id", v.id, "bytes",
+                            (json_int_t)v.bytes, "dims", v.dims[0], v.dims[1], v.dims[2]));
+    char loc[64];
+    snprintf(loc, sizeof loc, "/v1/volumes/%s", v.id);
+    return api_reply_json(r, 201, volume_doc(&v), NULL, loc);
+}
+
+enum MHD_Result api_volumes_get(struct api_req *r)
+{
+    struct srv_volume_rec v;
+    struct srv_error err;
+    if (!api_is_uuid(r->arg[0]))
+        return api_problem(r, 404, NULL, "volume %s: not found", "(malformed id)");
+    enum srv_status st = srv_jobstore_volume_get(r->deps->store, r->tenant, r->arg[0], &v, &err);
+    if (st != SRV_OK)
+        return api_problem_srv(r, st, &err, "volume");
+    return api_reply_json(r, 200, volume_doc(&v), NULL, NULL);
+}
+
+enum MHD_Result api_volumes_list(struct api_req *r)
+{
+    int limit;
+    int64_t cursor;
+    enum MHD_Result rc;
+    if (!api_paging(r, 20, &limit, &cursor, &rc))
+        return rc;
+    struct srv_volume_rec *a = NULL;
+    size_t n = 0;
+    struct srv_error err;
+    enum srv_status st =
+        srv_jobstore_volume_list(r->deps->store, r->tenant, limit, cursor, &a, &n, &err);
+    if (st != SRV_OK)
+        return api_problem_srv(r, st, &err, "listing volumes");
+    json_t *items = json_array();
+    for (size_t i = 0; items && i < n; i++)
+        json_array_append_new(items, volume_doc(&a[i]));
+    json_t *next = json_null();
+    if (n == (size_t)limit) {
+        char c[32];
+        snprintf(c, sizeof c, "%lld", (long long)a[n - 1].seq);
+        json_decref(next);
+        next = json_string(c);
+    }
+    free(a);
+    return api_reply_json(r, 200, json_pack("{so so}", "items", items, "next_cursor", next),
+                          NULL, NULL);
+}
+
+enum MHD_Result api_volumes_delete(struct api_req *r)
+{
+    struct srv_error err;
+    if (!api_is_uuid(r->arg[0]))
+        return api_problem(r, 404, NULL, "volume: not found");
+    enum srv_status st = srv_jobstore_volume_delete(r->deps->store, r->tenant, r->arg[0], &err);
+    if (st == SRV_ECONFLICT)
+        return api_problem(r, 409, NULL,
+                           "the volume is used by a queued or running job; cancel or delete "
+                           "that job first");
+    if (st != SRV_OK)
+        return api_problem_srv(r, st, &err, "volume");
+    srv_files_remove_volume(r->deps->files, r->arg[0]);
+    return api_reply_empty(r, 204);
+}
