@@ -114,7 +114,10 @@ v = json.load(open(sys.argv[2]))
 for k in sys.argv[1].split('.'):
     if k == '':
         continue
-    v = v[int(k)] if isinstance(v, list) else v.get(k)
+    if isinstance(v, list):
+        v = v[int(k)] if int(k) < len(v) else None
+    else:
+        v = v.get(k) if isinstance(v, dict) else None
     if v is None:
         break
 print(json.dumps(v) if isinstance(v, (dict, list)) else ('null' if v is None else v))

@@ -30,39 +30,39 @@ check readyz [ "$CODE" = 200 ]
 P2=$(free_port)
 "$VD" --listen "127.0.0.1:$P2" --data-dir "$TMP/var" >"$TMP/second.log" 2>&1
 rc=$?
-check second_daemon_refused [ $rc -ne 0 ] && grep -q "in use by another voxtetd" "$TMP/second.log"
+if [ $rc -ne 0 ] && grep -q "in use by another voxtetd" "$TMP/second.log"; then pass second_daemon_refused; else fail second_daemon_refused; fi
 
 # 401
 req GET /v1/volumes
-check e401_no_token [ "$CODE" = 401 ] && is_problem && [ -n "$(header WWW-Authenticate)" ]
+if [ "$CODE" = 401 ] && is_problem && [ -n "$(header WWW-Authenticate)" ]; then pass e401_no_token; else fail e401_no_token; fi
 req GET /v1/volumes -H "Authorization: Bearer vtk_wrong"
-check e401_bad_token [ "$CODE" = 401 ] && is_problem
+if [ "$CODE" = 401 ] && is_problem; then pass e401_bad_token; else fail e401_bad_token; fi
 
 # 404 / 405
 req GET /v1/nothing -H "$AA"
-check e404_route [ "$CODE" = 404 ] && is_problem
+if [ "$CODE" = 404 ] && is_problem; then pass e404_route; else fail e404_route; fi
 req GET /v1/jobs/00000000-0000-4000-8000-000000000000 -H "$AA"
-check e404_job [ "$CODE" = 404 ] && is_problem
+if [ "$CODE" = 404 ] && is_problem; then pass e404_job; else fail e404_job; fi
 req GET /v1/jobs/not-a-uuid -H "$AA"
-check e404_malformed_id [ "$CODE" = 404 ] && is_problem
+if [ "$CODE" = 404 ] && is_problem; then pass e404_malformed_id; else fail e404_malformed_id; fi
 req PUT /v1/jobs -H "$AA"
-check e405 [ "$CODE" = 405 ] && is_problem && header Allow | grep -q POST
+if [ "$CODE" = 405 ] && is_problem && header Allow | grep -q POST; then pass e405; else fail e405; fi
 
 # 415, 413, 422 on uploads
 phantom "$TMP/s.nii.gz" 16
 req POST /v1/volumes -H "$AA" -H "Content-Type: text/plain" --data-binary @"$TMP/s.nii.gz"
-check e415_upload [ "$CODE" = 415 ] && is_problem && detail_has application/octet-stream
+if [ "$CODE" = 415 ] && is_problem && detail_has application/octet-stream; then pass e415_upload; else fail e415_upload; fi
 # A gzip magic first, so the size limit (not the header check) decides.
 { printf '\037\213'; head -c 1100000 /dev/zero; } >"$TMP/big"
 req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/big"
-check e413_upload_length [ "$CODE" = 413 ] && is_problem && detail_has "1 MiB"
+if [ "$CODE" = 413 ] && is_problem && detail_has "1 MiB"; then pass e413_upload_length; else fail e413_upload_length; fi
 # Without Content-Length (chunked) the limit is enforced while streaming.
 req POST /v1/volumes -H "$AA" -H "$OCT" -H "Transfer-Encoding: chunked" --data-binary @"$TMP/big"
-check e413_upload_chunked [ "$CODE" = 413 ] && is_problem
+if [ "$CODE" = 413 ] && is_problem; then pass e413_upload_chunked; else fail e413_upload_chunked; fi
 ls "$TMP/var/tmp" | grep -q . && fail upload_tmp_cleaned || pass upload_tmp_cleaned
 printf 'GARBAGE GARBAGE GARBAGE' >"$TMP/junk"
 req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/junk"
-check e422_not_nifti [ "$CODE" = 422 ] && is_problem && detail_has sizeof_hdr
+if [ "$CODE" = 422 ] && is_problem && detail_has sizeof_hdr; then pass e422_not_nifti; else fail e422_not_nifti; fi
 # A NIfTI-1 header with dim[2] = 0: the reader's reason comes through.
 $PY - "$TMP/bad.nii" <<'PYEOF'
 import struct, sys
@@ -76,49 +76,49 @@ h[344:348] = b'n+1\0'
 open(sys.argv[1], 'wb').write(bytes(h) + b'\0' * 64)
 PYEOF
 req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/bad.nii"
-check e422_bad_header_reason [ "$CODE" = 422 ] && is_problem && detail_has "dim" &&
-    ! detail_has "$TMP"
+if [ "$CODE" = 422 ] && is_problem && detail_has "dim" &&
+    ! detail_has "$TMP"; then pass e422_bad_header_reason; else fail e422_bad_header_reason; fi
 cp "$TMP/body" "$TMP/bad_reason.json"
 
 # A valid volume for the job errors.
 req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/s.nii.gz"
-check volume_created [ "$CODE" = 201 ] && [ "$(jget dims.0)" = 16 ] &&
-    [ "$(jget sha256)" = "$(sha256sum "$TMP/s.nii.gz" | cut -d' ' -f1)" ]
+if [ "$CODE" = 201 ] && [ "$(jget dims.0)" = 16 ] &&
+    [ "$(jget sha256)" = "$(sha256sum "$TMP/s.nii.gz" | cut -d' ' -f1)" ]; then pass volume_created; else fail volume_created; fi
 VOL=$(jget id)
 
 # 400s on job creation, each naming the field.
 req POST /v1/jobs -H "$AA" -H "$JS" -d '{"volume_id": '
-check e400_malformed_json [ "$CODE" = 400 ] && is_problem && detail_has "malformed JSON"
+if [ "$CODE" = 400 ] && is_problem && detail_has "malformed JSON"; then pass e400_malformed_json; else fail e400_malformed_json; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telmm\":5}}"
-check e400_unknown_param [ "$CODE" = 400 ] && is_problem && detail_has "params.telmm"
+if [ "$CODE" = 400 ] && is_problem && detail_has "params.telmm"; then pass e400_unknown_param; else fail e400_unknown_param; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":\"5\"}}"
-check e400_wrong_type [ "$CODE" = 400 ] && is_problem && detail_has "params.telm" &&
-    detail_has "number"
+if [ "$CODE" = 400 ] && is_problem && detail_has "params.telm" &&
+    detail_has "number"; then pass e400_wrong_type; else fail e400_wrong_type; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":-1}}"
-check e400_rule [ "$CODE" = 400 ] && is_problem && detail_has "params.telm: must be > 0"
+if [ "$CODE" = 400 ] && is_problem && detail_has "params.telm: must be > 0"; then pass e400_rule; else fail e400_rule; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"coarsen_len\":1.5}}"
-check e400_rule_coarsen [ "$CODE" = 400 ] && detail_has "coarsen_len"
+if [ "$CODE" = 400 ] && detail_has "coarsen_len"; then pass e400_rule_coarsen; else fail e400_rule_coarsen; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"initial\":\"fine\"}}"
-check e400_enum [ "$CODE" = 400 ] && detail_has "params.initial" && detail_has "coarse"
+if [ "$CODE" = 400 ] && detail_has "params.initial" && detail_has "coarse"; then pass e400_enum; else fail e400_enum; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"priority\":1}"
-check e400_unknown_field [ "$CODE" = 400 ] && detail_has "priority"
+if [ "$CODE" = 400 ] && detail_has "priority"; then pass e400_unknown_field; else fail e400_unknown_field; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"outputs\":[\"stl\"]}"
-check e400_outputs [ "$CODE" = 400 ] && detail_has "outputs[0]"
+if [ "$CODE" = 400 ] && detail_has "outputs[0]"; then pass e400_outputs; else fail e400_outputs; fi
 req POST /v1/jobs -H "$AA" -H "Content-Type: text/plain" -d "{\"volume_id\":\"$VOL\"}"
-check e415_job [ "$CODE" = 415 ] && is_problem
+if [ "$CODE" = 415 ] && is_problem; then pass e415_job; else fail e415_job; fi
 
 # 422: too large for --max-job-memory-mb 2, with the estimate and limit.
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"hmax\":0.004,\"hmin\":0.001}}"
-check e422_job_too_large [ "$CODE" = 422 ] && is_problem &&
-    [ "$(jget limit.max_job_memory_mb)" = 2 ] && [ "$(jget estimate.peak_mb)" != null ]
+if [ "$CODE" = 422 ] && is_problem &&
+    [ "$(jget limit.max_job_memory_mb)" = 2 ] && [ "$(jget estimate.peak_mb)" != null ]; then pass e422_job_too_large; else fail e422_job_too_large; fi
 
 # Tenants: bob sees nothing of alice's.
 req GET "/v1/volumes/$VOL" -H "$AB"
-check tenant_volume_404 [ "$CODE" = 404 ] && is_problem
+if [ "$CODE" = 404 ] && is_problem; then pass tenant_volume_404; else fail tenant_volume_404; fi
 req POST /v1/jobs -H "$AB" -H "$JS" -d "{\"volume_id\":\"$VOL\"}"
-check tenant_job_on_foreign_volume_404 [ "$CODE" = 404 ] && detail_has volume_id
+if [ "$CODE" = 404 ] && detail_has volume_id; then pass tenant_job_on_foreign_volume_404; else fail tenant_job_on_foreign_volume_404; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":5}}"
-check job_created [ "$CODE" = 201 ] && [ -n "$(header Location)" ]
+if [ "$CODE" = 201 ] && [ -n "$(header Location)" ]; then pass job_created; else fail job_created; fi
 JOB=$(jget id)
 req GET "/v1/jobs/$JOB" -H "$AB"
 check tenant_job_404 [ "$CODE" = 404 ]
@@ -127,13 +127,13 @@ check tenant_cancel_404 [ "$CODE" = 404 ]
 req DELETE "/v1/jobs/$JOB" -H "$AB"
 check tenant_delete_404 [ "$CODE" = 404 ]
 req GET /v1/jobs -H "$AB"
-check tenant_list_empty [ "$CODE" = 200 ] && [ "$(jget items)" = "[]" ]
+if [ "$CODE" = 200 ] && [ "$(jget items)" = "[]" ]; then pass tenant_list_empty; else fail tenant_list_empty; fi
 req GET /v1/volumes -H "$AB"
 check tenant_volume_list_empty [ "$(jget items)" = "[]" ]
 
 # 409: the volume is used by a queued or running job.
 req DELETE "/v1/volumes/$VOL" -H "$AA"
-check e409_volume_in_use [ "$CODE" = 409 ] && is_problem
+if [ "$CODE" = 409 ] && is_problem; then pass e409_volume_in_use; else fail e409_volume_in_use; fi
 # Outputs before success: 409; unknown output: 404.
 req GET "/v1/jobs/$JOB/outputs/mesh.vtu" -H "$AA"
 if [ "$CODE" = 409 ] || [ "$CODE" = 200 ]; then pass outputs_before_done; else fail outputs_before_done "$CODE"; fi
@@ -141,23 +141,23 @@ req GET "/v1/jobs/$JOB/outputs/passwd" -H "$AA"
 check e404_output_name [ "$CODE" = 404 ]
 # Bad list arguments.
 req GET "/v1/jobs?status=done" -H "$AA"
-check e400_list_status [ "$CODE" = 400 ] && detail_has status
+if [ "$CODE" = 400 ] && detail_has status; then pass e400_list_status; else fail e400_list_status; fi
 req GET "/v1/jobs?limit=0" -H "$AA"
-check e400_list_limit [ "$CODE" = 400 ] && detail_has limit
+if [ "$CODE" = 400 ] && detail_has limit; then pass e400_list_limit; else fail e400_list_limit; fi
 
 req DELETE "/v1/jobs/$JOB" -H "$AA"
 check job_deleted [ "$CODE" = 204 ]
 req GET "/v1/jobs/$JOB" -H "$AA"
 check job_gone [ "$CODE" = 404 ]
 req DELETE "/v1/volumes/$VOL" -H "$AA"
-check volume_deleted [ "$CODE" = 204 ] && [ ! -e "$TMP/var/volumes/$VOL.nii.gz" ]
+if [ "$CODE" = 204 ] && [ ! -e "$TMP/var/volumes/$VOL.nii.gz" ]; then pass volume_deleted; else fail volume_deleted; fi
 
 req GET /metrics
-check metrics [ "$CODE" = 200 ] && grep -q 'voxtet_jobs{status="queued"}' "$TMP/body" &&
+if [ "$CODE" = 200 ] && grep -q 'voxtet_jobs{status="queued"}' "$TMP/body" &&
     grep -q 'voxtet_queue_depth' "$TMP/body" &&
     grep -q 'voxtet_http_requests_total{method="POST",route="/v1/volumes",code="413"} 2' "$TMP/body" &&
     grep -q 'voxtet_job_duration_seconds_bucket' "$TMP/body" &&
-    grep -q 'voxtet_lease_reclaims_total' "$TMP/body"
+    grep -q 'voxtet_lease_reclaims_total' "$TMP/body"; then pass metrics; else fail metrics; fi
 
 # Logs: JSON lines with request ids, nothing from the NIfTI text fields.
 check log_json_lines $PY -c "
