@@ -30,6 +30,9 @@ CPPFLAGS_ALL := -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE -I. -Icore -Iserver 
 ifeq ($(MODE),release)
   OPT := -O2 -g -DNDEBUG
   SAN :=
+else ifeq ($(MODE),prof)
+  OPT := -O2 -g -fno-omit-frame-pointer -DNDEBUG
+  SAN :=
 else ifeq ($(MODE),tsan)
   OPT := -O1 -g
   SAN := -fsanitize=thread

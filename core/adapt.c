@@ -382,13 +382,12 @@ static enum vt_status stage(struct run *u, struct vt_mesh *m,
 }
 
 /* Compacts, reports the end, checks the invariants. */
-static enum vt_status finish(struct run *u, struct vt_mesh *m, const struct vt_params *p,
-                             struct vt_error *err)
+static enum vt_status finish(struct run *u, struct vt_mesh *m, struct vt_error *err)
 {
     enum vt_status rc;
     if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK)
         return rc;
-    u->iter = p->global_max;
+    u->stage = u->nstages - 1;
     if ((rc = report(u, VT_PHASE_DONE)) != VT_OK)
         return rc;
     return vt_mesh_check(m, err);
@@ -435,7 +434,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         if ((rc = stage(&u, m, field, vol, &p)) != VT_OK)
             goto fail;
     }
-    if ((rc = finish(&u, m, &p, err)) != VT_OK)
+    if ((rc = finish(&u, m, err)) != VT_OK)
         goto fail;
     if (final)
         *final = u.st;
@@ -462,7 +461,7 @@ enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *fi
     run_init(&u, hooks, 1);
     rc = stage(&u, m, field, vol, p);
     if (rc == VT_OK)
-        rc = finish(&u, m, p, err);
+        rc = finish(&u, m, err);
     vt_remesh_cleanup(&u.r);
     if (rc != VT_OK)
         return fail_message(rc, err);

@@ -491,7 +491,7 @@ enum vt_status vt_meshio_read_vtu(const char *path, struct vt_mesh **out, double
     struct vtu_arrays a = {0};
     double *xyz = NULL, *met = NULL;
     float *val = NULL;
-    vt_idx *tv = NULL, nv, nt;
+    vt_idx *tv = NULL, nv = 0, nt = 0;
     enum vt_status st;
     if ((st = slurp(&r, err)) || (st = parse_header(&r, &nv, &nt, err)) ||
         (st = find_arrays(&r, nv, nt, &a, err)))

@@ -1,0 +1,117 @@
+/* voxtet adapt: adapt a Medit mesh of a box to the tensor metric of its .sol,
+ * as mmg3d does, so voxtet can be compared with other remeshers on the same
+ * input.  The metric is resampled once onto a regular grid (background.h). */
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "adapt.h"
+#include "background.h"
+#include "cmd_util.h"
+#include "commands.h"
+#include "meshio.h"
+#include "output.h"
+
+static void usage(FILE *f)
+{
+    fprintf(f, "usage: voxtet adapt IN.mesh --sol IN.sol -o OUT.{mesh,vtu,msh} [--grid N]\n"
+               "         [--json] [--quiet] [loop parameters]\n"
+               "  --grid N   points of the background grid along the longest side (128)\n\n");
+    srv_cli_param_help(f);
+}
+
+int srv_cmd_adapt(int argc, char **argv)
+{
+    const char *in = NULL, *sol = NULL, *out = NULL;
+    bool json = false, quiet = false;
+    int grid = 128;
+    struct vt_params p;
+    vt_params_default(&p);
+    for (int i = 1; i < argc; i++) {
+        int r = srv_cli_param(&p, argc, argv, &i);
+        if (r < 0)
+            return 2;
+        if (r > 0)
+            continue;
+        if (!strcmp(argv[i], "-o") && i + 1 < argc) {
+            out = argv[++i];
+        } else if (!strcmp(argv[i], "--sol") && i + 1 < argc) {
+            sol = argv[++i];
+        } else if (!strcmp(argv[i], "--grid") && i + 1 < argc) {
+            if (!srv_parse_int(argv[++i], &grid) || grid < 2 || grid > 1024) {
+                fprintf(stderr, "voxtet adapt: --grid needs an integer from 2 to 1024\n");
+                return 2;
+            }
+        } else if (!strcmp(argv[i], "--json")) {
+            json = true;
+        } else if (!strcmp(argv[i], "--quiet")) {
+            quiet = true;
+        } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
+            usage(stdout);
+            return 0;
+        } else if (argv[i][0] == '-' || in) {
+            fprintf(stderr, "voxtet adapt: unexpected argument '%s'\n", argv[i]);
+            usage(stderr);
+            return 2;
+        } else {
+            in = argv[i];
+        }
+    }
+    if (!in || !sol || !out) {
+        usage(stderr);
+        return 2;
+    }
+    struct vt_error err = {0};
+    if (vt_params_validate(&p, &err) != VT_OK) {
+        fprintf(stderr, "voxtet adapt: %s\n", err.msg);
+        return 2;
+    }
+    struct vt_mesh *m = NULL;
+    struct vt_background bg = {0};
+    double shift[3];
+    int rc = 1;
+    if (vt_meshio_read_medit(in, sol, &m, shift, &err) != VT_OK) {
+        fprintf(stderr, "voxtet adapt: %s\n", err.msg);
+        return 1;
+    }
+    if (vt_background_from_mesh(m, grid, &bg, &err) != VT_OK) {
+        fprintf(stderr, "voxtet adapt: %s\n", err.msg);
+        goto done;
+    }
+    struct srv_progress pr = {isatty(2) != 0, quiet};
+    struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL};
+    struct vt_stats st;
+    if (vt_adapt_mesh(m, bg.field, NULL, &p, &hooks, &st, &err) != VT_OK) {
+        fprintf(stderr, "voxtet adapt: %s\n", err.msg);
+        goto done;
+    }
+    /* back to the input's frame: the reader moved the box to the origin */
+    double xf[3][4] = {{1, 0, 0, shift[0]}, {0, 1, 0, shift[1]}, {0, 0, 1, shift[2]}};
+    double *q = calloc((size_t)m->nt + 1, sizeof *q), *nc = calloc((size_t)m->nt + 1, sizeof *nc);
+    if (!q || !nc) {
+        fprintf(stderr, "voxtet adapt: out of memory\n");
+        free(q);
+        free(nc);
+        goto done;
+    }
+    vt_mesh_cell_measures(m, q, nc);
+    enum vt_status ws = vt_meshio_write(out, m, (const double(*)[4])xf, q, nc, &err);
+    free(q);
+    free(nc);
+    if (ws != VT_OK) {
+        fprintf(stderr, "voxtet adapt: %s\n", err.msg);
+        goto done;
+    }
+    if (json) {
+        json_t *j = srv_stats_json(&st);
+        json_dumpf(j, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(10));
+        fputc('\n', stdout);
+        json_decref(j);
+    }
+    rc = 0;
+done:
+    vt_background_cleanup(&bg);
+    vt_mesh_destroy(m);
+    return rc;
+}

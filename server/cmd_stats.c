@@ -1,0 +1,143 @@
+/* voxtet stats: the statistics of DESIGN.md section 6 for a mesh file, as
+ * JSON.  Edge lengths are integrated against a background: the image metric
+ * of --volume (with the metric parameters given), or else the metric the
+ * mesh carries at its vertices, resampled on a grid (background.h). */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "adapt.h"
+#include "background.h"
+#include "cmd_util.h"
+#include "commands.h"
+#include "meshio.h"
+#include "output.h"
+
+static bool invert3(const double a[3][4], double inv[3][3])
+{
+    double det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) -
+                 a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0]) +
+                 a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+    if (!(fabs(det) > 0))
+        return false;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            int i1 = (j + 1) % 3, i2 = (j + 2) % 3, j1 = (i + 1) % 3, j2 = (i + 2) % 3;
+            inv[i][j] = (a[i1][j1] * a[i2][j2] - a[i1][j2] * a[i2][j1]) / det;
+        }
+    return true;
+}
+
+static void usage(FILE *f)
+{
+    fprintf(f, "usage: voxtet stats MESH.{vtu,msh,mesh} [--volume IN.nii.gz [--telm T ...]]\n"
+               "         [--grid N]\n");
+}
+
+int srv_cmd_stats(int argc, char **argv)
+{
+    const char *in = NULL, *volpath = NULL;
+    int grid = 128;
+    struct vt_params p;
+    vt_params_default(&p);
+    for (int i = 1; i < argc; i++) {
+        int r = srv_cli_param(&p, argc, argv, &i);
+        if (r < 0)
+            return 2;
+        if (r > 0)
+            continue;
+        if (!strcmp(argv[i], "--volume") && i + 1 < argc) {
+            volpath = argv[++i];
+        } else if (!strcmp(argv[i], "--grid") && i + 1 < argc) {
+            if (!srv_parse_int(argv[++i], &grid) || grid < 2 || grid > 1024) {
+                fprintf(stderr, "voxtet stats: --grid needs an integer from 2 to 1024\n");
+                return 2;
+            }
+        } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
+            usage(stdout);
+            return 0;
+        } else if (argv[i][0] == '-' || in) {
+            fprintf(stderr, "voxtet stats: unexpected argument '%s'\n", argv[i]);
+            usage(stderr);
+            return 2;
+        } else {
+            in = argv[i];
+        }
+    }
+    if (!in) {
+        usage(stderr);
+        return 2;
+    }
+    struct vt_error err = {0};
+    if (vt_params_validate(&p, &err) != VT_OK) {
+        fprintf(stderr, "voxtet stats: %s\n", err.msg);
+        return 2;
+    }
+    struct vt_mesh *m = NULL;
+    struct vt_volume *vol = NULL;
+    struct vt_metric_field *field = NULL;
+    struct vt_background bg = {0};
+    double shift[3];
+    int rc = 1;
+    if (vt_meshio_read(in, &m, shift, &err) != VT_OK) {
+        fprintf(stderr, "voxtet stats: %s\n", err.msg);
+        return 1;
+    }
+    if (volpath) {
+        if (vt_volume_read(&vol, volpath, NULL, &err) != VT_OK) {
+            fprintf(stderr, "voxtet stats: %s: %s\n", volpath, err.msg);
+            goto done;
+        }
+        vt_params_resolve(&p, vol);
+        struct vt_metric_params mp = {p.telm, p.hmin_mm, p.hmax_mm, p.stretch};
+        if (vt_metric_field_create(&field, vol, p.hessian_rings, &mp, p.threads) != VT_OK) {
+            fprintf(stderr, "voxtet stats: cannot compute the metric field\n");
+            goto done;
+        }
+        /* The file is in scanner coordinates: map each vertex back to the
+         * image frame (undo the reader's shift, then the volume's affine)
+         * to sample the field there.  Lengths are measured in the image
+         * frame, where the metric lives. */
+        double xf[3][4], inv[3][3];
+        vt_volume_frame_xf(vol, xf);
+        if (!invert3((const double(*)[4])xf, inv)) {
+            fprintf(stderr, "voxtet stats: the volume's affine is singular\n");
+            goto done;
+        }
+        for (vt_idx v = 0; v < m->nv; v++) {
+            double s[3], x[3];
+            for (int d = 0; d < 3; d++)
+                s[d] = m->xyz[3 * v + d] + shift[d] - xf[d][3];
+            for (int d = 0; d < 3; d++)
+                x[d] = inv[d][0] * s[0] + inv[d][1] * s[1] + inv[d][2] * s[2];
+            memcpy(&m->xyz[3 * v], x, sizeof x);
+        }
+        memcpy(m->box_hi, (double[3]){0, 0, 0}, sizeof m->box_hi);
+        vt_volume_box(vol, m->box_hi);
+        for (vt_idx v = 0; v < m->nv; v++)
+            vt_metric_field_sample(field, &m->xyz[3 * v], &m->met[6 * v]);
+    } else if (vt_background_from_mesh(m, grid, &bg, &err) != VT_OK) {
+        fprintf(stderr, "voxtet stats: %s\n", err.msg);
+        goto done;
+    }
+    struct vt_stats st;
+    memset(&st, 0, sizeof st);
+    if (vt_stats_compute(m, field ? field : bg.field, p.threads, &st) != VT_OK) {
+        fprintf(stderr, "voxtet stats: out of memory\n");
+        goto done;
+    }
+    st.phase = VT_PHASE_DONE;
+    st.progress = 1;
+    st.nstages = 1;
+    json_t *j = srv_stats_json(&st);
+    json_dumpf(j, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(10));
+    fputc('\n', stdout);
+    json_decref(j);
+    rc = 0;
+done:
+    vt_background_cleanup(&bg);
+    vt_metric_field_destroy(field);
+    vt_volume_destroy(vol);
+    vt_mesh_destroy(m);
+    return rc;
+}
