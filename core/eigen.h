@@ -31,4 +31,29 @@ void vt_sym3_eigen(const double a[6], double w[3], double r[9]);
 /* Closed form, same contract as vt_sym3_eigen; several times faster. */
 void vt_sym3_eigen_fast(const double a[6], double w[3], double r[9]);
 
+/* Spectral decomposition for functions of a matrix, without eigenvectors
+ * of the pair: A = w[0] v v^T + w[1] P1 + w[2] P2 with w[0] the eigenvalue
+ * separated from the other two (see above), v its unit eigenvector,
+ * w[1] >= w[2], and dp = P1 - P2 (0 when w[1] == w[2]).  f(A) is then
+ *     f(w0) v v^T + (f(w1) + f(w2))/2 (I - v v^T) + (f(w1) - f(w2))/2 dp,
+ * which stays accurate as w[1] -> w[2] for any Lipschitz f (dp is computed
+ * with an error ~ eps ||A|| / (w1 - w2), multiplied by f(w1) - f(w2)).
+ * Cheaper than vt_sym3_eigen_fast (three square roots and four divisions,
+ * no sorting); this is what the metric uses per voxel. */
+struct vt_sym3_spectrum {
+    double w[3];  /* w[0] isolated; w[1] >= w[2] */
+    double v[3];  /* unit eigenvector of w[0] */
+    double dp[6]; /* P1 - P2, xx xy xz yy yz zz */
+};
+
+void vt_sym3_spectrum(const double a[6], struct vt_sym3_spectrum *s);
+
+/* The same for n matrices (6 components each), bitwise identical to n
+ * single calls but faster: independent matrices are interleaved. */
+void vt_sym3_spectrum_n(int n, const double *a, struct vt_sym3_spectrum *s);
+
+/* out = g[0] v v^T + g[1] P1 + g[2] P2 (symmetric, 6 components). */
+void vt_sym3_spectrum_apply(const struct vt_sym3_spectrum *s, const double g[3],
+                            double out[6]);
+
 #endif

@@ -28,9 +28,27 @@
 #include <pthread.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <sys/mman.h>
 
 #include "eigen.h"
 #include "hessian.h"
+
+/* Large buffers are aligned to 2 MiB and marked for transparent huge
+ * pages: the field of a 352 x 352 x 70 volume is 208 MB, and first-touch
+ * page faults on 4 KiB pages cost as much as the arithmetic on it. */
+static void *big_alloc(size_t bytes)
+{
+    const size_t huge = (size_t)2 << 20;
+    if (bytes < 2 * huge)
+        return malloc(bytes);
+    void *p = NULL;
+    if (posix_memalign(&p, huge, bytes) != 0)
+        return NULL;
+#ifdef MADV_HUGEPAGE
+    (void)madvise(p, bytes, MADV_HUGEPAGE);
+#endif
+    return p;
+}
 
 /* Constants of vt_metric_from_hessian for one parameter set. */
 struct metric_consts {
@@ -50,40 +68,52 @@ static void metric_consts_init(struct metric_consts *c, const struct vt_metric_p
     c->skip2 = t * t;
 }
 
-static void metric_from_hessian(const double h[6], const struct metric_consts *c,
-                                double m[6])
+static bool below_floor(const double h[6], const struct metric_consts *c)
 {
     double f2 = h[0] * h[0] + h[3] * h[3] + h[5] * h[5] +
                 2.0 * (h[1] * h[1] + h[2] * h[2] + h[4] * h[4]);
-    double lp[3];
-    double w[3], r[9];
-    if (f2 <= c->skip2) {
-        lp[0] = lp[1] = lp[2] = c->lo;
-    } else {
-        vt_sym3_eigen_fast(h, w, r);
-        double lmax = 0;
-        for (int i = 0; i < 3; i++) {
-            double v = fabs(w[i]) * c->k;
-            /* Written so that a NaN or infinite product lands on a bound. */
-            v = v < c->hi ? v : c->hi;
-            v = v > c->lo ? v : c->lo;
-            lp[i] = v;
-            lmax = v > lmax ? v : lmax;
-        }
-        double floor = lmax * c->inv_s2;
-        for (int i = 0; i < 3; i++)
-            lp[i] = lp[i] > floor ? lp[i] : floor;
+    return f2 <= c->skip2;
+}
+
+static void floor_metric(const struct metric_consts *c, double m[6])
+{
+    m[0] = m[3] = m[5] = c->lo;
+    m[1] = m[2] = m[4] = 0;
+}
+
+static void metric_from_spectrum(const struct vt_sym3_spectrum *sp,
+                                 const struct metric_consts *c, double m[6])
+{
+    double lp[3], lmax = 0;
+    for (int i = 0; i < 3; i++) {
+        double v = fabs(sp->w[i]) * c->k;
+        /* Written so that a NaN or infinite product lands on a bound. */
+        v = v < c->hi ? v : c->hi;
+        v = v > c->lo ? v : c->lo;
+        lp[i] = v;
+        lmax = v > lmax ? v : lmax;
     }
+    double floor = lmax * c->inv_s2;
+    for (int i = 0; i < 3; i++)
+        lp[i] = lp[i] > floor ? lp[i] : floor;
     if (lp[0] == lp[1] && lp[1] == lp[2]) {
         m[0] = m[3] = m[5] = lp[0];
         m[1] = m[2] = m[4] = 0;
         return;
     }
-    static const int idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
-    for (int q = 0; q < 6; q++) {
-        const double *ri = r + 3 * idx[q][0], *rj = r + 3 * idx[q][1];
-        m[q] = ri[0] * lp[0] * rj[0] + ri[1] * lp[1] * rj[1] + ri[2] * lp[2] * rj[2];
+    vt_sym3_spectrum_apply(sp, lp, m);
+}
+
+static void metric_from_hessian(const double h[6], const struct metric_consts *c,
+                                double m[6])
+{
+    if (below_floor(h, c)) {
+        floor_metric(c, m);
+        return;
     }
+    struct vt_sym3_spectrum sp;
+    vt_sym3_spectrum(h, &sp);
+    metric_from_spectrum(&sp, c, m);
 }
 
 void vt_metric_from_hessian(const double h[6], const struct vt_metric_params *mp,
@@ -101,6 +131,8 @@ static bool params_valid(const struct vt_metric_params *mp)
            isfinite(mp->stretch);
 }
 
+enum { ROW_BATCH = 64 };
+
 struct field_job {
     const struct vt_hessian_plan *plan;
     const struct vt_volume *vol;
@@ -109,19 +141,54 @@ struct field_job {
     double offset, scale;
     int k0, k1;
     enum vt_status st;
+    /* Voxels of the current row that need a decomposition, batched so that
+     * vt_sym3_spectrum_n can interleave them. */
+    int nb, bi[ROW_BATCH];
+    double bh[6 * ROW_BATCH];
+    struct vt_sym3_spectrum bs[ROW_BATCH];
 };
 
+static void store_metric(float *o, const double mv[6])
+{
+    for (int q = 0; q < 6; q++)
+        o[q] = (float)mv[q];
+}
+
+static void flush_batch(struct field_job *job, float *o)
+{
+    vt_sym3_spectrum_n(job->nb, job->bh, job->bs);
+    for (int b = 0; b < job->nb; b++) {
+        double mv[6];
+        metric_from_spectrum(&job->bs[b], job->c, mv);
+        store_metric(o + 6 * job->bi[b], mv);
+    }
+    job->nb = 0;
+}
+
+/* Same arithmetic per voxel as vt_metric_from_hessian, so the field and the
+ * public function agree bit for bit. */
 static void metric_row(void *ctx, int j, int k, const double *const h[6])
 {
-    const struct field_job *job = ctx;
+    struct field_job *job = ctx;
     int nx = job->vol->nx;
     float *o = job->m + 6 * (size_t)nx * ((size_t)j + (size_t)job->vol->ny * (size_t)k);
+    double fl[6];
+    floor_metric(job->c, fl);
+    job->nb = 0;
     for (int i = 0; i < nx; i++) {
-        double hv[6] = {h[0][i], h[1][i], h[2][i], h[3][i], h[4][i], h[5][i]}, mv[6];
-        metric_from_hessian(hv, job->c, mv);
+        double hv[6] = {h[0][i], h[1][i], h[2][i], h[3][i], h[4][i], h[5][i]};
+        if (below_floor(hv, job->c)) {
+            store_metric(o + 6 * i, fl);
+            continue;
+        }
         for (int q = 0; q < 6; q++)
-            o[6 * i + q] = (float)mv[q];
+            job->bh[6 * job->nb + q] = hv[q];
+        job->bi[job->nb++] = i;
+        if (job->nb == ROW_BATCH)
+            flush_batch(job, o);
     }
+    if (job->nb > 0)
+        flush_batch(job, o);
 }
 
 static void *field_worker(void *arg)
@@ -171,7 +238,7 @@ enum vt_status vt_metric_field_create(struct vt_metric_field **out,
     if (!f)
         goto fail;
     f->vol = vol;
-    f->m = malloc(nv * 6 * sizeof(float));
+    f->m = big_alloc(nv * 6 * sizeof(float));
     if (!f->m)
         goto fail;
     st = vt_hessian_plan_create(&plan, vol->nx, vol->ny, vol->nz, vol->spacing_mm, rings);
@@ -188,9 +255,11 @@ enum vt_status vt_metric_field_create(struct vt_metric_field **out,
     /* Same normalisation as vt_volume_norm, in double. */
     double range = (double)vol->vmax - (double)vol->vmin;
     for (int t = 0; t < nt; t++) {
-        jobs[t] = (struct field_job){plan, vol, &c, f->m, vol->vmin, range > 0 ? 1.0 / range : 0,
-                                     (int)((int64_t)vol->nz * t / nt),
-                                     (int)((int64_t)vol->nz * (t + 1) / nt), VT_OK};
+        jobs[t].plan = plan, jobs[t].vol = vol, jobs[t].c = &c, jobs[t].m = f->m;
+        jobs[t].offset = vol->vmin, jobs[t].scale = range > 0 ? 1.0 / range : 0;
+        jobs[t].k0 = (int)((int64_t)vol->nz * t / nt);
+        jobs[t].k1 = (int)((int64_t)vol->nz * (t + 1) / nt);
+        jobs[t].st = VT_OK;
     }
     st = run_jobs(jobs, nt);
     if (st != VT_OK)
@@ -299,6 +368,49 @@ static double sample_length(const struct vt_metric_field *f, const double a[3],
     return point_length(m, e) / k;
 }
 
+/* Sub-segment lengths of ab, q = 1..k, summed in order; when seg is not
+ * NULL they are also stored there (k entries). */
+static double sum_subsegments(const struct vt_metric_field *f, const double a[3],
+                              const double e[3], int k, double *seg)
+{
+    double total = 0, prev = sample_length(f, a, e, 0, k);
+    for (int q = 1; q <= k; q++) {
+        double cur = sample_length(f, a, e, q, k);
+        double l = geometric_mean_length(prev, cur);
+        if (seg)
+            seg[q - 1] = l;
+        total += l;
+        prev = cur;
+    }
+    return total;
+}
+
+/* Parameter where the cumulative length reaches half of total: linear
+ * within the sub-segment holding it.  Without stored lengths the points are
+ * re-sampled, which gives the same values. */
+static double half_parameter(const struct vt_metric_field *f, const double a[3],
+                             const double e[3], int k, const double *seg, double total)
+{
+    double half = 0.5 * total, cum = 0, prev = seg ? 0 : sample_length(f, a, e, 0, k);
+    for (int q = 1; q <= k; q++) {
+        double l;
+        if (seg) {
+            l = seg[q - 1];
+        } else {
+            double cur = sample_length(f, a, e, q, k);
+            l = geometric_mean_length(prev, cur);
+            prev = cur;
+        }
+        if (cum + l >= half || q == k) {
+            double frac = l > 0 ? (half - cum) / l : 0.5;
+            frac = frac < 0 ? 0 : (frac > 1 ? 1 : frac);
+            return (q - 1 + frac) / k;
+        }
+        cum += l;
+    }
+    return 0.5;
+}
+
 double vt_metric_length_field(const struct vt_metric_field *f, const double a[3],
                               const double b[3], double *t_half)
 {
@@ -308,39 +420,11 @@ double vt_metric_length_field(const struct vt_metric_field *f, const double a[3]
     double hmin = fmin(sp[0], fmin(sp[1], sp[2]));
     double kd = ceil(eu / hmin);
     int k = kd >= 1 ? (kd < MAX_SUBSEG ? (int)kd : MAX_SUBSEG) : 1; /* NaN -> 1 */
-    double buf[LEN_BUF + 1];
-    bool stored = k <= LEN_BUF;
-    double total = 0, prev = sample_length(f, a, e, 0, k);
-    if (stored)
-        buf[0] = prev;
-    for (int q = 1; q <= k; q++) {
-        double cur = sample_length(f, a, e, q, k);
-        if (stored)
-            buf[q] = cur;
-        total += geometric_mean_length(prev, cur);
-        prev = cur;
-    }
-    if (!t_half)
-        return total;
-    *t_half = 0.5;
-    if (!(total > 0))
-        return total;
-    /* Walk again (from the buffer, or re-sampling the same points, which
-     * gives the same values) to the sub-segment holding half the length. */
-    double half = 0.5 * total, cum = 0;
-    prev = stored ? buf[0] : sample_length(f, a, e, 0, k);
-    for (int q = 1; q <= k; q++) {
-        double cur = stored ? buf[q] : sample_length(f, a, e, q, k);
-        double l = geometric_mean_length(prev, cur);
-        if (cum + l >= half || q == k) {
-            double frac = l > 0 ? (half - cum) / l : 0.5;
-            frac = frac < 0 ? 0 : (frac > 1 ? 1 : frac);
-            *t_half = (q - 1 + frac) / k;
-            break;
-        }
-        cum += l;
-        prev = cur;
-    }
+    double buf[LEN_BUF];
+    double *seg = (t_half && k <= LEN_BUF) ? buf : NULL;
+    double total = sum_subsegments(f, a, e, k, seg);
+    if (t_half)
+        *t_half = total > 0 ? half_parameter(f, a, e, k, seg, total) : 0.5;
     return total;
 }
 

@@ -5,7 +5,8 @@
  * 1e-12 relative to max |a_ij|.  Known spectra come from A = Q diag(d) Q^T
  * with a pseudo-random rotation Q, so eigenvalues and (simple) eigenvectors
  * are compared against their exact values too.  Both solvers run on every
- * fixture.
+ * fixture, and vt_sym3_spectrum is checked through the functions it
+ * exists for: f(A) for f(x) = x, 1, x^2 must give A, I, A^2.
  */
 #include <math.h>
 #include <setjmp.h>
@@ -88,6 +89,56 @@ static double check_decomp(const double a[6], const double w[3], const double r[
     return err;
 }
 
+/* Checks vt_sym3_spectrum on a: f(A) for f = identity, 1 and square
+ * against A, I and A^2; v an eigenvector; returns the eigenvalues sorted. */
+static void check_spectrum(const double a[6], double ws[3])
+{
+    struct vt_sym3_spectrum sp;
+    vt_sym3_spectrum(a, &sp);
+    assert_true(sp.w[1] >= sp.w[2]);
+    double s = maxabs6(a);
+    if (s == 0) {
+        for (int i = 0; i < 3; i++)
+            assert_true(sp.w[i] == 0), ws[i] = 0;
+        return;
+    }
+    double g[3] = {sp.w[0] / s, sp.w[1] / s, sp.w[2] / s}, out[6];
+    vt_sym3_spectrum_apply(&sp, g, out);
+    for (int k = 0; k < 6; k++)
+        assert_true(fabs(out[k] - a[k] / s) < 1e-12);
+    double one[3] = {1, 1, 1}, id[6] = {1, 0, 0, 1, 0, 1};
+    vt_sym3_spectrum_apply(&sp, one, out);
+    for (int k = 0; k < 6; k++)
+        assert_true(fabs(out[k] - id[k]) < 1e-14);
+    double sq[3] = {g[0] * g[0], g[1] * g[1], g[2] * g[2]}, a2[6];
+    static const int idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
+    double f[3][3] = {{a[0] / s, a[1] / s, a[2] / s},
+                      {a[1] / s, a[3] / s, a[4] / s},
+                      {a[2] / s, a[4] / s, a[5] / s}};
+    for (int k = 0; k < 6; k++) {
+        int i = idx[k][0], j = idx[k][1];
+        a2[k] = f[i][0] * f[0][j] + f[i][1] * f[1][j] + f[i][2] * f[2][j];
+    }
+    vt_sym3_spectrum_apply(&sp, sq, out);
+    for (int k = 0; k < 6; k++)
+        assert_true(fabs(out[k] - a2[k]) < 1e-12);
+    double nv = 0;
+    for (int i = 0; i < 3; i++) {
+        double av = f[i][0] * sp.v[0] + f[i][1] * sp.v[1] + f[i][2] * sp.v[2];
+        assert_true(fabs(av - g[0] * sp.v[i]) < 1e-12);
+        nv += sp.v[i] * sp.v[i];
+    }
+    assert_true(fabs(nv - 1) < 1e-14);
+    ws[0] = sp.w[0], ws[1] = sp.w[1], ws[2] = sp.w[2];
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 2 - i; j++)
+            if (ws[j] > ws[j + 1]) {
+                double t = ws[j];
+                ws[j] = ws[j + 1];
+                ws[j + 1] = t;
+            }
+}
+
 /* Decomposes Q diag(d) Q^T with both solvers and checks eigenvalues to
  * tol_w * max|d| and, for simple eigenvalues, the eigenvector direction. */
 static void check_known(const double q[9], const double d_sorted[3], double tol_w)
@@ -95,6 +146,10 @@ static void check_known(const double q[9], const double d_sorted[3], double tol_
     double a[6];
     compose(q, d_sorted, a);
     double dm = fmax(fabs(d_sorted[0]), fmax(fabs(d_sorted[1]), fabs(d_sorted[2])));
+    double ws[3];
+    check_spectrum(a, ws);
+    for (int i = 0; i < 3; i++)
+        assert_true(fabs(ws[i] - d_sorted[i]) <= tol_w * dm);
     for (int sv = 0; sv < 2; sv++) {
         double w[3], r[9];
         solvers[sv](a, w, r);
@@ -119,7 +174,9 @@ static void check_known(const double q[9], const double d_sorted[3], double tol_
 static void test_diagonal(void **state)
 {
     (void)state;
-    double a[6] = {3, 0, 0, -1, 0, 2};
+    double a[6] = {3, 0, 0, -1, 0, 2}, ws[3];
+    check_spectrum(a, ws);
+    assert_true(ws[0] == -1 && ws[1] == 2 && ws[2] == 3);
     for (int sv = 0; sv < 2; sv++) {
         double w[3], r[9];
         solvers[sv](a, w, r);
@@ -177,7 +234,8 @@ static void test_near_repeated(void **state)
 static void test_zero_eigenvalues(void **state)
 {
     (void)state;
-    double z[6] = {0, 0, 0, 0, 0, 0};
+    double z[6] = {0, 0, 0, 0, 0, 0}, zs[3];
+    check_spectrum(z, zs);
     for (int sv = 0; sv < 2; sv++) {
         double w[3], r[9];
         solvers[sv](z, w, r);
@@ -208,8 +266,12 @@ static void test_random(void **state)
             solvers[sv](a, w[sv], r[sv]);
             worst[sv] = fmax(worst[sv], check_decomp(a, w[sv], r[sv]));
         }
-        for (int i = 0; i < 3; i++)
+        double ws[3];
+        check_spectrum(a, ws);
+        for (int i = 0; i < 3; i++) {
             agree = fmax(agree, fabs(w[0][i] - w[1][i]) / maxabs6(a));
+            agree = fmax(agree, fabs(w[0][i] - ws[i]) / maxabs6(a));
+        }
     }
     assert_true(worst[0] < 1e-14 && worst[1] < 1e-14);
     assert_true(agree < 1e-14);
@@ -240,9 +302,13 @@ static void test_scales(void **state)
                 base[k] = rnd(&s);
                 a[k] = base[k] * scales[is];
             }
+            double ws[3];
+            check_spectrum(a, ws);
             for (int sv = 0; sv < 2; sv++) {
                 solvers[sv](a, w, r);
                 check_decomp(a, w, r);
+                for (int i = 0; i < 3; i++)
+                    assert_true(fabs(ws[i] - w[i]) < 1e-14 * maxabs6(a));
                 /* Scaling is exact up to rounding of a = base * scale. */
                 solvers[sv](base, w1, r1);
                 for (int i = 0; i < 3; i++)
