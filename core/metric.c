@@ -5,9 +5,16 @@
  * Field construction is the hot loop of a job (8.7 million voxels for the
  * paper's trunk).  The Hessian (hessian.c) is produced row by row and turned
  * into the metric at once, so no Hessian volume is ever stored: the field is
- * its 24 bytes per voxel plus per-thread scratch of O(nx ny).  Threads take
- * contiguous z-slab ranges; every voxel's arithmetic is the same whatever
- * the split, so the field is bitwise independent of nthreads.
+ * its 24 bytes per voxel plus per-thread scratch of 48 (2r+1) nx ny bytes,
+ * and the thread count is lowered if needed so that the scratch stays
+ * within 8 bytes per voxel (always possible with one thread once
+ * nz >= 6 (2r+1)).  Threads take contiguous z-slab ranges; every voxel's
+ * arithmetic is the same whatever the split, so the field is bitwise
+ * independent of nthreads, and equal to vt_metric_from_hessian of the grid
+ * Hessian voxel by voxel.  Within a row, the voxels that need a
+ * decomposition are batched through vt_sym3_spectrum_n, and the metric is
+ * recomposed from the spectral projectors (eigen.h) rather than from three
+ * eigenvectors.
  *
  * Per voxel, the eigen-decomposition is skipped when the spectral radius,
  * bounded by ||H||_F, is at most half of what the lower clamp needs: all
@@ -248,6 +255,12 @@ enum vt_status vt_metric_field_create(struct vt_metric_field **out,
     metric_consts_init(&c, mp);
     int nt = nthreads < vol->nz ? nthreads : vol->nz;
     nt = nt < MAX_THREADS ? nt : MAX_THREADS;
+    /* Each thread holds a ring of slabs; keep field + scratch within 32
+     * bytes per voxel when the volume is deep enough for that at all. */
+    size_t per = vt_hessian_scratch_bytes(plan);
+    size_t cap = per > 0 ? (8 * nv) / per : (size_t)nt;
+    if ((size_t)nt > cap)
+        nt = cap > 1 ? (int)cap : 1;
     st = VT_ENOMEM;
     jobs = calloc((size_t)nt, sizeof *jobs);
     if (!jobs)

@@ -27,11 +27,23 @@
 
 enum { RUNS = 5 };
 
-static double now_s(void)
+static double clock_s(clockid_t id)
 {
     struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
+    clock_gettime(id, &t);
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static double now_s(void)
+{
+    return clock_s(CLOCK_MONOTONIC);
+}
+
+/* CPU time of the process: on a shared machine the single-threaded wall
+ * time includes waiting for the core. */
+static double cpu_s(void)
+{
+    return clock_s(CLOCK_PROCESS_CPUTIME_ID);
 }
 
 static int cmp_double(const void *a, const void *b)
@@ -96,19 +108,20 @@ static int bench_volume(const char *name, const struct vt_volume *vol, int rings
     struct vt_metric_params mp;
     metric_params_auto(vol, &mp);
     size_t nv = (size_t)vol->nx * vol->ny * vol->nz;
-    double t1[RUNS], t2[RUNS], th[RUNS];
+    double t1[RUNS], c1[RUNS], t2[RUNS], th[RUNS];
     struct vt_metric_field *f = NULL;
     long hwm_rise = -1;
     for (int r = 0; r < RUNS; r++) {
         long rss0 = -1;
         if (r == 0 && reset_peak() == 0)
             rss0 = status_kb("VmRSS");
-        double t0 = now_s();
+        double t0 = now_s(), u0 = cpu_s();
         if (vt_metric_field_create(&f, vol, rings, &mp, 1) != VT_OK) {
             fprintf(stderr, "%s: field creation failed\n", name);
             return 1;
         }
         t1[r] = now_s() - t0;
+        c1[r] = cpu_s() - u0;
         if (rss0 >= 0)
             hwm_rise = status_kb("VmHWM") - rss0;
         if (r < RUNS - 1)
@@ -151,11 +164,11 @@ static int bench_volume(const char *name, const struct vt_volume *vol, int rings
     }
     size_t scratch = vt_hessian_scratch_bytes(plan);
     vt_hessian_plan_destroy(plan);
-    double m1 = median(t1, RUNS), m2 = median(t2, RUNS), mh = median(th, RUNS);
+    double m1 = median(t1, RUNS), mc = median(c1, RUNS), m2 = median(t2, RUNS), mh = median(th, RUNS);
     struct rusage ru;
     getrusage(RUSAGE_SELF, &ru);
-    printf("%-22s %d %5.2fM %7.3f %7.3f %7.3f %7.1f %6.1f %6.1f %6.1f %6.1f %8.0f\n", name,
-           rings, nv / 1e6, m1, m2, mh, 1e9 * m1 / nv, 100.0 * floor_count / nv,
+    printf("%-22s %d %5.2fM %7.3f %7.3f %7.3f %7.3f %7.1f %6.1f %6.1f %6.1f %6.1f %8.0f\n",
+           name, rings, nv / 1e6, m1, mc, m2, mh, 1e9 * m1 / nv, 100.0 * floor_count / nv,
            24.0 + (double)scratch / nv, hwm_rise >= 0 ? 1024.0 * hwm_rise / nv : NAN,
            hwm_rise2 >= 0 ? 1024.0 * hwm_rise2 / nv : NAN, ru.ru_maxrss / 1024.0);
     (void)sink;
@@ -167,8 +180,8 @@ int main(void)
     printf("metric field: Hessian (quadratic fit) + metric per voxel, median of %d runs\n",
            RUNS);
     printf("telm 5, stretch 20, hmin = spacing/10, hmax = extent/6\n\n");
-    printf("%-22s %s %6s %7s %7s %7s %7s %6s %6s %6s %6s %8s\n", "volume", "r", "voxels",
-           "1thr s", "2thr s", "hess s", "ns/vox", "floor%", "B/vox", "HWM1 B", "HWM2 B",
+    printf("%-22s %s %6s %7s %7s %7s %7s %7s %6s %6s %6s %6s %8s\n", "volume", "r", "voxels",
+           "1thr s", "1thr cpu", "2thr s", "hess s", "ns/vox", "floor%", "B/vox", "HWM1 B", "HWM2 B",
            "maxrss MB");
     int rc = 0;
     struct vt_volume *sphere = NULL;
@@ -195,7 +208,8 @@ int main(void)
                                rings);
         vt_volume_destroy(trunk);
     }
-    printf("\nhess s: Hessian pass alone (1 thread).  floor%%: voxels at 1/hmax^2 I.\n"
+    printf("\n1thr cpu: process CPU time of the 1-thread run (the machine may be shared).\n"
+           "hess s: Hessian pass alone (1 thread).  floor%%: voxels at 1/hmax^2 I.\n"
            "B/vox: field 24 B + one thread's scratch, per voxel; HWM1/HWM2 B: measured\n"
            "rise of the peak RSS per voxel during one creation with 1 / 2 threads.\n");
     return rc;

@@ -19,6 +19,7 @@
 #include <cmocka.h>
 
 #include "eigen.h"
+#include "hessian.h"
 #include "metric.h"
 
 /* The tet functions take const double[4][3]; C11 needs the cast. */
@@ -155,6 +156,21 @@ static void test_from_hessian_random_spd(void **state)
         compose(hr, lp, e);
         assert_true(maxdiff6(m, e) <= 1e-12 * lmax);
     }
+    /* Extreme but finite Hessians: bounds hold, SPD. */
+    static const double mags[] = {1e-300, 1e-150, 1e150, 1e300, 1.7e308};
+    for (int im = 0; im < 5; im++)
+        for (int it = 0; it < 200; it++) {
+            double h[6], m[6], w[3], r[9];
+            for (int q = 0; q < 6; q++)
+                h[q] = (2 * rnd(&s) - 1) * mags[im];
+            vt_metric_from_hessian(h, &p, m);
+            vt_sym3_eigen(m, w, r);
+            assert_true(w[0] >= lo * (1 - 1e-12) && w[2] <= hi * (1 + 1e-12));
+            if (im >= 2) /* every eigenvalue hits 1/hmin^2 */
+                assert_true(fabs(w[0] - hi) < 1e-12 * hi && fabs(w[2] - hi) < 1e-12 * hi);
+            else
+                assert_true(m[0] == lo && m[3] == lo && m[5] == lo && m[1] == 0);
+        }
 }
 
 /* ---- field ------------------------------------------------------------ */
@@ -212,37 +228,48 @@ static void test_field_quadratic(void **state)
     }
 }
 
+/* Deep enough (80 slabs) that the scratch cap of 8 bytes/voxel still
+ * allows 4 threads for 1 ring and 2 for 2 rings. */
 static void test_field_threads_identical(void **state)
 {
     (void)state;
-    static struct fixture_vol fx;
-    quadratic_volume(&fx);
+    enum { NX = 12, NY = 10, NZ = 80, NV = NX * NY * NZ };
+    static float data[NV];
+    struct vt_volume vol = {.nx = NX, .ny = NY, .nz = NZ, .spacing_mm = {0.5, 1, 2}};
+    vol.data = data;
     uint64_t s = 5;
-    for (int v = 0; v < 12 * 10 * 8; v++)
-        fx.data[v] = (float)rnd(&s);
-    fx.vol.vmin = 0, fx.vol.vmax = 1;
+    for (int v = 0; v < NV; v++)
+        data[v] = (float)rnd(&s);
+    vol.vmin = 0, vol.vmax = 1;
     struct vt_metric_params p = {2.0, 0.1, 10.0, 20.0};
     for (int rings = 1; rings <= 2; rings++) {
         struct vt_metric_field *f1 = NULL, *f;
-        assert_int_equal(vt_metric_field_create(&f1, &fx.vol, rings, &p, 1), VT_OK);
+        assert_int_equal(vt_metric_field_create(&f1, &vol, rings, &p, 1), VT_OK);
         static const int nts[] = {2, 3, 8, 100};
         for (int t = 0; t < 4; t++) {
             f = NULL;
-            assert_int_equal(vt_metric_field_create(&f, &fx.vol, rings, &p, nts[t]), VT_OK);
-            assert_memory_equal(f->m, f1->m, 12 * 10 * 8 * 6 * sizeof(float));
+            assert_int_equal(vt_metric_field_create(&f, &vol, rings, &p, nts[t]), VT_OK);
+            assert_memory_equal(f->m, f1->m, NV * 6 * sizeof(float));
             vt_metric_field_destroy(f);
         }
-        /* Random data: genuinely anisotropic metrics, all SPD. */
+        /* Random data: genuinely anisotropic metrics, all SPD, and each
+         * voxel exactly what vt_metric_from_hessian gives for the Hessian
+         * the grid fit finds there (same arithmetic, same bits). */
+        static double h[6 * NV];
+        assert_int_equal(vt_hessian_volume(&vol, rings, h), VT_OK);
         int aniso = 0;
-        for (int v = 0; v < 12 * 10 * 8; v++) {
-            double m[6], w[3], r[9];
-            for (int q = 0; q < 6; q++)
+        for (int v = 0; v < NV; v++) {
+            double m[6], w[3], r[9], mh[6];
+            vt_metric_from_hessian(h + 6 * v, &p, mh);
+            for (int q = 0; q < 6; q++) {
                 m[q] = f1->m[6 * v + q];
+                assert_true(f1->m[6 * v + q] == (float)mh[q]);
+            }
             vt_sym3_eigen(m, w, r);
             assert_true(w[0] > 0);
             aniso += w[2] > 1.5 * w[0];
         }
-        assert_true(aniso > 100);
+        assert_true(aniso > NV / 2);
         vt_metric_field_destroy(f1);
     }
 }
