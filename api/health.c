@@ -36,9 +36,9 @@ enum MHD_Result api_health_metrics(struct api_req *r)
                           "# HELP voxtet_jobs Jobs in the store by status.\n"
                           "# TYPE voxtet_jobs gauge\n");
     for (int s = 0; s < SRV_JOB_NSTATES; s++)
-        n += (size_t)snprintf(head + n, sizeof head - n, "voxtet_jobs{status=\"%s\"} %lld\n",
-                              srv_job_state_name((enum srv_job_state)s),
-                              (long long)counts[s]);
+        n += (size_t)snprintf(
+            head + n, sizeof head - n, "voxtet_jobs{status=\"%s\"} %lld\n",
+            srv_job_state_name((enum srv_job_state)s), (long long)counts[s]);
     n += (size_t)snprintf(head + n, sizeof head - n,
                           "# HELP voxtet_queue_depth Jobs waiting for a worker.\n"
                           "# TYPE voxtet_queue_depth gauge\nvoxtet_queue_depth %lld\n"
@@ -58,6 +58,7 @@ enum MHD_Result api_health_metrics(struct api_req *r)
         free(text);
         return MHD_NO;
     }
-    MHD_add_response_header(resp, "Content-Type", "text/plain; version=0.0.4; charset=utf-8");
+    MHD_add_response_header(resp, "Content-Type",
+                            "text/plain; version=0.0.4; charset=utf-8");
     return api_reply(r, 200, resp);
 }

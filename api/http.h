@@ -30,19 +30,19 @@ struct api_route {
     const char *pattern; /* "/v1/jobs/{}/outputs/{}": {} is one path segment */
     api_handler handler;
     enum api_body body;
-    bool auth;           /* needs a bearer token */
+    bool auth; /* needs a bearer token */
 };
 
 struct api_req {
     struct api_deps *deps;
     struct MHD_Connection *conn;
-    char id[24];      /* request id, also sent as X-Request-Id */
+    char id[24]; /* request id, also sent as X-Request-Id */
     char method[12];
     const struct api_route *route;
-    char arg[2][64];  /* the {} segments of the path */
-    int64_t tenant;   /* token's tenant when route->auth */
+    char arg[2][64]; /* the {} segments of the path */
+    int64_t tenant;  /* token's tenant when route->auth */
     double t0;
-    int status;       /* reply status, 0 before the reply */
+    int status; /* reply status, 0 before the reply */
     bool replied;
     /* JSON body */
     char *body;
@@ -68,15 +68,15 @@ const char *api_query(struct api_req *r, const char *name);
 /* Queues resp (destroyed here) with the X-Request-Id header. */
 enum MHD_Result api_reply(struct api_req *r, int status, struct MHD_Response *resp);
 /* JSON reply; body is stolen.  etag and location may be NULL. */
-enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body, const char *etag,
-                               const char *location);
+enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body,
+                               const char *etag, const char *location);
 /* 204 No Content. */
 enum MHD_Result api_reply_empty(struct api_req *r, int status);
 
 /* RFC 9457 problem (api/problem.c).  The detail must be client-safe: no
  * paths, SQL or pointers.  ext (may be NULL, stolen) adds members. */
-enum MHD_Result api_problem(struct api_req *r, int status, json_t *ext, const char *fmt, ...)
-    __attribute__((format(printf, 4, 5)));
+enum MHD_Result api_problem(struct api_req *r, int status, json_t *ext, const char *fmt,
+                            ...) __attribute__((format(printf, 4, 5)));
 /* As api_problem with a specific problem type slug (see api/problem.c). */
 enum MHD_Result api_problem_typed(struct api_req *r, int status, const char *slug,
                                   json_t *ext, const char *fmt, ...)
@@ -84,7 +84,7 @@ enum MHD_Result api_problem_typed(struct api_req *r, int status, const char *slu
 /* The problem response itself, for callers that add headers (416's
  * Content-Range); ext is stolen.  NULL when out of memory. */
 struct MHD_Response *api_problem_build(struct api_req *r, int status, const char *slug,
-                                      json_t *ext, const char *detail);
+                                       json_t *ext, const char *detail);
 /* A server-layer failure: maps the status to HTTP, logs err->msg with the
  * request id, and sends a generic detail (what is safe to say). */
 enum MHD_Result api_problem_srv(struct api_req *r, enum srv_status st,
@@ -93,8 +93,8 @@ enum MHD_Result api_problem_srv(struct api_req *r, enum srv_status st,
 int api_status_for_srv(enum srv_status st);
 
 /* JSON helpers (api/json.c). */
-json_t *api_time(int64_t ms);        /* RFC 3339 UTC string, null for 0 */
-bool api_is_uuid(const char *s);     /* canonical lowercase 8-4-4-4-12 */
+json_t *api_time(int64_t ms);    /* RFC 3339 UTC string, null for 0 */
+bool api_is_uuid(const char *s); /* canonical lowercase 8-4-4-4-12 */
 void api_new_uuid(char out[37]);
 /* Strong ETag of a byte string: a quoted SHA-256 prefix into out[40]. */
 void api_etag(const char *data, size_t n, char out[40]);
@@ -102,7 +102,8 @@ void api_etag(const char *data, size_t n, char out[40]);
 bool api_etag_match(const char *if_none_match, const char *etag);
 /* Parses limit (1..100, default def) and cursor (a positive integer, or
  * absent); on a bad value replies 400 and returns false. */
-bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor, enum MHD_Result *rc);
+bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor,
+                enum MHD_Result *rc);
 
 /* Handlers. */
 enum MHD_Result api_volumes_create(struct api_req *r);

@@ -61,21 +61,21 @@ static json_t *job_doc(const struct srv_job_rec *j)
     json_t *params = json_loads(j->params, 0, NULL);
     json_t *requested = json_loads(j->outputs, 0, NULL);
     json_t *stats = j->stats ? json_loads(j->stats, 0, NULL) : NULL;
-    return json_pack("{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} ss}", "id",
-                     j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
-                     "progress", j->progress, "stage", j->stage, "nstages", j->nstages,
-                     "iteration", j->iteration, "phase", j->phase[0] ? j->phase : NULL,
-                     "stats", stats, "params", params ? params : json_object(), "outputs",
-                     output_links(j), "requested_outputs", requested, "created",
-                     api_time(j->created_ms), "started", api_time(j->started_ms), "finished",
-                     api_time(j->finished_ms), "attempts", j->attempts, "cancel_requested",
-                     j->cancel_requested, "error", j->error, "estimate", "peak_bytes",
-                     j->estimate_bytes, "self", self);
+    return json_pack(
+        "{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} ss}", "id",
+        j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
+        "progress", j->progress, "stage", j->stage, "nstages", j->nstages, "iteration",
+        j->iteration, "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
+        params ? params : json_object(), "outputs", output_links(j), "requested_outputs",
+        requested, "created", api_time(j->created_ms), "started", api_time(j->started_ms),
+        "finished", api_time(j->finished_ms), "attempts", j->attempts, "cancel_requested",
+        j->cancel_requested, "error", j->error, "estimate", "peak_bytes",
+        j->estimate_bytes, "self", self);
 }
 
 /* Replies with the job document and its ETag (304 when it matches). */
-static enum MHD_Result reply_job(struct api_req *r, int status, const struct srv_job_rec *j,
-                                 const char *location)
+static enum MHD_Result reply_job(struct api_req *r, int status,
+                                 const struct srv_job_rec *j, const char *location)
 {
     json_t *doc = job_doc(j);
     char *text = doc ? json_dumps(doc, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
@@ -109,9 +109,10 @@ struct job_request {
 static bool parse_outputs(struct api_req *r, json_t *o, enum MHD_Result *rc)
 {
     if (!json_is_array(o) || json_array_size(o) == 0) {
-        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
-                                "outputs: expected a non-empty array of \"vtu\", \"msh\", "
-                                "\"mesh\"");
+        *rc =
+            api_problem_typed(r, 400, "invalid-parameter", NULL,
+                              "outputs: expected a non-empty array of \"vtu\", \"msh\", "
+                              "\"mesh\"");
         return false;
     }
     size_t i;
@@ -125,7 +126,8 @@ static bool parse_outputs(struct api_req *r, json_t *o, enum MHD_Result *rc)
                 k = f;
         if (k < 0) {
             *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
-                                    "outputs[%zu]: must be \"vtu\", \"msh\" or \"mesh\"", i);
+                                    "outputs[%zu]: must be \"vtu\", \"msh\" or \"mesh\"",
+                                    i);
             return false;
         }
         if (seen & (1u << k)) {
@@ -143,9 +145,10 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
                           enum MHD_Result *rc)
 {
     if (!json_is_object(body)) {
-        *rc = api_problem_typed(r, 400, "malformed-json", NULL,
-                                "the body must be a JSON object with volume_id, params and "
-                                "outputs");
+        *rc =
+            api_problem_typed(r, 400, "malformed-json", NULL,
+                              "the body must be a JSON object with volume_id, params and "
+                              "outputs");
         return false;
     }
     const char *key;
@@ -163,14 +166,16 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
     }
     json_t *vid = json_object_get(body, "volume_id");
     if (!json_is_string(vid) || !api_is_uuid(json_string_value(vid))) {
-        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
-                                "volume_id: required, the id returned by POST /v1/volumes");
+        *rc =
+            api_problem_typed(r, 400, "invalid-parameter", NULL,
+                              "volume_id: required, the id returned by POST /v1/volumes");
         return false;
     }
     q->volume_id = json_string_value(vid);
     vt_params_default(&q->params);
     char msg[400];
-    if (srv_params_from_json(json_object_get(body, "params"), &q->params, msg, sizeof msg)) {
+    if (srv_params_from_json(json_object_get(body, "params"), &q->params, msg,
+                             sizeof msg)) {
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL, "%s", msg);
         return false;
     }
@@ -193,12 +198,12 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     const struct srv_config *c = r->deps->cfg;
     int64_t nvox = (int64_t)vr->dims[0] * vr->dims[1] * vr->dims[2];
     if (nvox > c->max_voxels) {
-        *rc = api_problem_typed(r, 422, "job-too-large",
-                                json_pack("{s{sI} s{sI}}", "estimate", "voxels",
-                                          (json_int_t)nvox, "limit", "max_voxels",
-                                          (json_int_t)c->max_voxels),
-                                "the volume has %lld voxels; this server takes at most %lld",
-                                (long long)nvox, (long long)c->max_voxels);
+        *rc = api_problem_typed(
+            r, 422, "job-too-large",
+            json_pack("{s{sI} s{sI}}", "estimate", "voxels", (json_int_t)nvox, "limit",
+                      "max_voxels", (json_int_t)c->max_voxels),
+            "the volume has %lld voxels; this server takes at most %lld", (long long)nvox,
+            (long long)c->max_voxels);
         return false;
     }
     char path[1200];
@@ -208,9 +213,10 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     struct vt_error ve;
     vt_error_clear(&ve);
     if (vt_volume_read(&vol, path, &ro, &ve) != VT_OK) {
-        srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "volume_reread_failed", "%s", ve.msg);
-        *rc = api_problem(r, 500, NULL, "the stored volume could not be read; request id %s",
-                          r->id);
+        srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "volume_reread_failed", "%s",
+                 ve.msg);
+        *rc = api_problem(r, 500, NULL,
+                          "the stored volume could not be read; request id %s", r->id);
         return false;
     }
     vt_params_resolve(p, vol);
@@ -232,9 +238,11 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
                       "peak_mb", est.peak_bytes / 1048576.0, "expected_tets",
                       est.expected_tets, "expected_vertices", est.expected_nv, "limit",
                       "max_job_memory_mb", (json_int_t)c->max_job_memory_mb),
-            "the job would need about %.0f MiB (about %.3g tetrahedra); this server allows "
+            "the job would need about %.0f MiB (about %.3g tetrahedra); this server "
+            "allows "
             "%lld MiB per job: raise telm or hmin, or lower stretch",
-            est.peak_bytes / 1048576.0, est.expected_tets, (long long)c->max_job_memory_mb);
+            est.peak_bytes / 1048576.0, est.expected_tets,
+            (long long)c->max_job_memory_mb);
         return false;
     }
     *peak = est.peak_bytes;
@@ -252,8 +260,8 @@ static bool idem_key_ok(const char *k)
     return true;
 }
 
-static enum MHD_Result create_stored(struct api_req *r, json_t *body, struct job_request *q,
-                                     double peak)
+static enum MHD_Result create_stored(struct api_req *r, json_t *body,
+                                     struct job_request *q, double peak)
 {
     const char *key = api_header(r, "Idempotency-Key");
     char *canon = json_dumps(body, JSON_COMPACT | JSON_SORT_KEYS);
@@ -271,9 +279,14 @@ static enum MHD_Result create_stored(struct api_req *r, json_t *body, struct job
     char hash[65], id[37];
     srv_sha256_hex(canon, strlen(canon), hash);
     api_new_uuid(id);
-    struct srv_job_new n = {.id = id, .tenant = r->tenant, .volume_id = q->volume_id,
-                            .params = params, .outputs = outputs, .idem_key = key,
-                            .request_hash = hash, .estimate_bytes = peak,
+    struct srv_job_new n = {.id = id,
+                            .tenant = r->tenant,
+                            .volume_id = q->volume_id,
+                            .params = params,
+                            .outputs = outputs,
+                            .idem_key = key,
+                            .request_hash = hash,
+                            .estimate_bytes = peak,
                             .now_ms = srv_now_ms()};
     struct srv_job_rec j;
     bool existed = false;
@@ -312,9 +325,10 @@ enum MHD_Result api_jobs_create(struct api_req *r)
         return api_problem_typed(r, 400, "invalid-parameter", NULL,
                                  "Idempotency-Key: 1 to 200 visible ASCII characters");
     if (!r->body || r->body_len == 0)
-        return api_problem_typed(r, 400, "malformed-json", NULL,
-                                 "the body must be a JSON object with volume_id, params and "
-                                 "outputs");
+        return api_problem_typed(
+            r, 400, "malformed-json", NULL,
+            "the body must be a JSON object with volume_id, params and "
+            "outputs");
     json_error_t je;
     json_t *body = json_loadb(r->body, r->body_len, JSON_REJECT_DUPLICATES, &je);
     if (!body)
@@ -355,7 +369,8 @@ static bool load(struct api_req *r, struct srv_job_rec *j, enum MHD_Result *rc)
         *rc = api_problem(r, 404, NULL, "job: not found");
         return false;
     }
-    enum srv_status st = srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], j, &err);
+    enum srv_status st =
+        srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], j, &err);
     if (st != SRV_OK) {
         *rc = api_problem_srv(r, st, &err, "job");
         return false;
@@ -389,8 +404,8 @@ enum MHD_Result api_jobs_list(struct api_req *r)
     struct srv_job_rec *a = NULL;
     size_t n = 0;
     struct srv_error err;
-    enum srv_status st =
-        srv_jobstore_job_list(r->deps->store, r->tenant, state, limit, cursor, &a, &n, &err);
+    enum srv_status st = srv_jobstore_job_list(r->deps->store, r->tenant, state, limit,
+                                               cursor, &a, &n, &err);
     if (st != SRV_OK)
         return api_problem_srv(r, st, &err, "listing jobs");
     json_t *items = json_array();
@@ -403,10 +418,10 @@ enum MHD_Result api_jobs_list(struct api_req *r)
         next = json_string(c);
     }
     srv_job_rec_array_free(a, n);
-    return api_reply_json(r, 200,
-                          json_pack("{so so}", "items", items, "next_cursor",
-                                    next ? next : json_null()),
-                          NULL, NULL);
+    return api_reply_json(
+        r, 200,
+        json_pack("{so so}", "items", items, "next_cursor", next ? next : json_null()),
+        NULL, NULL);
 }
 
 enum MHD_Result api_jobs_progress(struct api_req *r)
@@ -470,7 +485,8 @@ enum MHD_Result api_jobs_delete(struct api_req *r)
         return api_problem_srv(r, st, &err, "job");
     if (state == SRV_JOB_RUNNING)
         srv_workers_cancel(r->deps->workers, r->arg[0]);
-    if ((st = srv_jobstore_job_delete(r->deps->store, r->tenant, r->arg[0], &err)) != SRV_OK)
+    if ((st = srv_jobstore_job_delete(r->deps->store, r->tenant, r->arg[0], &err)) !=
+        SRV_OK)
         return api_problem_srv(r, st, &err, "job");
     srv_files_remove_job(r->deps->files, r->arg[0]);
     return api_reply_empty(r, 204);

@@ -72,7 +72,8 @@ bool api_etag_match(const char *inm, const char *etag)
     return false;
 }
 
-bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor, enum MHD_Result *rc)
+bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor,
+                enum MHD_Result *rc)
 {
     const char *l = api_query(r, "limit"), *c = api_query(r, "cursor");
     *limit = def;

@@ -73,25 +73,28 @@ enum MHD_Result api_outputs_get(struct api_req *r)
         if (strcmp(kinds[i].name, r->arg[1]) == 0)
             k = &kinds[i];
     if (!k)
-        return api_problem(r, 404, NULL,
-                           "no output of that name (mesh.vtu, mesh.msh, mesh.mesh, mesh.sol, "
-                           "stats.json)");
+        return api_problem(
+            r, 404, NULL,
+            "no output of that name (mesh.vtu, mesh.msh, mesh.mesh, mesh.sol, "
+            "stats.json)");
     if (!api_is_uuid(r->arg[0]))
         return api_problem(r, 404, NULL, "job: not found");
     struct srv_job_rec j;
     struct srv_error err;
-    enum srv_status st = srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], &j, &err);
+    enum srv_status st =
+        srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], &j, &err);
     if (st != SRV_OK)
         return api_problem_srv(r, st, &err, "job");
     enum srv_job_state state = j.state;
     bool requested = !k->format || (j.outputs && strstr(j.outputs, k->format));
     srv_job_rec_cleanup(&j);
     if (state != SRV_JOB_SUCCEEDED)
-        return api_problem(r, 409, NULL, "the job is %s; outputs exist once it has succeeded",
+        return api_problem(r, 409, NULL,
+                           "the job is %s; outputs exist once it has succeeded",
                            srv_job_state_name(state));
     if (!requested)
-        return api_problem(r, 404, NULL, "%s was not among the outputs requested for this job",
-                           k->name);
+        return api_problem(
+            r, 404, NULL, "%s was not among the outputs requested for this job", k->name);
     char path[1200];
     srv_files_job_output(r->deps->files, r->arg[0], k->name, path, sizeof path);
     int fd = open(path, O_RDONLY | O_CLOEXEC);
@@ -100,7 +103,8 @@ enum MHD_Result api_outputs_get(struct api_req *r)
         if (fd >= 0)
             close(fd);
         srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "output_missing", "%s", path);
-        return api_problem(r, 500, NULL, "the output file is missing; request id %s", r->id);
+        return api_problem(r, 500, NULL, "the output file is missing; request id %s",
+                           r->id);
     }
     int64_t size = (int64_t)sb.st_size;
     char etag[64];
@@ -119,21 +123,24 @@ enum MHD_Result api_outputs_get(struct api_req *r)
     int64_t lo = 0, hi = size - 1;
     const char *range = api_header(r, "Range");
     const char *if_range = api_header(r, "If-Range");
-    int pr = (if_range && strcmp(if_range, etag) != 0) ? 0 : parse_range(range, size, &lo, &hi);
+    int pr = (if_range && strcmp(if_range, etag) != 0)
+                 ? 0
+                 : parse_range(range, size, &lo, &hi);
     if (pr < 0) {
         close(fd);
         char cr[64], detail[96];
         snprintf(cr, sizeof cr, "bytes */%lld", (long long)size);
         snprintf(detail, sizeof detail, "the range lies outside the file (%lld bytes)",
                  (long long)size);
-        resp = api_problem_build(r, 416, NULL, json_pack("{sI}", "size", (json_int_t)size),
-                                 detail);
+        resp = api_problem_build(r, 416, NULL,
+                                 json_pack("{sI}", "size", (json_int_t)size), detail);
         if (!resp)
             return MHD_NO;
         MHD_add_response_header(resp, "Content-Range", cr);
         return api_reply(r, 416, resp);
     }
-    resp = MHD_create_response_from_fd_at_offset64((uint64_t)(hi - lo + 1), fd, (uint64_t)lo);
+    resp = MHD_create_response_from_fd_at_offset64((uint64_t)(hi - lo + 1), fd,
+                                                   (uint64_t)lo);
     if (!resp) {
         close(fd);
         return MHD_NO;

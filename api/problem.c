@@ -4,8 +4,8 @@
  * be client-safe; internal messages (paths, SQLite text) go to the log
  * with the request id, and the client gets the request id to quote. */
 #include <stdarg.h>
-#include <stdlib.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "http.h"
@@ -56,19 +56,20 @@ static const struct problem *lookup(int status, const char *slug)
 }
 
 struct MHD_Response *api_problem_build(struct api_req *r, int status, const char *slug,
-                                      json_t *ext, const char *detail)
+                                       json_t *ext, const char *detail)
 {
     const struct problem *p = lookup(status, slug);
     char type[96];
     snprintf(type, sizeof type, TYPE_PREFIX "%s", p->slug);
-    json_t *body = json_pack("{ss ss si ss ss}", "type", type, "title", p->title, "status",
-                             status, "detail", detail, "request_id", r->id);
+    json_t *body = json_pack("{ss ss si ss ss}", "type", type, "title", p->title,
+                             "status", status, "detail", detail, "request_id", r->id);
     if (body && json_is_object(ext))
         json_object_update_missing(body, ext);
     json_decref(ext);
     char *text = body ? json_dumps(body, JSON_COMPACT | JSON_PRESERVE_ORDER) : NULL;
     json_decref(body);
-    const char *out = text ? text : "{\"status\":500,\"title\":\"Internal server error\"}";
+    const char *out =
+        text ? text : "{\"status\":500,\"title\":\"Internal server error\"}";
     struct MHD_Response *resp =
         MHD_create_response_from_buffer(strlen(out), (void *)out, MHD_RESPMEM_MUST_COPY);
     free(text);
@@ -99,7 +100,8 @@ static enum MHD_Result send_problem(struct api_req *r, int status, const char *s
     return api_reply(r, status, resp);
 }
 
-enum MHD_Result api_problem(struct api_req *r, int status, json_t *ext, const char *fmt, ...)
+enum MHD_Result api_problem(struct api_req *r, int status, json_t *ext, const char *fmt,
+                            ...)
 {
     va_list ap;
     va_start(ap, fmt);
@@ -145,8 +147,8 @@ enum MHD_Result api_problem_srv(struct api_req *r, enum srv_status st,
 {
     int status = api_status_for_srv(st);
     if (status >= 500)
-        srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "internal_error", "%s: %s (%s)", what,
-                 err ? err->msg : "", srv_status_name(st));
+        srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "internal_error", "%s: %s (%s)",
+                 what, err ? err->msg : "", srv_status_name(st));
     switch (status) {
     case 404:
         return api_problem(r, 404, NULL, "%s: not found", what);
@@ -159,8 +161,9 @@ enum MHD_Result api_problem_srv(struct api_req *r, enum srv_status st,
     case 503:
         return api_problem(r, 503, NULL, "%s: service unavailable", what);
     default:
-        return api_problem(r, status, NULL,
-                           "%s failed on the server; quote request id %s when reporting it",
-                           what, r->id);
+        return api_problem(
+            r, status, NULL,
+            "%s failed on the server; quote request id %s when reporting it", what,
+            r->id);
     }
 }

@@ -15,10 +15,10 @@
  * MHD runs a pool of polling threads; handlers are re-entrant and share
  * nothing but the thread-safe store, workers, metrics and log.
  */
+#include <arpa/inet.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <netinet/in.h>
-#include <arpa/inet.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -110,8 +110,8 @@ enum MHD_Result api_reply(struct api_req *r, int status, struct MHD_Response *re
     return rc;
 }
 
-enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body, const char *etag,
-                               const char *location)
+enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body,
+                               const char *etag, const char *location)
 {
     char *text = body ? json_dumps(body, JSON_INDENT(2) | JSON_PRESERVE_ORDER) : NULL;
     json_decref(body);
@@ -136,7 +136,8 @@ enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body, cons
 
 enum MHD_Result api_reply_empty(struct api_req *r, int status)
 {
-    struct MHD_Response *resp = MHD_create_response_from_buffer(0, NULL, MHD_RESPMEM_PERSISTENT);
+    struct MHD_Response *resp =
+        MHD_create_response_from_buffer(0, NULL, MHD_RESPMEM_PERSISTENT);
     if (!resp)
         return MHD_NO;
     return api_reply(r, status, resp);
@@ -172,7 +173,8 @@ static bool content_type_is(struct api_req *r, const char *want)
     if (!ct)
         return false;
     size_t n = strlen(want);
-    return strncasecmp(ct, want, n) == 0 && (ct[n] == '\0' || ct[n] == ';' || ct[n] == ' ');
+    return strncasecmp(ct, want, n) == 0 &&
+           (ct[n] == '\0' || ct[n] == ';' || ct[n] == ' ');
 }
 
 static int64_t content_length(struct api_req *r)
@@ -211,17 +213,19 @@ static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
         snprintf(a2, sizeof a2, "%s%s", allow, strstr(allow, "GET") ? ", HEAD" : "");
         json_t *ext = json_pack("{ss}", "allow", a2);
         struct api_req *rr = r;
-        *rc = api_problem(rr, 405, ext, "%s is not allowed here; allowed: %s", r->method, a2);
+        *rc = api_problem(rr, 405, ext, "%s is not allowed here; allowed: %s", r->method,
+                          a2);
         return false;
     }
-    bool need_auth = r->route->auth ||
-                     (r->route->handler == api_health_metrics && r->deps->cfg->metrics_auth);
+    bool need_auth = r->route->auth || (r->route->handler == api_health_metrics &&
+                                        r->deps->cfg->metrics_auth);
     if (need_auth && !authenticate(r, rc))
         return false;
     int64_t cl = content_length(r);
     if (r->route->body == API_BODY_JSON) {
         if (cl > 0 && !content_type_is(r, "application/json")) {
-            *rc = api_problem(r, 415, NULL, "send the body as Content-Type: application/json");
+            *rc = api_problem(r, 415, NULL,
+                              "send the body as Content-Type: application/json");
             return false;
         }
         if (cl > API_MAX_JSON_BODY) {
@@ -264,8 +268,8 @@ static void take_json(struct api_req *r, const char *data, size_t n)
 }
 
 static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn, const char *url,
-                                 const char *method, const char *version, const char *data,
-                                 size_t *size, void **con_cls)
+                                 const char *method, const char *version,
+                                 const char *data, size_t *size, void **con_cls)
 {
     struct api_server *s = cls;
     struct api_req *r = *con_cls;
@@ -379,15 +383,16 @@ enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
     sa.sin_family = AF_INET;
     sa.sin_port = htons((uint16_t)c->listen_port);
     if (inet_pton(AF_INET, c->listen_host, &sa.sin_addr) != 1)
-        return srv_error_set(err, SRV_EINVAL, "--listen: '%s' is not a numeric IPv4 address",
+        return srv_error_set(err, SRV_EINVAL,
+                             "--listen: '%s' is not a numeric IPv4 address",
                              c->listen_host);
     struct api_server *s = calloc(1, sizeof *s);
     if (!s)
         return srv_error_set(err, SRV_ENOMEM, "out of memory");
     s->deps = deps;
     s->quiesced_fd = MHD_INVALID_SOCKET;
-    unsigned int flags = MHD_USE_AUTO | MHD_USE_INTERNAL_POLLING_THREAD | MHD_USE_ERROR_LOG |
-                         MHD_USE_ITC;
+    unsigned int flags =
+        MHD_USE_AUTO | MHD_USE_INTERNAL_POLLING_THREAD | MHD_USE_ERROR_LOG | MHD_USE_ITC;
     if (c->tls_cert[0]) {
         s->tls_cert = slurp(c->tls_cert);
         s->tls_key = slurp(c->tls_key);
@@ -401,15 +406,16 @@ enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
         {s->tls_cert ? MHD_OPTION_HTTPS_MEM_CERT : MHD_OPTION_END, 0, s->tls_cert},
         {s->tls_key ? MHD_OPTION_HTTPS_MEM_KEY : MHD_OPTION_END, 0, s->tls_key},
         {MHD_OPTION_END, 0, NULL}};
-    s->d = MHD_start_daemon(
-        flags, (uint16_t)c->listen_port, NULL, NULL, on_access, s, MHD_OPTION_EXTERNAL_LOGGER,
-        mhd_log, s, MHD_OPTION_SOCK_ADDR, (struct sockaddr *)&sa, MHD_OPTION_THREAD_POOL_SIZE,
-        (unsigned int)c->http_threads, MHD_OPTION_NOTIFY_COMPLETED, on_completed, s,
-        MHD_OPTION_CONNECTION_TIMEOUT, (unsigned int)120, MHD_OPTION_ARRAY, tls,
-        MHD_OPTION_END);
+    s->d = MHD_start_daemon(flags, (uint16_t)c->listen_port, NULL, NULL, on_access, s,
+                            MHD_OPTION_EXTERNAL_LOGGER, mhd_log, s, MHD_OPTION_SOCK_ADDR,
+                            (struct sockaddr *)&sa, MHD_OPTION_THREAD_POOL_SIZE,
+                            (unsigned int)c->http_threads, MHD_OPTION_NOTIFY_COMPLETED,
+                            on_completed, s, MHD_OPTION_CONNECTION_TIMEOUT,
+                            (unsigned int)120, MHD_OPTION_ARRAY, tls, MHD_OPTION_END);
     if (!s->d) {
         api_server_stop(s);
-        return srv_error_set(err, SRV_EIO, "cannot listen on %s (address in use?)", c->listen);
+        return srv_error_set(err, SRV_EIO, "cannot listen on %s (address in use?)",
+                             c->listen);
     }
     *out = s;
     return SRV_OK;

@@ -36,8 +36,10 @@ bool api_volumes_upload_begin(struct api_req *r, enum MHD_Result *rc)
     r->up_limit = c->max_upload_mb * 1024 * 1024;
     const char *cl = api_header(r, "Content-Length");
     if (cl && strtoll(cl, NULL, 10) > r->up_limit) {
-        *rc = api_problem(r, 413, NULL, "the upload is larger than this server's limit of "
-                          "%lld MiB", (long long)c->max_upload_mb);
+        *rc = api_problem(r, 413, NULL,
+                          "the upload is larger than this server's limit of "
+                          "%lld MiB",
+                          (long long)c->max_upload_mb);
         return false;
     }
     struct srv_error err;
@@ -135,11 +137,12 @@ static json_t *volume_doc(const struct srv_volume_rec *v)
                      v->dims[0], v->dims[1], v->dims[2], "spacing_mm", v->spacing_mm[0],
                      v->spacing_mm[1], v->spacing_mm[2], "datatype", v->datatype,
                      "nifti_version", v->nifti_version, "bytes", (json_int_t)v->bytes,
-                     "sha256", v->sha256, "encoding", v->gz ? "gzip" : "identity", "created",
-                     api_time(v->created_ms), "self", self);
+                     "sha256", v->sha256, "encoding", v->gz ? "gzip" : "identity",
+                     "created", api_time(v->created_ms), "self", self);
 }
 
-static enum MHD_Result reject_read(struct api_req *r, enum vt_status st, struct vt_error *ve)
+static enum MHD_Result reject_read(struct api_req *r, enum vt_status st,
+                                   struct vt_error *ve)
 {
     char msg[sizeof ve->msg];
     snprintf(msg, sizeof msg, "%s", ve->msg[0] ? ve->msg : vt_status_message(st));
@@ -149,8 +152,8 @@ static enum MHD_Result reject_read(struct api_req *r, enum vt_status st, struct 
         return api_problem_typed(r, 422, "volume-too-large", NULL, "%s", msg);
     if (st == VT_ENOMEM)
         return api_problem(r, 503, NULL, "not enough memory to validate the volume now");
-    return api_problem_typed(r, 422, "invalid-volume", NULL, "not a valid NIfTI volume: %s",
-                             msg);
+    return api_problem_typed(r, 422, "invalid-volume", NULL,
+                             "not a valid NIfTI volume: %s", msg);
 }
 
 enum MHD_Result api_volumes_create(struct api_req *r)
@@ -164,14 +167,16 @@ enum MHD_Result api_volumes_create(struct api_req *r)
         return api_problem(r, 500, NULL, "the upload could not be stored; request id %s",
                            r->id);
     if (r->up_bad_magic)
-        return api_problem_typed(r, 422, "invalid-volume", NULL,
-                                 "not a NIfTI file: it starts neither with a gzip header nor "
-                                 "with sizeof_hdr 348 (NIfTI-1) or 540 (NIfTI-2)");
+        return api_problem_typed(
+            r, 422, "invalid-volume", NULL,
+            "not a NIfTI file: it starts neither with a gzip header nor "
+            "with sizeof_hdr 348 (NIfTI-1) or 540 (NIfTI-2)");
     if (r->up_bytes < 4)
-        return api_problem_typed(r, 422, "invalid-volume", NULL,
-                                 "the body is empty or too short to be a NIfTI file (%lld "
-                                 "bytes)",
-                                 (long long)r->up_bytes);
+        return api_problem_typed(
+            r, 422, "invalid-volume", NULL,
+            "the body is empty or too short to be a NIfTI file (%lld "
+            "bytes)",
+            (long long)r->up_bytes);
     close(r->up_fd);
     r->up_fd = -1;
     bool gz = r->up_head[0] == 0x1f && r->up_head[1] == 0x8b;
@@ -183,7 +188,8 @@ enum MHD_Result api_volumes_create(struct api_req *r)
         memcpy(r->up_path, gzpath, sizeof gzpath);
     }
     struct vt_volume *vol = NULL;
-    struct vt_volume_read_opts ro = {.t_index = 0, .max_voxels = r->deps->cfg->max_voxels};
+    struct vt_volume_read_opts ro = {.t_index = 0,
+                                     .max_voxels = r->deps->cfg->max_voxels};
     struct vt_error ve;
     vt_error_clear(&ve);
     enum vt_status vst = vt_volume_read(&vol, r->up_path, &ro, &ve);
@@ -218,7 +224,8 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     }
     srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "volume_created",
                   json_pack("{ss sI s[iii]}", "volume_id", v.id, "bytes",
-                            (json_int_t)v.bytes, "dims", v.dims[0], v.dims[1], v.dims[2]));
+                            (json_int_t)v.bytes, "dims", v.dims[0], v.dims[1],
+                            v.dims[2]));
     char loc[64];
     snprintf(loc, sizeof loc, "/v1/volumes/%s", v.id);
     return api_reply_json(r, 201, volume_doc(&v), NULL, loc);
@@ -230,7 +237,8 @@ enum MHD_Result api_volumes_get(struct api_req *r)
     struct srv_error err;
     if (!api_is_uuid(r->arg[0]))
         return api_problem(r, 404, NULL, "volume %s: not found", "(malformed id)");
-    enum srv_status st = srv_jobstore_volume_get(r->deps->store, r->tenant, r->arg[0], &v, &err);
+    enum srv_status st =
+        srv_jobstore_volume_get(r->deps->store, r->tenant, r->arg[0], &v, &err);
     if (st != SRV_OK)
         return api_problem_srv(r, st, &err, "volume");
     return api_reply_json(r, 200, volume_doc(&v), NULL, NULL);
@@ -261,8 +269,8 @@ enum MHD_Result api_volumes_list(struct api_req *r)
         next = json_string(c);
     }
     free(a);
-    return api_reply_json(r, 200, json_pack("{so so}", "items", items, "next_cursor", next),
-                          NULL, NULL);
+    return api_reply_json(
+        r, 200, json_pack("{so so}", "items", items, "next_cursor", next), NULL, NULL);
 }
 
 enum MHD_Result api_volumes_delete(struct api_req *r)
@@ -270,11 +278,13 @@ enum MHD_Result api_volumes_delete(struct api_req *r)
     struct srv_error err;
     if (!api_is_uuid(r->arg[0]))
         return api_problem(r, 404, NULL, "volume: not found");
-    enum srv_status st = srv_jobstore_volume_delete(r->deps->store, r->tenant, r->arg[0], &err);
+    enum srv_status st =
+        srv_jobstore_volume_delete(r->deps->store, r->tenant, r->arg[0], &err);
     if (st == SRV_ECONFLICT)
-        return api_problem(r, 409, NULL,
-                           "the volume is used by a queued or running job; cancel or delete "
-                           "that job first");
+        return api_problem(
+            r, 409, NULL,
+            "the volume is used by a queued or running job; cancel or delete "
+            "that job first");
     if (st != SRV_OK)
         return api_problem_srv(r, st, &err, "volume");
     srv_files_remove_volume(r->deps->files, r->arg[0]);

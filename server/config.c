@@ -16,14 +16,16 @@ struct opt {
     const char *env;
     enum opt_kind kind;
     size_t offset;
-    size_t size;   /* OPT_STR: capacity */
+    size_t size;    /* OPT_STR: capacity */
     int64_t lo, hi; /* numeric range */
     const char *doc;
 };
 
 #define O(flag, env, kind, field, lo, hi, doc)                                           \
-    {flag, env, kind, offsetof(struct srv_config, field),                                \
-     sizeof(((struct srv_config *)0)->field), lo, hi, doc}
+    {                                                                                    \
+        flag, env, kind, offsetof(struct srv_config, field),                             \
+            sizeof(((struct srv_config *)0)->field), lo, hi, doc                         \
+    }
 
 static const struct opt opts[] = {
     O("--listen", "VOXTET_LISTEN", OPT_STR, listen, 0, 0, "HOST:PORT to bind (IPv4)"),
@@ -35,7 +37,8 @@ static const struct opt opts[] = {
       "largest volume, voxels"),
     O("--max-job-memory-mb", "VOXTET_MAX_JOB_MEMORY_MB", OPT_I64, max_job_memory_mb, 1,
       1 << 24, "largest estimated job memory, MiB"),
-    O("--tls-cert", "VOXTET_TLS_CERT", OPT_STR, tls_cert, 0, 0, "PEM certificate (HTTPS)"),
+    O("--tls-cert", "VOXTET_TLS_CERT", OPT_STR, tls_cert, 0, 0,
+      "PEM certificate (HTTPS)"),
     O("--tls-key", "VOXTET_TLS_KEY", OPT_STR, tls_key, 0, 0, "PEM private key (HTTPS)"),
     O("--log-level", "VOXTET_LOG_LEVEL", OPT_STR, log_level, 0, 0,
       "debug, info, warn or error"),
@@ -99,7 +102,8 @@ static enum srv_status set_value(struct srv_config *c, const struct opt *o,
 static enum srv_status parse_listen(struct srv_config *c, struct srv_error *err)
 {
     const char *colon = strrchr(c->listen, ':');
-    if (!colon || colon == c->listen || (size_t)(colon - c->listen) >= sizeof c->listen_host)
+    if (!colon || colon == c->listen ||
+        (size_t)(colon - c->listen) >= sizeof c->listen_host)
         return srv_error_set(err, SRV_EUSAGE, "--listen: expected HOST:PORT (got '%s')",
                              c->listen);
     memcpy(c->listen_host, c->listen, (size_t)(colon - c->listen));
@@ -172,7 +176,8 @@ enum srv_status srv_config_find_migrations(struct srv_config *c, struct srv_erro
         char *slash = strrchr(exe, '/');
         if (slash)
             *slash = '\0';
-        static const char *const rel[] = {"/../../migrations", "/../share/voxtet/migrations"};
+        static const char *const rel[] = {"/../../migrations",
+                                          "/../share/voxtet/migrations"};
         for (int i = 0; i < 2; i++) {
             char p[1024];
             snprintf(p, sizeof p, "%s%s", exe, rel[i]);

@@ -30,8 +30,8 @@ const char *srv_status_name(enum srv_status st)
     return names[st];
 }
 
-enum srv_status srv_error_set(struct srv_error *err, enum srv_status code, const char *fmt,
-                              ...)
+enum srv_status srv_error_set(struct srv_error *err, enum srv_status code,
+                              const char *fmt, ...)
 {
     if (err) {
         va_list ap;

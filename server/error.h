@@ -40,8 +40,8 @@ const char *srv_status_message(enum srv_status st);
 const char *srv_status_name(enum srv_status st);
 
 /* Records code and a printf-style message in err (NULL accepted); returns code. */
-enum srv_status srv_error_set(struct srv_error *err, enum srv_status code, const char *fmt,
-                              ...) __attribute__((format(printf, 3, 4)));
+enum srv_status srv_error_set(struct srv_error *err, enum srv_status code,
+                              const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 
 void srv_error_clear(struct srv_error *err);
 

@@ -94,7 +94,8 @@ int srv_files_volume_path(const struct srv_files *f, const char *id, bool gz, ch
     return fmt(buf, cap, f->root, "/volumes/", id, gz ? ".nii.gz" : ".nii");
 }
 
-int srv_files_job_dir(const struct srv_files *f, const char *job_id, char *buf, size_t cap)
+int srv_files_job_dir(const struct srv_files *f, const char *job_id, char *buf,
+                      size_t cap)
 {
     return fmt(buf, cap, f->root, "/jobs/", job_id, "");
 }
@@ -134,7 +135,8 @@ static enum srv_status fsync_path(const char *path, int flags, struct srv_error 
     return SRV_OK;
 }
 
-enum srv_status srv_files_commit(const char *tmp, const char *final, struct srv_error *err)
+enum srv_status srv_files_commit(const char *tmp, const char *final,
+                                 struct srv_error *err)
 {
     enum srv_status st = fsync_path(tmp, O_RDONLY, err);
     if (st != SRV_OK)

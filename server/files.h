@@ -32,7 +32,8 @@ void srv_files_close(struct srv_files *f);
 int srv_files_db_path(const struct srv_files *f, char *buf, size_t cap);
 int srv_files_volume_path(const struct srv_files *f, const char *id, bool gz, char *buf,
                           size_t cap);
-int srv_files_job_dir(const struct srv_files *f, const char *job_id, char *buf, size_t cap);
+int srv_files_job_dir(const struct srv_files *f, const char *job_id, char *buf,
+                      size_t cap);
 int srv_files_job_output(const struct srv_files *f, const char *job_id, const char *name,
                          char *buf, size_t cap);
 
@@ -43,7 +44,8 @@ enum srv_status srv_files_temp(const struct srv_files *f, const char *suffix, ch
                                size_t cap, int *fd, struct srv_error *err);
 
 /* fsync(tmp), rename(tmp, final), fsync(final's directory). */
-enum srv_status srv_files_commit(const char *tmp, const char *final, struct srv_error *err);
+enum srv_status srv_files_commit(const char *tmp, const char *final,
+                                 struct srv_error *err);
 
 /* Makes DIR/jobs/ID (mode 0700). */
 enum srv_status srv_files_make_job_dir(const struct srv_files *f, const char *job_id,

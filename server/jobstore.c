@@ -52,16 +52,19 @@ int64_t srv_now_ms(void)
 
 /* ---- small helpers ---- */
 
-static enum srv_status db_fail(struct srv_jobstore *s, struct srv_error *err, const char *what)
+static enum srv_status db_fail(struct srv_jobstore *s, struct srv_error *err,
+                               const char *what)
 {
     return srv_error_set(err, SRV_EDB, "%s: %s", what, sqlite3_errmsg(s->db));
 }
 
-static enum srv_status exec(struct srv_jobstore *s, const char *sql, struct srv_error *err)
+static enum srv_status exec(struct srv_jobstore *s, const char *sql,
+                            struct srv_error *err)
 {
     char *msg = NULL;
     if (sqlite3_exec(s->db, sql, NULL, NULL, &msg) != SQLITE_OK) {
-        enum srv_status st = srv_error_set(err, SRV_EDB, "%s", msg ? msg : "sqlite error");
+        enum srv_status st =
+            srv_error_set(err, SRV_EDB, "%s", msg ? msg : "sqlite error");
         sqlite3_free(msg);
         return st;
     }
@@ -150,8 +153,8 @@ static char *read_text(const char *path)
     return buf;
 }
 
-static enum srv_status apply_migration(struct srv_jobstore *s, const char *path, int version,
-                                       struct srv_error *err)
+static enum srv_status apply_migration(struct srv_jobstore *s, const char *path,
+                                       int version, struct srv_error *err)
 {
     char *sql = read_text(path);
     if (!sql)
@@ -171,7 +174,8 @@ static enum srv_status apply_migration(struct srv_jobstore *s, const char *path,
     return st;
 }
 
-static enum srv_status migrate(struct srv_jobstore *s, const char *dir, struct srv_error *err)
+static enum srv_status migrate(struct srv_jobstore *s, const char *dir,
+                               struct srv_error *err)
 {
     DIR *d = opendir(dir);
     if (!d)
@@ -196,7 +200,8 @@ static enum srv_status migrate(struct srv_jobstore *s, const char *dir, struct s
         }
         int v = atoi(names[i]);
         if (v <= last) {
-            st = srv_error_set(err, SRV_EDB, "migration %s: duplicate version %d", names[i], v);
+            st = srv_error_set(err, SRV_EDB, "migration %s: duplicate version %d",
+                               names[i], v);
             break;
         }
         last = v;
@@ -349,7 +354,8 @@ enum srv_status srv_jobstore_token_count(struct srv_jobstore *s, const char *nam
 /* ---- volumes ---- */
 
 #define VOL_COLS                                                                         \
-    "id, seq, tenant, nx, ny, nz, dx, dy, dz, datatype, nifti_version, bytes, sha256, gz, " \
+    "id, seq, tenant, nx, ny, nz, dx, dy, dz, datatype, nifti_version, bytes, sha256, "  \
+    "gz, "                                                                               \
     "created_ms"
 
 static void read_volume(sqlite3_stmt *st, struct srv_volume_rec *v)
@@ -433,9 +439,10 @@ enum srv_status srv_jobstore_volume_get(struct srv_jobstore *s, int64_t tenant,
     return rc;
 }
 
-enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant, int limit,
-                                         int64_t before, struct srv_volume_rec **out,
-                                         size_t *n, struct srv_error *err)
+enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant,
+                                         int limit, int64_t before,
+                                         struct srv_volume_rec **out, size_t *n,
+                                         struct srv_error *err)
 {
     sqlite3_stmt *st = NULL;
     struct srv_volume_rec *a = NULL;
@@ -497,7 +504,8 @@ enum srv_status srv_jobstore_volume_delete(struct srv_jobstore *s, int64_t tenan
     int64_t active = sqlite3_column_int64(st, 0);
     sqlite3_finalize(st);
     st = NULL;
-    if ((rc = prep(s, "DELETE FROM volumes WHERE id = ? AND tenant = ?", &st, err)) != SRV_OK)
+    if ((rc = prep(s, "DELETE FROM volumes WHERE id = ? AND tenant = ?", &st, err)) !=
+        SRV_OK)
         goto fail;
     bind_text(st, 1, id);
     sqlite3_bind_int64(st, 2, tenant);
@@ -508,7 +516,8 @@ enum srv_status srv_jobstore_volume_delete(struct srv_jobstore *s, int64_t tenan
         goto fail;
     }
     if (active > 0) {
-        rc = srv_error_set(err, SRV_ECONFLICT, "volume is used by %lld queued or running job(s)",
+        rc = srv_error_set(err, SRV_ECONFLICT,
+                           "volume is used by %lld queued or running job(s)",
                            (long long)active);
         goto fail;
     }
@@ -586,8 +595,9 @@ static enum srv_status load_job(struct srv_jobstore *s, int64_t tenant, const ch
                                 struct srv_job_rec *out, struct srv_error *err)
 {
     sqlite3_stmt *st = NULL;
-    enum srv_status rc = prep(
-        s, "SELECT " JOB_COLS " FROM jobs WHERE id = ? AND (? < 0 OR tenant = ?)", &st, err);
+    enum srv_status rc =
+        prep(s, "SELECT " JOB_COLS " FROM jobs WHERE id = ? AND (? < 0 OR tenant = ?)",
+             &st, err);
     if (rc != SRV_OK)
         return rc;
     bind_text(st, 1, id);
@@ -595,8 +605,9 @@ static enum srv_status load_job(struct srv_jobstore *s, int64_t tenant, const ch
     sqlite3_bind_int64(st, 3, tenant);
     int r = sqlite3_step(st);
     if (r == SQLITE_ROW)
-        rc = read_job(st, out) == SRV_OK ? SRV_OK
-                                         : srv_error_set(err, SRV_ENOMEM, "out of memory");
+        rc = read_job(st, out) == SRV_OK
+                 ? SRV_OK
+                 : srv_error_set(err, SRV_ENOMEM, "out of memory");
     else if (r == SQLITE_DONE)
         rc = srv_error_set(err, SRV_ENOTFOUND, "no job %s", id);
     else
@@ -612,8 +623,9 @@ static enum srv_status find_idem(struct srv_jobstore *s, int64_t tenant, const c
                                  struct srv_error *err)
 {
     sqlite3_stmt *st = NULL;
-    enum srv_status rc = prep(
-        s, "SELECT id, request_hash FROM jobs WHERE tenant = ? AND idem_key = ?", &st, err);
+    enum srv_status rc =
+        prep(s, "SELECT id, request_hash FROM jobs WHERE tenant = ? AND idem_key = ?",
+             &st, err);
     if (rc != SRV_OK)
         return rc;
     sqlite3_bind_int64(st, 1, tenant);
@@ -630,8 +642,8 @@ static enum srv_status find_idem(struct srv_jobstore *s, int64_t tenant, const c
     return rc;
 }
 
-static enum srv_status volume_owned(struct srv_jobstore *s, int64_t tenant, const char *id,
-                                    struct srv_error *err)
+static enum srv_status volume_owned(struct srv_jobstore *s, int64_t tenant,
+                                    const char *id, struct srv_error *err)
 {
     sqlite3_stmt *st = NULL;
     enum srv_status rc =
@@ -649,7 +661,8 @@ static enum srv_status volume_owned(struct srv_jobstore *s, int64_t tenant, cons
     return rc;
 }
 
-enum srv_status srv_jobstore_job_create(struct srv_jobstore *s, const struct srv_job_new *n,
+enum srv_status srv_jobstore_job_create(struct srv_jobstore *s,
+                                        const struct srv_job_new *n,
                                         struct srv_job_rec *out, bool *existed,
                                         struct srv_error *err)
 {
@@ -709,8 +722,9 @@ fail:
     return rc;
 }
 
-enum srv_status srv_jobstore_job_get(struct srv_jobstore *s, int64_t tenant, const char *id,
-                                     struct srv_job_rec *out, struct srv_error *err)
+enum srv_status srv_jobstore_job_get(struct srv_jobstore *s, int64_t tenant,
+                                     const char *id, struct srv_job_rec *out,
+                                     struct srv_error *err)
 {
     pthread_mutex_lock(&s->mu);
     enum srv_status rc = load_job(s, tenant, id, out, err);
@@ -766,8 +780,9 @@ fail:
     return SRV_OK;
 }
 
-static enum srv_status job_state_of(struct srv_jobstore *s, int64_t tenant, const char *id,
-                                    enum srv_job_state *state, struct srv_error *err)
+static enum srv_status job_state_of(struct srv_jobstore *s, int64_t tenant,
+                                    const char *id, enum srv_job_state *state,
+                                    struct srv_error *err)
 {
     sqlite3_stmt *st = NULL;
     enum srv_status rc = prep(
@@ -812,8 +827,8 @@ enum srv_status srv_jobstore_job_cancel(struct srv_jobstore *s, int64_t tenant,
         bind_text(st, 2, id);
         *state = SRV_JOB_CANCELLED;
     } else if (*state == SRV_JOB_RUNNING) {
-        if ((rc = prep(s, "UPDATE jobs SET cancel_requested = 1 WHERE id = ?", &st, err)) !=
-            SRV_OK)
+        if ((rc = prep(s, "UPDATE jobs SET cancel_requested = 1 WHERE id = ?", &st,
+                       err)) != SRV_OK)
             goto fail;
         bind_text(st, 1, id);
     }
@@ -836,7 +851,8 @@ enum srv_status srv_jobstore_job_delete(struct srv_jobstore *s, int64_t tenant,
     enum srv_status rc = begin(s, err);
     if (rc != SRV_OK)
         goto fail;
-    if ((rc = prep(s, "DELETE FROM jobs WHERE id = ? AND tenant = ?", &st, err)) != SRV_OK)
+    if ((rc = prep(s, "DELETE FROM jobs WHERE id = ? AND tenant = ?", &st, err)) !=
+        SRV_OK)
         goto fail;
     bind_text(st, 1, id);
     sqlite3_bind_int64(st, 2, tenant);
@@ -915,14 +931,16 @@ fail:
     return SRV_OK;
 }
 
-enum srv_status srv_jobstore_counts(struct srv_jobstore *s, int64_t counts[SRV_JOB_NSTATES],
+enum srv_status srv_jobstore_counts(struct srv_jobstore *s,
+                                    int64_t counts[SRV_JOB_NSTATES],
                                     struct srv_error *err)
 {
     sqlite3_stmt *st = NULL;
     for (int i = 0; i < SRV_JOB_NSTATES; i++)
         counts[i] = 0;
     pthread_mutex_lock(&s->mu);
-    enum srv_status rc = prep(s, "SELECT state, count(*) FROM jobs GROUP BY state", &st, err);
+    enum srv_status rc =
+        prep(s, "SELECT state, count(*) FROM jobs GROUP BY state", &st, err);
     if (rc == SRV_OK) {
         int r;
         while ((r = sqlite3_step(st)) == SQLITE_ROW) {
@@ -940,8 +958,8 @@ enum srv_status srv_jobstore_counts(struct srv_jobstore *s, int64_t counts[SRV_J
 
 /* ---- worker side ---- */
 
-enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms, int64_t lease_ms,
-                                   struct srv_job_rec *out, bool *found,
+enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms,
+                                   int64_t lease_ms, struct srv_job_rec *out, bool *found,
                                    struct srv_error *err)
 {
     sqlite3_stmt *st = NULL;
@@ -951,7 +969,8 @@ enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms, int64
     enum srv_status rc = begin(s, err);
     if (rc != SRV_OK)
         goto fail;
-    rc = prep(s, "SELECT id FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1", &st, err);
+    rc = prep(s, "SELECT id FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1", &st,
+              err);
     if (rc != SRV_OK)
         goto fail;
     int r = sqlite3_step(st);
@@ -1008,8 +1027,8 @@ fail:
  * row matched.  Caller holds the mutex, not a transaction. */
 typedef void (*binder)(sqlite3_stmt *st, const void *ctx);
 
-static enum srv_status guarded_update(struct srv_jobstore *s, const char *sql, binder bind,
-                                      const void *ctx, struct srv_error *err)
+static enum srv_status guarded_update(struct srv_jobstore *s, const char *sql,
+                                      binder bind, const void *ctx, struct srv_error *err)
 {
     sqlite3_stmt *st = NULL;
     enum srv_status rc = begin(s, err);
@@ -1046,20 +1065,20 @@ static void bind_hb(sqlite3_stmt *st, const void *p)
     sqlite3_bind_int(st, 3, c->attempt);
 }
 
-enum srv_status srv_jobstore_heartbeat(struct srv_jobstore *s, const char *id, int attempt,
-                                       int64_t lease_until_ms, bool *cancel,
+enum srv_status srv_jobstore_heartbeat(struct srv_jobstore *s, const char *id,
+                                       int attempt, int64_t lease_until_ms, bool *cancel,
                                        struct srv_error *err)
 {
     struct hb_ctx c = {id, attempt, lease_until_ms};
     sqlite3_stmt *st = NULL;
     pthread_mutex_lock(&s->mu);
-    enum srv_status rc = guarded_update(s,
-                                        "UPDATE jobs SET lease_until_ms = ? WHERE id = ? AND "
-                                        "attempts = ? AND state = 'running'",
-                                        bind_hb, &c, err);
-    if (rc == SRV_OK &&
-        (rc = prep(s, "SELECT cancel_requested FROM jobs WHERE id = ?", &st, err)) ==
-            SRV_OK) {
+    enum srv_status rc =
+        guarded_update(s,
+                       "UPDATE jobs SET lease_until_ms = ? WHERE id = ? AND "
+                       "attempts = ? AND state = 'running'",
+                       bind_hb, &c, err);
+    if (rc == SRV_OK && (rc = prep(s, "SELECT cancel_requested FROM jobs WHERE id = ?",
+                                   &st, err)) == SRV_OK) {
         bind_text(st, 1, id);
         if (sqlite3_step(st) == SQLITE_ROW)
             *cancel = sqlite3_column_int(st, 0) != 0;
@@ -1103,10 +1122,11 @@ enum srv_status srv_jobstore_progress_add(struct srv_jobstore *s, const char *id
     }
     sqlite3_finalize(st);
     st = NULL;
-    rc = prep(s,
-              "INSERT INTO progress(job_id, attempt, n, created_ms, stats) VALUES (?1, ?2, "
-              "(SELECT count(*) FROM progress WHERE job_id = ?1 AND attempt = ?2), ?3, ?4)",
-              &st, err);
+    rc = prep(
+        s,
+        "INSERT INTO progress(job_id, attempt, n, created_ms, stats) VALUES (?1, ?2, "
+        "(SELECT count(*) FROM progress WHERE job_id = ?1 AND attempt = ?2), ?3, ?4)",
+        &st, err);
     if (rc != SRV_OK)
         goto fail;
     bind_text(st, 1, id);
@@ -1151,8 +1171,8 @@ enum srv_status srv_jobstore_finish(struct srv_jobstore *s, const char *id, int 
     if (!srv_job_state_final(state))
         return srv_error_set(err, SRV_EINVAL, "finish: %s is not a final state",
                              srv_job_state_name(state));
-    struct fin_ctx c = {id,     attempt, srv_job_state_name(state),
-                        error,  now_ms,  state == SRV_JOB_SUCCEEDED ? 1.0 : 0.0};
+    struct fin_ctx c = {id,    attempt, srv_job_state_name(state),
+                        error, now_ms,  state == SRV_JOB_SUCCEEDED ? 1.0 : 0.0};
     pthread_mutex_lock(&s->mu);
     enum srv_status rc = guarded_update(
         s,
@@ -1175,18 +1195,19 @@ enum srv_status srv_jobstore_release(struct srv_jobstore *s, const char *id, int
 {
     struct hb_ctx c = {id, attempt, 0};
     pthread_mutex_lock(&s->mu);
-    enum srv_status rc = guarded_update(s,
-                                        "UPDATE jobs SET state = 'queued', lease_until_ms = "
-                                        "NULL WHERE id = ? AND attempts = ? AND state = "
-                                        "'running'",
-                                        bind_rel, &c, err);
+    enum srv_status rc =
+        guarded_update(s,
+                       "UPDATE jobs SET state = 'queued', lease_until_ms = "
+                       "NULL WHERE id = ? AND attempts = ? AND state = "
+                       "'running'",
+                       bind_rel, &c, err);
     pthread_mutex_unlock(&s->mu);
     return rc;
 }
 
-enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms, bool all_running,
-                                     int max_attempts, int *requeued, int *failed,
-                                     struct srv_error *err)
+enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms,
+                                     bool all_running, int max_attempts, int *requeued,
+                                     int *failed, struct srv_error *err)
 {
     sqlite3_stmt *st = NULL;
     int nq = 0, nf = 0;
@@ -1201,7 +1222,8 @@ enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms, boo
     /* A job whose cancellation was requested is not worth resuming. */
     static const char *const sql[3] = {
         "UPDATE jobs SET state = 'cancelled', finished_ms = ?1, lease_until_ms = NULL "
-        "WHERE state = 'running' AND cancel_requested = 1 AND (?2 OR lease_until_ms < ?1)",
+        "WHERE state = 'running' AND cancel_requested = 1 AND (?2 OR lease_until_ms < "
+        "?1)",
         "UPDATE jobs SET state = 'failed', finished_ms = ?1, lease_until_ms = NULL, "
         "error = ?4 WHERE state = 'running' AND (?2 OR lease_until_ms < ?1) "
         "AND attempts >= ?3",

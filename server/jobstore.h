@@ -99,9 +99,10 @@ enum srv_status srv_jobstore_volume_get(struct srv_jobstore *s, int64_t tenant,
                                         struct srv_error *err);
 /* Newest first, at most limit rows with seq < before (before <= 0: from the
  * newest).  *out is malloc'ed (free()), *n its length. */
-enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant, int limit,
-                                         int64_t before, struct srv_volume_rec **out,
-                                         size_t *n, struct srv_error *err);
+enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant,
+                                         int limit, int64_t before,
+                                         struct srv_volume_rec **out, size_t *n,
+                                         struct srv_error *err);
 /* Deletes the row; SRV_ECONFLICT while a queued or running job uses it. */
 enum srv_status srv_jobstore_volume_delete(struct srv_jobstore *s, int64_t tenant,
                                            const char *id, struct srv_error *err);
@@ -131,7 +132,7 @@ struct srv_job_rec {
 void srv_job_rec_cleanup(struct srv_job_rec *j);
 
 struct srv_job_new {
-    const char *id;           /* fresh UUID */
+    const char *id; /* fresh UUID */
     int64_t tenant;
     const char *volume_id;
     const char *params;       /* JSON text */
@@ -146,13 +147,15 @@ struct srv_job_new {
  * tenant (SRV_ENOTFOUND).  With an idempotency key already used by the
  * tenant: same request_hash -> *out is that job and *existed = true; other
  * hash -> SRV_EIDEMPOTENCY. */
-enum srv_status srv_jobstore_job_create(struct srv_jobstore *s, const struct srv_job_new *n,
+enum srv_status srv_jobstore_job_create(struct srv_jobstore *s,
+                                        const struct srv_job_new *n,
                                         struct srv_job_rec *out, bool *existed,
                                         struct srv_error *err);
 
 /* tenant < 0: any tenant (worker side). */
-enum srv_status srv_jobstore_job_get(struct srv_jobstore *s, int64_t tenant, const char *id,
-                                     struct srv_job_rec *out, struct srv_error *err);
+enum srv_status srv_jobstore_job_get(struct srv_jobstore *s, int64_t tenant,
+                                     const char *id, struct srv_job_rec *out,
+                                     struct srv_error *err);
 
 /* Newest first; state < 0: any; paging as for volumes.  *out is an array of
  * *n records, freed with srv_job_rec_array_free. */
@@ -182,7 +185,8 @@ void srv_strings_free(char **a, size_t n);
 
 /* Jobs per state and the tenant-independent totals for /metrics. */
 enum srv_status srv_jobstore_counts(struct srv_jobstore *s,
-                                    int64_t counts[SRV_JOB_NSTATES], struct srv_error *err);
+                                    int64_t counts[SRV_JOB_NSTATES],
+                                    struct srv_error *err);
 
 /* ---- worker side ---- */
 
@@ -190,14 +194,14 @@ enum srv_status srv_jobstore_counts(struct srv_jobstore *s,
  * attempts + 1, lease until now + lease_ms, started set on first claim,
  * progress rows of earlier attempts dropped.  *found = false when the
  * queue is empty (SRV_OK). */
-enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms, int64_t lease_ms,
-                                   struct srv_job_rec *out, bool *found,
+enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms,
+                                   int64_t lease_ms, struct srv_job_rec *out, bool *found,
                                    struct srv_error *err);
 
 /* Renews the lease of (id, attempt); *cancel receives cancel_requested.
  * SRV_ESTALE when that attempt no longer owns the job. */
-enum srv_status srv_jobstore_heartbeat(struct srv_jobstore *s, const char *id, int attempt,
-                                       int64_t lease_until_ms, bool *cancel,
+enum srv_status srv_jobstore_heartbeat(struct srv_jobstore *s, const char *id,
+                                       int attempt, int64_t lease_until_ms, bool *cancel,
                                        struct srv_error *err);
 
 struct srv_progress {
@@ -229,9 +233,9 @@ enum srv_status srv_jobstore_release(struct srv_jobstore *s, const char *id, int
  * proves no other process holds one) go back to queued, or to failed with
  * a reason once they have used max_attempts attempts.  Counts in *requeued
  * and *failed (either may be NULL). */
-enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms, bool all_running,
-                                     int max_attempts, int *requeued, int *failed,
-                                     struct srv_error *err);
+enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms,
+                                     bool all_running, int max_attempts, int *requeued,
+                                     int *failed, struct srv_error *err);
 
 /* Milliseconds since the epoch. */
 int64_t srv_now_ms(void);

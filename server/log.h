@@ -22,7 +22,8 @@ enum srv_log_level { SRV_LOG_DEBUG = 0, SRV_LOG_INFO, SRV_LOG_WARN, SRV_LOG_ERRO
 struct srv_log;
 
 /* Logger writing to out (borrowed, must outlive it) from level min up. */
-enum srv_status srv_log_create(struct srv_log **out, FILE *stream, enum srv_log_level min);
+enum srv_status srv_log_create(struct srv_log **out, FILE *stream,
+                               enum srv_log_level min);
 void srv_log_destroy(struct srv_log *log);
 
 /* Parses "debug", "info", "warn", "error"; -1 when unknown. */
@@ -35,6 +36,7 @@ void srv_log_event(struct srv_log *log, enum srv_log_level lvl, const char *req,
 
 /* As srv_log_event with the single field "msg" formatted printf-style. */
 void srv_logf(struct srv_log *log, enum srv_log_level lvl, const char *req,
-              const char *event, const char *fmt, ...) __attribute__((format(printf, 5, 6)));
+              const char *event, const char *fmt, ...)
+    __attribute__((format(printf, 5, 6)));
 
 #endif

@@ -12,8 +12,8 @@
 #define MAX_CELLS 256
 #define NBUCKETS 12
 
-static const double bucket_le[NBUCKETS] = {0.5, 1, 2, 5, 10, 30, 60, 120, 300, 600, 1800,
-                                           3600};
+static const double bucket_le[NBUCKETS] = {0.5, 1,   2,   5,   10,   30,
+                                           60,  120, 300, 600, 1800, 3600};
 static const char *const outcomes[3] = {"succeeded", "failed", "cancelled"};
 
 struct cell {
@@ -104,7 +104,8 @@ struct buf {
     int oom;
 };
 
-static void add(struct buf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void add(struct buf *b, const char *fmt, ...)
+    __attribute__((format(printf, 2, 3)));
 
 static void add(struct buf *b, const char *fmt, ...)
 {
@@ -146,7 +147,8 @@ char *srv_metrics_render(struct srv_metrics *m, const char *extra)
     add(&b, "# HELP voxtet_http_requests_total HTTP requests by route and status code.\n"
             "# TYPE voxtet_http_requests_total counter\n");
     for (int i = 0; i < m->ncells; i++)
-        add(&b, "voxtet_http_requests_total{method=\"%s\",route=\"%s\",code=\"%d\"} %llu\n",
+        add(&b,
+            "voxtet_http_requests_total{method=\"%s\",route=\"%s\",code=\"%d\"} %llu\n",
             m->cells[i].method, m->cells[i].route, m->cells[i].code,
             (unsigned long long)m->cells[i].n);
     add(&b, "# HELP voxtet_job_duration_seconds Run time of finished job attempts.\n"
@@ -166,8 +168,9 @@ char *srv_metrics_render(struct srv_metrics *m, const char *extra)
         add(&b, "voxtet_job_duration_seconds_count{outcome=\"%s\"} %llu\n", outcomes[o],
             (unsigned long long)m->hist_count[o]);
     }
-    add(&b, "# HELP voxtet_lease_reclaims_total Jobs taken back from lost workers.\n"
-            "# TYPE voxtet_lease_reclaims_total counter\nvoxtet_lease_reclaims_total %llu\n",
+    add(&b,
+        "# HELP voxtet_lease_reclaims_total Jobs taken back from lost workers.\n"
+        "# TYPE voxtet_lease_reclaims_total counter\nvoxtet_lease_reclaims_total %llu\n",
         (unsigned long long)m->reclaims);
     pthread_mutex_unlock(&m->mu);
     if (b.oom) {

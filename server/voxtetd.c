@@ -86,7 +86,8 @@ static int cmd_token(int argc, char **argv)
         rc = fail_msg("token", &err);
     if (rc == 0) {
         srv_token_hash(token, hash);
-        if (srv_jobstore_token_add(store, name, hash, srv_now_ms(), &tenant, &err) != SRV_OK)
+        if (srv_jobstore_token_add(store, name, hash, srv_now_ms(), &tenant, &err) !=
+            SRV_OK)
             rc = fail_msg("token", &err);
     }
     if (rc == 0)
@@ -139,24 +140,31 @@ static int daemon_start(struct daemon *d)
     if (rq + fl)
         srv_log_event(d->log, SRV_LOG_WARN, NULL, "startup_reclaim",
                       json_pack("{si si}", "requeued", rq, "failed", fl));
-    struct srv_workers_opts wo = {.store = d->store, .files = d->files, .log = d->log,
-                                  .metrics = d->metrics, .nworkers = d->cfg.workers,
+    struct srv_workers_opts wo = {.store = d->store,
+                                  .files = d->files,
+                                  .log = d->log,
+                                  .metrics = d->metrics,
+                                  .nworkers = d->cfg.workers,
                                   .lease_ms = (int64_t)d->cfg.lease_s * 1000,
                                   .max_attempts = d->cfg.max_attempts,
                                   .max_voxels = d->cfg.max_voxels,
                                   .progress_interval_ms = 100};
     if (srv_workers_start(&d->workers, &wo, &err) != SRV_OK)
         return fail_msg("workers", &err);
-    d->deps = (struct api_deps){.cfg = &d->cfg, .store = d->store, .files = d->files,
-                                .workers = d->workers, .metrics = d->metrics, .log = d->log};
+    d->deps = (struct api_deps){.cfg = &d->cfg,
+                                .store = d->store,
+                                .files = d->files,
+                                .workers = d->workers,
+                                .metrics = d->metrics,
+                                .log = d->log};
     atomic_init(&d->deps.draining, 0);
     if (api_server_start(&d->http, &d->deps, &err) != SRV_OK)
         return fail_msg("http", &err);
     srv_log_event(d->log, SRV_LOG_INFO, NULL, "listening",
                   json_pack("{ss ss si si ss}", "listen", d->cfg.listen, "scheme",
-                            d->cfg.tls_cert[0] ? "https" : "http", "workers", d->cfg.workers,
-                            "schema_version", srv_jobstore_version(d->store), "data_dir",
-                            d->cfg.data_dir));
+                            d->cfg.tls_cert[0] ? "https" : "http", "workers",
+                            d->cfg.workers, "schema_version",
+                            srv_jobstore_version(d->store), "data_dir", d->cfg.data_dir));
     return 0;
 }
 

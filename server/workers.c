@@ -39,9 +39,9 @@ struct slot {
 struct srv_workers {
     struct srv_workers_opts o;
     pthread_mutex_t mu;
-    pthread_cond_t wake;     /* workers: a job may be queued, or stopping */
-    pthread_cond_t idle;     /* drain: a job finished */
-    pthread_cond_t hb_wake;  /* heartbeat: stopping */
+    pthread_cond_t wake;    /* workers: a job may be queued, or stopping */
+    pthread_cond_t idle;    /* drain: a job finished */
+    pthread_cond_t hb_wake; /* heartbeat: stopping */
     bool stopping, joined;
     int nthreads_started;
     bool hb_started;
@@ -113,9 +113,12 @@ static void on_progress(const struct vt_stats *st, void *user)
     json_decref(j);
     if (!text)
         return;
-    struct srv_progress p = {.progress = st->progress, .stage = st->stage,
-                             .nstages = st->nstages, .iteration = st->iteration,
-                             .phase = srv_phase_name((int)st->phase), .now_ms = srv_now_ms()};
+    struct srv_progress p = {.progress = st->progress,
+                             .stage = st->stage,
+                             .nstages = st->nstages,
+                             .iteration = st->iteration,
+                             .phase = srv_phase_name((int)st->phase),
+                             .now_ms = srv_now_ms()};
     free(c->pending);
     c->pending = NULL;
     if (p.now_ms - c->last_ms >= c->slot->w->o.progress_interval_ms ||
@@ -176,11 +179,11 @@ static enum srv_status write_text_file(struct srv_workers *w, const char *job_id
 static char *stats_document(const struct srv_job_rec *j, const struct vt_stats *fin,
                             const struct vt_params *p, const struct vt_volume *vol)
 {
-    json_t *doc = json_pack("{ss ss so so s{s[iii] s[fff]}}", "job_id", j->id, "volume_id",
-                            j->volume_id, "stats", srv_stats_to_json(fin), "params",
-                            srv_params_to_json(p), "volume", "dims", vol->nx, vol->ny,
-                            vol->nz, "spacing_mm", vol->spacing_mm[0], vol->spacing_mm[1],
-                            vol->spacing_mm[2]);
+    json_t *doc = json_pack("{ss ss so so s{s[iii] s[fff]}}", "job_id", j->id,
+                            "volume_id", j->volume_id, "stats", srv_stats_to_json(fin),
+                            "params", srv_params_to_json(p), "volume", "dims", vol->nx,
+                            vol->ny, vol->nz, "spacing_mm", vol->spacing_mm[0],
+                            vol->spacing_mm[1], vol->spacing_mm[2]);
     char *text = doc ? json_dumps(doc, JSON_INDENT(2) | JSON_PRESERVE_ORDER) : NULL;
     json_decref(doc);
     return text;
@@ -188,9 +191,9 @@ static char *stats_document(const struct srv_job_rec *j, const struct vt_stats *
 
 /* Writes every requested output and stats.json into DIR/jobs/ID. */
 static enum srv_status write_outputs(struct srv_workers *w, const struct srv_job_rec *j,
-                                     const struct vt_volume *vol, const struct vt_params *p,
-                                     const struct vt_mesh *m, const struct vt_stats *fin,
-                                     struct srv_error *err)
+                                     const struct vt_volume *vol,
+                                     const struct vt_params *p, const struct vt_mesh *m,
+                                     const struct vt_stats *fin, struct srv_error *err)
 {
     enum srv_status st = srv_files_make_job_dir(w->o.files, j->id, err);
     if (st != SRV_OK)
@@ -198,7 +201,8 @@ static enum srv_status write_outputs(struct srv_workers *w, const struct srv_job
     double xf[3][4];
     frame_to_scanner(vol, xf);
     size_t nt = (size_t)m->nt;
-    double *q = malloc((nt ? nt : 1) * sizeof *q), *nc = malloc((nt ? nt : 1) * sizeof *nc);
+    double *q = malloc((nt ? nt : 1) * sizeof *q),
+           *nc = malloc((nt ? nt : 1) * sizeof *nc);
     json_t *outs = json_loads(j->outputs, 0, NULL);
     if (!q || !nc || !json_is_array(outs)) {
         st = srv_error_set(err, SRV_ENOMEM, "out of memory");
@@ -251,20 +255,27 @@ static void finish(struct slot *s, const struct srv_job_rec *j, enum srv_job_sta
 {
     struct srv_workers *w = s->w;
     struct srv_error err;
-    enum srv_status st =
-        srv_jobstore_finish(w->o.store, j->id, j->attempts, state, error, srv_now_ms(), &err);
+    enum srv_status st = srv_jobstore_finish(w->o.store, j->id, j->attempts, state, error,
+                                             srv_now_ms(), &err);
     if (st == SRV_OK) {
         srv_metrics_job_duration(w->o.metrics, srv_job_state_name(state), mono_s() - t0);
-        json_t *f = json_pack("{ss si sf}", "status", srv_job_state_name(state), "attempt",
-                              j->attempts, "seconds", mono_s() - t0);
+        json_t *f = json_pack("{ss si sf}", "status", srv_job_state_name(state),
+                              "attempt", j->attempts, "seconds", mono_s() - t0);
         if (f && error)
             json_object_set_new(f, "error", json_string(error));
-        srv_log_event(w->o.log, state == SRV_JOB_FAILED ? SRV_LOG_WARN : SRV_LOG_INFO, j->id,
-                      "job_finished", f);
+        srv_log_event(w->o.log, state == SRV_JOB_FAILED ? SRV_LOG_WARN : SRV_LOG_INFO,
+                      j->id, "job_finished", f);
     } else {
         srv_logf(w->o.log, SRV_LOG_WARN, j->id, "job_finish_dropped", "%s", err.msg);
-        if (state == SRV_JOB_SUCCEEDED && st == SRV_ESTALE)
-            srv_files_remove_job(w->o.files, j->id); /* deleted while running */
+        /* Outputs of a job deleted while it ran would be orphans; but when a
+         * newer attempt owns the job, the files are (or will be) its own. */
+        struct srv_job_rec now;
+        memset(&now, 0, sizeof now);
+        if (st == SRV_ESTALE &&
+            srv_jobstore_job_get(w->o.store, -1, j->id, &now, NULL) == SRV_ENOTFOUND)
+            srv_files_remove_job(w->o.files, j->id);
+        else if (st == SRV_ESTALE)
+            srv_job_rec_cleanup(&now);
     }
 }
 
@@ -273,7 +284,8 @@ static int prepare(struct srv_workers *w, const struct srv_job_rec *j,
                    struct vt_volume **vol, struct vt_params *p, char *why, size_t cap)
 {
     struct srv_volume_rec vr;
-    if (srv_jobstore_volume_get(w->o.store, j->tenant, j->volume_id, &vr, NULL) != SRV_OK) {
+    if (srv_jobstore_volume_get(w->o.store, j->tenant, j->volume_id, &vr, NULL) !=
+        SRV_OK) {
         snprintf(why, cap, "the volume of this job no longer exists");
         return -1;
     }
@@ -372,9 +384,8 @@ static void *worker_main(void *arg)
         /* Claim and publish under the pool mutex, so drain never misses a job
          * that was claimed just as it set `stopping`. */
         pthread_mutex_lock(&w->mu);
-        if (!w->stopping &&
-            srv_jobstore_claim(w->o.store, srv_now_ms(), w->o.lease_ms, &j, &found, &err) !=
-                SRV_OK) {
+        if (!w->stopping && srv_jobstore_claim(w->o.store, srv_now_ms(), w->o.lease_ms,
+                                               &j, &found, &err) != SRV_OK) {
             srv_logf(w->o.log, SRV_LOG_ERROR, NULL, "claim_failed", "%s", err.msg);
             found = false;
         }
@@ -421,8 +432,9 @@ static void *heartbeat_main(void *arg)
                 continue;
             bool cancel = false;
             struct srv_error err;
-            enum srv_status st = srv_jobstore_heartbeat(
-                w->o.store, s->job_id, s->attempt, srv_now_ms() + w->o.lease_ms, &cancel, &err);
+            enum srv_status st =
+                srv_jobstore_heartbeat(w->o.store, s->job_id, s->attempt,
+                                       srv_now_ms() + w->o.lease_ms, &cancel, &err);
             if (st == SRV_ESTALE) {
                 atomic_store(&s->reason, STOP_LOST);
                 atomic_store(&s->cancel, 1);
@@ -449,8 +461,8 @@ static void *heartbeat_main(void *arg)
     return NULL;
 }
 
-enum srv_status srv_workers_start(struct srv_workers **out, const struct srv_workers_opts *o,
-                                  struct srv_error *err)
+enum srv_status srv_workers_start(struct srv_workers **out,
+                                  const struct srv_workers_opts *o, struct srv_error *err)
 {
     struct srv_workers *w = calloc(1, sizeof *w);
     if (!w)

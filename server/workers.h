@@ -34,18 +34,19 @@
 struct srv_workers_opts {
     struct srv_jobstore *store; /* borrowed, outlive the pool */
     struct srv_files *files;
-    struct srv_log *log;         /* may be NULL */
-    struct srv_metrics *metrics; /* may be NULL */
-    int nworkers;                /* >= 1 */
-    int64_t lease_ms;            /* lease length; heartbeat every min(lease/3, 1 s) */
-    int max_attempts;            /* for the periodic reclaim of expired leases */
-    int64_t max_voxels;          /* passed to the volume reader (0: no limit) */
+    struct srv_log *log;          /* may be NULL */
+    struct srv_metrics *metrics;  /* may be NULL */
+    int nworkers;                 /* >= 1 */
+    int64_t lease_ms;             /* lease length; heartbeat every min(lease/3, 1 s) */
+    int max_attempts;             /* for the periodic reclaim of expired leases */
+    int64_t max_voxels;           /* passed to the volume reader (0: no limit) */
     int64_t progress_interval_ms; /* minimum spacing of stored progress rows */
 };
 
 struct srv_workers;
 
-enum srv_status srv_workers_start(struct srv_workers **out, const struct srv_workers_opts *o,
+enum srv_status srv_workers_start(struct srv_workers **out,
+                                  const struct srv_workers_opts *o,
                                   struct srv_error *err);
 
 /* Wakes an idle worker (a job was queued). */

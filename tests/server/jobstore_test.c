@@ -6,6 +6,7 @@
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
+
 #include <cmocka.h>
 
 #include <sqlite3.h>
@@ -37,7 +38,8 @@ static int setup(void **state)
     snprintf(f->db, sizeof f->db, "%s/t.db", f->dir);
     struct srv_error err;
     assert_int_equal(srv_jobstore_open(&f->s, f->db, migrations(), &err), SRV_OK);
-    assert_int_equal(srv_jobstore_token_add(f->s, "alice", "h1", 1, &f->t1, &err), SRV_OK);
+    assert_int_equal(srv_jobstore_token_add(f->s, "alice", "h1", 1, &f->t1, &err),
+                     SRV_OK);
     assert_int_equal(srv_jobstore_token_add(f->s, "bob", "h2", 1, &f->t2, &err), SRV_OK);
     *state = f;
     return 0;
@@ -56,9 +58,13 @@ static int teardown(void **state)
 
 static void add_volume(struct fx *f, int64_t tenant, const char *id)
 {
-    struct srv_volume_rec v = {.tenant = tenant, .dims = {24, 24, 24},
-                               .spacing_mm = {1, 1, 2}, .datatype = 16,
-                               .nifti_version = 1, .bytes = 1000, .gz = true,
+    struct srv_volume_rec v = {.tenant = tenant,
+                               .dims = {24, 24, 24},
+                               .spacing_mm = {1, 1, 2},
+                               .datatype = 16,
+                               .nifti_version = 1,
+                               .bytes = 1000,
+                               .gz = true,
                                .created_ms = 5};
     strcpy(v.id, id);
     strcpy(v.sha256, "ab");
@@ -68,9 +74,14 @@ static void add_volume(struct fx *f, int64_t tenant, const char *id)
 static void add_job(struct fx *f, int64_t tenant, const char *id, const char *vol,
                     const char *key, const char *hash, bool expect_existed)
 {
-    struct srv_job_new n = {.id = id, .tenant = tenant, .volume_id = vol,
-                            .params = "{\"telm\":5}", .outputs = "[\"vtu\"]",
-                            .idem_key = key, .request_hash = hash, .now_ms = 10};
+    struct srv_job_new n = {.id = id,
+                            .tenant = tenant,
+                            .volume_id = vol,
+                            .params = "{\"telm\":5}",
+                            .outputs = "[\"vtu\"]",
+                            .idem_key = key,
+                            .request_hash = hash,
+                            .now_ms = 10};
     struct srv_job_rec j;
     bool existed;
     assert_int_equal(srv_jobstore_job_create(f->s, &n, &j, &existed, NULL), SRV_OK);
@@ -105,7 +116,8 @@ static void test_migrations(void **state)
     /* WAL mode is persistent in the file. */
     assert_int_equal(sqlite3_open(f->db, &db), SQLITE_OK);
     sqlite3_stmt *st;
-    assert_int_equal(sqlite3_prepare_v2(db, "PRAGMA journal_mode", -1, &st, NULL), SQLITE_OK);
+    assert_int_equal(sqlite3_prepare_v2(db, "PRAGMA journal_mode", -1, &st, NULL),
+                     SQLITE_OK);
     assert_int_equal(sqlite3_step(st), SQLITE_ROW);
     assert_string_equal((const char *)sqlite3_column_text(st, 0), "wal");
     sqlite3_finalize(st);
@@ -145,7 +157,8 @@ static void test_volumes_tenants_paging(void **state)
     assert_string_equal(a[1].id, "v2");
     int64_t cursor = a[1].seq;
     free(a);
-    assert_int_equal(srv_jobstore_volume_list(f->s, f->t1, 2, cursor, &a, &n, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_volume_list(f->s, f->t1, 2, cursor, &a, &n, NULL),
+                     SRV_OK);
     assert_int_equal(n, 1);
     assert_string_equal(a[0].id, "v1");
     free(a);
@@ -161,19 +174,26 @@ static void test_idempotency(void **state)
     add_volume(f, f->t2, "w1");
     add_job(f, f->t1, "j1", "v1", "k1", "hashA", false);
     add_job(f, f->t1, "j-other", "v1", "k1", "hashA", true); /* replay: same job */
-    struct srv_job_new n = {.id = "j2", .tenant = f->t1, .volume_id = "v1", .params = "{}",
-                            .outputs = "[]", .idem_key = "k1", .request_hash = "hashB",
+    struct srv_job_new n = {.id = "j2",
+                            .tenant = f->t1,
+                            .volume_id = "v1",
+                            .params = "{}",
+                            .outputs = "[]",
+                            .idem_key = "k1",
+                            .request_hash = "hashB",
                             .now_ms = 11};
     struct srv_job_rec j;
     bool existed;
-    assert_int_equal(srv_jobstore_job_create(f->s, &n, &j, &existed, NULL), SRV_EIDEMPOTENCY);
+    assert_int_equal(srv_jobstore_job_create(f->s, &n, &j, &existed, NULL),
+                     SRV_EIDEMPOTENCY);
     /* Keys are per tenant: bob may use k1 for his own job. */
     add_job(f, f->t2, "j3", "w1", "k1", "hashB", false);
     /* Another tenant's volume does not exist for alice. */
     n.id = "j4";
     n.idem_key = NULL;
     n.volume_id = "w1";
-    assert_int_equal(srv_jobstore_job_create(f->s, &n, &j, &existed, NULL), SRV_ENOTFOUND);
+    assert_int_equal(srv_jobstore_job_create(f->s, &n, &j, &existed, NULL),
+                     SRV_ENOTFOUND);
     struct srv_job_rec *a;
     size_t k;
     assert_int_equal(srv_jobstore_job_list(f->s, f->t1, -1, 10, 0, &a, &k, NULL), SRV_OK);
@@ -235,11 +255,17 @@ static void test_attempt_guard(void **state)
     bool found, cancel;
     assert_int_equal(srv_jobstore_claim(f->s, 1000, 5000, &j, &found, NULL), SRV_OK);
     srv_job_rec_cleanup(&j);
-    struct srv_progress p = {.progress = 0.25, .stage = 0, .nstages = 1, .iteration = 1,
-                             .phase = "smooth", .stats = "{\"nv\":10}", .now_ms = 1100};
+    struct srv_progress p = {.progress = 0.25,
+                             .stage = 0,
+                             .nstages = 1,
+                             .iteration = 1,
+                             .phase = "smooth",
+                             .stats = "{\"nv\":10}",
+                             .now_ms = 1100};
     assert_int_equal(srv_jobstore_progress_add(f->s, "j1", 1, &p, NULL), SRV_OK);
     /* Worker 1 stalls; its lease expires and worker 2 takes attempt 2. */
-    assert_int_equal(srv_jobstore_reclaim(f->s, 7000, false, 3, NULL, NULL, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_reclaim(f->s, 7000, false, 3, NULL, NULL, NULL),
+                     SRV_OK);
     assert_int_equal(srv_jobstore_claim(f->s, 7001, 5000, &j, &found, NULL), SRV_OK);
     assert_true(found);
     assert_int_equal(j.attempts, 2);
@@ -247,7 +273,8 @@ static void test_attempt_guard(void **state)
     srv_job_rec_cleanup(&j);
     /* Every write of the stale attempt is refused. */
     struct srv_error err;
-    assert_int_equal(srv_jobstore_heartbeat(f->s, "j1", 1, 99999, &cancel, &err), SRV_ESTALE);
+    assert_int_equal(srv_jobstore_heartbeat(f->s, "j1", 1, 99999, &cancel, &err),
+                     SRV_ESTALE);
     assert_int_equal(srv_jobstore_progress_add(f->s, "j1", 1, &p, NULL), SRV_ESTALE);
     assert_int_equal(srv_jobstore_finish(f->s, "j1", 1, SRV_JOB_FAILED, "x", 8000, NULL),
                      SRV_ESTALE);
@@ -255,7 +282,8 @@ static void test_attempt_guard(void **state)
     /* The history restarted with attempt 2 (attempt 1's row is gone). */
     char **rows;
     size_t n;
-    assert_int_equal(srv_jobstore_progress_list(f->s, f->t1, "j1", &rows, &n, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_progress_list(f->s, f->t1, "j1", &rows, &n, NULL),
+                     SRV_OK);
     assert_int_equal(n, 0);
     srv_strings_free(rows, n);
     /* Progress never decreases, rows keep their order. */
@@ -271,7 +299,8 @@ static void test_attempt_guard(void **state)
     assert_string_equal(j.phase, "refine");
     assert_string_equal(j.stats, "{\"nv\":2}");
     srv_job_rec_cleanup(&j);
-    assert_int_equal(srv_jobstore_progress_list(f->s, f->t1, "j1", &rows, &n, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_progress_list(f->s, f->t1, "j1", &rows, &n, NULL),
+                     SRV_OK);
     assert_int_equal(n, 2);
     assert_string_equal(rows[0], "{\"nv\":1}");
     assert_string_equal(rows[1], "{\"nv\":2}");
@@ -279,8 +308,8 @@ static void test_attempt_guard(void **state)
     assert_int_equal(srv_jobstore_progress_list(f->s, f->t2, "j1", &rows, &n, NULL),
                      SRV_ENOTFOUND);
     /* The owner finishes. */
-    assert_int_equal(srv_jobstore_finish(f->s, "j1", 2, SRV_JOB_SUCCEEDED, NULL, 9000, NULL),
-                     SRV_OK);
+    assert_int_equal(
+        srv_jobstore_finish(f->s, "j1", 2, SRV_JOB_SUCCEEDED, NULL, 9000, NULL), SRV_OK);
     assert_int_equal(srv_jobstore_job_get(f->s, f->t1, "j1", &j, NULL), SRV_OK);
     assert_int_equal(j.state, SRV_JOB_SUCCEEDED);
     assert_true(j.progress == 1.0);
@@ -290,8 +319,9 @@ static void test_attempt_guard(void **state)
     /* A finished job is no longer anyone's to write. */
     assert_int_equal(srv_jobstore_finish(f->s, "j1", 2, SRV_JOB_FAILED, "x", 9500, NULL),
                      SRV_ESTALE);
-    assert_int_equal(srv_jobstore_finish(f->s, "j1", 2, SRV_JOB_RUNNING, NULL, 9500, NULL),
-                     SRV_EINVAL);
+    assert_int_equal(
+        srv_jobstore_finish(f->s, "j1", 2, SRV_JOB_RUNNING, NULL, 9500, NULL),
+        SRV_EINVAL);
 }
 
 static void test_reclaim_bounded(void **state)
@@ -308,7 +338,8 @@ static void test_reclaim_bounded(void **state)
         assert_int_equal(j.attempts, attempt);
         srv_job_rec_cleanup(&j);
         /* Start-up reclaim: every running job, lease or not. */
-        assert_int_equal(srv_jobstore_reclaim(f->s, 1001, true, 2, &rq, &fl, NULL), SRV_OK);
+        assert_int_equal(srv_jobstore_reclaim(f->s, 1001, true, 2, &rq, &fl, NULL),
+                         SRV_OK);
         assert_int_equal(rq, attempt == 1 ? 1 : 0);
         assert_int_equal(fl, attempt == 1 ? 0 : 1);
     }
@@ -349,9 +380,11 @@ static void test_cancel_and_delete(void **state)
     /* Deleting it under the worker makes the worker's next write stale. */
     assert_int_equal(srv_jobstore_job_delete(f->s, f->t2, "j1", NULL), SRV_ENOTFOUND);
     assert_int_equal(srv_jobstore_job_delete(f->s, f->t1, "j1", NULL), SRV_OK);
-    assert_int_equal(srv_jobstore_heartbeat(f->s, "j1", 1, 70000, &cancel, NULL), SRV_ESTALE);
-    assert_int_equal(srv_jobstore_finish(f->s, "j1", 1, SRV_JOB_CANCELLED, NULL, 2000, NULL),
+    assert_int_equal(srv_jobstore_heartbeat(f->s, "j1", 1, 70000, &cancel, NULL),
                      SRV_ESTALE);
+    assert_int_equal(
+        srv_jobstore_finish(f->s, "j1", 1, SRV_JOB_CANCELLED, NULL, 2000, NULL),
+        SRV_ESTALE);
     /* Only a cancelled job remains: the volume may go now. */
     assert_int_equal(srv_jobstore_volume_delete(f->s, f->t1, "v1", NULL), SRV_OK);
 }
