@@ -19,6 +19,7 @@
 #include "adapt.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
@@ -27,6 +28,10 @@
 #include "remesh.h"
 
 #define CANCEL_EVERY 512
+/* Relative decrease of the length spread per global iteration below which
+ * the loop has stalled and stops before global_max. */
+#define VT_STALL 0.01
+#define VT_STALL_NV 0.01
 
 const char *vt_phase_name(enum vt_phase ph)
 {
@@ -59,7 +64,7 @@ static bool cancelled(const struct run *u)
 static enum vt_status report(struct run *u, enum vt_phase ph)
 {
     struct vt_remesh *r = &u->r;
-    enum vt_status rc = vt_stats_compute(r->m, r->field, r->p->threads, &u->st);
+    enum vt_status rc = vt_stats_compute_acc(r->m, &r->acc, r->p->threads, &u->st);
     if (rc != VT_OK)
         return rc;
     int gmax = r->p->global_max > 0 ? r->p->global_max : 1;
@@ -98,63 +103,97 @@ static int cmp_qitem(const void *x, const void *y)
     return (a->t > b->t) - (a->t < b->t);
 }
 
-/* One sweep of swaps over the tets below mean - k std; returns the number
- * of swaps done or -1 on cancel/ENOMEM. */
-static int64_t swap_sweep(struct run *u)
+/* Swaps the candidates c[0..nc) (tets below thr, sorted worst first);
+ * returns the number of swaps done or -1 on cancel. */
+static int64_t swap_candidates(struct run *u, struct qitem *c, int64_t nc, double thr)
 {
     static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
     struct vt_remesh *r = &u->r;
     struct vt_mesh *m = r->m;
-    double s = 0, s2 = 0;
-    int64_t n = 0;
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (!vt_mesh_tet_live(m, t))
-            continue;
-        double q = vt_remesh_tet_quality(m, t);
-        s += q;
-        s2 += q * q;
-        n++;
-    }
-    if (n == 0)
-        return 0;
-    double mean = s / n, sd = sqrt(fmax(0, s2 / n - mean * mean));
-    double thr = mean - r->p->swap_k * sd;
-    struct qitem *c = malloc((size_t)n * sizeof *c);
-    if (!c)
-        return -1;
-    int64_t nc = 0;
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (!vt_mesh_tet_live(m, t))
-            continue;
-        double q = vt_remesh_tet_quality(m, t);
-        if (q < thr)
-            c[nc++] = (struct qitem){q, t};
-    }
-    qsort(c, (size_t)nc, sizeof *c, cmp_qitem);
     int64_t done = 0;
     for (int64_t i = 0; i < nc; i++) {
-        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
-            free(c);
+        if (i % CANCEL_EVERY == 0 && cancelled(u))
             return -1;
-        }
         vt_idx t = c[i].t;
         /* The slot may have been freed or reused by an earlier swap. */
         if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_quality(m, t) >= thr)
             continue;
         bool ok = false;
         for (int e = 0; e < 6 && !ok; e++)
-            ok = vt_op_edge_swap(r, m->tv[4 * t + E[e][0]], m->tv[4 * t + E[e][1]]);
+            ok = vt_op_edge_swap(r, t, m->tv[4 * t + E[e][0]], m->tv[4 * t + E[e][1]]);
         for (int f = 0; f < 4 && !ok; f++)
             ok = vt_op_face_swap(r, t, f);
         done += ok;
     }
-    free(c);
     return done;
 }
 
-/* One sweep of moves over every vertex; returns the mean metric
- * displacement, or -1 on cancel. */
-static double move_sweep(struct run *u)
+/* The swap sweeps of a phase: the first over every tet below mean - k std
+ * (the threshold is fixed then), each next one over the tets the previous
+ * sweep created that are still below it, until a sweep swaps nothing or
+ * swap_max sweeps were done. */
+static enum vt_status swap_sweeps(struct run *u)
+{
+    struct vt_remesh *r = &u->r;
+    struct vt_mesh *m = r->m;
+    if (r->p->swap_max <= 0)
+        return VT_OK;
+    double s = 0, s2 = 0;
+    int64_t n = 0;
+    struct qitem *c = malloc(((size_t)m->nt + 1) * sizeof *c);
+    if (!c)
+        return VT_ENOMEM;
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        double q = vt_remesh_tet_quality(m, t);
+        c[n++] = (struct qitem){q, t};
+        s += q;
+        s2 += q * q;
+    }
+    double mean = n ? s / n : 0, sd = n ? sqrt(fmax(0, s2 / n - mean * mean)) : 0;
+    double thr = mean - r->p->swap_k * sd;
+    int64_t nc = 0;
+    for (int64_t i = 0; i < n; i++)
+        if (c[i].q < thr)
+            c[nc++] = c[i];
+    enum vt_status rc = VT_OK;
+    r->record_created = true;
+    for (int sweep = 0; sweep < r->p->swap_max && nc > 0; sweep++) {
+        qsort(c, (size_t)nc, sizeof *c, cmp_qitem);
+        r->ncreated = 0;
+        int64_t k = swap_candidates(u, c, nc, thr);
+        if (k < 0) {
+            rc = VT_ECANCELLED;
+            break;
+        }
+        if (k == 0)
+            break;
+        struct qitem *grown = realloc(c, ((size_t)r->ncreated + 1) * sizeof *c);
+        if (!grown) {
+            rc = VT_ENOMEM;
+            break;
+        }
+        c = grown;
+        nc = 0;
+        for (int64_t i = 0; i < r->ncreated; i++) {
+            vt_idx t = r->created[i];
+            if (!vt_mesh_tet_live(m, t))
+                continue;
+            double q = vt_remesh_tet_quality(m, t);
+            if (q < thr)
+                c[nc++] = (struct qitem){q, t};
+        }
+    }
+    r->record_created = false;
+    free(c);
+    return rc;
+}
+
+/* One sweep of moves over every vertex (all == true) or over the vertices
+ * touched in the current pass; returns the mean metric displacement, or
+ * -1 on cancel. */
+static double move_sweep(struct run *u, bool all)
 {
     struct vt_mesh *m = u->r.m;
     double sum = 0;
@@ -164,6 +203,8 @@ static double move_sweep(struct run *u)
             return -1;
         if ((m->vflag[v] & VT_VDEAD) || vt_mesh_vclass(m, v) == VT_CORNER)
             continue;
+        if (!all && !vt_remesh_touched(&u->r, v))
+            continue;
         double d;
         vt_op_move(&u->r, v, &d);
         sum += d;
@@ -172,18 +213,18 @@ static double move_sweep(struct run *u)
     return n ? sum / n : 0;
 }
 
-static enum vt_status swaps_and_moves(struct run *u)
+/* Swaps, then moves: of every vertex in the smoothing phase (all), of the
+ * vertices the phase's splits, collapses and swaps touched otherwise. */
+static enum vt_status swaps_and_moves(struct run *u, bool all)
 {
     const struct vt_params *p = u->r.p;
-    for (int i = 0; i < p->swap_max; i++) {
-        int64_t k = swap_sweep(u);
-        if (k < 0)
-            return cancelled(u) ? VT_ECANCELLED : VT_ENOMEM;
-        if (k == 0)
-            break;
-    }
+    enum vt_status rc = swap_sweeps(u);
+    if (rc != VT_OK)
+        return rc;
     for (int i = 0; i < p->move_max; i++) {
-        double d = move_sweep(u);
+        double d = move_sweep(u, all);
+        if (getenv("VT_DEBUG"))
+            fprintf(stderr, "move sweep %d: %g\n", i, d);
         if (d < 0)
             return VT_ECANCELLED;
         if (d < p->move_tol)
@@ -213,9 +254,12 @@ static int cmp_short_first(const void *x, const void *y)
 }
 
 /* Edges whose integrated length is beyond the threshold (above it when
- * longer, else below), sorted for processing. */
+ * longer, else below), sorted for processing.  With touched_only, only the
+ * edges with an end touched in the current pass are measured: a later
+ * coarsening pass only needs to look where the previous one changed
+ * something. */
 static enum vt_status collect_edges(struct run *u, bool longer, double thr,
-                                    struct eitem **out, int64_t *nout)
+                                    bool touched_only, struct eitem **out, int64_t *nout)
 {
     struct vt_remesh *r = &u->r;
     vt_idx *pairs = NULL;
@@ -223,6 +267,16 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
     enum vt_status rc = vt_mesh_edges(r->m, &pairs, &ne);
     if (rc != VT_OK)
         return rc;
+    if (touched_only) {
+        int64_t k = 0;
+        for (int64_t i = 0; i < ne; i++)
+            if (vt_remesh_touched(r, pairs[2 * i]) || vt_remesh_touched(r, pairs[2 * i + 1])) {
+                pairs[2 * k] = pairs[2 * i];
+                pairs[2 * k + 1] = pairs[2 * i + 1];
+                k++;
+            }
+        ne = k;
+    }
     double *len = malloc(((size_t)ne + 1) * sizeof *len);
     struct eitem *c = malloc(((size_t)ne + 1) * sizeof *c);
     if (!len || !c) {
@@ -231,7 +285,7 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
         free(c);
         return VT_ENOMEM;
     }
-    vt_edge_lengths(r->m, r->field, pairs, ne, r->p->threads, len);
+    vt_edge_lengths(r->m, &r->acc, pairs, ne, r->p->threads, len);
     int64_t n = 0;
     for (int64_t i = 0; i < ne; i++)
         if (longer ? len[i] > thr : len[i] < thr)
@@ -250,9 +304,10 @@ static enum vt_status refine_pass(struct run *u, int64_t *done)
     struct eitem *c;
     int64_t n;
     *done = 0;
-    enum vt_status rc = collect_edges(u, true, u->r.p->refine_len, &c, &n);
+    enum vt_status rc = collect_edges(u, true, u->r.p->refine_len, false, &c, &n);
     if (rc != VT_OK)
         return rc;
+    vt_remesh_new_pass(&u->r);
     /* Reserve once: each split adds one vertex and at most a shell's worth
      * of tets. */
     for (int64_t i = 0; i < n; i++) {
@@ -266,13 +321,13 @@ static enum vt_status refine_pass(struct run *u, int64_t *done)
     return VT_OK;
 }
 
-static enum vt_status coarsen_pass(struct run *u, int64_t *done)
+static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
 {
     struct vt_remesh *r = &u->r;
     struct eitem *c;
     int64_t n;
     *done = 0;
-    enum vt_status rc = collect_edges(u, false, r->p->coarsen_len, &c, &n);
+    enum vt_status rc = collect_edges(u, false, r->p->coarsen_len, !first, &c, &n);
     if (rc != VT_OK)
         return rc;
     vt_remesh_new_pass(r);
@@ -304,8 +359,10 @@ static enum vt_status run_stage(struct run *u)
 {
     const struct vt_params *p = u->r.p;
     enum vt_status rc;
+    double prev_std = INFINITY;
+    int64_t prev_nv = 0;
     for (u->iter = 0; u->iter < p->global_max; u->iter++) {
-        TRY(swaps_and_moves(u));
+        TRY(swaps_and_moves(u, true));
         TRY(report(u, VT_PHASE_SMOOTH));
         for (int i = 0; i < p->refine_max; i++) {
             int64_t k;
@@ -313,19 +370,27 @@ static enum vt_status run_stage(struct run *u)
             TRY(vt_remesh_sync(&u->r));
             if (k == 0)
                 break;
-            TRY(swaps_and_moves(u));
+            TRY(swaps_and_moves(u, false));
         }
         TRY(report(u, VT_PHASE_REFINE));
         for (int i = 0; i < p->coarsen_max; i++) {
             int64_t k;
-            TRY(coarsen_pass(u, &k));
+            TRY(coarsen_pass(u, i == 0, &k));
             if (k == 0)
                 break;
-            TRY(swaps_and_moves(u));
+            TRY(swaps_and_moves(u, false));
         }
         TRY(report(u, VT_PHASE_COARSEN));
-        if (u->st.len_std < p->global_tol)
+        /* Converged (Table I), or stalled: over the last iteration the
+         * spread of the lengths shrank by less than VT_STALL of itself and
+         * the vertex count moved by less than VT_STALL_NV of itself (splits
+         * and collapses only trade places near the thresholds). */
+        bool steady = fabs((double)(u->st.nv - prev_nv)) < VT_STALL_NV * (double)u->st.nv;
+        if (u->st.len_std < p->global_tol ||
+            (steady && prev_std - u->st.len_std < VT_STALL * prev_std))
             break;
+        prev_std = u->st.len_std;
+        prev_nv = u->st.nv;
     }
     return VT_OK;
 }

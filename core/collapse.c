@@ -19,25 +19,20 @@ static bool has_vertex(const vt_idx *tv, vt_idx v)
     return tv[0] == v || tv[1] == v || tv[2] == v || tv[3] == v;
 }
 
-/* Whether c is a vertex of one of the n tets in set. */
-static bool in_tets(const struct vt_mesh *m, const vt_idx *set, int n, vt_idx c)
-{
-    for (int i = 0; i < n; i++)
-        if (has_vertex(&m->tv[4 * set[i]], c))
-            return true;
-    return false;
-}
-
 static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan *pl)
 {
     struct vt_mesh *m = r->m;
     if (m->vbnd[a] & ~m->vbnd[b])
         return false;
-    int n = vt_mesh_ball(m, a, &r->ball, &r->ball_cap);
-    if (n <= 0 || n > VT_CAVITY_MAX)
+    /* Mark the neighbours of b first: edges b-c to them exist already. */
+    int nb = vt_remesh_ball(r, b);
+    if (nb <= 0 || vt_remesh_vmark_begin(r) != VT_OK)
         return false;
-    int nb = vt_mesh_ball(m, b, &r->ball2, &r->ball2_cap);
-    if (nb <= 0)
+    for (int i = 0; i < nb; i++)
+        for (int k = 0; k < 4; k++)
+            vt_remesh_vmark(r, m->tv[4 * r->ball[i] + k]);
+    int n = vt_remesh_ball(r, a);
+    if (n <= 0 || n > VT_CAVITY_MAX)
         return false;
     double qold = INFINITY, qnew = INFINITY;
     pl->nold = n;
@@ -61,11 +56,12 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
     }
     if (nshared == 0 || qnew < fmin(qold, VT_COLLAPSE_QFLOOR))
         return false;
-    /* Edges b-c created by the collapse: c a neighbour of a but not of b. */
+    /* Edges b-c created by the collapse: c a neighbour of a but not of b
+     * (each checked once: vt_remesh_vmark marks it). */
     for (int i = 0; i < pl->nnew; i++)
         for (int k = 0; k < 4; k++) {
             vt_idx c = pl->newtv[4 * i + k];
-            if (c == b || in_tets(m, r->ball2, nb, c))
+            if (vt_remesh_vmark(r, c))
                 continue;
             if (vt_remesh_length(r, b, c) > r->p->refine_len)
                 return false;

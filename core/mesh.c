@@ -615,6 +615,13 @@ int vt_mesh_shell(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx **shell, i
         return -1;
     if (t0 == VT_NONE)
         return 0;
+    return vt_mesh_shell_at(m, t0, a, b, shell, cap, open);
+}
+
+int vt_mesh_shell_at(const struct vt_mesh *m, vt_idx t0, vt_idx a, vt_idx b, vt_idx **shell,
+                     int *cap, bool *open)
+{
+    *open = false;
     vt_idx c = fourth(m, t0, a, b, VT_NONE), d = fourth(m, t0, a, b, c);
     int n = push(shell, cap, 0, t0);
     if (n < 0)

@@ -160,4 +160,9 @@ int vt_mesh_ball(const struct vt_mesh *m, vt_idx v, vt_idx **ball, int *cap);
 int vt_mesh_shell(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx **shell, int *cap,
                   bool *open);
 
+/* vt_mesh_shell() starting from a tet t0 known to contain both a and b
+ * (no ball search). */
+int vt_mesh_shell_at(const struct vt_mesh *m, vt_idx t0, vt_idx a, vt_idx b, vt_idx **shell,
+                     int *cap, bool *open);
+
 #endif

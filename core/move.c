@@ -37,25 +37,18 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
     *disp = 0;
     if (vt_mesh_vclass(m, v) == VT_CORNER)
         return false;
-    int n = vt_mesh_ball(m, v, &r->ball, &r->ball_cap);
-    if (n <= 0)
+    int n = vt_remesh_ball(r, v);
+    if (n <= 0 || vt_remesh_vmark_begin(r) != VT_OK)
         return false;
     double *xv = &m->xyz[3 * v], *mv = &m->met[6 * v];
     double target[3] = {0, 0, 0};
     int count = 0;
-    /* Each neighbour once: a tet's vertex is new unless an earlier tet of
-     * the ball has it. */
+    vt_remesh_vmark(r, v);
     for (int i = 0; i < n; i++)
         for (int k = 0; k < 4; k++) {
             vt_idx j = m->tv[4 * r->ball[i] + k];
-            if (j == v)
-                continue;
-            bool seen = false;
-            for (int h = 0; h < i && !seen; h++)
-                for (int kk = 0; kk < 4; kk++)
-                    seen |= m->tv[4 * r->ball[h] + kk] == j;
-            if (seen)
-                continue;
+            if (vt_remesh_vmark(r, j))
+                continue; /* v itself, or a neighbour already counted */
             const double *xj = &m->xyz[3 * j];
             double l = vt_metric_length_endpoints(mv, &m->met[6 * j], xv, xj);
             if (!(l > 0))

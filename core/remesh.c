@@ -23,13 +23,20 @@ enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
     r->vol = vol;
     r->p = p;
     r->pass = 1;
-    return vt_remesh_sync(r);
+    enum vt_status st = vt_length_accel_init(&r->acc, field);
+    return st != VT_OK ? st : vt_remesh_sync(r);
 }
 
 void vt_remesh_cleanup(struct vt_remesh *r)
 {
     if (!r)
         return;
+    vt_length_accel_cleanup(&r->acc);
+    free(r->tmark);
+    free(r->vmark);
+    free(r->created);
+    r->tmark = r->vmark = NULL;
+    r->created = NULL;
     free(r->vstamp);
     free(r->ball);
     free(r->ball2);
@@ -49,6 +56,76 @@ enum vt_status vt_remesh_sync(struct vt_remesh *r)
     memset(s + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *s);
     r->vstamp = s;
     r->vstamp_cap = cap;
+    return VT_OK;
+}
+
+/* Grows a mark array to cover n entries (new entries unmarked). */
+static enum vt_status grow_marks(uint32_t **marks, vt_idx *cap, vt_idx n)
+{
+    if (n <= *cap)
+        return VT_OK;
+    vt_idx nc = n > 2 * *cap ? n : 2 * *cap;
+    uint32_t *p = realloc(*marks, (size_t)nc * sizeof *p);
+    if (!p)
+        return VT_ENOMEM;
+    memset(p + *cap, 0, (size_t)(nc - *cap) * sizeof *p);
+    *marks = p;
+    *cap = nc;
+    return VT_OK;
+}
+
+int vt_remesh_ball(struct vt_remesh *r, vt_idx v)
+{
+    const struct vt_mesh *m = r->m;
+    if (grow_marks(&r->tmark, &r->tmark_cap, m->nt) != VT_OK)
+        return -1;
+    if (++r->tgen == 0) {
+        memset(r->tmark, 0, (size_t)r->tmark_cap * sizeof *r->tmark);
+        r->tgen = 1;
+    }
+    vt_idx t0 = m->v2t[v];
+    if (t0 == VT_NONE)
+        return 0;
+    if (r->ball_cap < 64) {
+        vt_idx *p = realloc(r->ball, 64 * sizeof *p);
+        if (!p)
+            return -1;
+        r->ball = p;
+        r->ball_cap = 64;
+    }
+    int n = 0;
+    r->ball[n++] = t0;
+    r->tmark[t0] = r->tgen;
+    for (int head = 0; head < n; head++) {
+        vt_idx t = r->ball[head];
+        for (int f = 0; f < 4; f++) {
+            if (m->tv[4 * t + f] == v)
+                continue;
+            vt_idx a = m->tadj[4 * t + f];
+            if (a == VT_NONE || r->tmark[a / 4] == r->tgen)
+                continue;
+            if (n == r->ball_cap) {
+                vt_idx *p = realloc(r->ball, 2 * (size_t)r->ball_cap * sizeof *p);
+                if (!p)
+                    return -1;
+                r->ball = p;
+                r->ball_cap *= 2;
+            }
+            r->tmark[a / 4] = r->tgen;
+            r->ball[n++] = a / 4;
+        }
+    }
+    return n;
+}
+
+enum vt_status vt_remesh_vmark_begin(struct vt_remesh *r)
+{
+    if (grow_marks(&r->vmark, &r->vmark_cap, r->m->nv) != VT_OK)
+        return VT_ENOMEM;
+    if (++r->vgen == 0) {
+        memset(r->vmark, 0, (size_t)r->vmark_cap * sizeof *r->vmark);
+        r->vgen = 1;
+    }
     return VT_OK;
 }
 
@@ -86,7 +163,7 @@ double vt_remesh_quality(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx c, 
 
 double vt_remesh_length(const struct vt_remesh *r, vt_idx a, vt_idx b)
 {
-    return vt_metric_length_field(r->field, &r->m->xyz[3 * a], &r->m->xyz[3 * b], NULL);
+    return vt_length_accel_length(&r->acc, &r->m->xyz[3 * a], &r->m->xyz[3 * b], NULL);
 }
 
 static void sort3(vt_idx k[3])
@@ -122,7 +199,7 @@ static bool face_outside(struct vt_remesh *r, const vt_idx k[3], const vt_idx *o
     struct vt_mesh *m = r->m;
     if (m->v2t[k[0]] == VT_NONE)
         return false;
-    int n = vt_mesh_ball(m, k[0], &r->ball2, &r->ball2_cap);
+    int n = vt_mesh_ball(m, k[0], &r->ball2, &r->ball2_cap); /* rare: boundary only */
     for (int i = 0; i < n; i++) {
         vt_idx t = r->ball2[i];
         if (in_set(old, nold, t))
@@ -205,6 +282,14 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
      * free before adding so that the new tets reuse the slots. */
     if (vt_mesh_reserve(m, m->nv, m->nt + nnew) != VT_OK)
         return VT_ENOMEM;
+    if (r->record_created && r->ncreated + nnew > r->created_cap) {
+        int64_t nc = 2 * (r->ncreated + nnew) + 256;
+        vt_idx *p = realloc(r->created, (size_t)nc * sizeof *p);
+        if (!p)
+            return VT_ENOMEM;
+        r->created = p;
+        r->created_cap = nc;
+    }
     vt_idx oldv[4 * VT_CAVITY_MAX];
     int noldv = 0;
     for (int i = 0; i < nold; i++) {
@@ -213,8 +298,11 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
         vt_mesh_free_tet(m, old[i]);
     }
     vt_idx ids[VT_CAVITY_MAX];
-    for (int i = 0; i < nnew; i++)
+    for (int i = 0; i < nnew; i++) {
         vt_mesh_add_tet(m, &new_tv[4 * i], &ids[i]); /* capacity reserved above */
+        if (r->record_created)
+            r->created[r->ncreated++] = ids[i];
+    }
     for (int i = 0; i < nnew; i++)
         for (int f = 0; f < 4; f++) {
             vt_idx a = r->newadj[4 * i + f];

@@ -18,10 +18,13 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "lenaccel.h"
 #include "mesh.h"
 #include "metric.h"
 #include "params.h"
 #include "volume.h"
+
+struct vt_stats;
 
 /* The collapse acceptance floor: a collapse may not leave a tet of quality
  * below min(VT_COLLAPSE_QFLOOR, worst quality it replaces). */
@@ -50,10 +53,21 @@ struct vt_remesh {
     const struct vt_metric_field *field;
     const struct vt_volume *vol; /* intensity background; may be NULL */
     const struct vt_params *p;
+    struct vt_length_accel acc; /* integrated lengths against field */
 
     uint32_t pass;    /* current pass id for stamps */
     uint32_t *vstamp; /* per vertex: pass in which it was last touched */
     vt_idx vstamp_cap;
+
+    /* visit marks for ball walks and neighbour sets (generation counters) */
+    uint32_t *tmark, *vmark;
+    vt_idx tmark_cap, vmark_cap;
+    uint32_t tgen, vgen;
+
+    /* when record_created is set, vt_cavity_apply appends the new tets */
+    bool record_created;
+    vt_idx *created;
+    int64_t ncreated, created_cap;
 
     /* counters over the whole run */
     int64_t n_split, n_collapse, n_swap, n_move;
@@ -81,6 +95,21 @@ void vt_remesh_new_pass(struct vt_remesh *r);
 static inline bool vt_remesh_touched(const struct vt_remesh *r, vt_idx v)
 {
     return v < r->vstamp_cap && r->vstamp[v] == r->pass;
+}
+
+/* The ball of v (tets incident to v) into r->ball; returns the count or -1
+ * on allocation failure.  O(ball) thanks to the tet marks. */
+int vt_remesh_ball(struct vt_remesh *r, vt_idx v);
+
+/* Starts a new vertex-mark generation; vt_remesh_vmark() then returns
+ * whether v was already marked in it, and marks it. */
+enum vt_status vt_remesh_vmark_begin(struct vt_remesh *r);
+static inline bool vt_remesh_vmark(struct vt_remesh *r, vt_idx v)
+{
+    if (r->vmark[v] == r->vgen)
+        return true;
+    r->vmark[v] = r->vgen;
+    return false;
 }
 
 /* Samples metric and intensity of vertex v from the background. */
@@ -120,8 +149,8 @@ bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b);
 
 /* Edge removal: replaces the shell of ab (closed with 3..7 tets, or a fan
  * of 2..6 tets on a box face) by the best triangulation of its ring, if that
- * raises the worst quality. */
-bool vt_op_edge_swap(struct vt_remesh *r, vt_idx a, vt_idx b);
+ * raises the worst quality.  t0 is a tet holding ab, or VT_NONE to find one. */
+bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b);
 
 /* 2-3 face swap of interior face f of tet t, if it raises the worst quality. */
 bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f);
@@ -137,7 +166,12 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp);
 enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs, int64_t *ne);
 
 /* Integrated metric lengths of the ne edges in pairs, on nthreads threads. */
-enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_metric_field *f,
+enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_accel *acc,
                                const vt_idx *pairs, int64_t ne, int nthreads, double *len);
+
+/* vt_stats_compute() with a prepared length accelerator. */
+enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
+                                    const struct vt_length_accel *acc, int nthreads,
+                                    struct vt_stats *st);
 
 #endif

@@ -22,7 +22,7 @@ bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b)
     if (n <= 0 || n > VT_CAVITY_MAX / 2)
         return false;
     double t = 0.5;
-    vt_metric_length_field(r->field, &m->xyz[3 * a], &m->xyz[3 * b], &t);
+    vt_length_accel_length(&r->acc, &m->xyz[3 * a], &m->xyz[3 * b], &t);
     t = fmin(fmax(t, VT_SPLIT_TMIN), 1.0 - VT_SPLIT_TMIN);
     double p[3];
     uint8_t common = m->vbnd[a] & m->vbnd[b];

@@ -20,7 +20,7 @@
 
 struct len_ctx {
     const struct vt_mesh *m;
-    const struct vt_metric_field *f;
+    const struct vt_length_accel *acc;
     const vt_idx *pairs;
     double *len;
 };
@@ -30,14 +30,14 @@ static void len_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
     struct len_ctx *x = vctx;
     (void)c;
     for (int64_t i = b; i < e; i++)
-        x->len[i] = vt_metric_length_field(x->f, &x->m->xyz[3 * x->pairs[2 * i]],
+        x->len[i] = vt_length_accel_length(x->acc, &x->m->xyz[3 * x->pairs[2 * i]],
                                            &x->m->xyz[3 * x->pairs[2 * i + 1]], NULL);
 }
 
-enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_metric_field *f,
+enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_accel *acc,
                                const vt_idx *pairs, int64_t ne, int nthreads, double *len)
 {
-    struct len_ctx x = {m, f, pairs, len};
+    struct len_ctx x = {m, acc, pairs, len};
     return vt_parallel_for(nthreads, ne, CHUNK, len_chunk, &x);
 }
 
@@ -117,6 +117,18 @@ static int bin(double x, double hi)
 enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_field *f,
                                 int nthreads, struct vt_stats *st)
 {
+    struct vt_length_accel acc;
+    enum vt_status rc = vt_length_accel_init(&acc, f);
+    if (rc == VT_OK)
+        rc = vt_stats_compute_acc(m, &acc, nthreads, st);
+    vt_length_accel_cleanup(&acc);
+    return rc;
+}
+
+enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
+                                    const struct vt_length_accel *acc, int nthreads,
+                                    struct vt_stats *st)
+{
     vt_idx *pairs = NULL;
     int64_t ne = 0;
     double *len = NULL, *q = NULL, *nc = NULL;
@@ -130,7 +142,7 @@ enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_
         rc = VT_ENOMEM;
         goto fail;
     }
-    vt_edge_lengths(m, f, pairs, ne, nthreads, len);
+    vt_edge_lengths(m, acc, pairs, ne, nthreads, len);
     struct tet_ctx x = {m, q, nc};
     vt_parallel_for(nthreads, m->nt, CHUNK, tet_chunk, &x);
 

@@ -110,14 +110,15 @@ static int emit(const struct ring_dp *dp, const vt_idx *ring, vt_idx a, vt_idx b
     return emit(dp, ring, a, b, l, j, out, n);
 }
 
-bool vt_op_edge_swap(struct vt_remesh *r, vt_idx a, vt_idx b)
+bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b)
 {
     struct vt_mesh *m = r->m;
     uint8_t common = m->vbnd[a] & m->vbnd[b];
     if (__builtin_popcount(common) >= 2)
         return false; /* an edge of the box itself */
     bool open;
-    int n = vt_mesh_shell(m, a, b, &r->shell, &r->shell_cap, &open);
+    int n = t0 != VT_NONE ? vt_mesh_shell_at(m, t0, a, b, &r->shell, &r->shell_cap, &open)
+                          : vt_mesh_shell(m, a, b, &r->shell, &r->shell_cap, &open);
     if (n <= 0)
         return false;
     if (open ? (!common || n < 2 || n > 6) : (n < 3 || n > 7))

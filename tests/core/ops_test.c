@@ -285,13 +285,13 @@ static void test_face_swap_and_edge_removal(void **state)
     qold = INFINITY;
     for (int i = 0; i < 3; i++)
         qold = fmin(qold, vt_remesh_tet_quality(m, fx.r.shell[i]));
-    assert_true(vt_op_edge_swap(&fx.r, d, e));
+    assert_true(vt_op_edge_swap(&fx.r, VT_NONE, d, e));
     assert_valid(m);
     assert_int_equal(vt_mesh_nt_live(m), nt0);
     assert_true(plan_min_quality(&fx) > qold);
     assert_int_equal(vt_mesh_shell(m, d, e, &fx.r.shell, &fx.r.shell_cap, &open), 0);
     /* and nothing more to gain: the same edge removal is refused now */
-    assert_false(vt_op_edge_swap(&fx.r, d, e));
+    assert_false(vt_op_edge_swap(&fx.r, VT_NONE, d, e));
     teardown_fx(&fx);
 }
 
@@ -309,14 +309,14 @@ static void test_boundary_flip(void **state)
     bool open;
     assert_int_equal(vt_mesh_shell(m, a, b, &fx.r.shell, &fx.r.shell_cap, &open), 2);
     assert_true(open);
-    assert_true(vt_op_edge_swap(&fx.r, a, b));
+    assert_true(vt_op_edge_swap(&fx.r, VT_NONE, a, b));
     assert_valid(m);
     assert_int_equal(vt_mesh_shell(m, a, b, &fx.r.shell, &fx.r.shell_cap, &open), 0);
     assert_int_equal(vt_mesh_shell(m, vid(4, 2, 1, 0), vid(4, 1, 2, 0), &fx.r.shell,
                                    &fx.r.shell_cap, &open),
                      2);
     /* a box edge is never swapped away */
-    assert_false(vt_op_edge_swap(&fx.r, vid(4, 0, 0, 0), vid(4, 1, 0, 0)));
+    assert_false(vt_op_edge_swap(&fx.r, VT_NONE, vid(4, 0, 0, 0), vid(4, 1, 0, 0)));
     teardown_fx(&fx);
 }
 
@@ -431,7 +431,7 @@ static void test_random_operations(void **state)
             done = vt_op_collapse(&fx.r, a, b);
             break;
         case 2:
-            done = vt_op_edge_swap(&fx.r, a, b);
+            done = vt_op_edge_swap(&fx.r, VT_NONE, a, b);
             break;
         case 3:
             done = vt_op_face_swap(&fx.r, t, e % 4);

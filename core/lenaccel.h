@@ -1,0 +1,42 @@
+/* Fast integrated metric lengths over a background field.
+ *
+ * Integrating an edge against the field (paper Eq. 8) samples it about
+ * once per voxel, so a long edge in the far field, where the metric is the
+ * same everywhere (1/hmax^2 I in an image's flat regions), costs dozens of
+ * trilinear lookups for a constant.  The accelerator marks every grid cell
+ * whose 8 corner metrics are bitwise equal ("constant") and stores, per
+ * cell, its chessboard distance in cells to the nearest non-constant cell
+ * (capped at 255).  A walk along the edge then crosses a constant region in
+ * one step (the metric there is exactly the corner value, so the length of
+ * that stretch is exact), and samples once per voxel only where the metric
+ * varies.  The result equals the per-voxel integration up to rounding.
+ *
+ * Build once per field (O(cells), two raster passes); queries are
+ * read-only and may run on several threads.
+ */
+#ifndef VT_LENACCEL_H
+#define VT_LENACCEL_H
+
+#include <stdint.h>
+
+#include "metric.h"
+#include "status.h"
+
+struct vt_length_accel {
+    const struct vt_metric_field *f;
+    int c[3];       /* cells per axis: n - 1 (at least 1) */
+    double h[3];    /* spacing */
+    double step;    /* sampling step where the metric varies: min spacing */
+    uint8_t *dist;  /* per cell: distance to the nearest non-constant cell */
+};
+
+enum vt_status vt_length_accel_init(struct vt_length_accel *a,
+                                    const struct vt_metric_field *f);
+void vt_length_accel_cleanup(struct vt_length_accel *a);
+
+/* Metric length of segment pq integrated against the field; t_half (if
+ * not NULL) receives the parameter in [0,1] at which half of it is reached. */
+double vt_length_accel_length(const struct vt_length_accel *a, const double p[3],
+                              const double q[3], double *t_half);
+
+#endif
