@@ -132,7 +132,8 @@ void vt_sym3_eigen(const double a6[6], double w[3], double r[9])
                 continue;
             /* Negligible against both diagonals: rotating would change
              * nothing representable, so drop it to end the sweeps. */
-            if (fabs(a[p][p]) + g == fabs(a[p][p]) && fabs(a[q][q]) + g == fabs(a[q][q])) {
+            if (fabs(a[p][p]) + g == fabs(a[p][p]) &&
+                fabs(a[q][q]) + g == fabs(a[q][q])) {
                 a[p][q] = a[q][p] = 0;
                 continue;
             }
@@ -204,8 +205,8 @@ static void orthogonal_unit(const double v[3], double u[3])
 static double isolated_root(double r)
 {
     double mu = 1.732068862 +
-                r * (0.3327526048 + r * (-0.09171438665 + r * (0.03500866709 -
-                                                              r * 0.008129348738)));
+                r * (0.3327526048 +
+                     r * (-0.09171438665 + r * (0.03500866709 - r * 0.008129348738)));
     double inv_fp = 1.0 / (3.0 * (mu * mu - 1.0));
     for (int it = 0; it < 3; it++)
         mu -= (mu * (mu * mu - 3.0) - 2.0 * r) * inv_fp;
@@ -232,7 +233,8 @@ void vt_sym3_eigen_fast(const double a6[6], double w[3], double r[9])
     double q = (a6[0] + a6[3] + a6[5]) * sc / 3.0;
     double b6[6] = {a6[0] * sc - q, a6[1] * sc, a6[2] * sc,
                     a6[3] * sc - q, a6[4] * sc, a6[5] * sc - q};
-    if (b6[0] == 0 && b6[1] == 0 && b6[2] == 0 && b6[3] == 0 && b6[4] == 0 && b6[5] == 0) {
+    if (b6[0] == 0 && b6[1] == 0 && b6[2] == 0 && b6[3] == 0 && b6[4] == 0 &&
+        b6[5] == 0) {
         w[0] = w[1] = w[2] = q * isc;
         set_identity(r);
         return;
@@ -265,9 +267,9 @@ void vt_sym3_eigen_fast(const double a6[6], double w[3], double r[9])
     double cs = 1.0, sn = 0.0, tt = 0.0;
     if (be != 0) {
         double theta = 0.5 * (ga - al) / be;
-        tt = fabs(theta) > 1e150 ? 0.5 / theta
-                                 : (theta >= 0 ? 1.0 : -1.0) /
-                                       (fabs(theta) + sqrt(1.0 + theta * theta));
+        tt = fabs(theta) > 1e150
+                 ? 0.5 / theta
+                 : (theta >= 0 ? 1.0 : -1.0) / (fabs(theta) + sqrt(1.0 + theta * theta));
         cs = 1.0 / sqrt(1.0 + tt * tt);
         sn = tt * cs;
     }
@@ -285,7 +287,7 @@ void vt_sym3_eigen_fast(const double a6[6], double w[3], double r[9])
 
 /* State of one matrix between the stages of vt_sym3_spectrum_n. */
 struct spec_state {
-    double c[3][3];    /* deviator, scaled */
+    double c[3][3];     /* deviator, scaled */
     double q, isb, isc; /* A = (c / sb + q I) / sc, isb = 1/sb, isc = 1/sc */
     double p, rr, sgn;  /* |C| / sqrt 6 in c units, |det C| / 2, sign of det */
     double mu;          /* isolated eigenvalue of c */
@@ -294,7 +296,8 @@ struct spec_state {
 
 /* Stage 1: special cases (diagonal, multiple of I) answered exactly, else
  * the scaled deviator and the cubic's invariants. */
-static void spec_stage1(const double a6[6], struct spec_state *t, struct vt_sym3_spectrum *s)
+static void spec_stage1(const double a6[6], struct spec_state *t,
+                        struct vt_sym3_spectrum *s)
 {
     t->done = true;
     if (a6[1] == 0 && a6[2] == 0 && a6[4] == 0) {
@@ -308,7 +311,8 @@ static void spec_stage1(const double a6[6], struct spec_state *t, struct vt_sym3
     double q = (a6[0] + a6[3] + a6[5]) * sc / 3.0;
     double b6[6] = {a6[0] * sc - q, a6[1] * sc, a6[2] * sc,
                     a6[3] * sc - q, a6[4] * sc, a6[5] * sc - q};
-    if (b6[0] == 0 && b6[1] == 0 && b6[2] == 0 && b6[3] == 0 && b6[4] == 0 && b6[5] == 0) {
+    if (b6[0] == 0 && b6[1] == 0 && b6[2] == 0 && b6[3] == 0 && b6[4] == 0 &&
+        b6[5] == 0) {
         double w = q * isc;
         *s = (struct vt_sym3_spectrum){{w, w, w}, {1, 0, 0}, {0, 0, 0, 0, 0, 0}};
         return;
@@ -350,7 +354,8 @@ static void spec_stage3(struct spec_state *t, struct vt_sym3_spectrum *s)
     double m = 0.5 * (cp0 + cp3 + cp5);
     double d0 = cp0 - m * (1.0 - vxx), d1 = cp1 + m * vxy, d2 = cp2 + m * vxz;
     double d3 = cp3 - m * (1.0 - vyy), d4 = cp4 + m * vyz, d5 = cp5 - m * (1.0 - vzz);
-    double h = sqrt(0.5 * (d0 * d0 + d3 * d3 + d5 * d5 + 2.0 * (d1 * d1 + d2 * d2 + d4 * d4)));
+    double h =
+        sqrt(0.5 * (d0 * d0 + d3 * d3 + d5 * d5 + 2.0 * (d1 * d1 + d2 * d2 + d4 * d4)));
     double ih = h > 0 ? 1.0 / h : 0.0;
     s->w[0] = (lv * t->isb + t->q) * t->isc;
     s->w[1] = ((m + h) * t->isb + t->q) * t->isc;
@@ -388,7 +393,8 @@ void vt_sym3_spectrum(const double a6[6], struct vt_sym3_spectrum *s)
     vt_sym3_spectrum_n(1, a6, s);
 }
 
-void vt_sym3_spectrum_apply(const struct vt_sym3_spectrum *s, const double g[3], double out[6])
+void vt_sym3_spectrum_apply(const struct vt_sym3_spectrum *s, const double g[3],
+                            double out[6])
 {
     static const int idx[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
     double mean = 0.5 * (g[1] + g[2]), half = 0.5 * (g[1] - g[2]), gv = g[0] - mean;

@@ -24,10 +24,10 @@
 enum { KS = 0, KD = 1, KL = 2 };
 
 struct axis {
-    int n, w;    /* grid size, kernel stride (2r+1) */
-    int *lo;     /* first index of the window of index i */
-    int *len;    /* window length */
-    double *k;   /* n * 3 * w: S, D, L weights of index i */
+    int n, w;  /* grid size, kernel stride (2r+1) */
+    int *lo;   /* first index of the window of index i */
+    int *len;  /* window length */
+    double *k; /* n * 3 * w: S, D, L weights of index i */
 };
 
 struct vt_hessian_plan {
@@ -107,8 +107,8 @@ static void axis_free(struct axis *a)
     free(a->k);
 }
 
-enum vt_status vt_hessian_plan_create(struct vt_hessian_plan **out, int nx, int ny, int nz,
-                                      const double spacing_mm[3], int rings)
+enum vt_status vt_hessian_plan_create(struct vt_hessian_plan **out, int nx, int ny,
+                                      int nz, const double spacing_mm[3], int rings)
 {
     if (!out || nx < 1 || ny < 1 || nz < 1 || !spacing_mm || (rings != 1 && rings != 2))
         return VT_EINVAL;
@@ -158,12 +158,12 @@ static void *big_alloc(size_t bytes)
 
 /* Scratch layout of one vt_hessian_grid_rows call, in doubles. */
 struct scratch {
-    double *f;     /* nx: one input row as F */
-    double *xr;    /* w rows * 3 kernels * nx */
-    double *ys;    /* w slabs * 6 products * nx*ny */
-    double *hz;    /* 6 * nx: output row */
-    int *xtag;     /* w: row held by each x slot */
-    int *ytag;     /* w: slab held by each y slot */
+    double *f;  /* nx: one input row as F */
+    double *xr; /* w rows * 3 kernels * nx */
+    double *ys; /* w slabs * 6 products * nx*ny */
+    double *hz; /* 6 * nx: output row */
+    int *xtag;  /* w: row held by each x slot */
+    int *ytag;  /* w: slab held by each y slot */
 };
 
 static size_t scratch_doubles(const struct vt_hessian_plan *p)
@@ -243,7 +243,8 @@ static void y_pass(const struct vt_hessian_plan *p, const float *data, double of
                 x_pass(p, data, offset, scale, jj, k, s, xslot);
                 s->xtag[xslot] = jj;
             }
-            const double *xs = s->xr + (size_t)xslot * 3 * nx, *xd = xs + nx, *xl = xd + nx;
+            const double *xs = s->xr + (size_t)xslot * 3 * nx, *xd = xs + nx,
+                         *xl = xd + nx;
             double ws = kw[t], wd = kw[w + t], wl = kw[2 * w + t];
             /* o: LS, SL, SS, DD, DS, SD */
             for (int i = 0; i < nx; i++) {
@@ -394,8 +395,8 @@ static void givens_add(double R[10][11], double x[11])
     }
 }
 
-enum vt_status vt_hessian_fit_points(const double c[3], const double *pts, const double *vals,
-                                     int n, double h[6])
+enum vt_status vt_hessian_fit_points(const double c[3], const double *pts,
+                                     const double *vals, int n, double h[6])
 {
     if (!c || !pts || !vals || !h || n < 10)
         return VT_EINVAL;

@@ -48,8 +48,8 @@ struct vt_hessian_plan;
 
 /* Plan for an nx*ny*nz grid with the given spacing (mm) and rings (1 or 2).
  * VT_EINVAL for non-positive sizes or spacing or other rings; VT_ENOMEM. */
-enum vt_status vt_hessian_plan_create(struct vt_hessian_plan **out, int nx, int ny, int nz,
-                                      const double spacing_mm[3], int rings);
+enum vt_status vt_hessian_plan_create(struct vt_hessian_plan **out, int nx, int ny,
+                                      int nz, const double spacing_mm[3], int rings);
 
 void vt_hessian_plan_destroy(struct vt_hessian_plan *plan);
 
@@ -88,7 +88,7 @@ enum vt_status vt_hessian_volume(const struct vt_volume *vol, int rings, double 
  * VT_EINVAL when n < 10, an input is not finite, or the points do not
  * determine a quadratic (a diagonal entry of R below 1e-10 of the largest,
  * e.g. all points on a plane or a quadric through c). */
-enum vt_status vt_hessian_fit_points(const double c[3], const double *pts, const double *vals,
-                                     int n, double h[6]);
+enum vt_status vt_hessian_fit_points(const double c[3], const double *pts,
+                                     const double *vals, int n, double h[6]);
 
 #endif

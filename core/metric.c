@@ -325,8 +325,9 @@ void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
     cell(p[2], vol->spacing_mm[2], vol->nz, &k, &tz);
     size_t sx = vol->nx > 1 ? 6 : 0, sy = vol->ny > 1 ? 6 * (size_t)vol->nx : 0,
            sz = vol->nz > 1 ? 6 * (size_t)vol->nx * (size_t)vol->ny : 0;
-    const float *b = f->m + 6 * ((size_t)i + (size_t)vol->nx * ((size_t)j +
-                                                                (size_t)vol->ny * (size_t)k));
+    const float *b =
+        f->m +
+        6 * ((size_t)i + (size_t)vol->nx * ((size_t)j + (size_t)vol->ny * (size_t)k));
     double wx[2] = {1 - tx, tx}, wy[2] = {1 - ty, ty}, wz[2] = {1 - tz, tz};
     for (int q = 0; q < 6; q++)
         m[q] = 0;
@@ -362,8 +363,8 @@ static double point_length(const double m[6], const double e[3])
     return d > 0 ? sqrt(d) : 0;
 }
 
-double vt_metric_length_endpoints(const double ma[6], const double mb[6], const double a[3],
-                                  const double b[3])
+double vt_metric_length_endpoints(const double ma[6], const double mb[6],
+                                  const double a[3], const double b[3])
 {
     double e[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
     return geometric_mean_length(point_length(ma, e), point_length(mb, e));

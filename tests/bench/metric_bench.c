@@ -94,7 +94,8 @@ static void noop_row(void *ctx, int j, int k, const double *const h[6])
 static void metric_params_auto(const struct vt_volume *vol, struct vt_metric_params *mp)
 {
     double smin = fmin(vol->spacing_mm[0], fmin(vol->spacing_mm[1], vol->spacing_mm[2]));
-    double hi[3] = {(vol->nx - 1) * vol->spacing_mm[0], (vol->ny - 1) * vol->spacing_mm[1],
+    double hi[3] = {(vol->nx - 1) * vol->spacing_mm[0],
+                    (vol->ny - 1) * vol->spacing_mm[1],
                     (vol->nz - 1) * vol->spacing_mm[2]};
     /* The automatic sizes of params.h: hmin = spacing/10, hmax = extent/6. */
     mp->telm = 5;
@@ -131,8 +132,8 @@ static int bench_volume(const char *name, const struct vt_volume *vol, int rings
     float lo = (float)(1.0 / (mp.hmax_mm * mp.hmax_mm));
     for (size_t v = 0; v < nv; v++) {
         const float *m = f->m + 6 * v;
-        floor_count += m[0] == lo && m[3] == lo && m[5] == lo && m[1] == 0 && m[2] == 0 &&
-                       m[4] == 0;
+        floor_count +=
+            m[0] == lo && m[3] == lo && m[5] == lo && m[1] == 0 && m[2] == 0 && m[4] == 0;
     }
     long hwm_rise2 = -1;
     for (int r = 0; r < RUNS; r++) {
@@ -164,25 +165,28 @@ static int bench_volume(const char *name, const struct vt_volume *vol, int rings
     }
     size_t scratch = vt_hessian_scratch_bytes(plan);
     vt_hessian_plan_destroy(plan);
-    double m1 = median(t1, RUNS), mc = median(c1, RUNS), m2 = median(t2, RUNS), mh = median(th, RUNS);
+    double m1 = median(t1, RUNS), mc = median(c1, RUNS), m2 = median(t2, RUNS),
+           mh = median(th, RUNS);
     struct rusage ru;
     getrusage(RUSAGE_SELF, &ru);
-    printf("%-22s %d %5.2fM %7.3f %7.3f %7.3f %7.3f %7.1f %6.1f %6.1f %6.1f %6.1f %8.0f\n",
-           name, rings, nv / 1e6, m1, mc, m2, mh, 1e9 * m1 / nv, 100.0 * floor_count / nv,
-           24.0 + (double)scratch / nv, hwm_rise >= 0 ? 1024.0 * hwm_rise / nv : NAN,
-           hwm_rise2 >= 0 ? 1024.0 * hwm_rise2 / nv : NAN, ru.ru_maxrss / 1024.0);
+    printf(
+        "%-22s %d %5.2fM %7.3f %7.3f %7.3f %7.3f %7.1f %6.1f %6.1f %6.1f %6.1f %8.0f\n",
+        name, rings, nv / 1e6, m1, mc, m2, mh, 1e9 * m1 / nv, 100.0 * floor_count / nv,
+        24.0 + (double)scratch / nv, hwm_rise >= 0 ? 1024.0 * hwm_rise / nv : NAN,
+        hwm_rise2 >= 0 ? 1024.0 * hwm_rise2 / nv : NAN, ru.ru_maxrss / 1024.0);
     (void)sink;
     return 0;
 }
 
 int main(void)
 {
-    printf("metric field: Hessian (quadratic fit) + metric per voxel, median of %d runs\n",
-           RUNS);
+    printf(
+        "metric field: Hessian (quadratic fit) + metric per voxel, median of %d runs\n",
+        RUNS);
     printf("telm 5, stretch 20, hmin = spacing/10, hmax = extent/6\n\n");
-    printf("%-22s %s %6s %7s %7s %7s %7s %7s %6s %6s %6s %6s %8s\n", "volume", "r", "voxels",
-           "1thr s", "1thr cpu", "2thr s", "hess s", "ns/vox", "floor%", "B/vox", "HWM1 B", "HWM2 B",
-           "maxrss MB");
+    printf("%-22s %s %6s %7s %7s %7s %7s %7s %6s %6s %6s %6s %8s\n", "volume", "r",
+           "voxels", "1thr s", "1thr cpu", "2thr s", "hess s", "ns/vox", "floor%",
+           "B/vox", "HWM1 B", "HWM2 B", "maxrss MB");
     int rc = 0;
     struct vt_volume *sphere = NULL;
     struct vt_phantom_sphere_params sp;
@@ -204,13 +208,14 @@ int main(void)
             return 1;
         }
         for (int rings = 1; rings <= 2; rings++)
-            rc |= bench_volume(noisy ? "trunk 352x352x70 noisy" : "trunk 352x352x70", trunk,
-                               rings);
+            rc |= bench_volume(noisy ? "trunk 352x352x70 noisy" : "trunk 352x352x70",
+                               trunk, rings);
         vt_volume_destroy(trunk);
     }
-    printf("\n1thr cpu: process CPU time of the 1-thread run (the machine may be shared).\n"
-           "hess s: Hessian pass alone (1 thread).  floor%%: voxels at 1/hmax^2 I.\n"
-           "B/vox: field 24 B + one thread's scratch, per voxel; HWM1/HWM2 B: measured\n"
-           "rise of the peak RSS per voxel during one creation with 1 / 2 threads.\n");
+    printf(
+        "\n1thr cpu: process CPU time of the 1-thread run (the machine may be shared).\n"
+        "hess s: Hessian pass alone (1 thread).  floor%%: voxels at 1/hmax^2 I.\n"
+        "B/vox: field 24 B + one thread's scratch, per voxel; HWM1/HWM2 B: measured\n"
+        "rise of the peak RSS per voxel during one creation with 1 / 2 threads.\n");
     return rc;
 }

@@ -33,9 +33,11 @@ static void random_rotation(uint64_t *s, double q[9])
     double a = rnd(s), b = rnd(s), c = rnd(s), d = rnd(s);
     double n = sqrt(a * a + b * b + c * c + d * d);
     a /= n, b /= n, c /= n, d /= n;
-    double m[9] = {a * a + b * b - c * c - d * d, 2 * (b * c - a * d), 2 * (b * d + a * c),
-                   2 * (b * c + a * d), a * a - b * b + c * c - d * d, 2 * (c * d - a * b),
-                   2 * (b * d - a * c), 2 * (c * d + a * b), a * a - b * b - c * c + d * d};
+    double m[9] = {a * a + b * b - c * c - d * d, 2 * (b * c - a * d),
+                   2 * (b * d + a * c),           2 * (b * c + a * d),
+                   a * a - b * b + c * c - d * d, 2 * (c * d - a * b),
+                   2 * (b * d - a * c),           2 * (c * d + a * b),
+                   a * a - b * b - c * c + d * d};
     for (int i = 0; i < 9; i++)
         q[i] = m[i];
 }

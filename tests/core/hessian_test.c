@@ -45,8 +45,8 @@ static void quad_hessian(const double c[10], double h[6])
 }
 
 /* A hand-built volume holding q exactly; caller frees vol->data. */
-static void fill_quadratic(struct vt_volume *vol, int nx, int ny, int nz, const double sp[3],
-                           const double c[10])
+static void fill_quadratic(struct vt_volume *vol, int nx, int ny, int nz,
+                           const double sp[3], const double c[10])
 {
     memset(vol, 0, sizeof *vol);
     vol->nx = nx, vol->ny = ny, vol->nz = nz;
@@ -203,7 +203,8 @@ static void collect_rows(void *ctx, int j, int k, const double *const h[6])
     struct collect *cl = ctx;
     for (int i = 0; i < cl->nx; i++)
         for (int c = 0; c < 6; c++)
-            cl->h[6 * ((size_t)i + cl->nx * ((size_t)j + (size_t)cl->ny * k)) + c] = h[c][i];
+            cl->h[6 * ((size_t)i + cl->nx * ((size_t)j + (size_t)cl->ny * k)) + c] =
+                h[c][i];
 }
 
 /* Splitting the slabs between calls (threads) must not change a bit. */
@@ -223,12 +224,12 @@ static void test_slab_split_identical(void **state)
         struct vt_hessian_plan *p = NULL;
         assert_int_equal(vt_hessian_plan_create(&p, nx, ny, nz, sp, rings), VT_OK);
         struct collect ca = {a, nx, ny}, cb = {b, nx, ny};
-        assert_int_equal(vt_hessian_grid_rows(p, data, 0.25, 2.0, 0, nz, collect_rows, &ca),
-                         VT_OK);
+        assert_int_equal(
+            vt_hessian_grid_rows(p, data, 0.25, 2.0, 0, nz, collect_rows, &ca), VT_OK);
         static const int cuts[] = {0, 1, 4, 5, 9};
         for (int q = 0; q < 4; q++)
-            assert_int_equal(vt_hessian_grid_rows(p, data, 0.25, 2.0, cuts[q], cuts[q + 1],
-                                                  collect_rows, &cb),
+            assert_int_equal(vt_hessian_grid_rows(p, data, 0.25, 2.0, cuts[q],
+                                                  cuts[q + 1], collect_rows, &cb),
                              VT_OK);
         assert_memory_equal(a, b, nv * 6 * sizeof(double));
         /* And the direct sum agrees up to rounding on random data. */
@@ -283,8 +284,10 @@ static void test_invalid(void **state)
     assert_int_equal(vt_hessian_plan_create(&p, 4, 4, 4, sp, 2), VT_OK);
     float data[64] = {0};
     struct collect cl = {NULL, 4, 4};
-    assert_int_equal(vt_hessian_grid_rows(p, data, 0, 1, 2, 5, collect_rows, &cl), VT_EINVAL);
-    assert_int_equal(vt_hessian_grid_rows(p, data, 0, 1, 3, 2, collect_rows, &cl), VT_EINVAL);
+    assert_int_equal(vt_hessian_grid_rows(p, data, 0, 1, 2, 5, collect_rows, &cl),
+                     VT_EINVAL);
+    assert_int_equal(vt_hessian_grid_rows(p, data, 0, 1, 3, 2, collect_rows, &cl),
+                     VT_EINVAL);
     assert_int_equal(vt_hessian_grid_rows(p, data, 0, 1, 2, 2, collect_rows, &cl), VT_OK);
     /* Scratch: ring of 5 slabs x 6 products plus rows. */
     assert_true(vt_hessian_scratch_bytes(p) >= 5 * 6 * 16 * sizeof(double));
@@ -355,7 +358,8 @@ static void test_fit_points_degenerate(void **state)
     const double c[3] = {0, 0, 0};
     /* Coplanar points: z, z^2, xz, yz undetermined. */
     for (int v = 0; v < 30; v++) {
-        pts[3 * v] = 2 * rnd(&s) - 1, pts[3 * v + 1] = 2 * rnd(&s) - 1, pts[3 * v + 2] = 0;
+        pts[3 * v] = 2 * rnd(&s) - 1, pts[3 * v + 1] = 2 * rnd(&s) - 1,
+                pts[3 * v + 2] = 0;
         vals[v] = 1;
     }
     assert_int_equal(vt_hessian_fit_points(c, pts, vals, 30, h), VT_EINVAL);

@@ -36,9 +36,11 @@ static void random_rotation(uint64_t *s, double q[9])
     double a = 2 * rnd(s) - 1, b = 2 * rnd(s) - 1, c = 2 * rnd(s) - 1, d = 2 * rnd(s) - 1;
     double n = sqrt(a * a + b * b + c * c + d * d);
     a /= n, b /= n, c /= n, d /= n;
-    double m[9] = {a * a + b * b - c * c - d * d, 2 * (b * c - a * d), 2 * (b * d + a * c),
-                   2 * (b * c + a * d), a * a - b * b + c * c - d * d, 2 * (c * d - a * b),
-                   2 * (b * d - a * c), 2 * (c * d + a * b), a * a - b * b - c * c + d * d};
+    double m[9] = {a * a + b * b - c * c - d * d, 2 * (b * c - a * d),
+                   2 * (b * d + a * c),           2 * (b * c + a * d),
+                   a * a - b * b + c * c - d * d, 2 * (c * d - a * b),
+                   2 * (b * d - a * c),           2 * (c * d + a * b),
+                   a * a - b * b - c * c + d * d};
     memcpy(q, m, sizeof m);
 }
 
@@ -454,7 +456,8 @@ static void test_length_field_half(void **state)
 static void test_length_field_long(void **state)
 {
     (void)state;
-    static struct vt_volume vol = {.nx = 400, .ny = 2, .nz = 2, .spacing_mm = {0.5, 1, 1}};
+    static struct vt_volume vol = {
+        .nx = 400, .ny = 2, .nz = 2, .spacing_mm = {0.5, 1, 1}};
     static float m[400 * 4 * 6];
     float mv[6] = {2, 0.5f, 0, 1, 0, 3};
     for (int v = 0; v < 400 * 4; v++)
@@ -473,7 +476,9 @@ static void test_length_field_long(void **state)
 
 static void regular_tet(double p[4][3], double scale)
 {
-    double r[4][3] = {{0, 0, 0}, {1, 0, 0}, {0.5, sqrt(3.0) / 2, 0},
+    double r[4][3] = {{0, 0, 0},
+                      {1, 0, 0},
+                      {0.5, sqrt(3.0) / 2, 0},
                       {0.5, sqrt(3.0) / 6, sqrt(2.0 / 3.0)}};
     for (int v = 0; v < 4; v++)
         for (int d = 0; d < 3; d++)
@@ -505,8 +510,8 @@ static void test_quality(void **state)
         regular_tet(p, 1);
         for (int v = 0; v < 4; v++)
             p[v][0] *= s;
-        assert_true(fabs(vt_metric_tet_quality(CP(p), ID) - 3 * cbrt(s * s) / (s * s + 2)) <
-                    1e-14);
+        assert_true(fabs(vt_metric_tet_quality(CP(p), ID) -
+                         3 * cbrt(s * s) / (s * s + 2)) < 1e-14);
     }
     /* Regular in the metric diag(a, b, c) after the map diag(1/sqrt a, ...). */
     double md[6] = {4, 0, 0, 0.25, 0, 9};
@@ -553,7 +558,8 @@ static void test_nonconformity(void **state)
     regular_tet(p, 1);
     for (int v = 0; v < 4; v++)
         for (int i = 0; i < 3; i++)
-            r[v][i] = 10 + q[3 * i] * p[v][0] + q[3 * i + 1] * p[v][1] + q[3 * i + 2] * p[v][2];
+            r[v][i] =
+                10 + q[3 * i] * p[v][0] + q[3 * i + 1] * p[v][1] + q[3 * i + 2] * p[v][2];
     assert_true(vt_metric_nonconformity(CP(r), ID) < 1e-12);
     double tmp[3];
     memcpy(tmp, r[2], sizeof tmp);
@@ -608,8 +614,8 @@ static void test_sym3_and_mean(void **state)
     assert_true(vt_sym3_inverse(a, inv));
     /* a * inv = I */
     double A[3][3] = {{a[0], a[1], a[2]}, {a[1], a[3], a[4]}, {a[2], a[4], a[5]}};
-    double I[3][3] = {{inv[0], inv[1], inv[2]}, {inv[1], inv[3], inv[4]},
-                      {inv[2], inv[4], inv[5]}};
+    double I[3][3] = {
+        {inv[0], inv[1], inv[2]}, {inv[1], inv[3], inv[4]}, {inv[2], inv[4], inv[5]}};
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++) {
             double s = A[i][0] * I[0][j] + A[i][1] * I[1][j] + A[i][2] * I[2][j];
@@ -620,8 +626,8 @@ static void test_sym3_and_mean(void **state)
     assert_true(vt_sym3_det(sing) == 0);
     assert_false(vt_sym3_inverse(sing, keep));
     assert_true(keep[0] == 7);
-    double m0[6] = {1, 0, 0, 1, 0, 1}, m1[6] = {3, 1, 0, 3, 0, 3}, m2[6] = {5, 0, 1, 5, 0, 5},
-           m3[6] = {7, -1, -1, 7, 4, 7}, out[6];
+    double m0[6] = {1, 0, 0, 1, 0, 1}, m1[6] = {3, 1, 0, 3, 0, 3},
+           m2[6] = {5, 0, 1, 5, 0, 5}, m3[6] = {7, -1, -1, 7, 4, 7}, out[6];
     vt_metric_mean4(m0, m1, m2, m3, out);
     double e[6] = {4, 0, 0, 4, 1, 4};
     assert_memory_equal(out, e, sizeof e);
