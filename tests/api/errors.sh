@@ -173,4 +173,24 @@ sys.exit(0 if n > 20 else 1)"
 stop_daemon
 check sigterm_exit_0 [ "$DRC" = 0 ]
 check sanitizers_clean sanitizer_clean
+
+# HTTPS with --tls-cert / --tls-key (self-signed, made here).
+if command -v openssl >/dev/null &&
+    openssl req -x509 -newkey rsa:2048 -nodes -keyout "$TMP/key.pem" -out "$TMP/cert.pem" \
+        -days 1 -subj /CN=127.0.0.1 >/dev/null 2>&1; then
+    PORT=$(free_port)
+    "$VD" --listen "127.0.0.1:$PORT" --data-dir "$TMP/var" --workers 1 \
+        --tls-cert "$TMP/cert.pem" --tls-key "$TMP/key.pem" >>"$TMP/daemon.log" 2>&1 &
+    DPID=$!
+    i=0
+    until curl -sk -o /dev/null "https://127.0.0.1:$PORT/healthz" || [ $i -ge 50 ]; do
+        sleep 0.1
+        i=$((i + 1))
+    done
+    code=$(curl -sk -o /dev/null -w '%{http_code}' -H "$AA" "https://127.0.0.1:$PORT/v1/volumes")
+    plain=$(curl -s -o /dev/null -w '%{http_code}' "http://127.0.0.1:$PORT/healthz")
+    if [ "$code" = 200 ] && [ "$plain" != 200 ]; then pass tls; else fail tls "$code $plain"; fi
+    stop_daemon
+    check tls_sigterm_clean sanitizer_clean
+fi
 finish
