@@ -308,7 +308,7 @@ static void spec_stage1(const double a6[6], struct spec_state *t,
     }
     double isc, isb;
     double sc = pow2_scale_inv(a6, 6, &isc);
-    double q = (a6[0] + a6[3] + a6[5]) * sc / 3.0;
+    double q = (a6[0] + a6[3] + a6[5]) * sc * (1.0 / 3.0);
     double b6[6] = {a6[0] * sc - q, a6[1] * sc, a6[2] * sc,
                     a6[3] * sc - q, a6[4] * sc, a6[5] * sc - q};
     if (b6[0] == 0 && b6[1] == 0 && b6[2] == 0 && b6[3] == 0 && b6[4] == 0 &&
@@ -321,9 +321,10 @@ static void spec_stage1(const double a6[6], struct spec_state *t,
     double(*c)[3] = t->c;
     c[0][0] = b6[0] * sb, c[0][1] = c[1][0] = b6[1] * sb, c[0][2] = c[2][0] = b6[2] * sb;
     c[1][1] = b6[3] * sb, c[1][2] = c[2][1] = b6[4] * sb, c[2][2] = b6[5] * sb;
+    /* Constant reciprocals: a division is as slow as a square root. */
     double p2 = (c[0][0] * c[0][0] + c[1][1] * c[1][1] + c[2][2] * c[2][2] +
-                 2.0 * (c[0][1] * c[0][1] + c[0][2] * c[0][2] + c[1][2] * c[1][2])) /
-                6.0;
+                 2.0 * (c[0][1] * c[0][1] + c[0][2] * c[0][2] + c[1][2] * c[1][2])) *
+                (1.0 / 6.0);
     double p = sqrt(p2);
     double det = c[0][0] * (c[1][1] * c[2][2] - c[1][2] * c[1][2]) -
                  c[0][1] * (c[0][1] * c[2][2] - c[1][2] * c[0][2]) +
