@@ -52,7 +52,10 @@ static const struct problem *lookup(int status, const char *slug)
     for (size_t i = 0; i < sizeof by_status / sizeof by_status[0]; i++)
         if (by_status[i].status == status)
             return &by_status[i];
-    return &by_status[9]; /* internal */
+    for (size_t i = 0; i < sizeof by_status / sizeof by_status[0]; i++)
+        if (by_status[i].status == 500)
+            return &by_status[i];
+    return &by_status[0];
 }
 
 struct MHD_Response *api_problem_build(struct api_req *r, int status, const char *slug,

@@ -18,6 +18,7 @@
 #include <arpa/inet.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <math.h>
 #include <netinet/in.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -212,8 +213,7 @@ static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
         char a2[96];
         snprintf(a2, sizeof a2, "%s%s", allow, strstr(allow, "GET") ? ", HEAD" : "");
         json_t *ext = json_pack("{ss}", "allow", a2);
-        struct api_req *rr = r;
-        *rc = api_problem(rr, 405, ext, "%s is not allowed here; allowed: %s", r->method,
+        *rc = api_problem(r, 405, ext, "%s is not allowed here; allowed: %s", r->method,
                           a2);
         return false;
     }
@@ -328,7 +328,7 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **con_cls,
     const char *method = r->route ? r->route->method : "other";
     srv_metrics_http(s->deps->metrics, method, route, r->status);
     json_t *f = json_pack("{ss ss si sf}", "method", r->method, "route", route, "status",
-                          r->status, "ms", (mono_s() - r->t0) * 1000.0);
+                          r->status, "ms", floor((mono_s() - r->t0) * 1e6) / 1e3);
     if (f && r->tenant)
         json_object_set_new(f, "tenant", json_integer(r->tenant));
     if (f && toe != MHD_REQUEST_TERMINATED_COMPLETED_OK)

@@ -129,16 +129,32 @@ static void redact(char *s, size_t cap, const char *needle, const char *rep)
     }
 }
 
+/* Name of a NIfTI datatype code (the codes of nifti1.h). */
+static const char *datatype_name(int code)
+{
+    static const struct {
+        int code;
+        const char *name;
+    } names[] = {{2, "uint8"},    {4, "int16"},    {8, "int32"},    {16, "float32"},
+                 {64, "float64"}, {256, "int8"},   {512, "uint16"}, {768, "uint32"},
+                 {1024, "int64"}, {1280, "uint64"}};
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
+        if (names[i].code == code)
+            return names[i].name;
+    return "other";
+}
+
 static json_t *volume_doc(const struct srv_volume_rec *v)
 {
     char self[64];
     snprintf(self, sizeof self, "/v1/volumes/%s", v->id);
-    return json_pack("{ss s[iii] s[fff] si si sI ss ss so ss}", "id", v->id, "dims",
+    return json_pack("{ss s[iii] s[fff] si ss si sI ss ss so ss}", "id", v->id, "dims",
                      v->dims[0], v->dims[1], v->dims[2], "spacing_mm", v->spacing_mm[0],
                      v->spacing_mm[1], v->spacing_mm[2], "datatype", v->datatype,
-                     "nifti_version", v->nifti_version, "bytes", (json_int_t)v->bytes,
-                     "sha256", v->sha256, "encoding", v->gz ? "gzip" : "identity",
-                     "created", api_time(v->created_ms), "self", self);
+                     "datatype_name", datatype_name(v->datatype), "nifti_version",
+                     v->nifti_version, "bytes", (json_int_t)v->bytes, "sha256", v->sha256,
+                     "encoding", v->gz ? "gzip" : "identity", "created",
+                     api_time(v->created_ms), "self", self);
 }
 
 static enum MHD_Result reject_read(struct api_req *r, enum vt_status st,
@@ -236,7 +252,7 @@ enum MHD_Result api_volumes_get(struct api_req *r)
     struct srv_volume_rec v;
     struct srv_error err;
     if (!api_is_uuid(r->arg[0]))
-        return api_problem(r, 404, NULL, "volume %s: not found", "(malformed id)");
+        return api_problem(r, 404, NULL, "volume: not found");
     enum srv_status st =
         srv_jobstore_volume_get(r->deps->store, r->tenant, r->arg[0], &v, &err);
     if (st != SRV_OK)

@@ -106,10 +106,35 @@ stop_daemon
 check drain_exit_0 [ "$DRC" = 0 ]
 check drain_released [ "$(db "SELECT state FROM jobs WHERE id = '$JC'")" = queued ]
 check sanitizers_clean_after_drain sanitizer_clean
-start_daemon --workers 1 --grace-seconds 30 || exit 1
+start_daemon --workers 1 --grace-seconds 60 || exit 1
 wait_status "$JC" succeeded 90 "$TA"
 check released_job_finished [ "$(jget status)" = succeeded ]
-stop_daemon
+
+# SIGTERM with grace: /readyz turns 503 on a live connection, the running
+# job finishes, then the daemon exits.
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"outputs\":[\"vtu\"]}"
+JD=$(jget id)
+wait_status "$JD" running 30 "$TA"
+ready=$($PY - "$PORT" "$DPID" <<'PYEOF'
+import http.client, os, signal, sys, time
+c = http.client.HTTPConnection('127.0.0.1', int(sys.argv[1]), timeout=10)
+c.request('GET', '/readyz')
+r = c.getresponse()
+r.read()
+before = r.status
+os.kill(int(sys.argv[2]), signal.SIGTERM)
+time.sleep(0.3)
+c.request('GET', '/readyz')
+r = c.getresponse()
+r.read()
+print(before, r.status)
+PYEOF
+)
+if [ "$ready" = "200 503" ]; then pass readyz_503_while_draining; else fail readyz_503_while_draining "$ready"; fi
+wait "$DPID"
+DRC=$?
+DPID=""
 check sigterm_exit_0 [ "$DRC" = 0 ]
+check grace_lets_job_finish [ "$(db "SELECT state FROM jobs WHERE id = '$JD'")" = succeeded ]
 check sanitizers_clean sanitizer_clean
 finish
