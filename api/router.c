@@ -223,7 +223,9 @@ static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
         return false;
     int64_t cl = content_length(r);
     if (r->route->body == API_BODY_JSON) {
-        if (cl > 0 && !content_type_is(r, "application/json")) {
+        /* A body announced by length or by chunked encoding must be JSON. */
+        bool has_body = cl > 0 || (cl < 0 && api_header(r, "Transfer-Encoding") != NULL);
+        if (has_body && !content_type_is(r, "application/json")) {
             *rc = api_problem(r, 415, NULL,
                               "send the body as Content-Type: application/json");
             return false;

@@ -144,6 +144,26 @@ check page_2 [ "$(jget items.0.id)" = "$JOB" ]
 req GET "/v1/jobs?status=succeeded" -H "$AA"
 if [ "$(jget items.0.id)" = "$JOB" ] && [ "$(jget items.1)" = null ]; then pass filter_status; else fail filter_status; fi
 
+req POST "/v1/jobs/$JOB/cancel" -H "$AA"
+check cancel_succeeded_409 [ "$CODE" = 409 ]
+req POST "/v1/jobs/$JOB2/cancel" -H "$AA"
+check cancel_again_202 [ "$CODE" = 202 ]
+
+# Deleting a running job stops it and leaves nothing behind.
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL2\",\"params\":{\"telm\":2}}"
+JOB3=$(jget id)
+wait_status "$JOB3" running 30 "$TA"
+req DELETE "/v1/jobs/$JOB3" -H "$AA"
+check delete_running_204 [ "$CODE" = 204 ]
+req GET "/v1/jobs/$JOB3" -H "$AA"
+check deleted_running_gone [ "$CODE" = 404 ]
+sleep 1.5
+check deleted_running_no_files [ ! -d "$TMP/var/jobs/$JOB3" ]
+req GET /v1/jobs?status=running -H "$AA"
+check no_job_running [ "$(jget items)" = "[]" ]
+req DELETE "/v1/volumes/$VOL2" -H "$AA"
+check volume_free_after_delete [ "$CODE" = 204 ]
+
 req DELETE "/v1/jobs/$JOB" -H "$AA"
 if [ "$CODE" = 204 ] && [ ! -d "$TMP/var/jobs/$JOB" ]; then pass delete_job; else fail delete_job; fi
 
