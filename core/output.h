@@ -17,4 +17,11 @@ void vt_volume_frame_xf(const struct vt_volume *vol, double xf[3][4]);
 enum vt_status vt_output_write(const char *path, const struct vt_mesh *m,
                                const struct vt_volume *vol, struct vt_error *err);
 
+/* Maps the vertices of a mesh read from a file written by vt_output_write
+ * (scanner coordinates, translated by -shift by the reader) back to vol's
+ * image frame, and sets its box to vol's.  VT_EINVAL for a singular
+ * affine. */
+enum vt_status vt_mesh_to_image_frame(struct vt_mesh *m, const struct vt_volume *vol,
+                                      const double shift[3]);
+
 #endif

@@ -221,10 +221,16 @@ void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol)
     vt_volume_box(vol, hi);
     double smin = fmin(vol->spacing_mm[0], fmin(vol->spacing_mm[1], vol->spacing_mm[2]));
     double ext = fmax(hi[0], fmax(hi[1], hi[2]));
+    /* hmin: one voxel, the finest detail the image holds.  hmax: a sixth of
+     * the box, growing with telm beyond 12 so that coarse targets also get
+     * a coarse far field (calibrated on the paper's sphere, Figure 6). */
+    double telm = p->nstages > 0 ? p->stages[0] : p->telm;
+    for (int s = 1; s < p->nstages; s++)
+        telm = fmax(telm, p->stages[s]);
     if (p->hmin_mm <= 0)
-        p->hmin_mm = smin / 10.0;
+        p->hmin_mm = smin;
     if (p->hmax_mm <= 0)
-        p->hmax_mm = fmax(ext / 6.0, p->hmin_mm);
+        p->hmax_mm = fmax(ext * fmax(1.0 / 6.0, telm / 72.0), p->hmin_mm);
     if (p->hmin_mm > p->hmax_mm)
         p->hmin_mm = p->hmax_mm;
     if (p->coarse_mm <= 0)

@@ -8,8 +8,9 @@
  * that states the rules, with a message naming the field and the rule.
  *
  * Sizes hmin_mm / hmax_mm / coarse_mm may be 0, meaning "automatic from the
- * volume": vt_params_resolve() fills them in (hmin = spacing_min / 10,
- * hmax = box_extent_max / 6, coarse = hmax) and reports the values applied.
+ * volume": vt_params_resolve() fills them in (hmin = the smallest voxel
+ * spacing, hmax = box_extent_max * max(1/6, telm/72) with the largest stage
+ * telm, coarse = hmax) and reports the values applied.
  */
 #ifndef VT_PARAMS_H
 #define VT_PARAMS_H

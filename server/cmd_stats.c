@@ -2,7 +2,6 @@
  * JSON.  Edge lengths are integrated against a background: the image metric
  * of --volume (with the metric parameters given), or else the metric the
  * mesh carries at its vertices, resampled on a grid (background.h). */
-#include <math.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -12,21 +11,6 @@
 #include "commands.h"
 #include "meshio.h"
 #include "output.h"
-
-static bool invert3(const double a[3][4], double inv[3][3])
-{
-    double det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) -
-                 a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0]) +
-                 a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
-    if (!(fabs(det) > 0))
-        return false;
-    for (int i = 0; i < 3; i++)
-        for (int j = 0; j < 3; j++) {
-            int i1 = (j + 1) % 3, i2 = (j + 2) % 3, j1 = (i + 1) % 3, j2 = (i + 2) % 3;
-            inv[i][j] = (a[i1][j1] * a[i2][j2] - a[i1][j2] * a[i2][j1]) / det;
-        }
-    return true;
-}
 
 static void usage(FILE *f)
 {
@@ -94,26 +78,12 @@ int srv_cmd_stats(int argc, char **argv)
             fprintf(stderr, "voxtet stats: cannot compute the metric field\n");
             goto done;
         }
-        /* The file is in scanner coordinates: map each vertex back to the
-         * image frame (undo the reader's shift, then the volume's affine)
-         * to sample the field there.  Lengths are measured in the image
-         * frame, where the metric lives. */
-        double xf[3][4], inv[3][3];
-        vt_volume_frame_xf(vol, xf);
-        if (!invert3((const double(*)[4])xf, inv)) {
+        /* The file is in scanner coordinates: lengths are measured in the
+         * image frame, where the metric lives. */
+        if (vt_mesh_to_image_frame(m, vol, shift) != VT_OK) {
             fprintf(stderr, "voxtet stats: the volume's affine is singular\n");
             goto done;
         }
-        for (vt_idx v = 0; v < m->nv; v++) {
-            double s[3], x[3];
-            for (int d = 0; d < 3; d++)
-                s[d] = m->xyz[3 * v + d] + shift[d] - xf[d][3];
-            for (int d = 0; d < 3; d++)
-                x[d] = inv[d][0] * s[0] + inv[d][1] * s[1] + inv[d][2] * s[2];
-            memcpy(&m->xyz[3 * v], x, sizeof x);
-        }
-        memcpy(m->box_hi, (double[3]){0, 0, 0}, sizeof m->box_hi);
-        vt_volume_box(vol, m->box_hi);
         for (vt_idx v = 0; v < m->nv; v++)
             vt_metric_field_sample(field, &m->xyz[3 * v], &m->met[6 * v]);
     } else if (vt_background_from_mesh(m, grid, &bg, &err) != VT_OK) {

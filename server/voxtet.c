@@ -16,6 +16,8 @@ static const struct command commands[] = {
     {"stats", srv_cmd_stats, "print the statistics of a mesh as JSON"},
     {"mesh", srv_cmd_mesh, "adapt a mesh to the image metric of a volume"},
     {"adapt", srv_cmd_adapt, "adapt a Medit mesh to a given tensor metric (.sol)"},
+    {"preview", srv_cmd_preview, "draw a cut of a mesh over the image slice (PNG)"},
+    {"eval", srv_cmd_eval, "volume and surface measures of a mesh against a reference"},
 };
 
 static void usage(FILE *f)
