@@ -295,6 +295,11 @@ static int prepare(struct srv_workers *w, const struct srv_job_rec *j,
     struct vt_error ve;
     vt_error_clear(&ve);
     if (vt_volume_read(vol, path, &ro, &ve) != VT_OK) {
+        /* The reason reaches the client as the job's error: no paths. */
+        char *at = strstr(ve.msg, path);
+        if (at)
+            memmove(at, at + strlen(path), strlen(at + strlen(path)) + 1);
+        srv_logf(w->o.log, SRV_LOG_ERROR, j->id, "volume_read_failed", "%s", ve.msg);
         snprintf(why, cap, "reading the volume: %s", ve.msg);
         return -1;
     }

@@ -6,7 +6,8 @@
  *  - a job cancelled while queued is never started;
  *  - a job reclaimed under a running worker (its lease taken away) is
  *    abandoned by the stale attempt and finished by attempt 2;
- *  - draining with no grace hands a running job back to the queue.
+ *  - draining with no grace hands a running job back to the queue;
+ *  - a job whose volume cannot be read fails with a reason free of paths.
  * Waits poll the store with a deadline; no assertion depends on timing
  * beyond "within 60 s". */
 #include <setjmp.h>
@@ -243,6 +244,29 @@ static void test_drain_releases(void **state)
     srv_workers_drain(f->w, 0); /* idempotent */
 }
 
+static void test_unreadable_volume_fails(void **state)
+{
+    struct fx *f = *state;
+    write_sphere(f, "v1", 8);
+    add_job(f, "j1", "v1", "{}");
+    char path[1200];
+    srv_files_volume_path(f->files, "v1", false, path, sizeof path);
+    FILE *fp = fopen(path, "wb"); /* truncated to a broken header */
+    assert_non_null(fp);
+    fputs("not a nifti file", fp);
+    fclose(fp);
+    start(f);
+    srv_workers_notify(f->w);
+    assert_int_equal(wait_state(f, "j1", -1, NULL), SRV_JOB_FAILED);
+    struct srv_job_rec j;
+    assert_int_equal(srv_jobstore_job_get(f->store, -1, "j1", &j, NULL), SRV_OK);
+    assert_non_null(j.error);
+    assert_non_null(strstr(j.error, "reading the volume"));
+    assert_null(strstr(j.error, f->dir)); /* no path reaches a client */
+    srv_job_rec_cleanup(&j);
+    assert_false(nonempty(f, "j1", "mesh.vtu"));
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -250,6 +274,7 @@ int main(void)
         cmocka_unit_test_setup_teardown(test_cancelled_while_queued, setup, teardown),
         cmocka_unit_test_setup_teardown(test_stale_attempt_abandons, setup, teardown),
         cmocka_unit_test_setup_teardown(test_drain_releases, setup, teardown),
+        cmocka_unit_test_setup_teardown(test_unreadable_volume_fails, setup, teardown),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
