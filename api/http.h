@@ -54,7 +54,9 @@ struct api_req {
     struct srv_sha256 up_sha;
     int64_t up_bytes;
     int64_t up_limit;
-    unsigned char up_head[4];
+    unsigned char up_head[540]; /* first bytes: magic and, if plain, the header */
+    bool up_too_many_voxels;    /* plain header says more than --max-voxels */
+    int64_t up_voxels;
     bool up_failed;    /* a write error; answered with 500 */
     bool up_too_large; /* over up_limit: the rest is discarded, 413 at the end */
     bool up_bad_magic; /* first bytes are not NIfTI or gzip: discarded, 422 */

@@ -74,21 +74,73 @@ static void drop_file(struct api_req *r)
     r->up_path[0] = '\0';
 }
 
+static int64_t rd_int(const unsigned char *p, int size, bool swap)
+{
+    uint64_t v = 0;
+    for (int i = 0; i < size; i++)
+        v |= (uint64_t)p[swap ? size - 1 - i : i] << (8 * i);
+    if (size == 2)
+        return (int16_t)v;
+    if (size == 4)
+        return (int32_t)v;
+    return (int64_t)v;
+}
+
+/* Voxel count of a plain (not gzipped) NIfTI-1/2 header once enough of it
+ * has arrived, so that an oversized volume is refused before its body is
+ * written; -1 while unknown or when the header is for the reader to judge. */
+static int64_t plain_voxels(const unsigned char *h, int64_t have)
+{
+    if (h[0] == 0x1f && h[1] == 0x8b)
+        return -1;
+    bool swap = false;
+    int64_t sz = rd_int(h, 4, false);
+    if (sz != 348 && sz != 540) {
+        swap = true;
+        sz = rd_int(h, 4, true);
+    }
+    if (have < sz)
+        return -1;
+    int w = sz == 348 ? 2 : 8;
+    const unsigned char *dim = h + (sz == 348 ? 40 : 16);
+    int64_t d0 = rd_int(dim, w, swap), n = 1;
+    if (d0 < 3 || d0 > 7)
+        return -1;
+    for (int d = 1; d <= 3; d++) {
+        int64_t v = rd_int(dim + d * w, w, swap);
+        if (v < 1 || v > (INT64_C(1) << 20))
+            return -1;
+        n *= v;
+    }
+    return n;
+}
+
 void api_volumes_upload_data(struct api_req *r, const char *data, size_t n)
 {
-    if (r->up_failed || r->up_too_large || r->up_bad_magic)
+    if (r->up_failed || r->up_too_large || r->up_bad_magic || r->up_too_many_voxels)
         return;
     if (r->up_bytes + (int64_t)n > r->up_limit) {
         r->up_too_large = true;
         drop_file(r);
         return;
     }
-    for (size_t i = 0; i < n && r->up_bytes + (int64_t)i < 4; i++)
+    int64_t cap = (int64_t)sizeof r->up_head;
+    for (size_t i = 0; i < n && r->up_bytes + (int64_t)i < cap; i++)
         r->up_head[r->up_bytes + (int64_t)i] = (unsigned char)data[i];
-    if (r->up_bytes < 4 && r->up_bytes + (int64_t)n >= 4 && !head_ok(r->up_head)) {
+    int64_t have = r->up_bytes + (int64_t)n;
+    if (r->up_bytes < 4 && have >= 4 && !head_ok(r->up_head)) {
         r->up_bad_magic = true;
         drop_file(r);
         return;
+    }
+    if (r->up_bytes < cap && have >= 348) {
+        int64_t nv = plain_voxels(r->up_head, have < cap ? have : cap);
+        if (nv > r->deps->cfg->max_voxels) {
+            r->up_voxels = nv;
+            r->up_too_many_voxels = true;
+            drop_file(r);
+            return;
+        }
     }
     srv_sha256_update(&r->up_sha, data, n);
     size_t off = 0;
@@ -187,6 +239,12 @@ enum MHD_Result api_volumes_create(struct api_req *r)
             r, 422, "invalid-volume", NULL,
             "not a NIfTI file: it starts neither with a gzip header nor "
             "with sizeof_hdr 348 (NIfTI-1) or 540 (NIfTI-2)");
+    if (r->up_too_many_voxels)
+        return api_problem_typed(
+            r, 422, "volume-too-large", NULL,
+            "the header announces %lld voxels; this server takes at most "
+            "%lld",
+            (long long)r->up_voxels, (long long)r->deps->cfg->max_voxels);
     if (r->up_bytes < 4)
         return api_problem_typed(
             r, 422, "invalid-volume", NULL,

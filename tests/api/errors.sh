@@ -15,7 +15,7 @@ else
     n=$(sqlite3 "$TMP/var/voxtetd.db" "SELECT count(*) FROM tokens WHERE length(hash) = 64")
     check token_stored_hashed [ "$n" = 2 ]
 fi
-start_daemon --workers 1 --max-upload-mb 1 --max-job-memory-mb 2 || exit 1
+start_daemon --workers 1 --max-upload-mb 1 --max-job-memory-mb 2 --max-voxels 100000 || exit 1
 AA="Authorization: Bearer $TA"
 AB="Authorization: Bearer $TB"
 OCT="Content-Type: application/octet-stream"
@@ -79,6 +79,26 @@ req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/bad.nii"
 if [ "$CODE" = 422 ] && is_problem && detail_has "dim" &&
     ! detail_has "$TMP"; then pass e422_bad_header_reason; else fail e422_bad_header_reason; fi
 cp "$TMP/body" "$TMP/bad_reason.json"
+
+# A plain header announcing 100^3 voxels (> --max-voxels 100000) is refused
+# as soon as the header has arrived.
+$PY - "$TMP/huge.nii" <<'PYEOF'
+import struct, sys
+h = bytearray(352)
+struct.pack_into('<i', h, 0, 348)
+struct.pack_into('<8h', h, 40, 3, 100, 100, 100, 1, 1, 1, 1)
+struct.pack_into('<hh', h, 70, 16, 32)
+struct.pack_into('<8f', h, 76, 1, 1, 1, 1, 1, 1, 1, 1)
+struct.pack_into('<f', h, 108, 352.0)
+h[344:348] = b'n+1\0'
+open(sys.argv[1], 'wb').write(bytes(h) + b'\0' * 200000)
+PYEOF
+req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/huge.nii"
+if [ "$CODE" = 422 ] && is_problem && detail_has "1000000 voxels" && detail_has 100000; then
+    pass e422_too_many_voxels_early
+else
+    fail e422_too_many_voxels_early "$CODE"
+fi
 
 # A valid volume for the job errors.
 req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/s.nii.gz"
