@@ -4,8 +4,11 @@
  * hashed on the way (SHA-256), and cut short at --max-upload-mb: the rest
  * of the body is read and dropped, so the client still gets a clean 413.
  * The first four bytes are checked as soon as they arrive (gzip magic, or
- * sizeof_hdr 348 / 540 in either byte order); then the core reader
- * validates the whole file and its message becomes the 422 detail.  Only
+ * sizeof_hdr 348 / 540 in either byte order), and a plain header's
+ * dimensions as soon as it is complete (more than --max-voxels: 422 before
+ * the body is stored; everything else is the reader's call).  Then the
+ * core reader validates the whole file and its message becomes the 422
+ * detail.  Only
  * a valid volume is renamed into DIR/volumes and recorded.
  *
  * Privacy: the NIfTI text fields (descrip, aux_file, intent_name) are never
