@@ -179,7 +179,34 @@ if [ "$CODE" = 200 ] && grep -q 'voxtet_jobs{status="queued"}' "$TMP/body" &&
     grep -q 'voxtet_job_duration_seconds_bucket' "$TMP/body" &&
     grep -q 'voxtet_lease_reclaims_total' "$TMP/body"; then pass metrics; else fail metrics; fi
 
-# Logs: JSON lines with request ids, nothing from the NIfTI text fields.
+# Patient data: the NIfTI text fields of an upload appear nowhere.
+$PY - "$TMP/named.nii" <<'PYEOF'
+import struct, sys
+n = 8
+h = bytearray(348)
+struct.pack_into('<i', h, 0, 348)
+struct.pack_into('<8h', h, 40, 3, n, n, n, 1, 1, 1, 1)
+struct.pack_into('<hh', h, 70, 16, 32)
+struct.pack_into('<8f', h, 76, 1, 1, 1, 1, 1, 1, 1, 1)
+struct.pack_into('<ff', h, 108, 352.0, 1.0)
+h[148:148 + 20] = b'DOE^JANE 1970-01-01'
+h[228:228 + 16] = b'JANE_DOE_AUX.nii'
+h[328:328 + 12] = b'JANE_INTENT'
+h[344:348] = b'n+1\0'
+vox = b''.join(struct.pack('<f', float((i * 7) % 5)) for i in range(n ** 3))
+open(sys.argv[1], 'wb').write(bytes(h) + b'\0' * 4 + vox)
+PYEOF
+req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/named.nii"
+NVOL=$(jget id)
+req GET "/v1/volumes/$NVOL" -H "$AA"
+if [ "$CODE" = 200 ] && ! grep -q -i -E 'jane|doe' "$TMP/body" "$TMP/daemon.log"; then
+    pass no_patient_text_in_logs_or_replies
+else
+    fail no_patient_text_in_logs_or_replies "$CODE"
+fi
+req DELETE "/v1/volumes/$NVOL" -H "$AA"
+
+# Logs: JSON lines with request ids.
 check log_json_lines $PY -c "
 import json, sys
 n = 0
