@@ -339,9 +339,11 @@ static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
         vt_idx a = c[i].a, b = c[i].b;
         if ((r->m->vflag[a] | r->m->vflag[b]) & VT_VDEAD)
             continue;
-        /* The length was measured before neighbours changed: skip edges
-         * whose surroundings were rewritten in this pass. */
-        if (vt_remesh_touched(r, a) || vt_remesh_touched(r, b))
+        /* The length was measured before the neighbours changed: measure
+         * it again where this pass rewrote the surroundings (collapses then
+         * cascade within one pass, which a dual-grid start needs). */
+        if ((vt_remesh_touched(r, a) || vt_remesh_touched(r, b)) &&
+            !(vt_remesh_length(r, a, b) < r->p->coarsen_len))
             continue;
         *done += vt_op_collapse(r, a, b);
     }
@@ -392,7 +394,10 @@ static enum vt_status run_stage(struct run *u)
         prev_std = u->st.len_std;
         prev_nv = u->st.nv;
     }
-    return VT_OK;
+    /* A last smoothing phase, so that the mesh handed out is the smoothed
+     * one and not the raw result of the last collapses. */
+    TRY(swaps_and_moves(u, true));
+    return report(u, VT_PHASE_SMOOTH);
 }
 
 /* The initial mesh of stage 0 with background samples at its vertices. */

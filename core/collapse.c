@@ -7,7 +7,7 @@
  * of a and must be valid, keep quality at least min(VT_COLLAPSE_QFLOOR,
  * the worst replaced), and create no edge longer than refine_len (else the
  * next refinement would split it again and the loop would oscillate).
- * Both directions are tried; the better valid one wins.
+ * a onto b is tried first, then b onto a.
  */
 #include "remesh.h"
 
@@ -34,14 +34,13 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
     int n = vt_remesh_ball(r, a);
     if (n <= 0 || n > VT_CAVITY_MAX)
         return false;
-    double qold = INFINITY, qnew = INFINITY;
+    double qnew = INFINITY;
     pl->nold = n;
     pl->nnew = 0;
     int nshared = 0;
     for (int i = 0; i < n; i++) {
         vt_idx t = r->ball[i];
         pl->old[i] = t;
-        qold = fmin(qold, vt_remesh_tet_quality(m, t));
         if (has_vertex(&m->tv[4 * t], b)) {
             nshared++;
             continue;
@@ -54,8 +53,17 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
             return false;
         qnew = fmin(qnew, vt_remesh_quality(m, q[0], q[1], q[2], q[3]));
     }
-    if (nshared == 0 || qnew < fmin(qold, VT_COLLAPSE_QFLOOR))
+    if (nshared == 0)
         return false;
+    /* The floor: only when the new worst is below it does the old worst
+     * matter (a collapse may not make a bad region worse). */
+    if (qnew < VT_COLLAPSE_QFLOOR) {
+        double qold = INFINITY;
+        for (int i = 0; i < n; i++)
+            qold = fmin(qold, vt_remesh_tet_quality(m, r->ball[i]));
+        if (qnew < qold)
+            return false;
+    }
     /* Edges b-c created by the collapse: c a neighbour of a but not of b
      * (each checked once: vt_remesh_vmark marks it). */
     for (int i = 0; i < pl->nnew; i++)
@@ -72,13 +80,15 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
 
 bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b)
 {
-    bool ok1 = plan(r, a, b, &r->plan[0]);
-    bool ok2 = plan(r, b, a, &r->plan[1]);
-    if (!ok1 && !ok2)
-        return false;
-    bool use2 = ok2 && (!ok1 || r->plan[1].qmin > r->plan[0].qmin);
-    struct vt_cavity_plan *pl = &r->plan[use2];
-    vt_idx gone = use2 ? b : a;
+    /* a onto b first, else b onto a: the first valid direction wins, which
+     * halves the work of the cascades that coarsen a dual-grid start. */
+    vt_idx gone = a;
+    struct vt_cavity_plan *pl = &r->plan[0];
+    if (!plan(r, a, b, pl)) {
+        gone = b;
+        if (!plan(r, b, a, pl))
+            return false;
+    }
     if (vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew) != VT_OK)
         return false;
     r->m->vflag[gone] |= VT_VDEAD;
