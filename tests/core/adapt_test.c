@@ -1,0 +1,320 @@
+/* Tests of the adaptation loop on small phantoms and analytic metrics:
+ * validity of every output, the targets of the engine at a size that keeps
+ * the test fast, determinism across thread counts, progress, cancellation,
+ * multi-stage runs, the dual start, and the parameter rules. */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <cmocka.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "adapt.h"
+#include "eval.h"
+#include "phantom.h"
+
+static struct vt_volume *sphere(int n)
+{
+    struct vt_phantom_sphere_params sp;
+    vt_phantom_sphere_defaults(&sp);
+    sp.n = n;
+    struct vt_volume *vol = NULL;
+    assert_int_equal(vt_phantom_sphere(&vol, &sp, NULL), VT_OK);
+    return vol;
+}
+
+struct progress_log {
+    int calls, bad_order, stages_seen;
+    double last;
+    enum vt_phase last_phase;
+    int cancel_after;
+    atomic_int *cancel;
+};
+
+static void on_progress(const struct vt_stats *st, void *user)
+{
+    struct progress_log *pl = user;
+    if (st->progress < pl->last || st->progress < 0 || st->progress > 1)
+        pl->bad_order++;
+    pl->last = st->progress;
+    pl->last_phase = st->phase;
+    pl->stages_seen |= 1 << st->stage;
+    if (++pl->calls == pl->cancel_after && pl->cancel)
+        atomic_store(pl->cancel, 1);
+}
+
+static void assert_valid(const struct vt_mesh *m)
+{
+    struct vt_error err = {0};
+    if (vt_mesh_check(m, &err) != VT_OK)
+        fail_msg("mesh_check: %s", err.msg);
+    for (vt_idx t = 0; t < m->nt; t++)
+        assert_true(vt_mesh_tet_volume(m, t) > 0);
+    assert_true(fabs(vt_mesh_volume(m) - 27.0) < 27.0 * 1e-9);
+}
+
+/* The 40^3 sphere at TELM 5: a valid mesh that follows the boundary.  The
+ * numbers asserted are those of this size (the 100^3 case is the
+ * benchmark's): in-band share, vertex count, volume inside the sphere. */
+static void test_sphere_40(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = sphere(40);
+    struct vt_params p;
+    vt_params_default(&p);
+    struct progress_log pl = {0};
+    struct vt_adapt_hooks hooks = {on_progress, &pl, NULL};
+    struct vt_mesh *m = NULL;
+    struct vt_stats st;
+    struct vt_error err = {0};
+    assert_int_equal(vt_adapt_run(vol, &p, &hooks, &m, &st, &err), VT_OK);
+    assert_valid(m);
+    print_message("40^3 TELM 5: %lld vertices %lld tets, in band %.3f, qmin %.3f, "
+                  "nc mean %.2f\n",
+                  (long long)st.nv, (long long)st.nt, st.len_in_band, st.q_min, st.nc_mean);
+    assert_int_equal(st.nv, m->nv);
+    assert_int_equal(st.nt, m->nt);
+    assert_true(st.len_in_band >= 0.78);
+    assert_true(st.q_min > 0.05);
+    assert_true(st.nv > 500 && st.nv < 5000);
+    assert_int_equal(pl.bad_order, 0);
+    assert_true(pl.calls >= 4);
+    assert_true(pl.last == 1.0);
+    assert_int_equal(pl.last_phase, VT_PHASE_DONE);
+    /* intensities come from the background: the sphere is 1 inside */
+    for (vt_idx v = 0; v < m->nv; v++)
+        assert_true(m->val[v] >= 0.0f && m->val[v] <= 1.0f);
+    /* the volume of the tets inside the analytic sphere: the mesh follows
+     * the boundary; the 40^3 dual grid (64,000 vertices) holds 3.7023
+     * inside, the adapted mesh must keep at least 90% of that */
+    struct vt_region reg = {.is_sphere = true, .c = {1.5, 1.5, 1.5}, .r = 1.0};
+    double vin = vt_eval_inside_volume(m, &reg, NULL);
+    print_message("inside volume %.4f (%.1f%% of the dual grid's)\n", vin,
+                  100 * vin / 3.7023);
+    assert_true(vin >= 0.90 * 3.7023 && vin < 4.19);
+    vt_mesh_destroy(m);
+    vt_volume_destroy(vol);
+}
+
+static void run_threads(const struct vt_volume *vol, int threads, struct vt_mesh **m)
+{
+    struct vt_params p;
+    vt_params_default(&p);
+    p.telm = 6;
+    p.threads = threads;
+    assert_int_equal(vt_adapt_run(vol, &p, NULL, m, NULL, NULL), VT_OK);
+}
+
+static void test_threads_bitwise(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = sphere(30);
+    struct vt_mesh *a = NULL, *b = NULL;
+    run_threads(vol, 1, &a);
+    run_threads(vol, 2, &b);
+    assert_int_equal(a->nv, b->nv);
+    assert_int_equal(a->nt, b->nt);
+    assert_memory_equal(a->xyz, b->xyz, 3 * sizeof(double) * (size_t)a->nv);
+    assert_memory_equal(a->tv, b->tv, 4 * sizeof(vt_idx) * (size_t)a->nt);
+    assert_memory_equal(a->met, b->met, 6 * sizeof(double) * (size_t)a->nv);
+    vt_mesh_destroy(a);
+    vt_mesh_destroy(b);
+    vt_volume_destroy(vol);
+}
+
+static void test_cancel(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = sphere(30);
+    struct vt_params p;
+    vt_params_default(&p);
+    atomic_int cancel;
+    atomic_init(&cancel, 0);
+    struct progress_log pl = {.cancel_after = 2, .cancel = &cancel};
+    struct vt_adapt_hooks hooks = {on_progress, &pl, &cancel};
+    struct vt_mesh *m = NULL;
+    struct vt_error err = {0};
+    assert_int_equal(vt_adapt_run(vol, &p, &hooks, &m, NULL, &err), VT_ECANCELLED);
+    assert_null(m);
+    assert_non_null(strstr(err.msg, "cancel"));
+    /* cancelled at the first report after the flag: no phase ran after it */
+    assert_int_equal(pl.calls, 2);
+    vt_volume_destroy(vol);
+}
+
+static void test_stages_and_dual(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = sphere(24);
+    struct vt_params p;
+    vt_params_default(&p);
+    struct vt_error err = {0};
+    assert_int_equal(vt_params_set(&p, "stages", "4,8", &err), VT_OK);
+    struct progress_log pl = {0};
+    struct vt_adapt_hooks hooks = {on_progress, &pl, NULL};
+    struct vt_mesh *m = NULL;
+    struct vt_stats st;
+    assert_int_equal(vt_adapt_run(vol, &p, &hooks, &m, &st, &err), VT_OK);
+    assert_valid(m);
+    assert_int_equal(pl.stages_seen, 3); /* stages 0 and 1 reported */
+    assert_int_equal(pl.bad_order, 0);
+    assert_int_equal(st.nstages, 2);
+    vt_mesh_destroy(m);
+
+    /* from the dual grid (one vertex per voxel): coarsens to a valid mesh */
+    vt_params_default(&p);
+    p.initial = VT_INITIAL_DUAL;
+    assert_int_equal(vt_adapt_run(vol, &p, NULL, &m, &st, &err), VT_OK);
+    assert_valid(m);
+    assert_true(st.nv < 24 * 24 * 24 / 2);
+    assert_true(st.n_collapse > 24 * 24 * 24 / 2);
+    vt_mesh_destroy(m);
+    vt_volume_destroy(vol);
+}
+
+static void test_estimate(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = sphere(24);
+    struct vt_params p;
+    vt_params_default(&p);
+    struct vt_estimate coarse, dual;
+    assert_int_equal(vt_adapt_estimate(vol, &p, &coarse, NULL), VT_OK);
+    p.initial = VT_INITIAL_DUAL;
+    assert_int_equal(vt_adapt_estimate(vol, &p, &dual, NULL), VT_OK);
+    assert_true(coarse.peak_bytes > 24.0 * 24 * 24 * 28);
+    assert_true(dual.peak_bytes > coarse.peak_bytes);
+    p.telm = -1;
+    struct vt_error err = {0};
+    assert_int_equal(vt_adapt_estimate(vol, &p, &dual, &err), VT_EPARAM);
+    vt_volume_destroy(vol);
+}
+
+/* One rule per line: key, bad value, a word the message must hold. */
+static void test_params_rules(void **state)
+{
+    (void)state;
+    static const char *const bad[][3] = {
+        {"telm", "0", "telm"},           {"telm", "-3", "telm"},
+        {"stretch", "0.5", "stretch"},   {"hmin", "-1", "hmin"},
+        {"hessian_rings", "3", "hessian_rings"},
+        {"coarsen_len", "1.2", "coarsen_len"}, {"refine_len", "0.9", "refine_len"},
+        {"relaxation", "0", "relaxation"}, {"relaxation", "2.5", "relaxation"},
+        {"threads", "0", "threads"},     {"global_max", "-1", "global_max"},
+        {"swap_k", "-1", "swap_k"},      {"move_tol", "0", "move_tol"},
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        struct vt_params p;
+        struct vt_error err = {0};
+        vt_params_default(&p);
+        assert_int_equal(vt_params_validate(&p, NULL), VT_OK);
+        assert_int_equal(vt_params_set(&p, bad[i][0], bad[i][1], &err), VT_OK);
+        assert_int_equal(vt_params_validate(&p, &err), VT_EPARAM);
+        if (!strstr(err.msg, bad[i][2]))
+            fail_msg("%s=%s: message '%s' does not name the field", bad[i][0], bad[i][1],
+                     err.msg);
+    }
+    struct vt_params p;
+    struct vt_error err = {0};
+    vt_params_default(&p);
+    p.hmin_mm = 2;
+    p.hmax_mm = 1;
+    assert_int_equal(vt_params_validate(&p, &err), VT_EPARAM);
+    assert_non_null(strstr(err.msg, "hmax"));
+    /* malformed text and unknown keys */
+    assert_int_equal(vt_params_set(&p, "telm", "abc", &err), VT_EPARAM);
+    assert_non_null(strstr(err.msg, "number"));
+    assert_int_equal(vt_params_set(&p, "nosuch", "1", &err), VT_EPARAM);
+    assert_non_null(strstr(err.msg, "unknown"));
+    assert_int_equal(vt_params_set(&p, "initial", "sideways", &err), VT_EPARAM);
+    assert_int_equal(vt_params_set(&p, "stages", "3,x", &err), VT_EPARAM);
+    assert_int_equal(vt_params_set(&p, "stages", "3,5,6", &err), VT_OK);
+    assert_int_equal(p.nstages, 3);
+    assert_true(p.stages[2] == 6.0);
+    /* Table I defaults */
+    vt_params_default(&p);
+    assert_true(p.global_tol == 0.12 && p.global_max == 12);
+    assert_true(p.move_tol == 0.1 && p.move_max == 10);
+    assert_true(p.swap_k == 2 && p.swap_max == 20);
+    assert_true(p.refine_len == 1.3 && p.refine_max == 1);
+    assert_true(p.coarsen_len == 0.7 && p.coarsen_max == 10);
+    assert_true(p.relaxation == 1.0);
+}
+
+/* An analytic planar shock layer (h_z small at z = 1/2, growing linearly
+ * away from it; h_x = h_y = 0.1) on a 61^3 background over [0,1]^3,
+ * adapted from a coarse grid: the mesh must conform to it. */
+static void shock_metric(const double x[3], double m[6])
+{
+    double hz = 0.025 + 2.0 * (0.1 - 0.025) * fabs(x[2] - 0.5);
+    m[0] = m[3] = 1.0 / (0.1 * 0.1);
+    m[1] = m[2] = m[4] = 0;
+    m[5] = 1.0 / (hz * hz);
+}
+
+static void test_analytic_shock(void **state)
+{
+    (void)state;
+    const int n = 61;
+    double sp[3] = {1.0 / (n - 1), 1.0 / (n - 1), 1.0 / (n - 1)};
+    struct vt_volume *vol = NULL;
+    assert_int_equal(vt_volume_create(&vol, n, n, n, sp), VT_OK);
+    struct vt_metric_field f = {vol, malloc(6 * sizeof(float) * (size_t)n * n * n)};
+    assert_non_null(f.m);
+    for (int k = 0; k < n; k++)
+        for (int j = 0; j < n; j++)
+            for (int i = 0; i < n; i++) {
+                double x[3] = {i * sp[0], j * sp[1], k * sp[2]}, mm[6];
+                shock_metric(x, mm);
+                for (int c = 0; c < 6; c++)
+                    f.m[6 * ((size_t)i + n * ((size_t)j + (size_t)n * k)) + c] = (float)mm[c];
+            }
+    double hi[3] = {1, 1, 1};
+    int nn[3] = {5, 5, 5};
+    struct vt_mesh *m = NULL;
+    assert_int_equal(vt_mesh_grid(&m, hi, nn), VT_OK);
+    struct vt_params p;
+    vt_params_default(&p);
+    p.refine_len = M_SQRT2;
+    p.coarsen_len = M_SQRT1_2;
+    struct vt_stats st;
+    struct vt_error err = {0};
+    assert_int_equal(vt_adapt_mesh(m, &f, NULL, &p, NULL, &st, &err), VT_OK);
+    if (vt_mesh_check(m, &err) != VT_OK)
+        fail_msg("%s", err.msg);
+    print_message("shock: %lld vertices, in band %.3f, nc mean %.3f, qmin %.3f\n",
+                  (long long)st.nv, st.len_in_band, st.nc_mean, st.q_min);
+    assert_true(st.len_in_band >= 0.92);
+    assert_true(st.nc_mean <= 1.8);
+    /* the expected size of a unit mesh: the metric volume over the volume of
+     * a unit regular tet, within a factor 1.5 */
+    double mv = 0;
+    for (int k = 0; k < 200; k++) {
+        double z = (k + 0.5) / 200, mm[6];
+        double x[3] = {0.5, 0.5, z};
+        shock_metric(x, mm);
+        mv += sqrt(mm[0] * mm[3] * mm[5]) / 200;
+    }
+    double expect = mv / (M_SQRT2 / 12.0);
+    print_message("tets %lld, unit-mesh estimate %.0f\n", (long long)st.nt, expect);
+    assert_true(st.nt > expect / 1.5 && st.nt < expect * 1.5);
+    vt_mesh_destroy(m);
+    free(f.m);
+    vt_volume_destroy(vol);
+}
+
+int main(void)
+{
+    const struct CMUnitTest tests[] = {
+        cmocka_unit_test(test_params_rules),
+        cmocka_unit_test(test_estimate),
+        cmocka_unit_test(test_sphere_40),
+        cmocka_unit_test(test_threads_bitwise),
+        cmocka_unit_test(test_cancel),
+        cmocka_unit_test(test_stages_and_dual),
+        cmocka_unit_test(test_analytic_shock),
+    };
+    return cmocka_run_group_tests(tests, NULL, NULL);
+}
