@@ -128,3 +128,32 @@ clean:
 	rm -rf build
 
 -include $(shell find build -name '*.d' 2>/dev/null)
+
+# ---- fuzzing (tests/fuzz/*_fuzz.c, libFuzzer) ----
+#   make fuzz [FUZZ_SECONDS=60]   builds build/fuzz/ with clang, runs each target
+# The libraries are built by the ordinary rules with clang's coverage and
+# sanitizers (fuzzer-no-link) and warnings left to the debug build; each
+# target links libFuzzer's main.  Crashes land in build/fuzz/artifacts/.
+FUZZ_SECONDS ?= 60
+FUZZ_CC ?= clang
+FUZZ_SAN := -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all
+FUZZ_TARGETS := $(patsubst tests/fuzz/%.c,build/fuzz/tests/fuzz/%,$(wildcard tests/fuzz/*_fuzz.c))
+
+.PHONY: fuzz fuzz-build install
+
+fuzz-build:
+	@mkdir -p build/fuzz/tests/fuzz
+	@$(MAKE) --no-print-directory MODE=fuzz CC=$(FUZZ_CC) WARN=-std=c11 \
+	  OPT="-O1 -g -fno-omit-frame-pointer" SAN="$(FUZZ_SAN)" \
+	  build/fuzz/libvoxsrv.a build/fuzz/libvoxtet.a
+	@for t in $(FUZZ_TARGETS); do \
+	  echo "FUZZ-LD $$t"; \
+	  $(FUZZ_CC) -std=c11 -O1 -g $(CPPFLAGS_ALL) -Itests/fuzz $(PKG_CFLAGS) \
+	    -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -pthread \
+	    -o $$t tests/fuzz/$$(basename $$t).c build/fuzz/libvoxsrv.a build/fuzz/libvoxtet.a \
+	    $(LIBS_SRV) || exit 1; \
+	done
+
+fuzz: deps
+	@$(MAKE) --no-print-directory fuzz-build
+	@sh tests/fuzz/run.sh build/fuzz $(FUZZ_SECONDS)

@@ -15,6 +15,7 @@
 #include <unistd.h>
 
 #include "http.h"
+#include "parse.h"
 
 struct output_kind {
     const char *name;
@@ -159,4 +160,9 @@ enum MHD_Result api_outputs_get(struct api_req *r)
         return api_reply(r, 206, resp);
     }
     return api_reply(r, 200, resp);
+}
+
+int api_parse_range(const char *h, int64_t size, int64_t *lo, int64_t *hi)
+{
+    return parse_range(h, size, lo, hi);
 }

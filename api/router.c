@@ -31,6 +31,7 @@
 #include <uuid/uuid.h>
 
 #include "http.h"
+#include "parse.h"
 #include "token.h"
 
 struct api_server {
@@ -440,4 +441,9 @@ void api_server_stop(struct api_server *s)
     free(s->tls_cert);
     free(s->tls_key);
     free(s);
+}
+
+bool api_route_match(const char *pattern, const char *url, char arg[2][64])
+{
+    return match(pattern, url, arg);
 }
