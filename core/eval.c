@@ -181,7 +181,8 @@ enum vt_status vt_surface_from_tets(struct vt_surface **out, const struct vt_mes
             if (a != VT_NONE && keep[a >> 2])
                 continue;
             const vt_idx *tv = &m->tv[4 * t];
-            st = surface_add(s, &m->xyz[3 * tv[VT_FACE[f][0]]], &m->xyz[3 * tv[VT_FACE[f][1]]],
+            st = surface_add(s, &m->xyz[3 * tv[VT_FACE[f][0]]],
+                             &m->xyz[3 * tv[VT_FACE[f][1]]],
                              &m->xyz[3 * tv[VT_FACE[f][2]]], err);
             if (st != VT_OK)
                 goto fail;
@@ -213,7 +214,8 @@ static bool affine_inverse(double a[3][4], double inv[3][4])
     for (int r = 0; r < 3; r++)
         for (int c = 0; c < 3; c++)
             scale = fmax(scale, fabs(a[r][c]));
-    if (!isfinite(det) || fabs(det) <= 1e-300 || fabs(det) <= 1e-12 * scale * scale * scale)
+    if (!isfinite(det) || fabs(det) <= 1e-300 ||
+        fabs(det) <= 1e-12 * scale * scale * scale)
         return false;
     for (int r = 0; r < 3; r++)
         for (int c = 0; c < 3; c++) {
@@ -305,8 +307,8 @@ enum vt_status vt_region_set_mask(struct vt_region *reg, const struct vt_volume 
         double sr = mask->spacing_mm[r];
         for (int c = 0; c < 3; c++)
             reg->to_mask[r][c] = sr * inv[r][c];
-        reg->to_mask[r][3] =
-            sr * (inv[r][0] * shift[0] + inv[r][1] * shift[1] + inv[r][2] * shift[2] + inv[r][3]);
+        reg->to_mask[r][3] = sr * (inv[r][0] * shift[0] + inv[r][1] * shift[1] +
+                                   inv[r][2] * shift[2] + inv[r][3]);
     }
     return VT_OK;
 }
@@ -421,7 +423,8 @@ void vt_tri_index_destroy(struct vt_tri_index *ix)
     free(ix);
 }
 
-static void tri_cells(const struct vt_tri_index *ix, const double *t, int c0[3], int c1[3])
+static void tri_cells(const struct vt_tri_index *ix, const double *t, int c0[3],
+                      int c1[3])
 {
     for (int d = 0; d < 3; d++) {
         double lo = fmin(fmin(t[d], t[3 + d]), t[6 + d]);
@@ -488,7 +491,8 @@ enum vt_status vt_tri_index_create(struct vt_tri_index **out, const struct vt_su
             for (int k = c0[2]; k <= c1[2]; k++)
                 for (int j = c0[1]; j <= c1[1]; j++)
                     for (int i = c0[0]; i <= c1[0]; i++) {
-                        size_t c = (size_t)i + (size_t)ix->n[0] * (j + (size_t)ix->n[1] * k);
+                        size_t c =
+                            (size_t)i + (size_t)ix->n[0] * (j + (size_t)ix->n[1] * k);
                         if (pass == 0)
                             ix->start[c + 1]++;
                         else
@@ -515,8 +519,8 @@ nomem:
                         (long long)s->ntri);
 }
 
-static void visit_cell(const struct vt_tri_index *ix, int i, int j, int k, const double p[3],
-                       double *best2, int64_t *best)
+static void visit_cell(const struct vt_tri_index *ix, int i, int j, int k,
+                       const double p[3], double *best2, int64_t *best)
 {
     size_t c = (size_t)i + (size_t)ix->n[0] * (j + (size_t)ix->n[1] * k);
     for (int64_t q = ix->start[c]; q < ix->start[c + 1]; q++) {
@@ -546,7 +550,8 @@ static double outside_bound(const struct vt_tri_index *ix, const int c[3], int r
     return b;
 }
 
-double vt_tri_index_nearest(const struct vt_tri_index *ix, const double p[3], int64_t *tri)
+double vt_tri_index_nearest(const struct vt_tri_index *ix, const double p[3],
+                            int64_t *tri)
 {
     int c[3];
     for (int d = 0; d < 3; d++) {
@@ -664,15 +669,16 @@ static enum vt_status sample_surface(const struct vt_surface *s, const struct ta
 }
 
 /* The sphere's side: a Fibonacci lattice, N points at equal area. */
-static void sample_sphere(const struct vt_region *reg, const struct vt_tri_index *ix, int n,
-                          double *sum, struct vt_hausdorff_side *out)
+static void sample_sphere(const struct vt_region *reg, const struct vt_tri_index *ix,
+                          int n, double *sum, struct vt_hausdorff_side *out)
 {
     const double golden = M_PI * (3 - sqrt(5.0));
     double total = 0, mx = 0;
     for (int i = 0; i < n; i++) {
-        double z = 1 - (2.0 * i + 1) / n, rad = sqrt(fmax(0, 1 - z * z)), phi = golden * i;
-        double p[3] = {reg->c[0] + reg->r * rad * cos(phi), reg->c[1] + reg->r * rad * sin(phi),
-                       reg->c[2] + reg->r * z};
+        double z = 1 - (2.0 * i + 1) / n, rad = sqrt(fmax(0, 1 - z * z)),
+               phi = golden * i;
+        double p[3] = {reg->c[0] + reg->r * rad * cos(phi),
+                       reg->c[1] + reg->r * rad * sin(phi), reg->c[2] + reg->r * z};
         double d = vt_tri_index_nearest(ix, p, NULL);
         total += d;
         mx = fmax(mx, d);
@@ -711,7 +717,8 @@ enum vt_status vt_eval_hausdorff_surface(const struct vt_surface *s,
         if (st != VT_OK)
             goto fail;
         if (rs->ntri == 0) {
-            st = vt_error_set(err, VT_EINVAL, "hausdorff: the mask holds no voxel of label %d",
+            st = vt_error_set(err, VT_EINVAL,
+                              "hausdorff: the mask holds no voxel of label %d",
                               reg->label);
             goto fail;
         }
@@ -722,8 +729,8 @@ enum vt_status vt_eval_hausdorff_surface(const struct vt_surface *s,
         st = sample_surface(rs, &to_mesh, opts->samples, opts->seed ^ 0x5bd1e995u, &sr,
                             &h.ref_to_mesh, err);
         if (st == VT_OK)
-            st = sample_surface(s, &to_ref, opts->samples, opts->seed, &sm, &h.mesh_to_ref,
-                                err);
+            st = sample_surface(s, &to_ref, opts->samples, opts->seed, &sm,
+                                &h.mesh_to_ref, err);
         if (st != VT_OK)
             goto fail;
         double d2 = 0;

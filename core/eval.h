@@ -118,7 +118,8 @@ void vt_tri_index_destroy(struct vt_tri_index *ix);
 
 /* Distance from p to the nearest triangle; *tri (optional) receives its
  * index.  Queries only read the index: concurrent queries are safe. */
-double vt_tri_index_nearest(const struct vt_tri_index *ix, const double p[3], int64_t *tri);
+double vt_tri_index_nearest(const struct vt_tri_index *ix, const double p[3],
+                            int64_t *tri);
 
 /* Hausdorff measures: one-sided means and maxima, and the symmetric ones
  * (max of the two maxima, mean over the samples of both sides). */
@@ -129,7 +130,7 @@ struct vt_hausdorff_side {
 
 struct vt_hausdorff {
     struct vt_hausdorff_side ref_to_mesh, mesh_to_ref, symmetric;
-    double diagonal;      /* of the reference's bounding box */
+    double diagonal;                       /* of the reference's bounding box */
     int64_t mesh_triangles, ref_triangles; /* ref_triangles 0 for the sphere */
 };
 

@@ -17,39 +17,40 @@
 
 static void usage(FILE *f)
 {
-    fprintf(f,
-            "usage: voxtet eval MESH.{vtu,msh,mesh} [--sphere cx,cy,cz,r | --mask MASK.nii.gz "
-            "[--label L]]\n"
-            "                   [--threshold 0.1] [--samples 20000] [--seed 1] [--json]\n"
-            "\n"
-            "  threshold  tets whose four vertex intensities are >= fraction * max\n"
-            "  inside     tets whose four vertices are inside the reference (sphere in\n"
-            "             scanner mm, or mask voxels of label L, any non-zero without\n"
-            "             --label, through the mask's affine); volume ratio to the\n"
-            "             reference (4/3 pi r^3, or voxel count x voxel volume)\n"
-            "  hausdorff  between the inside region's boundary (faces between kept and\n"
-            "             other tets, and kept faces on the box) and the reference\n"
-            "             surface (the sphere, or the mask's voxel faces): ref_to_mesh\n"
-            "             (N points on the reference, Fibonacci lattice on the sphere),\n"
-            "             mesh_to_ref (N area-weighted points on the region's surface),\n"
-            "             symmetric (max of both maxima, mean of all samples); vertices\n"
-            "             and centroids of triangles enter the maxima too; each value\n"
-            "             also divided by the diagonal of the reference's bounding box.\n"
-            "             The same for the threshold region under threshold.hausdorff.\n");
+    fputs("usage: voxtet eval MESH.{vtu,msh,mesh}\n"
+          "         [--sphere cx,cy,cz,r | --mask MASK.nii.gz [--label L]]\n"
+          "         [--threshold 0.1] [--samples 20000] [--seed 1] [--json]\n"
+          "\n"
+          "  threshold  tets whose four vertex intensities are >= fraction * max\n"
+          "             (a Medit file has no intensities: every tet is kept)\n"
+          "  inside     tets whose four vertices are inside the reference (sphere in\n"
+          "             scanner mm, or mask voxels of label L, any non-zero without\n"
+          "             --label, through the mask's affine); volume ratio to the\n"
+          "             reference (4/3 pi r^3, or voxel count x voxel volume)\n"
+          "  hausdorff  between the inside region's boundary (faces between kept and\n"
+          "             other tets, and kept faces on the box) and the reference\n"
+          "             surface (the sphere, or the mask's voxel faces): ref_to_mesh\n"
+          "             (N points on the reference, Fibonacci lattice on the sphere),\n"
+          "             mesh_to_ref (N area-weighted points on the region's surface),\n"
+          "             symmetric (max of both maxima, mean of all samples); vertices\n"
+          "             and centroids of triangles enter the maxima too; each value\n"
+          "             also divided by the diagonal of the reference's bounding box.\n"
+          "             The same for the threshold region under threshold.hausdorff.\n",
+          f);
 }
 
 static json_t *side_json(const struct vt_hausdorff_side *s, double diag)
 {
-    return json_pack("{s:f, s:f, s:f, s:f, s:I}", "mean", s->mean, "max", s->max, "mean_ratio",
-                     s->mean / diag, "max_ratio", s->max / diag, "samples",
+    return json_pack("{s:f, s:f, s:f, s:f, s:I}", "mean", s->mean, "max", s->max,
+                     "mean_ratio", s->mean / diag, "max_ratio", s->max / diag, "samples",
                      (json_int_t)s->samples);
 }
 
 /* The hausdorff object of a kept region, or JSON null when the region is
  * empty (nothing to measure); NULL on another failure. */
 static json_t *hausdorff_json(const struct vt_mesh *m, const uint8_t *keep,
-                              const struct vt_region *reg, const struct vt_hausdorff_opts *o,
-                              int64_t nkept)
+                              const struct vt_region *reg,
+                              const struct vt_hausdorff_opts *o, int64_t nkept)
 {
     if (nkept == 0)
         return json_null();
@@ -154,8 +155,8 @@ int srv_cmd_eval(int argc, char **argv)
     int64_t nkeep;
     double vkeep = vt_eval_threshold(m, thr, keep, &nkeep);
     j = json_pack("{s:s, s:I, s:I, s:{s:f, s:I, s:f}}", "mesh", in, "vertices",
-                  (json_int_t)m->nv, "tets", (json_int_t)m->nt, "threshold",
-                  "fraction", thr, "tets", (json_int_t)nkeep, "volume", vkeep);
+                  (json_int_t)m->nv, "tets", (json_int_t)m->nt, "threshold", "fraction",
+                  thr, "tets", (json_int_t)nkeep, "volume", vkeep);
     if (!j)
         goto done;
     struct vt_region reg = {0};
@@ -174,7 +175,8 @@ int srv_cmd_eval(int argc, char **argv)
     }
     if (have_sphere || maskpath) {
         int64_t nin;
-        double vin = vt_eval_inside_mark(m, &reg, inside, &nin), vref = vt_region_volume(&reg);
+        double vin = vt_eval_inside_mark(m, &reg, inside, &nin),
+               vref = vt_region_volume(&reg);
         if (vref <= 0) {
             fprintf(stderr, "voxtet eval: the reference region is empty\n");
             goto done;
@@ -188,10 +190,10 @@ int srv_cmd_eval(int argc, char **argv)
         json_object_set_new(json_object_get(j, "threshold"), "ratio",
                             json_real(vkeep / vref));
         json_object_set_new(json_object_get(j, "threshold"), "hausdorff", hthr);
-        json_object_set_new(j, "inside", json_pack("{s:I, s:f, s:f, s:f}", "tets",
-                                                   (json_int_t)nin, "volume", vin,
-                                                   "reference_volume", vref, "ratio",
-                                                   vin / vref));
+        json_object_set_new(j, "inside",
+                            json_pack("{s:I, s:f, s:f, s:f}", "tets", (json_int_t)nin,
+                                      "volume", vin, "reference_volume", vref, "ratio",
+                                      vin / vref));
         json_object_set_new(j, "hausdorff", hin);
     }
     if (json) {

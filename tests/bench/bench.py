@@ -364,7 +364,7 @@ def search_steps(run, target):
                 return
 
 
-TRUNK_BUDGET_S = 60 if QUICK else 480
+TRUNK_BUDGET_S = 60 if QUICK else 360
 TRUNK_RUN_TIMEOUT_S = 60 if QUICK else 150
 T_TRUNK = time.time()
 trunk_rows, wins, comps = [], {"aniso": 0, "iso": 0, "tie": 0}, 0

@@ -11,7 +11,9 @@
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
+
 #include <cmocka.h>
+
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -100,7 +102,8 @@ static void test_point_triangle_against_lattice(void **state)
             for (int j = 0; i + j <= k; j++) {
                 double u = (double)i / k, w = (double)j / k, q2 = 0;
                 for (int c = 0; c < 3; c++) {
-                    double q = v[0][c] + u * (v[1][c] - v[0][c]) + w * (v[2][c] - v[0][c]);
+                    double q =
+                        v[0][c] + u * (v[1][c] - v[0][c]) + w * (v[2][c] - v[0][c]);
                     q2 += (p[c] - q) * (p[c] - q);
                 }
                 best = fmin(best, sqrt(q2));
@@ -172,7 +175,8 @@ static void test_index_matches_brute_force(void **state)
     sf->lo[2] = sf->hi[2] = 1;
     sf->hi[0] = sf->hi[1] = 1;
     assert_int_equal(vt_tri_index_create(&ix, sf, NULL), VT_OK);
-    assert_true(fabs(vt_tri_index_nearest(ix, (double[]){0.2, 0.2, -2}, NULL) - 3) < 1e-12);
+    assert_true(fabs(vt_tri_index_nearest(ix, (double[]){0.2, 0.2, -2}, NULL) - 3) <
+                1e-12);
     assert_true(fabs(vt_tri_index_nearest(ix, (double[]){2, 0, 1}, NULL) - 1) < 1e-12);
     vt_tri_index_destroy(ix);
     vt_surface_destroy(sf);
@@ -233,7 +237,8 @@ static void test_inside_axis_aligned_mask(void **state)
             cx += m->xyz[3 * m->tv[4 * t + k]] / 4;
         bool want = cx > 1;
         for (int k = 0; k < 4 && want; k++)
-            want = m->xyz[3 * m->tv[4 * t + k] + 1] <= 1 && m->xyz[3 * m->tv[4 * t + k] + 2] <= 1;
+            want = m->xyz[3 * m->tv[4 * t + k] + 1] <= 1 &&
+                   m->xyz[3 * m->tv[4 * t + k] + 2] <= 1;
         assert_int_equal(keep[t], want);
     }
     /* a singular affine is refused */
@@ -402,8 +407,8 @@ static void test_hausdorff_cube_faces(void **state)
     assert_true(fabs(hd.mesh_to_ref.mean - fm) < 2e-3);
     /* the Fibonacci lattice is equal-area: a quadrature itself */
     assert_true(fabs(hd.ref_to_mesh.mean - sm) < 1e-3);
-    assert_true(fabs(hd.symmetric.mean - (hd.ref_to_mesh.mean + hd.mesh_to_ref.mean) / 2) <
-                1e-12);
+    assert_true(fabs(hd.symmetric.mean -
+                     (hd.ref_to_mesh.mean + hd.mesh_to_ref.mean) / 2) < 1e-12);
 
     /* a mask whose voxel faces are the cube's faces: voxels of 0.25 with
      * image-frame centres at i/4, the mesh shifted by 1/8: voxels 1..4 */
@@ -414,8 +419,8 @@ static void test_hausdorff_cube_faces(void **state)
             for (int i = 1; i <= 4; i++)
                 v->data[i + 8 * (j + 8 * k)] = 3;
     struct vt_region mask;
-    assert_int_equal(vt_region_set_mask(&mask, v, 3, (double[]){0.125, 0.125, 0.125}, NULL),
-                     VT_OK);
+    assert_int_equal(
+        vt_region_set_mask(&mask, v, 3, (double[]){0.125, 0.125, 0.125}, NULL), VT_OK);
     struct vt_surface *ms = NULL;
     assert_int_equal(vt_surface_from_mask(&ms, &mask, NULL), VT_OK);
     assert_int_equal(ms->ntri, 6 * 16 * 2);
