@@ -58,6 +58,7 @@ struct api_req {
     bool up_too_many_voxels;    /* plain header says more than --max-voxels */
     int64_t up_voxels;
     bool up_failed;    /* a write error; answered with 500 */
+    bool up_no_space;  /* ... because the disk is full: 507 */
     bool up_too_large; /* over up_limit: the rest is discarded, 413 at the end */
     bool up_bad_magic; /* first bytes are not NIfTI or gzip: discarded, 422 */
 };

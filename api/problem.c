@@ -32,6 +32,7 @@ static const struct problem by_status[] = {
     {422, "unprocessable", "Unprocessable request"},
     {500, "internal", "Internal server error"},
     {503, "unavailable", "Service unavailable"},
+    {507, "insufficient-storage", "Insufficient storage"},
 };
 
 static const struct problem by_slug[] = {

@@ -152,8 +152,10 @@ void api_volumes_upload_data(struct api_req *r, const char *data, size_t n)
         if (k < 0 && errno == EINTR)
             continue;
         if (k <= 0) {
+            int e = k < 0 ? errno : ENOSPC;
             srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "upload_write_failed", "%s",
-                     strerror(errno));
+                     strerror(e));
+            r->up_no_space = e == ENOSPC || e == EDQUOT || e == EFBIG;
             r->up_failed = true;
             drop_file(r);
             return;
@@ -234,6 +236,11 @@ enum MHD_Result api_volumes_create(struct api_req *r)
         return api_problem(r, 413, NULL,
                            "the upload is larger than this server's limit of %lld MiB",
                            (long long)r->deps->cfg->max_upload_mb);
+    if (r->up_no_space)
+        return api_problem(r, 507, NULL,
+                           "the server's data disk is full; the upload was not stored "
+                           "(request id %s)",
+                           r->id);
     if (r->up_failed)
         return api_problem(r, 500, NULL, "the upload could not be stored; request id %s",
                            r->id);

@@ -67,6 +67,24 @@ static double mono_s(void)
     return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
+/* ---- fault injection (tests only) ----
+ *
+ * VOXTET_FAULT, read only when set, makes a worker fail on purpose so the
+ * fault tests (tests/api/faults.sh, crash.sh) can drive the error paths of
+ * the real daemon: "adapt" fails the core call as an internal error would,
+ * "outputs" fails the output writing after the first file, and
+ * "slow-outputs=MS" sleeps MS milliseconds before each output file to
+ * widen the window in which a crash lands while outputs are written.
+ * Unset (production), none of this runs. */
+static int fault_ms(const char *name)
+{
+    const char *f = getenv("VOXTET_FAULT");
+    size_t n = strlen(name);
+    if (!f || strncmp(f, name, n) != 0 || (f[n] != '\0' && f[n] != '='))
+        return -1;
+    return f[n] == '=' ? atoi(f + n + 1) : 0;
+}
+
 /* ---- progress hook ---- */
 
 struct run_ctx {
@@ -221,6 +239,13 @@ static enum srv_status write_outputs(struct srv_workers *w, const struct srv_job
         }
         struct vt_error ve;
         vt_error_clear(&ve);
+        int slow = fault_ms("slow-outputs");
+        if (slow > 0)
+            nanosleep(&(struct timespec){slow / 1000, (slow % 1000) * 1000000L}, NULL);
+        if (i > 0 && fault_ms("outputs") >= 0) {
+            st = srv_error_set(err, SRV_EIO, "writing %s: injected fault", name);
+            goto fail;
+        }
         if (vt_meshio_write(path, m, (const double(*)[4])xf, q, nc, &ve) != VT_OK) {
             st = srv_error_set(err, SRV_EIO, "writing %s: %s", name, ve.msg);
             goto fail;
@@ -339,8 +364,12 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
     struct vt_error ve;
     vt_error_clear(&ve);
     enum vt_status st = VT_ECANCELLED;
-    if (!j->cancel_requested && !atomic_load(&s->cancel))
-        st = vt_adapt_run(vol, &p, &hooks, &mesh, &fin, &ve);
+    if (!j->cancel_requested && !atomic_load(&s->cancel)) {
+        if (fault_ms("adapt") >= 0)
+            st = vt_error_set(&ve, VT_EINTERNAL, "injected fault (VOXTET_FAULT=adapt)");
+        else
+            st = vt_adapt_run(vol, &p, &hooks, &mesh, &fin, &ve);
+    }
     flush_pending(&ctx);
     int reason = atomic_load(&s->reason);
     if (reason == STOP_LOST) {
@@ -364,7 +393,13 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
         } else {
             srv_logf(w->o.log, SRV_LOG_ERROR, j->id, "job_outputs_failed", "%s", err.msg);
             srv_files_remove_job(w->o.files, j->id);
-            finish(s, j, SRV_JOB_FAILED, "the outputs could not be written", t0);
+            /* A full disk is the one cause the operator can act on at once. */
+            finish(s, j, SRV_JOB_FAILED,
+                   strstr(err.msg, strerror(ENOSPC)) || strstr(err.msg, strerror(EFBIG))
+                       ? "the outputs could not be written: no space left on the "
+                         "server's data disk"
+                       : "the outputs could not be written",
+                   t0);
         }
     }
     vt_mesh_destroy(mesh);
