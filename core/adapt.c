@@ -19,7 +19,6 @@
 #include "adapt.h"
 
 #include <math.h>
-#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
@@ -223,8 +222,6 @@ static enum vt_status swaps_and_moves(struct run *u, bool all)
         return rc;
     for (int i = 0; i < p->move_max; i++) {
         double d = move_sweep(u, all);
-        if (getenv("VT_DEBUG"))
-            fprintf(stderr, "move sweep %d: %g\n", i, d);
         if (d < 0)
             return VT_ECANCELLED;
         if (d < p->move_tol)
