@@ -41,8 +41,10 @@ struct vt_stats {
     /* metric quality in [0,1] */
     double q_min, q_mean;
     int64_t q_hist[VT_HIST_BINS];
-    /* non-conformity, paper Eq. 9 */
+    /* non-conformity, paper Eq. 9, over the tets where it is finite; tets
+     * whose M_K does not exist (flat in the metric) are counted apart */
     double nc_mean, nc_median, nc_max;
+    int64_t nc_infinite;
     /* operations done so far (whole run) */
     int64_t n_split, n_collapse, n_swap, n_move;
     double elapsed_s;

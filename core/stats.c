@@ -169,7 +169,7 @@ enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
     st->len_hist_max = LEN_HIST_MAX;
 
     double qs = 0, qmin = INFINITY, ncs = 0, ncmax = 0;
-    int64_t nlive = 0;
+    int64_t nlive = 0, nfin = 0;
     memset(st->q_hist, 0, sizeof st->q_hist);
     for (vt_idx t = 0; t < m->nt; t++) {
         if (isnan(q[t]))
@@ -177,15 +177,19 @@ enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
         qs += q[t];
         qmin = fmin(qmin, q[t]);
         st->q_hist[bin(q[t], 1.0)]++;
+        nlive++;
+        if (!isfinite(nc[t]))
+            continue;
         ncs += nc[t];
         ncmax = fmax(ncmax, nc[t]);
-        nc[nlive++] = nc[t];
+        nc[nfin++] = nc[t];
     }
     st->q_mean = nlive ? qs / nlive : 0;
     st->q_min = nlive ? qmin : 0;
-    st->nc_mean = nlive ? ncs / nlive : 0;
+    st->nc_mean = nfin ? ncs / nfin : 0;
     st->nc_max = ncmax;
-    st->nc_median = nlive ? select_kth(nc, nlive, nlive / 2) : 0;
+    st->nc_median = nfin ? select_kth(nc, nfin, nfin / 2) : 0;
+    st->nc_infinite = nlive - nfin;
 fail:
     free(pairs);
     free(len);

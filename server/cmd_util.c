@@ -89,17 +89,18 @@ json_t *srv_stats_json(const struct vt_stats *st)
 {
     return json_pack(
         "{s:I, s:I, s:{s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:o}, s:{s:f, s:f, s:o},"
-        " s:{s:f, s:f, s:f}, s:{s:I, s:I, s:I, s:I}, s:f, s:i, s:i, s:i, s:s, s:f}",
-        "vertices", (json_int_t)st->nv, "tets", (json_int_t)st->nt, "edge_length", "count",
-        (json_int_t)st->n_edges, "mean", st->len_mean, "std", st->len_std, "min",
+        " s:{s:f, s:f, s:f, s:I}, s:{s:I, s:I, s:I, s:I}, s:f, s:i, s:i, s:i, s:s, s:f}",
+        "vertices", (json_int_t)st->nv, "tets", (json_int_t)st->nt, "edge_length",
+        "count", (json_int_t)st->n_edges, "mean", st->len_mean, "std", st->len_std, "min",
         st->len_min, "max", st->len_max, "in_band", st->len_in_band, "histogram_max",
         st->len_hist_max, "histogram", hist(st->len_hist), "quality", "min", st->q_min,
         "mean", st->q_mean, "histogram", hist(st->q_hist), "nonconformity", "mean",
-        st->nc_mean, "median", st->nc_median, "max", st->nc_max, "operations", "splits",
-        (json_int_t)st->n_split, "collapses", (json_int_t)st->n_collapse, "swaps",
-        (json_int_t)st->n_swap, "moves", (json_int_t)st->n_move, "elapsed_s", st->elapsed_s,
-        "stage", st->stage, "stages", st->nstages, "iteration", st->iteration, "phase",
-        vt_phase_name(st->phase), "progress", st->progress);
+        st->nc_mean, "median", st->nc_median, "max", st->nc_max, "infinite",
+        (json_int_t)st->nc_infinite, "operations", "splits", (json_int_t)st->n_split,
+        "collapses", (json_int_t)st->n_collapse, "swaps", (json_int_t)st->n_swap, "moves",
+        (json_int_t)st->n_move, "elapsed_s", st->elapsed_s, "stage", st->stage, "stages",
+        st->nstages, "iteration", st->iteration, "phase", vt_phase_name(st->phase),
+        "progress", st->progress);
 }
 
 void srv_progress_print(const struct vt_stats *st, void *user)
@@ -109,8 +110,9 @@ void srv_progress_print(const struct vt_stats *st, void *user)
         return;
     if (pr->tty) {
         int w = 30, k = (int)lround(st->progress * w);
-        fprintf(stderr, "\r[%.*s%*s] %3.0f%% stage %d/%d it %2d %-7s %7lld verts %8lld tets "
-                        "in-band %4.1f%%",
+        fprintf(stderr,
+                "\r[%.*s%*s] %3.0f%% stage %d/%d it %2d %-7s %7lld verts %8lld tets "
+                "in-band %4.1f%%",
                 k, "##############################", w - k, "", 100 * st->progress,
                 st->stage + 1, st->nstages, st->iteration, vt_phase_name(st->phase),
                 (long long)st->nv, (long long)st->nt, 100 * st->len_in_band);

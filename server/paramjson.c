@@ -183,19 +183,19 @@ static json_t *hist(const int64_t *h)
 
 json_t *srv_stats_to_json(const struct vt_stats *st)
 {
-    return json_pack("{sI sI sI s{so so so so so so so} s{so so so} s{so so so}"
-                     " s{sI sI sI sI} so si si si ss so}",
-                     "vertices", (json_int_t)st->nv, "tets", (json_int_t)st->nt, "edges",
-                     (json_int_t)st->n_edges, "edge_length", "mean", num(st->len_mean),
-                     "std", num(st->len_std), "min", num(st->len_min), "max",
-                     num(st->len_max), "share_in_band", num(st->len_in_band), "hist_max",
-                     num(st->len_hist_max), "hist", hist(st->len_hist), "quality", "min",
-                     num(st->q_min), "mean", num(st->q_mean), "hist", hist(st->q_hist),
-                     "nonconformity", "mean", num(st->nc_mean), "median",
-                     num(st->nc_median), "max", num(st->nc_max), "operations", "splits",
-                     (json_int_t)st->n_split, "collapses", (json_int_t)st->n_collapse,
-                     "swaps", (json_int_t)st->n_swap, "moves", (json_int_t)st->n_move,
-                     "elapsed_s", num(st->elapsed_s), "stage", st->stage, "nstages",
-                     st->nstages, "iteration", st->iteration, "phase",
-                     srv_phase_name((int)st->phase), "progress", num(st->progress));
+    return json_pack(
+        "{sI sI sI s{so so so so so so so} s{so so so} s{so so so sI}"
+        " s{sI sI sI sI} so si si si ss so}",
+        "vertices", (json_int_t)st->nv, "tets", (json_int_t)st->nt, "edges",
+        (json_int_t)st->n_edges, "edge_length", "mean", num(st->len_mean), "std",
+        num(st->len_std), "min", num(st->len_min), "max", num(st->len_max),
+        "share_in_band", num(st->len_in_band), "hist_max", num(st->len_hist_max), "hist",
+        hist(st->len_hist), "quality", "min", num(st->q_min), "mean", num(st->q_mean),
+        "hist", hist(st->q_hist), "nonconformity", "mean", num(st->nc_mean), "median",
+        num(st->nc_median), "max", num(st->nc_max), "infinite",
+        (json_int_t)st->nc_infinite, "operations", "splits", (json_int_t)st->n_split,
+        "collapses", (json_int_t)st->n_collapse, "swaps", (json_int_t)st->n_swap, "moves",
+        (json_int_t)st->n_move, "elapsed_s", num(st->elapsed_s), "stage", st->stage,
+        "nstages", st->nstages, "iteration", st->iteration, "phase",
+        srv_phase_name((int)st->phase), "progress", num(st->progress));
 }
