@@ -537,6 +537,10 @@ enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *fi
     return VT_OK;
 }
 
+/* Adapted meshes hold more tets than a perfect unit mesh: measured on the
+ * paper's sphere (TELM 2 to 20), 1.6 to 1.8 times the metric-volume count. */
+#define VT_TETS_PER_UNIT 2.0
+
 enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p_in,
                                  struct vt_estimate *out, struct vt_error *err)
 {
@@ -544,30 +548,50 @@ enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_pa
     enum vt_status rc = vt_params_validate(&p, err);
     if (rc != VT_OK)
         return rc;
+    if (vol->nx < 2 || vol->ny < 2 || vol->nz < 2)
+        return vt_error_set(err, VT_EINVAL,
+                            "volume: every dimension must be >= 2 voxels to mesh");
     vt_params_resolve(&p, vol);
     double nvox = (double)vol->nx * vol->ny * vol->nz;
     double hi[3];
     vt_volume_box(vol, hi);
-    double boxv = hi[0] * hi[1] * hi[2];
-    /* A unit mesh has one tet per sqrt(2)/12 of metric volume.  Without
-     * the field, bound the metric density by the size limits: the mesh has
-     * at most the tets of a unit mesh at the finest size over the boundary
-     * layers; here the expected size is that of a mesh at hmax over the box
-     * plus one voxel-thick layer per voxel surface of the box at hmin. */
-    double unit = M_SQRT2 / 12.0;
-    double tets_hmax = boxv / (unit * pow(p.hmax_mm, 3));
-    double grid_tets = 0;
+    /* A unit mesh has one tet per sqrt(2)/12 of metric volume, the integral
+     * of sqrt(det M): a sum over the voxels of each stage's field (the
+     * finest stage decides). */
+    double unit = M_SQRT2 / 12.0, vvox = vol->spacing_mm[0] * vol->spacing_mm[1] *
+                                          vol->spacing_mm[2];
+    double metric_tets = 0;
+    for (int s = 0; s < vt_params_stage_count(&p); s++) {
+        struct vt_metric_params mp = {vt_params_stage_telm(&p, s), p.hmin_mm, p.hmax_mm,
+                                      p.stretch};
+        struct vt_metric_field *f = NULL;
+        if ((rc = vt_metric_field_create(&f, vol, p.hessian_rings, &mp, p.threads)) != VT_OK)
+            return vt_error_set(err, rc, "estimate: metric field: %s",
+                                vt_status_message(rc));
+        double sum = 0;
+        for (size_t i = 0; i < (size_t)nvox; i++) {
+            const float *m = &f->m[6 * i];
+            double mm[6] = {m[0], m[1], m[2], m[3], m[4], m[5]};
+            sum += sqrt(fmax(vt_sym3_det(mm), 0.0));
+        }
+        vt_metric_field_destroy(f);
+        metric_tets = fmax(metric_tets, sum * vvox / unit);
+    }
+    double grid_tets;
     if (p.initial == VT_INITIAL_DUAL)
         grid_tets = 6.0 * (vol->nx - 1) * (vol->ny - 1) * (double)(vol->nz - 1);
     else
         grid_tets = 6.0 * ceil(hi[0] / p.coarse_mm) * ceil(hi[1] / p.coarse_mm) *
                     ceil(hi[2] / p.coarse_mm);
-    double expected = fmax(tets_hmax, fmin(grid_tets, 6.0 * nvox));
+    double expected = VT_TETS_PER_UNIT * metric_tets;
     out->expected_tets = expected;
     out->expected_nv = expected / 5.5;
-    double mesh_tets = fmax(expected, grid_tets);
-    /* per tet: connectivity + adjacency 32 B, quality/non-conformity and
-     * edge work arrays ~ 80 B; per vertex ~ 90 B. */
+    /* The largest mesh of the run: the initial one, or the adapted one with
+     * the refinement overshoot of a phase (half as many again). */
+    double mesh_tets = fmax(grid_tets, 1.5 * expected);
+    /* volume 4 B + field 24 B per voxel; per tet: connectivity and
+     * adjacency 32 B, statistics and edge work arrays ~80 B; per vertex
+     * ~90 B. */
     out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 112.0 + mesh_tets / 5.5 * 90.0;
     return VT_OK;
 }

@@ -70,8 +70,11 @@ struct vt_estimate {
     double peak_bytes;     /* volume + metric field + the largest mesh, with margin */
 };
 
-/* Estimates a job without running it (cheap: one pass over the metric
- * field is done when `field` is given; otherwise from the volume size). */
+/* Estimates a job without running it: computes the metric field of every
+ * stage (the cost of a job's metric step, about a second for 9 million
+ * voxels) and integrates sqrt(det M) over the volume: the tet count of a
+ * unit mesh, times the measured overshoot of adapted meshes (2), and the
+ * peak memory of the largest mesh of the run. */
 enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p,
                                  struct vt_estimate *out, struct vt_error *err);
 

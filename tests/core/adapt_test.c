@@ -76,6 +76,11 @@ static void test_sphere_40(void **state)
                   (long long)st.nv, (long long)st.nt, st.len_in_band, st.q_min, st.nc_mean);
     assert_int_equal(st.nv, m->nv);
     assert_int_equal(st.nt, m->nt);
+    /* the up-front estimate is of the right size */
+    struct vt_estimate est;
+    assert_int_equal(vt_adapt_estimate(vol, &p, &est, NULL), VT_OK);
+    print_message("estimated %.0f tets, got %lld\n", est.expected_tets, (long long)st.nt);
+    assert_true(st.nt > est.expected_tets / 2 && st.nt < est.expected_tets * 2);
     assert_true(st.len_in_band >= 0.78);
     assert_true(st.q_min > 0.05);
     assert_true(st.nv > 500 && st.nv < 5000);
@@ -186,6 +191,13 @@ static void test_estimate(void **state)
     assert_int_equal(vt_adapt_estimate(vol, &p, &dual, NULL), VT_OK);
     assert_true(coarse.peak_bytes > 24.0 * 24 * 24 * 28);
     assert_true(dual.peak_bytes > coarse.peak_bytes);
+    /* a finer target is a bigger job */
+    p.initial = VT_INITIAL_COARSE;
+    p.telm = 2;
+    struct vt_estimate fine;
+    assert_int_equal(vt_adapt_estimate(vol, &p, &fine, NULL), VT_OK);
+    assert_true(fine.expected_tets > 3 * coarse.expected_tets);
+    assert_true(fine.peak_bytes > coarse.peak_bytes);
     p.telm = -1;
     struct vt_error err = {0};
     assert_int_equal(vt_adapt_estimate(vol, &p, &dual, &err), VT_EPARAM);
