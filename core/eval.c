@@ -412,6 +412,7 @@ struct vt_tri_index {
     int n[3];
     int64_t *start; /* n0 n1 n2 + 1 offsets into items */
     int64_t *items; /* triangle ids, by cell */
+    double *box;    /* 6 per triangle: lo, hi, to skip exact tests cheaply */
 };
 
 void vt_tri_index_destroy(struct vt_tri_index *ix)
@@ -420,6 +421,7 @@ void vt_tri_index_destroy(struct vt_tri_index *ix)
         return;
     free(ix->start);
     free(ix->items);
+    free(ix->box);
     free(ix);
 }
 
@@ -482,8 +484,16 @@ enum vt_status vt_tri_index_create(struct vt_tri_index **out, const struct vt_su
     index_layout(ix, s);
     size_t ncell = (size_t)ix->n[0] * ix->n[1] * ix->n[2];
     ix->start = calloc(ncell + 1, sizeof *ix->start);
-    if (!ix->start)
+    ix->box = malloc((size_t)s->ntri * 6 * sizeof *ix->box);
+    if (!ix->start || !ix->box)
         goto nomem;
+    for (int64_t t = 0; t < s->ntri; t++) {
+        const double *tr = &s->tri[9 * t];
+        for (int d = 0; d < 3; d++) {
+            ix->box[6 * t + d] = fmin(fmin(tr[d], tr[3 + d]), tr[6 + d]);
+            ix->box[6 * t + 3 + d] = fmax(fmax(tr[d], tr[3 + d]), tr[6 + d]);
+        }
+    }
     for (int pass = 0; pass < 2; pass++) {
         for (int64_t t = 0; t < s->ntri; t++) {
             int c0[3], c1[3];
@@ -524,6 +534,18 @@ static void visit_cell(const struct vt_tri_index *ix, int i, int j, int k,
 {
     size_t c = (size_t)i + (size_t)ix->n[0] * (j + (size_t)ix->n[1] * k);
     for (int64_t q = ix->start[c]; q < ix->start[c + 1]; q++) {
+        /* the distance to the triangle's box bounds the exact one below:
+         * far triangles and repeats from other cells cost six compares */
+        const double *b = &ix->box[6 * ix->items[q]];
+        double lb = 0;
+        for (int d = 0; d < 3; d++) {
+            double e = b[d] - p[d] > 0       ? b[d] - p[d]
+                       : p[d] - b[3 + d] > 0 ? p[d] - b[3 + d]
+                                             : 0;
+            lb += e * e;
+        }
+        if (lb >= *best2)
+            continue;
         const double *t = &ix->s->tri[9 * ix->items[q]];
         double d2 = vt_point_triangle_dist2(p, t, t + 3, t + 6, NULL);
         if (d2 < *best2) {
@@ -542,10 +564,16 @@ static double outside_bound(const struct vt_tri_index *ix, const int c[3], int r
 {
     double b = INFINITY;
     for (int d = 0; d < 3; d++) {
-        if (c[d] - r > 0)
-            b = fmin(b, fmax(0, p[d] - (ix->lo[d] + (c[d] - r) * ix->h[d])));
-        if (c[d] + r < ix->n[d] - 1)
-            b = fmin(b, fmax(0, ix->lo[d] + (c[d] + r + 1) * ix->h[d] - p[d]));
+        if (c[d] - r > 0) {
+            double e = p[d] - (ix->lo[d] + (c[d] - r) * ix->h[d]);
+            e = e > 0 ? e : 0;
+            b = e < b ? e : b;
+        }
+        if (c[d] + r < ix->n[d] - 1) {
+            double e = ix->lo[d] + (c[d] + r + 1) * ix->h[d] - p[d];
+            e = e > 0 ? e : 0;
+            b = e < b ? e : b;
+        }
     }
     return b;
 }
@@ -651,7 +679,11 @@ static enum vt_status sample_surface(const struct vt_surface *s, const struct ta
         total += dist;
         mx = fmax(mx, dist);
     }
-    for (int64_t i = 0; i < s->ntri; i++) {
+    /* every triangle up to n of them, then every k-th: a voxel surface of
+     * a large structure has far more triangles than samples, and 4 queries
+     * per triangle would dominate the whole evaluation */
+    int64_t stride = s->ntri <= n ? 1 : (s->ntri + n - 1) / n;
+    for (int64_t i = 0; i < s->ntri; i += stride) {
         const double *t = &s->tri[9 * i];
         double g[3];
         for (int d = 0; d < 3; d++)

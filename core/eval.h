@@ -18,9 +18,12 @@
  *
  * Sampling (deterministic): the sphere is sampled by a Fibonacci lattice of
  * N points; a triangle surface by N area-weighted random points (a
- * splitmix64 stream from the seed), which give the means, plus every
- * triangle's vertices and centroid, which only enter the maxima (corners of
- * a staircase or of a tet face are where the largest gaps sit).
+ * splitmix64 stream from the seed), which give the means, plus the
+ * vertices and centroid of every triangle, which only enter the maxima
+ * (corners of a staircase or of a tet face are where the largest gaps sit);
+ * a surface with more than N triangles contributes those of every k-th
+ * triangle only, k = ceil(ntri / N), so that the cost stays about 5 N
+ * queries per side.
  */
 #ifndef VT_EVAL_H
 #define VT_EVAL_H

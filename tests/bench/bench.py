@@ -41,12 +41,13 @@ if QUICK:
     SPHERE_N = 30
     FIG6_TELM = [5, 10]
     ANISO_SWEEP = [5, 10]
-    ISO_SWEEP = [6, 10]
+    ISO_SWEEP = [8, 12]
     FIG7_N = [30, 20]
     TRUNK_DIMS, TRUNK_SPACING = "64,64,12", "5.5,5.5,17.5"
     TRUNK_TARGETS = [1500]
     TIMING_RUNS = 1
     SAMPLES = 2000
+    TRUNK_SAMPLES = 2000
 else:
     SPHERE_N = 100
     FIG6_TELM = [2, 5, 10, 20]
@@ -57,6 +58,8 @@ else:
     TRUNK_TARGETS = [10000, 30000, 50000]
     TIMING_RUNS = 3
     SAMPLES = 20000
+    # per structure of the trunk: voxel surfaces of up to 10^6 triangles
+    TRUNK_SAMPLES = 5000
 
 runs = []  # every timed run: name, wall s, peak RSS MiB
 
@@ -130,9 +133,9 @@ def mesh(vol, tag, telm, iso=False, extra=(), timeout=None):
     return mesh_cache[key]
 
 
-def evaluate(path, ref_args, name):
+def evaluate(path, ref_args, name, samples=None):
     so, wall, rss = timed("eval " + name, [VOXTET, "eval", path] + ref_args +
-                          ["--samples", str(SAMPLES), "--json"])
+                          ["--samples", str(samples or SAMPLES), "--json"])
     d = json.loads(so)
     json.dump(d, open(os.path.join(RAW, name + ".eval.json"), "w"), indent=1)
     return d
@@ -305,19 +308,59 @@ LABELS = [1, 2, 3, 4, 5, 6]
 NAMES = {1: "skin", 2: "fat", 3: "muscle", 4: "organ", 5: "left breast", 6: "right breast"}
 
 
+history = {}  # (iso, knob) -> [(x, tets)] of every trunk run, shared by the targets
+HMAX_TELM = 3.0  # TELM of the hmax search
+
+
+def propose(points, target, p0, fmax, lo, hi):
+    """Next knob value for target tets, counts decreasing with the knob:
+    log-log interpolation between the closest bracketing runs, else a step
+    from the closest run with counts ~ x^-p0, by at most a factor fmax."""
+    above = [q for q in points if q[1] >= target]
+    below = [q for q in points if q[1] < target]
+    if above and below:
+        xa, na = max(above)
+        xb, nb = min(below)
+        if na == nb or xa == xb or xa > xb:
+            return math.sqrt(xa * xb)
+        t = math.log(na / target) / math.log(na / nb)
+        return math.exp(math.log(xa) + t * (math.log(xb) - math.log(xa)))
+    x, n = min(points, key=lambda q: abs(math.log(q[1] / target)))
+    f = min(max((n / target) ** (1 / p0), 1 / fmax), fmax)
+    return min(max(x * f, lo), hi)
+
+
+def close(n, target, tol=1.25):
+    return abs(math.log(n / target)) <= math.log(tol)
+
+
+def telm_insensitive(iso):
+    """Two TELM runs a factor 1.5 apart whose counts differ by under 30%:
+    the size is at hmax nearly everywhere and only hmax moves the count."""
+    pts = history.get((iso, "telm"), [])
+    return any(max(a[0], b[0]) >= 1.5 * min(a[0], b[0]) and
+               max(a[1], b[1]) < 1.3 * min(a[1], b[1]) for a in pts for b in pts)
+
+
 def search(iso, target):
-    """TELM (then hmax) giving about target tets; returns the chosen run."""
+    """TELM (then hmax) giving about target tets; returns the closest run."""
     tries = []
 
-    def run(telm, extra=()):
+    def run(telm, hmax=None):
         if time.time() - T_TRUNK > TRUNK_BUDGET_S and tries:
             raise Timeout("trunk budget")
+        telm = round(telm, 3)
+        extra = ("--hmax", "%.3g" % hmax) if hmax else ()
         st, wall, rss, path = mesh(img, "trunk", telm, iso, extra, TRUNK_RUN_TIMEOUT_S)
         tries.append((abs(math.log(st["tets"] / target)), telm, extra, st, wall, rss, path))
+        key = (iso, "hmax") if hmax else (iso, "telm")
+        pt = (float(extra[1]) if hmax else telm, st["tets"])
+        if pt not in history.setdefault(key, []):
+            history[key].append(pt)
         return st["tets"]
 
     try:
-        search_steps(run, target)
+        search_steps(iso, run, target)
     except Timeout as e:
         log("trunk search %s %d stopped: %s" % ("iso" if iso else "aniso", target, e))
     if not tries:
@@ -325,46 +368,34 @@ def search(iso, target):
     return min(tries, key=lambda x: x[0])
 
 
-def step(telm, n, target, p):
-    """Next TELM from a count n at telm, for counts going as TELM^-p: at
-    most a factor 2 per step, within [1.2, 30]."""
-    f = min(max((n / target) ** (1 / p), 0.5), 2.0)
-    return min(max(telm * f, 1.2), 30)
-
-
-def search_steps(run, target):
-    # counts go about as TELM^-2.5; secant steps in log-log from a guess
-    telm = 5.0 * (target / 11000) ** (-1 / 2.5) if not QUICK else 8.0
-    telm = min(max(telm, 1.2), 30)
-    n1 = run(telm)
-    if QUICK or abs(math.log(n1 / target)) <= math.log(1.25):
+def search_steps(iso, run, target):
+    if QUICK:
+        run(8.0)
         return
-    t2 = step(telm, n1, target, 2.5)
-    n2 = run(t2)
-    if abs(math.log(n2 / target)) <= math.log(1.25):
+    # TELM first (hmax automatic), counts about TELM^-2.5
+    for _ in range(2):
+        if telm_insensitive(iso):
+            break
+        pts = history.get((iso, "telm"))
+        telm = propose(pts, target, 2.5, 2.0, 1.2, 30) if pts else \
+            min(max(5.0 * (target / 11000) ** (-1 / 2.5), 1.2), 30)
+        if close(run(telm), target):
+            return
+    if not telm_insensitive(iso):
         return
-    p = -math.log(n2 / n1) / math.log(t2 / telm) if n2 != n1 and t2 != telm else 0
-    if p > 0.3:
-        t3 = step(t2, n2, target, p)
-        if abs(t3 - t2) > 1e-3:
-            n3 = run(t3)
-            if abs(math.log(n3 / target)) <= math.log(1.5):
-                return
-    else:
-        # TELM does not move the count (the size is at hmax almost
-        # everywhere): shrink hmax from its default (a sixth of the largest
-        # extent), counts going about as hmax^-3
-        ext = [float(x) * float(s) for x, s in zip(TRUNK_DIMS.split(","), TRUNK_SPACING.split(","))]
-        h = max(ext) / 6
-        n = n2
-        for _ in range(2):
-            h = h * (n / target) ** (1 / 3)
-            n = run(t2, ("--hmax", "%.3g" % h))
-            if abs(math.log(n / target)) <= math.log(1.25):
-                return
+    # then hmax from its default (a sixth of the largest extent), TELM fixed
+    ext = [float(x) * float(s) for x, s in zip(TRUNK_DIMS.split(","), TRUNK_SPACING.split(","))]
+    pts = history.setdefault((iso, "hmax"), [])
+    if not pts:
+        tp = history[(iso, "telm")]
+        pts.append((max(ext) / 6, min(tp, key=lambda q: abs(q[0] - HMAX_TELM))[1]))
+    for _ in range(3):
+        h = propose(pts, target, 3.0, 1.6, 1.0, max(ext))
+        if close(run(HMAX_TELM, h), target):
+            return
 
 
-TRUNK_BUDGET_S = 60 if QUICK else 360
+TRUNK_BUDGET_S = 60 if QUICK else 420
 TRUNK_RUN_TIMEOUT_S = 60 if QUICK else 150
 T_TRUNK = time.time()
 trunk_rows, wins, comps = [], {"aniso": 0, "iso": 0, "tie": 0}, 0
@@ -379,7 +410,7 @@ for target in TRUNK_TARGETS:
     for mode, (telm, extra, st, wall, rss, path) in chosen.items():
         for L in LABELS:
             name = "trunk%d_%s_label%d" % (target, mode, L)
-            d = evaluate(path, ["--mask", lab, "--label", str(L)], name)
+            d = evaluate(path, ["--mask", lab, "--label", str(L)], name, TRUNK_SAMPLES)
             per[(mode, L)] = d
     for L in LABELS:
         row = {"target": target, "label": L, "structure": NAMES[L]}
@@ -436,19 +467,23 @@ txt += ("Comparisons won: anisotropic %d of %d (%.0f%%), isotropic %d (%.0f%%), 
         "smaller).  Volume ratio: tets with four vertices inside the structure's labels "
         "over the label's voxel volume; H: symmetric Hausdorff between the boundary of "
         "those tets and the label's voxel surface, divided by the diagonal of the label's "
-        "bounding box; -: no tet lies fully inside the structure (an empty region loses "
+        "bounding box, %d samples per side; -: no tet lies fully inside the structure (an empty region loses "
         "the comparison).  Phantom %s voxels at %s mm; when a mode's count could not be "
         "reached the nearest run is used and its count is printed.\n"
         % (wins["aniso"], comps, 100 * wins["aniso"] / comps, wins["iso"],
-           100 * wins["iso"] / comps, wins["tie"], TRUNK_DIMS, TRUNK_SPACING))
+           100 * wins["iso"] / comps, wins["tie"], TRUNK_SAMPLES, TRUNK_DIMS, TRUNK_SPACING))
 section("Tables II-IV analogue: trunk phantom, anisotropic against isotropic", txt)
 
 # ------------------------------------------------------------ mesh timing (issue 3)
 timing = []
 big_trunk = max(TRUNK_TARGETS)
 tr_aniso = [r for r in trunk_rows if r["target"] == big_trunk][0]
-cases = [("sphere %d^3 TELM 5 coarse" % SPHERE_N, sph, 5, ("--initial", "coarse")),
-         ("sphere %d^3 TELM 5 dual" % SPHERE_N, sph, 5, ("--initial", "dual"))]
+# the quick run times the smallest sphere: the dual start is slow under
+# the sanitizers
+tn = min(FIG7_N) if QUICK else SPHERE_N
+tsph = phantom_sphere(tn)
+cases = [("sphere %d^3 TELM 5 coarse" % tn, tsph, 5, ("--initial", "coarse")),
+         ("sphere %d^3 TELM 5 dual" % tn, tsph, 5, ("--initial", "dual"))]
 trunk_extra = ("--hmax", tr_aniso["aniso_hmax"]) if tr_aniso["aniso_hmax"] != "auto" else ()
 cases.append(("trunk %s TELM %.3g (%d tets target)" % (TRUNK_DIMS, tr_aniso["aniso_telm"], big_trunk),
               img, tr_aniso["aniso_telm"], trunk_extra))
