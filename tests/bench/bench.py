@@ -370,7 +370,7 @@ def search(iso, target):
 
 def search_steps(iso, run, target):
     if QUICK:
-        run(8.0)
+        run(10.0)
         return
     # TELM first (hmax automatic), counts about TELM^-2.5
     for _ in range(2):
