@@ -23,6 +23,8 @@
 #include <string.h>
 #include <time.h>
 
+#include "background.h"
+#include "hessian.h"
 #include "parallel.h"
 #include "remesh.h"
 
@@ -469,6 +471,112 @@ static enum vt_status fail_message(enum vt_status rc, struct vt_error *err)
     return rc;
 }
 
+/* Neighbour lists of every vertex (CSR over the unique edges). */
+struct vadj {
+    int64_t *start;
+    vt_idx *nb;
+};
+
+static enum vt_status vadj_build(const struct vt_mesh *m, struct vadj *g)
+{
+    vt_idx *pairs = NULL;
+    int64_t ne = 0;
+    enum vt_status rc = vt_mesh_edges(m, &pairs, &ne);
+    if (rc != VT_OK)
+        return rc;
+    g->start = calloc((size_t)m->nv + 1, sizeof *g->start);
+    g->nb = malloc(((size_t)2 * ne + 1) * sizeof *g->nb);
+    if (!g->start || !g->nb) {
+        free(pairs);
+        return VT_ENOMEM;
+    }
+    for (int64_t i = 0; i < 2 * ne; i++)
+        g->start[pairs[i] + 1]++;
+    for (vt_idx v = 0; v < m->nv; v++)
+        g->start[v + 1] += g->start[v];
+    int64_t *fill = malloc(((size_t)m->nv + 1) * sizeof *fill);
+    if (!fill) {
+        free(pairs);
+        return VT_ENOMEM;
+    }
+    memcpy(fill, g->start, (size_t)m->nv * sizeof *fill);
+    for (int64_t i = 0; i < ne; i++) {
+        g->nb[fill[pairs[2 * i]]++] = pairs[2 * i + 1];
+        g->nb[fill[pairs[2 * i + 1]]++] = pairs[2 * i];
+    }
+    free(fill);
+    free(pairs);
+    return VT_OK;
+}
+
+#define RING_MAX 512
+
+/* Hessian of the normalised vertex intensities at v by quadratic fitting
+ * over its 1-ring, or its 2-ring when the 1-ring does not determine a
+ * quadratic.  False when neither does. */
+static bool vertex_hessian(const struct vt_mesh *m, const struct vt_volume *vol,
+                           const struct vadj *g, uint32_t *mark, uint32_t gen, vt_idx v,
+                           double h[6])
+{
+    double pts[3 * RING_MAX], vals[RING_MAX];
+    vt_idx ids[RING_MAX];
+    int n = 0;
+    ids[n++] = v;
+    mark[v] = gen;
+    for (int ring = 1; ring <= 2; ring++) {
+        int end = n;
+        for (int i = ring == 1 ? 0 : 1; i < end && n < RING_MAX; i++) {
+            vt_idx c = ids[i];
+            for (int64_t k = g->start[c]; k < g->start[c + 1] && n < RING_MAX; k++) {
+                vt_idx w = g->nb[k];
+                if (mark[w] == gen)
+                    continue;
+                mark[w] = gen;
+                ids[n++] = w;
+            }
+        }
+        for (int i = 0; i < n; i++) {
+            memcpy(&pts[3 * i], &m->xyz[3 * ids[i]], 3 * sizeof(double));
+            vals[i] = vt_volume_norm(vol, m->val[ids[i]]);
+        }
+        if (n >= 10 && vt_hessian_fit_points(&m->xyz[3 * v], pts, vals, n, h) == VT_OK)
+            return true;
+    }
+    return false;
+}
+
+/* The background of a later stage with metric_source "mesh" (the paper's
+ * section 2.3): the Hessian fitted on the current mesh's vertices, the
+ * stage's metric from it at every vertex, resampled on a grid as fine as
+ * the volume's.  Vertices where no quadratic can be fitted get the
+ * coarsest metric, 1/hmax^2 I. */
+static enum vt_status mesh_background(struct vt_mesh *m, const struct vt_volume *vol,
+                                      const struct vt_metric_params *mp,
+                                      struct vt_background *bg, struct vt_error *err)
+{
+    struct vadj g = {0};
+    enum vt_status rc = vadj_build(m, &g);
+    uint32_t *mark = calloc((size_t)m->nv + 1, sizeof *mark);
+    if (rc != VT_OK || !mark) {
+        free(g.start);
+        free(g.nb);
+        free(mark);
+        return vt_error_set(err, VT_ENOMEM, "mesh metric: out of memory");
+    }
+    for (vt_idx v = 0; v < m->nv; v++) {
+        double h[6] = {0, 0, 0, 0, 0, 0};
+        if (!(m->vflag[v] & VT_VDEAD))
+            vertex_hessian(m, vol, &g, mark, (uint32_t)v + 1, v, h);
+        vt_metric_from_hessian(h, mp, &m->met[6 * v]);
+    }
+    free(g.start);
+    free(g.nb);
+    free(mark);
+    int n_max = vol->nx > vol->ny ? vol->nx : vol->ny;
+    n_max = n_max > vol->nz ? n_max : vol->nz;
+    return vt_background_from_mesh(m, n_max, bg, err);
+}
+
 enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
                             const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
                             struct vt_stats *final, struct vt_error *err)
@@ -485,6 +593,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     run_init(&u, hooks, vt_params_stage_count(&p));
     struct vt_mesh *m = NULL;
     struct vt_metric_field *field = NULL;
+    struct vt_background bg = {0};
     if ((rc = initial_mesh(vol, &p, &m)) != VT_OK) {
         vt_error_set(err, rc, "initial mesh: %s", vt_status_message(rc));
         goto fail;
@@ -494,11 +603,22 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
                                       p.hmax_mm, p.stretch};
         vt_metric_field_destroy(field);
         field = NULL;
-        if ((rc = vt_metric_field_create(&field, vol, p.hessian_rings, &mp, p.threads))) {
-            vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
-            goto fail;
+        vt_background_cleanup(&bg);
+        const struct vt_metric_field *use;
+        if (u.stage > 0 && p.metric_source == VT_METRIC_SOURCE_MESH) {
+            if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK ||
+                (rc = mesh_background(m, vol, &mp, &bg, err)) != VT_OK)
+                goto fail;
+            use = bg.field;
+        } else {
+            rc = vt_metric_field_create(&field, vol, p.hessian_rings, &mp, p.threads);
+            if (rc != VT_OK) {
+                vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
+                goto fail;
+            }
+            use = field;
         }
-        if ((rc = stage(&u, m, field, vol, &p)) != VT_OK)
+        if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
             goto fail;
     }
     if ((rc = finish(&u, m, err)) != VT_OK)
@@ -507,11 +627,13 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         *final = u.st;
     vt_remesh_cleanup(&u.r);
     vt_metric_field_destroy(field);
+    vt_background_cleanup(&bg);
     *out = m;
     return VT_OK;
 fail:
     vt_remesh_cleanup(&u.r);
     vt_metric_field_destroy(field);
+    vt_background_cleanup(&bg);
     vt_mesh_destroy(m);
     return fail_message(rc, err);
 }

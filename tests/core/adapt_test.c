@@ -166,6 +166,20 @@ static void test_stages_and_dual(void **state)
     assert_int_equal(pl.stages_seen, 3); /* stages 0 and 1 reported */
     assert_int_equal(pl.bad_order, 0);
     assert_int_equal(st.nstages, 2);
+    int64_t nv_image = st.nv;
+    vt_mesh_destroy(m);
+
+    /* the later stage's metric fitted on the mesh (the paper's way) */
+    p.metric_source = VT_METRIC_SOURCE_MESH;
+    memset(&pl, 0, sizeof pl);
+    assert_int_equal(vt_adapt_run(vol, &p, &hooks, &m, &st, &err), VT_OK);
+    assert_valid(m);
+    assert_int_equal(pl.stages_seen, 3);
+    assert_int_equal(pl.bad_order, 0);
+    print_message("stages 4,8: %lld vertices from the image metric, %lld from the mesh's\n",
+                  (long long)nv_image, (long long)st.nv);
+    /* same target, another estimate of the same Hessian: same size class */
+    assert_true(st.nv > nv_image / 3 && st.nv < nv_image * 3);
     vt_mesh_destroy(m);
 
     /* from the dual grid (one vertex per voxel): coarsens to a valid mesh */
