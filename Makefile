@@ -157,3 +157,32 @@ fuzz-build:
 fuzz: deps
 	@$(MAKE) --no-print-directory fuzz-build
 	@sh tests/fuzz/run.sh build/fuzz $(FUZZ_SECONDS)
+
+# ---- install ----
+#   make install [PREFIX=/usr/local] [DESTDIR=] [SYSCONFDIR=/etc] [INSTALL_MODE=release]
+# Binaries in PREFIX/bin, the schema in PREFIX/share/voxtet/migrations (where
+# voxtetd looks beside its binary), the README in PREFIX/share/doc/voxtet,
+# the systemd unit in PREFIX/lib/systemd/system (@PREFIX@ filled in), and
+# SYSCONFDIR/voxtet/voxtetd.env unless one exists (configuration is kept).
+PREFIX ?= /usr/local
+SYSCONFDIR ?= /etc
+INSTALL_MODE ?= release
+
+install:
+	@$(MAKE) --no-print-directory MODE=$(INSTALL_MODE) \
+	  build/$(INSTALL_MODE)/voxtet build/$(INSTALL_MODE)/voxtetd
+	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/voxtet/migrations \
+	  $(DESTDIR)$(PREFIX)/share/doc/voxtet $(DESTDIR)$(PREFIX)/lib/systemd/system \
+	  $(DESTDIR)$(SYSCONFDIR)/voxtet
+	install -m 0755 build/$(INSTALL_MODE)/voxtet build/$(INSTALL_MODE)/voxtetd \
+	  $(DESTDIR)$(PREFIX)/bin/
+	install -m 0644 migrations/*.sql $(DESTDIR)$(PREFIX)/share/voxtet/migrations/
+	install -m 0644 README.md $(DESTDIR)$(PREFIX)/share/doc/voxtet/
+	sed 's|@PREFIX@|$(PREFIX)|g' deploy/voxtetd.service \
+	  >$(DESTDIR)$(PREFIX)/lib/systemd/system/voxtetd.service
+	chmod 0644 $(DESTDIR)$(PREFIX)/lib/systemd/system/voxtetd.service
+	@if [ -e $(DESTDIR)$(SYSCONFDIR)/voxtet/voxtetd.env ]; then \
+	  echo "keeping $(DESTDIR)$(SYSCONFDIR)/voxtet/voxtetd.env"; \
+	else \
+	  install -m 0640 deploy/voxtetd.env $(DESTDIR)$(SYSCONFDIR)/voxtet/voxtetd.env; \
+	fi
