@@ -377,6 +377,20 @@ static char *slurp(const char *path)
     return buf;
 }
 
+/* MHD_start_daemon() fails the same way for a busy address and for a
+ * key pair GnuTLS refuses; a bind of our own tells the two apart. */
+static bool can_bind(const struct sockaddr_in *sa)
+{
+    int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    if (fd < 0)
+        return false;
+    int one = 1;
+    setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+    bool ok = bind(fd, (const struct sockaddr *)sa, sizeof *sa) == 0;
+    close(fd);
+    return ok;
+}
+
 enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
                                  struct srv_error *err)
 {
@@ -416,7 +430,13 @@ enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
                             on_completed, s, MHD_OPTION_CONNECTION_TIMEOUT,
                             (unsigned int)120, MHD_OPTION_ARRAY, tls, MHD_OPTION_END);
     if (!s->d) {
+        bool tls_bad = s->tls_cert && can_bind(&sa);
         api_server_stop(s);
+        if (tls_bad)
+            return srv_error_set(err, SRV_EINVAL,
+                                 "the TLS key pair was refused: the key does not match "
+                                 "the certificate or a file is not PEM (see the httpd "
+                                 "log line)");
         return srv_error_set(err, SRV_EIO, "cannot listen on %s (address in use?)",
                              c->listen);
     }
