@@ -17,6 +17,7 @@
 #include <string.h>
 
 #define VT_MOVE_TRIES 3
+#define VT_MOVE_MAX 0.5
 
 static double ball_quality(const struct vt_mesh *m, const vt_idx *ball, int n)
 {
@@ -69,7 +70,10 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
     double full = sqrt(vt_metric_dot(m0, step));
     if (!(full > 1e-6))
         return false;
-    double s = 1.0;
+    /* At most VT_MOVE_MAX target sizes of v's own metric per move: a vertex
+     * in a thin boundary band, whose metric is large, may slide along the
+     * band but is not thrown out of it in one step. */
+    double s = full > VT_MOVE_MAX ? VT_MOVE_MAX / full : 1.0;
     for (int tr = 0; tr < VT_MOVE_TRIES; tr++, s *= 0.5) {
         for (int d = 0; d < 3; d++)
             xv[d] = x0[d] + s * step[d];
