@@ -373,7 +373,7 @@ def search_steps(iso, run, target):
         run(10.0)
         return
     # TELM first (hmax automatic), counts about TELM^-2.5
-    for _ in range(2):
+    for _ in range(4):
         if telm_insensitive(iso):
             break
         pts = history.get((iso, "telm"))
@@ -395,7 +395,7 @@ def search_steps(iso, run, target):
             return
 
 
-TRUNK_BUDGET_S = 60 if QUICK else 420
+TRUNK_BUDGET_S = 60 if QUICK else 400
 TRUNK_RUN_TIMEOUT_S = 60 if QUICK else 150
 T_TRUNK = time.time()
 trunk_rows, wins, comps = [], {"aniso": 0, "iso": 0, "tie": 0}, 0
