@@ -16,6 +16,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
+#include <sys/syscall.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -408,10 +410,22 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
 
 /* ---- threads ---- */
 
+/* Jobs are batch work and HTTP is interactive: on a machine with as many
+ * busy workers as cores, equal priorities make status polls queue behind
+ * the adaptation (p99 near 90 ms at 3,500 requests/s on 2 cores).  A
+ * worker thread therefore lowers its own priority (Linux nice is per
+ * thread, and the core's helper threads inherit it); jobs lose nothing
+ * when the API is idle.  Best effort: failure changes nothing else. */
+#define WORKER_NICE 10
+
 static void *worker_main(void *arg)
 {
     struct slot *s = arg;
     struct srv_workers *w = s->w;
+    errno = 0;
+    int cur = getpriority(PRIO_PROCESS, (id_t)syscall(SYS_gettid));
+    if (errno == 0 && cur < WORKER_NICE)
+        (void)setpriority(PRIO_PROCESS, (id_t)syscall(SYS_gettid), WORKER_NICE);
     for (;;) {
         pthread_mutex_lock(&w->mu);
         bool stop = w->stopping;
