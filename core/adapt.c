@@ -577,18 +577,43 @@ static enum vt_status mesh_background(struct vt_mesh *m, const struct vt_volume 
     return vt_background_from_mesh(m, n_max, bg, err);
 }
 
-enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
-                            const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
-                            struct vt_stats *final, struct vt_error *err)
+/* Validates p_in into *p, checks the volume can be meshed, and fills in
+ * the automatic sizes. */
+static enum vt_status job_params(const struct vt_volume *vol, const struct vt_params *p_in,
+                                 struct vt_params *p, struct vt_error *err)
 {
-    struct vt_params p = *p_in;
-    enum vt_status rc = vt_params_validate(&p, err);
+    *p = *p_in;
+    enum vt_status rc = vt_params_validate(p, err);
     if (rc != VT_OK)
         return rc;
     if (vol->nx < 2 || vol->ny < 2 || vol->nz < 2)
         return vt_error_set(err, VT_EINVAL,
                             "volume: every dimension must be >= 2 voxels to mesh");
-    vt_params_resolve(&p, vol);
+    vt_params_resolve(p, vol);
+    return VT_OK;
+}
+
+/* The image metric field of stage s. */
+static enum vt_status stage_field(const struct vt_volume *vol, const struct vt_params *p,
+                                  int s, struct vt_metric_field **field,
+                                  struct vt_error *err)
+{
+    struct vt_metric_params mp = {vt_params_stage_telm(p, s), p->hmin_mm, p->hmax_mm,
+                                  p->stretch};
+    enum vt_status rc = vt_metric_field_create(field, vol, p->hessian_rings, &mp, p->threads);
+    if (rc != VT_OK)
+        return vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
+    return VT_OK;
+}
+
+enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
+                            const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
+                            struct vt_stats *final, struct vt_error *err)
+{
+    struct vt_params p;
+    enum vt_status rc = job_params(vol, p_in, &p, err);
+    if (rc != VT_OK)
+        return rc;
     struct run u;
     run_init(&u, hooks, vt_params_stage_count(&p));
     struct vt_mesh *m = NULL;
@@ -611,11 +636,8 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
                 goto fail;
             use = bg.field;
         } else {
-            rc = vt_metric_field_create(&field, vol, p.hessian_rings, &mp, p.threads);
-            if (rc != VT_OK) {
-                vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
+            if ((rc = stage_field(vol, &p, u.stage, &field, err)) != VT_OK)
                 goto fail;
-            }
             use = field;
         }
         if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
@@ -666,14 +688,10 @@ enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *fi
 enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p_in,
                                  struct vt_estimate *out, struct vt_error *err)
 {
-    struct vt_params p = *p_in;
-    enum vt_status rc = vt_params_validate(&p, err);
+    struct vt_params p;
+    enum vt_status rc = job_params(vol, p_in, &p, err);
     if (rc != VT_OK)
         return rc;
-    if (vol->nx < 2 || vol->ny < 2 || vol->nz < 2)
-        return vt_error_set(err, VT_EINVAL,
-                            "volume: every dimension must be >= 2 voxels to mesh");
-    vt_params_resolve(&p, vol);
     double nvox = (double)vol->nx * vol->ny * vol->nz;
     double hi[3];
     vt_volume_box(vol, hi);
@@ -684,12 +702,9 @@ enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_pa
                                           vol->spacing_mm[2];
     double metric_tets = 0;
     for (int s = 0; s < vt_params_stage_count(&p); s++) {
-        struct vt_metric_params mp = {vt_params_stage_telm(&p, s), p.hmin_mm, p.hmax_mm,
-                                      p.stretch};
         struct vt_metric_field *f = NULL;
-        if ((rc = vt_metric_field_create(&f, vol, p.hessian_rings, &mp, p.threads)) != VT_OK)
-            return vt_error_set(err, rc, "estimate: metric field: %s",
-                                vt_status_message(rc));
+        if ((rc = stage_field(vol, &p, s, &f, err)) != VT_OK)
+            return rc;
         double sum = 0;
         for (size_t i = 0; i < (size_t)nvox; i++) {
             const float *m = &f->m[6 * i];

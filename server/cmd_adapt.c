@@ -47,15 +47,12 @@ int srv_cmd_adapt(int argc, char **argv)
             json = true;
         } else if (!strcmp(argv[i], "--quiet")) {
             quiet = true;
-        } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-            usage(stdout);
-            return 0;
-        } else if (argv[i][0] == '-' || in) {
-            fprintf(stderr, "voxtet adapt: unexpected argument '%s'\n", argv[i]);
-            usage(stderr);
-            return 2;
         } else {
-            in = argv[i];
+            int a = srv_cli_positional("adapt", argv[i], &in);
+            if (a != SRV_ARG_OK) {
+                usage(a == SRV_ARG_HELP ? stdout : stderr);
+                return a == SRV_ARG_HELP ? 0 : 2;
+            }
         }
     }
     if (!in || !sol || !out) {
@@ -104,10 +101,7 @@ int srv_cmd_adapt(int argc, char **argv)
         goto done;
     }
     if (json) {
-        json_t *j = srv_stats_json(&st);
-        json_dumpf(j, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(10));
-        fputc('\n', stdout);
-        json_decref(j);
+        srv_print_json(srv_stats_json(&st));
     }
     rc = 0;
 done:

@@ -122,15 +122,12 @@ int srv_cmd_eval(int argc, char **argv)
             ho.seed = (uint64_t)sd;
         } else if (!strcmp(argv[i], "--json")) {
             json = true;
-        } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-            usage(stdout);
-            return 0;
-        } else if (argv[i][0] == '-' || in) {
-            fprintf(stderr, "voxtet eval: unexpected argument '%s'\n", argv[i]);
-            usage(stderr);
-            return 2;
         } else {
-            in = argv[i];
+            int a = srv_cli_positional("eval", argv[i], &in);
+            if (a != SRV_ARG_OK) {
+                usage(a == SRV_ARG_HELP ? stdout : stderr);
+                return a == SRV_ARG_HELP ? 0 : 2;
+            }
         }
     }
     if (!in || (have_sphere && maskpath)) {

@@ -43,15 +43,12 @@ int srv_cmd_mesh(int argc, char **argv)
                 return 2;
             }
             ro.allow_4d = true;
-        } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-            usage(stdout);
-            return 0;
-        } else if (argv[i][0] == '-' || in) {
-            fprintf(stderr, "voxtet mesh: unexpected argument '%s'\n", argv[i]);
-            usage(stderr);
-            return 2;
         } else {
-            in = argv[i];
+            int a = srv_cli_positional("mesh", argv[i], &in);
+            if (a != SRV_ARG_OK) {
+                usage(a == SRV_ARG_HELP ? stdout : stderr);
+                return a == SRV_ARG_HELP ? 0 : 2;
+            }
         }
     }
     if (!in || !out) {
@@ -82,10 +79,7 @@ int srv_cmd_mesh(int argc, char **argv)
         goto done;
     }
     if (json) {
-        json_t *j = srv_stats_json(&st);
-        json_dumpf(j, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(10));
-        fputc('\n', stdout);
-        json_decref(j);
+        srv_print_json(srv_stats_json(&st));
     }
     rc = 0;
 done:

@@ -30,15 +30,12 @@ int srv_cmd_metric(int argc, char **argv)
             continue;
         if (!strcmp(argv[i], "-o") && i + 1 < argc) {
             out = argv[++i];
-        } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-            usage(stdout);
-            return 0;
-        } else if (argv[i][0] == '-' || in) {
-            fprintf(stderr, "voxtet metric: unexpected argument '%s'\n", argv[i]);
-            usage(stderr);
-            return 2;
         } else {
-            in = argv[i];
+            int a = srv_cli_positional("metric", argv[i], &in);
+            if (a != SRV_ARG_OK) {
+                usage(a == SRV_ARG_HELP ? stdout : stderr);
+                return a == SRV_ARG_HELP ? 0 : 2;
+            }
         }
     }
     if (!in || !out) {
@@ -54,19 +51,14 @@ int srv_cmd_metric(int argc, char **argv)
     struct vt_metric_field *field = NULL;
     struct vt_mesh *m = NULL;
     int rc = 1;
-    if (vt_volume_read(&vol, in, NULL, &err) != VT_OK) {
-        fprintf(stderr, "voxtet metric: %s: %s\n", in, err.msg);
+    if (!srv_cli_image_field("metric", in, &p, &vol, &field))
         return 1;
-    }
-    vt_params_resolve(&p, vol);
-    struct vt_metric_params mp = {p.telm, p.hmin_mm, p.hmax_mm, p.stretch};
     double hi[3];
     int n[3] = {vol->nx, vol->ny, vol->nz};
     vt_volume_box(vol, hi);
-    if (vt_metric_field_create(&field, vol, p.hessian_rings, &mp, p.threads) != VT_OK ||
-        vt_mesh_grid(&m, hi, n) != VT_OK) {
-        fprintf(stderr, "voxtet metric: cannot build the dual mesh and metric (volume "
-                        "too small or out of memory)\n");
+    if (vt_mesh_grid(&m, hi, n) != VT_OK) {
+        fprintf(stderr, "voxtet metric: cannot build the dual mesh (volume too small or "
+                        "out of memory)\n");
         goto done;
     }
     for (vt_idx v = 0; v < m->nv; v++) {

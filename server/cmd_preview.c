@@ -53,15 +53,12 @@ int srv_cmd_preview(int argc, char **argv)
                                 "nonconformity\n");
                 return 2;
             }
-        } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-            usage(stdout);
-            return 0;
-        } else if (argv[i][0] == '-' || in) {
-            fprintf(stderr, "voxtet preview: unexpected argument '%s'\n", argv[i]);
-            usage(stderr);
-            return 2;
         } else {
-            in = argv[i];
+            int a = srv_cli_positional("preview", argv[i], &in);
+            if (a != SRV_ARG_OK) {
+                usage(a == SRV_ARG_HELP ? stdout : stderr);
+                return a == SRV_ARG_HELP ? 0 : 2;
+            }
         }
     }
     if (!in || !volpath) {

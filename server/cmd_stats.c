@@ -37,15 +37,12 @@ int srv_cmd_stats(int argc, char **argv)
                 fprintf(stderr, "voxtet stats: --grid needs an integer from 2 to 1024\n");
                 return 2;
             }
-        } else if (!strcmp(argv[i], "--help") || !strcmp(argv[i], "-h")) {
-            usage(stdout);
-            return 0;
-        } else if (argv[i][0] == '-' || in) {
-            fprintf(stderr, "voxtet stats: unexpected argument '%s'\n", argv[i]);
-            usage(stderr);
-            return 2;
         } else {
-            in = argv[i];
+            int a = srv_cli_positional("stats", argv[i], &in);
+            if (a != SRV_ARG_OK) {
+                usage(a == SRV_ARG_HELP ? stdout : stderr);
+                return a == SRV_ARG_HELP ? 0 : 2;
+            }
         }
     }
     if (!in) {
@@ -68,16 +65,8 @@ int srv_cmd_stats(int argc, char **argv)
         return 1;
     }
     if (volpath) {
-        if (vt_volume_read(&vol, volpath, NULL, &err) != VT_OK) {
-            fprintf(stderr, "voxtet stats: %s: %s\n", volpath, err.msg);
+        if (!srv_cli_image_field("stats", volpath, &p, &vol, &field))
             goto done;
-        }
-        vt_params_resolve(&p, vol);
-        struct vt_metric_params mp = {p.telm, p.hmin_mm, p.hmax_mm, p.stretch};
-        if (vt_metric_field_create(&field, vol, p.hessian_rings, &mp, p.threads) != VT_OK) {
-            fprintf(stderr, "voxtet stats: cannot compute the metric field\n");
-            goto done;
-        }
         /* The file is in scanner coordinates: lengths are measured in the
          * image frame, where the metric lives. */
         if (vt_mesh_to_image_frame(m, vol, shift) != VT_OK) {
@@ -99,10 +88,7 @@ int srv_cmd_stats(int argc, char **argv)
     st.phase = VT_PHASE_DONE;
     st.progress = 1;
     st.nstages = 1;
-    json_t *j = srv_stats_json(&st);
-    json_dumpf(j, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(10));
-    fputc('\n', stdout);
-    json_decref(j);
+    srv_print_json(srv_stats_json(&st));
     rc = 0;
 done:
     vt_background_cleanup(&bg);

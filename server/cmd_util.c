@@ -77,6 +77,49 @@ void srv_cli_param_help(FILE *f)
     }
 }
 
+int srv_cli_positional(const char *cmd, const char *arg, const char **in)
+{
+    if (!strcmp(arg, "--help") || !strcmp(arg, "-h"))
+        return SRV_ARG_HELP;
+    if (arg[0] == '-' || *in) {
+        fprintf(stderr, "voxtet %s: unexpected argument '%s'\n", cmd, arg);
+        return SRV_ARG_BAD;
+    }
+    *in = arg;
+    return SRV_ARG_OK;
+}
+
+bool srv_cli_image_field(const char *cmd, const char *path, struct vt_params *p,
+                         struct vt_volume **vol, struct vt_metric_field **field)
+{
+    struct vt_error err = {0};
+    if (vt_volume_read(vol, path, NULL, &err) != VT_OK) {
+        fprintf(stderr, "voxtet %s: %s: %s\n", cmd, path, err.msg);
+        return false;
+    }
+    vt_params_resolve(p, *vol);
+    struct vt_metric_params mp = {vt_params_stage_telm(p, 0), p->hmin_mm, p->hmax_mm,
+                                  p->stretch};
+    if (vt_metric_field_create(field, *vol, p->hessian_rings, &mp, p->threads) != VT_OK) {
+        fprintf(stderr, "voxtet %s: cannot compute the metric field (out of memory)\n", cmd);
+        vt_volume_destroy(*vol);
+        *vol = NULL;
+        return false;
+    }
+    return true;
+}
+
+void srv_print_json(json_t *j)
+{
+    if (!j) {
+        fprintf(stderr, "voxtet: cannot build the JSON output\n");
+        return;
+    }
+    json_dumpf(j, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(10));
+    fputc('\n', stdout);
+    json_decref(j);
+}
+
 static json_t *hist(const int64_t *h)
 {
     json_t *a = json_array();
