@@ -142,6 +142,9 @@ FUZZ_TARGETS := $(patsubst tests/fuzz/%.c,build/fuzz/tests/fuzz/%,$(wildcard tes
 .PHONY: fuzz fuzz-build install
 
 fuzz-build:
+	@command -v $(FUZZ_CC) >/dev/null && \
+	  ls /usr/lib/llvm-*/lib/clang/*/lib/linux/libclang_rt.fuzzer-x86_64.a >/dev/null 2>&1 || \
+	  { echo "fuzz: needs clang with libFuzzer: apt-get install clang libclang-rt-14-dev"; exit 1; }
 	@mkdir -p build/fuzz/tests/fuzz
 	@$(MAKE) --no-print-directory MODE=fuzz CC=$(FUZZ_CC) WARN=-std=c11 \
 	  OPT="-O1 -g -fno-omit-frame-pointer" SAN="$(FUZZ_SAN)" \

@@ -23,7 +23,8 @@
 #define FUZZ_CHECK(cond)                                                                 \
     do {                                                                                 \
         if (!(cond)) {                                                                   \
-            fprintf(stderr, "%s:%d: property violated: %s\n", __FILE__, __LINE__, #cond); \
+            fprintf(stderr, "%s:%d: property violated: %s\n", __FILE__, __LINE__,        \
+                    #cond);                                                              \
             abort();                                                                     \
         }                                                                                \
     } while (0)

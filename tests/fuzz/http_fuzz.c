@@ -26,8 +26,12 @@
 #include "parse.h"
 
 static const char *const fuzz_patterns[] = {
-    "/healthz",      "/v1/volumes",          "/v1/volumes/{}",
-    "/v1/jobs/{}",   "/v1/jobs/{}/progress", "/v1/jobs/{}/cancel",
+    "/healthz",
+    "/v1/volumes",
+    "/v1/volumes/{}",
+    "/v1/jobs/{}",
+    "/v1/jobs/{}/progress",
+    "/v1/jobs/{}/cancel",
     "/v1/jobs/{}/outputs/{}",
 };
 
@@ -116,9 +120,15 @@ static int fuzz_http(const uint8_t *data, size_t n)
     memcpy(s, data + 9, n - 9);
     s[n - 9] = '\0';
     switch (data[0] % 3) {
-    case 0: fuzz_range(s, size); break;
-    case 1: fuzz_route(s); break;
-    default: fuzz_uuid(s); break;
+    case 0:
+        fuzz_range(s, size);
+        break;
+    case 1:
+        fuzz_route(s);
+        break;
+    default:
+        fuzz_uuid(s);
+        break;
     }
     free(s);
     return 1;

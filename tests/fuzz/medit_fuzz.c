@@ -40,7 +40,8 @@ static int fuzz_medit(const uint8_t *data, size_t n)
     struct vt_error err;
     vt_error_clear(&err);
     double shift[3];
-    enum vt_status st = vt_meshio_read_medit(mpath, sfd >= 0 ? spath : NULL, &m, shift, &err);
+    enum vt_status st =
+        vt_meshio_read_medit(mpath, sfd >= 0 ? spath : NULL, &m, shift, &err);
     close(mfd);
     if (sfd >= 0)
         close(sfd);

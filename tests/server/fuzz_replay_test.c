@@ -116,11 +116,15 @@ static void test_medit(void **state)
     (void)state;
     replay("medit", fuzz_medit, 4);
     assert_int_equal(verdict("tests/fuzz/corpus/medit/one_tet.mesh", fuzz_medit), 1);
-    assert_int_equal(verdict("tests/fuzz/corpus/medit/one_tet_tensor_sol.txt", fuzz_medit), 1);
-    assert_int_equal(verdict("tests/fuzz/corpus/medit/one_tet_scalar_sol.txt", fuzz_medit), 1);
-    assert_int_equal(verdict("tests/fuzz/corpus/medit/two_tets_comments.mesh", fuzz_medit), 1);
-    static const char bad[] = "MeshVersionFormatted 2\nDimension 3\nVertices\n1\n0 0 0 0\n"
-                              "Tetrahedra\n1\n1 2 3 4 0\nEnd\n";
+    assert_int_equal(
+        verdict("tests/fuzz/corpus/medit/one_tet_tensor_sol.txt", fuzz_medit), 1);
+    assert_int_equal(
+        verdict("tests/fuzz/corpus/medit/one_tet_scalar_sol.txt", fuzz_medit), 1);
+    assert_int_equal(
+        verdict("tests/fuzz/corpus/medit/two_tets_comments.mesh", fuzz_medit), 1);
+    static const char bad[] =
+        "MeshVersionFormatted 2\nDimension 3\nVertices\n1\n0 0 0 0\n"
+        "Tetrahedra\n1\n1 2 3 4 0\nEnd\n";
     assert_int_equal(fuzz_medit((const uint8_t *)bad, sizeof bad - 1), 0);
 }
 
@@ -153,7 +157,8 @@ static void test_http(void **state)
     assert_int_equal(api_parse_range("bytes=5-4", 1000, &lo, &hi), 0);
     assert_int_equal(api_parse_range("bytes=-0", 1000, &lo, &hi), -1);
     char arg[2][64];
-    assert_true(api_route_match("/v1/jobs/{}/outputs/{}", "/v1/jobs/a/outputs/mesh.vtu", arg));
+    assert_true(
+        api_route_match("/v1/jobs/{}/outputs/{}", "/v1/jobs/a/outputs/mesh.vtu", arg));
     assert_string_equal(arg[0], "a");
     assert_string_equal(arg[1], "mesh.vtu");
     assert_false(api_route_match("/v1/jobs/{}", "/v1/jobs/", arg));
