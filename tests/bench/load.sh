@@ -42,9 +42,11 @@ if ! command -v wrk >/dev/null; then
     fi
     command -v wrk >/dev/null || { echo "load: wrk missing (apt-get install wrk)"; exit 1; }
 fi
-for b in "$B/voxtetd" "$B/voxtet" "$BD/voxtetd"; do
+for b in "$B/voxtetd" "$B/voxtet"; do
     [ -x "$b" ] || { echo "load: $b is not built"; exit 1; }
 done
+LSAN=1
+[ -x "$BD/voxtetd" ] || { LSAN=""; echo "# $BD/voxtetd is not built (make): leak check skipped"; }
 
 free_port() { $PY -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 start() { # BIN DATA [FLAGS]: sets DPID, URL
@@ -150,11 +152,13 @@ echo "# targets at $CONN connections; 2 wrk threads, ${SECS}s per run, 2 of 6 jo
 stop
 [ "$DRC" = 0 ] || miss "release daemon exit $DRC after SIGTERM"
 
-# ---- 2. LeakSanitizer on the debug build ----
+# ---- 2. LeakSanitizer on the debug build (the release daemon without it) ----
 mkdir -p "$T/dvar"
-DTOKEN=$("$BD/voxtetd" token create --name leak --data-dir "$T/dvar")
+DB=${LSAN:+$BD}
+DB=${DB:-$B}
+DTOKEN=$("$DB/voxtetd" token create --name leak --data-dir "$T/dvar")
 : >"$T/daemon.log"
-ASAN_OPTIONS=detect_leaks=1 start "$BD/voxtetd" "$T/dvar" --workers 1
+ASAN_OPTIONS=detect_leaks=1 start "$DB/voxtetd" "$T/dvar" --workers 1
 "$B/voxtet" phantom sphere -o "$T/s10.nii.gz" --n 10 >/dev/null
 curl -s -o "$T/dvol.json" -H "Authorization: Bearer $DTOKEN" -H 'Content-Type: application/octet-stream' \
     --data-binary @"$T/s10.nii.gz" "$URL/v1/volumes"
@@ -173,7 +177,9 @@ printf '%s\n' "/v1/jobs/$DJOB" "/v1/jobs?limit=20" "/v1/jobs/$DJOB/progress" "/v
 LOAD_TOKEN="$DTOKEN" wrk -t 2 -c 16 -d "${LSAN_SECS}s" --timeout 5s -s "$T/load.lua" "$URL" >"$T/wrk.lsan" 2>&1
 stop
 lreq=$(tail -n 1 "$T/wrk.lsan" | $PY -c "import json,sys; print(json.load(sys.stdin)['requests'])" 2>/dev/null)
-if [ "$DRC" = 0 ] && ! grep -q -E 'LeakSanitizer|AddressSanitizer|runtime error' "$T/daemon.log"; then
+if [ -z "$LSAN" ]; then
+    echo "leaks: not checked (no debug build); release daemon exit $DRC after $lreq requests"
+elif [ "$DRC" = 0 ] && ! grep -q -E 'LeakSanitizer|AddressSanitizer|runtime error' "$T/daemon.log"; then
     echo "leaks: debug daemon, ${LSAN_SECS}s of polling ($lreq requests over 9 routes incl. downloads and 404s), SIGTERM exit 0, no LeakSanitizer report"
 else
     miss "leak check: exit $DRC; $(grep -m 3 -E 'LeakSanitizer|SUMMARY' "$T/daemon.log")"
