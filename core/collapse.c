@@ -11,6 +11,9 @@
  */
 #include "remesh.h"
 
+/* How far, in target sizes of its own metric, a vertex may be merged. */
+#define VT_COLLAPSE_REACH 3.0
+
 #include <math.h>
 #include <string.h>
 
@@ -23,6 +26,15 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
 {
     struct vt_mesh *m = r->m;
     if (m->vbnd[a] & ~m->vbnd[b])
+        return false;
+    /* Measured in a's own metric, b must be within VT_COLLAPSE_REACH target
+     * sizes: a vertex holding a thin feature (a boundary band that b, just
+     * outside it, does not see) is not merged into a vertex that far from
+     * it, or the coarse start could never keep what its splits found. */
+    double e[3];
+    for (int d = 0; d < 3; d++)
+        e[d] = m->xyz[3 * b + d] - m->xyz[3 * a + d];
+    if (vt_metric_dot(&m->met[6 * a], e) > VT_COLLAPSE_REACH * VT_COLLAPSE_REACH)
         return false;
     /* Mark the neighbours of b first: edges b-c to them exist already. */
     int nb = vt_remesh_ball(r, b);

@@ -103,6 +103,33 @@ static void test_sphere_40(void **state)
     vt_volume_destroy(vol);
 }
 
+/* The isotropic mode (stretch 1) refines the sphere's boundary band
+ * everywhere to its finest size, so from the same coarse start it must
+ * find the band and hold more vertices than the anisotropic mesh. */
+static void test_iso_finds_the_band(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = sphere(30);
+    struct vt_params p;
+    vt_params_default(&p);
+    struct vt_mesh *aniso = NULL, *iso = NULL;
+    struct vt_stats sa, si;
+    assert_int_equal(vt_adapt_run(vol, &p, NULL, &aniso, &sa, NULL), VT_OK);
+    p.iso = true;
+    assert_int_equal(vt_adapt_run(vol, &p, NULL, &iso, &si, NULL), VT_OK);
+    assert_valid(iso);
+    struct vt_region reg = {.is_sphere = true, .c = {1.5, 1.5, 1.5}, .r = 1.0};
+    double va = vt_eval_inside_volume(aniso, &reg, NULL);
+    double vi = vt_eval_inside_volume(iso, &reg, NULL);
+    print_message("30^3: aniso %lld vertices (inside %.3f), iso %lld vertices (inside %.3f)\n",
+                  (long long)sa.nv, va, (long long)si.nv, vi);
+    assert_true(si.nv > 2 * sa.nv);
+    assert_true(vi > 3.0);
+    vt_mesh_destroy(aniso);
+    vt_mesh_destroy(iso);
+    vt_volume_destroy(vol);
+}
+
 static void run_threads(const struct vt_volume *vol, int threads, struct vt_mesh **m)
 {
     struct vt_params p;
@@ -337,6 +364,7 @@ int main(void)
         cmocka_unit_test(test_params_rules),
         cmocka_unit_test(test_estimate),
         cmocka_unit_test(test_sphere_40),
+        cmocka_unit_test(test_iso_finds_the_band),
         cmocka_unit_test(test_threads_bitwise),
         cmocka_unit_test(test_cancel),
         cmocka_unit_test(test_stages_and_dual),
