@@ -342,8 +342,12 @@ def telm_insensitive(iso):
                max(a[1], b[1]) < 1.3 * min(a[1], b[1]) for a in pts for b in pts)
 
 
+all_runs = {False: [], True: []}  # every trunk run of each mode (cached, free to reuse)
+
+
 def search(iso, target):
-    """TELM (then hmax) giving about target tets; returns the closest run."""
+    """TELM (then hmax) giving about target tets; returns the run of this
+    mode closest to the target, among this search's and earlier ones."""
     tries = []
 
     def run(telm, hmax=None):
@@ -352,7 +356,8 @@ def search(iso, target):
         telm = round(telm, 3)
         extra = ("--hmax", "%.3g" % hmax) if hmax else ()
         st, wall, rss, path = mesh(img, "trunk", telm, iso, extra, TRUNK_RUN_TIMEOUT_S)
-        tries.append((abs(math.log(st["tets"] / target)), telm, extra, st, wall, rss, path))
+        tries.append((telm, extra, st, wall, rss, path))
+        all_runs[iso].append(tries[-1])
         key = (iso, "hmax") if hmax else (iso, "telm")
         pt = (float(extra[1]) if hmax else telm, st["tets"])
         if pt not in history.setdefault(key, []):
@@ -363,9 +368,9 @@ def search(iso, target):
         search_steps(iso, run, target)
     except Timeout as e:
         log("trunk search %s %d stopped: %s" % ("iso" if iso else "aniso", target, e))
-    if not tries:
+    if not all_runs[iso]:
         raise RuntimeError("no trunk mesh within the time limits")
-    return min(tries, key=lambda x: x[0])
+    return min(all_runs[iso], key=lambda r: abs(math.log(r[2]["tets"] / target)))
 
 
 def search_steps(iso, run, target):
@@ -396,7 +401,7 @@ def search_steps(iso, run, target):
 
 
 TRUNK_BUDGET_S = 60 if QUICK else 400
-TRUNK_RUN_TIMEOUT_S = 60 if QUICK else 150
+TRUNK_RUN_TIMEOUT_S = 60 if QUICK else 90
 T_TRUNK = time.time()
 trunk_rows, wins, comps = [], {"aniso": 0, "iso": 0, "tie": 0}, 0
 for target in TRUNK_TARGETS:
@@ -404,7 +409,7 @@ for target in TRUNK_TARGETS:
     for iso in (False, True):
         mode = "iso" if iso else "aniso"
         log("trunk search %s %d" % (mode, target))
-        _, telm, extra, st, wall, rss, path = search(iso, target)
+        telm, extra, st, wall, rss, path = search(iso, target)
         chosen[mode] = (telm, extra, st, wall, rss, path)
     per = {}
     for mode, (telm, extra, st, wall, rss, path) in chosen.items():
