@@ -164,6 +164,12 @@ def table(head, rows):
     return s
 
 
+def in_band(el):
+    """Share of edges in the band (the key was renamed once)."""
+    v = el.get("share_in_band", el.get("in_band"))
+    return float(v) if v is not None else None
+
+
 def hd(d, side, what):
     h = d.get("hausdorff")
     return h[side][what] if h else None
@@ -216,7 +222,7 @@ for t in FIG6_TELM:
     pv, pt = PAPER_FIG6.get(t, (None, None))
     fig6.append({"telm": t, "vertices": st["vertices"], "tets": st["tets"],
                  "len_mean": el["mean"], "len_std": el["std"], "len_min": el["min"],
-                 "len_max": el["max"], "in_band": el["in_band"],
+                 "len_max": el["max"], "in_band": in_band(el),
                  "nonconf_mean": st["nonconformity"]["mean"],
                  "nonconf_max": st["nonconformity"]["max"],
                  "quality_min": st["quality"]["min"], "wall_s": wall, "rss_mib": rss,
@@ -289,7 +295,7 @@ for n in FIG7_N:
                  "r2m_mean_ratio": hd(d, "ref_to_mesh", "mean_ratio"),
                  "r2m_max_ratio": hd(d, "ref_to_mesh", "max_ratio"),
                  "sym_max_ratio": hd(d, "symmetric", "max_ratio"),
-                 "len_mean": st["edge_length"]["mean"], "in_band": st["edge_length"]["in_band"],
+                 "len_mean": st["edge_length"]["mean"], "in_band": in_band(st["edge_length"]),
                  "wall_s": wall, "rss_mib": rss})
 write_csv("fig7.csv", fig7, list(fig7[0].keys()))
 section("Figure 7: initial precision of the metric (sphere resampled), TELM 5",
