@@ -9,6 +9,7 @@
 #include "adapt.h"
 #include "background.h"
 #include "cmd_util.h"
+#include "paramjson.h"
 #include "commands.h"
 #include "meshio.h"
 #include "output.h"
@@ -101,7 +102,7 @@ int srv_cmd_adapt(int argc, char **argv)
         goto done;
     }
     if (json) {
-        srv_print_json(srv_stats_json(&st));
+        srv_print_json(srv_stats_to_json(&st));
     }
     rc = 0;
 done:

@@ -5,6 +5,7 @@
 
 #include "adapt.h"
 #include "cmd_util.h"
+#include "paramjson.h"
 #include "commands.h"
 #include "output.h"
 #include "volume.h"
@@ -79,7 +80,7 @@ int srv_cmd_mesh(int argc, char **argv)
         goto done;
     }
     if (json) {
-        srv_print_json(srv_stats_json(&st));
+        srv_print_json(srv_stats_to_json(&st));
     }
     rc = 0;
 done:

@@ -8,6 +8,7 @@
 #include "adapt.h"
 #include "background.h"
 #include "cmd_util.h"
+#include "paramjson.h"
 #include "commands.h"
 #include "meshio.h"
 #include "output.h"
@@ -88,7 +89,7 @@ int srv_cmd_stats(int argc, char **argv)
     st.phase = VT_PHASE_DONE;
     st.progress = 1;
     st.nstages = 1;
-    srv_print_json(srv_stats_json(&st));
+    srv_print_json(srv_stats_to_json(&st));
     rc = 0;
 done:
     vt_background_cleanup(&bg);

@@ -120,32 +120,6 @@ void srv_print_json(json_t *j)
     json_decref(j);
 }
 
-static json_t *hist(const int64_t *h)
-{
-    json_t *a = json_array();
-    for (int i = 0; i < VT_HIST_BINS; i++)
-        json_array_append_new(a, json_integer(h[i]));
-    return a;
-}
-
-json_t *srv_stats_json(const struct vt_stats *st)
-{
-    return json_pack(
-        "{s:I, s:I, s:{s:I, s:f, s:f, s:f, s:f, s:f, s:f, s:o}, s:{s:f, s:f, s:o},"
-        " s:{s:f, s:f, s:f, s:I}, s:{s:I, s:I, s:I, s:I}, s:f, s:i, s:i, s:i, s:s, s:f}",
-        "vertices", (json_int_t)st->nv, "tets", (json_int_t)st->nt, "edge_length",
-        "count", (json_int_t)st->n_edges, "mean", st->len_mean, "std", st->len_std, "min",
-        st->len_min, "max", st->len_max, "in_band", st->len_in_band, "histogram_max",
-        st->len_hist_max, "histogram", hist(st->len_hist), "quality", "min", st->q_min,
-        "mean", st->q_mean, "histogram", hist(st->q_hist), "nonconformity", "mean",
-        st->nc_mean, "median", st->nc_median, "max", st->nc_max, "infinite",
-        (json_int_t)st->nc_infinite, "operations", "splits", (json_int_t)st->n_split,
-        "collapses", (json_int_t)st->n_collapse, "swaps", (json_int_t)st->n_swap, "moves",
-        (json_int_t)st->n_move, "elapsed_s", st->elapsed_s, "stage", st->stage, "stages",
-        st->nstages, "iteration", st->iteration, "phase", vt_phase_name(st->phase),
-        "progress", st->progress);
-}
-
 void srv_progress_print(const struct vt_stats *st, void *user)
 {
     const struct srv_progress *pr = user;

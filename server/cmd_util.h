@@ -23,8 +23,22 @@ void srv_cli_param_help(FILE *f);
 bool srv_parse_int(const char *s, int *out);
 bool srv_parse_double(const char *s, double *out);
 
-/* The statistics as a JSON object (new reference). */
-json_t *srv_stats_json(const struct vt_stats *st);
+/* What srv_cli_positional() made of an argument. */
+enum { SRV_ARG_OK = 0, SRV_ARG_HELP = 1, SRV_ARG_BAD = 2 };
+
+/* The tail of every subcommand's argument loop: --help/-h, the one
+ * positional argument (stored in *in), or an unexpected argument (message
+ * on stderr naming cmd). */
+int srv_cli_positional(const char *cmd, const char *arg, const char **in);
+
+/* Reads the volume at path, fills in p's automatic sizes and builds the
+ * image metric field of p's first stage.  Prints the reason and returns
+ * false on failure (nothing to free then). */
+bool srv_cli_image_field(const char *cmd, const char *path, struct vt_params *p,
+                         struct vt_volume **vol, struct vt_metric_field **field);
+
+/* Prints j on stdout, indented, and releases it; NULL is reported. */
+void srv_print_json(json_t *j);
 
 /* Progress hook for the command line: a bar on a terminal, one line per
  * phase otherwise (stderr).  user is a struct srv_progress. */

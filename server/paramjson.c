@@ -160,12 +160,6 @@ json_t *srv_params_to_json(const struct vt_params *p)
     return o;
 }
 
-const char *srv_phase_name(int phase)
-{
-    static const char *const names[] = {"init", "smooth", "refine", "coarsen", "done"};
-    return phase >= 0 && phase <= VT_PHASE_DONE ? names[phase] : "unknown";
-}
-
 /* JSON has no NaN or infinity: a statistic that is not finite (an empty
  * mesh's mean) is reported as null. */
 static json_t *num(double x)
@@ -189,13 +183,13 @@ json_t *srv_stats_to_json(const struct vt_stats *st)
         "vertices", (json_int_t)st->nv, "tets", (json_int_t)st->nt, "edges",
         (json_int_t)st->n_edges, "edge_length", "mean", num(st->len_mean), "std",
         num(st->len_std), "min", num(st->len_min), "max", num(st->len_max),
-        "share_in_band", num(st->len_in_band), "hist_max", num(st->len_hist_max), "hist",
-        hist(st->len_hist), "quality", "min", num(st->q_min), "mean", num(st->q_mean),
-        "hist", hist(st->q_hist), "nonconformity", "mean", num(st->nc_mean), "median",
+        "in_band", num(st->len_in_band), "histogram_max", num(st->len_hist_max),
+        "histogram", hist(st->len_hist), "quality", "min", num(st->q_min), "mean",
+        num(st->q_mean), "histogram", hist(st->q_hist), "nonconformity", "mean", num(st->nc_mean), "median",
         num(st->nc_median), "max", num(st->nc_max), "infinite",
         (json_int_t)st->nc_infinite, "operations", "splits", (json_int_t)st->n_split,
         "collapses", (json_int_t)st->n_collapse, "swaps", (json_int_t)st->n_swap, "moves",
         (json_int_t)st->n_move, "elapsed_s", num(st->elapsed_s), "stage", st->stage,
         "nstages", st->nstages, "iteration", st->iteration, "phase",
-        srv_phase_name((int)st->phase), "progress", num(st->progress));
+        vt_phase_name(st->phase), "progress", num(st->progress));
 }

@@ -26,8 +26,4 @@ json_t *srv_params_to_json(const struct vt_params *p);
 /* The statistics of DESIGN.md section 6 as a new JSON object. */
 json_t *srv_stats_to_json(const struct vt_stats *st);
 
-/* "init", "smooth", "refine", "coarsen", "done" (server-side copy so that
- * stored rows do not depend on how the core spells them at a given time). */
-const char *srv_phase_name(int phase);
-
 #endif

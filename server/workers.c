@@ -137,7 +137,7 @@ static void on_progress(const struct vt_stats *st, void *user)
                              .stage = st->stage,
                              .nstages = st->nstages,
                              .iteration = st->iteration,
-                             .phase = srv_phase_name((int)st->phase),
+                             .phase = vt_phase_name(st->phase),
                              .now_ms = srv_now_ms()};
     free(c->pending);
     c->pending = NULL;

@@ -58,7 +58,7 @@ d = json.load(open(sys.argv[1]))
 s = d['stats']
 assert s['vertices'] > 0 and s['tets'] > 0, s
 assert 0 < s['quality']['min'] <= s['quality']['mean'] <= 1, s['quality']
-assert 0 < s['edge_length']['mean'] and 0 <= s['edge_length']['share_in_band'] <= 1
+assert 0 < s['edge_length']['mean'] and 0 <= s['edge_length']['in_band'] <= 1
 assert s['phase'] == 'done' and d['phase'] == 'done'
 assert d['params']['telm'] == 5 and d['params']['hmax'] > 0 and d['params']['relaxation'] == 1
 assert d['attempts'] == 1 and d['started'] and d['finished'] and d['error'] is None
