@@ -69,7 +69,11 @@ def log(msg):
 
 
 class Timeout(Exception):
-    pass
+    """One run killed after its time limit."""
+
+
+class Budget(Exception):
+    """The time budget of a search is spent."""
 
 
 def timed(name, args, timeout=None):
@@ -357,11 +361,16 @@ def search(iso, target):
     tries = []
 
     def run(telm, hmax=None):
-        if time.time() - T_TRUNK > TRUNK_BUDGET_S and tries:
-            raise Timeout("trunk budget")
+        """Tets of the run, or None when it was killed (too fine to finish)."""
+        if time.time() - T_TRUNK > TRUNK_BUDGET_S and all_runs[iso]:
+            raise Budget("trunk budget")
         telm = round(telm, 3)
         extra = ("--hmax", "%.3g" % hmax) if hmax else ()
-        st, wall, rss, path = mesh(img, "trunk", telm, iso, extra, TRUNK_RUN_TIMEOUT_S)
+        try:
+            st, wall, rss, path = mesh(img, "trunk", telm, iso, extra, TRUNK_RUN_TIMEOUT_S)
+        except Timeout as e:
+            log("trunk run killed after %d s: %s" % (TRUNK_RUN_TIMEOUT_S, e))
+            return None
         tries.append((telm, extra, st, wall, rss, path))
         all_runs[iso].append(tries[-1])
         key = (iso, "hmax") if hmax else (iso, "telm")
@@ -372,7 +381,7 @@ def search(iso, target):
 
     try:
         search_steps(iso, run, target)
-    except Timeout as e:
+    except Budget as e:
         log("trunk search %s %d stopped: %s" % ("iso" if iso else "aniso", target, e))
     if not all_runs[iso]:
         raise RuntimeError("no trunk mesh within the time limits")
@@ -383,14 +392,22 @@ def search_steps(iso, run, target):
     if QUICK:
         run(10.0)
         return
-    # TELM first (hmax automatic), counts about TELM^-2.5
+    # TELM first (hmax automatic), counts about TELM^-2.5; the isotropic
+    # mode needs about twice the TELM for the same count.  A run killed for
+    # time was far too fine: the next one is 1.6 times coarser.
+    killed = 0.0
     for _ in range(4):
         if telm_insensitive(iso):
             break
         pts = history.get((iso, "telm"))
         telm = propose(pts, target, 2.5, 2.0, 1.2, 30) if pts else \
-            min(max(5.0 * (target / 11000) ** (-1 / 2.5), 1.2), 30)
-        if close(run(telm), target):
+            min(max((9.0 if iso else 5.0) * (target / 11000) ** (-1 / 2.5), 1.2), 30)
+        if killed:
+            telm = max(telm, 1.6 * killed)
+        n = run(telm)
+        if n is None:
+            killed = max(killed, telm)
+        elif close(n, target):
             return
     if not telm_insensitive(iso):
         return
@@ -402,7 +419,8 @@ def search_steps(iso, run, target):
         pts.append((max(ext) / 6, min(tp, key=lambda q: abs(q[0] - HMAX_TELM))[1]))
     for _ in range(3):
         h = propose(pts, target, 3.0, 1.6, 1.0, max(ext))
-        if close(run(HMAX_TELM, h), target):
+        n = run(HMAX_TELM, h)
+        if n is not None and close(n, target):
             return
 
 
