@@ -47,7 +47,26 @@ struct run {
     struct timespec t0;
     int stage, nstages, iter;
     double progress;
+    /* The edges and integrated lengths of the last report, still those of
+     * the mesh while no operation has been applied since (edges_ops): the
+     * pass that follows a report takes them instead of measuring again. */
+    struct vt_edge_lengths edges;
+    int64_t edges_ops;
 };
+
+/* Operations applied so far in this stage: any change to the mesh counts. */
+static int64_t ops_done(const struct vt_remesh *r)
+{
+    return r->n_split + r->n_collapse + r->n_swap + r->n_move;
+}
+
+static void drop_edges(struct run *u)
+{
+    free(u->edges.pairs);
+    free(u->edges.len);
+    u->edges = (struct vt_edge_lengths){0};
+    u->edges_ops = -1;
+}
 
 static double now_since(const struct timespec *t0)
 {
@@ -65,9 +84,13 @@ static bool cancelled(const struct run *u)
 static enum vt_status report(struct run *u, enum vt_phase ph)
 {
     struct vt_remesh *r = &u->r;
-    enum vt_status rc = vt_stats_compute_acc(r->m, &r->acc, r->p->threads, &u->st);
+    struct vt_edge_lengths fresh;
+    enum vt_status rc = vt_stats_compute_edges(r->m, &r->acc, r->p->threads, &u->st, &fresh);
     if (rc != VT_OK)
         return rc;
+    drop_edges(u);
+    u->edges = fresh;
+    u->edges_ops = ops_done(r);
     int gmax = r->p->global_max > 0 ? r->p->global_max : 1;
     double within = (u->iter * 3.0 + (ph == VT_PHASE_SMOOTH    ? 1
                                       : ph == VT_PHASE_REFINE ? 2
@@ -256,45 +279,60 @@ static int cmp_short_first(const void *x, const void *y)
  * longer, else below), sorted for processing.  With touched_only, only the
  * edges with an end touched in the current pass are measured: a later
  * coarsening pass only needs to look where the previous one changed
- * something. */
+ * something.  The lengths of the last report are used when the mesh has
+ * not changed since. */
 static enum vt_status collect_edges(struct run *u, bool longer, double thr,
                                     bool touched_only, struct eitem **out, int64_t *nout)
 {
     struct vt_remesh *r = &u->r;
-    vt_idx *pairs = NULL;
-    int64_t ne = 0;
-    enum vt_status rc = vt_mesh_edges(r->m, &pairs, &ne);
-    if (rc != VT_OK)
-        return rc;
-    if (touched_only) {
-        int64_t k = 0;
-        for (int64_t i = 0; i < ne; i++)
-            if (vt_remesh_touched(r, pairs[2 * i]) || vt_remesh_touched(r, pairs[2 * i + 1])) {
-                pairs[2 * k] = pairs[2 * i];
-                pairs[2 * k + 1] = pairs[2 * i + 1];
-                k++;
-            }
-        ne = k;
+    const vt_idx *pairs;
+    const double *len;
+    int64_t ne;
+    vt_idx *own_pairs = NULL;
+    double *own_len = NULL;
+    struct eitem *c = NULL;
+    enum vt_status rc = VT_OK;
+    if (!touched_only && u->edges.pairs && u->edges_ops == ops_done(r)) {
+        pairs = u->edges.pairs;
+        len = u->edges.len;
+        ne = u->edges.ne;
+    } else {
+        if ((rc = vt_mesh_edges(r->m, &own_pairs, &ne)) != VT_OK)
+            return rc;
+        if (touched_only) {
+            int64_t k = 0;
+            for (int64_t i = 0; i < ne; i++)
+                if (vt_remesh_touched(r, own_pairs[2 * i]) ||
+                    vt_remesh_touched(r, own_pairs[2 * i + 1])) {
+                    own_pairs[2 * k] = own_pairs[2 * i];
+                    own_pairs[2 * k + 1] = own_pairs[2 * i + 1];
+                    k++;
+                }
+            ne = k;
+        }
+        if (!(own_len = malloc(((size_t)ne + 1) * sizeof *own_len))) {
+            rc = VT_ENOMEM;
+            goto done;
+        }
+        vt_edge_lengths(r->m, &r->acc, own_pairs, ne, r->p->threads, own_len);
+        pairs = own_pairs;
+        len = own_len;
     }
-    double *len = malloc(((size_t)ne + 1) * sizeof *len);
-    struct eitem *c = malloc(((size_t)ne + 1) * sizeof *c);
-    if (!len || !c) {
-        free(pairs);
-        free(len);
-        free(c);
-        return VT_ENOMEM;
+    if (!(c = malloc(((size_t)ne + 1) * sizeof *c))) {
+        rc = VT_ENOMEM;
+        goto done;
     }
-    vt_edge_lengths(r->m, &r->acc, pairs, ne, r->p->threads, len);
     int64_t n = 0;
     for (int64_t i = 0; i < ne; i++)
         if (longer ? len[i] > thr : len[i] < thr)
             c[n++] = (struct eitem){len[i], pairs[2 * i], pairs[2 * i + 1]};
-    free(pairs);
-    free(len);
     qsort(c, (size_t)n, sizeof *c, longer ? cmp_long_first : cmp_short_first);
     *out = c;
     *nout = n;
-    return VT_OK;
+done:
+    free(own_pairs);
+    free(own_len);
+    return rc;
 }
 
 /* One split pass; *done receives the count. */
@@ -427,8 +465,13 @@ static void sample_all(struct vt_remesh *r)
 
 static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nstages)
 {
-    memset(u, 0, offsetof(struct run, r));
+    /* the remesher's scratch (plan onwards) needs no clearing */
     memset(&u->r, 0, offsetof(struct vt_remesh, plan));
+    u->st = (struct vt_stats){0};
+    u->stage = u->iter = 0;
+    u->progress = 0;
+    u->edges = (struct vt_edge_lengths){0};
+    u->edges_ops = -1;
     u->hooks = hooks;
     u->nstages = nstages;
     clock_gettime(CLOCK_MONOTONIC, &u->t0);
@@ -441,6 +484,7 @@ static enum vt_status stage(struct run *u, struct vt_mesh *m,
 {
     enum vt_status rc;
     vt_remesh_cleanup(&u->r);
+    drop_edges(u);
     if ((rc = vt_remesh_init(&u->r, m, field, vol, p)) != VT_OK)
         return rc;
     sample_all(&u->r);
@@ -454,6 +498,7 @@ static enum vt_status stage(struct run *u, struct vt_mesh *m,
 static enum vt_status finish(struct run *u, struct vt_mesh *m, struct vt_error *err)
 {
     enum vt_status rc;
+    drop_edges(u); /* compaction renumbers the vertices */
     if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK)
         return rc;
     u->stage = u->nstages - 1;
@@ -648,12 +693,14 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     if (final)
         *final = u.st;
     vt_remesh_cleanup(&u.r);
+    drop_edges(&u);
     vt_metric_field_destroy(field);
     vt_background_cleanup(&bg);
     *out = m;
     return VT_OK;
 fail:
     vt_remesh_cleanup(&u.r);
+    drop_edges(&u);
     vt_metric_field_destroy(field);
     vt_background_cleanup(&bg);
     vt_mesh_destroy(m);
@@ -674,6 +721,7 @@ enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *fi
     if (rc == VT_OK)
         rc = finish(&u, m, err);
     vt_remesh_cleanup(&u.r);
+    drop_edges(&u);
     if (rc != VT_OK)
         return fail_message(rc, err);
     if (final)

@@ -174,4 +174,18 @@ enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
                                     const struct vt_length_accel *acc, int nthreads,
                                     struct vt_stats *st);
 
+/* Every edge (vt_mesh_edges() order) with its integrated length. */
+struct vt_edge_lengths {
+    vt_idx *pairs; /* 2 * ne */
+    double *len;   /* ne */
+    int64_t ne;
+};
+
+/* vt_stats_compute_acc() that also hands over the edges and lengths it
+ * measured (when keep is not NULL and the call succeeds; free both
+ * arrays). */
+enum vt_status vt_stats_compute_edges(const struct vt_mesh *m,
+                                      const struct vt_length_accel *acc, int nthreads,
+                                      struct vt_stats *st, struct vt_edge_lengths *keep);
+
 #endif

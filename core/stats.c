@@ -129,6 +129,13 @@ enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
                                     const struct vt_length_accel *acc, int nthreads,
                                     struct vt_stats *st)
 {
+    return vt_stats_compute_edges(m, acc, nthreads, st, NULL);
+}
+
+enum vt_status vt_stats_compute_edges(const struct vt_mesh *m,
+                                      const struct vt_length_accel *acc, int nthreads,
+                                      struct vt_stats *st, struct vt_edge_lengths *keep)
+{
     vt_idx *pairs = NULL;
     int64_t ne = 0;
     double *len = NULL, *q = NULL, *nc = NULL;
@@ -190,6 +197,13 @@ enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
     st->nc_max = ncmax;
     st->nc_median = nfin ? select_kth(nc, nfin, nfin / 2) : 0;
     st->nc_infinite = nlive - nfin;
+    if (keep) {
+        keep->pairs = pairs;
+        keep->len = len;
+        keep->ne = ne;
+        pairs = NULL;
+        len = NULL;
+    }
 fail:
     free(pairs);
     free(len);
