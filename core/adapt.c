@@ -40,6 +40,13 @@ const char *vt_phase_name(enum vt_phase ph)
     return (unsigned)ph <= VT_PHASE_DONE ? names[ph] : "unknown";
 }
 
+/* Every edge (vt_mesh_edges() order) with its integrated length. */
+struct vt_edge_lengths {
+    vt_idx *pairs; /* 2 * ne */
+    double *len;   /* ne */
+    int64_t ne;
+};
+
 struct run {
     struct vt_remesh r;
     const struct vt_adapt_hooks *hooks;
@@ -47,9 +54,10 @@ struct run {
     struct timespec t0;
     int stage, nstages, iter;
     double progress;
-    /* The edges and integrated lengths of the last report, still those of
-     * the mesh while no operation has been applied since (edges_ops): the
-     * pass that follows a report takes them instead of measuring again. */
+    /* The edges and integrated lengths of the last full measurement, still
+     * those of the mesh while no operation has been applied since
+     * (edges_ops): the pass that follows a report takes them as they are,
+     * and the next measurement reuses the lengths of unchanged edges. */
     struct vt_edge_lengths edges;
     int64_t edges_ops;
 };
@@ -80,17 +88,84 @@ static bool cancelled(const struct run *u)
     return u->hooks && u->hooks->cancel && atomic_load(u->hooks->cancel);
 }
 
+/* Every edge of the mesh with its integrated length, kept as the run's
+ * edges (edges_ops, moved flags cleared).  Lengths of the previous
+ * measurement are reused for the edges that still exist with neither end
+ * moved: both lists are sorted by (a, b), so one merge finds them, and only
+ * the other edges are integrated.  The lengths are exactly those a fresh
+ * measurement gives. */
+static enum vt_status measure_edges(struct run *u)
+{
+    struct vt_remesh *r = &u->r;
+    const struct vt_edge_lengths *old = &u->edges;
+    vt_idx *pairs = NULL, *tp = NULL;
+    double *len = NULL, *tl = NULL;
+    int64_t ne = 0, *todo = NULL;
+    enum vt_status rc = vt_mesh_edges(r->m, &pairs, &ne);
+    if (rc != VT_OK)
+        return rc;
+    len = malloc(((size_t)ne + 1) * sizeof *len);
+    todo = malloc(((size_t)ne + 1) * sizeof *todo);
+    tp = malloc(((size_t)ne + 1) * 2 * sizeof *tp);
+    if (!len || !todo || !tp) {
+        rc = VT_ENOMEM;
+        goto done;
+    }
+    int64_t j = 0, nt = 0;
+    for (int64_t i = 0; i < ne; i++) {
+        vt_idx a = pairs[2 * i], b = pairs[2 * i + 1];
+        while (j < old->ne && (old->pairs[2 * j] < a ||
+                               (old->pairs[2 * j] == a && old->pairs[2 * j + 1] < b)))
+            j++;
+        if (j < old->ne && old->pairs[2 * j] == a && old->pairs[2 * j + 1] == b &&
+            !vt_remesh_moved(r, a) && !vt_remesh_moved(r, b)) {
+            len[i] = old->len[j];
+        } else {
+            todo[nt] = i;
+            tp[2 * nt] = a;
+            tp[2 * nt + 1] = b;
+            nt++;
+        }
+    }
+    if (!(tl = malloc(((size_t)nt + 1) * sizeof *tl))) {
+        rc = VT_ENOMEM;
+        goto done;
+    }
+    vt_edge_lengths(r->m, &r->acc, tp, nt, r->p->threads, tl);
+    for (int64_t k = 0; k < nt; k++)
+        len[todo[k]] = tl[k];
+    drop_edges(u);
+    u->edges = (struct vt_edge_lengths){pairs, len, ne};
+    u->edges_ops = ops_done(r);
+    vt_remesh_clear_moved(r);
+    pairs = NULL;
+    len = NULL;
+done:
+    free(pairs);
+    free(len);
+    free(todo);
+    free(tp);
+    free(tl);
+    return rc;
+}
+
+/* The run's edges, measured again unless the mesh is unchanged since. */
+static enum vt_status current_edges(struct run *u)
+{
+    if (u->edges.pairs && u->edges_ops == ops_done(&u->r))
+        return VT_OK;
+    return measure_edges(u);
+}
+
 /* Computes the statistics and reports them; VT_ECANCELLED when asked to stop. */
 static enum vt_status report(struct run *u, enum vt_phase ph)
 {
     struct vt_remesh *r = &u->r;
-    struct vt_edge_lengths fresh;
-    enum vt_status rc = vt_stats_compute_edges(r->m, &r->acc, r->p->threads, &u->st, &fresh);
+    enum vt_status rc = current_edges(u);
+    if (rc == VT_OK)
+        rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->p->threads, &u->st);
     if (rc != VT_OK)
         return rc;
-    drop_edges(u);
-    u->edges = fresh;
-    u->edges_ops = ops_done(r);
     int gmax = r->p->global_max > 0 ? r->p->global_max : 1;
     double within = (u->iter * 3.0 + (ph == VT_PHASE_SMOOTH    ? 1
                                       : ph == VT_PHASE_REFINE ? 2
@@ -279,8 +354,7 @@ static int cmp_short_first(const void *x, const void *y)
  * longer, else below), sorted for processing.  With touched_only, only the
  * edges with an end touched in the current pass are measured: a later
  * coarsening pass only needs to look where the previous one changed
- * something.  The lengths of the last report are used when the mesh has
- * not changed since. */
+ * something; every edge otherwise, through the run's edges. */
 static enum vt_status collect_edges(struct run *u, bool longer, double thr,
                                     bool touched_only, struct eitem **out, int64_t *nout)
 {
@@ -292,7 +366,9 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
     double *own_len = NULL;
     struct eitem *c = NULL;
     enum vt_status rc = VT_OK;
-    if (!touched_only && u->edges.pairs && u->edges_ops == ops_done(r)) {
+    if (!touched_only) {
+        if ((rc = current_edges(u)) != VT_OK)
+            return rc;
         pairs = u->edges.pairs;
         len = u->edges.len;
         ne = u->edges.ne;

@@ -83,6 +83,8 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
         if (ball_quality(m, r->ball, n) >= qold) {
             *disp = s * full;
             r->n_move++;
+            if (v < r->vstamp_cap)
+                r->vmoved[v] = 1;
             return true;
         }
     }

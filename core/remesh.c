@@ -38,6 +38,8 @@ void vt_remesh_cleanup(struct vt_remesh *r)
     r->tmark = r->vmark = NULL;
     r->created = NULL;
     free(r->vstamp);
+    free(r->vmoved);
+    r->vmoved = NULL;
     free(r->ball);
     free(r->ball2);
     free(r->shell);
@@ -53,10 +55,22 @@ enum vt_status vt_remesh_sync(struct vt_remesh *r)
     uint32_t *s = realloc(r->vstamp, (size_t)cap * sizeof *s);
     if (!s)
         return VT_ENOMEM;
-    memset(s + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *s);
     r->vstamp = s;
+    uint8_t *mv = realloc(r->vmoved, (size_t)cap);
+    if (!mv)
+        return VT_ENOMEM; /* vstamp keeps its old size: both stay consistent */
+    r->vmoved = mv;
+    memset(s + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *s);
+    /* a new vertex counts as moved: no earlier length holds for it */
+    memset(mv + r->vstamp_cap, 1, (size_t)(cap - r->vstamp_cap));
     r->vstamp_cap = cap;
     return VT_OK;
+}
+
+void vt_remesh_clear_moved(struct vt_remesh *r)
+{
+    if (r->vstamp_cap)
+        memset(r->vmoved, 0, (size_t)r->vstamp_cap);
 }
 
 /* Grows a mark array to cover n entries (new entries unmarked). */

@@ -57,7 +57,8 @@ struct vt_remesh {
 
     uint32_t pass;    /* current pass id for stamps */
     uint32_t *vstamp; /* per vertex: pass in which it was last touched */
-    vt_idx vstamp_cap;
+    uint8_t *vmoved;  /* per vertex: moved since vt_remesh_clear_moved() */
+    vt_idx vstamp_cap; /* entries of vstamp and vmoved */
 
     /* visit marks for ball walks and neighbour sets (generation counters) */
     uint32_t *tmark, *vmark;
@@ -86,8 +87,18 @@ enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
                               const struct vt_volume *vol, const struct vt_params *p);
 void vt_remesh_cleanup(struct vt_remesh *r);
 
-/* Makes sure vstamp covers every vertex (after vertices were added). */
+/* Makes sure vstamp and vmoved cover every vertex (after vertices were
+ * added). */
 enum vt_status vt_remesh_sync(struct vt_remesh *r);
+
+/* Whether v moved since the last vt_remesh_clear_moved() (vertices are
+ * never renumbered within a stage, and an accepted move is the only change
+ * of a position, so an edge whose ends did not move keeps its length). */
+static inline bool vt_remesh_moved(const struct vt_remesh *r, vt_idx v)
+{
+    return v >= r->vstamp_cap || r->vmoved[v];
+}
+void vt_remesh_clear_moved(struct vt_remesh *r);
 
 /* Starts a new pass: every vertex becomes untouched. */
 void vt_remesh_new_pass(struct vt_remesh *r);
@@ -174,18 +185,8 @@ enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
                                     const struct vt_length_accel *acc, int nthreads,
                                     struct vt_stats *st);
 
-/* Every edge (vt_mesh_edges() order) with its integrated length. */
-struct vt_edge_lengths {
-    vt_idx *pairs; /* 2 * ne */
-    double *len;   /* ne */
-    int64_t ne;
-};
-
-/* vt_stats_compute_acc() that also hands over the edges and lengths it
- * measured (when keep is not NULL and the call succeeds; free both
- * arrays). */
-enum vt_status vt_stats_compute_edges(const struct vt_mesh *m,
-                                      const struct vt_length_accel *acc, int nthreads,
-                                      struct vt_stats *st, struct vt_edge_lengths *keep);
+/* The statistics of m given the integrated lengths of its ne edges. */
+enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len, int64_t ne,
+                                     int nthreads, struct vt_stats *st);
 
 #endif

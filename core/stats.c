@@ -129,30 +129,35 @@ enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
                                     const struct vt_length_accel *acc, int nthreads,
                                     struct vt_stats *st)
 {
-    return vt_stats_compute_edges(m, acc, nthreads, st, NULL);
-}
-
-enum vt_status vt_stats_compute_edges(const struct vt_mesh *m,
-                                      const struct vt_length_accel *acc, int nthreads,
-                                      struct vt_stats *st, struct vt_edge_lengths *keep)
-{
     vt_idx *pairs = NULL;
     int64_t ne = 0;
-    double *len = NULL, *q = NULL, *nc = NULL;
     enum vt_status rc = vt_mesh_edges(m, &pairs, &ne);
     if (rc != VT_OK)
         return rc;
-    len = malloc(((size_t)ne + 1) * sizeof *len);
-    q = malloc(((size_t)m->nt + 1) * sizeof *q);
-    nc = malloc(((size_t)m->nt + 1) * sizeof *nc);
-    if (!len || !q || !nc) {
+    double *len = malloc(((size_t)ne + 1) * sizeof *len);
+    if (!len) {
+        free(pairs);
+        return VT_ENOMEM;
+    }
+    vt_edge_lengths(m, acc, pairs, ne, nthreads, len);
+    rc = vt_stats_from_lengths(m, len, ne, nthreads, st);
+    free(pairs);
+    free(len);
+    return rc;
+}
+
+enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len, int64_t ne,
+                                     int nthreads, struct vt_stats *st)
+{
+    enum vt_status rc = VT_OK;
+    double *q = malloc(((size_t)m->nt + 1) * sizeof *q);
+    double *nc = malloc(((size_t)m->nt + 1) * sizeof *nc);
+    if (!q || !nc) {
         rc = VT_ENOMEM;
         goto fail;
     }
-    vt_edge_lengths(m, acc, pairs, ne, nthreads, len);
     struct tet_ctx x = {m, q, nc};
     vt_parallel_for(nthreads, m->nt, CHUNK, tet_chunk, &x);
-
     st->nv = vt_mesh_nv_live(m);
     st->nt = vt_mesh_nt_live(m);
     st->n_edges = ne;
@@ -197,16 +202,7 @@ enum vt_status vt_stats_compute_edges(const struct vt_mesh *m,
     st->nc_max = ncmax;
     st->nc_median = nfin ? select_kth(nc, nfin, nfin / 2) : 0;
     st->nc_infinite = nlive - nfin;
-    if (keep) {
-        keep->pairs = pairs;
-        keep->len = len;
-        keep->ne = ne;
-        pairs = NULL;
-        len = NULL;
-    }
 fail:
-    free(pairs);
-    free(len);
     free(q);
     free(nc);
     return rc;
