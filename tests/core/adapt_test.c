@@ -307,6 +307,30 @@ static void shock_metric(const double x[3], double m[6])
     m[5] = 1.0 / (hz * hz);
 }
 
+/* Progress hook comparing the run's statistics, whose lengths partly come
+ * from earlier measurements, with a fresh measurement of the same mesh. */
+struct fresh_check {
+    const struct vt_mesh *m;
+    const struct vt_metric_field *f;
+    int checked, differ;
+};
+
+static void check_fresh(const struct vt_stats *st, void *user)
+{
+    struct fresh_check *fc = user;
+    struct vt_stats fresh;
+    if (vt_stats_compute(fc->m, fc->f, 1, &fresh) != VT_OK) {
+        fc->differ++;
+        return;
+    }
+    fc->checked++;
+    if (fresh.n_edges != st->n_edges || fresh.len_mean != st->len_mean ||
+        fresh.len_std != st->len_std || fresh.len_min != st->len_min ||
+        fresh.len_max != st->len_max || fresh.len_in_band != st->len_in_band ||
+        memcmp(fresh.len_hist, st->len_hist, sizeof fresh.len_hist) != 0)
+        fc->differ++;
+}
+
 static void test_analytic_shock(void **state)
 {
     (void)state;
@@ -334,9 +358,14 @@ static void test_analytic_shock(void **state)
     p.coarsen_len = M_SQRT1_2;
     struct vt_stats st;
     struct vt_error err = {0};
-    assert_int_equal(vt_adapt_mesh(m, &f, NULL, &p, NULL, &st, &err), VT_OK);
+    struct fresh_check fc = {m, &f, 0, 0};
+    struct vt_adapt_hooks hooks = {check_fresh, &fc, NULL};
+    assert_int_equal(vt_adapt_mesh(m, &f, NULL, &p, &hooks, &st, &err), VT_OK);
     if (vt_mesh_check(m, &err) != VT_OK)
         fail_msg("%s", err.msg);
+    /* every phase's lengths are exactly those of a fresh measurement */
+    assert_true(fc.checked > 6);
+    assert_int_equal(fc.differ, 0);
     print_message("shock: %lld vertices, in band %.3f, nc mean %.3f, qmin %.3f\n",
                   (long long)st.nv, st.len_in_band, st.nc_mean, st.q_min);
     assert_true(st.len_in_band >= 0.92);
