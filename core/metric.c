@@ -328,16 +328,14 @@ void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
     const float *b =
         f->m +
         6 * ((size_t)i + (size_t)vol->nx * ((size_t)j + (size_t)vol->ny * (size_t)k));
-    double wx[2] = {1 - tx, tx}, wy[2] = {1 - ty, ty}, wz[2] = {1 - tz, tz};
+    /* x first along the four rows (each row's two nodes are adjacent in
+     * memory), then the rows weighted in y and z. */
+    const float *r00 = b, *r10 = b + sy, *r01 = b + sz, *r11 = b + sy + sz;
+    double w00 = (1 - ty) * (1 - tz), w10 = ty * (1 - tz), w01 = (1 - ty) * tz,
+           w11 = ty * tz, ux = 1 - tx;
     for (int q = 0; q < 6; q++)
-        m[q] = 0;
-    for (int c = 0; c < 8; c++) {
-        int a = c & 1, bb = (c >> 1) & 1, cc = c >> 2;
-        double w = wx[a] * wy[bb] * wz[cc];
-        const float *v = b + a * sx + bb * sy + cc * sz;
-        for (int q = 0; q < 6; q++)
-            m[q] += w * (double)v[q];
-    }
+        m[q] = w00 * (ux * r00[q] + tx * r00[q + sx]) + w10 * (ux * r10[q] + tx * r10[q + sx]) +
+               w01 * (ux * r01[q] + tx * r01[q + sx]) + w11 * (ux * r11[q] + tx * r11[q + sx]);
 }
 
 double vt_metric_dot(const double m[6], const double e[3])
