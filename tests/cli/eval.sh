@@ -4,7 +4,8 @@
 # (`voxtet mesh`, .vtu) are evaluated against the analytic sphere and
 # against the phantom used as a mask.  The inside volume is recomputed in
 # Python from the mesh file itself (meshio, numpy: tets with four vertices
-# in the ball, |det|/6), independently of the C code; the JSON is checked
+# in the ball, or in non-zero voxels of the mask read from its NIfTI bytes,
+# |det|/6), independently of the C code; the JSON is checked
 # for its keys and for sane Hausdorff ratios; the PNG of the preview for
 # its signature, IHDR size and length.  Prints PASS/FAIL per check.
 B=${VOXTET_BUILD:-build/debug}
@@ -31,11 +32,12 @@ else
 fi
 
 cat >"$T/check.py" <<'EOF'
-import json, math, sys
+import gzip, json, math, struct, sys
 import numpy as np
 import meshio
 
 kind, mesh_path, json_path = sys.argv[1:4]
+mask_path = sys.argv[4] if len(sys.argv) > 4 else None
 d = json.load(open(json_path))
 errs = []
 def need(cond, what):
@@ -97,8 +99,28 @@ if kind == "sphere":
 else:
     # the mask is the phantom itself: its voxel count (3840 at n = 30)
     need(abs(ins["reference_volume"] - 3840 * (3 / 29) ** 3) < 1e-4, "mask volume %r" % ins["reference_volume"])
-    # vertices at voxel centres: mask and ball agree up to rounding on the sphere
-    need(abs(ins["volume"] - vol) < 0.02 * vol, "mask inside %r vs ball %r" % (ins["volume"], vol))
+    # independent mask test: the file's sform inverted, each vertex in the
+    # voxel nearest to it, tets with four vertices in non-zero voxels
+    raw = gzip.open(mask_path).read()
+    dim = struct.unpack_from("<8h", raw, 40)
+    off = int(struct.unpack_from("<f", raw, 108)[0])
+    nx, ny, nz = dim[1:4]
+    data = np.frombuffer(raw, "<f4", nx * ny * nz, off).reshape(nz, ny, nx)
+    need(struct.unpack_from("<h", raw, 254)[0] > 0, "phantom has an sform")
+    aff = np.vstack([np.array(struct.unpack_from("<4f", raw, 280 + 16 * r)) for r in range(3)] +
+                    [np.array([0, 0, 0, 1.0])])
+    vox = np.linalg.solve(aff, np.hstack([p, np.ones((len(p), 1))]).T).T[:, :3]
+    ijk = np.floor(vox + 0.5).astype(int)
+    ok = np.all((ijk >= 0) & (ijk < [nx, ny, nz]), axis=1)
+    inm = np.zeros(len(p), bool)
+    inm[ok] = data[ijk[ok, 2], ijk[ok, 1], ijk[ok, 0]] != 0
+    msel = tets[np.all(inm[tets], axis=1)]
+    a, b, c, e = (p[msel[:, i]] for i in range(4))
+    mvol = np.abs(np.einsum("ij,ij->i", np.cross(b - a, c - a), e - a)).sum() / 6
+    need(ins["tets"] == len(msel), "mask inside tets %d, python %d" % (ins["tets"], len(msel)))
+    need(abs(ins["volume"] - mvol) < 1e-9 * max(1, mvol), "mask inside %r, python %r" % (ins["volume"], mvol))
+    # and the mask agrees with the ball to within the voxels along the sphere
+    need(abs(ins["volume"] - vol) < 0.05 * vol, "mask inside %r vs ball %r" % (ins["volume"], vol))
 need(0.6 < ins["ratio"] < 1.05, "inside ratio %r" % ins["ratio"])
 need(abs(ins["ratio"] * ins["reference_volume"] - ins["volume"]) < 1e-9, "ratio")
 need(d["threshold"]["tets"] > 0 and d["threshold"]["volume"] > 0, "threshold region empty")
@@ -111,7 +133,7 @@ run_eval() { # name, mesh, kind, eval args...
     name=$1 mesh=$2 kind=$3
     shift 3
     if "$VOXTET" eval "$mesh" "$@" --json >"$T/e.json" 2>"$T/err" &&
-        out=$("$PY" "$T/check.py" "$kind" "$mesh" "$T/e.json" 2>&1); then
+        out=$("$PY" "$T/check.py" "$kind" "$mesh" "$T/e.json" "$T/s.nii.gz" 2>&1); then
         pass "$name"
     else
         fail "$name" "${out:-$(cat "$T/err")}"
