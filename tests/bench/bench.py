@@ -514,8 +514,13 @@ tsph = phantom_sphere(tn)
 cases = [("sphere %d^3 TELM 5 coarse" % tn, tsph, 5, ("--initial", "coarse")),
          ("sphere %d^3 TELM 5 dual" % tn, tsph, 5, ("--initial", "dual"))]
 trunk_extra = ("--hmax", tr_aniso["aniso_hmax"]) if tr_aniso["aniso_hmax"] != "auto" else ()
-cases.append(("trunk %s TELM %.3g (%d tets target)" % (TRUNK_DIMS, tr_aniso["aniso_telm"], big_trunk),
-              img, tr_aniso["aniso_telm"], trunk_extra))
+trunk_label = "trunk %s TELM %.3g (%d tets target)" % (TRUNK_DIMS, tr_aniso["aniso_telm"], big_trunk)
+cases.append((trunk_label, img, tr_aniso["aniso_telm"], trunk_extra))
+# both cores (the output is the same for any thread count)
+cases.append(("sphere %d^3 TELM 5 coarse, 2 threads" % tn, tsph, 5,
+              ("--initial", "coarse", "--threads", "2")))
+cases.append((trunk_label + ", 2 threads", img, tr_aniso["aniso_telm"],
+              trunk_extra + ("--threads", "2")))
 for label, vol, telm, extra in cases:
     walls, rsss, tets = [], [], []
     for k in range(TIMING_RUNS):
