@@ -51,8 +51,8 @@ if QUICK:
 else:
     SPHERE_N = 100
     FIG6_TELM = [2, 5, 10, 20]
-    ANISO_SWEEP = [3, 4, 5, 6, 8, 10, 14, 20]
-    ISO_SWEEP = [4, 5, 6, 8, 10, 14, 20]
+    ANISO_SWEEP = [3, 4, 5, 6, 7, 8, 10, 14, 20]
+    ISO_SWEEP = [4, 5, 6, 7, 8, 10, 14, 20]
     FIG7_N = [100, 75, 45]
     TRUNK_DIMS, TRUNK_SPACING = "352,352,70", "1,1,3"
     TRUNK_TARGETS = [10000, 30000, 50000]
