@@ -42,6 +42,7 @@ if QUICK:
     FIG6_TELM = [5, 10]
     ANISO_SWEEP = [5, 10]
     ISO_SWEEP = [8, 12]
+    STAGED_FIRST, STAGED_SWEEP = 5, [10]
     FIG7_N = [30, 20]
     TRUNK_DIMS, TRUNK_SPACING = "64,64,12", "5.5,5.5,17.5"
     TRUNK_TARGETS = [1500]
@@ -53,6 +54,9 @@ else:
     FIG6_TELM = [2, 5, 10, 20]
     ANISO_SWEEP = [3, 4, 5, 6, 7, 8, 10, 14, 20]
     ISO_SWEEP = [4, 5, 6, 7, 8, 10, 14, 20]
+    # the paper's way: a TELM 3 mesh first, later stages from it with the
+    # metric fitted on its vertices
+    STAGED_FIRST, STAGED_SWEEP = 3, [6.5, 7, 8, 10]
     FIG7_N = [100, 75, 45]
     TRUNK_DIMS, TRUNK_SPACING = "352,352,70", "1,1,3"
     TRUNK_TARGETS = [10000, 30000, 50000]
@@ -248,13 +252,17 @@ section("Figure 6: TELM on the %d^3 sphere (anisotropic)" % SPHERE_N,
 
 # ------------------------------------------------------------ Figure 4
 fig4 = []
-for iso, sweep in ((False, ANISO_SWEEP), (True, ISO_SWEEP)):
+STAGED_EXTRA = lambda t: ("--stages", "%g,%g" % (STAGED_FIRST, t), "--metric-source", "mesh")
+for mode, sweep in (("aniso", ANISO_SWEEP), ("iso", ISO_SWEEP), ("staged", STAGED_SWEEP)):
     for t in sweep:
-        st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, t, iso)
-        name = "sphere%d_telm%g%s" % (SPHERE_N, t, "_iso" if iso else "")
+        iso = mode == "iso"
+        extra = STAGED_EXTRA(t) if mode == "staged" else ()
+        st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, t, iso, extra)
+        name = "sphere%d_telm%g%s" % (SPHERE_N, t, {"aniso": "", "iso": "_iso",
+                                                    "staged": "_staged"}[mode])
         d = evaluate(path, ["--sphere", SPHERE], name)
         ins = d["inside"]
-        fig4.append({"mode": "iso" if iso else "aniso", "telm": t, "tets": st["tets"],
+        fig4.append({"mode": mode, "telm": t, "tets": st["tets"],
                      "vertices": st["vertices"], "inside_volume": ins["volume"],
                      "inside_over_dual": ins["volume"] / DUAL_IN,
                      "inside_over_paper_dual": ins["volume"] / PAPER_DUAL_INSIDE,
@@ -267,7 +275,7 @@ for iso, sweep in ((False, ANISO_SWEEP), (True, ISO_SWEEP)):
                      "wall_s": wall, "rss_mib": rss})
 fig4.sort(key=lambda r: (r["mode"], r["tets"]))
 write_csv("fig4.csv", fig4, list(fig4[0].keys()))
-for mode in ("aniso", "iso"):
+for mode in ("aniso", "iso", "staged"):
     write_csv("fig4_%s.csv" % mode, [r for r in fig4 if r["mode"] == mode], list(fig4[0].keys()))
 section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element count",
         "Dual mesh (%d^3, Kuhn split): %.4f inside the sphere (the paper: %.2f; "
@@ -279,12 +287,15 @@ section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element co
                 r["inside_over_paper_dual"], r["inside_over_sphere"], r["r2m_mean_ratio"],
                 r["r2m_max_ratio"], r["sym_mean_ratio"], r["sym_max_ratio"], r["wall_s"]]
                for r in fig4]) +
-        "\nThe paper's anchors: 97%% of 3.97 with 10,000 elements (anisotropic, TELM 5); "
+        "\nModes: aniso and iso from a coarse start at one TELM; staged: stages %g,TELM "
+        "with `metric_source: mesh` (the paper's way: later meshes derived from a "
+        "finer one, the metric fitted on its vertices); TELM is the last stage's.  "
+        "The paper's anchors: 97%% of 3.97 with 10,000 elements (anisotropic, TELM 5); "
         "the isotropic method needs over 150,000 elements for 95%%.  Hausdorff "
         "distances are divided by the diagonal of the sphere's bounding box "
         "(2 sqrt 3); r->m: %d points of a Fibonacci lattice on the sphere to the "
         "boundary of the tets fully inside it; sym: both directions.\n\n"
-        "![Figure 4a](fig4a.png)\n\n![Figure 4b](fig4b.png)\n" % SAMPLES)
+        "![Figure 4a](fig4a.png)\n\n![Figure 4b](fig4b.png)\n" % (STAGED_FIRST, SAMPLES))
 
 # ------------------------------------------------------------ Figure 7
 fig7 = []

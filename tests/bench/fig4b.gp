@@ -13,4 +13,6 @@ set title 'Figure 4b: Hausdorff ratios (reference to mesh) against element count
 plot outdir.'/fig4_aniso.csv' skip 1 using 3:10 with linespoints lw 2 pt 7 title 'aniso mean', \
      outdir.'/fig4_aniso.csv' skip 1 using 3:11 with linespoints lw 2 pt 6 title 'aniso max', \
      outdir.'/fig4_iso.csv' skip 1 using 3:10 with linespoints lw 2 pt 5 title 'iso mean', \
-     outdir.'/fig4_iso.csv' skip 1 using 3:11 with linespoints lw 2 pt 4 title 'iso max'
+     outdir.'/fig4_iso.csv' skip 1 using 3:11 with linespoints lw 2 pt 4 title 'iso max', \
+     outdir.'/fig4_staged.csv' skip 1 using 3:10 with linespoints lw 2 pt 13 title 'staged mean', \
+     outdir.'/fig4_staged.csv' skip 1 using 3:11 with linespoints lw 2 pt 12 title 'staged max'
