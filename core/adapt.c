@@ -163,12 +163,13 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     struct vt_remesh *r = &u->r;
     enum vt_status rc = current_edges(u);
     if (rc == VT_OK)
-        rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->p->threads, &u->st);
+        rc =
+            vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->p->threads, &u->st);
     if (rc != VT_OK)
         return rc;
     int gmax = r->p->global_max > 0 ? r->p->global_max : 1;
     double within = (u->iter * 3.0 + (ph == VT_PHASE_SMOOTH    ? 1
-                                      : ph == VT_PHASE_REFINE ? 2
+                                      : ph == VT_PHASE_REFINE  ? 2
                                       : ph == VT_PHASE_COARSEN ? 3
                                                                : 0)) /
                     (3.0 * gmax);
@@ -375,17 +376,15 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
     } else {
         if ((rc = vt_mesh_edges(r->m, &own_pairs, &ne)) != VT_OK)
             return rc;
-        if (touched_only) {
-            int64_t k = 0;
-            for (int64_t i = 0; i < ne; i++)
-                if (vt_remesh_touched(r, own_pairs[2 * i]) ||
-                    vt_remesh_touched(r, own_pairs[2 * i + 1])) {
-                    own_pairs[2 * k] = own_pairs[2 * i];
-                    own_pairs[2 * k + 1] = own_pairs[2 * i + 1];
-                    k++;
-                }
-            ne = k;
-        }
+        int64_t k = 0;
+        for (int64_t i = 0; i < ne; i++)
+            if (vt_remesh_touched(r, own_pairs[2 * i]) ||
+                vt_remesh_touched(r, own_pairs[2 * i + 1])) {
+                own_pairs[2 * k] = own_pairs[2 * i];
+                own_pairs[2 * k + 1] = own_pairs[2 * i + 1];
+                k++;
+            }
+        ne = k;
         if (!(own_len = malloc(((size_t)ne + 1) * sizeof *own_len))) {
             rc = VT_ENOMEM;
             goto done;
@@ -555,8 +554,8 @@ static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nsta
 
 /* One stage on mesh m against field: samples, adapts, reports. */
 static enum vt_status stage(struct run *u, struct vt_mesh *m,
-                            const struct vt_metric_field *field, const struct vt_volume *vol,
-                            const struct vt_params *p)
+                            const struct vt_metric_field *field,
+                            const struct vt_volume *vol, const struct vt_params *p)
 {
     enum vt_status rc;
     vt_remesh_cleanup(&u->r);
@@ -700,8 +699,9 @@ static enum vt_status mesh_background(struct vt_mesh *m, const struct vt_volume 
 
 /* Validates p_in into *p, checks the volume can be meshed, and fills in
  * the automatic sizes. */
-static enum vt_status job_params(const struct vt_volume *vol, const struct vt_params *p_in,
-                                 struct vt_params *p, struct vt_error *err)
+static enum vt_status job_params(const struct vt_volume *vol,
+                                 const struct vt_params *p_in, struct vt_params *p,
+                                 struct vt_error *err)
 {
     *p = *p_in;
     enum vt_status rc = vt_params_validate(p, err);
@@ -721,7 +721,8 @@ static enum vt_status stage_field(const struct vt_volume *vol, const struct vt_p
 {
     struct vt_metric_params mp = {vt_params_stage_telm(p, s), p->hmin_mm, p->hmax_mm,
                                   p->stretch};
-    enum vt_status rc = vt_metric_field_create(field, vol, p->hessian_rings, &mp, p->threads);
+    enum vt_status rc =
+        vt_metric_field_create(field, vol, p->hessian_rings, &mp, p->threads);
     if (rc != VT_OK)
         return vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
     return VT_OK;
@@ -809,8 +810,9 @@ enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *fi
  * paper's sphere (TELM 2 to 20), 1.6 to 1.8 times the metric-volume count. */
 #define VT_TETS_PER_UNIT 2.0
 
-enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p_in,
-                                 struct vt_estimate *out, struct vt_error *err)
+enum vt_status vt_adapt_estimate(const struct vt_volume *vol,
+                                 const struct vt_params *p_in, struct vt_estimate *out,
+                                 struct vt_error *err)
 {
     struct vt_params p;
     enum vt_status rc = job_params(vol, p_in, &p, err);
@@ -822,8 +824,8 @@ enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_pa
     /* A unit mesh has one tet per sqrt(2)/12 of metric volume, the integral
      * of sqrt(det M): a sum over the voxels of each stage's field (the
      * finest stage decides). */
-    double unit = M_SQRT2 / 12.0, vvox = vol->spacing_mm[0] * vol->spacing_mm[1] *
-                                          vol->spacing_mm[2];
+    double unit = M_SQRT2 / 12.0,
+           vvox = vol->spacing_mm[0] * vol->spacing_mm[1] * vol->spacing_mm[2];
     double metric_tets = 0;
     for (int s = 0; s < vt_params_stage_count(&p); s++) {
         struct vt_metric_field *f = NULL;

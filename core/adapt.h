@@ -35,7 +35,7 @@ struct vt_stats {
     /* metric edge lengths, integrated against the background field */
     int64_t n_edges;
     double len_mean, len_std, len_min, len_max;
-    double len_in_band; /* share within [1/sqrt2, sqrt2] */
+    double len_in_band;  /* share within [1/sqrt2, sqrt2] */
     double len_hist_max; /* histogram covers [0, len_hist_max) in VT_HIST_BINS bins */
     int64_t len_hist[VT_HIST_BINS];
     /* metric quality in [0,1] */
@@ -65,9 +65,9 @@ struct vt_adapt_hooks {
 
 /* Up-front estimate of a job's size. */
 struct vt_estimate {
-    double expected_tets;  /* metric volume / volume of the unit regular tet */
+    double expected_tets; /* metric volume / volume of the unit regular tet */
     double expected_nv;
-    double peak_bytes;     /* volume + metric field + the largest mesh, with margin */
+    double peak_bytes; /* volume + metric field + the largest mesh, with margin */
 };
 
 /* Estimates a job without running it: computes the metric field of every

@@ -102,10 +102,11 @@ enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max,
     free(hit);
     if (missing) {
         vt_background_cleanup(out);
-        return vt_error_set(err, VT_EINVALIDMESH,
-                            "background: %zu grid points of the box are in no tet (the mesh "
-                            "does not fill its bounding box)",
-                            missing);
+        return vt_error_set(
+            err, VT_EINVALIDMESH,
+            "background: %zu grid points of the box are in no tet (the mesh "
+            "does not fill its bounding box)",
+            missing);
     }
     vt_volume_update_range(out->vol);
     return VT_OK;

@@ -60,8 +60,8 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
         vt_idx *q = &pl->newtv[4 * pl->nnew++];
         for (int k = 0; k < 4; k++)
             q[k] = m->tv[4 * t + k] == a ? b : m->tv[4 * t + k];
-        if (!vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]], &m->xyz[3 * q[2]],
-                                   &m->xyz[3 * q[3]]))
+        if (!vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]],
+                                   &m->xyz[3 * q[2]], &m->xyz[3 * q[3]]))
             return false;
         qnew = fmin(qnew, vt_remesh_quality(m, q[0], q[1], q[2], q[3]));
     }

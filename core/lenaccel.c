@@ -17,7 +17,8 @@ static const float *node(const struct vt_metric_field *f, int i, int j, int k)
     i = i < v->nx ? i : v->nx - 1;
     j = j < v->ny ? j : v->ny - 1;
     k = k < v->nz ? k : v->nz - 1;
-    return f->m + 6 * ((size_t)i + (size_t)v->nx * ((size_t)j + (size_t)v->ny * (size_t)k));
+    return f->m +
+           6 * ((size_t)i + (size_t)v->nx * ((size_t)j + (size_t)v->ny * (size_t)k));
 }
 
 static bool cell_constant(const struct vt_metric_field *f, int i, int j, int k)

@@ -24,10 +24,10 @@
 
 struct vt_length_accel {
     const struct vt_metric_field *f;
-    int c[3];       /* cells per axis: n - 1 (at least 1) */
-    double h[3];    /* spacing */
-    double step;    /* sampling step where the metric varies: min spacing */
-    uint8_t *dist;  /* per cell: distance to the nearest non-constant cell */
+    int c[3];      /* cells per axis: n - 1 (at least 1) */
+    double h[3];   /* spacing */
+    double step;   /* sampling step where the metric varies: min spacing */
+    uint8_t *dist; /* per cell: distance to the nearest non-constant cell */
 };
 
 enum vt_status vt_length_accel_init(struct vt_length_accel *a,

@@ -104,8 +104,8 @@ double vt_mesh_plane_tol(const struct vt_mesh *m)
     return 1e-9 * fmax(m->box_hi[0], fmax(m->box_hi[1], m->box_hi[2]));
 }
 
-enum vt_status vt_mesh_add_vertex(struct vt_mesh *m, const double p[3], const double met[6],
-                                  float val, vt_idx *out)
+enum vt_status vt_mesh_add_vertex(struct vt_mesh *m, const double p[3],
+                                  const double met[6], float val, vt_idx *out)
 {
     static const double ident[6] = {1, 0, 0, 1, 0, 1};
     if (m->nv == INT32_MAX)
@@ -298,7 +298,8 @@ enum vt_status vt_mesh_compact(struct vt_mesh *m, vt_idx **vmap_out, vt_idx **tm
     return VT_OK;
 }
 
-double vt_tet_volume_pts(const double *a, const double *b, const double *c, const double *d)
+double vt_tet_volume_pts(const double *a, const double *b, const double *c,
+                         const double *d)
 {
     double u[3], v[3], w[3];
     for (int i = 0; i < 3; i++) {
@@ -332,7 +333,8 @@ static double longest_edge2(const struct vt_mesh *m, vt_idx t)
     double l = 0;
     for (int i = 0; i < 4; i++)
         for (int j = i + 1; j < 4; j++) {
-            const double *a = &m->xyz[3 * m->tv[4 * t + i]], *b = &m->xyz[3 * m->tv[4 * t + j]];
+            const double *a = &m->xyz[3 * m->tv[4 * t + i]],
+                         *b = &m->xyz[3 * m->tv[4 * t + j]];
             double d2 = (a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
                         (a[2] - b[2]) * (a[2] - b[2]);
             l = fmax(l, d2);
@@ -381,24 +383,26 @@ static enum vt_status check_tet(const struct vt_mesh *m, vt_idx t, struct vt_err
         if (a == VT_NONE) {
             uint8_t common = m->vbnd[k[0]] & m->vbnd[k[1]] & m->vbnd[k[2]];
             if (!common)
-                return vt_error_set(err, VT_EINVALIDMESH,
-                                    "tet %d face %d (%d %d %d) is on the boundary but not on "
-                                    "a box plane",
-                                    t, f, k[0], k[1], k[2]);
+                return vt_error_set(
+                    err, VT_EINVALIDMESH,
+                    "tet %d face %d (%d %d %d) is on the boundary but not on "
+                    "a box plane",
+                    t, f, k[0], k[1], k[2]);
             continue;
         }
         vt_idx n = a / 4;
         if (n < 0 || n >= m->nt || !vt_mesh_tet_live(m, n) || n == t)
-            return vt_error_set(err, VT_EINVALIDMESH, "tet %d face %d: bad neighbour %d", t,
-                                f, n);
+            return vt_error_set(err, VT_EINVALIDMESH, "tet %d face %d: bad neighbour %d",
+                                t, f, n);
         if (m->tadj[a] != 4 * t + f)
             return vt_error_set(err, VT_EINVALIDMESH,
-                                "tet %d face %d: adjacency not symmetric (tet %d)", t, f, n);
+                                "tet %d face %d: adjacency not symmetric (tet %d)", t, f,
+                                n);
         face_key(m, n, a % 4, kn);
         if (memcmp(k, kn, sizeof k) != 0)
             return vt_error_set(err, VT_EINVALIDMESH,
-                                "tet %d face %d and tet %d face %d do not share vertices", t,
-                                f, n, a % 4);
+                                "tet %d face %d and tet %d face %d do not share vertices",
+                                t, f, n, a % 4);
     }
     return VT_OK;
 }
@@ -413,10 +417,12 @@ enum vt_status vt_mesh_check(const struct vt_mesh *m, struct vt_error *err)
         const double *p = &m->xyz[3 * v];
         for (int d = 0; d < 3; d++) {
             if (p[d] < -tol || p[d] > m->box_hi[d] + tol)
-                return vt_error_set(err, VT_EINVALIDMESH, "vertex %d is outside the box", v);
+                return vt_error_set(err, VT_EINVALIDMESH, "vertex %d is outside the box",
+                                    v);
             if (((m->vbnd[v] >> (2 * d)) & 1) && p[d] != 0.0)
                 return vt_error_set(err, VT_EINVALIDMESH,
-                                    "vertex %d left its plane x%d = 0 (at %.17g)", v, d, p[d]);
+                                    "vertex %d left its plane x%d = 0 (at %.17g)", v, d,
+                                    p[d]);
             if (((m->vbnd[v] >> (2 * d + 1)) & 1) && p[d] != m->box_hi[d])
                 return vt_error_set(err, VT_EINVALIDMESH,
                                     "vertex %d left its plane x%d = hi (at %.17g)", v, d,
@@ -430,8 +436,9 @@ enum vt_status vt_mesh_check(const struct vt_mesh *m, struct vt_error *err)
         if (t == VT_NONE || t < 0 || t >= m->nt || !vt_mesh_tet_live(m, t) ||
             (m->tv[4 * t] != v && m->tv[4 * t + 1] != v && m->tv[4 * t + 2] != v &&
              m->tv[4 * t + 3] != v))
-            return vt_error_set(err, VT_EINVALIDMESH, "vertex %d: v2t does not point to an "
-                                                      "incident tet",
+            return vt_error_set(err, VT_EINVALIDMESH,
+                                "vertex %d: v2t does not point to an "
+                                "incident tet",
                                 v);
     }
     double vol = 0;
@@ -445,7 +452,8 @@ enum vt_status vt_mesh_check(const struct vt_mesh *m, struct vt_error *err)
     double box = m->box_hi[0] * m->box_hi[1] * m->box_hi[2];
     if (fabs(vol - box) > 1e-9 * box)
         return vt_error_set(err, VT_EINVALIDMESH,
-                            "total volume %.15g differs from the box volume %.15g", vol, box);
+                            "total volume %.15g differs from the box volume %.15g", vol,
+                            box);
     return VT_OK;
 }
 
@@ -505,8 +513,9 @@ enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int 
                     vt_idx v[4], t;
                     for (int s = 0; s < 4; s++)
                         v[s] = (vt_idx)((i + off[q][s][0]) +
-                                        (int64_t)n[0] * ((j + off[q][s][1]) +
-                                                         (int64_t)n[1] * (k + off[q][s][2])));
+                                        (int64_t)n[0] *
+                                            ((j + off[q][s][1]) +
+                                             (int64_t)n[1] * (k + off[q][s][2])));
                     vt_mesh_add_tet(m, v, &t);
                 }
     if ((st = vt_mesh_build_adjacency(m, NULL)) != VT_OK) {
@@ -618,8 +627,8 @@ int vt_mesh_shell(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx **shell, i
     return vt_mesh_shell_at(m, t0, a, b, shell, cap, open);
 }
 
-int vt_mesh_shell_at(const struct vt_mesh *m, vt_idx t0, vt_idx a, vt_idx b, vt_idx **shell,
-                     int *cap, bool *open)
+int vt_mesh_shell_at(const struct vt_mesh *m, vt_idx t0, vt_idx a, vt_idx b,
+                     vt_idx **shell, int *cap, bool *open)
 {
     *open = false;
     vt_idx c = fourth(m, t0, a, b, VT_NONE), d = fourth(m, t0, a, b, c);

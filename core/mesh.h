@@ -67,8 +67,8 @@ struct vt_mesh {
 extern const int VT_FACE[4][3];
 
 /* Empty mesh of box [0,hi]; capacities are hints (0 allowed). */
-enum vt_status vt_mesh_create(struct vt_mesh **out, const double box_hi[3],
-                              vt_idx nv_cap, vt_idx nt_cap);
+enum vt_status vt_mesh_create(struct vt_mesh **out, const double box_hi[3], vt_idx nv_cap,
+                              vt_idx nt_cap);
 void vt_mesh_destroy(struct vt_mesh *m);
 
 /* Number of live vertices / tets. */
@@ -96,8 +96,8 @@ uint8_t vt_mesh_box_planes(const struct vt_mesh *m, const double p[3], double to
 
 /* Appends a vertex (metric may be NULL: identity; planes computed from p).
  * Writes its id to *out. */
-enum vt_status vt_mesh_add_vertex(struct vt_mesh *m, const double p[3], const double met[6],
-                                  float val, vt_idx *out);
+enum vt_status vt_mesh_add_vertex(struct vt_mesh *m, const double p[3],
+                                  const double met[6], float val, vt_idx *out);
 
 /* Adds a tet (a,b,c,d), which must be positively oriented; adjacency is not
  * touched (see vt_mesh_build_adjacency).  Reuses a free slot if any. */
@@ -162,7 +162,7 @@ int vt_mesh_shell(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx **shell, i
 
 /* vt_mesh_shell() starting from a tet t0 known to contain both a and b
  * (no ball search). */
-int vt_mesh_shell_at(const struct vt_mesh *m, vt_idx t0, vt_idx a, vt_idx b, vt_idx **shell,
-                     int *cap, bool *open);
+int vt_mesh_shell_at(const struct vt_mesh *m, vt_idx t0, vt_idx a, vt_idx b,
+                     vt_idx **shell, int *cap, bool *open);
 
 #endif

@@ -334,8 +334,10 @@ void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
     double w00 = (1 - ty) * (1 - tz), w10 = ty * (1 - tz), w01 = (1 - ty) * tz,
            w11 = ty * tz, ux = 1 - tx;
     for (int q = 0; q < 6; q++)
-        m[q] = w00 * (ux * r00[q] + tx * r00[q + sx]) + w10 * (ux * r10[q] + tx * r10[q + sx]) +
-               w01 * (ux * r01[q] + tx * r01[q + sx]) + w11 * (ux * r11[q] + tx * r11[q + sx]);
+        m[q] = w00 * (ux * r00[q] + tx * r00[q + sx]) +
+               w10 * (ux * r10[q] + tx * r10[q + sx]) +
+               w01 * (ux * r01[q] + tx * r01[q + sx]) +
+               w11 * (ux * r11[q] + tx * r11[q + sx]);
 }
 
 double vt_metric_dot(const double m[6], const double e[3])

@@ -60,8 +60,8 @@ double vt_metric_dot(const double m[6], const double e[3]);
 
 /* Metric length of segment ab from the endpoint metrics alone: the closed
  * form for a geometric variation, (la - lb) / ln(la / lb), la == lb -> la. */
-double vt_metric_length_endpoints(const double ma[6], const double mb[6], const double a[3],
-                                  const double b[3]);
+double vt_metric_length_endpoints(const double ma[6], const double mb[6],
+                                  const double a[3], const double b[3]);
 
 /* Metric length of segment ab integrated against the background field
  * (paper Eq. 8): the closed form on sub-segments of about one voxel, the

@@ -12,7 +12,9 @@ static const char *const initial_names[] = {"coarse", "dual", NULL};
 static const char *const source_names[] = {"image", "mesh", NULL};
 
 #define P(key, type, field, names, doc)                                                  \
-    {key, type, offsetof(struct vt_params, field), names, doc}
+    {                                                                                    \
+        key, type, offsetof(struct vt_params, field), names, doc                         \
+    }
 
 const struct vt_param_desc VT_PARAMS[] = {
     P("telm", VT_PT_DOUBLE, telm, NULL, "target edge length in the metric, voxels (5)"),
@@ -23,8 +25,10 @@ const struct vt_param_desc VT_PARAMS[] = {
     P("initial", VT_PT_ENUM, initial, initial_names, "initial mesh: coarse or dual"),
     P("coarse_spacing", VT_PT_DOUBLE, coarse_mm, NULL,
       "grid spacing of the coarse initial mesh in mm, 0 = auto"),
-    P("hessian_rings", VT_PT_INT, hessian_rings, NULL, "rings of the quadratic fit, 1 or 2"),
-    P("stages", VT_PT_STAGES, nstages, NULL, "list of TELM values, each stage from the last"),
+    P("hessian_rings", VT_PT_INT, hessian_rings, NULL,
+      "rings of the quadratic fit, 1 or 2"),
+    P("stages", VT_PT_STAGES, nstages, NULL,
+      "list of TELM values, each stage from the last"),
     P("metric_source", VT_PT_ENUM, metric_source, source_names,
       "metric of later stages: image (background) or mesh (fit on the mesh)"),
     P("global_tol", VT_PT_DOUBLE, global_tol, NULL, "global loop: std of lengths (0.12)"),
@@ -39,7 +43,8 @@ const struct vt_param_desc VT_PARAMS[] = {
       "collapse edges shorter than this (0.7)"),
     P("coarsen_max", VT_PT_INT, coarsen_max, NULL, "coarsening: max iterations (10)"),
     P("relaxation", VT_PT_DOUBLE, relaxation, NULL, "vertex move relaxation, (0, 2] (1)"),
-    P("threads", VT_PT_INT, threads, NULL, "worker threads (1); output independent of it"),
+    P("threads", VT_PT_INT, threads, NULL,
+      "worker threads (1); output independent of it"),
 };
 #undef P
 
@@ -183,8 +188,9 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
     TRY(check_range(err, "hmin", p->hmin_mm, 0, true, 1e6));
     TRY(check_range(err, "hmax", p->hmax_mm, 0, true, 1e6));
     if (p->hmin_mm > 0 && p->hmax_mm > 0 && p->hmin_mm > p->hmax_mm)
-        return vt_error_set(err, VT_EPARAM, "hmin: must be <= hmax (got hmin %g, hmax %g)",
-                            p->hmin_mm, p->hmax_mm);
+        return vt_error_set(err, VT_EPARAM,
+                            "hmin: must be <= hmax (got hmin %g, hmax %g)", p->hmin_mm,
+                            p->hmax_mm);
     TRY(check_range(err, "coarse_spacing", p->coarse_mm, 0, true, 1e6));
     TRY(check_int(err, "hessian_rings", p->hessian_rings, 1, 2));
     TRY(check_int(err, "initial", p->initial, 0, 1));

@@ -27,15 +27,15 @@ enum vt_initial { VT_INITIAL_COARSE = 0, VT_INITIAL_DUAL = 1 };
 enum vt_metric_source { VT_METRIC_SOURCE_IMAGE = 0, VT_METRIC_SOURCE_MESH = 1 };
 
 struct vt_params {
-    double telm;      /* target edge length in the metric (voxels) */
-    double stretch;   /* max anisotropy ratio, >= 1 */
-    double hmin_mm;   /* smallest size, 0 = auto */
-    double hmax_mm;   /* largest size, 0 = auto */
-    bool iso;         /* isotropic mode: stretch forced to 1 */
-    int initial;      /* enum vt_initial */
-    double coarse_mm; /* spacing of the coarse initial grid, 0 = auto */
+    double telm;       /* target edge length in the metric (voxels) */
+    double stretch;    /* max anisotropy ratio, >= 1 */
+    double hmin_mm;    /* smallest size, 0 = auto */
+    double hmax_mm;    /* largest size, 0 = auto */
+    bool iso;          /* isotropic mode: stretch forced to 1 */
+    int initial;       /* enum vt_initial */
+    double coarse_mm;  /* spacing of the coarse initial grid, 0 = auto */
     int hessian_rings; /* 1 or 2 */
-    int nstages;      /* 0: one stage at telm; else stages[0..nstages) */
+    int nstages;       /* 0: one stage at telm; else stages[0..nstages) */
     double stages[VT_MAX_STAGES];
     int metric_source; /* enum vt_metric_source, for stages after the first */
 
@@ -58,9 +58,9 @@ struct vt_params {
 enum vt_param_type { VT_PT_DOUBLE, VT_PT_INT, VT_PT_BOOL, VT_PT_ENUM, VT_PT_STAGES };
 
 struct vt_param_desc {
-    const char *key;   /* JSON key and long option name */
+    const char *key; /* JSON key and long option name */
     enum vt_param_type type;
-    size_t offset;     /* into struct vt_params */
+    size_t offset;                 /* into struct vt_params */
     const char *const *enum_names; /* VT_PT_ENUM: NULL-terminated names */
     const char *doc;
 };

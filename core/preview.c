@@ -69,7 +69,8 @@ enum vt_status vt_preview_write(const char *path, const struct vt_mesh *m,
 {
     int axis = opts->axis;
     if (axis < 0 || axis > 2 || !(opts->at >= 0 && opts->at <= 1))
-        return vt_error_set(err, VT_EINVAL, "preview: axis must be 0..2 and at in [0, 1]");
+        return vt_error_set(err, VT_EINVAL,
+                            "preview: axis must be 0..2 and at in [0, 1]");
     int u = axis == 0 ? 1 : 0, v = axis == 2 ? 1 : 2;
     double hi[3];
     vt_volume_box(vol, hi);
@@ -78,11 +79,13 @@ enum vt_status vt_preview_write(const char *path, const struct vt_mesh *m,
     double scale = wpx / hi[u];
     int hpx = (int)ceil(hi[v] * scale);
     if (hpx < 1 || hpx > 16384 || wpx > 16384)
-        return vt_error_set(err, VT_EINVAL, "preview: image size %dx%d out of range", wpx, hpx);
+        return vt_error_set(err, VT_EINVAL, "preview: image size %dx%d out of range", wpx,
+                            hpx);
     cairo_surface_t *surf = cairo_image_surface_create(CAIRO_FORMAT_RGB24, wpx, hpx);
     if (cairo_surface_status(surf) != CAIRO_STATUS_SUCCESS) {
         cairo_surface_destroy(surf);
-        return vt_error_set(err, VT_ENOMEM, "preview: cannot create a %dx%d image", wpx, hpx);
+        return vt_error_set(err, VT_ENOMEM, "preview: cannot create a %dx%d image", wpx,
+                            hpx);
     }
     unsigned char *px = cairo_image_surface_get_data(surf);
     int stride = cairo_image_surface_get_stride(surf);
@@ -126,7 +129,8 @@ enum vt_status vt_preview_write(const char *path, const struct vt_mesh *m,
         if (cv) {
             double r, g, b, val = cv[t];
             /* quality in [0,1]; non-conformity mapped so 0 is blue, >= 10 red */
-            double s = opts->colour == VT_PREVIEW_QUALITY ? val : 1.0 - fmin(val, 10.0) / 10.0;
+            double s =
+                opts->colour == VT_PREVIEW_QUALITY ? val : 1.0 - fmin(val, 10.0) / 10.0;
             ramp(s, &r, &g, &b);
             cairo_set_source_rgba(cr, r, g, b, 0.35);
             cairo_fill_preserve(cr);

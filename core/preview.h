@@ -10,10 +10,10 @@
 enum vt_preview_colour { VT_PREVIEW_PLAIN = 0, VT_PREVIEW_QUALITY, VT_PREVIEW_NONCONF };
 
 struct vt_preview_opts {
-    int axis;       /* 0 = x (sagittal), 1 = y (coronal), 2 = z (axial) */
-    double at;      /* plane position as a fraction of the box along axis */
-    int width_px;   /* image width; height follows the aspect (0: 1024) */
-    int colour;     /* enum vt_preview_colour: fill the cut polygons */
+    int axis;                  /* 0 = x (sagittal), 1 = y (coronal), 2 = z (axial) */
+    double at;                 /* plane position as a fraction of the box along axis */
+    int width_px;              /* image width; height follows the aspect (0: 1024) */
+    int colour;                /* enum vt_preview_colour: fill the cut polygons */
     const double *cell_values; /* per tet, for colour != PLAIN (NULL: computed) */
 };
 

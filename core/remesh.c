@@ -208,7 +208,8 @@ static bool in_set(const vt_idx *set, int n, vt_idx t)
 }
 
 /* Whether face k belongs to a live tet outside the cavity `old`. */
-static bool face_outside(struct vt_remesh *r, const vt_idx k[3], const vt_idx *old, int nold)
+static bool face_outside(struct vt_remesh *r, const vt_idx k[3], const vt_idx *old,
+                         int nold)
 {
     struct vt_mesh *m = r->m;
     if (m->v2t[k[0]] == VT_NONE)

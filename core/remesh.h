@@ -55,9 +55,9 @@ struct vt_remesh {
     const struct vt_params *p;
     struct vt_length_accel acc; /* integrated lengths against field */
 
-    uint32_t pass;    /* current pass id for stamps */
-    uint32_t *vstamp; /* per vertex: pass in which it was last touched */
-    uint8_t *vmoved;  /* per vertex: moved since vt_remesh_clear_moved() */
+    uint32_t pass;     /* current pass id for stamps */
+    uint32_t *vstamp;  /* per vertex: pass in which it was last touched */
+    uint8_t *vmoved;   /* per vertex: moved since vt_remesh_clear_moved() */
     vt_idx vstamp_cap; /* entries of vstamp and vmoved */
 
     /* visit marks for ball walks and neighbour sets (generation counters) */
@@ -178,7 +178,8 @@ enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs, int64_t *n
 
 /* Integrated metric lengths of the ne edges in pairs, on nthreads threads. */
 enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_accel *acc,
-                               const vt_idx *pairs, int64_t ne, int nthreads, double *len);
+                               const vt_idx *pairs, int64_t ne, int nthreads,
+                               double *len);
 
 /* vt_stats_compute() with a prepared length accelerator. */
 enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
@@ -186,7 +187,7 @@ enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
                                     struct vt_stats *st);
 
 /* The statistics of m given the integrated lengths of its ne edges. */
-enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len, int64_t ne,
-                                     int nthreads, struct vt_stats *st);
+enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
+                                     int64_t ne, int nthreads, struct vt_stats *st);
 
 #endif

@@ -146,8 +146,8 @@ enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
     return rc;
 }
 
-enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len, int64_t ne,
-                                     int nthreads, struct vt_stats *st)
+enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
+                                     int64_t ne, int nthreads, struct vt_stats *st)
 {
     enum vt_status rc = VT_OK;
     double *q = malloc(((size_t)m->nt + 1) * sizeof *q);

@@ -32,8 +32,8 @@ static double quality_or_invalid(const struct vt_mesh *m, vt_idx a, vt_idx b, vt
 }
 
 /* The vertex of tet t that is none of a, b, x, y (x, y may be VT_NONE). */
-static vt_idx other_vertex(const struct vt_mesh *m, vt_idx t, vt_idx a, vt_idx b, vt_idx x,
-                           vt_idx y)
+static vt_idx other_vertex(const struct vt_mesh *m, vt_idx t, vt_idx a, vt_idx b,
+                           vt_idx x, vt_idx y)
 {
     for (int i = 0; i < 4; i++) {
         vt_idx v = m->tv[4 * t + i];
@@ -44,7 +44,8 @@ static vt_idx other_vertex(const struct vt_mesh *m, vt_idx t, vt_idx a, vt_idx b
 }
 
 /* The vertex shared by tets s and t besides a and b. */
-static vt_idx common_vertex(const struct vt_mesh *m, vt_idx s, vt_idx t, vt_idx a, vt_idx b)
+static vt_idx common_vertex(const struct vt_mesh *m, vt_idx s, vt_idx t, vt_idx a,
+                            vt_idx b)
 {
     for (int i = 0; i < 4; i++) {
         vt_idx v = m->tv[4 * s + i];
@@ -182,8 +183,8 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
     vt_idx tri[3][2] = {{x, y}, {y, z}, {z, x}};
     /* (p, q, d, e) has the same sign for the three sides exactly when de
      * pierces the face; take the orientation that makes it positive. */
-    double s0 = vt_tet_volume_pts(&m->xyz[3 * x], &m->xyz[3 * y], &m->xyz[3 * d],
-                                  &m->xyz[3 * e]);
+    double s0 =
+        vt_tet_volume_pts(&m->xyz[3 * x], &m->xyz[3 * y], &m->xyz[3 * d], &m->xyz[3 * e]);
     bool flip = s0 < 0;
     struct vt_cavity_plan *pl = &r->plan[0];
     double qnew = INFINITY;

@@ -34,10 +34,10 @@ struct vt_volume {
 
 /* Options of vt_volume_read.  Zero-initialised means defaults. */
 struct vt_volume_read_opts {
-    int t_index;          /* volume to take from a 4D file; -1: refuse 4D (default 0
-                             only applies when allow_4d is set) */
-    bool allow_4d;        /* take volume t_index of a 4D file instead of refusing */
-    int64_t max_voxels;   /* refuse larger volumes with VT_ETOOLARGE; 0: no limit */
+    int t_index;        /* volume to take from a 4D file; -1: refuse 4D (default 0
+                           only applies when allow_4d is set) */
+    bool allow_4d;      /* take volume t_index of a 4D file instead of refusing */
+    int64_t max_voxels; /* refuse larger volumes with VT_ETOOLARGE; 0: no limit */
 };
 
 /* Allocates a volume of nx*ny*nz zero voxels with the given spacing and the

@@ -9,16 +9,17 @@
 #include "adapt.h"
 #include "background.h"
 #include "cmd_util.h"
-#include "paramjson.h"
 #include "commands.h"
 #include "meshio.h"
 #include "output.h"
+#include "paramjson.h"
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: voxtet adapt IN.mesh --sol IN.sol -o OUT.{mesh,vtu,msh} [--grid N]\n"
-               "         [--json] [--quiet] [loop parameters]\n"
-               "  --grid N   points of the background grid along the longest side (128)\n\n");
+    fprintf(
+        f, "usage: voxtet adapt IN.mesh --sol IN.sol -o OUT.{mesh,vtu,msh} [--grid N]\n"
+           "         [--json] [--quiet] [loop parameters]\n"
+           "  --grid N   points of the background grid along the longest side (128)\n\n");
     srv_cli_param_help(f);
 }
 
@@ -86,7 +87,8 @@ int srv_cmd_adapt(int argc, char **argv)
     }
     /* back to the input's frame: the reader moved the box to the origin */
     double xf[3][4] = {{1, 0, 0, shift[0]}, {0, 1, 0, shift[1]}, {0, 0, 1, shift[2]}};
-    double *q = calloc((size_t)m->nt + 1, sizeof *q), *nc = calloc((size_t)m->nt + 1, sizeof *nc);
+    double *q = calloc((size_t)m->nt + 1, sizeof *q),
+           *nc = calloc((size_t)m->nt + 1, sizeof *nc);
     if (!q || !nc) {
         fprintf(stderr, "voxtet adapt: out of memory\n");
         free(q);

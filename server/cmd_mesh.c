@@ -5,17 +5,19 @@
 
 #include "adapt.h"
 #include "cmd_util.h"
-#include "paramjson.h"
 #include "commands.h"
 #include "output.h"
+#include "paramjson.h"
 #include "volume.h"
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: voxtet mesh IN.nii[.gz] -o OUT.{vtu,msh,mesh} [--telm 5] [--stretch S]\n"
-               "         [--hmin H] [--hmax H] [--iso] [--initial coarse|dual] "
-               "[--stages 3,5]\n"
-               "         [--threads N] [--json] [--quiet] [--volume-index T]\n\n");
+    fprintf(
+        f,
+        "usage: voxtet mesh IN.nii[.gz] -o OUT.{vtu,msh,mesh} [--telm 5] [--stretch S]\n"
+        "         [--hmin H] [--hmax H] [--iso] [--initial coarse|dual] "
+        "[--stages 3,5]\n"
+        "         [--threads N] [--json] [--quiet] [--volume-index T]\n\n");
     srv_cli_param_help(f);
 }
 

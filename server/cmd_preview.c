@@ -10,9 +10,10 @@
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: voxtet preview MESH.{vtu,msh,mesh} --volume IN.nii.gz [--axis x|y|z]\n"
-               "         [--at 0.5] [--colour plain|quality|nonconformity] [--width 1024]\n"
-               "         [-o slice.png]\n");
+    fprintf(
+        f, "usage: voxtet preview MESH.{vtu,msh,mesh} --volume IN.nii.gz [--axis x|y|z]\n"
+           "         [--at 0.5] [--colour plain|quality|nonconformity] [--width 1024]\n"
+           "         [-o slice.png]\n");
 }
 
 int srv_cmd_preview(int argc, char **argv)

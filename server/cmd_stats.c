@@ -8,15 +8,16 @@
 #include "adapt.h"
 #include "background.h"
 #include "cmd_util.h"
-#include "paramjson.h"
 #include "commands.h"
 #include "meshio.h"
 #include "output.h"
+#include "paramjson.h"
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: voxtet stats MESH.{vtu,msh,mesh} [--volume IN.nii.gz [--telm T ...]]\n"
-               "         [--grid N]\n");
+    fprintf(
+        f, "usage: voxtet stats MESH.{vtu,msh,mesh} [--volume IN.nii.gz [--telm T ...]]\n"
+           "         [--grid N]\n");
 }
 
 int srv_cmd_stats(int argc, char **argv)

@@ -101,7 +101,8 @@ bool srv_cli_image_field(const char *cmd, const char *path, struct vt_params *p,
     struct vt_metric_params mp = {vt_params_stage_telm(p, 0), p->hmin_mm, p->hmax_mm,
                                   p->stretch};
     if (vt_metric_field_create(field, *vol, p->hessian_rings, &mp, p->threads) != VT_OK) {
-        fprintf(stderr, "voxtet %s: cannot compute the metric field (out of memory)\n", cmd);
+        fprintf(stderr, "voxtet %s: cannot compute the metric field (out of memory)\n",
+                cmd);
         vt_volume_destroy(*vol);
         *vol = NULL;
         return false;

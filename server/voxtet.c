@@ -12,7 +12,8 @@ struct command {
 
 static const struct command commands[] = {
     {"phantom", srv_cmd_phantom, "write a test volume (sphere, trunk) as NIfTI"},
-    {"metric", srv_cmd_metric, "write the dual mesh of a volume with its metric (.mesh/.sol)"},
+    {"metric", srv_cmd_metric,
+     "write the dual mesh of a volume with its metric (.mesh/.sol)"},
     {"stats", srv_cmd_stats, "print the statistics of a mesh as JSON"},
     {"mesh", srv_cmd_mesh, "adapt a mesh to the image metric of a volume"},
     {"adapt", srv_cmd_adapt, "adapt a Medit mesh to a given tensor metric (.sol)"},

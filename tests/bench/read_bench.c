@@ -50,8 +50,8 @@ static void bench(const char *name, const struct vt_volume *vol, const char *dir
         struct rusage ru;
         getrusage(RUSAGE_SELF, &ru);
         printf("%-24s %-7s %4d x %4d x %4d %10.1f Mvox %8.3f s %8.0f MB\n", name, ext[e],
-               vol->nx, vol->ny, vol->nz,
-               (double)vol->nx * vol->ny * vol->nz / 1e6, t[2], ru.ru_maxrss / 1024.0);
+               vol->nx, vol->ny, vol->nz, (double)vol->nx * vol->ny * vol->nz / 1e6, t[2],
+               ru.ru_maxrss / 1024.0);
         unlink(path);
     }
 }

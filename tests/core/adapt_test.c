@@ -2,14 +2,15 @@
  * validity of every output, the targets of the engine at a size that keeps
  * the test fast, determinism across thread counts, progress, cancellation,
  * multi-stage runs, the dual start, and the parameter rules. */
+#include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
-#include <cmocka.h>
-#include <math.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include <cmocka.h>
 
 #include "adapt.h"
 #include "eval.h"
@@ -73,7 +74,8 @@ static void test_sphere_40(void **state)
     assert_valid(m);
     print_message("40^3 TELM 5: %lld vertices %lld tets, in band %.3f, qmin %.3f, "
                   "nc mean %.2f\n",
-                  (long long)st.nv, (long long)st.nt, st.len_in_band, st.q_min, st.nc_mean);
+                  (long long)st.nv, (long long)st.nt, st.len_in_band, st.q_min,
+                  st.nc_mean);
     assert_int_equal(st.nv, m->nv);
     assert_int_equal(st.nt, m->nt);
     /* the up-front estimate is of the right size */
@@ -121,8 +123,9 @@ static void test_iso_finds_the_band(void **state)
     struct vt_region reg = {.is_sphere = true, .c = {1.5, 1.5, 1.5}, .r = 1.0};
     double va = vt_eval_inside_volume(aniso, &reg, NULL);
     double vi = vt_eval_inside_volume(iso, &reg, NULL);
-    print_message("30^3: aniso %lld vertices (inside %.3f), iso %lld vertices (inside %.3f)\n",
-                  (long long)sa.nv, va, (long long)si.nv, vi);
+    print_message(
+        "30^3: aniso %lld vertices (inside %.3f), iso %lld vertices (inside %.3f)\n",
+        (long long)sa.nv, va, (long long)si.nv, vi);
     assert_true(si.nv > 2 * sa.nv);
     assert_true(vi > 3.0);
     vt_mesh_destroy(aniso);
@@ -203,8 +206,9 @@ static void test_stages_and_dual(void **state)
     assert_valid(m);
     assert_int_equal(pl.stages_seen, 3);
     assert_int_equal(pl.bad_order, 0);
-    print_message("stages 4,8: %lld vertices from the image metric, %lld from the mesh's\n",
-                  (long long)nv_image, (long long)st.nv);
+    print_message(
+        "stages 4,8: %lld vertices from the image metric, %lld from the mesh's\n",
+        (long long)nv_image, (long long)st.nv);
     /* same target, another estimate of the same Hessian: same size class */
     assert_true(st.nv > nv_image / 3 && st.nv < nv_image * 3);
     vt_mesh_destroy(m);
@@ -250,13 +254,19 @@ static void test_params_rules(void **state)
 {
     (void)state;
     static const char *const bad[][3] = {
-        {"telm", "0", "telm"},           {"telm", "-3", "telm"},
-        {"stretch", "0.5", "stretch"},   {"hmin", "-1", "hmin"},
+        {"telm", "0", "telm"},
+        {"telm", "-3", "telm"},
+        {"stretch", "0.5", "stretch"},
+        {"hmin", "-1", "hmin"},
         {"hessian_rings", "3", "hessian_rings"},
-        {"coarsen_len", "1.2", "coarsen_len"}, {"refine_len", "0.9", "refine_len"},
-        {"relaxation", "0", "relaxation"}, {"relaxation", "2.5", "relaxation"},
-        {"threads", "0", "threads"},     {"global_max", "-1", "global_max"},
-        {"swap_k", "-1", "swap_k"},      {"move_tol", "0", "move_tol"},
+        {"coarsen_len", "1.2", "coarsen_len"},
+        {"refine_len", "0.9", "refine_len"},
+        {"relaxation", "0", "relaxation"},
+        {"relaxation", "2.5", "relaxation"},
+        {"threads", "0", "threads"},
+        {"global_max", "-1", "global_max"},
+        {"swap_k", "-1", "swap_k"},
+        {"move_tol", "0", "move_tol"},
     };
     for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
         struct vt_params p;
@@ -346,7 +356,8 @@ static void test_analytic_shock(void **state)
                 double x[3] = {i * sp[0], j * sp[1], k * sp[2]}, mm[6];
                 shock_metric(x, mm);
                 for (int c = 0; c < 6; c++)
-                    f.m[6 * ((size_t)i + n * ((size_t)j + (size_t)n * k)) + c] = (float)mm[c];
+                    f.m[6 * ((size_t)i + n * ((size_t)j + (size_t)n * k)) + c] =
+                        (float)mm[c];
             }
     double hi[3] = {1, 1, 1};
     int nn[3] = {5, 5, 5};
@@ -390,14 +401,10 @@ static void test_analytic_shock(void **state)
 int main(void)
 {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_params_rules),
-        cmocka_unit_test(test_estimate),
-        cmocka_unit_test(test_sphere_40),
-        cmocka_unit_test(test_iso_finds_the_band),
-        cmocka_unit_test(test_threads_bitwise),
-        cmocka_unit_test(test_cancel),
-        cmocka_unit_test(test_stages_and_dual),
-        cmocka_unit_test(test_analytic_shock),
+        cmocka_unit_test(test_params_rules),    cmocka_unit_test(test_estimate),
+        cmocka_unit_test(test_sphere_40),       cmocka_unit_test(test_iso_finds_the_band),
+        cmocka_unit_test(test_threads_bitwise), cmocka_unit_test(test_cancel),
+        cmocka_unit_test(test_stages_and_dual), cmocka_unit_test(test_analytic_shock),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

@@ -1,13 +1,14 @@
 /* Tests of the mesh container: grid construction, adjacency, traversal,
  * compaction and the invariant checker (which must catch each violation). */
+#include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
-#include <cmocka.h>
-#include <math.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include <cmocka.h>
 
 #include "mesh.h"
 
@@ -208,8 +209,10 @@ static void test_errors(void **state)
 int main(void)
 {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_grid_counts_volume), cmocka_unit_test(test_ball_and_shell),
-        cmocka_unit_test(test_check_catches),      cmocka_unit_test(test_compact),
+        cmocka_unit_test(test_grid_counts_volume),
+        cmocka_unit_test(test_ball_and_shell),
+        cmocka_unit_test(test_check_catches),
+        cmocka_unit_test(test_compact),
         cmocka_unit_test(test_errors),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

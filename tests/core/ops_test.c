@@ -1,14 +1,15 @@
 /* Tests of the adaptation operators on small hand-built meshes of the box
  * [0,3]^3, with vt_mesh_check() and volume conservation after every
  * operation, and a random-operations stress test. */
+#include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
-#include <cmocka.h>
-#include <math.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include <cmocka.h>
 
 #include "remesh.h"
 
@@ -118,7 +119,8 @@ static void jitter(struct fixture *fx, double amp)
         if (fx->m->vbnd[v] == 0)
             for (int d = 0; d < 3; d++) {
                 s = s * 6364136223846793005ull + 1442695040888963407ull;
-                fx->m->xyz[3 * v + d] += amp * ((double)(s >> 11) / 9007199254740992.0 - 0.5);
+                fx->m->xyz[3 * v + d] +=
+                    amp * ((double)(s >> 11) / 9007199254740992.0 - 0.5);
             }
 }
 
@@ -260,7 +262,8 @@ static void test_face_swap_and_edge_removal(void **state)
                 vt_remesh_sample_vertex(&fx.r, dd);
                 if (vt_mesh_check(m, NULL) != VT_OK)
                     continue;
-                double q0 = fmin(vt_remesh_tet_quality(m, s), vt_remesh_tet_quality(m, adj / 4));
+                double q0 =
+                    fmin(vt_remesh_tet_quality(m, s), vt_remesh_tet_quality(m, adj / 4));
                 vt_idx ee = m->tv[adj];
                 if (vt_op_face_swap(&fx.r, s, g)) {
                     t = s, f = g, d = dd, e = ee, qold = q0;
@@ -345,8 +348,8 @@ static void test_move(void **state)
     assert_true(vt_op_move(&fx.r, v, &disp));
     assert_true(disp > 0);
     assert_valid(m);
-    double d1 = sqrt((x[0] - 1) * (x[0] - 1) + (x[1] - 1) * (x[1] - 1) +
-                     (x[2] - 1) * (x[2] - 1));
+    double d1 =
+        sqrt((x[0] - 1) * (x[0] - 1) + (x[1] - 1) * (x[1] - 1) + (x[2] - 1) * (x[2] - 1));
     assert_true(d1 < d0);
     assert_true(ball_min_quality(&fx, v) >= q0);
     /* a face vertex slides within its face: z stays exactly 0 */
