@@ -181,11 +181,6 @@ enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_a
                                const vt_idx *pairs, int64_t ne, int nthreads,
                                double *len);
 
-/* vt_stats_compute() with a prepared length accelerator. */
-enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
-                                    const struct vt_length_accel *acc, int nthreads,
-                                    struct vt_stats *st);
-
 /* The statistics of m given the integrated lengths of its ne edges. */
 enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
                                      int64_t ne, int nthreads, struct vt_stats *st);

@@ -118,31 +118,21 @@ enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_
                                 int nthreads, struct vt_stats *st)
 {
     struct vt_length_accel acc;
+    vt_idx *pairs = NULL;
+    double *len = NULL;
+    int64_t ne = 0;
     enum vt_status rc = vt_length_accel_init(&acc, f);
     if (rc == VT_OK)
-        rc = vt_stats_compute_acc(m, &acc, nthreads, st);
-    vt_length_accel_cleanup(&acc);
-    return rc;
-}
-
-enum vt_status vt_stats_compute_acc(const struct vt_mesh *m,
-                                    const struct vt_length_accel *acc, int nthreads,
-                                    struct vt_stats *st)
-{
-    vt_idx *pairs = NULL;
-    int64_t ne = 0;
-    enum vt_status rc = vt_mesh_edges(m, &pairs, &ne);
-    if (rc != VT_OK)
-        return rc;
-    double *len = malloc(((size_t)ne + 1) * sizeof *len);
-    if (!len) {
-        free(pairs);
-        return VT_ENOMEM;
+        rc = vt_mesh_edges(m, &pairs, &ne);
+    if (rc == VT_OK && !(len = malloc(((size_t)ne + 1) * sizeof *len)))
+        rc = VT_ENOMEM;
+    if (rc == VT_OK) {
+        vt_edge_lengths(m, &acc, pairs, ne, nthreads, len);
+        rc = vt_stats_from_lengths(m, len, ne, nthreads, st);
     }
-    vt_edge_lengths(m, acc, pairs, ne, nthreads, len);
-    rc = vt_stats_from_lengths(m, len, ne, nthreads, st);
     free(pairs);
     free(len);
+    vt_length_accel_cleanup(&acc);
     return rc;
 }
 
