@@ -23,6 +23,8 @@ enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
     r->vol = vol;
     r->p = p;
     r->pass = 1;
+    if (!(r->fslot = malloc(VT_FSLOTS * sizeof *r->fslot)))
+        return VT_ENOMEM;
     enum vt_status st = vt_length_accel_init(&r->acc, field);
     return st != VT_OK ? st : vt_remesh_sync(r);
 }
@@ -43,6 +45,8 @@ void vt_remesh_cleanup(struct vt_remesh *r)
     free(r->ball);
     free(r->ball2);
     free(r->shell);
+    free(r->fslot);
+    r->fslot = NULL;
     r->vstamp = NULL;
     r->ball = r->ball2 = r->shell = NULL;
 }
@@ -65,6 +69,32 @@ enum vt_status vt_remesh_sync(struct vt_remesh *r)
     memset(mv + r->vstamp_cap, 1, (size_t)(cap - r->vstamp_cap));
     r->vstamp_cap = cap;
     return VT_OK;
+}
+
+enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap_out)
+{
+    vt_idx nv_old = r->m->nv, *vmap;
+    enum vt_status st = vt_mesh_compact(r->m, &vmap, NULL);
+    if (st != VT_OK)
+        return st;
+    /* vmap is increasing on the live vertices: compact the flags in place */
+    vt_idx n = nv_old < r->vstamp_cap ? nv_old : r->vstamp_cap;
+    for (vt_idx v = 0; v < n; v++)
+        if (vmap[v] != VT_NONE) {
+            r->vstamp[vmap[v]] = r->vstamp[v];
+            r->vmoved[vmap[v]] = r->vmoved[v];
+        }
+    /* vertices beyond what was covered are new to the flags */
+    vt_idx covered = 0;
+    for (vt_idx v = 0; v < n; v++)
+        if (vmap[v] != VT_NONE)
+            covered = vmap[v] + 1;
+    r->vstamp_cap = covered;
+    if (vmap_out)
+        *vmap_out = vmap;
+    else
+        free(vmap);
+    return vt_remesh_sync(r);
 }
 
 void vt_remesh_clear_moved(struct vt_remesh *r)
@@ -199,6 +229,21 @@ static void tet_face_key(const vt_idx *tv, int f, vt_idx k[3])
     sort3(k);
 }
 
+/* The table slot of face key k: its entry, or the empty slot where it
+ * goes (nslot a power of two, never full). */
+static struct vt_face_slot *face_slot(struct vt_face_slot *hs, int nslot,
+                                      const vt_idx k[3])
+{
+    uint32_t h = (uint32_t)k[0] * 0x9E3779B1u ^ (uint32_t)k[1] * 0x85EBCA77u ^
+                 (uint32_t)k[2] * 0xC2B2AE3Du;
+    for (uint32_t s = (h ^ h >> 15) & (uint32_t)(nslot - 1);;
+         s = (s + 1) & (uint32_t)(nslot - 1)) {
+        struct vt_face_slot *e = &hs[s];
+        if (e->n < 0 || (e->k[0] == k[0] && e->k[1] == k[1] && e->k[2] == k[2]))
+            return e;
+    }
+}
+
 static bool in_set(const vt_idx *set, int n, vt_idx t)
 {
     for (int i = 0; i < n; i++)
@@ -245,50 +290,52 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
             r->faces[nf].used = 0;
             nf++;
         }
-    /* newadj[4i+f]: >= 0 outer slot, -2 - (4j+g) internal, VT_NONE boundary,
-     * UNRESOLVED until decided. */
-    const vt_idx UNRESOLVED = INT32_MIN;
-    for (int i = 0; i < 4 * nnew; i++)
-        r->newadj[i] = UNRESOLVED;
-    for (int i = 0; i < nnew; i++)
-        for (int f = 0; f < 4; f++) {
-            if (r->newadj[4 * i + f] != UNRESOLVED)
-                continue;
-            vt_idx k[3];
-            tet_face_key(&new_tv[4 * i], f, k);
-            int hit = -1;
-            for (int j = 0; j < nf && hit < 0; j++)
-                if (!memcmp(r->faces[j].k, k, sizeof k))
-                    hit = j;
-            if (hit >= 0) {
-                if (r->faces[hit].used++)
-                    return VT_EINVALIDMESH;
-                r->newadj[4 * i + f] = r->faces[hit].outer;
-                continue;
-            }
-            int partner = -1;
-            for (int j = i; j < nnew; j++)
-                for (int g = 0; g < 4; g++) {
-                    if (j == i && g <= f)
-                        continue;
-                    vt_idx kj[3];
-                    tet_face_key(&new_tv[4 * j], g, kj);
-                    if (memcmp(kj, k, sizeof k))
-                        continue;
-                    if (partner >= 0 || r->newadj[4 * j + g] != UNRESOLVED)
-                        return VT_EINVALIDMESH; /* a face in three tets */
-                    partner = 4 * j + g;
-                }
-            if (partner >= 0) {
-                r->newadj[4 * i + f] = -2 - partner;
-                r->newadj[partner] = -2 - (4 * i + f);
-                continue;
-            }
+    /* Every face key, outer and new, in one open-addressing table sized
+     * for this cavity: an outer face must be matched by exactly one new
+     * face, a face not on the outside by a second new face (internal) or
+     * by none (then it must be a box face no outer tet holds). */
+    int nslot = 16;
+    while (nslot < 2 * (nf + 4 * nnew))
+        nslot *= 2;
+    struct vt_face_slot *hs = r->fslot;
+    for (int s = 0; s < nslot; s++)
+        hs[s].n = -1;
+    for (int j = 0; j < nf; j++) {
+        struct vt_face_slot *h = face_slot(hs, nslot, r->faces[j].k);
+        if (h->n >= 0)
+            return VT_EINVALIDMESH; /* the same face outside twice */
+        *h = (struct vt_face_slot){
+            {r->faces[j].k[0], r->faces[j].k[1], r->faces[j].k[2]}, j, 0, {-1, -1}};
+    }
+    vt_idx *keys = r->newt; /* 3 per new face */
+    for (int i = 0; i < 4 * nnew; i++) {
+        vt_idx *k = &keys[3 * i];
+        tet_face_key(&new_tv[4 * (i / 4)], i % 4, k);
+        struct vt_face_slot *h = face_slot(hs, nslot, k);
+        if (h->n < 0)
+            *h = (struct vt_face_slot){{k[0], k[1], k[2]}, -1, 0, {-1, -1}};
+        if (h->n == 2)
+            return VT_EINVALIDMESH; /* a face in three tets */
+        h->face[h->n++] = i;
+    }
+    /* newadj[4i+f]: >= 0 outer slot, -2 - (4j+g) internal, VT_NONE boundary. */
+    for (int i = 0; i < 4 * nnew; i++) {
+        const vt_idx *k = &keys[3 * i];
+        const struct vt_face_slot *h = face_slot(hs, nslot, k);
+        if (h->outer >= 0) {
+            if (h->n != 1)
+                return VT_EINVALIDMESH;
+            r->faces[h->outer].used = 1;
+            r->newadj[i] = r->faces[h->outer].outer;
+        } else if (h->n == 2) {
+            r->newadj[i] = -2 - h->face[h->face[0] == i];
+        } else {
             uint8_t common = m->vbnd[k[0]] & m->vbnd[k[1]] & m->vbnd[k[2]];
             if (!common || face_outside(r, k, old, nold))
                 return VT_EINVALIDMESH;
-            r->newadj[4 * i + f] = VT_NONE;
+            r->newadj[i] = VT_NONE;
         }
+    }
     for (int j = 0; j < nf; j++)
         if (r->faces[j].used != 1)
             return VT_EINVALIDMESH;

@@ -39,6 +39,19 @@ struct vt_cavity_face {
     int used;
 };
 
+/* A face key in vt_cavity_apply's table: the outer face holding it (index
+ * into faces, or -1) and the n <= 2 new faces (4*tet+face) that have it;
+ * n < 0 marks an empty slot. */
+struct vt_face_slot {
+    vt_idx k[3];
+    int outer, n;
+    int face[2];
+};
+
+/* Slots of vt_cavity_apply's face table: at least twice the faces of the
+ * largest cavity, old outer ones and new ones. */
+#define VT_FSLOTS (2 * (4 * VT_CAVITY_MAX + 4 * VT_CAVITY_MAX))
+
 /* A prepared replacement: the old tets and the new ones, with the worst
  * quality of the new set. */
 struct vt_cavity_plan {
@@ -76,9 +89,10 @@ struct vt_remesh {
     /* scratch */
     vt_idx *ball, *ball2, *shell;
     int ball_cap, ball2_cap, shell_cap;
+    struct vt_face_slot *fslot; /* VT_FSLOTS entries */
     struct vt_cavity_plan plan[2];
     struct vt_cavity_face faces[4 * VT_CAVITY_MAX];
-    vt_idx newt[4 * VT_CAVITY_MAX];
+    vt_idx newt[3 * 4 * VT_CAVITY_MAX]; /* face keys of the new tets */
     vt_idx newadj[4 * VT_CAVITY_MAX];
 };
 
@@ -92,13 +106,19 @@ void vt_remesh_cleanup(struct vt_remesh *r);
 enum vt_status vt_remesh_sync(struct vt_remesh *r);
 
 /* Whether v moved since the last vt_remesh_clear_moved() (vertices are
- * never renumbered within a stage, and an accepted move is the only change
- * of a position, so an edge whose ends did not move keeps its length). */
+ * renumbered only by vt_remesh_compact(), which keeps the flags, and an
+ * accepted move is the only change of a position, so an edge whose ends
+ * did not move keeps its length). */
 static inline bool vt_remesh_moved(const struct vt_remesh *r, vt_idx v)
 {
     return v >= r->vstamp_cap || r->vmoved[v];
 }
 void vt_remesh_clear_moved(struct vt_remesh *r);
+
+/* Removes the dead vertices and tets (vt_mesh_compact()), keeping each
+ * live vertex's touched and moved flags; *vmap (may be NULL) receives the
+ * old-to-new vertex map, increasing on the live vertices, to free. */
+enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap);
 
 /* Starts a new pass: every vertex becomes untouched. */
 void vt_remesh_new_pass(struct vt_remesh *r);
