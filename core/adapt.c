@@ -433,6 +433,35 @@ static enum vt_status refine_pass(struct run *u, int64_t *done)
     return VT_OK;
 }
 
+/* Drops the dead slots once they are the majority (a dual-grid start
+ * kills most of its 5.8 M tets in the first coarsening pass, and every
+ * later sweep would walk them).  The run's edges follow the renumbering;
+ * vt_mesh_compact() keeps the order of the live items, so the edge list
+ * stays sorted. */
+static enum vt_status compact_if_sparse(struct run *u)
+{
+    struct vt_mesh *m = u->r.m;
+    if (2 * (int64_t)vt_mesh_nt_live(m) > (int64_t)m->nt)
+        return VT_OK;
+    vt_idx *vmap;
+    enum vt_status rc = vt_remesh_compact(&u->r, &vmap);
+    if (rc != VT_OK)
+        return rc;
+    struct vt_edge_lengths *e = &u->edges;
+    int64_t k = 0;
+    for (int64_t i = 0; i < e->ne; i++) {
+        vt_idx a = vmap[e->pairs[2 * i]], b = vmap[e->pairs[2 * i + 1]];
+        if (a == VT_NONE || b == VT_NONE)
+            continue;
+        e->pairs[2 * k] = a;
+        e->pairs[2 * k + 1] = b;
+        e->len[k++] = e->len[i];
+    }
+    e->ne = k;
+    free(vmap);
+    return VT_OK;
+}
+
 static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
 {
     struct vt_remesh *r = &u->r;
@@ -460,7 +489,7 @@ static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
         *done += vt_op_collapse(r, a, b);
     }
     free(c);
-    return VT_OK;
+    return compact_if_sparse(u);
 }
 
 #define TRY(x)                                                                           \

@@ -231,6 +231,109 @@ static void test_collapse_rules(void **state)
     teardown_fx(&fx);
 }
 
+/* vt_cavity_apply refuses every replacement that does not close up against
+ * the rest of the mesh, and leaves the mesh as it was. */
+static void test_cavity_refusals(void **state)
+{
+    (void)state;
+    struct fixture fx;
+    setup_with(&fx, identity, 4);
+    struct vt_mesh *m = fx.m;
+    struct vt_remesh *r = &fx.r;
+    vt_idx v = vid(4, 1, 1, 1);
+    int n = vt_remesh_ball(r, v);
+    assert_true(n >= 4);
+    vt_idx old[64], tv[4 * 64];
+    memcpy(old, r->ball, (size_t)n * sizeof *old);
+    for (int i = 0; i < n; i++)
+        memcpy(&tv[4 * i], &m->tv[4 * old[i]], 4 * sizeof *tv);
+    vt_idx nt0 = vt_mesh_nt_live(m);
+    size_t tvbytes = 4 * sizeof(vt_idx) * (size_t)m->nt;
+    vt_idx *before = malloc(tvbytes);
+    memcpy(before, m->tv, tvbytes);
+    /* nothing in place of a tet: its outer faces are unmatched */
+    assert_int_equal(vt_cavity_apply(r, old, 1, tv, 0), VT_EINVALIDMESH);
+    /* the same tet twice: each face in three tets */
+    vt_idx twice[8];
+    memcpy(twice, tv, 4 * sizeof *tv);
+    memcpy(twice + 4, tv, 4 * sizeof *tv);
+    assert_int_equal(vt_cavity_apply(r, old, 1, twice, 2), VT_EINVALIDMESH);
+    /* the ball without one of its tets: a hole inside the box */
+    assert_int_equal(vt_cavity_apply(r, old, n, tv, n - 1), VT_EINVALIDMESH);
+    /* one tet of the ball replaced by a tet reaching a far vertex */
+    vt_idx far[4 * 64];
+    memcpy(far, tv, (size_t)(4 * n) * sizeof *far);
+    for (int k = 0; k < 4; k++)
+        if (far[k] == v)
+            far[k] = vid(4, 3, 3, 3);
+    assert_int_equal(vt_cavity_apply(r, old, n, far, n), VT_EINVALIDMESH);
+    assert_int_equal(vt_mesh_nt_live(m), nt0);
+    assert_memory_equal(before, m->tv, tvbytes);
+    assert_valid(m);
+    /* the ball replaced by itself closes up exactly */
+    assert_int_equal(vt_cavity_apply(r, old, n, tv, n), VT_OK);
+    assert_int_equal(vt_mesh_nt_live(m), nt0);
+    assert_valid(m);
+    free(before);
+    teardown_fx(&fx);
+}
+
+/* Compaction renumbers the vertices and keeps each one's touched and moved
+ * flags; the mesh stays valid. */
+static void test_compact_keeps_flags(void **state)
+{
+    (void)state;
+    struct fixture fx;
+    setup_with(&fx, identity, 5);
+    struct vt_mesh *m = fx.m;
+    struct vt_remesh *r = &fx.r;
+    const double small[6] = {0.01, 0, 0, 0.01, 0, 0.01};
+    set_metric(&fx, small);
+    vt_remesh_clear_moved(r);
+    vt_remesh_new_pass(r);
+    int ncol = 0;
+    for (vt_idx v = 0; v < m->nv && ncol < 6; v++)
+        if (!(m->vflag[v] & VT_VDEAD) && vt_mesh_vclass(m, v) == VT_INTERIOR &&
+            vt_op_collapse(r, v, v + 1))
+            ncol++;
+    assert_true(ncol >= 3);
+    vt_idx split_a = vid(5, 2, 2, 2), split_b = vid(5, 3, 2, 2);
+    if (!(m->vflag[split_a] & VT_VDEAD) && !(m->vflag[split_b] & VT_VDEAD))
+        assert_true(vt_op_split(r, split_a, split_b)); /* a vertex new to the flags */
+    r->vmoved[vid(5, 4, 4, 4)] = 1;
+    vt_idx nv0 = m->nv, nlive = vt_mesh_nv_live(m);
+    double *xyz = malloc(3 * sizeof(double) * (size_t)nv0);
+    bool *touched = malloc((size_t)nv0 * sizeof *touched);
+    bool *moved = malloc((size_t)nv0 * sizeof *moved);
+    memcpy(xyz, m->xyz, 3 * sizeof(double) * (size_t)nv0);
+    for (vt_idx v = 0; v < nv0; v++) {
+        touched[v] = vt_remesh_touched(r, v);
+        moved[v] = vt_remesh_moved(r, v);
+    }
+    vt_idx *vmap = NULL;
+    assert_int_equal(vt_remesh_compact(r, &vmap), VT_OK);
+    assert_int_equal(m->nv, nlive);
+    assert_int_equal(m->nt, vt_mesh_nt_live(m));
+    int ntouched = 0;
+    for (vt_idx v = 0; v < nv0; v++) {
+        if (vmap[v] == VT_NONE)
+            continue;
+        vt_idx w = vmap[v];
+        assert_memory_equal(&xyz[3 * v], &m->xyz[3 * w], 3 * sizeof(double));
+        assert_int_equal(vt_remesh_touched(r, w), touched[v]);
+        assert_int_equal(vt_remesh_moved(r, w), moved[v]);
+        ntouched += touched[v];
+    }
+    assert_true(ntouched > 0);
+    assert_true(vt_remesh_moved(r, vmap[vid(5, 4, 4, 4)]));
+    assert_valid(m);
+    free(vmap);
+    free(xyz);
+    free(touched);
+    free(moved);
+    teardown_fx(&fx);
+}
+
 static void test_face_swap_and_edge_removal(void **state)
 {
     (void)state;
@@ -462,6 +565,8 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_split_classes),
         cmocka_unit_test(test_collapse_rules),
+        cmocka_unit_test(test_cavity_refusals),
+        cmocka_unit_test(test_compact_keeps_flags),
         cmocka_unit_test(test_face_swap_and_edge_removal),
         cmocka_unit_test(test_boundary_flip),
         cmocka_unit_test(test_move),
