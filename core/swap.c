@@ -64,19 +64,27 @@ struct ring_dp {
     int pick[VT_SWAP_MAX_RING][VT_SWAP_MAX_RING];
 };
 
-/* Worst quality of the two tets a triangle (i j l) of the ring makes. */
+/* Worst quality of the two tets a triangle (i j l) of the ring makes, or
+ * any value <= floor when it is not above floor. */
 static double tri_score(const struct vt_mesh *m, const vt_idx *ring, vt_idx a, vt_idx b,
-                        int i, int j, int l)
+                        int i, int j, int l, double floor)
 {
     double q1 = quality_or_invalid(m, ring[i], ring[j], ring[l], b);
     if (q1 <= 0)
         return -1.0;
+    if (q1 <= floor)
+        return q1;
     double q2 = quality_or_invalid(m, ring[i], ring[l], ring[j], a);
     return fmin(q1, q2);
 }
 
+/* The best worst-quality triangulation of every sub-polygon i..j.  Only
+ * triangulations above thr matter (the swap needs to beat it): a value at
+ * or below thr may stand for any other such value, and a split point that
+ * cannot beat the best so far or thr is not scored, which leaves the pick
+ * of every cell above thr exactly as a full search makes it. */
 static void solve_ring(const struct vt_mesh *m, const vt_idx *ring, vt_idx a, vt_idx b,
-                       struct ring_dp *dp)
+                       double thr, struct ring_dp *dp)
 {
     int k = dp->k;
     for (int i = 0; i + 1 < k; i++)
@@ -87,8 +95,11 @@ static void solve_ring(const struct vt_mesh *m, const vt_idx *ring, vt_idx a, vt
             dp->best[i][j] = -1.0;
             dp->pick[i][j] = -1;
             for (int l = i + 1; l < j; l++) {
-                double s = fmin(fmin(dp->best[i][l], dp->best[l][j]),
-                                tri_score(m, ring, a, b, i, l, j));
+                double sub = fmin(dp->best[i][l], dp->best[l][j]);
+                double floor = fmax(dp->best[i][j], thr);
+                if (sub <= floor)
+                    continue;
+                double s = fmin(sub, tri_score(m, ring, a, b, i, l, j, floor));
                 if (s > dp->best[i][j]) {
                     dp->best[i][j] = s;
                     dp->pick[i][j] = l;
@@ -156,7 +167,7 @@ bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b)
         qold = fmin(qold, vt_remesh_tet_quality(m, s[i]));
     struct ring_dp dp;
     dp.k = k;
-    solve_ring(m, ring, a, b, &dp);
+    solve_ring(m, ring, a, b, qold + VT_SWAP_GAIN, &dp);
     if (!(dp.best[0][k - 1] > qold + VT_SWAP_GAIN))
         return false;
     struct vt_cavity_plan *pl = &r->plan[0];
