@@ -36,13 +36,6 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
         e[d] = m->xyz[3 * b + d] - m->xyz[3 * a + d];
     if (vt_metric_dot(&m->met[6 * a], e) > VT_COLLAPSE_REACH * VT_COLLAPSE_REACH)
         return false;
-    /* Mark the neighbours of b first: edges b-c to them exist already. */
-    int nb = vt_remesh_ball(r, b);
-    if (nb <= 0 || vt_remesh_vmark_begin(r) != VT_OK)
-        return false;
-    for (int i = 0; i < nb; i++)
-        for (int k = 0; k < 4; k++)
-            vt_remesh_vmark(r, m->tv[4 * r->ball[i] + k]);
     int n = vt_remesh_ball(r, a);
     if (n <= 0 || n > VT_CAVITY_MAX)
         return false;
@@ -72,12 +65,19 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
     if (qnew < VT_COLLAPSE_QFLOOR) {
         double qold = INFINITY;
         for (int i = 0; i < n; i++)
-            qold = fmin(qold, vt_remesh_tet_quality(m, r->ball[i]));
+            qold = fmin(qold, vt_remesh_tet_quality(m, pl->old[i]));
         if (qnew < qold)
             return false;
     }
-    /* Edges b-c created by the collapse: c a neighbour of a but not of b
-     * (each checked once: vt_remesh_vmark marks it). */
+    /* Edges b-c created by the collapse: c a neighbour of a but not of b.
+     * The neighbours of b are marked first (edges b-c to them exist
+     * already), then each c is checked once. */
+    int nb = vt_remesh_ball(r, b);
+    if (nb <= 0 || vt_remesh_vmark_begin(r) != VT_OK)
+        return false;
+    for (int i = 0; i < nb; i++)
+        for (int k = 0; k < 4; k++)
+            vt_remesh_vmark(r, m->tv[4 * r->ball[i] + k]);
     for (int i = 0; i < pl->nnew; i++)
         for (int k = 0; k < 4; k++) {
             vt_idx c = pl->newtv[4 * i + k];

@@ -66,10 +66,10 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
     }
     memcpy(x0, xv, sizeof x0);
     memcpy(m0, mv, sizeof m0);
-    double qold = ball_quality(m, r->ball, n);
     double full = sqrt(vt_metric_dot(m0, step));
     if (!(full > 1e-6))
         return false;
+    double qold = ball_quality(m, r->ball, n);
     /* At most VT_MOVE_MAX target sizes of v's own metric per move: a vertex
      * in a thin boundary band, whose metric is large, may slide along the
      * band but is not thrown out of it in one step. */
