@@ -163,8 +163,8 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     struct vt_remesh *r = &u->r;
     enum vt_status rc = current_edges(u);
     if (rc == VT_OK)
-        rc =
-            vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->p->threads, &u->st);
+        rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->tq, r->p->threads,
+                                   &u->st);
     if (rc != VT_OK)
         return rc;
     int gmax = r->p->global_max > 0 ? r->p->global_max : 1;
@@ -216,7 +216,7 @@ static int64_t swap_candidates(struct run *u, struct qitem *c, int64_t nc, doubl
             return -1;
         vt_idx t = c[i].t;
         /* The slot may have been freed or reused by an earlier swap. */
-        if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_quality(m, t) >= thr)
+        if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_q(r, t) >= thr)
             continue;
         bool ok = false;
         for (int e = 0; e < 6 && !ok; e++)
@@ -246,7 +246,7 @@ static enum vt_status swap_sweeps(struct run *u)
     for (vt_idx t = 0; t < m->nt; t++) {
         if (!vt_mesh_tet_live(m, t))
             continue;
-        double q = vt_remesh_tet_quality(m, t);
+        double q = vt_remesh_tet_q(r, t);
         c[n++] = (struct qitem){q, t};
         s += q;
         s2 += q * q;
@@ -280,7 +280,7 @@ static enum vt_status swap_sweeps(struct run *u)
             vt_idx t = r->created[i];
             if (!vt_mesh_tet_live(m, t))
                 continue;
-            double q = vt_remesh_tet_quality(m, t);
+            double q = vt_remesh_tet_q(r, t);
             if (q < thr)
                 c[nc++] = (struct qitem){q, t};
         }
@@ -592,6 +592,8 @@ static enum vt_status stage(struct run *u, struct vt_mesh *m,
     if ((rc = vt_remesh_init(&u->r, m, field, vol, p)) != VT_OK)
         return rc;
     sample_all(&u->r);
+    if ((rc = vt_remesh_refresh_qualities(&u->r)) != VT_OK)
+        return rc;
     u->iter = 0;
     if ((rc = report(u, VT_PHASE_INIT)) != VT_OK)
         return rc;
@@ -603,7 +605,7 @@ static enum vt_status finish(struct run *u, struct vt_mesh *m, struct vt_error *
 {
     enum vt_status rc;
     drop_edges(u); /* compaction renumbers the vertices */
-    if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK)
+    if ((rc = vt_remesh_compact(&u->r, NULL)) != VT_OK)
         return rc;
     u->stage = u->nstages - 1;
     if ((rc = report(u, VT_PHASE_DONE)) != VT_OK)

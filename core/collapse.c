@@ -65,7 +65,7 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
     if (qnew < VT_COLLAPSE_QFLOOR) {
         double qold = INFINITY;
         for (int i = 0; i < n; i++)
-            qold = fmin(qold, vt_remesh_tet_quality(m, pl->old[i]));
+            qold = fmin(qold, vt_remesh_tet_q(r, pl->old[i]));
         if (qnew < qold)
             return false;
     }

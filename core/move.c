@@ -19,6 +19,8 @@
 #define VT_MOVE_TRIES 3
 #define VT_MOVE_MAX 0.5
 
+/* The worst quality of the ball with v at its trial position, or -1 when a
+ * tet is invalid. */
 static double ball_quality(const struct vt_mesh *m, const vt_idx *ball, int n)
 {
     double q = INFINITY;
@@ -69,7 +71,9 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
     double full = sqrt(vt_metric_dot(m0, step));
     if (!(full > 1e-6))
         return false;
-    double qold = ball_quality(m, r->ball, n);
+    double qold = INFINITY;
+    for (int i = 0; i < n; i++)
+        qold = fmin(qold, vt_remesh_tet_q(r, r->ball[i]));
     /* At most VT_MOVE_MAX target sizes of v's own metric per move: a vertex
      * in a thin boundary band, whose metric is large, may slide along the
      * band but is not thrown out of it in one step. */
@@ -83,6 +87,8 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
         if (ball_quality(m, r->ball, n) >= qold) {
             *disp = s * full;
             r->n_move++;
+            for (int i = 0; i < n; i++)
+                r->tq[r->ball[i]] = vt_remesh_tet_quality(m, r->ball[i]);
             if (v < r->vstamp_cap)
                 r->vmoved[v] = 1;
             return true;

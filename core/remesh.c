@@ -47,6 +47,9 @@ void vt_remesh_cleanup(struct vt_remesh *r)
     free(r->shell);
     free(r->fslot);
     r->fslot = NULL;
+    free(r->tq);
+    r->tq = NULL;
+    r->tq_cap = 0;
     r->vstamp = NULL;
     r->ball = r->ball2 = r->shell = NULL;
 }
@@ -73,10 +76,15 @@ enum vt_status vt_remesh_sync(struct vt_remesh *r)
 
 enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap_out)
 {
-    vt_idx nv_old = r->m->nv, *vmap;
-    enum vt_status st = vt_mesh_compact(r->m, &vmap, NULL);
+    vt_idx nv_old = r->m->nv, nt_old = r->m->nt, *vmap, *tmap;
+    enum vt_status st = vt_mesh_compact(r->m, &vmap, &tmap);
     if (st != VT_OK)
         return st;
+    if (r->tq) /* tmap is increasing on the live tets too */
+        for (vt_idx t = 0; t < nt_old; t++)
+            if (tmap[t] != VT_NONE)
+                r->tq[tmap[t]] = r->tq[t];
+    free(tmap);
     /* vmap is increasing on the live vertices: compact the flags in place */
     vt_idx n = nv_old < r->vstamp_cap ? nv_old : r->vstamp_cap;
     for (vt_idx v = 0; v < n; v++)
@@ -192,6 +200,32 @@ void vt_remesh_sample_vertex(struct vt_remesh *r, vt_idx v)
     const double *p = &r->m->xyz[3 * v];
     vt_metric_field_sample(r->field, p, &r->m->met[6 * v]);
     r->m->val[v] = r->vol ? vt_volume_sample(r->vol, p) : 0.0f;
+}
+
+/* Makes the cache cover n tet slots. */
+static enum vt_status grow_tq(struct vt_remesh *r, vt_idx n)
+{
+    if (n <= r->tq_cap)
+        return VT_OK;
+    vt_idx nc = n > 2 * r->tq_cap ? n : 2 * r->tq_cap;
+    double *p = realloc(r->tq, (size_t)nc * sizeof *p);
+    if (!p)
+        return VT_ENOMEM;
+    r->tq = p;
+    r->tq_cap = nc;
+    return VT_OK;
+}
+
+enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r)
+{
+    const struct vt_mesh *m = r->m;
+    vt_idx n = m->nt_cap > m->nt ? m->nt_cap : m->nt;
+    enum vt_status st = grow_tq(r, n > 0 ? n : 1); /* tq != NULL: the cache is on */
+    if (st != VT_OK)
+        return st;
+    for (vt_idx t = 0; t < m->nt; t++)
+        r->tq[t] = vt_mesh_tet_live(m, t) ? vt_remesh_tet_quality(m, t) : NAN;
+    return VT_OK;
 }
 
 double vt_remesh_quality(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx c, vt_idx d)
@@ -342,7 +376,8 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
 
     /* Checked: now write.  Reserve first so that nothing can fail midway;
      * free before adding so that the new tets reuse the slots. */
-    if (vt_mesh_reserve(m, m->nv, m->nt + nnew) != VT_OK)
+    if (vt_mesh_reserve(m, m->nv, m->nt + nnew) != VT_OK ||
+        (r->tq && grow_tq(r, m->nt + nnew) != VT_OK))
         return VT_ENOMEM;
     if (r->record_created && r->ncreated + nnew > r->created_cap) {
         int64_t nc = 2 * (r->ncreated + nnew) + 256;
@@ -362,6 +397,8 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
     vt_idx ids[VT_CAVITY_MAX];
     for (int i = 0; i < nnew; i++) {
         vt_mesh_add_tet(m, &new_tv[4 * i], &ids[i]); /* capacity reserved above */
+        if (r->tq)
+            r->tq[ids[i]] = vt_remesh_tet_quality(m, ids[i]);
         if (r->record_created)
             r->created[r->ncreated++] = ids[i];
     }

@@ -83,6 +83,13 @@ struct vt_remesh {
     vt_idx *created;
     int64_t ncreated, created_cap;
 
+    /* per tet slot: its metric quality (vt_remesh_tet_quality) while the
+     * cache is on (tq != NULL, after vt_remesh_refresh_qualities): every
+     * tet vt_cavity_apply writes and the ball of every accepted move are
+     * measured again, so it always equals a fresh evaluation */
+    double *tq;
+    vt_idx tq_cap;
+
     /* counters over the whole run */
     int64_t n_split, n_collapse, n_swap, n_move;
 
@@ -116,7 +123,8 @@ static inline bool vt_remesh_moved(const struct vt_remesh *r, vt_idx v)
 void vt_remesh_clear_moved(struct vt_remesh *r);
 
 /* Removes the dead vertices and tets (vt_mesh_compact()), keeping each
- * live vertex's touched and moved flags; *vmap (may be NULL) receives the
+ * live vertex's touched and moved flags and each live tet's cached
+ * quality; *vmap (may be NULL) receives the
  * old-to-new vertex map, increasing on the live vertices, to free. */
 enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap);
 
@@ -152,6 +160,16 @@ static inline double vt_remesh_tet_quality(const struct vt_mesh *m, vt_idx t)
 {
     const vt_idx *v = &m->tv[4 * t];
     return vt_remesh_quality(m, v[0], v[1], v[2], v[3]);
+}
+
+/* Measures every live tet into the quality cache and keeps it on; again
+ * whenever the vertex metrics were resampled wholesale. */
+enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r);
+
+/* The cached quality of live tet t (the cache must be on). */
+static inline double vt_remesh_tet_q(const struct vt_remesh *r, vt_idx t)
+{
+    return r->tq[t];
 }
 
 /* Metric length of edge ab, integrated along the edge against the field. */
@@ -201,8 +219,10 @@ enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_a
                                const vt_idx *pairs, int64_t ne, int nthreads,
                                double *len);
 
-/* The statistics of m given the integrated lengths of its ne edges. */
+/* The statistics of m given the integrated lengths of its ne edges and, if
+ * not NULL, the qualities of its tets (per slot, vt_remesh's cache). */
 enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
-                                     int64_t ne, int nthreads, struct vt_stats *st);
+                                     int64_t ne, const double *tq, int nthreads,
+                                     struct vt_stats *st);
 
 #endif

@@ -43,6 +43,7 @@ enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_a
 
 struct tet_ctx {
     const struct vt_mesh *m;
+    const double *tq; /* known qualities, or NULL */
     double *q, *nc;
 };
 
@@ -66,7 +67,7 @@ static void tet_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
         vt_metric_mean4(&m->met[6 * v[0]], &m->met[6 * v[1]], &m->met[6 * v[2]],
                         &m->met[6 * v[3]], mm);
         if (x->q)
-            x->q[t] = vt_metric_tet_quality((const double(*)[3])p, mm);
+            x->q[t] = x->tq ? x->tq[t] : vt_metric_tet_quality((const double(*)[3])p, mm);
         if (x->nc)
             x->nc[t] = vt_metric_nonconformity((const double(*)[3])p, mm);
     }
@@ -74,7 +75,7 @@ static void tet_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
 
 void vt_mesh_cell_measures(const struct vt_mesh *m, double *quality, double *nonconf)
 {
-    struct tet_ctx x = {m, quality, nonconf};
+    struct tet_ctx x = {m, NULL, quality, nonconf};
     tet_chunk(&x, 0, 0, m->nt);
 }
 
@@ -128,7 +129,7 @@ enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_
         rc = VT_ENOMEM;
     if (rc == VT_OK) {
         vt_edge_lengths(m, &acc, pairs, ne, nthreads, len);
-        rc = vt_stats_from_lengths(m, len, ne, nthreads, st);
+        rc = vt_stats_from_lengths(m, len, ne, NULL, nthreads, st);
     }
     free(pairs);
     free(len);
@@ -137,7 +138,8 @@ enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_
 }
 
 enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
-                                     int64_t ne, int nthreads, struct vt_stats *st)
+                                     int64_t ne, const double *tq, int nthreads,
+                                     struct vt_stats *st)
 {
     enum vt_status rc = VT_OK;
     double *q = malloc(((size_t)m->nt + 1) * sizeof *q);
@@ -146,7 +148,7 @@ enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
         rc = VT_ENOMEM;
         goto fail;
     }
-    struct tet_ctx x = {m, q, nc};
+    struct tet_ctx x = {m, tq, q, nc};
     vt_parallel_for(nthreads, m->nt, CHUNK, tet_chunk, &x);
     st->nv = vt_mesh_nv_live(m);
     st->nt = vt_mesh_nt_live(m);

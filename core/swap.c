@@ -164,7 +164,7 @@ bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b)
     }
     double qold = INFINITY;
     for (int i = 0; i < n; i++)
-        qold = fmin(qold, vt_remesh_tet_quality(m, s[i]));
+        qold = fmin(qold, vt_remesh_tet_q(r, s[i]));
     struct ring_dp dp;
     dp.k = k;
     solve_ring(m, ring, a, b, qold + VT_SWAP_GAIN, &dp);
@@ -190,7 +190,7 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
     vt_idx d = m->tv[4 * t + f], e = m->tv[adj];
     vt_idx x = m->tv[4 * t + VT_FACE[f][0]], y = m->tv[4 * t + VT_FACE[f][1]],
            z = m->tv[4 * t + VT_FACE[f][2]];
-    double qold = fmin(vt_remesh_tet_quality(m, t), vt_remesh_tet_quality(m, u));
+    double qold = fmin(vt_remesh_tet_q(r, t), vt_remesh_tet_q(r, u));
     vt_idx tri[3][2] = {{x, y}, {y, z}, {z, x}};
     /* (p, q, d, e) has the same sign for the three sides exactly when de
      * pierces the face; take the orientation that makes it positive. */

@@ -339,6 +339,11 @@ static void check_fresh(const struct vt_stats *st, void *user)
         fresh.len_max != st->len_max || fresh.len_in_band != st->len_in_band ||
         memcmp(fresh.len_hist, st->len_hist, sizeof fresh.len_hist) != 0)
         fc->differ++;
+    /* the qualities come from the remesher's cache: exactly the fresh ones */
+    if (fresh.nt != st->nt || fresh.q_mean != st->q_mean || fresh.q_min != st->q_min ||
+        memcmp(fresh.q_hist, st->q_hist, sizeof fresh.q_hist) != 0 ||
+        fresh.nc_mean != st->nc_mean || fresh.nc_max != st->nc_max)
+        fc->differ++;
 }
 
 static void test_analytic_shock(void **state)
@@ -374,7 +379,8 @@ static void test_analytic_shock(void **state)
     assert_int_equal(vt_adapt_mesh(m, &f, NULL, &p, &hooks, &st, &err), VT_OK);
     if (vt_mesh_check(m, &err) != VT_OK)
         fail_msg("%s", err.msg);
-    /* every phase's lengths are exactly those of a fresh measurement */
+    /* every phase's lengths and qualities are exactly those of a fresh
+     * measurement */
     assert_true(fc.checked > 6);
     assert_int_equal(fc.differ, 0);
     print_message("shock: %lld vertices, in band %.3f, nc mean %.3f, qmin %.3f\n",

@@ -62,6 +62,15 @@ static void setup_with(struct fixture *fx, metric_fn fn, int n)
     assert_int_equal(vt_remesh_init(&fx->r, fx->m, &fx->field, fx->vol, &fx->p), VT_OK);
     for (vt_idx v = 0; v < fx->m->nv; v++)
         vt_remesh_sample_vertex(&fx->r, v);
+    assert_int_equal(vt_remesh_refresh_qualities(&fx->r), VT_OK);
+}
+
+/* Resamples vertex v after a test moved it by hand; the remesher's quality
+ * cache follows. */
+static void resample(struct fixture *fx, vt_idx v)
+{
+    vt_remesh_sample_vertex(&fx->r, v);
+    assert_int_equal(vt_remesh_refresh_qualities(&fx->r), VT_OK);
 }
 
 static void teardown_fx(struct fixture *fx)
@@ -95,6 +104,7 @@ static void set_metric(struct fixture *fx, const double mm[6])
     for (vt_idx v = 0; v < fx->m->nv; v++)
         if (!(fx->m->vflag[v] & VT_VDEAD))
             vt_remesh_sample_vertex(&fx->r, v);
+    assert_int_equal(vt_remesh_refresh_qualities(&fx->r), VT_OK);
 }
 
 /* I + c u u^T for the unit direction of segment pq. */
@@ -122,6 +132,7 @@ static void jitter(struct fixture *fx, double amp)
                 fx->m->xyz[3 * v + d] +=
                     amp * ((double)(s >> 11) / 9007199254740992.0 - 0.5);
             }
+    assert_int_equal(vt_remesh_refresh_qualities(&fx->r), VT_OK);
 }
 
 static double plan_min_quality(const struct fixture *fx)
@@ -362,7 +373,7 @@ static void test_face_swap_and_edge_removal(void **state)
             for (double w = 0.1; w < 0.5 && t == VT_NONE; w += 0.1) {
                 for (int q = 0; q < 3; q++)
                     m->xyz[3 * dd + q] = c[q] + w * (x0[q] - c[q]);
-                vt_remesh_sample_vertex(&fx.r, dd);
+                resample(&fx, dd);
                 if (vt_mesh_check(m, NULL) != VT_OK)
                     continue;
                 double q0 =
@@ -374,7 +385,7 @@ static void test_face_swap_and_edge_removal(void **state)
             }
             if (t == VT_NONE) {
                 memcpy(&m->xyz[3 * dd], x0, sizeof x0);
-                vt_remesh_sample_vertex(&fx.r, dd);
+                resample(&fx, dd);
             }
         }
     assert_true(t != VT_NONE);
@@ -446,7 +457,7 @@ static void test_move(void **state)
     vt_idx v = vid(4, 1, 1, 1);
     double *x = &m->xyz[3 * v];
     x[0] = 1.3, x[1] = 1.2, x[2] = 1.1;
-    vt_remesh_sample_vertex(&fx.r, v);
+    resample(&fx, v);
     double q0 = ball_min_quality(&fx, v), d0 = sqrt(0.09 + 0.04 + 0.01), disp;
     assert_true(vt_op_move(&fx.r, v, &disp));
     assert_true(disp > 0);
@@ -458,7 +469,7 @@ static void test_move(void **state)
     /* a face vertex slides within its face: z stays exactly 0 */
     vt_idx w = vid(4, 1, 2, 0);
     m->xyz[3 * w] = 1.25;
-    vt_remesh_sample_vertex(&fx.r, w);
+    resample(&fx, w);
     assert_true(vt_op_move(&fx.r, w, &disp));
     assert_valid(m);
     assert_true(m->xyz[3 * w + 2] == 0.0);
@@ -466,7 +477,7 @@ static void test_move(void **state)
     /* a box-edge vertex moves along its edge only */
     vt_idx e = vid(4, 1, 0, 0);
     m->xyz[3 * e] = 1.3;
-    vt_remesh_sample_vertex(&fx.r, e);
+    resample(&fx, e);
     assert_true(vt_op_move(&fx.r, e, &disp));
     assert_valid(m);
     assert_true(m->xyz[3 * e + 1] == 0.0 && m->xyz[3 * e + 2] == 0.0);
@@ -550,6 +561,12 @@ static void test_random_operations(void **state)
         ok[kind] += done;
         if (done)
             assert_valid(m);
+        /* the quality cache always holds what a fresh evaluation gives */
+        for (vt_idx u = 0; u < m->nt; u++)
+            if (vt_mesh_tet_live(m, u) &&
+                vt_remesh_tet_q(&fx.r, u) != vt_remesh_tet_quality(m, u))
+                fail_msg("cached quality of tet %d stale after operator %d", (int)u,
+                         kind);
     }
     for (int k = 0; k < 5; k++)
         print_message("operator %d acted %lld times\n", k, (long long)ok[k]);
