@@ -56,7 +56,8 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
         if (!vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]],
                                    &m->xyz[3 * q[2]], &m->xyz[3 * q[3]]))
             return false;
-        qnew = fmin(qnew, vt_remesh_quality(m, q[0], q[1], q[2], q[3]));
+        pl->q[pl->nnew - 1] = vt_remesh_quality(m, q[0], q[1], q[2], q[3]);
+        qnew = fmin(qnew, pl->q[pl->nnew - 1]);
     }
     if (nshared == 0)
         return false;
@@ -101,7 +102,7 @@ bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b)
         if (!plan(r, b, a, pl))
             return false;
     }
-    if (vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew) != VT_OK)
+    if (vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew, pl->q) != VT_OK)
         return false;
     r->m->vflag[gone] |= VT_VDEAD;
     r->m->v2t[gone] = VT_NONE;

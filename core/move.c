@@ -20,8 +20,8 @@
 #define VT_MOVE_MAX 0.5
 
 /* The worst quality of the ball with v at its trial position, or -1 when a
- * tet is invalid. */
-static double ball_quality(const struct vt_mesh *m, const vt_idx *ball, int n)
+ * tet is invalid; each tet's quality goes to qs[i] when qs is not NULL. */
+static double ball_quality(const struct vt_mesh *m, const vt_idx *ball, int n, double *qs)
 {
     double q = INFINITY;
     for (int i = 0; i < n; i++) {
@@ -29,7 +29,10 @@ static double ball_quality(const struct vt_mesh *m, const vt_idx *ball, int n)
         if (!vt_mesh_tet_valid_pts(&m->xyz[3 * tv[0]], &m->xyz[3 * tv[1]],
                                    &m->xyz[3 * tv[2]], &m->xyz[3 * tv[3]]))
             return -1.0;
-        q = fmin(q, vt_remesh_tet_quality(m, ball[i]));
+        double qi = vt_remesh_tet_quality(m, ball[i]);
+        if (qs)
+            qs[i] = qi;
+        q = fmin(q, qi);
     }
     return q;
 }
@@ -78,17 +81,18 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
      * in a thin boundary band, whose metric is large, may slide along the
      * band but is not thrown out of it in one step. */
     double s = full > VT_MOVE_MAX ? VT_MOVE_MAX / full : 1.0;
+    double *qs = n <= VT_CAVITY_MAX ? r->plan[1].q : NULL; /* scratch */
     for (int tr = 0; tr < VT_MOVE_TRIES; tr++, s *= 0.5) {
         for (int d = 0; d < 3; d++)
             xv[d] = x0[d] + s * step[d];
         if (vt_mesh_box_planes(m, xv, vt_mesh_plane_tol(m)) != m->vbnd[v])
             continue; /* would touch a plane it is not on */
         vt_remesh_sample_vertex(r, v);
-        if (ball_quality(m, r->ball, n) >= qold) {
+        if (ball_quality(m, r->ball, n, qs) >= qold) {
             *disp = s * full;
             r->n_move++;
             for (int i = 0; i < n; i++)
-                r->tq[r->ball[i]] = vt_remesh_tet_quality(m, r->ball[i]);
+                r->tq[r->ball[i]] = qs ? qs[i] : vt_remesh_tet_quality(m, r->ball[i]);
             if (v < r->vstamp_cap)
                 r->vmoved[v] = 1;
             return true;

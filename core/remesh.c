@@ -308,16 +308,25 @@ static bool face_outside(struct vt_remesh *r, const vt_idx k[3], const vt_idx *o
 }
 
 enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
-                               const vt_idx *new_tv, int nnew)
+                               const vt_idx *new_tv, int nnew, const double *newq)
 {
     struct vt_mesh *m = r->m;
     if (nold > VT_CAVITY_MAX || nnew > VT_CAVITY_MAX)
         return VT_EINVALIDMESH;
+    /* mark the old tets: a face whose neighbour is unmarked is outer */
+    if (grow_marks(&r->tmark, &r->tmark_cap, m->nt) != VT_OK)
+        return VT_ENOMEM;
+    if (++r->tgen == 0) {
+        memset(r->tmark, 0, (size_t)r->tmark_cap * sizeof *r->tmark);
+        r->tgen = 1;
+    }
+    for (int i = 0; i < nold; i++)
+        r->tmark[old[i]] = r->tgen;
     int nf = 0;
     for (int i = 0; i < nold; i++)
         for (int f = 0; f < 4; f++) {
             vt_idx a = m->tadj[4 * old[i] + f];
-            if (a == VT_NONE || in_set(old, nold, a / 4))
+            if (a == VT_NONE || r->tmark[a / 4] == r->tgen)
                 continue;
             tet_face_key(&m->tv[4 * old[i]], f, r->faces[nf].k);
             r->faces[nf].outer = a;
@@ -376,7 +385,8 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
 
     /* Checked: now write.  Reserve first so that nothing can fail midway;
      * free before adding so that the new tets reuse the slots. */
-    if (vt_mesh_reserve(m, m->nv, m->nt + nnew) != VT_OK ||
+    if (vt_remesh_vmark_begin(r) != VT_OK || /* for the v2t repair below */
+        vt_mesh_reserve(m, m->nv, m->nt + nnew) != VT_OK ||
         (r->tq && grow_tq(r, m->nt + nnew) != VT_OK))
         return VT_ENOMEM;
     if (r->record_created && r->ncreated + nnew > r->created_cap) {
@@ -398,7 +408,7 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
     for (int i = 0; i < nnew; i++) {
         vt_mesh_add_tet(m, &new_tv[4 * i], &ids[i]); /* capacity reserved above */
         if (r->tq)
-            r->tq[ids[i]] = vt_remesh_tet_quality(m, ids[i]);
+            r->tq[ids[i]] = newq ? newq[i] : vt_remesh_tet_quality(m, ids[i]);
         if (r->record_created)
             r->created[r->ncreated++] = ids[i];
     }
@@ -417,8 +427,10 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
             }
             touch(r, new_tv[4 * i + f]);
         }
-    /* Vertices of the old tets whose v2t died: point them at a new tet, or
-     * at an outer neighbour that contains them. */
+    /* Vertices of the old tets whose v2t died: point them at the outer
+     * neighbour of the first outer face that holds them (marked pending,
+     * then one walk over the faces). */
+    int npending = 0;
     for (int i = 0; i < noldv; i++) {
         vt_idx v = oldv[i];
         if (m->vflag[v] & VT_VDEAD)
@@ -429,12 +441,17 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
              m->tv[4 * t + 3] == v))
             continue;
         m->v2t[v] = VT_NONE;
-        for (int j = 0; j < nf && m->v2t[v] == VT_NONE; j++) {
-            const vt_idx *k = r->faces[j].k;
-            if (k[0] == v || k[1] == v || k[2] == v)
-                m->v2t[v] = r->faces[j].outer / 4;
-        }
+        r->vmark[v] = r->vgen;
+        npending++;
     }
+    for (int j = 0; j < nf && npending > 0; j++)
+        for (int c = 0; c < 3; c++) {
+            vt_idx v = r->faces[j].k[c];
+            if (r->vmark[v] == r->vgen && m->v2t[v] == VT_NONE) {
+                m->v2t[v] = r->faces[j].outer / 4;
+                npending--;
+            }
+        }
     return VT_OK;
 }
 

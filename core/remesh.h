@@ -59,6 +59,7 @@ struct vt_cavity_plan {
     double qmin;
     vt_idx old[VT_CAVITY_MAX];
     vt_idx newtv[4 * VT_CAVITY_MAX];
+    double q[VT_CAVITY_MAX]; /* quality of each new tet, when the operator has it */
 };
 
 struct vt_remesh {
@@ -181,9 +182,10 @@ double vt_remesh_length(const struct vt_remesh *r, vt_idx a, vt_idx b);
  * face matched by nothing must lie on a box plane and must not be a face of
  * any tet outside the cavity.  On any mismatch nothing is changed and
  * VT_EINVALIDMESH is returned (the operator is simply refused).  Touches
- * (stamps) every vertex of the new tets. */
+ * (stamps) every vertex of the new tets.  newq, when not NULL, holds the
+ * qualities of the new tets for the cache (else they are evaluated). */
 enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
-                               const vt_idx *new_tv, int nnew);
+                               const vt_idx *new_tv, int nnew, const double *newq);
 
 /* --- operators; each returns true when it changed the mesh --- */
 

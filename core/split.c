@@ -53,7 +53,7 @@ bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b)
     }
     vt_idx old[VT_CAVITY_MAX];
     memcpy(old, r->shell, (size_t)n * sizeof *old);
-    if (vt_cavity_apply(r, old, n, newtv, 2 * n) != VT_OK) {
+    if (vt_cavity_apply(r, old, n, newtv, 2 * n, NULL) != VT_OK) {
         m->vflag[w] |= VT_VDEAD;
         return false;
     }

@@ -174,7 +174,7 @@ bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b)
     pl->nold = n;
     memcpy(pl->old, s, (size_t)n * sizeof *s);
     pl->nnew = emit(&dp, ring, a, b, 0, k - 1, pl->newtv, 0);
-    if (vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew) != VT_OK)
+    if (vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew, NULL) != VT_OK)
         return false;
     r->n_swap++;
     return true;
@@ -205,6 +205,7 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
         double qi = quality_or_invalid(m, q[0], q[1], q[2], q[3]);
         if (qi <= 0)
             return false;
+        pl->q[i] = qi;
         qnew = fmin(qnew, qi);
     }
     if (!(qnew > qold + VT_SWAP_GAIN))
@@ -213,7 +214,7 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
     pl->old[0] = t;
     pl->old[1] = u;
     pl->nnew = 3;
-    if (vt_cavity_apply(r, pl->old, 2, pl->newtv, 3) != VT_OK)
+    if (vt_cavity_apply(r, pl->old, 2, pl->newtv, 3, pl->q) != VT_OK)
         return false;
     r->n_swap++;
     return true;

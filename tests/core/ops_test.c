@@ -263,26 +263,26 @@ static void test_cavity_refusals(void **state)
     vt_idx *before = malloc(tvbytes);
     memcpy(before, m->tv, tvbytes);
     /* nothing in place of a tet: its outer faces are unmatched */
-    assert_int_equal(vt_cavity_apply(r, old, 1, tv, 0), VT_EINVALIDMESH);
+    assert_int_equal(vt_cavity_apply(r, old, 1, tv, 0, NULL), VT_EINVALIDMESH);
     /* the same tet twice: each face in three tets */
     vt_idx twice[8];
     memcpy(twice, tv, 4 * sizeof *tv);
     memcpy(twice + 4, tv, 4 * sizeof *tv);
-    assert_int_equal(vt_cavity_apply(r, old, 1, twice, 2), VT_EINVALIDMESH);
+    assert_int_equal(vt_cavity_apply(r, old, 1, twice, 2, NULL), VT_EINVALIDMESH);
     /* the ball without one of its tets: a hole inside the box */
-    assert_int_equal(vt_cavity_apply(r, old, n, tv, n - 1), VT_EINVALIDMESH);
+    assert_int_equal(vt_cavity_apply(r, old, n, tv, n - 1, NULL), VT_EINVALIDMESH);
     /* one tet of the ball replaced by a tet reaching a far vertex */
     vt_idx far[4 * 64];
     memcpy(far, tv, (size_t)(4 * n) * sizeof *far);
     for (int k = 0; k < 4; k++)
         if (far[k] == v)
             far[k] = vid(4, 3, 3, 3);
-    assert_int_equal(vt_cavity_apply(r, old, n, far, n), VT_EINVALIDMESH);
+    assert_int_equal(vt_cavity_apply(r, old, n, far, n, NULL), VT_EINVALIDMESH);
     assert_int_equal(vt_mesh_nt_live(m), nt0);
     assert_memory_equal(before, m->tv, tvbytes);
     assert_valid(m);
     /* the ball replaced by itself closes up exactly */
-    assert_int_equal(vt_cavity_apply(r, old, n, tv, n), VT_OK);
+    assert_int_equal(vt_cavity_apply(r, old, n, tv, n, NULL), VT_OK);
     assert_int_equal(vt_mesh_nt_live(m), nt0);
     assert_valid(m);
     free(before);
