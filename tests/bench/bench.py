@@ -530,6 +530,8 @@ cases.append((trunk_label, img, tr_aniso["aniso_telm"], trunk_extra))
 # both cores (the output is the same for any thread count)
 cases.append(("sphere %d^3 TELM 5 coarse, 2 threads" % tn, tsph, 5,
               ("--initial", "coarse", "--threads", "2")))
+cases.append(("sphere %d^3 TELM 5 dual, 2 threads" % tn, tsph, 5,
+              ("--initial", "dual", "--threads", "2")))
 cases.append((trunk_label + ", 2 threads", img, tr_aniso["aniso_telm"],
               trunk_extra + ("--threads", "2")))
 for label, vol, telm, extra in cases:
