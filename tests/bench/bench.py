@@ -43,6 +43,7 @@ if QUICK:
     ANISO_SWEEP = [5, 10]
     ISO_SWEEP = [8, 12]
     STAGED_FIRST, STAGED_SWEEP = 5, [10]
+    STAGED2_FIRST, STAGED2_SWEEP = 5, [10]
     FIG7_N = [30, 20]
     TRUNK_DIMS, TRUNK_SPACING = "64,64,12", "5.5,5.5,17.5"
     TRUNK_TARGETS = [1500]
@@ -57,6 +58,9 @@ else:
     # the paper's way: a TELM 3 mesh first, later stages from it with the
     # metric fitted on its vertices
     STAGED_FIRST, STAGED_SWEEP = 3, [6.5, 7, 8, 10]
+    # the same from a TELM 2 mesh with the two-ring fit: the wider stencil
+    # smooths the staircase of the binary sphere out of the fitted metric
+    STAGED2_FIRST, STAGED2_SWEEP = 2, [4, 5, 5.25, 5.5, 6]
     FIG7_N = [100, 75, 45]
     TRUNK_DIMS, TRUNK_SPACING = "352,352,70", "1,1,3"
     TRUNK_TARGETS = [10000, 30000, 50000]
@@ -252,14 +256,19 @@ section("Figure 6: TELM on the %d^3 sphere (anisotropic)" % SPHERE_N,
 
 # ------------------------------------------------------------ Figure 4
 fig4 = []
-STAGED_EXTRA = lambda t: ("--stages", "%g,%g" % (STAGED_FIRST, t), "--metric-source", "mesh")
-for mode, sweep in (("aniso", ANISO_SWEEP), ("iso", ISO_SWEEP), ("staged", STAGED_SWEEP)):
+FIG4_MODES = ("aniso", "iso", "staged", "staged2")
+FIG4_EXTRA = {
+    "aniso": lambda t: (),
+    "iso": lambda t: (),
+    "staged": lambda t: ("--stages", "%g,%g" % (STAGED_FIRST, t), "--metric-source", "mesh"),
+    "staged2": lambda t: ("--stages", "%g,%g" % (STAGED2_FIRST, t), "--metric-source", "mesh",
+                          "--hessian-rings", "2"),
+}
+for mode, sweep in zip(FIG4_MODES, (ANISO_SWEEP, ISO_SWEEP, STAGED_SWEEP, STAGED2_SWEEP)):
     for t in sweep:
         iso = mode == "iso"
-        extra = STAGED_EXTRA(t) if mode == "staged" else ()
-        st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, t, iso, extra)
-        name = "sphere%d_telm%g%s" % (SPHERE_N, t, {"aniso": "", "iso": "_iso",
-                                                    "staged": "_staged"}[mode])
+        st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, t, iso, FIG4_EXTRA[mode](t))
+        name = "sphere%d_telm%g%s" % (SPHERE_N, t, "" if mode == "aniso" else "_" + mode)
         d = evaluate(path, ["--sphere", SPHERE], name)
         ins = d["inside"]
         fig4.append({"mode": mode, "telm": t, "tets": st["tets"],
@@ -275,7 +284,7 @@ for mode, sweep in (("aniso", ANISO_SWEEP), ("iso", ISO_SWEEP), ("staged", STAGE
                      "wall_s": wall, "rss_mib": rss})
 fig4.sort(key=lambda r: (r["mode"], r["tets"]))
 write_csv("fig4.csv", fig4, list(fig4[0].keys()))
-for mode in ("aniso", "iso", "staged"):
+for mode in FIG4_MODES:
     write_csv("fig4_%s.csv" % mode, [r for r in fig4 if r["mode"] == mode], list(fig4[0].keys()))
 section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element count",
         "Dual mesh (%d^3, Kuhn split): %.4f inside the sphere (the paper: %.2f; "
@@ -289,13 +298,15 @@ section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element co
                for r in fig4]) +
         "\nModes: aniso and iso from a coarse start at one TELM; staged: stages %g,TELM "
         "with `metric_source: mesh` (the paper's way: later meshes derived from a "
-        "finer one, the metric fitted on its vertices); TELM is the last stage's.  "
+        "finer one, the metric fitted on its vertices); staged2: stages %g,TELM, the "
+        "same with `hessian_rings: 2`; TELM is the last stage's.  "
         "The paper's anchors: 97%% of 3.97 with 10,000 elements (anisotropic, TELM 5); "
         "the isotropic method needs over 150,000 elements for 95%%.  Hausdorff "
         "distances are divided by the diagonal of the sphere's bounding box "
         "(2 sqrt 3); r->m: %d points of a Fibonacci lattice on the sphere to the "
         "boundary of the tets fully inside it; sym: both directions.\n\n"
-        "![Figure 4a](fig4a.png)\n\n![Figure 4b](fig4b.png)\n" % (STAGED_FIRST, SAMPLES))
+        "![Figure 4a](fig4a.png)\n\n![Figure 4b](fig4b.png)\n"
+        % (STAGED_FIRST, STAGED2_FIRST, SAMPLES))
 
 # ------------------------------------------------------------ Figure 7
 fig7 = []
