@@ -44,6 +44,7 @@ if QUICK:
     ISO_SWEEP = [8, 12]
     STAGED_FIRST, STAGED_SWEEP = 5, [10]
     STAGED2_FIRST, STAGED2_SWEEP = 5, [10]
+    STAGED2H_SWEEP = [10]
     FIG7_N = [30, 20]
     TRUNK_DIMS, TRUNK_SPACING = "64,64,12", "5.5,5.5,17.5"
     TRUNK_TARGETS = [1500]
@@ -60,7 +61,9 @@ else:
     STAGED_FIRST, STAGED_SWEEP = 3, [6.5, 7, 8, 10]
     # the same from a TELM 2 mesh with the two-ring fit: the wider stencil
     # smooths the staircase of the binary sphere out of the fitted metric
-    STAGED2_FIRST, STAGED2_SWEEP = 2, [4, 5, 5.25, 5.5, 6]
+    STAGED2_FIRST, STAGED2_SWEEP = 2, [4, 5, 5.5, 6]
+    # and with a far field up to 1 mm (hmax; the coarse start keeps 0.5 mm)
+    STAGED2H_SWEEP = [4.5, 5, 5.2, 5.3, 5.5]
     FIG7_N = [100, 75, 45]
     TRUNK_DIMS, TRUNK_SPACING = "352,352,70", "1,1,3"
     TRUNK_TARGETS = [10000, 30000, 50000]
@@ -256,15 +259,17 @@ section("Figure 6: TELM on the %d^3 sphere (anisotropic)" % SPHERE_N,
 
 # ------------------------------------------------------------ Figure 4
 fig4 = []
-FIG4_MODES = ("aniso", "iso", "staged", "staged2")
+FIG4_MODES = ("aniso", "iso", "staged", "staged2", "staged2h")
 FIG4_EXTRA = {
     "aniso": lambda t: (),
     "iso": lambda t: (),
     "staged": lambda t: ("--stages", "%g,%g" % (STAGED_FIRST, t), "--metric-source", "mesh"),
     "staged2": lambda t: ("--stages", "%g,%g" % (STAGED2_FIRST, t), "--metric-source", "mesh",
                           "--hessian-rings", "2"),
+    "staged2h": lambda t: FIG4_EXTRA["staged2"](t) + ("--hmax", "1", "--coarse-spacing", "0.5"),
 }
-for mode, sweep in zip(FIG4_MODES, (ANISO_SWEEP, ISO_SWEEP, STAGED_SWEEP, STAGED2_SWEEP)):
+for mode, sweep in zip(FIG4_MODES, (ANISO_SWEEP, ISO_SWEEP, STAGED_SWEEP, STAGED2_SWEEP,
+                                      STAGED2H_SWEEP)):
     for t in sweep:
         iso = mode == "iso"
         st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, t, iso, FIG4_EXTRA[mode](t))
@@ -286,6 +291,20 @@ fig4.sort(key=lambda r: (r["mode"], r["tets"]))
 write_csv("fig4.csv", fig4, list(fig4[0].keys()))
 for mode in FIG4_MODES:
     write_csv("fig4_%s.csv" % mode, [r for r in fig4 if r["mode"] == mode], list(fig4[0].keys()))
+def fewest_at(share):
+    """Per mode, the run with the fewest tets holding share of 3.97."""
+    out = []
+    for mode in FIG4_MODES:
+        ok = [r for r in fig4 if r["mode"] == mode and r["inside_over_paper_dual"] >= share]
+        if ok:
+            r = min(ok, key=lambda r: r["tets"])
+            out.append("%s %d tets (TELM %g, %.1f%%)" % (mode, r["tets"], r["telm"],
+                                                      100 * r["inside_over_paper_dual"]))
+        else:
+            out.append("%s none" % mode)
+    return ", ".join(out)
+
+
 section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element count",
         "Dual mesh (%d^3, Kuhn split): %.4f inside the sphere (the paper: %.2f; "
         "exact sphere %.4f).\n\n" % (SPHERE_N, DUAL_IN, PAPER_DUAL_INSIDE, SPHERE_VOL) +
@@ -299,14 +318,16 @@ section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element co
         "\nModes: aniso and iso from a coarse start at one TELM; staged: stages %g,TELM "
         "with `metric_source: mesh` (the paper's way: later meshes derived from a "
         "finer one, the metric fitted on its vertices); staged2: stages %g,TELM, the "
-        "same with `hessian_rings: 2`; TELM is the last stage's.  "
+        "same with `hessian_rings: 2`; staged2h: staged2 with `hmax: 1` and "
+        "`coarse_spacing: 0.5`; TELM is the last stage's.  "
         "The paper's anchors: 97%% of 3.97 with 10,000 elements (anisotropic, TELM 5); "
         "the isotropic method needs over 150,000 elements for 95%%.  Hausdorff "
         "distances are divided by the diagonal of the sphere's bounding box "
         "(2 sqrt 3); r->m: %d points of a Fibonacci lattice on the sphere to the "
         "boundary of the tets fully inside it; sym: both directions.\n\n"
+        "Fewest tets holding 97%% of 3.97: %s.\n\n"
         "![Figure 4a](fig4a.png)\n\n![Figure 4b](fig4b.png)\n"
-        % (STAGED_FIRST, STAGED2_FIRST, SAMPLES))
+        % (STAGED_FIRST, STAGED2_FIRST, SAMPLES, fewest_at(0.97)))
 
 # ------------------------------------------------------------ Figure 7
 fig7 = []

@@ -17,4 +17,6 @@ plot outdir.'/fig4_aniso.csv' skip 1 using 3:10 with linespoints lw 2 pt 7 title
      outdir.'/fig4_staged.csv' skip 1 using 3:10 with linespoints lw 2 pt 13 title 'staged mean', \
      outdir.'/fig4_staged.csv' skip 1 using 3:11 with linespoints lw 2 pt 12 title 'staged max', \
      outdir.'/fig4_staged2.csv' skip 1 using 3:10 with linespoints lw 2 pt 11 title 'staged2 mean', \
-     outdir.'/fig4_staged2.csv' skip 1 using 3:11 with linespoints lw 2 pt 10 title 'staged2 max'
+     outdir.'/fig4_staged2.csv' skip 1 using 3:11 with linespoints lw 2 pt 10 title 'staged2 max', \
+     outdir.'/fig4_staged2h.csv' skip 1 using 3:10 with linespoints lw 2 pt 9 title 'staged2h mean', \
+     outdir.'/fig4_staged2h.csv' skip 1 using 3:11 with linespoints lw 2 pt 8 title 'staged2h max'

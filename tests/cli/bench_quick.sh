@@ -18,7 +18,7 @@ else
     fail bench_quick_runs "$(tail -n 20 "$T/log")"
     exit 1
 fi
-for f in report.md fig6.csv fig4.csv fig4_staged.csv fig4_staged2.csv fig7.csv trunk.csv timing.csv runs.csv bench.json; do
+for f in report.md fig6.csv fig4.csv fig4_staged.csv fig4_staged2.csv fig4_staged2h.csv fig7.csv trunk.csv timing.csv runs.csv bench.json; do
     if [ -s "$T/out/$f" ]; then pass "bench_quick_file $f"; else fail "bench_quick_file $f" missing; fi
 done
 cat >"$T/check.py" <<'EOF'
@@ -33,7 +33,7 @@ for r in rows:
     assert int(r["tets"]) > 0 and int(r["vertices"]) > 0, r
     assert 0 < float(r["len_mean"]) < 3, r
 rows = list(csv.DictReader(open(os.path.join(d, "fig4.csv"))))
-assert {r["mode"] for r in rows} == {"aniso", "iso", "staged", "staged2"}, "fig4 modes"
+assert {r["mode"] for r in rows} == {"aniso", "iso", "staged", "staged2", "staged2h"}, "fig4 modes"
 for r in rows:
     assert 0 < float(r["inside_over_sphere"]) < 1.05, r
     assert math.isfinite(float(r["r2m_max_ratio"])), r
