@@ -86,17 +86,14 @@ enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap_out)
                 r->tq[tmap[t]] = r->tq[t];
     free(tmap);
     /* vmap is increasing on the live vertices: compact the flags in place */
-    vt_idx n = nv_old < r->vstamp_cap ? nv_old : r->vstamp_cap;
+    vt_idx n = nv_old < r->vstamp_cap ? nv_old : r->vstamp_cap, covered = 0;
     for (vt_idx v = 0; v < n; v++)
         if (vmap[v] != VT_NONE) {
             r->vstamp[vmap[v]] = r->vstamp[v];
             r->vmoved[vmap[v]] = r->vmoved[v];
-        }
-    /* vertices beyond what was covered are new to the flags */
-    vt_idx covered = 0;
-    for (vt_idx v = 0; v < n; v++)
-        if (vmap[v] != VT_NONE)
             covered = vmap[v] + 1;
+        }
+    /* vertices beyond what was covered are new to the flags (sync) */
     r->vstamp_cap = covered;
     if (vmap_out)
         *vmap_out = vmap;
