@@ -123,15 +123,23 @@ static enum vt_status grow_marks(uint32_t **marks, vt_idx *cap, vt_idx n)
     return VT_OK;
 }
 
-int vt_remesh_ball(struct vt_remesh *r, vt_idx v)
+/* Starts a new tet-mark generation covering every tet slot. */
+static enum vt_status tmark_begin(struct vt_remesh *r)
 {
-    const struct vt_mesh *m = r->m;
-    if (grow_marks(&r->tmark, &r->tmark_cap, m->nt) != VT_OK)
-        return -1;
+    if (grow_marks(&r->tmark, &r->tmark_cap, r->m->nt) != VT_OK)
+        return VT_ENOMEM;
     if (++r->tgen == 0) {
         memset(r->tmark, 0, (size_t)r->tmark_cap * sizeof *r->tmark);
         r->tgen = 1;
     }
+    return VT_OK;
+}
+
+int vt_remesh_ball(struct vt_remesh *r, vt_idx v)
+{
+    const struct vt_mesh *m = r->m;
+    if (tmark_begin(r) != VT_OK)
+        return -1;
     vt_idx t0 = m->v2t[v];
     if (t0 == VT_NONE)
         return 0;
@@ -275,17 +283,9 @@ static struct vt_face_slot *face_slot(struct vt_face_slot *hs, int nslot,
     }
 }
 
-static bool in_set(const vt_idx *set, int n, vt_idx t)
-{
-    for (int i = 0; i < n; i++)
-        if (set[i] == t)
-            return true;
-    return false;
-}
-
-/* Whether face k belongs to a live tet outside the cavity `old`. */
-static bool face_outside(struct vt_remesh *r, const vt_idx k[3], const vt_idx *old,
-                         int nold)
+/* Whether face k belongs to a live tet outside the cavity (its tets carry
+ * the current tet mark). */
+static bool face_outside(struct vt_remesh *r, const vt_idx k[3])
 {
     struct vt_mesh *m = r->m;
     if (m->v2t[k[0]] == VT_NONE)
@@ -293,7 +293,7 @@ static bool face_outside(struct vt_remesh *r, const vt_idx k[3], const vt_idx *o
     int n = vt_mesh_ball(m, k[0], &r->ball2, &r->ball2_cap); /* rare: boundary only */
     for (int i = 0; i < n; i++) {
         vt_idx t = r->ball2[i];
-        if (in_set(old, nold, t))
+        if (r->tmark[t] == r->tgen)
             continue;
         int hits = 0;
         for (int j = 0; j < 4; j++)
@@ -311,12 +311,8 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
     if (nold > VT_CAVITY_MAX || nnew > VT_CAVITY_MAX)
         return VT_EINVALIDMESH;
     /* mark the old tets: a face whose neighbour is unmarked is outer */
-    if (grow_marks(&r->tmark, &r->tmark_cap, m->nt) != VT_OK)
+    if (tmark_begin(r) != VT_OK)
         return VT_ENOMEM;
-    if (++r->tgen == 0) {
-        memset(r->tmark, 0, (size_t)r->tmark_cap * sizeof *r->tmark);
-        r->tgen = 1;
-    }
     for (int i = 0; i < nold; i++)
         r->tmark[old[i]] = r->tgen;
     int nf = 0;
@@ -347,7 +343,7 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
         *h = (struct vt_face_slot){
             {r->faces[j].k[0], r->faces[j].k[1], r->faces[j].k[2]}, j, 0, {-1, -1}};
     }
-    vt_idx *keys = r->newt; /* 3 per new face */
+    vt_idx *keys = r->newkeys;
     for (int i = 0; i < 4 * nnew; i++) {
         vt_idx *k = &keys[3 * i];
         tet_face_key(&new_tv[4 * (i / 4)], i % 4, k);
@@ -371,7 +367,7 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
             r->newadj[i] = -2 - h->face[h->face[0] == i];
         } else {
             uint8_t common = m->vbnd[k[0]] & m->vbnd[k[1]] & m->vbnd[k[2]];
-            if (!common || face_outside(r, k, old, nold))
+            if (!common || face_outside(r, k))
                 return VT_EINVALIDMESH;
             r->newadj[i] = VT_NONE;
         }

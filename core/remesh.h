@@ -100,7 +100,7 @@ struct vt_remesh {
     struct vt_face_slot *fslot; /* VT_FSLOTS entries */
     struct vt_cavity_plan plan[2];
     struct vt_cavity_face faces[4 * VT_CAVITY_MAX];
-    vt_idx newt[3 * 4 * VT_CAVITY_MAX]; /* face keys of the new tets */
+    vt_idx newkeys[3 * 4 * VT_CAVITY_MAX]; /* face keys of the new tets, 3 per face */
     vt_idx newadj[4 * VT_CAVITY_MAX];
 };
 
@@ -125,8 +125,8 @@ void vt_remesh_clear_moved(struct vt_remesh *r);
 
 /* Removes the dead vertices and tets (vt_mesh_compact()), keeping each
  * live vertex's touched and moved flags and each live tet's cached
- * quality; *vmap (may be NULL) receives the
- * old-to-new vertex map, increasing on the live vertices, to free. */
+ * quality; *vmap (may be NULL) receives the old-to-new vertex map,
+ * increasing on the live vertices, to free. */
 enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap);
 
 /* Starts a new pass: every vertex becomes untouched. */
