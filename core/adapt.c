@@ -163,8 +163,8 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     struct vt_remesh *r = &u->r;
     enum vt_status rc = current_edges(u);
     if (rc == VT_OK)
-        rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->tq, r->p->threads,
-                                   &u->st);
+        rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->tq, r->tnc,
+                                   r->p->threads, &u->st);
     if (rc != VT_OK)
         return rc;
     int gmax = r->p->global_max > 0 ? r->p->global_max : 1;

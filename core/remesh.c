@@ -48,7 +48,8 @@ void vt_remesh_cleanup(struct vt_remesh *r)
     free(r->fslot);
     r->fslot = NULL;
     free(r->tq);
-    r->tq = NULL;
+    free(r->tnc);
+    r->tq = r->tnc = NULL;
     r->tq_cap = 0;
     r->vstamp = NULL;
     r->ball = r->ball2 = r->shell = NULL;
@@ -82,8 +83,10 @@ enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap_out)
         return st;
     if (r->tq) /* tmap is increasing on the live tets too */
         for (vt_idx t = 0; t < nt_old; t++)
-            if (tmap[t] != VT_NONE)
+            if (tmap[t] != VT_NONE) {
                 r->tq[tmap[t]] = r->tq[t];
+                r->tnc[tmap[t]] = r->tnc[t];
+            }
     free(tmap);
     /* vmap is increasing on the live vertices: compact the flags in place */
     vt_idx n = nv_old < r->vstamp_cap ? nv_old : r->vstamp_cap, covered = 0;
@@ -217,6 +220,9 @@ static enum vt_status grow_tq(struct vt_remesh *r, vt_idx n)
     if (!p)
         return VT_ENOMEM;
     r->tq = p;
+    if (!(p = realloc(r->tnc, (size_t)nc * sizeof *p)))
+        return VT_ENOMEM; /* tq_cap unchanged: tq is only larger than needed */
+    r->tnc = p;
     r->tq_cap = nc;
     return VT_OK;
 }
@@ -228,8 +234,10 @@ enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r)
     enum vt_status st = grow_tq(r, n > 0 ? n : 1); /* tq != NULL: the cache is on */
     if (st != VT_OK)
         return st;
-    for (vt_idx t = 0; t < m->nt; t++)
+    for (vt_idx t = 0; t < m->nt; t++) {
         r->tq[t] = vt_mesh_tet_live(m, t) ? vt_remesh_tet_quality(m, t) : NAN;
+        r->tnc[t] = -1;
+    }
     return VT_OK;
 }
 
@@ -400,8 +408,10 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
     vt_idx ids[VT_CAVITY_MAX];
     for (int i = 0; i < nnew; i++) {
         vt_mesh_add_tet(m, &new_tv[4 * i], &ids[i]); /* capacity reserved above */
-        if (r->tq)
+        if (r->tq) {
             r->tq[ids[i]] = newq ? newq[i] : vt_remesh_tet_quality(m, ids[i]);
+            r->tnc[ids[i]] = -1;
+        }
         if (r->record_created)
             r->created[r->ncreated++] = ids[i];
     }

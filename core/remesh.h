@@ -89,6 +89,10 @@ struct vt_remesh {
      * tet vt_cavity_apply writes and the ball of every accepted move are
      * measured again, so it always equals a fresh evaluation */
     double *tq;
+    /* per tet slot, beside tq: its non-conformity once a report measured
+     * it, -1 while not (every write of tq resets it), so a report only
+     * measures the tets changed since the last one */
+    double *tnc;
     vt_idx tq_cap;
 
     /* counters over the whole run */
@@ -222,9 +226,11 @@ enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_a
                                double *len);
 
 /* The statistics of m given the integrated lengths of its ne edges and, if
- * not NULL, the qualities of its tets (per slot, vt_remesh's cache). */
+ * not NULL, the qualities of its tets and their non-conformities (per
+ * slot, vt_remesh's caches tq and tnc: a negative tnc entry is measured
+ * and stored). */
 enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
-                                     int64_t ne, const double *tq, int nthreads,
-                                     struct vt_stats *st);
+                                     int64_t ne, const double *tq, double *tnc,
+                                     int nthreads, struct vt_stats *st);
 
 #endif

@@ -44,6 +44,7 @@ enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_a
 struct tet_ctx {
     const struct vt_mesh *m;
     const double *tq; /* known qualities, or NULL */
+    double *tnc;      /* known non-conformities (negative: not yet), or NULL */
     double *q, *nc;
 };
 
@@ -60,22 +61,32 @@ static void tet_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
                 x->nc[t] = NAN;
             continue;
         }
+        bool need_q = x->q && !x->tq, known_nc = x->tnc && x->tnc[t] >= 0;
+        if (x->q && x->tq)
+            x->q[t] = x->tq[t];
+        if (x->nc && known_nc)
+            x->nc[t] = x->tnc[t];
+        if (!need_q && (!x->nc || known_nc))
+            continue;
         const vt_idx *v = &m->tv[4 * t];
         double p[4][3], mm[6];
         for (int k = 0; k < 4; k++)
             memcpy(p[k], &m->xyz[3 * v[k]], sizeof p[k]);
         vt_metric_mean4(&m->met[6 * v[0]], &m->met[6 * v[1]], &m->met[6 * v[2]],
                         &m->met[6 * v[3]], mm);
-        if (x->q)
-            x->q[t] = x->tq ? x->tq[t] : vt_metric_tet_quality((const double(*)[3])p, mm);
-        if (x->nc)
+        if (need_q)
+            x->q[t] = vt_metric_tet_quality((const double(*)[3])p, mm);
+        if (x->nc && !known_nc) {
             x->nc[t] = vt_metric_nonconformity((const double(*)[3])p, mm);
+            if (x->tnc)
+                x->tnc[t] = x->nc[t];
+        }
     }
 }
 
 void vt_mesh_cell_measures(const struct vt_mesh *m, double *quality, double *nonconf)
 {
-    struct tet_ctx x = {m, NULL, quality, nonconf};
+    struct tet_ctx x = {m, NULL, NULL, quality, nonconf};
     tet_chunk(&x, 0, 0, m->nt);
 }
 
@@ -129,7 +140,7 @@ enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_
         rc = VT_ENOMEM;
     if (rc == VT_OK) {
         vt_edge_lengths(m, &acc, pairs, ne, nthreads, len);
-        rc = vt_stats_from_lengths(m, len, ne, NULL, nthreads, st);
+        rc = vt_stats_from_lengths(m, len, ne, NULL, NULL, nthreads, st);
     }
     free(pairs);
     free(len);
@@ -138,8 +149,8 @@ enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_
 }
 
 enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
-                                     int64_t ne, const double *tq, int nthreads,
-                                     struct vt_stats *st)
+                                     int64_t ne, const double *tq, double *tnc,
+                                     int nthreads, struct vt_stats *st)
 {
     enum vt_status rc = VT_OK;
     double *q = malloc(((size_t)m->nt + 1) * sizeof *q);
@@ -148,7 +159,7 @@ enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
         rc = VT_ENOMEM;
         goto fail;
     }
-    struct tet_ctx x = {m, tq, q, nc};
+    struct tet_ctx x = {m, tq, tnc, q, nc};
     vt_parallel_for(nthreads, m->nt, CHUNK, tet_chunk, &x);
     st->nv = vt_mesh_nv_live(m);
     st->nt = vt_mesh_nt_live(m);

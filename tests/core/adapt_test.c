@@ -342,7 +342,8 @@ static void check_fresh(const struct vt_stats *st, void *user)
     /* the qualities come from the remesher's cache: exactly the fresh ones */
     if (fresh.nt != st->nt || fresh.q_mean != st->q_mean || fresh.q_min != st->q_min ||
         memcmp(fresh.q_hist, st->q_hist, sizeof fresh.q_hist) != 0 ||
-        fresh.nc_mean != st->nc_mean || fresh.nc_max != st->nc_max)
+        fresh.nc_mean != st->nc_mean || fresh.nc_max != st->nc_max ||
+        fresh.nc_median != st->nc_median || fresh.nc_infinite != st->nc_infinite)
         fc->differ++;
 }
 

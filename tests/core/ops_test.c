@@ -11,6 +11,7 @@
 
 #include <cmocka.h>
 
+#include "adapt.h"
 #include "remesh.h"
 
 struct fixture {
@@ -561,12 +562,26 @@ static void test_random_operations(void **state)
         ok[kind] += done;
         if (done)
             assert_valid(m);
-        /* the quality cache always holds what a fresh evaluation gives */
-        for (vt_idx u = 0; u < m->nt; u++)
-            if (vt_mesh_tet_live(m, u) &&
-                vt_remesh_tet_q(&fx.r, u) != vt_remesh_tet_quality(m, u))
+        /* the quality cache always holds what a fresh evaluation gives, and
+         * the non-conformity cache either that or "not measured" */
+        double *q = malloc(((size_t)m->nt + 1) * sizeof *q);
+        double *nc = malloc(((size_t)m->nt + 1) * sizeof *nc);
+        assert_non_null(q);
+        assert_non_null(nc);
+        vt_mesh_cell_measures(m, q, nc);
+        for (vt_idx u = 0; u < m->nt; u++) {
+            if (!vt_mesh_tet_live(m, u))
+                continue;
+            if (vt_remesh_tet_q(&fx.r, u) != vt_remesh_tet_quality(m, u))
                 fail_msg("cached quality of tet %d stale after operator %d", (int)u,
                          kind);
+            if (fx.r.tnc[u] >= 0 && fx.r.tnc[u] != nc[u])
+                fail_msg("cached non-conformity of tet %d stale after operator %d",
+                         (int)u, kind);
+            fx.r.tnc[u] = nc[u]; /* as a report leaves it */
+        }
+        free(q);
+        free(nc);
     }
     for (int k = 0; k < 5; k++)
         print_message("operator %d acted %lld times\n", k, (long long)ok[k]);
