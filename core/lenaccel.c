@@ -31,9 +31,10 @@ static bool cell_constant(const struct vt_metric_field *f, int i, int j, int k)
     return true;
 }
 
-/* One chamfer pass with unit weights over the half of the 26-neighbourhood
- * that precedes (dir = 1) or follows (dir = -1) in raster order; the two
- * passes give the exact chessboard distance. */
+/* One chamfer pass with unit weights: forward in raster order (dir = 1)
+ * each cell takes the neighbours of the 26-neighbourhood already visited,
+ * the half that precedes it; backward (dir = -1) the half that follows.
+ * The two passes give the exact chessboard distance. */
 static void chamfer(struct vt_length_accel *a, int dir)
 {
     const int *c = a->c;
@@ -51,7 +52,7 @@ static void chamfer(struct vt_length_accel *a, int dir)
                         for (int di = -1; di <= 1; di++) {
                             if (dk == 0 && (dj > 0 || (dj == 0 && di >= 0)))
                                 continue;
-                            int x = i - dir * di, y = j - dir * dj, z = k - dir * dk;
+                            int x = i + dir * di, y = j + dir * dj, z = k + dir * dk;
                             if (x < 0 || y < 0 || z < 0 || x >= c[0] || y >= c[1] ||
                                 z >= c[2])
                                 continue;

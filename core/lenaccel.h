@@ -9,7 +9,10 @@
  * (capped at 255).  A walk along the edge then crosses a constant region in
  * one step (the metric there is exactly the corner value, so the length of
  * that stretch is exact), and samples once per voxel only where the metric
- * varies.  The result equals the per-voxel integration up to rounding.
+ * varies.  Constant stretches are exact; elsewhere the samples sit one step
+ * apart from where the stretch ended, so the result agrees with the
+ * per-voxel integration (vt_metric_length_field) to its discretisation
+ * error, not to rounding.
  *
  * Build once per field (O(cells), two raster passes); queries are
  * read-only and may run on several threads.
