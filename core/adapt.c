@@ -88,12 +88,48 @@ static bool cancelled(const struct run *u)
     return u->hooks && u->hooks->cancel && atomic_load(u->hooks->cancel);
 }
 
+/* Integrated lengths of the ne edges of pairs: from the remesher's length
+ * cache where it has them, the others integrated on the run's threads and
+ * stored there. */
+static enum vt_status edge_lengths(struct vt_remesh *r, const vt_idx *pairs, int64_t ne,
+                                   double *len)
+{
+    int64_t nt = 0, *todo = malloc(((size_t)ne + 1) * sizeof *todo);
+    vt_idx *tp = malloc(((size_t)ne + 1) * 2 * sizeof *tp);
+    double *tl = NULL;
+    enum vt_status rc = VT_ENOMEM;
+    if (!todo || !tp)
+        goto done;
+    for (int64_t i = 0; i < ne; i++) {
+        vt_idx a = pairs[2 * i], b = pairs[2 * i + 1];
+        if (vt_remesh_length_cached(r, a, b, &len[i]))
+            continue;
+        todo[nt] = i;
+        tp[2 * nt] = a;
+        tp[2 * nt + 1] = b;
+        nt++;
+    }
+    if (!(tl = malloc(((size_t)nt + 1) * sizeof *tl)))
+        goto done;
+    if ((rc = vt_edge_lengths(r->m, &r->acc, tp, nt, r->p->threads, tl)) != VT_OK)
+        goto done;
+    for (int64_t k = 0; k < nt; k++) {
+        len[todo[k]] = tl[k];
+        vt_remesh_length_store(r, tp[2 * k], tp[2 * k + 1], tl[k]);
+    }
+done:
+    free(todo);
+    free(tp);
+    free(tl);
+    return rc;
+}
+
 /* Every edge of the mesh with its integrated length, kept as the run's
  * edges (edges_ops, moved flags cleared).  Lengths of the previous
  * measurement are reused for the edges that still exist with neither end
  * moved: both lists are sorted by (a, b), so one merge finds them, and only
- * the other edges are integrated.  The lengths are exactly those a fresh
- * measurement gives. */
+ * the other edges are looked up in the length cache or integrated.  The
+ * lengths are exactly those a fresh measurement gives. */
 static enum vt_status measure_edges(struct run *u)
 {
     struct vt_remesh *r = &u->r;
@@ -104,6 +140,8 @@ static enum vt_status measure_edges(struct run *u)
     enum vt_status rc = vt_mesh_edges(r->m, &pairs, &ne);
     if (rc != VT_OK)
         return rc;
+    if ((rc = vt_remesh_length_cache_fit(r, ne)) != VT_OK)
+        goto done;
     len = malloc(((size_t)ne + 1) * sizeof *len);
     todo = malloc(((size_t)ne + 1) * sizeof *todo);
     tp = malloc(((size_t)ne + 1) * 2 * sizeof *tp);
@@ -131,7 +169,8 @@ static enum vt_status measure_edges(struct run *u)
         rc = VT_ENOMEM;
         goto done;
     }
-    vt_edge_lengths(r->m, &r->acc, tp, nt, r->p->threads, tl);
+    if ((rc = edge_lengths(r, tp, nt, tl)) != VT_OK)
+        goto done;
     for (int64_t k = 0; k < nt; k++)
         len[todo[k]] = tl[k];
     drop_edges(u);
@@ -389,7 +428,8 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
             rc = VT_ENOMEM;
             goto done;
         }
-        vt_edge_lengths(r->m, &r->acc, own_pairs, ne, r->p->threads, own_len);
+        if ((rc = edge_lengths(r, own_pairs, ne, own_len)) != VT_OK)
+            goto done;
         pairs = own_pairs;
         len = own_len;
     }

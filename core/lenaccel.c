@@ -162,8 +162,8 @@ static void walk_start(struct walk *w, const struct vt_length_accel *a, const do
     vt_metric_field_sample(a->f, p, w->m);
 }
 
-double vt_length_accel_length(const struct vt_length_accel *a, const double p[3],
-                              const double q[3], double *t_half)
+static double walk_length(const struct vt_length_accel *a, const double p[3],
+                          const double q[3], double *t_half)
 {
     struct walk w;
     walk_start(&w, a, p, q);
@@ -192,4 +192,27 @@ double vt_length_accel_length(const struct vt_length_accel *a, const double p[3]
         }
     }
     return total;
+}
+
+/* Whether p precedes q lexicographically. */
+static bool before(const double p[3], const double q[3])
+{
+    for (int d = 0; d < 3; d++)
+        if (p[d] != q[d])
+            return p[d] < q[d];
+    return false;
+}
+
+double vt_length_accel_length(const struct vt_length_accel *a, const double p_in[3],
+                              const double q_in[3], double *t_half)
+{
+    /* Walked from the end that comes first, so that the length of an edge
+     * does not depend on the order of its ends. */
+    bool flip = before(q_in, p_in);
+    const double *p = flip ? q_in : p_in, *q = flip ? p_in : q_in;
+    double th;
+    double len = walk_length(a, p, q, t_half ? &th : NULL);
+    if (t_half)
+        *t_half = flip ? 1.0 - th : th;
+    return len;
 }

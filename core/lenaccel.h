@@ -38,7 +38,9 @@ enum vt_status vt_length_accel_init(struct vt_length_accel *a,
 void vt_length_accel_cleanup(struct vt_length_accel *a);
 
 /* Metric length of segment pq integrated against the field; t_half (if
- * not NULL) receives the parameter in [0,1] at which half of it is reached. */
+ * not NULL) receives the parameter in [0,1] at which half of it is reached.
+ * The walk starts from the lexicographically smaller end, so qp gives the
+ * same length (and 1 - t_half). */
 double vt_length_accel_length(const struct vt_length_accel *a, const double p[3],
                               const double q[3], double *t_half);
 

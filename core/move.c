@@ -95,8 +95,10 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
                 r->tq[r->ball[i]] = qs ? qs[i] : vt_remesh_tet_quality(m, r->ball[i]);
                 r->tnc[r->ball[i]] = -1;
             }
-            if (v < r->vstamp_cap)
+            if (v < r->vstamp_cap) {
                 r->vmoved[v] = 1;
+                r->vver[v]++; /* its cached lengths no longer hold */
+            }
             return true;
         }
     }

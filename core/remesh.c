@@ -13,6 +13,13 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* Empties the length cache. */
+static void lslot_clear(struct vt_remesh *r)
+{
+    for (size_t i = 0; r->lslot && i <= r->lslot_mask; i++)
+        r->lslot[i].a = r->lslot[i].b = VT_NONE;
+}
+
 enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
                               const struct vt_metric_field *field,
                               const struct vt_volume *vol, const struct vt_params *p)
@@ -26,6 +33,8 @@ enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
     if (!(r->fslot = malloc(VT_FSLOTS * sizeof *r->fslot)))
         return VT_ENOMEM;
     enum vt_status st = vt_length_accel_init(&r->acc, field);
+    if (st == VT_OK)
+        st = vt_remesh_length_cache_fit(r, (int64_t)vt_mesh_nt_live(m) * 5 / 4);
     return st != VT_OK ? st : vt_remesh_sync(r);
 }
 
@@ -42,6 +51,11 @@ void vt_remesh_cleanup(struct vt_remesh *r)
     free(r->vstamp);
     free(r->vmoved);
     r->vmoved = NULL;
+    free(r->vver);
+    r->vver = NULL;
+    free(r->lslot);
+    r->lslot = NULL;
+    r->lslot_mask = 0;
     free(r->ball);
     free(r->ball2);
     free(r->shell);
@@ -66,9 +80,14 @@ enum vt_status vt_remesh_sync(struct vt_remesh *r)
     r->vstamp = s;
     uint8_t *mv = realloc(r->vmoved, (size_t)cap);
     if (!mv)
-        return VT_ENOMEM; /* vstamp keeps its old size: both stay consistent */
+        return VT_ENOMEM; /* vstamp keeps its old size: all stay consistent */
     r->vmoved = mv;
+    uint32_t *vv = realloc(r->vver, (size_t)cap * sizeof *vv);
+    if (!vv)
+        return VT_ENOMEM;
+    r->vver = vv;
     memset(s + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *s);
+    memset(vv + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *vv);
     /* a new vertex counts as moved: no earlier length holds for it */
     memset(mv + r->vstamp_cap, 1, (size_t)(cap - r->vstamp_cap));
     r->vstamp_cap = cap;
@@ -98,6 +117,9 @@ enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap_out)
         }
     /* vertices beyond what was covered are new to the flags (sync) */
     r->vstamp_cap = covered;
+    /* the cache is keyed by vertex ids, which have changed */
+    memset(r->vver, 0, (size_t)covered * sizeof *r->vver);
+    lslot_clear(r);
     if (vmap_out)
         *vmap_out = vmap;
     else
@@ -252,9 +274,65 @@ double vt_remesh_quality(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx c, 
     return vt_metric_tet_quality((const double(*)[3])p, mm);
 }
 
-double vt_remesh_length(const struct vt_remesh *r, vt_idx a, vt_idx b)
+static struct vt_len_slot *lslot_of(const struct vt_remesh *r, vt_idx a, vt_idx b)
 {
-    return vt_length_accel_length(&r->acc, &r->m->xyz[3 * a], &r->m->xyz[3 * b], NULL);
+    uint64_t h = ((uint64_t)(uint32_t)a << 32 | (uint32_t)b) * 0x9E3779B97F4A7C15ull;
+    return &r->lslot[(size_t)(h ^ (h >> 31)) & r->lslot_mask];
+}
+
+bool vt_remesh_length_cached(const struct vt_remesh *r, vt_idx a, vt_idx b, double *len)
+{
+    if (a > b) {
+        vt_idx x = a;
+        a = b;
+        b = x;
+    }
+    const struct vt_len_slot *s = lslot_of(r, a, b);
+    if (s->a != a || s->b != b || b >= r->vstamp_cap || s->va != r->vver[a] ||
+        s->vb != r->vver[b])
+        return false;
+    *len = s->len;
+    return true;
+}
+
+void vt_remesh_length_store(struct vt_remesh *r, vt_idx a, vt_idx b, double len)
+{
+    if (a > b) {
+        vt_idx x = a;
+        a = b;
+        b = x;
+    }
+    if (b >= r->vstamp_cap)
+        return; /* not covered by the move counts yet (sync) */
+    *lslot_of(r, a, b) = (struct vt_len_slot){a, b, r->vver[a], r->vver[b], len};
+}
+
+double vt_remesh_length(struct vt_remesh *r, vt_idx a, vt_idx b)
+{
+    double len;
+    if (vt_remesh_length_cached(r, a, b, &len))
+        return len;
+    len = vt_length_accel_length(&r->acc, &r->m->xyz[3 * a], &r->m->xyz[3 * b], NULL);
+    vt_remesh_length_store(r, a, b, len);
+    return len;
+}
+
+enum vt_status vt_remesh_length_cache_fit(struct vt_remesh *r, int64_t ne)
+{
+    int lg = VT_LSLOTS_MIN_LOG2;
+    while (lg < VT_LSLOTS_MAX_LOG2 && ((int64_t)1 << lg) < 2 * ne)
+        lg++;
+    size_t n = (size_t)1 << lg;
+    if (r->lslot && n <= r->lslot_mask + 1)
+        return VT_OK;
+    struct vt_len_slot *p = malloc(n * sizeof *p);
+    if (!p)
+        return VT_ENOMEM;
+    free(r->lslot);
+    r->lslot = p;
+    r->lslot_mask = n - 1;
+    lslot_clear(r);
+    return VT_OK;
 }
 
 static void sort3(vt_idx k[3])

@@ -33,6 +33,19 @@ struct vt_stats;
 /* Most tets a cavity may hold; larger balls are left alone. */
 #define VT_CAVITY_MAX 512
 
+/* A remembered integrated length: edge (a < b), and the move counts of its
+ * ends when it was measured. */
+struct vt_len_slot {
+    vt_idx a, b;
+    uint32_t va, vb;
+    double len;
+};
+
+/* Slots of the length cache: between these powers of two, about twice the
+ * edges of the mesh. */
+#define VT_LSLOTS_MIN_LOG2 12
+#define VT_LSLOTS_MAX_LOG2 21
+
 struct vt_cavity_face {
     vt_idx k[3];  /* sorted vertex ids */
     vt_idx outer; /* 4*tet+face of the outside neighbour */
@@ -72,7 +85,15 @@ struct vt_remesh {
     uint32_t pass;     /* current pass id for stamps */
     uint32_t *vstamp;  /* per vertex: pass in which it was last touched */
     uint8_t *vmoved;   /* per vertex: moved since vt_remesh_clear_moved() */
-    vt_idx vstamp_cap; /* entries of vstamp and vmoved */
+    uint32_t *vver;    /* per vertex: accepted moves since the last compaction */
+    vt_idx vstamp_cap; /* entries of vstamp, vmoved and vver */
+
+    /* Integrated lengths already computed, direct-mapped by edge; a slot
+     * holds while the move counts of both ends are those it recorded (the
+     * field is fixed for the remesher's life and a length depends on the
+     * two positions only, so a hit is exactly a fresh evaluation). */
+    struct vt_len_slot *lslot;
+    size_t lslot_mask;
 
     /* visit marks for ball walks and neighbour sets (generation counters) */
     uint32_t *tmark, *vmark;
@@ -177,8 +198,19 @@ static inline double vt_remesh_tet_q(const struct vt_remesh *r, vt_idx t)
     return r->tq[t];
 }
 
-/* Metric length of edge ab, integrated along the edge against the field. */
-double vt_remesh_length(const struct vt_remesh *r, vt_idx a, vt_idx b);
+/* Metric length of edge ab, integrated along the edge against the field
+ * (the same for ba), from the length cache when it holds it. */
+double vt_remesh_length(struct vt_remesh *r, vt_idx a, vt_idx b);
+
+/* The cached length of edge ab, if the cache holds it. */
+bool vt_remesh_length_cached(const struct vt_remesh *r, vt_idx a, vt_idx b, double *len);
+
+/* Records the integrated length of edge ab (computed elsewhere). */
+void vt_remesh_length_store(struct vt_remesh *r, vt_idx a, vt_idx b, double len);
+
+/* Sizes the length cache for a mesh of ne edges (a larger cache starts
+ * empty). */
+enum vt_status vt_remesh_length_cache_fit(struct vt_remesh *r, int64_t ne);
 
 /* Replaces the old tets (all live, distinct) by the nnew tets of new_tv
  * (4 ids each, positively oriented, already checked valid).  The outer

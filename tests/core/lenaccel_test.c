@@ -166,7 +166,11 @@ static void test_random_segments(void **state)
             p[d] = 23.0 * rand() / RAND_MAX;
             q[d] = 23.0 * rand() / RAND_MAX;
         }
-        double la = vt_length_accel_length(&a, p, q, NULL);
+        double th = -1, thr = -1;
+        double la = vt_length_accel_length(&a, p, q, &th);
+        /* either order of the ends: the same walk */
+        assert_true(vt_length_accel_length(&a, q, p, &thr) == la);
+        assert_true(fabs(th + thr - 1.0) < 1e-15);
         double lf = vt_metric_length_field(&s.f, p, q, NULL);
         if (lf > 0)
             worst = fmax(worst, fabs(la - lf) / lf);

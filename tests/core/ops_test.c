@@ -582,6 +582,21 @@ static void test_random_operations(void **state)
         }
         free(q);
         free(nc);
+        /* the length cache: a hit is exactly a fresh integration */
+        vt_idx *pairs;
+        int64_t ne;
+        assert_int_equal(vt_mesh_edges(m, &pairs, &ne), VT_OK);
+        for (int64_t i = 0; i < ne; i++) {
+            vt_idx ea = pairs[2 * i], eb = pairs[2 * i + 1];
+            double fresh = vt_length_accel_length(&fx.r.acc, &m->xyz[3 * ea],
+                                                  &m->xyz[3 * eb], NULL),
+                   got;
+            if (vt_remesh_length_cached(&fx.r, eb, ea, &got) && got != fresh)
+                fail_msg("cached length of %d-%d stale after operator %d", (int)ea,
+                         (int)eb, kind);
+            assert_true(vt_remesh_length(&fx.r, ea, eb) == fresh);
+        }
+        free(pairs);
     }
     for (int k = 0; k < 5; k++)
         print_message("operator %d acted %lld times\n", k, (long long)ok[k]);
