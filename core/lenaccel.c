@@ -2,6 +2,7 @@
 #include "lenaccel.h"
 
 #include <math.h>
+#include <stddef.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -34,33 +35,52 @@ static bool cell_constant(const struct vt_metric_field *f, int i, int j, int k)
 /* One chamfer pass with unit weights: forward in raster order (dir = 1)
  * each cell takes the neighbours of the 26-neighbourhood already visited,
  * the half that precedes it; backward (dir = -1) the half that follows.
- * The two passes give the exact chessboard distance. */
+ * The two passes give the exact chessboard distance.  Cells off the grid's
+ * border read their 13 neighbours through fixed offsets; border cells
+ * check each neighbour against the grid. */
 static void chamfer(struct vt_length_accel *a, int dir)
 {
     const int *c = a->c;
-    for (int kk = 0; kk < c[2]; kk++)
-        for (int jj = 0; jj < c[1]; jj++)
-            for (int ii = 0; ii < c[0]; ii++) {
-                int i = dir > 0 ? ii : c[0] - 1 - ii, j = dir > 0 ? jj : c[1] - 1 - jj,
-                    k = dir > 0 ? kk : c[2] - 1 - kk;
-                uint8_t *d = &a->dist[cell_index(a, i, j, k)];
-                if (*d == 0)
+    const ptrdiff_t sy = c[0], sz = (ptrdiff_t)c[0] * c[1];
+    int nb[13][3], n = 0;
+    ptrdiff_t off[13];
+    for (int dk = -1; dk <= 0; dk++)
+        for (int dj = -1; dj <= 1; dj++)
+            for (int di = -1; di <= 1; di++) {
+                if (dk == 0 && (dj > 0 || (dj == 0 && di >= 0)))
                     continue;
+                nb[n][0] = dir * di, nb[n][1] = dir * dj, nb[n][2] = dir * dk;
+                off[n] = nb[n][0] + nb[n][1] * sy + nb[n][2] * sz;
+                n++;
+            }
+    for (int kk = 0; kk < c[2]; kk++)
+        for (int jj = 0; jj < c[1]; jj++) {
+            int k = dir > 0 ? kk : c[2] - 1 - kk, j = dir > 0 ? jj : c[1] - 1 - jj;
+            /* the previous slice exists, and both neighbouring rows */
+            bool rows_in = (dir > 0 ? k > 0 : k < c[2] - 1) && j > 0 && j < c[1] - 1;
+            for (int ii = 0; ii < c[0]; ii++) {
+                int i = dir > 0 ? ii : c[0] - 1 - ii;
+                uint8_t *d = &a->dist[cell_index(a, i, j, k)];
+                if (*d <= 1)
+                    continue; /* 0, or next to a varying cell already */
                 int best = *d;
-                for (int dk = -1; dk <= 0; dk++)
-                    for (int dj = -1; dj <= 1; dj++)
-                        for (int di = -1; di <= 1; di++) {
-                            if (dk == 0 && (dj > 0 || (dj == 0 && di >= 0)))
-                                continue;
-                            int x = i + dir * di, y = j + dir * dj, z = k + dir * dk;
-                            if (x < 0 || y < 0 || z < 0 || x >= c[0] || y >= c[1] ||
-                                z >= c[2])
-                                continue;
-                            int n = a->dist[cell_index(a, x, y, z)] + 1;
-                            best = n < best ? n : best;
-                        }
+                if (rows_in && i > 0 && i < c[0] - 1) {
+                    for (int q = 0; q < 13; q++) {
+                        int v = d[off[q]] + 1;
+                        best = v < best ? v : best;
+                    }
+                } else {
+                    for (int q = 0; q < 13; q++) {
+                        int x = i + nb[q][0], y = j + nb[q][1], z = k + nb[q][2];
+                        if (x < 0 || y < 0 || z < 0 || x >= c[0] || y >= c[1] || z >= c[2])
+                            continue;
+                        int v = a->dist[cell_index(a, x, y, z)] + 1;
+                        best = v < best ? v : best;
+                    }
+                }
                 *d = (uint8_t)best;
             }
+        }
 }
 
 enum vt_status vt_length_accel_init(struct vt_length_accel *a,
