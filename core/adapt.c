@@ -23,6 +23,8 @@
 #include <string.h>
 #include <time.h>
 
+#include "bigmem.h"
+
 #include "background.h"
 #include "hessian.h"
 #include "parallel.h"
@@ -94,8 +96,8 @@ static bool cancelled(const struct run *u)
 static enum vt_status edge_lengths(struct vt_remesh *r, const vt_idx *pairs, int64_t ne,
                                    double *len)
 {
-    int64_t nt = 0, *todo = malloc(((size_t)ne + 1) * sizeof *todo);
-    vt_idx *tp = malloc(((size_t)ne + 1) * 2 * sizeof *tp);
+    int64_t nt = 0, *todo = vt_big_malloc(((size_t)ne + 1) * sizeof *todo);
+    vt_idx *tp = vt_big_malloc(((size_t)ne + 1) * 2 * sizeof *tp);
     double *tl = NULL;
     enum vt_status rc = VT_ENOMEM;
     if (!todo || !tp)
@@ -109,7 +111,7 @@ static enum vt_status edge_lengths(struct vt_remesh *r, const vt_idx *pairs, int
         tp[2 * nt + 1] = b;
         nt++;
     }
-    if (!(tl = malloc(((size_t)nt + 1) * sizeof *tl)))
+    if (!(tl = vt_big_malloc(((size_t)nt + 1) * sizeof *tl)))
         goto done;
     if ((rc = vt_edge_lengths(r->m, &r->acc, tp, nt, r->p->threads, tl)) != VT_OK)
         goto done;
@@ -142,9 +144,9 @@ static enum vt_status measure_edges(struct run *u)
         return rc;
     if ((rc = vt_remesh_length_cache_fit(r, ne)) != VT_OK)
         goto done;
-    len = malloc(((size_t)ne + 1) * sizeof *len);
-    todo = malloc(((size_t)ne + 1) * sizeof *todo);
-    tp = malloc(((size_t)ne + 1) * 2 * sizeof *tp);
+    len = vt_big_malloc(((size_t)ne + 1) * sizeof *len);
+    todo = vt_big_malloc(((size_t)ne + 1) * sizeof *todo);
+    tp = vt_big_malloc(((size_t)ne + 1) * 2 * sizeof *tp);
     if (!len || !todo || !tp) {
         rc = VT_ENOMEM;
         goto done;
@@ -165,7 +167,7 @@ static enum vt_status measure_edges(struct run *u)
             nt++;
         }
     }
-    if (!(tl = malloc(((size_t)nt + 1) * sizeof *tl))) {
+    if (!(tl = vt_big_malloc(((size_t)nt + 1) * sizeof *tl))) {
         rc = VT_ENOMEM;
         goto done;
     }
@@ -279,7 +281,7 @@ static enum vt_status swap_sweeps(struct run *u)
         return VT_OK;
     double s = 0, s2 = 0;
     int64_t n = 0;
-    struct qitem *c = malloc(((size_t)m->nt + 1) * sizeof *c);
+    struct qitem *c = vt_big_malloc(((size_t)m->nt + 1) * sizeof *c);
     if (!c)
         return VT_ENOMEM;
     for (vt_idx t = 0; t < m->nt; t++) {
@@ -424,7 +426,7 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
                 k++;
             }
         ne = k;
-        if (!(own_len = malloc(((size_t)ne + 1) * sizeof *own_len))) {
+        if (!(own_len = vt_big_malloc(((size_t)ne + 1) * sizeof *own_len))) {
             rc = VT_ENOMEM;
             goto done;
         }
@@ -433,7 +435,7 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
         pairs = own_pairs;
         len = own_len;
     }
-    if (!(c = malloc(((size_t)ne + 1) * sizeof *c))) {
+    if (!(c = vt_big_malloc(((size_t)ne + 1) * sizeof *c))) {
         rc = VT_ENOMEM;
         goto done;
     }
@@ -456,7 +458,8 @@ static enum vt_status refine_pass(struct run *u, int64_t *done)
     struct eitem *c;
     int64_t n;
     *done = 0;
-    enum vt_status rc = collect_edges(u, true, u->r.p->refine_len, false, &c, &n);
+    enum vt_status rc =
+        collect_edges(u, true, u->r.p->refine_len, false, &c, &n);
     if (rc != VT_OK)
         return rc;
     vt_remesh_new_pass(&u->r);

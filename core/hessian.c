@@ -19,7 +19,8 @@
 #include <stdbool.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/mman.h>
+
+#include "bigmem.h"
 
 enum { KS = 0, KD = 1, KL = 2 };
 
@@ -139,23 +140,6 @@ void vt_hessian_plan_destroy(struct vt_hessian_plan *plan)
     free(plan);
 }
 
-/* Large buffers are aligned to 2 MiB and marked for transparent huge
- * pages: the field of a 352 x 352 x 70 volume is 208 MB, and first-touch
- * page faults on 4 KiB pages cost as much as the arithmetic on it. */
-static void *big_alloc(size_t bytes)
-{
-    const size_t huge = (size_t)2 << 20;
-    if (bytes < 2 * huge)
-        return malloc(bytes);
-    void *p = NULL;
-    if (posix_memalign(&p, huge, bytes) != 0)
-        return NULL;
-#ifdef MADV_HUGEPAGE
-    (void)madvise(p, bytes, MADV_HUGEPAGE);
-#endif
-    return p;
-}
-
 /* Scratch layout of one vt_hessian_grid_rows call, in doubles. */
 struct scratch {
     double *f;  /* nx: one input row as F */
@@ -269,7 +253,7 @@ enum vt_status vt_hessian_grid_rows(const struct vt_hessian_plan *p, const float
         return VT_OK;
     int nx = p->ax[0].n, ny = p->ax[1].n, w = p->w;
     size_t nxy = (size_t)nx * (size_t)ny;
-    double *buf = big_alloc(scratch_doubles(p) * sizeof(double));
+    double *buf = vt_big_alloc(scratch_doubles(p) * sizeof(double));
     int *tags = malloc(2 * (size_t)w * sizeof(int));
     if (!buf || !tags) {
         free(buf);

@@ -12,11 +12,13 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "bigmem.h"
+
 const int VT_FACE[4][3] = {{1, 2, 3}, {0, 2, 3}, {0, 1, 3}, {0, 1, 2}};
 
 static enum vt_status grow(void **p, size_t elem, vt_idx n)
 {
-    void *q = realloc(*p, elem * (size_t)(n > 0 ? n : 1));
+    void *q = vt_big_realloc(*p, elem * (size_t)(n > 0 ? n : 1));
     if (!q)
         return VT_ENOMEM;
     *p = q;

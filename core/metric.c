@@ -35,27 +35,10 @@
 #include <pthread.h>
 #include <stdint.h>
 #include <stdlib.h>
-#include <sys/mman.h>
 
+#include "bigmem.h"
 #include "eigen.h"
 #include "hessian.h"
-
-/* Large buffers are aligned to 2 MiB and marked for transparent huge
- * pages: the field of a 352 x 352 x 70 volume is 208 MB, and first-touch
- * page faults on 4 KiB pages cost as much as the arithmetic on it. */
-static void *big_alloc(size_t bytes)
-{
-    const size_t huge = (size_t)2 << 20;
-    if (bytes < 2 * huge)
-        return malloc(bytes);
-    void *p = NULL;
-    if (posix_memalign(&p, huge, bytes) != 0)
-        return NULL;
-#ifdef MADV_HUGEPAGE
-    (void)madvise(p, bytes, MADV_HUGEPAGE);
-#endif
-    return p;
-}
 
 /* Constants of vt_metric_from_hessian for one parameter set. */
 struct metric_consts {
@@ -245,7 +228,7 @@ enum vt_status vt_metric_field_create(struct vt_metric_field **out,
     if (!f)
         goto fail;
     f->vol = vol;
-    f->m = big_alloc(nv * 6 * sizeof(float));
+    f->m = vt_big_alloc(nv * 6 * sizeof(float));
     if (!f->m)
         goto fail;
     st = vt_hessian_plan_create(&plan, vol->nx, vol->ny, vol->nz, vol->spacing_mm, rings);

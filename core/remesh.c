@@ -13,6 +13,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "bigmem.h"
+
 /* Empties the length cache. */
 static void lslot_clear(struct vt_remesh *r)
 {
@@ -139,7 +141,7 @@ static enum vt_status grow_marks(uint32_t **marks, vt_idx *cap, vt_idx n)
     if (n <= *cap)
         return VT_OK;
     vt_idx nc = n > 2 * *cap ? n : 2 * *cap;
-    uint32_t *p = realloc(*marks, (size_t)nc * sizeof *p);
+    uint32_t *p = vt_big_realloc(*marks, (size_t)nc * sizeof *p);
     if (!p)
         return VT_ENOMEM;
     memset(p + *cap, 0, (size_t)(nc - *cap) * sizeof *p);
@@ -238,11 +240,11 @@ static enum vt_status grow_tq(struct vt_remesh *r, vt_idx n)
     if (n <= r->tq_cap)
         return VT_OK;
     vt_idx nc = n > 2 * r->tq_cap ? n : 2 * r->tq_cap;
-    double *p = realloc(r->tq, (size_t)nc * sizeof *p);
+    double *p = vt_big_realloc(r->tq, (size_t)nc * sizeof *p);
     if (!p)
         return VT_ENOMEM;
     r->tq = p;
-    if (!(p = realloc(r->tnc, (size_t)nc * sizeof *p)))
+    if (!(p = vt_big_realloc(r->tnc, (size_t)nc * sizeof *p)))
         return VT_ENOMEM; /* tq_cap unchanged: tq is only larger than needed */
     r->tnc = p;
     r->tq_cap = nc;
@@ -325,7 +327,7 @@ enum vt_status vt_remesh_length_cache_fit(struct vt_remesh *r, int64_t ne)
     size_t n = (size_t)1 << lg;
     if (r->lslot && n <= r->lslot_mask + 1)
         return VT_OK;
-    struct vt_len_slot *p = malloc(n * sizeof *p);
+    struct vt_len_slot *p = vt_big_malloc(n * sizeof *p);
     if (!p)
         return VT_ENOMEM;
     free(r->lslot);
@@ -542,7 +544,7 @@ enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_
     /* Bucket every tet edge under its smaller vertex (counting sort), then
      * sort and deduplicate each small bucket. */
     int64_t *start = calloc((size_t)m->nv + 1, sizeof *start);
-    vt_idx *other = malloc(((size_t)6 * m->nt + 1) * sizeof *other);
+    vt_idx *other = vt_big_malloc(((size_t)6 * m->nt + 1) * sizeof *other);
     vt_idx *pairs = NULL;
     if (!start || !other)
         goto fail;
@@ -566,7 +568,7 @@ enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_
         }
     }
     int64_t total = m->nv > 0 ? start[m->nv - 1] : 0;
-    pairs = malloc(((size_t)2 * total + 2) * sizeof *pairs);
+    pairs = vt_big_malloc(((size_t)2 * total + 2) * sizeof *pairs);
     if (!pairs)
         goto fail;
     int64_t ne = 0, lo = 0;

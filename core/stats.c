@@ -12,6 +12,7 @@
 #include <string.h>
 
 #include "adapt.h"
+#include "bigmem.h"
 #include "parallel.h"
 #include "remesh.h"
 
@@ -153,8 +154,8 @@ enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
                                      int nthreads, struct vt_stats *st)
 {
     enum vt_status rc = VT_OK;
-    double *q = malloc(((size_t)m->nt + 1) * sizeof *q);
-    double *nc = malloc(((size_t)m->nt + 1) * sizeof *nc);
+    double *q = vt_big_malloc(((size_t)m->nt + 1) * sizeof *q);
+    double *nc = vt_big_malloc(((size_t)m->nt + 1) * sizeof *nc);
     if (!q || !nc) {
         rc = VT_ENOMEM;
         goto fail;
