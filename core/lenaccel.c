@@ -72,7 +72,8 @@ static void chamfer(struct vt_length_accel *a, int dir)
                 } else {
                     for (int q = 0; q < 13; q++) {
                         int x = i + nb[q][0], y = j + nb[q][1], z = k + nb[q][2];
-                        if (x < 0 || y < 0 || z < 0 || x >= c[0] || y >= c[1] || z >= c[2])
+                        if (x < 0 || y < 0 || z < 0 || x >= c[0] || y >= c[1] ||
+                            z >= c[2])
                             continue;
                         int v = a->dist[cell_index(a, x, y, z)] + 1;
                         best = v < best ? v : best;
