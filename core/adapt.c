@@ -5,7 +5,8 @@
  *           at most global_max times)
  *     smoothing:   swap sweeps (<= swap_max), then move sweeps (<= move_max,
  *                  until the mean metric displacement < move_tol)
- *     refinement:  repeat (<= refine_max) { split L > refine_len; swaps; moves }
+ *     refinement:  repeat (<= refine_max) { split L > refine_len (and, with
+ *                  split_guard, L > 2 coarsen_len); swaps; moves }
  *     coarsening:  repeat (<= coarsen_max) { collapse L < coarsen_len; swaps;
  *                  moves }
  *
@@ -459,7 +460,7 @@ static enum vt_status refine_pass(struct run *u, int64_t *done)
     int64_t n;
     *done = 0;
     enum vt_status rc =
-        collect_edges(u, true, u->r.p->refine_len, false, &c, &n);
+        collect_edges(u, true, vt_params_split_len(u->r.p), false, &c, &n);
     if (rc != VT_OK)
         return rc;
     vt_remesh_new_pass(&u->r);

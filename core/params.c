@@ -43,6 +43,8 @@ const struct vt_param_desc VT_PARAMS[] = {
       "collapse edges shorter than this (0.7)"),
     P("coarsen_max", VT_PT_INT, coarsen_max, NULL, "coarsening: max iterations (10)"),
     P("relaxation", VT_PT_DOUBLE, relaxation, NULL, "vertex move relaxation, (0, 2] (1)"),
+    P("split_guard", VT_PT_BOOL, split_guard, NULL,
+      "split only edges longer than 2 coarsen_len too, so the halves stay (true)"),
     P("threads", VT_PT_INT, threads, NULL,
       "worker threads (1); output independent of it"),
 };
@@ -69,6 +71,7 @@ void vt_params_default(struct vt_params *p)
     p->coarsen_len = 0.7;
     p->coarsen_max = 10;
     p->relaxation = 1.0;
+    p->split_guard = true;
     p->threads = 1;
 }
 
@@ -253,4 +256,9 @@ int vt_params_stage_count(const struct vt_params *p)
 double vt_params_stage_telm(const struct vt_params *p, int s)
 {
     return p->nstages > 0 ? p->stages[s] : p->telm;
+}
+
+double vt_params_split_len(const struct vt_params *p)
+{
+    return p->split_guard ? fmax(p->refine_len, 2.0 * p->coarsen_len) : p->refine_len;
 }

@@ -52,6 +52,10 @@ struct vt_params {
     int coarsen_max;
     double relaxation; /* vertex move relaxation factor, (0, 2] */
 
+    /* Not in Table I: split only edges whose halves the coarsening keeps,
+     * L > 2 coarsen_len (see vt_params_split_len) */
+    bool split_guard;
+
     int threads; /* worker threads, >= 1; output independent of it */
 };
 
@@ -91,6 +95,15 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
 
 /* Fills the automatic sizes from vol (see above); p must be valid. */
 void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol);
+
+/* The length above which the refinement splits an edge: refine_len, or
+ * with split_guard at least 2 coarsen_len.  The new vertex halves the
+ * edge's metric length, so an edge shorter than that would give two edges
+ * the coarsening collapses again: with Table I's pair (0.7, 1.3) every
+ * edge of 1.3 to 1.4 would be split and collapsed in every iteration, and
+ * would leave the band [1/sqrt2, sqrt2] it was in.  A collapse is refused
+ * for the mirror reason when it creates an edge longer than refine_len. */
+double vt_params_split_len(const struct vt_params *p);
 
 /* Stage count and the TELM of stage s (telm itself when nstages == 0). */
 int vt_params_stage_count(const struct vt_params *p);

@@ -102,6 +102,16 @@ static void test_sphere_40(void **state)
                   100 * vin / 3.7023);
     assert_true(vin >= 0.90 * 3.7023 && vin < 4.19);
     vt_mesh_destroy(m);
+    /* without the split guard, edges of 1.3 to 1.4 are split into halves
+     * the coarsening collapses again: fewer edges end in the band */
+    p.split_guard = false;
+    struct vt_stats st_off;
+    assert_int_equal(vt_adapt_run(vol, &p, NULL, &m, &st_off, &err), VT_OK);
+    assert_valid(m);
+    print_message("without the split guard: %lld vertices, in band %.3f\n",
+                  (long long)st_off.nv, st_off.len_in_band);
+    assert_true(st.len_in_band > st_off.len_in_band + 0.01);
+    vt_mesh_destroy(m);
     vt_volume_destroy(vol);
 }
 
@@ -304,6 +314,16 @@ static void test_params_rules(void **state)
     assert_true(p.refine_len == 1.3 && p.refine_max == 1);
     assert_true(p.coarsen_len == 0.7 && p.coarsen_max == 10);
     assert_true(p.relaxation == 1.0);
+    /* the split guard: splits need halves the coarsening keeps */
+    assert_true(p.split_guard);
+    assert_true(vt_params_split_len(&p) == 1.4);
+    p.split_guard = false;
+    assert_true(vt_params_split_len(&p) == 1.3);
+    p.split_guard = true;
+    p.coarsen_len = 0.6;
+    assert_true(vt_params_split_len(&p) == 1.3);
+    assert_int_equal(vt_params_set(&p, "split_guard", "false", &err), VT_OK);
+    assert_false(p.split_guard);
 }
 
 /* An analytic planar shock layer (h_z small at z = 1/2, growing linearly
