@@ -12,7 +12,10 @@ TA=$(new_token alice)
 AA="Authorization: Bearer $TA"
 OCT="Content-Type: application/octet-stream"
 JS="Content-Type: application/json"
-start_daemon --workers 1 --max-upload-mb 1 --max-job-memory-mb 2 --max-voxels 100000 || exit 1
+# Each output file waits 2 s (VOXTET_FAULT=slow-outputs): the job of
+# "states and outputs" below is still running when its volume is deleted,
+# however fast the 10^3 phantom meshes.
+VOXTET_FAULT=slow-outputs=2000 start_daemon --workers 1 --max-upload-mb 1 --max-job-memory-mb 2 --max-voxels 100000 || exit 1
 
 # expect NAME CODE TEXT WHAT: after a req, the code, a problem body and TEXT in its detail.
 expect() {

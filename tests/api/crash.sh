@@ -36,7 +36,9 @@ wait "$DPID" 2>/dev/null
 DPID=""
 check crashed_while_running [ "$(db "SELECT state FROM jobs WHERE id = '$JA'")" = running ]
 
-start_daemon --workers 2 --grace-seconds 0 || exit 1
+# Output files wait 1.5 s each (VOXTET_FAULT=slow-outputs): the job
+# stopped without grace below is still running when SIGTERM comes.
+VOXTET_FAULT=slow-outputs=1500 start_daemon --workers 2 --grace-seconds 0 || exit 1
 req GET /metrics
 if grep -q '^voxtet_lease_reclaims_total 1$' "$TMP/body"; then pass reclaim_counted; else fail reclaim_counted; fi
 req GET "/v1/jobs/$JA" -H "$AA"
@@ -106,7 +108,10 @@ stop_daemon
 check drain_exit_0 [ "$DRC" = 0 ]
 check drain_released [ "$(db "SELECT state FROM jobs WHERE id = '$JC'")" = queued ]
 check sanitizers_clean_after_drain sanitizer_clean
-start_daemon --workers 1 --grace-seconds 60 || exit 1
+# Output files wait 1.5 s each (VOXTET_FAULT=slow-outputs), so the job of
+# the /readyz check below is still running 0.3 s after SIGTERM however
+# fast the phantom meshes.
+VOXTET_FAULT=slow-outputs=1500 start_daemon --workers 1 --grace-seconds 60 || exit 1
 wait_status "$JC" succeeded 90 "$TA"
 check released_job_finished [ "$(jget status)" = succeeded ]
 
