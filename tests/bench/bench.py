@@ -62,8 +62,8 @@ else:
     # the same from a TELM 2 mesh with the two-ring fit: the wider stencil
     # smooths the staircase of the binary sphere out of the fitted metric
     STAGED2_FIRST, STAGED2_SWEEP = 2, [4, 5, 5.5, 6]
-    # and with a far field up to 1 mm (hmax; the coarse start keeps 0.5 mm)
-    STAGED2H_SWEEP = [4.5, 5, 5.2, 5.3, 5.5]
+    # and with a far field up to 1.5 mm (hmax; the coarse start keeps 0.5 mm)
+    STAGED2H_SWEEP = [4.8, 5, 5.2, 5.3, 5.5]
     FIG7_N = [100, 75, 45]
     TRUNK_DIMS, TRUNK_SPACING = "352,352,70", "1,1,3"
     TRUNK_TARGETS = [10000, 30000, 50000]
@@ -266,7 +266,7 @@ FIG4_EXTRA = {
     "staged": lambda t: ("--stages", "%g,%g" % (STAGED_FIRST, t), "--metric-source", "mesh"),
     "staged2": lambda t: ("--stages", "%g,%g" % (STAGED2_FIRST, t), "--metric-source", "mesh",
                           "--hessian-rings", "2"),
-    "staged2h": lambda t: FIG4_EXTRA["staged2"](t) + ("--hmax", "1", "--coarse-spacing", "0.5"),
+    "staged2h": lambda t: FIG4_EXTRA["staged2"](t) + ("--hmax", "1.5", "--coarse-spacing", "0.5"),
 }
 for mode, sweep in zip(FIG4_MODES, (ANISO_SWEEP, ISO_SWEEP, STAGED_SWEEP, STAGED2_SWEEP,
                                       STAGED2H_SWEEP)):
@@ -318,7 +318,7 @@ section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element co
         "\nModes: aniso and iso from a coarse start at one TELM; staged: stages %g,TELM "
         "with `metric_source: mesh` (the paper's way: later meshes derived from a "
         "finer one, the metric fitted on its vertices); staged2: stages %g,TELM, the "
-        "same with `hessian_rings: 2`; staged2h: staged2 with `hmax: 1` and "
+        "same with `hessian_rings: 2`; staged2h: staged2 with `hmax: 1.5` and "
         "`coarse_spacing: 0.5`; TELM is the last stage's.  "
         "The paper's anchors: 97%% of 3.97 with 10,000 elements (anisotropic, TELM 5); "
         "the isotropic method needs over 150,000 elements for 95%%.  Hausdorff "
