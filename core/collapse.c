@@ -43,6 +43,7 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
     pl->nold = n;
     pl->nnew = 0;
     int nshared = 0;
+    /* every new tet valid first (the usual refusal), then their qualities */
     for (int i = 0; i < n; i++) {
         vt_idx t = r->ball[i];
         pl->old[i] = t;
@@ -56,11 +57,14 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
         if (!vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]],
                                    &m->xyz[3 * q[2]], &m->xyz[3 * q[3]]))
             return false;
-        pl->q[pl->nnew - 1] = vt_remesh_quality(m, q[0], q[1], q[2], q[3]);
-        qnew = fmin(qnew, pl->q[pl->nnew - 1]);
     }
     if (nshared == 0)
         return false;
+    for (int i = 0; i < pl->nnew; i++) {
+        const vt_idx *q = &pl->newtv[4 * i];
+        pl->q[i] = vt_remesh_quality(m, q[0], q[1], q[2], q[3]);
+        qnew = fmin(qnew, pl->q[i]);
+    }
     /* The floor: only when the new worst is below it does the old worst
      * matter (a collapse may not make a bad region worse). */
     if (qnew < VT_COLLAPSE_QFLOOR) {

@@ -348,6 +348,8 @@ bool vt_mesh_tet_valid_pts(const double *a, const double *b, const double *c,
                            const double *d)
 {
     double vol = vt_tet_volume_pts(a, b, c, d);
+    if (vol <= 0)
+        return false; /* inverted or flat: no need for the tolerance */
     double l2 = 0;
     const double *p[4] = {a, b, c, d};
     for (int i = 0; i < 4; i++)
