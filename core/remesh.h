@@ -41,10 +41,12 @@ struct vt_len_slot {
     double len;
 };
 
-/* Slots of the length cache: between these powers of two, about twice the
- * edges of the mesh. */
+/* Slots of the length cache: about twice the edges of the mesh, between
+ * these powers of two.  The cap keeps the table (3 MiB) near the caches: on
+ * a dual-grid start most lookups miss, and a table as large as that mesh
+ * made each of them a trip to memory. */
 #define VT_LSLOTS_MIN_LOG2 12
-#define VT_LSLOTS_MAX_LOG2 21
+#define VT_LSLOTS_MAX_LOG2 17
 
 struct vt_cavity_face {
     vt_idx k[3];  /* sorted vertex ids */
