@@ -249,7 +249,6 @@ static int cmp_qitem(const void *x, const void *y)
  * returns the number of swaps done or -1 on cancel. */
 static int64_t swap_candidates(struct run *u, struct qitem *c, int64_t nc, double thr)
 {
-    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
     struct vt_remesh *r = &u->r;
     struct vt_mesh *m = r->m;
     int64_t done = 0;
@@ -260,12 +259,7 @@ static int64_t swap_candidates(struct run *u, struct qitem *c, int64_t nc, doubl
         /* The slot may have been freed or reused by an earlier swap. */
         if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_q(r, t) >= thr)
             continue;
-        bool ok = false;
-        for (int e = 0; e < 6 && !ok; e++)
-            ok = vt_op_edge_swap(r, t, m->tv[4 * t + E[e][0]], m->tv[4 * t + E[e][1]]);
-        for (int f = 0; f < 4 && !ok; f++)
-            ok = vt_op_face_swap(r, t, f);
-        done += ok;
+        done += vt_op_swap_tet(r, t);
     }
     return done;
 }

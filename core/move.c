@@ -91,9 +91,12 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
         if (ball_quality(m, r->ball, n, qs) >= qold) {
             *disp = s * full;
             r->n_move++;
+            r->clock++;
             for (int i = 0; i < n; i++) {
                 r->tq[r->ball[i]] = qs ? qs[i] : vt_remesh_tet_quality(m, r->ball[i]);
                 r->tnc[r->ball[i]] = -1;
+                for (int k = 0; k < 4; k++)
+                    vt_remesh_changed(r, m->tv[4 * r->ball[i] + k]);
             }
             if (v < r->vstamp_cap) {
                 r->vmoved[v] = 1;

@@ -55,6 +55,10 @@ void vt_remesh_cleanup(struct vt_remesh *r)
     r->vmoved = NULL;
     free(r->vver);
     r->vver = NULL;
+    free(r->vchange);
+    r->vchange = NULL;
+    free(r->tswapfail);
+    r->tswapfail = NULL;
     free(r->lslot);
     r->lslot = NULL;
     r->lslot_mask = 0;
@@ -88,6 +92,13 @@ enum vt_status vt_remesh_sync(struct vt_remesh *r)
     if (!vv)
         return VT_ENOMEM;
     r->vver = vv;
+    uint32_t *vc = realloc(r->vchange, (size_t)cap * sizeof *vc);
+    if (!vc)
+        return VT_ENOMEM;
+    r->vchange = vc;
+    /* unchanged so far: a vertex born of a split is stamped by the
+     * vt_cavity_apply that gives it its tets */
+    memset(vc + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *vc);
     memset(s + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *s);
     memset(vv + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *vv);
     /* a new vertex counts as moved: no earlier length holds for it */
@@ -107,6 +118,7 @@ enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap_out)
             if (tmap[t] != VT_NONE) {
                 r->tq[tmap[t]] = r->tq[t];
                 r->tnc[tmap[t]] = r->tnc[t];
+                r->tswapfail[tmap[t]] = 0;
             }
     free(tmap);
     /* vmap is increasing on the live vertices: compact the flags in place */
@@ -122,6 +134,8 @@ enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap_out)
     /* the cache is keyed by vertex ids, which have changed */
     memset(r->vver, 0, (size_t)covered * sizeof *r->vver);
     lslot_clear(r);
+    /* and so are the swap failures */
+    memset(r->vchange, 0, (size_t)covered * sizeof *r->vchange);
     if (vmap_out)
         *vmap_out = vmap;
     else
@@ -247,6 +261,10 @@ static enum vt_status grow_tq(struct vt_remesh *r, vt_idx n)
     if (!(p = vt_big_realloc(r->tnc, (size_t)nc * sizeof *p)))
         return VT_ENOMEM; /* tq_cap unchanged: tq is only larger than needed */
     r->tnc = p;
+    uint32_t *f = vt_big_realloc(r->tswapfail, (size_t)nc * sizeof *f);
+    if (!f)
+        return VT_ENOMEM;
+    r->tswapfail = f;
     r->tq_cap = nc;
     return VT_OK;
 }
@@ -261,6 +279,7 @@ enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r)
     for (vt_idx t = 0; t < m->nt; t++) {
         r->tq[t] = vt_mesh_tet_live(m, t) ? vt_remesh_tet_quality(m, t) : NAN;
         r->tnc[t] = -1;
+        r->tswapfail[t] = 0;
     }
     return VT_OK;
 }
@@ -485,12 +504,17 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
             oldv[noldv++] = m->tv[4 * old[i] + k];
         vt_mesh_free_tet(m, old[i]);
     }
+    /* the swap memo: the new tets hold every old vertex that stays */
+    r->clock++;
+    for (int i = 0; i < 4 * nnew; i++)
+        vt_remesh_changed(r, new_tv[i]);
     vt_idx ids[VT_CAVITY_MAX];
     for (int i = 0; i < nnew; i++) {
         vt_mesh_add_tet(m, &new_tv[4 * i], &ids[i]); /* capacity reserved above */
         if (r->tq) {
             r->tq[ids[i]] = newq ? newq[i] : vt_remesh_tet_quality(m, ids[i]);
             r->tnc[ids[i]] = -1;
+            r->tswapfail[ids[i]] = 0;
         }
         if (r->record_created)
             r->created[r->ncreated++] = ids[i];

@@ -97,6 +97,23 @@ struct vt_remesh {
     struct vt_len_slot *lslot;
     size_t lslot_mask;
 
+    /* What vt_op_swap_tet() knows to fail.  clock counts the changes
+     * (every vt_cavity_apply and accepted move); vchange (per vertex, like
+     * vstamp) the last one that rewrote a tet holding the vertex or moved
+     * the vertex or a neighbour; tswapfail (per tet slot, like tq) one past
+     * the clock at which every swap of the tet was tried and failed, 0 if
+     * none.  A swap's outcome depends only on tets holding an edge or a
+     * face of the tet and on their vertices, and any change to those
+     * stamps a vertex of the tet, so while no vertex of the tet has changed
+     * since, trying again fails again.  swap_memo_check (tests) tries the
+     * known failures anyway and counts in swap_memo_wrong the ones that
+     * succeed. */
+    uint32_t clock;
+    uint32_t *vchange;
+    uint32_t *tswapfail;
+    bool swap_memo_check;
+    int64_t swap_memo_known, swap_memo_wrong;
+
     /* visit marks for ball walks and neighbour sets (generation counters) */
     uint32_t *tmark, *vmark;
     vt_idx tmark_cap, vmark_cap;
@@ -155,6 +172,13 @@ void vt_remesh_clear_moved(struct vt_remesh *r);
  * quality; *vmap (may be NULL) receives the old-to-new vertex map,
  * increasing on the live vertices, to free. */
 enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap);
+
+/* Stamps v with the current clock (swap memo). */
+static inline void vt_remesh_changed(struct vt_remesh *r, vt_idx v)
+{
+    if (v < r->vstamp_cap)
+        r->vchange[v] = r->clock;
+}
 
 /* Starts a new pass: every vertex becomes untouched. */
 void vt_remesh_new_pass(struct vt_remesh *r);
@@ -243,6 +267,12 @@ bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b);
 
 /* 2-3 face swap of interior face f of tet t, if it raises the worst quality. */
 bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f);
+
+/* The first swap of live tet t that pays: an edge removal of each of its
+ * six edges, then a 2-3 swap of each face; false at once when the same
+ * tries failed before and nothing around t has changed since (see clock).
+ * Needs the quality cache. */
+bool vt_op_swap_tet(struct vt_remesh *r, vt_idx t);
 
 /* Moves v toward the metric centroid of its neighbours (relaxation p->
  * relaxation), keeping it on its planes; accepted when the ball stays

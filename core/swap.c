@@ -219,3 +219,38 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
     r->n_swap++;
     return true;
 }
+
+/* Whether every swap of t was tried and failed with the tets around it as
+ * they are (see struct vt_remesh). */
+static bool known_to_fail(const struct vt_remesh *r, vt_idx t)
+{
+    uint32_t when = r->tswapfail[t];
+    if (when == 0)
+        return false;
+    for (int k = 0; k < 4; k++) {
+        vt_idx v = r->m->tv[4 * t + k];
+        if (v >= r->vstamp_cap || r->vchange[v] >= when)
+            return false;
+    }
+    return true;
+}
+
+bool vt_op_swap_tet(struct vt_remesh *r, vt_idx t)
+{
+    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    struct vt_mesh *m = r->m;
+    bool known = known_to_fail(r, t);
+    r->swap_memo_known += known;
+    if (known && !r->swap_memo_check)
+        return false;
+    bool ok = false;
+    for (int e = 0; e < 6 && !ok; e++)
+        ok = vt_op_edge_swap(r, t, m->tv[4 * t + E[e][0]], m->tv[4 * t + E[e][1]]);
+    for (int f = 0; f < 4 && !ok; f++)
+        ok = vt_op_face_swap(r, t, f);
+    if (ok)
+        r->swap_memo_wrong += known;
+    else
+        r->tswapfail[t] = r->clock + 1;
+    return ok;
+}

@@ -607,6 +607,53 @@ static void test_random_operations(void **state)
     teardown_fx(&fx);
 }
 
+/* The swap memo: a tet whose swaps all failed is not tried again while no
+ * vertex of it has changed.  With the check on, every known failure is
+ * tried anyway, over thousands of random operations: none may succeed. */
+static void test_swap_memo(void **state)
+{
+    (void)state;
+    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    struct fixture fx;
+    setup_with(&fx, varying_aniso, 5);
+    struct vt_mesh *m = fx.m;
+    fx.r.swap_memo_check = true;
+    uint64_t seed = 777;
+    int64_t swaps = 0;
+    for (int it = 0; it < 4000; it++) {
+        vt_idx t;
+        do
+            t = (vt_idx)(next_rand(&seed) % (uint64_t)m->nt);
+        while (!vt_mesh_tet_live(m, t));
+        int e = (int)(next_rand(&seed) % 6), kind = (int)(next_rand(&seed) % 8);
+        vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
+        double d;
+        if (kind == 0)
+            (void)(vt_mesh_nv_live(m) < 600 && vt_op_split(&fx.r, a, b));
+        else if (kind == 1)
+            (void)vt_op_collapse(&fx.r, a, b);
+        else if (kind == 2)
+            (void)vt_op_move(&fx.r, a, &d);
+        else
+            swaps += vt_op_swap_tet(&fx.r, t);
+        /* now and then a sweep over every tet, as the adaptation does: most
+         * tries repeat an earlier one */
+        if (it % 200 == 199)
+            for (vt_idx u = 0; u < m->nt; u++)
+                if (vt_mesh_tet_live(m, u))
+                    swaps += vt_op_swap_tet(&fx.r, u);
+        assert_int_equal(vt_remesh_sync(&fx.r), VT_OK);
+    }
+    assert_valid(m);
+    print_message("swaps %lld, known failures %lld, of which succeeded %lld\n",
+                  (long long)swaps, (long long)fx.r.swap_memo_known,
+                  (long long)fx.r.swap_memo_wrong);
+    assert_true(swaps > 10);
+    assert_true(fx.r.swap_memo_known > 1000);
+    assert_int_equal(fx.r.swap_memo_wrong, 0);
+    teardown_fx(&fx);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -618,6 +665,7 @@ int main(void)
         cmocka_unit_test(test_boundary_flip),
         cmocka_unit_test(test_move),
         cmocka_unit_test(test_random_operations),
+        cmocka_unit_test(test_swap_memo),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
