@@ -504,8 +504,12 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
             oldv[noldv++] = m->tv[4 * old[i] + k];
         vt_mesh_free_tet(m, old[i]);
     }
-    /* the swap memo: the new tets hold every old vertex that stays */
+    /* the swap memo: every vertex of an old tet (a collapse drops tets
+     * whose other vertices need not appear in any new one) and the new
+     * vertex of a split */
     r->clock++;
+    for (int i = 0; i < noldv; i++)
+        vt_remesh_changed(r, oldv[i]);
     for (int i = 0; i < 4 * nnew; i++)
         vt_remesh_changed(r, new_tv[i]);
     vt_idx ids[VT_CAVITY_MAX];
