@@ -922,12 +922,14 @@ enum vt_status vt_adapt_estimate(const struct vt_volume *vol,
      * the refinement overshoot of a phase (half as many again). */
     double mesh_tets = fmax(grid_tets, 1.5 * expected);
     /* volume 4 B + field 24 B per voxel; per tet: connectivity and
-     * adjacency 32 B, statistics and edge work arrays ~80 B; per vertex
+     * adjacency 32 B, the quality and non-conformity caches, swap memo and
+     * visit marks 24 B, statistics and edge work arrays ~72 B (measured on
+     * the 100^3 dual grid: 822 MB at peak, 871 MB estimated); per vertex
      * ~90 B. */
     /* the length cache: two slots per edge (1.2 per tet), up to its cap */
     double lcache = fmin(2.4 * mesh_tets, (double)((size_t)1 << VT_LSLOTS_MAX_LOG2)) *
                     (double)sizeof(struct vt_len_slot);
     out->peak_bytes =
-        nvox * (4.0 + 24.0) + mesh_tets * 112.0 + mesh_tets / 5.5 * 90.0 + lcache;
+        nvox * (4.0 + 24.0) + mesh_tets * 128.0 + mesh_tets / 5.5 * 90.0 + lcache;
     return VT_OK;
 }

@@ -15,7 +15,10 @@ else
     n=$(sqlite3 "$TMP/var/voxtetd.db" "SELECT count(*) FROM tokens WHERE length(hash) = 64")
     check token_stored_hashed [ "$n" = 2 ]
 fi
-start_daemon --workers 1 --max-upload-mb 1 --max-job-memory-mb 2 --max-voxels 100000 || exit 1
+# Each output file waits 2 s (VOXTET_FAULT=slow-outputs): the job of the
+# 409 check below is still running when its volume is deleted, however
+# fast the phantom meshes.
+VOXTET_FAULT=slow-outputs=2000 start_daemon --workers 1 --max-upload-mb 1 --max-job-memory-mb 2 --max-voxels 100000 || exit 1
 AA="Authorization: Bearer $TA"
 AB="Authorization: Bearer $TB"
 OCT="Content-Type: application/octet-stream"
