@@ -91,39 +91,41 @@ static bool cancelled(const struct run *u)
     return u->hooks && u->hooks->cancel && atomic_load(u->hooks->cancel);
 }
 
-/* Integrated lengths of the ne edges of pairs: from the remesher's length
- * cache where it has them, the others integrated on the run's threads and
- * stored there. */
-static enum vt_status edge_lengths(struct vt_remesh *r, const vt_idx *pairs, int64_t ne,
-                                   double *len)
+/* Integrated lengths of n edges of pairs, the k-th being edge sel[k] (or k
+ * when sel is NULL), into len[edge]: from the remesher's length cache
+ * where it has them, the others integrated on the run's threads and stored
+ * there. */
+static enum vt_status edge_lengths(struct vt_remesh *r, const vt_idx *pairs,
+                                   const int64_t *sel, int64_t n, double *len)
 {
-    int64_t nt = 0, *todo = vt_big_malloc(((size_t)ne + 1) * sizeof *todo);
-    vt_idx *tp = vt_big_malloc(((size_t)ne + 1) * 2 * sizeof *tp);
-    double *tl = NULL;
+    int64_t nm = 0, *miss = vt_big_malloc(((size_t)n + 1) * sizeof *miss);
+    vt_idx *mp = vt_big_malloc(((size_t)n + 1) * 2 * sizeof *mp);
+    double *ml = NULL;
     enum vt_status rc = VT_ENOMEM;
-    if (!todo || !tp)
+    if (!miss || !mp)
         goto done;
-    for (int64_t i = 0; i < ne; i++) {
+    for (int64_t k = 0; k < n; k++) {
+        int64_t i = sel ? sel[k] : k;
         vt_idx a = pairs[2 * i], b = pairs[2 * i + 1];
         if (vt_remesh_length_cached(r, a, b, &len[i]))
             continue;
-        todo[nt] = i;
-        tp[2 * nt] = a;
-        tp[2 * nt + 1] = b;
-        nt++;
+        miss[nm] = i;
+        mp[2 * nm] = a;
+        mp[2 * nm + 1] = b;
+        nm++;
     }
-    if (!(tl = vt_big_malloc(((size_t)nt + 1) * sizeof *tl)))
+    if (!(ml = vt_big_malloc(((size_t)nm + 1) * sizeof *ml)))
         goto done;
-    if ((rc = vt_edge_lengths(r->m, &r->acc, tp, nt, r->p->threads, tl)) != VT_OK)
+    if ((rc = vt_edge_lengths(r->m, &r->acc, mp, nm, r->p->threads, ml)) != VT_OK)
         goto done;
-    for (int64_t k = 0; k < nt; k++) {
-        len[todo[k]] = tl[k];
-        vt_remesh_length_store(r, tp[2 * k], tp[2 * k + 1], tl[k]);
+    for (int64_t k = 0; k < nm; k++) {
+        len[miss[k]] = ml[k];
+        vt_remesh_length_store(r, mp[2 * k], mp[2 * k + 1], ml[k]);
     }
 done:
-    free(todo);
-    free(tp);
-    free(tl);
+    free(miss);
+    free(mp);
+    free(ml);
     return rc;
 }
 
@@ -137,8 +139,8 @@ static enum vt_status measure_edges(struct run *u)
 {
     struct vt_remesh *r = &u->r;
     const struct vt_edge_lengths *old = &u->edges;
-    vt_idx *pairs = NULL, *tp = NULL;
-    double *len = NULL, *tl = NULL;
+    vt_idx *pairs = NULL;
+    double *len = NULL;
     int64_t ne = 0, *todo = NULL;
     enum vt_status rc = vt_mesh_edges(r->m, &pairs, &ne);
     if (rc != VT_OK)
@@ -147,8 +149,7 @@ static enum vt_status measure_edges(struct run *u)
         goto done;
     len = vt_big_malloc(((size_t)ne + 1) * sizeof *len);
     todo = vt_big_malloc(((size_t)ne + 1) * sizeof *todo);
-    tp = vt_big_malloc(((size_t)ne + 1) * 2 * sizeof *tp);
-    if (!len || !todo || !tp) {
+    if (!len || !todo) {
         rc = VT_ENOMEM;
         goto done;
     }
@@ -159,23 +160,13 @@ static enum vt_status measure_edges(struct run *u)
                                (old->pairs[2 * j] == a && old->pairs[2 * j + 1] < b)))
             j++;
         if (j < old->ne && old->pairs[2 * j] == a && old->pairs[2 * j + 1] == b &&
-            !vt_remesh_moved(r, a) && !vt_remesh_moved(r, b)) {
+            !vt_remesh_moved(r, a) && !vt_remesh_moved(r, b))
             len[i] = old->len[j];
-        } else {
-            todo[nt] = i;
-            tp[2 * nt] = a;
-            tp[2 * nt + 1] = b;
-            nt++;
-        }
+        else
+            todo[nt++] = i;
     }
-    if (!(tl = vt_big_malloc(((size_t)nt + 1) * sizeof *tl))) {
-        rc = VT_ENOMEM;
+    if ((rc = edge_lengths(r, pairs, todo, nt, len)) != VT_OK)
         goto done;
-    }
-    if ((rc = edge_lengths(r, tp, nt, tl)) != VT_OK)
-        goto done;
-    for (int64_t k = 0; k < nt; k++)
-        len[todo[k]] = tl[k];
     drop_edges(u);
     u->edges = (struct vt_edge_lengths){pairs, len, ne};
     u->edges_ops = ops_done(r);
@@ -186,8 +177,6 @@ done:
     free(pairs);
     free(len);
     free(todo);
-    free(tp);
-    free(tl);
     return rc;
 }
 
@@ -425,7 +414,7 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
             rc = VT_ENOMEM;
             goto done;
         }
-        if ((rc = edge_lengths(r, own_pairs, ne, own_len)) != VT_OK)
+        if ((rc = edge_lengths(r, own_pairs, NULL, ne, own_len)) != VT_OK)
             goto done;
         pairs = own_pairs;
         len = own_len;

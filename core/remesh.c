@@ -301,13 +301,19 @@ static struct vt_len_slot *lslot_of(const struct vt_remesh *r, vt_idx a, vt_idx 
     return &r->lslot[(size_t)(h ^ (h >> 31)) & r->lslot_mask];
 }
 
+/* Edge ab as the cache keys it: a < b. */
+static void edge_key(vt_idx *a, vt_idx *b)
+{
+    if (*a > *b) {
+        vt_idx x = *a;
+        *a = *b;
+        *b = x;
+    }
+}
+
 bool vt_remesh_length_cached(const struct vt_remesh *r, vt_idx a, vt_idx b, double *len)
 {
-    if (a > b) {
-        vt_idx x = a;
-        a = b;
-        b = x;
-    }
+    edge_key(&a, &b);
     const struct vt_len_slot *s = lslot_of(r, a, b);
     if (s->a != a || s->b != b || b >= r->vstamp_cap || s->va != r->vver[a] ||
         s->vb != r->vver[b])
@@ -318,11 +324,7 @@ bool vt_remesh_length_cached(const struct vt_remesh *r, vt_idx a, vt_idx b, doub
 
 void vt_remesh_length_store(struct vt_remesh *r, vt_idx a, vt_idx b, double len)
 {
-    if (a > b) {
-        vt_idx x = a;
-        a = b;
-        b = x;
-    }
+    edge_key(&a, &b);
     if (b >= r->vstamp_cap)
         return; /* not covered by the move counts yet (sync) */
     *lslot_of(r, a, b) = (struct vt_len_slot){a, b, r->vver[a], r->vver[b], len};
