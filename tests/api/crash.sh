@@ -12,7 +12,9 @@ AA="Authorization: Bearer $TA"
 JS="Content-Type: application/json"
 db() { sqlite3 "$TMP/var/voxtetd.db" "$1"; }
 
-start_daemon --workers 1 || exit 1
+# Output files wait 1.5 s each (VOXTET_FAULT=slow-outputs): job A is still
+# running when the daemon is killed, however fast the phantom meshes.
+VOXTET_FAULT=slow-outputs=1500 start_daemon --workers 1 || exit 1
 phantom "$TMP/s.nii.gz" 20
 req POST /v1/volumes -H "$AA" -H "Content-Type: application/octet-stream" \
     --data-binary @"$TMP/s.nii.gz"
