@@ -486,10 +486,14 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
             return VT_EINVALIDMESH;
 
     /* Checked: now write.  Reserve first so that nothing can fail midway;
-     * free before adding so that the new tets reuse the slots. */
+     * free before adding so that the new tets reuse the slots.  The new
+     * tets take free slots first (vt_mesh_add_tet pops the free list), so
+     * only those beyond the free ones and the old ones need new room: a
+     * swap on a full 5.8 M-tet grid must not double its arrays. */
+    int64_t extra = (int64_t)nnew - nold - (int64_t)m->nt_free;
+    vt_idx need = m->nt + (vt_idx)(extra > 0 ? extra : 0);
     if (vt_remesh_vmark_begin(r) != VT_OK || /* for the v2t repair below */
-        vt_mesh_reserve(m, m->nv, m->nt + nnew) != VT_OK ||
-        (r->tq && grow_tq(r, m->nt + nnew) != VT_OK))
+        vt_mesh_reserve(m, m->nv, need) != VT_OK || (r->tq && grow_tq(r, need) != VT_OK))
         return VT_ENOMEM;
     if (r->record_created && r->ncreated + nnew > r->created_cap) {
         int64_t nc = 2 * (r->ncreated + nnew) + 256;
