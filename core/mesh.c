@@ -461,6 +461,43 @@ enum vt_status vt_mesh_check(const struct vt_mesh *m, struct vt_error *err)
     return VT_OK;
 }
 
+/* Across face f of Kuhn tet q of a cell: tet nq, face nf of the cell at
+ * offset dc (a face inside the cell has dc = 0; one on a cell face has a
+ * single unit offset, and at the box it has no neighbour). */
+struct grid_nb {
+    int dc[3], q, f;
+};
+
+/* The neighbour table of the six Kuhn tets, found by matching face corners
+ * (offsets from the cell's corner 000) over the cell and its neighbours. */
+static void grid_neighbours(int off[6][4][3], struct grid_nb nb[6][4])
+{
+    for (int q = 0; q < 6; q++)
+        for (int f = 0; f < 4; f++) {
+            const int *a[3] = {off[q][VT_FACE[f][0]], off[q][VT_FACE[f][1]],
+                               off[q][VT_FACE[f][2]]};
+            nb[q][f] = (struct grid_nb){{0, 0, 0}, -1, -1};
+            for (int dz = -1; dz <= 1; dz++)
+                for (int dy = -1; dy <= 1; dy++)
+                    for (int dx = -1; dx <= 1; dx++)
+                        for (int q2 = 0; q2 < 6; q2++)
+                            for (int f2 = 0; f2 < 4; f2++) {
+                                if (dx == 0 && dy == 0 && dz == 0 && q2 == q)
+                                    continue;
+                                const int d[3] = {dx, dy, dz};
+                                int same = 0;
+                                for (int u = 0; u < 3; u++)
+                                    for (int w = 0; w < 3; w++) {
+                                        const int *b = off[q2][VT_FACE[f2][w]];
+                                        same += a[u][0] == b[0] + d[0] &&
+                                                a[u][1] == b[1] + d[1] && a[u][2] == b[2] + d[2];
+                                    }
+                                if (same == 3)
+                                    nb[q][f] = (struct grid_nb){{dx, dy, dz}, q2, f2};
+                            }
+        }
+}
+
 enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int n[3])
 {
     for (int d = 0; d < 3; d++)
@@ -510,22 +547,39 @@ enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int 
             memcpy(off[q][3], tmp, sizeof tmp);
         }
     }
-    for (int k = 0; k + 1 < n[2]; k++)
-        for (int j = 0; j + 1 < n[1]; j++)
-            for (int i = 0; i + 1 < n[0]; i++)
+    struct grid_nb nb[6][4];
+    grid_neighbours(off, nb);
+    const int nc[3] = {n[0] - 1, n[1] - 1, n[2] - 1};
+    /* Tet 6c + q of cell c = i + nc0 (j + nc1 k), written in place with its
+     * adjacency: the same tets, slots and v2t as adding them one by one and
+     * matching their faces, without the face sort of a general mesh. */
+    for (int k = 0; k < nc[2]; k++)
+        for (int j = 0; j < nc[1]; j++)
+            for (int i = 0; i < nc[0]; i++) {
+                const int c[3] = {i, j, k};
+                int64_t cell = i + (int64_t)nc[0] * (j + (int64_t)nc[1] * k);
                 for (int q = 0; q < 6; q++) {
-                    vt_idx v[4], t;
-                    for (int s = 0; s < 4; s++)
-                        v[s] = (vt_idx)((i + off[q][s][0]) +
-                                        (int64_t)n[0] *
-                                            ((j + off[q][s][1]) +
-                                             (int64_t)n[1] * (k + off[q][s][2])));
-                    vt_mesh_add_tet(m, v, &t);
+                    int64_t t = 6 * cell + q;
+                    for (int s = 0; s < 4; s++) {
+                        vt_idx v = (vt_idx)((i + off[q][s][0]) +
+                                            (int64_t)n[0] * ((j + off[q][s][1]) +
+                                                             (int64_t)n[1] * (k + off[q][s][2])));
+                        m->tv[4 * t + s] = v;
+                        m->v2t[v] = (vt_idx)t;
+                    }
+                    for (int f = 0; f < 4; f++) {
+                        const struct grid_nb *e = &nb[q][f];
+                        bool inside = true;
+                        for (int d = 0; d < 3; d++)
+                            inside = inside && c[d] + e->dc[d] >= 0 && c[d] + e->dc[d] < nc[d];
+                        int64_t other =
+                            cell + e->dc[0] + (int64_t)nc[0] * (e->dc[1] + (int64_t)nc[1] * e->dc[2]);
+                        m->tadj[4 * t + f] =
+                            inside ? (vt_idx)(4 * (6 * other + e->q) + e->f) : VT_NONE;
+                    }
                 }
-    if ((st = vt_mesh_build_adjacency(m, NULL)) != VT_OK) {
-        vt_mesh_destroy(m);
-        return st;
-    }
+            }
+    m->nt = (vt_idx)nt;
     *out = m;
     return VT_OK;
 }
