@@ -99,14 +99,16 @@ bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b)
 {
     /* a onto b first, else b onto a: the first valid direction wins, which
      * halves the work of the cascades that coarsen a dual-grid start. */
-    vt_idx gone = a;
+    vt_idx gone = a, kept = b;
     struct vt_cavity_plan *pl = &r->plan[0];
     if (!plan(r, a, b, pl)) {
-        gone = b;
+        gone = b, kept = a;
         if (!plan(r, b, a, pl))
             return false;
     }
-    if (vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew, pl->q) != VT_OK)
+    if ((r->collapse_general
+             ? vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew, pl->q)
+             : vt_cavity_apply_collapse(r, pl, gone, kept)) != VT_OK)
         return false;
     r->m->vflag[gone] |= VT_VDEAD;
     r->m->v2t[gone] = VT_NONE;

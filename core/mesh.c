@@ -490,7 +490,8 @@ static void grid_neighbours(int off[6][4][3], struct grid_nb nb[6][4])
                                     for (int w = 0; w < 3; w++) {
                                         const int *b = off[q2][VT_FACE[f2][w]];
                                         same += a[u][0] == b[0] + d[0] &&
-                                                a[u][1] == b[1] + d[1] && a[u][2] == b[2] + d[2];
+                                                a[u][1] == b[1] + d[1] &&
+                                                a[u][2] == b[2] + d[2];
                                     }
                                 if (same == 3)
                                     nb[q][f] = (struct grid_nb){{dx, dy, dz}, q2, f2};
@@ -562,8 +563,9 @@ enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int 
                     int64_t t = 6 * cell + q;
                     for (int s = 0; s < 4; s++) {
                         vt_idx v = (vt_idx)((i + off[q][s][0]) +
-                                            (int64_t)n[0] * ((j + off[q][s][1]) +
-                                                             (int64_t)n[1] * (k + off[q][s][2])));
+                                            (int64_t)n[0] *
+                                                ((j + off[q][s][1]) +
+                                                 (int64_t)n[1] * (k + off[q][s][2])));
                         m->tv[4 * t + s] = v;
                         m->v2t[v] = (vt_idx)t;
                     }
@@ -571,9 +573,11 @@ enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int 
                         const struct grid_nb *e = &nb[q][f];
                         bool inside = true;
                         for (int d = 0; d < 3; d++)
-                            inside = inside && c[d] + e->dc[d] >= 0 && c[d] + e->dc[d] < nc[d];
+                            inside =
+                                inside && c[d] + e->dc[d] >= 0 && c[d] + e->dc[d] < nc[d];
                         int64_t other =
-                            cell + e->dc[0] + (int64_t)nc[0] * (e->dc[1] + (int64_t)nc[1] * e->dc[2]);
+                            cell + e->dc[0] +
+                            (int64_t)nc[0] * (e->dc[1] + (int64_t)nc[1] * e->dc[2]);
                         m->tadj[4 * t + f] =
                             inside ? (vt_idx)(4 * (6 * other + e->q) + e->f) : VT_NONE;
                     }

@@ -413,6 +413,10 @@ static bool face_outside(struct vt_remesh *r, const vt_idx k[3])
     return n < 0; /* allocation failure: refuse, to be safe */
 }
 
+static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int nold,
+                                   const vt_idx *new_tv, int nnew, const double *newq,
+                                   int nf);
+
 enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
                                const vt_idx *new_tv, int nnew, const double *newq)
 {
@@ -484,7 +488,17 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
     for (int j = 0; j < nf; j++)
         if (r->faces[j].used != 1)
             return VT_EINVALIDMESH;
+    return cavity_write(r, old, nold, new_tv, nnew, newq, nf);
+}
 
+/* The write half of a cavity rewrite, once r->newadj holds the new tets'
+ * adjacency (as vt_cavity_apply codes it) and r->faces[0..nf) the outer
+ * faces in the order of the old tets and their faces. */
+static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int nold,
+                                   const vt_idx *new_tv, int nnew, const double *newq,
+                                   int nf)
+{
+    struct vt_mesh *m = r->m;
     /* Checked: now write.  Reserve first so that nothing can fail midway;
      * free before adding so that the new tets reuse the slots.  The new
      * tets take free slots first (vt_mesh_add_tet pops the free list), so
@@ -570,6 +584,99 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
             }
         }
     return VT_OK;
+}
+
+static bool holds(const vt_idx *tv, vt_idx v)
+{
+    return tv[0] == v || tv[1] == v || tv[2] == v || tv[3] == v;
+}
+
+static int index_in(const vt_idx *tv, vt_idx v)
+{
+    return tv[0] == v ? 0 : tv[1] == v ? 1 : tv[2] == v ? 2 : 3;
+}
+
+enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
+                                        const struct vt_cavity_plan *pl, vt_idx a,
+                                        vt_idx b)
+{
+    struct vt_mesh *m = r->m;
+    const vt_idx *old = pl->old;
+    int nold = pl->nold, nnew = pl->nnew;
+    if (nold > VT_CAVITY_MAX || nnew > VT_CAVITY_MAX)
+        return VT_EINVALIDMESH;
+    /* The outer faces, in vt_cavity_apply's order: the cavity is a's ball,
+     * so a neighbour is outside exactly when it does not hold a. */
+    int nf = 0;
+    for (int i = 0; i < nold; i++)
+        for (int f = 0; f < 4; f++) {
+            vt_idx o = m->tadj[4 * old[i] + f];
+            if (o == VT_NONE || holds(&m->tv[4 * (o / 4)], a))
+                continue;
+            for (int c = 0; c < 3; c++)
+                r->faces[nf].k[c] = m->tv[4 * old[i] + VT_FACE[f][c]];
+            r->faces[nf].outer = o;
+            nf++;
+        }
+    /* New tet j is old tet src[j] (the j-th not holding b) with a turned
+     * into b, its vertices in the same places: across face f it meets
+     * - what the old tet met, when that is outside, the box, or another
+     *   surviving tet (then that tet's new self);
+     * - through a dying tet T = abxy (its face opposite b), the neighbour of
+     *   T's face opposite a, which is outside or the box.
+     * A dying tet whose face opposite b is on the box while its face
+     * opposite a has an outside neighbour would leave that face unmatched:
+     * refused, as vt_cavity_apply refuses it.  So is a face (a x y) on the
+     * box whose image (b x y) an outside tet already holds. */
+    vt_idx src[VT_CAVITY_MAX];
+    int nsrc = 0;
+    bool marked = false;
+    for (int i = 0; i < nold; i++) {
+        const vt_idx *tv = &m->tv[4 * old[i]];
+        if (!holds(tv, b)) {
+            src[nsrc++] = old[i];
+            continue;
+        }
+        if (m->tadj[4 * old[i] + index_in(tv, b)] == VT_NONE &&
+            m->tadj[4 * old[i] + index_in(tv, a)] != VT_NONE)
+            return VT_EINVALIDMESH;
+    }
+    if (nsrc != nnew)
+        return VT_EINVALIDMESH;
+    for (int j = 0; j < nnew; j++)
+        for (int f = 0; f < 4; f++) {
+            vt_idx o = m->tadj[4 * src[j] + f];
+            vt_idx *na = &r->newadj[4 * j + f];
+            if (o == VT_NONE) {
+                *na = VT_NONE;
+                if (m->tv[4 * src[j] + f] == a)
+                    continue; /* the face without a: unchanged */
+                vt_idx k[3];
+                tet_face_key(&pl->newtv[4 * j], f, k);
+                if (!marked) {
+                    if (tmark_begin(r) != VT_OK)
+                        return VT_ENOMEM;
+                    for (int i = 0; i < nold; i++)
+                        r->tmark[old[i]] = r->tgen;
+                    marked = true;
+                }
+                if (face_outside(r, k))
+                    return VT_EINVALIDMESH;
+                continue;
+            }
+            const vt_idx *ot = &m->tv[4 * (o / 4)];
+            if (!holds(ot, a)) {
+                *na = o;
+            } else if (holds(ot, b)) {
+                *na = m->tadj[o - o % 4 + index_in(ot, a)];
+            } else {
+                int jj = 0;
+                while (src[jj] != o / 4)
+                    jj++;
+                *na = -2 - (4 * jj + o % 4);
+            }
+        }
+    return cavity_write(r, old, nold, pl->newtv, nnew, pl->q, nf);
 }
 
 enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_t *ne_out)

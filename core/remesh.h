@@ -113,6 +113,9 @@ struct vt_remesh {
     uint32_t *tswapfail;
     bool swap_memo_check;
     int64_t swap_memo_known, swap_memo_wrong;
+    /* tests: collapses through the general vt_cavity_apply, to compare
+     * vt_cavity_apply_collapse against it */
+    bool collapse_general;
 
     /* visit marks for ball walks and neighbour sets (generation counters) */
     uint32_t *tmark, *vmark;
@@ -248,6 +251,15 @@ enum vt_status vt_remesh_length_cache_fit(struct vt_remesh *r, int64_t ne);
  * qualities of the new tets for the cache (else they are evaluated). */
 enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
                                const vt_idx *new_tv, int nnew, const double *newq);
+
+/* vt_cavity_apply for the collapse of a into b planned in pl (its old
+ * tets a's ball, its new ones the tets not holding b with a turned into
+ * b, in the order of the ball): the same checks and the same result,
+ * with the new adjacency read off the old one instead of matched by face
+ * keys. */
+enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
+                                        const struct vt_cavity_plan *pl, vt_idx a,
+                                        vt_idx b);
 
 /* --- operators; each returns true when it changed the mesh --- */
 

@@ -50,6 +50,41 @@ static void test_grid_counts_volume(void **state)
     vt_mesh_destroy(m);
 }
 
+/* The grid writes its adjacency from a table of the Kuhn tets' neighbours:
+ * it must be what matching the faces of the same tets gives, v2t included,
+ * on a grid with a different count along each axis. */
+static void test_grid_adjacency_matches_faces(void **state)
+{
+    (void)state;
+    double hi[3] = {2, 3, 4};
+    int nn[3] = {3, 4, 6};
+    struct vt_mesh *m = NULL;
+    assert_int_equal(vt_mesh_grid(&m, hi, nn), VT_OK);
+    size_t n = 4 * (size_t)m->nt;
+    vt_idx *adj = malloc(n * sizeof *adj), *v2t = malloc((size_t)m->nv * sizeof *v2t);
+    assert_non_null(adj);
+    assert_non_null(v2t);
+    memcpy(adj, m->tadj, n * sizeof *adj);
+    memcpy(v2t, m->v2t, (size_t)m->nv * sizeof *v2t);
+    assert_int_equal(vt_mesh_build_adjacency(m, NULL), VT_OK);
+    int interior = 0;
+    for (size_t i = 0; i < n; i++) {
+        assert_int_equal(adj[i], m->tadj[i]);
+        interior += adj[i] != VT_NONE;
+    }
+    for (vt_idx v = 0; v < m->nv; v++)
+        assert_int_equal(v2t[v], m->v2t[v]);
+    /* 2 x 3 x 5 cells of 6 tets; the box has 2 (2*3 + 2*5 + 3*5) squares,
+     * two boundary triangles each */
+    assert_int_equal(m->nt, 180);
+    assert_int_equal((int)n - interior, 4 * (6 + 10 + 15));
+    struct vt_error err = {0};
+    assert_int_equal(vt_mesh_check(m, &err), VT_OK);
+    free(adj);
+    free(v2t);
+    vt_mesh_destroy(m);
+}
+
 static void test_ball_and_shell(void **state)
 {
     (void)state;
@@ -210,6 +245,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_grid_counts_volume),
+        cmocka_unit_test(test_grid_adjacency_matches_faces),
         cmocka_unit_test(test_ball_and_shell),
         cmocka_unit_test(test_check_catches),
         cmocka_unit_test(test_compact),

@@ -654,6 +654,67 @@ static void test_swap_memo(void **state)
     teardown_fx(&fx);
 }
 
+/* A collapse rewrites its cavity through vt_cavity_apply_collapse, which
+ * reads the new adjacency off the old one: over random collapses (of
+ * interior, face, edge vertices alike) and moves, it must leave exactly
+ * what the general face-matching rewrite leaves, slots and free list
+ * included. */
+static void test_collapse_rewrite_matches_general(void **state)
+{
+    (void)state;
+    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    struct fixture fx, gx;
+    setup_with(&fx, varying_aniso, 5);
+    setup_with(&gx, varying_aniso, 5);
+    gx.r.collapse_general = true;
+    uint64_t seed = 4242;
+    int64_t collapses = 0, boundary = 0;
+    for (int it = 0; it < 8000; it++) {
+        struct vt_mesh *m = fx.m, *g = gx.m;
+        vt_idx t;
+        do
+            t = (vt_idx)(next_rand(&seed) % (uint64_t)m->nt);
+        while (!vt_mesh_tet_live(m, t));
+        int e = (int)(next_rand(&seed) % 6), kind = (int)(next_rand(&seed) % 4);
+        vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
+        double d;
+        if (kind == 0) {
+            /* splits and swaps make the configurations the collapses meet */
+            bool x = vt_mesh_nv_live(m) < 600 && vt_op_split(&fx.r, a, b);
+            assert_int_equal(x, vt_mesh_nv_live(g) < 600 && vt_op_split(&gx.r, a, b));
+            assert_int_equal(vt_op_swap_tet(&fx.r, t), vt_op_swap_tet(&gx.r, t));
+        } else if (kind == 1) {
+            assert_int_equal(vt_op_move(&fx.r, a, &d), vt_op_move(&gx.r, a, &d));
+        } else {
+            for (int k = 0; k < 6; k++) { /* the tet's shortest edge */
+                vt_idx c = m->tv[4 * t + E[k][0]], c2 = m->tv[4 * t + E[k][1]];
+                if (vt_remesh_length(&fx.r, c, c2) < vt_remesh_length(&fx.r, a, b))
+                    a = c, b = c2;
+            }
+            bool x = vt_op_collapse(&fx.r, a, b), y = vt_op_collapse(&gx.r, a, b);
+            assert_int_equal(x, y);
+            collapses += x;
+            boundary += x && (m->vbnd[a] || m->vbnd[b]);
+        }
+        assert_int_equal(vt_remesh_sync(&fx.r), VT_OK);
+        assert_int_equal(vt_remesh_sync(&gx.r), VT_OK);
+        assert_int_equal(m->nt, g->nt);
+        assert_int_equal(m->nt_free, g->nt_free);
+        assert_int_equal(m->free_head, g->free_head);
+        assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
+        assert_memory_equal(m->tadj, g->tadj, 4 * (size_t)m->nt * sizeof *m->tadj);
+        assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
+        assert_memory_equal(m->vflag, g->vflag, (size_t)m->nv);
+    }
+    assert_valid(fx.m);
+    print_message("collapses %lld, with a boundary vertex %lld\n", (long long)collapses,
+                  (long long)boundary);
+    assert_true(collapses > 100);
+    assert_true(boundary > 10);
+    teardown_fx(&fx);
+    teardown_fx(&gx);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -666,6 +727,7 @@ int main(void)
         cmocka_unit_test(test_move),
         cmocka_unit_test(test_random_operations),
         cmocka_unit_test(test_swap_memo),
+        cmocka_unit_test(test_collapse_rewrite_matches_general),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
