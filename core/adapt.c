@@ -507,12 +507,10 @@ static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
         vt_idx a = c[i].a, b = c[i].b;
         if ((r->m->vflag[a] | r->m->vflag[b]) & VT_VDEAD)
             continue;
-        /* The length was measured before the neighbours changed: measure
-         * it again where this pass rewrote the surroundings (collapses then
-         * cascade within one pass, which a dual-grid start needs). */
-        if ((vt_remesh_touched(r, a) || vt_remesh_touched(r, b)) &&
-            !(vt_remesh_length(r, a, b) < r->p->coarsen_len))
-            continue;
+        /* The length is still exact: it depends on the two ends' positions
+         * and the background only, and no vertex moves within a pass (the
+         * collapses then cascade within one pass, which a dual-grid start
+         * needs). */
         *done += vt_op_collapse(r, a, b);
     }
     free(c);
