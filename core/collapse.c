@@ -22,6 +22,36 @@ static bool has_vertex(const vt_idx *tv, vt_idx v)
     return tv[0] == v || tv[1] == v || tv[2] == v || tv[3] == v;
 }
 
+/* The walk of a's ball while planning a into b: each tet goes to the old
+ * ones; one holding b dies, any other becomes a new tet with b for a,
+ * which must be valid.  Stops at the first invalid one or an overfull
+ * cavity. */
+struct gather {
+    const struct vt_mesh *m;
+    struct vt_cavity_plan *pl;
+    vt_idx a, b;
+    int nshared, pad;
+};
+
+static bool gather_tet(void *ctx, vt_idx t)
+{
+    struct gather *g = ctx;
+    const struct vt_mesh *m = g->m;
+    struct vt_cavity_plan *pl = g->pl;
+    if (pl->nold == VT_CAVITY_MAX)
+        return false;
+    pl->old[pl->nold++] = t;
+    if (has_vertex(&m->tv[4 * t], g->b)) {
+        g->nshared++;
+        return true;
+    }
+    vt_idx *q = &pl->newtv[4 * pl->nnew++];
+    for (int k = 0; k < 4; k++)
+        q[k] = m->tv[4 * t + k] == g->a ? g->b : m->tv[4 * t + k];
+    return vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]], &m->xyz[3 * q[2]],
+                                 &m->xyz[3 * q[3]]);
+}
+
 static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan *pl)
 {
     struct vt_mesh *m = r->m;
@@ -36,30 +66,16 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
         e[d] = m->xyz[3 * b + d] - m->xyz[3 * a + d];
     if (vt_metric_dot(&m->met[6 * a], e) > VT_COLLAPSE_REACH * VT_COLLAPSE_REACH)
         return false;
-    int n = vt_remesh_ball(r, a);
-    if (n <= 0 || n > VT_CAVITY_MAX)
+    /* every new tet valid first (the usual refusal), checked as the walk
+     * finds it: most refusals show within the first few tets */
+    struct gather g = {m, pl, a, b, 0, 0};
+    pl->nold = pl->nnew = 0;
+    int n = vt_remesh_ball_visit(r, a, gather_tet, &g);
+    if (n <= 0)
+        return false;
+    if (g.nshared == 0)
         return false;
     double qnew = INFINITY;
-    pl->nold = n;
-    pl->nnew = 0;
-    int nshared = 0;
-    /* every new tet valid first (the usual refusal), then their qualities */
-    for (int i = 0; i < n; i++) {
-        vt_idx t = r->ball[i];
-        pl->old[i] = t;
-        if (has_vertex(&m->tv[4 * t], b)) {
-            nshared++;
-            continue;
-        }
-        vt_idx *q = &pl->newtv[4 * pl->nnew++];
-        for (int k = 0; k < 4; k++)
-            q[k] = m->tv[4 * t + k] == a ? b : m->tv[4 * t + k];
-        if (!vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]],
-                                   &m->xyz[3 * q[2]], &m->xyz[3 * q[3]]))
-            return false;
-    }
-    if (nshared == 0)
-        return false;
     for (int i = 0; i < pl->nnew; i++) {
         const vt_idx *q = &pl->newtv[4 * i];
         pl->q[i] = vt_remesh_quality(m, q[0], q[1], q[2], q[3]);

@@ -176,7 +176,8 @@ static enum vt_status tmark_begin(struct vt_remesh *r)
     return VT_OK;
 }
 
-int vt_remesh_ball(struct vt_remesh *r, vt_idx v)
+int vt_remesh_ball_visit(struct vt_remesh *r, vt_idx v, bool (*visit)(void *, vt_idx),
+                         void *ctx)
 {
     const struct vt_mesh *m = r->m;
     if (tmark_begin(r) != VT_OK)
@@ -194,6 +195,8 @@ int vt_remesh_ball(struct vt_remesh *r, vt_idx v)
     int n = 0;
     r->ball[n++] = t0;
     r->tmark[t0] = r->tgen;
+    if (visit && !visit(ctx, t0))
+        return -2;
     for (int head = 0; head < n; head++) {
         vt_idx t = r->ball[head];
         for (int f = 0; f < 4; f++) {
@@ -211,9 +214,16 @@ int vt_remesh_ball(struct vt_remesh *r, vt_idx v)
             }
             r->tmark[a / 4] = r->tgen;
             r->ball[n++] = a / 4;
+            if (visit && !visit(ctx, a / 4))
+                return -2;
         }
     }
     return n;
+}
+
+int vt_remesh_ball(struct vt_remesh *r, vt_idx v)
+{
+    return vt_remesh_ball_visit(r, v, NULL, NULL);
 }
 
 enum vt_status vt_remesh_vmark_begin(struct vt_remesh *r)

@@ -195,6 +195,12 @@ static inline bool vt_remesh_touched(const struct vt_remesh *r, vt_idx v)
  * on allocation failure.  O(ball) thanks to the tet marks. */
 int vt_remesh_ball(struct vt_remesh *r, vt_idx v);
 
+/* vt_remesh_ball, calling visit(ctx, t) on each tet as the walk finds it
+ * (the order of r->ball); a false return stops the walk, and the count is
+ * then -2. */
+int vt_remesh_ball_visit(struct vt_remesh *r, vt_idx v, bool (*visit)(void *, vt_idx),
+                         void *ctx);
+
 /* Starts a new vertex-mark generation; vt_remesh_vmark() then returns
  * whether v was already marked in it, and marks it. */
 enum vt_status vt_remesh_vmark_begin(struct vt_remesh *r);
