@@ -14,6 +14,7 @@
 #include <string.h>
 
 #include "bigmem.h"
+#include "parallel.h"
 
 /* Empties the length cache. */
 static void lslot_clear(struct vt_remesh *r)
@@ -279,6 +280,18 @@ static enum vt_status grow_tq(struct vt_remesh *r, vt_idx n)
     return VT_OK;
 }
 
+static void refresh_chunk(void *ctx, int64_t c, int64_t begin, int64_t end)
+{
+    struct vt_remesh *r = ctx;
+    const struct vt_mesh *m = r->m;
+    (void)c;
+    for (vt_idx t = (vt_idx)begin; t < (vt_idx)end; t++) {
+        r->tq[t] = vt_mesh_tet_live(m, t) ? vt_remesh_tet_quality(m, t) : NAN;
+        r->tnc[t] = -1;
+        r->tswapfail[t] = 0;
+    }
+}
+
 enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r)
 {
     const struct vt_mesh *m = r->m;
@@ -286,12 +299,8 @@ enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r)
     enum vt_status st = grow_tq(r, n > 0 ? n : 1); /* tq != NULL: the cache is on */
     if (st != VT_OK)
         return st;
-    for (vt_idx t = 0; t < m->nt; t++) {
-        r->tq[t] = vt_mesh_tet_live(m, t) ? vt_remesh_tet_quality(m, t) : NAN;
-        r->tnc[t] = -1;
-        r->tswapfail[t] = 0;
-    }
-    return VT_OK;
+    /* each tet on its own: any thread count gives the same values */
+    return vt_parallel_for(r->p ? r->p->threads : 1, m->nt, 16384, refresh_chunk, r);
 }
 
 double vt_remesh_quality(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx c, vt_idx d)
