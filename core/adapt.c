@@ -142,7 +142,7 @@ static enum vt_status measure_edges(struct run *u)
     vt_idx *pairs = NULL;
     double *len = NULL;
     int64_t ne = 0, *todo = NULL;
-    enum vt_status rc = vt_mesh_edges(r->m, &pairs, &ne);
+    enum vt_status rc = vt_mesh_edges_threads(r->m, r->p->threads, &pairs, &ne);
     if (rc != VT_OK)
         return rc;
     if ((rc = vt_remesh_length_cache_fit(r, ne)) != VT_OK)
@@ -399,7 +399,7 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
         len = u->edges.len;
         ne = u->edges.ne;
     } else {
-        if ((rc = vt_mesh_edges(r->m, &own_pairs, &ne)) != VT_OK)
+        if ((rc = vt_mesh_edges_threads(r->m, r->p->threads, &own_pairs, &ne)) != VT_OK)
             return rc;
         int64_t k = 0;
         for (int64_t i = 0; i < ne; i++)

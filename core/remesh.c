@@ -698,68 +698,143 @@ enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
     return cavity_write(r, old, nold, pl->newtv, nnew, pl->q, nf);
 }
 
-enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_t *ne_out)
+/* vt_mesh_edges() in steps: the tets in one slice per thread, every edge
+ * bucketed under its smaller vertex (a counting sort whose slices fill
+ * their own parts of each bucket), then each bucket sorted and
+ * deduplicated.  The result is the sorted set of edges, the same for any
+ * slicing. */
+struct edges_job {
+    const struct vt_mesh *m;
+    int64_t **cnt;  /* per slice, per vertex: count, then fill position */
+    int64_t *start; /* bucket v is [start[v], start[v + 1]) */
+    vt_idx *other;  /* the larger ends */
+    int64_t *out;   /* distinct edges of bucket v, then where they go */
+    vt_idx *pairs;
+};
+
+static const int EDGE[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+
+static void edges_count(void *ctx, int64_t s, int64_t begin, int64_t end)
 {
-    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
-    /* Bucket every tet edge under its smaller vertex (counting sort), then
-     * sort and deduplicate each small bucket. */
-    int64_t *start = calloc((size_t)m->nv + 1, sizeof *start);
-    vt_idx *other = vt_big_malloc(((size_t)6 * m->nt + 1) * sizeof *other);
-    vt_idx *pairs = NULL;
-    if (!start || !other)
-        goto fail;
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (!vt_mesh_tet_live(m, t))
+    struct edges_job *x = ctx;
+    const struct vt_mesh *m = x->m;
+    int64_t *cnt = x->cnt[s];
+    for (int64_t t = begin; t < end; t++) {
+        if (!vt_mesh_tet_live(m, (vt_idx)t))
             continue;
         for (int e = 0; e < 6; e++) {
-            vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
-            start[(a < b ? a : b) + 1]++;
+            vt_idx a = m->tv[4 * t + EDGE[e][0]], b = m->tv[4 * t + EDGE[e][1]];
+            cnt[a < b ? a : b]++;
         }
     }
-    for (vt_idx v = 0; v < m->nv; v++)
-        start[v + 1] += start[v];
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (!vt_mesh_tet_live(m, t))
+}
+
+static void edges_fill(void *ctx, int64_t s, int64_t begin, int64_t end)
+{
+    struct edges_job *x = ctx;
+    const struct vt_mesh *m = x->m;
+    int64_t *pos = x->cnt[s];
+    for (int64_t t = begin; t < end; t++) {
+        if (!vt_mesh_tet_live(m, (vt_idx)t))
             continue;
         for (int e = 0; e < 6; e++) {
-            vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
-            vt_idx lo = a < b ? a : b, hi = a < b ? b : a;
-            other[start[lo]++] = hi;
+            vt_idx a = m->tv[4 * t + EDGE[e][0]], b = m->tv[4 * t + EDGE[e][1]];
+            x->other[pos[a < b ? a : b]++] = a < b ? b : a;
         }
     }
-    int64_t total = m->nv > 0 ? start[m->nv - 1] : 0;
-    pairs = vt_big_malloc(((size_t)2 * total + 2) * sizeof *pairs);
-    if (!pairs)
-        goto fail;
-    int64_t ne = 0, lo = 0;
-    for (vt_idx v = 0; v < m->nv; v++) {
-        int64_t hi = start[v];
+}
+
+static void edges_dedup(void *ctx, int64_t c, int64_t begin, int64_t end)
+{
+    struct edges_job *x = ctx;
+    (void)c;
+    for (int64_t v = begin; v < end; v++) {
+        int64_t lo = x->start[v], hi = x->start[v + 1], k = lo;
         /* insertion sort: buckets hold a few dozen entries */
         for (int64_t i = lo + 1; i < hi; i++) {
-            vt_idx x = other[i];
+            vt_idx y = x->other[i];
             int64_t j = i;
-            while (j > lo && other[j - 1] > x) {
-                other[j] = other[j - 1];
+            while (j > lo && x->other[j - 1] > y) {
+                x->other[j] = x->other[j - 1];
                 j--;
             }
-            other[j] = x;
+            x->other[j] = y;
         }
         for (int64_t i = lo; i < hi; i++)
-            if (i == lo || other[i] != other[i - 1]) {
-                pairs[2 * ne] = v;
-                pairs[2 * ne + 1] = other[i];
-                ne++;
-            }
-        lo = hi;
+            if (i == lo || x->other[i] != x->other[i - 1])
+                x->other[k++] = x->other[i];
+        x->out[v] = k - lo;
     }
-    free(start);
-    free(other);
-    *pairs_out = pairs;
+}
+
+static void edges_write(void *ctx, int64_t c, int64_t begin, int64_t end)
+{
+    struct edges_job *x = ctx;
+    (void)c;
+    for (int64_t v = begin; v < end; v++) {
+        int64_t o = x->out[v], n = x->out[v + 1] - o;
+        for (int64_t i = 0; i < n; i++) {
+            x->pairs[2 * (o + i)] = (vt_idx)v;
+            x->pairs[2 * (o + i) + 1] = x->other[x->start[v] + i];
+        }
+    }
+}
+
+enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
+                                     vt_idx **pairs_out, int64_t *ne_out)
+{
+    int ns = nthreads < 1 ? 1 : nthreads > 64 ? 64 : nthreads;
+    int64_t nv = m->nv, slice = ((int64_t)m->nt + ns - 1) / ns;
+    if (slice < 1)
+        slice = 1;
+    ns = (int)vt_parallel_nchunks(m->nt, slice);
+    int64_t *cnt[64] = {NULL};
+    struct edges_job x = {m, cnt, NULL, NULL, NULL, NULL};
+    enum vt_status rc = VT_ENOMEM;
+    x.start = malloc(((size_t)nv + 1) * sizeof *x.start);
+    x.out = malloc(((size_t)nv + 1) * sizeof *x.out);
+    x.other = vt_big_malloc(((size_t)6 * m->nt + 1) * sizeof *x.other);
+    if (!x.start || !x.out || !x.other)
+        goto done;
+    for (int s = 0; s < ns; s++)
+        if (!(cnt[s] = calloc((size_t)nv + 1, sizeof *cnt[s])))
+            goto done;
+    vt_parallel_for(ns, m->nt, slice, edges_count, &x);
+    int64_t total = 0;
+    for (int64_t v = 0; v < nv; v++) {
+        x.start[v] = total;
+        for (int s = 0; s < ns; s++) {
+            int64_t c = cnt[s][v];
+            cnt[s][v] = total;
+            total += c;
+        }
+    }
+    x.start[nv] = total;
+    vt_parallel_for(ns, m->nt, slice, edges_fill, &x);
+    vt_parallel_for(nthreads, nv, 65536, edges_dedup, &x);
+    int64_t ne = 0;
+    for (int64_t v = 0; v < nv; v++) {
+        int64_t c = x.out[v];
+        x.out[v] = ne;
+        ne += c;
+    }
+    x.out[nv] = ne;
+    if (!(x.pairs = vt_big_malloc(((size_t)2 * ne + 2) * sizeof *x.pairs)))
+        goto done;
+    vt_parallel_for(nthreads, nv, 65536, edges_write, &x);
+    *pairs_out = x.pairs;
     *ne_out = ne;
-    return VT_OK;
-fail:
-    free(start);
-    free(other);
-    free(pairs);
-    return VT_ENOMEM;
+    rc = VT_OK;
+done:
+    for (int s = 0; s < ns; s++)
+        free(cnt[s]);
+    free(x.start);
+    free(x.out);
+    free(x.other);
+    return rc;
+}
+
+enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_t *ne_out)
+{
+    return vt_mesh_edges_threads(m, 1, pairs_out, ne_out);
 }

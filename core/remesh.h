@@ -301,6 +301,9 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp);
 /* Unique edges of the live tets as pairs (a < b), a malloc'ed array of
  * 2 * *ne ids. */
 enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs, int64_t *ne);
+/* The same, on up to nthreads threads (the same result for any count). */
+enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
+                                     vt_idx **pairs, int64_t *ne);
 
 /* Integrated metric lengths of the ne edges in pairs, on nthreads threads. */
 enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_accel *acc,

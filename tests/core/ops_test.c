@@ -715,6 +715,68 @@ static void test_collapse_rewrite_matches_general(void **state)
     teardown_fx(&gx);
 }
 
+static int cmp_pair(const void *x, const void *y)
+{
+    const vt_idx *a = x, *b = y;
+    return a[0] != b[0] ? (a[0] > b[0]) - (a[0] < b[0]) : (a[1] > b[1]) - (a[1] < b[1]);
+}
+
+/* The edge list: on a mesh with dead tet slots (after collapses and
+ * splits), the sorted distinct edges of the live tets, the same on 1, 2
+ * and 3 threads. */
+static void test_mesh_edges(void **state)
+{
+    (void)state;
+    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    struct fixture fx;
+    setup_with(&fx, varying_aniso, 6);
+    struct vt_mesh *m = fx.m;
+    uint64_t seed = 99;
+    int64_t changed = 0;
+    for (int it = 0; it < 400; it++) {
+        vt_idx t;
+        do
+            t = (vt_idx)(next_rand(&seed) % (uint64_t)m->nt);
+        while (!vt_mesh_tet_live(m, t));
+        vt_idx a = m->tv[4 * t], b = m->tv[4 * t + 1 + (int)(next_rand(&seed) % 3)];
+        /* splits first, then collapses: slots die and stay dead */
+        changed += it >= 200 ? vt_op_collapse(&fx.r, a, b) : vt_op_split(&fx.r, a, b);
+        assert_int_equal(vt_remesh_sync(&fx.r), VT_OK);
+    }
+    assert_true(changed > 20);
+    assert_true(m->nt_free > 0);
+    /* brute force: every edge of every live tet, sorted, repeats dropped */
+    vt_idx *all = malloc(12 * (size_t)m->nt * sizeof *all);
+    assert_non_null(all);
+    int64_t n = 0;
+    for (vt_idx u = 0; u < m->nt; u++)
+        if (vt_mesh_tet_live(m, u))
+            for (int e = 0; e < 6; e++) {
+                vt_idx x = m->tv[4 * u + E[e][0]], y = m->tv[4 * u + E[e][1]];
+                all[2 * n] = x < y ? x : y;
+                all[2 * n + 1] = x < y ? y : x;
+                n++;
+            }
+    qsort(all, (size_t)n, 2 * sizeof *all, cmp_pair);
+    int64_t k = 0;
+    for (int64_t i = 0; i < n; i++)
+        if (k == 0 || cmp_pair(&all[2 * i], &all[2 * (k - 1)]) != 0) {
+            all[2 * k] = all[2 * i];
+            all[2 * k + 1] = all[2 * i + 1];
+            k++;
+        }
+    for (int th = 1; th <= 3; th++) {
+        vt_idx *pairs;
+        int64_t ne;
+        assert_int_equal(vt_mesh_edges_threads(m, th, &pairs, &ne), VT_OK);
+        assert_int_equal(ne, k);
+        assert_memory_equal(pairs, all, 2 * (size_t)k * sizeof *all);
+        free(pairs);
+    }
+    free(all);
+    teardown_fx(&fx);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -728,6 +790,7 @@ int main(void)
         cmocka_unit_test(test_random_operations),
         cmocka_unit_test(test_swap_memo),
         cmocka_unit_test(test_collapse_rewrite_matches_general),
+        cmocka_unit_test(test_mesh_edges),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
