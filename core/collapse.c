@@ -30,7 +30,7 @@ struct gather {
     const struct vt_mesh *m;
     struct vt_cavity_plan *pl;
     vt_idx a, b;
-    int nshared, pad;
+    int nshared;
 };
 
 static bool gather_tet(void *ctx, vt_idx t)
@@ -68,7 +68,7 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
         return false;
     /* every new tet valid first (the usual refusal), checked as the walk
      * finds it: most refusals show within the first few tets */
-    struct gather g = {m, pl, a, b, 0, 0};
+    struct gather g = {m, pl, a, b, 0};
     pl->nold = pl->nnew = 0;
     int n = vt_remesh_ball_visit(r, a, gather_tet, &g);
     if (n <= 0)

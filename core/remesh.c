@@ -705,16 +705,19 @@ enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
  * slicing. */
 struct edges_job {
     const struct vt_mesh *m;
-    int64_t **cnt;  /* per slice, per vertex: count, then fill position */
+    int64_t **cnt;  /* per slice, per vertex: count, then fill place */
     int64_t *start; /* bucket v is [start[v], start[v + 1]) */
     vt_idx *other;  /* the larger ends */
     int64_t *out;   /* distinct edges of bucket v, then where they go */
     vt_idx *pairs;
+    bool fill; /* edges_scan: fill the buckets (else count) */
 };
 
 static const int EDGE[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
 
-static void edges_count(void *ctx, int64_t s, int64_t begin, int64_t end)
+/* Over slice s of the tets: counts each edge in its bucket, or (fill)
+ * writes its larger end at the slice's next place in the bucket. */
+static void edges_scan(void *ctx, int64_t s, int64_t begin, int64_t end)
 {
     struct edges_job *x = ctx;
     const struct vt_mesh *m = x->m;
@@ -724,22 +727,10 @@ static void edges_count(void *ctx, int64_t s, int64_t begin, int64_t end)
             continue;
         for (int e = 0; e < 6; e++) {
             vt_idx a = m->tv[4 * t + EDGE[e][0]], b = m->tv[4 * t + EDGE[e][1]];
-            cnt[a < b ? a : b]++;
-        }
-    }
-}
-
-static void edges_fill(void *ctx, int64_t s, int64_t begin, int64_t end)
-{
-    struct edges_job *x = ctx;
-    const struct vt_mesh *m = x->m;
-    int64_t *pos = x->cnt[s];
-    for (int64_t t = begin; t < end; t++) {
-        if (!vt_mesh_tet_live(m, (vt_idx)t))
-            continue;
-        for (int e = 0; e < 6; e++) {
-            vt_idx a = m->tv[4 * t + EDGE[e][0]], b = m->tv[4 * t + EDGE[e][1]];
-            x->other[pos[a < b ? a : b]++] = a < b ? b : a;
+            if (x->fill)
+                x->other[cnt[a < b ? a : b]++] = a < b ? b : a;
+            else
+                cnt[a < b ? a : b]++;
         }
     }
 }
@@ -789,7 +780,7 @@ enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
         slice = 1;
     ns = (int)vt_parallel_nchunks(m->nt, slice);
     int64_t *cnt[64] = {NULL};
-    struct edges_job x = {m, cnt, NULL, NULL, NULL, NULL};
+    struct edges_job x = {m, cnt, NULL, NULL, NULL, NULL, false};
     enum vt_status rc = VT_ENOMEM;
     x.start = malloc(((size_t)nv + 1) * sizeof *x.start);
     x.out = malloc(((size_t)nv + 1) * sizeof *x.out);
@@ -799,7 +790,7 @@ enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
     for (int s = 0; s < ns; s++)
         if (!(cnt[s] = calloc((size_t)nv + 1, sizeof *cnt[s])))
             goto done;
-    vt_parallel_for(ns, m->nt, slice, edges_count, &x);
+    vt_parallel_for(ns, m->nt, slice, edges_scan, &x);
     int64_t total = 0;
     for (int64_t v = 0; v < nv; v++) {
         x.start[v] = total;
@@ -810,7 +801,8 @@ enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
         }
     }
     x.start[nv] = total;
-    vt_parallel_for(ns, m->nt, slice, edges_fill, &x);
+    x.fill = true;
+    vt_parallel_for(ns, m->nt, slice, edges_scan, &x);
     vt_parallel_for(nthreads, nv, 65536, edges_dedup, &x);
     int64_t ne = 0;
     for (int64_t v = 0; v < nv; v++) {
