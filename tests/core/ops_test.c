@@ -493,6 +493,16 @@ static uint64_t next_rand(uint64_t *s)
     return z ^ (z >> 31);
 }
 
+/* A live tet drawn at random. */
+static vt_idx random_live_tet(const struct vt_mesh *m, uint64_t *seed)
+{
+    vt_idx t;
+    do
+        t = (vt_idx)(next_rand(seed) % (uint64_t)m->nt);
+    while (!vt_mesh_tet_live(m, t));
+    return t;
+}
+
 static void varying(const double x[3], double m[6])
 {
     m[0] = 1.0 + 4.0 * x[0] * x[0];
@@ -527,10 +537,7 @@ static void test_random_operations(void **state)
     uint64_t seed = 12345;
     int64_t ok[5] = {0};
     for (int it = 0; it < 3000; it++) {
-        vt_idx t;
-        do
-            t = (vt_idx)(next_rand(&seed) % (uint64_t)m->nt);
-        while (!vt_mesh_tet_live(m, t));
+        vt_idx t = random_live_tet(m, &seed);
         int e = (int)(next_rand(&seed) % 6), kind = (int)(next_rand(&seed) % 5);
         vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
         bool done = false;
@@ -621,10 +628,7 @@ static void test_swap_memo(void **state)
     uint64_t seed = 777;
     int64_t swaps = 0;
     for (int it = 0; it < 4000; it++) {
-        vt_idx t;
-        do
-            t = (vt_idx)(next_rand(&seed) % (uint64_t)m->nt);
-        while (!vt_mesh_tet_live(m, t));
+        vt_idx t = random_live_tet(m, &seed);
         int e = (int)(next_rand(&seed) % 6), kind = (int)(next_rand(&seed) % 8);
         vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
         double d;
@@ -671,10 +675,7 @@ static void test_collapse_rewrite_matches_general(void **state)
     int64_t collapses = 0, boundary = 0;
     for (int it = 0; it < 8000; it++) {
         struct vt_mesh *m = fx.m, *g = gx.m;
-        vt_idx t;
-        do
-            t = (vt_idx)(next_rand(&seed) % (uint64_t)m->nt);
-        while (!vt_mesh_tet_live(m, t));
+        vt_idx t = random_live_tet(m, &seed);
         int e = (int)(next_rand(&seed) % 6), kind = (int)(next_rand(&seed) % 4);
         vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
         double d;
@@ -734,10 +735,7 @@ static void test_mesh_edges(void **state)
     uint64_t seed = 99;
     int64_t changed = 0;
     for (int it = 0; it < 400; it++) {
-        vt_idx t;
-        do
-            t = (vt_idx)(next_rand(&seed) % (uint64_t)m->nt);
-        while (!vt_mesh_tet_live(m, t));
+        vt_idx t = random_live_tet(m, &seed);
         vt_idx a = m->tv[4 * t], b = m->tv[4 * t + 1 + (int)(next_rand(&seed) % 3)];
         /* splits first, then collapses: slots die and stay dead */
         changed += it >= 200 ? vt_op_collapse(&fx.r, a, b) : vt_op_split(&fx.r, a, b);
