@@ -20,6 +20,8 @@
 #include "adapt.h"
 
 #include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
@@ -489,6 +491,168 @@ static enum vt_status compact_if_sparse(struct run *u)
     return VT_OK;
 }
 
+/* A bulk coarsening pass (p->bulk_collapse_min): the box is cut across z
+ * into VT_SLABS slabs; a candidate whose two ends lie in one slab belongs
+ * to it.  The even slabs run at once, each on a worker taking its own
+ * candidates in the pass's order, then the odd ones; a collapse whose
+ * rewrite would write beyond its slab widened by VT_SLAB_MARGIN of its
+ * thickness, and every candidate across two slabs, waits for the
+ * sequential rest of the pass, again in the pass's order.  Two slabs of
+ * one parity are a slab apart and widened by less than half of it, so what
+ * one writes the other neither writes nor reads (vt_op_collapse_in): each
+ * slab's result, its order of freed slots included, is the same on any
+ * thread, and the freed slots join the free list slab by slab.  On the
+ * 100^3 dual grid about 95% of the collapses happen in the slabs. */
+#define VT_SLABS 8
+#define VT_SLAB_MARGIN 0.45
+
+struct slabs {
+    struct run *u;
+    const struct eitem *c;
+    int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
+    int64_t start[VT_SLABS + 1];
+    uint8_t *later; /* per candidate: for the sequential rest */
+    double width;
+    int parity;
+    uint32_t clock0; /* the clock at the start, every slab's first */
+    struct vt_remesh **w;
+    struct vt_mesh *wm;
+    bool *busy;
+    int nw;
+    pthread_mutex_t lock;
+    atomic_bool stop;
+    /* per slab: its freed slots (a list through tadj) and counters */
+    vt_idx head[VT_SLABS], nfree[VT_SLABS];
+    int64_t done[VT_SLABS];
+    uint32_t clock[VT_SLABS];
+};
+
+static int slab_of(const struct slabs *sl, const struct vt_mesh *m, vt_idx v)
+{
+    int s = (int)floor(m->xyz[3 * v + 2] / sl->width);
+    return s < 0 ? 0 : s >= VT_SLABS ? VT_SLABS - 1 : s;
+}
+
+static void slab_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
+{
+    struct slabs *sl = ctx;
+    (void)begin, (void)end;
+    int s = 2 * (int)chunk + sl->parity;
+    pthread_mutex_lock(&sl->lock);
+    int k = 0;
+    while (sl->busy[k])
+        k++;
+    sl->busy[k] = true;
+    pthread_mutex_unlock(&sl->lock);
+    struct vt_remesh *w = sl->w[k];
+    const struct vt_mesh *m = w->m;
+    double mg = VT_SLAB_MARGIN * sl->width;
+    const double lo[3] = {-INFINITY, -INFINITY, s == 0 ? -INFINITY : s * sl->width - mg},
+                 hi[3] = {INFINITY, INFINITY,
+                          s == VT_SLABS - 1 ? INFINITY : (s + 1) * sl->width + mg};
+    w->clock = sl->clock0;
+    int64_t done = 0;
+    for (int64_t j = sl->start[s]; j < sl->start[s + 1]; j++) {
+        if ((j - sl->start[s]) % CANCEL_EVERY == 0 &&
+            (atomic_load(&sl->stop) || cancelled(sl->u))) {
+            atomic_store(&sl->stop, true);
+            break;
+        }
+        int64_t i = sl->idx[j];
+        vt_idx a = sl->c[i].a, b = sl->c[i].b;
+        if ((m->vflag[a] | m->vflag[b]) & VT_VDEAD)
+            continue;
+        int rc = vt_op_collapse_in(w, a, b, lo, hi);
+        if (rc < 0)
+            sl->later[i] = 1;
+        else
+            done += rc;
+    }
+    sl->head[s] = w->m->free_head;
+    sl->nfree[s] = w->m->nt_free;
+    w->m->free_head = VT_NONE;
+    w->m->nt_free = 0;
+    sl->done[s] = done;
+    sl->clock[s] = w->clock;
+    pthread_mutex_lock(&sl->lock);
+    sl->busy[k] = false;
+    pthread_mutex_unlock(&sl->lock);
+}
+
+/* The slab part of a bulk pass over c[0..n); the candidates left for the
+ * sequential rest get later[i] = 1. */
+static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_t n,
+                                    uint8_t *later, int64_t *done)
+{
+    struct vt_remesh *r = &u->r;
+    struct vt_mesh *m = r->m;
+    struct slabs sl = {.u = u, .c = c, .later = later, .clock0 = r->clock};
+    sl.width = m->box_hi[2] / VT_SLABS;
+    sl.nw = r->p->threads < VT_SLABS / 2 ? r->p->threads : VT_SLABS / 2;
+    enum vt_status rc = VT_ENOMEM;
+    int64_t cnt[VT_SLABS] = {0};
+    sl.idx = vt_big_malloc(((size_t)n + 1) * sizeof *sl.idx);
+    sl.w = calloc((size_t)sl.nw, sizeof *sl.w);
+    sl.wm = calloc((size_t)sl.nw, sizeof *sl.wm);
+    sl.busy = calloc((size_t)sl.nw, sizeof *sl.busy);
+    if (!sl.idx || !sl.w || !sl.wm || !sl.busy)
+        goto done;
+    for (int k = 0; k < sl.nw; k++)
+        if (!(sl.w[k] = malloc(sizeof *sl.w[k])) ||
+            vt_remesh_worker_init(sl.w[k], &sl.wm[k], r) != VT_OK) {
+            free(sl.w[k]);
+            sl.w[k] = NULL;
+            goto done;
+        }
+    for (int64_t i = 0; i < n; i++) {
+        int sa = slab_of(&sl, m, c[i].a);
+        if (sa == slab_of(&sl, m, c[i].b))
+            cnt[sa]++;
+        else
+            later[i] = 1;
+    }
+    sl.start[0] = 0;
+    for (int s = 0; s < VT_SLABS; s++)
+        sl.start[s + 1] = sl.start[s] + cnt[s];
+    int64_t fill[VT_SLABS];
+    memcpy(fill, sl.start, sizeof fill);
+    for (int64_t i = 0; i < n; i++)
+        if (!later[i])
+            sl.idx[fill[slab_of(&sl, m, c[i].a)]++] = i;
+    pthread_mutex_init(&sl.lock, NULL);
+    atomic_init(&sl.stop, false);
+    for (sl.parity = 0; sl.parity < 2; sl.parity++)
+        vt_parallel_for(sl.nw, VT_SLABS / 2, 1, slab_run, &sl);
+    pthread_mutex_destroy(&sl.lock);
+    /* the freed slots, slab by slab; the counters */
+    for (int s = 0; s < VT_SLABS; s++) {
+        if (sl.nfree[s] > 0) {
+            vt_idx tail = sl.head[s];
+            while (m->tadj[4 * tail] != VT_NONE)
+                tail = m->tadj[4 * tail];
+            m->tadj[4 * tail] = m->free_head;
+            m->free_head = sl.head[s];
+            m->nt_free += sl.nfree[s];
+        }
+        *done += sl.done[s];
+        r->n_collapse += sl.done[s];
+        if (sl.clock[s] > r->clock)
+            r->clock = sl.clock[s];
+    }
+    rc = atomic_load(&sl.stop) ? VT_ECANCELLED : VT_OK;
+done:
+    for (int k = 0; sl.w && k < sl.nw; k++)
+        if (sl.w[k]) {
+            vt_remesh_worker_cleanup(sl.w[k]);
+            free(sl.w[k]);
+        }
+    free(sl.w);
+    free(sl.wm);
+    free(sl.busy);
+    free(sl.idx);
+    return rc;
+}
+
 static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
 {
     struct vt_remesh *r = &u->r;
@@ -499,11 +663,27 @@ static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
     if (rc != VT_OK)
         return rc;
     vt_remesh_new_pass(r);
+    uint8_t *later = NULL;
+    if (r->p->bulk_collapse_min > 0 && n >= r->p->bulk_collapse_min) {
+        if (!(later = vt_big_malloc((size_t)n + 1))) {
+            free(c);
+            return VT_ENOMEM;
+        }
+        memset(later, 0, (size_t)n + 1);
+        if ((rc = coarsen_slabs(u, c, n, later, done)) != VT_OK) {
+            free(later);
+            free(c);
+            return rc;
+        }
+    }
     for (int64_t i = 0; i < n; i++) {
         if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+            free(later);
             free(c);
             return VT_ECANCELLED;
         }
+        if (later && !later[i])
+            continue;
         vt_idx a = c[i].a, b = c[i].b;
         if ((r->m->vflag[a] | r->m->vflag[b]) & VT_VDEAD)
             continue;
@@ -513,6 +693,7 @@ static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
          * needs). */
         *done += vt_op_collapse(r, a, b);
     }
+    free(later);
     free(c);
     return compact_if_sparse(u);
 }
@@ -916,7 +1097,15 @@ enum vt_status vt_adapt_estimate(const struct vt_volume *vol,
     /* the length cache: two slots per edge (1.2 per tet), up to its cap */
     double lcache = fmin(2.4 * mesh_tets, (double)((size_t)1 << VT_LSLOTS_MAX_LOG2)) *
                     (double)sizeof(struct vt_len_slot);
-    out->peak_bytes =
-        nvox * (4.0 + 24.0) + mesh_tets * 128.0 + mesh_tets / 5.5 * 90.0 + lcache;
+    /* a bulk coarsening pass (about 1.2 edges per tet, nearly all short on
+     * a dual grid): per slab worker, tet and vertex marks and a length
+     * cache */
+    double workers = 0;
+    if (p.bulk_collapse_min > 0 && 1.2 * mesh_tets >= p.bulk_collapse_min) {
+        int nw = p.threads < VT_SLABS / 2 ? p.threads : VT_SLABS / 2;
+        workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / 5.5 + lcache);
+    }
+    out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 128.0 + mesh_tets / 5.5 * 90.0 +
+                      lcache + workers;
     return VT_OK;
 }

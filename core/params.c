@@ -3,6 +3,7 @@
 #include "params.h"
 
 #include <errno.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -45,6 +46,9 @@ const struct vt_param_desc VT_PARAMS[] = {
     P("relaxation", VT_PT_DOUBLE, relaxation, NULL, "vertex move relaxation, (0, 2] (1)"),
     P("split_guard", VT_PT_BOOL, split_guard, NULL,
       "split only edges longer than 2 coarsen_len too, so the halves stay (true)"),
+    P("bulk_collapse_min", VT_PT_INT, bulk_collapse_min, NULL,
+      "coarsening passes with this many candidates run in slabs on the threads, "
+      "0 = never (1000000)"),
     P("threads", VT_PT_INT, threads, NULL,
       "worker threads (1); output independent of it"),
 };
@@ -72,6 +76,7 @@ void vt_params_default(struct vt_params *p)
     p->coarsen_max = 10;
     p->relaxation = 1.0;
     p->split_guard = true;
+    p->bulk_collapse_min = 1000000;
     p->threads = 1;
 }
 
@@ -219,6 +224,7 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
     TRY(check_int(err, "refine_max", p->refine_max, 0, 1000));
     TRY(check_int(err, "coarsen_max", p->coarsen_max, 0, 1000));
     TRY(check_range(err, "relaxation", p->relaxation, 0, false, 2));
+    TRY(check_int(err, "bulk_collapse_min", p->bulk_collapse_min, 0, INT_MAX));
     TRY(check_int(err, "threads", p->threads, 1, 256));
 #undef TRY
     return VT_OK;

@@ -76,6 +76,50 @@ void vt_remesh_cleanup(struct vt_remesh *r)
     r->ball = r->ball2 = r->shell = NULL;
 }
 
+enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
+                                     const struct vt_remesh *r)
+{
+    memcpy(w, r, offsetof(struct vt_remesh, plan));
+    *wm = *r->m;
+    wm->free_head = VT_NONE;
+    wm->nt_free = 0;
+    w->m = wm;
+    w->tmark = w->vmark = NULL;
+    w->tmark_cap = w->vmark_cap = 0;
+    w->tgen = w->vgen = 0;
+    w->record_created = false;
+    w->created = NULL;
+    w->ncreated = w->created_cap = 0;
+    w->n_split = w->n_collapse = w->n_swap = w->n_move = 0;
+    w->swap_memo_known = w->swap_memo_wrong = 0;
+    w->ball = w->ball2 = w->shell = NULL;
+    w->ball_cap = w->ball2_cap = w->shell_cap = 0;
+    w->lslot = malloc((r->lslot_mask + 1) * sizeof *w->lslot);
+    w->fslot = malloc(VT_FSLOTS * sizeof *w->fslot);
+    if (!w->lslot || !w->fslot) {
+        vt_remesh_worker_cleanup(w);
+        return VT_ENOMEM;
+    }
+    lslot_clear(w);
+    return VT_OK;
+}
+
+void vt_remesh_worker_cleanup(struct vt_remesh *w)
+{
+    free(w->tmark);
+    free(w->vmark);
+    free(w->created);
+    free(w->ball);
+    free(w->ball2);
+    free(w->shell);
+    free(w->lslot);
+    free(w->fslot);
+    w->tmark = w->vmark = NULL;
+    w->created = w->ball = w->ball2 = w->shell = NULL;
+    w->lslot = NULL;
+    w->fslot = NULL;
+}
+
 enum vt_status vt_remesh_sync(struct vt_remesh *r)
 {
     if (r->m->nv <= r->vstamp_cap)

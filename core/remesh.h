@@ -278,6 +278,30 @@ bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b);
  * longer than refine_len. */
 bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b);
 
+/* vt_op_collapse for concurrent use on disjoint regions: the same
+ * decision, but when the rewrite would write a tet with a vertex outside
+ * the box [lo, hi] nothing is done and -1 is returned (else 1 done, 0
+ * refused).  Several workers (vt_remesh_worker_init) may run it at once on
+ * one mesh when each has its own box, the boxes are disjoint, and each
+ * edge ab has both ends in its worker's core, a region whose distance to
+ * every other worker's box is positive: a plan reads the balls of a and b
+ * (tets holding a core vertex, which no other worker writes), positions
+ * and the background (fixed while no vertex moves), and a rewrite writes
+ * only tets whose vertices lie in the worker's box. */
+int vt_op_collapse_in(struct vt_remesh *r, vt_idx a, vt_idx b, const double lo[3],
+                      const double hi[3]);
+
+/* A worker for vt_op_collapse_in: it shares r's mesh arrays and caches and
+ * has its own scratch, marks and length cache, and a free list of its own
+ * in *wm, a copy of r's mesh header whose list starts empty (a collapse
+ * frees more tets than it writes, and its new tets take the slots it just
+ * freed, so a worker never grows the mesh and its slots are those a
+ * sequential run gives).  The caller hands the slots a worker freed back
+ * to r's mesh (wm->free_head, nt_free) and adds its counters and clock. */
+enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
+                                     const struct vt_remesh *r);
+void vt_remesh_worker_cleanup(struct vt_remesh *w);
+
 /* Edge removal: replaces the shell of ab (closed with 3..7 tets, or a fan
  * of 2..6 tets on a box face) by the best triangulation of its ring, if that
  * raises the worst quality.  t0 is a tet holding ab, or VT_NONE to find one. */

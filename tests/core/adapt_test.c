@@ -169,6 +169,49 @@ static void test_threads_bitwise(void **state)
     vt_volume_destroy(vol);
 }
 
+/* A bulk coarsening pass (in slabs on the threads) from the 30^3 dual
+ * grid: a valid mesh, the same on 1, 2 and 3 threads, of the size the
+ * sequential pass gives, but not its mesh (the slabs ran: another order). */
+static void test_bulk_collapse(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = sphere(30);
+    struct vt_params p;
+    struct vt_mesh *m[3] = {NULL}, *seq = NULL;
+    struct vt_stats st[3], ss;
+    for (int k = 0; k < 3; k++) {
+        vt_params_default(&p);
+        p.initial = VT_INITIAL_DUAL;
+        p.bulk_collapse_min = 1000;
+        p.threads = k + 1;
+        assert_int_equal(vt_adapt_run(vol, &p, NULL, &m[k], &st[k], NULL), VT_OK);
+        assert_valid(m[k]);
+    }
+    for (int k = 1; k < 3; k++) {
+        assert_int_equal(m[k]->nv, m[0]->nv);
+        assert_int_equal(m[k]->nt, m[0]->nt);
+        assert_memory_equal(m[k]->xyz, m[0]->xyz, 3 * sizeof(double) * (size_t)m[0]->nv);
+        assert_memory_equal(m[k]->tv, m[0]->tv, 4 * sizeof(vt_idx) * (size_t)m[0]->nt);
+        assert_int_equal(st[k].n_collapse, st[0].n_collapse);
+    }
+    p.bulk_collapse_min = 0;
+    p.threads = 2;
+    assert_int_equal(vt_adapt_run(vol, &p, NULL, &seq, &ss, NULL), VT_OK);
+    assert_valid(seq);
+    print_message("30^3 dual: %lld vertices %.3f in band from the slabs, %lld %.3f from "
+                  "one sequential pass\n",
+                  (long long)st[0].nv, st[0].len_in_band, (long long)ss.nv,
+                  ss.len_in_band);
+    assert_true(seq->nv != m[0]->nv ||
+                memcmp(seq->xyz, m[0]->xyz, 3 * sizeof(double) * (size_t)seq->nv) != 0);
+    assert_true(2 * st[0].nv > ss.nv && st[0].nv < 2 * ss.nv);
+    assert_true(st[0].len_in_band > ss.len_in_band - 0.05);
+    for (int k = 0; k < 3; k++)
+        vt_mesh_destroy(m[k]);
+    vt_mesh_destroy(seq);
+    vt_volume_destroy(vol);
+}
+
 static void test_cancel(void **state)
 {
     (void)state;
@@ -430,8 +473,9 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_params_rules),    cmocka_unit_test(test_estimate),
         cmocka_unit_test(test_sphere_40),       cmocka_unit_test(test_iso_finds_the_band),
-        cmocka_unit_test(test_threads_bitwise), cmocka_unit_test(test_cancel),
-        cmocka_unit_test(test_stages_and_dual), cmocka_unit_test(test_analytic_shock),
+        cmocka_unit_test(test_threads_bitwise), cmocka_unit_test(test_bulk_collapse),
+        cmocka_unit_test(test_cancel),          cmocka_unit_test(test_stages_and_dual),
+        cmocka_unit_test(test_analytic_shock),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

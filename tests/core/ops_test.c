@@ -716,6 +716,75 @@ static void test_collapse_rewrite_matches_general(void **state)
     teardown_fx(&gx);
 }
 
+/* vt_op_collapse_in on a worker: inside its box (a slab across z) it
+ * decides and writes as vt_op_collapse does on a twin mesh, and a collapse
+ * that would write a tet with a vertex outside is left undone (-1, the
+ * mesh untouched).  The slots the worker freed, handed back, leave both
+ * meshes with the same free slots and valid. */
+static void test_collapse_in_box(void **state)
+{
+    (void)state;
+    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    struct fixture fx, gx;
+    setup_with(&fx, varying, 13);
+    setup_with(&gx, varying, 13);
+    struct vt_remesh *w = malloc(sizeof *w);
+    assert_non_null(w);
+    struct vt_mesh wm;
+    assert_int_equal(vt_remesh_worker_init(w, &wm, &gx.r), VT_OK);
+    const double lo[3] = {-INFINITY, -INFINITY, 0.9}, hi[3] = {INFINITY, INFINITY, 2.1};
+    uint64_t seed = 99;
+    int done = 0, outside = 0, refused = 0;
+    for (int it = 0; it < 3000; it++) {
+        struct vt_mesh *m = fx.m, *g = gx.m;
+        vt_idx t = random_live_tet(m, &seed);
+        int e = (int)(next_rand(&seed) % 6);
+        vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
+        if (it % 2)
+            for (int k = 0; k < 6; k++) { /* the tet's shortest edge */
+                vt_idx c = m->tv[4 * t + E[k][0]], c2 = m->tv[4 * t + E[k][1]];
+                if (vt_remesh_length(&fx.r, c, c2) < vt_remesh_length(&fx.r, a, b))
+                    a = c, b = c2;
+            }
+        int x = vt_op_collapse_in(w, a, b, lo, hi);
+        if (x < 0) {
+            outside++;
+        } else {
+            assert_int_equal(x, vt_op_collapse(&fx.r, a, b));
+            done += x;
+            refused += x == 0;
+        }
+        assert_int_equal(m->nt, g->nt);
+        assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
+        assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
+        assert_memory_equal(m->vflag, g->vflag, (size_t)m->nv);
+        for (vt_idx u = 0; u < m->nt; u++)
+            if (vt_mesh_tet_live(m, u)) {
+                assert_memory_equal(&m->tadj[4 * u], &g->tadj[4 * u],
+                                    4 * sizeof *m->tadj);
+                assert_true(fx.r.tq[u] == gx.r.tq[u]);
+            }
+    }
+    print_message("in the slab: %d collapses, %d refused, %d beyond it\n", done, refused,
+                  outside);
+    assert_true(done > 20 && refused > 20 && outside > 20);
+    assert_int_equal(w->n_collapse, done);
+    /* hand the worker's freed slots back, as a bulk pass does */
+    assert_int_equal(gx.m->nt_free + wm.nt_free, fx.m->nt_free);
+    vt_idx tail = wm.free_head;
+    while (gx.m->tadj[4 * tail] != VT_NONE)
+        tail = gx.m->tadj[4 * tail];
+    gx.m->tadj[4 * tail] = gx.m->free_head;
+    gx.m->free_head = wm.free_head;
+    gx.m->nt_free += wm.nt_free;
+    assert_valid(gx.m);
+    assert_valid(fx.m);
+    vt_remesh_worker_cleanup(w);
+    free(w);
+    teardown_fx(&fx);
+    teardown_fx(&gx);
+}
+
 static int cmp_pair(const void *x, const void *y)
 {
     const vt_idx *a = x, *b = y;
@@ -788,6 +857,7 @@ int main(void)
         cmocka_unit_test(test_random_operations),
         cmocka_unit_test(test_swap_memo),
         cmocka_unit_test(test_collapse_rewrite_matches_general),
+        cmocka_unit_test(test_collapse_in_box),
         cmocka_unit_test(test_mesh_edges),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
