@@ -378,6 +378,66 @@ static int cmp_short_first(const void *x, const void *y)
     return -cmp_long_first(x, y);
 }
 
+/* Splits c[0..n) in place around a sampled pivot: returns k with c[0..k)
+ * before the pivot and c[k..n) not before it. */
+static int64_t split_items(struct eitem *c, int64_t n,
+                           int (*cmp)(const void *, const void *))
+{
+    struct eitem smp[63];
+    for (int i = 0; i < 63; i++)
+        smp[i] = c[(n - 1) * i / 62];
+    qsort(smp, 63, sizeof *smp, cmp);
+    const struct eitem pv = smp[31];
+    int64_t i = 0, j = n - 1;
+    for (;;) {
+        while (i <= j && cmp(&c[i], &pv) < 0)
+            i++;
+        while (i <= j && cmp(&c[j], &pv) >= 0)
+            j--;
+        if (i >= j)
+            return i;
+        struct eitem x = c[i];
+        c[i++] = c[j];
+        c[j--] = x;
+    }
+}
+
+struct sort_job {
+    struct eitem *c;
+    int64_t start[9]; /* part k is c[start[k], start[k + 1]) */
+    int (*cmp)(const void *, const void *);
+};
+
+static void sort_part(void *ctx, int64_t k, int64_t begin, int64_t end)
+{
+    struct sort_job *j = ctx;
+    (void)begin, (void)end;
+    qsort(j->c + j->start[k], (size_t)(j->start[k + 1] - j->start[k]), sizeof *j->c,
+          j->cmp);
+}
+
+/* Sorts c[0..n) by cmp on up to nthreads threads: split around pivots into
+ * up to 8 parts, each sorted on its own.  cmp is a total order on distinct
+ * edges, so the result is the one sorted order, whatever the split. */
+static void sort_items(struct eitem *c, int64_t n, int (*cmp)(const void *, const void *),
+                       int nthreads)
+{
+    struct sort_job j = {c, {0, n}, cmp};
+    int parts = 1;
+    while (parts < nthreads && parts < 8 && n >= (int64_t)parts << 17) {
+        int64_t start[9];
+        for (int k = 0; k < parts; k++) {
+            start[2 * k] = j.start[k];
+            start[2 * k + 1] = j.start[k] + split_items(c + j.start[k],
+                                                        j.start[k + 1] - j.start[k], cmp);
+        }
+        start[2 * parts] = n;
+        parts *= 2;
+        memcpy(j.start, start, (size_t)(parts + 1) * sizeof *start);
+    }
+    vt_parallel_for(nthreads, parts, 1, sort_part, &j);
+}
+
 /* Edges whose integrated length is beyond the threshold (above it when
  * longer, else below), sorted for processing.  With touched_only, only the
  * edges with an end touched in the current pass are measured: a later
@@ -429,7 +489,7 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
     for (int64_t i = 0; i < ne; i++)
         if (longer ? len[i] > thr : len[i] < thr)
             c[n++] = (struct eitem){len[i], pairs[2 * i], pairs[2 * i + 1]};
-    qsort(c, (size_t)n, sizeof *c, longer ? cmp_long_first : cmp_short_first);
+    sort_items(c, n, longer ? cmp_long_first : cmp_short_first, r->p->threads);
     *out = c;
     *nout = n;
 done:
