@@ -562,7 +562,7 @@ static enum vt_status compact_if_sparse(struct run *u)
  * one writes the other neither writes nor reads (vt_op_collapse_in): each
  * slab's result, its order of freed slots included, is the same on any
  * thread, and the freed slots join the free list slab by slab.  On the
- * 100^3 dual grid about 95% of the collapses happen in the slabs. */
+ * 100^3 dual grid, 95% of the run's collapses happen in the slabs. */
 #define VT_SLABS 8
 #define VT_SLAB_MARGIN 0.45
 
