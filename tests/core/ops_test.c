@@ -493,6 +493,21 @@ static uint64_t next_rand(uint64_t *s)
     return z ^ (z >> 31);
 }
 
+/* The six edges of a tet, by local vertex. */
+static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+
+/* The shortest edge of tet t in fx's metric into *a, *b, which hold one of
+ * its edges (kept on a tie). */
+static void shortest_edge(struct fixture *fx, vt_idx t, vt_idx *a, vt_idx *b)
+{
+    const vt_idx *tv = &fx->m->tv[4 * t];
+    for (int k = 0; k < 6; k++) {
+        vt_idx c = tv[E[k][0]], c2 = tv[E[k][1]];
+        if (vt_remesh_length(&fx->r, c, c2) < vt_remesh_length(&fx->r, *a, *b))
+            *a = c, *b = c2;
+    }
+}
+
 /* A live tet drawn at random. */
 static vt_idx random_live_tet(const struct vt_mesh *m, uint64_t *seed)
 {
@@ -530,7 +545,6 @@ static void varying_aniso(const double x[3], double m[6])
 static void test_random_operations(void **state)
 {
     (void)state;
-    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
     struct fixture fx;
     setup_with(&fx, varying_aniso, 5);
     struct vt_mesh *m = fx.m;
@@ -620,7 +634,6 @@ static void test_random_operations(void **state)
 static void test_swap_memo(void **state)
 {
     (void)state;
-    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
     struct fixture fx;
     setup_with(&fx, varying_aniso, 5);
     struct vt_mesh *m = fx.m;
@@ -666,7 +679,6 @@ static void test_swap_memo(void **state)
 static void test_collapse_rewrite_matches_general(void **state)
 {
     (void)state;
-    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
     struct fixture fx, gx;
     setup_with(&fx, varying_aniso, 5);
     setup_with(&gx, varying_aniso, 5);
@@ -687,11 +699,7 @@ static void test_collapse_rewrite_matches_general(void **state)
         } else if (kind == 1) {
             assert_int_equal(vt_op_move(&fx.r, a, &d), vt_op_move(&gx.r, a, &d));
         } else {
-            for (int k = 0; k < 6; k++) { /* the tet's shortest edge */
-                vt_idx c = m->tv[4 * t + E[k][0]], c2 = m->tv[4 * t + E[k][1]];
-                if (vt_remesh_length(&fx.r, c, c2) < vt_remesh_length(&fx.r, a, b))
-                    a = c, b = c2;
-            }
+            shortest_edge(&fx, t, &a, &b);
             bool x = vt_op_collapse(&fx.r, a, b), y = vt_op_collapse(&gx.r, a, b);
             assert_int_equal(x, y);
             collapses += x;
@@ -724,7 +732,6 @@ static void test_collapse_rewrite_matches_general(void **state)
 static void test_collapse_in_box(void **state)
 {
     (void)state;
-    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
     struct fixture fx, gx;
     setup_with(&fx, varying, 13);
     setup_with(&gx, varying, 13);
@@ -741,11 +748,7 @@ static void test_collapse_in_box(void **state)
         int e = (int)(next_rand(&seed) % 6);
         vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
         if (it % 2)
-            for (int k = 0; k < 6; k++) { /* the tet's shortest edge */
-                vt_idx c = m->tv[4 * t + E[k][0]], c2 = m->tv[4 * t + E[k][1]];
-                if (vt_remesh_length(&fx.r, c, c2) < vt_remesh_length(&fx.r, a, b))
-                    a = c, b = c2;
-            }
+            shortest_edge(&fx, t, &a, &b);
         int x = vt_op_collapse_in(w, a, b, lo, hi);
         if (x < 0) {
             outside++;
@@ -797,7 +800,6 @@ static int cmp_pair(const void *x, const void *y)
 static void test_mesh_edges(void **state)
 {
     (void)state;
-    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
     struct fixture fx;
     setup_with(&fx, varying_aniso, 6);
     struct vt_mesh *m = fx.m;
