@@ -41,39 +41,41 @@ enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
     return st != VT_OK ? st : vt_remesh_sync(r);
 }
 
+/* Frees what a worker owns as well: scratch, marks and length cache. */
+static void free_own(struct vt_remesh *r)
+{
+    free(r->tmark);
+    free(r->vmark);
+    free(r->created);
+    free(r->ball);
+    free(r->ball2);
+    free(r->shell);
+    free(r->lslot);
+    free(r->fslot);
+    r->tmark = r->vmark = NULL;
+    r->created = r->ball = r->ball2 = r->shell = NULL;
+    r->lslot = NULL;
+    r->lslot_mask = 0;
+    r->fslot = NULL;
+}
+
 void vt_remesh_cleanup(struct vt_remesh *r)
 {
     if (!r)
         return;
     vt_length_accel_cleanup(&r->acc);
-    free(r->tmark);
-    free(r->vmark);
-    free(r->created);
-    r->tmark = r->vmark = NULL;
-    r->created = NULL;
+    free_own(r);
     free(r->vstamp);
     free(r->vmoved);
-    r->vmoved = NULL;
     free(r->vver);
-    r->vver = NULL;
     free(r->vchange);
-    r->vchange = NULL;
     free(r->tswapfail);
-    r->tswapfail = NULL;
-    free(r->lslot);
-    r->lslot = NULL;
-    r->lslot_mask = 0;
-    free(r->ball);
-    free(r->ball2);
-    free(r->shell);
-    free(r->fslot);
-    r->fslot = NULL;
     free(r->tq);
     free(r->tnc);
+    r->vstamp = r->vver = r->vchange = r->tswapfail = NULL;
+    r->vmoved = NULL;
     r->tq = r->tnc = NULL;
     r->tq_cap = 0;
-    r->vstamp = NULL;
-    r->ball = r->ball2 = r->shell = NULL;
 }
 
 enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
@@ -106,18 +108,7 @@ enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
 
 void vt_remesh_worker_cleanup(struct vt_remesh *w)
 {
-    free(w->tmark);
-    free(w->vmark);
-    free(w->created);
-    free(w->ball);
-    free(w->ball2);
-    free(w->shell);
-    free(w->lslot);
-    free(w->fslot);
-    w->tmark = w->vmark = NULL;
-    w->created = w->ball = w->ball2 = w->shell = NULL;
-    w->lslot = NULL;
-    w->fslot = NULL;
+    free_own(w);
 }
 
 enum vt_status vt_remesh_sync(struct vt_remesh *r)
