@@ -454,84 +454,62 @@ void vt_metric_mean4(const double *m0, const double *m1, const double *m2,
         out[q] = 0.25 * (m0[q] + m1[q] + m2[q] + m3[q]);
 }
 
-/* Solves the 6x6 system a x = b by Gaussian elimination with partial
- * pivoting; false when a pivot is below tol (rows are O(1) here). */
-static bool solve6(double a[6][6], double b[6], double x[6], double tol)
-{
-    for (int c = 0; c < 6; c++) {
-        int piv = c;
-        for (int r = c + 1; r < 6; r++)
-            if (fabs(a[r][c]) > fabs(a[piv][c]))
-                piv = r;
-        if (!(fabs(a[piv][c]) > tol))
-            return false;
-        if (piv != c) {
-            for (int q = 0; q < 6; q++) {
-                double t = a[c][q];
-                a[c][q] = a[piv][q];
-                a[piv][q] = t;
-            }
-            double t = b[c];
-            b[c] = b[piv];
-            b[piv] = t;
-        }
-        for (int r = c + 1; r < 6; r++) {
-            double f = a[r][c] / a[c][c];
-            for (int q = c; q < 6; q++)
-                a[r][q] -= f * a[c][q];
-            b[r] -= f * b[c];
-        }
-    }
-    for (int c = 5; c >= 0; c--) {
-        double s = b[c];
-        for (int q = c + 1; q < 6; q++)
-            s -= a[c][q] * x[q];
-        x[c] = s / a[c][c];
-    }
-    return true;
-}
-
 static void sym_to_full(const double s[6], double f[3][3])
 {
     f[0][0] = s[0], f[0][1] = f[1][0] = s[1], f[0][2] = f[2][0] = s[2];
     f[1][1] = s[3], f[1][2] = f[2][1] = s[4], f[2][2] = s[5];
 }
 
+static void cross(const double u[3], const double v[3], double w[3])
+{
+    w[0] = u[1] * v[2] - u[2] * v[1];
+    w[1] = u[2] * v[0] - u[0] * v[2];
+    w[2] = u[0] * v[1] - u[1] * v[0];
+}
+
 /* The metric in which the tet is regular with unit edges: e^T M e = 1 on
- * its six edges.  Edges are scaled by the longest so the system is O(1).
- * For any non-degenerate tet M = (E T^-1)^-T (E T^-1)^-1 with E its edge
- * matrix and T a unit regular tet's, hence SPD; a non-SPD or singular
- * solution only comes from a (nearly) flat tet, reported as false. */
+ * its six edges.  With g_i the gradients of the barycentric coordinates,
+ * M = 1/2 sum_i g_i g_i^T: for a unit regular tet the sum is 2 I (each
+ * |g_i|^2 = 3/2, and the sum is isotropic by symmetry), and under an
+ * affine map x -> A x both sides become A^-T (.) A^-1.  SPD for any
+ * non-degenerate tet; a (nearly) flat one, volume below 1e-12 of the cube
+ * of its longest edge, is reported as false. */
 static bool unit_metric(const double p[4][3], double mk[6])
 {
     static const int ev[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
-    double e[6][3], L = 0;
+    double L2 = 0;
     for (int q = 0; q < 6; q++) {
+        double s = 0;
+        for (int d = 0; d < 3; d++) {
+            double x = p[ev[q][1]][d] - p[ev[q][0]][d];
+            s += x * x;
+        }
+        L2 = fmax(L2, s);
+    }
+    double e[3][3], g[4][3];
+    for (int k = 0; k < 3; k++)
         for (int d = 0; d < 3; d++)
-            e[q][d] = p[ev[q][1]][d] - p[ev[q][0]][d];
-        L = fmax(L, sqrt(e[q][0] * e[q][0] + e[q][1] * e[q][1] + e[q][2] * e[q][2]));
-    }
-    if (!(L > 0) || !isfinite(L))
+            e[k][d] = p[k + 1][d] - p[0][d];
+    cross(e[1], e[2], g[1]);
+    cross(e[2], e[0], g[2]);
+    cross(e[0], e[1], g[3]);
+    double det = e[0][0] * g[1][0] + e[0][1] * g[1][1] + e[0][2] * g[1][2];
+    if (!(L2 > 0) || !isfinite(L2) || !(fabs(det) > 1e-12 * L2 * sqrt(L2)))
         return false;
-    double v6 = (e[0][0] * (e[1][1] * e[2][2] - e[1][2] * e[2][1]) -
-                 e[0][1] * (e[1][0] * e[2][2] - e[1][2] * e[2][0]) +
-                 e[0][2] * (e[1][0] * e[2][1] - e[1][1] * e[2][0])) /
-                (L * L * L);
-    if (!(fabs(v6) > 1e-12))
-        return false;
-    double a[6][6], b[6], x[6];
-    for (int q = 0; q < 6; q++) {
-        double u = e[q][0] / L, v = e[q][1] / L, w = e[q][2] / L;
-        double row[6] = {u * u, 2 * u * v, 2 * u * w, v * v, 2 * v * w, w * w};
-        for (int c = 0; c < 6; c++)
-            a[q][c] = row[c];
-        b[q] = 1;
-    }
-    if (!solve6(a, b, x, 1e-14))
-        return false;
-    double s = 1.0 / (L * L);
+    for (int k = 1; k < 4; k++)
+        for (int d = 0; d < 3; d++)
+            g[k][d] /= det;
+    for (int d = 0; d < 3; d++)
+        g[0][d] = -(g[1][d] + g[2][d] + g[3][d]);
     for (int q = 0; q < 6; q++)
-        mk[q] = x[q] * s;
+        mk[q] = 0;
+    for (int k = 0; k < 4; k++) {
+        const double *v = g[k];
+        mk[0] += v[0] * v[0], mk[1] += v[0] * v[1], mk[2] += v[0] * v[2];
+        mk[3] += v[1] * v[1], mk[4] += v[1] * v[2], mk[5] += v[2] * v[2];
+    }
+    for (int q = 0; q < 6; q++)
+        mk[q] *= 0.5;
     double m2 = mk[0] * mk[3] - mk[1] * mk[1];
     return mk[0] > 0 && m2 > 0 && vt_sym3_det(mk) > 0;
 }
