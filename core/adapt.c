@@ -317,18 +317,36 @@ static enum vt_status swap_sweeps(struct run *u)
     return rc;
 }
 
+static enum vt_status move_slabs(struct run *u, uint8_t *inslab, double *sum, int64_t *n);
+
 /* One sweep of moves over every vertex (all == true) or over the vertices
- * touched in the current pass; returns the mean metric displacement, or
- * -1 on cancel. */
+ * touched in the current pass, in id order; a sweep over every vertex of
+ * a mesh of at least bulk_min vertices moves most of them in
+ * slabs first (move_slabs).  Returns the mean metric displacement, or -1
+ * on cancel. */
 static double move_sweep(struct run *u, bool all)
 {
     struct vt_mesh *m = u->r.m;
+    const struct vt_params *p = u->r.p;
     double sum = 0;
     int64_t n = 0;
-    for (vt_idx v = 0; v < m->nv; v++) {
-        if (v % (8 * CANCEL_EVERY) == 0 && cancelled(u))
+    uint8_t *inslab = NULL;
+    if (all && p->bulk_min > 0 && m->nv >= p->bulk_min) {
+        enum vt_status rc = VT_ENOMEM;
+        if ((inslab = calloc((size_t)m->nv + 1, 1)))
+            rc = move_slabs(u, inslab, &sum, &n);
+        if (rc != VT_OK) {
+            free(inslab);
             return -1;
-        if ((m->vflag[v] & VT_VDEAD) || vt_mesh_vclass(m, v) == VT_CORNER)
+        }
+    }
+    for (vt_idx v = 0; v < m->nv; v++) {
+        if (v % (8 * CANCEL_EVERY) == 0 && cancelled(u)) {
+            free(inslab);
+            return -1;
+        }
+        if ((inslab && inslab[v]) || (m->vflag[v] & VT_VDEAD) ||
+            vt_mesh_vclass(m, v) == VT_CORNER)
             continue;
         if (!all && !vt_remesh_touched(&u->r, v))
             continue;
@@ -337,6 +355,7 @@ static double move_sweep(struct run *u, bool all)
         sum += d;
         n++;
     }
+    free(inslab);
     return n ? sum / n : 0;
 }
 
@@ -551,7 +570,7 @@ static enum vt_status compact_if_sparse(struct run *u)
     return VT_OK;
 }
 
-/* A bulk coarsening pass (p->bulk_collapse_min): the box is cut across z
+/* A bulk coarsening pass (p->bulk_min): the box is cut across z
  * into VT_SLABS slabs; a candidate whose two ends lie in one slab belongs
  * to it.  The even slabs run at once, each on a worker taking its own
  * candidates in the pass's order, then the odd ones; a collapse whose
@@ -566,6 +585,76 @@ static enum vt_status compact_if_sparse(struct run *u)
 #define VT_SLABS 8
 #define VT_SLAB_MARGIN 0.45
 
+/* The workers of a slab phase, each with its own scratch on the shared
+ * mesh (vt_remesh_worker_init); a slab takes a free one for its run. */
+struct crew {
+    struct vt_remesh **w;
+    struct vt_mesh *wm;
+    bool *busy;
+    int nw;
+    pthread_mutex_t lock;
+};
+
+static void crew_free(struct crew *cw)
+{
+    for (int k = 0; cw->w && k < cw->nw; k++)
+        if (cw->w[k]) {
+            vt_remesh_worker_cleanup(cw->w[k]);
+            free(cw->w[k]);
+        }
+    free(cw->w);
+    free(cw->wm);
+    free(cw->busy);
+    pthread_mutex_destroy(&cw->lock);
+}
+
+static enum vt_status crew_init(struct crew *cw, const struct vt_remesh *r)
+{
+    *cw =
+        (struct crew){.nw = r->p->threads < VT_SLABS / 2 ? r->p->threads : VT_SLABS / 2};
+    pthread_mutex_init(&cw->lock, NULL);
+    cw->w = calloc((size_t)cw->nw, sizeof *cw->w);
+    cw->wm = calloc((size_t)cw->nw, sizeof *cw->wm);
+    cw->busy = calloc((size_t)cw->nw, sizeof *cw->busy);
+    if (!cw->w || !cw->wm || !cw->busy)
+        goto fail;
+    for (int k = 0; k < cw->nw; k++)
+        if (!(cw->w[k] = malloc(sizeof *cw->w[k])) ||
+            vt_remesh_worker_init(cw->w[k], &cw->wm[k], r) != VT_OK) {
+            free(cw->w[k]);
+            cw->w[k] = NULL;
+            goto fail;
+        }
+    return VT_OK;
+fail:
+    crew_free(cw);
+    return VT_ENOMEM;
+}
+
+static int crew_take(struct crew *cw)
+{
+    pthread_mutex_lock(&cw->lock);
+    int k = 0;
+    while (cw->busy[k])
+        k++;
+    cw->busy[k] = true;
+    pthread_mutex_unlock(&cw->lock);
+    return k;
+}
+
+static void crew_give(struct crew *cw, int k)
+{
+    pthread_mutex_lock(&cw->lock);
+    cw->busy[k] = false;
+    pthread_mutex_unlock(&cw->lock);
+}
+
+static int slab_at(double width, const struct vt_mesh *m, vt_idx v)
+{
+    int s = (int)floor(m->xyz[3 * v + 2] / width);
+    return s < 0 ? 0 : s >= VT_SLABS ? VT_SLABS - 1 : s;
+}
+
 struct slabs {
     struct run *u;
     const struct eitem *c;
@@ -575,11 +664,7 @@ struct slabs {
     double width;
     int parity;
     uint32_t clock0; /* the clock at the start, every slab's first */
-    struct vt_remesh **w;
-    struct vt_mesh *wm;
-    bool *busy;
-    int nw;
-    pthread_mutex_t lock;
+    struct crew cw;
     atomic_bool stop;
     /* per slab: its freed slots (a list through tadj) and counters */
     vt_idx head[VT_SLABS], nfree[VT_SLABS];
@@ -587,24 +672,13 @@ struct slabs {
     uint32_t clock[VT_SLABS];
 };
 
-static int slab_of(const struct slabs *sl, const struct vt_mesh *m, vt_idx v)
-{
-    int s = (int)floor(m->xyz[3 * v + 2] / sl->width);
-    return s < 0 ? 0 : s >= VT_SLABS ? VT_SLABS - 1 : s;
-}
-
 static void slab_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
 {
     struct slabs *sl = ctx;
     (void)begin, (void)end;
     int s = 2 * (int)chunk + sl->parity;
-    pthread_mutex_lock(&sl->lock);
-    int k = 0;
-    while (sl->busy[k])
-        k++;
-    sl->busy[k] = true;
-    pthread_mutex_unlock(&sl->lock);
-    struct vt_remesh *w = sl->w[k];
+    int k = crew_take(&sl->cw);
+    struct vt_remesh *w = sl->cw.w[k];
     const struct vt_mesh *m = w->m;
     double mg = VT_SLAB_MARGIN * sl->width;
     const double lo[3] = {-INFINITY, -INFINITY, s == 0 ? -INFINITY : s * sl->width - mg},
@@ -634,9 +708,7 @@ static void slab_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
     w->m->nt_free = 0;
     sl->done[s] = done;
     sl->clock[s] = w->clock;
-    pthread_mutex_lock(&sl->lock);
-    sl->busy[k] = false;
-    pthread_mutex_unlock(&sl->lock);
+    crew_give(&sl->cw, k);
 }
 
 /* The slab part of a bulk pass over c[0..n); the candidates left for the
@@ -648,25 +720,16 @@ static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_
     struct vt_mesh *m = r->m;
     struct slabs sl = {.u = u, .c = c, .later = later, .clock0 = r->clock};
     sl.width = m->box_hi[2] / VT_SLABS;
-    sl.nw = r->p->threads < VT_SLABS / 2 ? r->p->threads : VT_SLABS / 2;
-    enum vt_status rc = VT_ENOMEM;
     int64_t cnt[VT_SLABS] = {0};
-    sl.idx = vt_big_malloc(((size_t)n + 1) * sizeof *sl.idx);
-    sl.w = calloc((size_t)sl.nw, sizeof *sl.w);
-    sl.wm = calloc((size_t)sl.nw, sizeof *sl.wm);
-    sl.busy = calloc((size_t)sl.nw, sizeof *sl.busy);
-    if (!sl.idx || !sl.w || !sl.wm || !sl.busy)
-        goto done;
-    for (int k = 0; k < sl.nw; k++)
-        if (!(sl.w[k] = malloc(sizeof *sl.w[k])) ||
-            vt_remesh_worker_init(sl.w[k], &sl.wm[k], r) != VT_OK) {
-            free(sl.w[k]);
-            sl.w[k] = NULL;
-            goto done;
-        }
+    if (!(sl.idx = vt_big_malloc(((size_t)n + 1) * sizeof *sl.idx)))
+        return VT_ENOMEM;
+    if (crew_init(&sl.cw, r) != VT_OK) {
+        free(sl.idx);
+        return VT_ENOMEM;
+    }
     for (int64_t i = 0; i < n; i++) {
-        int sa = slab_of(&sl, m, c[i].a);
-        if (sa == slab_of(&sl, m, c[i].b))
+        int sa = slab_at(sl.width, m, c[i].a);
+        if (sa == slab_at(sl.width, m, c[i].b))
             cnt[sa]++;
         else
             later[i] = 1;
@@ -678,12 +741,10 @@ static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_
     memcpy(fill, sl.start, sizeof fill);
     for (int64_t i = 0; i < n; i++)
         if (!later[i])
-            sl.idx[fill[slab_of(&sl, m, c[i].a)]++] = i;
-    pthread_mutex_init(&sl.lock, NULL);
+            sl.idx[fill[slab_at(sl.width, m, c[i].a)]++] = i;
     atomic_init(&sl.stop, false);
     for (sl.parity = 0; sl.parity < 2; sl.parity++)
-        vt_parallel_for(sl.nw, VT_SLABS / 2, 1, slab_run, &sl);
-    pthread_mutex_destroy(&sl.lock);
+        vt_parallel_for(sl.cw.nw, VT_SLABS / 2, 1, slab_run, &sl);
     /* the freed slots, slab by slab; the counters */
     for (int s = 0; s < VT_SLABS; s++) {
         if (sl.nfree[s] > 0) {
@@ -699,18 +760,111 @@ static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_
         if (sl.clock[s] > r->clock)
             r->clock = sl.clock[s];
     }
-    rc = atomic_load(&sl.stop) ? VT_ECANCELLED : VT_OK;
-done:
-    for (int k = 0; sl.w && k < sl.nw; k++)
-        if (sl.w[k]) {
-            vt_remesh_worker_cleanup(sl.w[k]);
-            free(sl.w[k]);
-        }
-    free(sl.w);
-    free(sl.wm);
-    free(sl.busy);
+    crew_free(&sl.cw);
     free(sl.idx);
-    return rc;
+    return atomic_load(&sl.stop) ? VT_ECANCELLED : VT_OK;
+}
+
+/* The slab part of a bulk move sweep.  A vertex belongs to a slab when
+ * every tet of its ball has its four vertices in that slab at the start
+ * of the sweep; the slabs run at once, each moving its vertices in id
+ * order, and inslab[v] tells the sequential rest to skip them.  No move
+ * changes the topology, so the tets a slab's moves read and write (its
+ * vertices' balls) and those tets' vertices lie in the slab as it was at
+ * the start, wherever the moves take them: the vertices one slab moves
+ * are read by no other, and the result is the same on any thread.  The
+ * slab sums join in slab order. */
+struct moves {
+    struct run *u;
+    vt_idx *idx; /* the vertices of slab s: idx[start[s], start[s + 1]) */
+    int64_t start[VT_SLABS + 1];
+    uint32_t clock0;
+    struct crew cw;
+    atomic_bool stop;
+    double sum[VT_SLABS];
+    int64_t nmove[VT_SLABS];
+    uint32_t clock[VT_SLABS];
+};
+
+static void move_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
+{
+    struct moves *mv = ctx;
+    (void)begin, (void)end;
+    int s = (int)chunk, k = crew_take(&mv->cw);
+    struct vt_remesh *w = mv->cw.w[k];
+    w->clock = mv->clock0;
+    w->n_move = 0;
+    double sum = 0;
+    for (int64_t j = mv->start[s]; j < mv->start[s + 1]; j++) {
+        if ((j - mv->start[s]) % (8 * CANCEL_EVERY) == 0 &&
+            (atomic_load(&mv->stop) || cancelled(mv->u))) {
+            atomic_store(&mv->stop, true);
+            break;
+        }
+        double d;
+        vt_op_move(w, mv->idx[j], &d);
+        sum += d;
+    }
+    mv->sum[s] = sum;
+    mv->nmove[s] = w->n_move;
+    mv->clock[s] = w->clock;
+    crew_give(&mv->cw, k);
+}
+
+static enum vt_status move_slabs(struct run *u, uint8_t *inslab, double *sum, int64_t *n)
+{
+    struct vt_remesh *r = &u->r;
+    const struct vt_mesh *m = r->m;
+    struct moves mv = {.u = u, .clock0 = r->clock};
+    double width = m->box_hi[2] / VT_SLABS;
+    uint8_t *sv = malloc((size_t)m->nv + 1);
+    mv.idx = vt_big_malloc(((size_t)m->nv + 1) * sizeof *mv.idx);
+    if (!sv || !mv.idx || crew_init(&mv.cw, r) != VT_OK) {
+        free(sv);
+        free(mv.idx);
+        return VT_ENOMEM;
+    }
+    /* inslab: 1 for a vertex of a slab, 2 for one of a tet across slabs */
+    for (vt_idx v = 0; v < m->nv; v++) {
+        sv[v] = (uint8_t)slab_at(width, m, v);
+        inslab[v] = (m->vflag[v] & VT_VDEAD) || vt_mesh_vclass(m, v) == VT_CORNER ? 2 : 1;
+    }
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        const vt_idx *tv = &m->tv[4 * t];
+        uint8_t s0 = sv[tv[0]];
+        if (sv[tv[1]] != s0 || sv[tv[2]] != s0 || sv[tv[3]] != s0)
+            for (int k = 0; k < 4; k++)
+                inslab[tv[k]] = 2;
+    }
+    int64_t cnt[VT_SLABS] = {0};
+    for (vt_idx v = 0; v < m->nv; v++)
+        if (inslab[v] == 1)
+            cnt[sv[v]]++;
+    for (int s = 0; s < VT_SLABS; s++)
+        mv.start[s + 1] = mv.start[s] + cnt[s];
+    int64_t fill[VT_SLABS];
+    memcpy(fill, mv.start, sizeof fill);
+    for (vt_idx v = 0; v < m->nv; v++) {
+        if (inslab[v] == 1)
+            mv.idx[fill[sv[v]]++] = v;
+        else
+            inslab[v] = 0;
+    }
+    free(sv);
+    atomic_init(&mv.stop, false);
+    vt_parallel_for(mv.cw.nw, VT_SLABS, 1, move_run, &mv);
+    for (int s = 0; s < VT_SLABS; s++) {
+        *sum += mv.sum[s];
+        r->n_move += mv.nmove[s];
+        if (mv.clock[s] > r->clock)
+            r->clock = mv.clock[s];
+    }
+    *n += mv.start[VT_SLABS];
+    crew_free(&mv.cw);
+    free(mv.idx);
+    return atomic_load(&mv.stop) ? VT_ECANCELLED : VT_OK;
 }
 
 static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
@@ -724,7 +878,7 @@ static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
         return rc;
     vt_remesh_new_pass(r);
     uint8_t *later = NULL;
-    if (r->p->bulk_collapse_min > 0 && n >= r->p->bulk_collapse_min) {
+    if (r->p->bulk_min > 0 && n >= r->p->bulk_min) {
         if (!(later = vt_big_malloc((size_t)n + 1))) {
             free(c);
             return VT_ENOMEM;
@@ -1161,7 +1315,7 @@ enum vt_status vt_adapt_estimate(const struct vt_volume *vol,
      * a dual grid): per slab worker, tet and vertex marks and a length
      * cache */
     double workers = 0;
-    if (p.bulk_collapse_min > 0 && 1.2 * mesh_tets >= p.bulk_collapse_min) {
+    if (p.bulk_min > 0 && 1.2 * mesh_tets >= p.bulk_min) {
         int nw = p.threads < VT_SLABS / 2 ? p.threads : VT_SLABS / 2;
         workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / 5.5 + lcache);
     }

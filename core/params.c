@@ -46,9 +46,10 @@ const struct vt_param_desc VT_PARAMS[] = {
     P("relaxation", VT_PT_DOUBLE, relaxation, NULL, "vertex move relaxation, (0, 2] (1)"),
     P("split_guard", VT_PT_BOOL, split_guard, NULL,
       "split only edges longer than 2 coarsen_len too, so the halves stay (true)"),
-    P("bulk_collapse_min", VT_PT_INT, bulk_collapse_min, NULL,
-      "coarsening passes with this many candidates run in slabs on the threads, "
-      "0 = never (1000000)"),
+    P("bulk_min", VT_PT_INT, bulk_min, NULL,
+      "coarsening passes with this many candidates, and move sweeps over every "
+      "vertex of a mesh with this many vertices, run in slabs on the threads, 0 = never "
+      "(1000000)"),
     P("threads", VT_PT_INT, threads, NULL,
       "worker threads (1); output independent of it"),
 };
@@ -76,7 +77,7 @@ void vt_params_default(struct vt_params *p)
     p->coarsen_max = 10;
     p->relaxation = 1.0;
     p->split_guard = true;
-    p->bulk_collapse_min = 1000000;
+    p->bulk_min = 1000000;
     p->threads = 1;
 }
 
@@ -224,7 +225,7 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
     TRY(check_int(err, "refine_max", p->refine_max, 0, 1000));
     TRY(check_int(err, "coarsen_max", p->coarsen_max, 0, 1000));
     TRY(check_range(err, "relaxation", p->relaxation, 0, false, 2));
-    TRY(check_int(err, "bulk_collapse_min", p->bulk_collapse_min, 0, INT_MAX));
+    TRY(check_int(err, "bulk_min", p->bulk_min, 0, INT_MAX));
     TRY(check_int(err, "threads", p->threads, 1, 256));
 #undef TRY
     return VT_OK;

@@ -57,10 +57,11 @@ struct vt_params {
     bool split_guard;
 
     /* Not in Table I: a coarsening pass with at least this many candidate
-     * edges (a dual-grid start) runs in slabs on the threads (see
-     * adapt.c); 0 = never.  A different order than one sequential pass,
-     * so a different mesh, but the same for any thread count. */
-    int bulk_collapse_min;
+     * edges, and a move sweep over every vertex of a mesh with at least
+     * this many vertices (a dual-grid start), run in slabs on the threads
+     * (see adapt.c); 0 = never.  A different order than one sequential
+     * pass, so a different mesh, but the same for any thread count. */
+    int bulk_min;
 
     int threads; /* worker threads, >= 1; output independent of it */
 };
@@ -96,7 +97,7 @@ enum vt_status vt_params_set(struct vt_params *p, const char *key, const char *v
  * hessian_rings 1 or 2; initial / metric_source known; 0 <= nstages <=
  * VT_MAX_STAGES with every stage > 0; global_tol > 0; move_tol > 0;
  * swap_k >= 0; 0 < coarsen_len < 1 < refine_len <= 10; every cap
- * >= 0 and <= 1000; bulk_collapse_min >= 0; 0 < relaxation <= 2; 1 <= threads <= 256. */
+ * >= 0 and <= 1000; bulk_min >= 0; 0 < relaxation <= 2; 1 <= threads <= 256. */
 enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *err);
 
 /* Fills the automatic sizes from vol (see above); p must be valid. */

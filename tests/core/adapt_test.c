@@ -182,7 +182,7 @@ static void test_bulk_collapse(void **state)
     for (int k = 0; k < 3; k++) {
         vt_params_default(&p);
         p.initial = VT_INITIAL_DUAL;
-        p.bulk_collapse_min = 1000;
+        p.bulk_min = 1000;
         p.threads = k + 1;
         assert_int_equal(vt_adapt_run(vol, &p, NULL, &m[k], &st[k], NULL), VT_OK);
         assert_valid(m[k]);
@@ -194,7 +194,7 @@ static void test_bulk_collapse(void **state)
         assert_memory_equal(m[k]->tv, m[0]->tv, 4 * sizeof(vt_idx) * (size_t)m[0]->nt);
         assert_int_equal(st[k].n_collapse, st[0].n_collapse);
     }
-    p.bulk_collapse_min = 0;
+    p.bulk_min = 0;
     p.threads = 2;
     assert_int_equal(vt_adapt_run(vol, &p, NULL, &seq, &ss, NULL), VT_OK);
     assert_valid(seq);
@@ -206,6 +206,58 @@ static void test_bulk_collapse(void **state)
                 memcmp(seq->xyz, m[0]->xyz, 3 * sizeof(double) * (size_t)seq->nv) != 0);
     assert_true(2 * st[0].nv > ss.nv && st[0].nv < 2 * ss.nv);
     assert_true(st[0].len_in_band > ss.len_in_band - 0.05);
+    for (int k = 0; k < 3; k++)
+        vt_mesh_destroy(m[k]);
+    vt_mesh_destroy(seq);
+    vt_volume_destroy(vol);
+}
+
+/* A bulk move sweep (in slabs on the threads) on the 30^3 dual grid, with
+ * no split and no collapse: swaps and moves only, so the slabs of the
+ * moves are what differs from the sequential sweep.  A valid mesh, the
+ * same on 1, 2 and 3 threads with the same moves, and not the sequential
+ * sweep's mesh.  The order differs (here about half of the vertices touch
+ * a slab boundary and move after the slabs), and so do the moves that
+ * pass the quality test: fewer, but of the same order, for the same mean
+ * quality and non-conformity. */
+static void test_bulk_moves(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = sphere(30);
+    struct vt_params p;
+    struct vt_mesh *m[3] = {NULL}, *seq = NULL;
+    struct vt_stats st[3], ss;
+    for (int k = 0; k < 4; k++) {
+        vt_params_default(&p);
+        p.initial = VT_INITIAL_DUAL;
+        p.global_max = 1;
+        p.refine_max = p.coarsen_max = 0;
+        p.bulk_min = k < 3 ? 1000 : 0;
+        p.threads = k < 3 ? k + 1 : 2;
+        struct vt_mesh **out = k < 3 ? &m[k] : &seq;
+        assert_int_equal(vt_adapt_run(vol, &p, NULL, out, k < 3 ? &st[k] : &ss, NULL),
+                         VT_OK);
+        assert_valid(*out);
+    }
+    assert_true(st[0].n_move > 1000);
+    for (int k = 1; k < 3; k++) {
+        assert_int_equal(m[k]->nt, m[0]->nt);
+        assert_memory_equal(m[k]->xyz, m[0]->xyz, 3 * sizeof(double) * (size_t)m[0]->nv);
+        assert_memory_equal(m[k]->met, m[0]->met, 6 * sizeof(double) * (size_t)m[0]->nv);
+        assert_memory_equal(m[k]->tv, m[0]->tv, 4 * sizeof(vt_idx) * (size_t)m[0]->nt);
+        assert_int_equal(st[k].n_move, st[0].n_move);
+        assert_int_equal(st[k].n_swap, st[0].n_swap);
+    }
+    print_message(
+        "30^3 dual, swaps and moves only: %lld moves, quality mean %.4f, nc mean %.2f "
+        "from the slabs; %lld, %.4f, %.2f sequential\n",
+        (long long)st[0].n_move, st[0].q_mean, st[0].nc_mean, (long long)ss.n_move,
+        ss.q_mean, ss.nc_mean);
+    assert_int_equal(seq->nv, m[0]->nv);
+    assert_true(memcmp(seq->xyz, m[0]->xyz, 3 * sizeof(double) * (size_t)seq->nv) != 0);
+    assert_true(2 * st[0].n_move > ss.n_move && st[0].n_move < 2 * ss.n_move);
+    assert_true(fabs(st[0].q_mean - ss.q_mean) < 0.01 * ss.q_mean);
+    assert_true(fabs(st[0].nc_mean - ss.nc_mean) < 0.05 * ss.nc_mean);
     for (int k = 0; k < 3; k++)
         vt_mesh_destroy(m[k]);
     vt_mesh_destroy(seq);
@@ -474,8 +526,8 @@ int main(void)
         cmocka_unit_test(test_params_rules),    cmocka_unit_test(test_estimate),
         cmocka_unit_test(test_sphere_40),       cmocka_unit_test(test_iso_finds_the_band),
         cmocka_unit_test(test_threads_bitwise), cmocka_unit_test(test_bulk_collapse),
-        cmocka_unit_test(test_cancel),          cmocka_unit_test(test_stages_and_dual),
-        cmocka_unit_test(test_analytic_shock),
+        cmocka_unit_test(test_bulk_moves),      cmocka_unit_test(test_cancel),
+        cmocka_unit_test(test_stages_and_dual), cmocka_unit_test(test_analytic_shock),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
