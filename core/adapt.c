@@ -236,22 +236,41 @@ static int cmp_qitem(const void *x, const void *y)
     return (a->t > b->t) - (a->t < b->t);
 }
 
-/* Swaps the candidates c[0..nc) (tets below thr, sorted worst first);
- * returns the number of swaps done or -1 on cancel. */
+static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t nc,
+                                 double thr, uint8_t *later, int64_t *done);
+
+/* Swaps the candidates c[0..nc) (tets below thr, sorted worst first), on
+ * a mesh of at least bulk_min vertices most of them in slabs first
+ * (swap_slabs); returns the number of swaps done or -1 on cancel. */
 static int64_t swap_candidates(struct run *u, struct qitem *c, int64_t nc, double thr)
 {
     struct vt_remesh *r = &u->r;
     struct vt_mesh *m = r->m;
     int64_t done = 0;
-    for (int64_t i = 0; i < nc; i++) {
-        if (i % CANCEL_EVERY == 0 && cancelled(u))
+    uint8_t *later = NULL;
+    if (r->p->bulk_min > 0 && m->nv >= r->p->bulk_min) {
+        enum vt_status rc = VT_ENOMEM;
+        if ((later = calloc((size_t)nc + 1, 1)))
+            rc = swap_slabs(u, c, nc, thr, later, &done);
+        if (rc != VT_OK) {
+            free(later);
             return -1;
+        }
+    }
+    for (int64_t i = 0; i < nc; i++) {
+        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+            free(later);
+            return -1;
+        }
+        if (later && !later[i])
+            continue;
         vt_idx t = c[i].t;
         /* The slot may have been freed or reused by an earlier swap. */
         if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_q(r, t) >= thr)
             continue;
         done += vt_op_swap_tet(r, t);
     }
+    free(later);
     return done;
 }
 
@@ -865,6 +884,187 @@ static enum vt_status move_slabs(struct run *u, uint8_t *inslab, double *sum, in
     crew_free(&mv.cw);
     free(mv.idx);
     return atomic_load(&mv.stop) ? VT_ECANCELLED : VT_OK;
+}
+
+/* The slab part of a bulk swap sweep over c[0..nc).  A candidate tet
+ * whose four vertices lie in one slab belongs to it; the even slabs swap
+ * at once, each on a worker taking its own candidates in the sweep's order,
+ * then the odd ones, as in a bulk coarsening pass: a candidate whose tet
+ * has left the slab by then, or whose swap would write beyond the slab
+ * widened by VT_SLAB_MARGIN or need more slots than the slab was given,
+ * gets later[i] = 1 for the sequential rest.  Each slab starts with an
+ * eighth of the free slots, at most VT_SWAP_SLOTS, and adds those it
+ * frees (vt_remesh_take_slots; the mesh never grows in the slabs, and the
+ * slots are the same on any thread); what is left of them, its created
+ * tets and its counters join slab by slab.  The odd slabs' clock starts past the even
+ * ones', so the swap memo sees every change after the failures it may hide. */
+#define VT_SWAP_SLOTS 4096
+
+struct swaps {
+    struct run *u;
+    const struct qitem *c;
+    double thr, width;
+    int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
+    int64_t start[VT_SLABS + 1];
+    uint8_t *later;
+    int parity;
+    uint32_t clock0;
+    struct crew cw;
+    atomic_bool stop;
+    vt_idx head[VT_SLABS], nfree[VT_SLABS];
+    int64_t done[VT_SLABS], known[VT_SLABS], wrong[VT_SLABS];
+    uint32_t clock[VT_SLABS];
+    vt_idx *created[VT_SLABS];
+    int64_t ncreated[VT_SLABS];
+    bool nomem;
+};
+
+static bool tet_in_slab(const struct vt_mesh *m, double width, vt_idx t, int s)
+{
+    for (int k = 0; k < 4; k++)
+        if (slab_at(width, m, m->tv[4 * t + k]) != s)
+            return false;
+    return true;
+}
+
+static void swap_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
+{
+    struct swaps *sw = ctx;
+    (void)begin, (void)end;
+    int s = 2 * (int)chunk + sw->parity, k = crew_take(&sw->cw);
+    struct vt_remesh *w = sw->cw.w[k];
+    struct vt_mesh *m = w->m;
+    double mg = VT_SLAB_MARGIN * sw->width;
+    const double lo[3] = {-INFINITY, -INFINITY, s == 0 ? -INFINITY : s * sw->width - mg},
+                 hi[3] = {INFINITY, INFINITY,
+                          s == VT_SLABS - 1 ? INFINITY : (s + 1) * sw->width + mg};
+    m->free_head = sw->head[s];
+    m->nt_free = sw->nfree[s];
+    w->clock = sw->clock0;
+    w->record_created = true;
+    w->ncreated = 0;
+    w->swap_memo_known = w->swap_memo_wrong = 0;
+    int64_t done = 0;
+    for (int64_t j = sw->start[s]; j < sw->start[s + 1]; j++) {
+        if ((j - sw->start[s]) % CANCEL_EVERY == 0 &&
+            (atomic_load(&sw->stop) || cancelled(sw->u))) {
+            atomic_store(&sw->stop, true);
+            break;
+        }
+        int64_t i = sw->idx[j];
+        vt_idx t = sw->c[i].t;
+        if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_q(w, t) >= sw->thr)
+            continue;
+        int rc = tet_in_slab(m, sw->width, t, s) ? vt_op_swap_tet_in(w, t, lo, hi) : -1;
+        if (rc < 0)
+            sw->later[i] = 1;
+        else
+            done += rc;
+    }
+    sw->head[s] = m->free_head;
+    sw->nfree[s] = m->nt_free;
+    m->free_head = VT_NONE;
+    m->nt_free = 0;
+    sw->done[s] = done;
+    sw->known[s] = w->swap_memo_known;
+    sw->wrong[s] = w->swap_memo_wrong;
+    sw->clock[s] = w->clock;
+    sw->ncreated[s] = w->ncreated;
+    if (w->ncreated > 0 &&
+        (sw->created[s] = malloc((size_t)w->ncreated * sizeof *w->created)))
+        memcpy(sw->created[s], w->created, (size_t)w->ncreated * sizeof *w->created);
+    else if (w->ncreated > 0)
+        sw->nomem = true;
+    crew_give(&sw->cw, k);
+}
+
+static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t nc,
+                                 double thr, uint8_t *later, int64_t *done)
+{
+    struct vt_remesh *r = &u->r;
+    struct vt_mesh *m = r->m;
+    struct swaps sw = {.u = u, .c = c, .thr = thr, .later = later};
+    sw.width = m->box_hi[2] / VT_SLABS;
+    enum vt_status rc = VT_ENOMEM;
+    int64_t cnt[VT_SLABS] = {0};
+    int8_t *of = malloc((size_t)nc + 1);
+    sw.idx = vt_big_malloc(((size_t)nc + 1) * sizeof *sw.idx);
+    if (!of || !sw.idx || crew_init(&sw.cw, r) != VT_OK) {
+        free(of);
+        free(sw.idx);
+        return VT_ENOMEM;
+    }
+    vt_idx per =
+        m->nt_free / VT_SLABS < VT_SWAP_SLOTS ? m->nt_free / VT_SLABS : VT_SWAP_SLOTS;
+    for (int s = 0; s < VT_SLABS; s++)
+        sw.nfree[s] = vt_remesh_take_slots(r, per, &sw.head[s]);
+    for (int64_t i = 0; i < nc; i++) {
+        vt_idx t = c[i].t;
+        of[i] = -1;
+        if (vt_mesh_tet_live(m, t)) {
+            int s = slab_at(sw.width, m, m->tv[4 * t]);
+            if (tet_in_slab(m, sw.width, t, s))
+                of[i] = (int8_t)s;
+        }
+        if (of[i] < 0)
+            later[i] = 1;
+        else
+            cnt[of[i]]++;
+    }
+    for (int s = 0; s < VT_SLABS; s++)
+        sw.start[s + 1] = sw.start[s] + cnt[s];
+    int64_t fill[VT_SLABS];
+    memcpy(fill, sw.start, sizeof fill);
+    for (int64_t i = 0; i < nc; i++)
+        if (of[i] >= 0)
+            sw.idx[fill[of[i]]++] = i;
+    free(of);
+    atomic_init(&sw.stop, false);
+    sw.clock0 = r->clock;
+    for (sw.parity = 0; sw.parity < 2; sw.parity++) {
+        vt_parallel_for(sw.cw.nw, VT_SLABS / 2, 1, swap_run, &sw);
+        for (int s = sw.parity; s < VT_SLABS; s += 2)
+            if (sw.clock[s] > sw.clock0)
+                sw.clock0 = sw.clock[s];
+    }
+    r->clock = sw.clock0;
+    int64_t ncreated = r->ncreated;
+    for (int s = 0; s < VT_SLABS; s++)
+        ncreated += sw.ncreated[s];
+    if (sw.nomem)
+        goto out;
+    if (ncreated > r->created_cap) {
+        vt_idx *p = realloc(r->created, (size_t)ncreated * sizeof *p);
+        if (!p)
+            goto out;
+        r->created = p;
+        r->created_cap = ncreated;
+    }
+    for (int s = 0; s < VT_SLABS; s++) {
+        if (sw.nfree[s] > 0) {
+            vt_idx tail = sw.head[s];
+            while (m->tadj[4 * tail] != VT_NONE)
+                tail = m->tadj[4 * tail];
+            m->tadj[4 * tail] = m->free_head;
+            m->free_head = sw.head[s];
+            m->nt_free += sw.nfree[s];
+        }
+        if (sw.ncreated[s] > 0)
+            memcpy(r->created + r->ncreated, sw.created[s],
+                   (size_t)sw.ncreated[s] * sizeof *r->created);
+        r->ncreated += sw.ncreated[s];
+        *done += sw.done[s];
+        r->n_swap += sw.done[s];
+        r->swap_memo_known += sw.known[s];
+        r->swap_memo_wrong += sw.wrong[s];
+    }
+    rc = atomic_load(&sw.stop) ? VT_ECANCELLED : VT_OK;
+out:
+    for (int s = 0; s < VT_SLABS; s++)
+        free(sw.created[s]);
+    crew_free(&sw.cw);
+    free(sw.idx);
+    return rc;
 }
 
 static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)

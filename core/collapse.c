@@ -126,36 +126,6 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
     return true;
 }
 
-static bool in_box(const double *x, const double lo[3], const double hi[3])
-{
-    return x[0] >= lo[0] && x[0] <= hi[0] && x[1] >= lo[1] && x[1] <= hi[1] &&
-           x[2] >= lo[2] && x[2] <= hi[2];
-}
-
-/* Whether everything the rewrite of plan pl writes lies in the box: the
- * old tets (a's ball) and their outer neighbours, whose adjacency changes,
- * with all their vertices.  The old tets are checked first: only once
- * their vertices are known to be in the box is reading a neighbour across
- * one of their faces known to be safe (see vt_op_collapse_in). */
-static bool writes_within(const struct vt_mesh *m, const struct vt_cavity_plan *pl,
-                          const double lo[3], const double hi[3])
-{
-    for (int i = 0; i < pl->nold; i++)
-        for (int k = 0; k < 4; k++)
-            if (!in_box(&m->xyz[3 * m->tv[4 * pl->old[i] + k]], lo, hi))
-                return false;
-    for (int i = 0; i < pl->nold; i++)
-        for (int f = 0; f < 4; f++) {
-            vt_idx o = m->tadj[4 * pl->old[i] + f];
-            if (o == VT_NONE)
-                continue;
-            for (int k = 0; k < 4; k++)
-                if (!in_box(&m->xyz[3 * m->tv[4 * (o / 4) + k]], lo, hi))
-                    return false;
-        }
-    return true;
-}
-
 /* The collapse of ab; with a box, -1 when the planned rewrite would write
  * outside it (nothing done). */
 static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, const double *lo,
@@ -170,7 +140,7 @@ static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, const double *lo,
         if (!plan(r, b, a, pl))
             return 0;
     }
-    if (lo && !writes_within(r->m, pl, lo, hi))
+    if (lo && !vt_cavity_within(r->m, pl->old, pl->nold, lo, hi))
         return -1;
     if ((r->collapse_general
              ? vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew, pl->q)

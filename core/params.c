@@ -47,9 +47,8 @@ const struct vt_param_desc VT_PARAMS[] = {
     P("split_guard", VT_PT_BOOL, split_guard, NULL,
       "split only edges longer than 2 coarsen_len too, so the halves stay (true)"),
     P("bulk_min", VT_PT_INT, bulk_min, NULL,
-      "coarsening passes with this many candidates, and move sweeps over every "
-      "vertex of a mesh with this many vertices, run in slabs on the threads, 0 = never "
-      "(1000000)"),
+      "coarsening passes with this many candidates, and swap and move sweeps on a "
+      "mesh with this many vertices, run in slabs on the threads, 0 = never (1000000)"),
     P("threads", VT_PT_INT, threads, NULL,
       "worker threads (1); output independent of it"),
 };

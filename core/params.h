@@ -57,10 +57,11 @@ struct vt_params {
     bool split_guard;
 
     /* Not in Table I: a coarsening pass with at least this many candidate
-     * edges, and a move sweep over every vertex of a mesh with at least
-     * this many vertices (a dual-grid start), run in slabs on the threads
-     * (see adapt.c); 0 = never.  A different order than one sequential
-     * pass, so a different mesh, but the same for any thread count. */
+     * edges, and the swap sweeps and the move sweeps over every vertex of
+     * a mesh with at least this many vertices (a dual-grid start), run in
+     * slabs on the threads (see adapt.c); 0 = never.  A different order
+     * than one sequential pass, so a different mesh, but the same for any
+     * thread count. */
     int bulk_min;
 
     int threads; /* worker threads, >= 1; output independent of it */

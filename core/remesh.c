@@ -93,6 +93,9 @@ enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
     w->created = NULL;
     w->ncreated = w->created_cap = 0;
     w->n_split = w->n_collapse = w->n_swap = w->n_move = 0;
+    w->worker = true;
+    w->deferred = false;
+    w->box_lo = w->box_hi = NULL;
     w->swap_memo_known = w->swap_memo_wrong = 0;
     w->ball = w->ball2 = w->shell = NULL;
     w->ball_cap = w->ball2_cap = w->shell_cap = 0;
@@ -109,6 +112,23 @@ enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
 void vt_remesh_worker_cleanup(struct vt_remesh *w)
 {
     free_own(w);
+}
+
+vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head)
+{
+    struct vt_mesh *m = r->m;
+    vt_idx k = n < m->nt_free ? n : m->nt_free;
+    *head = VT_NONE;
+    if (k <= 0)
+        return 0;
+    vt_idx tail = m->free_head;
+    for (vt_idx i = 1; i < k; i++)
+        tail = m->tadj[4 * tail];
+    *head = m->free_head;
+    m->free_head = m->tadj[4 * tail];
+    m->tadj[4 * tail] = VT_NONE;
+    m->nt_free -= k;
+    return k;
 }
 
 enum vt_status vt_remesh_sync(struct vt_remesh *r)
@@ -471,12 +491,41 @@ static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int n
                                    const vt_idx *new_tv, int nnew, const double *newq,
                                    int nf);
 
+static bool in_box(const double *x, const double lo[3], const double hi[3])
+{
+    return x[0] >= lo[0] && x[0] <= hi[0] && x[1] >= lo[1] && x[1] <= hi[1] &&
+           x[2] >= lo[2] && x[2] <= hi[2];
+}
+
+bool vt_cavity_within(const struct vt_mesh *m, const vt_idx *old, int nold,
+                      const double lo[3], const double hi[3])
+{
+    for (int i = 0; i < nold; i++)
+        for (int k = 0; k < 4; k++)
+            if (!in_box(&m->xyz[3 * m->tv[4 * old[i] + k]], lo, hi))
+                return false;
+    for (int i = 0; i < nold; i++)
+        for (int f = 0; f < 4; f++) {
+            vt_idx o = m->tadj[4 * old[i] + f];
+            if (o == VT_NONE)
+                continue;
+            for (int k = 0; k < 4; k++)
+                if (!in_box(&m->xyz[3 * m->tv[4 * (o / 4) + k]], lo, hi))
+                    return false;
+        }
+    return true;
+}
+
 enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
                                const vt_idx *new_tv, int nnew, const double *newq)
 {
     struct vt_mesh *m = r->m;
     if (nold > VT_CAVITY_MAX || nnew > VT_CAVITY_MAX)
         return VT_EINVALIDMESH;
+    if (r->box_lo && !vt_cavity_within(m, old, nold, r->box_lo, r->box_hi)) {
+        r->deferred = true;
+        return VT_EINVALIDMESH;
+    }
     /* mark the old tets: a face whose neighbour is unmarked is outer */
     if (tmark_begin(r) != VT_OK)
         return VT_ENOMEM;
@@ -559,6 +608,10 @@ static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int n
      * only those beyond the free ones and the old ones need new room: a
      * swap on a full 5.8 M-tet grid must not double its arrays. */
     int64_t extra = (int64_t)nnew - nold - (int64_t)m->nt_free;
+    if (extra > 0 && r->worker) {
+        r->deferred = true;
+        return VT_EINVALIDMESH;
+    }
     vt_idx need = m->nt + (vt_idx)(extra > 0 ? extra : 0);
     if (vt_remesh_vmark_begin(r) != VT_OK || /* for the v2t repair below */
         vt_mesh_reserve(m, m->nv, need) != VT_OK || (r->tq && grow_tq(r, need) != VT_OK))

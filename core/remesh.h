@@ -141,6 +141,13 @@ struct vt_remesh {
     /* counters over the whole run */
     int64_t n_split, n_collapse, n_swap, n_move;
 
+    /* A worker (vt_remesh_worker_init) never grows the mesh: a rewrite
+     * that needs more slots than its free list holds is not done.  Nor is
+     * one that would write a tet with a vertex outside [box_lo, box_hi]
+     * when the box is set (vt_op_swap_tet_in).  Either sets deferred. */
+    bool worker, deferred;
+    const double *box_lo, *box_hi;
+
     /* scratch */
     vt_idx *ball, *ball2, *shell;
     int ball_cap, ball2_cap, shell_cap;
@@ -291,16 +298,31 @@ bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b);
 int vt_op_collapse_in(struct vt_remesh *r, vt_idx a, vt_idx b, const double lo[3],
                       const double hi[3]);
 
-/* A worker for vt_op_collapse_in: it shares r's mesh arrays and caches and
- * has its own scratch, marks and length cache, and a free list of its own
- * in *wm, a copy of r's mesh header whose list starts empty (a collapse
- * frees more tets than it writes, and its new tets take the slots it just
- * freed, so a worker never grows the mesh and its slots are those a
- * sequential run gives).  The caller hands the slots a worker freed back
- * to r's mesh (wm->free_head, nt_free) and adds its counters and clock. */
+/* A worker for vt_op_collapse_in and vt_op_swap_tet_in: it shares r's mesh
+ * arrays and caches and has its own scratch, marks and length cache, and a
+ * free list of its own in *wm, a copy of r's mesh header whose list starts
+ * empty.  A worker never grows the mesh: a collapse frees more tets than
+ * it writes, and its new tets take the slots it just freed; a swap that
+ * needs more slots than the list holds (the caller may fill it with
+ * vt_remesh_take_slots) is deferred.  The caller hands the slots left on a
+ * worker's list back to r's mesh (wm->free_head, nt_free) and adds its
+ * counters and clock. */
 enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
                                      const struct vt_remesh *r);
 void vt_remesh_worker_cleanup(struct vt_remesh *w);
+
+/* Takes the first n slots of r's free list (all of them when it holds
+ * fewer) for a worker's own list: *head receives it (through tadj, like
+ * the mesh's own); returns the number taken. */
+vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head);
+
+/* Whether the old tets of a rewrite and their outer neighbours, whose
+ * adjacency it changes, have all their vertices in the box.  The old tets
+ * are checked first: only once their vertices are known to be in the box
+ * is reading a neighbour across one of their faces known to be safe (see
+ * vt_op_collapse_in). */
+bool vt_cavity_within(const struct vt_mesh *m, const vt_idx *old, int nold,
+                      const double lo[3], const double hi[3]);
 
 /* Edge removal: replaces the shell of ab (closed with 3..7 tets, or a fan
  * of 2..6 tets on a box face) by the best triangulation of its ring, if that
@@ -315,6 +337,20 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f);
  * tries failed before and nothing around t has changed since (see clock).
  * Needs the quality cache. */
 bool vt_op_swap_tet(struct vt_remesh *r, vt_idx t);
+
+/* vt_op_swap_tet for concurrent use on disjoint regions, like
+ * vt_op_collapse_in: when the first swap that pays would write a tet with
+ * a vertex outside the box, or needs a slot the worker's free list lacks,
+ * nothing is done, no failure is recorded and -1 is returned (else 1
+ * done, 0 none pays).  Several workers may run it at once on one mesh
+ * when the boxes are disjoint and each tet t has its four vertices in its
+ * worker's core, a region whose distance to every other worker's box is
+ * positive: the tries read t, the shells of its edges and its face
+ * neighbours (all hold a core vertex, which no other worker writes) and
+ * positions and the background (fixed while no vertex moves), and a
+ * rewrite writes only tets whose vertices lie in the worker's box. */
+int vt_op_swap_tet_in(struct vt_remesh *r, vt_idx t, const double lo[3],
+                      const double hi[3]);
 
 /* Moves v toward the metric centroid of its neighbours (relaxation p->
  * relaxation), keeping it on its planes; accepted when the ball stays

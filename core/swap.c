@@ -244,13 +244,24 @@ bool vt_op_swap_tet(struct vt_remesh *r, vt_idx t)
     if (known && !r->swap_memo_check)
         return false;
     bool ok = false;
-    for (int e = 0; e < 6 && !ok; e++)
+    for (int e = 0; e < 6 && !ok && !r->deferred; e++)
         ok = vt_op_edge_swap(r, t, m->tv[4 * t + E[e][0]], m->tv[4 * t + E[e][1]]);
-    for (int f = 0; f < 4 && !ok; f++)
+    for (int f = 0; f < 4 && !ok && !r->deferred; f++)
         ok = vt_op_face_swap(r, t, f);
     if (ok)
         r->swap_memo_wrong += known;
-    else
+    else if (!r->deferred)
         r->tswapfail[t] = r->clock + 1;
     return ok;
+}
+
+int vt_op_swap_tet_in(struct vt_remesh *r, vt_idx t, const double lo[3],
+                      const double hi[3])
+{
+    r->box_lo = lo;
+    r->box_hi = hi;
+    r->deferred = false;
+    bool ok = vt_op_swap_tet(r, t);
+    r->box_lo = r->box_hi = NULL;
+    return r->deferred ? -1 : ok;
 }

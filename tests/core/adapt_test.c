@@ -212,15 +212,15 @@ static void test_bulk_collapse(void **state)
     vt_volume_destroy(vol);
 }
 
-/* A bulk move sweep (in slabs on the threads) on the 30^3 dual grid, with
- * no split and no collapse: swaps and moves only, so the slabs of the
- * moves are what differs from the sequential sweep.  A valid mesh, the
- * same on 1, 2 and 3 threads with the same moves, and not the sequential
- * sweep's mesh.  The order differs (here about half of the vertices touch
- * a slab boundary and move after the slabs), and so do the moves that
- * pass the quality test: fewer, but of the same order, for the same mean
- * quality and non-conformity. */
-static void test_bulk_moves(void **state)
+/* Bulk swap and move sweeps (in slabs on the threads) on the 30^3 dual
+ * grid, with no split and no collapse: swaps and moves only, so their
+ * slabs are what differs from the sequential sweeps.  A valid mesh, the
+ * same on 1, 2 and 3 threads with the same swaps and moves, and not the
+ * sequential sweeps' mesh.  The order differs (here about half of the
+ * vertices touch a slab boundary and move after the slabs), and so do the
+ * moves that pass the quality test: fewer, but of the same order, for the
+ * same mean quality and non-conformity. */
+static void test_bulk_smoothing(void **state)
 {
     (void)state;
     struct vt_volume *vol = sphere(30);
@@ -249,10 +249,10 @@ static void test_bulk_moves(void **state)
         assert_int_equal(st[k].n_swap, st[0].n_swap);
     }
     print_message(
-        "30^3 dual, swaps and moves only: %lld moves, quality mean %.4f, nc mean %.2f "
-        "from the slabs; %lld, %.4f, %.2f sequential\n",
-        (long long)st[0].n_move, st[0].q_mean, st[0].nc_mean, (long long)ss.n_move,
-        ss.q_mean, ss.nc_mean);
+        "30^3 dual, swaps and moves only: %lld swaps, %lld moves, quality mean %.4f, nc "
+        "mean %.2f from the slabs; %lld, %lld, %.4f, %.2f sequential\n",
+        (long long)st[0].n_swap, (long long)st[0].n_move, st[0].q_mean, st[0].nc_mean,
+        (long long)ss.n_swap, (long long)ss.n_move, ss.q_mean, ss.nc_mean);
     assert_int_equal(seq->nv, m[0]->nv);
     assert_true(memcmp(seq->xyz, m[0]->xyz, 3 * sizeof(double) * (size_t)seq->nv) != 0);
     assert_true(2 * st[0].n_move > ss.n_move && st[0].n_move < 2 * ss.n_move);
@@ -526,7 +526,7 @@ int main(void)
         cmocka_unit_test(test_params_rules),    cmocka_unit_test(test_estimate),
         cmocka_unit_test(test_sphere_40),       cmocka_unit_test(test_iso_finds_the_band),
         cmocka_unit_test(test_threads_bitwise), cmocka_unit_test(test_bulk_collapse),
-        cmocka_unit_test(test_bulk_moves),      cmocka_unit_test(test_cancel),
+        cmocka_unit_test(test_bulk_smoothing),  cmocka_unit_test(test_cancel),
         cmocka_unit_test(test_stages_and_dual), cmocka_unit_test(test_analytic_shock),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

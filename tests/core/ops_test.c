@@ -788,6 +788,65 @@ static void test_collapse_in_box(void **state)
     teardown_fx(&gx);
 }
 
+/* vt_op_swap_tet_in on a worker: inside its box it decides and writes as
+ * vt_op_swap_tet does on a twin mesh; a swap that would write a tet with a
+ * vertex outside, or needs a slot its free list lacks, is left undone (-1,
+ * the mesh untouched, no failure recorded).  The worker's list starts
+ * empty like the twin's, so the slots it frees and reuses are the twin's
+ * and both meshes stay the same and valid. */
+static void test_swap_in_box(void **state)
+{
+    (void)state;
+    struct fixture fx, gx;
+    setup_with(&fx, varying, 13);
+    setup_with(&gx, varying, 13);
+    assert_int_equal(fx.m->nt_free, 0);
+    struct vt_remesh *w = malloc(sizeof *w);
+    assert_non_null(w);
+    struct vt_mesh wm;
+    assert_int_equal(vt_remesh_worker_init(w, &wm, &gx.r), VT_OK);
+    const double lo[3] = {-INFINITY, -INFINITY, 0.9}, hi[3] = {INFINITY, INFINITY, 2.1};
+    uint64_t seed = 7;
+    int done = 0, outside = 0, none = 0;
+    for (int it = 0; it < 3000; it++) {
+        struct vt_mesh *m = fx.m, *g = gx.m;
+        vt_idx t = random_live_tet(m, &seed);
+        int x = vt_op_swap_tet_in(w, t, lo, hi);
+        if (x < 0) {
+            outside++;
+            assert_int_equal(gx.r.tswapfail[t], fx.r.tswapfail[t]);
+        } else {
+            assert_int_equal(x, vt_op_swap_tet(&fx.r, t));
+            done += x;
+            none += x == 0;
+        }
+        assert_int_equal(m->nt, g->nt);
+        assert_int_equal(m->nt_free, wm.nt_free);
+        assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
+        assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
+        for (vt_idx u = 0; u < m->nt; u++)
+            if (vt_mesh_tet_live(m, u)) {
+                assert_memory_equal(&m->tadj[4 * u], &g->tadj[4 * u],
+                                    4 * sizeof *m->tadj);
+                assert_true(fx.r.tq[u] == gx.r.tq[u]);
+            }
+    }
+    print_message("in the slab: %d swaps, %d with none paying, %d beyond it\n", done,
+                  none, outside);
+    assert_true(done > 20 && none > 20 && outside > 20);
+    assert_int_equal(w->n_swap, done);
+    assert_int_equal(w->clock, fx.r.clock);
+    /* hand the worker's free slots back, as a bulk sweep does */
+    gx.m->free_head = wm.free_head;
+    gx.m->nt_free = wm.nt_free;
+    assert_valid(gx.m);
+    assert_valid(fx.m);
+    vt_remesh_worker_cleanup(w);
+    free(w);
+    teardown_fx(&fx);
+    teardown_fx(&gx);
+}
+
 static int cmp_pair(const void *x, const void *y)
 {
     const vt_idx *a = x, *b = y;
@@ -860,6 +919,7 @@ int main(void)
         cmocka_unit_test(test_swap_memo),
         cmocka_unit_test(test_collapse_rewrite_matches_general),
         cmocka_unit_test(test_collapse_in_box),
+        cmocka_unit_test(test_swap_in_box),
         cmocka_unit_test(test_mesh_edges),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
