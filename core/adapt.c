@@ -65,7 +65,18 @@ struct run {
      * and the next measurement reuses the lengths of unchanged edges. */
     struct vt_edge_lengths edges;
     int64_t edges_ops;
+    /* Set while a coarsening phase whose first pass was a bulk one runs
+     * (all its passes and sweeps are bulk ones). */
+    bool bulk_phase;
 };
+
+/* Whether a pass over n items (candidate edges, or the vertices of the
+ * mesh for swap and move sweeps) runs in slabs. */
+static bool bulk(const struct run *u, int64_t n)
+{
+    int64_t min = u->r.p->bulk_min;
+    return min > 0 && (n >= min || u->bulk_phase);
+}
 
 /* Operations applied so far in this stage: any change to the mesh counts. */
 static int64_t ops_done(const struct vt_remesh *r)
@@ -240,15 +251,16 @@ static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t n
                                  double thr, uint8_t *later, int64_t *done);
 
 /* Swaps the candidates c[0..nc) (tets below thr, sorted worst first), on
- * a mesh of at least bulk_min vertices most of them in slabs first
- * (swap_slabs); returns the number of swaps done or -1 on cancel. */
+ * a mesh of at least bulk_min vertices (or in a bulk coarsening phase)
+ * most of them in slabs first (swap_slabs); returns the number of swaps
+ * done or -1 on cancel. */
 static int64_t swap_candidates(struct run *u, struct qitem *c, int64_t nc, double thr)
 {
     struct vt_remesh *r = &u->r;
     struct vt_mesh *m = r->m;
     int64_t done = 0;
     uint8_t *later = NULL;
-    if (r->p->bulk_min > 0 && m->nv >= r->p->bulk_min) {
+    if (bulk(u, m->nv)) {
         enum vt_status rc = VT_ENOMEM;
         if ((later = calloc((size_t)nc + 1, 1)))
             rc = swap_slabs(u, c, nc, thr, later, &done);
@@ -336,24 +348,33 @@ static enum vt_status swap_sweeps(struct run *u)
     return rc;
 }
 
-static enum vt_status move_slabs(struct run *u, uint8_t *inslab, double *sum, int64_t *n);
+static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, double *sum,
+                                 int64_t *n);
+
+/* Whether vertex v moves in a sweep over every vertex (all) or over the
+ * vertices touched in the current pass. */
+static bool to_move(struct run *u, bool all, vt_idx v)
+{
+    const struct vt_mesh *m = u->r.m;
+    return !(m->vflag[v] & VT_VDEAD) && vt_mesh_vclass(m, v) != VT_CORNER &&
+           (all || vt_remesh_touched(&u->r, v));
+}
 
 /* One sweep of moves over every vertex (all == true) or over the vertices
- * touched in the current pass, in id order; a sweep over every vertex of
- * a mesh of at least bulk_min vertices moves most of them in
- * slabs first (move_slabs).  Returns the mean metric displacement, or -1
- * on cancel. */
+ * touched in the current pass, in id order; on a mesh of at least bulk_min
+ * vertices (or in a bulk coarsening phase) most of them move in slabs
+ * first (move_slabs).  Returns the mean metric displacement, or -1 on
+ * cancel. */
 static double move_sweep(struct run *u, bool all)
 {
     struct vt_mesh *m = u->r.m;
-    const struct vt_params *p = u->r.p;
     double sum = 0;
     int64_t n = 0;
     uint8_t *inslab = NULL;
-    if (all && p->bulk_min > 0 && m->nv >= p->bulk_min) {
+    if (bulk(u, m->nv)) {
         enum vt_status rc = VT_ENOMEM;
         if ((inslab = calloc((size_t)m->nv + 1, 1)))
-            rc = move_slabs(u, inslab, &sum, &n);
+            rc = move_slabs(u, all, inslab, &sum, &n);
         if (rc != VT_OK) {
             free(inslab);
             return -1;
@@ -364,10 +385,7 @@ static double move_sweep(struct run *u, bool all)
             free(inslab);
             return -1;
         }
-        if ((inslab && inslab[v]) || (m->vflag[v] & VT_VDEAD) ||
-            vt_mesh_vclass(m, v) == VT_CORNER)
-            continue;
-        if (!all && !vt_remesh_touched(&u->r, v))
+        if ((inslab && inslab[v]) || !to_move(u, all, v))
             continue;
         double d;
         vt_op_move(&u->r, v, &d);
@@ -589,8 +607,9 @@ static enum vt_status compact_if_sparse(struct run *u)
     return VT_OK;
 }
 
-/* A bulk coarsening pass (p->bulk_min): the box is cut across z
- * into VT_SLABS slabs; a candidate whose two ends lie in one slab belongs
+/* A bulk coarsening pass (bulk(): at least p->bulk_min candidates, or any
+ * pass of a coarsening phase whose first pass had them): the box is cut
+ * across z into VT_SLABS slabs; a candidate whose two ends lie in one slab belongs
  * to it.  The even slabs run at once, each on a worker taking its own
  * candidates in the pass's order, then the odd ones; a collapse whose
  * rewrite would write beyond its slab widened by VT_SLAB_MARGIN of its
@@ -600,7 +619,7 @@ static enum vt_status compact_if_sparse(struct run *u)
  * one writes the other neither writes nor reads (vt_op_collapse_in): each
  * slab's result, its order of freed slots included, is the same on any
  * thread, and the freed slots join the free list slab by slab.  On the
- * 100^3 dual grid, 95% of the run's collapses happen in the slabs. */
+ * 100^3 dual grid, 97% of the run's collapses happen in the slabs. */
 #define VT_SLABS 8
 #define VT_SLAB_MARGIN 0.45
 
@@ -830,7 +849,8 @@ static void move_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
     crew_give(&mv->cw, k);
 }
 
-static enum vt_status move_slabs(struct run *u, uint8_t *inslab, double *sum, int64_t *n)
+static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, double *sum,
+                                 int64_t *n)
 {
     struct vt_remesh *r = &u->r;
     const struct vt_mesh *m = r->m;
@@ -846,7 +866,7 @@ static enum vt_status move_slabs(struct run *u, uint8_t *inslab, double *sum, in
     /* inslab: 1 for a vertex of a slab, 2 for one of a tet across slabs */
     for (vt_idx v = 0; v < m->nv; v++) {
         sv[v] = (uint8_t)slab_at(width, m, v);
-        inslab[v] = (m->vflag[v] & VT_VDEAD) || vt_mesh_vclass(m, v) == VT_CORNER ? 2 : 1;
+        inslab[v] = to_move(u, all, v) ? 1 : 2;
     }
     for (vt_idx t = 0; t < m->nt; t++) {
         if (!vt_mesh_tet_live(m, t))
@@ -1078,7 +1098,9 @@ static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
         return rc;
     vt_remesh_new_pass(r);
     uint8_t *later = NULL;
-    if (r->p->bulk_min > 0 && n >= r->p->bulk_min) {
+    if (first)
+        u->bulk_phase = bulk(u, n);
+    if (bulk(u, n)) {
         if (!(later = vt_big_malloc((size_t)n + 1))) {
             free(c);
             return VT_ENOMEM;
@@ -1143,6 +1165,7 @@ static enum vt_status run_stage(struct run *u)
                 break;
             TRY(swaps_and_moves(u, false));
         }
+        u->bulk_phase = false;
         TRY(report(u, VT_PHASE_COARSEN));
         /* Converged (Table I), or stalled: over the last iteration the
          * spread of the lengths shrank by less than VT_STALL of itself and
@@ -1196,6 +1219,7 @@ static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nsta
     u->progress = 0;
     u->edges = (struct vt_edge_lengths){0};
     u->edges_ops = -1;
+    u->bulk_phase = false;
     u->hooks = hooks;
     u->nstages = nstages;
     clock_gettime(CLOCK_MONOTONIC, &u->t0);
