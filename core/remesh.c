@@ -504,14 +504,13 @@ bool vt_cavity_within(const struct vt_mesh *m, const vt_idx *old, int nold,
         for (int k = 0; k < 4; k++)
             if (!in_box(&m->xyz[3 * m->tv[4 * old[i] + k]], lo, hi))
                 return false;
+    /* a neighbour across face f shares that face's three vertices, just
+     * checked: only its own fourth one, opposite its face (slot a), is new */
     for (int i = 0; i < nold; i++)
         for (int f = 0; f < 4; f++) {
-            vt_idx o = m->tadj[4 * old[i] + f];
-            if (o == VT_NONE)
-                continue;
-            for (int k = 0; k < 4; k++)
-                if (!in_box(&m->xyz[3 * m->tv[4 * (o / 4) + k]], lo, hi))
-                    return false;
+            vt_idx a = m->tadj[4 * old[i] + f];
+            if (a != VT_NONE && !in_box(&m->xyz[3 * m->tv[a]], lo, hi))
+                return false;
         }
     return true;
 }
