@@ -687,6 +687,78 @@ static void crew_give(struct crew *cw, int k)
     pthread_mutex_unlock(&cw->lock);
 }
 
+/* The order of a parity pass over the slabs without its barrier: the even
+ * slabs first, in order, and an odd slab as soon as both its even
+ * neighbours are done (only they share any of its box), so a worker that
+ * ends early starts an odd slab while another still runs an even one.
+ * Every slab still sees its region as both its neighbours left it, so the
+ * result is the one of the two passes with a barrier between them. */
+struct slab_sched {
+    pthread_mutex_t lock;
+    pthread_cond_t ready;
+    bool taken[VT_SLABS], done[VT_SLABS];
+    struct crew *cw;
+    void (*run)(void *ctx, struct vt_remesh *w, int s);
+    void *ctx;
+};
+
+static bool slab_ready(const struct slab_sched *sc, int s)
+{
+    return s % 2 == 0 || (sc->done[s - 1] && (s + 1 == VT_SLABS || sc->done[s + 1]));
+}
+
+/* The next slab for a free worker, or -1 when every one is taken. */
+static int slab_next(struct slab_sched *sc)
+{
+    pthread_mutex_lock(&sc->lock);
+    int s = -1;
+    for (;;) {
+        bool left = false;
+        for (int k = 0; k < VT_SLABS && s < 0; k++) {
+            int c = k < VT_SLABS / 2 ? 2 * k : 2 * (k - VT_SLABS / 2) + 1;
+            if (sc->taken[c])
+                continue;
+            left = true;
+            if (slab_ready(sc, c))
+                s = c;
+        }
+        if (s >= 0 || !left)
+            break;
+        pthread_cond_wait(&sc->ready, &sc->lock);
+    }
+    if (s >= 0)
+        sc->taken[s] = true;
+    pthread_mutex_unlock(&sc->lock);
+    return s;
+}
+
+static void slab_worker(void *ctx, int64_t chunk, int64_t begin, int64_t end)
+{
+    struct slab_sched *sc = ctx;
+    (void)chunk, (void)begin, (void)end;
+    int k = crew_take(sc->cw);
+    for (int s; (s = slab_next(sc)) >= 0;) {
+        sc->run(sc->ctx, sc->cw->w[k], s);
+        pthread_mutex_lock(&sc->lock);
+        sc->done[s] = true;
+        pthread_cond_broadcast(&sc->ready);
+        pthread_mutex_unlock(&sc->lock);
+    }
+    crew_give(sc->cw, k);
+}
+
+/* Runs run(ctx, worker, s) for every slab on the crew, in that order. */
+static void run_slabs(struct crew *cw, void (*run)(void *, struct vt_remesh *, int),
+                      void *ctx)
+{
+    struct slab_sched sc = {.cw = cw, .run = run, .ctx = ctx};
+    pthread_mutex_init(&sc.lock, NULL);
+    pthread_cond_init(&sc.ready, NULL);
+    vt_parallel_for(cw->nw, cw->nw, 1, slab_worker, &sc);
+    pthread_cond_destroy(&sc.ready);
+    pthread_mutex_destroy(&sc.lock);
+}
+
 static int slab_at(double width, const struct vt_mesh *m, vt_idx v)
 {
     int s = (int)floor(m->xyz[3 * v + 2] / width);
@@ -700,7 +772,6 @@ struct slabs {
     int64_t start[VT_SLABS + 1];
     uint8_t *later; /* per candidate: for the sequential rest */
     double width;
-    int parity;
     uint32_t clock0; /* the clock at the start, every slab's first */
     struct crew cw;
     atomic_bool stop;
@@ -710,13 +781,9 @@ struct slabs {
     uint32_t clock[VT_SLABS];
 };
 
-static void slab_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
+static void slab_run(void *ctx, struct vt_remesh *w, int s)
 {
     struct slabs *sl = ctx;
-    (void)begin, (void)end;
-    int s = 2 * (int)chunk + sl->parity;
-    int k = crew_take(&sl->cw);
-    struct vt_remesh *w = sl->cw.w[k];
     const struct vt_mesh *m = w->m;
     double mg = VT_SLAB_MARGIN * sl->width;
     const double lo[3] = {-INFINITY, -INFINITY, s == 0 ? -INFINITY : s * sl->width - mg},
@@ -746,7 +813,6 @@ static void slab_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
     w->m->nt_free = 0;
     sl->done[s] = done;
     sl->clock[s] = w->clock;
-    crew_give(&sl->cw, k);
 }
 
 /* The slab part of a bulk pass over c[0..n); the candidates left for the
@@ -781,8 +847,7 @@ static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_
         if (!later[i])
             sl.idx[fill[slab_at(sl.width, m, c[i].a)]++] = i;
     atomic_init(&sl.stop, false);
-    for (sl.parity = 0; sl.parity < 2; sl.parity++)
-        vt_parallel_for(sl.cw.nw, VT_SLABS / 2, 1, slab_run, &sl);
+    run_slabs(&sl.cw, slab_run, &sl);
     /* the freed slots, slab by slab; the counters */
     for (int s = 0; s < VT_SLABS; s++) {
         if (sl.nfree[s] > 0) {
@@ -916,8 +981,9 @@ static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, doubl
  * eighth of the free slots, at most VT_SWAP_SLOTS, and adds those it
  * frees (vt_remesh_take_slots; the mesh never grows in the slabs, and the
  * slots are the same on any thread); what is left of them, its created
- * tets and its counters join slab by slab.  The odd slabs' clock starts past the even
- * ones', so the swap memo sees every change after the failures it may hide. */
+ * tets and its counters join slab by slab.  An odd slab's clock starts
+ * past its even neighbours', so the swap memo sees every change after the
+ * failures it may hide. */
 #define VT_SWAP_SLOTS 4096
 
 struct swaps {
@@ -927,7 +993,6 @@ struct swaps {
     int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
     int64_t start[VT_SLABS + 1];
     uint8_t *later;
-    int parity;
     uint32_t clock0;
     struct crew cw;
     atomic_bool stop;
@@ -947,12 +1012,9 @@ static bool tet_in_slab(const struct vt_mesh *m, double width, vt_idx t, int s)
     return true;
 }
 
-static void swap_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
+static void swap_run(void *ctx, struct vt_remesh *w, int s)
 {
     struct swaps *sw = ctx;
-    (void)begin, (void)end;
-    int s = 2 * (int)chunk + sw->parity, k = crew_take(&sw->cw);
-    struct vt_remesh *w = sw->cw.w[k];
     struct vt_mesh *m = w->m;
     double mg = VT_SLAB_MARGIN * sw->width;
     const double lo[3] = {-INFINITY, -INFINITY, s == 0 ? -INFINITY : s * sw->width - mg},
@@ -960,7 +1022,11 @@ static void swap_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
                           s == VT_SLABS - 1 ? INFINITY : (s + 1) * sw->width + mg};
     m->free_head = sw->head[s];
     m->nt_free = sw->nfree[s];
+    /* an odd slab's changes come after its even neighbours' */
     w->clock = sw->clock0;
+    for (int q = s - 1; s % 2 && q <= s + 1 && q < VT_SLABS; q += 2)
+        if (sw->clock[q] > w->clock)
+            w->clock = sw->clock[q];
     w->record_created = true;
     w->ncreated = 0;
     w->swap_memo_known = w->swap_memo_wrong = 0;
@@ -995,7 +1061,6 @@ static void swap_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
         memcpy(sw->created[s], w->created, (size_t)w->ncreated * sizeof *w->created);
     else if (w->ncreated > 0)
         sw->nomem = true;
-    crew_give(&sw->cw, k);
 }
 
 static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t nc,
@@ -1041,13 +1106,11 @@ static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t n
     free(of);
     atomic_init(&sw.stop, false);
     sw.clock0 = r->clock;
-    for (sw.parity = 0; sw.parity < 2; sw.parity++) {
-        vt_parallel_for(sw.cw.nw, VT_SLABS / 2, 1, swap_run, &sw);
-        for (int s = sw.parity; s < VT_SLABS; s += 2)
-            if (sw.clock[s] > sw.clock0)
-                sw.clock0 = sw.clock[s];
-    }
+    run_slabs(&sw.cw, swap_run, &sw);
     r->clock = sw.clock0;
+    for (int s = 0; s < VT_SLABS; s++)
+        if (sw.clock[s] > r->clock)
+            r->clock = sw.clock[s];
     int64_t ncreated = r->ncreated;
     for (int s = 0; s < VT_SLABS; s++)
         ncreated += sw.ncreated[s];
@@ -1203,11 +1266,20 @@ static enum vt_status initial_mesh(const struct vt_volume *vol, const struct vt_
     return vt_mesh_grid(out, hi, n);
 }
 
-static void sample_all(struct vt_remesh *r)
+static void sample_chunk(void *ctx, int64_t c, int64_t begin, int64_t end)
 {
-    for (vt_idx v = 0; v < r->m->nv; v++)
+    struct vt_remesh *r = ctx;
+    (void)c;
+    for (int64_t v = begin; v < end; v++)
         if (!(r->m->vflag[v] & VT_VDEAD))
-            vt_remesh_sample_vertex(r, v);
+            vt_remesh_sample_vertex(r, (vt_idx)v);
+}
+
+/* The background at every vertex (each vertex on its own: any split of
+ * the work gives the same samples). */
+static enum vt_status sample_all(struct vt_remesh *r)
+{
+    return vt_parallel_for(r->p->threads, r->m->nv, 16384, sample_chunk, r);
 }
 
 static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nstages)
@@ -1235,8 +1307,8 @@ static enum vt_status stage(struct run *u, struct vt_mesh *m,
     drop_edges(u);
     if ((rc = vt_remesh_init(&u->r, m, field, vol, p)) != VT_OK)
         return rc;
-    sample_all(&u->r);
-    if ((rc = vt_remesh_refresh_qualities(&u->r)) != VT_OK)
+    if ((rc = sample_all(&u->r)) != VT_OK ||
+        (rc = vt_remesh_refresh_qualities(&u->r)) != VT_OK)
         return rc;
     u->iter = 0;
     if ((rc = report(u, VT_PHASE_INIT)) != VT_OK)
