@@ -166,20 +166,29 @@ static enum vt_status measure_edges(struct run *u)
         rc = VT_ENOMEM;
         goto done;
     }
-    int64_t j = 0, nt = 0;
-    for (int64_t i = 0; i < ne; i++) {
-        vt_idx a = pairs[2 * i], b = pairs[2 * i + 1];
-        while (j < old->ne && (old->pairs[2 * j] < a ||
-                               (old->pairs[2 * j] == a && old->pairs[2 * j + 1] < b)))
-            j++;
-        if (j < old->ne && old->pairs[2 * j] == a && old->pairs[2 * j + 1] == b &&
-            !vt_remesh_moved(r, a) && !vt_remesh_moved(r, b))
-            len[i] = old->len[j];
-        else
-            todo[nt++] = i;
+    if (old->ne == 0) {
+        /* the first measurement of the stage: every edge, straight into
+         * len (what the cache holds is the same), then into the cache */
+        if ((rc = vt_edge_lengths(r->m, &r->acc, pairs, ne, r->p->threads, len)) != VT_OK)
+            goto done;
+        for (int64_t i = 0; i < ne; i++)
+            vt_remesh_length_store(r, pairs[2 * i], pairs[2 * i + 1], len[i]);
+    } else {
+        int64_t j = 0, nt = 0;
+        for (int64_t i = 0; i < ne; i++) {
+            vt_idx a = pairs[2 * i], b = pairs[2 * i + 1];
+            while (j < old->ne && (old->pairs[2 * j] < a ||
+                                   (old->pairs[2 * j] == a && old->pairs[2 * j + 1] < b)))
+                j++;
+            if (j < old->ne && old->pairs[2 * j] == a && old->pairs[2 * j + 1] == b &&
+                !vt_remesh_moved(r, a) && !vt_remesh_moved(r, b))
+                len[i] = old->len[j];
+            else
+                todo[nt++] = i;
+        }
+        if ((rc = edge_lengths(r, pairs, todo, nt, len)) != VT_OK)
+            goto done;
     }
-    if ((rc = edge_lengths(r, pairs, todo, nt, len)) != VT_OK)
-        goto done;
     drop_edges(u);
     u->edges = (struct vt_edge_lengths){pairs, len, ne};
     u->edges_ops = ops_done(r);
@@ -298,23 +307,26 @@ static enum vt_status swap_sweeps(struct run *u)
         return VT_OK;
     double s = 0, s2 = 0;
     int64_t n = 0;
-    struct qitem *c = vt_big_malloc(((size_t)m->nt + 1) * sizeof *c);
-    if (!c)
-        return VT_ENOMEM;
     for (vt_idx t = 0; t < m->nt; t++) {
         if (!vt_mesh_tet_live(m, t))
             continue;
         double q = vt_remesh_tet_q(r, t);
-        c[n++] = (struct qitem){q, t};
         s += q;
         s2 += q * q;
+        n++;
     }
     double mean = n ? s / n : 0, sd = n ? sqrt(fmax(0, s2 / n - mean * mean)) : 0;
     double thr = mean - r->p->swap_k * sd;
     int64_t nc = 0;
-    for (int64_t i = 0; i < n; i++)
-        if (c[i].q < thr)
-            c[nc++] = c[i];
+    for (vt_idx t = 0; t < m->nt; t++)
+        nc += vt_mesh_tet_live(m, t) && vt_remesh_tet_q(r, t) < thr;
+    struct qitem *c = vt_big_malloc(((size_t)nc + 1) * sizeof *c);
+    if (!c)
+        return VT_ENOMEM;
+    nc = 0;
+    for (vt_idx t = 0; t < m->nt; t++)
+        if (vt_mesh_tet_live(m, t) && vt_remesh_tet_q(r, t) < thr)
+            c[nc++] = (struct qitem){vt_remesh_tet_q(r, t), t};
     enum vt_status rc = VT_OK;
     r->record_created = true;
     for (int sweep = 0; sweep < r->p->swap_max && nc > 0; sweep++) {
