@@ -777,6 +777,30 @@ static int slab_at(double width, const struct vt_mesh *m, vt_idx v)
     return s < 0 ? 0 : s >= VT_SLABS ? VT_SLABS - 1 : s;
 }
 
+/* The box slab s writes in: the slab widened by VT_SLAB_MARGIN of its
+ * thickness, open at the ends of the stack. */
+static void slab_box(double width, int s, double lo[3], double hi[3])
+{
+    double mg = VT_SLAB_MARGIN * width;
+    for (int d = 0; d < 2; d++)
+        lo[d] = -INFINITY, hi[d] = INFINITY;
+    lo[2] = s == 0 ? -INFINITY : s * width - mg;
+    hi[2] = s == VT_SLABS - 1 ? INFINITY : (s + 1) * width + mg;
+}
+
+/* Whether a slab worker at its k-th item stops: every `every` items it
+ * reads the cancel flag, and the first to see it stops the others. */
+static bool slab_stop(atomic_bool *stop, const struct run *u, int64_t k, int64_t every)
+{
+    if (k % every != 0)
+        return false;
+    if (atomic_load(stop) || cancelled(u)) {
+        atomic_store(stop, true);
+        return true;
+    }
+    return false;
+}
+
 struct slabs {
     struct run *u;
     const struct eitem *c;
@@ -797,18 +821,13 @@ static void slab_run(void *ctx, struct vt_remesh *w, int s)
 {
     struct slabs *sl = ctx;
     const struct vt_mesh *m = w->m;
-    double mg = VT_SLAB_MARGIN * sl->width;
-    const double lo[3] = {-INFINITY, -INFINITY, s == 0 ? -INFINITY : s * sl->width - mg},
-                 hi[3] = {INFINITY, INFINITY,
-                          s == VT_SLABS - 1 ? INFINITY : (s + 1) * sl->width + mg};
+    double lo[3], hi[3];
+    slab_box(sl->width, s, lo, hi);
     w->clock = sl->clock0;
     int64_t done = 0;
     for (int64_t j = sl->start[s]; j < sl->start[s + 1]; j++) {
-        if ((j - sl->start[s]) % CANCEL_EVERY == 0 &&
-            (atomic_load(&sl->stop) || cancelled(sl->u))) {
-            atomic_store(&sl->stop, true);
+        if (slab_stop(&sl->stop, sl->u, j - sl->start[s], CANCEL_EVERY))
             break;
-        }
         int64_t i = sl->idx[j];
         vt_idx a = sl->c[i].a, b = sl->c[i].b;
         if ((m->vflag[a] | m->vflag[b]) & VT_VDEAD)
@@ -911,11 +930,8 @@ static void move_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
     w->n_move = 0;
     double sum = 0;
     for (int64_t j = mv->start[s]; j < mv->start[s + 1]; j++) {
-        if ((j - mv->start[s]) % (8 * CANCEL_EVERY) == 0 &&
-            (atomic_load(&mv->stop) || cancelled(mv->u))) {
-            atomic_store(&mv->stop, true);
+        if (slab_stop(&mv->stop, mv->u, j - mv->start[s], 8 * CANCEL_EVERY))
             break;
-        }
         double d;
         vt_op_move(w, mv->idx[j], &d);
         sum += d;
@@ -1028,10 +1044,8 @@ static void swap_run(void *ctx, struct vt_remesh *w, int s)
 {
     struct swaps *sw = ctx;
     struct vt_mesh *m = w->m;
-    double mg = VT_SLAB_MARGIN * sw->width;
-    const double lo[3] = {-INFINITY, -INFINITY, s == 0 ? -INFINITY : s * sw->width - mg},
-                 hi[3] = {INFINITY, INFINITY,
-                          s == VT_SLABS - 1 ? INFINITY : (s + 1) * sw->width + mg};
+    double lo[3], hi[3];
+    slab_box(sw->width, s, lo, hi);
     m->free_head = sw->head[s];
     m->nt_free = sw->nfree[s];
     /* an odd slab's changes come after its even neighbours' */
@@ -1044,11 +1058,8 @@ static void swap_run(void *ctx, struct vt_remesh *w, int s)
     w->swap_memo_known = w->swap_memo_wrong = 0;
     int64_t done = 0;
     for (int64_t j = sw->start[s]; j < sw->start[s + 1]; j++) {
-        if ((j - sw->start[s]) % CANCEL_EVERY == 0 &&
-            (atomic_load(&sw->stop) || cancelled(sw->u))) {
-            atomic_store(&sw->stop, true);
+        if (slab_stop(&sw->stop, sw->u, j - sw->start[s], CANCEL_EVERY))
             break;
-        }
         int64_t i = sw->idx[j];
         vt_idx t = sw->c[i].t;
         if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_q(w, t) >= sw->thr)

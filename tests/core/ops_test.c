@@ -724,6 +724,22 @@ static void test_collapse_rewrite_matches_general(void **state)
     teardown_fx(&gx);
 }
 
+/* Twin meshes, one changed by an operator and the other by a worker: the
+ * same tets in the same slots, vertex flags, adjacency and qualities. */
+static void assert_twins(const struct fixture *f, const struct fixture *g)
+{
+    const struct vt_mesh *m = f->m, *n = g->m;
+    assert_int_equal(m->nt, n->nt);
+    assert_memory_equal(m->tv, n->tv, 4 * (size_t)m->nt * sizeof *m->tv);
+    assert_memory_equal(m->v2t, n->v2t, (size_t)m->nv * sizeof *m->v2t);
+    assert_memory_equal(m->vflag, n->vflag, (size_t)m->nv);
+    for (vt_idx u = 0; u < m->nt; u++)
+        if (vt_mesh_tet_live(m, u)) {
+            assert_memory_equal(&m->tadj[4 * u], &n->tadj[4 * u], 4 * sizeof *m->tadj);
+            assert_true(f->r.tq[u] == g->r.tq[u]);
+        }
+}
+
 /* vt_op_collapse_in on a worker: inside its box (a slab across z) it
  * decides and writes as vt_op_collapse does on a twin mesh, and a collapse
  * that would write a tet with a vertex outside is left undone (-1, the
@@ -743,7 +759,7 @@ static void test_collapse_in_box(void **state)
     uint64_t seed = 99;
     int done = 0, outside = 0, refused = 0;
     for (int it = 0; it < 3000; it++) {
-        struct vt_mesh *m = fx.m, *g = gx.m;
+        struct vt_mesh *m = fx.m;
         vt_idx t = random_live_tet(m, &seed);
         int e = (int)(next_rand(&seed) % 6);
         vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
@@ -757,16 +773,7 @@ static void test_collapse_in_box(void **state)
             done += x;
             refused += x == 0;
         }
-        assert_int_equal(m->nt, g->nt);
-        assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
-        assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
-        assert_memory_equal(m->vflag, g->vflag, (size_t)m->nv);
-        for (vt_idx u = 0; u < m->nt; u++)
-            if (vt_mesh_tet_live(m, u)) {
-                assert_memory_equal(&m->tadj[4 * u], &g->tadj[4 * u],
-                                    4 * sizeof *m->tadj);
-                assert_true(fx.r.tq[u] == gx.r.tq[u]);
-            }
+        assert_twins(&fx, &gx);
     }
     print_message("in the slab: %d collapses, %d refused, %d beyond it\n", done, refused,
                   outside);
@@ -809,7 +816,7 @@ static void test_swap_in_box(void **state)
     uint64_t seed = 7;
     int done = 0, outside = 0, none = 0;
     for (int it = 0; it < 3000; it++) {
-        struct vt_mesh *m = fx.m, *g = gx.m;
+        struct vt_mesh *m = fx.m;
         vt_idx t = random_live_tet(m, &seed);
         int x = vt_op_swap_tet_in(w, t, lo, hi);
         if (x < 0) {
@@ -820,16 +827,8 @@ static void test_swap_in_box(void **state)
             done += x;
             none += x == 0;
         }
-        assert_int_equal(m->nt, g->nt);
-        assert_int_equal(m->nt_free, wm.nt_free);
-        assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
-        assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
-        for (vt_idx u = 0; u < m->nt; u++)
-            if (vt_mesh_tet_live(m, u)) {
-                assert_memory_equal(&m->tadj[4 * u], &g->tadj[4 * u],
-                                    4 * sizeof *m->tadj);
-                assert_true(fx.r.tq[u] == gx.r.tq[u]);
-            }
+        assert_int_equal(fx.m->nt_free, wm.nt_free);
+        assert_twins(&fx, &gx);
     }
     print_message("in the slab: %d swaps, %d with none paying, %d beyond it\n", done,
                   none, outside);
