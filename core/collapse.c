@@ -91,37 +91,22 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
             return false;
     }
     /* Edges b-c created by the collapse: c a neighbour of a but not of b.
-     * The vertices of the tets holding both are neighbours of b; every
-     * other c is measured, and only when one is too long does the ball of
-     * b (whose walk costs more than most collapses' lengths) tell whether
-     * that edge is created or exists already. */
-    if (vt_remesh_vmark_begin(r) != VT_OK)
+     * The neighbours of b are marked first (edges b-c to them exist
+     * already), then each c is checked once. */
+    int nb = vt_remesh_ball(r, b);
+    if (nb <= 0 || vt_remesh_vmark_begin(r) != VT_OK)
         return false;
-    for (int i = 0; i < pl->nold; i++) {
-        const vt_idx *tv = &m->tv[4 * pl->old[i]];
-        if (has_vertex(tv, b))
-            for (int k = 0; k < 4; k++)
-                vt_remesh_vmark(r, tv[k]);
-    }
-    vt_idx far[4 * VT_CAVITY_MAX];
-    int nfar = 0;
+    for (int i = 0; i < nb; i++)
+        for (int k = 0; k < 4; k++)
+            vt_remesh_vmark(r, m->tv[4 * r->ball[i] + k]);
     for (int i = 0; i < pl->nnew; i++)
         for (int k = 0; k < 4; k++) {
             vt_idx c = pl->newtv[4 * i + k];
-            if (!vt_remesh_vmark(r, c) && vt_remesh_length(r, b, c) > r->p->refine_len)
-                far[nfar++] = c;
-        }
-    if (nfar > 0) {
-        int nb = vt_remesh_ball(r, b);
-        if (nb <= 0 || vt_remesh_vmark_begin(r) != VT_OK)
-            return false;
-        for (int i = 0; i < nb; i++)
-            for (int k = 0; k < 4; k++)
-                vt_remesh_vmark(r, m->tv[4 * r->ball[i] + k]);
-        for (int i = 0; i < nfar; i++)
-            if (!vt_remesh_vmark(r, far[i]))
+            if (vt_remesh_vmark(r, c))
+                continue;
+            if (vt_remesh_length(r, b, c) > r->p->refine_len)
                 return false;
-    }
+        }
     pl->qmin = qnew;
     return true;
 }
