@@ -801,6 +801,20 @@ static bool slab_stop(atomic_bool *stop, const struct run *u, int64_t k, int64_t
     return false;
 }
 
+/* Puts a slab's list of n free slots (through tadj) in front of the
+ * mesh's free list. */
+static void slots_back(struct vt_mesh *m, vt_idx head, vt_idx n)
+{
+    if (n <= 0)
+        return;
+    vt_idx tail = head;
+    while (m->tadj[4 * tail] != VT_NONE)
+        tail = m->tadj[4 * tail];
+    m->tadj[4 * tail] = m->free_head;
+    m->free_head = head;
+    m->nt_free += n;
+}
+
 struct slabs {
     struct run *u;
     const struct eitem *c;
@@ -881,14 +895,7 @@ static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_
     run_slabs(&sl.cw, slab_run, &sl);
     /* the freed slots, slab by slab; the counters */
     for (int s = 0; s < VT_SLABS; s++) {
-        if (sl.nfree[s] > 0) {
-            vt_idx tail = sl.head[s];
-            while (m->tadj[4 * tail] != VT_NONE)
-                tail = m->tadj[4 * tail];
-            m->tadj[4 * tail] = m->free_head;
-            m->free_head = sl.head[s];
-            m->nt_free += sl.nfree[s];
-        }
+        slots_back(m, sl.head[s], sl.nfree[s]);
         *done += sl.done[s];
         r->n_collapse += sl.done[s];
         if (sl.clock[s] > r->clock)
@@ -1147,14 +1154,7 @@ static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t n
         r->created_cap = ncreated;
     }
     for (int s = 0; s < VT_SLABS; s++) {
-        if (sw.nfree[s] > 0) {
-            vt_idx tail = sw.head[s];
-            while (m->tadj[4 * tail] != VT_NONE)
-                tail = m->tadj[4 * tail];
-            m->tadj[4 * tail] = m->free_head;
-            m->free_head = sw.head[s];
-            m->nt_free += sw.nfree[s];
-        }
+        slots_back(m, sw.head[s], sw.nfree[s]);
         if (sw.ncreated[s] > 0)
             memcpy(r->created + r->ncreated, sw.created[s],
                    (size_t)sw.ncreated[s] * sizeof *r->created);
