@@ -152,6 +152,15 @@ static void run_threads(const struct vt_volume *vol, int threads, struct vt_mesh
     assert_int_equal(vt_adapt_run(vol, &p, NULL, m, NULL, NULL), VT_OK);
 }
 
+/* Bitwise the same mesh: vertex positions and tets, slot by slot. */
+static void assert_same_mesh(const struct vt_mesh *a, const struct vt_mesh *b)
+{
+    assert_int_equal(a->nv, b->nv);
+    assert_int_equal(a->nt, b->nt);
+    assert_memory_equal(a->xyz, b->xyz, 3 * sizeof(double) * (size_t)a->nv);
+    assert_memory_equal(a->tv, b->tv, 4 * sizeof(vt_idx) * (size_t)a->nt);
+}
+
 static void test_threads_bitwise(void **state)
 {
     (void)state;
@@ -159,10 +168,7 @@ static void test_threads_bitwise(void **state)
     struct vt_mesh *a = NULL, *b = NULL;
     run_threads(vol, 1, &a);
     run_threads(vol, 2, &b);
-    assert_int_equal(a->nv, b->nv);
-    assert_int_equal(a->nt, b->nt);
-    assert_memory_equal(a->xyz, b->xyz, 3 * sizeof(double) * (size_t)a->nv);
-    assert_memory_equal(a->tv, b->tv, 4 * sizeof(vt_idx) * (size_t)a->nt);
+    assert_same_mesh(a, b);
     assert_memory_equal(a->met, b->met, 6 * sizeof(double) * (size_t)a->nv);
     vt_mesh_destroy(a);
     vt_mesh_destroy(b);
@@ -188,10 +194,7 @@ static void test_bulk_collapse(void **state)
         assert_valid(m[k]);
     }
     for (int k = 1; k < 3; k++) {
-        assert_int_equal(m[k]->nv, m[0]->nv);
-        assert_int_equal(m[k]->nt, m[0]->nt);
-        assert_memory_equal(m[k]->xyz, m[0]->xyz, 3 * sizeof(double) * (size_t)m[0]->nv);
-        assert_memory_equal(m[k]->tv, m[0]->tv, 4 * sizeof(vt_idx) * (size_t)m[0]->nt);
+        assert_same_mesh(m[k], m[0]);
         assert_int_equal(st[k].n_collapse, st[0].n_collapse);
     }
     p.bulk_min = 0;
@@ -241,10 +244,8 @@ static void test_bulk_smoothing(void **state)
     }
     assert_true(st[0].n_move > 1000);
     for (int k = 1; k < 3; k++) {
-        assert_int_equal(m[k]->nt, m[0]->nt);
-        assert_memory_equal(m[k]->xyz, m[0]->xyz, 3 * sizeof(double) * (size_t)m[0]->nv);
+        assert_same_mesh(m[k], m[0]);
         assert_memory_equal(m[k]->met, m[0]->met, 6 * sizeof(double) * (size_t)m[0]->nv);
-        assert_memory_equal(m[k]->tv, m[0]->tv, 4 * sizeof(vt_idx) * (size_t)m[0]->nt);
         assert_int_equal(st[k].n_move, st[0].n_move);
         assert_int_equal(st[k].n_swap, st[0].n_swap);
     }
