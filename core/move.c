@@ -19,22 +19,27 @@
 #define VT_MOVE_TRIES 3
 #define VT_MOVE_MAX 0.5
 
-/* The worst quality of the ball with v at its trial position, or -1 when a
- * tet is invalid; each tet's quality goes to qs[i] when qs is not NULL. */
-static double ball_quality(const struct vt_mesh *m, const vt_idx *ball, int n, double *qs)
+/* Whether the ball, with v at its trial position, is valid with worst
+ * quality at least qold; each tet's quality goes to qs[i] when qs is not
+ * NULL.  Tet `first` (the worst before, the likeliest to fail) is checked
+ * first, and the check stops at the first tet that fails, so qs is
+ * complete only when the answer is yes. */
+static bool ball_holds(const struct vt_mesh *m, const vt_idx *ball, int n, int first,
+                       double qold, double *qs)
 {
-    double q = INFINITY;
-    for (int i = 0; i < n; i++) {
+    for (int j = 0; j < n; j++) {
+        int i = j == 0 ? first : j == first ? 0 : j;
         const vt_idx *tv = &m->tv[4 * ball[i]];
         if (!vt_mesh_tet_valid_pts(&m->xyz[3 * tv[0]], &m->xyz[3 * tv[1]],
                                    &m->xyz[3 * tv[2]], &m->xyz[3 * tv[3]]))
-            return -1.0;
+            return false;
         double qi = vt_remesh_tet_quality(m, ball[i]);
+        if (qi < qold)
+            return false;
         if (qs)
             qs[i] = qi;
-        q = fmin(q, qi);
     }
-    return q;
+    return true;
 }
 
 bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
@@ -75,8 +80,12 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
     if (!(full > 1e-6))
         return false;
     double qold = INFINITY;
-    for (int i = 0; i < n; i++)
-        qold = fmin(qold, vt_remesh_tet_q(r, r->ball[i]));
+    int worst = 0;
+    for (int i = 0; i < n; i++) {
+        double q = vt_remesh_tet_q(r, r->ball[i]);
+        if (q < qold)
+            qold = q, worst = i;
+    }
     /* At most VT_MOVE_MAX target sizes of v's own metric per move: a vertex
      * in a thin boundary band, whose metric is large, may slide along the
      * band but is not thrown out of it in one step. */
@@ -88,7 +97,7 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
         if (vt_mesh_box_planes(m, xv, vt_mesh_plane_tol(m)) != m->vbnd[v])
             continue; /* would touch a plane it is not on */
         vt_remesh_sample_vertex(r, v);
-        if (ball_quality(m, r->ball, n, qs) >= qold) {
+        if (ball_holds(m, r->ball, n, worst, qold, qs)) {
             *disp = s * full;
             r->n_move++;
             r->clock++;
