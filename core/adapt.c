@@ -801,16 +801,15 @@ static bool slab_stop(atomic_bool *stop, const struct run *u, int64_t k, int64_t
     return false;
 }
 
-/* Puts a slab's list of n free slots (through tadj) in front of the
- * mesh's free list. */
-static void slots_back(struct vt_mesh *m, vt_idx head, vt_idx n)
+/* Puts a slab's list of n free slots (head to tail through tadj) in
+ * front of the mesh's free list. */
+static void slots_back(struct vt_mesh *m, vt_idx head, vt_idx tail, vt_idx n)
 {
     if (n <= 0)
         return;
-    vt_idx tail = head;
-    while (m->tadj[4 * tail] != VT_NONE)
-        tail = m->tadj[4 * tail];
     m->tadj[4 * tail] = m->free_head;
+    if (m->free_head == VT_NONE)
+        m->free_tail = tail;
     m->free_head = head;
     m->nt_free += n;
 }
@@ -826,7 +825,7 @@ struct slabs {
     struct crew cw;
     atomic_bool stop;
     /* per slab: its freed slots (a list through tadj) and counters */
-    vt_idx head[VT_SLABS], nfree[VT_SLABS];
+    vt_idx head[VT_SLABS], tail[VT_SLABS], nfree[VT_SLABS];
     int64_t done[VT_SLABS];
     uint32_t clock[VT_SLABS];
 };
@@ -853,8 +852,9 @@ static void slab_run(void *ctx, struct vt_remesh *w, int s)
             done += rc;
     }
     sl->head[s] = w->m->free_head;
+    sl->tail[s] = w->m->free_tail;
     sl->nfree[s] = w->m->nt_free;
-    w->m->free_head = VT_NONE;
+    w->m->free_head = w->m->free_tail = VT_NONE;
     w->m->nt_free = 0;
     sl->done[s] = done;
     sl->clock[s] = w->clock;
@@ -895,7 +895,7 @@ static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_
     run_slabs(&sl.cw, slab_run, &sl);
     /* the freed slots, slab by slab; the counters */
     for (int s = 0; s < VT_SLABS; s++) {
-        slots_back(m, sl.head[s], sl.nfree[s]);
+        slots_back(m, sl.head[s], sl.tail[s], sl.nfree[s]);
         *done += sl.done[s];
         r->n_collapse += sl.done[s];
         if (sl.clock[s] > r->clock)
@@ -1031,7 +1031,7 @@ struct swaps {
     uint32_t clock0;
     struct crew cw;
     atomic_bool stop;
-    vt_idx head[VT_SLABS], nfree[VT_SLABS];
+    vt_idx head[VT_SLABS], tail[VT_SLABS], nfree[VT_SLABS];
     int64_t done[VT_SLABS], known[VT_SLABS], wrong[VT_SLABS];
     uint32_t clock[VT_SLABS];
     vt_idx *created[VT_SLABS];
@@ -1054,6 +1054,7 @@ static void swap_run(void *ctx, struct vt_remesh *w, int s)
     double lo[3], hi[3];
     slab_box(sw->width, s, lo, hi);
     m->free_head = sw->head[s];
+    m->free_tail = sw->tail[s];
     m->nt_free = sw->nfree[s];
     /* an odd slab's changes come after its even neighbours' */
     w->clock = sw->clock0;
@@ -1078,8 +1079,9 @@ static void swap_run(void *ctx, struct vt_remesh *w, int s)
             done += rc;
     }
     sw->head[s] = m->free_head;
+    sw->tail[s] = m->free_tail;
     sw->nfree[s] = m->nt_free;
-    m->free_head = VT_NONE;
+    m->free_head = m->free_tail = VT_NONE;
     m->nt_free = 0;
     sw->done[s] = done;
     sw->known[s] = w->swap_memo_known;
@@ -1112,7 +1114,7 @@ static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t n
     vt_idx per =
         m->nt_free / VT_SLABS < VT_SWAP_SLOTS ? m->nt_free / VT_SLABS : VT_SWAP_SLOTS;
     for (int s = 0; s < VT_SLABS; s++)
-        sw.nfree[s] = vt_remesh_take_slots(r, per, &sw.head[s]);
+        sw.nfree[s] = vt_remesh_take_slots(r, per, &sw.head[s], &sw.tail[s]);
     for (int64_t i = 0; i < nc; i++) {
         vt_idx t = c[i].t;
         of[i] = -1;
@@ -1154,7 +1156,7 @@ static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t n
         r->created_cap = ncreated;
     }
     for (int s = 0; s < VT_SLABS; s++) {
-        slots_back(m, sw.head[s], sw.nfree[s]);
+        slots_back(m, sw.head[s], sw.tail[s], sw.nfree[s]);
         if (sw.ncreated[s] > 0)
             memcpy(r->created + r->ncreated, sw.created[s],
                    (size_t)sw.ncreated[s] * sizeof *r->created);

@@ -55,7 +55,7 @@ enum vt_status vt_mesh_create(struct vt_mesh **out, const double box_hi[3], vt_i
     if (!m)
         return VT_ENOMEM;
     memcpy(m->box_hi, box_hi, sizeof m->box_hi);
-    m->free_head = VT_NONE;
+    m->free_head = m->free_tail = VT_NONE;
     if (vt_mesh_reserve(m, nv_cap > 0 ? nv_cap : 16, nt_cap > 0 ? nt_cap : 16)) {
         vt_mesh_destroy(m);
         return VT_ENOMEM;
@@ -139,6 +139,8 @@ enum vt_status vt_mesh_add_tet(struct vt_mesh *m, const vt_idx v[4], vt_idx *out
         t = m->free_head;
         m->free_head = m->tadj[4 * t];
         m->nt_free--;
+        if (m->free_head == VT_NONE)
+            m->free_tail = VT_NONE;
     } else {
         if (m->nt == INT32_MAX / 4)
             return VT_ENOMEM;
@@ -161,6 +163,8 @@ void vt_mesh_free_tet(struct vt_mesh *m, vt_idx t)
         m->tv[4 * t + i] = VT_NONE;
         m->tadj[4 * t + i] = VT_NONE;
     }
+    if (m->free_head == VT_NONE)
+        m->free_tail = t;
     m->tadj[4 * t] = m->free_head;
     m->free_head = t;
     m->nt_free++;
@@ -283,7 +287,7 @@ enum vt_status vt_mesh_compact(struct vt_mesh *m, vt_idx **vmap_out, vt_idx **tm
     m->nv = nv;
     m->nt = nt;
     m->nt_free = 0;
-    m->free_head = VT_NONE;
+    m->free_head = m->free_tail = VT_NONE;
     for (vt_idx v = 0; v < nv; v++)
         m->v2t[v] = VT_NONE;
     for (vt_idx t = 0; t < nt; t++)
@@ -445,6 +449,21 @@ enum vt_status vt_mesh_check(const struct vt_mesh *m, struct vt_error *err)
                                 "incident tet",
                                 v);
     }
+    /* the free list: nt_free dead slots, ending at free_tail */
+    vt_idx last = VT_NONE, nfree = 0;
+    for (vt_idx t = m->free_head; t != VT_NONE; t = m->tadj[4 * t]) {
+        if (t < 0 || t >= m->nt || vt_mesh_tet_live(m, t) || nfree == m->nt_free)
+            return vt_error_set(
+                err, VT_EINVALIDMESH,
+                "free list: slot %d after %d free ones is not a free slot", t, nfree);
+        last = t;
+        nfree++;
+    }
+    if (nfree != m->nt_free || last != m->free_tail)
+        return vt_error_set(
+            err, VT_EINVALIDMESH,
+            "free list: %d slots ending at %d, the mesh says %d ending at %d", nfree,
+            last, m->nt_free, m->free_tail);
     double vol = 0;
     for (vt_idx t = 0; t < m->nt; t++) {
         if (!vt_mesh_tet_live(m, t))

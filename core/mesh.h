@@ -50,6 +50,7 @@ struct vt_mesh {
     vt_idx nt, nt_cap; /* tet slots in use (including free ones) */
     vt_idx nt_free;    /* number of tets on the free list */
     vt_idx free_head;  /* first free tet slot or VT_NONE */
+    vt_idx free_tail;  /* last free tet slot, VT_NONE when there is none */
     double box_hi[3];  /* the box is [0, box_hi[d]] on each axis, mm */
 
     double *xyz;    /* 3 per vertex, mm, image frame */

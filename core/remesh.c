@@ -83,7 +83,7 @@ enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
 {
     memcpy(w, r, offsetof(struct vt_remesh, plan));
     *wm = *r->m;
-    wm->free_head = VT_NONE;
+    wm->free_head = wm->free_tail = VT_NONE;
     wm->nt_free = 0;
     w->m = wm;
     w->tmark = w->vmark = NULL;
@@ -114,11 +114,11 @@ void vt_remesh_worker_cleanup(struct vt_remesh *w)
     free_own(w);
 }
 
-vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head)
+vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head, vt_idx *tail_out)
 {
     struct vt_mesh *m = r->m;
     vt_idx k = n < m->nt_free ? n : m->nt_free;
-    *head = VT_NONE;
+    *head = *tail_out = VT_NONE;
     if (k <= 0)
         return 0;
     vt_idx tail = m->free_head;
@@ -128,6 +128,9 @@ vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head)
     m->free_head = m->tadj[4 * tail];
     m->tadj[4 * tail] = VT_NONE;
     m->nt_free -= k;
+    if (m->free_head == VT_NONE)
+        m->free_tail = VT_NONE;
+    *tail_out = tail;
     return k;
 }
 

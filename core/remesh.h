@@ -305,16 +305,16 @@ int vt_op_collapse_in(struct vt_remesh *r, vt_idx a, vt_idx b, const double lo[3
  * it writes, and its new tets take the slots it just freed; a swap that
  * needs more slots than the list holds (the caller may fill it with
  * vt_remesh_take_slots) is deferred.  The caller hands the slots left on a
- * worker's list back to r's mesh (wm->free_head, nt_free) and adds its
+ * worker's list back to r's mesh (wm->free_head, free_tail, nt_free) and adds its
  * counters and clock. */
 enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
                                      const struct vt_remesh *r);
 void vt_remesh_worker_cleanup(struct vt_remesh *w);
 
 /* Takes the first n slots of r's free list (all of them when it holds
- * fewer) for a worker's own list: *head receives it (through tadj, like
- * the mesh's own); returns the number taken. */
-vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head);
+ * fewer) for a worker's own list: *head and *tail receive its ends (linked
+ * through tadj, like the mesh's own); returns the number taken. */
+vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head, vt_idx *tail);
 
 /* Whether the old tets of a rewrite and their outer neighbours, whose
  * adjacency it changes, have all their vertices in the box.  The old tets

@@ -176,8 +176,21 @@ static void test_check_catches(void **state)
     vt_mesh_free_tet(m, 20);
     assert_int_equal(vt_mesh_build_adjacency(m, &err), VT_OK);
     assert_int_equal(vt_mesh_check(m, &err), VT_EINVALIDMESH);
+    assert_null(strstr(err.msg, "free list"));
+    /* a free list whose tail or count is not what the mesh says */
+    assert_int_equal(m->free_head, 20);
+    assert_int_equal(m->free_tail, 20);
+    m->free_tail = 21;
+    assert_int_equal(vt_mesh_check(m, &err), VT_EINVALIDMESH);
+    assert_non_null(strstr(err.msg, "free list"));
+    m->free_tail = 20;
+    m->nt_free = 2;
+    assert_int_equal(vt_mesh_check(m, &err), VT_EINVALIDMESH);
+    assert_non_null(strstr(err.msg, "free list"));
+    m->nt_free = 1;
     vt_idx t;
     assert_int_equal(vt_mesh_add_tet(m, tv, &t), VT_OK);
+    assert_int_equal(m->free_tail, VT_NONE);
     assert_int_equal(t, 20); /* the free slot is reused */
     assert_int_equal(vt_mesh_build_adjacency(m, &err), VT_OK);
     assert_int_equal(vt_mesh_check(m, &err), VT_OK);

@@ -710,6 +710,7 @@ static void test_collapse_rewrite_matches_general(void **state)
         assert_int_equal(m->nt, g->nt);
         assert_int_equal(m->nt_free, g->nt_free);
         assert_int_equal(m->free_head, g->free_head);
+        assert_int_equal(m->free_tail, g->free_tail);
         assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
         assert_memory_equal(m->tadj, g->tadj, 4 * (size_t)m->nt * sizeof *m->tadj);
         assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
@@ -784,7 +785,10 @@ static void test_collapse_in_box(void **state)
     vt_idx tail = wm.free_head;
     while (gx.m->tadj[4 * tail] != VT_NONE)
         tail = gx.m->tadj[4 * tail];
+    assert_int_equal(tail, wm.free_tail);
     gx.m->tadj[4 * tail] = gx.m->free_head;
+    if (gx.m->free_head == VT_NONE)
+        gx.m->free_tail = tail;
     gx.m->free_head = wm.free_head;
     gx.m->nt_free += wm.nt_free;
     assert_valid(gx.m);
@@ -837,6 +841,7 @@ static void test_swap_in_box(void **state)
     assert_int_equal(w->clock, fx.r.clock);
     /* hand the worker's free slots back, as a bulk sweep does */
     gx.m->free_head = wm.free_head;
+    gx.m->free_tail = wm.free_tail;
     gx.m->nt_free = wm.nt_free;
     assert_valid(gx.m);
     assert_valid(fx.m);
