@@ -527,8 +527,13 @@ enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int 
     int64_t nt = 6 * (int64_t)(n[0] - 1) * (n[1] - 1) * (n[2] - 1);
     if (nv >= INT32_MAX || nt >= INT32_MAX / 4)
         return VT_ETOOLARGE;
+    /* Room for the first splits: an adaptation that adds a few vertices
+     * to a fine grid would otherwise double every array at once.  Slots
+     * never used are never touched, so they cost no memory. */
+    int64_t nv_cap = nv + nv / 16, nt_cap = nt + nt / 16;
     struct vt_mesh *m;
-    enum vt_status st = vt_mesh_create(&m, hi, (vt_idx)nv, (vt_idx)nt);
+    enum vt_status st = vt_mesh_create(&m, hi, (vt_idx)(nv_cap < INT32_MAX ? nv_cap : nv),
+                                       (vt_idx)(nt_cap < INT32_MAX / 4 ? nt_cap : nt));
     if (st)
         return st;
     double h[3];
