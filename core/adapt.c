@@ -1288,7 +1288,7 @@ static enum vt_status initial_mesh(const struct vt_volume *vol, const struct vt_
         if (hi[d] <= 0 || n[d] < 2)
             return VT_EINVAL;
     }
-    return vt_mesh_grid(out, hi, n);
+    return vt_mesh_grid_threads(out, hi, n, p->threads);
 }
 
 static void sample_chunk(void *ctx, int64_t c, int64_t begin, int64_t end)

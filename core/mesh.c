@@ -13,6 +13,7 @@
 #include <string.h>
 
 #include "bigmem.h"
+#include "parallel.h"
 
 const int VT_FACE[4][3] = {{1, 2, 3}, {0, 2, 3}, {0, 1, 3}, {0, 1, 2}};
 
@@ -106,15 +107,12 @@ double vt_mesh_plane_tol(const struct vt_mesh *m)
     return 1e-9 * fmax(m->box_hi[0], fmax(m->box_hi[1], m->box_hi[2]));
 }
 
-enum vt_status vt_mesh_add_vertex(struct vt_mesh *m, const double p[3],
-                                  const double met[6], float val, vt_idx *out)
+/* Writes vertex slot v (within capacity): position snapped to its box
+ * planes, metric (identity when NULL), intensity, no flag. */
+static void set_vertex(struct vt_mesh *m, vt_idx v, const double p[3],
+                       const double met[6], float val)
 {
     static const double ident[6] = {1, 0, 0, 1, 0, 1};
-    if (m->nv == INT32_MAX)
-        return VT_ENOMEM;
-    if (vt_mesh_reserve(m, m->nv + 1, m->nt))
-        return VT_ENOMEM;
-    vt_idx v = m->nv++;
     memcpy(&m->xyz[3 * v], p, 3 * sizeof(double));
     memcpy(&m->met[6 * v], met ? met : ident, 6 * sizeof(double));
     m->val[v] = val;
@@ -127,6 +125,17 @@ enum vt_status vt_mesh_add_vertex(struct vt_mesh *m, const double p[3],
             m->xyz[3 * v + d] = m->box_hi[d];
     }
     m->vflag[v] = 0;
+}
+
+enum vt_status vt_mesh_add_vertex(struct vt_mesh *m, const double p[3],
+                                  const double met[6], float val, vt_idx *out)
+{
+    if (m->nv == INT32_MAX)
+        return VT_ENOMEM;
+    if (vt_mesh_reserve(m, m->nv + 1, m->nt))
+        return VT_ENOMEM;
+    vt_idx v = m->nv++;
+    set_vertex(m, v, p, met, val);
     m->v2t[v] = VT_NONE;
     *out = v;
     return VT_OK;
@@ -518,7 +527,89 @@ static void grid_neighbours(int off[6][4][3], struct grid_nb nb[6][4])
         }
 }
 
-enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int n[3])
+/* A grid being written: vertex layer k and cell layer k are written on
+ * their own (grid_vertices, grid_tets), so the layers go on any thread. */
+struct grid_job {
+    struct vt_mesh *m;
+    int n[3], nc[3];
+    double h[3];
+    int off[6][4][3];
+    struct grid_nb nb[6][4];
+    int last_q[8]; /* the last Kuhn tet holding the cell's corner dx + 2 dy + 4 dz */
+};
+
+static int64_t grid_cell(const struct grid_job *g, int i, int j, int k)
+{
+    return i + (int64_t)g->nc[0] * (j + (int64_t)g->nc[1] * k);
+}
+
+/* Vertex layers [begin, end), with v2t the last tet holding each vertex
+ * (the one adding the tets in order would leave): its highest cell, the
+ * one at min(i, nc - 1) on each axis, and the last Kuhn tet there. */
+static void grid_vertices(void *ctx, int64_t chunk, int64_t begin, int64_t end)
+{
+    struct grid_job *g = ctx;
+    struct vt_mesh *m = g->m;
+    const double *hi = m->box_hi;
+    (void)chunk;
+    for (int k = (int)begin; k < (int)end; k++)
+        for (int j = 0; j < g->n[1]; j++)
+            for (int i = 0; i < g->n[0]; i++) {
+                /* The last layer is placed at hi exactly, not at (n-1)*h. */
+                double p[3] = {i == g->n[0] - 1 ? hi[0] : i * g->h[0],
+                               j == g->n[1] - 1 ? hi[1] : j * g->h[1],
+                               k == g->n[2] - 1 ? hi[2] : k * g->h[2]};
+                vt_idx v = (vt_idx)(i + (int64_t)g->n[0] * (j + (int64_t)g->n[1] * k));
+                set_vertex(m, v, p, NULL, 0.0f);
+                int ci = i < g->nc[0] ? i : g->nc[0] - 1,
+                    cj = j < g->nc[1] ? j : g->nc[1] - 1,
+                    ck = k < g->nc[2] ? k : g->nc[2] - 1;
+                int corner = (i - ci) + 2 * (j - cj) + 4 * (k - ck);
+                m->v2t[v] = (vt_idx)(6 * grid_cell(g, ci, cj, ck) + g->last_q[corner]);
+            }
+}
+
+/* Cell layers [begin, end): tet 6c + q of cell c = i + nc0 (j + nc1 k),
+ * written in place with its adjacency: the same tets and slots as adding
+ * them one by one and matching their faces, without the face sort of a
+ * general mesh. */
+static void grid_tets(void *ctx, int64_t chunk, int64_t begin, int64_t end)
+{
+    struct grid_job *g = ctx;
+    struct vt_mesh *m = g->m;
+    const int *n = g->n, *nc = g->nc;
+    (void)chunk;
+    for (int k = (int)begin; k < (int)end; k++)
+        for (int j = 0; j < nc[1]; j++)
+            for (int i = 0; i < nc[0]; i++) {
+                const int c[3] = {i, j, k};
+                int64_t cell = grid_cell(g, i, j, k);
+                for (int q = 0; q < 6; q++) {
+                    int64_t t = 6 * cell + q;
+                    for (int s = 0; s < 4; s++)
+                        m->tv[4 * t + s] =
+                            (vt_idx)((i + g->off[q][s][0]) +
+                                     (int64_t)n[0] *
+                                         ((j + g->off[q][s][1]) +
+                                          (int64_t)n[1] * (k + g->off[q][s][2])));
+                    for (int f = 0; f < 4; f++) {
+                        const struct grid_nb *e = &g->nb[q][f];
+                        bool inside = true;
+                        for (int d = 0; d < 3; d++)
+                            inside =
+                                inside && c[d] + e->dc[d] >= 0 && c[d] + e->dc[d] < nc[d];
+                        int64_t other =
+                            cell + e->dc[0] +
+                            (int64_t)nc[0] * (e->dc[1] + (int64_t)nc[1] * e->dc[2]);
+                        m->tadj[4 * t + f] =
+                            inside ? (vt_idx)(4 * (6 * other + e->q) + e->f) : VT_NONE;
+                    }
+                }
+            }
+}
+
+enum vt_status vt_mesh_grid_threads(struct vt_mesh **out, const double hi[3],
+                                    const int n[3], int nthreads)
 {
     for (int d = 0; d < 3; d++)
         if (n[d] < 2 || !(hi[d] > 0))
@@ -536,80 +627,48 @@ enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int 
                                        (vt_idx)(nt_cap < INT32_MAX / 4 ? nt_cap : nt));
     if (st)
         return st;
-    double h[3];
-    for (int d = 0; d < 3; d++)
-        h[d] = hi[d] / (n[d] - 1);
-    for (int k = 0; k < n[2]; k++)
-        for (int j = 0; j < n[1]; j++)
-            for (int i = 0; i < n[0]; i++) {
-                /* The last layer is placed at hi exactly, not at (n-1)*h. */
-                double p[3] = {i == n[0] - 1 ? hi[0] : i * h[0],
-                               j == n[1] - 1 ? hi[1] : j * h[1],
-                               k == n[2] - 1 ? hi[2] : k * h[2]};
-                vt_idx v;
-                vt_mesh_add_vertex(m, p, NULL, 0.0f, &v);
-            }
+    struct grid_job g = {.m = m};
+    for (int d = 0; d < 3; d++) {
+        g.n[d] = n[d];
+        g.nc[d] = n[d] - 1;
+        g.h[d] = hi[d] / (n[d] - 1);
+    }
     /* Kuhn split: one tet per axis permutation, walking from corner 000 to
      * corner 111 of the cell; the same diagonal everywhere is conforming. */
     static const int perm[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2},
                                    {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
-    int off[6][4][3];
     for (int q = 0; q < 6; q++) {
         int c[3] = {0, 0, 0};
-        memcpy(off[q][0], c, sizeof c);
+        memcpy(g.off[q][0], c, sizeof c);
         for (int s = 0; s < 3; s++) {
             c[perm[q][s]] = 1;
-            memcpy(off[q][s + 1], c, sizeof c);
+            memcpy(g.off[q][s + 1], c, sizeof c);
         }
         double pts[4][3];
         for (int s = 0; s < 4; s++)
             for (int d = 0; d < 3; d++)
-                pts[s][d] = off[q][s][d];
+                pts[s][d] = g.off[q][s][d];
         if (vt_tet_volume_pts(pts[0], pts[1], pts[2], pts[3]) < 0) {
             int tmp[3];
-            memcpy(tmp, off[q][2], sizeof tmp);
-            memcpy(off[q][2], off[q][3], sizeof tmp);
-            memcpy(off[q][3], tmp, sizeof tmp);
+            memcpy(tmp, g.off[q][2], sizeof tmp);
+            memcpy(g.off[q][2], g.off[q][3], sizeof tmp);
+            memcpy(g.off[q][3], tmp, sizeof tmp);
         }
+        for (int s = 0; s < 4; s++)
+            g.last_q[g.off[q][s][0] + 2 * g.off[q][s][1] + 4 * g.off[q][s][2]] = q;
     }
-    struct grid_nb nb[6][4];
-    grid_neighbours(off, nb);
-    const int nc[3] = {n[0] - 1, n[1] - 1, n[2] - 1};
-    /* Tet 6c + q of cell c = i + nc0 (j + nc1 k), written in place with its
-     * adjacency: the same tets, slots and v2t as adding them one by one and
-     * matching their faces, without the face sort of a general mesh. */
-    for (int k = 0; k < nc[2]; k++)
-        for (int j = 0; j < nc[1]; j++)
-            for (int i = 0; i < nc[0]; i++) {
-                const int c[3] = {i, j, k};
-                int64_t cell = i + (int64_t)nc[0] * (j + (int64_t)nc[1] * k);
-                for (int q = 0; q < 6; q++) {
-                    int64_t t = 6 * cell + q;
-                    for (int s = 0; s < 4; s++) {
-                        vt_idx v = (vt_idx)((i + off[q][s][0]) +
-                                            (int64_t)n[0] *
-                                                ((j + off[q][s][1]) +
-                                                 (int64_t)n[1] * (k + off[q][s][2])));
-                        m->tv[4 * t + s] = v;
-                        m->v2t[v] = (vt_idx)t;
-                    }
-                    for (int f = 0; f < 4; f++) {
-                        const struct grid_nb *e = &nb[q][f];
-                        bool inside = true;
-                        for (int d = 0; d < 3; d++)
-                            inside =
-                                inside && c[d] + e->dc[d] >= 0 && c[d] + e->dc[d] < nc[d];
-                        int64_t other =
-                            cell + e->dc[0] +
-                            (int64_t)nc[0] * (e->dc[1] + (int64_t)nc[1] * e->dc[2]);
-                        m->tadj[4 * t + f] =
-                            inside ? (vt_idx)(4 * (6 * other + e->q) + e->f) : VT_NONE;
-                    }
-                }
-            }
+    grid_neighbours(g.off, g.nb);
+    m->nv = (vt_idx)nv;
     m->nt = (vt_idx)nt;
+    vt_parallel_for(nthreads, n[2], 1, grid_vertices, &g);
+    vt_parallel_for(nthreads, g.nc[2], 1, grid_tets, &g);
     *out = m;
     return VT_OK;
+}
+
+enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int n[3])
+{
+    return vt_mesh_grid_threads(out, hi, n, 1);
 }
 
 /* Index of vertex v in tet t, or -1. */

@@ -147,6 +147,9 @@ enum vt_status vt_mesh_check(const struct vt_mesh *m, struct vt_error *err);
  * (a conforming split: every cell uses the same main diagonal).  Metrics are
  * identity and intensities 0; the caller samples the background. */
 enum vt_status vt_mesh_grid(struct vt_mesh **out, const double hi[3], const int n[3]);
+/* The same grid written on up to nthreads threads. */
+enum vt_status vt_mesh_grid_threads(struct vt_mesh **out, const double hi[3],
+                                    const int n[3], int nthreads);
 
 /* Ball of vertex v: the tets incident to v, found by walking the adjacency
  * from v2t[v].  *ball is a growable array (realloc'ed, *cap updated) that the

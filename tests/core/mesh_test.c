@@ -52,7 +52,8 @@ static void test_grid_counts_volume(void **state)
 
 /* The grid writes its adjacency from a table of the Kuhn tets' neighbours:
  * it must be what matching the faces of the same tets gives, v2t included,
- * on a grid with a different count along each axis. */
+ * on a grid with a different count along each axis, and the same on any
+ * number of threads. */
 static void test_grid_adjacency_matches_faces(void **state)
 {
     (void)state;
@@ -80,6 +81,18 @@ static void test_grid_adjacency_matches_faces(void **state)
     assert_int_equal((int)n - interior, 4 * (6 + 10 + 15));
     struct vt_error err = {0};
     assert_int_equal(vt_mesh_check(m, &err), VT_OK);
+    /* written layer by layer on three threads: the same grid */
+    struct vt_mesh *g = NULL;
+    assert_int_equal(vt_mesh_grid_threads(&g, hi, nn, 3), VT_OK);
+    assert_int_equal(g->nv, m->nv);
+    assert_int_equal(g->nt, m->nt);
+    assert_memory_equal(g->xyz, m->xyz, 3 * (size_t)m->nv * sizeof *m->xyz);
+    assert_memory_equal(g->met, m->met, 6 * (size_t)m->nv * sizeof *m->met);
+    assert_memory_equal(g->vbnd, m->vbnd, (size_t)m->nv);
+    assert_memory_equal(g->v2t, v2t, (size_t)m->nv * sizeof *v2t);
+    assert_memory_equal(g->tv, m->tv, n * sizeof *m->tv);
+    assert_memory_equal(g->tadj, adj, n * sizeof *adj);
+    vt_mesh_destroy(g);
     free(adj);
     free(v2t);
     vt_mesh_destroy(m);
