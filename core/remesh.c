@@ -99,13 +99,13 @@ enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
     w->swap_memo_known = w->swap_memo_wrong = 0;
     w->ball = w->ball2 = w->shell = NULL;
     w->ball_cap = w->ball2_cap = w->shell_cap = 0;
-    w->lslot = malloc((r->lslot_mask + 1) * sizeof *w->lslot);
+    w->lslot = NULL; /* see vt_remesh_length */
+    w->lslot_mask = 0;
     w->fslot = malloc(VT_FSLOTS * sizeof *w->fslot);
-    if (!w->lslot || !w->fslot) {
+    if (!w->fslot) {
         vt_remesh_worker_cleanup(w);
         return VT_ENOMEM;
     }
-    lslot_clear(w);
     return VT_OK;
 }
 
@@ -390,6 +390,8 @@ static void edge_key(vt_idx *a, vt_idx *b)
 
 bool vt_remesh_length_cached(const struct vt_remesh *r, vt_idx a, vt_idx b, double *len)
 {
+    if (!r->lslot)
+        return false;
     edge_key(&a, &b);
     const struct vt_len_slot *s = lslot_of(r, a, b);
     if (s->a != a || s->b != b || b >= r->vstamp_cap || s->va != r->vver[a] ||
@@ -402,8 +404,8 @@ bool vt_remesh_length_cached(const struct vt_remesh *r, vt_idx a, vt_idx b, doub
 void vt_remesh_length_store(struct vt_remesh *r, vt_idx a, vt_idx b, double len)
 {
     edge_key(&a, &b);
-    if (b >= r->vstamp_cap)
-        return; /* not covered by the move counts yet (sync) */
+    if (!r->lslot || b >= r->vstamp_cap)
+        return; /* no cache, or not covered by the move counts yet (sync) */
     *lslot_of(r, a, b) = (struct vt_len_slot){a, b, r->vver[a], r->vver[b], len};
 }
 

@@ -241,7 +241,9 @@ static inline double vt_remesh_tet_q(const struct vt_remesh *r, vt_idx t)
 }
 
 /* Metric length of edge ab, integrated along the edge against the field
- * (the same for ba), from the length cache when it holds it. */
+ * (the same for ba), from the length cache when it holds it.  A worker has
+ * no cache: one would live for a single slab phase, in which an edge is
+ * measured about once (on the dual grid 2 lookups in 10,000 hit). */
 double vt_remesh_length(struct vt_remesh *r, vt_idx a, vt_idx b);
 
 /* The cached length of edge ab, if the cache holds it. */
@@ -299,7 +301,7 @@ int vt_op_collapse_in(struct vt_remesh *r, vt_idx a, vt_idx b, const double lo[3
                       const double hi[3]);
 
 /* A worker for vt_op_collapse_in and vt_op_swap_tet_in: it shares r's mesh
- * arrays and caches and has its own scratch, marks and length cache, and a
+ * arrays and caches (but no length cache) and has its own scratch and marks, and a
  * free list of its own in *wm, a copy of r's mesh header whose list starts
  * empty.  A worker never grows the mesh: a collapse frees more tets than
  * it writes, and its new tets take the slots it just freed; a swap that
