@@ -621,14 +621,16 @@ static enum vt_status compact_if_sparse(struct run *u)
 
 /* A bulk coarsening pass (bulk(): at least p->bulk_min candidates, or any
  * pass of a coarsening phase whose first pass had them): the box is cut
- * across z into VT_SLABS slabs; a candidate whose two ends lie in one slab belongs
- * to it.  The even slabs run at once, each on a worker taking its own
- * candidates in the pass's order, then the odd ones; a collapse whose
- * rewrite would write beyond its slab widened by VT_SLAB_MARGIN of its
- * thickness, and every candidate across two slabs, waits for the
- * sequential rest of the pass, again in the pass's order.  Two slabs of
- * one parity are a slab apart and widened by less than half of it, so what
- * one writes the other neither writes nor reads (vt_op_collapse_in): each
+ * across z into VT_SLABS slabs, each with its box, the slab widened by
+ * VT_SLAB_MARGIN of its thickness; a candidate belongs to the slab of its
+ * first end when its other end lies in that slab's box.  The even slabs
+ * run at once, each on a worker taking its own candidates in the pass's
+ * order, then the odd ones; a collapse whose rewrite would write beyond
+ * the box, and every candidate of no slab, waits for the sequential rest
+ * of the pass, again in the pass's order.  Two slabs of one parity are a
+ * slab apart and widened by less than half of it, so what one writes (tets
+ * in its box) the other neither writes nor reads (tets holding an end of
+ * one of its candidates, in its box; vt_op_collapse_in): each
  * slab's result, its order of freed slots included, is the same on any
  * thread, and the freed slots join the free list slab by slab.  On the
  * 100^3 dual grid, 97% of the run's collapses happen in the slabs. */
@@ -788,6 +790,14 @@ static void slab_box(double width, int s, double lo[3], double hi[3])
     hi[2] = s == VT_SLABS - 1 ? INFINITY : (s + 1) * width + mg;
 }
 
+/* Whether vertex v lies in slab s's box. */
+static bool in_slab_box(double width, const struct vt_mesh *m, vt_idx v, int s)
+{
+    double lo[3], hi[3];
+    slab_box(width, s, lo, hi);
+    return m->xyz[3 * v + 2] >= lo[2] && m->xyz[3 * v + 2] <= hi[2];
+}
+
 /* Whether a slab worker at its k-th item stops: every `every` items it
  * reads the cancel flag, and the first to see it stops the others. */
 static bool slab_stop(atomic_bool *stop, const struct run *u, int64_t k, int64_t every)
@@ -878,7 +888,7 @@ static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_
     }
     for (int64_t i = 0; i < n; i++) {
         int sa = slab_at(sl.width, m, c[i].a);
-        if (sa == slab_at(sl.width, m, c[i].b))
+        if (in_slab_box(sl.width, m, c[i].b, sa))
             cnt[sa]++;
         else
             later[i] = 1;
@@ -906,15 +916,16 @@ static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_
     return atomic_load(&sl.stop) ? VT_ECANCELLED : VT_OK;
 }
 
-/* The slab part of a bulk move sweep.  A vertex belongs to a slab when
- * every tet of its ball has its four vertices in that slab at the start
- * of the sweep; the slabs run at once, each moving its vertices in id
- * order, and inslab[v] tells the sequential rest to skip them.  No move
- * changes the topology, so the tets a slab's moves read and write (its
- * vertices' balls) and those tets' vertices lie in the slab as it was at
- * the start, wherever the moves take them: the vertices one slab moves
- * are read by no other, and the result is the same on any thread.  The
- * slab sums join in slab order. */
+/* The slab part of a bulk move sweep.  A vertex of slab s moves in the
+ * slab when every tet of its ball lies in the slab's box (slab_box) at the
+ * start of the sweep; inslab[v] tells the sequential rest to skip it.  No
+ * move changes the topology, so a move reads and writes only its ball and
+ * its neighbours, which lay in the box then; the boxes of two slabs of one
+ * parity are apart, so the even slabs move at once, each its vertices in
+ * id order, then each odd one as soon as its even neighbours are done
+ * (run_slabs), and the result is the same on any thread.  No swap failure
+ * is recorded in a sweep, so every slab's clock starts at the sweep's.
+ * The slab sums join in slab order. */
 struct moves {
     struct run *u;
     vt_idx *idx; /* the vertices of slab s: idx[start[s], start[s + 1]) */
@@ -927,12 +938,9 @@ struct moves {
     uint32_t clock[VT_SLABS];
 };
 
-static void move_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
+static void move_run(void *ctx, struct vt_remesh *w, int s)
 {
     struct moves *mv = ctx;
-    (void)begin, (void)end;
-    int s = (int)chunk, k = crew_take(&mv->cw);
-    struct vt_remesh *w = mv->cw.w[k];
     w->clock = mv->clock0;
     w->n_move = 0;
     double sum = 0;
@@ -946,7 +954,6 @@ static void move_run(void *ctx, int64_t chunk, int64_t begin, int64_t end)
     mv->sum[s] = sum;
     mv->nmove[s] = w->n_move;
     mv->clock[s] = w->clock;
-    crew_give(&mv->cw, k);
 }
 
 static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, double *sum,
@@ -963,7 +970,15 @@ static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, doubl
         free(mv.idx);
         return VT_ENOMEM;
     }
-    /* inslab: 1 for a vertex of a slab, 2 for one of a tet across slabs */
+    /* inslab: 1 for a vertex of a slab, 2 for one with a tet beyond its
+     * slab's box */
+    double lo[VT_SLABS], hi[VT_SLABS];
+    for (int s = 0; s < VT_SLABS; s++) {
+        double blo[3], bhi[3];
+        slab_box(width, s, blo, bhi);
+        lo[s] = blo[2];
+        hi[s] = bhi[2];
+    }
     for (vt_idx v = 0; v < m->nv; v++) {
         sv[v] = (uint8_t)slab_at(width, m, v);
         inslab[v] = to_move(u, all, v) ? 1 : 2;
@@ -972,9 +987,13 @@ static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, doubl
         if (!vt_mesh_tet_live(m, t))
             continue;
         const vt_idx *tv = &m->tv[4 * t];
-        uint8_t s0 = sv[tv[0]];
-        if (sv[tv[1]] != s0 || sv[tv[2]] != s0 || sv[tv[3]] != s0)
-            for (int k = 0; k < 4; k++)
+        double zlo = INFINITY, zhi = -INFINITY;
+        for (int k = 0; k < 4; k++) {
+            zlo = fmin(zlo, m->xyz[3 * tv[k] + 2]);
+            zhi = fmax(zhi, m->xyz[3 * tv[k] + 2]);
+        }
+        for (int k = 0; k < 4; k++)
+            if (zlo < lo[sv[tv[k]]] || zhi > hi[sv[tv[k]]])
                 inslab[tv[k]] = 2;
     }
     int64_t cnt[VT_SLABS] = {0};
@@ -993,7 +1012,7 @@ static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, doubl
     }
     free(sv);
     atomic_init(&mv.stop, false);
-    vt_parallel_for(mv.cw.nw, VT_SLABS, 1, move_run, &mv);
+    run_slabs(&mv.cw, move_run, &mv);
     for (int s = 0; s < VT_SLABS; s++) {
         *sum += mv.sum[s];
         r->n_move += mv.nmove[s];
@@ -1007,11 +1026,13 @@ static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, doubl
 }
 
 /* The slab part of a bulk swap sweep over c[0..nc).  A candidate tet
- * whose four vertices lie in one slab belongs to it; the even slabs swap
+ * belongs to the slab of its first vertex when it lies in that slab's box
+ * (a tet a slab writes has its vertices in the box, one it reads a vertex
+ * in it, as in a coarsening pass); the even slabs swap
  * at once, each on a worker taking its own candidates in the sweep's order,
  * then the odd ones, as in a bulk coarsening pass: a candidate whose tet
- * has left the slab by then, or whose swap would write beyond the slab
- * widened by VT_SLAB_MARGIN or need more slots than the slab was given,
+ * has left the box by then, or whose swap would write beyond it or need
+ * more slots than the slab was given,
  * gets later[i] = 1 for the sequential rest.  Each slab starts with an
  * eighth of the free slots, at most VT_SWAP_SLOTS, and adds those it
  * frees (vt_remesh_take_slots; the mesh never grows in the slabs, and the
@@ -1039,10 +1060,11 @@ struct swaps {
     bool nomem;
 };
 
+/* Whether tet t lies in slab s's box. */
 static bool tet_in_slab(const struct vt_mesh *m, double width, vt_idx t, int s)
 {
     for (int k = 0; k < 4; k++)
-        if (slab_at(width, m, m->tv[4 * t + k]) != s)
+        if (!in_slab_box(width, m, m->tv[4 * t + k], s))
             return false;
     return true;
 }
