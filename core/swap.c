@@ -198,18 +198,15 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
         vt_tet_volume_pts(&m->xyz[3 * x], &m->xyz[3 * y], &m->xyz[3 * d], &m->xyz[3 * e]);
     bool flip = s0 < 0;
     struct vt_cavity_plan *pl = &r->plan[0];
-    double qnew = INFINITY;
+    /* each new tet must beat the old worst: the first that does not ends it */
     for (int i = 0; i < 3; i++) {
         vt_idx *q = &pl->newtv[4 * i];
         q[0] = tri[i][flip], q[1] = tri[i][!flip], q[2] = d, q[3] = e;
         double qi = quality_or_invalid(m, q[0], q[1], q[2], q[3]);
-        if (qi <= 0)
+        if (!(qi > 0 && qi > qold + VT_SWAP_GAIN))
             return false;
         pl->q[i] = qi;
-        qnew = fmin(qnew, qi);
     }
-    if (!(qnew > qold + VT_SWAP_GAIN))
-        return false;
     pl->nold = 2;
     pl->old[0] = t;
     pl->old[1] = u;

@@ -314,10 +314,11 @@ static void test_compact_keeps_flags(void **state)
         assert_true(vt_op_split(r, split_a, split_b)); /* a vertex new to the flags */
     r->vmoved[vid(5, 4, 4, 4)] = 1;
     vt_idx nv0 = m->nv, nlive = vt_mesh_nv_live(m);
-    double *xyz = malloc(3 * sizeof(double) * (size_t)nv0);
-    bool *touched = malloc((size_t)nv0 * sizeof *touched);
-    bool *moved = malloc((size_t)nv0 * sizeof *moved);
-    memcpy(xyz, m->xyz, 3 * sizeof(double) * (size_t)nv0);
+    size_t nvs = (uint32_t)nv0; /* a count, never negative */
+    double *xyz = malloc(3 * sizeof(double) * nvs);
+    bool *touched = malloc(nvs * sizeof *touched);
+    bool *moved = malloc(nvs * sizeof *moved);
+    memcpy(xyz, m->xyz, 3 * sizeof(double) * nvs);
     for (vt_idx v = 0; v < nv0; v++) {
         touched[v] = vt_remesh_touched(r, v);
         moved[v] = vt_remesh_moved(r, v);
