@@ -577,8 +577,6 @@ static enum vt_status refine_pass(struct run *u, int64_t *done)
     if (rc != VT_OK)
         return rc;
     vt_remesh_new_pass(&u->r);
-    /* Reserve once: each split adds one vertex and at most a shell's worth
-     * of tets. */
     for (int64_t i = 0; i < n; i++) {
         if (i % CANCEL_EVERY == 0 && cancelled(u)) {
             free(c);
