@@ -742,6 +742,31 @@ static void assert_twins(const struct fixture *f, const struct fixture *g)
         }
 }
 
+/* Two identical fixtures and a worker on the second (its mesh header in
+ * *wm), for comparing an operator run in a slab box (SLAB_LO, SLAB_HI) with
+ * the plain one. */
+static const double SLAB_LO[3] = {-INFINITY, -INFINITY, 0.9},
+                    SLAB_HI[3] = {INFINITY, INFINITY, 2.1};
+
+static struct vt_remesh *worker_twins(struct fixture *fx, struct fixture *gx,
+                                      struct vt_mesh *wm)
+{
+    setup_with(fx, varying, 13);
+    setup_with(gx, varying, 13);
+    struct vt_remesh *w = malloc(sizeof *w);
+    assert_non_null(w);
+    assert_int_equal(vt_remesh_worker_init(w, wm, &gx->r), VT_OK);
+    return w;
+}
+
+static void worker_twins_free(struct vt_remesh *w, struct fixture *fx, struct fixture *gx)
+{
+    vt_remesh_worker_cleanup(w);
+    free(w);
+    teardown_fx(fx);
+    teardown_fx(gx);
+}
+
 /* vt_op_collapse_in on a worker: inside its box (a slab across z) it
  * decides and writes as vt_op_collapse does on a twin mesh, and a collapse
  * that would write a tet with a vertex outside is left undone (-1, the
@@ -751,13 +776,8 @@ static void test_collapse_in_box(void **state)
 {
     (void)state;
     struct fixture fx, gx;
-    setup_with(&fx, varying, 13);
-    setup_with(&gx, varying, 13);
-    struct vt_remesh *w = malloc(sizeof *w);
-    assert_non_null(w);
     struct vt_mesh wm;
-    assert_int_equal(vt_remesh_worker_init(w, &wm, &gx.r), VT_OK);
-    const double lo[3] = {-INFINITY, -INFINITY, 0.9}, hi[3] = {INFINITY, INFINITY, 2.1};
+    struct vt_remesh *w = worker_twins(&fx, &gx, &wm);
     uint64_t seed = 99;
     int done = 0, outside = 0, refused = 0;
     for (int it = 0; it < 3000; it++) {
@@ -767,7 +787,7 @@ static void test_collapse_in_box(void **state)
         vt_idx a = m->tv[4 * t + E[e][0]], b = m->tv[4 * t + E[e][1]];
         if (it % 2)
             shortest_edge(&fx, t, &a, &b);
-        int x = vt_op_collapse_in(w, a, b, lo, hi);
+        int x = vt_op_collapse_in(w, a, b, SLAB_LO, SLAB_HI);
         if (x < 0) {
             outside++;
         } else {
@@ -794,10 +814,7 @@ static void test_collapse_in_box(void **state)
     gx.m->nt_free += wm.nt_free;
     assert_valid(gx.m);
     assert_valid(fx.m);
-    vt_remesh_worker_cleanup(w);
-    free(w);
-    teardown_fx(&fx);
-    teardown_fx(&gx);
+    worker_twins_free(w, &fx, &gx);
 }
 
 /* vt_op_swap_tet_in on a worker: inside its box it decides and writes as
@@ -810,20 +827,15 @@ static void test_swap_in_box(void **state)
 {
     (void)state;
     struct fixture fx, gx;
-    setup_with(&fx, varying, 13);
-    setup_with(&gx, varying, 13);
-    assert_int_equal(fx.m->nt_free, 0);
-    struct vt_remesh *w = malloc(sizeof *w);
-    assert_non_null(w);
     struct vt_mesh wm;
-    assert_int_equal(vt_remesh_worker_init(w, &wm, &gx.r), VT_OK);
-    const double lo[3] = {-INFINITY, -INFINITY, 0.9}, hi[3] = {INFINITY, INFINITY, 2.1};
+    struct vt_remesh *w = worker_twins(&fx, &gx, &wm);
+    assert_int_equal(fx.m->nt_free, 0);
     uint64_t seed = 7;
     int done = 0, outside = 0, none = 0;
     for (int it = 0; it < 3000; it++) {
         struct vt_mesh *m = fx.m;
         vt_idx t = random_live_tet(m, &seed);
-        int x = vt_op_swap_tet_in(w, t, lo, hi);
+        int x = vt_op_swap_tet_in(w, t, SLAB_LO, SLAB_HI);
         if (x < 0) {
             outside++;
             assert_int_equal(gx.r.tswapfail[t], fx.r.tswapfail[t]);
@@ -846,10 +858,7 @@ static void test_swap_in_box(void **state)
     gx.m->nt_free = wm.nt_free;
     assert_valid(gx.m);
     assert_valid(fx.m);
-    vt_remesh_worker_cleanup(w);
-    free(w);
-    teardown_fx(&fx);
-    teardown_fx(&gx);
+    worker_twins_free(w, &fx, &gx);
 }
 
 static int cmp_pair(const void *x, const void *y)
