@@ -28,10 +28,10 @@ WARN := -std=c11 -Wall -Wextra -Wpedantic -Werror -Wshadow -Wstrict-prototypes \
 CPPFLAGS_ALL := -D_POSIX_C_SOURCE=200809L -D_DEFAULT_SOURCE -I. -Icore -Iserver -Iapi \
         -I/usr/include/nifti
 ifeq ($(MODE),release)
-  OPT := -O2 -g -DNDEBUG
+  OPT := -O3 -g -DNDEBUG
   SAN :=
 else ifeq ($(MODE),prof)
-  OPT := -O2 -g -fno-omit-frame-pointer -DNDEBUG
+  OPT := -O3 -g -fno-omit-frame-pointer -DNDEBUG
   SAN :=
 else ifeq ($(MODE),tsan)
   OPT := -O1 -g

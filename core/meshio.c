@@ -535,7 +535,7 @@ enum vt_status vt_meshio_next_long(struct vt_meshio_tok *t, const char *what,
 enum vt_status vt_meshio_next_count(struct vt_meshio_tok *t, const char *what, vt_idx *n,
                                     struct vt_error *err)
 {
-    long long x;
+    long long x = 0;
     enum vt_status st = vt_meshio_next_long(t, what, &x, err);
     if (st)
         return st;
