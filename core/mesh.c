@@ -313,18 +313,30 @@ enum vt_status vt_mesh_compact(struct vt_mesh *m, vt_idx **vmap_out, vt_idx **tm
     return VT_OK;
 }
 
-double vt_tet_volume_pts(const double *a, const double *b, const double *c,
-                         const double *d)
+/* The volume of the tet with edges u, v, w from its first vertex. */
+static inline double volume_uvw(const double u[3], const double v[3], const double w[3])
 {
-    double u[3], v[3], w[3];
+    return (u[0] * (v[1] * w[2] - v[2] * w[1]) - u[1] * (v[0] * w[2] - v[2] * w[0]) +
+            u[2] * (v[0] * w[1] - v[1] * w[0])) /
+           6.0;
+}
+
+static inline void edges_from(const double *a, const double *b, const double *c,
+                              const double *d, double u[3], double v[3], double w[3])
+{
     for (int i = 0; i < 3; i++) {
         u[i] = b[i] - a[i];
         v[i] = c[i] - a[i];
         w[i] = d[i] - a[i];
     }
-    return (u[0] * (v[1] * w[2] - v[2] * w[1]) - u[1] * (v[0] * w[2] - v[2] * w[0]) +
-            u[2] * (v[0] * w[1] - v[1] * w[0])) /
-           6.0;
+}
+
+double vt_tet_volume_pts(const double *a, const double *b, const double *c,
+                         const double *d)
+{
+    double u[3], v[3], w[3];
+    edges_from(a, b, c, d, u, v, w);
+    return volume_uvw(u, v, w);
 }
 
 double vt_mesh_tet_volume(const struct vt_mesh *m, vt_idx t)
@@ -343,35 +355,57 @@ double vt_mesh_volume(const struct vt_mesh *m)
     return s;
 }
 
-static double longest_edge2(const struct vt_mesh *m, vt_idx t)
+/* The squared longest edge of the tet p.  A plain comparison, not fmax():
+ * the same result (the running maximum starts at 0 and a NaN square is
+ * passed over either way) without a library call per edge, which matters
+ * in a test that runs for every tet of every planned cavity. */
+static inline double longest2(const double *const p[4])
 {
-    double l = 0;
-    for (int i = 0; i < 4; i++)
-        for (int j = i + 1; j < 4; j++) {
-            const double *a = &m->xyz[3 * m->tv[4 * t + i]],
-                         *b = &m->xyz[3 * m->tv[4 * t + j]];
-            double d2 = (a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) +
-                        (a[2] - b[2]) * (a[2] - b[2]);
-            l = fmax(l, d2);
-        }
-    return l;
-}
-
-bool vt_mesh_tet_valid_pts(const double *a, const double *b, const double *c,
-                           const double *d)
-{
-    double vol = vt_tet_volume_pts(a, b, c, d);
-    if (vol <= 0)
-        return false; /* inverted or flat: no need for the tolerance */
     double l2 = 0;
-    const double *p[4] = {a, b, c, d};
     for (int i = 0; i < 4; i++)
         for (int j = i + 1; j < 4; j++) {
             double d2 = 0;
             for (int k = 0; k < 3; k++)
                 d2 += (p[i][k] - p[j][k]) * (p[i][k] - p[j][k]);
-            l2 = fmax(l2, d2);
+            l2 = d2 > l2 ? d2 : l2;
         }
+    return l2;
+}
+
+static double longest_edge2(const struct vt_mesh *m, vt_idx t)
+{
+    const vt_idx *v = &m->tv[4 * t];
+    const double *p[4] = {&m->xyz[3 * v[0]], &m->xyz[3 * v[1]], &m->xyz[3 * v[2]],
+                          &m->xyz[3 * v[3]]};
+    return longest2(p);
+}
+
+static inline double norm2(const double e[3])
+{
+    return e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+}
+
+bool vt_mesh_tet_valid_pts(const double *a, const double *b, const double *c,
+                           const double *d)
+{
+    double u[3], v[3], w[3];
+    edges_from(a, b, c, d, u, v, w);
+    double vol = volume_uvw(u, v, w);
+    if (vol <= 0)
+        return false; /* inverted or flat: no need for the tolerance */
+    /* Quick acceptance: no edge is longer than twice the longest of the
+     * three from a, so 4 r2 bounds the squared longest edge; 4.5 r2 bounds
+     * it with room for rounding.  The tolerance is monotone in the bound,
+     * so a volume above it at the bound is above it at the longest edge,
+     * and the answer is the exact test's.  Nearly every tet passes here. */
+    double r2 = norm2(u), s2 = norm2(v), t2 = norm2(w);
+    r2 = s2 > r2 ? s2 : r2;
+    r2 = t2 > r2 ? t2 : r2;
+    double bound = 4.5 * r2;
+    if (vol > VT_VOLUME_RTOL * bound * sqrt(bound))
+        return true;
+    const double *p[4] = {a, b, c, d};
+    double l2 = longest2(p);
     return vol > VT_VOLUME_RTOL * l2 * sqrt(l2);
 }
 

@@ -323,12 +323,6 @@ void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
                w11 * (ux * r11[q] + tx * r11[q + sx]);
 }
 
-double vt_metric_dot(const double m[6], const double e[3])
-{
-    return m[0] * e[0] * e[0] + m[3] * e[1] * e[1] + m[5] * e[2] * e[2] +
-           2.0 * (m[1] * e[0] * e[1] + m[2] * e[0] * e[2] + m[4] * e[1] * e[2]);
-}
-
 /* (la - lb) / ln(la / lb) without cancellation; 0 when either is 0. */
 static double geometric_mean_length(double la, double lb)
 {
@@ -427,6 +421,13 @@ double vt_metric_length_field(const struct vt_metric_field *f, const double a[3]
 
 double vt_metric_tet_quality(const double p[4][3], const double m[6])
 {
+    return vt_metric_tet_quality_pts(p[0], p[1], p[2], p[3], m);
+}
+
+double vt_metric_tet_quality_pts(const double *p0, const double *p1, const double *p2,
+                                 const double *p3, const double m[6])
+{
+    const double *p[4] = {p0, p1, p2, p3};
     double e[6][3];
     static const int ev[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
     double sum = 0;
@@ -445,13 +446,6 @@ double vt_metric_tet_quality(const double p[4][3], const double m[6])
     double c = cbrt(3.0 * vm);
     double q = 12.0 * c * c / sum;
     return v6 < 0 ? -q : q;
-}
-
-void vt_metric_mean4(const double *m0, const double *m1, const double *m2,
-                     const double *m3, double out[6])
-{
-    for (int q = 0; q < 6; q++)
-        out[q] = 0.25 * (m0[q] + m1[q] + m2[q] + m3[q]);
 }
 
 static void sym_to_full(const double s[6], double f[3][3])

@@ -55,8 +55,12 @@ void vt_metric_field_destroy(struct vt_metric_field *f);
 void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
                             double m[6]);
 
-/* e^T M e. */
-double vt_metric_dot(const double m[6], const double e[3]);
+/* e^T M e.  Inline: every quality, length and move evaluates it. */
+static inline double vt_metric_dot(const double m[6], const double e[3])
+{
+    return m[0] * e[0] * e[0] + m[3] * e[1] * e[1] + m[5] * e[2] * e[2] +
+           2.0 * (m[1] * e[0] * e[1] + m[2] * e[0] * e[2] + m[4] * e[1] * e[2]);
+}
 
 /* Metric length of segment ab from the endpoint metrics alone: the closed
  * form for a geometric variation, (la - lb) / ln(la / lb), la == lb -> la. */
@@ -76,9 +80,17 @@ double vt_metric_length_field(const struct vt_metric_field *f, const double a[3]
  * inverted (signed volume). */
 double vt_metric_tet_quality(const double p[4][3], const double m[6]);
 
+/* The same with the four points apart, as a mesh holds them. */
+double vt_metric_tet_quality_pts(const double *p0, const double *p1, const double *p2,
+                                 const double *p3, const double m[6]);
+
 /* Mean of four metrics (component-wise); SPD when the inputs are. */
-void vt_metric_mean4(const double *m0, const double *m1, const double *m2,
-                     const double *m3, double out[6]);
+static inline void vt_metric_mean4(const double *m0, const double *m1, const double *m2,
+                                   const double *m3, double out[6])
+{
+    for (int q = 0; q < 6; q++)
+        out[q] = 0.25 * (m0[q] + m1[q] + m2[q] + m3[q]);
+}
 
 /* Non-conformity of a tet (paper Eq. 9): M_K is the metric in which the tet
  * is regular with unit edges (a 6x6 linear solve), ms the target metric;

@@ -251,29 +251,37 @@ int vt_remesh_ball_visit(struct vt_remesh *r, vt_idx v, bool (*visit)(void *, vt
         r->ball = p;
         r->ball_cap = 64;
     }
+    /* The walk's arrays in locals: the stores into the marks and the ball
+     * could otherwise alias them, and every step would load them again. */
+    const vt_idx *tv = m->tv, *tadj = m->tadj;
+    uint32_t *mark = r->tmark, gen = r->tgen;
+    vt_idx *ball = r->ball;
     int n = 0;
-    r->ball[n++] = t0;
-    r->tmark[t0] = r->tgen;
+    ball[n++] = t0;
+    mark[t0] = gen;
     if (visit && !visit(ctx, t0))
         return -2;
     for (int head = 0; head < n; head++) {
-        vt_idx t = r->ball[head];
+        vt_idx t = ball[head];
         for (int f = 0; f < 4; f++) {
-            if (m->tv[4 * t + f] == v)
+            if (tv[4 * t + f] == v)
                 continue;
-            vt_idx a = m->tadj[4 * t + f];
-            if (a == VT_NONE || r->tmark[a / 4] == r->tgen)
+            vt_idx a = tadj[4 * t + f];
+            if (a == VT_NONE)
+                continue;
+            vt_idx u = (vt_idx)((uint32_t)a >> 2); /* a >= 0: a / 4 */
+            if (mark[u] == gen)
                 continue;
             if (n == r->ball_cap) {
-                vt_idx *p = realloc(r->ball, 2 * (size_t)r->ball_cap * sizeof *p);
+                vt_idx *p = realloc(ball, 2 * (size_t)r->ball_cap * sizeof *p);
                 if (!p)
                     return -1;
-                r->ball = p;
+                r->ball = ball = p;
                 r->ball_cap *= 2;
             }
-            r->tmark[a / 4] = r->tgen;
-            r->ball[n++] = a / 4;
-            if (visit && !visit(ctx, a / 4))
+            mark[u] = gen;
+            ball[n++] = u;
+            if (visit && !visit(ctx, u))
                 return -2;
         }
     }
@@ -363,13 +371,10 @@ enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r)
 
 double vt_remesh_quality(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx c, vt_idx d)
 {
-    double mm[6], p[4][3];
+    double mm[6];
     vt_metric_mean4(&m->met[6 * a], &m->met[6 * b], &m->met[6 * c], &m->met[6 * d], mm);
-    memcpy(p[0], &m->xyz[3 * a], sizeof p[0]);
-    memcpy(p[1], &m->xyz[3 * b], sizeof p[1]);
-    memcpy(p[2], &m->xyz[3 * c], sizeof p[2]);
-    memcpy(p[3], &m->xyz[3 * d], sizeof p[3]);
-    return vt_metric_tet_quality((const double(*)[3])p, mm);
+    return vt_metric_tet_quality_pts(&m->xyz[3 * a], &m->xyz[3 * b], &m->xyz[3 * c],
+                                     &m->xyz[3 * d], mm);
 }
 
 static struct vt_len_slot *lslot_of(const struct vt_remesh *r, vt_idx a, vt_idx b)
@@ -831,21 +836,26 @@ static void edges_dedup(void *ctx, int64_t c, int64_t begin, int64_t end)
 {
     struct edges_job *x = ctx;
     (void)c;
+    vt_idx *o = x->other;
     for (int64_t v = begin; v < end; v++) {
+        /* Insertion into the sorted distinct prefix o[lo, k), which never
+         * passes the entry read (k <= i): a bucket holds each of its few
+         * distinct ends once per tet around the edge (about 35 entries for
+         * 7 ends in a grid), so dropping repeats as they come saves most
+         * of the shifting of a plain insertion sort. */
         int64_t lo = x->start[v], hi = x->start[v + 1], k = lo;
-        /* insertion sort: buckets hold a few dozen entries */
-        for (int64_t i = lo + 1; i < hi; i++) {
-            vt_idx y = x->other[i];
-            int64_t j = i;
-            while (j > lo && x->other[j - 1] > y) {
-                x->other[j] = x->other[j - 1];
+        for (int64_t i = lo; i < hi; i++) {
+            vt_idx y = o[i];
+            int64_t j = k;
+            while (j > lo && o[j - 1] > y)
                 j--;
-            }
-            x->other[j] = y;
+            if (j > lo && o[j - 1] == y)
+                continue;
+            for (int64_t q = k; q > j; q--)
+                o[q] = o[q - 1];
+            o[j] = y;
+            k++;
         }
-        for (int64_t i = lo; i < hi; i++)
-            if (i == lo || x->other[i] != x->other[i - 1])
-                x->other[k++] = x->other[i];
         x->out[v] = k - lo;
     }
 }
