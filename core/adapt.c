@@ -431,36 +431,84 @@ struct eitem {
     vt_idx a, b;
 };
 
-static int cmp_long_first(const void *x, const void *y)
+/* The processing order of edges: longer first (refinement), shorter
+ * first (coarsening); equal lengths by a, then b, ascending when longer
+ * and descending when shorter (the one order reversed).  A total order on
+ * distinct edges, so any correct sort gives the same result. */
+static inline bool before(const struct eitem *x, const struct eitem *y, bool longer)
 {
-    const struct eitem *a = x, *b = y;
-    if (a->len != b->len)
-        return a->len > b->len ? -1 : 1;
-    if (a->a != b->a)
-        return a->a < b->a ? -1 : 1;
-    return (a->b > b->b) - (a->b < b->b);
+    if (x->len != y->len)
+        return longer ? x->len > y->len : x->len < y->len;
+    if (x->a != y->a)
+        return longer ? x->a < y->a : x->a > y->a;
+    return longer ? x->b < y->b : x->b > y->b;
 }
 
-static int cmp_short_first(const void *x, const void *y)
+static void insertion_sort(struct eitem *c, int64_t n, bool longer)
 {
-    return -cmp_long_first(x, y);
+    for (int64_t i = 1; i < n; i++) {
+        struct eitem x = c[i];
+        int64_t j = i;
+        while (j > 0 && before(&x, &c[j - 1], longer)) {
+            c[j] = c[j - 1];
+            j--;
+        }
+        c[j] = x;
+    }
+}
+
+/* Merges the sorted a[0..na) and b[0..nb) into out. */
+static void merge(const struct eitem *a, int64_t na, const struct eitem *b, int64_t nb,
+                  struct eitem *out, bool longer)
+{
+    int64_t i = 0, j = 0, k = 0;
+    while (i < na && j < nb)
+        out[k++] = before(&b[j], &a[i], longer) ? b[j++] : a[i++];
+    while (i < na)
+        out[k++] = a[i++];
+    while (j < nb)
+        out[k++] = b[j++];
+}
+
+#define SORT_RUN 32
+
+/* Sorts c[0..n) with tmp[0..n) as the other buffer: runs of SORT_RUN by
+ * insertion, then merge passes of doubling width.  The comparison is
+ * inlined, where qsort() calls a function per comparison and, on the
+ * millions of candidates of a dual-grid start, takes its buffer fresh from
+ * the kernel at every sort. */
+static void merge_sort(struct eitem *c, struct eitem *tmp, int64_t n, bool longer)
+{
+    for (int64_t i = 0; i < n; i += SORT_RUN)
+        insertion_sort(c + i, n - i < SORT_RUN ? n - i : SORT_RUN, longer);
+    struct eitem *src = c, *dst = tmp;
+    for (int64_t w = SORT_RUN; w < n; w *= 2) {
+        for (int64_t i = 0; i < n; i += 2 * w) {
+            int64_t mid = i + w < n ? i + w : n, end = i + 2 * w < n ? i + 2 * w : n;
+            merge(src + i, mid - i, src + mid, end - mid, dst + i, longer);
+        }
+        struct eitem *x = src;
+        src = dst;
+        dst = x;
+    }
+    if (src != c)
+        memcpy(c, src, (size_t)n * sizeof *c);
 }
 
 /* Splits c[0..n) in place around a sampled pivot: returns k with c[0..k)
  * before the pivot and c[k..n) not before it. */
-static int64_t split_items(struct eitem *c, int64_t n,
-                           int (*cmp)(const void *, const void *))
+static int64_t split_items(struct eitem *c, int64_t n, bool longer)
 {
     struct eitem smp[63];
     for (int i = 0; i < 63; i++)
         smp[i] = c[(n - 1) * i / 62];
-    qsort(smp, 63, sizeof *smp, cmp);
+    insertion_sort(smp, 63, longer);
     const struct eitem pv = smp[31];
     int64_t i = 0, j = n - 1;
     for (;;) {
-        while (i <= j && cmp(&c[i], &pv) < 0)
+        while (i <= j && before(&c[i], &pv, longer))
             i++;
-        while (i <= j && cmp(&c[j], &pv) >= 0)
+        while (i <= j && !before(&c[j], &pv, longer))
             j--;
         if (i >= j)
             return i;
@@ -471,39 +519,43 @@ static int64_t split_items(struct eitem *c, int64_t n,
 }
 
 struct sort_job {
-    struct eitem *c;
+    struct eitem *c, *tmp;
     int64_t start[9]; /* part k is c[start[k], start[k + 1]) */
-    int (*cmp)(const void *, const void *);
+    bool longer;
 };
 
 static void sort_part(void *ctx, int64_t k, int64_t begin, int64_t end)
 {
     struct sort_job *j = ctx;
     (void)begin, (void)end;
-    qsort(j->c + j->start[k], (size_t)(j->start[k + 1] - j->start[k]), sizeof *j->c,
-          j->cmp);
+    merge_sort(j->c + j->start[k], j->tmp + j->start[k], j->start[k + 1] - j->start[k],
+               j->longer);
 }
 
-/* Sorts c[0..n) by cmp on up to nthreads threads: split around pivots into
- * up to 8 parts, each sorted on its own.  cmp is a total order on distinct
- * edges, so the result is the one sorted order, whatever the split. */
-static void sort_items(struct eitem *c, int64_t n, int (*cmp)(const void *, const void *),
-                       int nthreads)
+/* Sorts c[0..n) in processing order (before) on up to nthreads threads:
+ * split around pivots into up to 8 parts, each sorted on its own.  The
+ * result is the one sorted order, whatever the split. */
+static enum vt_status sort_items(struct eitem *c, int64_t n, bool longer, int nthreads)
 {
-    struct sort_job j = {c, {0, n}, cmp};
+    struct sort_job j = {c, vt_big_malloc(((size_t)n + 1) * sizeof *c), {0, n}, longer};
+    if (!j.tmp)
+        return VT_ENOMEM;
     int parts = 1;
     while (parts < nthreads && parts < 8 && n >= (int64_t)parts << 17) {
         int64_t start[9];
         for (int k = 0; k < parts; k++) {
             start[2 * k] = j.start[k];
-            start[2 * k + 1] = j.start[k] + split_items(c + j.start[k],
-                                                        j.start[k + 1] - j.start[k], cmp);
+            start[2 * k + 1] =
+                j.start[k] +
+                split_items(c + j.start[k], j.start[k + 1] - j.start[k], longer);
         }
         start[2 * parts] = n;
         parts *= 2;
         memcpy(j.start, start, (size_t)(parts + 1) * sizeof *start);
     }
     vt_parallel_for(nthreads, parts, 1, sort_part, &j);
+    free(j.tmp);
+    return VT_OK;
 }
 
 /* Edges whose integrated length is beyond the threshold (above it when
@@ -557,7 +609,10 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
     for (int64_t i = 0; i < ne; i++)
         if (longer ? len[i] > thr : len[i] < thr)
             c[n++] = (struct eitem){len[i], pairs[2 * i], pairs[2 * i + 1]};
-    sort_items(c, n, longer ? cmp_long_first : cmp_short_first, r->p->threads);
+    if ((rc = sort_items(c, n, longer, r->p->threads)) != VT_OK) {
+        free(c);
+        goto done;
+    }
     *out = c;
     *nout = n;
 done:
