@@ -1042,8 +1042,9 @@ static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, doubl
         const vt_idx *tv = &m->tv[4 * t];
         double zlo = INFINITY, zhi = -INFINITY;
         for (int k = 0; k < 4; k++) {
-            zlo = fmin(zlo, m->xyz[3 * tv[k] + 2]);
-            zhi = fmax(zhi, m->xyz[3 * tv[k] + 2]);
+            double z = m->xyz[3 * tv[k] + 2]; /* compared, not fmin(): no call */
+            zlo = z < zlo ? z : zlo;
+            zhi = z > zhi ? z : zhi;
         }
         for (int k = 0; k < 4; k++)
             if (zlo < lo[sv[tv[k]]] || zhi > hi[sv[tv[k]]])

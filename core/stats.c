@@ -17,6 +17,7 @@
 #include "remesh.h"
 
 #define CHUNK 4096
+#define LEN_CHUNK 65536
 #define LEN_HIST_MAX 3.0
 
 struct len_ctx {
@@ -42,12 +43,26 @@ enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_a
     return vt_parallel_for(nthreads, ne, CHUNK, len_chunk, &x);
 }
 
+/* The sums of one chunk of tets (quality and non-conformity) or of edges
+ * (length), reduced in chunk order. */
+struct part {
+    double s, s2, min, max;
+    int64_t n, nfin, inband;
+    int64_t hist[VT_HIST_BINS];
+};
+
 struct tet_ctx {
     const struct vt_mesh *m;
     const double *tq; /* known qualities, or NULL */
     double *tnc;      /* known non-conformities (negative: not yet), or NULL */
     double *q, *nc;
+    struct part *part; /* per chunk, or NULL */
+    double *fin;       /* the finite nc, gathered at off[chunk] */
+    const int64_t *off;
 };
+
+static int bin(double x, double hi);
+static void tet_sums(struct tet_ctx *x, int64_t c, int64_t b, int64_t e);
 
 static void tet_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
 {
@@ -83,11 +98,71 @@ static void tet_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
                 x->tnc[t] = x->nc[t];
         }
     }
+    if (x->part)
+        tet_sums(x, c, b, e);
+}
+
+/* The sums of chunk c, tets [b, e), once its q and nc are in: quality
+ * over the live tets (nc's sum, max and count over the finite ones). */
+static void tet_sums(struct tet_ctx *x, int64_t c, int64_t b, int64_t e)
+{
+    struct part *pt = &x->part[c];
+    *pt = (struct part){0, 0, INFINITY, 0, 0, 0, 0, {0}};
+    double ncs = 0;
+    for (int64_t t = b; t < e; t++) {
+        double q = x->q[t], nc = x->nc[t];
+        if (isnan(q)) {
+            x->nc[t] = NAN; /* not counted: tet_gather skips it too */
+            continue;
+        }
+        pt->s += q;
+        pt->min = fmin(pt->min, q);
+        pt->hist[bin(q, 1.0)]++;
+        pt->n++;
+        if (!isfinite(nc))
+            continue;
+        ncs += nc;
+        pt->max = fmax(pt->max, nc);
+        pt->nfin++;
+    }
+    pt->s2 = ncs; /* for tets: the sum of the finite nc */
+}
+
+/* Chunk c's finite nc, in order, to fin[off[c]...] (tet_sums left NaN at
+ * the tets it does not count). */
+static void tet_gather(void *vctx, int64_t c, int64_t b, int64_t e)
+{
+    struct tet_ctx *x = vctx;
+    int64_t k = x->off[c];
+    for (int64_t t = b; t < e; t++)
+        if (isfinite(x->nc[t]))
+            x->fin[k++] = x->nc[t];
+}
+
+struct len_sum_ctx {
+    const double *len;
+    struct part *part;
+};
+
+static void len_sums(void *vctx, int64_t c, int64_t b, int64_t e)
+{
+    struct len_sum_ctx *x = vctx;
+    struct part *pt = &x->part[c];
+    *pt = (struct part){0, 0, INFINITY, 0, 0, 0, 0, {0}};
+    for (int64_t i = b; i < e; i++) {
+        double l = x->len[i];
+        pt->s += l;
+        pt->s2 += l * l;
+        pt->min = fmin(pt->min, l);
+        pt->max = fmax(pt->max, l);
+        pt->inband += l >= M_SQRT1_2 && l <= M_SQRT2;
+        pt->hist[bin(l, LEN_HIST_MAX)]++;
+    }
 }
 
 void vt_mesh_cell_measures(const struct vt_mesh *m, double *quality, double *nonconf)
 {
-    struct tet_ctx x = {m, NULL, NULL, quality, nonconf};
+    struct tet_ctx x = {m, NULL, NULL, quality, nonconf, NULL, NULL, NULL};
     tet_chunk(&x, 0, 0, m->nt);
 }
 
@@ -154,28 +229,35 @@ enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
                                      int nthreads, struct vt_stats *st)
 {
     enum vt_status rc = VT_OK;
+    int64_t ntc = vt_parallel_nchunks(m->nt, CHUNK),
+            nec = vt_parallel_nchunks(ne, LEN_CHUNK);
     double *q = vt_big_malloc(((size_t)m->nt + 1) * sizeof *q);
     double *nc = vt_big_malloc(((size_t)m->nt + 1) * sizeof *nc);
-    if (!q || !nc) {
+    struct part *tp = malloc(((size_t)ntc + 1) * sizeof *tp);
+    struct part *ep = malloc(((size_t)nec + 1) * sizeof *ep);
+    int64_t *off = malloc(((size_t)ntc + 1) * sizeof *off);
+    if (!q || !nc || !tp || !ep || !off) {
         rc = VT_ENOMEM;
         goto fail;
     }
-    struct tet_ctx x = {m, tq, tnc, q, nc};
+    struct tet_ctx x = {m, tq, tnc, q, nc, tp, NULL, off};
     vt_parallel_for(nthreads, m->nt, CHUNK, tet_chunk, &x);
+    struct len_sum_ctx lx = {len, ep};
+    vt_parallel_for(nthreads, ne, LEN_CHUNK, len_sums, &lx);
     st->nv = vt_mesh_nv_live(m);
     st->nt = vt_mesh_nt_live(m);
     st->n_edges = ne;
     double s = 0, s2 = 0, lmin = INFINITY, lmax = 0;
     int64_t inband = 0;
     memset(st->len_hist, 0, sizeof st->len_hist);
-    for (int64_t i = 0; i < ne; i++) {
-        double l = len[i];
-        s += l;
-        s2 += l * l;
-        lmin = fmin(lmin, l);
-        lmax = fmax(lmax, l);
-        inband += l >= M_SQRT1_2 && l <= M_SQRT2;
-        st->len_hist[bin(l, LEN_HIST_MAX)]++;
+    for (int64_t c = 0; c < nec; c++) {
+        s += ep[c].s;
+        s2 += ep[c].s2;
+        lmin = fmin(lmin, ep[c].min);
+        lmax = fmax(lmax, ep[c].max);
+        inband += ep[c].inband;
+        for (int k = 0; k < VT_HIST_BINS; k++)
+            st->len_hist[k] += ep[c].hist[k];
     }
     st->len_mean = ne ? s / ne : 0;
     st->len_std = ne ? sqrt(fmax(0, s2 / ne - st->len_mean * st->len_mean)) : 0;
@@ -187,27 +269,32 @@ enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
     double qs = 0, qmin = INFINITY, ncs = 0, ncmax = 0;
     int64_t nlive = 0, nfin = 0;
     memset(st->q_hist, 0, sizeof st->q_hist);
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (isnan(q[t]))
-            continue;
-        qs += q[t];
-        qmin = fmin(qmin, q[t]);
-        st->q_hist[bin(q[t], 1.0)]++;
-        nlive++;
-        if (!isfinite(nc[t]))
-            continue;
-        ncs += nc[t];
-        ncmax = fmax(ncmax, nc[t]);
-        nc[nfin++] = nc[t];
+    for (int64_t c = 0; c < ntc; c++) {
+        qs += tp[c].s;
+        qmin = fmin(qmin, tp[c].min);
+        ncs += tp[c].s2;
+        ncmax = fmax(ncmax, tp[c].max);
+        nlive += tp[c].n;
+        off[c] = nfin;
+        nfin += tp[c].nfin;
+        for (int k = 0; k < VT_HIST_BINS; k++)
+            st->q_hist[k] += tp[c].hist[k];
     }
+    /* the finite nc, gathered in tet order for the median into q, which
+     * the sums no longer need */
+    x.fin = q;
+    vt_parallel_for(nthreads, m->nt, CHUNK, tet_gather, &x);
     st->q_mean = nlive ? qs / nlive : 0;
     st->q_min = nlive ? qmin : 0;
     st->nc_mean = nfin ? ncs / nfin : 0;
     st->nc_max = ncmax;
-    st->nc_median = nfin ? select_kth(nc, nfin, nfin / 2) : 0;
+    st->nc_median = nfin ? select_kth(q, nfin, nfin / 2) : 0;
     st->nc_infinite = nlive - nfin;
 fail:
     free(q);
     free(nc);
+    free(tp);
+    free(ep);
+    free(off);
     return rc;
 }
