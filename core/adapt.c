@@ -1703,18 +1703,18 @@ enum vt_status vt_adapt_estimate(const struct vt_volume *vol,
     /* volume 4 B + field 24 B per voxel; per tet: connectivity and
      * adjacency 32 B, the quality and non-conformity caches, swap memo and
      * visit marks 24 B, statistics and edge work arrays ~72 B (measured on
-     * the 100^3 dual grid: 822 MB at peak, 871 MB estimated); per vertex
-     * ~90 B. */
+     * the 100^3 dual grid on 2 threads: 837 MiB at peak, 884 MiB
+     * estimated); per vertex ~90 B. */
     /* the length cache: two slots per edge (1.2 per tet), up to its cap */
     double lcache = fmin(2.4 * mesh_tets, (double)((size_t)1 << VT_LSLOTS_MAX_LOG2)) *
                     (double)sizeof(struct vt_len_slot);
     /* a bulk coarsening pass (about 1.2 edges per tet, nearly all short on
-     * a dual grid): per slab worker, tet and vertex marks and a length
-     * cache */
+     * a dual grid): per slab worker, tet and vertex marks (a worker has no
+     * length cache) */
     double workers = 0;
     if (p.bulk_min > 0 && 1.2 * mesh_tets >= p.bulk_min) {
         int nw = p.threads < VT_SLABS / 2 ? p.threads : VT_SLABS / 2;
-        workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / 5.5 + lcache);
+        workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / 5.5);
     }
     out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 128.0 + mesh_tets / 5.5 * 90.0 +
                       lcache + workers;
