@@ -297,6 +297,12 @@ static void cell(double x, double h, int n, int *i0, double *t)
     *t = u - i;
 }
 
+/* Two stored floats as two doubles (exact). */
+static inline vt_v2d pair(const float *x)
+{
+    return (vt_v2d){x[0], x[1]};
+}
+
 void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
                             double m[6])
 {
@@ -316,11 +322,18 @@ void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
     const float *r00 = b, *r10 = b + sy, *r01 = b + sz, *r11 = b + sy + sz;
     double w00 = (1 - ty) * (1 - tz), w10 = ty * (1 - tz), w01 = (1 - ty) * tz,
            w11 = ty * tz, ux = 1 - tx;
-    for (int q = 0; q < 6; q++)
-        m[q] = w00 * (ux * r00[q] + tx * r00[q + sx]) +
-               w10 * (ux * r10[q] + tx * r10[q + sx]) +
-               w01 * (ux * r01[q] + tx * r01[q + sx]) +
-               w11 * (ux * r11[q] + tx * r11[q + sx]);
+    /* two components at a time, each lane the scalar expression
+     * w00 * (ux * r00[q] + tx * r00[q + sx]) + ... on the exact doubles
+     * of the stored floats */
+    const vt_v2d W00 = {w00, w00}, W10 = {w10, w10}, W01 = {w01, w01}, W11 = {w11, w11},
+                 UX = {ux, ux}, TX = {tx, tx};
+    for (int q = 0; q < 6; q += 2) {
+        vt_v2d r = W00 * (UX * pair(r00 + q) + TX * pair(r00 + q + sx)) +
+                   W10 * (UX * pair(r10 + q) + TX * pair(r10 + q + sx)) +
+                   W01 * (UX * pair(r01 + q) + TX * pair(r01 + q + sx)) +
+                   W11 * (UX * pair(r11 + q) + TX * pair(r11 + q + sx));
+        memcpy(m + q, &r, sizeof r);
+    }
 }
 
 /* (la - lb) / ln(la / lb) without cancellation; 0 when either is 0. */
@@ -427,15 +440,29 @@ double vt_metric_tet_quality(const double p[4][3], const double m[6])
 double vt_metric_tet_quality_pts(const double *p0, const double *p1, const double *p2,
                                  const double *p3, const double m[6])
 {
-    const double *p[4] = {p0, p1, p2, p3};
-    double e[6][3];
-    static const int ev[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
-    double sum = 0;
-    for (int q = 0; q < 6; q++) {
-        for (int d = 0; d < 3; d++)
-            e[q][d] = p[ev[q][1]][d] - p[ev[q][0]][d];
-        sum += vt_metric_dot(m, e[q]);
+    /* The six edges two at a time, by coordinate (p1-p0, p2-p0 | p3-p0,
+     * p2-p1 | p3-p1, p3-p2), each lane doing vt_metric_dot's operations. */
+    vt_v2d x[3], y[3], z[3];
+    const double *hi[3][2] = {{p1, p2}, {p3, p2}, {p3, p3}},
+                 *lo[3][2] = {{p0, p0}, {p0, p1}, {p1, p2}};
+    for (int k = 0; k < 3; k++) {
+        x[k] = (vt_v2d){hi[k][0][0], hi[k][1][0]} - (vt_v2d){lo[k][0][0], lo[k][1][0]};
+        y[k] = (vt_v2d){hi[k][0][1], hi[k][1][1]} - (vt_v2d){lo[k][0][1], lo[k][1][1]};
+        z[k] = (vt_v2d){hi[k][0][2], hi[k][1][2]} - (vt_v2d){lo[k][0][2], lo[k][1][2]};
     }
+    const vt_v2d m0 = {m[0], m[0]}, m1 = {m[1], m[1]}, m2 = {m[2], m[2]},
+                 m3 = {m[3], m[3]}, m4 = {m[4], m[4]}, m5 = {m[5], m[5]},
+                 two = {2.0, 2.0};
+    double sum = 0;
+    for (int k = 0; k < 3; k++) {
+        vt_v2d d = m0 * x[k] * x[k] + m3 * y[k] * y[k] + m5 * z[k] * z[k] +
+                   two * (m1 * x[k] * y[k] + m2 * x[k] * z[k] + m4 * y[k] * z[k]);
+        sum += d[0];
+        sum += d[1];
+    }
+    const double e[3][3] = {{x[0][0], y[0][0], z[0][0]},
+                            {x[0][1], y[0][1], z[0][1]},
+                            {x[1][0], y[1][0], z[1][0]}};
     double v6 = e[0][0] * (e[1][1] * e[2][2] - e[1][2] * e[2][1]) -
                 e[0][1] * (e[1][0] * e[2][2] - e[1][2] * e[2][0]) +
                 e[0][2] * (e[1][0] * e[2][1] - e[1][1] * e[2][0]);

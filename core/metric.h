@@ -18,6 +18,7 @@
 
 #include <stdbool.h>
 #include <stddef.h>
+#include <string.h>
 
 #include "status.h"
 #include "volume.h"
@@ -84,12 +85,26 @@ double vt_metric_tet_quality(const double p[4][3], const double m[6]);
 double vt_metric_tet_quality_pts(const double *p0, const double *p1, const double *p2,
                                  const double *p3, const double m[6]);
 
-/* Mean of four metrics (component-wise); SPD when the inputs are. */
+/* Two doubles side by side (a GCC and Clang vector extension).  Each lane
+ * does exactly the scalar operations, so code written with it gives the
+ * same bits as the scalar code it stands for. */
+typedef double vt_v2d __attribute__((vector_size(16)));
+
+/* Mean of four metrics (component-wise); SPD when the inputs are.  Two
+ * components at a time: 0.25 * (m0 + m1 + m2 + m3) in each lane. */
 static inline void vt_metric_mean4(const double *m0, const double *m1, const double *m2,
                                    const double *m3, double out[6])
 {
-    for (int q = 0; q < 6; q++)
-        out[q] = 0.25 * (m0[q] + m1[q] + m2[q] + m3[q]);
+    const vt_v2d quarter = {0.25, 0.25};
+    for (int q = 0; q < 6; q += 2) {
+        vt_v2d a, b, c, d;
+        memcpy(&a, m0 + q, sizeof a);
+        memcpy(&b, m1 + q, sizeof b);
+        memcpy(&c, m2 + q, sizeof c);
+        memcpy(&d, m3 + q, sizeof d);
+        vt_v2d r = quarter * (a + b + c + d);
+        memcpy(out + q, &r, sizeof r);
+    }
 }
 
 /* Non-conformity of a tet (paper Eq. 9): M_K is the metric in which the tet
