@@ -3,6 +3,7 @@
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
+#include <stdbool.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -252,6 +253,83 @@ static void test_compact(void **state)
     vt_mesh_destroy(m);
 }
 
+/* Validity by its definition: a positive volume above VT_VOLUME_RTOL
+ * times the cube of the longest edge. */
+static bool valid_by_definition(double p[4][3])
+{
+    double vol = vt_tet_volume_pts(p[0], p[1], p[2], p[3]), l2 = 0;
+    for (int i = 0; i < 4; i++)
+        for (int j = i + 1; j < 4; j++) {
+            double d2 = 0;
+            for (int k = 0; k < 3; k++)
+                d2 += (p[i][k] - p[j][k]) * (p[i][k] - p[j][k]);
+            if (d2 > l2)
+                l2 = d2;
+        }
+    return vol > 0 && vol > VT_VOLUME_RTOL * l2 * sqrt(l2);
+}
+
+static double uniform(uint64_t *s)
+{
+    *s = *s * 6364136223846793005ull + 1442695040888963407ull;
+    return (double)(*s >> 11) / 9007199254740992.0;
+}
+
+/* vt_mesh_tet_valid_pts() accepts most tets from a bound on the longest
+ * edge; it must still answer as the definition does, whichever vertex the
+ * long edges avoid, on random tets and on slivers flattened to within a
+ * factor 2 of the threshold either way. */
+static void test_valid_matches_definition(void **state)
+{
+    (void)state;
+    uint64_t s = 7;
+    int near_valid = 0, near_invalid = 0;
+    for (int it = 0; it < 200000; it++) {
+        double p[4][3];
+        for (int k = 0; k < 4; k++)
+            for (int d = 0; d < 3; d++)
+                p[k][d] = 2 * uniform(&s) - 1;
+        if (it % 2) {
+            /* p3 onto the plane of the others, then off it by the height
+             * that gives f times the threshold volume, f in [1/2, 2) */
+            double u[3], v[3], n[3];
+            for (int d = 0; d < 3; d++)
+                u[d] = p[1][d] - p[0][d], v[d] = p[2][d] - p[0][d];
+            n[0] = u[1] * v[2] - u[2] * v[1];
+            n[1] = u[2] * v[0] - u[0] * v[2];
+            n[2] = u[0] * v[1] - u[1] * v[0];
+            double nn = sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+            if (nn < 1e-3)
+                continue;
+            double h = 0;
+            for (int d = 0; d < 3; d++)
+                h += (p[3][d] - p[0][d]) * n[d] / nn;
+            for (int d = 0; d < 3; d++)
+                p[3][d] -= h * n[d] / nn;
+            double l2 = 0;
+            for (int i = 0; i < 4; i++)
+                for (int j = i + 1; j < 4; j++) {
+                    double d2 = 0;
+                    for (int k = 0; k < 3; k++)
+                        d2 += (p[i][k] - p[j][k]) * (p[i][k] - p[j][k]);
+                    l2 = d2 > l2 ? d2 : l2;
+                }
+            double f = 0.5 + 1.5 * uniform(&s);
+            double target = 6 * f * VT_VOLUME_RTOL * l2 * sqrt(l2) / nn;
+            for (int d = 0; d < 3; d++)
+                p[3][d] += target * n[d] / nn;
+            bool ok = valid_by_definition(p);
+            near_valid += ok;
+            near_invalid += !ok;
+        }
+        assert_int_equal(vt_mesh_tet_valid_pts(p[0], p[1], p[2], p[3]),
+                         valid_by_definition(p));
+    }
+    /* the slivers land on both sides of the threshold */
+    assert_true(near_valid > 10000);
+    assert_true(near_invalid > 10000);
+}
+
 static void test_errors(void **state)
 {
     (void)state;
@@ -275,6 +353,7 @@ int main(void)
         cmocka_unit_test(test_ball_and_shell),
         cmocka_unit_test(test_check_catches),
         cmocka_unit_test(test_compact),
+        cmocka_unit_test(test_valid_matches_definition),
         cmocka_unit_test(test_errors),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
