@@ -253,11 +253,10 @@ static void test_compact(void **state)
     vt_mesh_destroy(m);
 }
 
-/* Validity by its definition: a positive volume above VT_VOLUME_RTOL
- * times the cube of the longest edge. */
-static bool valid_by_definition(double p[4][3])
+/* The squared longest edge, all six compared. */
+static double longest_squared(double p[4][3])
 {
-    double vol = vt_tet_volume_pts(p[0], p[1], p[2], p[3]), l2 = 0;
+    double l2 = 0;
     for (int i = 0; i < 4; i++)
         for (int j = i + 1; j < 4; j++) {
             double d2 = 0;
@@ -266,6 +265,14 @@ static bool valid_by_definition(double p[4][3])
             if (d2 > l2)
                 l2 = d2;
         }
+    return l2;
+}
+
+/* Validity by its definition: a positive volume above VT_VOLUME_RTOL
+ * times the cube of the longest edge. */
+static bool valid_by_definition(double p[4][3])
+{
+    double vol = vt_tet_volume_pts(p[0], p[1], p[2], p[3]), l2 = longest_squared(p);
     return vol > 0 && vol > VT_VOLUME_RTOL * l2 * sqrt(l2);
 }
 
@@ -306,14 +313,7 @@ static void test_valid_matches_definition(void **state)
                 h += (p[3][d] - p[0][d]) * n[d] / nn;
             for (int d = 0; d < 3; d++)
                 p[3][d] -= h * n[d] / nn;
-            double l2 = 0;
-            for (int i = 0; i < 4; i++)
-                for (int j = i + 1; j < 4; j++) {
-                    double d2 = 0;
-                    for (int k = 0; k < 3; k++)
-                        d2 += (p[i][k] - p[j][k]) * (p[i][k] - p[j][k]);
-                    l2 = d2 > l2 ? d2 : l2;
-                }
+            double l2 = longest_squared(p);
             double f = 0.5 + 1.5 * uniform(&s);
             double target = 6 * f * VT_VOLUME_RTOL * l2 * sqrt(l2) / nn;
             for (int d = 0; d < 3; d++)
