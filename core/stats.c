@@ -43,10 +43,11 @@ enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_a
     return vt_parallel_for(nthreads, ne, CHUNK, len_chunk, &x);
 }
 
-/* The sums of one chunk of tets (quality and non-conformity) or of edges
- * (length), reduced in chunk order. */
+/* The sums of one chunk of tets or of edges, reduced in chunk order: s,
+ * min and n of the quality or length; s2 of the squared length; nc_s,
+ * max and nfin of the finite non-conformities. */
 struct part {
-    double s, s2, min, max;
+    double s, s2, nc_s, min, max;
     int64_t n, nfin, inband;
     int64_t hist[VT_HIST_BINS];
 };
@@ -107,8 +108,7 @@ static void tet_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
 static void tet_sums(struct tet_ctx *x, int64_t c, int64_t b, int64_t e)
 {
     struct part *pt = &x->part[c];
-    *pt = (struct part){0, 0, INFINITY, 0, 0, 0, 0, {0}};
-    double ncs = 0;
+    *pt = (struct part){.min = INFINITY};
     for (int64_t t = b; t < e; t++) {
         double q = x->q[t], nc = x->nc[t];
         if (isnan(q)) {
@@ -121,11 +121,10 @@ static void tet_sums(struct tet_ctx *x, int64_t c, int64_t b, int64_t e)
         pt->n++;
         if (!isfinite(nc))
             continue;
-        ncs += nc;
+        pt->nc_s += nc;
         pt->max = fmax(pt->max, nc);
         pt->nfin++;
     }
-    pt->s2 = ncs; /* for tets: the sum of the finite nc */
 }
 
 /* Chunk c's finite nc, in order, to fin[off[c]...] (tet_sums left NaN at
@@ -148,7 +147,7 @@ static void len_sums(void *vctx, int64_t c, int64_t b, int64_t e)
 {
     struct len_sum_ctx *x = vctx;
     struct part *pt = &x->part[c];
-    *pt = (struct part){0, 0, INFINITY, 0, 0, 0, 0, {0}};
+    *pt = (struct part){.min = INFINITY};
     for (int64_t i = b; i < e; i++) {
         double l = x->len[i];
         pt->s += l;
@@ -272,7 +271,7 @@ enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
     for (int64_t c = 0; c < ntc; c++) {
         qs += tp[c].s;
         qmin = fmin(qmin, tp[c].min);
-        ncs += tp[c].s2;
+        ncs += tp[c].nc_s;
         ncmax = fmax(ncmax, tp[c].max);
         nlive += tp[c].n;
         off[c] = nfin;
