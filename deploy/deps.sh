@@ -13,7 +13,8 @@ done
 if [ "$(id -u)" = 0 ]; then
     echo "deps: installing$missing"
     export DEBIAN_FRONTEND=noninteractive
-    apt-get update -qq >/dev/null && apt-get install -y -qq $missing >/dev/null ||
+    apt-get -o DPkg::Lock::Timeout=600 update -qq >/dev/null &&
+        apt-get -o DPkg::Lock::Timeout=600 install -y -qq $missing >/dev/null ||
         { echo "deps: apt-get install failed for:$missing" >&2; exit 1; }
 else
     echo "deps: missing Debian packages. Run as root:" >&2
