@@ -18,6 +18,7 @@
  * every phase; the cancel flag is read between batches of operations.
  */
 #include "adapt.h"
+#include "optimise.h"
 
 #include <math.h>
 #include <pthread.h>
@@ -1343,8 +1344,12 @@ static enum vt_status run_stage(struct run *u)
         prev_nv = u->st.nv;
     }
     /* A last smoothing phase, so that the mesh handed out is the smoothed
-     * one and not the raw result of the last collapses. */
+     * one and not the raw result of the last collapses, then the shape
+     * phase on the worst tets. */
     TRY(swaps_and_moves(u, true));
+    struct vt_optimise_opts o;
+    vt_optimise_opts_from(&o, p, u->hooks ? u->hooks->cancel : NULL);
+    TRY(vt_optimise_run(&u->r, &o));
     return report(u, VT_PHASE_SMOOTH);
 }
 

@@ -5,14 +5,19 @@
  * box-edge vertex on its edge, corners never move), so the boundary stays
  * the box.  The tets holding both die; the rest of a's ball gets b instead
  * of a and must be valid, keep quality at least min(VT_COLLAPSE_QFLOOR,
- * the worst replaced), and create no edge longer than refine_len (else the
- * next refinement would split it again and the loop would oscillate).
+ * the worst replaced), and create no edge longer than the split length
+ * (vt_params_split_len: else the next refinement would split it again and
+ * the loop would oscillate; an edge under it is never split, so with
+ * split_guard an edge of 1.3 to 1.4 may be created).
  * a onto b is tried first, then b onto a.
  */
+#include "optimise.h"
 #include "remesh.h"
 
 /* How far, in target sizes of its own metric, a vertex may be merged. */
 #define VT_COLLAPSE_REACH 3.0
+/* How much a collapse for shape must raise the worst quality it replaces. */
+#define VT_COLLAPSE_GAIN 1e-6
 
 #include <math.h>
 #include <string.h>
@@ -52,7 +57,10 @@ static bool gather_tet(void *ctx, vt_idx t)
                                  &m->xyz[3 * q[3]]);
 }
 
-static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan *pl)
+/* Plans a into b; with improve, the new tets must beat the worst of the
+ * old ones (vt_op_collapse_improve), else the floor rule applies. */
+static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, bool improve,
+                 struct vt_cavity_plan *pl)
 {
     struct vt_mesh *m = r->m;
     if (m->vbnd[a] & ~m->vbnd[b])
@@ -83,16 +91,17 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
     }
     /* The floor: only when the new worst is below it does the old worst
      * matter (a collapse may not make a bad region worse). */
-    if (qnew < VT_COLLAPSE_QFLOOR) {
+    if (improve || qnew < VT_COLLAPSE_QFLOOR) {
         double qold = INFINITY;
         for (int i = 0; i < n; i++)
             qold = fmin(qold, vt_remesh_tet_q(r, pl->old[i]));
-        if (qnew < qold)
+        if (improve ? !(qnew > qold + VT_COLLAPSE_GAIN) : qnew < qold)
             return false;
     }
     /* Edges b-c created by the collapse: c a neighbour of a but not of b.
      * The neighbours of b are marked first (edges b-c to them exist
      * already), then each c is checked once. */
+    double split_len = vt_params_split_len(r->p);
     int nb = vt_remesh_ball(r, b);
     if (nb <= 0 || vt_remesh_vmark_begin(r) != VT_OK)
         return false;
@@ -104,7 +113,7 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
             vt_idx c = pl->newtv[4 * i + k];
             if (vt_remesh_vmark(r, c))
                 continue;
-            if (vt_remesh_length(r, b, c) > r->p->refine_len)
+            if (vt_remesh_length(r, b, c) > split_len)
                 return false;
         }
     pl->qmin = qnew;
@@ -113,16 +122,16 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct vt_cavity_plan 
 
 /* The collapse of ab; with a box, -1 when the planned rewrite would write
  * outside it (nothing done). */
-static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, const double *lo,
-                    const double *hi)
+static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, bool improve,
+                    const double *lo, const double *hi)
 {
     /* a onto b first, else b onto a: the first valid direction wins, which
      * halves the work of the cascades that coarsen a dual-grid start. */
     vt_idx gone = a, kept = b;
     struct vt_cavity_plan *pl = &r->plan[0];
-    if (!plan(r, a, b, pl)) {
+    if (!plan(r, a, b, improve, pl)) {
         gone = b, kept = a;
-        if (!plan(r, b, a, pl))
+        if (!plan(r, b, a, improve, pl))
             return 0;
     }
     if (lo && !vt_cavity_within(r->m, pl->old, pl->nold, lo, hi))
@@ -139,11 +148,16 @@ static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, const double *lo,
 
 bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b)
 {
-    return collapse(r, a, b, NULL, NULL) == 1;
+    return collapse(r, a, b, false, NULL, NULL) == 1;
+}
+
+bool vt_op_collapse_improve(struct vt_remesh *r, vt_idx a, vt_idx b)
+{
+    return collapse(r, a, b, true, NULL, NULL) == 1;
 }
 
 int vt_op_collapse_in(struct vt_remesh *r, vt_idx a, vt_idx b, const double lo[3],
                       const double hi[3])
 {
-    return collapse(r, a, b, lo, hi);
+    return collapse(r, a, b, false, lo, hi);
 }

@@ -42,6 +42,23 @@ static bool ball_holds(const struct vt_mesh *m, const vt_idx *ball, int n, int f
     return true;
 }
 
+void vt_remesh_moved_vertex(struct vt_remesh *r, vt_idx v, int n, const double *qs)
+{
+    struct vt_mesh *m = r->m;
+    r->n_move++;
+    r->clock++;
+    for (int i = 0; i < n; i++) {
+        r->tq[r->ball[i]] = qs ? qs[i] : vt_remesh_tet_quality(m, r->ball[i]);
+        r->tnc[r->ball[i]] = -1;
+        for (int k = 0; k < 4; k++)
+            vt_remesh_changed(r, m->tv[4 * r->ball[i] + k]);
+    }
+    if (v < r->vstamp_cap) {
+        r->vmoved[v] = 1;
+        r->vver[v]++; /* its cached lengths no longer hold */
+    }
+}
+
 bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
 {
     struct vt_mesh *m = r->m;
@@ -99,18 +116,7 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
         vt_remesh_sample_vertex(r, v);
         if (ball_holds(m, r->ball, n, worst, qold, qs)) {
             *disp = s * full;
-            r->n_move++;
-            r->clock++;
-            for (int i = 0; i < n; i++) {
-                r->tq[r->ball[i]] = qs ? qs[i] : vt_remesh_tet_quality(m, r->ball[i]);
-                r->tnc[r->ball[i]] = -1;
-                for (int k = 0; k < 4; k++)
-                    vt_remesh_changed(r, m->tv[4 * r->ball[i] + k]);
-            }
-            if (v < r->vstamp_cap) {
-                r->vmoved[v] = 1;
-                r->vver[v]++; /* its cached lengths no longer hold */
-            }
+            vt_remesh_moved_vertex(r, v, n, qs);
             return true;
         }
     }

@@ -46,6 +46,10 @@ const struct vt_param_desc VT_PARAMS[] = {
     P("relaxation", VT_PT_DOUBLE, relaxation, NULL, "vertex move relaxation, (0, 2] (1)"),
     P("split_guard", VT_PT_BOOL, split_guard, NULL,
       "split only edges longer than 2 coarsen_len too, so the halves stay (true)"),
+    P("shape_quality", VT_PT_DOUBLE, shape_quality, NULL,
+      "shape phase: works on tets of metric quality under this, in [0, 1) (0.4)"),
+    P("shape_rounds", VT_PT_INT, shape_rounds, NULL,
+      "shape phase: most rounds of swaps, smoothing and collapses, 0 = none (6)"),
     P("bulk_min", VT_PT_INT, bulk_min, NULL,
       "coarsening passes with this many candidates, and swap and move sweeps on a "
       "mesh with this many vertices, run in slabs on the threads, 0 = never (1000000)"),
@@ -76,6 +80,8 @@ void vt_params_default(struct vt_params *p)
     p->coarsen_max = 10;
     p->relaxation = 1.0;
     p->split_guard = true;
+    p->shape_quality = 0.4;
+    p->shape_rounds = 6;
     p->bulk_min = 1000000;
     p->threads = 1;
 }
@@ -224,6 +230,8 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
     TRY(check_int(err, "refine_max", p->refine_max, 0, 1000));
     TRY(check_int(err, "coarsen_max", p->coarsen_max, 0, 1000));
     TRY(check_range(err, "relaxation", p->relaxation, 0, false, 2));
+    TRY(check_range(err, "shape_quality", p->shape_quality, 0, true, 0.99));
+    TRY(check_int(err, "shape_rounds", p->shape_rounds, 0, 1000));
     TRY(check_int(err, "bulk_min", p->bulk_min, 0, INT_MAX));
     TRY(check_int(err, "threads", p->threads, 1, 256));
 #undef TRY

@@ -56,6 +56,12 @@ struct vt_params {
      * L > 2 coarsen_len (see vt_params_split_len) */
     bool split_guard;
 
+    /* Not in Table I: the shape phase that ends every stage (optimise.h):
+     * swaps, smoothing and collapses on the tets whose metric quality is
+     * under shape_quality, at most shape_rounds rounds; 0 = none */
+    double shape_quality;
+    int shape_rounds;
+
     /* Not in Table I: a coarsening pass with at least this many candidate
      * edges, and the swap sweeps and the move sweeps over every vertex of
      * a mesh with at least this many vertices (a dual-grid start), run in
@@ -110,7 +116,9 @@ void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol);
  * the coarsening collapses again: with Table I's pair (0.7, 1.3) every
  * edge of 1.3 to 1.4 would be split and collapsed in every iteration, and
  * would leave the band [1/sqrt2, sqrt2] it was in.  A collapse is refused
- * for the mirror reason when it creates an edge longer than refine_len. */
+ * for the mirror reason when it creates an edge longer than this length
+ * (not refine_len: an edge under it is never split, and refusing the
+ * collapses that make one of 1.3 to 1.4 left the short edges in place). */
 double vt_params_split_len(const struct vt_params *p);
 
 /* Stage count and the TELM of stage s (telm itself when nstages == 0). */

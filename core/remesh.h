@@ -284,7 +284,7 @@ bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b);
 
 /* Collapses edge ab, merging a into b or b into a (the better valid one),
  * subject to the classes, validity, the quality floor and no created edge
- * longer than refine_len. */
+ * longer than the split length (vt_params_split_len). */
 bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b);
 
 /* vt_op_collapse for concurrent use on disjoint regions: the same
@@ -359,6 +359,11 @@ int vt_op_swap_tet_in(struct vt_remesh *r, vt_idx t, const double lo[3],
  * valid and its worst quality does not drop.  *disp receives the metric
  * displacement done (0 when refused). */
 bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp);
+
+/* Records an accepted move of v whose ball (n tets, in r->ball) now has
+ * the qualities qs (NULL: measured here): the quality cache, the swap
+ * memo's stamps, the move count and v's moved flag. */
+void vt_remesh_moved_vertex(struct vt_remesh *r, vt_idx v, int n, const double *qs);
 
 /* Unique edges of the live tets as pairs (a < b), a malloc'ed array of
  * 2 * *ne ids. */
