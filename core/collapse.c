@@ -22,6 +22,17 @@
 #include <math.h>
 #include <string.h>
 
+/* What a collapse must keep of the quality: when its worst new tet is
+ * under keep, that tet must not be worse than the worst it replaces (with
+ * strict, it must beat it by VT_COLLAPSE_GAIN). */
+struct rule {
+    double keep;
+    bool strict;
+};
+
+/* The coarsening's rule: the floor VT_COLLAPSE_QFLOOR. */
+static const struct rule FLOOR = {VT_COLLAPSE_QFLOOR, false};
+
 static bool has_vertex(const vt_idx *tv, vt_idx v)
 {
     return tv[0] == v || tv[1] == v || tv[2] == v || tv[3] == v;
@@ -57,9 +68,8 @@ static bool gather_tet(void *ctx, vt_idx t)
                                  &m->xyz[3 * q[3]]);
 }
 
-/* Plans a into b; with improve, the new tets must beat the worst of the
- * old ones (vt_op_collapse_improve), else the floor rule applies. */
-static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, bool improve,
+/* Plans a into b under rule ru. */
+static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct rule ru,
                  struct vt_cavity_plan *pl)
 {
     struct vt_mesh *m = r->m;
@@ -91,11 +101,11 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, bool improve,
     }
     /* The floor: only when the new worst is below it does the old worst
      * matter (a collapse may not make a bad region worse). */
-    if (improve || qnew < VT_COLLAPSE_QFLOOR) {
+    if (qnew < ru.keep) {
         double qold = INFINITY;
         for (int i = 0; i < n; i++)
             qold = fmin(qold, vt_remesh_tet_q(r, pl->old[i]));
-        if (improve ? !(qnew > qold + VT_COLLAPSE_GAIN) : qnew < qold)
+        if (ru.strict ? !(qnew > qold + VT_COLLAPSE_GAIN) : qnew < qold)
             return false;
     }
     /* Edges b-c created by the collapse: c a neighbour of a but not of b.
@@ -122,16 +132,16 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, bool improve,
 
 /* The collapse of ab; with a box, -1 when the planned rewrite would write
  * outside it (nothing done). */
-static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, bool improve,
+static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, struct rule ru,
                     const double *lo, const double *hi)
 {
     /* a onto b first, else b onto a: the first valid direction wins, which
      * halves the work of the cascades that coarsen a dual-grid start. */
     vt_idx gone = a, kept = b;
     struct vt_cavity_plan *pl = &r->plan[0];
-    if (!plan(r, a, b, improve, pl)) {
+    if (!plan(r, a, b, ru, pl)) {
         gone = b, kept = a;
-        if (!plan(r, b, a, improve, pl))
+        if (!plan(r, b, a, ru, pl))
             return 0;
     }
     if (lo && !vt_cavity_within(r->m, pl->old, pl->nold, lo, hi))
@@ -148,16 +158,23 @@ static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, bool improve,
 
 bool vt_op_collapse(struct vt_remesh *r, vt_idx a, vt_idx b)
 {
-    return collapse(r, a, b, false, NULL, NULL) == 1;
+    return collapse(r, a, b, FLOOR, NULL, NULL) == 1;
 }
 
 bool vt_op_collapse_improve(struct vt_remesh *r, vt_idx a, vt_idx b)
 {
-    return collapse(r, a, b, true, NULL, NULL) == 1;
+    const struct rule improve = {INFINITY, true};
+    return collapse(r, a, b, improve, NULL, NULL) == 1;
+}
+
+bool vt_op_collapse_keep(struct vt_remesh *r, vt_idx a, vt_idx b, double keep)
+{
+    const struct rule ru = {keep, false};
+    return collapse(r, a, b, ru, NULL, NULL) == 1;
 }
 
 int vt_op_collapse_in(struct vt_remesh *r, vt_idx a, vt_idx b, const double lo[3],
                       const double hi[3])
 {
-    return collapse(r, a, b, false, lo, hi);
+    return collapse(r, a, b, FLOOR, lo, hi);
 }

@@ -6,6 +6,9 @@
 #include <math.h>
 #include <stdlib.h>
 
+/* The lower end of the band [1/sqrt2, sqrt2] the statistics count. */
+#define VT_BAND_LO 0.70710678118654752
+
 /* Look at the cancel flag every this many operations. */
 #define VT_OPTIMISE_CANCEL_EVERY 4096
 
@@ -124,6 +127,57 @@ static bool collapse_tet(struct vt_remesh *r, vt_idx t)
     return false;
 }
 
+struct short_edge {
+    double len;
+    vt_idx a, b;
+};
+
+/* Shortest first; equal lengths by ends (a total order). */
+static int cmp_short(const void *x, const void *y)
+{
+    const struct short_edge *p = x, *q = y;
+    if (p->len != q->len)
+        return p->len < q->len ? -1 : 1;
+    if (p->a != q->a)
+        return p->a < q->a ? -1 : 1;
+    return (p->b > q->b) - (p->b < q->b);
+}
+
+/* Collapses of the edges shorter than the band, shortest first, keeping
+ * every new tet at q_bad or above the worst it replaces: what the
+ * coarsening could not merge before the shape moves.  *done counts them. */
+static enum vt_status collapse_short(struct vt_remesh *r, const struct vt_optimise_opts *o,
+                                     int64_t *done)
+{
+    vt_idx *pairs;
+    int64_t ne, n = 0;
+    *done = 0;
+    enum vt_status rc = vt_mesh_edges(r->m, &pairs, &ne);
+    if (rc != VT_OK)
+        return rc;
+    struct short_edge *c = malloc(((size_t)ne + 1) * sizeof *c);
+    if (!c) {
+        free(pairs);
+        return VT_ENOMEM;
+    }
+    for (int64_t i = 0; i < ne; i++) {
+        double len = vt_remesh_length(r, pairs[2 * i], pairs[2 * i + 1]);
+        if (len < VT_BAND_LO)
+            c[n++] = (struct short_edge){len, pairs[2 * i], pairs[2 * i + 1]};
+    }
+    free(pairs);
+    if (n > 1)
+        qsort(c, (size_t)n, sizeof *c, cmp_short);
+    for (int64_t i = 0; i < n && rc == VT_OK; i++) {
+        if (cancelled(o, i))
+            rc = VT_ECANCELLED;
+        else if (!((r->m->vflag[c[i].a] | r->m->vflag[c[i].b]) & VT_VDEAD))
+            *done += vt_op_collapse_keep(r, c[i].a, c[i].b, o->q_bad);
+    }
+    free(c);
+    return rc;
+}
+
 /* One round; *changed counts the operations done. */
 static enum vt_status round_once(struct vt_remesh *r, const struct vt_optimise_opts *o,
                                  struct list *l, int64_t *changed)
@@ -132,7 +186,8 @@ static enum vt_status round_once(struct vt_remesh *r, const struct vt_optimise_o
     *changed = 0;
     if (cancelled(o, 0))
         return VT_ECANCELLED;
-    if ((rc = collect(r, o->q_bad, l)) != VT_OK)
+    if ((rc = collapse_short(r, o, changed)) != VT_OK ||
+        (rc = collect(r, o->q_bad, l)) != VT_OK)
         return rc;
     for (int64_t i = 0; i < l->n; i++) {
         if (cancelled(o, i))

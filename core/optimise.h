@@ -50,4 +50,8 @@ bool vt_op_smooth(struct vt_remesh *r, vt_idx v);
  * worst new tet beats the worst of the ball it replaces. */
 bool vt_op_collapse_improve(struct vt_remesh *r, vt_idx a, vt_idx b);
 
+/* vt_op_collapse with the floor keep instead of VT_COLLAPSE_QFLOOR: a new
+ * tet under keep may not be worse than the worst tet replaced. */
+bool vt_op_collapse_keep(struct vt_remesh *r, vt_idx a, vt_idx b, double keep);
+
 #endif

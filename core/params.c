@@ -54,7 +54,8 @@ const struct vt_param_desc VT_PARAMS[] = {
       "coarsening passes with this many candidates, and swap and move sweeps on a "
       "mesh with this many vertices, run in slabs on the threads, 0 = never (1000000)"),
     P("threads", VT_PT_INT, threads, NULL,
-      "worker threads (1); output independent of it"),
+      "worker threads (1 in a job, every core in the offline tool); output "
+      "independent of it"),
 };
 #undef P
 

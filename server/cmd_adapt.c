@@ -29,7 +29,7 @@ int srv_cmd_adapt(int argc, char **argv)
     bool json = false, quiet = false;
     int grid = 128;
     struct vt_params p;
-    vt_params_default(&p);
+    srv_cli_params_default(&p);
     for (int i = 1; i < argc; i++) {
         int r = srv_cli_param(&p, argc, argv, &i);
         if (r < 0)

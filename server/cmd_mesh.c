@@ -27,7 +27,7 @@ int srv_cmd_mesh(int argc, char **argv)
     bool json = false, quiet = false;
     struct vt_params p;
     struct vt_volume_read_opts ro = {0};
-    vt_params_default(&p);
+    srv_cli_params_default(&p);
     for (int i = 1; i < argc; i++) {
         int r = srv_cli_param(&p, argc, argv, &i);
         if (r < 0)

@@ -64,6 +64,13 @@ int srv_cli_param(struct vt_params *p, int argc, char **argv, int *i)
     return 1;
 }
 
+void srv_cli_params_default(struct vt_params *p)
+{
+    vt_params_default(p);
+    long n = sysconf(_SC_NPROCESSORS_ONLN);
+    p->threads = n < 1 ? 1 : n > 256 ? 256 : (int)n;
+}
+
 void srv_cli_param_help(FILE *f)
 {
     fprintf(f, "parameters (each also a job parameter of the server):\n");

@@ -16,6 +16,11 @@
  * not a parameter option; -1 with a message on stderr when the value is bad. */
 int srv_cli_param(struct vt_params *p, int argc, char **argv, int *i);
 
+/* vt_params_default() with threads set to every online core (at most
+ * 256): what the offline tool runs with unless --threads says otherwise;
+ * the mesh is the same for any count. */
+void srv_cli_params_default(struct vt_params *p);
+
 /* Prints the parameter options, one line each, for --help. */
 void srv_cli_param_help(FILE *f);
 

@@ -6,7 +6,8 @@
 # BUILD holds voxtet (and tests/bench/metric_bench for the full run); the
 # report, plots, CSV and raw JSON go to DIR (default tests/bench/out).
 # The full run (make bench, release build) takes under 20 minutes on two
-# cores; --quick (small phantoms, two TELM values, 2,000 samples) is the
+# cores, plus the shape section (shape.py, about 5 minutes; with MMG3D=path
+# to an mmg3d binary, Mmg runs side by side: 15 minutes more); --quick (small phantoms, two TELM values, 2,000 samples) is the
 # smoke run of tests/cli/bench_quick.sh.  The work lives in bench.py (next
 # to this file) and the plot scripts fig4a.gp / fig4b.gp.  Benchmarks never
 # fail on time; the exit status is non-zero only when a run fails.
@@ -36,5 +37,9 @@ mkdir -p "$out" || exit 2
 # the meshes of the runs are scratch: only the report and numbers are kept
 /usr/bin/python3 "$here/bench.py" "$B" "$out" $quick
 rc=$?
+# Shape against the metric, next to Mmg when MMG3D names an mmg3d binary
+# (built apart from the project; the recorded figures stand in otherwise).
+/usr/bin/python3 "$here/shape.py" "$B" "$out" $quick ${MMG3D:+--mmg "$MMG3D"} ||
+    rc=1
 rm -rf "$out/work"
 exit $rc

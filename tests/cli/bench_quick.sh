@@ -18,7 +18,7 @@ else
     fail bench_quick_runs "$(tail -n 20 "$T/log")"
     exit 1
 fi
-for f in report.md fig6.csv fig4.csv fig4_staged.csv fig4_staged2.csv fig4_staged2h.csv fig7.csv trunk.csv timing.csv runs.csv bench.json; do
+for f in report.md fig6.csv fig4.csv fig4_staged.csv fig4_staged2.csv fig4_staged2h.csv fig7.csv trunk.csv timing.csv runs.csv bench.json shape.md shape.json; do
     if [ -s "$T/out/$f" ]; then pass "bench_quick_file $f"; else fail "bench_quick_file $f" missing; fi
 done
 cat >"$T/check.py" <<'EOF'
@@ -27,6 +27,13 @@ d = sys.argv[1]
 rep = open(os.path.join(d, "report.md")).read()
 for s in ("Figure 6", "Figure 4a/4b", "Figure 7", "Tables II-IV", "Mesh timing", "Every run"):
     assert "## " + s in rep, "section %s missing" % s
+sh = json.load(open(os.path.join(d, "shape.json")))
+for ini in ("coarse", "dual"):
+    r = sh["sphere"][ini]
+    assert r["nt"] > 0 and 0 < r["in_band"] <= 1 and 0 < r["q_min"] <= 1, r
+    assert r["nc_median"] <= r["nc_mean"] * 10 and 0 < r["inside"] < 4.2, r
+shp = open(os.path.join(d, "shape.md")).read()
+assert "## Shape against the metric" in shp and "| voxtet, dual start |" in shp, "shape.md"
 rows = list(csv.DictReader(open(os.path.join(d, "fig6.csv"))))
 assert len(rows) >= 2, "fig6 rows"
 for r in rows:
