@@ -9,8 +9,9 @@
 /* The lower end of the band [1/sqrt2, sqrt2] the statistics count. */
 #define VT_BAND_LO 0.70710678118654752
 
-/* Look at the cancel flag every this many operations. */
-#define VT_OPTIMISE_CANCEL_EVERY 4096
+/* Look at the cancel flag every this many operations (as the driver does:
+ * a few milliseconds of work at most between looks). */
+#define VT_OPTIMISE_CANCEL_EVERY 512
 
 void vt_optimise_opts_from(struct vt_optimise_opts *o, const struct vt_params *p,
                            atomic_int *cancel)
@@ -160,7 +161,9 @@ static enum vt_status collapse_short(struct vt_remesh *r, const struct vt_optimi
         free(pairs);
         return VT_ENOMEM;
     }
-    for (int64_t i = 0; i < ne; i++) {
+    for (int64_t i = 0; i < ne && rc == VT_OK; i++) {
+        if (cancelled(o, i))
+            rc = VT_ECANCELLED;
         double len = vt_remesh_length(r, pairs[2 * i], pairs[2 * i + 1]);
         if (len < VT_BAND_LO)
             c[n++] = (struct short_edge){len, pairs[2 * i], pairs[2 * i + 1]};
