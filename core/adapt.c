@@ -40,12 +40,6 @@
 #define VT_STALL 0.01
 #define VT_STALL_NV 0.01
 
-const char *vt_phase_name(enum vt_phase ph)
-{
-    static const char *const names[] = {"init", "smooth", "refine", "coarsen", "done"};
-    return (unsigned)ph <= VT_PHASE_DONE ? names[ph] : "unknown";
-}
-
 /* Every edge (vt_mesh_edges() order) with its integrated length. */
 struct vt_edge_lengths {
     vt_idx *pairs; /* 2 * ne */

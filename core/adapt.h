@@ -1,5 +1,6 @@
 /* Metric-based adaptation: the paper's Algorithm 1 in 3D (DESIGN.md
- * section 5) and the statistics clients poll (section 6).
+ * section 5).  The statistics clients poll (section 6) are in stats.h,
+ * which this header includes.
  *
  * vt_adapt_run() takes a volume and parameters and returns the adapted
  * mesh, calling a progress hook after every phase and honouring a cancel
@@ -14,44 +15,9 @@
 #include "mesh.h"
 #include "metric.h"
 #include "params.h"
+#include "stats.h"
 #include "status.h"
 #include "volume.h"
-
-#define VT_HIST_BINS 20
-
-enum vt_phase {
-    VT_PHASE_INIT = 0,
-    VT_PHASE_SMOOTH,
-    VT_PHASE_REFINE,
-    VT_PHASE_COARSEN,
-    VT_PHASE_DONE
-};
-
-/* "init", "smooth", "refine", "coarsen", "done". */
-const char *vt_phase_name(enum vt_phase ph);
-
-struct vt_stats {
-    int64_t nv, nt;
-    /* metric edge lengths, integrated against the background field */
-    int64_t n_edges;
-    double len_mean, len_std, len_min, len_max;
-    double len_in_band;  /* share within [1/sqrt2, sqrt2] */
-    double len_hist_max; /* histogram covers [0, len_hist_max) in VT_HIST_BINS bins */
-    int64_t len_hist[VT_HIST_BINS];
-    /* metric quality in [0,1] */
-    double q_min, q_mean;
-    int64_t q_hist[VT_HIST_BINS];
-    /* non-conformity, paper Eq. 9, over the tets where it is finite; tets
-     * whose M_K does not exist (flat in the metric) are counted apart */
-    double nc_mean, nc_median, nc_max;
-    int64_t nc_infinite;
-    /* operations done so far (whole run) */
-    int64_t n_split, n_collapse, n_swap, n_move;
-    double elapsed_s;
-    int stage, nstages, iteration;
-    enum vt_phase phase;
-    double progress; /* in [0,1], never decreases within a run */
-};
 
 /* Called after each phase; may be NULL.  The stats are only valid during
  * the call. */
@@ -94,15 +60,5 @@ enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *fi
                              const struct vt_volume *vol, const struct vt_params *p,
                              const struct vt_adapt_hooks *hooks, struct vt_stats *final,
                              struct vt_error *err);
-
-/* Statistics of mesh m against field f (edge lengths integrated along each
- * edge), with nthreads threads (result independent of nthreads).  Fills the
- * geometric fields of st; leaves the counters and phase fields alone. */
-enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_field *f,
-                                int nthreads, struct vt_stats *st);
-
-/* Per-tet quality and non-conformity arrays (nt entries each, caller-owned
- * output buffers of length m->nt) for writers; either may be NULL. */
-void vt_mesh_cell_measures(const struct vt_mesh *m, double *quality, double *nonconf);
 
 #endif

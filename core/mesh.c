@@ -833,3 +833,141 @@ int vt_mesh_shell_at(const struct vt_mesh *m, vt_idx t0, vt_idx a, vt_idx b,
         tmp = s[i], s[i] = s[j], s[j] = tmp;
     return n;
 }
+
+/* vt_mesh_edges() in steps: the tets in one slice per thread, every edge
+ * bucketed under its smaller vertex (a counting sort whose slices fill
+ * their own parts of each bucket), then each bucket sorted and
+ * deduplicated.  The result is the sorted set of edges, the same for any
+ * slicing. */
+struct edges_job {
+    const struct vt_mesh *m;
+    int64_t **cnt;  /* per slice, per vertex: count, then fill place */
+    int64_t *start; /* bucket v is [start[v], start[v + 1]) */
+    vt_idx *other;  /* the larger ends */
+    int64_t *out;   /* distinct edges of bucket v, then where they go */
+    vt_idx *pairs;
+    bool fill; /* edges_scan: fill the buckets (else count) */
+};
+
+static const int EDGE[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+
+/* Over slice s of the tets: counts each edge in its bucket, or (fill)
+ * writes its larger end at the slice's next place in the bucket. */
+static void edges_scan(void *ctx, int64_t s, int64_t begin, int64_t end)
+{
+    struct edges_job *x = ctx;
+    const struct vt_mesh *m = x->m;
+    int64_t *cnt = x->cnt[s];
+    for (int64_t t = begin; t < end; t++) {
+        if (!vt_mesh_tet_live(m, (vt_idx)t))
+            continue;
+        for (int e = 0; e < 6; e++) {
+            vt_idx a = m->tv[4 * t + EDGE[e][0]], b = m->tv[4 * t + EDGE[e][1]];
+            if (x->fill)
+                x->other[cnt[a < b ? a : b]++] = a < b ? b : a;
+            else
+                cnt[a < b ? a : b]++;
+        }
+    }
+}
+
+static void edges_dedup(void *ctx, int64_t c, int64_t begin, int64_t end)
+{
+    struct edges_job *x = ctx;
+    (void)c;
+    vt_idx *o = x->other;
+    for (int64_t v = begin; v < end; v++) {
+        /* Insertion into the sorted distinct prefix o[lo, k), which never
+         * passes the entry read (k <= i): a bucket holds each of its few
+         * distinct ends once per tet around the edge (about 35 entries for
+         * 7 ends in a grid), so dropping repeats as they come saves most
+         * of the shifting of a plain insertion sort. */
+        int64_t lo = x->start[v], hi = x->start[v + 1], k = lo;
+        for (int64_t i = lo; i < hi; i++) {
+            vt_idx y = o[i];
+            int64_t j = k;
+            while (j > lo && o[j - 1] > y)
+                j--;
+            if (j > lo && o[j - 1] == y)
+                continue;
+            for (int64_t q = k; q > j; q--)
+                o[q] = o[q - 1];
+            o[j] = y;
+            k++;
+        }
+        x->out[v] = k - lo;
+    }
+}
+
+static void edges_write(void *ctx, int64_t c, int64_t begin, int64_t end)
+{
+    struct edges_job *x = ctx;
+    (void)c;
+    for (int64_t v = begin; v < end; v++) {
+        int64_t o = x->out[v], n = x->out[v + 1] - o;
+        for (int64_t i = 0; i < n; i++) {
+            x->pairs[2 * (o + i)] = (vt_idx)v;
+            x->pairs[2 * (o + i) + 1] = x->other[x->start[v] + i];
+        }
+    }
+}
+
+enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
+                                     vt_idx **pairs_out, int64_t *ne_out)
+{
+    int ns = nthreads < 1 ? 1 : nthreads > 64 ? 64 : nthreads;
+    int64_t nv = m->nv, slice = ((int64_t)m->nt + ns - 1) / ns;
+    if (slice < 1)
+        slice = 1;
+    ns = (int)vt_parallel_nchunks(m->nt, slice);
+    int64_t *cnt[64] = {NULL};
+    struct edges_job x = {m, cnt, NULL, NULL, NULL, NULL, false};
+    enum vt_status rc = VT_ENOMEM;
+    x.start = malloc(((size_t)nv + 1) * sizeof *x.start);
+    x.out = malloc(((size_t)nv + 1) * sizeof *x.out);
+    x.other = vt_big_malloc(((size_t)6 * m->nt + 1) * sizeof *x.other);
+    if (!x.start || !x.out || !x.other)
+        goto done;
+    for (int s = 0; s < ns; s++)
+        if (!(cnt[s] = calloc((size_t)nv + 1, sizeof *cnt[s])))
+            goto done;
+    vt_parallel_for(ns, m->nt, slice, edges_scan, &x);
+    int64_t total = 0;
+    for (int64_t v = 0; v < nv; v++) {
+        x.start[v] = total;
+        for (int s = 0; s < ns; s++) {
+            int64_t c = cnt[s][v];
+            cnt[s][v] = total;
+            total += c;
+        }
+    }
+    x.start[nv] = total;
+    x.fill = true;
+    vt_parallel_for(ns, m->nt, slice, edges_scan, &x);
+    vt_parallel_for(nthreads, nv, 65536, edges_dedup, &x);
+    int64_t ne = 0;
+    for (int64_t v = 0; v < nv; v++) {
+        int64_t c = x.out[v];
+        x.out[v] = ne;
+        ne += c;
+    }
+    x.out[nv] = ne;
+    if (!(x.pairs = vt_big_malloc(((size_t)2 * ne + 2) * sizeof *x.pairs)))
+        goto done;
+    vt_parallel_for(nthreads, nv, 65536, edges_write, &x);
+    *pairs_out = x.pairs;
+    *ne_out = ne;
+    rc = VT_OK;
+done:
+    for (int s = 0; s < ns; s++)
+        free(cnt[s]);
+    free(x.start);
+    free(x.out);
+    free(x.other);
+    return rc;
+}
+
+enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_t *ne_out)
+{
+    return vt_mesh_edges_threads(m, 1, pairs_out, ne_out);
+}

@@ -169,4 +169,11 @@ int vt_mesh_shell(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx **shell, i
 int vt_mesh_shell_at(const struct vt_mesh *m, vt_idx t0, vt_idx a, vt_idx b,
                      vt_idx **shell, int *cap, bool *open);
 
+/* Unique edges of the live tets as pairs (a < b), a malloc'ed array of
+ * 2 * *ne ids. */
+enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs, int64_t *ne);
+/* The same, on up to nthreads threads (the same result for any count). */
+enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
+                                     vt_idx **pairs, int64_t *ne);
+
 #endif

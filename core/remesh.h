@@ -24,8 +24,6 @@
 #include "params.h"
 #include "volume.h"
 
-struct vt_stats;
-
 /* The collapse acceptance floor: a collapse may not leave a tet of quality
  * below min(VT_COLLAPSE_QFLOOR, worst quality it replaces). */
 #define VT_COLLAPSE_QFLOOR 0.05
@@ -364,25 +362,5 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp);
  * the qualities qs (NULL: measured here): the quality cache, the swap
  * memo's stamps, the move count and v's moved flag. */
 void vt_remesh_moved_vertex(struct vt_remesh *r, vt_idx v, int n, const double *qs);
-
-/* Unique edges of the live tets as pairs (a < b), a malloc'ed array of
- * 2 * *ne ids. */
-enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs, int64_t *ne);
-/* The same, on up to nthreads threads (the same result for any count). */
-enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
-                                     vt_idx **pairs, int64_t *ne);
-
-/* Integrated metric lengths of the ne edges in pairs, on nthreads threads. */
-enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_accel *acc,
-                               const vt_idx *pairs, int64_t ne, int nthreads,
-                               double *len);
-
-/* The statistics of m given the integrated lengths of its ne edges and, if
- * not NULL, the qualities of its tets and their non-conformities (per
- * slot, vt_remesh's caches tq and tnc: a negative tnc entry is measured
- * and stored). */
-enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
-                                     int64_t ne, const double *tq, double *tnc,
-                                     int nthreads, struct vt_stats *st);
 
 #endif

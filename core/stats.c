@@ -7,11 +7,12 @@
  * threads; sums are reduced in chunk order, so the numbers are bitwise the
  * same for any thread count.
  */
+#include "stats.h"
+
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "adapt.h"
 #include "bigmem.h"
 #include "parallel.h"
 #include "remesh.h"
@@ -19,6 +20,12 @@
 #define CHUNK 4096
 #define LEN_CHUNK 65536
 #define LEN_HIST_MAX 3.0
+
+const char *vt_phase_name(enum vt_phase ph)
+{
+    static const char *const names[] = {"init", "smooth", "refine", "coarsen", "done"};
+    return (unsigned)ph <= VT_PHASE_DONE ? names[ph] : "unknown";
+}
 
 struct len_ctx {
     const struct vt_mesh *m;
