@@ -30,6 +30,7 @@
 #include "bigmem.h"
 
 #include "background.h"
+#include "candidates.h"
 #include "hessian.h"
 #include "parallel.h"
 #include "remesh.h"
@@ -238,27 +239,15 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     return cancelled(u) ? VT_ECANCELLED : VT_OK;
 }
 
-struct qitem {
-    double q;
-    vt_idx t;
-};
-
-static int cmp_qitem(const void *x, const void *y)
-{
-    const struct qitem *a = x, *b = y;
-    if (a->q != b->q)
-        return a->q < b->q ? -1 : 1;
-    return (a->t > b->t) - (a->t < b->t);
-}
-
-static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t nc,
+static enum vt_status swap_slabs(struct run *u, const struct vt_tet_item *c, int64_t nc,
                                  double thr, uint8_t *later, int64_t *done);
 
 /* Swaps the candidates c[0..nc) (tets below thr, sorted worst first), on
  * a mesh of at least bulk_min vertices (or in a bulk coarsening phase)
  * most of them in slabs first (swap_slabs); returns the number of swaps
  * done or -1 on cancel. */
-static int64_t swap_candidates(struct run *u, struct qitem *c, int64_t nc, double thr)
+static int64_t swap_candidates(struct run *u, struct vt_tet_item *c, int64_t nc,
+                               double thr)
 {
     struct vt_remesh *r = &u->r;
     struct vt_mesh *m = r->m;
@@ -315,17 +304,17 @@ static enum vt_status swap_sweeps(struct run *u)
     int64_t nc = 0;
     for (vt_idx t = 0; t < m->nt; t++)
         nc += vt_mesh_tet_live(m, t) && vt_remesh_tet_q(r, t) < thr;
-    struct qitem *c = vt_big_malloc(((size_t)nc + 1) * sizeof *c);
+    struct vt_tet_item *c = vt_big_malloc(((size_t)nc + 1) * sizeof *c);
     if (!c)
         return VT_ENOMEM;
     nc = 0;
     for (vt_idx t = 0; t < m->nt; t++)
         if (vt_mesh_tet_live(m, t) && vt_remesh_tet_q(r, t) < thr)
-            c[nc++] = (struct qitem){vt_remesh_tet_q(r, t), t};
+            c[nc++] = (struct vt_tet_item){vt_remesh_tet_q(r, t), t};
     enum vt_status rc = VT_OK;
     r->record_created = true;
     for (int sweep = 0; sweep < r->p->swap_max && nc > 0; sweep++) {
-        qsort(c, (size_t)nc, sizeof *c, cmp_qitem);
+        vt_tet_items_sort(c, nc);
         r->ncreated = 0;
         int64_t k = swap_candidates(u, c, nc, thr);
         if (k < 0) {
@@ -334,7 +323,7 @@ static enum vt_status swap_sweeps(struct run *u)
         }
         if (k == 0)
             break;
-        struct qitem *grown = realloc(c, ((size_t)r->ncreated + 1) * sizeof *c);
+        struct vt_tet_item *grown = realloc(c, ((size_t)r->ncreated + 1) * sizeof *c);
         if (!grown) {
             rc = VT_ENOMEM;
             break;
@@ -347,7 +336,7 @@ static enum vt_status swap_sweeps(struct run *u)
                 continue;
             double q = vt_remesh_tet_q(r, t);
             if (q < thr)
-                c[nc++] = (struct qitem){q, t};
+                c[nc++] = (struct vt_tet_item){q, t};
         }
     }
     r->record_created = false;
@@ -421,145 +410,14 @@ static enum vt_status swaps_and_moves(struct run *u, bool all)
     return VT_OK;
 }
 
-struct eitem {
-    double len;
-    vt_idx a, b;
-};
-
-/* The processing order of edges: longer first (refinement), shorter
- * first (coarsening); equal lengths by a, then b, ascending when longer
- * and descending when shorter (the one order reversed).  A total order on
- * distinct edges, so any correct sort gives the same result. */
-static inline bool before(const struct eitem *x, const struct eitem *y, bool longer)
-{
-    if (x->len != y->len)
-        return longer ? x->len > y->len : x->len < y->len;
-    if (x->a != y->a)
-        return longer ? x->a < y->a : x->a > y->a;
-    return longer ? x->b < y->b : x->b > y->b;
-}
-
-static void insertion_sort(struct eitem *c, int64_t n, bool longer)
-{
-    for (int64_t i = 1; i < n; i++) {
-        struct eitem x = c[i];
-        int64_t j = i;
-        while (j > 0 && before(&x, &c[j - 1], longer)) {
-            c[j] = c[j - 1];
-            j--;
-        }
-        c[j] = x;
-    }
-}
-
-/* Merges the sorted a[0..na) and b[0..nb) into out. */
-static void merge(const struct eitem *a, int64_t na, const struct eitem *b, int64_t nb,
-                  struct eitem *out, bool longer)
-{
-    int64_t i = 0, j = 0, k = 0;
-    while (i < na && j < nb)
-        out[k++] = before(&b[j], &a[i], longer) ? b[j++] : a[i++];
-    while (i < na)
-        out[k++] = a[i++];
-    while (j < nb)
-        out[k++] = b[j++];
-}
-
-#define SORT_RUN 32
-
-/* Sorts c[0..n) with tmp[0..n) as the other buffer: runs of SORT_RUN by
- * insertion, then merge passes of doubling width.  The comparison is
- * inlined, where qsort() calls a function per comparison and, on the
- * millions of candidates of a dual-grid start, takes its buffer fresh from
- * the kernel at every sort. */
-static void merge_sort(struct eitem *c, struct eitem *tmp, int64_t n, bool longer)
-{
-    for (int64_t i = 0; i < n; i += SORT_RUN)
-        insertion_sort(c + i, n - i < SORT_RUN ? n - i : SORT_RUN, longer);
-    struct eitem *src = c, *dst = tmp;
-    for (int64_t w = SORT_RUN; w < n; w *= 2) {
-        for (int64_t i = 0; i < n; i += 2 * w) {
-            int64_t mid = i + w < n ? i + w : n, end = i + 2 * w < n ? i + 2 * w : n;
-            merge(src + i, mid - i, src + mid, end - mid, dst + i, longer);
-        }
-        struct eitem *x = src;
-        src = dst;
-        dst = x;
-    }
-    if (src != c)
-        memcpy(c, src, (size_t)n * sizeof *c);
-}
-
-/* Splits c[0..n) in place around a sampled pivot: returns k with c[0..k)
- * before the pivot and c[k..n) not before it. */
-static int64_t split_items(struct eitem *c, int64_t n, bool longer)
-{
-    struct eitem smp[63];
-    for (int i = 0; i < 63; i++)
-        smp[i] = c[(n - 1) * i / 62];
-    insertion_sort(smp, 63, longer);
-    const struct eitem pv = smp[31];
-    int64_t i = 0, j = n - 1;
-    for (;;) {
-        while (i <= j && before(&c[i], &pv, longer))
-            i++;
-        while (i <= j && !before(&c[j], &pv, longer))
-            j--;
-        if (i >= j)
-            return i;
-        struct eitem x = c[i];
-        c[i++] = c[j];
-        c[j--] = x;
-    }
-}
-
-struct sort_job {
-    struct eitem *c, *tmp;
-    int64_t start[9]; /* part k is c[start[k], start[k + 1]) */
-    bool longer;
-};
-
-static void sort_part(void *ctx, int64_t k, int64_t begin, int64_t end)
-{
-    struct sort_job *j = ctx;
-    (void)begin, (void)end;
-    merge_sort(j->c + j->start[k], j->tmp + j->start[k], j->start[k + 1] - j->start[k],
-               j->longer);
-}
-
-/* Sorts c[0..n) in processing order (before) on up to nthreads threads:
- * split around pivots into up to 8 parts, each sorted on its own.  The
- * result is the one sorted order, whatever the split. */
-static enum vt_status sort_items(struct eitem *c, int64_t n, bool longer, int nthreads)
-{
-    struct sort_job j = {c, vt_big_malloc(((size_t)n + 1) * sizeof *c), {0, n}, longer};
-    if (!j.tmp)
-        return VT_ENOMEM;
-    int parts = 1;
-    while (parts < nthreads && parts < 8 && n >= (int64_t)parts << 17) {
-        int64_t start[9];
-        for (int k = 0; k < parts; k++) {
-            start[2 * k] = j.start[k];
-            start[2 * k + 1] =
-                j.start[k] +
-                split_items(c + j.start[k], j.start[k + 1] - j.start[k], longer);
-        }
-        start[2 * parts] = n;
-        parts *= 2;
-        memcpy(j.start, start, (size_t)(parts + 1) * sizeof *start);
-    }
-    vt_parallel_for(nthreads, parts, 1, sort_part, &j);
-    free(j.tmp);
-    return VT_OK;
-}
-
 /* Edges whose integrated length is beyond the threshold (above it when
  * longer, else below), sorted for processing.  With touched_only, only the
  * edges with an end touched in the current pass are measured: a later
  * coarsening pass only needs to look where the previous one changed
  * something; every edge otherwise, through the run's edges. */
 static enum vt_status collect_edges(struct run *u, bool longer, double thr,
-                                    bool touched_only, struct eitem **out, int64_t *nout)
+                                    bool touched_only, struct vt_edge_item **out,
+                                    int64_t *nout)
 {
     struct vt_remesh *r = &u->r;
     const vt_idx *pairs;
@@ -567,7 +425,7 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
     int64_t ne;
     vt_idx *own_pairs = NULL;
     double *own_len = NULL;
-    struct eitem *c = NULL;
+    struct vt_edge_item *c = NULL;
     enum vt_status rc = VT_OK;
     if (!touched_only) {
         if ((rc = current_edges(u)) != VT_OK)
@@ -603,8 +461,8 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
     int64_t n = 0;
     for (int64_t i = 0; i < ne; i++)
         if (longer ? len[i] > thr : len[i] < thr)
-            c[n++] = (struct eitem){len[i], pairs[2 * i], pairs[2 * i + 1]};
-    if ((rc = sort_items(c, n, longer, r->p->threads)) != VT_OK) {
+            c[n++] = (struct vt_edge_item){len[i], pairs[2 * i], pairs[2 * i + 1]};
+    if ((rc = vt_edge_items_sort(c, n, longer, r->p->threads)) != VT_OK) {
         free(c);
         goto done;
     }
@@ -619,7 +477,7 @@ done:
 /* One split pass; *done receives the count. */
 static enum vt_status refine_pass(struct run *u, int64_t *done)
 {
-    struct eitem *c;
+    struct vt_edge_item *c;
     int64_t n;
     *done = 0;
     enum vt_status rc =
@@ -874,7 +732,7 @@ static void slots_back(struct vt_mesh *m, vt_idx head, vt_idx tail, vt_idx n)
 
 struct slabs {
     struct run *u;
-    const struct eitem *c;
+    const struct vt_edge_item *c;
     int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
     int64_t start[VT_SLABS + 1];
     uint8_t *later; /* per candidate: for the sequential rest */
@@ -920,8 +778,8 @@ static void slab_run(void *ctx, struct vt_remesh *w, int s)
 
 /* The slab part of a bulk pass over c[0..n); the candidates left for the
  * sequential rest get later[i] = 1. */
-static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_t n,
-                                    uint8_t *later, int64_t *done)
+static enum vt_status coarsen_slabs(struct run *u, const struct vt_edge_item *c,
+                                    int64_t n, uint8_t *later, int64_t *done)
 {
     struct vt_remesh *r = &u->r;
     struct vt_mesh *m = r->m;
@@ -1093,7 +951,7 @@ static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, doubl
 
 struct swaps {
     struct run *u;
-    const struct qitem *c;
+    const struct vt_tet_item *c;
     double thr, width;
     int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
     int64_t start[VT_SLABS + 1];
@@ -1166,7 +1024,7 @@ static void swap_run(void *ctx, struct vt_remesh *w, int s)
         sw->nomem = true;
 }
 
-static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t nc,
+static enum vt_status swap_slabs(struct run *u, const struct vt_tet_item *c, int64_t nc,
                                  double thr, uint8_t *later, int64_t *done)
 {
     struct vt_remesh *r = &u->r;
@@ -1249,7 +1107,7 @@ out:
 static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
 {
     struct vt_remesh *r = &u->r;
-    struct eitem *c;
+    struct vt_edge_item *c;
     int64_t n;
     *done = 0;
     enum vt_status rc = collect_edges(u, false, r->p->coarsen_len, !first, &c, &n);
