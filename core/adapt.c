@@ -21,7 +21,6 @@
 #include "optimise.h"
 
 #include <math.h>
-#include <pthread.h>
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
@@ -34,8 +33,8 @@
 #include "hessian.h"
 #include "parallel.h"
 #include "remesh.h"
+#include "slabs.h"
 
-#define CANCEL_EVERY 512
 /* Relative decrease of the length spread per global iteration below which
  * the loop has stalled and stops before global_max. */
 #define VT_STALL 0.01
@@ -95,9 +94,15 @@ static double now_since(const struct timespec *t0)
     return (double)(t.tv_sec - t0->tv_sec) + 1e-9 * (double)(t.tv_nsec - t0->tv_nsec);
 }
 
+static const atomic_int *cancel_flag(const struct run *u)
+{
+    return u->hooks ? u->hooks->cancel : NULL;
+}
+
 static bool cancelled(const struct run *u)
 {
-    return u->hooks && u->hooks->cancel && atomic_load(u->hooks->cancel);
+    const atomic_int *c = cancel_flag(u);
+    return c && atomic_load(c);
 }
 
 /* Integrated lengths of n edges of pairs, the k-th being edge sel[k] (or k
@@ -239,12 +244,9 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     return cancelled(u) ? VT_ECANCELLED : VT_OK;
 }
 
-static enum vt_status swap_slabs(struct run *u, const struct vt_tet_item *c, int64_t nc,
-                                 double thr, uint8_t *later, int64_t *done);
-
 /* Swaps the candidates c[0..nc) (tets below thr, sorted worst first), on
  * a mesh of at least bulk_min vertices (or in a bulk coarsening phase)
- * most of them in slabs first (swap_slabs); returns the number of swaps
+ * most of them in slabs first (vt_slabs_swap); returns the number of swaps
  * done or -1 on cancel. */
 static int64_t swap_candidates(struct run *u, struct vt_tet_item *c, int64_t nc,
                                double thr)
@@ -256,14 +258,14 @@ static int64_t swap_candidates(struct run *u, struct vt_tet_item *c, int64_t nc,
     if (bulk(u, m->nv)) {
         enum vt_status rc = VT_ENOMEM;
         if ((later = calloc((size_t)nc + 1, 1)))
-            rc = swap_slabs(u, c, nc, thr, later, &done);
+            rc = vt_slabs_swap(r, cancel_flag(u), c, nc, thr, later, &done);
         if (rc != VT_OK) {
             free(later);
             return -1;
         }
     }
     for (int64_t i = 0; i < nc; i++) {
-        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+        if (i % VT_CANCEL_EVERY == 0 && cancelled(u)) {
             free(later);
             return -1;
         }
@@ -344,9 +346,6 @@ static enum vt_status swap_sweeps(struct run *u)
     return rc;
 }
 
-static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, double *sum,
-                                 int64_t *n);
-
 /* Whether vertex v moves in a sweep over every vertex (all) or over the
  * vertices touched in the current pass. */
 static bool to_move(struct run *u, bool all, vt_idx v)
@@ -359,7 +358,7 @@ static bool to_move(struct run *u, bool all, vt_idx v)
 /* One sweep of moves over every vertex (all == true) or over the vertices
  * touched in the current pass, in id order; on a mesh of at least bulk_min
  * vertices (or in a bulk coarsening phase) most of them move in slabs
- * first (move_slabs).  Returns the mean metric displacement, or -1 on
+ * first (vt_slabs_move).  Returns the mean metric displacement, or -1 on
  * cancel. */
 static double move_sweep(struct run *u, bool all)
 {
@@ -369,15 +368,18 @@ static double move_sweep(struct run *u, bool all)
     uint8_t *inslab = NULL;
     if (bulk(u, m->nv)) {
         enum vt_status rc = VT_ENOMEM;
-        if ((inslab = calloc((size_t)m->nv + 1, 1)))
-            rc = move_slabs(u, all, inslab, &sum, &n);
+        if ((inslab = calloc((size_t)m->nv + 1, 1))) {
+            for (vt_idx v = 0; v < m->nv; v++)
+                inslab[v] = to_move(u, all, v);
+            rc = vt_slabs_move(&u->r, cancel_flag(u), inslab, &sum, &n);
+        }
         if (rc != VT_OK) {
             free(inslab);
             return -1;
         }
     }
     for (vt_idx v = 0; v < m->nv; v++) {
-        if (v % (8 * CANCEL_EVERY) == 0 && cancelled(u)) {
+        if (v % (8 * VT_CANCEL_EVERY) == 0 && cancelled(u)) {
             free(inslab);
             return -1;
         }
@@ -486,7 +488,7 @@ static enum vt_status refine_pass(struct run *u, int64_t *done)
         return rc;
     vt_remesh_new_pass(&u->r);
     for (int64_t i = 0; i < n; i++) {
-        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+        if (i % VT_CANCEL_EVERY == 0 && cancelled(u)) {
             free(c);
             return VT_ECANCELLED;
         }
@@ -525,585 +527,6 @@ static enum vt_status compact_if_sparse(struct run *u)
     return VT_OK;
 }
 
-/* A bulk coarsening pass (bulk(): at least p->bulk_min candidates, or any
- * pass of a coarsening phase whose first pass had them): the box is cut
- * across z into VT_SLABS slabs, each with its box, the slab widened by
- * VT_SLAB_MARGIN of its thickness; a candidate belongs to the slab of its
- * first end when its other end lies in that slab's box.  The even slabs
- * run at once, each on a worker taking its own candidates in the pass's
- * order, then the odd ones; a collapse whose rewrite would write beyond
- * the box, and every candidate of no slab, waits for the sequential rest
- * of the pass, again in the pass's order.  Two slabs of one parity are a
- * slab apart and widened by less than half of it, so what one writes (tets
- * in its box) the other neither writes nor reads (tets holding an end of
- * one of its candidates, in its box; vt_op_collapse_in): each
- * slab's result, its order of freed slots included, is the same on any
- * thread, and the freed slots join the free list slab by slab.  On the
- * 100^3 dual grid, 97% of the run's collapses happen in the slabs. */
-#define VT_SLABS 8
-#define VT_SLAB_MARGIN 0.45
-
-/* The workers of a slab phase, each with its own scratch on the shared
- * mesh (vt_remesh_worker_init); a slab takes a free one for its run. */
-struct crew {
-    struct vt_remesh **w;
-    struct vt_mesh *wm;
-    bool *busy;
-    int nw;
-    pthread_mutex_t lock;
-};
-
-static void crew_free(struct crew *cw)
-{
-    for (int k = 0; cw->w && k < cw->nw; k++)
-        if (cw->w[k]) {
-            vt_remesh_worker_cleanup(cw->w[k]);
-            free(cw->w[k]);
-        }
-    free(cw->w);
-    free(cw->wm);
-    free(cw->busy);
-    pthread_mutex_destroy(&cw->lock);
-}
-
-static enum vt_status crew_init(struct crew *cw, const struct vt_remesh *r)
-{
-    *cw =
-        (struct crew){.nw = r->p->threads < VT_SLABS / 2 ? r->p->threads : VT_SLABS / 2};
-    pthread_mutex_init(&cw->lock, NULL);
-    cw->w = calloc((size_t)cw->nw, sizeof *cw->w);
-    cw->wm = calloc((size_t)cw->nw, sizeof *cw->wm);
-    cw->busy = calloc((size_t)cw->nw, sizeof *cw->busy);
-    if (!cw->w || !cw->wm || !cw->busy)
-        goto fail;
-    for (int k = 0; k < cw->nw; k++)
-        if (!(cw->w[k] = malloc(sizeof *cw->w[k])) ||
-            vt_remesh_worker_init(cw->w[k], &cw->wm[k], r) != VT_OK) {
-            free(cw->w[k]);
-            cw->w[k] = NULL;
-            goto fail;
-        }
-    return VT_OK;
-fail:
-    crew_free(cw);
-    return VT_ENOMEM;
-}
-
-static int crew_take(struct crew *cw)
-{
-    pthread_mutex_lock(&cw->lock);
-    int k = 0;
-    while (cw->busy[k])
-        k++;
-    cw->busy[k] = true;
-    pthread_mutex_unlock(&cw->lock);
-    return k;
-}
-
-static void crew_give(struct crew *cw, int k)
-{
-    pthread_mutex_lock(&cw->lock);
-    cw->busy[k] = false;
-    pthread_mutex_unlock(&cw->lock);
-}
-
-/* The order of a parity pass over the slabs without its barrier: the even
- * slabs first, in order, and an odd slab as soon as both its even
- * neighbours are done (only they share any of its box), so a worker that
- * ends early starts an odd slab while another still runs an even one.
- * Every slab still sees its region as both its neighbours left it, so the
- * result is the one of the two passes with a barrier between them. */
-struct slab_sched {
-    pthread_mutex_t lock;
-    pthread_cond_t ready;
-    bool taken[VT_SLABS], done[VT_SLABS];
-    struct crew *cw;
-    void (*run)(void *ctx, struct vt_remesh *w, int s);
-    void *ctx;
-};
-
-static bool slab_ready(const struct slab_sched *sc, int s)
-{
-    return s % 2 == 0 || (sc->done[s - 1] && (s + 1 == VT_SLABS || sc->done[s + 1]));
-}
-
-/* The next slab for a free worker, or -1 when every one is taken. */
-static int slab_next(struct slab_sched *sc)
-{
-    pthread_mutex_lock(&sc->lock);
-    int s = -1;
-    for (;;) {
-        bool left = false;
-        for (int k = 0; k < VT_SLABS && s < 0; k++) {
-            int c = k < VT_SLABS / 2 ? 2 * k : 2 * (k - VT_SLABS / 2) + 1;
-            if (sc->taken[c])
-                continue;
-            left = true;
-            if (slab_ready(sc, c))
-                s = c;
-        }
-        if (s >= 0 || !left)
-            break;
-        pthread_cond_wait(&sc->ready, &sc->lock);
-    }
-    if (s >= 0)
-        sc->taken[s] = true;
-    pthread_mutex_unlock(&sc->lock);
-    return s;
-}
-
-static void slab_worker(void *ctx, int64_t chunk, int64_t begin, int64_t end)
-{
-    struct slab_sched *sc = ctx;
-    (void)chunk, (void)begin, (void)end;
-    int k = crew_take(sc->cw);
-    for (int s; (s = slab_next(sc)) >= 0;) {
-        sc->run(sc->ctx, sc->cw->w[k], s);
-        pthread_mutex_lock(&sc->lock);
-        sc->done[s] = true;
-        pthread_cond_broadcast(&sc->ready);
-        pthread_mutex_unlock(&sc->lock);
-    }
-    crew_give(sc->cw, k);
-}
-
-/* Runs run(ctx, worker, s) for every slab on the crew, in that order. */
-static void run_slabs(struct crew *cw, void (*run)(void *, struct vt_remesh *, int),
-                      void *ctx)
-{
-    struct slab_sched sc = {.cw = cw, .run = run, .ctx = ctx};
-    pthread_mutex_init(&sc.lock, NULL);
-    pthread_cond_init(&sc.ready, NULL);
-    vt_parallel_for(cw->nw, cw->nw, 1, slab_worker, &sc);
-    pthread_cond_destroy(&sc.ready);
-    pthread_mutex_destroy(&sc.lock);
-}
-
-static int slab_at(double width, const struct vt_mesh *m, vt_idx v)
-{
-    int s = (int)floor(m->xyz[3 * v + 2] / width);
-    return s < 0 ? 0 : s >= VT_SLABS ? VT_SLABS - 1 : s;
-}
-
-/* The box slab s writes in: the slab widened by VT_SLAB_MARGIN of its
- * thickness, open at the ends of the stack. */
-static void slab_box(double width, int s, double lo[3], double hi[3])
-{
-    double mg = VT_SLAB_MARGIN * width;
-    for (int d = 0; d < 2; d++)
-        lo[d] = -INFINITY, hi[d] = INFINITY;
-    lo[2] = s == 0 ? -INFINITY : s * width - mg;
-    hi[2] = s == VT_SLABS - 1 ? INFINITY : (s + 1) * width + mg;
-}
-
-/* Whether vertex v lies in slab s's box. */
-static bool in_slab_box(double width, const struct vt_mesh *m, vt_idx v, int s)
-{
-    double lo[3], hi[3];
-    slab_box(width, s, lo, hi);
-    return m->xyz[3 * v + 2] >= lo[2] && m->xyz[3 * v + 2] <= hi[2];
-}
-
-/* Whether a slab worker at its k-th item stops: every `every` items it
- * reads the cancel flag, and the first to see it stops the others. */
-static bool slab_stop(atomic_bool *stop, const struct run *u, int64_t k, int64_t every)
-{
-    if (k % every != 0)
-        return false;
-    if (atomic_load(stop) || cancelled(u)) {
-        atomic_store(stop, true);
-        return true;
-    }
-    return false;
-}
-
-/* Puts a slab's list of n free slots (head to tail through tadj) in
- * front of the mesh's free list. */
-static void slots_back(struct vt_mesh *m, vt_idx head, vt_idx tail, vt_idx n)
-{
-    if (n <= 0)
-        return;
-    m->tadj[4 * tail] = m->free_head;
-    if (m->free_head == VT_NONE)
-        m->free_tail = tail;
-    m->free_head = head;
-    m->nt_free += n;
-}
-
-struct slabs {
-    struct run *u;
-    const struct vt_edge_item *c;
-    int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
-    int64_t start[VT_SLABS + 1];
-    uint8_t *later; /* per candidate: for the sequential rest */
-    double width;
-    uint32_t clock0; /* the clock at the start, every slab's first */
-    struct crew cw;
-    atomic_bool stop;
-    /* per slab: its freed slots (a list through tadj) and counters */
-    vt_idx head[VT_SLABS], tail[VT_SLABS], nfree[VT_SLABS];
-    int64_t done[VT_SLABS];
-    uint32_t clock[VT_SLABS];
-};
-
-static void slab_run(void *ctx, struct vt_remesh *w, int s)
-{
-    struct slabs *sl = ctx;
-    const struct vt_mesh *m = w->m;
-    double lo[3], hi[3];
-    slab_box(sl->width, s, lo, hi);
-    w->clock = sl->clock0;
-    int64_t done = 0;
-    for (int64_t j = sl->start[s]; j < sl->start[s + 1]; j++) {
-        if (slab_stop(&sl->stop, sl->u, j - sl->start[s], CANCEL_EVERY))
-            break;
-        int64_t i = sl->idx[j];
-        vt_idx a = sl->c[i].a, b = sl->c[i].b;
-        if ((m->vflag[a] | m->vflag[b]) & VT_VDEAD)
-            continue;
-        int rc = vt_op_collapse_in(w, a, b, lo, hi);
-        if (rc < 0)
-            sl->later[i] = 1;
-        else
-            done += rc;
-    }
-    sl->head[s] = w->m->free_head;
-    sl->tail[s] = w->m->free_tail;
-    sl->nfree[s] = w->m->nt_free;
-    w->m->free_head = w->m->free_tail = VT_NONE;
-    w->m->nt_free = 0;
-    sl->done[s] = done;
-    sl->clock[s] = w->clock;
-}
-
-/* The slab part of a bulk pass over c[0..n); the candidates left for the
- * sequential rest get later[i] = 1. */
-static enum vt_status coarsen_slabs(struct run *u, const struct vt_edge_item *c,
-                                    int64_t n, uint8_t *later, int64_t *done)
-{
-    struct vt_remesh *r = &u->r;
-    struct vt_mesh *m = r->m;
-    struct slabs sl = {.u = u, .c = c, .later = later, .clock0 = r->clock};
-    sl.width = m->box_hi[2] / VT_SLABS;
-    int64_t cnt[VT_SLABS] = {0};
-    if (!(sl.idx = vt_big_malloc(((size_t)n + 1) * sizeof *sl.idx)))
-        return VT_ENOMEM;
-    if (crew_init(&sl.cw, r) != VT_OK) {
-        free(sl.idx);
-        return VT_ENOMEM;
-    }
-    for (int64_t i = 0; i < n; i++) {
-        int sa = slab_at(sl.width, m, c[i].a);
-        if (in_slab_box(sl.width, m, c[i].b, sa))
-            cnt[sa]++;
-        else
-            later[i] = 1;
-    }
-    sl.start[0] = 0;
-    for (int s = 0; s < VT_SLABS; s++)
-        sl.start[s + 1] = sl.start[s] + cnt[s];
-    int64_t fill[VT_SLABS];
-    memcpy(fill, sl.start, sizeof fill);
-    for (int64_t i = 0; i < n; i++)
-        if (!later[i])
-            sl.idx[fill[slab_at(sl.width, m, c[i].a)]++] = i;
-    atomic_init(&sl.stop, false);
-    run_slabs(&sl.cw, slab_run, &sl);
-    /* the freed slots, slab by slab; the counters */
-    for (int s = 0; s < VT_SLABS; s++) {
-        slots_back(m, sl.head[s], sl.tail[s], sl.nfree[s]);
-        *done += sl.done[s];
-        r->n_collapse += sl.done[s];
-        if (sl.clock[s] > r->clock)
-            r->clock = sl.clock[s];
-    }
-    crew_free(&sl.cw);
-    free(sl.idx);
-    return atomic_load(&sl.stop) ? VT_ECANCELLED : VT_OK;
-}
-
-/* The slab part of a bulk move sweep.  A vertex of slab s moves in the
- * slab when every tet of its ball lies in the slab's box (slab_box) at the
- * start of the sweep; inslab[v] tells the sequential rest to skip it.  No
- * move changes the topology, so a move reads and writes only its ball and
- * its neighbours, which lay in the box then; the boxes of two slabs of one
- * parity are apart, so the even slabs move at once, each its vertices in
- * id order, then each odd one as soon as its even neighbours are done
- * (run_slabs), and the result is the same on any thread.  No swap failure
- * is recorded in a sweep, so every slab's clock starts at the sweep's.
- * The slab sums join in slab order. */
-struct moves {
-    struct run *u;
-    vt_idx *idx; /* the vertices of slab s: idx[start[s], start[s + 1]) */
-    int64_t start[VT_SLABS + 1];
-    uint32_t clock0;
-    struct crew cw;
-    atomic_bool stop;
-    double sum[VT_SLABS];
-    int64_t nmove[VT_SLABS];
-    uint32_t clock[VT_SLABS];
-};
-
-static void move_run(void *ctx, struct vt_remesh *w, int s)
-{
-    struct moves *mv = ctx;
-    w->clock = mv->clock0;
-    w->n_move = 0;
-    double sum = 0;
-    for (int64_t j = mv->start[s]; j < mv->start[s + 1]; j++) {
-        if (slab_stop(&mv->stop, mv->u, j - mv->start[s], 8 * CANCEL_EVERY))
-            break;
-        double d;
-        vt_op_move(w, mv->idx[j], &d);
-        sum += d;
-    }
-    mv->sum[s] = sum;
-    mv->nmove[s] = w->n_move;
-    mv->clock[s] = w->clock;
-}
-
-static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, double *sum,
-                                 int64_t *n)
-{
-    struct vt_remesh *r = &u->r;
-    const struct vt_mesh *m = r->m;
-    struct moves mv = {.u = u, .clock0 = r->clock};
-    double width = m->box_hi[2] / VT_SLABS;
-    uint8_t *sv = malloc((size_t)m->nv + 1);
-    mv.idx = vt_big_malloc(((size_t)m->nv + 1) * sizeof *mv.idx);
-    if (!sv || !mv.idx || crew_init(&mv.cw, r) != VT_OK) {
-        free(sv);
-        free(mv.idx);
-        return VT_ENOMEM;
-    }
-    /* inslab: 1 for a vertex of a slab, 2 for one with a tet beyond its
-     * slab's box */
-    double lo[VT_SLABS], hi[VT_SLABS];
-    for (int s = 0; s < VT_SLABS; s++) {
-        double blo[3], bhi[3];
-        slab_box(width, s, blo, bhi);
-        lo[s] = blo[2];
-        hi[s] = bhi[2];
-    }
-    for (vt_idx v = 0; v < m->nv; v++) {
-        sv[v] = (uint8_t)slab_at(width, m, v);
-        inslab[v] = to_move(u, all, v) ? 1 : 2;
-    }
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (!vt_mesh_tet_live(m, t))
-            continue;
-        const vt_idx *tv = &m->tv[4 * t];
-        double zlo = INFINITY, zhi = -INFINITY;
-        for (int k = 0; k < 4; k++) {
-            double z = m->xyz[3 * tv[k] + 2]; /* compared, not fmin(): no call */
-            zlo = z < zlo ? z : zlo;
-            zhi = z > zhi ? z : zhi;
-        }
-        for (int k = 0; k < 4; k++)
-            if (zlo < lo[sv[tv[k]]] || zhi > hi[sv[tv[k]]])
-                inslab[tv[k]] = 2;
-    }
-    int64_t cnt[VT_SLABS] = {0};
-    for (vt_idx v = 0; v < m->nv; v++)
-        if (inslab[v] == 1)
-            cnt[sv[v]]++;
-    for (int s = 0; s < VT_SLABS; s++)
-        mv.start[s + 1] = mv.start[s] + cnt[s];
-    int64_t fill[VT_SLABS];
-    memcpy(fill, mv.start, sizeof fill);
-    for (vt_idx v = 0; v < m->nv; v++) {
-        if (inslab[v] == 1)
-            mv.idx[fill[sv[v]]++] = v;
-        else
-            inslab[v] = 0;
-    }
-    free(sv);
-    atomic_init(&mv.stop, false);
-    run_slabs(&mv.cw, move_run, &mv);
-    for (int s = 0; s < VT_SLABS; s++) {
-        *sum += mv.sum[s];
-        r->n_move += mv.nmove[s];
-        if (mv.clock[s] > r->clock)
-            r->clock = mv.clock[s];
-    }
-    *n += mv.start[VT_SLABS];
-    crew_free(&mv.cw);
-    free(mv.idx);
-    return atomic_load(&mv.stop) ? VT_ECANCELLED : VT_OK;
-}
-
-/* The slab part of a bulk swap sweep over c[0..nc).  A candidate tet
- * belongs to the slab of its first vertex when it lies in that slab's box
- * (a tet a slab writes has its vertices in the box, one it reads a vertex
- * in it, as in a coarsening pass); the even slabs swap
- * at once, each on a worker taking its own candidates in the sweep's order,
- * then the odd ones, as in a bulk coarsening pass: a candidate whose tet
- * has left the box by then, or whose swap would write beyond it or need
- * more slots than the slab was given,
- * gets later[i] = 1 for the sequential rest.  Each slab starts with an
- * eighth of the free slots, at most VT_SWAP_SLOTS, and adds those it
- * frees (vt_remesh_take_slots; the mesh never grows in the slabs, and the
- * slots are the same on any thread); what is left of them, its created
- * tets and its counters join slab by slab.  An odd slab's clock starts
- * past its even neighbours', so the swap memo sees every change after the
- * failures it may hide. */
-#define VT_SWAP_SLOTS 4096
-
-struct swaps {
-    struct run *u;
-    const struct vt_tet_item *c;
-    double thr, width;
-    int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
-    int64_t start[VT_SLABS + 1];
-    uint8_t *later;
-    uint32_t clock0;
-    struct crew cw;
-    atomic_bool stop;
-    vt_idx head[VT_SLABS], tail[VT_SLABS], nfree[VT_SLABS];
-    int64_t done[VT_SLABS], known[VT_SLABS], wrong[VT_SLABS];
-    uint32_t clock[VT_SLABS];
-    vt_idx *created[VT_SLABS];
-    int64_t ncreated[VT_SLABS];
-    bool nomem;
-};
-
-/* Whether tet t lies in slab s's box. */
-static bool tet_in_slab(const struct vt_mesh *m, double width, vt_idx t, int s)
-{
-    for (int k = 0; k < 4; k++)
-        if (!in_slab_box(width, m, m->tv[4 * t + k], s))
-            return false;
-    return true;
-}
-
-static void swap_run(void *ctx, struct vt_remesh *w, int s)
-{
-    struct swaps *sw = ctx;
-    struct vt_mesh *m = w->m;
-    double lo[3], hi[3];
-    slab_box(sw->width, s, lo, hi);
-    m->free_head = sw->head[s];
-    m->free_tail = sw->tail[s];
-    m->nt_free = sw->nfree[s];
-    /* an odd slab's changes come after its even neighbours' */
-    w->clock = sw->clock0;
-    for (int q = s - 1; s % 2 && q <= s + 1 && q < VT_SLABS; q += 2)
-        if (sw->clock[q] > w->clock)
-            w->clock = sw->clock[q];
-    w->record_created = true;
-    w->ncreated = 0;
-    w->swap_memo_known = w->swap_memo_wrong = 0;
-    int64_t done = 0;
-    for (int64_t j = sw->start[s]; j < sw->start[s + 1]; j++) {
-        if (slab_stop(&sw->stop, sw->u, j - sw->start[s], CANCEL_EVERY))
-            break;
-        int64_t i = sw->idx[j];
-        vt_idx t = sw->c[i].t;
-        if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_q(w, t) >= sw->thr)
-            continue;
-        int rc = tet_in_slab(m, sw->width, t, s) ? vt_op_swap_tet_in(w, t, lo, hi) : -1;
-        if (rc < 0)
-            sw->later[i] = 1;
-        else
-            done += rc;
-    }
-    sw->head[s] = m->free_head;
-    sw->tail[s] = m->free_tail;
-    sw->nfree[s] = m->nt_free;
-    m->free_head = m->free_tail = VT_NONE;
-    m->nt_free = 0;
-    sw->done[s] = done;
-    sw->known[s] = w->swap_memo_known;
-    sw->wrong[s] = w->swap_memo_wrong;
-    sw->clock[s] = w->clock;
-    sw->ncreated[s] = w->ncreated;
-    if (w->ncreated > 0 &&
-        (sw->created[s] = malloc((size_t)w->ncreated * sizeof *w->created)))
-        memcpy(sw->created[s], w->created, (size_t)w->ncreated * sizeof *w->created);
-    else if (w->ncreated > 0)
-        sw->nomem = true;
-}
-
-static enum vt_status swap_slabs(struct run *u, const struct vt_tet_item *c, int64_t nc,
-                                 double thr, uint8_t *later, int64_t *done)
-{
-    struct vt_remesh *r = &u->r;
-    struct vt_mesh *m = r->m;
-    struct swaps sw = {.u = u, .c = c, .thr = thr, .later = later};
-    sw.width = m->box_hi[2] / VT_SLABS;
-    enum vt_status rc = VT_ENOMEM;
-    int64_t cnt[VT_SLABS] = {0};
-    int8_t *of = malloc((size_t)nc + 1);
-    sw.idx = vt_big_malloc(((size_t)nc + 1) * sizeof *sw.idx);
-    if (!of || !sw.idx || crew_init(&sw.cw, r) != VT_OK) {
-        free(of);
-        free(sw.idx);
-        return VT_ENOMEM;
-    }
-    vt_idx per =
-        m->nt_free / VT_SLABS < VT_SWAP_SLOTS ? m->nt_free / VT_SLABS : VT_SWAP_SLOTS;
-    for (int s = 0; s < VT_SLABS; s++)
-        sw.nfree[s] = vt_remesh_take_slots(r, per, &sw.head[s], &sw.tail[s]);
-    for (int64_t i = 0; i < nc; i++) {
-        vt_idx t = c[i].t;
-        of[i] = -1;
-        if (vt_mesh_tet_live(m, t)) {
-            int s = slab_at(sw.width, m, m->tv[4 * t]);
-            if (tet_in_slab(m, sw.width, t, s))
-                of[i] = (int8_t)s;
-        }
-        if (of[i] < 0)
-            later[i] = 1;
-        else
-            cnt[of[i]]++;
-    }
-    for (int s = 0; s < VT_SLABS; s++)
-        sw.start[s + 1] = sw.start[s] + cnt[s];
-    int64_t fill[VT_SLABS];
-    memcpy(fill, sw.start, sizeof fill);
-    for (int64_t i = 0; i < nc; i++)
-        if (of[i] >= 0)
-            sw.idx[fill[of[i]]++] = i;
-    free(of);
-    atomic_init(&sw.stop, false);
-    sw.clock0 = r->clock;
-    run_slabs(&sw.cw, swap_run, &sw);
-    r->clock = sw.clock0;
-    for (int s = 0; s < VT_SLABS; s++)
-        if (sw.clock[s] > r->clock)
-            r->clock = sw.clock[s];
-    int64_t ncreated = r->ncreated;
-    for (int s = 0; s < VT_SLABS; s++)
-        ncreated += sw.ncreated[s];
-    if (sw.nomem)
-        goto out;
-    if (ncreated > r->created_cap) {
-        vt_idx *p = realloc(r->created, (size_t)ncreated * sizeof *p);
-        if (!p)
-            goto out;
-        r->created = p;
-        r->created_cap = ncreated;
-    }
-    for (int s = 0; s < VT_SLABS; s++) {
-        slots_back(m, sw.head[s], sw.tail[s], sw.nfree[s]);
-        if (sw.ncreated[s] > 0)
-            memcpy(r->created + r->ncreated, sw.created[s],
-                   (size_t)sw.ncreated[s] * sizeof *r->created);
-        r->ncreated += sw.ncreated[s];
-        *done += sw.done[s];
-        r->n_swap += sw.done[s];
-        r->swap_memo_known += sw.known[s];
-        r->swap_memo_wrong += sw.wrong[s];
-    }
-    rc = atomic_load(&sw.stop) ? VT_ECANCELLED : VT_OK;
-out:
-    for (int s = 0; s < VT_SLABS; s++)
-        free(sw.created[s]);
-    crew_free(&sw.cw);
-    free(sw.idx);
-    return rc;
-}
-
 static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
 {
     struct vt_remesh *r = &u->r;
@@ -1123,14 +546,14 @@ static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
             return VT_ENOMEM;
         }
         memset(later, 0, (size_t)n + 1);
-        if ((rc = coarsen_slabs(u, c, n, later, done)) != VT_OK) {
+        if ((rc = vt_slabs_coarsen(r, cancel_flag(u), c, n, later, done)) != VT_OK) {
             free(later);
             free(c);
             return rc;
         }
     }
     for (int64_t i = 0; i < n; i++) {
-        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+        if (i % VT_CANCEL_EVERY == 0 && cancelled(u)) {
             free(later);
             free(c);
             return VT_ECANCELLED;
