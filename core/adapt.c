@@ -30,7 +30,6 @@
 
 #include "background.h"
 #include "candidates.h"
-#include "hessian.h"
 #include "parallel.h"
 #include "remesh.h"
 #include "slabs.h"
@@ -719,149 +718,12 @@ static enum vt_status fail_message(enum vt_status rc, struct vt_error *err)
     return rc;
 }
 
-/* Neighbour lists of every vertex (CSR over the unique edges). */
-struct vadj {
-    int64_t *start;
-    vt_idx *nb;
-};
-
-static enum vt_status vadj_build(const struct vt_mesh *m, struct vadj *g)
-{
-    vt_idx *pairs = NULL;
-    int64_t ne = 0;
-    enum vt_status rc = vt_mesh_edges(m, &pairs, &ne);
-    if (rc != VT_OK)
-        return rc;
-    g->start = calloc((size_t)m->nv + 1, sizeof *g->start);
-    g->nb = malloc(((size_t)2 * ne + 1) * sizeof *g->nb);
-    if (!g->start || !g->nb) {
-        free(pairs);
-        return VT_ENOMEM;
-    }
-    for (int64_t i = 0; i < 2 * ne; i++)
-        g->start[pairs[i] + 1]++;
-    for (vt_idx v = 0; v < m->nv; v++)
-        g->start[v + 1] += g->start[v];
-    int64_t *fill = malloc(((size_t)m->nv + 1) * sizeof *fill);
-    if (!fill) {
-        free(pairs);
-        return VT_ENOMEM;
-    }
-    memcpy(fill, g->start, (size_t)m->nv * sizeof *fill);
-    for (int64_t i = 0; i < ne; i++) {
-        g->nb[fill[pairs[2 * i]]++] = pairs[2 * i + 1];
-        g->nb[fill[pairs[2 * i + 1]]++] = pairs[2 * i];
-    }
-    free(fill);
-    free(pairs);
-    return VT_OK;
-}
-
-#define RING_MAX 512
-
-/* Hessian of the normalised vertex intensities at v by quadratic fitting
- * over its 1-ring, or its 2-ring when the 1-ring does not determine a
- * quadratic.  False when neither does. */
-static bool vertex_hessian(const struct vt_mesh *m, const struct vt_volume *vol,
-                           const struct vadj *g, uint32_t *mark, uint32_t gen, vt_idx v,
-                           double h[6])
-{
-    double pts[3 * RING_MAX], vals[RING_MAX];
-    vt_idx ids[RING_MAX];
-    int n = 0;
-    ids[n++] = v;
-    mark[v] = gen;
-    for (int ring = 1; ring <= 2; ring++) {
-        int end = n;
-        for (int i = ring == 1 ? 0 : 1; i < end && n < RING_MAX; i++) {
-            vt_idx c = ids[i];
-            for (int64_t k = g->start[c]; k < g->start[c + 1] && n < RING_MAX; k++) {
-                vt_idx w = g->nb[k];
-                if (mark[w] == gen)
-                    continue;
-                mark[w] = gen;
-                ids[n++] = w;
-            }
-        }
-        for (int i = 0; i < n; i++) {
-            memcpy(&pts[3 * i], &m->xyz[3 * ids[i]], 3 * sizeof(double));
-            vals[i] = vt_volume_norm(vol, m->val[ids[i]]);
-        }
-        if (n >= 10 && vt_hessian_fit_points(&m->xyz[3 * v], pts, vals, n, h) == VT_OK)
-            return true;
-    }
-    return false;
-}
-
-/* The background of a later stage with metric_source "mesh" (the paper's
- * section 2.3): the Hessian fitted on the current mesh's vertices, the
- * stage's metric from it at every vertex, resampled on a grid as fine as
- * the volume's.  Vertices where no quadratic can be fitted get the
- * coarsest metric, 1/hmax^2 I. */
-static enum vt_status mesh_background(struct vt_mesh *m, const struct vt_volume *vol,
-                                      const struct vt_metric_params *mp,
-                                      struct vt_background *bg, struct vt_error *err)
-{
-    struct vadj g = {0};
-    enum vt_status rc = vadj_build(m, &g);
-    uint32_t *mark = calloc((size_t)m->nv + 1, sizeof *mark);
-    if (rc != VT_OK || !mark) {
-        free(g.start);
-        free(g.nb);
-        free(mark);
-        return vt_error_set(err, VT_ENOMEM, "mesh metric: out of memory");
-    }
-    for (vt_idx v = 0; v < m->nv; v++) {
-        double h[6] = {0, 0, 0, 0, 0, 0};
-        if (!(m->vflag[v] & VT_VDEAD))
-            vertex_hessian(m, vol, &g, mark, (uint32_t)v + 1, v, h);
-        vt_metric_from_hessian(h, mp, &m->met[6 * v]);
-    }
-    free(g.start);
-    free(g.nb);
-    free(mark);
-    int n_max = vol->nx > vol->ny ? vol->nx : vol->ny;
-    n_max = n_max > vol->nz ? n_max : vol->nz;
-    return vt_background_from_mesh(m, n_max, bg, err);
-}
-
-/* Validates p_in into *p, checks the volume can be meshed, and fills in
- * the automatic sizes. */
-static enum vt_status job_params(const struct vt_volume *vol,
-                                 const struct vt_params *p_in, struct vt_params *p,
-                                 struct vt_error *err)
-{
-    *p = *p_in;
-    enum vt_status rc = vt_params_validate(p, err);
-    if (rc != VT_OK)
-        return rc;
-    if (vol->nx < 2 || vol->ny < 2 || vol->nz < 2)
-        return vt_error_set(err, VT_EINVAL,
-                            "volume: every dimension must be >= 2 voxels to mesh");
-    vt_params_resolve(p, vol);
-    return VT_OK;
-}
-
-/* The image metric field of stage s. */
-static enum vt_status stage_field(const struct vt_volume *vol, const struct vt_params *p,
-                                  int s, struct vt_metric_field **field,
-                                  struct vt_error *err)
-{
-    struct vt_metric_params mp = {vt_params_stage_telm(p, s), p->hmin_mm, p->hmax_mm,
-                                  p->stretch};
-    enum vt_status rc =
-        vt_metric_field_create(field, vol, p->hessian_rings, &mp, p->threads);
-    if (rc != VT_OK)
-        return vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
-    return VT_OK;
-}
-
 enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
                             const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
                             struct vt_stats *final, struct vt_error *err)
 {
     struct vt_params p;
-    enum vt_status rc = job_params(vol, p_in, &p, err);
+    enum vt_status rc = vt_params_for_volume(vol, p_in, &p, err);
     if (rc != VT_OK)
         return rc;
     struct run u;
@@ -874,19 +736,18 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         goto fail;
     }
     for (u.stage = 0; u.stage < u.nstages; u.stage++) {
-        struct vt_metric_params mp = {vt_params_stage_telm(&p, u.stage), p.hmin_mm,
-                                      p.hmax_mm, p.stretch};
+        struct vt_metric_params mp = vt_params_metric(&p, u.stage);
         vt_metric_field_destroy(field);
         field = NULL;
         vt_background_cleanup(&bg);
         const struct vt_metric_field *use;
         if (u.stage > 0 && p.metric_source == VT_METRIC_SOURCE_MESH) {
             if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK ||
-                (rc = mesh_background(m, vol, &mp, &bg, err)) != VT_OK)
+                (rc = vt_background_fit_mesh(m, vol, &mp, &bg, err)) != VT_OK)
                 goto fail;
             use = bg.field;
         } else {
-            if ((rc = stage_field(vol, &p, u.stage, &field, err)) != VT_OK)
+            if ((rc = vt_background_stage_field(vol, &p, u.stage, &field, err)) != VT_OK)
                 goto fail;
             use = field;
         }
@@ -931,72 +792,5 @@ enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *fi
         return fail_message(rc, err);
     if (final)
         *final = u.st;
-    return VT_OK;
-}
-
-/* Adapted meshes hold more tets than a perfect unit mesh: measured on the
- * paper's sphere (TELM 2 to 20), 1.6 to 1.8 times the metric-volume count. */
-#define VT_TETS_PER_UNIT 2.0
-
-enum vt_status vt_adapt_estimate(const struct vt_volume *vol,
-                                 const struct vt_params *p_in, struct vt_estimate *out,
-                                 struct vt_error *err)
-{
-    struct vt_params p;
-    enum vt_status rc = job_params(vol, p_in, &p, err);
-    if (rc != VT_OK)
-        return rc;
-    double nvox = (double)vol->nx * vol->ny * vol->nz;
-    double hi[3];
-    vt_volume_box(vol, hi);
-    /* A unit mesh has one tet per sqrt(2)/12 of metric volume, the integral
-     * of sqrt(det M): a sum over the voxels of each stage's field (the
-     * finest stage decides). */
-    double unit = M_SQRT2 / 12.0,
-           vvox = vol->spacing_mm[0] * vol->spacing_mm[1] * vol->spacing_mm[2];
-    double metric_tets = 0;
-    for (int s = 0; s < vt_params_stage_count(&p); s++) {
-        struct vt_metric_field *f = NULL;
-        if ((rc = stage_field(vol, &p, s, &f, err)) != VT_OK)
-            return rc;
-        double sum = 0;
-        for (size_t i = 0; i < (size_t)nvox; i++) {
-            const float *m = &f->m[6 * i];
-            double mm[6] = {m[0], m[1], m[2], m[3], m[4], m[5]};
-            sum += sqrt(fmax(vt_sym3_det(mm), 0.0));
-        }
-        vt_metric_field_destroy(f);
-        metric_tets = fmax(metric_tets, sum * vvox / unit);
-    }
-    double grid_tets;
-    if (p.initial == VT_INITIAL_DUAL)
-        grid_tets = 6.0 * (vol->nx - 1) * (vol->ny - 1) * (double)(vol->nz - 1);
-    else
-        grid_tets = 6.0 * ceil(hi[0] / p.coarse_mm) * ceil(hi[1] / p.coarse_mm) *
-                    ceil(hi[2] / p.coarse_mm);
-    double expected = VT_TETS_PER_UNIT * metric_tets;
-    out->expected_tets = expected;
-    out->expected_nv = expected / 5.5;
-    /* The largest mesh of the run: the initial one, or the adapted one with
-     * the refinement overshoot of a phase (half as many again). */
-    double mesh_tets = fmax(grid_tets, 1.5 * expected);
-    /* volume 4 B + field 24 B per voxel; per tet: connectivity and
-     * adjacency 32 B, the quality and non-conformity caches, swap memo and
-     * visit marks 24 B, statistics and edge work arrays ~72 B (measured on
-     * the 100^3 dual grid on 2 threads: 837 MiB at peak, 884 MiB
-     * estimated); per vertex ~90 B. */
-    /* the length cache: two slots per edge (1.2 per tet), up to its cap */
-    double lcache = fmin(2.4 * mesh_tets, (double)((size_t)1 << VT_LSLOTS_MAX_LOG2)) *
-                    (double)sizeof(struct vt_len_slot);
-    /* a bulk coarsening pass (about 1.2 edges per tet, nearly all short on
-     * a dual grid): per slab worker, tet and vertex marks (a worker has no
-     * length cache) */
-    double workers = 0;
-    if (p.bulk_min > 0 && 1.2 * mesh_tets >= p.bulk_min) {
-        int nw = p.threads < VT_SLABS / 2 ? p.threads : VT_SLABS / 2;
-        workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / 5.5);
-    }
-    out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 128.0 + mesh_tets / 5.5 * 90.0 +
-                      lcache + workers;
     return VT_OK;
 }

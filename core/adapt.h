@@ -12,6 +12,7 @@
 #include <stdatomic.h>
 #include <stdint.h>
 
+#include "estimate.h"
 #include "mesh.h"
 #include "metric.h"
 #include "params.h"
@@ -28,21 +29,6 @@ struct vt_adapt_hooks {
     void *user;
     atomic_int *cancel; /* when non-NULL and set, the run stops with VT_ECANCELLED */
 };
-
-/* Up-front estimate of a job's size. */
-struct vt_estimate {
-    double expected_tets; /* metric volume / volume of the unit regular tet */
-    double expected_nv;
-    double peak_bytes; /* volume + metric field + the largest mesh, with margin */
-};
-
-/* Estimates a job without running it: computes the metric field of every
- * stage (the cost of a job's metric step, about a second for 9 million
- * voxels) and integrates sqrt(det M) over the volume: the tet count of a
- * unit mesh, times the measured overshoot of adapted meshes (2), and the
- * peak memory of the largest mesh of the run. */
-enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p,
-                                 struct vt_estimate *out, struct vt_error *err);
 
 /* Runs the whole job: metric field, initial mesh, every stage.  On success
  * *out receives a compacted mesh whose vertices carry intensity and metric

@@ -1,4 +1,9 @@
-/* A background metric field from a mesh carrying a metric at its vertices
+/* The background fields of the stages.  The image field of a stage is
+ * the metric of the volume's Hessian (metric.c).  The metric of a later
+ * stage with metric_source "mesh" comes from a Hessian fitted by least
+ * squares on the current mesh's vertices (the paper's section 2.3).
+ *
+ * A background metric field from a mesh carrying a metric at its vertices
  * (a Medit .mesh + .sol, as mmg3d takes), so that `voxtet adapt` runs the
  * same machinery as image meshing: the metric is resampled once onto a
  * regular grid covering the box, by linear interpolation inside the tet
@@ -13,6 +18,8 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include "hessian.h"
 
 /* Barycentric coordinates of x in tet (p0..p3); false when degenerate. */
 static bool barycentric(const double *p0, const double *p1, const double *p2,
@@ -120,4 +127,118 @@ void vt_background_cleanup(struct vt_background *bg)
     vt_volume_destroy(bg->vol);
     bg->field = NULL;
     bg->vol = NULL;
+}
+
+enum vt_status vt_background_stage_field(const struct vt_volume *vol,
+                                         const struct vt_params *p, int s,
+                                         struct vt_metric_field **field,
+                                         struct vt_error *err)
+{
+    struct vt_metric_params mp = vt_params_metric(p, s);
+    enum vt_status rc =
+        vt_metric_field_create(field, vol, p->hessian_rings, &mp, p->threads);
+    if (rc != VT_OK)
+        return vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
+    return VT_OK;
+}
+
+/* Neighbour lists of every vertex (CSR over the unique edges). */
+struct vadj {
+    int64_t *start;
+    vt_idx *nb;
+};
+
+static enum vt_status vadj_build(const struct vt_mesh *m, struct vadj *g)
+{
+    vt_idx *pairs = NULL;
+    int64_t ne = 0;
+    enum vt_status rc = vt_mesh_edges(m, &pairs, &ne);
+    if (rc != VT_OK)
+        return rc;
+    g->start = calloc((size_t)m->nv + 1, sizeof *g->start);
+    g->nb = malloc(((size_t)2 * ne + 1) * sizeof *g->nb);
+    if (!g->start || !g->nb) {
+        free(pairs);
+        return VT_ENOMEM;
+    }
+    for (int64_t i = 0; i < 2 * ne; i++)
+        g->start[pairs[i] + 1]++;
+    for (vt_idx v = 0; v < m->nv; v++)
+        g->start[v + 1] += g->start[v];
+    int64_t *fill = malloc(((size_t)m->nv + 1) * sizeof *fill);
+    if (!fill) {
+        free(pairs);
+        return VT_ENOMEM;
+    }
+    memcpy(fill, g->start, (size_t)m->nv * sizeof *fill);
+    for (int64_t i = 0; i < ne; i++) {
+        g->nb[fill[pairs[2 * i]]++] = pairs[2 * i + 1];
+        g->nb[fill[pairs[2 * i + 1]]++] = pairs[2 * i];
+    }
+    free(fill);
+    free(pairs);
+    return VT_OK;
+}
+
+#define RING_MAX 512
+
+/* Hessian of the normalised vertex intensities at v by quadratic fitting
+ * over its 1-ring, or its 2-ring when the 1-ring does not determine a
+ * quadratic.  False when neither does. */
+static bool vertex_hessian(const struct vt_mesh *m, const struct vt_volume *vol,
+                           const struct vadj *g, uint32_t *mark, uint32_t gen, vt_idx v,
+                           double h[6])
+{
+    double pts[3 * RING_MAX], vals[RING_MAX];
+    vt_idx ids[RING_MAX];
+    int n = 0;
+    ids[n++] = v;
+    mark[v] = gen;
+    for (int ring = 1; ring <= 2; ring++) {
+        int end = n;
+        for (int i = ring == 1 ? 0 : 1; i < end && n < RING_MAX; i++) {
+            vt_idx c = ids[i];
+            for (int64_t k = g->start[c]; k < g->start[c + 1] && n < RING_MAX; k++) {
+                vt_idx w = g->nb[k];
+                if (mark[w] == gen)
+                    continue;
+                mark[w] = gen;
+                ids[n++] = w;
+            }
+        }
+        for (int i = 0; i < n; i++) {
+            memcpy(&pts[3 * i], &m->xyz[3 * ids[i]], 3 * sizeof(double));
+            vals[i] = vt_volume_norm(vol, m->val[ids[i]]);
+        }
+        if (n >= 10 && vt_hessian_fit_points(&m->xyz[3 * v], pts, vals, n, h) == VT_OK)
+            return true;
+    }
+    return false;
+}
+
+enum vt_status vt_background_fit_mesh(struct vt_mesh *m, const struct vt_volume *vol,
+                                      const struct vt_metric_params *mp,
+                                      struct vt_background *bg, struct vt_error *err)
+{
+    struct vadj g = {0};
+    enum vt_status rc = vadj_build(m, &g);
+    uint32_t *mark = calloc((size_t)m->nv + 1, sizeof *mark);
+    if (rc != VT_OK || !mark) {
+        free(g.start);
+        free(g.nb);
+        free(mark);
+        return vt_error_set(err, VT_ENOMEM, "mesh metric: out of memory");
+    }
+    for (vt_idx v = 0; v < m->nv; v++) {
+        double h[6] = {0, 0, 0, 0, 0, 0};
+        if (!(m->vflag[v] & VT_VDEAD))
+            vertex_hessian(m, vol, &g, mark, (uint32_t)v + 1, v, h);
+        vt_metric_from_hessian(h, mp, &m->met[6 * v]);
+    }
+    free(g.start);
+    free(g.nb);
+    free(mark);
+    int n_max = vol->nx > vol->ny ? vol->nx : vol->ny;
+    n_max = n_max > vol->nz ? n_max : vol->nz;
+    return vt_background_from_mesh(m, n_max, bg, err);
 }

@@ -1,10 +1,13 @@
-/* Background fields that do not come from an image: a metric carried by
- * the vertices of a mesh, resampled onto a regular grid (see background.c). */
+/* The background fields of the adaptation stages (see background.c): the
+ * image metric field of a stage, a metric carried by the vertices of a
+ * mesh resampled onto a regular grid, and the Hessian of the image fitted
+ * on a mesh's vertices (metric_source "mesh"). */
 #ifndef VT_BACKGROUND_H
 #define VT_BACKGROUND_H
 
 #include "mesh.h"
 #include "metric.h"
+#include "params.h"
 #include "status.h"
 #include "volume.h"
 
@@ -21,5 +24,21 @@ enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max,
 
 /* Frees what vt_background_from_mesh made; NULL and zeroed structs accepted. */
 void vt_background_cleanup(struct vt_background *bg);
+
+/* The image metric field of stage s of the job p (vt_params_metric), on
+ * p->threads threads. */
+enum vt_status vt_background_stage_field(const struct vt_volume *vol,
+                                         const struct vt_params *p, int s,
+                                         struct vt_metric_field **field,
+                                         struct vt_error *err);
+
+/* The background of a later stage with metric_source "mesh" (the paper's
+ * section 2.3): the Hessian fitted on the current mesh's vertices, the
+ * stage's metric from it at every vertex, resampled on a grid as fine as
+ * the volume's.  Vertices where no quadratic can be fitted get the
+ * coarsest metric, 1/hmax^2 I. */
+enum vt_status vt_background_fit_mesh(struct vt_mesh *m, const struct vt_volume *vol,
+                                      const struct vt_metric_params *mp,
+                                      struct vt_background *bg, struct vt_error *err);
 
 #endif

@@ -273,6 +273,29 @@ double vt_params_stage_telm(const struct vt_params *p, int s)
     return p->nstages > 0 ? p->stages[s] : p->telm;
 }
 
+struct vt_metric_params vt_params_metric(const struct vt_params *p, int s)
+{
+    return (struct vt_metric_params){.telm = vt_params_stage_telm(p, s),
+                                     .hmin_mm = p->hmin_mm,
+                                     .hmax_mm = p->hmax_mm,
+                                     .stretch = p->stretch};
+}
+
+enum vt_status vt_params_for_volume(const struct vt_volume *vol,
+                                    const struct vt_params *p_in, struct vt_params *p,
+                                    struct vt_error *err)
+{
+    *p = *p_in;
+    enum vt_status rc = vt_params_validate(p, err);
+    if (rc != VT_OK)
+        return rc;
+    if (vol->nx < 2 || vol->ny < 2 || vol->nz < 2)
+        return vt_error_set(err, VT_EINVAL,
+                            "volume: every dimension must be >= 2 voxels to mesh");
+    vt_params_resolve(p, vol);
+    return VT_OK;
+}
+
 double vt_params_split_len(const struct vt_params *p)
 {
     return p->split_guard ? fmax(p->refine_len, 2.0 * p->coarsen_len) : p->refine_len;

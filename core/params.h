@@ -18,6 +18,7 @@
 #include <stdbool.h>
 #include <stddef.h>
 
+#include "metric.h"
 #include "status.h"
 #include "volume.h"
 
@@ -124,5 +125,16 @@ double vt_params_split_len(const struct vt_params *p);
 /* Stage count and the TELM of stage s (telm itself when nstages == 0). */
 int vt_params_stage_count(const struct vt_params *p);
 double vt_params_stage_telm(const struct vt_params *p, int s);
+
+/* The metric parameters of stage s (the stage's TELM, hmin, hmax and
+ * stretch of p), for the metric field of that stage. */
+struct vt_metric_params vt_params_metric(const struct vt_params *p, int s);
+
+/* The parameters of a job on vol: p_in validated (vt_params_validate) into
+ * *p, the volume checked to be meshable (every dimension >= 2 voxels),
+ * and the automatic sizes filled in (vt_params_resolve). */
+enum vt_status vt_params_for_volume(const struct vt_volume *vol,
+                                    const struct vt_params *p_in, struct vt_params *p,
+                                    struct vt_error *err);
 
 #endif

@@ -105,8 +105,7 @@ bool srv_cli_image_field(const char *cmd, const char *path, struct vt_params *p,
         return false;
     }
     vt_params_resolve(p, *vol);
-    struct vt_metric_params mp = {vt_params_stage_telm(p, 0), p->hmin_mm, p->hmax_mm,
-                                  p->stretch};
+    struct vt_metric_params mp = vt_params_metric(p, 0);
     if (vt_metric_field_create(field, *vol, p->hessian_rings, &mp, p->threads) != VT_OK) {
         fprintf(stderr, "voxtet %s: cannot compute the metric field (out of memory)\n",
                 cmd);
