@@ -18,6 +18,7 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "cavity.h"
 #include "lenaccel.h"
 #include "mesh.h"
 #include "metric.h"
@@ -27,9 +28,6 @@
 /* The collapse acceptance floor: a collapse may not leave a tet of quality
  * below min(VT_COLLAPSE_QFLOOR, worst quality it replaces). */
 #define VT_COLLAPSE_QFLOOR 0.05
-
-/* Most tets a cavity may hold; larger balls are left alone. */
-#define VT_CAVITY_MAX 512
 
 /* A remembered integrated length: edge (a < b), and the move counts of its
  * ends when it was measured. */
@@ -45,35 +43,6 @@ struct vt_len_slot {
  * made each of them a trip to memory. */
 #define VT_LSLOTS_MIN_LOG2 12
 #define VT_LSLOTS_MAX_LOG2 17
-
-struct vt_cavity_face {
-    vt_idx k[3];  /* sorted vertex ids */
-    vt_idx outer; /* 4*tet+face of the outside neighbour */
-    int used;
-};
-
-/* A face key in vt_cavity_apply's table: the outer face holding it (index
- * into faces, or -1) and the n <= 2 new faces (4*tet+face) that have it;
- * n < 0 marks an empty slot. */
-struct vt_face_slot {
-    vt_idx k[3];
-    int outer, n;
-    int face[2];
-};
-
-/* Slots of vt_cavity_apply's face table: at least twice the faces of the
- * largest cavity, old outer ones and new ones. */
-#define VT_FSLOTS (2 * (4 * VT_CAVITY_MAX + 4 * VT_CAVITY_MAX))
-
-/* A prepared replacement: the old tets and the new ones, with the worst
- * quality of the new set. */
-struct vt_cavity_plan {
-    int nold, nnew;
-    double qmin;
-    vt_idx old[VT_CAVITY_MAX];
-    vt_idx newtv[4 * VT_CAVITY_MAX];
-    double q[VT_CAVITY_MAX]; /* quality of each new tet, when the operator has it */
-};
 
 struct vt_remesh {
     struct vt_mesh *m;
@@ -188,6 +157,13 @@ static inline void vt_remesh_changed(struct vt_remesh *r, vt_idx v)
         r->vchange[v] = r->clock;
 }
 
+/* Marks v touched in the current pass. */
+static inline void vt_remesh_touch(struct vt_remesh *r, vt_idx v)
+{
+    if (v < r->vstamp_cap)
+        r->vstamp[v] = r->pass;
+}
+
 /* Starts a new pass: every vertex becomes untouched. */
 void vt_remesh_new_pass(struct vt_remesh *r);
 
@@ -205,6 +181,10 @@ int vt_remesh_ball(struct vt_remesh *r, vt_idx v);
  * then -2. */
 int vt_remesh_ball_visit(struct vt_remesh *r, vt_idx v, bool (*visit)(void *, vt_idx),
                          void *ctx);
+
+/* Starts a new tet-mark generation covering every tet slot (r->tmark[t]
+ * == r->tgen then marks t). */
+enum vt_status vt_remesh_tmark_begin(struct vt_remesh *r);
 
 /* Starts a new vertex-mark generation; vt_remesh_vmark() then returns
  * whether v was already marked in it, and marks it. */
@@ -227,6 +207,10 @@ static inline double vt_remesh_tet_quality(const struct vt_mesh *m, vt_idx t)
     const vt_idx *v = &m->tv[4 * t];
     return vt_remesh_quality(m, v[0], v[1], v[2], v[3]);
 }
+
+/* Makes the per-tet caches (quality, non-conformity, swap failures)
+ * cover n tet slots. */
+enum vt_status vt_remesh_cover_tets(struct vt_remesh *r, vt_idx n);
 
 /* Measures every live tet into the quality cache and keeps it on; again
  * whenever the vertex metrics were resampled wholesale. */
@@ -253,26 +237,6 @@ void vt_remesh_length_store(struct vt_remesh *r, vt_idx a, vt_idx b, double len)
 /* Sizes the length cache for a mesh of ne edges (a larger cache starts
  * empty). */
 enum vt_status vt_remesh_length_cache_fit(struct vt_remesh *r, int64_t ne);
-
-/* Replaces the old tets (all live, distinct) by the nnew tets of new_tv
- * (4 ids each, positively oriented, already checked valid).  The outer
- * faces of the old set must each be matched by exactly one new face; a new
- * face matched by nothing must lie on a box plane and must not be a face of
- * any tet outside the cavity.  On any mismatch nothing is changed and
- * VT_EINVALIDMESH is returned (the operator is simply refused).  Touches
- * (stamps) every vertex of the new tets.  newq, when not NULL, holds the
- * qualities of the new tets for the cache (else they are evaluated). */
-enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
-                               const vt_idx *new_tv, int nnew, const double *newq);
-
-/* vt_cavity_apply for the collapse of a into b planned in pl (its old
- * tets a's ball, its new ones the tets not holding b with a turned into
- * b, in the order of the ball): the same checks and the same result,
- * with the new adjacency read off the old one instead of matched by face
- * keys. */
-enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
-                                        const struct vt_cavity_plan *pl, vt_idx a,
-                                        vt_idx b);
 
 /* --- operators; each returns true when it changed the mesh --- */
 
@@ -315,14 +279,6 @@ void vt_remesh_worker_cleanup(struct vt_remesh *w);
  * fewer) for a worker's own list: *head and *tail receive its ends (linked
  * through tadj, like the mesh's own); returns the number taken. */
 vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head, vt_idx *tail);
-
-/* Whether the old tets of a rewrite and their outer neighbours, whose
- * adjacency it changes, have all their vertices in the box.  The old tets
- * are checked first: only once their vertices are known to be in the box
- * is reading a neighbour across one of their faces known to be safe (see
- * vt_op_collapse_in). */
-bool vt_cavity_within(const struct vt_mesh *m, const vt_idx *old, int nold,
-                      const double lo[3], const double hi[3]);
 
 /* Edge removal: replaces the shell of ab (closed with 3..7 tets, or a fan
  * of 2..6 tets on a box face) by the best triangulation of its ring, if that
