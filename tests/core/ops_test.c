@@ -13,24 +13,7 @@
 
 #include "adapt.h"
 #include "remesh.h"
-
-struct fixture {
-    struct vt_volume *vol;
-    struct vt_metric_field field;
-    struct vt_mesh *m;
-    struct vt_params p;
-    struct vt_remesh r;
-};
-
-/* A background on a 31^3 grid over [0,3]^3 holding the metric met(x). */
-typedef void (*metric_fn)(const double x[3], double m[6]);
-
-static void identity(const double x[3], double m[6])
-{
-    (void)x;
-    m[0] = m[3] = m[5] = 1.0;
-    m[1] = m[2] = m[4] = 0.0;
-}
+#include "remesh_fixture.h"
 
 /* Identity plus a strong component along the cube diagonal. */
 static void diagonal(const double x[3], double m[6])
@@ -41,59 +24,12 @@ static void diagonal(const double x[3], double m[6])
     m[1] = m[2] = m[4] = c;
 }
 
-static void setup_with(struct fixture *fx, metric_fn fn, int n)
-{
-    double sp[3] = {0.1, 0.1, 0.1};
-    assert_int_equal(vt_volume_create(&fx->vol, 31, 31, 31, sp), VT_OK);
-    fx->field.vol = fx->vol;
-    fx->field.m = malloc(6 * sizeof(float) * 31 * 31 * 31);
-    assert_non_null(fx->field.m);
-    for (int k = 0; k < 31; k++)
-        for (int j = 0; j < 31; j++)
-            for (int i = 0; i < 31; i++) {
-                double x[3] = {0.1 * i, 0.1 * j, 0.1 * k}, mm[6];
-                fn(x, mm);
-                for (int c = 0; c < 6; c++)
-                    fx->field.m[6 * (i + 31 * (j + 31 * k)) + c] = (float)mm[c];
-            }
-    double hi[3] = {3, 3, 3};
-    int nn[3] = {n, n, n};
-    assert_int_equal(vt_mesh_grid(&fx->m, hi, nn), VT_OK);
-    vt_params_default(&fx->p);
-    assert_int_equal(vt_remesh_init(&fx->r, fx->m, &fx->field, fx->vol, &fx->p), VT_OK);
-    for (vt_idx v = 0; v < fx->m->nv; v++)
-        vt_remesh_sample_vertex(&fx->r, v);
-    assert_int_equal(vt_remesh_refresh_qualities(&fx->r), VT_OK);
-}
-
 /* Resamples vertex v after a test moved it by hand; the remesher's quality
  * cache follows. */
 static void resample(struct fixture *fx, vt_idx v)
 {
     vt_remesh_sample_vertex(&fx->r, v);
     assert_int_equal(vt_remesh_refresh_qualities(&fx->r), VT_OK);
-}
-
-static void teardown_fx(struct fixture *fx)
-{
-    vt_remesh_cleanup(&fx->r);
-    vt_mesh_destroy(fx->m);
-    free(fx->field.m);
-    vt_volume_destroy(fx->vol);
-}
-
-static void assert_valid(const struct vt_mesh *m)
-{
-    struct vt_error err = {0};
-    enum vt_status st = vt_mesh_check(m, &err);
-    if (st != VT_OK)
-        fail_msg("mesh_check: %s", err.msg);
-    assert_true(fabs(vt_mesh_volume(m) - 27.0) < 27.0 * 1e-9);
-}
-
-static vt_idx vid(int n, int i, int j, int k)
-{
-    return i + n * (j + n * k);
 }
 
 /* Fills the background with the constant metric mm, resamples. */
@@ -240,53 +176,6 @@ static void test_collapse_rules(void **state)
     double d;
     assert_false(vt_op_move(&fx.r, 0, &d));
     assert_memory_equal(c0, &m->xyz[0], sizeof c0);
-    teardown_fx(&fx);
-}
-
-/* vt_cavity_apply refuses every replacement that does not close up against
- * the rest of the mesh, and leaves the mesh as it was. */
-static void test_cavity_refusals(void **state)
-{
-    (void)state;
-    struct fixture fx;
-    setup_with(&fx, identity, 4);
-    struct vt_mesh *m = fx.m;
-    struct vt_remesh *r = &fx.r;
-    vt_idx v = vid(4, 1, 1, 1);
-    int n = vt_remesh_ball(r, v);
-    assert_true(n >= 4);
-    vt_idx old[64], tv[4 * 64];
-    memcpy(old, r->ball, (size_t)n * sizeof *old);
-    for (int i = 0; i < n; i++)
-        memcpy(&tv[4 * i], &m->tv[4 * old[i]], 4 * sizeof *tv);
-    vt_idx nt0 = vt_mesh_nt_live(m);
-    size_t tvbytes = 4 * sizeof(vt_idx) * (size_t)m->nt;
-    vt_idx *before = malloc(tvbytes);
-    memcpy(before, m->tv, tvbytes);
-    /* nothing in place of a tet: its outer faces are unmatched */
-    assert_int_equal(vt_cavity_apply(r, old, 1, tv, 0, NULL), VT_EINVALIDMESH);
-    /* the same tet twice: each face in three tets */
-    vt_idx twice[8];
-    memcpy(twice, tv, 4 * sizeof *tv);
-    memcpy(twice + 4, tv, 4 * sizeof *tv);
-    assert_int_equal(vt_cavity_apply(r, old, 1, twice, 2, NULL), VT_EINVALIDMESH);
-    /* the ball without one of its tets: a hole inside the box */
-    assert_int_equal(vt_cavity_apply(r, old, n, tv, n - 1, NULL), VT_EINVALIDMESH);
-    /* one tet of the ball replaced by a tet reaching a far vertex */
-    vt_idx far[4 * 64];
-    memcpy(far, tv, (size_t)(4 * n) * sizeof *far);
-    for (int k = 0; k < 4; k++)
-        if (far[k] == v)
-            far[k] = vid(4, 3, 3, 3);
-    assert_int_equal(vt_cavity_apply(r, old, n, far, n, NULL), VT_EINVALIDMESH);
-    assert_int_equal(vt_mesh_nt_live(m), nt0);
-    assert_memory_equal(before, m->tv, tvbytes);
-    assert_valid(m);
-    /* the ball replaced by itself closes up exactly */
-    assert_int_equal(vt_cavity_apply(r, old, n, tv, n, NULL), VT_OK);
-    assert_int_equal(vt_mesh_nt_live(m), nt0);
-    assert_valid(m);
-    free(before);
     teardown_fx(&fx);
 }
 
@@ -924,7 +813,6 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_split_classes),
         cmocka_unit_test(test_collapse_rules),
-        cmocka_unit_test(test_cavity_refusals),
         cmocka_unit_test(test_compact_keeps_flags),
         cmocka_unit_test(test_face_swap_and_edge_removal),
         cmocka_unit_test(test_boundary_flip),
