@@ -19,7 +19,7 @@
 #include <stdint.h>
 
 #include "cavity.h"
-#include "lenaccel.h"
+#include "edgelength.h"
 #include "mesh.h"
 #include "metric.h"
 #include "params.h"

@@ -11,7 +11,7 @@
 
 #include <stdint.h>
 
-#include "lenaccel.h"
+#include "edgelength.h"
 #include "mesh.h"
 #include "metric.h"
 #include "status.h"

@@ -1,4 +1,4 @@
-/* Integrated lengths with constant regions skipped (core/lenaccel.c): the
+/* Integrated lengths with constant regions skipped (core/edgelength.c): the
  * distance map against a brute-force chessboard distance, and lengths
  * against the plain per-voxel integration of vt_metric_length_field().
  */
@@ -12,7 +12,7 @@
 
 #include <cmocka.h>
 
-#include "lenaccel.h"
+#include "edgelength.h"
 #include "metric.h"
 #include "volume.h"
 

@@ -1,4 +1,4 @@
-/* Fast integrated metric lengths over a background field.
+/* Integrated metric edge lengths against the background field, fast.
  *
  * Integrating an edge against the field (paper Eq. 8) samples it about
  * once per voxel, so a long edge in the far field, where the metric is the
@@ -17,8 +17,8 @@
  * Build once per field (O(cells), two raster passes); queries are
  * read-only and may run on several threads.
  */
-#ifndef VT_LENACCEL_H
-#define VT_LENACCEL_H
+#ifndef VT_EDGELENGTH_H
+#define VT_EDGELENGTH_H
 
 #include <stdint.h>
 

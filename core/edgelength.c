@@ -1,5 +1,5 @@
-/* Integrated metric lengths that skip constant regions; see lenaccel.h. */
-#include "lenaccel.h"
+/* Integrated metric lengths that skip constant regions; see edgelength.h. */
+#include "edgelength.h"
 
 #include <math.h>
 #include <stddef.h>
