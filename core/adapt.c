@@ -216,8 +216,8 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     struct vt_remesh *r = &u->r;
     enum vt_status rc = current_edges(u);
     if (rc == VT_OK)
-        rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->tq, r->tnc,
-                                   r->p->threads, &u->st);
+        rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->cache.tq,
+                                   r->cache.tnc, r->p->threads, &u->st);
     if (rc != VT_OK)
         return rc;
     int gmax = r->p->global_max > 0 ? r->p->global_max : 1;
@@ -665,7 +665,7 @@ static enum vt_status sample_all(struct vt_remesh *r)
 static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nstages)
 {
     /* the remesher's scratch (plan onwards) needs no clearing */
-    memset(&u->r, 0, offsetof(struct vt_remesh, plan));
+    memset(&u->r, 0, VT_REMESH_CLEARED);
     u->st = (struct vt_stats){0};
     u->stage = u->iter = 0;
     u->progress = 0;

@@ -54,10 +54,11 @@ static bool face_outside(struct vt_remesh *r, const vt_idx k[3])
     struct vt_mesh *m = r->m;
     if (m->v2t[k[0]] == VT_NONE)
         return false;
-    int n = vt_mesh_ball(m, k[0], &r->ball2, &r->ball2_cap); /* rare: boundary only */
+    int n = vt_mesh_ball(m, k[0], &r->scratch.ball2,
+                         &r->scratch.ball2_cap); /* rare: boundary only */
     for (int i = 0; i < n; i++) {
-        vt_idx t = r->ball2[i];
-        if (r->tmark[t] == r->tgen)
+        vt_idx t = r->scratch.ball2[i];
+        if (r->scratch.tmark[t] == r->scratch.tgen)
             continue;
         int hits = 0;
         for (int j = 0; j < 4; j++)
@@ -110,16 +111,16 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
     if (vt_remesh_tmark_begin(r) != VT_OK)
         return VT_ENOMEM;
     for (int i = 0; i < nold; i++)
-        r->tmark[old[i]] = r->tgen;
+        r->scratch.tmark[old[i]] = r->scratch.tgen;
     int nf = 0;
     for (int i = 0; i < nold; i++)
         for (int f = 0; f < 4; f++) {
             vt_idx a = m->tadj[4 * old[i] + f];
-            if (a == VT_NONE || r->tmark[a / 4] == r->tgen)
+            if (a == VT_NONE || r->scratch.tmark[a / 4] == r->scratch.tgen)
                 continue;
-            tet_face_key(&m->tv[4 * old[i]], f, r->faces[nf].k);
-            r->faces[nf].outer = a;
-            r->faces[nf].used = 0;
+            tet_face_key(&m->tv[4 * old[i]], f, r->scratch.faces[nf].k);
+            r->scratch.faces[nf].outer = a;
+            r->scratch.faces[nf].used = 0;
             nf++;
         }
     /* Every face key, outer and new, in one open-addressing table sized
@@ -129,17 +130,20 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
     int nslot = 16;
     while (nslot < 2 * (nf + 4 * nnew))
         nslot *= 2;
-    struct vt_face_slot *hs = r->fslot;
+    struct vt_face_slot *hs = r->scratch.fslot;
     for (int s = 0; s < nslot; s++)
         hs[s].n = -1;
     for (int j = 0; j < nf; j++) {
-        struct vt_face_slot *h = face_slot(hs, nslot, r->faces[j].k);
+        struct vt_face_slot *h = face_slot(hs, nslot, r->scratch.faces[j].k);
         if (h->n >= 0)
             return VT_EINVALIDMESH; /* the same face outside twice */
-        *h = (struct vt_face_slot){
-            {r->faces[j].k[0], r->faces[j].k[1], r->faces[j].k[2]}, j, 0, {-1, -1}};
+        *h = (struct vt_face_slot){{r->scratch.faces[j].k[0], r->scratch.faces[j].k[1],
+                                    r->scratch.faces[j].k[2]},
+                                   j,
+                                   0,
+                                   {-1, -1}};
     }
-    vt_idx *keys = r->newkeys;
+    vt_idx *keys = r->scratch.newkeys;
     for (int i = 0; i < 4 * nnew; i++) {
         vt_idx *k = &keys[3 * i];
         tet_face_key(&new_tv[4 * (i / 4)], i % 4, k);
@@ -157,25 +161,25 @@ enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
         if (h->outer >= 0) {
             if (h->n != 1)
                 return VT_EINVALIDMESH;
-            r->faces[h->outer].used = 1;
-            r->newadj[i] = r->faces[h->outer].outer;
+            r->scratch.faces[h->outer].used = 1;
+            r->scratch.newadj[i] = r->scratch.faces[h->outer].outer;
         } else if (h->n == 2) {
-            r->newadj[i] = -2 - h->face[h->face[0] == i];
+            r->scratch.newadj[i] = -2 - h->face[h->face[0] == i];
         } else {
             uint8_t common = m->vbnd[k[0]] & m->vbnd[k[1]] & m->vbnd[k[2]];
             if (!common || face_outside(r, k))
                 return VT_EINVALIDMESH;
-            r->newadj[i] = VT_NONE;
+            r->scratch.newadj[i] = VT_NONE;
         }
     }
     for (int j = 0; j < nf; j++)
-        if (r->faces[j].used != 1)
+        if (r->scratch.faces[j].used != 1)
             return VT_EINVALIDMESH;
     return cavity_write(r, old, nold, new_tv, nnew, newq, nf);
 }
 
-/* The write half of a cavity rewrite, once r->newadj holds the new tets'
- * adjacency (as vt_cavity_apply codes it) and r->faces[0..nf) the outer
+/* The write half of a cavity rewrite, once r->scratch.newadj holds the new tets'
+ * adjacency (as vt_cavity_apply codes it) and r->scratch.faces[0..nf) the outer
  * faces in the order of the old tets and their faces. */
 static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int nold,
                                    const vt_idx *new_tv, int nnew, const double *newq,
@@ -195,7 +199,7 @@ static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int n
     vt_idx need = m->nt + (vt_idx)(extra > 0 ? extra : 0);
     if (vt_remesh_vmark_begin(r) != VT_OK || /* for the v2t repair below */
         vt_mesh_reserve(m, m->nv, need) != VT_OK ||
-        (r->tq && vt_remesh_cover_tets(r, need) != VT_OK))
+        (r->cache.tq && vt_remesh_cover_tets(r, need) != VT_OK))
         return VT_ENOMEM;
     if (r->record_created && r->ncreated + nnew > r->created_cap) {
         int64_t nc = 2 * (r->ncreated + nnew) + 256;
@@ -223,17 +227,17 @@ static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int n
     vt_idx ids[VT_CAVITY_MAX];
     for (int i = 0; i < nnew; i++) {
         vt_mesh_add_tet(m, &new_tv[4 * i], &ids[i]); /* capacity reserved above */
-        if (r->tq) {
-            r->tq[ids[i]] = newq ? newq[i] : vt_remesh_tet_quality(m, ids[i]);
-            r->tnc[ids[i]] = -1;
-            r->tswapfail[ids[i]] = 0;
+        if (r->cache.tq) {
+            r->cache.tq[ids[i]] = newq ? newq[i] : vt_remesh_tet_quality(m, ids[i]);
+            r->cache.tnc[ids[i]] = -1;
+            r->cache.tswapfail[ids[i]] = 0;
         }
         if (r->record_created)
             r->created[r->ncreated++] = ids[i];
     }
     for (int i = 0; i < nnew; i++)
         for (int f = 0; f < 4; f++) {
-            vt_idx a = r->newadj[4 * i + f];
+            vt_idx a = r->scratch.newadj[4 * i + f];
             vt_idx slot = 4 * ids[i] + f;
             if (a == VT_NONE) {
                 m->tadj[slot] = VT_NONE;
@@ -260,14 +264,14 @@ static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int n
              m->tv[4 * t + 3] == v))
             continue;
         m->v2t[v] = VT_NONE;
-        r->vmark[v] = r->vgen;
+        r->scratch.vmark[v] = r->scratch.vgen;
         npending++;
     }
     for (int j = 0; j < nf && npending > 0; j++)
         for (int c = 0; c < 3; c++) {
-            vt_idx v = r->faces[j].k[c];
-            if (r->vmark[v] == r->vgen && m->v2t[v] == VT_NONE) {
-                m->v2t[v] = r->faces[j].outer / 4;
+            vt_idx v = r->scratch.faces[j].k[c];
+            if (r->scratch.vmark[v] == r->scratch.vgen && m->v2t[v] == VT_NONE) {
+                m->v2t[v] = r->scratch.faces[j].outer / 4;
                 npending--;
             }
         }
@@ -302,8 +306,8 @@ enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
             if (o == VT_NONE || holds(&m->tv[4 * (o / 4)], a))
                 continue;
             for (int c = 0; c < 3; c++)
-                r->faces[nf].k[c] = m->tv[4 * old[i] + VT_FACE[f][c]];
-            r->faces[nf].outer = o;
+                r->scratch.faces[nf].k[c] = m->tv[4 * old[i] + VT_FACE[f][c]];
+            r->scratch.faces[nf].outer = o;
             nf++;
         }
     /* New tet j is old tet src[j] (the j-th not holding b) with a turned
@@ -334,7 +338,7 @@ enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
     for (int j = 0; j < nnew; j++)
         for (int f = 0; f < 4; f++) {
             vt_idx o = m->tadj[4 * src[j] + f];
-            vt_idx *na = &r->newadj[4 * j + f];
+            vt_idx *na = &r->scratch.newadj[4 * j + f];
             if (o == VT_NONE) {
                 *na = VT_NONE;
                 if (m->tv[4 * src[j] + f] == a)
@@ -345,7 +349,7 @@ enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
                     if (vt_remesh_tmark_begin(r) != VT_OK)
                         return VT_ENOMEM;
                     for (int i = 0; i < nold; i++)
-                        r->tmark[old[i]] = r->tgen;
+                        r->scratch.tmark[old[i]] = r->scratch.tgen;
                     marked = true;
                 }
                 if (face_outside(r, k))

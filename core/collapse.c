@@ -117,7 +117,7 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct rule ru,
         return false;
     for (int i = 0; i < nb; i++)
         for (int k = 0; k < 4; k++)
-            vt_remesh_vmark(r, m->tv[4 * r->ball[i] + k]);
+            vt_remesh_vmark(r, m->tv[4 * r->scratch.ball[i] + k]);
     for (int i = 0; i < pl->nnew; i++)
         for (int k = 0; k < 4; k++) {
             vt_idx c = pl->newtv[4 * i + k];
@@ -138,7 +138,7 @@ static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, struct rule ru,
     /* a onto b first, else b onto a: the first valid direction wins, which
      * halves the work of the cascades that coarsen a dual-grid start. */
     vt_idx gone = a, kept = b;
-    struct vt_cavity_plan *pl = &r->plan[0];
+    struct vt_cavity_plan *pl = &r->scratch.plan[0];
     if (!plan(r, a, b, ru, pl)) {
         gone = b, kept = a;
         if (!plan(r, b, a, ru, pl))
@@ -146,7 +146,7 @@ static int collapse(struct vt_remesh *r, vt_idx a, vt_idx b, struct rule ru,
     }
     if (lo && !vt_cavity_within(r->m, pl->old, pl->nold, lo, hi))
         return -1;
-    if ((r->collapse_general
+    if ((r->test.collapse_general
              ? vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew, pl->q)
              : vt_cavity_apply_collapse(r, pl, gone, kept)) != VT_OK)
         return 0;

@@ -48,14 +48,15 @@ void vt_remesh_moved_vertex(struct vt_remesh *r, vt_idx v, int n, const double *
     r->n_move++;
     r->clock++;
     for (int i = 0; i < n; i++) {
-        r->tq[r->ball[i]] = qs ? qs[i] : vt_remesh_tet_quality(m, r->ball[i]);
-        r->tnc[r->ball[i]] = -1;
+        r->cache.tq[r->scratch.ball[i]] =
+            qs ? qs[i] : vt_remesh_tet_quality(m, r->scratch.ball[i]);
+        r->cache.tnc[r->scratch.ball[i]] = -1;
         for (int k = 0; k < 4; k++)
-            vt_remesh_changed(r, m->tv[4 * r->ball[i] + k]);
+            vt_remesh_changed(r, m->tv[4 * r->scratch.ball[i] + k]);
     }
-    if (v < r->vstamp_cap) {
-        r->vmoved[v] = 1;
-        r->vver[v]++; /* its cached lengths no longer hold */
+    if (v < r->cache.vstamp_cap) {
+        r->cache.vmoved[v] = 1;
+        r->cache.vver[v]++; /* its cached lengths no longer hold */
     }
 }
 
@@ -74,7 +75,7 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
     vt_remesh_vmark(r, v);
     for (int i = 0; i < n; i++)
         for (int k = 0; k < 4; k++) {
-            vt_idx j = m->tv[4 * r->ball[i] + k];
+            vt_idx j = m->tv[4 * r->scratch.ball[i] + k];
             if (vt_remesh_vmark(r, j))
                 continue; /* v itself, or a neighbour already counted */
             const double *xj = &m->xyz[3 * j];
@@ -99,7 +100,7 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
     double qold = INFINITY;
     int worst = 0;
     for (int i = 0; i < n; i++) {
-        double q = vt_remesh_tet_q(r, r->ball[i]);
+        double q = vt_remesh_tet_q(r, r->scratch.ball[i]);
         if (q < qold)
             qold = q, worst = i;
     }
@@ -107,14 +108,14 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp)
      * in a thin boundary band, whose metric is large, may slide along the
      * band but is not thrown out of it in one step. */
     double s = full > VT_MOVE_MAX ? VT_MOVE_MAX / full : 1.0;
-    double *qs = n <= VT_CAVITY_MAX ? r->plan[1].q : NULL; /* scratch */
+    double *qs = n <= VT_CAVITY_MAX ? r->scratch.plan[1].q : NULL; /* scratch */
     for (int tr = 0; tr < VT_MOVE_TRIES; tr++, s *= 0.5) {
         for (int d = 0; d < 3; d++)
             xv[d] = x0[d] + s * step[d];
         if (vt_mesh_box_planes(m, xv, vt_mesh_plane_tol(m)) != m->vbnd[v])
             continue; /* would touch a plane it is not on */
         vt_remesh_sample_vertex(r, v);
-        if (ball_holds(m, r->ball, n, worst, qold, qs)) {
+        if (ball_holds(m, r->scratch.ball, n, worst, qold, qs)) {
             *disp = s * full;
             vt_remesh_moved_vertex(r, v, n, qs);
             return true;

@@ -146,8 +146,8 @@ static int cmp_short(const void *x, const void *y)
 /* Collapses of the edges shorter than the band, shortest first, keeping
  * every new tet at q_bad or above the worst it replaces: what the
  * coarsening could not merge before the shape moves.  *done counts them. */
-static enum vt_status collapse_short(struct vt_remesh *r, const struct vt_optimise_opts *o,
-                                     int64_t *done)
+static enum vt_status collapse_short(struct vt_remesh *r,
+                                     const struct vt_optimise_opts *o, int64_t *done)
 {
     vt_idx *pairs;
     int64_t ne, n = 0;

@@ -16,6 +16,7 @@
 #define VT_REMESH_H
 
 #include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
 
 #include "cavity.h"
@@ -44,14 +45,9 @@ struct vt_len_slot {
 #define VT_LSLOTS_MIN_LOG2 12
 #define VT_LSLOTS_MAX_LOG2 17
 
-struct vt_remesh {
-    struct vt_mesh *m;
-    const struct vt_metric_field *field;
-    const struct vt_volume *vol; /* intensity background; may be NULL */
-    const struct vt_params *p;
-    struct vt_length_accel acc; /* integrated lengths against field */
-
-    uint32_t pass;     /* current pass id for stamps */
+/* What a remesh context remembers between operations, each entry exactly
+ * what a fresh evaluation would give (see each field). */
+struct vt_remesh_caches {
     uint32_t *vstamp;  /* per vertex: pass in which it was last touched */
     uint8_t *vmoved;   /* per vertex: moved since vt_remesh_clear_moved() */
     uint32_t *vver;    /* per vertex: accepted moves since the last compaction */
@@ -64,35 +60,18 @@ struct vt_remesh {
     struct vt_len_slot *lslot;
     size_t lslot_mask;
 
-    /* What vt_op_swap_tet() knows to fail.  clock counts the changes
-     * (every vt_cavity_apply and accepted move); vchange (per vertex, like
-     * vstamp) the last one that rewrote a tet holding the vertex or moved
-     * the vertex or a neighbour; tswapfail (per tet slot, like tq) one past
-     * the clock at which every swap of the tet was tried and failed, 0 if
-     * none.  A swap's outcome depends only on tets holding an edge or a
-     * face of the tet and on their vertices, and any change to those
-     * stamps a vertex of the tet, so while no vertex of the tet has changed
-     * since, trying again fails again.  swap_memo_check (tests) tries the
-     * known failures anyway and counts in swap_memo_wrong the ones that
-     * succeed. */
-    uint32_t clock;
+    /* What vt_op_swap_tet() knows to fail (with the context's clock, which
+     * counts the changes: every vt_cavity_apply and accepted move).
+     * vchange (per vertex, like vstamp) holds the last change that
+     * rewrote a tet holding the vertex or moved the vertex or a
+     * neighbour; tswapfail (per tet slot, like tq) one past the clock at
+     * which every swap of the tet was tried and failed, 0 if none.  A
+     * swap's outcome depends only on tets holding an edge or a face of the
+     * tet and on their vertices, and any change to those stamps a vertex
+     * of the tet, so while no vertex of the tet has changed since, trying
+     * again fails again. */
     uint32_t *vchange;
     uint32_t *tswapfail;
-    bool swap_memo_check;
-    int64_t swap_memo_known, swap_memo_wrong;
-    /* tests: collapses through the general vt_cavity_apply, to compare
-     * vt_cavity_apply_collapse against it */
-    bool collapse_general;
-
-    /* visit marks for ball walks and neighbour sets (generation counters) */
-    uint32_t *tmark, *vmark;
-    vt_idx tmark_cap, vmark_cap;
-    uint32_t tgen, vgen;
-
-    /* when record_created is set, vt_cavity_apply appends the new tets */
-    bool record_created;
-    vt_idx *created;
-    int64_t ncreated, created_cap;
 
     /* per tet slot: its metric quality (vt_remesh_tet_quality) while the
      * cache is on (tq != NULL, after vt_remesh_refresh_qualities): every
@@ -104,6 +83,55 @@ struct vt_remesh {
      * measures the tets changed since the last one */
     double *tnc;
     vt_idx tq_cap;
+};
+
+/* Switches and counters for tests only; production runs leave them off. */
+struct vt_remesh_testing {
+    /* swap_memo_check tries the swaps the memo knows to fail anyway and
+     * counts in swap_memo_wrong the ones that succeed (of swap_memo_known
+     * known failures) */
+    bool swap_memo_check;
+    int64_t swap_memo_known, swap_memo_wrong;
+    /* collapses through the general vt_cavity_apply, to compare
+     * vt_cavity_apply_collapse against it */
+    bool collapse_general;
+};
+
+/* Buffers of one operation at a time, per context (a worker has its own). */
+struct vt_remesh_scratch {
+    /* visit marks for ball walks and neighbour sets (generation counters) */
+    uint32_t *tmark, *vmark;
+    vt_idx tmark_cap, vmark_cap;
+    uint32_t tgen, vgen;
+
+    vt_idx *ball, *ball2, *shell;
+    int ball_cap, ball2_cap, shell_cap;
+    struct vt_face_slot *fslot; /* VT_FSLOTS entries */
+    /* The fixed arrays come last: they need no clearing (see
+     * VT_REMESH_CLEARED). */
+    struct vt_cavity_plan plan[2];
+    struct vt_cavity_face faces[4 * VT_CAVITY_MAX];
+    vt_idx newkeys[3 * 4 * VT_CAVITY_MAX]; /* face keys of the new tets, 3 per face */
+    vt_idx newadj[4 * VT_CAVITY_MAX];
+};
+
+/* A remesh context: the mesh, its background and parameters, the state of
+ * the run (pass, clock, counters, worker limits), and its caches,
+ * test switches and scratch. */
+struct vt_remesh {
+    struct vt_mesh *m;
+    const struct vt_metric_field *field;
+    const struct vt_volume *vol; /* intensity background; may be NULL */
+    const struct vt_params *p;
+    struct vt_length_accel acc; /* integrated lengths against field */
+
+    uint32_t pass;  /* current pass id for stamps */
+    uint32_t clock; /* changes so far (swap memo, see caches) */
+
+    /* when record_created is set, vt_cavity_apply appends the new tets */
+    bool record_created;
+    vt_idx *created;
+    int64_t ncreated, created_cap;
 
     /* counters over the whole run */
     int64_t n_split, n_collapse, n_swap, n_move;
@@ -115,15 +143,14 @@ struct vt_remesh {
     bool worker, deferred;
     const double *box_lo, *box_hi;
 
-    /* scratch */
-    vt_idx *ball, *ball2, *shell;
-    int ball_cap, ball2_cap, shell_cap;
-    struct vt_face_slot *fslot; /* VT_FSLOTS entries */
-    struct vt_cavity_plan plan[2];
-    struct vt_cavity_face faces[4 * VT_CAVITY_MAX];
-    vt_idx newkeys[3 * 4 * VT_CAVITY_MAX]; /* face keys of the new tets, 3 per face */
-    vt_idx newadj[4 * VT_CAVITY_MAX];
+    struct vt_remesh_caches cache;
+    struct vt_remesh_testing test;
+    struct vt_remesh_scratch scratch;
 };
+
+/* The leading part of struct vt_remesh that a new context clears (the
+ * scratch's fixed arrays are not). */
+#define VT_REMESH_CLEARED offsetof(struct vt_remesh, scratch.plan)
 
 enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
                               const struct vt_metric_field *field,
@@ -140,7 +167,7 @@ enum vt_status vt_remesh_sync(struct vt_remesh *r);
  * did not move keeps its length). */
 static inline bool vt_remesh_moved(const struct vt_remesh *r, vt_idx v)
 {
-    return v >= r->vstamp_cap || r->vmoved[v];
+    return v >= r->cache.vstamp_cap || r->cache.vmoved[v];
 }
 void vt_remesh_clear_moved(struct vt_remesh *r);
 
@@ -153,15 +180,15 @@ enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap);
 /* Stamps v with the current clock (swap memo). */
 static inline void vt_remesh_changed(struct vt_remesh *r, vt_idx v)
 {
-    if (v < r->vstamp_cap)
-        r->vchange[v] = r->clock;
+    if (v < r->cache.vstamp_cap)
+        r->cache.vchange[v] = r->clock;
 }
 
 /* Marks v touched in the current pass. */
 static inline void vt_remesh_touch(struct vt_remesh *r, vt_idx v)
 {
-    if (v < r->vstamp_cap)
-        r->vstamp[v] = r->pass;
+    if (v < r->cache.vstamp_cap)
+        r->cache.vstamp[v] = r->pass;
 }
 
 /* Starts a new pass: every vertex becomes untouched. */
@@ -169,21 +196,21 @@ void vt_remesh_new_pass(struct vt_remesh *r);
 
 static inline bool vt_remesh_touched(const struct vt_remesh *r, vt_idx v)
 {
-    return v < r->vstamp_cap && r->vstamp[v] == r->pass;
+    return v < r->cache.vstamp_cap && r->cache.vstamp[v] == r->pass;
 }
 
-/* The ball of v (tets incident to v) into r->ball; returns the count or -1
+/* The ball of v (tets incident to v) into r->scratch.ball; returns the count or -1
  * on allocation failure.  O(ball) thanks to the tet marks. */
 int vt_remesh_ball(struct vt_remesh *r, vt_idx v);
 
 /* vt_remesh_ball, calling visit(ctx, t) on each tet as the walk finds it
- * (the order of r->ball); a false return stops the walk, and the count is
+ * (the order of r->scratch.ball); a false return stops the walk, and the count is
  * then -2. */
 int vt_remesh_ball_visit(struct vt_remesh *r, vt_idx v, bool (*visit)(void *, vt_idx),
                          void *ctx);
 
-/* Starts a new tet-mark generation covering every tet slot (r->tmark[t]
- * == r->tgen then marks t). */
+/* Starts a new tet-mark generation covering every tet slot (r->scratch.tmark[t]
+ * == r->scratch.tgen then marks t). */
 enum vt_status vt_remesh_tmark_begin(struct vt_remesh *r);
 
 /* Starts a new vertex-mark generation; vt_remesh_vmark() then returns
@@ -191,9 +218,9 @@ enum vt_status vt_remesh_tmark_begin(struct vt_remesh *r);
 enum vt_status vt_remesh_vmark_begin(struct vt_remesh *r);
 static inline bool vt_remesh_vmark(struct vt_remesh *r, vt_idx v)
 {
-    if (r->vmark[v] == r->vgen)
+    if (r->scratch.vmark[v] == r->scratch.vgen)
         return true;
-    r->vmark[v] = r->vgen;
+    r->scratch.vmark[v] = r->scratch.vgen;
     return false;
 }
 
@@ -219,7 +246,7 @@ enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r);
 /* The cached quality of live tet t (the cache must be on). */
 static inline double vt_remesh_tet_q(const struct vt_remesh *r, vt_idx t)
 {
-    return r->tq[t];
+    return r->cache.tq[t];
 }
 
 /* Metric length of edge ab, integrated along the edge against the field

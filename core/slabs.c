@@ -473,7 +473,7 @@ static void swap_run(void *ctx, struct vt_remesh *w, int s)
             w->clock = sw->clock[q];
     w->record_created = true;
     w->ncreated = 0;
-    w->swap_memo_known = w->swap_memo_wrong = 0;
+    w->test.swap_memo_known = w->test.swap_memo_wrong = 0;
     int64_t done = 0;
     for (int64_t j = sw->start[s]; j < sw->start[s + 1]; j++) {
         if (slab_stop(&sw->stop, sw->cancel, j - sw->start[s], VT_CANCEL_EVERY))
@@ -494,8 +494,8 @@ static void swap_run(void *ctx, struct vt_remesh *w, int s)
     m->free_head = m->free_tail = VT_NONE;
     m->nt_free = 0;
     sw->done[s] = done;
-    sw->known[s] = w->swap_memo_known;
-    sw->wrong[s] = w->swap_memo_wrong;
+    sw->known[s] = w->test.swap_memo_known;
+    sw->wrong[s] = w->test.swap_memo_wrong;
     sw->clock[s] = w->clock;
     sw->ncreated[s] = w->ncreated;
     if (w->ncreated > 0 &&
@@ -573,8 +573,8 @@ enum vt_status vt_slabs_swap(struct vt_remesh *r, const atomic_int *cancel,
         r->ncreated += sw.ncreated[s];
         *done += sw.done[s];
         r->n_swap += sw.done[s];
-        r->swap_memo_known += sw.known[s];
-        r->swap_memo_wrong += sw.wrong[s];
+        r->test.swap_memo_known += sw.known[s];
+        r->test.swap_memo_wrong += sw.wrong[s];
     }
     rc = atomic_load(&sw.stop) ? VT_ECANCELLED : VT_OK;
 out:

@@ -147,10 +147,10 @@ bool vt_op_smooth(struct vt_remesh *r, vt_idx v)
     float val0 = m->val[v];
     memcpy(x0, xv, sizeof x0);
     memcpy(m0, mv, sizeof m0);
-    double *qs = r->plan[1].q, *qt = r->plan[0].q; /* scratch */
+    double *qs = r->scratch.plan[1].q, *qt = r->scratch.plan[0].q; /* scratch */
     double qstart = INFINITY;
     for (int i = 0; i < n; i++)
-        qstart = fmin(qstart, qs[i] = vt_remesh_tet_q(r, r->ball[i]));
+        qstart = fmin(qstart, qs[i] = vt_remesh_tet_q(r, r->scratch.ball[i]));
     double qcur = qstart;
     uint8_t fixed = m->vbnd[v];
     double tol = vt_mesh_plane_tol(m);
@@ -160,7 +160,7 @@ bool vt_op_smooth(struct vt_remesh *r, vt_idx v)
         for (int i = 0; i < n; i++) {
             if (qs[i] > qcur + VT_SMOOTH_ACTIVE)
                 continue;
-            quality_gradient(m, r->ball[i], v, gs[k]);
+            quality_gradient(m, r->scratch.ball[i], v, gs[k]);
             for (int d = 0; d < 3; d++)
                 if ((fixed >> (2 * d)) & 3u)
                     gs[k][d] = 0;
@@ -188,7 +188,7 @@ bool vt_op_smooth(struct vt_remesh *r, vt_idx v)
             if (vt_mesh_box_planes(m, xv, tol) != m->vbnd[v])
                 continue;
             vt_remesh_sample_vertex(r, v);
-            double q = ball_min(m, r->ball, n, qcur + VT_SMOOTH_GAIN, qt);
+            double q = ball_min(m, r->scratch.ball, n, qcur + VT_SMOOTH_GAIN, qt);
             if (q > qcur + VT_SMOOTH_GAIN) {
                 qcur = q;
                 memcpy(qs, qt, (size_t)n * sizeof *qs);

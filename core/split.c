@@ -18,7 +18,7 @@ bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b)
 {
     struct vt_mesh *m = r->m;
     bool open;
-    int n = vt_mesh_shell(m, a, b, &r->shell, &r->shell_cap, &open);
+    int n = vt_mesh_shell(m, a, b, &r->scratch.shell, &r->scratch.shell_cap, &open);
     if (n <= 0 || n > VT_CAVITY_MAX / 2)
         return false;
     double t = 0.5;
@@ -39,7 +39,7 @@ bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b)
     vt_remesh_sample_vertex(r, w);
     vt_idx newtv[4 * VT_CAVITY_MAX];
     for (int i = 0; i < n; i++) {
-        const vt_idx *tv = &m->tv[4 * r->shell[i]];
+        const vt_idx *tv = &m->tv[4 * r->scratch.shell[i]];
         for (int h = 0; h < 2; h++) {
             vt_idx *q = &newtv[4 * (2 * i + h)];
             for (int k = 0; k < 4; k++)
@@ -52,7 +52,7 @@ bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b)
         }
     }
     vt_idx old[VT_CAVITY_MAX];
-    memcpy(old, r->shell, (size_t)n * sizeof *old);
+    memcpy(old, r->scratch.shell, (size_t)n * sizeof *old);
     if (vt_cavity_apply(r, old, n, newtv, 2 * n, NULL) != VT_OK) {
         m->vflag[w] |= VT_VDEAD;
         return false;

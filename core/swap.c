@@ -129,15 +129,17 @@ bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b)
     if (__builtin_popcount(common) >= 2)
         return false; /* an edge of the box itself */
     bool open;
-    int n = t0 != VT_NONE ? vt_mesh_shell_at(m, t0, a, b, &r->shell, &r->shell_cap, &open)
-                          : vt_mesh_shell(m, a, b, &r->shell, &r->shell_cap, &open);
+    int n = t0 != VT_NONE
+                ? vt_mesh_shell_at(m, t0, a, b, &r->scratch.shell, &r->scratch.shell_cap,
+                                   &open)
+                : vt_mesh_shell(m, a, b, &r->scratch.shell, &r->scratch.shell_cap, &open);
     if (n <= 0)
         return false;
     if (open ? (!common || n < 2 || n > 6) : (n < 3 || n > 7))
         return false;
     vt_idx ring[VT_SWAP_MAX_RING];
     int k = 0;
-    const vt_idx *s = r->shell;
+    const vt_idx *s = r->scratch.shell;
     if (open) {
         vt_idx c01 = common_vertex(m, s[0], s[1], a, b);
         ring[k++] = other_vertex(m, s[0], a, b, c01, VT_NONE);
@@ -170,7 +172,7 @@ bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b)
     solve_ring(m, ring, a, b, qold + VT_SWAP_GAIN, &dp);
     if (!(dp.best[0][k - 1] > qold + VT_SWAP_GAIN))
         return false;
-    struct vt_cavity_plan *pl = &r->plan[0];
+    struct vt_cavity_plan *pl = &r->scratch.plan[0];
     pl->nold = n;
     memcpy(pl->old, s, (size_t)n * sizeof *s);
     pl->nnew = emit(&dp, ring, a, b, 0, k - 1, pl->newtv, 0);
@@ -197,7 +199,7 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
     double s0 =
         vt_tet_volume_pts(&m->xyz[3 * x], &m->xyz[3 * y], &m->xyz[3 * d], &m->xyz[3 * e]);
     bool flip = s0 < 0;
-    struct vt_cavity_plan *pl = &r->plan[0];
+    struct vt_cavity_plan *pl = &r->scratch.plan[0];
     /* each new tet must beat the old worst: the first that does not ends it */
     for (int i = 0; i < 3; i++) {
         vt_idx *q = &pl->newtv[4 * i];
@@ -221,12 +223,12 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
  * they are (see struct vt_remesh). */
 static bool known_to_fail(const struct vt_remesh *r, vt_idx t)
 {
-    uint32_t when = r->tswapfail[t];
+    uint32_t when = r->cache.tswapfail[t];
     if (when == 0)
         return false;
     for (int k = 0; k < 4; k++) {
         vt_idx v = r->m->tv[4 * t + k];
-        if (v >= r->vstamp_cap || r->vchange[v] >= when)
+        if (v >= r->cache.vstamp_cap || r->cache.vchange[v] >= when)
             return false;
     }
     return true;
@@ -237,8 +239,8 @@ bool vt_op_swap_tet(struct vt_remesh *r, vt_idx t)
     static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
     struct vt_mesh *m = r->m;
     bool known = known_to_fail(r, t);
-    r->swap_memo_known += known;
-    if (known && !r->swap_memo_check)
+    r->test.swap_memo_known += known;
+    if (known && !r->test.swap_memo_check)
         return false;
     bool ok = false;
     for (int e = 0; e < 6 && !ok && !r->deferred; e++)
@@ -246,9 +248,9 @@ bool vt_op_swap_tet(struct vt_remesh *r, vt_idx t)
     for (int f = 0; f < 4 && !ok && !r->deferred; f++)
         ok = vt_op_face_swap(r, t, f);
     if (ok)
-        r->swap_memo_wrong += known;
+        r->test.swap_memo_wrong += known;
     else if (!r->deferred)
-        r->tswapfail[t] = r->clock + 1;
+        r->cache.tswapfail[t] = r->clock + 1;
     return ok;
 }
 

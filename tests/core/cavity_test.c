@@ -215,7 +215,7 @@ static void test_collapse_path_equals_general(void **state)
     struct fixture fx, gx;
     setup_offset_centre(&fx);
     setup_offset_centre(&gx);
-    gx.r.collapse_general = true;
+    gx.r.test.collapse_general = true;
     struct vt_mesh *m = fx.m, *g = gx.m;
     vt_idx c = vid(3, 1, 1, 1);
     int done = 0;
@@ -254,7 +254,7 @@ static void test_cavity_refusals(void **state)
     int n = vt_remesh_ball(r, v);
     assert_true(n >= 4);
     vt_idx old[64], tv[4 * 64];
-    memcpy(old, r->ball, (size_t)n * sizeof *old);
+    memcpy(old, r->scratch.ball, (size_t)n * sizeof *old);
     for (int i = 0; i < n; i++)
         memcpy(&tv[4 * i], &m->tv[4 * old[i]], 4 * sizeof *tv);
     vt_idx nt0 = vt_mesh_nt_live(m);

@@ -74,7 +74,7 @@ static void jitter(struct fixture *fx, double amp)
 
 static double plan_min_quality(const struct fixture *fx)
 {
-    const struct vt_cavity_plan *pl = &fx->r.plan[0];
+    const struct vt_cavity_plan *pl = &fx->r.scratch.plan[0];
     double q = INFINITY;
     for (int i = 0; i < pl->nnew; i++) {
         const vt_idx *t = &pl->newtv[4 * i];
@@ -201,7 +201,7 @@ static void test_compact_keeps_flags(void **state)
     vt_idx split_a = vid(5, 2, 2, 2), split_b = vid(5, 3, 2, 2);
     if (!(m->vflag[split_a] & VT_VDEAD) && !(m->vflag[split_b] & VT_VDEAD))
         assert_true(vt_op_split(r, split_a, split_b)); /* a vertex new to the flags */
-    r->vmoved[vid(5, 4, 4, 4)] = 1;
+    r->cache.vmoved[vid(5, 4, 4, 4)] = 1;
     vt_idx nv0 = m->nv, nlive = vt_mesh_nv_live(m);
     size_t nvs = (uint32_t)nv0; /* a count, never negative */
     double *xyz = malloc(3 * sizeof(double) * nvs);
@@ -285,19 +285,21 @@ static void test_face_swap_and_edge_removal(void **state)
     assert_int_equal(vt_mesh_nt_live(m), nt0 + 1);
     assert_true(plan_min_quality(&fx) > qold);
     bool open;
-    assert_int_equal(vt_mesh_shell(m, d, e, &fx.r.shell, &fx.r.shell_cap, &open), 3);
+    assert_int_equal(
+        vt_mesh_shell(m, d, e, &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open), 3);
     assert_false(open);
     /* Now stretch the metric along de: the edge is long, removing it
      * (3 -> 2) must pay and give the two tets back. */
     set_uniaxial(&fx, d, e, 50.0);
     qold = INFINITY;
     for (int i = 0; i < 3; i++)
-        qold = fmin(qold, vt_remesh_tet_quality(m, fx.r.shell[i]));
+        qold = fmin(qold, vt_remesh_tet_quality(m, fx.r.scratch.shell[i]));
     assert_true(vt_op_edge_swap(&fx.r, VT_NONE, d, e));
     assert_valid(m);
     assert_int_equal(vt_mesh_nt_live(m), nt0);
     assert_true(plan_min_quality(&fx) > qold);
-    assert_int_equal(vt_mesh_shell(m, d, e, &fx.r.shell, &fx.r.shell_cap, &open), 0);
+    assert_int_equal(
+        vt_mesh_shell(m, d, e, &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open), 0);
     /* and nothing more to gain: the same edge removal is refused now */
     assert_false(vt_op_edge_swap(&fx.r, VT_NONE, d, e));
     teardown_fx(&fx);
@@ -315,13 +317,15 @@ static void test_boundary_flip(void **state)
     vt_idx a = vid(4, 1, 1, 0), b = vid(4, 2, 2, 0);
     set_uniaxial(&fx, a, b, 20.0);
     bool open;
-    assert_int_equal(vt_mesh_shell(m, a, b, &fx.r.shell, &fx.r.shell_cap, &open), 2);
+    assert_int_equal(
+        vt_mesh_shell(m, a, b, &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open), 2);
     assert_true(open);
     assert_true(vt_op_edge_swap(&fx.r, VT_NONE, a, b));
     assert_valid(m);
-    assert_int_equal(vt_mesh_shell(m, a, b, &fx.r.shell, &fx.r.shell_cap, &open), 0);
-    assert_int_equal(vt_mesh_shell(m, vid(4, 2, 1, 0), vid(4, 1, 2, 0), &fx.r.shell,
-                                   &fx.r.shell_cap, &open),
+    assert_int_equal(
+        vt_mesh_shell(m, a, b, &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open), 0);
+    assert_int_equal(vt_mesh_shell(m, vid(4, 2, 1, 0), vid(4, 1, 2, 0),
+                                   &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open),
                      2);
     /* a box edge is never swapped away */
     assert_false(vt_op_edge_swap(&fx.r, VT_NONE, vid(4, 0, 0, 0), vid(4, 1, 0, 0)));
@@ -486,10 +490,10 @@ static void test_random_operations(void **state)
             if (vt_remesh_tet_q(&fx.r, u) != vt_remesh_tet_quality(m, u))
                 fail_msg("cached quality of tet %d stale after operator %d", (int)u,
                          kind);
-            if (fx.r.tnc[u] >= 0 && fx.r.tnc[u] != nc[u])
+            if (fx.r.cache.tnc[u] >= 0 && fx.r.cache.tnc[u] != nc[u])
                 fail_msg("cached non-conformity of tet %d stale after operator %d",
                          (int)u, kind);
-            fx.r.tnc[u] = nc[u]; /* as a report leaves it */
+            fx.r.cache.tnc[u] = nc[u]; /* as a report leaves it */
         }
         free(q);
         free(nc);
@@ -527,7 +531,7 @@ static void test_swap_memo(void **state)
     struct fixture fx;
     setup_with(&fx, varying_aniso, 5);
     struct vt_mesh *m = fx.m;
-    fx.r.swap_memo_check = true;
+    fx.r.test.swap_memo_check = true;
     uint64_t seed = 777;
     int64_t swaps = 0;
     for (int it = 0; it < 4000; it++) {
@@ -553,11 +557,11 @@ static void test_swap_memo(void **state)
     }
     assert_valid(m);
     print_message("swaps %lld, known failures %lld, of which succeeded %lld\n",
-                  (long long)swaps, (long long)fx.r.swap_memo_known,
-                  (long long)fx.r.swap_memo_wrong);
+                  (long long)swaps, (long long)fx.r.test.swap_memo_known,
+                  (long long)fx.r.test.swap_memo_wrong);
     assert_true(swaps > 10);
-    assert_true(fx.r.swap_memo_known > 1000);
-    assert_int_equal(fx.r.swap_memo_wrong, 0);
+    assert_true(fx.r.test.swap_memo_known > 1000);
+    assert_int_equal(fx.r.test.swap_memo_wrong, 0);
     teardown_fx(&fx);
 }
 
@@ -572,7 +576,7 @@ static void test_collapse_rewrite_matches_general(void **state)
     struct fixture fx, gx;
     setup_with(&fx, varying_aniso, 5);
     setup_with(&gx, varying_aniso, 5);
-    gx.r.collapse_general = true;
+    gx.r.test.collapse_general = true;
     uint64_t seed = 4242;
     int64_t collapses = 0, boundary = 0;
     for (int it = 0; it < 8000; it++) {
@@ -627,7 +631,7 @@ static void assert_twins(const struct fixture *f, const struct fixture *g)
     for (vt_idx u = 0; u < m->nt; u++)
         if (vt_mesh_tet_live(m, u)) {
             assert_memory_equal(&m->tadj[4 * u], &n->tadj[4 * u], 4 * sizeof *m->tadj);
-            assert_true(f->r.tq[u] == g->r.tq[u]);
+            assert_true(f->r.cache.tq[u] == g->r.cache.tq[u]);
         }
 }
 
@@ -727,7 +731,7 @@ static void test_swap_in_box(void **state)
         int x = vt_op_swap_tet_in(w, t, SLAB_LO, SLAB_HI);
         if (x < 0) {
             outside++;
-            assert_int_equal(gx.r.tswapfail[t], fx.r.tswapfail[t]);
+            assert_int_equal(gx.r.cache.tswapfail[t], fx.r.cache.tswapfail[t]);
         } else {
             assert_int_equal(x, vt_op_swap_tet(&fx.r, t));
             done += x;
