@@ -14,7 +14,7 @@
  * caught when a keyword turns up where a number was expected, one that
  * promises fewer when a number turns up where a keyword was expected.
  */
-#include "meshio.h"
+#include "medit.h"
 
 #include <ctype.h>
 #include <errno.h>
@@ -22,6 +22,8 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+
+#include "meshio_util.h"
 
 /* MEDIT_ORDER[k] = our component stored as the k-th Medit value. */
 static const int MEDIT_ORDER[6] = {0, 1, 3, 2, 4, 5};
@@ -108,6 +110,21 @@ static void write_sol(struct vt_meshio_out *o, const struct vt_mesh *m,
                              s[MEDIT_ORDER[3]], s[MEDIT_ORDER[4]], s[MEDIT_ORDER[5]]);
     }
     vt_meshio_out_printf(o, "\nEnd\n");
+}
+
+char *vt_meshio_sol_path(const char *mesh_path)
+{
+    size_t n = strlen(mesh_path);
+    char *s = malloc(n + 5);
+    if (!s)
+        return NULL;
+    memcpy(s, mesh_path, n + 1);
+    const char *ext = vt_meshio_extension(mesh_path);
+    if (!strcasecmp(ext, "mesh"))
+        strcpy(s + (ext - mesh_path) - 1, ".sol");
+    else
+        strcpy(s + n, ".sol");
+    return s;
 }
 
 enum vt_status vt_meshio_write_medit(const char *path, const struct vt_mesh *m,

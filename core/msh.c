@@ -15,7 +15,7 @@
  * sections and views skipped.  Binary files and parametric nodes are
  * refused as unsupported.
  */
-#include "meshio.h"
+#include "msh.h"
 
 #include <errno.h>
 #include <math.h>
@@ -23,6 +23,8 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+
+#include "meshio_util.h"
 
 /* ---- writer -------------------------------------------------------------- */
 

@@ -18,13 +18,15 @@
  * (ASCII, base64, compressed, other types) as unsupported, and checks every
  * block's declared size against both the expected size and the file.
  */
-#include "meshio.h"
+#include "vtu.h"
 
 #include <errno.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include "meshio_util.h"
 
 /* ---- writer -------------------------------------------------------------- */
 
