@@ -61,7 +61,7 @@
  * vertices within vt_mesh_add_vertex's tolerance of a box plane are snapped
  * onto it; vertices used by no tet are kept.  Vertices without a metric get
  * the identity, without an intensity 0.  Counts above VT_MESHIO_MAX_COUNT
- * are refused.  Malformed input never crashes: memory grows with the data
+ * (meshio_util.h) are refused.  Malformed input never crashes: memory grows with the data
  * actually read, not with the counts a file announces.
  *
  * Statuses of the readers: VT_EIO (cannot open or read), VT_EFORMAT
@@ -80,8 +80,6 @@
  */
 #ifndef VT_MESHIO_H
 #define VT_MESHIO_H
-
-#include <stdio.h>
 
 #include "medit.h"
 #include "mesh.h"
