@@ -230,13 +230,7 @@ static void test_collapse_path_equals_general(void **state)
     assert_true(m->vflag[c] & VT_VDEAD);
     assert_valid(m);
     assert_valid(g);
-    assert_int_equal(m->nt, g->nt);
-    assert_int_equal(m->nt_free, g->nt_free);
-    assert_int_equal(m->free_head, g->free_head);
-    assert_int_equal(m->free_tail, g->free_tail);
-    assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
-    assert_memory_equal(m->tadj, g->tadj, 4 * (size_t)m->nt * sizeof *m->tadj);
-    assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
+    assert_same_topology(m, g);
     teardown_fx(&fx);
     teardown_fx(&gx);
 }

@@ -601,14 +601,7 @@ static void test_collapse_rewrite_matches_general(void **state)
         }
         assert_int_equal(vt_remesh_sync(&fx.r), VT_OK);
         assert_int_equal(vt_remesh_sync(&gx.r), VT_OK);
-        assert_int_equal(m->nt, g->nt);
-        assert_int_equal(m->nt_free, g->nt_free);
-        assert_int_equal(m->free_head, g->free_head);
-        assert_int_equal(m->free_tail, g->free_tail);
-        assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
-        assert_memory_equal(m->tadj, g->tadj, 4 * (size_t)m->nt * sizeof *m->tadj);
-        assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
-        assert_memory_equal(m->vflag, g->vflag, (size_t)m->nv);
+        assert_same_topology(m, g);
     }
     assert_valid(fx.m);
     print_message("collapses %lld, with a boundary vertex %lld\n", (long long)collapses,

@@ -70,6 +70,20 @@ static inline void assert_valid(const struct vt_mesh *m)
     assert_true(fabs(vt_mesh_volume(m) - 27.0) < 27.0 * 1e-9);
 }
 
+/* Twin meshes with the same topology: the same tets in the same slots,
+ * adjacency, free list, v2t and vertex flags. */
+static inline void assert_same_topology(const struct vt_mesh *m, const struct vt_mesh *g)
+{
+    assert_int_equal(m->nt, g->nt);
+    assert_int_equal(m->nt_free, g->nt_free);
+    assert_int_equal(m->free_head, g->free_head);
+    assert_int_equal(m->free_tail, g->free_tail);
+    assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
+    assert_memory_equal(m->tadj, g->tadj, 4 * (size_t)m->nt * sizeof *m->tadj);
+    assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
+    assert_memory_equal(m->vflag, g->vflag, (size_t)m->nv);
+}
+
 static inline vt_idx vid(int n, int i, int j, int k)
 {
     return i + n * (j + n * k);
