@@ -18,7 +18,6 @@
  * every phase; the cancel flag is read between batches of operations.
  */
 #include "adapt.h"
-#include "optimise.h"
 
 #include <math.h>
 #include <stdatomic.h>
@@ -30,6 +29,7 @@
 
 #include "background.h"
 #include "candidates.h"
+#include "optimise.h"
 #include "parallel.h"
 #include "remesh.h"
 #include "slabs.h"
