@@ -18,10 +18,8 @@
  * every phase; the cancel flag is read between batches of operations.
  */
 #include "adapt.h"
-#include "optimise.h"
 
 #include <math.h>
-#include <pthread.h>
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
@@ -30,21 +28,16 @@
 #include "bigmem.h"
 
 #include "background.h"
-#include "hessian.h"
+#include "candidates.h"
+#include "optimise.h"
 #include "parallel.h"
 #include "remesh.h"
+#include "slabs.h"
 
-#define CANCEL_EVERY 512
 /* Relative decrease of the length spread per global iteration below which
  * the loop has stalled and stops before global_max. */
 #define VT_STALL 0.01
 #define VT_STALL_NV 0.01
-
-const char *vt_phase_name(enum vt_phase ph)
-{
-    static const char *const names[] = {"init", "smooth", "refine", "coarsen", "done"};
-    return (unsigned)ph <= VT_PHASE_DONE ? names[ph] : "unknown";
-}
 
 /* Every edge (vt_mesh_edges() order) with its integrated length. */
 struct vt_edge_lengths {
@@ -100,9 +93,15 @@ static double now_since(const struct timespec *t0)
     return (double)(t.tv_sec - t0->tv_sec) + 1e-9 * (double)(t.tv_nsec - t0->tv_nsec);
 }
 
+static const atomic_int *cancel_flag(const struct run *u)
+{
+    return u->hooks ? u->hooks->cancel : NULL;
+}
+
 static bool cancelled(const struct run *u)
 {
-    return u->hooks && u->hooks->cancel && atomic_load(u->hooks->cancel);
+    const atomic_int *c = cancel_flag(u);
+    return c && atomic_load(c);
 }
 
 /* Integrated lengths of n edges of pairs, the k-th being edge sel[k] (or k
@@ -217,8 +216,8 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     struct vt_remesh *r = &u->r;
     enum vt_status rc = current_edges(u);
     if (rc == VT_OK)
-        rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->tq, r->tnc,
-                                   r->p->threads, &u->st);
+        rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->cache.tq,
+                                   r->cache.tnc, r->p->threads, &u->st);
     if (rc != VT_OK)
         return rc;
     int gmax = r->p->global_max > 0 ? r->p->global_max : 1;
@@ -244,27 +243,12 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     return cancelled(u) ? VT_ECANCELLED : VT_OK;
 }
 
-struct qitem {
-    double q;
-    vt_idx t;
-};
-
-static int cmp_qitem(const void *x, const void *y)
-{
-    const struct qitem *a = x, *b = y;
-    if (a->q != b->q)
-        return a->q < b->q ? -1 : 1;
-    return (a->t > b->t) - (a->t < b->t);
-}
-
-static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t nc,
-                                 double thr, uint8_t *later, int64_t *done);
-
 /* Swaps the candidates c[0..nc) (tets below thr, sorted worst first), on
  * a mesh of at least bulk_min vertices (or in a bulk coarsening phase)
- * most of them in slabs first (swap_slabs); returns the number of swaps
+ * most of them in slabs first (vt_slabs_swap); returns the number of swaps
  * done or -1 on cancel. */
-static int64_t swap_candidates(struct run *u, struct qitem *c, int64_t nc, double thr)
+static int64_t swap_candidates(struct run *u, struct vt_tet_item *c, int64_t nc,
+                               double thr)
 {
     struct vt_remesh *r = &u->r;
     struct vt_mesh *m = r->m;
@@ -273,14 +257,14 @@ static int64_t swap_candidates(struct run *u, struct qitem *c, int64_t nc, doubl
     if (bulk(u, m->nv)) {
         enum vt_status rc = VT_ENOMEM;
         if ((later = calloc((size_t)nc + 1, 1)))
-            rc = swap_slabs(u, c, nc, thr, later, &done);
+            rc = vt_slabs_swap(r, cancel_flag(u), c, nc, thr, later, &done);
         if (rc != VT_OK) {
             free(later);
             return -1;
         }
     }
     for (int64_t i = 0; i < nc; i++) {
-        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+        if (i % VT_CANCEL_EVERY == 0 && cancelled(u)) {
             free(later);
             return -1;
         }
@@ -321,17 +305,17 @@ static enum vt_status swap_sweeps(struct run *u)
     int64_t nc = 0;
     for (vt_idx t = 0; t < m->nt; t++)
         nc += vt_mesh_tet_live(m, t) && vt_remesh_tet_q(r, t) < thr;
-    struct qitem *c = vt_big_malloc(((size_t)nc + 1) * sizeof *c);
+    struct vt_tet_item *c = vt_big_malloc(((size_t)nc + 1) * sizeof *c);
     if (!c)
         return VT_ENOMEM;
     nc = 0;
     for (vt_idx t = 0; t < m->nt; t++)
         if (vt_mesh_tet_live(m, t) && vt_remesh_tet_q(r, t) < thr)
-            c[nc++] = (struct qitem){vt_remesh_tet_q(r, t), t};
+            c[nc++] = (struct vt_tet_item){vt_remesh_tet_q(r, t), t};
     enum vt_status rc = VT_OK;
     r->record_created = true;
     for (int sweep = 0; sweep < r->p->swap_max && nc > 0; sweep++) {
-        qsort(c, (size_t)nc, sizeof *c, cmp_qitem);
+        vt_tet_items_sort(c, nc);
         r->ncreated = 0;
         int64_t k = swap_candidates(u, c, nc, thr);
         if (k < 0) {
@@ -340,7 +324,7 @@ static enum vt_status swap_sweeps(struct run *u)
         }
         if (k == 0)
             break;
-        struct qitem *grown = realloc(c, ((size_t)r->ncreated + 1) * sizeof *c);
+        struct vt_tet_item *grown = realloc(c, ((size_t)r->ncreated + 1) * sizeof *c);
         if (!grown) {
             rc = VT_ENOMEM;
             break;
@@ -353,16 +337,13 @@ static enum vt_status swap_sweeps(struct run *u)
                 continue;
             double q = vt_remesh_tet_q(r, t);
             if (q < thr)
-                c[nc++] = (struct qitem){q, t};
+                c[nc++] = (struct vt_tet_item){q, t};
         }
     }
     r->record_created = false;
     free(c);
     return rc;
 }
-
-static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, double *sum,
-                                 int64_t *n);
 
 /* Whether vertex v moves in a sweep over every vertex (all) or over the
  * vertices touched in the current pass. */
@@ -376,7 +357,7 @@ static bool to_move(struct run *u, bool all, vt_idx v)
 /* One sweep of moves over every vertex (all == true) or over the vertices
  * touched in the current pass, in id order; on a mesh of at least bulk_min
  * vertices (or in a bulk coarsening phase) most of them move in slabs
- * first (move_slabs).  Returns the mean metric displacement, or -1 on
+ * first (vt_slabs_move).  Returns the mean metric displacement, or -1 on
  * cancel. */
 static double move_sweep(struct run *u, bool all)
 {
@@ -386,15 +367,18 @@ static double move_sweep(struct run *u, bool all)
     uint8_t *inslab = NULL;
     if (bulk(u, m->nv)) {
         enum vt_status rc = VT_ENOMEM;
-        if ((inslab = calloc((size_t)m->nv + 1, 1)))
-            rc = move_slabs(u, all, inslab, &sum, &n);
+        if ((inslab = calloc((size_t)m->nv + 1, 1))) {
+            for (vt_idx v = 0; v < m->nv; v++)
+                inslab[v] = to_move(u, all, v);
+            rc = vt_slabs_move(&u->r, cancel_flag(u), inslab, &sum, &n);
+        }
         if (rc != VT_OK) {
             free(inslab);
             return -1;
         }
     }
     for (vt_idx v = 0; v < m->nv; v++) {
-        if (v % (8 * CANCEL_EVERY) == 0 && cancelled(u)) {
+        if (v % (8 * VT_CANCEL_EVERY) == 0 && cancelled(u)) {
             free(inslab);
             return -1;
         }
@@ -427,145 +411,14 @@ static enum vt_status swaps_and_moves(struct run *u, bool all)
     return VT_OK;
 }
 
-struct eitem {
-    double len;
-    vt_idx a, b;
-};
-
-/* The processing order of edges: longer first (refinement), shorter
- * first (coarsening); equal lengths by a, then b, ascending when longer
- * and descending when shorter (the one order reversed).  A total order on
- * distinct edges, so any correct sort gives the same result. */
-static inline bool before(const struct eitem *x, const struct eitem *y, bool longer)
-{
-    if (x->len != y->len)
-        return longer ? x->len > y->len : x->len < y->len;
-    if (x->a != y->a)
-        return longer ? x->a < y->a : x->a > y->a;
-    return longer ? x->b < y->b : x->b > y->b;
-}
-
-static void insertion_sort(struct eitem *c, int64_t n, bool longer)
-{
-    for (int64_t i = 1; i < n; i++) {
-        struct eitem x = c[i];
-        int64_t j = i;
-        while (j > 0 && before(&x, &c[j - 1], longer)) {
-            c[j] = c[j - 1];
-            j--;
-        }
-        c[j] = x;
-    }
-}
-
-/* Merges the sorted a[0..na) and b[0..nb) into out. */
-static void merge(const struct eitem *a, int64_t na, const struct eitem *b, int64_t nb,
-                  struct eitem *out, bool longer)
-{
-    int64_t i = 0, j = 0, k = 0;
-    while (i < na && j < nb)
-        out[k++] = before(&b[j], &a[i], longer) ? b[j++] : a[i++];
-    while (i < na)
-        out[k++] = a[i++];
-    while (j < nb)
-        out[k++] = b[j++];
-}
-
-#define SORT_RUN 32
-
-/* Sorts c[0..n) with tmp[0..n) as the other buffer: runs of SORT_RUN by
- * insertion, then merge passes of doubling width.  The comparison is
- * inlined, where qsort() calls a function per comparison and, on the
- * millions of candidates of a dual-grid start, takes its buffer fresh from
- * the kernel at every sort. */
-static void merge_sort(struct eitem *c, struct eitem *tmp, int64_t n, bool longer)
-{
-    for (int64_t i = 0; i < n; i += SORT_RUN)
-        insertion_sort(c + i, n - i < SORT_RUN ? n - i : SORT_RUN, longer);
-    struct eitem *src = c, *dst = tmp;
-    for (int64_t w = SORT_RUN; w < n; w *= 2) {
-        for (int64_t i = 0; i < n; i += 2 * w) {
-            int64_t mid = i + w < n ? i + w : n, end = i + 2 * w < n ? i + 2 * w : n;
-            merge(src + i, mid - i, src + mid, end - mid, dst + i, longer);
-        }
-        struct eitem *x = src;
-        src = dst;
-        dst = x;
-    }
-    if (src != c)
-        memcpy(c, src, (size_t)n * sizeof *c);
-}
-
-/* Splits c[0..n) in place around a sampled pivot: returns k with c[0..k)
- * before the pivot and c[k..n) not before it. */
-static int64_t split_items(struct eitem *c, int64_t n, bool longer)
-{
-    struct eitem smp[63];
-    for (int i = 0; i < 63; i++)
-        smp[i] = c[(n - 1) * i / 62];
-    insertion_sort(smp, 63, longer);
-    const struct eitem pv = smp[31];
-    int64_t i = 0, j = n - 1;
-    for (;;) {
-        while (i <= j && before(&c[i], &pv, longer))
-            i++;
-        while (i <= j && !before(&c[j], &pv, longer))
-            j--;
-        if (i >= j)
-            return i;
-        struct eitem x = c[i];
-        c[i++] = c[j];
-        c[j--] = x;
-    }
-}
-
-struct sort_job {
-    struct eitem *c, *tmp;
-    int64_t start[9]; /* part k is c[start[k], start[k + 1]) */
-    bool longer;
-};
-
-static void sort_part(void *ctx, int64_t k, int64_t begin, int64_t end)
-{
-    struct sort_job *j = ctx;
-    (void)begin, (void)end;
-    merge_sort(j->c + j->start[k], j->tmp + j->start[k], j->start[k + 1] - j->start[k],
-               j->longer);
-}
-
-/* Sorts c[0..n) in processing order (before) on up to nthreads threads:
- * split around pivots into up to 8 parts, each sorted on its own.  The
- * result is the one sorted order, whatever the split. */
-static enum vt_status sort_items(struct eitem *c, int64_t n, bool longer, int nthreads)
-{
-    struct sort_job j = {c, vt_big_malloc(((size_t)n + 1) * sizeof *c), {0, n}, longer};
-    if (!j.tmp)
-        return VT_ENOMEM;
-    int parts = 1;
-    while (parts < nthreads && parts < 8 && n >= (int64_t)parts << 17) {
-        int64_t start[9];
-        for (int k = 0; k < parts; k++) {
-            start[2 * k] = j.start[k];
-            start[2 * k + 1] =
-                j.start[k] +
-                split_items(c + j.start[k], j.start[k + 1] - j.start[k], longer);
-        }
-        start[2 * parts] = n;
-        parts *= 2;
-        memcpy(j.start, start, (size_t)(parts + 1) * sizeof *start);
-    }
-    vt_parallel_for(nthreads, parts, 1, sort_part, &j);
-    free(j.tmp);
-    return VT_OK;
-}
-
 /* Edges whose integrated length is beyond the threshold (above it when
  * longer, else below), sorted for processing.  With touched_only, only the
  * edges with an end touched in the current pass are measured: a later
  * coarsening pass only needs to look where the previous one changed
  * something; every edge otherwise, through the run's edges. */
 static enum vt_status collect_edges(struct run *u, bool longer, double thr,
-                                    bool touched_only, struct eitem **out, int64_t *nout)
+                                    bool touched_only, struct vt_edge_item **out,
+                                    int64_t *nout)
 {
     struct vt_remesh *r = &u->r;
     const vt_idx *pairs;
@@ -573,7 +426,7 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
     int64_t ne;
     vt_idx *own_pairs = NULL;
     double *own_len = NULL;
-    struct eitem *c = NULL;
+    struct vt_edge_item *c = NULL;
     enum vt_status rc = VT_OK;
     if (!touched_only) {
         if ((rc = current_edges(u)) != VT_OK)
@@ -609,8 +462,8 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
     int64_t n = 0;
     for (int64_t i = 0; i < ne; i++)
         if (longer ? len[i] > thr : len[i] < thr)
-            c[n++] = (struct eitem){len[i], pairs[2 * i], pairs[2 * i + 1]};
-    if ((rc = sort_items(c, n, longer, r->p->threads)) != VT_OK) {
+            c[n++] = (struct vt_edge_item){len[i], pairs[2 * i], pairs[2 * i + 1]};
+    if ((rc = vt_edge_items_sort(c, n, longer, r->p->threads)) != VT_OK) {
         free(c);
         goto done;
     }
@@ -625,7 +478,7 @@ done:
 /* One split pass; *done receives the count. */
 static enum vt_status refine_pass(struct run *u, int64_t *done)
 {
-    struct eitem *c;
+    struct vt_edge_item *c;
     int64_t n;
     *done = 0;
     enum vt_status rc =
@@ -634,7 +487,7 @@ static enum vt_status refine_pass(struct run *u, int64_t *done)
         return rc;
     vt_remesh_new_pass(&u->r);
     for (int64_t i = 0; i < n; i++) {
-        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+        if (i % VT_CANCEL_EVERY == 0 && cancelled(u)) {
             free(c);
             return VT_ECANCELLED;
         }
@@ -673,589 +526,10 @@ static enum vt_status compact_if_sparse(struct run *u)
     return VT_OK;
 }
 
-/* A bulk coarsening pass (bulk(): at least p->bulk_min candidates, or any
- * pass of a coarsening phase whose first pass had them): the box is cut
- * across z into VT_SLABS slabs, each with its box, the slab widened by
- * VT_SLAB_MARGIN of its thickness; a candidate belongs to the slab of its
- * first end when its other end lies in that slab's box.  The even slabs
- * run at once, each on a worker taking its own candidates in the pass's
- * order, then the odd ones; a collapse whose rewrite would write beyond
- * the box, and every candidate of no slab, waits for the sequential rest
- * of the pass, again in the pass's order.  Two slabs of one parity are a
- * slab apart and widened by less than half of it, so what one writes (tets
- * in its box) the other neither writes nor reads (tets holding an end of
- * one of its candidates, in its box; vt_op_collapse_in): each
- * slab's result, its order of freed slots included, is the same on any
- * thread, and the freed slots join the free list slab by slab.  On the
- * 100^3 dual grid, 97% of the run's collapses happen in the slabs. */
-#define VT_SLABS 8
-#define VT_SLAB_MARGIN 0.45
-
-/* The workers of a slab phase, each with its own scratch on the shared
- * mesh (vt_remesh_worker_init); a slab takes a free one for its run. */
-struct crew {
-    struct vt_remesh **w;
-    struct vt_mesh *wm;
-    bool *busy;
-    int nw;
-    pthread_mutex_t lock;
-};
-
-static void crew_free(struct crew *cw)
-{
-    for (int k = 0; cw->w && k < cw->nw; k++)
-        if (cw->w[k]) {
-            vt_remesh_worker_cleanup(cw->w[k]);
-            free(cw->w[k]);
-        }
-    free(cw->w);
-    free(cw->wm);
-    free(cw->busy);
-    pthread_mutex_destroy(&cw->lock);
-}
-
-static enum vt_status crew_init(struct crew *cw, const struct vt_remesh *r)
-{
-    *cw =
-        (struct crew){.nw = r->p->threads < VT_SLABS / 2 ? r->p->threads : VT_SLABS / 2};
-    pthread_mutex_init(&cw->lock, NULL);
-    cw->w = calloc((size_t)cw->nw, sizeof *cw->w);
-    cw->wm = calloc((size_t)cw->nw, sizeof *cw->wm);
-    cw->busy = calloc((size_t)cw->nw, sizeof *cw->busy);
-    if (!cw->w || !cw->wm || !cw->busy)
-        goto fail;
-    for (int k = 0; k < cw->nw; k++)
-        if (!(cw->w[k] = malloc(sizeof *cw->w[k])) ||
-            vt_remesh_worker_init(cw->w[k], &cw->wm[k], r) != VT_OK) {
-            free(cw->w[k]);
-            cw->w[k] = NULL;
-            goto fail;
-        }
-    return VT_OK;
-fail:
-    crew_free(cw);
-    return VT_ENOMEM;
-}
-
-static int crew_take(struct crew *cw)
-{
-    pthread_mutex_lock(&cw->lock);
-    int k = 0;
-    while (cw->busy[k])
-        k++;
-    cw->busy[k] = true;
-    pthread_mutex_unlock(&cw->lock);
-    return k;
-}
-
-static void crew_give(struct crew *cw, int k)
-{
-    pthread_mutex_lock(&cw->lock);
-    cw->busy[k] = false;
-    pthread_mutex_unlock(&cw->lock);
-}
-
-/* The order of a parity pass over the slabs without its barrier: the even
- * slabs first, in order, and an odd slab as soon as both its even
- * neighbours are done (only they share any of its box), so a worker that
- * ends early starts an odd slab while another still runs an even one.
- * Every slab still sees its region as both its neighbours left it, so the
- * result is the one of the two passes with a barrier between them. */
-struct slab_sched {
-    pthread_mutex_t lock;
-    pthread_cond_t ready;
-    bool taken[VT_SLABS], done[VT_SLABS];
-    struct crew *cw;
-    void (*run)(void *ctx, struct vt_remesh *w, int s);
-    void *ctx;
-};
-
-static bool slab_ready(const struct slab_sched *sc, int s)
-{
-    return s % 2 == 0 || (sc->done[s - 1] && (s + 1 == VT_SLABS || sc->done[s + 1]));
-}
-
-/* The next slab for a free worker, or -1 when every one is taken. */
-static int slab_next(struct slab_sched *sc)
-{
-    pthread_mutex_lock(&sc->lock);
-    int s = -1;
-    for (;;) {
-        bool left = false;
-        for (int k = 0; k < VT_SLABS && s < 0; k++) {
-            int c = k < VT_SLABS / 2 ? 2 * k : 2 * (k - VT_SLABS / 2) + 1;
-            if (sc->taken[c])
-                continue;
-            left = true;
-            if (slab_ready(sc, c))
-                s = c;
-        }
-        if (s >= 0 || !left)
-            break;
-        pthread_cond_wait(&sc->ready, &sc->lock);
-    }
-    if (s >= 0)
-        sc->taken[s] = true;
-    pthread_mutex_unlock(&sc->lock);
-    return s;
-}
-
-static void slab_worker(void *ctx, int64_t chunk, int64_t begin, int64_t end)
-{
-    struct slab_sched *sc = ctx;
-    (void)chunk, (void)begin, (void)end;
-    int k = crew_take(sc->cw);
-    for (int s; (s = slab_next(sc)) >= 0;) {
-        sc->run(sc->ctx, sc->cw->w[k], s);
-        pthread_mutex_lock(&sc->lock);
-        sc->done[s] = true;
-        pthread_cond_broadcast(&sc->ready);
-        pthread_mutex_unlock(&sc->lock);
-    }
-    crew_give(sc->cw, k);
-}
-
-/* Runs run(ctx, worker, s) for every slab on the crew, in that order. */
-static void run_slabs(struct crew *cw, void (*run)(void *, struct vt_remesh *, int),
-                      void *ctx)
-{
-    struct slab_sched sc = {.cw = cw, .run = run, .ctx = ctx};
-    pthread_mutex_init(&sc.lock, NULL);
-    pthread_cond_init(&sc.ready, NULL);
-    vt_parallel_for(cw->nw, cw->nw, 1, slab_worker, &sc);
-    pthread_cond_destroy(&sc.ready);
-    pthread_mutex_destroy(&sc.lock);
-}
-
-static int slab_at(double width, const struct vt_mesh *m, vt_idx v)
-{
-    int s = (int)floor(m->xyz[3 * v + 2] / width);
-    return s < 0 ? 0 : s >= VT_SLABS ? VT_SLABS - 1 : s;
-}
-
-/* The box slab s writes in: the slab widened by VT_SLAB_MARGIN of its
- * thickness, open at the ends of the stack. */
-static void slab_box(double width, int s, double lo[3], double hi[3])
-{
-    double mg = VT_SLAB_MARGIN * width;
-    for (int d = 0; d < 2; d++)
-        lo[d] = -INFINITY, hi[d] = INFINITY;
-    lo[2] = s == 0 ? -INFINITY : s * width - mg;
-    hi[2] = s == VT_SLABS - 1 ? INFINITY : (s + 1) * width + mg;
-}
-
-/* Whether vertex v lies in slab s's box. */
-static bool in_slab_box(double width, const struct vt_mesh *m, vt_idx v, int s)
-{
-    double lo[3], hi[3];
-    slab_box(width, s, lo, hi);
-    return m->xyz[3 * v + 2] >= lo[2] && m->xyz[3 * v + 2] <= hi[2];
-}
-
-/* Whether a slab worker at its k-th item stops: every `every` items it
- * reads the cancel flag, and the first to see it stops the others. */
-static bool slab_stop(atomic_bool *stop, const struct run *u, int64_t k, int64_t every)
-{
-    if (k % every != 0)
-        return false;
-    if (atomic_load(stop) || cancelled(u)) {
-        atomic_store(stop, true);
-        return true;
-    }
-    return false;
-}
-
-/* Puts a slab's list of n free slots (head to tail through tadj) in
- * front of the mesh's free list. */
-static void slots_back(struct vt_mesh *m, vt_idx head, vt_idx tail, vt_idx n)
-{
-    if (n <= 0)
-        return;
-    m->tadj[4 * tail] = m->free_head;
-    if (m->free_head == VT_NONE)
-        m->free_tail = tail;
-    m->free_head = head;
-    m->nt_free += n;
-}
-
-struct slabs {
-    struct run *u;
-    const struct eitem *c;
-    int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
-    int64_t start[VT_SLABS + 1];
-    uint8_t *later; /* per candidate: for the sequential rest */
-    double width;
-    uint32_t clock0; /* the clock at the start, every slab's first */
-    struct crew cw;
-    atomic_bool stop;
-    /* per slab: its freed slots (a list through tadj) and counters */
-    vt_idx head[VT_SLABS], tail[VT_SLABS], nfree[VT_SLABS];
-    int64_t done[VT_SLABS];
-    uint32_t clock[VT_SLABS];
-};
-
-static void slab_run(void *ctx, struct vt_remesh *w, int s)
-{
-    struct slabs *sl = ctx;
-    const struct vt_mesh *m = w->m;
-    double lo[3], hi[3];
-    slab_box(sl->width, s, lo, hi);
-    w->clock = sl->clock0;
-    int64_t done = 0;
-    for (int64_t j = sl->start[s]; j < sl->start[s + 1]; j++) {
-        if (slab_stop(&sl->stop, sl->u, j - sl->start[s], CANCEL_EVERY))
-            break;
-        int64_t i = sl->idx[j];
-        vt_idx a = sl->c[i].a, b = sl->c[i].b;
-        if ((m->vflag[a] | m->vflag[b]) & VT_VDEAD)
-            continue;
-        int rc = vt_op_collapse_in(w, a, b, lo, hi);
-        if (rc < 0)
-            sl->later[i] = 1;
-        else
-            done += rc;
-    }
-    sl->head[s] = w->m->free_head;
-    sl->tail[s] = w->m->free_tail;
-    sl->nfree[s] = w->m->nt_free;
-    w->m->free_head = w->m->free_tail = VT_NONE;
-    w->m->nt_free = 0;
-    sl->done[s] = done;
-    sl->clock[s] = w->clock;
-}
-
-/* The slab part of a bulk pass over c[0..n); the candidates left for the
- * sequential rest get later[i] = 1. */
-static enum vt_status coarsen_slabs(struct run *u, const struct eitem *c, int64_t n,
-                                    uint8_t *later, int64_t *done)
-{
-    struct vt_remesh *r = &u->r;
-    struct vt_mesh *m = r->m;
-    struct slabs sl = {.u = u, .c = c, .later = later, .clock0 = r->clock};
-    sl.width = m->box_hi[2] / VT_SLABS;
-    int64_t cnt[VT_SLABS] = {0};
-    if (!(sl.idx = vt_big_malloc(((size_t)n + 1) * sizeof *sl.idx)))
-        return VT_ENOMEM;
-    if (crew_init(&sl.cw, r) != VT_OK) {
-        free(sl.idx);
-        return VT_ENOMEM;
-    }
-    for (int64_t i = 0; i < n; i++) {
-        int sa = slab_at(sl.width, m, c[i].a);
-        if (in_slab_box(sl.width, m, c[i].b, sa))
-            cnt[sa]++;
-        else
-            later[i] = 1;
-    }
-    sl.start[0] = 0;
-    for (int s = 0; s < VT_SLABS; s++)
-        sl.start[s + 1] = sl.start[s] + cnt[s];
-    int64_t fill[VT_SLABS];
-    memcpy(fill, sl.start, sizeof fill);
-    for (int64_t i = 0; i < n; i++)
-        if (!later[i])
-            sl.idx[fill[slab_at(sl.width, m, c[i].a)]++] = i;
-    atomic_init(&sl.stop, false);
-    run_slabs(&sl.cw, slab_run, &sl);
-    /* the freed slots, slab by slab; the counters */
-    for (int s = 0; s < VT_SLABS; s++) {
-        slots_back(m, sl.head[s], sl.tail[s], sl.nfree[s]);
-        *done += sl.done[s];
-        r->n_collapse += sl.done[s];
-        if (sl.clock[s] > r->clock)
-            r->clock = sl.clock[s];
-    }
-    crew_free(&sl.cw);
-    free(sl.idx);
-    return atomic_load(&sl.stop) ? VT_ECANCELLED : VT_OK;
-}
-
-/* The slab part of a bulk move sweep.  A vertex of slab s moves in the
- * slab when every tet of its ball lies in the slab's box (slab_box) at the
- * start of the sweep; inslab[v] tells the sequential rest to skip it.  No
- * move changes the topology, so a move reads and writes only its ball and
- * its neighbours, which lay in the box then; the boxes of two slabs of one
- * parity are apart, so the even slabs move at once, each its vertices in
- * id order, then each odd one as soon as its even neighbours are done
- * (run_slabs), and the result is the same on any thread.  No swap failure
- * is recorded in a sweep, so every slab's clock starts at the sweep's.
- * The slab sums join in slab order. */
-struct moves {
-    struct run *u;
-    vt_idx *idx; /* the vertices of slab s: idx[start[s], start[s + 1]) */
-    int64_t start[VT_SLABS + 1];
-    uint32_t clock0;
-    struct crew cw;
-    atomic_bool stop;
-    double sum[VT_SLABS];
-    int64_t nmove[VT_SLABS];
-    uint32_t clock[VT_SLABS];
-};
-
-static void move_run(void *ctx, struct vt_remesh *w, int s)
-{
-    struct moves *mv = ctx;
-    w->clock = mv->clock0;
-    w->n_move = 0;
-    double sum = 0;
-    for (int64_t j = mv->start[s]; j < mv->start[s + 1]; j++) {
-        if (slab_stop(&mv->stop, mv->u, j - mv->start[s], 8 * CANCEL_EVERY))
-            break;
-        double d;
-        vt_op_move(w, mv->idx[j], &d);
-        sum += d;
-    }
-    mv->sum[s] = sum;
-    mv->nmove[s] = w->n_move;
-    mv->clock[s] = w->clock;
-}
-
-static enum vt_status move_slabs(struct run *u, bool all, uint8_t *inslab, double *sum,
-                                 int64_t *n)
-{
-    struct vt_remesh *r = &u->r;
-    const struct vt_mesh *m = r->m;
-    struct moves mv = {.u = u, .clock0 = r->clock};
-    double width = m->box_hi[2] / VT_SLABS;
-    uint8_t *sv = malloc((size_t)m->nv + 1);
-    mv.idx = vt_big_malloc(((size_t)m->nv + 1) * sizeof *mv.idx);
-    if (!sv || !mv.idx || crew_init(&mv.cw, r) != VT_OK) {
-        free(sv);
-        free(mv.idx);
-        return VT_ENOMEM;
-    }
-    /* inslab: 1 for a vertex of a slab, 2 for one with a tet beyond its
-     * slab's box */
-    double lo[VT_SLABS], hi[VT_SLABS];
-    for (int s = 0; s < VT_SLABS; s++) {
-        double blo[3], bhi[3];
-        slab_box(width, s, blo, bhi);
-        lo[s] = blo[2];
-        hi[s] = bhi[2];
-    }
-    for (vt_idx v = 0; v < m->nv; v++) {
-        sv[v] = (uint8_t)slab_at(width, m, v);
-        inslab[v] = to_move(u, all, v) ? 1 : 2;
-    }
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (!vt_mesh_tet_live(m, t))
-            continue;
-        const vt_idx *tv = &m->tv[4 * t];
-        double zlo = INFINITY, zhi = -INFINITY;
-        for (int k = 0; k < 4; k++) {
-            double z = m->xyz[3 * tv[k] + 2]; /* compared, not fmin(): no call */
-            zlo = z < zlo ? z : zlo;
-            zhi = z > zhi ? z : zhi;
-        }
-        for (int k = 0; k < 4; k++)
-            if (zlo < lo[sv[tv[k]]] || zhi > hi[sv[tv[k]]])
-                inslab[tv[k]] = 2;
-    }
-    int64_t cnt[VT_SLABS] = {0};
-    for (vt_idx v = 0; v < m->nv; v++)
-        if (inslab[v] == 1)
-            cnt[sv[v]]++;
-    for (int s = 0; s < VT_SLABS; s++)
-        mv.start[s + 1] = mv.start[s] + cnt[s];
-    int64_t fill[VT_SLABS];
-    memcpy(fill, mv.start, sizeof fill);
-    for (vt_idx v = 0; v < m->nv; v++) {
-        if (inslab[v] == 1)
-            mv.idx[fill[sv[v]]++] = v;
-        else
-            inslab[v] = 0;
-    }
-    free(sv);
-    atomic_init(&mv.stop, false);
-    run_slabs(&mv.cw, move_run, &mv);
-    for (int s = 0; s < VT_SLABS; s++) {
-        *sum += mv.sum[s];
-        r->n_move += mv.nmove[s];
-        if (mv.clock[s] > r->clock)
-            r->clock = mv.clock[s];
-    }
-    *n += mv.start[VT_SLABS];
-    crew_free(&mv.cw);
-    free(mv.idx);
-    return atomic_load(&mv.stop) ? VT_ECANCELLED : VT_OK;
-}
-
-/* The slab part of a bulk swap sweep over c[0..nc).  A candidate tet
- * belongs to the slab of its first vertex when it lies in that slab's box
- * (a tet a slab writes has its vertices in the box, one it reads a vertex
- * in it, as in a coarsening pass); the even slabs swap
- * at once, each on a worker taking its own candidates in the sweep's order,
- * then the odd ones, as in a bulk coarsening pass: a candidate whose tet
- * has left the box by then, or whose swap would write beyond it or need
- * more slots than the slab was given,
- * gets later[i] = 1 for the sequential rest.  Each slab starts with an
- * eighth of the free slots, at most VT_SWAP_SLOTS, and adds those it
- * frees (vt_remesh_take_slots; the mesh never grows in the slabs, and the
- * slots are the same on any thread); what is left of them, its created
- * tets and its counters join slab by slab.  An odd slab's clock starts
- * past its even neighbours', so the swap memo sees every change after the
- * failures it may hide. */
-#define VT_SWAP_SLOTS 4096
-
-struct swaps {
-    struct run *u;
-    const struct qitem *c;
-    double thr, width;
-    int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
-    int64_t start[VT_SLABS + 1];
-    uint8_t *later;
-    uint32_t clock0;
-    struct crew cw;
-    atomic_bool stop;
-    vt_idx head[VT_SLABS], tail[VT_SLABS], nfree[VT_SLABS];
-    int64_t done[VT_SLABS], known[VT_SLABS], wrong[VT_SLABS];
-    uint32_t clock[VT_SLABS];
-    vt_idx *created[VT_SLABS];
-    int64_t ncreated[VT_SLABS];
-    bool nomem;
-};
-
-/* Whether tet t lies in slab s's box. */
-static bool tet_in_slab(const struct vt_mesh *m, double width, vt_idx t, int s)
-{
-    for (int k = 0; k < 4; k++)
-        if (!in_slab_box(width, m, m->tv[4 * t + k], s))
-            return false;
-    return true;
-}
-
-static void swap_run(void *ctx, struct vt_remesh *w, int s)
-{
-    struct swaps *sw = ctx;
-    struct vt_mesh *m = w->m;
-    double lo[3], hi[3];
-    slab_box(sw->width, s, lo, hi);
-    m->free_head = sw->head[s];
-    m->free_tail = sw->tail[s];
-    m->nt_free = sw->nfree[s];
-    /* an odd slab's changes come after its even neighbours' */
-    w->clock = sw->clock0;
-    for (int q = s - 1; s % 2 && q <= s + 1 && q < VT_SLABS; q += 2)
-        if (sw->clock[q] > w->clock)
-            w->clock = sw->clock[q];
-    w->record_created = true;
-    w->ncreated = 0;
-    w->swap_memo_known = w->swap_memo_wrong = 0;
-    int64_t done = 0;
-    for (int64_t j = sw->start[s]; j < sw->start[s + 1]; j++) {
-        if (slab_stop(&sw->stop, sw->u, j - sw->start[s], CANCEL_EVERY))
-            break;
-        int64_t i = sw->idx[j];
-        vt_idx t = sw->c[i].t;
-        if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_q(w, t) >= sw->thr)
-            continue;
-        int rc = tet_in_slab(m, sw->width, t, s) ? vt_op_swap_tet_in(w, t, lo, hi) : -1;
-        if (rc < 0)
-            sw->later[i] = 1;
-        else
-            done += rc;
-    }
-    sw->head[s] = m->free_head;
-    sw->tail[s] = m->free_tail;
-    sw->nfree[s] = m->nt_free;
-    m->free_head = m->free_tail = VT_NONE;
-    m->nt_free = 0;
-    sw->done[s] = done;
-    sw->known[s] = w->swap_memo_known;
-    sw->wrong[s] = w->swap_memo_wrong;
-    sw->clock[s] = w->clock;
-    sw->ncreated[s] = w->ncreated;
-    if (w->ncreated > 0 &&
-        (sw->created[s] = malloc((size_t)w->ncreated * sizeof *w->created)))
-        memcpy(sw->created[s], w->created, (size_t)w->ncreated * sizeof *w->created);
-    else if (w->ncreated > 0)
-        sw->nomem = true;
-}
-
-static enum vt_status swap_slabs(struct run *u, const struct qitem *c, int64_t nc,
-                                 double thr, uint8_t *later, int64_t *done)
-{
-    struct vt_remesh *r = &u->r;
-    struct vt_mesh *m = r->m;
-    struct swaps sw = {.u = u, .c = c, .thr = thr, .later = later};
-    sw.width = m->box_hi[2] / VT_SLABS;
-    enum vt_status rc = VT_ENOMEM;
-    int64_t cnt[VT_SLABS] = {0};
-    int8_t *of = malloc((size_t)nc + 1);
-    sw.idx = vt_big_malloc(((size_t)nc + 1) * sizeof *sw.idx);
-    if (!of || !sw.idx || crew_init(&sw.cw, r) != VT_OK) {
-        free(of);
-        free(sw.idx);
-        return VT_ENOMEM;
-    }
-    vt_idx per =
-        m->nt_free / VT_SLABS < VT_SWAP_SLOTS ? m->nt_free / VT_SLABS : VT_SWAP_SLOTS;
-    for (int s = 0; s < VT_SLABS; s++)
-        sw.nfree[s] = vt_remesh_take_slots(r, per, &sw.head[s], &sw.tail[s]);
-    for (int64_t i = 0; i < nc; i++) {
-        vt_idx t = c[i].t;
-        of[i] = -1;
-        if (vt_mesh_tet_live(m, t)) {
-            int s = slab_at(sw.width, m, m->tv[4 * t]);
-            if (tet_in_slab(m, sw.width, t, s))
-                of[i] = (int8_t)s;
-        }
-        if (of[i] < 0)
-            later[i] = 1;
-        else
-            cnt[of[i]]++;
-    }
-    for (int s = 0; s < VT_SLABS; s++)
-        sw.start[s + 1] = sw.start[s] + cnt[s];
-    int64_t fill[VT_SLABS];
-    memcpy(fill, sw.start, sizeof fill);
-    for (int64_t i = 0; i < nc; i++)
-        if (of[i] >= 0)
-            sw.idx[fill[of[i]]++] = i;
-    free(of);
-    atomic_init(&sw.stop, false);
-    sw.clock0 = r->clock;
-    run_slabs(&sw.cw, swap_run, &sw);
-    r->clock = sw.clock0;
-    for (int s = 0; s < VT_SLABS; s++)
-        if (sw.clock[s] > r->clock)
-            r->clock = sw.clock[s];
-    int64_t ncreated = r->ncreated;
-    for (int s = 0; s < VT_SLABS; s++)
-        ncreated += sw.ncreated[s];
-    if (sw.nomem)
-        goto out;
-    if (ncreated > r->created_cap) {
-        vt_idx *p = realloc(r->created, (size_t)ncreated * sizeof *p);
-        if (!p)
-            goto out;
-        r->created = p;
-        r->created_cap = ncreated;
-    }
-    for (int s = 0; s < VT_SLABS; s++) {
-        slots_back(m, sw.head[s], sw.tail[s], sw.nfree[s]);
-        if (sw.ncreated[s] > 0)
-            memcpy(r->created + r->ncreated, sw.created[s],
-                   (size_t)sw.ncreated[s] * sizeof *r->created);
-        r->ncreated += sw.ncreated[s];
-        *done += sw.done[s];
-        r->n_swap += sw.done[s];
-        r->swap_memo_known += sw.known[s];
-        r->swap_memo_wrong += sw.wrong[s];
-    }
-    rc = atomic_load(&sw.stop) ? VT_ECANCELLED : VT_OK;
-out:
-    for (int s = 0; s < VT_SLABS; s++)
-        free(sw.created[s]);
-    crew_free(&sw.cw);
-    free(sw.idx);
-    return rc;
-}
-
 static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
 {
     struct vt_remesh *r = &u->r;
-    struct eitem *c;
+    struct vt_edge_item *c;
     int64_t n;
     *done = 0;
     enum vt_status rc = collect_edges(u, false, r->p->coarsen_len, !first, &c, &n);
@@ -1271,14 +545,14 @@ static enum vt_status coarsen_pass(struct run *u, bool first, int64_t *done)
             return VT_ENOMEM;
         }
         memset(later, 0, (size_t)n + 1);
-        if ((rc = coarsen_slabs(u, c, n, later, done)) != VT_OK) {
+        if ((rc = vt_slabs_coarsen(r, cancel_flag(u), c, n, later, done)) != VT_OK) {
             free(later);
             free(c);
             return rc;
         }
     }
     for (int64_t i = 0; i < n; i++) {
-        if (i % CANCEL_EVERY == 0 && cancelled(u)) {
+        if (i % VT_CANCEL_EVERY == 0 && cancelled(u)) {
             free(later);
             free(c);
             return VT_ECANCELLED;
@@ -1391,7 +665,7 @@ static enum vt_status sample_all(struct vt_remesh *r)
 static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nstages)
 {
     /* the remesher's scratch (plan onwards) needs no clearing */
-    memset(&u->r, 0, offsetof(struct vt_remesh, plan));
+    memset(&u->r, 0, VT_REMESH_CLEARED);
     u->st = (struct vt_stats){0};
     u->stage = u->iter = 0;
     u->progress = 0;
@@ -1444,149 +718,12 @@ static enum vt_status fail_message(enum vt_status rc, struct vt_error *err)
     return rc;
 }
 
-/* Neighbour lists of every vertex (CSR over the unique edges). */
-struct vadj {
-    int64_t *start;
-    vt_idx *nb;
-};
-
-static enum vt_status vadj_build(const struct vt_mesh *m, struct vadj *g)
-{
-    vt_idx *pairs = NULL;
-    int64_t ne = 0;
-    enum vt_status rc = vt_mesh_edges(m, &pairs, &ne);
-    if (rc != VT_OK)
-        return rc;
-    g->start = calloc((size_t)m->nv + 1, sizeof *g->start);
-    g->nb = malloc(((size_t)2 * ne + 1) * sizeof *g->nb);
-    if (!g->start || !g->nb) {
-        free(pairs);
-        return VT_ENOMEM;
-    }
-    for (int64_t i = 0; i < 2 * ne; i++)
-        g->start[pairs[i] + 1]++;
-    for (vt_idx v = 0; v < m->nv; v++)
-        g->start[v + 1] += g->start[v];
-    int64_t *fill = malloc(((size_t)m->nv + 1) * sizeof *fill);
-    if (!fill) {
-        free(pairs);
-        return VT_ENOMEM;
-    }
-    memcpy(fill, g->start, (size_t)m->nv * sizeof *fill);
-    for (int64_t i = 0; i < ne; i++) {
-        g->nb[fill[pairs[2 * i]]++] = pairs[2 * i + 1];
-        g->nb[fill[pairs[2 * i + 1]]++] = pairs[2 * i];
-    }
-    free(fill);
-    free(pairs);
-    return VT_OK;
-}
-
-#define RING_MAX 512
-
-/* Hessian of the normalised vertex intensities at v by quadratic fitting
- * over its 1-ring, or its 2-ring when the 1-ring does not determine a
- * quadratic.  False when neither does. */
-static bool vertex_hessian(const struct vt_mesh *m, const struct vt_volume *vol,
-                           const struct vadj *g, uint32_t *mark, uint32_t gen, vt_idx v,
-                           double h[6])
-{
-    double pts[3 * RING_MAX], vals[RING_MAX];
-    vt_idx ids[RING_MAX];
-    int n = 0;
-    ids[n++] = v;
-    mark[v] = gen;
-    for (int ring = 1; ring <= 2; ring++) {
-        int end = n;
-        for (int i = ring == 1 ? 0 : 1; i < end && n < RING_MAX; i++) {
-            vt_idx c = ids[i];
-            for (int64_t k = g->start[c]; k < g->start[c + 1] && n < RING_MAX; k++) {
-                vt_idx w = g->nb[k];
-                if (mark[w] == gen)
-                    continue;
-                mark[w] = gen;
-                ids[n++] = w;
-            }
-        }
-        for (int i = 0; i < n; i++) {
-            memcpy(&pts[3 * i], &m->xyz[3 * ids[i]], 3 * sizeof(double));
-            vals[i] = vt_volume_norm(vol, m->val[ids[i]]);
-        }
-        if (n >= 10 && vt_hessian_fit_points(&m->xyz[3 * v], pts, vals, n, h) == VT_OK)
-            return true;
-    }
-    return false;
-}
-
-/* The background of a later stage with metric_source "mesh" (the paper's
- * section 2.3): the Hessian fitted on the current mesh's vertices, the
- * stage's metric from it at every vertex, resampled on a grid as fine as
- * the volume's.  Vertices where no quadratic can be fitted get the
- * coarsest metric, 1/hmax^2 I. */
-static enum vt_status mesh_background(struct vt_mesh *m, const struct vt_volume *vol,
-                                      const struct vt_metric_params *mp,
-                                      struct vt_background *bg, struct vt_error *err)
-{
-    struct vadj g = {0};
-    enum vt_status rc = vadj_build(m, &g);
-    uint32_t *mark = calloc((size_t)m->nv + 1, sizeof *mark);
-    if (rc != VT_OK || !mark) {
-        free(g.start);
-        free(g.nb);
-        free(mark);
-        return vt_error_set(err, VT_ENOMEM, "mesh metric: out of memory");
-    }
-    for (vt_idx v = 0; v < m->nv; v++) {
-        double h[6] = {0, 0, 0, 0, 0, 0};
-        if (!(m->vflag[v] & VT_VDEAD))
-            vertex_hessian(m, vol, &g, mark, (uint32_t)v + 1, v, h);
-        vt_metric_from_hessian(h, mp, &m->met[6 * v]);
-    }
-    free(g.start);
-    free(g.nb);
-    free(mark);
-    int n_max = vol->nx > vol->ny ? vol->nx : vol->ny;
-    n_max = n_max > vol->nz ? n_max : vol->nz;
-    return vt_background_from_mesh(m, n_max, bg, err);
-}
-
-/* Validates p_in into *p, checks the volume can be meshed, and fills in
- * the automatic sizes. */
-static enum vt_status job_params(const struct vt_volume *vol,
-                                 const struct vt_params *p_in, struct vt_params *p,
-                                 struct vt_error *err)
-{
-    *p = *p_in;
-    enum vt_status rc = vt_params_validate(p, err);
-    if (rc != VT_OK)
-        return rc;
-    if (vol->nx < 2 || vol->ny < 2 || vol->nz < 2)
-        return vt_error_set(err, VT_EINVAL,
-                            "volume: every dimension must be >= 2 voxels to mesh");
-    vt_params_resolve(p, vol);
-    return VT_OK;
-}
-
-/* The image metric field of stage s. */
-static enum vt_status stage_field(const struct vt_volume *vol, const struct vt_params *p,
-                                  int s, struct vt_metric_field **field,
-                                  struct vt_error *err)
-{
-    struct vt_metric_params mp = {vt_params_stage_telm(p, s), p->hmin_mm, p->hmax_mm,
-                                  p->stretch};
-    enum vt_status rc =
-        vt_metric_field_create(field, vol, p->hessian_rings, &mp, p->threads);
-    if (rc != VT_OK)
-        return vt_error_set(err, rc, "metric field: %s", vt_status_message(rc));
-    return VT_OK;
-}
-
 enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
                             const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
                             struct vt_stats *final, struct vt_error *err)
 {
     struct vt_params p;
-    enum vt_status rc = job_params(vol, p_in, &p, err);
+    enum vt_status rc = vt_params_for_volume(vol, p_in, &p, err);
     if (rc != VT_OK)
         return rc;
     struct run u;
@@ -1599,19 +736,18 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         goto fail;
     }
     for (u.stage = 0; u.stage < u.nstages; u.stage++) {
-        struct vt_metric_params mp = {vt_params_stage_telm(&p, u.stage), p.hmin_mm,
-                                      p.hmax_mm, p.stretch};
+        struct vt_metric_params mp = vt_params_metric(&p, u.stage);
         vt_metric_field_destroy(field);
         field = NULL;
         vt_background_cleanup(&bg);
         const struct vt_metric_field *use;
         if (u.stage > 0 && p.metric_source == VT_METRIC_SOURCE_MESH) {
             if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK ||
-                (rc = mesh_background(m, vol, &mp, &bg, err)) != VT_OK)
+                (rc = vt_background_fit_mesh(m, vol, &mp, &bg, err)) != VT_OK)
                 goto fail;
             use = bg.field;
         } else {
-            if ((rc = stage_field(vol, &p, u.stage, &field, err)) != VT_OK)
+            if ((rc = vt_background_stage_field(vol, &p, u.stage, &field, err)) != VT_OK)
                 goto fail;
             use = field;
         }
@@ -1656,72 +792,5 @@ enum vt_status vt_adapt_mesh(struct vt_mesh *m, const struct vt_metric_field *fi
         return fail_message(rc, err);
     if (final)
         *final = u.st;
-    return VT_OK;
-}
-
-/* Adapted meshes hold more tets than a perfect unit mesh: measured on the
- * paper's sphere (TELM 2 to 20), 1.6 to 1.8 times the metric-volume count. */
-#define VT_TETS_PER_UNIT 2.0
-
-enum vt_status vt_adapt_estimate(const struct vt_volume *vol,
-                                 const struct vt_params *p_in, struct vt_estimate *out,
-                                 struct vt_error *err)
-{
-    struct vt_params p;
-    enum vt_status rc = job_params(vol, p_in, &p, err);
-    if (rc != VT_OK)
-        return rc;
-    double nvox = (double)vol->nx * vol->ny * vol->nz;
-    double hi[3];
-    vt_volume_box(vol, hi);
-    /* A unit mesh has one tet per sqrt(2)/12 of metric volume, the integral
-     * of sqrt(det M): a sum over the voxels of each stage's field (the
-     * finest stage decides). */
-    double unit = M_SQRT2 / 12.0,
-           vvox = vol->spacing_mm[0] * vol->spacing_mm[1] * vol->spacing_mm[2];
-    double metric_tets = 0;
-    for (int s = 0; s < vt_params_stage_count(&p); s++) {
-        struct vt_metric_field *f = NULL;
-        if ((rc = stage_field(vol, &p, s, &f, err)) != VT_OK)
-            return rc;
-        double sum = 0;
-        for (size_t i = 0; i < (size_t)nvox; i++) {
-            const float *m = &f->m[6 * i];
-            double mm[6] = {m[0], m[1], m[2], m[3], m[4], m[5]};
-            sum += sqrt(fmax(vt_sym3_det(mm), 0.0));
-        }
-        vt_metric_field_destroy(f);
-        metric_tets = fmax(metric_tets, sum * vvox / unit);
-    }
-    double grid_tets;
-    if (p.initial == VT_INITIAL_DUAL)
-        grid_tets = 6.0 * (vol->nx - 1) * (vol->ny - 1) * (double)(vol->nz - 1);
-    else
-        grid_tets = 6.0 * ceil(hi[0] / p.coarse_mm) * ceil(hi[1] / p.coarse_mm) *
-                    ceil(hi[2] / p.coarse_mm);
-    double expected = VT_TETS_PER_UNIT * metric_tets;
-    out->expected_tets = expected;
-    out->expected_nv = expected / 5.5;
-    /* The largest mesh of the run: the initial one, or the adapted one with
-     * the refinement overshoot of a phase (half as many again). */
-    double mesh_tets = fmax(grid_tets, 1.5 * expected);
-    /* volume 4 B + field 24 B per voxel; per tet: connectivity and
-     * adjacency 32 B, the quality and non-conformity caches, swap memo and
-     * visit marks 24 B, statistics and edge work arrays ~72 B (measured on
-     * the 100^3 dual grid on 2 threads: 837 MiB at peak, 884 MiB
-     * estimated); per vertex ~90 B. */
-    /* the length cache: two slots per edge (1.2 per tet), up to its cap */
-    double lcache = fmin(2.4 * mesh_tets, (double)((size_t)1 << VT_LSLOTS_MAX_LOG2)) *
-                    (double)sizeof(struct vt_len_slot);
-    /* a bulk coarsening pass (about 1.2 edges per tet, nearly all short on
-     * a dual grid): per slab worker, tet and vertex marks (a worker has no
-     * length cache) */
-    double workers = 0;
-    if (p.bulk_min > 0 && 1.2 * mesh_tets >= p.bulk_min) {
-        int nw = p.threads < VT_SLABS / 2 ? p.threads : VT_SLABS / 2;
-        workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / 5.5);
-    }
-    out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 128.0 + mesh_tets / 5.5 * 90.0 +
-                      lcache + workers;
     return VT_OK;
 }

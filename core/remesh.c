@@ -1,11 +1,6 @@
 /* What the operators share: context, background sampling, metric quality
- * and length, edge enumeration, and the cavity replacement that rewires
- * adjacency locally after every operation (see remesh.h).
- *
- * vt_cavity_apply() is the one place where topology changes: it checks,
- * before writing anything, that the new tets close up exactly against the
- * outside of the old set, so an operator that would tear or overlap the
- * mesh is refused instead of corrupting it.
+ * and length (see remesh.h).  The cavity replacement that rewires the
+ * adjacency after every operation is cavity.c.
  */
 #include "remesh.h"
 
@@ -19,21 +14,21 @@
 /* Empties the length cache. */
 static void lslot_clear(struct vt_remesh *r)
 {
-    for (size_t i = 0; r->lslot && i <= r->lslot_mask; i++)
-        r->lslot[i].a = r->lslot[i].b = VT_NONE;
+    for (size_t i = 0; r->cache.lslot && i <= r->cache.lslot_mask; i++)
+        r->cache.lslot[i].a = r->cache.lslot[i].b = VT_NONE;
 }
 
 enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
                               const struct vt_metric_field *field,
                               const struct vt_volume *vol, const struct vt_params *p)
 {
-    memset(r, 0, offsetof(struct vt_remesh, plan));
+    memset(r, 0, VT_REMESH_CLEARED);
     r->m = m;
     r->field = field;
     r->vol = vol;
     r->p = p;
     r->pass = 1;
-    if (!(r->fslot = malloc(VT_FSLOTS * sizeof *r->fslot)))
+    if (!(r->scratch.fslot = malloc(VT_FSLOTS * sizeof *r->scratch.fslot)))
         return VT_ENOMEM;
     enum vt_status st = vt_length_accel_init(&r->acc, field);
     if (st == VT_OK)
@@ -44,19 +39,19 @@ enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
 /* Frees what a worker owns as well: scratch, marks and length cache. */
 static void free_own(struct vt_remesh *r)
 {
-    free(r->tmark);
-    free(r->vmark);
+    free(r->scratch.tmark);
+    free(r->scratch.vmark);
     free(r->created);
-    free(r->ball);
-    free(r->ball2);
-    free(r->shell);
-    free(r->lslot);
-    free(r->fslot);
-    r->tmark = r->vmark = NULL;
-    r->created = r->ball = r->ball2 = r->shell = NULL;
-    r->lslot = NULL;
-    r->lslot_mask = 0;
-    r->fslot = NULL;
+    free(r->scratch.ball);
+    free(r->scratch.ball2);
+    free(r->scratch.shell);
+    free(r->cache.lslot);
+    free(r->scratch.fslot);
+    r->scratch.tmark = r->scratch.vmark = NULL;
+    r->created = r->scratch.ball = r->scratch.ball2 = r->scratch.shell = NULL;
+    r->cache.lslot = NULL;
+    r->cache.lslot_mask = 0;
+    r->scratch.fslot = NULL;
 }
 
 void vt_remesh_cleanup(struct vt_remesh *r)
@@ -65,30 +60,30 @@ void vt_remesh_cleanup(struct vt_remesh *r)
         return;
     vt_length_accel_cleanup(&r->acc);
     free_own(r);
-    free(r->vstamp);
-    free(r->vmoved);
-    free(r->vver);
-    free(r->vchange);
-    free(r->tswapfail);
-    free(r->tq);
-    free(r->tnc);
-    r->vstamp = r->vver = r->vchange = r->tswapfail = NULL;
-    r->vmoved = NULL;
-    r->tq = r->tnc = NULL;
-    r->tq_cap = 0;
+    free(r->cache.vstamp);
+    free(r->cache.vmoved);
+    free(r->cache.vver);
+    free(r->cache.vchange);
+    free(r->cache.tswapfail);
+    free(r->cache.tq);
+    free(r->cache.tnc);
+    r->cache.vstamp = r->cache.vver = r->cache.vchange = r->cache.tswapfail = NULL;
+    r->cache.vmoved = NULL;
+    r->cache.tq = r->cache.tnc = NULL;
+    r->cache.tq_cap = 0;
 }
 
 enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
                                      const struct vt_remesh *r)
 {
-    memcpy(w, r, offsetof(struct vt_remesh, plan));
+    memcpy(w, r, VT_REMESH_CLEARED);
     *wm = *r->m;
     wm->free_head = wm->free_tail = VT_NONE;
     wm->nt_free = 0;
     w->m = wm;
-    w->tmark = w->vmark = NULL;
-    w->tmark_cap = w->vmark_cap = 0;
-    w->tgen = w->vgen = 0;
+    w->scratch.tmark = w->scratch.vmark = NULL;
+    w->scratch.tmark_cap = w->scratch.vmark_cap = 0;
+    w->scratch.tgen = w->scratch.vgen = 0;
     w->record_created = false;
     w->created = NULL;
     w->ncreated = w->created_cap = 0;
@@ -96,13 +91,13 @@ enum vt_status vt_remesh_worker_init(struct vt_remesh *w, struct vt_mesh *wm,
     w->worker = true;
     w->deferred = false;
     w->box_lo = w->box_hi = NULL;
-    w->swap_memo_known = w->swap_memo_wrong = 0;
-    w->ball = w->ball2 = w->shell = NULL;
-    w->ball_cap = w->ball2_cap = w->shell_cap = 0;
-    w->lslot = NULL; /* see vt_remesh_length */
-    w->lslot_mask = 0;
-    w->fslot = malloc(VT_FSLOTS * sizeof *w->fslot);
-    if (!w->fslot) {
+    w->test.swap_memo_known = w->test.swap_memo_wrong = 0;
+    w->scratch.ball = w->scratch.ball2 = w->scratch.shell = NULL;
+    w->scratch.ball_cap = w->scratch.ball2_cap = w->scratch.shell_cap = 0;
+    w->cache.lslot = NULL; /* see vt_remesh_length */
+    w->cache.lslot_mask = 0;
+    w->scratch.fslot = malloc(VT_FSLOTS * sizeof *w->scratch.fslot);
+    if (!w->scratch.fslot) {
         vt_remesh_worker_cleanup(w);
         return VT_ENOMEM;
     }
@@ -136,33 +131,33 @@ vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head, vt_idx 
 
 enum vt_status vt_remesh_sync(struct vt_remesh *r)
 {
-    if (r->m->nv <= r->vstamp_cap)
+    if (r->m->nv <= r->cache.vstamp_cap)
         return VT_OK;
     vt_idx cap = r->m->nv_cap > r->m->nv ? r->m->nv_cap : r->m->nv;
-    uint32_t *s = realloc(r->vstamp, (size_t)cap * sizeof *s);
+    uint32_t *s = realloc(r->cache.vstamp, (size_t)cap * sizeof *s);
     if (!s)
         return VT_ENOMEM;
-    r->vstamp = s;
-    uint8_t *mv = realloc(r->vmoved, (size_t)cap);
+    r->cache.vstamp = s;
+    uint8_t *mv = realloc(r->cache.vmoved, (size_t)cap);
     if (!mv)
         return VT_ENOMEM; /* vstamp keeps its old size: all stay consistent */
-    r->vmoved = mv;
-    uint32_t *vv = realloc(r->vver, (size_t)cap * sizeof *vv);
+    r->cache.vmoved = mv;
+    uint32_t *vv = realloc(r->cache.vver, (size_t)cap * sizeof *vv);
     if (!vv)
         return VT_ENOMEM;
-    r->vver = vv;
-    uint32_t *vc = realloc(r->vchange, (size_t)cap * sizeof *vc);
+    r->cache.vver = vv;
+    uint32_t *vc = realloc(r->cache.vchange, (size_t)cap * sizeof *vc);
     if (!vc)
         return VT_ENOMEM;
-    r->vchange = vc;
+    r->cache.vchange = vc;
     /* unchanged so far: a vertex born of a split is stamped by the
      * vt_cavity_apply that gives it its tets */
-    memset(vc + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *vc);
-    memset(s + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *s);
-    memset(vv + r->vstamp_cap, 0, (size_t)(cap - r->vstamp_cap) * sizeof *vv);
+    memset(vc + r->cache.vstamp_cap, 0, (size_t)(cap - r->cache.vstamp_cap) * sizeof *vc);
+    memset(s + r->cache.vstamp_cap, 0, (size_t)(cap - r->cache.vstamp_cap) * sizeof *s);
+    memset(vv + r->cache.vstamp_cap, 0, (size_t)(cap - r->cache.vstamp_cap) * sizeof *vv);
     /* a new vertex counts as moved: no earlier length holds for it */
-    memset(mv + r->vstamp_cap, 1, (size_t)(cap - r->vstamp_cap));
-    r->vstamp_cap = cap;
+    memset(mv + r->cache.vstamp_cap, 1, (size_t)(cap - r->cache.vstamp_cap));
+    r->cache.vstamp_cap = cap;
     return VT_OK;
 }
 
@@ -172,29 +167,29 @@ enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap_out)
     enum vt_status st = vt_mesh_compact(r->m, &vmap, &tmap);
     if (st != VT_OK)
         return st;
-    if (r->tq) /* tmap is increasing on the live tets too */
+    if (r->cache.tq) /* tmap is increasing on the live tets too */
         for (vt_idx t = 0; t < nt_old; t++)
             if (tmap[t] != VT_NONE) {
-                r->tq[tmap[t]] = r->tq[t];
-                r->tnc[tmap[t]] = r->tnc[t];
-                r->tswapfail[tmap[t]] = 0;
+                r->cache.tq[tmap[t]] = r->cache.tq[t];
+                r->cache.tnc[tmap[t]] = r->cache.tnc[t];
+                r->cache.tswapfail[tmap[t]] = 0;
             }
     free(tmap);
     /* vmap is increasing on the live vertices: compact the flags in place */
-    vt_idx n = nv_old < r->vstamp_cap ? nv_old : r->vstamp_cap, covered = 0;
+    vt_idx n = nv_old < r->cache.vstamp_cap ? nv_old : r->cache.vstamp_cap, covered = 0;
     for (vt_idx v = 0; v < n; v++)
         if (vmap[v] != VT_NONE) {
-            r->vstamp[vmap[v]] = r->vstamp[v];
-            r->vmoved[vmap[v]] = r->vmoved[v];
+            r->cache.vstamp[vmap[v]] = r->cache.vstamp[v];
+            r->cache.vmoved[vmap[v]] = r->cache.vmoved[v];
             covered = vmap[v] + 1;
         }
     /* vertices beyond what was covered are new to the flags (sync) */
-    r->vstamp_cap = covered;
+    r->cache.vstamp_cap = covered;
     /* the cache is keyed by vertex ids, which have changed */
-    memset(r->vver, 0, (size_t)covered * sizeof *r->vver);
+    memset(r->cache.vver, 0, (size_t)covered * sizeof *r->cache.vver);
     lslot_clear(r);
     /* and so are the swap failures */
-    memset(r->vchange, 0, (size_t)covered * sizeof *r->vchange);
+    memset(r->cache.vchange, 0, (size_t)covered * sizeof *r->cache.vchange);
     if (vmap_out)
         *vmap_out = vmap;
     else
@@ -204,8 +199,8 @@ enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap_out)
 
 void vt_remesh_clear_moved(struct vt_remesh *r)
 {
-    if (r->vstamp_cap)
-        memset(r->vmoved, 0, (size_t)r->vstamp_cap);
+    if (r->cache.vstamp_cap)
+        memset(r->cache.vmoved, 0, (size_t)r->cache.vstamp_cap);
 }
 
 /* Grows a mark array to cover n entries (new entries unmarked). */
@@ -223,14 +218,14 @@ static enum vt_status grow_marks(uint32_t **marks, vt_idx *cap, vt_idx n)
     return VT_OK;
 }
 
-/* Starts a new tet-mark generation covering every tet slot. */
-static enum vt_status tmark_begin(struct vt_remesh *r)
+enum vt_status vt_remesh_tmark_begin(struct vt_remesh *r)
 {
-    if (grow_marks(&r->tmark, &r->tmark_cap, r->m->nt) != VT_OK)
+    if (grow_marks(&r->scratch.tmark, &r->scratch.tmark_cap, r->m->nt) != VT_OK)
         return VT_ENOMEM;
-    if (++r->tgen == 0) {
-        memset(r->tmark, 0, (size_t)r->tmark_cap * sizeof *r->tmark);
-        r->tgen = 1;
+    if (++r->scratch.tgen == 0) {
+        memset(r->scratch.tmark, 0,
+               (size_t)r->scratch.tmark_cap * sizeof *r->scratch.tmark);
+        r->scratch.tgen = 1;
     }
     return VT_OK;
 }
@@ -239,23 +234,23 @@ int vt_remesh_ball_visit(struct vt_remesh *r, vt_idx v, bool (*visit)(void *, vt
                          void *ctx)
 {
     const struct vt_mesh *m = r->m;
-    if (tmark_begin(r) != VT_OK)
+    if (vt_remesh_tmark_begin(r) != VT_OK)
         return -1;
     vt_idx t0 = m->v2t[v];
     if (t0 == VT_NONE)
         return 0;
-    if (r->ball_cap < 64) {
-        vt_idx *p = realloc(r->ball, 64 * sizeof *p);
+    if (r->scratch.ball_cap < 64) {
+        vt_idx *p = realloc(r->scratch.ball, 64 * sizeof *p);
         if (!p)
             return -1;
-        r->ball = p;
-        r->ball_cap = 64;
+        r->scratch.ball = p;
+        r->scratch.ball_cap = 64;
     }
     /* The walk's arrays in locals: the stores into the marks and the ball
      * could otherwise alias them, and every step would load them again. */
     const vt_idx *tv = m->tv, *tadj = m->tadj;
-    uint32_t *mark = r->tmark, gen = r->tgen;
-    vt_idx *ball = r->ball;
+    uint32_t *mark = r->scratch.tmark, gen = r->scratch.tgen;
+    vt_idx *ball = r->scratch.ball;
     int n = 0;
     ball[n++] = t0;
     mark[t0] = gen;
@@ -272,12 +267,12 @@ int vt_remesh_ball_visit(struct vt_remesh *r, vt_idx v, bool (*visit)(void *, vt
             vt_idx u = (vt_idx)((uint32_t)a >> 2); /* a >= 0: a / 4 */
             if (mark[u] == gen)
                 continue;
-            if (n == r->ball_cap) {
-                vt_idx *p = realloc(ball, 2 * (size_t)r->ball_cap * sizeof *p);
+            if (n == r->scratch.ball_cap) {
+                vt_idx *p = realloc(ball, 2 * (size_t)r->scratch.ball_cap * sizeof *p);
                 if (!p)
                     return -1;
-                r->ball = ball = p;
-                r->ball_cap *= 2;
+                r->scratch.ball = ball = p;
+                r->scratch.ball_cap *= 2;
             }
             mark[u] = gen;
             ball[n++] = u;
@@ -295,11 +290,12 @@ int vt_remesh_ball(struct vt_remesh *r, vt_idx v)
 
 enum vt_status vt_remesh_vmark_begin(struct vt_remesh *r)
 {
-    if (grow_marks(&r->vmark, &r->vmark_cap, r->m->nv) != VT_OK)
+    if (grow_marks(&r->scratch.vmark, &r->scratch.vmark_cap, r->m->nv) != VT_OK)
         return VT_ENOMEM;
-    if (++r->vgen == 0) {
-        memset(r->vmark, 0, (size_t)r->vmark_cap * sizeof *r->vmark);
-        r->vgen = 1;
+    if (++r->scratch.vgen == 0) {
+        memset(r->scratch.vmark, 0,
+               (size_t)r->scratch.vmark_cap * sizeof *r->scratch.vmark);
+        r->scratch.vgen = 1;
     }
     return VT_OK;
 }
@@ -307,15 +303,9 @@ enum vt_status vt_remesh_vmark_begin(struct vt_remesh *r)
 void vt_remesh_new_pass(struct vt_remesh *r)
 {
     if (++r->pass == 0) {
-        memset(r->vstamp, 0, (size_t)r->vstamp_cap * sizeof *r->vstamp);
+        memset(r->cache.vstamp, 0, (size_t)r->cache.vstamp_cap * sizeof *r->cache.vstamp);
         r->pass = 1;
     }
-}
-
-static void touch(struct vt_remesh *r, vt_idx v)
-{
-    if (v < r->vstamp_cap)
-        r->vstamp[v] = r->pass;
 }
 
 void vt_remesh_sample_vertex(struct vt_remesh *r, vt_idx v)
@@ -325,24 +315,23 @@ void vt_remesh_sample_vertex(struct vt_remesh *r, vt_idx v)
     r->m->val[v] = r->vol ? vt_volume_sample(r->vol, p) : 0.0f;
 }
 
-/* Makes the cache cover n tet slots. */
-static enum vt_status grow_tq(struct vt_remesh *r, vt_idx n)
+enum vt_status vt_remesh_cover_tets(struct vt_remesh *r, vt_idx n)
 {
-    if (n <= r->tq_cap)
+    if (n <= r->cache.tq_cap)
         return VT_OK;
-    vt_idx nc = n > 2 * r->tq_cap ? n : 2 * r->tq_cap;
-    double *p = vt_big_realloc(r->tq, (size_t)nc * sizeof *p);
+    vt_idx nc = n > 2 * r->cache.tq_cap ? n : 2 * r->cache.tq_cap;
+    double *p = vt_big_realloc(r->cache.tq, (size_t)nc * sizeof *p);
     if (!p)
         return VT_ENOMEM;
-    r->tq = p;
-    if (!(p = vt_big_realloc(r->tnc, (size_t)nc * sizeof *p)))
+    r->cache.tq = p;
+    if (!(p = vt_big_realloc(r->cache.tnc, (size_t)nc * sizeof *p)))
         return VT_ENOMEM; /* tq_cap unchanged: tq is only larger than needed */
-    r->tnc = p;
-    uint32_t *f = vt_big_realloc(r->tswapfail, (size_t)nc * sizeof *f);
+    r->cache.tnc = p;
+    uint32_t *f = vt_big_realloc(r->cache.tswapfail, (size_t)nc * sizeof *f);
     if (!f)
         return VT_ENOMEM;
-    r->tswapfail = f;
-    r->tq_cap = nc;
+    r->cache.tswapfail = f;
+    r->cache.tq_cap = nc;
     return VT_OK;
 }
 
@@ -352,9 +341,9 @@ static void refresh_chunk(void *ctx, int64_t c, int64_t begin, int64_t end)
     const struct vt_mesh *m = r->m;
     (void)c;
     for (vt_idx t = (vt_idx)begin; t < (vt_idx)end; t++) {
-        r->tq[t] = vt_mesh_tet_live(m, t) ? vt_remesh_tet_quality(m, t) : NAN;
-        r->tnc[t] = -1;
-        r->tswapfail[t] = 0;
+        r->cache.tq[t] = vt_mesh_tet_live(m, t) ? vt_remesh_tet_quality(m, t) : NAN;
+        r->cache.tnc[t] = -1;
+        r->cache.tswapfail[t] = 0;
     }
 }
 
@@ -362,7 +351,8 @@ enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r)
 {
     const struct vt_mesh *m = r->m;
     vt_idx n = m->nt_cap > m->nt ? m->nt_cap : m->nt;
-    enum vt_status st = grow_tq(r, n > 0 ? n : 1); /* tq != NULL: the cache is on */
+    enum vt_status st =
+        vt_remesh_cover_tets(r, n > 0 ? n : 1); /* tq != NULL: the cache is on */
     if (st != VT_OK)
         return st;
     /* each tet on its own: any thread count gives the same values */
@@ -380,7 +370,7 @@ double vt_remesh_quality(const struct vt_mesh *m, vt_idx a, vt_idx b, vt_idx c, 
 static struct vt_len_slot *lslot_of(const struct vt_remesh *r, vt_idx a, vt_idx b)
 {
     uint64_t h = ((uint64_t)(uint32_t)a << 32 | (uint32_t)b) * 0x9E3779B97F4A7C15ull;
-    return &r->lslot[(size_t)(h ^ (h >> 31)) & r->lslot_mask];
+    return &r->cache.lslot[(size_t)(h ^ (h >> 31)) & r->cache.lslot_mask];
 }
 
 /* Edge ab as the cache keys it: a < b. */
@@ -395,12 +385,12 @@ static void edge_key(vt_idx *a, vt_idx *b)
 
 bool vt_remesh_length_cached(const struct vt_remesh *r, vt_idx a, vt_idx b, double *len)
 {
-    if (!r->lslot)
+    if (!r->cache.lslot)
         return false;
     edge_key(&a, &b);
     const struct vt_len_slot *s = lslot_of(r, a, b);
-    if (s->a != a || s->b != b || b >= r->vstamp_cap || s->va != r->vver[a] ||
-        s->vb != r->vver[b])
+    if (s->a != a || s->b != b || b >= r->cache.vstamp_cap || s->va != r->cache.vver[a] ||
+        s->vb != r->cache.vver[b])
         return false;
     *len = s->len;
     return true;
@@ -409,9 +399,10 @@ bool vt_remesh_length_cached(const struct vt_remesh *r, vt_idx a, vt_idx b, doub
 void vt_remesh_length_store(struct vt_remesh *r, vt_idx a, vt_idx b, double len)
 {
     edge_key(&a, &b);
-    if (!r->lslot || b >= r->vstamp_cap)
+    if (!r->cache.lslot || b >= r->cache.vstamp_cap)
         return; /* no cache, or not covered by the move counts yet (sync) */
-    *lslot_of(r, a, b) = (struct vt_len_slot){a, b, r->vver[a], r->vver[b], len};
+    *lslot_of(r, a, b) =
+        (struct vt_len_slot){a, b, r->cache.vver[a], r->cache.vver[b], len};
 }
 
 double vt_remesh_length(struct vt_remesh *r, vt_idx a, vt_idx b)
@@ -430,505 +421,14 @@ enum vt_status vt_remesh_length_cache_fit(struct vt_remesh *r, int64_t ne)
     while (lg < VT_LSLOTS_MAX_LOG2 && ((int64_t)1 << lg) < 2 * ne)
         lg++;
     size_t n = (size_t)1 << lg;
-    if (r->lslot && n <= r->lslot_mask + 1)
+    if (r->cache.lslot && n <= r->cache.lslot_mask + 1)
         return VT_OK;
     struct vt_len_slot *p = vt_big_malloc(n * sizeof *p);
     if (!p)
         return VT_ENOMEM;
-    free(r->lslot);
-    r->lslot = p;
-    r->lslot_mask = n - 1;
+    free(r->cache.lslot);
+    r->cache.lslot = p;
+    r->cache.lslot_mask = n - 1;
     lslot_clear(r);
     return VT_OK;
-}
-
-static void sort3(vt_idx k[3])
-{
-    vt_idx x;
-    if (k[0] > k[1])
-        x = k[0], k[0] = k[1], k[1] = x;
-    if (k[1] > k[2])
-        x = k[1], k[1] = k[2], k[2] = x;
-    if (k[0] > k[1])
-        x = k[0], k[0] = k[1], k[1] = x;
-}
-
-static void tet_face_key(const vt_idx *tv, int f, vt_idx k[3])
-{
-    k[0] = tv[VT_FACE[f][0]];
-    k[1] = tv[VT_FACE[f][1]];
-    k[2] = tv[VT_FACE[f][2]];
-    sort3(k);
-}
-
-/* The table slot of face key k: its entry, or the empty slot where it
- * goes (nslot a power of two, never full). */
-static struct vt_face_slot *face_slot(struct vt_face_slot *hs, int nslot,
-                                      const vt_idx k[3])
-{
-    uint32_t h = (uint32_t)k[0] * 0x9E3779B1u ^ (uint32_t)k[1] * 0x85EBCA77u ^
-                 (uint32_t)k[2] * 0xC2B2AE3Du;
-    for (uint32_t s = (h ^ h >> 15) & (uint32_t)(nslot - 1);;
-         s = (s + 1) & (uint32_t)(nslot - 1)) {
-        struct vt_face_slot *e = &hs[s];
-        if (e->n < 0 || (e->k[0] == k[0] && e->k[1] == k[1] && e->k[2] == k[2]))
-            return e;
-    }
-}
-
-/* Whether face k belongs to a live tet outside the cavity (its tets carry
- * the current tet mark). */
-static bool face_outside(struct vt_remesh *r, const vt_idx k[3])
-{
-    struct vt_mesh *m = r->m;
-    if (m->v2t[k[0]] == VT_NONE)
-        return false;
-    int n = vt_mesh_ball(m, k[0], &r->ball2, &r->ball2_cap); /* rare: boundary only */
-    for (int i = 0; i < n; i++) {
-        vt_idx t = r->ball2[i];
-        if (r->tmark[t] == r->tgen)
-            continue;
-        int hits = 0;
-        for (int j = 0; j < 4; j++)
-            hits += m->tv[4 * t + j] == k[1] || m->tv[4 * t + j] == k[2];
-        if (hits == 2)
-            return true;
-    }
-    return n < 0; /* allocation failure: refuse, to be safe */
-}
-
-static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int nold,
-                                   const vt_idx *new_tv, int nnew, const double *newq,
-                                   int nf);
-
-static bool in_box(const double *x, const double lo[3], const double hi[3])
-{
-    return x[0] >= lo[0] && x[0] <= hi[0] && x[1] >= lo[1] && x[1] <= hi[1] &&
-           x[2] >= lo[2] && x[2] <= hi[2];
-}
-
-bool vt_cavity_within(const struct vt_mesh *m, const vt_idx *old, int nold,
-                      const double lo[3], const double hi[3])
-{
-    for (int i = 0; i < nold; i++)
-        for (int k = 0; k < 4; k++)
-            if (!in_box(&m->xyz[3 * m->tv[4 * old[i] + k]], lo, hi))
-                return false;
-    /* a neighbour across face f shares that face's three vertices, just
-     * checked: only its own fourth one, opposite its face (slot a), is new */
-    for (int i = 0; i < nold; i++)
-        for (int f = 0; f < 4; f++) {
-            vt_idx a = m->tadj[4 * old[i] + f];
-            if (a != VT_NONE && !in_box(&m->xyz[3 * m->tv[a]], lo, hi))
-                return false;
-        }
-    return true;
-}
-
-enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
-                               const vt_idx *new_tv, int nnew, const double *newq)
-{
-    struct vt_mesh *m = r->m;
-    if (nold > VT_CAVITY_MAX || nnew > VT_CAVITY_MAX)
-        return VT_EINVALIDMESH;
-    if (r->box_lo && !vt_cavity_within(m, old, nold, r->box_lo, r->box_hi)) {
-        r->deferred = true;
-        return VT_EINVALIDMESH;
-    }
-    /* mark the old tets: a face whose neighbour is unmarked is outer */
-    if (tmark_begin(r) != VT_OK)
-        return VT_ENOMEM;
-    for (int i = 0; i < nold; i++)
-        r->tmark[old[i]] = r->tgen;
-    int nf = 0;
-    for (int i = 0; i < nold; i++)
-        for (int f = 0; f < 4; f++) {
-            vt_idx a = m->tadj[4 * old[i] + f];
-            if (a == VT_NONE || r->tmark[a / 4] == r->tgen)
-                continue;
-            tet_face_key(&m->tv[4 * old[i]], f, r->faces[nf].k);
-            r->faces[nf].outer = a;
-            r->faces[nf].used = 0;
-            nf++;
-        }
-    /* Every face key, outer and new, in one open-addressing table sized
-     * for this cavity: an outer face must be matched by exactly one new
-     * face, a face not on the outside by a second new face (internal) or
-     * by none (then it must be a box face no outer tet holds). */
-    int nslot = 16;
-    while (nslot < 2 * (nf + 4 * nnew))
-        nslot *= 2;
-    struct vt_face_slot *hs = r->fslot;
-    for (int s = 0; s < nslot; s++)
-        hs[s].n = -1;
-    for (int j = 0; j < nf; j++) {
-        struct vt_face_slot *h = face_slot(hs, nslot, r->faces[j].k);
-        if (h->n >= 0)
-            return VT_EINVALIDMESH; /* the same face outside twice */
-        *h = (struct vt_face_slot){
-            {r->faces[j].k[0], r->faces[j].k[1], r->faces[j].k[2]}, j, 0, {-1, -1}};
-    }
-    vt_idx *keys = r->newkeys;
-    for (int i = 0; i < 4 * nnew; i++) {
-        vt_idx *k = &keys[3 * i];
-        tet_face_key(&new_tv[4 * (i / 4)], i % 4, k);
-        struct vt_face_slot *h = face_slot(hs, nslot, k);
-        if (h->n < 0)
-            *h = (struct vt_face_slot){{k[0], k[1], k[2]}, -1, 0, {-1, -1}};
-        if (h->n == 2)
-            return VT_EINVALIDMESH; /* a face in three tets */
-        h->face[h->n++] = i;
-    }
-    /* newadj[4i+f]: >= 0 outer slot, -2 - (4j+g) internal, VT_NONE boundary. */
-    for (int i = 0; i < 4 * nnew; i++) {
-        const vt_idx *k = &keys[3 * i];
-        const struct vt_face_slot *h = face_slot(hs, nslot, k);
-        if (h->outer >= 0) {
-            if (h->n != 1)
-                return VT_EINVALIDMESH;
-            r->faces[h->outer].used = 1;
-            r->newadj[i] = r->faces[h->outer].outer;
-        } else if (h->n == 2) {
-            r->newadj[i] = -2 - h->face[h->face[0] == i];
-        } else {
-            uint8_t common = m->vbnd[k[0]] & m->vbnd[k[1]] & m->vbnd[k[2]];
-            if (!common || face_outside(r, k))
-                return VT_EINVALIDMESH;
-            r->newadj[i] = VT_NONE;
-        }
-    }
-    for (int j = 0; j < nf; j++)
-        if (r->faces[j].used != 1)
-            return VT_EINVALIDMESH;
-    return cavity_write(r, old, nold, new_tv, nnew, newq, nf);
-}
-
-/* The write half of a cavity rewrite, once r->newadj holds the new tets'
- * adjacency (as vt_cavity_apply codes it) and r->faces[0..nf) the outer
- * faces in the order of the old tets and their faces. */
-static enum vt_status cavity_write(struct vt_remesh *r, const vt_idx *old, int nold,
-                                   const vt_idx *new_tv, int nnew, const double *newq,
-                                   int nf)
-{
-    struct vt_mesh *m = r->m;
-    /* Checked: now write.  Reserve first so that nothing can fail midway;
-     * free before adding so that the new tets reuse the slots.  The new
-     * tets take free slots first (vt_mesh_add_tet pops the free list), so
-     * only those beyond the free ones and the old ones need new room: a
-     * swap on a full 5.8 M-tet grid must not double its arrays. */
-    int64_t extra = (int64_t)nnew - nold - (int64_t)m->nt_free;
-    if (extra > 0 && r->worker) {
-        r->deferred = true;
-        return VT_EINVALIDMESH;
-    }
-    vt_idx need = m->nt + (vt_idx)(extra > 0 ? extra : 0);
-    if (vt_remesh_vmark_begin(r) != VT_OK || /* for the v2t repair below */
-        vt_mesh_reserve(m, m->nv, need) != VT_OK || (r->tq && grow_tq(r, need) != VT_OK))
-        return VT_ENOMEM;
-    if (r->record_created && r->ncreated + nnew > r->created_cap) {
-        int64_t nc = 2 * (r->ncreated + nnew) + 256;
-        vt_idx *p = realloc(r->created, (size_t)nc * sizeof *p);
-        if (!p)
-            return VT_ENOMEM;
-        r->created = p;
-        r->created_cap = nc;
-    }
-    vt_idx oldv[4 * VT_CAVITY_MAX];
-    int noldv = 0;
-    for (int i = 0; i < nold; i++) {
-        for (int k = 0; k < 4; k++)
-            oldv[noldv++] = m->tv[4 * old[i] + k];
-        vt_mesh_free_tet(m, old[i]);
-    }
-    /* the swap memo: every vertex of an old tet (a collapse drops tets
-     * whose other vertices need not appear in any new one) and the new
-     * vertex of a split */
-    r->clock++;
-    for (int i = 0; i < noldv; i++)
-        vt_remesh_changed(r, oldv[i]);
-    for (int i = 0; i < 4 * nnew; i++)
-        vt_remesh_changed(r, new_tv[i]);
-    vt_idx ids[VT_CAVITY_MAX];
-    for (int i = 0; i < nnew; i++) {
-        vt_mesh_add_tet(m, &new_tv[4 * i], &ids[i]); /* capacity reserved above */
-        if (r->tq) {
-            r->tq[ids[i]] = newq ? newq[i] : vt_remesh_tet_quality(m, ids[i]);
-            r->tnc[ids[i]] = -1;
-            r->tswapfail[ids[i]] = 0;
-        }
-        if (r->record_created)
-            r->created[r->ncreated++] = ids[i];
-    }
-    for (int i = 0; i < nnew; i++)
-        for (int f = 0; f < 4; f++) {
-            vt_idx a = r->newadj[4 * i + f];
-            vt_idx slot = 4 * ids[i] + f;
-            if (a == VT_NONE) {
-                m->tadj[slot] = VT_NONE;
-            } else if (a >= 0) {
-                m->tadj[slot] = a;
-                m->tadj[a] = slot;
-            } else {
-                int pj = -2 - a;
-                m->tadj[slot] = 4 * ids[pj / 4] + pj % 4;
-            }
-            touch(r, new_tv[4 * i + f]);
-        }
-    /* Vertices of the old tets whose v2t died: point them at the outer
-     * neighbour of the first outer face that holds them (marked pending,
-     * then one walk over the faces). */
-    int npending = 0;
-    for (int i = 0; i < noldv; i++) {
-        vt_idx v = oldv[i];
-        if (m->vflag[v] & VT_VDEAD)
-            continue;
-        vt_idx t = m->v2t[v];
-        if (t != VT_NONE && vt_mesh_tet_live(m, t) &&
-            (m->tv[4 * t] == v || m->tv[4 * t + 1] == v || m->tv[4 * t + 2] == v ||
-             m->tv[4 * t + 3] == v))
-            continue;
-        m->v2t[v] = VT_NONE;
-        r->vmark[v] = r->vgen;
-        npending++;
-    }
-    for (int j = 0; j < nf && npending > 0; j++)
-        for (int c = 0; c < 3; c++) {
-            vt_idx v = r->faces[j].k[c];
-            if (r->vmark[v] == r->vgen && m->v2t[v] == VT_NONE) {
-                m->v2t[v] = r->faces[j].outer / 4;
-                npending--;
-            }
-        }
-    return VT_OK;
-}
-
-static bool holds(const vt_idx *tv, vt_idx v)
-{
-    return tv[0] == v || tv[1] == v || tv[2] == v || tv[3] == v;
-}
-
-static int index_in(const vt_idx *tv, vt_idx v)
-{
-    return tv[0] == v ? 0 : tv[1] == v ? 1 : tv[2] == v ? 2 : 3;
-}
-
-enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
-                                        const struct vt_cavity_plan *pl, vt_idx a,
-                                        vt_idx b)
-{
-    struct vt_mesh *m = r->m;
-    const vt_idx *old = pl->old;
-    int nold = pl->nold, nnew = pl->nnew;
-    if (nold > VT_CAVITY_MAX || nnew > VT_CAVITY_MAX)
-        return VT_EINVALIDMESH;
-    /* The outer faces, in vt_cavity_apply's order: the cavity is a's ball,
-     * so a neighbour is outside exactly when it does not hold a. */
-    int nf = 0;
-    for (int i = 0; i < nold; i++)
-        for (int f = 0; f < 4; f++) {
-            vt_idx o = m->tadj[4 * old[i] + f];
-            if (o == VT_NONE || holds(&m->tv[4 * (o / 4)], a))
-                continue;
-            for (int c = 0; c < 3; c++)
-                r->faces[nf].k[c] = m->tv[4 * old[i] + VT_FACE[f][c]];
-            r->faces[nf].outer = o;
-            nf++;
-        }
-    /* New tet j is old tet src[j] (the j-th not holding b) with a turned
-     * into b, its vertices in the same places: across face f it meets
-     * - what the old tet met, when that is outside, the box, or another
-     *   surviving tet (then that tet's new self);
-     * - through a dying tet T = abxy (its face opposite b), the neighbour of
-     *   T's face opposite a, which is outside or the box.
-     * A dying tet whose face opposite b is on the box while its face
-     * opposite a has an outside neighbour would leave that face unmatched:
-     * refused, as vt_cavity_apply refuses it.  So is a face (a x y) on the
-     * box whose image (b x y) an outside tet already holds. */
-    vt_idx src[VT_CAVITY_MAX];
-    int nsrc = 0;
-    bool marked = false;
-    for (int i = 0; i < nold; i++) {
-        const vt_idx *tv = &m->tv[4 * old[i]];
-        if (!holds(tv, b)) {
-            src[nsrc++] = old[i];
-            continue;
-        }
-        if (m->tadj[4 * old[i] + index_in(tv, b)] == VT_NONE &&
-            m->tadj[4 * old[i] + index_in(tv, a)] != VT_NONE)
-            return VT_EINVALIDMESH;
-    }
-    if (nsrc != nnew)
-        return VT_EINVALIDMESH;
-    for (int j = 0; j < nnew; j++)
-        for (int f = 0; f < 4; f++) {
-            vt_idx o = m->tadj[4 * src[j] + f];
-            vt_idx *na = &r->newadj[4 * j + f];
-            if (o == VT_NONE) {
-                *na = VT_NONE;
-                if (m->tv[4 * src[j] + f] == a)
-                    continue; /* the face without a: unchanged */
-                vt_idx k[3];
-                tet_face_key(&pl->newtv[4 * j], f, k);
-                if (!marked) {
-                    if (tmark_begin(r) != VT_OK)
-                        return VT_ENOMEM;
-                    for (int i = 0; i < nold; i++)
-                        r->tmark[old[i]] = r->tgen;
-                    marked = true;
-                }
-                if (face_outside(r, k))
-                    return VT_EINVALIDMESH;
-                continue;
-            }
-            const vt_idx *ot = &m->tv[4 * (o / 4)];
-            if (!holds(ot, a)) {
-                *na = o;
-            } else if (holds(ot, b)) {
-                *na = m->tadj[o - o % 4 + index_in(ot, a)];
-            } else {
-                int jj = 0;
-                while (src[jj] != o / 4)
-                    jj++;
-                *na = -2 - (4 * jj + o % 4);
-            }
-        }
-    return cavity_write(r, old, nold, pl->newtv, nnew, pl->q, nf);
-}
-
-/* vt_mesh_edges() in steps: the tets in one slice per thread, every edge
- * bucketed under its smaller vertex (a counting sort whose slices fill
- * their own parts of each bucket), then each bucket sorted and
- * deduplicated.  The result is the sorted set of edges, the same for any
- * slicing. */
-struct edges_job {
-    const struct vt_mesh *m;
-    int64_t **cnt;  /* per slice, per vertex: count, then fill place */
-    int64_t *start; /* bucket v is [start[v], start[v + 1]) */
-    vt_idx *other;  /* the larger ends */
-    int64_t *out;   /* distinct edges of bucket v, then where they go */
-    vt_idx *pairs;
-    bool fill; /* edges_scan: fill the buckets (else count) */
-};
-
-static const int EDGE[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
-
-/* Over slice s of the tets: counts each edge in its bucket, or (fill)
- * writes its larger end at the slice's next place in the bucket. */
-static void edges_scan(void *ctx, int64_t s, int64_t begin, int64_t end)
-{
-    struct edges_job *x = ctx;
-    const struct vt_mesh *m = x->m;
-    int64_t *cnt = x->cnt[s];
-    for (int64_t t = begin; t < end; t++) {
-        if (!vt_mesh_tet_live(m, (vt_idx)t))
-            continue;
-        for (int e = 0; e < 6; e++) {
-            vt_idx a = m->tv[4 * t + EDGE[e][0]], b = m->tv[4 * t + EDGE[e][1]];
-            if (x->fill)
-                x->other[cnt[a < b ? a : b]++] = a < b ? b : a;
-            else
-                cnt[a < b ? a : b]++;
-        }
-    }
-}
-
-static void edges_dedup(void *ctx, int64_t c, int64_t begin, int64_t end)
-{
-    struct edges_job *x = ctx;
-    (void)c;
-    vt_idx *o = x->other;
-    for (int64_t v = begin; v < end; v++) {
-        /* Insertion into the sorted distinct prefix o[lo, k), which never
-         * passes the entry read (k <= i): a bucket holds each of its few
-         * distinct ends once per tet around the edge (about 35 entries for
-         * 7 ends in a grid), so dropping repeats as they come saves most
-         * of the shifting of a plain insertion sort. */
-        int64_t lo = x->start[v], hi = x->start[v + 1], k = lo;
-        for (int64_t i = lo; i < hi; i++) {
-            vt_idx y = o[i];
-            int64_t j = k;
-            while (j > lo && o[j - 1] > y)
-                j--;
-            if (j > lo && o[j - 1] == y)
-                continue;
-            for (int64_t q = k; q > j; q--)
-                o[q] = o[q - 1];
-            o[j] = y;
-            k++;
-        }
-        x->out[v] = k - lo;
-    }
-}
-
-static void edges_write(void *ctx, int64_t c, int64_t begin, int64_t end)
-{
-    struct edges_job *x = ctx;
-    (void)c;
-    for (int64_t v = begin; v < end; v++) {
-        int64_t o = x->out[v], n = x->out[v + 1] - o;
-        for (int64_t i = 0; i < n; i++) {
-            x->pairs[2 * (o + i)] = (vt_idx)v;
-            x->pairs[2 * (o + i) + 1] = x->other[x->start[v] + i];
-        }
-    }
-}
-
-enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
-                                     vt_idx **pairs_out, int64_t *ne_out)
-{
-    int ns = nthreads < 1 ? 1 : nthreads > 64 ? 64 : nthreads;
-    int64_t nv = m->nv, slice = ((int64_t)m->nt + ns - 1) / ns;
-    if (slice < 1)
-        slice = 1;
-    ns = (int)vt_parallel_nchunks(m->nt, slice);
-    int64_t *cnt[64] = {NULL};
-    struct edges_job x = {m, cnt, NULL, NULL, NULL, NULL, false};
-    enum vt_status rc = VT_ENOMEM;
-    x.start = malloc(((size_t)nv + 1) * sizeof *x.start);
-    x.out = malloc(((size_t)nv + 1) * sizeof *x.out);
-    x.other = vt_big_malloc(((size_t)6 * m->nt + 1) * sizeof *x.other);
-    if (!x.start || !x.out || !x.other)
-        goto done;
-    for (int s = 0; s < ns; s++)
-        if (!(cnt[s] = calloc((size_t)nv + 1, sizeof *cnt[s])))
-            goto done;
-    vt_parallel_for(ns, m->nt, slice, edges_scan, &x);
-    int64_t total = 0;
-    for (int64_t v = 0; v < nv; v++) {
-        x.start[v] = total;
-        for (int s = 0; s < ns; s++) {
-            int64_t c = cnt[s][v];
-            cnt[s][v] = total;
-            total += c;
-        }
-    }
-    x.start[nv] = total;
-    x.fill = true;
-    vt_parallel_for(ns, m->nt, slice, edges_scan, &x);
-    vt_parallel_for(nthreads, nv, 65536, edges_dedup, &x);
-    int64_t ne = 0;
-    for (int64_t v = 0; v < nv; v++) {
-        int64_t c = x.out[v];
-        x.out[v] = ne;
-        ne += c;
-    }
-    x.out[nv] = ne;
-    if (!(x.pairs = vt_big_malloc(((size_t)2 * ne + 2) * sizeof *x.pairs)))
-        goto done;
-    vt_parallel_for(nthreads, nv, 65536, edges_write, &x);
-    *pairs_out = x.pairs;
-    *ne_out = ne;
-    rc = VT_OK;
-done:
-    for (int s = 0; s < ns; s++)
-        free(cnt[s]);
-    free(x.start);
-    free(x.out);
-    free(x.other);
-    return rc;
-}
-
-enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_t *ne_out)
-{
-    return vt_mesh_edges_threads(m, 1, pairs_out, ne_out);
 }

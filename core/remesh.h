@@ -16,22 +16,19 @@
 #define VT_REMESH_H
 
 #include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
 
-#include "lenaccel.h"
+#include "cavity.h"
+#include "edgelength.h"
 #include "mesh.h"
 #include "metric.h"
 #include "params.h"
 #include "volume.h"
 
-struct vt_stats;
-
 /* The collapse acceptance floor: a collapse may not leave a tet of quality
  * below min(VT_COLLAPSE_QFLOOR, worst quality it replaces). */
 #define VT_COLLAPSE_QFLOOR 0.05
-
-/* Most tets a cavity may hold; larger balls are left alone. */
-#define VT_CAVITY_MAX 512
 
 /* A remembered integrated length: edge (a < b), and the move counts of its
  * ends when it was measured. */
@@ -48,43 +45,9 @@ struct vt_len_slot {
 #define VT_LSLOTS_MIN_LOG2 12
 #define VT_LSLOTS_MAX_LOG2 17
 
-struct vt_cavity_face {
-    vt_idx k[3];  /* sorted vertex ids */
-    vt_idx outer; /* 4*tet+face of the outside neighbour */
-    int used;
-};
-
-/* A face key in vt_cavity_apply's table: the outer face holding it (index
- * into faces, or -1) and the n <= 2 new faces (4*tet+face) that have it;
- * n < 0 marks an empty slot. */
-struct vt_face_slot {
-    vt_idx k[3];
-    int outer, n;
-    int face[2];
-};
-
-/* Slots of vt_cavity_apply's face table: at least twice the faces of the
- * largest cavity, old outer ones and new ones. */
-#define VT_FSLOTS (2 * (4 * VT_CAVITY_MAX + 4 * VT_CAVITY_MAX))
-
-/* A prepared replacement: the old tets and the new ones, with the worst
- * quality of the new set. */
-struct vt_cavity_plan {
-    int nold, nnew;
-    double qmin;
-    vt_idx old[VT_CAVITY_MAX];
-    vt_idx newtv[4 * VT_CAVITY_MAX];
-    double q[VT_CAVITY_MAX]; /* quality of each new tet, when the operator has it */
-};
-
-struct vt_remesh {
-    struct vt_mesh *m;
-    const struct vt_metric_field *field;
-    const struct vt_volume *vol; /* intensity background; may be NULL */
-    const struct vt_params *p;
-    struct vt_length_accel acc; /* integrated lengths against field */
-
-    uint32_t pass;     /* current pass id for stamps */
+/* What a remesh context remembers between operations, each entry exactly
+ * what a fresh evaluation would give (see each field). */
+struct vt_remesh_caches {
     uint32_t *vstamp;  /* per vertex: pass in which it was last touched */
     uint8_t *vmoved;   /* per vertex: moved since vt_remesh_clear_moved() */
     uint32_t *vver;    /* per vertex: accepted moves since the last compaction */
@@ -97,35 +60,18 @@ struct vt_remesh {
     struct vt_len_slot *lslot;
     size_t lslot_mask;
 
-    /* What vt_op_swap_tet() knows to fail.  clock counts the changes
-     * (every vt_cavity_apply and accepted move); vchange (per vertex, like
-     * vstamp) the last one that rewrote a tet holding the vertex or moved
-     * the vertex or a neighbour; tswapfail (per tet slot, like tq) one past
-     * the clock at which every swap of the tet was tried and failed, 0 if
-     * none.  A swap's outcome depends only on tets holding an edge or a
-     * face of the tet and on their vertices, and any change to those
-     * stamps a vertex of the tet, so while no vertex of the tet has changed
-     * since, trying again fails again.  swap_memo_check (tests) tries the
-     * known failures anyway and counts in swap_memo_wrong the ones that
-     * succeed. */
-    uint32_t clock;
+    /* What vt_op_swap_tet() knows to fail (with the context's clock, which
+     * counts the changes: every vt_cavity_apply and accepted move).
+     * vchange (per vertex, like vstamp) holds the last change that
+     * rewrote a tet holding the vertex or moved the vertex or a
+     * neighbour; tswapfail (per tet slot, like tq) one past the clock at
+     * which every swap of the tet was tried and failed, 0 if none.  A
+     * swap's outcome depends only on tets holding an edge or a face of the
+     * tet and on their vertices, and any change to those stamps a vertex
+     * of the tet, so while no vertex of the tet has changed since, trying
+     * again fails again. */
     uint32_t *vchange;
     uint32_t *tswapfail;
-    bool swap_memo_check;
-    int64_t swap_memo_known, swap_memo_wrong;
-    /* tests: collapses through the general vt_cavity_apply, to compare
-     * vt_cavity_apply_collapse against it */
-    bool collapse_general;
-
-    /* visit marks for ball walks and neighbour sets (generation counters) */
-    uint32_t *tmark, *vmark;
-    vt_idx tmark_cap, vmark_cap;
-    uint32_t tgen, vgen;
-
-    /* when record_created is set, vt_cavity_apply appends the new tets */
-    bool record_created;
-    vt_idx *created;
-    int64_t ncreated, created_cap;
 
     /* per tet slot: its metric quality (vt_remesh_tet_quality) while the
      * cache is on (tq != NULL, after vt_remesh_refresh_qualities): every
@@ -137,6 +83,55 @@ struct vt_remesh {
      * measures the tets changed since the last one */
     double *tnc;
     vt_idx tq_cap;
+};
+
+/* Switches and counters for tests only; production runs leave them off. */
+struct vt_remesh_testing {
+    /* swap_memo_check tries the swaps the memo knows to fail anyway and
+     * counts in swap_memo_wrong the ones that succeed (of swap_memo_known
+     * known failures) */
+    bool swap_memo_check;
+    int64_t swap_memo_known, swap_memo_wrong;
+    /* collapses through the general vt_cavity_apply, to compare
+     * vt_cavity_apply_collapse against it */
+    bool collapse_general;
+};
+
+/* Buffers of one operation at a time, per context (a worker has its own). */
+struct vt_remesh_scratch {
+    /* visit marks for ball walks and neighbour sets (generation counters) */
+    uint32_t *tmark, *vmark;
+    vt_idx tmark_cap, vmark_cap;
+    uint32_t tgen, vgen;
+
+    vt_idx *ball, *ball2, *shell;
+    int ball_cap, ball2_cap, shell_cap;
+    struct vt_face_slot *fslot; /* VT_FSLOTS entries */
+    /* The fixed arrays come last: they need no clearing (see
+     * VT_REMESH_CLEARED). */
+    struct vt_cavity_plan plan[2];
+    struct vt_cavity_face faces[4 * VT_CAVITY_MAX];
+    vt_idx newkeys[3 * 4 * VT_CAVITY_MAX]; /* face keys of the new tets, 3 per face */
+    vt_idx newadj[4 * VT_CAVITY_MAX];
+};
+
+/* A remesh context: the mesh, its background and parameters, the state of
+ * the run (pass, clock, counters, worker limits), and its caches,
+ * test switches and scratch. */
+struct vt_remesh {
+    struct vt_mesh *m;
+    const struct vt_metric_field *field;
+    const struct vt_volume *vol; /* intensity background; may be NULL */
+    const struct vt_params *p;
+    struct vt_length_accel acc; /* integrated lengths against field */
+
+    uint32_t pass;  /* current pass id for stamps */
+    uint32_t clock; /* changes so far (swap memo, see caches) */
+
+    /* when record_created is set, vt_cavity_apply appends the new tets */
+    bool record_created;
+    vt_idx *created;
+    int64_t ncreated, created_cap;
 
     /* counters over the whole run */
     int64_t n_split, n_collapse, n_swap, n_move;
@@ -148,15 +143,14 @@ struct vt_remesh {
     bool worker, deferred;
     const double *box_lo, *box_hi;
 
-    /* scratch */
-    vt_idx *ball, *ball2, *shell;
-    int ball_cap, ball2_cap, shell_cap;
-    struct vt_face_slot *fslot; /* VT_FSLOTS entries */
-    struct vt_cavity_plan plan[2];
-    struct vt_cavity_face faces[4 * VT_CAVITY_MAX];
-    vt_idx newkeys[3 * 4 * VT_CAVITY_MAX]; /* face keys of the new tets, 3 per face */
-    vt_idx newadj[4 * VT_CAVITY_MAX];
+    struct vt_remesh_caches cache;
+    struct vt_remesh_testing test;
+    struct vt_remesh_scratch scratch;
 };
+
+/* The leading part of struct vt_remesh that a new context clears (the
+ * scratch's fixed arrays are not). */
+#define VT_REMESH_CLEARED offsetof(struct vt_remesh, scratch.plan)
 
 enum vt_status vt_remesh_init(struct vt_remesh *r, struct vt_mesh *m,
                               const struct vt_metric_field *field,
@@ -173,7 +167,7 @@ enum vt_status vt_remesh_sync(struct vt_remesh *r);
  * did not move keeps its length). */
 static inline bool vt_remesh_moved(const struct vt_remesh *r, vt_idx v)
 {
-    return v >= r->vstamp_cap || r->vmoved[v];
+    return v >= r->cache.vstamp_cap || r->cache.vmoved[v];
 }
 void vt_remesh_clear_moved(struct vt_remesh *r);
 
@@ -186,8 +180,15 @@ enum vt_status vt_remesh_compact(struct vt_remesh *r, vt_idx **vmap);
 /* Stamps v with the current clock (swap memo). */
 static inline void vt_remesh_changed(struct vt_remesh *r, vt_idx v)
 {
-    if (v < r->vstamp_cap)
-        r->vchange[v] = r->clock;
+    if (v < r->cache.vstamp_cap)
+        r->cache.vchange[v] = r->clock;
+}
+
+/* Marks v touched in the current pass. */
+static inline void vt_remesh_touch(struct vt_remesh *r, vt_idx v)
+{
+    if (v < r->cache.vstamp_cap)
+        r->cache.vstamp[v] = r->pass;
 }
 
 /* Starts a new pass: every vertex becomes untouched. */
@@ -195,27 +196,31 @@ void vt_remesh_new_pass(struct vt_remesh *r);
 
 static inline bool vt_remesh_touched(const struct vt_remesh *r, vt_idx v)
 {
-    return v < r->vstamp_cap && r->vstamp[v] == r->pass;
+    return v < r->cache.vstamp_cap && r->cache.vstamp[v] == r->pass;
 }
 
-/* The ball of v (tets incident to v) into r->ball; returns the count or -1
+/* The ball of v (tets incident to v) into r->scratch.ball; returns the count or -1
  * on allocation failure.  O(ball) thanks to the tet marks. */
 int vt_remesh_ball(struct vt_remesh *r, vt_idx v);
 
 /* vt_remesh_ball, calling visit(ctx, t) on each tet as the walk finds it
- * (the order of r->ball); a false return stops the walk, and the count is
+ * (the order of r->scratch.ball); a false return stops the walk, and the count is
  * then -2. */
 int vt_remesh_ball_visit(struct vt_remesh *r, vt_idx v, bool (*visit)(void *, vt_idx),
                          void *ctx);
+
+/* Starts a new tet-mark generation covering every tet slot (r->scratch.tmark[t]
+ * == r->scratch.tgen then marks t). */
+enum vt_status vt_remesh_tmark_begin(struct vt_remesh *r);
 
 /* Starts a new vertex-mark generation; vt_remesh_vmark() then returns
  * whether v was already marked in it, and marks it. */
 enum vt_status vt_remesh_vmark_begin(struct vt_remesh *r);
 static inline bool vt_remesh_vmark(struct vt_remesh *r, vt_idx v)
 {
-    if (r->vmark[v] == r->vgen)
+    if (r->scratch.vmark[v] == r->scratch.vgen)
         return true;
-    r->vmark[v] = r->vgen;
+    r->scratch.vmark[v] = r->scratch.vgen;
     return false;
 }
 
@@ -230,6 +235,10 @@ static inline double vt_remesh_tet_quality(const struct vt_mesh *m, vt_idx t)
     return vt_remesh_quality(m, v[0], v[1], v[2], v[3]);
 }
 
+/* Makes the per-tet caches (quality, non-conformity, swap failures)
+ * cover n tet slots. */
+enum vt_status vt_remesh_cover_tets(struct vt_remesh *r, vt_idx n);
+
 /* Measures every live tet into the quality cache and keeps it on; again
  * whenever the vertex metrics were resampled wholesale. */
 enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r);
@@ -237,7 +246,7 @@ enum vt_status vt_remesh_refresh_qualities(struct vt_remesh *r);
 /* The cached quality of live tet t (the cache must be on). */
 static inline double vt_remesh_tet_q(const struct vt_remesh *r, vt_idx t)
 {
-    return r->tq[t];
+    return r->cache.tq[t];
 }
 
 /* Metric length of edge ab, integrated along the edge against the field
@@ -255,26 +264,6 @@ void vt_remesh_length_store(struct vt_remesh *r, vt_idx a, vt_idx b, double len)
 /* Sizes the length cache for a mesh of ne edges (a larger cache starts
  * empty). */
 enum vt_status vt_remesh_length_cache_fit(struct vt_remesh *r, int64_t ne);
-
-/* Replaces the old tets (all live, distinct) by the nnew tets of new_tv
- * (4 ids each, positively oriented, already checked valid).  The outer
- * faces of the old set must each be matched by exactly one new face; a new
- * face matched by nothing must lie on a box plane and must not be a face of
- * any tet outside the cavity.  On any mismatch nothing is changed and
- * VT_EINVALIDMESH is returned (the operator is simply refused).  Touches
- * (stamps) every vertex of the new tets.  newq, when not NULL, holds the
- * qualities of the new tets for the cache (else they are evaluated). */
-enum vt_status vt_cavity_apply(struct vt_remesh *r, const vt_idx *old, int nold,
-                               const vt_idx *new_tv, int nnew, const double *newq);
-
-/* vt_cavity_apply for the collapse of a into b planned in pl (its old
- * tets a's ball, its new ones the tets not holding b with a turned into
- * b, in the order of the ball): the same checks and the same result,
- * with the new adjacency read off the old one instead of matched by face
- * keys. */
-enum vt_status vt_cavity_apply_collapse(struct vt_remesh *r,
-                                        const struct vt_cavity_plan *pl, vt_idx a,
-                                        vt_idx b);
 
 /* --- operators; each returns true when it changed the mesh --- */
 
@@ -318,14 +307,6 @@ void vt_remesh_worker_cleanup(struct vt_remesh *w);
  * through tadj, like the mesh's own); returns the number taken. */
 vt_idx vt_remesh_take_slots(struct vt_remesh *r, vt_idx n, vt_idx *head, vt_idx *tail);
 
-/* Whether the old tets of a rewrite and their outer neighbours, whose
- * adjacency it changes, have all their vertices in the box.  The old tets
- * are checked first: only once their vertices are known to be in the box
- * is reading a neighbour across one of their faces known to be safe (see
- * vt_op_collapse_in). */
-bool vt_cavity_within(const struct vt_mesh *m, const vt_idx *old, int nold,
-                      const double lo[3], const double hi[3]);
-
 /* Edge removal: replaces the shell of ab (closed with 3..7 tets, or a fan
  * of 2..6 tets on a box face) by the best triangulation of its ring, if that
  * raises the worst quality.  t0 is a tet holding ab, or VT_NONE to find one. */
@@ -364,25 +345,5 @@ bool vt_op_move(struct vt_remesh *r, vt_idx v, double *disp);
  * the qualities qs (NULL: measured here): the quality cache, the swap
  * memo's stamps, the move count and v's moved flag. */
 void vt_remesh_moved_vertex(struct vt_remesh *r, vt_idx v, int n, const double *qs);
-
-/* Unique edges of the live tets as pairs (a < b), a malloc'ed array of
- * 2 * *ne ids. */
-enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs, int64_t *ne);
-/* The same, on up to nthreads threads (the same result for any count). */
-enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
-                                     vt_idx **pairs, int64_t *ne);
-
-/* Integrated metric lengths of the ne edges in pairs, on nthreads threads. */
-enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_accel *acc,
-                               const vt_idx *pairs, int64_t ne, int nthreads,
-                               double *len);
-
-/* The statistics of m given the integrated lengths of its ne edges and, if
- * not NULL, the qualities of its tets and their non-conformities (per
- * slot, vt_remesh's caches tq and tnc: a negative tnc entry is measured
- * and stored). */
-enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
-                                     int64_t ne, const double *tq, double *tnc,
-                                     int nthreads, struct vt_stats *st);
 
 #endif

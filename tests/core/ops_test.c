@@ -13,24 +13,7 @@
 
 #include "adapt.h"
 #include "remesh.h"
-
-struct fixture {
-    struct vt_volume *vol;
-    struct vt_metric_field field;
-    struct vt_mesh *m;
-    struct vt_params p;
-    struct vt_remesh r;
-};
-
-/* A background on a 31^3 grid over [0,3]^3 holding the metric met(x). */
-typedef void (*metric_fn)(const double x[3], double m[6]);
-
-static void identity(const double x[3], double m[6])
-{
-    (void)x;
-    m[0] = m[3] = m[5] = 1.0;
-    m[1] = m[2] = m[4] = 0.0;
-}
+#include "remesh_fixture.h"
 
 /* Identity plus a strong component along the cube diagonal. */
 static void diagonal(const double x[3], double m[6])
@@ -41,59 +24,12 @@ static void diagonal(const double x[3], double m[6])
     m[1] = m[2] = m[4] = c;
 }
 
-static void setup_with(struct fixture *fx, metric_fn fn, int n)
-{
-    double sp[3] = {0.1, 0.1, 0.1};
-    assert_int_equal(vt_volume_create(&fx->vol, 31, 31, 31, sp), VT_OK);
-    fx->field.vol = fx->vol;
-    fx->field.m = malloc(6 * sizeof(float) * 31 * 31 * 31);
-    assert_non_null(fx->field.m);
-    for (int k = 0; k < 31; k++)
-        for (int j = 0; j < 31; j++)
-            for (int i = 0; i < 31; i++) {
-                double x[3] = {0.1 * i, 0.1 * j, 0.1 * k}, mm[6];
-                fn(x, mm);
-                for (int c = 0; c < 6; c++)
-                    fx->field.m[6 * (i + 31 * (j + 31 * k)) + c] = (float)mm[c];
-            }
-    double hi[3] = {3, 3, 3};
-    int nn[3] = {n, n, n};
-    assert_int_equal(vt_mesh_grid(&fx->m, hi, nn), VT_OK);
-    vt_params_default(&fx->p);
-    assert_int_equal(vt_remesh_init(&fx->r, fx->m, &fx->field, fx->vol, &fx->p), VT_OK);
-    for (vt_idx v = 0; v < fx->m->nv; v++)
-        vt_remesh_sample_vertex(&fx->r, v);
-    assert_int_equal(vt_remesh_refresh_qualities(&fx->r), VT_OK);
-}
-
 /* Resamples vertex v after a test moved it by hand; the remesher's quality
  * cache follows. */
 static void resample(struct fixture *fx, vt_idx v)
 {
     vt_remesh_sample_vertex(&fx->r, v);
     assert_int_equal(vt_remesh_refresh_qualities(&fx->r), VT_OK);
-}
-
-static void teardown_fx(struct fixture *fx)
-{
-    vt_remesh_cleanup(&fx->r);
-    vt_mesh_destroy(fx->m);
-    free(fx->field.m);
-    vt_volume_destroy(fx->vol);
-}
-
-static void assert_valid(const struct vt_mesh *m)
-{
-    struct vt_error err = {0};
-    enum vt_status st = vt_mesh_check(m, &err);
-    if (st != VT_OK)
-        fail_msg("mesh_check: %s", err.msg);
-    assert_true(fabs(vt_mesh_volume(m) - 27.0) < 27.0 * 1e-9);
-}
-
-static vt_idx vid(int n, int i, int j, int k)
-{
-    return i + n * (j + n * k);
 }
 
 /* Fills the background with the constant metric mm, resamples. */
@@ -138,7 +74,7 @@ static void jitter(struct fixture *fx, double amp)
 
 static double plan_min_quality(const struct fixture *fx)
 {
-    const struct vt_cavity_plan *pl = &fx->r.plan[0];
+    const struct vt_cavity_plan *pl = &fx->r.scratch.plan[0];
     double q = INFINITY;
     for (int i = 0; i < pl->nnew; i++) {
         const vt_idx *t = &pl->newtv[4 * i];
@@ -243,53 +179,6 @@ static void test_collapse_rules(void **state)
     teardown_fx(&fx);
 }
 
-/* vt_cavity_apply refuses every replacement that does not close up against
- * the rest of the mesh, and leaves the mesh as it was. */
-static void test_cavity_refusals(void **state)
-{
-    (void)state;
-    struct fixture fx;
-    setup_with(&fx, identity, 4);
-    struct vt_mesh *m = fx.m;
-    struct vt_remesh *r = &fx.r;
-    vt_idx v = vid(4, 1, 1, 1);
-    int n = vt_remesh_ball(r, v);
-    assert_true(n >= 4);
-    vt_idx old[64], tv[4 * 64];
-    memcpy(old, r->ball, (size_t)n * sizeof *old);
-    for (int i = 0; i < n; i++)
-        memcpy(&tv[4 * i], &m->tv[4 * old[i]], 4 * sizeof *tv);
-    vt_idx nt0 = vt_mesh_nt_live(m);
-    size_t tvbytes = 4 * sizeof(vt_idx) * (size_t)m->nt;
-    vt_idx *before = malloc(tvbytes);
-    memcpy(before, m->tv, tvbytes);
-    /* nothing in place of a tet: its outer faces are unmatched */
-    assert_int_equal(vt_cavity_apply(r, old, 1, tv, 0, NULL), VT_EINVALIDMESH);
-    /* the same tet twice: each face in three tets */
-    vt_idx twice[8];
-    memcpy(twice, tv, 4 * sizeof *tv);
-    memcpy(twice + 4, tv, 4 * sizeof *tv);
-    assert_int_equal(vt_cavity_apply(r, old, 1, twice, 2, NULL), VT_EINVALIDMESH);
-    /* the ball without one of its tets: a hole inside the box */
-    assert_int_equal(vt_cavity_apply(r, old, n, tv, n - 1, NULL), VT_EINVALIDMESH);
-    /* one tet of the ball replaced by a tet reaching a far vertex */
-    vt_idx far[4 * 64];
-    memcpy(far, tv, (size_t)(4 * n) * sizeof *far);
-    for (int k = 0; k < 4; k++)
-        if (far[k] == v)
-            far[k] = vid(4, 3, 3, 3);
-    assert_int_equal(vt_cavity_apply(r, old, n, far, n, NULL), VT_EINVALIDMESH);
-    assert_int_equal(vt_mesh_nt_live(m), nt0);
-    assert_memory_equal(before, m->tv, tvbytes);
-    assert_valid(m);
-    /* the ball replaced by itself closes up exactly */
-    assert_int_equal(vt_cavity_apply(r, old, n, tv, n, NULL), VT_OK);
-    assert_int_equal(vt_mesh_nt_live(m), nt0);
-    assert_valid(m);
-    free(before);
-    teardown_fx(&fx);
-}
-
 /* Compaction renumbers the vertices and keeps each one's touched and moved
  * flags; the mesh stays valid. */
 static void test_compact_keeps_flags(void **state)
@@ -312,7 +201,7 @@ static void test_compact_keeps_flags(void **state)
     vt_idx split_a = vid(5, 2, 2, 2), split_b = vid(5, 3, 2, 2);
     if (!(m->vflag[split_a] & VT_VDEAD) && !(m->vflag[split_b] & VT_VDEAD))
         assert_true(vt_op_split(r, split_a, split_b)); /* a vertex new to the flags */
-    r->vmoved[vid(5, 4, 4, 4)] = 1;
+    r->cache.vmoved[vid(5, 4, 4, 4)] = 1;
     vt_idx nv0 = m->nv, nlive = vt_mesh_nv_live(m);
     size_t nvs = (uint32_t)nv0; /* a count, never negative */
     double *xyz = malloc(3 * sizeof(double) * nvs);
@@ -396,19 +285,21 @@ static void test_face_swap_and_edge_removal(void **state)
     assert_int_equal(vt_mesh_nt_live(m), nt0 + 1);
     assert_true(plan_min_quality(&fx) > qold);
     bool open;
-    assert_int_equal(vt_mesh_shell(m, d, e, &fx.r.shell, &fx.r.shell_cap, &open), 3);
+    assert_int_equal(
+        vt_mesh_shell(m, d, e, &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open), 3);
     assert_false(open);
     /* Now stretch the metric along de: the edge is long, removing it
      * (3 -> 2) must pay and give the two tets back. */
     set_uniaxial(&fx, d, e, 50.0);
     qold = INFINITY;
     for (int i = 0; i < 3; i++)
-        qold = fmin(qold, vt_remesh_tet_quality(m, fx.r.shell[i]));
+        qold = fmin(qold, vt_remesh_tet_quality(m, fx.r.scratch.shell[i]));
     assert_true(vt_op_edge_swap(&fx.r, VT_NONE, d, e));
     assert_valid(m);
     assert_int_equal(vt_mesh_nt_live(m), nt0);
     assert_true(plan_min_quality(&fx) > qold);
-    assert_int_equal(vt_mesh_shell(m, d, e, &fx.r.shell, &fx.r.shell_cap, &open), 0);
+    assert_int_equal(
+        vt_mesh_shell(m, d, e, &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open), 0);
     /* and nothing more to gain: the same edge removal is refused now */
     assert_false(vt_op_edge_swap(&fx.r, VT_NONE, d, e));
     teardown_fx(&fx);
@@ -426,13 +317,15 @@ static void test_boundary_flip(void **state)
     vt_idx a = vid(4, 1, 1, 0), b = vid(4, 2, 2, 0);
     set_uniaxial(&fx, a, b, 20.0);
     bool open;
-    assert_int_equal(vt_mesh_shell(m, a, b, &fx.r.shell, &fx.r.shell_cap, &open), 2);
+    assert_int_equal(
+        vt_mesh_shell(m, a, b, &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open), 2);
     assert_true(open);
     assert_true(vt_op_edge_swap(&fx.r, VT_NONE, a, b));
     assert_valid(m);
-    assert_int_equal(vt_mesh_shell(m, a, b, &fx.r.shell, &fx.r.shell_cap, &open), 0);
-    assert_int_equal(vt_mesh_shell(m, vid(4, 2, 1, 0), vid(4, 1, 2, 0), &fx.r.shell,
-                                   &fx.r.shell_cap, &open),
+    assert_int_equal(
+        vt_mesh_shell(m, a, b, &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open), 0);
+    assert_int_equal(vt_mesh_shell(m, vid(4, 2, 1, 0), vid(4, 1, 2, 0),
+                                   &fx.r.scratch.shell, &fx.r.scratch.shell_cap, &open),
                      2);
     /* a box edge is never swapped away */
     assert_false(vt_op_edge_swap(&fx.r, VT_NONE, vid(4, 0, 0, 0), vid(4, 1, 0, 0)));
@@ -597,10 +490,10 @@ static void test_random_operations(void **state)
             if (vt_remesh_tet_q(&fx.r, u) != vt_remesh_tet_quality(m, u))
                 fail_msg("cached quality of tet %d stale after operator %d", (int)u,
                          kind);
-            if (fx.r.tnc[u] >= 0 && fx.r.tnc[u] != nc[u])
+            if (fx.r.cache.tnc[u] >= 0 && fx.r.cache.tnc[u] != nc[u])
                 fail_msg("cached non-conformity of tet %d stale after operator %d",
                          (int)u, kind);
-            fx.r.tnc[u] = nc[u]; /* as a report leaves it */
+            fx.r.cache.tnc[u] = nc[u]; /* as a report leaves it */
         }
         free(q);
         free(nc);
@@ -638,7 +531,7 @@ static void test_swap_memo(void **state)
     struct fixture fx;
     setup_with(&fx, varying_aniso, 5);
     struct vt_mesh *m = fx.m;
-    fx.r.swap_memo_check = true;
+    fx.r.test.swap_memo_check = true;
     uint64_t seed = 777;
     int64_t swaps = 0;
     for (int it = 0; it < 4000; it++) {
@@ -664,11 +557,11 @@ static void test_swap_memo(void **state)
     }
     assert_valid(m);
     print_message("swaps %lld, known failures %lld, of which succeeded %lld\n",
-                  (long long)swaps, (long long)fx.r.swap_memo_known,
-                  (long long)fx.r.swap_memo_wrong);
+                  (long long)swaps, (long long)fx.r.test.swap_memo_known,
+                  (long long)fx.r.test.swap_memo_wrong);
     assert_true(swaps > 10);
-    assert_true(fx.r.swap_memo_known > 1000);
-    assert_int_equal(fx.r.swap_memo_wrong, 0);
+    assert_true(fx.r.test.swap_memo_known > 1000);
+    assert_int_equal(fx.r.test.swap_memo_wrong, 0);
     teardown_fx(&fx);
 }
 
@@ -683,7 +576,7 @@ static void test_collapse_rewrite_matches_general(void **state)
     struct fixture fx, gx;
     setup_with(&fx, varying_aniso, 5);
     setup_with(&gx, varying_aniso, 5);
-    gx.r.collapse_general = true;
+    gx.r.test.collapse_general = true;
     uint64_t seed = 4242;
     int64_t collapses = 0, boundary = 0;
     for (int it = 0; it < 8000; it++) {
@@ -708,14 +601,7 @@ static void test_collapse_rewrite_matches_general(void **state)
         }
         assert_int_equal(vt_remesh_sync(&fx.r), VT_OK);
         assert_int_equal(vt_remesh_sync(&gx.r), VT_OK);
-        assert_int_equal(m->nt, g->nt);
-        assert_int_equal(m->nt_free, g->nt_free);
-        assert_int_equal(m->free_head, g->free_head);
-        assert_int_equal(m->free_tail, g->free_tail);
-        assert_memory_equal(m->tv, g->tv, 4 * (size_t)m->nt * sizeof *m->tv);
-        assert_memory_equal(m->tadj, g->tadj, 4 * (size_t)m->nt * sizeof *m->tadj);
-        assert_memory_equal(m->v2t, g->v2t, (size_t)m->nv * sizeof *m->v2t);
-        assert_memory_equal(m->vflag, g->vflag, (size_t)m->nv);
+        assert_same_topology(m, g);
     }
     assert_valid(fx.m);
     print_message("collapses %lld, with a boundary vertex %lld\n", (long long)collapses,
@@ -738,7 +624,7 @@ static void assert_twins(const struct fixture *f, const struct fixture *g)
     for (vt_idx u = 0; u < m->nt; u++)
         if (vt_mesh_tet_live(m, u)) {
             assert_memory_equal(&m->tadj[4 * u], &n->tadj[4 * u], 4 * sizeof *m->tadj);
-            assert_true(f->r.tq[u] == g->r.tq[u]);
+            assert_true(f->r.cache.tq[u] == g->r.cache.tq[u]);
         }
 }
 
@@ -838,7 +724,7 @@ static void test_swap_in_box(void **state)
         int x = vt_op_swap_tet_in(w, t, SLAB_LO, SLAB_HI);
         if (x < 0) {
             outside++;
-            assert_int_equal(gx.r.tswapfail[t], fx.r.tswapfail[t]);
+            assert_int_equal(gx.r.cache.tswapfail[t], fx.r.cache.tswapfail[t]);
         } else {
             assert_int_equal(x, vt_op_swap_tet(&fx.r, t));
             done += x;
@@ -924,7 +810,6 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_split_classes),
         cmocka_unit_test(test_collapse_rules),
-        cmocka_unit_test(test_cavity_refusals),
         cmocka_unit_test(test_compact_keeps_flags),
         cmocka_unit_test(test_face_swap_and_edge_removal),
         cmocka_unit_test(test_boundary_flip),
