@@ -187,6 +187,10 @@ static void test_job_succeeds(void **state)
     }
     assert_true(last == 1.0);
     srv_strings_free(rows, n);
+    /* the worker commits the job's end before it frees the job's memory
+     * and marks its slot idle: give it that moment */
+    for (int i = 0; i < 1000 && srv_workers_running(f->w) != 0; i++)
+        usleep(10000);
     assert_int_equal(srv_workers_running(f->w), 0);
 }
 
