@@ -16,6 +16,7 @@
 #include <stdint.h>
 
 #include "api.h"
+#include "guard.h"
 #include "sha256.h"
 
 #define API_MAX_JSON_BODY (1024 * 1024)
@@ -44,6 +45,11 @@ struct api_req {
     double t0;
     int status; /* reply status, 0 before the reply */
     bool replied;
+    bool started;            /* the access handler has seen this request */
+    bool close;              /* answer with "Connection: close" (framing in doubt) */
+    char *raw_uri;           /* the request target as sent (before unescaping), or NULL */
+    struct api_guard *guard; /* the server's connection guard, or NULL */
+    struct api_guard_conn *gc; /* the connection's deadline record, or NULL */
     /* JSON body */
     char *body;
     size_t body_len, body_cap;

@@ -29,8 +29,10 @@ static const struct problem by_status[] = {
     {413, "payload-too-large", "Request body too large"},
     {415, "unsupported-media-type", "Unsupported media type"},
     {416, "range-not-satisfiable", "Range not satisfiable"},
+    {417, "expectation-failed", "Expectation failed"},
     {422, "unprocessable", "Unprocessable request"},
     {500, "internal", "Internal server error"},
+    {501, "not-implemented", "Not implemented"},
     {503, "unavailable", "Service unavailable"},
     {507, "insufficient-storage", "Insufficient storage"},
 };
@@ -38,6 +40,7 @@ static const struct problem by_status[] = {
 static const struct problem by_slug[] = {
     {400, "malformed-json", "Malformed JSON"},
     {400, "invalid-parameter", "Invalid parameter"},
+    {400, "ambiguous-request", "Ambiguous or malformed request framing"},
     {422, "invalid-volume", "Not a valid NIfTI volume"},
     {422, "job-too-large", "Job exceeds a configured limit"},
     {422, "idempotency-key-reused", "Idempotency-Key reused with another request"},

@@ -16,6 +16,7 @@
  * nothing but the thread-safe store, workers, metrics and log.
  */
 #include <arpa/inet.h>
+#include <ctype.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <math.h>
@@ -39,6 +40,7 @@ struct api_server {
     struct api_deps *deps;
     char *tls_cert, *tls_key;
     MHD_socket quiesced_fd;
+    struct api_guard *guard;
 };
 
 static const struct api_route routes[] = {
@@ -105,6 +107,9 @@ const char *api_query(struct api_req *r, const char *name)
 enum MHD_Result api_reply(struct api_req *r, int status, struct MHD_Response *resp)
 {
     MHD_add_response_header(resp, "X-Request-Id", r->id);
+    if (r->close)
+        MHD_add_response_header(resp, MHD_HTTP_HEADER_CONNECTION, "close");
+    api_guard_busy(r->guard, r->gc);
     enum MHD_Result rc = MHD_queue_response(r->conn, (unsigned int)status, resp);
     MHD_destroy_response(resp);
     r->status = status;
@@ -189,9 +194,138 @@ static int64_t content_length(struct api_req *r)
     return *end || v < 0 ? -1 : v;
 }
 
+/* The framing and identity headers of a request, counted. */
+struct head_scan {
+    int host, content_length, transfer_encoding, authorization, expect;
+    const char *te, *expect_value;
+};
+
+static enum MHD_Result scan_header(void *cls, enum MHD_ValueKind kind, const char *key,
+                                   const char *value)
+{
+    struct head_scan *h = cls;
+    (void)kind;
+    if (strcasecmp(key, "Host") == 0) {
+        h->host++;
+    } else if (strcasecmp(key, "Content-Length") == 0) {
+        h->content_length++;
+    } else if (strcasecmp(key, "Transfer-Encoding") == 0) {
+        h->transfer_encoding++;
+        h->te = value;
+    } else if (strcasecmp(key, "Authorization") == 0) {
+        h->authorization++;
+    } else if (strcasecmp(key, "Expect") == 0) {
+        h->expect++;
+        h->expect_value = value;
+    }
+    return MHD_YES;
+}
+
+/* The request target as sent: no raw space or control byte, and no
+ * percent-encoded control byte (%00 would cut the decoded path short). */
+static const char *bad_target(const char *raw)
+{
+    if (!raw)
+        return NULL;
+    for (const unsigned char *p = (const unsigned char *)raw; *p; p++) {
+        if (*p <= 0x20 || *p == 0x7f)
+            return "a space or control byte";
+        if (p[0] == '%' && p[1] && p[2]) {
+            int hi = p[1] >= '0' && p[1] <= '9' ? p[1] - '0' : -1;
+            bool ctl = (hi == 0 || hi == 1) && isxdigit(p[2]);
+            if (p[1] == '7' && (p[2] == 'f' || p[2] == 'F'))
+                ctl = true;
+            if (ctl)
+                return p[1] == '0' && p[2] == '0' ? "an encoded NUL (%00)"
+                                                  : "an encoded control byte";
+        }
+    }
+    return NULL;
+}
+
+/* Refuses what a proxy in front could read differently from us: more than
+ * one Content-Length, Content-Length with Transfer-Encoding, a transfer
+ * coding other than chunked, several Host or Authorization headers, no
+ * Host in HTTP/1.1, an Expect other than 100-continue, a target with
+ * control bytes.  Framing errors also close the connection, so no byte of
+ * an ambiguous body is ever read as the next request.  false after a reply. */
+static bool check_framing(struct api_req *r, const char *version, enum MHD_Result *rc)
+{
+    struct head_scan h;
+    memset(&h, 0, sizeof h);
+    MHD_get_connection_values(r->conn, MHD_HEADER_KIND, scan_header, &h);
+    const char *why = bad_target(r->raw_uri);
+    if (why) {
+        r->close = true;
+        *rc = api_problem_typed(r, 400, "ambiguous-request", NULL,
+                                "the request target contains %s", why);
+        return false;
+    }
+    if (h.content_length > 1 || (h.content_length && h.transfer_encoding) ||
+        h.transfer_encoding > 1) {
+        r->close = true;
+        *rc = api_problem_typed(r, 400, "ambiguous-request", NULL, "%s",
+                                h.transfer_encoding
+                                    ? "send either Content-Length or Transfer-Encoding: "
+                                      "chunked, once, not both"
+                                    : "send Content-Length once");
+        return false;
+    }
+    if (h.transfer_encoding) {
+        const char *te = h.te;
+        size_t n = strlen(te);
+        while (*te == ' ' || *te == '\t')
+            te++, n--;
+        while (n && (te[n - 1] == ' ' || te[n - 1] == '\t'))
+            n--;
+        if (n != 7 || strncasecmp(te, "chunked", 7) != 0) {
+            r->close = true;
+            *rc = api_problem(r, 501, NULL,
+                              "Transfer-Encoding: only 'chunked' is supported");
+            return false;
+        }
+    }
+    bool v11 = version && strcmp(version, MHD_HTTP_VERSION_1_1) == 0;
+    if (h.host > 1 || (v11 && h.host == 0)) {
+        r->close = true;
+        *rc = api_problem_typed(r, 400, "ambiguous-request", NULL, "%s",
+                                h.host ? "send the Host header once"
+                                       : "an HTTP/1.1 request needs a Host header");
+        return false;
+    }
+    if (h.authorization > 1) {
+        r->close = true;
+        *rc = api_problem_typed(r, 400, "ambiguous-request", NULL,
+                                "send the Authorization header once");
+        return false;
+    }
+    if (h.expect > 1 || (h.expect && strcasecmp(h.expect_value, "100-continue") != 0)) {
+        r->close = true;
+        *rc = api_problem(r, 417, NULL, "Expect: only '100-continue' is supported");
+        return false;
+    }
+    return true;
+}
+
+/* An absolute-form target (RFC 9112, 3.2.2: "http://host/path") is served
+ * as its path. */
+static const char *origin_form(const char *url)
+{
+    size_t skip = 0;
+    if (strncasecmp(url, "http://", 7) == 0)
+        skip = 7;
+    else if (strncasecmp(url, "https://", 8) == 0)
+        skip = 8;
+    if (!skip)
+        return url;
+    const char *slash = strchr(url + skip, '/');
+    return slash ? slash : "/";
+}
+
 /* Step 1 of the lifecycle; false when a reply was queued. */
 static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
 {
+    url = origin_form(url);
     const char *m = strcmp(r->method, "HEAD") == 0 ? "GET" : r->method;
     char allow[80] = "";
     for (size_t i = 0; i < NROUTES; i++) {
@@ -270,30 +404,61 @@ static void take_json(struct api_req *r, const char *data, size_t n)
     r->body[r->body_len] = '\0';
 }
 
+static struct api_req *new_req(struct api_server *s, struct MHD_Connection *conn)
+{
+    struct api_req *r = calloc(1, sizeof *r);
+    if (!r)
+        return NULL;
+    r->deps = s->deps;
+    r->conn = conn;
+    r->up_fd = -1;
+    r->t0 = mono_s();
+    r->guard = s->guard;
+    r->gc = api_guard_conn_of(conn);
+    uuid_t u;
+    char full[37];
+    uuid_generate_random(u);
+    uuid_unparse_lower(u, full);
+    snprintf(r->id, sizeof r->id, "%.8s%.4s%.4s", full, full + 9, full + 14);
+    return r;
+}
+
+/* MHD_OPTION_URI_LOG_CALLBACK: called with the request line's target as
+ * sent, before the headers are read; the request record starts here so
+ * the raw target can be checked and every request MHD refuses by itself
+ * (malformed headers) still reaches on_completed for the log and metrics. */
+static void *on_uri(void *cls, const char *uri, struct MHD_Connection *conn)
+{
+    struct api_req *r = new_req(cls, conn);
+    if (r && uri)
+        r->raw_uri = strndup(uri, 16384);
+
+    return r;
+}
+
+static bool announces_body(struct api_req *r)
+{
+    return content_length(r) > 0 || api_header(r, "Transfer-Encoding") != NULL;
+}
+
 static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn, const char *url,
                                  const char *method, const char *version,
                                  const char *data, size_t *size, void **con_cls)
 {
     struct api_server *s = cls;
     struct api_req *r = *con_cls;
-    (void)version;
     if (!r) {
-        r = calloc(1, sizeof *r);
+        r = new_req(s, conn);
         if (!r)
             return MHD_NO;
         *con_cls = r;
-        r->deps = s->deps;
-        r->conn = conn;
-        r->up_fd = -1;
-        r->t0 = mono_s();
+    }
+    if (!r->started) {
+        r->started = true;
         snprintf(r->method, sizeof r->method, "%s", method);
-        uuid_t u;
-        char full[37];
-        uuid_generate_random(u);
-        uuid_unparse_lower(u, full);
-        snprintf(r->id, sizeof r->id, "%.8s%.4s%.4s", full, full + 9, full + 14);
+        api_guard_head_done(r->guard, r->gc, announces_body(r));
         enum MHD_Result rc = MHD_YES;
-        if (!begin(r, url, &rc))
+        if (!check_framing(r, version, &rc) || !begin(r, url, &rc))
             return rc;
         return MHD_YES;
     }
@@ -302,6 +467,7 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn, const c
         return MHD_YES;
     }
     if (*size) {
+        api_guard_body(r->guard, r->gc, *size);
         if (r->route->body == API_BODY_JSON)
             take_json(r, data, *size);
         else if (r->route->body == API_BODY_UPLOAD)
@@ -310,6 +476,7 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn, const c
         *size = 0;
         return MHD_YES;
     }
+    api_guard_busy(r->guard, r->gc);
     if (r->body_too_large)
         return api_problem(r, 413, NULL, "a JSON body may have at most %d bytes",
                            API_MAX_JSON_BODY);
@@ -324,21 +491,43 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **con_cls,
 {
     struct api_server *s = cls;
     struct api_req *r = *con_cls;
-    (void)conn;
     if (!r)
         return;
     const char *route = r->route ? r->route->pattern : "unmatched";
     const char *method = r->route ? r->route->method : "other";
+    if (!r->replied) {
+        /* The HTTP library answered by itself (its own error page, for a
+         * head or chunked body it cannot parse), or the client left. */
+        const union MHD_ConnectionInfo *ci =
+            MHD_get_connection_info(conn, MHD_CONNECTION_INFO_HTTP_STATUS);
+        r->status = ci ? (int)ci->http_status : 0;
+    }
+    if (!r->started) {
+        route = "unparsed";
+        snprintf(r->method, sizeof r->method, "-");
+    }
     srv_metrics_http(s->deps->metrics, method, route, r->status);
-    json_t *f = json_pack("{ss ss si sf}", "method", r->method, "route", route, "status",
-                          r->status, "ms", floor((mono_s() - r->t0) * 1e6) / 1e3);
-    if (f && r->tenant)
-        json_object_set_new(f, "tenant", json_integer(r->tenant));
-    if (f && toe != MHD_REQUEST_TERMINATED_COMPLETED_OK)
-        json_object_set_new(f, "aborted", json_integer((json_int_t)toe));
-    srv_log_event(s->deps->log, r->status >= 500 ? SRV_LOG_WARN : SRV_LOG_INFO, r->id,
-                  "http", f);
+    api_guard_request_done(r->guard, r->gc);
+    bool quiet =
+        r->status < 400 && r->started && toe == MHD_REQUEST_TERMINATED_COMPLETED_OK;
+    int sup = 0;
+    const union MHD_ConnectionInfo *ai =
+        MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CLIENT_ADDRESS);
+    if (quiet || api_guard_log_ok(r->guard, ai ? ai->client_addr : NULL, &sup)) {
+        json_t *f =
+            json_pack("{ss ss si sf}", "method", r->method, "route", route, "status",
+                      r->status, "ms", floor((mono_s() - r->t0) * 1e6) / 1e3);
+        if (f && r->tenant)
+            json_object_set_new(f, "tenant", json_integer(r->tenant));
+        if (f && toe != MHD_REQUEST_TERMINATED_COMPLETED_OK)
+            json_object_set_new(f, "aborted", json_integer((json_int_t)toe));
+        if (f && sup)
+            json_object_set_new(f, "lines_left_out", json_integer(sup));
+        srv_log_event(s->deps->log, r->status >= 500 ? SRV_LOG_WARN : SRV_LOG_INFO, r->id,
+                      "http", f);
+    }
     api_volumes_upload_cleanup(r);
+    free(r->raw_uri);
     free(r->body);
     free(r);
     *con_cls = NULL;
@@ -347,12 +536,18 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **con_cls,
 static void mhd_log(void *cls, const char *fmt, va_list ap)
 {
     struct api_server *s = cls;
+    int sup = 0;
+    if (!api_guard_log_ok(s->guard, NULL, &sup))
+        return;
     char msg[512];
     vsnprintf(msg, sizeof msg, fmt, ap);
     size_t n = strlen(msg);
     while (n && (msg[n - 1] == '\n' || msg[n - 1] == '\r'))
         msg[--n] = '\0';
-    srv_logf(s->deps->log, SRV_LOG_WARN, NULL, "httpd", "%s", msg);
+    json_t *f = json_pack("{ss}", "msg", msg);
+    if (f && sup)
+        json_object_set_new(f, "lines_left_out", json_integer(sup));
+    srv_log_event(s->deps->log, SRV_LOG_WARN, NULL, "httpd", f);
 }
 
 static char *slurp(const char *path)
@@ -423,12 +618,29 @@ enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
         {s->tls_cert ? MHD_OPTION_HTTPS_MEM_CERT : MHD_OPTION_END, 0, s->tls_cert},
         {s->tls_key ? MHD_OPTION_HTTPS_MEM_KEY : MHD_OPTION_END, 0, s->tls_key},
         {MHD_OPTION_END, 0, NULL}};
-    s->d = MHD_start_daemon(flags, (uint16_t)c->listen_port, NULL, NULL, on_access, s,
-                            MHD_OPTION_EXTERNAL_LOGGER, mhd_log, s, MHD_OPTION_SOCK_ADDR,
-                            (struct sockaddr *)&sa, MHD_OPTION_THREAD_POOL_SIZE,
-                            (unsigned int)c->http_threads, MHD_OPTION_NOTIFY_COMPLETED,
-                            on_completed, s, MHD_OPTION_CONNECTION_TIMEOUT,
-                            (unsigned int)120, MHD_OPTION_ARRAY, tls, MHD_OPTION_END);
+    struct api_guard_opts go = {.head_timeout_s = c->head_timeout_s,
+                                .min_body_rate = c->min_body_rate,
+                                .log_lines_per_client = c->log_lines_per_client,
+                                .log = deps->log};
+    enum srv_status gst = api_guard_create(&s->guard, &go, err);
+    if (gst != SRV_OK) {
+        api_server_stop(s);
+        return gst;
+    }
+    /* The total is shared out among the pool's threads by MHD. */
+    unsigned int total = (unsigned int)c->max_connections;
+    if (total < (unsigned int)c->http_threads)
+        total = (unsigned int)c->http_threads;
+    s->d = MHD_start_daemon(
+        flags, (uint16_t)c->listen_port, NULL, NULL, on_access, s,
+        MHD_OPTION_EXTERNAL_LOGGER, mhd_log, s, MHD_OPTION_SOCK_ADDR,
+        (struct sockaddr *)&sa, MHD_OPTION_THREAD_POOL_SIZE,
+        (unsigned int)c->http_threads, MHD_OPTION_NOTIFY_COMPLETED, on_completed, s,
+        MHD_OPTION_NOTIFY_CONNECTION, api_guard_notify, s->guard,
+        MHD_OPTION_URI_LOG_CALLBACK, on_uri, s, MHD_OPTION_CONNECTION_LIMIT, total,
+        MHD_OPTION_PER_IP_CONNECTION_LIMIT, (unsigned int)c->max_connections_per_client,
+        MHD_OPTION_CONNECTION_TIMEOUT, (unsigned int)c->idle_timeout_s, MHD_OPTION_ARRAY,
+        tls, MHD_OPTION_END);
     if (!s->d) {
         bool tls_bad = s->tls_cert && can_bind(&sa);
         api_server_stop(s);
@@ -458,6 +670,7 @@ void api_server_stop(struct api_server *s)
         MHD_stop_daemon(s->d);
     if (s->quiesced_fd != MHD_INVALID_SOCKET)
         close(s->quiesced_fd);
+    api_guard_destroy(s->guard);
     free(s->tls_cert);
     free(s->tls_key);
     free(s);

@@ -54,6 +54,19 @@ static const struct opt opts[] = {
       "require a token for /metrics (0 or 1)"),
     O("--migrations-dir", "VOXTET_MIGRATIONS_DIR", OPT_STR, migrations_dir, 0, 0,
       "schema migrations (default: found beside the binary)"),
+    O("--max-connections", "VOXTET_MAX_CONNECTIONS", OPT_INT, max_connections, 1, 60000,
+      "open connections, all clients together"),
+    O("--max-connections-per-client", "VOXTET_MAX_CONNECTIONS_PER_CLIENT", OPT_INT,
+      max_connections_per_client, 1, 60000, "open connections per client address"),
+    O("--head-timeout-seconds", "VOXTET_HEAD_TIMEOUT_SECONDS", OPT_INT, head_timeout_s, 1,
+      3600, "a request head (line and headers) must be complete within S s"),
+    O("--min-body-rate", "VOXTET_MIN_BODY_RATE", OPT_I64, min_body_rate, 0,
+      INT64_C(1) << 40, "slowest request body, bytes/s over each head timeout (0: any)"),
+    O("--idle-timeout-seconds", "VOXTET_IDLE_TIMEOUT_SECONDS", OPT_INT, idle_timeout_s, 1,
+      86400, "close a connection with no traffic for S s"),
+    O("--log-lines-per-client", "VOXTET_LOG_LINES_PER_CLIENT", OPT_INT,
+      log_lines_per_client, 0, 1000000,
+      "log lines per minute about one client's refused requests (0: no cap)"),
 };
 #undef O
 
@@ -72,6 +85,12 @@ void srv_config_default(struct srv_config *c)
     c->max_attempts = 3;
     c->grace_s = 10;
     c->http_threads = 4;
+    c->max_connections = 256;
+    c->max_connections_per_client = 16;
+    c->head_timeout_s = 10;
+    c->min_body_rate = 1024;
+    c->idle_timeout_s = 120;
+    c->log_lines_per_client = 60;
 }
 
 static enum srv_status set_value(struct srv_config *c, const struct opt *o,

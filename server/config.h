@@ -17,6 +17,13 @@
  *   --http-threads N      VOXTET_HTTP_THREADS      4
  *   --metrics-auth B      VOXTET_METRICS_AUTH      0 (/metrics open)
  *   --migrations-dir D    VOXTET_MIGRATIONS_DIR    found beside the binary
+ *   --max-connections N   VOXTET_MAX_CONNECTIONS   256 (all clients together)
+ *   --max-connections-per-client N
+ *                         VOXTET_MAX_CONNECTIONS_PER_CLIENT  16 (per address)
+ *   --head-timeout-seconds S VOXTET_HEAD_TIMEOUT_SECONDS 10 (request head due)
+ *   --min-body-rate B     VOXTET_MIN_BODY_RATE     1024 bytes/s (0: none)
+ *   --idle-timeout-seconds S VOXTET_IDLE_TIMEOUT_SECONDS 120 (no byte either way)
+ *   --log-lines-per-client N VOXTET_LOG_LINES_PER_CLIENT 60 a minute (0: no cap)
  *
  * The listen address is numeric IPv4 (loopback by default); a wider bind
  * is an explicit operator choice.
@@ -48,6 +55,12 @@ struct srv_config {
     int http_threads;
     bool metrics_auth;
     char migrations_dir[1024]; /* empty: srv_config_find_migrations() */
+    int max_connections;
+    int max_connections_per_client;
+    int head_timeout_s;
+    int64_t min_body_rate; /* bytes per second */
+    int idle_timeout_s;
+    int log_lines_per_client;
 };
 
 /* Fills the embedded defaults. */
