@@ -31,7 +31,8 @@ struct api_route {
     const char *pattern; /* "/v1/jobs/{}/outputs/{}": {} is one path segment */
     api_handler handler;
     enum api_body body;
-    bool auth; /* needs a bearer token */
+    bool auth;         /* needs a bearer token */
+    const char *query; /* accepted query parameters, space-separated; NULL: none */
 };
 
 struct api_req {
@@ -109,9 +110,12 @@ void api_new_uuid(char out[37]);
 void api_etag(const char *data, size_t n, char out[40]);
 /* true when an If-None-Match header value matches etag. */
 bool api_etag_match(const char *if_none_match, const char *etag);
-/* Parses limit (1..100, default def) and cursor (a positive integer, or
- * absent); on a bad value replies 400 and returns false. */
-bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor,
+/* Parses limit (1..100, default def) and cursor (absent: NULL).  A cursor
+ * is opaque to clients: the id of the last item of the previous page, so
+ * it says nothing about other tokens' rows and is only found among the
+ * caller's own; the handler resolves it.  On a bad value replies 400 and
+ * returns false. */
+bool api_paging(struct api_req *r, int def, int *limit, const char **cursor,
                 enum MHD_Result *rc);
 
 /* Handlers. */

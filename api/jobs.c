@@ -9,8 +9,9 @@
  * not finish is never started.  The parameters are stored as applied:
  * defaults and the automatic sizes (vt_params_resolve) filled in.
  *
- * Idempotency-Key: the key and a SHA-256 of the canonical body (sorted
- * keys, compact) are stored with the job, inside the same transaction as
+ * Idempotency-Key: the key and a SHA-256 of the request as parsed and
+ * applied (volume, every parameter's value, outputs; sorted keys, compact)
+ * are stored with the job, inside the same transaction as
  * the insert; a replay gets the same job (200), a different body 422.
  */
 #include <math.h>
@@ -260,16 +261,23 @@ static bool idem_key_ok(const char *k)
     return true;
 }
 
-static enum MHD_Result create_stored(struct api_req *r, json_t *body,
-                                     struct job_request *q, double peak)
+static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
+                                     double peak)
 {
     const char *key = api_header(r, "Idempotency-Key");
-    char *canon = json_dumps(body, JSON_COMPACT | JSON_SORT_KEYS);
     json_t *pj = srv_params_to_json(&q->params);
     char *params = pj ? json_dumps(pj, JSON_COMPACT | JSON_PRESERVE_ORDER) : NULL;
-    json_decref(pj);
     json_t *outs = q->outputs ? json_incref(q->outputs) : json_pack("[s]", "vtu");
     char *outputs = outs ? json_dumps(outs, JSON_COMPACT) : NULL;
+    /* The request as parsed and applied, not its bytes: "telm": 5.0 and
+     * "telm": 5, a default written out or left out, key order and spacing
+     * all give the same hash. */
+    json_t *cj = pj && outs ? json_pack("{ss sO sO}", "volume_id", q->volume_id, "params",
+                                        pj, "outputs", outs)
+                            : NULL;
+    char *canon = cj ? json_dumps(cj, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
+    json_decref(cj);
+    json_decref(pj);
     json_decref(outs);
     enum MHD_Result rc;
     if (!canon || !params || !outputs) {
@@ -354,7 +362,7 @@ enum MHD_Result api_jobs_create(struct api_req *r)
     }
     if (!check_size(r, &vr, &q.params, &peak, &rc))
         goto done;
-    rc = create_stored(r, body, &q, peak);
+    rc = create_stored(r, &q, peak);
 done:
     json_decref(body);
     return rc;
@@ -399,11 +407,26 @@ enum MHD_Result api_jobs_list(struct api_req *r)
         return api_problem_typed(r, 400, "invalid-parameter", NULL,
                                  "status: must be queued, running, succeeded, failed or "
                                  "cancelled");
-    if (!api_paging(r, 20, &limit, &cursor, &rc))
+    const char *after = NULL;
+    if (!api_paging(r, 20, &limit, &after, &rc))
         return rc;
     struct srv_job_rec *a = NULL;
     size_t n = 0;
     struct srv_error err;
+    cursor = 0;
+    if (after) {
+        struct srv_job_rec cj;
+        enum srv_status cst =
+            srv_jobstore_job_get(r->deps->store, r->tenant, after, &cj, &err);
+        if (cst == SRV_ENOTFOUND)
+            return api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                     "cursor: not a cursor returned by this list (or its "
+                                     "job was deleted since: start again without it)");
+        if (cst != SRV_OK)
+            return api_problem_srv(r, cst, &err, "listing jobs");
+        cursor = cj.seq;
+        srv_job_rec_cleanup(&cj);
+    }
     enum srv_status st = srv_jobstore_job_list(r->deps->store, r->tenant, state, limit,
                                                cursor, &a, &n, &err);
     if (st != SRV_OK)
@@ -412,11 +435,8 @@ enum MHD_Result api_jobs_list(struct api_req *r)
     for (size_t i = 0; items && i < n; i++)
         json_array_append_new(items, job_doc(&a[i]));
     json_t *next = NULL;
-    if (n == (size_t)limit) {
-        char c[32];
-        snprintf(c, sizeof c, "%lld", (long long)a[n - 1].seq);
-        next = json_string(c);
-    }
+    if (n == (size_t)limit)
+        next = json_string(a[n - 1].id);
     srv_job_rec_array_free(a, n);
     return api_reply_json(
         r, 200,

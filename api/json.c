@@ -72,12 +72,12 @@ bool api_etag_match(const char *inm, const char *etag)
     return false;
 }
 
-bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor,
+bool api_paging(struct api_req *r, int def, int *limit, const char **cursor,
                 enum MHD_Result *rc)
 {
     const char *l = api_query(r, "limit"), *c = api_query(r, "cursor");
     *limit = def;
-    *cursor = 0;
+    *cursor = NULL;
     if (l) {
         char *end;
         long v = strtol(l, &end, 10);
@@ -89,14 +89,12 @@ bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor,
         *limit = (int)v;
     }
     if (c) {
-        char *end;
-        long long v = strtoll(c, &end, 10);
-        if (*c == '\0' || *end || v < 1) {
+        if (!api_is_uuid(c)) {
             *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                     "cursor: not a cursor returned by this list");
             return false;
         }
-        *cursor = v;
+        *cursor = c;
     }
     return true;
 }

@@ -44,20 +44,20 @@ struct api_server {
 };
 
 static const struct api_route routes[] = {
-    {"GET", "/healthz", api_health_live, API_BODY_NONE, false},
-    {"GET", "/readyz", api_health_ready, API_BODY_NONE, false},
-    {"GET", "/metrics", api_health_metrics, API_BODY_NONE, false},
-    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true},
-    {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true},
-    {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true},
-    {"DELETE", "/v1/volumes/{}", api_volumes_delete, API_BODY_NONE, true},
-    {"POST", "/v1/jobs", api_jobs_create, API_BODY_JSON, true},
-    {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true},
-    {"GET", "/v1/jobs/{}", api_jobs_get, API_BODY_NONE, true},
-    {"DELETE", "/v1/jobs/{}", api_jobs_delete, API_BODY_NONE, true},
-    {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true},
-    {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true},
-    {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true},
+    {"GET", "/healthz", api_health_live, API_BODY_NONE, false, NULL},
+    {"GET", "/readyz", api_health_ready, API_BODY_NONE, false, NULL},
+    {"GET", "/metrics", api_health_metrics, API_BODY_NONE, false, NULL},
+    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true, NULL},
+    {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true, "limit cursor"},
+    {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true, NULL},
+    {"DELETE", "/v1/volumes/{}", api_volumes_delete, API_BODY_NONE, true, NULL},
+    {"POST", "/v1/jobs", api_jobs_create, API_BODY_JSON, true, NULL},
+    {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true, "status limit cursor"},
+    {"GET", "/v1/jobs/{}", api_jobs_get, API_BODY_NONE, true, NULL},
+    {"DELETE", "/v1/jobs/{}", api_jobs_delete, API_BODY_NONE, true, NULL},
+    {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true, NULL},
+    {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true, NULL},
+    {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true, NULL},
 };
 #define NROUTES (sizeof routes / sizeof routes[0])
 
@@ -322,6 +322,74 @@ static const char *origin_form(const char *url)
     return slash ? slash : "/";
 }
 
+struct query_scan {
+    const char *allowed;
+    char bad[64];
+    bool twice;
+    char seen[8][16];
+    int nseen;
+};
+
+static bool word_in(const char *list, const char *w)
+{
+    size_t n = strlen(w);
+    for (const char *p = list; p && *p;) {
+        const char *e = strchr(p, ' ');
+        size_t m = e ? (size_t)(e - p) : strlen(p);
+        if (m == n && strncmp(p, w, n) == 0)
+            return true;
+        p = e ? e + 1 : NULL;
+    }
+    return false;
+}
+
+static enum MHD_Result scan_query(void *cls, enum MHD_ValueKind kind, const char *key,
+                                  const char *value)
+{
+    struct query_scan *q = cls;
+    (void)kind;
+    (void)value;
+    if (q->bad[0])
+        return MHD_NO;
+    if (!word_in(q->allowed, key) || strlen(key) >= sizeof q->seen[0]) {
+        snprintf(q->bad, sizeof q->bad, "%.60s", key);
+        return MHD_NO;
+    }
+    for (int i = 0; i < q->nseen; i++)
+        if (strcmp(q->seen[i], key) == 0) {
+            snprintf(q->bad, sizeof q->bad, "%s", key);
+            q->twice = true;
+            return MHD_NO;
+        }
+    if (q->nseen < 8)
+        snprintf(q->seen[q->nseen++], sizeof q->seen[0], "%s", key);
+    return MHD_YES;
+}
+
+/* Every query parameter must be one the route takes, once: a filter the
+ * server would ignore must not look applied.  false after a reply. */
+static bool check_query(struct api_req *r, enum MHD_Result *rc)
+{
+    struct query_scan q;
+    memset(&q, 0, sizeof q);
+    q.allowed = r->route->query;
+    MHD_get_connection_values(r->conn, MHD_GET_ARGUMENT_KIND, scan_query, &q);
+    if (!q.bad[0])
+        return true;
+    if (q.twice)
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "%s: given more than once", q.bad);
+    else if (r->route->query)
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "%s: unknown query parameter (this list takes %s)", q.bad,
+                                r->route->query);
+    else
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "%s: unknown query parameter (this route takes none)",
+                                q.bad);
+    return false;
+}
+
 /* Step 1 of the lifecycle; false when a reply was queued. */
 static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
 {
@@ -355,6 +423,8 @@ static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
     bool need_auth = r->route->auth || (r->route->handler == api_health_metrics &&
                                         r->deps->cfg->metrics_auth);
     if (need_auth && !authenticate(r, rc))
+        return false;
+    if (!check_query(r, rc))
         return false;
     int64_t cl = content_length(r);
     if (r->route->body == API_BODY_JSON) {

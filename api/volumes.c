@@ -331,13 +331,26 @@ enum MHD_Result api_volumes_get(struct api_req *r)
 enum MHD_Result api_volumes_list(struct api_req *r)
 {
     int limit;
-    int64_t cursor;
+    int64_t cursor = 0;
     enum MHD_Result rc;
-    if (!api_paging(r, 20, &limit, &cursor, &rc))
+    const char *after = NULL;
+    if (!api_paging(r, 20, &limit, &after, &rc))
         return rc;
     struct srv_volume_rec *a = NULL;
     size_t n = 0;
     struct srv_error err;
+    if (after) {
+        struct srv_volume_rec cv;
+        enum srv_status cst =
+            srv_jobstore_volume_get(r->deps->store, r->tenant, after, &cv, &err);
+        if (cst == SRV_ENOTFOUND)
+            return api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                     "cursor: not a cursor returned by this list (or its "
+                                     "volume was deleted since: start again without it)");
+        if (cst != SRV_OK)
+            return api_problem_srv(r, cst, &err, "listing volumes");
+        cursor = cv.seq;
+    }
     enum srv_status st =
         srv_jobstore_volume_list(r->deps->store, r->tenant, limit, cursor, &a, &n, &err);
     if (st != SRV_OK)
@@ -347,10 +360,8 @@ enum MHD_Result api_volumes_list(struct api_req *r)
         json_array_append_new(items, volume_doc(&a[i]));
     json_t *next = json_null();
     if (n == (size_t)limit) {
-        char c[32];
-        snprintf(c, sizeof c, "%lld", (long long)a[n - 1].seq);
         json_decref(next);
-        next = json_string(c);
+        next = json_string(a[n - 1].id);
     }
     free(a);
     return api_reply_json(

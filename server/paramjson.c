@@ -38,9 +38,21 @@ static int set_one(const struct vt_param_desc *d, const json_t *v, struct vt_par
         *(double *)(void *)field = json_number_value(v);
         return 0;
     case VT_PT_INT: {
-        if (!json_is_integer(v))
+        /* 1.0 is the integer 1 (JSON has one number type; many encoders
+         * write whole floats with a fraction); 1.5 is not an integer. */
+        json_int_t x;
+        if (json_is_integer(v)) {
+            x = json_integer_value(v);
+        } else if (json_is_real(v)) {
+            double dv = json_real_value(v);
+            if (!(dv >= -1000000.0 && dv <= 1000000.0) || dv != floor(dv)) {
+                snprintf(msg, cap, "params.%s: expected an integer, got %g", d->key, dv);
+                return -1;
+            }
+            x = (json_int_t)dv;
+        } else {
             break;
-        json_int_t x = json_integer_value(v);
+        }
         if (x < -1000000 || x > 1000000) {
             snprintf(msg, cap, "params.%s: integer out of range (got %lld)", d->key,
                      (long long)x);
