@@ -161,7 +161,8 @@ static bool authenticate(struct api_req *r, enum MHD_Result *rc)
     }
     srv_token_hash(token, hash);
     struct srv_error err;
-    enum srv_status st = srv_jobstore_token_find(r->deps->store, hash, &r->tenant, &err);
+    enum srv_status st =
+        srv_jobstore_token_auth(r->deps->store, hash, srv_now_ms(), &r->tenant, &err);
     if (st == SRV_ENOTFOUND) {
         *rc = api_problem(r, 401, NULL, "the bearer token is not known to this server");
         return false;

@@ -169,7 +169,9 @@ enum srv_status srv_config_load(struct srv_config *c, int argc, char **argv, int
 void srv_config_usage(FILE *f)
 {
     fprintf(f, "usage: voxtetd [OPTIONS]\n"
-               "       voxtetd token create --name NAME [--data-dir DIR]\n\noptions "
+               "       voxtetd token create --name NAME [--data-dir DIR]\n"
+               "       voxtetd token list | revoke ID|NAME | rotate NAME "
+               "[--grace-seconds S]\n\noptions "
                "(each also as an environment variable):\n");
     for (size_t i = 0; i < sizeof opts / sizeof opts[0]; i++)
         fprintf(f, "  %-20s %-26s %s\n", opts[i].flag, opts[i].env, opts[i].doc);

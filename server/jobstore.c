@@ -1261,3 +1261,226 @@ fail:
     }
     return rc;
 }
+
+/* ---- token lifecycle (migrations/002_tokens.sql) ---- */
+
+enum srv_status srv_jobstore_token_auth(struct srv_jobstore *s, const char *hash_hex,
+                                        int64_t now_ms, int64_t *tenant,
+                                        struct srv_error *err)
+{
+    sqlite3_stmt *st = NULL;
+    int64_t id = 0, last = 0;
+    pthread_mutex_lock(&s->mu);
+    enum srv_status rc =
+        prep(s,
+             "SELECT t.id, coalesce(t.last_used_ms, 0) FROM token_secrets k "
+             "JOIN tokens t ON t.id = k.token_id WHERE k.hash = ?1 "
+             "AND t.revoked_ms IS NULL "
+             "AND (k.expires_ms IS NULL OR k.expires_ms > ?2)",
+             &st, err);
+    if (rc != SRV_OK)
+        goto done;
+    bind_text(st, 1, hash_hex);
+    sqlite3_bind_int64(st, 2, now_ms);
+    int r = sqlite3_step(st);
+    if (r == SQLITE_ROW) {
+        id = sqlite3_column_int64(st, 0);
+        last = sqlite3_column_int64(st, 1);
+    } else if (r == SQLITE_DONE) {
+        rc = srv_error_set(err, SRV_ENOTFOUND, "unknown token");
+    } else {
+        rc = db_fail(s, err, "token lookup");
+    }
+    sqlite3_finalize(st);
+    st = NULL;
+    if (rc == SRV_OK && now_ms - last >= 60000 &&
+        prep(s, "UPDATE tokens SET last_used_ms = ?1 WHERE id = ?2", &st, NULL) ==
+            SRV_OK) {
+        /* Best effort: a busy database must not refuse the request. */
+        sqlite3_bind_int64(st, 1, now_ms);
+        sqlite3_bind_int64(st, 2, id);
+        sqlite3_step(st);
+    }
+done:
+    sqlite3_finalize(st);
+    pthread_mutex_unlock(&s->mu);
+    if (rc == SRV_OK)
+        *tenant = id;
+    return rc;
+}
+
+enum srv_status srv_jobstore_token_list(struct srv_jobstore *s, int64_t now_ms,
+                                        struct srv_token_rec **out, size_t *n,
+                                        struct srv_error *err)
+{
+    sqlite3_stmt *st = NULL;
+    struct srv_token_rec *a = NULL;
+    size_t na = 0, cap = 0;
+    pthread_mutex_lock(&s->mu);
+    enum srv_status rc =
+        prep(s,
+             "SELECT t.id, t.name, t.created_ms, coalesce(t.last_used_ms, 0), "
+             "coalesce(t.revoked_ms, 0), "
+             "(SELECT substr(k.hash, 1, 8) FROM token_secrets k WHERE k.token_id = t.id "
+             " AND k.expires_ms IS NULL ORDER BY k.created_ms DESC LIMIT 1), "
+             "(SELECT count(*) FROM token_secrets k WHERE k.token_id = t.id "
+             " AND k.expires_ms > ?1) "
+             "FROM tokens t ORDER BY t.id",
+             &st, err);
+    if (rc == SRV_OK)
+        sqlite3_bind_int64(st, 1, now_ms);
+    int r;
+    while (rc == SRV_OK && (r = sqlite3_step(st)) == SQLITE_ROW) {
+        if (na == cap) {
+            cap = cap ? 2 * cap : 16;
+            struct srv_token_rec *b = realloc(a, cap * sizeof *a);
+            if (!b) {
+                rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
+                break;
+            }
+            a = b;
+        }
+        struct srv_token_rec *t = &a[na++];
+        memset(t, 0, sizeof *t);
+        t->id = sqlite3_column_int64(st, 0);
+        const unsigned char *nm = sqlite3_column_text(st, 1);
+        snprintf(t->name, sizeof t->name, "%s", nm ? (const char *)nm : "");
+        t->created_ms = sqlite3_column_int64(st, 2);
+        t->last_used_ms = sqlite3_column_int64(st, 3);
+        t->revoked_ms = sqlite3_column_int64(st, 4);
+        const unsigned char *fp = sqlite3_column_text(st, 5);
+        snprintf(t->fingerprint, sizeof t->fingerprint, "%s", fp ? (const char *)fp : "");
+        t->old_secrets = sqlite3_column_int(st, 6);
+    }
+    if (rc == SRV_OK && r != SQLITE_DONE)
+        rc = db_fail(s, err, "token list");
+    sqlite3_finalize(st);
+    pthread_mutex_unlock(&s->mu);
+    if (rc != SRV_OK) {
+        free(a);
+        return rc;
+    }
+    *out = a;
+    *n = na;
+    return SRV_OK;
+}
+
+/* Caller holds s->mu inside a transaction: the live token named or
+ * numbered `which`. */
+static enum srv_status live_token(struct srv_jobstore *s, const char *which, bool by_id,
+                                  int64_t *id, struct srv_error *err)
+{
+    sqlite3_stmt *st = NULL;
+    enum srv_status rc =
+        prep(s,
+             by_id ? "SELECT id FROM tokens WHERE revoked_ms IS NULL AND id = ?1"
+                   : "SELECT id FROM tokens WHERE revoked_ms IS NULL AND name = ?1",
+             &st, err);
+    if (rc != SRV_OK)
+        return rc;
+    if (by_id)
+        sqlite3_bind_int64(st, 1, strtoll(which, NULL, 10));
+    else
+        bind_text(st, 1, which);
+    int r = sqlite3_step(st);
+    if (r == SQLITE_ROW)
+        *id = sqlite3_column_int64(st, 0);
+    else if (r == SQLITE_DONE)
+        rc = srv_error_set(err, SRV_ENOTFOUND, "no live token %s", which);
+    else
+        rc = db_fail(s, err, "token lookup");
+    sqlite3_finalize(st);
+    return rc;
+}
+
+static bool all_digits(const char *t)
+{
+    if (!*t)
+        return false;
+    for (; *t; t++)
+        if (*t < '0' || *t > '9')
+            return false;
+    return true;
+}
+
+enum srv_status srv_jobstore_token_revoke(struct srv_jobstore *s, const char *which,
+                                          int64_t now_ms, int64_t *id,
+                                          struct srv_error *err)
+{
+    sqlite3_stmt *st = NULL;
+    int64_t tid = 0;
+    pthread_mutex_lock(&s->mu);
+    enum srv_status rc = begin(s, err);
+    if (rc != SRV_OK)
+        goto fail;
+    /* A name made of digits is looked up as a name when no id matches. */
+    rc = SRV_ENOTFOUND;
+    if (all_digits(which))
+        rc = live_token(s, which, true, &tid, err);
+    if (rc == SRV_ENOTFOUND)
+        rc = live_token(s, which, false, &tid, err);
+    if (rc != SRV_OK)
+        goto fail;
+    if ((rc = prep(s, "UPDATE tokens SET revoked_ms = ?1 WHERE id = ?2", &st, err)) !=
+        SRV_OK)
+        goto fail;
+    sqlite3_bind_int64(st, 1, now_ms);
+    sqlite3_bind_int64(st, 2, tid);
+    if ((rc = step_done(s, st, err)) != SRV_OK)
+        goto fail;
+    rc = commit(s, err);
+fail:
+    sqlite3_finalize(st);
+    if (rc != SRV_OK)
+        rollback(s);
+    pthread_mutex_unlock(&s->mu);
+    if (rc == SRV_OK)
+        *id = tid;
+    return rc;
+}
+
+enum srv_status srv_jobstore_token_rotate(struct srv_jobstore *s, const char *name,
+                                          const char *hash_hex, int64_t now_ms,
+                                          int64_t grace_ms, int64_t *id,
+                                          struct srv_error *err)
+{
+    sqlite3_stmt *st = NULL;
+    int64_t tid = 0;
+    pthread_mutex_lock(&s->mu);
+    enum srv_status rc = begin(s, err);
+    if (rc != SRV_OK || (rc = live_token(s, name, false, &tid, err)) != SRV_OK)
+        goto fail;
+    /* The current secret and any still in a grace period end at the new
+     * deadline at the latest. */
+    if ((rc = prep(s,
+                   "UPDATE token_secrets SET expires_ms = ?1 WHERE token_id = ?2 AND "
+                   "(expires_ms IS NULL OR expires_ms > ?1)",
+                   &st, err)) != SRV_OK)
+        goto fail;
+    sqlite3_bind_int64(st, 1, now_ms + grace_ms);
+    sqlite3_bind_int64(st, 2, tid);
+    if ((rc = step_done(s, st, err)) != SRV_OK)
+        goto fail;
+    sqlite3_finalize(st);
+    st = NULL;
+    if ((rc =
+             prep(s,
+                  "INSERT INTO token_secrets(hash, token_id, created_ms) VALUES (?1, ?2, "
+                  "?3)",
+                  &st, err)) != SRV_OK)
+        goto fail;
+    bind_text(st, 1, hash_hex);
+    sqlite3_bind_int64(st, 2, tid);
+    sqlite3_bind_int64(st, 3, now_ms);
+    if ((rc = step_done(s, st, err)) != SRV_OK)
+        goto fail;
+    rc = commit(s, err);
+fail:
+    sqlite3_finalize(st);
+    if (rc != SRV_OK)
+        rollback(s);
+    pthread_mutex_unlock(&s->mu);
+    if (rc == SRV_OK)
+        *id = tid;
+    return rc;
+}

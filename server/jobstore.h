@@ -69,12 +69,51 @@ enum srv_status srv_jobstore_ping(struct srv_jobstore *s, struct srv_error *err)
 enum srv_status srv_jobstore_token_add(struct srv_jobstore *s, const char *name,
                                        const char *hash_hex, int64_t now_ms,
                                        int64_t *tenant, struct srv_error *err);
-/* Tenant of a token hash, or SRV_ENOTFOUND. */
+/* Tenant of the hash a token was created with, or SRV_ENOTFOUND; ignores
+ * revocation and rotation (authentication uses srv_jobstore_token_auth). */
 enum srv_status srv_jobstore_token_find(struct srv_jobstore *s, const char *hash_hex,
                                         int64_t *tenant, struct srv_error *err);
 /* Number of tokens whose name is `name` (NULL: all). */
 enum srv_status srv_jobstore_token_count(struct srv_jobstore *s, const char *name,
                                          int64_t *n, struct srv_error *err);
+
+/* Token lifecycle (migrations/002_tokens.sql).  A token has secrets: the
+ * current one and, after a rotation, older ones valid until their grace
+ * period ends; a revoked token accepts none. */
+
+/* Tenant of a secret's hash that is valid at now_ms (token not revoked,
+ * secret current or within its grace period), or SRV_ENOTFOUND.  Records
+ * the use in last_used_ms (written at most once a minute). */
+enum srv_status srv_jobstore_token_auth(struct srv_jobstore *s, const char *hash_hex,
+                                        int64_t now_ms, int64_t *tenant,
+                                        struct srv_error *err);
+
+struct srv_token_rec {
+    int64_t id;
+    char name[128];
+    char fingerprint[9]; /* first 8 hex digits of the current secret's SHA-256 */
+    int64_t created_ms, last_used_ms, revoked_ms; /* 0: never */
+    int old_secrets;                              /* rotated ones still valid */
+};
+
+/* Every token, oldest first, as of now_ms; *out is malloc'ed (free()). */
+enum srv_status srv_jobstore_token_list(struct srv_jobstore *s, int64_t now_ms,
+                                        struct srv_token_rec **out, size_t *n,
+                                        struct srv_error *err);
+
+/* Revokes the live token whose id (decimal) or name is `which`: every one
+ * of its secrets is refused from now on.  SRV_ENOTFOUND when none. */
+enum srv_status srv_jobstore_token_revoke(struct srv_jobstore *s, const char *which,
+                                          int64_t now_ms, int64_t *id,
+                                          struct srv_error *err);
+
+/* Gives the live token `name` the new current secret hash_hex; its other
+ * secrets stay valid for grace_ms more (0: refused at once).  SRV_ENOTFOUND
+ * when no live token has that name. */
+enum srv_status srv_jobstore_token_rotate(struct srv_jobstore *s, const char *name,
+                                          const char *hash_hex, int64_t now_ms,
+                                          int64_t grace_ms, int64_t *id,
+                                          struct srv_error *err);
 
 /* ---- volumes ---- */
 

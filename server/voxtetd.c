@@ -11,11 +11,17 @@
  *
  *   voxtetd [OPTIONS]                     serve (see server/config.h)
  *   voxtetd token create --name NAME      print a new token once, store its hash
+ *   voxtetd token list                    name, id, fingerprint, created, last used
+ *   voxtetd token revoke ID|NAME          refuse every secret of the token from now on
+ *   voxtetd token rotate NAME [--grace-seconds S]
+ *                                         print a new secret; the old one stays valid
+ *                                         S seconds (default 86400)
  */
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "api.h"
 #include "config.h"
@@ -52,51 +58,165 @@ static int open_store(struct srv_config *cfg, struct srv_files **files,
     return 0;
 }
 
+static void print_time(int64_t ms)
+{
+    if (!ms) {
+        printf(" %-20s", "never");
+        return;
+    }
+    time_t t = (time_t)(ms / 1000);
+    struct tm tm;
+    gmtime_r(&t, &tm);
+    char b[32];
+    strftime(b, sizeof b, "%Y-%m-%dT%H:%M:%SZ", &tm);
+    printf(" %-20s", b);
+}
+
+static int token_list(struct srv_jobstore *store)
+{
+    struct srv_token_rec *a = NULL;
+    size_t n = 0;
+    struct srv_error err;
+    if (srv_jobstore_token_list(store, srv_now_ms(), &a, &n, &err) != SRV_OK)
+        return fail_msg("token list", &err);
+    printf("%-6s %-24s %-11s %-20s %-20s %s\n", "ID", "NAME", "FINGERPRINT", "CREATED",
+           "LAST USED", "STATE");
+    for (size_t i = 0; i < n; i++) {
+        printf("%-6lld %-24s %-11s", (long long)a[i].id, a[i].name, a[i].fingerprint);
+        print_time(a[i].created_ms);
+        print_time(a[i].last_used_ms);
+        if (a[i].revoked_ms)
+            printf(" revoked\n");
+        else if (a[i].old_secrets)
+            printf(" active (%d rotated secret%s in grace)\n", a[i].old_secrets,
+                   a[i].old_secrets > 1 ? "s" : "");
+        else
+            printf(" active\n");
+    }
+    free(a);
+    return 0;
+}
+
+/* A name is taken when a live token has it. */
+static bool name_taken(struct srv_jobstore *store, const char *name)
+{
+    struct srv_token_rec *a = NULL;
+    size_t n = 0;
+    bool taken = false;
+    if (srv_jobstore_token_list(store, srv_now_ms(), &a, &n, NULL) != SRV_OK)
+        return false; /* the unique index still refuses a duplicate */
+    for (size_t i = 0; i < n; i++)
+        if (!a[i].revoked_ms && strcmp(a[i].name, name) == 0)
+            taken = true;
+    free(a);
+    return taken;
+}
+
+/* create and rotate: a new secret, printed once. */
+static int token_new_secret(struct srv_jobstore *store, const char *name, bool rotate,
+                            int64_t grace_s)
+{
+    char token[SRV_TOKEN_LEN + 1], hash[65];
+    struct srv_error err;
+    int64_t tenant = 0;
+    if (!rotate && name_taken(store, name)) {
+        fprintf(stderr,
+                "voxtetd: token: a token named '%s' exists; choose another name, or "
+                "'token rotate %s' for a new secret\n",
+                name, name);
+        return 1;
+    }
+    if (srv_token_generate(token, &err) != SRV_OK)
+        return fail_msg("token", &err);
+    srv_token_hash(token, hash);
+    enum srv_status st =
+        rotate ? srv_jobstore_token_rotate(store, name, hash, srv_now_ms(),
+                                           grace_s * 1000, &tenant, &err)
+               : srv_jobstore_token_add(store, name, hash, srv_now_ms(), &tenant, &err);
+    if (st == SRV_ENOTFOUND) {
+        fprintf(stderr, "voxtetd: token: no active token named '%s'\n", name);
+        return 1;
+    }
+    if (st != SRV_OK)
+        return fail_msg("token", &err);
+    printf("%s\n", token);
+    if (rotate)
+        fprintf(stderr,
+                "voxtetd: token %s: new secret; the old one is accepted for %lld s\n",
+                name, (long long)grace_s);
+    return 0;
+}
+
 static int cmd_token(int argc, char **argv)
 {
-    const char *name = NULL;
+    const char *name = NULL, *verb = argc >= 3 ? argv[2] : "";
+    const char *which = NULL;
+    long long grace_s = 86400;
     struct srv_config cfg;
     srv_config_default(&cfg);
     const char *dd = getenv("VOXTET_DATA_DIR");
     if (dd && *dd)
         snprintf(cfg.data_dir, sizeof cfg.data_dir, "%s", dd);
-    if (argc < 3 || strcmp(argv[2], "create") != 0)
+    bool create = strcmp(verb, "create") == 0, list = strcmp(verb, "list") == 0;
+    bool revoke = strcmp(verb, "revoke") == 0, rotate = strcmp(verb, "rotate") == 0;
+    if (!create && !list && !revoke && !rotate)
         goto usage;
     for (int i = 3; i < argc; i++) {
-        if (strcmp(argv[i], "--name") == 0 && i + 1 < argc)
+        if (strcmp(argv[i], "--name") == 0 && i + 1 < argc && create)
             name = argv[++i];
-        else if (strcmp(argv[i], "--data-dir") == 0 && i + 1 < argc)
+        else if (strcmp(argv[i], "--grace-seconds") == 0 && i + 1 < argc && rotate) {
+            char *end;
+            grace_s = strtoll(argv[++i], &end, 10);
+            if (*end || grace_s < 0 || grace_s > 366LL * 86400)
+                goto usage;
+        } else if (strcmp(argv[i], "--data-dir") == 0 && i + 1 < argc)
             snprintf(cfg.data_dir, sizeof cfg.data_dir, "%s", argv[++i]);
         else if (strcmp(argv[i], "--migrations-dir") == 0 && i + 1 < argc)
             snprintf(cfg.migrations_dir, sizeof cfg.migrations_dir, "%s", argv[++i]);
+        else if ((revoke || rotate) && !which && argv[i][0] != '-')
+            which = argv[i];
         else
             goto usage;
     }
-    if (!name || !*name || strlen(name) > 100)
+    if (rotate)
+        name = which;
+    if ((create || rotate) && (!name || !*name || strlen(name) > 100))
+        goto usage;
+    if (revoke && (!which || !*which))
         goto usage;
     struct srv_files *files = NULL;
     struct srv_jobstore *store = NULL;
     if (open_store(&cfg, &files, &store, false) != 0)
         return 1;
-    char token[SRV_TOKEN_LEN + 1], hash[65];
-    struct srv_error err;
-    int64_t tenant = 0;
     int rc = 0;
-    if (srv_token_generate(token, &err) != SRV_OK)
-        rc = fail_msg("token", &err);
-    if (rc == 0) {
-        srv_token_hash(token, hash);
-        if (srv_jobstore_token_add(store, name, hash, srv_now_ms(), &tenant, &err) !=
-            SRV_OK)
-            rc = fail_msg("token", &err);
+    if (list) {
+        rc = token_list(store);
+    } else if (revoke) {
+        struct srv_error err;
+        int64_t id = 0;
+        enum srv_status st =
+            srv_jobstore_token_revoke(store, which, srv_now_ms(), &id, &err);
+        if (st == SRV_ENOTFOUND) {
+            fprintf(stderr, "voxtetd: token: no active token with id or name '%s'\n",
+                    which);
+            rc = 1;
+        } else if (st != SRV_OK) {
+            rc = fail_msg("token revoke", &err);
+        } else {
+            printf("revoked token %lld\n", (long long)id);
+        }
+    } else {
+        rc = token_new_secret(store, name, rotate, grace_s);
     }
-    if (rc == 0)
-        printf("%s\n", token);
     srv_jobstore_close(store);
     srv_files_close(files);
     return rc;
 usage:
-    fprintf(stderr, "usage: voxtetd token create --name NAME [--data-dir DIR]\n");
+    fprintf(stderr, "usage: voxtetd token create --name NAME [--data-dir DIR]\n"
+                    "       voxtetd token list [--data-dir DIR]\n"
+                    "       voxtetd token revoke ID|NAME [--data-dir DIR]\n"
+                    "       voxtetd token rotate NAME [--grace-seconds S] [--data-dir "
+                    "DIR]\n");
     return 2;
 }
 
