@@ -35,6 +35,9 @@ struct api_server;
 enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
                                  struct srv_error *err);
 
+/* The bound TCP port (useful with port 0 in cfg->listen). */
+unsigned int api_server_port(const struct api_server *s);
+
 /* Stops accepting new connections; requests in flight continue. */
 void api_server_quiesce(struct api_server *s);
 

@@ -727,6 +727,13 @@ enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
     return SRV_OK;
 }
 
+unsigned int api_server_port(const struct api_server *s)
+{
+    const union MHD_DaemonInfo *di =
+        s && s->d ? MHD_get_daemon_info(s->d, MHD_DAEMON_INFO_BIND_PORT) : NULL;
+    return di ? di->port : 0;
+}
+
 void api_server_quiesce(struct api_server *s)
 {
     if (s && s->d && s->quiesced_fd == MHD_INVALID_SOCKET)

@@ -1,6 +1,6 @@
 /* Replays the fuzz corpora and crash regressions in the ordinary debug
  * (ASan/UBSan) build, so `make test` re-checks every committed input with
- * no clang or libFuzzer: the four targets of tests/fuzz/ are compiled in
+ * no clang or libFuzzer: the five targets of tests/fuzz/ are compiled in
  * here with FUZZ_NO_ENTRY, and each file of tests/fuzz/corpus/NAME/ and
  * tests/fuzz/regressions/NAME/ goes through its target's fuzz_NAME(), whose
  * FUZZ_CHECK properties abort on a violation (and the sanitizers on a
@@ -22,6 +22,7 @@
 #include <cmocka.h>
 
 #define FUZZ_NO_ENTRY
+#include "../fuzz/conn_fuzz.c"
 #include "../fuzz/http_fuzz.c"
 #include "../fuzz/medit_fuzz.c"
 #include "../fuzz/params_fuzz.c"
@@ -165,13 +166,23 @@ static void test_http(void **state)
     assert_false(api_route_match("/v1/jobs/{}", "/v1/jobs/a/b", arg));
 }
 
+static void test_conn(void **state)
+{
+    (void)state;
+    replay("conn", fuzz_conn, 8);
+    assert_int_equal(verdict("tests/fuzz/corpus/conn/healthz", fuzz_conn), 1);
+    assert_int_equal(verdict("tests/fuzz/corpus/conn/smuggle_cl", fuzz_conn), 1);
+    /* Nothing sent: the server closes without an answer. */
+    assert_int_equal(fuzz_conn((const uint8_t *)"", 0), 0);
+    conn_fuzz_teardown();
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_volume),
-        cmocka_unit_test(test_medit),
-        cmocka_unit_test(test_params),
-        cmocka_unit_test(test_http),
+        cmocka_unit_test(test_volume), cmocka_unit_test(test_medit),
+        cmocka_unit_test(test_params), cmocka_unit_test(test_http),
+        cmocka_unit_test(test_conn),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
