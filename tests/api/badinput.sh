@@ -79,6 +79,42 @@ expect output_name 404 "no output of that name" "an output name other than mesh.
 req GET /v1/jobs/00000000-0000-4000-8000-000000000000/outputs/..%2f..%2fvoxtetd.db -H "$AA" --path-as-is
 expect traversal 404 "no route" "\`../\` or \`..%2f\` in a path (decoded, they are extra segments)"
 
+# ---- request framing (raw bytes; curl would not send these) ----
+# rawreq BYTES: sends the printf-style BYTES on one connection; sets CODE,
+# $TMP/body and $TMP/hdr from the first answer, as req does.
+rawreq() {
+    CODE=$(printf "$1" | PYTHONPATH="$(dirname "$0")" $PY -c '
+import sys
+from rawhttp import exchange, responses
+raw, _ = exchange(int(sys.argv[1]), sys.stdin.buffer.read())
+rs = responses(raw)
+st, hdr, body = rs[0] if rs else (0, {}, b"")
+open(sys.argv[2], "wb").write(body)
+open(sys.argv[3], "w").write("".join("%s: %s\r\n" % kv for kv in hdr.items()))
+print(st)' "$PORT" "$TMP/body" "$TMP/hdr")
+}
+RA="Authorization: Bearer $TA\r\n"
+rawreq "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n$RA$JS\r\nContent-Length: 2\r\nContent-Length: 40\r\n\r\n{}"
+expect two_content_lengths 400 "Content-Length once" "two \`Content-Length\` headers (the connection is closed)"
+rawreq "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n$RA$JS\r\nContent-Length: 0\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n"
+expect length_and_chunked 400 "not both" "\`Content-Length\` together with \`Transfer-Encoding\` (closed)"
+rawreq "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n$RA$JS\r\nTransfer-Encoding: gzip, chunked\r\n\r\n"
+expect transfer_coding 501 "only 'chunked'" "a transfer coding other than \`chunked\` (closed)"
+rawreq "GET /healthz HTTP/1.1\r\n\r\n"
+expect no_host 400 "needs a Host header" "an HTTP/1.1 request without \`Host\`"
+rawreq "GET /healthz HTTP/1.1\r\nHost: a\r\nHost: b\r\n\r\n"
+expect two_hosts 400 "Host header once" "two \`Host\` headers"
+rawreq "GET /v1/jobs HTTP/1.1\r\nHost: t\r\n$RA$RA\r\n"
+expect two_authorizations 400 "Authorization header once" "two \`Authorization\` headers"
+rawreq "GET /healthz HTTP/1.1\r\nHost: t\r\nExpect: foo\r\n\r\n"
+expect expect_unknown 417 "100-continue" "an \`Expect\` other than \`100-continue\`"
+rawreq "GET /metrics%%00.html HTTP/1.1\r\nHost: t\r\n\r\n"
+expect target_nul 400 "encoded NUL (%00)" "\`%00\` (or another encoded control byte) in the path or query"
+req GET "/v1/jobs?volume_id=x" -H "$AA"
+expect query_unknown 400 "volume_id: unknown query parameter" "a query parameter the route does not take"
+req GET "/v1/jobs?limit=1&limit=2" -H "$AA"
+expect query_repeated 400 "given more than once" "a query parameter given twice"
+
 # ---- uploads ----
 phantom "$TMP/s.nii.gz" 10
 req POST /v1/volumes -H "$AA" -H "Content-Type: text/plain" --data-binary @"$TMP/s.nii.gz"
@@ -141,6 +177,8 @@ job -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":-1}}"
 expect job_param_range 400 "params.telm: must be > 0" "a parameter out of its range"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"initial\":\"fine\"}}"
 expect job_param_enum 400 "params.initial" "an enumerated parameter with an unknown name"
+job -d "{\"volume_id\":\"$VOL\",\"params\":{\"global_max\":2.5}}"
+expect job_param_fraction 400 "expected an integer" "an integer parameter with a fraction (\`2.0\` is taken as 2)"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"hmin\":3,\"hmax\":1}}"
 expect job_param_rule 400 "hmin: must be <= hmax" "parameters that contradict each other"
 job -d "{\"volume_id\":\"$VOL\",\"params\":[1]}"
@@ -167,6 +205,8 @@ req GET "/v1/jobs?limit=1000" -H "$AA"
 expect list_limit 400 "limit: must be an integer from 1 to 100" "\`?limit=\` outside 1..100"
 req GET "/v1/jobs?cursor=zz" -H "$AA"
 expect list_cursor 400 "cursor: not a cursor" "a \`?cursor=\` not returned by the list"
+req GET "/v1/jobs?cursor=00000000-0000-4000-8000-000000000000" -H "$AA"
+expect list_cursor_foreign 400 "cursor: not a cursor" "a cursor of another token's list, or of an item deleted since"
 
 # ---- states and outputs ----
 req DELETE "/v1/volumes/$VOL" -H "$AA"
