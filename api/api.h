@@ -35,6 +35,12 @@ struct api_server;
 enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
                                  struct srv_error *err);
 
+/* Whether cfg->listen can be bound now (nothing else listens there), so
+ * the daemon can refuse to start before it creates anything on disk.
+ * SRV_EINVAL for an address that is not numeric IPv4, SRV_EIO when busy. */
+enum srv_status api_server_check_listen(const struct srv_config *c,
+                                        struct srv_error *err);
+
 /* The bound TCP port (useful with port 0 in cfg->listen). */
 unsigned int api_server_port(const struct api_server *s);
 

@@ -41,7 +41,8 @@ struct api_req {
     char id[24]; /* request id, also sent as X-Request-Id */
     char method[12];
     const struct api_route *route;
-    char arg[2][64]; /* the {} segments of the path */
+    char arg[2][64]; /* the {} segments of the path (a UUID in lowercase) */
+    char cursor[37]; /* ?cursor= in lowercase (api_paging) */
     int64_t tenant;  /* token's tenant when route->auth */
     double t0;
     int status; /* reply status, 0 before the reply */
@@ -106,6 +107,9 @@ int api_status_for_srv(enum srv_status st);
 json_t *api_time(int64_t ms);    /* RFC 3339 UTC string, null for 0 */
 bool api_is_uuid(const char *s); /* canonical lowercase 8-4-4-4-12 */
 void api_new_uuid(char out[37]);
+/* A UUID in any letter case (RFC 9562 compares them case-insensitively)
+ * is rewritten in place in the canonical lowercase form; true if s is one. */
+bool api_uuid_normalize(char *s);
 /* Strong ETag of a byte string: a quoted SHA-256 prefix into out[40]. */
 void api_etag(const char *data, size_t n, char out[40]);
 /* true when an If-None-Match header value matches etag. */

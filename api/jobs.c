@@ -102,7 +102,8 @@ static enum MHD_Result reply_job(struct api_req *r, int status,
 /* ---- creation ---- */
 
 struct job_request {
-    const char *volume_id;
+    const char *volume_id; /* points to volume_id_buf */
+    char volume_id_buf[37];
     struct vt_params params;
     json_t *outputs; /* borrowed from the body */
 };
@@ -166,13 +167,16 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
         }
     }
     json_t *vid = json_object_get(body, "volume_id");
-    if (!json_is_string(vid) || !api_is_uuid(json_string_value(vid))) {
+    if (json_is_string(vid))
+        snprintf(q->volume_id_buf, sizeof q->volume_id_buf, "%s", json_string_value(vid));
+    if (!json_is_string(vid) || strlen(json_string_value(vid)) != 36 ||
+        !api_uuid_normalize(q->volume_id_buf)) {
         *rc =
             api_problem_typed(r, 400, "invalid-parameter", NULL,
                               "volume_id: required, the id returned by POST /v1/volumes");
         return false;
     }
-    q->volume_id = json_string_value(vid);
+    q->volume_id = q->volume_id_buf;
     vt_params_default(&q->params);
     char msg[400];
     if (srv_params_from_json(json_object_get(body, "params"), &q->params, msg,
@@ -328,6 +332,16 @@ done:
 enum MHD_Result api_jobs_create(struct api_req *r)
 {
     enum MHD_Result rc;
+    if (atomic_load(&r->deps->draining)) {
+        /* No worker would start it before the restart: ask again then. */
+        struct MHD_Response *resp = api_problem_build(
+            r, 503, NULL, NULL,
+            "the server is shutting down; send the job again after the restart");
+        if (!resp)
+            return MHD_NO;
+        MHD_add_response_header(resp, "Retry-After", "30");
+        return api_reply(r, 503, resp);
+    }
     const char *key = api_header(r, "Idempotency-Key");
     if (key && !idem_key_ok(key))
         return api_problem_typed(r, 400, "invalid-parameter", NULL,

@@ -37,6 +37,20 @@ bool api_is_uuid(const char *s)
     return true;
 }
 
+bool api_uuid_normalize(char *s)
+{
+    if (!s || strlen(s) != 36)
+        return false;
+    char low[37];
+    for (int i = 0; i < 36; i++)
+        low[i] = (s[i] >= 'A' && s[i] <= 'F') ? (char)(s[i] - 'A' + 'a') : s[i];
+    low[36] = '\0';
+    if (!api_is_uuid(low))
+        return false;
+    memcpy(s, low, 37);
+    return true;
+}
+
 void api_new_uuid(char out[37])
 {
     uuid_t u;
@@ -89,12 +103,13 @@ bool api_paging(struct api_req *r, int def, int *limit, const char **cursor,
         *limit = (int)v;
     }
     if (c) {
-        if (!api_is_uuid(c)) {
+        snprintf(r->cursor, sizeof r->cursor, "%s", c);
+        if (strlen(c) != 36 || !api_uuid_normalize(r->cursor)) {
             *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                     "cursor: not a cursor returned by this list");
             return false;
         }
-        *cursor = c;
+        *cursor = r->cursor;
     }
     return true;
 }

@@ -404,6 +404,7 @@ static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
         if (strcmp(routes[i].method, m) == 0) {
             r->route = &routes[i];
             memcpy(r->arg, arg, sizeof arg);
+            api_uuid_normalize(r->arg[0]);
             break;
         }
         size_t n = strlen(allow);
@@ -655,6 +656,22 @@ static bool can_bind(const struct sockaddr_in *sa)
     bool ok = bind(fd, (const struct sockaddr *)sa, sizeof *sa) == 0;
     close(fd);
     return ok;
+}
+
+enum srv_status api_server_check_listen(const struct srv_config *c, struct srv_error *err)
+{
+    struct sockaddr_in sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sin_family = AF_INET;
+    sa.sin_port = htons((uint16_t)c->listen_port);
+    if (inet_pton(AF_INET, c->listen_host, &sa.sin_addr) != 1)
+        return srv_error_set(err, SRV_EINVAL,
+                             "--listen: '%s' is not a numeric IPv4 address",
+                             c->listen_host);
+    if (!can_bind(&sa))
+        return srv_error_set(err, SRV_EIO, "cannot listen on %s (address in use?)",
+                             c->listen);
+    return SRV_OK;
 }
 
 enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,

@@ -4,9 +4,10 @@
  * data directory (exclusive lock), job store, metrics, worker pool, HTTP.
  * Signals are blocked in every thread and taken synchronously here with
  * sigwait(), so no handler runs in async-signal context.  On SIGTERM or
- * SIGINT: /readyz turns 503, the listening socket is closed, workers get
- * --grace-seconds to finish and the rest are handed back to the queue,
- * in-flight requests complete, and everything is freed (the sanitizer build
+ * SIGINT: /readyz turns 503 and new jobs get 503 with Retry-After while
+ * workers get --grace-seconds to finish (everything else is served as
+ * usual); then the rest are handed back to the queue, the listening socket
+ * is closed, in-flight requests complete, and everything is freed (the sanitizer build
  * reports no leak on a clean exit).
  *
  *   voxtetd [OPTIONS]                     serve (see server/config.h)
@@ -21,6 +22,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <time.h>
 
 #include "api.h"
@@ -245,6 +247,9 @@ static int daemon_start(struct daemon *d)
 {
     struct srv_error err;
     srv_error_clear(&err);
+    /* A busy port is refused before the data directory is created. */
+    if (api_server_check_listen(&d->cfg, &err) != SRV_OK)
+        return fail_msg("http", &err);
     if (open_store(&d->cfg, &d->files, &d->store, true) != 0)
         return 1;
     srv_files_clean_tmp(d->files);
@@ -290,6 +295,9 @@ static int daemon_start(struct daemon *d)
 
 int main(int argc, char **argv)
 {
+    /* One rule for every file the daemon and its token commands write:
+     * 0600, directories 0700 (the database, its WAL, volumes, outputs). */
+    umask(077);
     if (argc >= 2 && strcmp(argv[1], "token") == 0)
         return cmd_token(argc, argv);
     if (argc >= 2 && (strcmp(argv[1], "--help") == 0 || strcmp(argv[1], "-h") == 0)) {
@@ -323,13 +331,16 @@ int main(int argc, char **argv)
     }
     int sig = 0;
     sigwait(&set, &sig);
+    /* The grace period is observable: /readyz answers 503, new jobs 503
+     * with Retry-After, status and downloads as usual; the listener closes
+     * once the workers have drained. */
     atomic_store(&d.deps.draining, 1);
-    api_server_quiesce(d.http);
     srv_log_event(d.log, SRV_LOG_INFO, NULL, "draining",
                   json_pack("{ss si si}", "signal", sig == SIGTERM ? "SIGTERM" : "SIGINT",
                             "running", srv_workers_running(d.workers), "grace_s",
                             d.cfg.grace_s));
     srv_workers_drain(d.workers, (int64_t)d.cfg.grace_s * 1000);
+    api_server_quiesce(d.http);
     api_server_stop(d.http);
     d.http = NULL;
     srv_log_event(d.log, SRV_LOG_INFO, NULL, "stopped", NULL);

@@ -8,6 +8,7 @@
  */
 #include "workers.h"
 
+#include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <math.h>
@@ -17,6 +18,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <sys/syscall.h>
 #include <time.h>
 #include <unistd.h>
@@ -266,6 +268,14 @@ static enum srv_status write_outputs(struct srv_workers *w, const struct srv_job
     char dir[1200];
     srv_files_job_dir(w->o.files, j->id, dir, sizeof dir);
     int dfd = open(dir, O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    /* One rule for the daemon's files: 0600 (the mesh writers of core/
+     * make files others can read, as the offline tool wants). */
+    DIR *dd = dfd >= 0 ? fdopendir(dup(dfd)) : NULL;
+    for (struct dirent *e; dd && (e = readdir(dd)) != NULL;)
+        if (e->d_name[0] != '.')
+            (void)fchmodat(dfd, e->d_name, 0600, 0);
+    if (dd)
+        closedir(dd);
     if (dfd < 0 || fsync(dfd) != 0)
         st = srv_error_set(err, SRV_EIO, "fsync job directory: %s", strerror(errno));
     if (dfd >= 0)
