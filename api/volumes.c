@@ -17,6 +17,7 @@
  * reach the client.
  */
 #include <errno.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -221,12 +222,51 @@ static enum MHD_Result reject_read(struct api_req *r, enum vt_status st,
     snprintf(msg, sizeof msg, "%s", ve->msg[0] ? ve->msg : vt_status_message(st));
     redact(msg, sizeof msg, r->up_path, "the upload");
     redact(msg, sizeof msg, r->deps->cfg->data_dir, "");
+    /* The reader's advice names its own options; over HTTP one 3D volume
+     * is uploaded (the offline tool takes --volume-index). */
+    char *adv = strstr(msg, " (allow_4d with t_index selects one volume)");
+    if (adv)
+        snprintf(adv, sizeof msg - (size_t)(adv - msg),
+                 "; upload one 3D volume (extract it first, e.g. 'fslroi IN OUT T 1'; "
+                 "'voxtet mesh --volume-index T' meshes one offline)");
     if (st == VT_ETOOLARGE)
         return api_problem_typed(r, 422, "volume-too-large", NULL, "%s", msg);
     if (st == VT_ENOMEM)
         return api_problem(r, 503, NULL, "not enough memory to validate the volume now");
     return api_problem_typed(r, 422, "invalid-volume", NULL,
                              "not a valid NIfTI volume: %s", msg);
+}
+
+/* What a job would refuse later, refused at upload: a volume thinner than
+ * 2 voxels in some direction, and a voxel-to-scanner transform that is
+ * singular (the meshes are written in scanner coordinates).  false after
+ * replying 422. */
+static bool meshable(struct api_req *r, const struct vt_volume *v, enum MHD_Result *rc)
+{
+    const int n[3] = {v->nx, v->ny, v->nz};
+    for (int d = 0; d < 3; d++)
+        if (n[d] < 2) {
+            *rc = api_problem_typed(r, 422, "invalid-volume", NULL,
+                                    "not a meshable volume: dim[%d] = %d: a volume must be "
+                                    "at least 2 voxels in every direction",
+                                    d + 1, n[d]);
+            return false;
+        }
+    const double(*a)[4] = v->affine;
+    double det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) -
+                 a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0]) +
+                 a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+    /* Relative to the voxel volume, so that micrometre voxels still pass. */
+    double scale = v->spacing_mm[0] * v->spacing_mm[1] * v->spacing_mm[2];
+    if (!isfinite(det) || !(fabs(det) > 1e-9 * scale)) {
+        *rc = api_problem_typed(r, 422, "invalid-volume", NULL,
+                                "not a meshable volume: the voxel-to-scanner transform "
+                                "(sform, else qform) is singular (det %g); fix srow_x, "
+                                "srow_y, srow_z or set sform_code 0",
+                                det);
+        return false;
+    }
+    return true;
 }
 
 enum MHD_Result api_volumes_create(struct api_req *r)
@@ -279,6 +319,11 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     enum vt_status vst = vt_volume_read(&vol, r->up_path, &ro, &ve);
     if (vst != VT_OK)
         return reject_read(r, vst, &ve);
+    enum MHD_Result rc;
+    if (!meshable(r, vol, &rc)) {
+        vt_volume_destroy(vol);
+        return rc;
+    }
     struct srv_volume_rec v;
     memset(&v, 0, sizeof v);
     api_new_uuid(v.id);

@@ -54,6 +54,10 @@ w('pixdim.nii', hdr(pix=(1, -2, 1)) + one * 64)
 w('voxoff.nii', hdr(vox=100000.0) + one * 64)
 w('magic.nii', hdr(magic=b'abc\0') + one * 64)
 w('4d.nii', hdr(nt=2) + one * 128)
+w('thin.nii', hdr(dims=(4, 4, 1)) + one * 16)
+sf = bytearray(hdr())
+struct.pack_into('<h', sf, 254, 1)  # sform_code 1, srow_x/y/z left all zero
+w('sform.nii', bytes(sf) + one * 64)
 w('badgz.nii.gz', b'\x1f\x8b\x08\x00' + b'\xff' * 200)
 z = gzip.compress(hdr() + struct.pack('<64f', *range(64)))
 w('truncgz.nii.gz', z[:len(z) // 2])
@@ -137,7 +141,9 @@ for row in "dim0:dim[2] = 0:a dimension of 0" \
     "pixdim:pixdim:a non-positive or non-finite voxel size" \
     "voxoff:vox_offset:\`vox_offset\` beyond the end of the file" \
     "magic:magic:a wrong magic string" \
-    "4d:4D:a 4D (time series) volume"; do
+    "4d:upload one 3D volume:a 4D (time series) volume" \
+    "thin:at least 2 voxels:a volume one voxel thick (it could not be meshed)" \
+    "sform:is singular:a singular voxel-to-scanner transform (meshes are written in scanner coordinates)"; do
     name=${row%%:*}
     rest=${row#*:}
     text=${rest%%:*}
