@@ -228,6 +228,14 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     struct vt_estimate est;
     memset(&est, 0, sizeof est);
     enum vt_status st = vt_adapt_estimate(vol, p, &est, &ve);
+    /* The initial mesh, as the estimate counts it: when it is the largest
+     * mesh of the run, it drives the memory, not telm. */
+    double hi[3];
+    vt_volume_box(vol, hi);
+    double grid_tets = p->initial == VT_INITIAL_DUAL
+                           ? 6.0 * (vol->nx - 1) * (vol->ny - 1) * (double)(vol->nz - 1)
+                           : 6.0 * ceil(hi[0] / p->coarse_mm) *
+                                 ceil(hi[1] / p->coarse_mm) * ceil(hi[2] / p->coarse_mm);
     vt_volume_destroy(vol);
     if (st != VT_OK) {
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
@@ -237,17 +245,29 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     }
     double limit = (double)c->max_job_memory_mb * 1024.0 * 1024.0;
     if (!(est.peak_bytes <= limit)) {
+        bool initial = grid_tets >= 1.5 * est.expected_tets;
+        char advice[160];
+        if (initial && p->initial == VT_INITIAL_DUAL)
+            snprintf(advice, sizeof advice,
+                     "the initial dual grid drives it: use \"initial\": \"coarse\"");
+        else if (initial)
+            snprintf(advice, sizeof advice,
+                     "the initial grid drives it: raise coarse_spacing (now %.3g mm)",
+                     p->coarse_mm);
+        else
+            snprintf(advice, sizeof advice,
+                     "the adapted mesh drives it: raise telm or hmin, or lower stretch");
         *rc = api_problem_typed(
             r, 422, "job-too-large",
-            json_pack("{s{sf sf sf sf} s{sI}}", "estimate", "peak_bytes", est.peak_bytes,
-                      "peak_mb", est.peak_bytes / 1048576.0, "expected_tets",
-                      est.expected_tets, "expected_vertices", est.expected_nv, "limit",
+            json_pack("{s{sf sf sf sf sf} s{sI}}", "estimate", "peak_bytes",
+                      est.peak_bytes, "peak_mb", est.peak_bytes / 1048576.0,
+                      "expected_tets", est.expected_tets, "expected_vertices",
+                      est.expected_nv, "initial_tets", grid_tets, "limit",
                       "max_job_memory_mb", (json_int_t)c->max_job_memory_mb),
-            "the job would need about %.0f MiB (about %.3g tetrahedra); this server "
-            "allows "
-            "%lld MiB per job: raise telm or hmin, or lower stretch",
-            est.peak_bytes / 1048576.0, est.expected_tets,
-            (long long)c->max_job_memory_mb);
+            "the job would need about %.0f MiB (its largest mesh about %.3g "
+            "tetrahedra); this server allows %lld MiB per job: %s",
+            est.peak_bytes / 1048576.0, fmax(grid_tets, 1.5 * est.expected_tets),
+            (long long)c->max_job_memory_mb, advice);
         return false;
     }
     *peak = est.peak_bytes;
