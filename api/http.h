@@ -38,7 +38,9 @@ struct api_route {
 struct api_req {
     struct api_deps *deps;
     struct MHD_Connection *conn;
-    char id[24]; /* request id, also sent as X-Request-Id */
+    char id[72];       /* request id: the client's X-Request-Id when usable, else ours;
+                          sent back as X-Request-Id */
+    char trace_id[33]; /* W3C traceparent's trace id, or "" */
     char method[12];
     const struct api_route *route;
     char arg[2][64]; /* the {} segments of the path (a UUID in lowercase) */

@@ -333,10 +333,15 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
         goto done;
     }
     if (!existed) {
+        /* Logged before a worker is woken, so job_created always comes
+         * before that job's job_started. */
+        json_t *f =
+            json_pack("{ss ss sI sf}", "job", j.id, "volume_id", j.volume_id, "tenant",
+                      (json_int_t)r->tenant, "estimate_mb", peak / 1048576.0);
+        if (f && r->trace_id[0])
+            json_object_set_new(f, "trace_id", json_string(r->trace_id));
+        srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "job_created", f);
         srv_workers_notify(r->deps->workers);
-        srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "job_created",
-                      json_pack("{ss ss sf}", "job_id", j.id, "volume_id", j.volume_id,
-                                "estimate_mb", peak / 1048576.0));
     }
     char loc[64];
     snprintf(loc, sizeof loc, "/v1/jobs/%s", j.id);

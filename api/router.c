@@ -495,6 +495,26 @@ static struct api_req *new_req(struct api_server *s, struct MHD_Connection *conn
     return r;
 }
 
+/* A client's X-Request-Id (1 to 64 of A-Z a-z 0-9 . _ -) becomes the
+ * request id, so its logs and ours can be joined; a W3C traceparent
+ * ("00-" 32 hex "-" 16 hex "-" 2 hex) gives the trace id logged with it. */
+static void adopt_ids(struct api_req *r)
+{
+    const char *x = api_header(r, "X-Request-Id");
+    size_t n = x ? strlen(x) : 0;
+    bool ok = n >= 1 && n <= 64;
+    for (size_t i = 0; ok && i < n; i++)
+        ok = isalnum((unsigned char)x[i]) || x[i] == '.' || x[i] == '_' || x[i] == '-';
+    if (ok)
+        snprintf(r->id, sizeof r->id, "%s", x);
+    const char *t = api_header(r, "traceparent");
+    ok = t && strlen(t) == 55 && t[2] == '-' && t[35] == '-' && t[52] == '-';
+    for (int i = 3; ok && i < 35; i++)
+        ok = isxdigit((unsigned char)t[i]) && !isupper((unsigned char)t[i]);
+    if (ok && strspn(t + 3, "0") < 32)
+        snprintf(r->trace_id, sizeof r->trace_id, "%.32s", t + 3);
+}
+
 /* MHD_OPTION_URI_LOG_CALLBACK: called with the request line's target as
  * sent, before the headers are read; the request record starts here so
  * the raw target can be checked and every request MHD refuses by itself
@@ -528,6 +548,7 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn, const c
     if (!r->started) {
         r->started = true;
         snprintf(r->method, sizeof r->method, "%s", method);
+        adopt_ids(r);
         api_guard_head_done(r->guard, r->gc, announces_body(r));
         enum MHD_Result rc = MHD_YES;
         if (!check_framing(r, version, &rc) || !begin(r, url, &rc))
@@ -591,6 +612,8 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **con_cls,
                       r->status, "ms", floor((mono_s() - r->t0) * 1e6) / 1e3);
         if (f && r->tenant)
             json_object_set_new(f, "tenant", json_integer(r->tenant));
+        if (f && r->trace_id[0])
+            json_object_set_new(f, "trace_id", json_string(r->trace_id));
         if (f && toe != MHD_REQUEST_TERMINATED_COMPLETED_OK)
             json_object_set_new(f, "aborted", json_integer((json_int_t)toe));
         if (f && sup)

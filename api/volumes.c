@@ -246,10 +246,11 @@ static bool meshable(struct api_req *r, const struct vt_volume *v, enum MHD_Resu
     const int n[3] = {v->nx, v->ny, v->nz};
     for (int d = 0; d < 3; d++)
         if (n[d] < 2) {
-            *rc = api_problem_typed(r, 422, "invalid-volume", NULL,
-                                    "not a meshable volume: dim[%d] = %d: a volume must be "
-                                    "at least 2 voxels in every direction",
-                                    d + 1, n[d]);
+            *rc =
+                api_problem_typed(r, 422, "invalid-volume", NULL,
+                                  "not a meshable volume: dim[%d] = %d: a volume must be "
+                                  "at least 2 voxels in every direction",
+                                  d + 1, n[d]);
             return false;
         }
     const double(*a)[4] = v->affine;

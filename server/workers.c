@@ -13,6 +13,7 @@
 #include <fcntl.h>
 #include <math.h>
 #include <pthread.h>
+#include <stdarg.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -35,6 +36,7 @@ struct slot {
     pthread_t thread;
     bool active;
     char job_id[37];
+    int64_t tenant;
     int attempt;
     atomic_int cancel;
     atomic_int reason;
@@ -69,6 +71,32 @@ static double mono_s(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+/* Job events carry the job and its tenant as fields of their own (the req
+ * field is for HTTP request ids). */
+static void job_event(struct srv_workers *w, enum srv_log_level lvl, const char *job,
+                      int64_t tenant, const char *event, json_t *f)
+{
+    if (!f)
+        f = json_object();
+    if (f) {
+        json_object_set_new(f, "job", json_string(job));
+        json_object_set_new(f, "tenant", json_integer(tenant));
+    }
+    srv_log_event(w->o.log, lvl, NULL, event, f);
+}
+
+__attribute__((format(printf, 6, 7))) static void
+job_eventf(struct srv_workers *w, enum srv_log_level lvl, const char *job, int64_t tenant,
+           const char *event, const char *fmt, ...)
+{
+    char msg[1024];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(msg, sizeof msg, fmt, ap);
+    va_end(ap);
+    job_event(w, lvl, job, tenant, event, json_pack("{ss}", "msg", msg));
 }
 
 /* ---- fault injection (tests only) ----
@@ -111,8 +139,8 @@ static void store_progress(struct run_ctx *c, char *stats, const struct srv_prog
         atomic_store(&c->slot->reason, STOP_LOST);
         atomic_store(&c->slot->cancel, 1);
     } else if (st != SRV_OK) {
-        srv_logf(w->o.log, SRV_LOG_WARN, c->slot->job_id, "progress_store_failed", "%s",
-                 err.msg);
+        job_eventf(w, SRV_LOG_WARN, c->slot->job_id, c->slot->tenant,
+                   "progress_store_failed", "%s", err.msg);
     }
     c->last_ms = p->now_ms;
 }
@@ -300,10 +328,11 @@ static void finish(struct slot *s, const struct srv_job_rec *j, enum srv_job_sta
                               "attempt", j->attempts, "seconds", mono_s() - t0);
         if (f && error)
             json_object_set_new(f, "error", json_string(error));
-        srv_log_event(w->o.log, state == SRV_JOB_FAILED ? SRV_LOG_WARN : SRV_LOG_INFO,
-                      j->id, "job_finished", f);
+        job_event(w, state == SRV_JOB_FAILED ? SRV_LOG_WARN : SRV_LOG_INFO, j->id,
+                  j->tenant, "job_finished", f);
     } else {
-        srv_logf(w->o.log, SRV_LOG_WARN, j->id, "job_finish_dropped", "%s", err.msg);
+        job_eventf(w, SRV_LOG_WARN, j->id, j->tenant, "job_finish_dropped", "%s",
+                   err.msg);
         /* Outputs of a job deleted while it ran would be orphans; but when a
          * newer attempt owns the job, the files are (or will be) its own. */
         struct srv_job_rec now;
@@ -336,7 +365,8 @@ static int prepare(struct srv_workers *w, const struct srv_job_rec *j,
         char *at = strstr(ve.msg, path);
         if (at)
             memmove(at, at + strlen(path), strlen(at + strlen(path)) + 1);
-        srv_logf(w->o.log, SRV_LOG_ERROR, j->id, "volume_read_failed", "%s", ve.msg);
+        job_eventf(w, SRV_LOG_ERROR, j->id, j->tenant, "volume_read_failed", "%s",
+                   ve.msg);
         snprintf(why, cap, "reading the volume: %s", ve.msg);
         return -1;
     }
@@ -363,8 +393,8 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
     struct vt_volume *vol = NULL;
     struct vt_mesh *mesh = NULL;
     struct vt_params p;
-    srv_log_event(w->o.log, SRV_LOG_INFO, j->id, "job_started",
-                  json_pack("{si}", "attempt", j->attempts));
+    job_event(w, SRV_LOG_INFO, j->id, j->tenant, "job_started",
+              json_pack("{si}", "attempt", j->attempts));
     if (prepare(w, j, &vol, &p, why, sizeof why) != 0) {
         finish(s, j, SRV_JOB_FAILED, why, t0);
         return;
@@ -385,13 +415,13 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
     flush_pending(&ctx);
     int reason = atomic_load(&s->reason);
     if (reason == STOP_LOST) {
-        srv_logf(w->o.log, SRV_LOG_WARN, j->id, "job_abandoned",
-                 "attempt %d lost the job (reclaimed or deleted)", j->attempts);
+        job_eventf(w, SRV_LOG_WARN, j->id, j->tenant, "job_abandoned",
+                   "attempt %d lost the job (reclaimed or deleted)", j->attempts);
     } else if (st == VT_ECANCELLED && reason == STOP_SHUTDOWN) {
         struct srv_error err;
         if (srv_jobstore_release(w->o.store, j->id, j->attempts, &err) == SRV_OK)
-            srv_logf(w->o.log, SRV_LOG_INFO, j->id, "job_released",
-                     "handed back to the queue by a draining worker");
+            job_eventf(w, SRV_LOG_INFO, j->id, j->tenant, "job_released",
+                       "handed back to the queue by a draining worker");
     } else if (st == VT_ECANCELLED) {
         finish(s, j, SRV_JOB_CANCELLED, NULL, t0);
     } else if (st != VT_OK) {
@@ -403,7 +433,8 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
         if (write_outputs(w, j, vol, &p, mesh, &fin, &err) == SRV_OK) {
             finish(s, j, SRV_JOB_SUCCEEDED, NULL, t0);
         } else {
-            srv_logf(w->o.log, SRV_LOG_ERROR, j->id, "job_outputs_failed", "%s", err.msg);
+            job_eventf(w, SRV_LOG_ERROR, j->id, j->tenant, "job_outputs_failed", "%s",
+                       err.msg);
             srv_files_remove_job(w->o.files, j->id);
             /* A full disk is the one cause the operator can act on at once. */
             finish(s, j, SRV_JOB_FAILED,
@@ -457,6 +488,7 @@ static void *worker_main(void *arg)
         if (found) {
             s->active = true;
             snprintf(s->job_id, sizeof s->job_id, "%s", j.id);
+            s->tenant = j.tenant;
             s->attempt = j.attempts;
             atomic_store(&s->cancel, 0);
             atomic_store(&s->reason, STOP_NONE);
