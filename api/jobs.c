@@ -224,6 +224,7 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
                           "the stored volume could not be read; request id %s", r->id);
         return false;
     }
+    const struct vt_params asked = *p; /* 0 sizes: automatic */
     vt_params_resolve(p, vol);
     struct vt_estimate est;
     memset(&est, 0, sizeof est);
@@ -238,6 +239,24 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
                                  ceil(hi[1] / p->coarse_mm) * ceil(hi[2] / p->coarse_mm);
     vt_volume_destroy(vol);
     if (st != VT_OK) {
+        /* A size the client never set was derived from the volume: say so,
+         * and what to change, instead of blaming a parameter. */
+        const char *which = NULL;
+        if (strncmp(ve.msg, "hmin", 4) == 0 && asked.hmin_mm <= 0)
+            which = "hmin (one voxel)";
+        else if (strncmp(ve.msg, "hmax", 4) == 0 && asked.hmax_mm <= 0)
+            which = "hmax (from the box size)";
+        else if (strncmp(ve.msg, "coarse_spacing", 14) == 0 && asked.coarse_mm <= 0)
+            which = "coarse_spacing (hmax)";
+        if (which) {
+            *rc = api_problem_typed(
+                r, 400, "invalid-parameter", NULL,
+                "the automatic %s derived from this volume's voxel spacing (%g x %g x "
+                "%g mm) is out of range: %s; check the header's spacing and units, or "
+                "set hmin and hmax explicitly",
+                which, vr->spacing_mm[0], vr->spacing_mm[1], vr->spacing_mm[2], ve.msg);
+            return false;
+        }
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                 "the parameters cannot be applied to this volume: %s",
                                 ve.msg[0] ? ve.msg : vt_status_message(st));

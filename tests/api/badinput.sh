@@ -55,6 +55,7 @@ w('voxoff.nii', hdr(vox=100000.0) + one * 64)
 w('magic.nii', hdr(magic=b'abc\0') + one * 64)
 w('4d.nii', hdr(nt=2) + one * 128)
 w('thin.nii', hdr(dims=(4, 4, 1)) + one * 16)
+w('hugepix.nii', hdr(pix=(3e7, 3e7, 3e7)) + one * 64)
 sf = bytearray(hdr())
 struct.pack_into('<h', sf, 254, 1)  # sform_code 1, srow_x/y/z left all zero
 w('sform.nii', bytes(sf) + one * 64)
@@ -185,6 +186,10 @@ job -d "{\"volume_id\":\"$VOL\",\"params\":{\"initial\":\"fine\"}}"
 expect job_param_enum 400 "params.initial" "an enumerated parameter with an unknown name"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"global_max\":2.5}}"
 expect job_param_fraction 400 "expected an integer" "an integer parameter with a fraction (\`2.0\` is taken as 2)"
+req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/hugepix.nii"
+HUGE=$(jget id)
+job -d "{\"volume_id\":\"$HUGE\"}"
+expect job_auto_size 400 "the automatic hmin (one voxel) derived from this volume" "a volume whose spacing puts an automatic size out of range (the detail says it was derived, not set)"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"hmin\":3,\"hmax\":1}}"
 expect job_param_rule 400 "hmin: must be <= hmax" "parameters that contradict each other"
 job -d "{\"volume_id\":\"$VOL\",\"params\":[1]}"
