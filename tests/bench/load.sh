@@ -55,7 +55,10 @@ start() { # BIN DATA [FLAGS]: sets DPID, URL
     shift 2
     PORT=$(free_port)
     URL="http://127.0.0.1:$PORT"
-    "$_bin" --listen "127.0.0.1:$PORT" --data-dir "$_data" --log-level warn "$@" \
+    # All of wrk's connections come from one address, as from a reverse
+    # proxy: the per-client limit is raised to the runs' largest count.
+    "$_bin" --listen "127.0.0.1:$PORT" --data-dir "$_data" --log-level warn \
+        --max-connections 512 --max-connections-per-client 256 "$@" \
         >>"$T/daemon.log" 2>&1 &
     DPID=$!
     _i=0
