@@ -40,7 +40,10 @@ check crashed_while_running [ "$(db "SELECT state FROM jobs WHERE id = '$JA'")" 
 
 # Output files wait 1.5 s each (VOXTET_FAULT=slow-outputs): the job
 # stopped without grace below is still running when SIGTERM comes.
-VOXTET_FAULT=slow-outputs=1500 start_daemon --workers 2 --grace-seconds 0 || exit 1
+# The 50 clients below all connect from 127.0.0.1, which the per-client
+# connection limit (default 16) would treat as one client.
+VOXTET_FAULT=slow-outputs=1500 start_daemon --workers 2 --grace-seconds 0 \
+    --max-connections-per-client 100 || exit 1
 req GET /metrics
 if grep -q '^voxtet_lease_reclaims_total 1$' "$TMP/body"; then pass reclaim_counted; else fail reclaim_counted; fi
 req GET "/v1/jobs/$JA" -H "$AA"

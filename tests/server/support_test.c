@@ -161,7 +161,10 @@ static void test_params_json(void **state)
     assert_int_equal(parse("{\"telm\": \"2\"}", &p, msg), -1);
     assert_string_equal(msg, "params.telm: expected a number, got string");
     assert_int_equal(parse("{\"swap_max\": 2.5}", &p, msg), -1);
-    assert_string_equal(msg, "params.swap_max: expected an integer, got number");
+    assert_string_equal(msg, "params.swap_max: expected an integer, got 2.5");
+    /* A whole float is the integer (encoders write 3.0 for 3). */
+    assert_int_equal(parse("{\"swap_max\": 3.0}", &p, msg), 0);
+    assert_int_equal(p.swap_max, 3);
     assert_int_equal(parse("{\"iso\": 1}", &p, msg), -1);
     assert_string_equal(msg, "params.iso: expected a boolean, got integer");
     assert_int_equal(parse("{\"initial\": \"fine\"}", &p, msg), -1);
