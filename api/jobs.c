@@ -9,8 +9,9 @@
  * not finish is never started.  The parameters are stored as applied:
  * defaults and the automatic sizes (vt_params_resolve) filled in.
  *
- * Idempotency-Key: the key and a SHA-256 of the canonical body (sorted
- * keys, compact) are stored with the job, inside the same transaction as
+ * Idempotency-Key: the key and a SHA-256 of the request as parsed and
+ * applied (volume, every parameter's value, outputs; sorted keys, compact)
+ * are stored with the job, inside the same transaction as
  * the insert; a replay gets the same job (200), a different body 422.
  */
 #include <math.h>
@@ -101,7 +102,8 @@ static enum MHD_Result reply_job(struct api_req *r, int status,
 /* ---- creation ---- */
 
 struct job_request {
-    const char *volume_id;
+    const char *volume_id; /* points to volume_id_buf */
+    char volume_id_buf[37];
     struct vt_params params;
     json_t *outputs; /* borrowed from the body */
 };
@@ -165,13 +167,16 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
         }
     }
     json_t *vid = json_object_get(body, "volume_id");
-    if (!json_is_string(vid) || !api_is_uuid(json_string_value(vid))) {
+    if (json_is_string(vid))
+        snprintf(q->volume_id_buf, sizeof q->volume_id_buf, "%s", json_string_value(vid));
+    if (!json_is_string(vid) || strlen(json_string_value(vid)) != 36 ||
+        !api_uuid_normalize(q->volume_id_buf)) {
         *rc =
             api_problem_typed(r, 400, "invalid-parameter", NULL,
                               "volume_id: required, the id returned by POST /v1/volumes");
         return false;
     }
-    q->volume_id = json_string_value(vid);
+    q->volume_id = q->volume_id_buf;
     vt_params_default(&q->params);
     char msg[400];
     if (srv_params_from_json(json_object_get(body, "params"), &q->params, msg,
@@ -219,12 +224,39 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
                           "the stored volume could not be read; request id %s", r->id);
         return false;
     }
+    const struct vt_params asked = *p; /* 0 sizes: automatic */
     vt_params_resolve(p, vol);
     struct vt_estimate est;
     memset(&est, 0, sizeof est);
     enum vt_status st = vt_adapt_estimate(vol, p, &est, &ve);
+    /* The initial mesh, as the estimate counts it: when it is the largest
+     * mesh of the run, it drives the memory, not telm. */
+    double hi[3];
+    vt_volume_box(vol, hi);
+    double grid_tets = p->initial == VT_INITIAL_DUAL
+                           ? 6.0 * (vol->nx - 1) * (vol->ny - 1) * (double)(vol->nz - 1)
+                           : 6.0 * ceil(hi[0] / p->coarse_mm) *
+                                 ceil(hi[1] / p->coarse_mm) * ceil(hi[2] / p->coarse_mm);
     vt_volume_destroy(vol);
     if (st != VT_OK) {
+        /* A size the client never set was derived from the volume: say so,
+         * and what to change, instead of blaming a parameter. */
+        const char *which = NULL;
+        if (strncmp(ve.msg, "hmin", 4) == 0 && asked.hmin_mm <= 0)
+            which = "hmin (one voxel)";
+        else if (strncmp(ve.msg, "hmax", 4) == 0 && asked.hmax_mm <= 0)
+            which = "hmax (from the box size)";
+        else if (strncmp(ve.msg, "coarse_spacing", 14) == 0 && asked.coarse_mm <= 0)
+            which = "coarse_spacing (hmax)";
+        if (which) {
+            *rc = api_problem_typed(
+                r, 400, "invalid-parameter", NULL,
+                "the automatic %s derived from this volume's voxel spacing (%g x %g x "
+                "%g mm) is out of range: %s; check the header's spacing and units, or "
+                "set hmin and hmax explicitly",
+                which, vr->spacing_mm[0], vr->spacing_mm[1], vr->spacing_mm[2], ve.msg);
+            return false;
+        }
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                 "the parameters cannot be applied to this volume: %s",
                                 ve.msg[0] ? ve.msg : vt_status_message(st));
@@ -232,17 +264,29 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     }
     double limit = (double)c->max_job_memory_mb * 1024.0 * 1024.0;
     if (!(est.peak_bytes <= limit)) {
+        bool initial = grid_tets >= 1.5 * est.expected_tets;
+        char advice[160];
+        if (initial && p->initial == VT_INITIAL_DUAL)
+            snprintf(advice, sizeof advice,
+                     "the initial dual grid drives it: use \"initial\": \"coarse\"");
+        else if (initial)
+            snprintf(advice, sizeof advice,
+                     "the initial grid drives it: raise coarse_spacing (now %.3g mm)",
+                     p->coarse_mm);
+        else
+            snprintf(advice, sizeof advice,
+                     "the adapted mesh drives it: raise telm or hmin, or lower stretch");
         *rc = api_problem_typed(
             r, 422, "job-too-large",
-            json_pack("{s{sf sf sf sf} s{sI}}", "estimate", "peak_bytes", est.peak_bytes,
-                      "peak_mb", est.peak_bytes / 1048576.0, "expected_tets",
-                      est.expected_tets, "expected_vertices", est.expected_nv, "limit",
+            json_pack("{s{sf sf sf sf sf} s{sI}}", "estimate", "peak_bytes",
+                      est.peak_bytes, "peak_mb", est.peak_bytes / 1048576.0,
+                      "expected_tets", est.expected_tets, "expected_vertices",
+                      est.expected_nv, "initial_tets", grid_tets, "limit",
                       "max_job_memory_mb", (json_int_t)c->max_job_memory_mb),
-            "the job would need about %.0f MiB (about %.3g tetrahedra); this server "
-            "allows "
-            "%lld MiB per job: raise telm or hmin, or lower stretch",
-            est.peak_bytes / 1048576.0, est.expected_tets,
-            (long long)c->max_job_memory_mb);
+            "the job would need about %.0f MiB (its largest mesh about %.3g "
+            "tetrahedra); this server allows %lld MiB per job: %s",
+            est.peak_bytes / 1048576.0, fmax(grid_tets, 1.5 * est.expected_tets),
+            (long long)c->max_job_memory_mb, advice);
         return false;
     }
     *peak = est.peak_bytes;
@@ -260,16 +304,23 @@ static bool idem_key_ok(const char *k)
     return true;
 }
 
-static enum MHD_Result create_stored(struct api_req *r, json_t *body,
-                                     struct job_request *q, double peak)
+static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
+                                     double peak)
 {
     const char *key = api_header(r, "Idempotency-Key");
-    char *canon = json_dumps(body, JSON_COMPACT | JSON_SORT_KEYS);
     json_t *pj = srv_params_to_json(&q->params);
     char *params = pj ? json_dumps(pj, JSON_COMPACT | JSON_PRESERVE_ORDER) : NULL;
-    json_decref(pj);
     json_t *outs = q->outputs ? json_incref(q->outputs) : json_pack("[s]", "vtu");
     char *outputs = outs ? json_dumps(outs, JSON_COMPACT) : NULL;
+    /* The request as parsed and applied, not its bytes: "telm": 5.0 and
+     * "telm": 5, a default written out or left out, key order and spacing
+     * all give the same hash. */
+    json_t *cj = pj && outs ? json_pack("{ss sO sO}", "volume_id", q->volume_id, "params",
+                                        pj, "outputs", outs)
+                            : NULL;
+    char *canon = cj ? json_dumps(cj, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
+    json_decref(cj);
+    json_decref(pj);
     json_decref(outs);
     enum MHD_Result rc;
     if (!canon || !params || !outputs) {
@@ -301,10 +352,15 @@ static enum MHD_Result create_stored(struct api_req *r, json_t *body,
         goto done;
     }
     if (!existed) {
+        /* Logged before a worker is woken, so job_created always comes
+         * before that job's job_started. */
+        json_t *f =
+            json_pack("{ss ss sI sf}", "job", j.id, "volume_id", j.volume_id, "tenant",
+                      (json_int_t)r->tenant, "estimate_mb", peak / 1048576.0);
+        if (f && r->trace_id[0])
+            json_object_set_new(f, "trace_id", json_string(r->trace_id));
+        srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "job_created", f);
         srv_workers_notify(r->deps->workers);
-        srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "job_created",
-                      json_pack("{ss ss sf}", "job_id", j.id, "volume_id", j.volume_id,
-                                "estimate_mb", peak / 1048576.0));
     }
     char loc[64];
     snprintf(loc, sizeof loc, "/v1/jobs/%s", j.id);
@@ -320,6 +376,16 @@ done:
 enum MHD_Result api_jobs_create(struct api_req *r)
 {
     enum MHD_Result rc;
+    if (atomic_load(&r->deps->draining)) {
+        /* No worker would start it before the restart: ask again then. */
+        struct MHD_Response *resp = api_problem_build(
+            r, 503, NULL, NULL,
+            "the server is shutting down; send the job again after the restart");
+        if (!resp)
+            return MHD_NO;
+        MHD_add_response_header(resp, "Retry-After", "30");
+        return api_reply(r, 503, resp);
+    }
     const char *key = api_header(r, "Idempotency-Key");
     if (key && !idem_key_ok(key))
         return api_problem_typed(r, 400, "invalid-parameter", NULL,
@@ -354,7 +420,7 @@ enum MHD_Result api_jobs_create(struct api_req *r)
     }
     if (!check_size(r, &vr, &q.params, &peak, &rc))
         goto done;
-    rc = create_stored(r, body, &q, peak);
+    rc = create_stored(r, &q, peak);
 done:
     json_decref(body);
     return rc;
@@ -399,11 +465,26 @@ enum MHD_Result api_jobs_list(struct api_req *r)
         return api_problem_typed(r, 400, "invalid-parameter", NULL,
                                  "status: must be queued, running, succeeded, failed or "
                                  "cancelled");
-    if (!api_paging(r, 20, &limit, &cursor, &rc))
+    const char *after = NULL;
+    if (!api_paging(r, 20, &limit, &after, &rc))
         return rc;
     struct srv_job_rec *a = NULL;
     size_t n = 0;
     struct srv_error err;
+    cursor = 0;
+    if (after) {
+        struct srv_job_rec cj;
+        enum srv_status cst =
+            srv_jobstore_job_get(r->deps->store, r->tenant, after, &cj, &err);
+        if (cst == SRV_ENOTFOUND)
+            return api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                     "cursor: not a cursor returned by this list (or its "
+                                     "job was deleted since: start again without it)");
+        if (cst != SRV_OK)
+            return api_problem_srv(r, cst, &err, "listing jobs");
+        cursor = cj.seq;
+        srv_job_rec_cleanup(&cj);
+    }
     enum srv_status st = srv_jobstore_job_list(r->deps->store, r->tenant, state, limit,
                                                cursor, &a, &n, &err);
     if (st != SRV_OK)
@@ -412,11 +493,8 @@ enum MHD_Result api_jobs_list(struct api_req *r)
     for (size_t i = 0; items && i < n; i++)
         json_array_append_new(items, job_doc(&a[i]));
     json_t *next = NULL;
-    if (n == (size_t)limit) {
-        char c[32];
-        snprintf(c, sizeof c, "%lld", (long long)a[n - 1].seq);
-        next = json_string(c);
-    }
+    if (n == (size_t)limit)
+        next = json_string(a[n - 1].id);
     srv_job_rec_array_free(a, n);
     return api_reply_json(
         r, 200,

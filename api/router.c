@@ -16,6 +16,7 @@
  * nothing but the thread-safe store, workers, metrics and log.
  */
 #include <arpa/inet.h>
+#include <ctype.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <math.h>
@@ -39,23 +40,24 @@ struct api_server {
     struct api_deps *deps;
     char *tls_cert, *tls_key;
     MHD_socket quiesced_fd;
+    struct api_guard *guard;
 };
 
 static const struct api_route routes[] = {
-    {"GET", "/healthz", api_health_live, API_BODY_NONE, false},
-    {"GET", "/readyz", api_health_ready, API_BODY_NONE, false},
-    {"GET", "/metrics", api_health_metrics, API_BODY_NONE, false},
-    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true},
-    {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true},
-    {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true},
-    {"DELETE", "/v1/volumes/{}", api_volumes_delete, API_BODY_NONE, true},
-    {"POST", "/v1/jobs", api_jobs_create, API_BODY_JSON, true},
-    {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true},
-    {"GET", "/v1/jobs/{}", api_jobs_get, API_BODY_NONE, true},
-    {"DELETE", "/v1/jobs/{}", api_jobs_delete, API_BODY_NONE, true},
-    {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true},
-    {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true},
-    {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true},
+    {"GET", "/healthz", api_health_live, API_BODY_NONE, false, NULL},
+    {"GET", "/readyz", api_health_ready, API_BODY_NONE, false, NULL},
+    {"GET", "/metrics", api_health_metrics, API_BODY_NONE, false, NULL},
+    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true, NULL},
+    {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true, "limit cursor"},
+    {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true, NULL},
+    {"DELETE", "/v1/volumes/{}", api_volumes_delete, API_BODY_NONE, true, NULL},
+    {"POST", "/v1/jobs", api_jobs_create, API_BODY_JSON, true, NULL},
+    {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true, "status limit cursor"},
+    {"GET", "/v1/jobs/{}", api_jobs_get, API_BODY_NONE, true, NULL},
+    {"DELETE", "/v1/jobs/{}", api_jobs_delete, API_BODY_NONE, true, NULL},
+    {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true, NULL},
+    {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true, NULL},
+    {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true, NULL},
 };
 #define NROUTES (sizeof routes / sizeof routes[0])
 
@@ -105,6 +107,9 @@ const char *api_query(struct api_req *r, const char *name)
 enum MHD_Result api_reply(struct api_req *r, int status, struct MHD_Response *resp)
 {
     MHD_add_response_header(resp, "X-Request-Id", r->id);
+    if (r->close)
+        MHD_add_response_header(resp, MHD_HTTP_HEADER_CONNECTION, "close");
+    api_guard_busy(r->guard, r->gc);
     enum MHD_Result rc = MHD_queue_response(r->conn, (unsigned int)status, resp);
     MHD_destroy_response(resp);
     r->status = status;
@@ -156,7 +161,8 @@ static bool authenticate(struct api_req *r, enum MHD_Result *rc)
     }
     srv_token_hash(token, hash);
     struct srv_error err;
-    enum srv_status st = srv_jobstore_token_find(r->deps->store, hash, &r->tenant, &err);
+    enum srv_status st =
+        srv_jobstore_token_auth(r->deps->store, hash, srv_now_ms(), &r->tenant, &err);
     if (st == SRV_ENOTFOUND) {
         *rc = api_problem(r, 401, NULL, "the bearer token is not known to this server");
         return false;
@@ -189,9 +195,206 @@ static int64_t content_length(struct api_req *r)
     return *end || v < 0 ? -1 : v;
 }
 
+/* The framing and identity headers of a request, counted. */
+struct head_scan {
+    int host, content_length, transfer_encoding, authorization, expect;
+    const char *te, *expect_value;
+};
+
+static enum MHD_Result scan_header(void *cls, enum MHD_ValueKind kind, const char *key,
+                                   const char *value)
+{
+    struct head_scan *h = cls;
+    (void)kind;
+    if (strcasecmp(key, "Host") == 0) {
+        h->host++;
+    } else if (strcasecmp(key, "Content-Length") == 0) {
+        h->content_length++;
+    } else if (strcasecmp(key, "Transfer-Encoding") == 0) {
+        h->transfer_encoding++;
+        h->te = value;
+    } else if (strcasecmp(key, "Authorization") == 0) {
+        h->authorization++;
+    } else if (strcasecmp(key, "Expect") == 0) {
+        h->expect++;
+        h->expect_value = value;
+    }
+    return MHD_YES;
+}
+
+/* The request target as sent: no raw space or control byte, and no
+ * percent-encoded control byte (%00 would cut the decoded path short). */
+static const char *bad_target(const char *raw)
+{
+    if (!raw)
+        return NULL;
+    for (const unsigned char *p = (const unsigned char *)raw; *p; p++) {
+        if (*p <= 0x20 || *p == 0x7f)
+            return "a space or control byte";
+        if (p[0] == '%' && p[1] && p[2]) {
+            int hi = p[1] >= '0' && p[1] <= '9' ? p[1] - '0' : -1;
+            bool ctl = (hi == 0 || hi == 1) && isxdigit(p[2]);
+            if (p[1] == '7' && (p[2] == 'f' || p[2] == 'F'))
+                ctl = true;
+            if (ctl)
+                return p[1] == '0' && p[2] == '0' ? "an encoded NUL (%00)"
+                                                  : "an encoded control byte";
+        }
+    }
+    return NULL;
+}
+
+/* Refuses what a proxy in front could read differently from us: more than
+ * one Content-Length, Content-Length with Transfer-Encoding, a transfer
+ * coding other than chunked, several Host or Authorization headers, no
+ * Host in HTTP/1.1, an Expect other than 100-continue, a target with
+ * control bytes.  Framing errors also close the connection, so no byte of
+ * an ambiguous body is ever read as the next request.  false after a reply. */
+static bool check_framing(struct api_req *r, const char *version, enum MHD_Result *rc)
+{
+    struct head_scan h;
+    memset(&h, 0, sizeof h);
+    MHD_get_connection_values(r->conn, MHD_HEADER_KIND, scan_header, &h);
+    const char *why = bad_target(r->raw_uri);
+    if (why) {
+        r->close = true;
+        *rc = api_problem_typed(r, 400, "ambiguous-request", NULL,
+                                "the request target contains %s", why);
+        return false;
+    }
+    if (h.content_length > 1 || (h.content_length && h.transfer_encoding) ||
+        h.transfer_encoding > 1) {
+        r->close = true;
+        *rc = api_problem_typed(r, 400, "ambiguous-request", NULL, "%s",
+                                h.transfer_encoding
+                                    ? "send either Content-Length or Transfer-Encoding: "
+                                      "chunked, once, not both"
+                                    : "send Content-Length once");
+        return false;
+    }
+    if (h.transfer_encoding) {
+        const char *te = h.te;
+        size_t n = strlen(te);
+        while (*te == ' ' || *te == '\t')
+            te++, n--;
+        while (n && (te[n - 1] == ' ' || te[n - 1] == '\t'))
+            n--;
+        if (n != 7 || strncasecmp(te, "chunked", 7) != 0) {
+            r->close = true;
+            *rc = api_problem(r, 501, NULL,
+                              "Transfer-Encoding: only 'chunked' is supported");
+            return false;
+        }
+    }
+    bool v11 = version && strcmp(version, MHD_HTTP_VERSION_1_1) == 0;
+    if (h.host > 1 || (v11 && h.host == 0)) {
+        r->close = true;
+        *rc = api_problem_typed(r, 400, "ambiguous-request", NULL, "%s",
+                                h.host ? "send the Host header once"
+                                       : "an HTTP/1.1 request needs a Host header");
+        return false;
+    }
+    if (h.authorization > 1) {
+        r->close = true;
+        *rc = api_problem_typed(r, 400, "ambiguous-request", NULL,
+                                "send the Authorization header once");
+        return false;
+    }
+    if (h.expect > 1 || (h.expect && strcasecmp(h.expect_value, "100-continue") != 0)) {
+        r->close = true;
+        *rc = api_problem(r, 417, NULL, "Expect: only '100-continue' is supported");
+        return false;
+    }
+    return true;
+}
+
+/* An absolute-form target (RFC 9112, 3.2.2: "http://host/path") is served
+ * as its path. */
+static const char *origin_form(const char *url)
+{
+    size_t skip = 0;
+    if (strncasecmp(url, "http://", 7) == 0)
+        skip = 7;
+    else if (strncasecmp(url, "https://", 8) == 0)
+        skip = 8;
+    if (!skip)
+        return url;
+    const char *slash = strchr(url + skip, '/');
+    return slash ? slash : "/";
+}
+
+struct query_scan {
+    const char *allowed;
+    char bad[64];
+    bool twice;
+    char seen[8][16];
+    int nseen;
+};
+
+static bool word_in(const char *list, const char *w)
+{
+    size_t n = strlen(w);
+    for (const char *p = list; p && *p;) {
+        const char *e = strchr(p, ' ');
+        size_t m = e ? (size_t)(e - p) : strlen(p);
+        if (m == n && strncmp(p, w, n) == 0)
+            return true;
+        p = e ? e + 1 : NULL;
+    }
+    return false;
+}
+
+static enum MHD_Result scan_query(void *cls, enum MHD_ValueKind kind, const char *key,
+                                  const char *value)
+{
+    struct query_scan *q = cls;
+    (void)kind;
+    (void)value;
+    if (q->bad[0])
+        return MHD_NO;
+    if (!word_in(q->allowed, key) || strlen(key) >= sizeof q->seen[0]) {
+        snprintf(q->bad, sizeof q->bad, "%.60s", key);
+        return MHD_NO;
+    }
+    for (int i = 0; i < q->nseen; i++)
+        if (strcmp(q->seen[i], key) == 0) {
+            snprintf(q->bad, sizeof q->bad, "%s", key);
+            q->twice = true;
+            return MHD_NO;
+        }
+    if (q->nseen < 8)
+        snprintf(q->seen[q->nseen++], sizeof q->seen[0], "%s", key);
+    return MHD_YES;
+}
+
+/* Every query parameter must be one the route takes, once: a filter the
+ * server would ignore must not look applied.  false after a reply. */
+static bool check_query(struct api_req *r, enum MHD_Result *rc)
+{
+    struct query_scan q;
+    memset(&q, 0, sizeof q);
+    q.allowed = r->route->query;
+    MHD_get_connection_values(r->conn, MHD_GET_ARGUMENT_KIND, scan_query, &q);
+    if (!q.bad[0])
+        return true;
+    if (q.twice)
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "%s: given more than once", q.bad);
+    else if (r->route->query)
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "%s: unknown query parameter (this list takes %s)", q.bad,
+                                r->route->query);
+    else
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "%s: unknown query parameter (this route takes none)",
+                                q.bad);
+    return false;
+}
+
 /* Step 1 of the lifecycle; false when a reply was queued. */
 static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
 {
+    url = origin_form(url);
     const char *m = strcmp(r->method, "HEAD") == 0 ? "GET" : r->method;
     char allow[80] = "";
     for (size_t i = 0; i < NROUTES; i++) {
@@ -201,6 +404,7 @@ static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
         if (strcmp(routes[i].method, m) == 0) {
             r->route = &routes[i];
             memcpy(r->arg, arg, sizeof arg);
+            api_uuid_normalize(r->arg[0]);
             break;
         }
         size_t n = strlen(allow);
@@ -221,6 +425,8 @@ static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
     bool need_auth = r->route->auth || (r->route->handler == api_health_metrics &&
                                         r->deps->cfg->metrics_auth);
     if (need_auth && !authenticate(r, rc))
+        return false;
+    if (!check_query(r, rc))
         return false;
     int64_t cl = content_length(r);
     if (r->route->body == API_BODY_JSON) {
@@ -270,30 +476,82 @@ static void take_json(struct api_req *r, const char *data, size_t n)
     r->body[r->body_len] = '\0';
 }
 
+static struct api_req *new_req(struct api_server *s, struct MHD_Connection *conn)
+{
+    struct api_req *r = calloc(1, sizeof *r);
+    if (!r)
+        return NULL;
+    r->deps = s->deps;
+    r->conn = conn;
+    r->up_fd = -1;
+    r->t0 = mono_s();
+    r->guard = s->guard;
+    r->gc = api_guard_conn_of(conn);
+    uuid_t u;
+    char full[37];
+    uuid_generate_random(u);
+    uuid_unparse_lower(u, full);
+    snprintf(r->id, sizeof r->id, "%.8s%.4s%.4s", full, full + 9, full + 14);
+    return r;
+}
+
+/* A client's X-Request-Id (1 to 64 of A-Z a-z 0-9 . _ -) becomes the
+ * request id, so its logs and ours can be joined; a W3C traceparent
+ * ("00-" 32 hex "-" 16 hex "-" 2 hex) gives the trace id logged with it. */
+static void adopt_ids(struct api_req *r)
+{
+    const char *x = api_header(r, "X-Request-Id");
+    size_t n = x ? strlen(x) : 0;
+    bool ok = n >= 1 && n <= 64;
+    for (size_t i = 0; ok && i < n; i++)
+        ok = isalnum((unsigned char)x[i]) || x[i] == '.' || x[i] == '_' || x[i] == '-';
+    if (ok)
+        snprintf(r->id, sizeof r->id, "%s", x);
+    const char *t = api_header(r, "traceparent");
+    ok = t && strlen(t) == 55 && t[2] == '-' && t[35] == '-' && t[52] == '-';
+    for (int i = 3; ok && i < 35; i++)
+        ok = isxdigit((unsigned char)t[i]) && !isupper((unsigned char)t[i]);
+    if (ok && strspn(t + 3, "0") < 32)
+        snprintf(r->trace_id, sizeof r->trace_id, "%.32s", t + 3);
+}
+
+/* MHD_OPTION_URI_LOG_CALLBACK: called with the request line's target as
+ * sent, before the headers are read; the request record starts here so
+ * the raw target can be checked and every request MHD refuses by itself
+ * (malformed headers) still reaches on_completed for the log and metrics. */
+static void *on_uri(void *cls, const char *uri, struct MHD_Connection *conn)
+{
+    struct api_req *r = new_req(cls, conn);
+    if (r && uri)
+        r->raw_uri = strndup(uri, 16384);
+
+    return r;
+}
+
+static bool announces_body(struct api_req *r)
+{
+    return content_length(r) > 0 || api_header(r, "Transfer-Encoding") != NULL;
+}
+
 static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn, const char *url,
                                  const char *method, const char *version,
                                  const char *data, size_t *size, void **con_cls)
 {
     struct api_server *s = cls;
     struct api_req *r = *con_cls;
-    (void)version;
     if (!r) {
-        r = calloc(1, sizeof *r);
+        r = new_req(s, conn);
         if (!r)
             return MHD_NO;
         *con_cls = r;
-        r->deps = s->deps;
-        r->conn = conn;
-        r->up_fd = -1;
-        r->t0 = mono_s();
+    }
+    if (!r->started) {
+        r->started = true;
         snprintf(r->method, sizeof r->method, "%s", method);
-        uuid_t u;
-        char full[37];
-        uuid_generate_random(u);
-        uuid_unparse_lower(u, full);
-        snprintf(r->id, sizeof r->id, "%.8s%.4s%.4s", full, full + 9, full + 14);
+        adopt_ids(r);
+        api_guard_head_done(r->guard, r->gc, announces_body(r));
         enum MHD_Result rc = MHD_YES;
-        if (!begin(r, url, &rc))
+        if (!check_framing(r, version, &rc) || !begin(r, url, &rc))
             return rc;
         return MHD_YES;
     }
@@ -302,6 +560,7 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn, const c
         return MHD_YES;
     }
     if (*size) {
+        api_guard_body(r->guard, r->gc, *size);
         if (r->route->body == API_BODY_JSON)
             take_json(r, data, *size);
         else if (r->route->body == API_BODY_UPLOAD)
@@ -310,6 +569,7 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn, const c
         *size = 0;
         return MHD_YES;
     }
+    api_guard_busy(r->guard, r->gc);
     if (r->body_too_large)
         return api_problem(r, 413, NULL, "a JSON body may have at most %d bytes",
                            API_MAX_JSON_BODY);
@@ -324,21 +584,45 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **con_cls,
 {
     struct api_server *s = cls;
     struct api_req *r = *con_cls;
-    (void)conn;
     if (!r)
         return;
     const char *route = r->route ? r->route->pattern : "unmatched";
     const char *method = r->route ? r->route->method : "other";
+    if (!r->replied) {
+        /* The HTTP library answered by itself (its own error page, for a
+         * head or chunked body it cannot parse), or the client left. */
+        const union MHD_ConnectionInfo *ci =
+            MHD_get_connection_info(conn, MHD_CONNECTION_INFO_HTTP_STATUS);
+        r->status = ci ? (int)ci->http_status : 0;
+    }
+    if (!r->started) {
+        route = "unparsed";
+        snprintf(r->method, sizeof r->method, "-");
+    }
     srv_metrics_http(s->deps->metrics, method, route, r->status);
-    json_t *f = json_pack("{ss ss si sf}", "method", r->method, "route", route, "status",
-                          r->status, "ms", floor((mono_s() - r->t0) * 1e6) / 1e3);
-    if (f && r->tenant)
-        json_object_set_new(f, "tenant", json_integer(r->tenant));
-    if (f && toe != MHD_REQUEST_TERMINATED_COMPLETED_OK)
-        json_object_set_new(f, "aborted", json_integer((json_int_t)toe));
-    srv_log_event(s->deps->log, r->status >= 500 ? SRV_LOG_WARN : SRV_LOG_INFO, r->id,
-                  "http", f);
+    api_guard_request_done(r->guard, r->gc);
+    bool quiet =
+        r->status < 400 && r->started && toe == MHD_REQUEST_TERMINATED_COMPLETED_OK;
+    int sup = 0;
+    const union MHD_ConnectionInfo *ai =
+        MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CLIENT_ADDRESS);
+    if (quiet || api_guard_log_ok(r->guard, ai ? ai->client_addr : NULL, &sup)) {
+        json_t *f =
+            json_pack("{ss ss si sf}", "method", r->method, "route", route, "status",
+                      r->status, "ms", floor((mono_s() - r->t0) * 1e6) / 1e3);
+        if (f && r->tenant)
+            json_object_set_new(f, "tenant", json_integer(r->tenant));
+        if (f && r->trace_id[0])
+            json_object_set_new(f, "trace_id", json_string(r->trace_id));
+        if (f && toe != MHD_REQUEST_TERMINATED_COMPLETED_OK)
+            json_object_set_new(f, "aborted", json_integer((json_int_t)toe));
+        if (f && sup)
+            json_object_set_new(f, "lines_left_out", json_integer(sup));
+        srv_log_event(s->deps->log, r->status >= 500 ? SRV_LOG_WARN : SRV_LOG_INFO, r->id,
+                      "http", f);
+    }
     api_volumes_upload_cleanup(r);
+    free(r->raw_uri);
     free(r->body);
     free(r);
     *con_cls = NULL;
@@ -347,12 +631,18 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **con_cls,
 static void mhd_log(void *cls, const char *fmt, va_list ap)
 {
     struct api_server *s = cls;
+    int sup = 0;
+    if (!api_guard_log_ok(s->guard, NULL, &sup))
+        return;
     char msg[512];
     vsnprintf(msg, sizeof msg, fmt, ap);
     size_t n = strlen(msg);
     while (n && (msg[n - 1] == '\n' || msg[n - 1] == '\r'))
         msg[--n] = '\0';
-    srv_logf(s->deps->log, SRV_LOG_WARN, NULL, "httpd", "%s", msg);
+    json_t *f = json_pack("{ss}", "msg", msg);
+    if (f && sup)
+        json_object_set_new(f, "lines_left_out", json_integer(sup));
+    srv_log_event(s->deps->log, SRV_LOG_WARN, NULL, "httpd", f);
 }
 
 static char *slurp(const char *path)
@@ -391,6 +681,22 @@ static bool can_bind(const struct sockaddr_in *sa)
     return ok;
 }
 
+enum srv_status api_server_check_listen(const struct srv_config *c, struct srv_error *err)
+{
+    struct sockaddr_in sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sin_family = AF_INET;
+    sa.sin_port = htons((uint16_t)c->listen_port);
+    if (inet_pton(AF_INET, c->listen_host, &sa.sin_addr) != 1)
+        return srv_error_set(err, SRV_EINVAL,
+                             "--listen: '%s' is not a numeric IPv4 address",
+                             c->listen_host);
+    if (!can_bind(&sa))
+        return srv_error_set(err, SRV_EIO, "cannot listen on %s (address in use?)",
+                             c->listen);
+    return SRV_OK;
+}
+
 enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
                                  struct srv_error *err)
 {
@@ -423,12 +729,29 @@ enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
         {s->tls_cert ? MHD_OPTION_HTTPS_MEM_CERT : MHD_OPTION_END, 0, s->tls_cert},
         {s->tls_key ? MHD_OPTION_HTTPS_MEM_KEY : MHD_OPTION_END, 0, s->tls_key},
         {MHD_OPTION_END, 0, NULL}};
-    s->d = MHD_start_daemon(flags, (uint16_t)c->listen_port, NULL, NULL, on_access, s,
-                            MHD_OPTION_EXTERNAL_LOGGER, mhd_log, s, MHD_OPTION_SOCK_ADDR,
-                            (struct sockaddr *)&sa, MHD_OPTION_THREAD_POOL_SIZE,
-                            (unsigned int)c->http_threads, MHD_OPTION_NOTIFY_COMPLETED,
-                            on_completed, s, MHD_OPTION_CONNECTION_TIMEOUT,
-                            (unsigned int)120, MHD_OPTION_ARRAY, tls, MHD_OPTION_END);
+    struct api_guard_opts go = {.head_timeout_s = c->head_timeout_s,
+                                .min_body_rate = c->min_body_rate,
+                                .log_lines_per_client = c->log_lines_per_client,
+                                .log = deps->log};
+    enum srv_status gst = api_guard_create(&s->guard, &go, err);
+    if (gst != SRV_OK) {
+        api_server_stop(s);
+        return gst;
+    }
+    /* The total is shared out among the pool's threads by MHD. */
+    unsigned int total = (unsigned int)c->max_connections;
+    if (total < (unsigned int)c->http_threads)
+        total = (unsigned int)c->http_threads;
+    s->d = MHD_start_daemon(
+        flags, (uint16_t)c->listen_port, NULL, NULL, on_access, s,
+        MHD_OPTION_EXTERNAL_LOGGER, mhd_log, s, MHD_OPTION_SOCK_ADDR,
+        (struct sockaddr *)&sa, MHD_OPTION_THREAD_POOL_SIZE,
+        (unsigned int)c->http_threads, MHD_OPTION_NOTIFY_COMPLETED, on_completed, s,
+        MHD_OPTION_NOTIFY_CONNECTION, api_guard_notify, s->guard,
+        MHD_OPTION_URI_LOG_CALLBACK, on_uri, s, MHD_OPTION_CONNECTION_LIMIT, total,
+        MHD_OPTION_PER_IP_CONNECTION_LIMIT, (unsigned int)c->max_connections_per_client,
+        MHD_OPTION_CONNECTION_TIMEOUT, (unsigned int)c->idle_timeout_s, MHD_OPTION_ARRAY,
+        tls, MHD_OPTION_END);
     if (!s->d) {
         bool tls_bad = s->tls_cert && can_bind(&sa);
         api_server_stop(s);
@@ -442,6 +765,13 @@ enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
     }
     *out = s;
     return SRV_OK;
+}
+
+unsigned int api_server_port(const struct api_server *s)
+{
+    const union MHD_DaemonInfo *di =
+        s && s->d ? MHD_get_daemon_info(s->d, MHD_DAEMON_INFO_BIND_PORT) : NULL;
+    return di ? di->port : 0;
 }
 
 void api_server_quiesce(struct api_server *s)
@@ -458,6 +788,7 @@ void api_server_stop(struct api_server *s)
         MHD_stop_daemon(s->d);
     if (s->quiesced_fd != MHD_INVALID_SOCKET)
         close(s->quiesced_fd);
+    api_guard_destroy(s->guard);
     free(s->tls_cert);
     free(s->tls_key);
     free(s);
