@@ -9,8 +9,9 @@
 #   make format / format-check
 #
 # Outputs go under build/$(MODE)/.  Sources are discovered by folder:
-#   core/*.c                 -> libvoxtet.a   (the library, prefix vt_)
-#   server/*.c, api/*.c      -> libvoxsrv.a   (except the two mains and cmd_*.c)
+#   core/*.c, core/*.cc      -> libvoxtet.a   (the library, prefix vt_; the .cc
+#                               files are the C++ behind a C header: DCMTK)
+#   server/*.c, server/*.cc, api/*.c -> libvoxsrv.a (except the two mains and cmd_*.c)
 #   server/voxtet.c + server/cmd_*.c -> voxtet  (offline tool)
 #   server/voxtetd.c         -> voxtetd       (job server)
 #   tests/core/*_test.c, tests/server/*_test.c -> one cmocka binary each
@@ -19,6 +20,7 @@ MODE ?= debug
 B := build/$(MODE)
 
 CC ?= cc
+CXX ?= c++
 PKGS := libmicrohttpd jansson sqlite3 uuid zlib cairo
 PKG_CFLAGS = $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
 PKG_LIBS = $(shell pkg-config --libs $(PKGS) 2>/dev/null)
@@ -42,21 +44,28 @@ else
 endif
 
 CFLAGS_ALL := $(WARN) $(OPT) $(SAN) -pthread -MMD -MP
+CXXWARN := -std=c++17 -Wall -Wextra -Werror -Wshadow -Wformat=2
+CXXFLAGS_ALL := $(CXXWARN) $(OPT) $(SAN) -pthread -MMD -MP
 LDFLAGS_ALL := $(SAN) -pthread
-LIBS_CORE := -lnifti2 -lznz -lz $(shell pkg-config --libs cairo 2>/dev/null) -lm
-LIBS_SRV := $(PKG_LIBS) $(LIBS_CORE)
+# DCMTK (DICOM series, core/dicom_dcmtk.cc; the receiver, server/dicomscp.cc):
+# its pkg-config file names packages Debian does not ship, hence the list.
+LIBS_DCMTK := -ldcmjpls -ldcmtkcharls -ldcmjpeg -lijg8 -lijg12 -lijg16 -ldcmimgle \
+        -ldcmdata -loflog -lofstd -lstdc++
+LIBS_CORE := -lnifti2 -lznz -lz $(shell pkg-config --libs cairo 2>/dev/null) \
+        $(LIBS_DCMTK) -lm
+LIBS_SRV := $(PKG_LIBS) -ldcmnet -larchive $(LIBS_CORE)
 
-CORE_SRC := $(sort $(wildcard core/*.c))
+CORE_SRC := $(sort $(wildcard core/*.c core/*.cc))
 SRV_SRC := $(filter-out server/voxtet.c server/voxtetd.c server/cmd_%.c,\
-             $(sort $(wildcard server/*.c))) $(sort $(wildcard api/*.c))
+             $(sort $(wildcard server/*.c server/*.cc))) $(sort $(wildcard api/*.c))
 CMD_SRC := $(sort $(wildcard server/cmd_*.c))
 CORE_TESTS := $(patsubst tests/core/%.c,$(B)/tests/core/%,$(wildcard tests/core/*_test.c))
 SRV_TESTS := $(patsubst tests/server/%.c,$(B)/tests/server/%,$(wildcard tests/server/*_test.c))
 BENCH_SRC := $(wildcard tests/bench/*_bench.c)
 BENCHES := $(patsubst tests/bench/%.c,$(B)/tests/bench/%,$(BENCH_SRC))
 
-CORE_OBJ := $(patsubst %.c,$(B)/%.o,$(CORE_SRC))
-SRV_OBJ := $(patsubst %.c,$(B)/%.o,$(SRV_SRC))
+CORE_OBJ := $(patsubst %,$(B)/%.o,$(basename $(CORE_SRC)))
+SRV_OBJ := $(patsubst %,$(B)/%.o,$(basename $(SRV_SRC)))
 CMD_OBJ := $(patsubst %.c,$(B)/%.o,$(CMD_SRC))
 
 .PHONY: all deps test release bench run tsan format format-check clean valgrind
@@ -67,6 +76,11 @@ $(B)/%.o: %.c
 	@mkdir -p $(dir $@)
 	@echo "CC $<"
 	@$(CC) $(CPPFLAGS_ALL) $(PKG_CFLAGS) $(CFLAGS_ALL) -c $< -o $@
+
+$(B)/%.o: %.cc
+	@mkdir -p $(dir $@)
+	@echo "CXX $<"
+	@$(CXX) $(CPPFLAGS_ALL) $(CXXFLAGS_ALL) -c $< -o $@
 
 $(B)/libvoxtet.a: $(CORE_OBJ)
 	@rm -f $@
@@ -136,6 +150,7 @@ clean:
 # target links libFuzzer's main.  Crashes land in build/fuzz/artifacts/.
 FUZZ_SECONDS ?= 60
 FUZZ_CC ?= clang
+FUZZ_CXX ?= clang++
 FUZZ_SAN := -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all
 FUZZ_TARGETS := $(patsubst tests/fuzz/%.c,build/fuzz/tests/fuzz/%,$(wildcard tests/fuzz/*_fuzz.c))
 
@@ -146,7 +161,7 @@ fuzz-build:
 	  ls /usr/lib/llvm-*/lib/clang/*/lib/linux/libclang_rt.fuzzer-x86_64.a >/dev/null 2>&1 || \
 	  { echo "fuzz: needs clang with libFuzzer: apt-get install clang libclang-rt-14-dev"; exit 1; }
 	@mkdir -p build/fuzz/tests/fuzz
-	@$(MAKE) --no-print-directory MODE=fuzz CC=$(FUZZ_CC) WARN=-std=c11 \
+	@$(MAKE) --no-print-directory MODE=fuzz CC=$(FUZZ_CC) CXX=$(FUZZ_CXX) WARN=-std=c11 CXXWARN=-std=c++17 \
 	  OPT="-O1 -g -fno-omit-frame-pointer" SAN="$(FUZZ_SAN)" \
 	  build/fuzz/libvoxsrv.a build/fuzz/libvoxtet.a
 	@for t in $(FUZZ_TARGETS); do \

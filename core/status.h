@@ -24,7 +24,8 @@
     X(VT_ECANCELLED, "cancelled")                                                        \
     X(VT_EINVALIDMESH, "mesh invariant violated")                                        \
     X(VT_ETOOLARGE, "job exceeds a configured limit")                                    \
-    X(VT_EINTERNAL, "internal error")
+    X(VT_EINTERNAL, "internal error")                                                    \
+    X(VT_EAMBIGUOUS, "several candidates; one must be chosen")
 
 enum vt_status {
 #define VT_STATUS_ENUM(code, msg) code,

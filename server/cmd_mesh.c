@@ -14,7 +14,8 @@ static void usage(FILE *f)
 {
     fprintf(
         f,
-        "usage: voxtet mesh IN.nii[.gz] -o OUT.{vtu,msh,mesh} [--telm 5] [--stretch S]\n"
+        "usage: voxtet mesh IN.nii[.gz]|DICOM_DIR/ -o OUT.{vtu,msh,mesh} [--series UID]\n"
+        "         [--telm 5] [--stretch S]"
         "         [--hmin H] [--hmax H] [--iso] [--initial coarse|dual] "
         "[--stages 3,5]\n"
         "         [--threads N] [--json] [--quiet] [--volume-index T]\n\n");
@@ -23,7 +24,7 @@ static void usage(FILE *f)
 
 int srv_cmd_mesh(int argc, char **argv)
 {
-    const char *in = NULL, *out = NULL;
+    const char *in = NULL, *out = NULL, *series = NULL;
     bool json = false, quiet = false;
     struct vt_params p;
     struct vt_volume_read_opts ro = {0};
@@ -36,6 +37,8 @@ int srv_cmd_mesh(int argc, char **argv)
             continue;
         if (!strcmp(argv[i], "-o") && i + 1 < argc) {
             out = argv[++i];
+        } else if (!strcmp(argv[i], "--series") && i + 1 < argc) {
+            series = argv[++i];
         } else if (!strcmp(argv[i], "--json")) {
             json = true;
         } else if (!strcmp(argv[i], "--quiet")) {
@@ -66,10 +69,8 @@ int srv_cmd_mesh(int argc, char **argv)
     struct vt_volume *vol = NULL;
     struct vt_mesh *m = NULL;
     int rc = 1;
-    if (vt_volume_read(&vol, in, &ro, &err) != VT_OK) {
-        fprintf(stderr, "voxtet mesh: %s: %s\n", in, err.msg);
+    if (!srv_cli_read_volume("mesh", in, series, &ro, &vol))
         return 1;
-    }
     struct srv_progress pr = {isatty(2) != 0, quiet};
     struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL};
     struct vt_stats st;

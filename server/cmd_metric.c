@@ -12,14 +12,15 @@
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: voxtet metric IN.nii[.gz] -o OUT.mesh [--telm 5] [--stretch S] "
+    fprintf(f, "usage: voxtet metric IN.nii[.gz]|DICOM_DIR/ [--series UID] -o OUT.mesh "
+               "[--telm 5] [--stretch S] "
                "[--hmin H]\n         [--hmax H] [--iso] [--hessian-rings 1|2] "
                "[--threads N]\n");
 }
 
 int srv_cmd_metric(int argc, char **argv)
 {
-    const char *in = NULL, *out = NULL;
+    const char *in = NULL, *out = NULL, *series = NULL;
     struct vt_params p;
     srv_cli_params_default(&p);
     for (int i = 1; i < argc; i++) {
@@ -30,6 +31,8 @@ int srv_cmd_metric(int argc, char **argv)
             continue;
         if (!strcmp(argv[i], "-o") && i + 1 < argc) {
             out = argv[++i];
+        } else if (!strcmp(argv[i], "--series") && i + 1 < argc) {
+            series = argv[++i];
         } else {
             int a = srv_cli_positional("metric", argv[i], &in);
             if (a != SRV_ARG_OK) {
@@ -51,7 +54,7 @@ int srv_cmd_metric(int argc, char **argv)
     struct vt_metric_field *field = NULL;
     struct vt_mesh *m = NULL;
     int rc = 1;
-    if (!srv_cli_image_field("metric", in, &p, &vol, &field))
+    if (!srv_cli_image_field("metric", in, series, &p, &vol, &field))
         return 1;
     double hi[3];
     int n[3] = {vol->nx, vol->ny, vol->nz};

@@ -67,7 +67,7 @@ int srv_cmd_stats(int argc, char **argv)
         return 1;
     }
     if (volpath) {
-        if (!srv_cli_image_field("stats", volpath, &p, &vol, &field))
+        if (!srv_cli_image_field("stats", volpath, NULL, &p, &vol, &field))
             goto done;
         /* The file is in scanner coordinates: lengths are measured in the
          * image frame, where the metric lives. */

@@ -5,7 +5,10 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
+
+#include "dicom.h"
 
 bool srv_parse_int(const char *s, int *out)
 {
@@ -96,14 +99,45 @@ int srv_cli_positional(const char *cmd, const char *arg, const char **in)
     return SRV_ARG_OK;
 }
 
-bool srv_cli_image_field(const char *cmd, const char *path, struct vt_params *p,
-                         struct vt_volume **vol, struct vt_metric_field **field)
+bool srv_cli_read_volume(const char *cmd, const char *path, const char *series,
+                         const struct vt_volume_read_opts *ro, struct vt_volume **vol)
 {
     struct vt_error err = {0};
-    if (vt_volume_read(vol, path, NULL, &err) != VT_OK) {
+    struct stat sb;
+    if (stat(path, &sb) != 0 || !S_ISDIR(sb.st_mode)) {
+        if (vt_volume_read(vol, path, ro, &err) == VT_OK)
+            return true;
         fprintf(stderr, "voxtet %s: %s: %s\n", cmd, path, err.msg);
         return false;
     }
+    struct vt_dicom_opts o = {.max_voxels = ro ? ro->max_voxels : 0,
+                              .series_uid = series};
+    struct vt_dicom_info info;
+    enum vt_status st = vt_dicom_read(vol, path, &o, &info, &err);
+    if (st == VT_OK) {
+        vt_dicom_info_cleanup(&info);
+        return true;
+    }
+    fprintf(stderr, "voxtet %s: %s: %s\n", cmd, path, err.msg);
+    if (st == VT_EAMBIGUOUS || st == VT_EPARAM) {
+        fprintf(stderr, "  choose one with --series UID:\n");
+        for (int i = 0; i < info.nlist; i++) {
+            const struct vt_dicom_series *s = &info.list[i];
+            fprintf(stderr, "  %s  %s  %d slices  %dx%dx%d  '%s'\n", s->uid,
+                    s->modality[0] ? s->modality : "-", s->nslices, s->dims[0],
+                    s->dims[1], s->dims[2], s->description);
+        }
+    }
+    vt_dicom_info_cleanup(&info);
+    return false;
+}
+
+bool srv_cli_image_field(const char *cmd, const char *path, const char *series,
+                         struct vt_params *p, struct vt_volume **vol,
+                         struct vt_metric_field **field)
+{
+    if (!srv_cli_read_volume(cmd, path, series, NULL, vol))
+        return false;
     vt_params_resolve(p, *vol);
     struct vt_metric_params mp = vt_params_metric(p, 0);
     if (vt_metric_field_create(field, *vol, p->hessian_rings, &mp, p->threads) != VT_OK) {

@@ -36,11 +36,19 @@ enum { SRV_ARG_OK = 0, SRV_ARG_HELP = 1, SRV_ARG_BAD = 2 };
  * on stderr naming cmd). */
 int srv_cli_positional(const char *cmd, const char *arg, const char **in);
 
-/* Reads the volume at path, fills in p's automatic sizes and builds the
- * image metric field of p's first stage.  Prints the reason and returns
- * false on failure (nothing to free then). */
-bool srv_cli_image_field(const char *cmd, const char *path, struct vt_params *p,
-                         struct vt_volume **vol, struct vt_metric_field **field);
+/* Reads the volume at path: a NIfTI file, or a directory of DICOM files
+ * (vt_dicom_read: the series of UID series, or the only one when NULL).
+ * ro may be NULL.  Prints the reason (naming
+ * cmd; for several series, each with its UID) and returns false on failure. */
+bool srv_cli_read_volume(const char *cmd, const char *path, const char *series,
+                         const struct vt_volume_read_opts *ro, struct vt_volume **vol);
+
+/* Reads the volume at path (srv_cli_read_volume), fills in p's automatic sizes and builds
+ * the image metric field of p's first stage.  Prints the reason and returns false on
+ * failure (nothing to free then). */
+bool srv_cli_image_field(const char *cmd, const char *path, const char *series,
+                         struct vt_params *p, struct vt_volume **vol,
+                         struct vt_metric_field **field);
 
 /* Prints j on stdout, indented, and releases it; NULL is reported. */
 void srv_print_json(json_t *j);

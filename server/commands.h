@@ -12,5 +12,6 @@ int srv_cmd_mesh(int argc, char **argv);
 int srv_cmd_adapt(int argc, char **argv);
 int srv_cmd_eval(int argc, char **argv);
 int srv_cmd_preview(int argc, char **argv);
+int srv_cmd_convert(int argc, char **argv);
 
 #endif

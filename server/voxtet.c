@@ -16,6 +16,7 @@ static const struct command commands[] = {
      "write the dual mesh of a volume with its metric (.mesh/.sol)"},
     {"stats", srv_cmd_stats, "print the statistics of a mesh as JSON"},
     {"mesh", srv_cmd_mesh, "adapt a mesh to the image metric of a volume"},
+    {"convert", srv_cmd_convert, "write a volume (NIfTI, DICOM directory) as NIfTI"},
     {"adapt", srv_cmd_adapt, "adapt a Medit mesh to a given tensor metric (.sol)"},
     {"preview", srv_cmd_preview, "draw a cut of a mesh over the image slice (PNG)"},
     {"eval", srv_cmd_eval, "volume and surface measures of a mesh against a reference"},
