@@ -25,7 +25,9 @@
  * P = IPP_0 + i*dc*X + j*dr*Y + k*S in the DICOM patient frame (LPS), with X,
  * Y the row and column direction cosines, (dr, dc) the PixelSpacing and S
  * the mean step between sorted slices.  The affine is that map with x and y
- * negated (LPS -> RAS, the NIfTI scanner frame), spacing (dc, dr, |S|).
+ * negated (LPS -> RAS, the NIfTI scanner frame), spacing (dc, dr, |S|); both
+ * rounded to float (NIfTI-1 precision) so that a series and its NIfTI
+ * conversion are the same volume.
  *
  * Privacy: only the attributes listed in vt_dicom_attributes() are ever
  * read; nothing of the patient, study or institution reaches a volume, an

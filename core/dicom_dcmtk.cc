@@ -43,7 +43,8 @@ extern "C" {
 }
 #include "dicom.h"
 
-namespace {
+namespace
+{
 
 const double IOP_TOL = 1e-4;
 const double SPACING_REL_TOL = 1e-4;
@@ -241,14 +242,16 @@ std::string pixel_problem(DcmDataset *ds, file_hdr &h)
     h.frames = (int)nf;
     E_TransferSyntax xs = ds->getOriginalXfer();
     DcmXfer x(xs);
-    if (x.isEncapsulated() && !DcmCodecList::canChangeCoding(xs, EXS_LittleEndianExplicit))
+    if (x.isEncapsulated() &&
+        !DcmCodecList::canChangeCoding(xs, EXS_LittleEndianExplicit))
         return fmt("the transfer syntax %s (%s) has no decoder in this build",
                    x.getXferName(), x.getXferID());
     return "";
 }
 
 /* The slices of one file (its frames); fails with the file's problem. */
-std::string file_slices(DcmDataset *ds, int fi, const file_hdr &h, std::vector<slice> &out)
+std::string file_slices(DcmDataset *ds, int fi, const file_hdr &h,
+                        std::vector<slice> &out)
 {
     Sint32 inst = -1;
     long in = ds->findAndGetSint32(DCM_InstanceNumber, inst).good() ? (long)inst : -1;
@@ -300,8 +303,8 @@ bool list_files(const char *dir, int max_files, std::vector<std::string> &out,
     std::error_code ec;
     if (!fs::is_directory(dir, ec))
         return fm = {VT_EIO, fmt("%s: not a readable directory", dir)}, false;
-    fs::recursive_directory_iterator it(dir, fs::directory_options::skip_permission_denied,
-                                        ec),
+    fs::recursive_directory_iterator it(
+        dir, fs::directory_options::skip_permission_denied, ec),
         end;
     if (ec)
         return fm = {VT_EIO, fmt("%s: %s", dir, ec.message().c_str())}, false;
@@ -358,10 +361,10 @@ bool build_geometry(std::vector<slice> &s, const std::vector<file_hdr> &files,
                    false;
         for (int c = 0; c < 6; c++)
             if (std::fabs(s[k].iop[c] - s0.iop[c]) > IOP_TOL)
-                return fm = {VT_EFORMAT, fmt("two orientations: slice %s differs from "
-                                             "slice %s in ImageOrientationPatient",
-                                             slice_name(s, k).c_str(),
-                                             slice_name(s, 0).c_str())},
+                return fm = {VT_EFORMAT,
+                             fmt("two orientations: slice %s differs from "
+                                 "slice %s in ImageOrientationPatient",
+                                 slice_name(s, k).c_str(), slice_name(s, 0).c_str())},
                        false;
         for (int c = 0; c < 2; c++)
             if (std::fabs(s[k].ps[c] - s0.ps[c]) > SPACING_REL_TOL * s0.ps[c])
@@ -433,12 +436,16 @@ bool build_geometry(std::vector<slice> &s, const std::vector<file_hdr> &files,
         lps[r][2] = N[r] * step;
         lps[r][3] = s[0].ipp[r];
     }
+    /* Rounded to float, NIfTI-1's precision (1e-7 relative: 0.1 um in 1 m),
+     * so that the series and its NIfTI conversion are the same volume: the
+     * mesh adapts in the frame of the spacing, and the server stores the
+     * series as NIfTI. */
     for (int r = 0; r < 3; r++)
         for (int c = 0; c < 4; c++)
-            g->affine[r][c] = r < 2 ? -lps[r][c] : lps[r][c];
-    g->spacing_mm[0] = dc;
-    g->spacing_mm[1] = dr;
-    g->spacing_mm[2] = step;
+            g->affine[r][c] = (float)(r < 2 ? -lps[r][c] : lps[r][c]);
+    g->spacing_mm[0] = (float)dc;
+    g->spacing_mm[1] = (float)dr;
+    g->spacing_mm[2] = (float)step;
     return true;
 }
 
@@ -449,8 +456,8 @@ bool decode_file(const file_hdr &h, int fi, const std::vector<slice> &s,
     DcmFileFormat ff;
     OFCondition c = ff.loadFile(h.path.c_str());
     if (c.bad())
-        return fm = {VT_EIO, fmt("%s: cannot be read again: %s", h.name.c_str(),
-                                 c.text())},
+        return fm = {VT_EIO,
+                     fmt("%s: cannot be read again: %s", h.name.c_str(), c.text())},
                false;
     DcmDataset *ds = ff.getDataset();
     DcmXfer ox(ds->getOriginalXfer());
@@ -533,7 +540,8 @@ void fill_series(struct vt_dicom_series &out, const file_hdr &h, int n)
     out.dims[2] = n;
 }
 
-bool fill_list(struct vt_dicom_info *info, const std::map<std::string, std::vector<int>> &by,
+bool fill_list(struct vt_dicom_info *info,
+               const std::map<std::string, std::vector<int>> &by,
                const std::vector<file_hdr> &files)
 {
     if (!info || by.empty())
@@ -560,11 +568,19 @@ enum vt_status read_series(struct vt_volume **out, const char *dir,
         return fm.st;
     std::vector<file_hdr> files;
     std::map<std::string, std::vector<int>> by_uid;
-    int nskipped = 0;
+    int nbad = 0, nnoimg = 0;
+    std::string first_bad;
     for (const std::string &p : paths) {
         DcmFileFormat ff;
-        if (ff.loadFile(p.c_str()).bad() || !is_image(ff.getDataset())) {
-            nskipped++;
+        OFCondition c = ff.loadFile(p.c_str());
+        if (c.bad()) {
+            if (nbad++ == 0)
+                first_bad =
+                    std::filesystem::path(p).filename().string() + ": " + c.text();
+            continue;
+        }
+        if (!is_image(ff.getDataset())) {
+            nnoimg++;
             continue;
         }
         DcmDataset *ds = ff.getDataset();
@@ -580,14 +596,16 @@ enum vt_status read_series(struct vt_volume **out, const char *dir,
     }
     if (info) {
         info->nfiles = (int)paths.size();
-        info->nskipped = nskipped;
+        info->nskipped = nbad + nnoimg;
     }
     if (!fill_list(info, by_uid, files))
         return VT_ENOMEM;
     if (files.empty())
-        return fm = {VT_EFORMAT, fmt("no DICOM image among the %zu files (%d not DICOM "
-                                     "or without pixel data)",
-                                     paths.size(), nskipped)},
+        return fm = {VT_EFORMAT, fmt("no DICOM image among the %zu files: %d not "
+                                     "readable as DICOM%s%s%s, "
+                                     "%d DICOM without pixel data",
+                                     paths.size(), nbad, nbad ? " (first: " : "",
+                                     first_bad.c_str(), nbad ? ")" : "", nnoimg)},
                fm.st;
     const std::vector<int> *chosen = nullptr;
     if (opts && opts->series_uid) {
@@ -649,8 +667,8 @@ enum vt_status read_series(struct vt_volume **out, const char *dir,
                                        h0.rows, s.size(), NIFTI1_MAX_DIM)},
                fm.st;
     struct vt_volume *vol = nullptr;
-    enum vt_status st = vt_volume_create(&vol, h0.cols, h0.rows, (int)s.size(),
-                                         geo.spacing_mm);
+    enum vt_status st =
+        vt_volume_create(&vol, h0.cols, h0.rows, (int)s.size(), geo.spacing_mm);
     if (st != VT_OK)
         return fm = {st, "cannot allocate the volume"}, st;
     memcpy(vol->affine, geo.affine, sizeof vol->affine);
