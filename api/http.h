@@ -61,7 +61,11 @@ struct api_req {
     bool up_no_space;  /* ... because the disk is full: 507 */
     bool up_too_large; /* over up_limit: the rest is discarded, 413 at the end */
     bool up_bad_magic; /* first bytes are not NIfTI or gzip: discarded, 422 */
+    int up_archive;    /* 0: NIfTI; API_ARCHIVE_ZIP or _TAR: a DICOM series */
 };
+
+#define API_ARCHIVE_ZIP 1
+#define API_ARCHIVE_TAR 2
 
 /* Header value of the request or NULL. */
 const char *api_header(struct api_req *r, const char *name);
@@ -107,6 +111,15 @@ bool api_etag_match(const char *if_none_match, const char *etag);
  * absent); on a bad value replies 400 and returns false. */
 bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor,
                 enum MHD_Result *rc);
+
+/* The JSON document of a stored volume (api/volumes.c). */
+json_t *api_volume_doc(const struct srv_volume_rec *v);
+
+/* DICOM uploads (api/dicom.c): the archive kind of a Content-Type (0 when
+ * it is not application/zip or application/x-tar), and the handler that
+ * turns the uploaded archive into a volume. */
+int api_dicom_archive_kind(const char *content_type);
+enum MHD_Result api_dicom_create(struct api_req *r);
 
 /* Handlers. */
 enum MHD_Result api_volumes_create(struct api_req *r);

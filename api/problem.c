@@ -42,6 +42,9 @@ static const struct problem by_slug[] = {
     {422, "job-too-large", "Job exceeds a configured limit"},
     {422, "idempotency-key-reused", "Idempotency-Key reused with another request"},
     {422, "volume-too-large", "Volume exceeds a configured limit"},
+    {422, "invalid-archive", "Not a usable zip or tar archive"},
+    {422, "invalid-dicom-series", "Not a usable DICOM series"},
+    {422, "several-series", "Several DICOM series: choose one"},
 };
 
 static const struct problem *lookup(int status, const char *slug)

@@ -29,11 +29,13 @@ bool api_volumes_upload_begin(struct api_req *r, enum MHD_Result *rc)
 {
     const struct srv_config *c = r->deps->cfg;
     const char *ct = api_header(r, "Content-Type");
-    if (!ct || strncmp(ct, "application/octet-stream", 24) != 0 ||
-        (ct[24] != '\0' && ct[24] != ';')) {
+    r->up_archive = api_dicom_archive_kind(ct);
+    if (!r->up_archive && (!ct || strncmp(ct, "application/octet-stream", 24) != 0 ||
+                           (ct[24] != '\0' && ct[24] != ';'))) {
         *rc = api_problem(r, 415, NULL,
                           "upload the NIfTI file (.nii or .nii.gz) as the raw body with "
-                          "Content-Type: application/octet-stream");
+                          "Content-Type: application/octet-stream, or a DICOM series "
+                          "as application/zip or application/x-tar");
         return false;
     }
     r->up_limit = c->max_upload_mb * 1024 * 1024;
@@ -127,11 +129,11 @@ void api_volumes_upload_data(struct api_req *r, const char *data, size_t n)
         drop_file(r);
         return;
     }
-    int64_t cap = (int64_t)sizeof r->up_head;
+    int64_t cap = r->up_archive ? 0 : (int64_t)sizeof r->up_head;
     for (size_t i = 0; i < n && r->up_bytes + (int64_t)i < cap; i++)
         r->up_head[r->up_bytes + (int64_t)i] = (unsigned char)data[i];
     int64_t have = r->up_bytes + (int64_t)n;
-    if (r->up_bytes < 4 && have >= 4 && !head_ok(r->up_head)) {
+    if (!r->up_archive && r->up_bytes < 4 && have >= 4 && !head_ok(r->up_head)) {
         r->up_bad_magic = true;
         drop_file(r);
         return;
@@ -214,6 +216,11 @@ static json_t *volume_doc(const struct srv_volume_rec *v)
                      api_time(v->created_ms), "self", self);
 }
 
+json_t *api_volume_doc(const struct srv_volume_rec *v)
+{
+    return volume_doc(v);
+}
+
 static enum MHD_Result reject_read(struct api_req *r, enum vt_status st,
                                    struct vt_error *ve)
 {
@@ -244,6 +251,8 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     if (r->up_failed)
         return api_problem(r, 500, NULL, "the upload could not be stored; request id %s",
                            r->id);
+    if (r->up_archive)
+        return api_dicom_create(r);
     if (r->up_bad_magic)
         return api_problem_typed(
             r, 422, "invalid-volume", NULL,

@@ -528,12 +528,24 @@ bool decode_file(const file_hdr &h, int fi, const std::vector<slice> &s,
     return true;
 }
 
+/* Printable ASCII of s into out (others as '?'), so the strings are safe
+ * for JSON and terminals whatever the SpecificCharacterSet. */
+void ascii_copy(char *out, size_t cap, const std::string &s)
+{
+    size_t n = 0;
+    for (; n + 1 < cap && n < s.size(); n++) {
+        unsigned char c = (unsigned char)s[n];
+        out[n] = c >= 0x20 && c < 0x7f ? (char)c : '?';
+    }
+    out[n] = '\0';
+}
+
 void fill_series(struct vt_dicom_series &out, const file_hdr &h, int n)
 {
     memset(&out, 0, sizeof out);
-    snprintf(out.uid, sizeof out.uid, "%s", h.uid.c_str());
-    snprintf(out.modality, sizeof out.modality, "%s", h.modality.c_str());
-    snprintf(out.description, sizeof out.description, "%s", h.desc.c_str());
+    ascii_copy(out.uid, sizeof out.uid, h.uid);
+    ascii_copy(out.modality, sizeof out.modality, h.modality);
+    ascii_copy(out.description, sizeof out.description, h.desc);
     out.nslices = n;
     out.dims[0] = h.cols;
     out.dims[1] = h.rows;

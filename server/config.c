@@ -54,6 +54,20 @@ static const struct opt opts[] = {
       "require a token for /metrics (0 or 1)"),
     O("--migrations-dir", "VOXTET_MIGRATIONS_DIR", OPT_STR, migrations_dir, 0, 0,
       "schema migrations (default: found beside the binary)"),
+    O("--dicom-descriptions", "VOXTET_DICOM_DESCRIPTIONS", OPT_BOOL, dicom_descriptions,
+      0, 1, "echo DICOM SeriesDescription in answers (0 or 1)"),
+    O("--dicom-listen", "VOXTET_DICOM_LISTEN", OPT_STR, dicom_listen, 0, 0,
+      "HOST:PORT of the DICOM C-STORE receiver (IPv4)"),
+    O("--dicom-aet", "VOXTET_DICOM_AET", OPT_STR, dicom_aet, 0, 0,
+      "the receiver's AE title"),
+    O("--dicom-ae-config", "VOXTET_DICOM_AE_CONFIG", OPT_STR, dicom_ae_config, 0, 0,
+      "JSON: calling AE titles -> token, parameter set"),
+    O("--dicom-idle-seconds", "VOXTET_DICOM_IDLE_SECONDS", OPT_INT, dicom_idle_s, 1,
+      86400, "a series is complete after this long without an image"),
+    O("--dicom-max-assoc", "VOXTET_DICOM_MAX_ASSOC", OPT_INT, dicom_max_assoc, 1, 64,
+      "DICOM associations at once"),
+    O("--dicom-assoc-seconds", "VOXTET_DICOM_ASSOC_SECONDS", OPT_INT, dicom_assoc_s, 1,
+      3600, "DICOM network timeout of an association"),
 };
 #undef O
 
@@ -72,6 +86,10 @@ void srv_config_default(struct srv_config *c)
     c->max_attempts = 3;
     c->grace_s = 10;
     c->http_threads = 4;
+    strcpy(c->dicom_aet, "VOXTET");
+    c->dicom_idle_s = 10;
+    c->dicom_max_assoc = 4;
+    c->dicom_assoc_s = 60;
 }
 
 static enum srv_status set_value(struct srv_config *c, const struct opt *o,

@@ -17,6 +17,13 @@
  *   --http-threads N      VOXTET_HTTP_THREADS      4
  *   --metrics-auth B      VOXTET_METRICS_AUTH      0 (/metrics open)
  *   --migrations-dir D    VOXTET_MIGRATIONS_DIR    found beside the binary
+ *   --dicom-descriptions B VOXTET_DICOM_DESCRIPTIONS 0 (SeriesDescription not echoed)
+ *   --dicom-listen H:P    VOXTET_DICOM_LISTEN      (none: no DICOM receiver)
+ *   --dicom-aet AET       VOXTET_DICOM_AET         VOXTET
+ *   --dicom-ae-config F   VOXTET_DICOM_AE_CONFIG   (none: every calling AE refused)
+ *   --dicom-idle-seconds S VOXTET_DICOM_IDLE_SECONDS 10 (series complete after S s)
+ *   --dicom-max-assoc N   VOXTET_DICOM_MAX_ASSOC   4 (associations at once)
+ *   --dicom-assoc-seconds S VOXTET_DICOM_ASSOC_SECONDS 60 (idle network timeout)
  *
  * The listen address is numeric IPv4 (loopback by default); a wider bind
  * is an explicit operator choice.
@@ -48,6 +55,13 @@ struct srv_config {
     int http_threads;
     bool metrics_auth;
     char migrations_dir[1024]; /* empty: srv_config_find_migrations() */
+    bool dicom_descriptions;   /* echo SeriesDescription (it may hold names) */
+    char dicom_listen[128];    /* empty: no C-STORE receiver */
+    char dicom_aet[17];
+    char dicom_ae_config[1024];
+    int dicom_idle_s;
+    int dicom_max_assoc;
+    int dicom_assoc_s;
 };
 
 /* Fills the embedded defaults. */

@@ -171,7 +171,10 @@ static void remove_tree_files(const char *dir, bool rm_dir)
             if (strcmp(e->d_name, ".") == 0 || strcmp(e->d_name, "..") == 0)
                 continue;
             snprintf(p, sizeof p, "%s/%s", dir, e->d_name);
-            unlink(p);
+            /* tmp/ also holds the private directories of DICOM series
+             * being read (server/dicomstore.h): one level of files */
+            if (unlink(p) != 0 && errno == EISDIR)
+                remove_tree_files(p, true);
         }
         closedir(d);
     }
