@@ -42,12 +42,12 @@
 #include <stdbool.h>
 #include <stdint.h>
 
-#include "status.h"
-#include "volume.h"
-
 #ifdef __cplusplus
 extern "C" {
 #endif
+
+#include "status.h"
+#include "volume.h"
 
 /* One series found in a directory. */
 struct vt_dicom_series {

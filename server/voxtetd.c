@@ -19,6 +19,7 @@
 
 #include "api.h"
 #include "config.h"
+#include "dicomrecv.h"
 #include "files.h"
 #include "jobstore.h"
 #include "log.h"
@@ -109,10 +110,12 @@ struct daemon {
     struct srv_workers *workers;
     struct api_server *http;
     struct api_deps deps;
+    struct srv_dicom_recv *dicom; /* NULL without --dicom-listen */
 };
 
 static void daemon_free(struct daemon *d)
 {
+    srv_dicom_recv_stop(d->dicom);
     api_server_stop(d->http);
     srv_workers_destroy(d->workers);
     srv_metrics_destroy(d->metrics);
@@ -160,6 +163,15 @@ static int daemon_start(struct daemon *d)
     atomic_init(&d->deps.draining, 0);
     if (api_server_start(&d->http, &d->deps, &err) != SRV_OK)
         return fail_msg("http", &err);
+    if (d->cfg.dicom_listen[0]) {
+        struct srv_dicom_recv_deps dd = {.cfg = &d->cfg,
+                                         .store = d->store,
+                                         .files = d->files,
+                                         .workers = d->workers,
+                                         .log = d->log};
+        if (srv_dicom_recv_start(&d->dicom, &dd, &err) != SRV_OK)
+            return fail_msg("dicom", &err);
+    }
     srv_log_event(d->log, SRV_LOG_INFO, NULL, "listening",
                   json_pack("{ss ss si si ss}", "listen", d->cfg.listen, "scheme",
                             d->cfg.tls_cert[0] ? "https" : "http", "workers",
@@ -209,6 +221,8 @@ int main(int argc, char **argv)
                   json_pack("{ss si si}", "signal", sig == SIGTERM ? "SIGTERM" : "SIGINT",
                             "running", srv_workers_running(d.workers), "grace_s",
                             d.cfg.grace_s));
+    srv_dicom_recv_stop(d.dicom); /* pending series become volumes (and jobs) */
+    d.dicom = NULL;
     srv_workers_drain(d.workers, (int64_t)d.cfg.grace_s * 1000);
     api_server_stop(d.http);
     d.http = NULL;
