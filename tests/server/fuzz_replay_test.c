@@ -1,6 +1,6 @@
 /* Replays the fuzz corpora and crash regressions in the ordinary debug
  * (ASan/UBSan) build, so `make test` re-checks every committed input with
- * no clang or libFuzzer: the four targets of tests/fuzz/ are compiled in
+ * no clang or libFuzzer: the five targets of tests/fuzz/ are compiled in
  * here with FUZZ_NO_ENTRY, and each file of tests/fuzz/corpus/NAME/ and
  * tests/fuzz/regressions/NAME/ goes through its target's fuzz_NAME(), whose
  * FUZZ_CHECK properties abort on a violation (and the sanitizers on a
@@ -22,6 +22,7 @@
 #include <cmocka.h>
 
 #define FUZZ_NO_ENTRY
+#include "../fuzz/dicom_fuzz.c"
 #include "../fuzz/http_fuzz.c"
 #include "../fuzz/medit_fuzz.c"
 #include "../fuzz/params_fuzz.c"
@@ -165,6 +166,17 @@ static void test_http(void **state)
     assert_false(api_route_match("/v1/jobs/{}", "/v1/jobs/a/b", arg));
 }
 
+static void test_dicom(void **state)
+{
+    (void)state;
+    replay("dicom", fuzz_dicom, 3);
+    assert_int_equal(verdict("tests/fuzz/corpus/dicom/two_slices.bin", fuzz_dicom), 1);
+    assert_int_equal(verdict("tests/fuzz/corpus/dicom/enhanced.bin", fuzz_dicom), 1);
+    assert_int_equal(verdict("tests/fuzz/corpus/dicom/gap.bin", fuzz_dicom), 0);
+    assert_int_equal(fuzz_dicom((const uint8_t *)"", 0), 0);
+    assert_int_equal(fuzz_dicom((const uint8_t *)"\x03\xff\xff", 3), 0);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -172,6 +184,7 @@ int main(void)
         cmocka_unit_test(test_medit),
         cmocka_unit_test(test_params),
         cmocka_unit_test(test_http),
+        cmocka_unit_test(test_dicom),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
