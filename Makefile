@@ -147,7 +147,8 @@ clean:
 #   make fuzz [FUZZ_SECONDS=60]   builds build/fuzz/ with clang, runs each target
 # The libraries are built by the ordinary rules with clang's coverage and
 # sanitizers (fuzzer-no-link) and warnings left to the debug build; each
-# target links libFuzzer's main.  Crashes land in build/fuzz/artifacts/.
+# target links libFuzzer's main (with clang++: the DCMTK code is C++ and
+# UBSan's C++ runtime comes with that driver).  Crashes land in build/fuzz/artifacts/.
 FUZZ_SECONDS ?= 60
 FUZZ_CC ?= clang
 FUZZ_CXX ?= clang++
@@ -168,8 +169,9 @@ fuzz-build:
 	  echo "FUZZ-LD $$t"; \
 	  $(FUZZ_CC) -std=c11 -O1 -g $(CPPFLAGS_ALL) -Itests/fuzz $(PKG_CFLAGS) \
 	    -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all -pthread \
-	    -o $$t tests/fuzz/$$(basename $$t).c build/fuzz/libvoxsrv.a build/fuzz/libvoxtet.a \
-	    $(LIBS_SRV) || exit 1; \
+	    -c -o $$t.o tests/fuzz/$$(basename $$t).c && \
+	  $(FUZZ_CXX) -fsanitize=fuzzer,address,undefined -pthread -o $$t $$t.o \
+	    build/fuzz/libvoxsrv.a build/fuzz/libvoxtet.a $(LIBS_SRV) || exit 1; \
 	done
 
 fuzz: deps
