@@ -418,7 +418,7 @@ enum srv_status srv_dicom_recv_start(struct srv_dicom_recv **out,
     pthread_mutex_init(&r->m, NULL);
     atomic_init(&r->stop, false);
     char host[64];
-    int port;
+    int port = 0;
     enum srv_status st =
         parse_hostport(d->cfg->dicom_listen, host, sizeof host, &port, err);
     if (st == SRV_OK)
