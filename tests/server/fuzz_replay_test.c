@@ -180,10 +180,8 @@ static void test_dicom(void **state)
 int main(void)
 {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test(test_volume),
-        cmocka_unit_test(test_medit),
-        cmocka_unit_test(test_params),
-        cmocka_unit_test(test_http),
+        cmocka_unit_test(test_volume), cmocka_unit_test(test_medit),
+        cmocka_unit_test(test_params), cmocka_unit_test(test_http),
         cmocka_unit_test(test_dicom),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
