@@ -187,7 +187,14 @@ static void test_job_succeeds(void **state)
     }
     assert_true(last == 1.0);
     srv_strings_free(rows, n);
-    assert_int_equal(srv_workers_running(f->w), 0);
+    /* the worker frees its slot just after writing the final state: on a
+     * loaded machine the test can look in between */
+    int running = srv_workers_running(f->w);
+    for (int t = 0; t < 1000 && running != 0; t++) {
+        sleep_ms(10);
+        running = srv_workers_running(f->w);
+    }
+    assert_int_equal(running, 0);
 }
 
 static void test_cancelled_while_queued(void **state)
