@@ -24,6 +24,13 @@
  *   --min-body-rate B     VOXTET_MIN_BODY_RATE     1024 bytes/s (0: none)
  *   --idle-timeout-seconds S VOXTET_IDLE_TIMEOUT_SECONDS 120 (no byte either way)
  *   --log-lines-per-client N VOXTET_LOG_LINES_PER_CLIENT 60 a minute (0: no cap)
+ *   --dicom-descriptions B VOXTET_DICOM_DESCRIPTIONS 0 (SeriesDescription not echoed)
+ *   --dicom-listen H:P    VOXTET_DICOM_LISTEN      (none: no DICOM receiver)
+ *   --dicom-aet AET       VOXTET_DICOM_AET         VOXTET
+ *   --dicom-ae-config F   VOXTET_DICOM_AE_CONFIG   (none: every calling AE refused)
+ *   --dicom-idle-seconds S VOXTET_DICOM_IDLE_SECONDS 10 (series complete after S s)
+ *   --dicom-max-assoc N   VOXTET_DICOM_MAX_ASSOC   4 (associations at once)
+ *   --dicom-assoc-seconds S VOXTET_DICOM_ASSOC_SECONDS 60 (idle network timeout)
  *
  * The listen address is numeric IPv4 (loopback by default); a wider bind
  * is an explicit operator choice.
@@ -61,6 +68,13 @@ struct srv_config {
     int64_t min_body_rate; /* bytes per second */
     int idle_timeout_s;
     int log_lines_per_client;
+    bool dicom_descriptions;   /* echo SeriesDescription (it may hold names) */
+    char dicom_listen[128];    /* empty: no C-STORE receiver */
+    char dicom_aet[17];
+    char dicom_ae_config[1024];
+    int dicom_idle_s;
+    int dicom_max_assoc;
+    int dicom_assoc_s;
 };
 
 /* Fills the embedded defaults. */

@@ -23,6 +23,7 @@
 
 #define FUZZ_NO_ENTRY
 #include "../fuzz/conn_fuzz.c"
+#include "../fuzz/dicom_fuzz.c"
 #include "../fuzz/http_fuzz.c"
 #include "../fuzz/medit_fuzz.c"
 #include "../fuzz/params_fuzz.c"
@@ -177,12 +178,24 @@ static void test_conn(void **state)
     conn_fuzz_teardown();
 }
 
+static void test_dicom(void **state)
+{
+    (void)state;
+    replay("dicom", fuzz_dicom, 3);
+    assert_int_equal(verdict("tests/fuzz/corpus/dicom/two_slices.bin", fuzz_dicom), 1);
+    assert_int_equal(verdict("tests/fuzz/corpus/dicom/enhanced.bin", fuzz_dicom), 1);
+    assert_int_equal(verdict("tests/fuzz/corpus/dicom/gap.bin", fuzz_dicom), 0);
+    assert_int_equal(fuzz_dicom((const uint8_t *)"", 0), 0);
+    assert_int_equal(fuzz_dicom((const uint8_t *)"\x03\xff\xff", 3), 0);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_volume), cmocka_unit_test(test_medit),
         cmocka_unit_test(test_params), cmocka_unit_test(test_http),
         cmocka_unit_test(test_conn),
+        cmocka_unit_test(test_dicom),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
