@@ -68,6 +68,11 @@ $(B)/%.o: %.c
 	@echo "CC $<"
 	@$(CC) $(CPPFLAGS_ALL) $(PKG_CFLAGS) $(CFLAGS_ALL) -c $< -o $@
 
+# The dashboard's files are embedded into this object (api/ui.c, .incbin).
+UI_FILES := $(wildcard api/ui/*.html api/ui/*.js api/ui/*.css api/ui/*.svg api/ui/vendor/*.js \
+              api/ui/vendor/*.css)
+$(B)/api/ui.o: $(UI_FILES)
+
 $(B)/libvoxtet.a: $(CORE_OBJ)
 	@rm -f $@
 	ar rcs $@ $^

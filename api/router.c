@@ -34,6 +34,7 @@
 #include "http.h"
 #include "parse.h"
 #include "token.h"
+#include "ui.h"
 
 struct api_server {
     struct MHD_Daemon *d;
@@ -58,6 +59,12 @@ static const struct api_route routes[] = {
     {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true, NULL},
     {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true, NULL},
     {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true, NULL},
+    /* the dashboard (api/ui.h) */
+    {"GET", "/", api_ui_index, API_BODY_NONE, false, NULL},
+    {"GET", "/ui/{}", api_ui_asset, API_BODY_NONE, false, NULL},
+    {"GET", "/v1/params", api_params_list, API_BODY_NONE, true, NULL},
+    {"GET", "/v1/jobs/{}/preview.png", api_preview_png, API_BODY_NONE, true, "axis at colour"},
+    {"GET", "/v1/jobs/{}/surface.bin", api_surface_bin, API_BODY_NONE, true, "clip at"},
 };
 #define NROUTES (sizeof routes / sizeof routes[0])
 
