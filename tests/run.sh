@@ -1,6 +1,7 @@
 #!/bin/sh
 # Runs every test: the cmocka binaries under $B/tests, then the script tests
-# (tests/cli/*.sh, tests/api/*.sh), which drive the real binaries.  Each
+# (tests/cli/*.sh, tests/api/*.sh, tests/ui/*.sh), which drive the real
+# binaries (tests/ui: the dashboard in headless chromium).  Each
 # script prints "PASS name" / "FAIL name" lines.  Ends with one line
 # "N passed, N failed" and a non-zero exit if anything failed.
 B=${1:-build/debug}
@@ -27,7 +28,7 @@ for t in "$B"/tests/core/*_test "$B"/tests/server/*_test; do
         failures="$failures $(basename "$t")"
     fi
 done
-for s in tests/cli/*.sh tests/api/*.sh; do
+for s in tests/cli/*.sh tests/api/*.sh tests/ui/*.sh; do
     [ -f "$s" ] || continue
     echo "== $s"
     sh "$s" >"$log" 2>&1
