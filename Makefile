@@ -168,7 +168,7 @@ fuzz: deps
 
 # ---- install ----
 #   make install [PREFIX=/usr/local] [DESTDIR=] [SYSCONFDIR=/etc] [INSTALL_MODE=release]
-# Binaries in PREFIX/bin, the schema in PREFIX/share/voxtet/migrations (where
+# Binaries in PREFIX/bin (voxtetd carries the dashboard's files), the schema in PREFIX/share/voxtet/migrations (where
 # voxtetd looks beside its binary), the README in PREFIX/share/doc/voxtet,
 # the systemd unit in PREFIX/lib/systemd/system (@PREFIX@ filled in), and
 # SYSCONFDIR/voxtet/voxtetd.env unless one exists (configuration is kept).

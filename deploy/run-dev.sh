@@ -31,6 +31,8 @@ cat <<MSG
   token:  $TOKEN
           (saved in $VAR/dev-token; make more with: $B/voxtetd token create --name NAME)
 
+  Dashboard: open $URL/ in a browser and sign in with the token.
+
   In another terminal:
 
     TOKEN=\$(cat $VAR/dev-token); URL=$URL

@@ -3,9 +3,9 @@
 // Everything goes through the same /v1 API as curl does, with the token in
 // sessionStorage (this tab only) sent as the bearer header; nothing in
 // cookies or URLs.  Views are sections of index.html switched by the hash
-// (#/jobs, #/new, #/job/ID).  The job list is polled every 2 s; a job's
-// page polls GET /v1/jobs/ID with If-None-Match and fetches the progress
-// rows only when the job changed (200 instead of 304).  No HTML is built
+// (#/jobs, #/new, #/job/ID).  The job list is polled every 2 s and a job's
+// page every 1.5 s, both with If-None-Match: the server answers 304 until
+// something changed, and a job's progress rows are fetched only then.  No HTML is built
 // from strings: every value goes in through textContent.
 import { Plots } from './plots.js';
 import { View3D } from './view3d.js';
@@ -104,17 +104,20 @@ async function signIn(ev) {
 
 // ---- the job list ----
 
-const list = { timer: null, last: '' };
+// list.etag: the ETag of the list on screen; the poll sends it and gets
+// 304 (no body) until a job changes.
+const list = { timer: null, etag: null };
 
 async function refreshList() {
     const status = $('filter').value;
+    const headers = list.etag ? { 'If-None-Match': list.etag } : {};
     try {
-        const res = await api('/v1/jobs?limit=100' + (status ? '&status=' + status : ''));
-        const text = await res.text();
+        const res = await api('/v1/jobs?limit=100' + (status ? '&status=' + status : ''), { headers });
+        if (status !== $('filter').value) return; // the filter changed meanwhile
         $('jobs-error').textContent = '';
-        if (text !== list.last) {
-            list.last = text;
-            renderList(JSON.parse(text).items);
+        if (res.status === 200) {
+            list.etag = res.headers.get('ETag');
+            renderList((await res.json()).items);
         } else {
             // Elapsed times of running jobs move on between changes.
             for (const row of $('jobs-body').rows) row.refreshElapsed && row.refreshElapsed();
@@ -179,7 +182,7 @@ function renderList(items) {
             el_,
             el('td', { class: 'num', text: fmtInt(st.tets) }),
             el('td', { class: 'num', text: fmtPct(st.edge_length && st.edge_length.in_band) }),
-            el('td', {}, actionButtons(j, () => { list.last = ''; refreshList(); })));
+            el('td', {}, actionButtons(j, () => { list.etag = null; refreshList(); })));
         if (j.status === 'running') tr.refreshElapsed = () => { el_.textContent = elapsed(j); };
         body.append(tr);
     }
@@ -470,7 +473,7 @@ function route() {
         return;
     }
     show('jobs');
-    list.last = '';
+    list.etag = null;
     refreshList();
     list.timer = setInterval(refreshList, 2000);
 }
@@ -478,7 +481,7 @@ function route() {
 function init() {
     $('signin-form').addEventListener('submit', signIn);
     $('signout').addEventListener('click', () => signOut(''));
-    $('filter').addEventListener('change', () => { list.last = ''; refreshList(); });
+    $('filter').addEventListener('change', () => { list.etag = null; refreshList(); });
     $('new-form').addEventListener('submit', submitJob);
     $('file').addEventListener('change', (ev) => pickFile(ev.target.files[0] || null));
     const drop = $('drop');

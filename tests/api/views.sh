@@ -129,9 +129,17 @@ E2=$(header ETag)
 req GET "/v1/jobs/$JOB/surface.bin?clip=x&at=0.3" -H "$AA" -H "If-None-Match: $E2"
 [ "$CODE" = 304 ] && pass surface_304 || fail surface_304 "code $CODE"
 
+# The job list has an ETag too: 304 until a job changes.
+req GET /v1/jobs -H "$AA"
+EL=$(header ETag)
+req GET /v1/jobs -H "$AA" -H "If-None-Match: $EL"
+[ -n "$EL" ] && [ "$CODE" = 304 ] && pass list_304 || fail list_304 "etag '$EL' code $CODE"
+
 # A job with only Medit output: the surface comes from mesh.mesh + .sol.
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"outputs\":[\"mesh\"]}"
 JM=$(jget id)
+req GET /v1/jobs -H "$AA" -H "If-None-Match: $EL"
+[ "$CODE" = 200 ] && [ "$(header ETag)" != "$EL" ] && pass list_etag_changes || fail list_etag_changes "code $CODE"
 wait_status "$JM" succeeded 120 "$TA"
 req GET "/v1/jobs/$JM/surface.bin" -H "$AA"
 cp "$TMP/body" "$TMP/m.bin"

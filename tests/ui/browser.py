@@ -373,8 +373,13 @@ def user_a(b):
     p.js("(() => { const s = document.getElementById('at'); s.value = '0.3';"
          " s.dispatchEvent(new Event('input')); })()")
     check("preview_slider", p.wait("document.getElementById('preview').dataset.loaded === 'z 0.30'", 30))
-    shot = os.path.join(OUT, "job.png")
     p.js("window.scrollTo(0, 0)")
+    p.screenshot(os.path.join(OUT, "job-top.png"))
+    p.js("document.getElementById('plot-hlen').scrollIntoView()")
+    time.sleep(0.2)
+    p.screenshot(os.path.join(OUT, "job-views.png"))
+    p.js("window.scrollTo(0, 0)")
+    shot = os.path.join(OUT, "job.png")
     p.screenshot(shot, full=True)
     why = blank_reason(shot)
     check("screenshot_job_not_blank", why is None, why)
@@ -405,14 +410,50 @@ def user_b(b, job_a):
     return p
 
 
+def select(p, selector, value):
+    p.js("(() => { const s = document.querySelector(%s); s.value = %s;"
+         " s.dispatchEvent(new Event('change')); })()" % (json.dumps(selector), json.dumps(value)))
+
+
+def a_filter_and_delete(p, job, expected):
+    """Back on A's list: the status filter, then the two-step delete."""
+    p.click("#nav-jobs")
+    row = "#jobs-body tr[data-job='%s']" % job
+    p.wait("!!document.querySelector(%s)" % json.dumps(row))
+    select(p, "#filter", "failed")
+    gone = p.wait("!document.querySelector(%s) && !document.getElementById('jobs-empty').hidden"
+                  % json.dumps(row))
+    select(p, "#filter", "succeeded")
+    back = p.wait("!!document.querySelector(%s)" % json.dumps(row))
+    check("list_filter_by_status", gone and back)
+    select(p, "#filter", "")
+    p.wait("!!document.querySelector(%s)" % json.dumps(row))
+    btn = row + " button.danger"
+    p.click(btn)
+    armed = p.js("document.querySelector(%s).textContent" % json.dumps(btn))
+    still = p.js("!!document.querySelector(%s)" % json.dumps(row))
+    p.click(btn)
+    deleted = p.wait("!document.querySelector(%s)" % json.dumps(row), 20)
+    check("list_delete_two_steps", armed == "Confirm delete" and still and deleted,
+          "armed %r" % armed)
+    # The API agrees: the job is gone (the page asks it; a 404 expected).
+    expected.add(URL + "/v1/jobs/" + job)
+    p.cmd("Page.navigate", {"url": URL + "/#/job/" + job})
+    msg = p.wait("document.getElementById('job-error').textContent", 20)
+    check("deleted_job_not_found", msg and "No such job" in msg, "got %r" % msg)
+    errs = p.errors(expected)
+    check("console_no_error_after_delete", not errs, "; ".join(errs)[:600])
+
+
 def main():
     os.makedirs(OUT, exist_ok=True)
     b = Browser()
     try:
-        pa, job, _ = user_a(b)
+        pa, job, expected = user_a(b)
         pages = [pa]
         if job:
             pages.append(user_b(b, job))
+            a_filter_and_delete(pa, job, expected)
         urls = [e["request"]["url"] for pg in pages for e in pg.events("Network.requestWillBeSent")]
         outside = [u for u in urls if not u.startswith(URL + "/") and not u.startswith(("data:", "blob:"))]
         check("no_external_request", len(urls) > 20 and not outside,
