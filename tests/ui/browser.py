@@ -10,7 +10,8 @@ Walk-through as user A: sign in, a parameter refused next to its field,
 upload the volume and start a job, wait for it on the list, open its page:
 the plots have points, the preview was drawn, the 3D canvas drew the mesh
 (and a key press rotates it), the console shows no error.  Screenshots of
-the list and of the job page go to OUTDIR and must not be blank.  User B
+the list and of the job page go to OUTDIR and must not be blank; back on
+the list, the status filter, delete, and cancel of a waiting job.  User B
 (another browser context, so another sessionStorage) sees none of A's jobs,
 not even by the job's address.  Every request the pages make is recorded:
 all go to the daemon.  The browser itself cannot reach anything but
@@ -445,6 +446,36 @@ def a_filter_and_delete(p, job, expected):
     check("console_no_error_after_delete", not errs, "; ".join(errs)[:600])
 
 
+def api(token, method, path, body=None):
+    import urllib.request
+    req = urllib.request.Request(URL + path, method=method,
+                                 data=json.dumps(body).encode() if body is not None else None,
+                                 headers={"Authorization": "Bearer " + token,
+                                          "Content-Type": "application/json"})
+    with urllib.request.urlopen(req, timeout=30) as r:
+        return json.loads(r.read() or b"null")
+
+
+def a_cancel(p):
+    """Two jobs with one worker: the second waits; its Cancel button on
+    the list cancels it."""
+    vol = api(TOKEN_A, "GET", "/v1/volumes")["items"][0]["id"]
+    body = {"volume_id": vol, "outputs": ["vtu"]}
+    api(TOKEN_A, "POST", "/v1/jobs", body)
+    second = api(TOKEN_A, "POST", "/v1/jobs", body)["id"]
+    p.cmd("Page.navigate", {"url": URL + "/#/jobs"})
+    row = "#jobs-body tr[data-job='%s']" % second
+    btn = p.wait("(() => { const r = document.querySelector(%s);"
+                 " return r && ['queued', 'running'].includes(r.dataset.status) &&"
+                 " !!r.querySelector('button.secondary'); })()" % json.dumps(row), 20)
+    p.click(row + " button.secondary")
+    done = p.wait("(document.querySelector(%s) || {dataset: {}}).dataset.status === 'cancelled'"
+                  % json.dumps(row), 30)
+    check("list_cancel", btn and done and api(TOKEN_A, "GET", "/v1/jobs/" + second)["status"] == "cancelled",
+          "button %r, status %r" % (btn, p.js("(document.querySelector(%s) || {dataset: {}}).dataset.status"
+                                              % json.dumps(row))))
+
+
 def main():
     os.makedirs(OUT, exist_ok=True)
     b = Browser()
@@ -454,6 +485,7 @@ def main():
         if job:
             pages.append(user_b(b, job))
             a_filter_and_delete(pa, job, expected)
+            a_cancel(pa)
         urls = [e["request"]["url"] for pg in pages for e in pg.events("Network.requestWillBeSent")]
         outside = [u for u in urls if not u.startswith(URL + "/") and not u.startswith(("data:", "blob:"))]
         check("no_external_request", len(urls) > 20 and not outside,

@@ -9,7 +9,10 @@ OUT="$(dirname "$0")/out"
 mkdir -p "$TMP/var" "$OUT"
 TA=$(new_token alice)
 TB=$(new_token bob)
-start_daemon --workers 1 || exit 1
+# One worker, and each output file waits 1.5 s (VOXTET_FAULT=slow-outputs):
+# the second of two jobs started together is still waiting when the list
+# cancels it.
+VOXTET_FAULT=slow-outputs=1500 start_daemon --workers 1 || exit 1
 
 req GET /
 csp=$(header Content-Security-Policy)
