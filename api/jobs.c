@@ -520,8 +520,8 @@ enum MHD_Result api_jobs_list(struct api_req *r)
     if (n == (size_t)limit)
         next = json_string(a[n - 1].id);
     srv_job_rec_array_free(a, n);
-    return reply_tagged(
-        r, json_pack("{so so}", "items", items, "next_cursor", next ? next : json_null()));
+    return reply_tagged(r, json_pack("{so so}", "items", items, "next_cursor",
+                                     next ? next : json_null()));
 }
 
 enum MHD_Result api_jobs_progress(struct api_req *r)

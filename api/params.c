@@ -39,8 +39,8 @@ enum MHD_Result api_params_list(struct api_req *r)
     for (size_t i = 0; i < VT_NPARAMS; i++) {
         const struct vt_param_desc *d = &VT_PARAMS[i];
         json_t *def = json_object_get(defaults, d->key);
-        json_t *it = json_pack("{ss ss sO* ss}", "key", d->key, "type", type_name(d->type),
-                               "default", def, "doc", d->doc);
+        json_t *it = json_pack("{ss ss sO* ss}", "key", d->key, "type",
+                               type_name(d->type), "default", def, "doc", d->doc);
         if (it && d->type == VT_PT_ENUM) {
             json_t *names = json_array();
             for (int k = 0; d->enum_names[k]; k++)

@@ -100,7 +100,8 @@ static bool job_mesh(struct api_req *r, struct srv_job_rec *j, char *path, size_
         *rc = api_problem(r, 404, NULL, "job: not found");
         return false;
     }
-    enum srv_status st = srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], j, &err);
+    enum srv_status st =
+        srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], j, &err);
     if (st != SRV_OK) {
         *rc = api_problem_srv(r, st, &err, "job");
         return false;
@@ -181,13 +182,15 @@ static enum MHD_Result render_preview(struct api_req *r, const struct srv_job_re
     enum srv_status st =
         srv_jobstore_volume_get(r->deps->store, r->tenant, j->volume_id, &vr, &err);
     if (st == SRV_ENOTFOUND)
-        return api_problem(r, 409, NULL,
-                           "the job's volume has been deleted; a preview is drawn over it");
+        return api_problem(
+            r, 409, NULL,
+            "the job's volume has been deleted; a preview is drawn over it");
     if (st != SRV_OK)
         return api_problem_srv(r, st, &err, "volume");
     char vpath[1200];
     srv_files_volume_path(r->deps->files, vr.id, vr.gz, vpath, sizeof vpath);
-    struct vt_volume_read_opts ro = {.t_index = 0, .max_voxels = r->deps->cfg->max_voxels};
+    struct vt_volume_read_opts ro = {.t_index = 0,
+                                     .max_voxels = r->deps->cfg->max_voxels};
     struct vt_volume *vol = NULL;
     struct vt_mesh *m = NULL;
     struct vt_error ve;
@@ -261,24 +264,14 @@ static void put_f32(unsigned char *p, float f)
     put_u32(p, v);
 }
 
-/* The boundary of the kept tets: faces on the box or against a tet that is
- * not kept, oriented outward.  Returns the file image (malloc'ed) or NULL
- * when out of memory. */
-static unsigned char *surface_image(const struct vt_mesh *m, const struct view_query *q,
-                                    size_t *len)
+/* Marks the tets kept by the clip (their centroid at or below the plane;
+ * all live tets without one); returns how many. */
+static size_t keep_tets(const struct vt_mesh *m, const struct view_query *q,
+                        unsigned char *keep)
 {
-    size_t nt = (size_t)m->nt;
-    unsigned char *keep = malloc(nt ? nt : 1);
-    double *qual = malloc((nt ? nt : 1) * sizeof *qual);
-    double *nonc = malloc((nt ? nt : 1) * sizeof *nonc);
-    vt_idx *vmap = malloc(((size_t)m->nv ? (size_t)m->nv : 1) * sizeof *vmap);
-    unsigned char *img = NULL;
-    if (!keep || !qual || !nonc || !vmap)
-        goto fail;
-    vt_mesh_cell_measures(m, qual, nonc);
     double plane = q->axis >= 0 ? q->at_milli / 1000.0 * m->box_hi[q->axis] : 0;
-    size_t nkept = 0, ntri = 0, nv = 0;
-    for (size_t t = 0; t < nt; t++) {
+    size_t nkept = 0;
+    for (size_t t = 0; t < (size_t)m->nt; t++) {
         const vt_idx *tv = &m->tv[4 * t];
         keep[t] = tv[0] != VT_NONE;
         if (keep[t] && q->axis >= 0) {
@@ -289,23 +282,67 @@ static unsigned char *surface_image(const struct vt_mesh *m, const struct view_q
         }
         nkept += keep[t];
     }
-    for (vt_idx v = 0; v < m->nv; v++)
+    return nkept;
+}
+
+/* Face f of kept tet t is on the surface: on the box, or against a tet
+ * that is not kept. */
+static bool on_surface(const struct vt_mesh *m, const unsigned char *keep, size_t t,
+                       int f)
+{
+    vt_idx n = m->tadj[4 * t + f];
+    return n == VT_NONE || !keep[n / 4];
+}
+
+/* The vertices of face f of t, ordered counter-clockwise seen from outside:
+ * the opposite vertex lies behind the face's normal. */
+static void outward_face(const struct vt_mesh *m, size_t t, int f, vt_idx out[3])
+{
+    vt_idx a = m->tv[4 * t + VT_FACE[f][0]], b = m->tv[4 * t + VT_FACE[f][1]],
+           c = m->tv[4 * t + VT_FACE[f][2]], o = m->tv[4 * t + f];
+    double e1[3], e2[3], eo[3];
+    for (int d = 0; d < 3; d++) {
+        e1[d] = m->xyz[3 * b + d] - m->xyz[3 * a + d];
+        e2[d] = m->xyz[3 * c + d] - m->xyz[3 * a + d];
+        eo[d] = m->xyz[3 * o + d] - m->xyz[3 * a + d];
+    }
+    double det = eo[0] * (e1[1] * e2[2] - e1[2] * e2[1]) -
+                 eo[1] * (e1[0] * e2[2] - e1[2] * e2[0]) +
+                 eo[2] * (e1[0] * e2[1] - e1[1] * e2[0]);
+    out[0] = a;
+    out[1] = det > 0 ? c : b;
+    out[2] = det > 0 ? b : c;
+}
+
+/* The surface of the kept tets as the file image of ui.h (malloc'ed, *len
+ * bytes), or NULL when out of memory.  Vertices are numbered in the order
+ * the faces first use them. */
+static unsigned char *surface_image(const struct vt_mesh *m, const struct view_query *q,
+                                    size_t *len)
+{
+    size_t nt = (size_t)m->nt, nvm = (size_t)m->nv, ntri = 0, nv = 0;
+    unsigned char *keep = malloc(nt ? nt : 1), *img = NULL;
+    double *qual = malloc((nt ? nt : 1) * sizeof *qual);
+    double *nonc = malloc((nt ? nt : 1) * sizeof *nonc);
+    vt_idx *vmap = malloc((nvm ? nvm : 1) * sizeof *vmap);
+    if (!keep || !qual || !nonc || !vmap)
+        goto fail;
+    vt_mesh_cell_measures(m, qual, nonc);
+    size_t nkept = keep_tets(m, q, keep);
+    for (size_t v = 0; v < nvm; v++)
         vmap[v] = VT_NONE;
     for (size_t t = 0; t < nt; t++)
-        for (int f = 0; keep[t] && f < 4; f++) {
-            vt_idx n = m->tadj[4 * t + f];
-            if (n != VT_NONE && keep[n / 4])
-                continue;
-            ntri++;
-            for (int k = 0; k < 3; k++) {
-                vt_idx v = m->tv[4 * t + VT_FACE[f][k]];
-                if (vmap[v] == VT_NONE)
-                    vmap[v] = (vt_idx)nv++;
+        for (int f = 0; keep[t] && f < 4; f++)
+            if (on_surface(m, keep, t, f)) {
+                ntri++;
+                for (int k = 0; k < 3; k++) {
+                    vt_idx v = m->tv[4 * t + VT_FACE[f][k]];
+                    if (vmap[v] == VT_NONE)
+                        vmap[v] = (vt_idx)nv++;
+                }
             }
-        }
     *len = 32 + 12 * nv + 20 * ntri;
-    img = calloc(1, *len);
-    if (!img)
+    if (!(img = calloc(1, *len)))
         goto fail;
     memcpy(img, "VTS1", 4);
     put_u32(img + 4, (uint32_t)nv);
@@ -316,39 +353,20 @@ static unsigned char *surface_image(const struct vt_mesh *m, const struct view_q
         put_f32(img + 20 + 4 * d, (float)m->box_hi[d]);
     unsigned char *px = img + 32, *pt = px + 12 * nv, *pq = pt + 12 * ntri,
                   *pn = pq + 4 * ntri;
-    for (vt_idx v = 0; v < m->nv; v++)
+    for (size_t v = 0; v < nvm; v++)
         for (int d = 0; vmap[v] != VT_NONE && d < 3; d++)
             put_f32(px + 12 * (size_t)vmap[v] + 4 * d, (float)m->xyz[3 * v + d]);
-    size_t i = 0;
-    for (size_t t = 0; t < nt; t++)
-        for (int f = 0; keep[t] && f < 4; f++) {
-            vt_idx n = m->tadj[4 * t + f];
-            if (n != VT_NONE && keep[n / 4])
-                continue;
-            vt_idx a = m->tv[4 * t + VT_FACE[f][0]], b = m->tv[4 * t + VT_FACE[f][1]],
-                   c = m->tv[4 * t + VT_FACE[f][2]], o = m->tv[4 * t + f];
-            /* Outward: the opposite vertex lies behind the face's normal. */
-            double e1[3], e2[3], eo[3];
-            for (int d = 0; d < 3; d++) {
-                e1[d] = m->xyz[3 * b + d] - m->xyz[3 * a + d];
-                e2[d] = m->xyz[3 * c + d] - m->xyz[3 * a + d];
-                eo[d] = m->xyz[3 * o + d] - m->xyz[3 * a + d];
+    for (size_t t = 0, i = 0; t < nt; t++)
+        for (int f = 0; keep[t] && f < 4; f++)
+            if (on_surface(m, keep, t, f)) {
+                vt_idx tri[3];
+                outward_face(m, t, f, tri);
+                for (int k = 0; k < 3; k++)
+                    put_u32(pt + 12 * i + 4 * (size_t)k, (uint32_t)vmap[tri[k]]);
+                put_f32(pq + 4 * i, (float)qual[t]);
+                put_f32(pn + 4 * i, (float)nonc[t]);
+                i++;
             }
-            double det = eo[0] * (e1[1] * e2[2] - e1[2] * e2[1]) -
-                         eo[1] * (e1[0] * e2[2] - e1[2] * e2[0]) +
-                         eo[2] * (e1[0] * e2[1] - e1[1] * e2[0]);
-            if (det > 0) {
-                vt_idx s = b;
-                b = c;
-                c = s;
-            }
-            put_u32(pt + 12 * i, (uint32_t)vmap[a]);
-            put_u32(pt + 12 * i + 4, (uint32_t)vmap[b]);
-            put_u32(pt + 12 * i + 8, (uint32_t)vmap[c]);
-            put_f32(pq + 4 * i, (float)qual[t]);
-            put_f32(pn + 4 * i, (float)nonc[t]);
-            i++;
-        }
 fail:
     free(vmap);
     free(nonc);
@@ -371,15 +389,16 @@ static enum MHD_Result render_surface(struct api_req *r, const char *mesh_path,
     vt_error_clear(&ve);
     if (vt_meshio_read(mesh_path, &m, NULL, &ve) != VT_OK) {
         srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "surface", "%s", ve.msg);
-        rc = api_problem(r, 500, NULL, "the job's mesh could not be read back; request id %s",
-                         r->id);
+        rc = api_problem(r, 500, NULL,
+                         "the job's mesh could not be read back; request id %s", r->id);
         goto done;
     }
     if (!(img = surface_image(m, q, &len))) {
         rc = api_problem(r, 500, NULL, "out of memory building the surface");
         goto done;
     }
-    enum srv_status st = srv_files_temp(r->deps->files, ".bin", tmp, sizeof tmp, &fd, &err);
+    enum srv_status st =
+        srv_files_temp(r->deps->files, ".bin", tmp, sizeof tmp, &fd, &err);
     if (st == SRV_OK) {
         size_t off = 0;
         while (off < len) {
@@ -413,7 +432,8 @@ enum MHD_Result api_surface_bin(struct api_req *r)
     if (q.axis < 0)
         snprintf(name, sizeof name, "surface-all.bin");
     else
-        snprintf(name, sizeof name, "surface-%c-%04d.bin", axis_names[q.axis], q.at_milli);
+        snprintf(name, sizeof name, "surface-%c-%04d.bin", axis_names[q.axis],
+                 q.at_milli);
     srv_files_job_output(r->deps->files, j.id, name, out, sizeof out);
     srv_job_rec_cleanup(&j);
     if (!exists(out)) {

@@ -19,7 +19,7 @@
 #include "ui.h"
 
 #define UI_EMBED(sym, file)                                                              \
-    __asm__(".section .rodata\n"                                                        \
+    __asm__(".section .rodata\n"                                                         \
             ".balign 16\n"                                                               \
             ".global api_ui_" #sym "_start\n"                                            \
             "api_ui_" #sym "_start:\n"                                                   \
@@ -77,8 +77,9 @@ static enum MHD_Result serve(struct api_req *r, size_t i)
     pthread_once(&etags_once, compute_etags);
     const struct ui_file *f = &files[i];
     bool fresh = api_etag_match(api_header(r, "If-None-Match"), etags[i]);
-    struct MHD_Response *resp = MHD_create_response_from_buffer(
-        fresh ? 0 : (size_t)(f->end - f->start), (void *)f->start, MHD_RESPMEM_PERSISTENT);
+    struct MHD_Response *resp =
+        MHD_create_response_from_buffer(fresh ? 0 : (size_t)(f->end - f->start),
+                                        (void *)f->start, MHD_RESPMEM_PERSISTENT);
     if (!resp)
         return MHD_NO;
     if (!fresh)
