@@ -3,7 +3,8 @@
 # missing ones when run as root, otherwise prints the exact command.
 PKGS="build-essential pkg-config libmicrohttpd-dev libjansson-dev libsqlite3-dev
 uuid-dev libnifti2-dev zlib1g-dev libcairo2-dev libcmocka-dev curl sqlite3
-python3 python3-meshio python3-numpy gmsh gnuplot-nox chromium python3-websocket"
+python3 python3-meshio python3-numpy gmsh gnuplot-nox chromium python3-websocket
+python3-pil"
 missing=""
 for p in $PKGS; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' ||

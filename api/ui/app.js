@@ -29,7 +29,7 @@ async function api(path, opts = {}) {
     const headers = new Headers(opts.headers || {});
     headers.set('Authorization', 'Bearer ' + token());
     const res = await fetch(path, { ...opts, headers, cache: 'no-store' });
-    if (res.status === 401 && path !== '/v1/jobs?limit=1') {
+    if (res.status === 401) {
         signOut('The server no longer accepts this token; sign in again.');
         throw new ApiError(401, 'signed out', null);
     }
@@ -168,6 +168,7 @@ function alertError(e) {
 function renderList(items) {
     const body = $('jobs-body');
     body.replaceChildren();
+    body.dataset.filter = $('filter').value; // what the rows on screen are
     $('jobs-empty').hidden = items.length > 0;
     $('jobs-table').hidden = items.length === 0;
     for (const j of items) {

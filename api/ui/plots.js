@@ -33,7 +33,8 @@ export class Plots {
             width: this.width(box), height: 200,
             scales: { x: { time: false } },
             series: [{ label: 'row', value: (u, v) => (v == null ? '' : rowLabel(rows()[v - 1])) }, ...series],
-            axes: [{ label: 'statistics row' }, { label: yLabel, size: 60 }],
+            axes: [{ label: 'statistics row', incrs: [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000] },
+                   { label: yLabel, size: 60 }],
             legend: { live: true },
         };
         return new uPlot(opts, [[]].concat(series.map(() => [])), box);

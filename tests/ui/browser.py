@@ -21,17 +21,23 @@ import base64
 import json
 import os
 import shutil
-import struct
 import subprocess
 import sys
 import tempfile
 import time
-import zlib
 
 import websocket
+from PIL import Image
 
 URL, TOKEN_A, TOKEN_B, VOLUME, OUT = sys.argv[1:6]
 NFAIL = 0
+
+
+T0 = time.time()
+
+
+def mark(what):
+    print("# %5.1f s  %s" % (time.time() - T0, what), flush=True)
 
 
 def ok(name):
@@ -52,61 +58,17 @@ def check(name, cond, why=""):
     return cond
 
 
-# ---- PNG reading (8-bit RGB/RGBA, as chromium writes) ----
-
-def png_pixels(data):
-    """(width, height, channels, rows of bytes) of a non-interlaced PNG."""
-    assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG"
-    pos, idat, w = 8, b"", None
-    while pos < len(data):
-        n, kind = struct.unpack(">I4s", data[pos:pos + 8])
-        body = data[pos + 8:pos + 8 + n]
-        if kind == b"IHDR":
-            w, h, depth, ctype, _, _, inter = struct.unpack(">IIBBBBB", body)
-            assert depth == 8 and ctype in (2, 6) and inter == 0, "unsupported PNG"
-            ch = 3 if ctype == 2 else 4
-        elif kind == b"IDAT":
-            idat += body
-        pos += 12 + n
-    raw = zlib.decompress(idat)
-    stride = w * ch
-    rows, prev = [], bytearray(stride)
-    for y in range(h):
-        f = raw[y * (stride + 1)]
-        line = bytearray(raw[y * (stride + 1) + 1:(y + 1) * (stride + 1)])
-        for i in range(stride):
-            a = line[i - ch] if i >= ch else 0
-            b = prev[i]
-            c = prev[i - ch] if i >= ch else 0
-            if f == 1:
-                line[i] = (line[i] + a) & 255
-            elif f == 2:
-                line[i] = (line[i] + b) & 255
-            elif f == 3:
-                line[i] = (line[i] + ((a + b) >> 1)) & 255
-            elif f == 4:
-                p = a + b - c
-                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
-                line[i] = (line[i] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
-        rows.append(bytes(line))
-        prev = line
-    return w, h, ch, rows
-
+# ---- screenshots ----
 
 def blank_reason(path):
     """None when the image has content: many colours and no single colour
     covering nearly everything; else why it looks blank."""
-    w, h, ch, rows = png_pixels(open(path, "rb").read())
-    counts = {}
-    for y in range(0, h, 2):
-        r = rows[y]
-        for x in range(0, w, 2):
-            px = r[x * ch:x * ch + 3]
-            counts[px] = counts.get(px, 0) + 1
-    total = sum(counts.values())
-    top = max(counts.values())
+    im = Image.open(path).convert("RGB")
+    counts = im.reduce(2).getcolors(maxcolors=1 << 22)
+    total = sum(n for n, _ in counts)
+    top = max(n for n, _ in counts)
     if len(counts) < 16 or top > 0.97 * total:
-        return "%dx%d: %d colours, the commonest covers %.1f%%" % (w, h, len(counts),
+        return "%dx%d: %d colours, the commonest covers %.1f%%" % (im.width, im.height, len(counts),
                                                                    100.0 * top / total)
     return None
 
@@ -329,6 +291,7 @@ def user_a(b):
         return p, None, expected
     job = h.split("/")[-1]
 
+    mark("job started")
     p.click("#nav-jobs")
     row = "#jobs-body tr[data-job='%s']" % job
     t0 = time.time()
@@ -346,12 +309,14 @@ def user_a(b):
     why = blank_reason(shot)
     check("screenshot_jobs_not_blank", why is None, why)
 
+    mark("job succeeded")
     p.click(row + " a")
     plots = ["plot-band", "plot-nc", "plot-count", "plot-hlen", "plot-hq"]
     pts = p.wait("(() => { const v = %s.map(i => +(document.getElementById(i).dataset.points || 0));"
                  " return v.every(x => x > 0) && v; })()" % json.dumps(plots), 30)
     check("plots_have_points", pts, "points %r" % p.js(
         "%s.map(i => document.getElementById(i).dataset.points)" % json.dumps(plots)))
+    mark("plots have points")
     drawn = [pixels(p, "#%s canvas" % i) for i in plots]
     check("plots_drew", all(d and d["differ"] > 500 and d["colours"] > 3 for d in drawn),
           json.dumps(drawn))
@@ -359,6 +324,7 @@ def user_a(b):
     pv = pixels(p, "#preview")
     check("preview_loaded", loaded == "z 0.50" and pv and pv["w"] >= 256 and pv["colours"] > 16
           and pv["share"] > 0.2, "loaded %r pixels %r" % (loaded, pv))
+    mark("preview drawn")
     tri = p.wait("+document.getElementById('view3d').dataset.triangles", 30)
     time.sleep(0.3)
     v3 = pixels(p, "#view3d")
@@ -370,10 +336,12 @@ def user_a(b):
     v3b = pixels(p, "#view3d")
     check("view3d_key_rotates", v3 and v3b and v3b["hash"] != v3["hash"] and v3b["share"] > 0.05,
           "%r -> %r" % (v3, v3b))
+    mark("3D view drawn")
     # The slider draws another slice.
     p.js("(() => { const s = document.getElementById('at'); s.value = '0.3';"
          " s.dispatchEvent(new Event('input')); })()")
     check("preview_slider", p.wait("document.getElementById('preview').dataset.loaded === 'z 0.30'", 30))
+    mark("second slice drawn")
     p.js("window.scrollTo(0, 0)")
     p.screenshot(os.path.join(OUT, "job-top.png"))
     p.js("document.getElementById('plot-hlen').scrollIntoView()")
@@ -384,12 +352,24 @@ def user_a(b):
     p.screenshot(shot, full=True)
     why = blank_reason(shot)
     check("screenshot_job_not_blank", why is None, why)
+    mark("screenshots taken")
+    # No sideways scrolling at 1280 px, nor on a smaller laptop screen.
+    wide = p.js("document.documentElement.scrollWidth")
+    p.cmd("Emulation.setDeviceMetricsOverride",
+          {"width": 1024, "height": 640, "deviceScaleFactor": 1, "mobile": False})
+    time.sleep(0.5)
+    narrow = p.js("document.documentElement.scrollWidth")
+    p.screenshot(os.path.join(OUT, "job-1024.png"))
+    p.cmd("Emulation.setDeviceMetricsOverride",
+          {"width": 1280, "height": 800, "deviceScaleFactor": 1, "mobile": False})
+    check("fits_1280_and_1024", wide <= 1280 and narrow <= 1024, "scroll widths %r, %r" % (wide, narrow))
     errs = p.errors(expected)
     check("console_no_error", not errs, "; ".join(errs)[:600])
     return p, job, expected
 
 
 def user_b(b, job_a):
+    mark("job page checked")
     p = Page(b)
     p.cmd("Page.navigate", {"url": URL + "/"})
     p.wait("document.readyState === 'complete' && !document.getElementById('view-signin').hidden")
@@ -422,13 +402,16 @@ def a_filter_and_delete(p, job, expected):
     row = "#jobs-body tr[data-job='%s']" % job
     p.wait("!!document.querySelector(%s)" % json.dumps(row))
     select(p, "#filter", "failed")
-    gone = p.wait("!document.querySelector(%s) && !document.getElementById('jobs-empty').hidden"
+    gone = p.wait("document.getElementById('jobs-body').dataset.filter === 'failed' && "
+                  "!document.querySelector(%s) && !document.getElementById('jobs-empty').hidden"
                   % json.dumps(row))
     select(p, "#filter", "succeeded")
-    back = p.wait("!!document.querySelector(%s)" % json.dumps(row))
+    back = p.wait("document.getElementById('jobs-body').dataset.filter === 'succeeded' && "
+                  "!!document.querySelector(%s)" % json.dumps(row))
     check("list_filter_by_status", gone and back)
     select(p, "#filter", "")
-    p.wait("!!document.querySelector(%s)" % json.dumps(row))
+    p.wait("document.getElementById('jobs-body').dataset.filter === '' && "
+           "!!document.querySelector(%s)" % json.dumps(row))
     btn = row + " button.danger"
     p.click(btn)
     armed = p.js("document.querySelector(%s).textContent" % json.dumps(btn))
@@ -459,6 +442,7 @@ def api(token, method, path, body=None):
 def a_cancel(p):
     """Two jobs with one worker: the second waits; its Cancel button on
     the list cancels it."""
+    mark("other token and delete checked")
     vol = api(TOKEN_A, "GET", "/v1/volumes")["items"][0]["id"]
     body = {"volume_id": vol, "outputs": ["vtu"]}
     api(TOKEN_A, "POST", "/v1/jobs", body)
