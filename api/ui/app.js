@@ -524,7 +524,7 @@ function init() {
     $('v3-at').addEventListener('change', clip);
     $('v3-field').addEventListener('change', () => page.view.setField($('v3-field').value));
     window.addEventListener('hashchange', route);
-    window.addEventListener('resize', () => { if (page.plots) page.plots.resize(); if (page.view) page.view.resize(); });
+    window.addEventListener('resize', () => { if (page.plots) page.plots.resize(); });
     route();
 }
 

@@ -62,6 +62,9 @@ export class View3D {
         this.controls.addEventListener('change', () => this.draw());
         canvas.addEventListener('keydown', (ev) => this.key(ev));
         this.mesh = null;
+        // The canvas is laid out only once the job has succeeded (its card
+        // is hidden before): follow its size rather than the window's.
+        new ResizeObserver(() => this.resize()).observe(canvas);
         this.resize();
     }
 
