@@ -43,6 +43,19 @@ req GET /v1/params -H "Authorization: Bearer $TA"
 [ "$CODE" = 200 ] && [ "$(jget items.0.key)" = telm ] && [ "$(jget items.0.default)" = 5.0 ] &&
     pass params_table || fail params_table "code $CODE"
 
+# The vendored libraries are the versions package-lock.json pins.
+UI="$(dirname "$0")/../../api/ui"
+if $PY - "$UI" <<'PYEOF'
+import json, sys
+d = sys.argv[1]
+lock = json.load(open(d + '/package-lock.json'))['packages']
+have = dict(l.split() for l in open(d + '/vendor/VERSIONS'))
+want = {p: lock['node_modules/' + p]['version'] for p in ('three', 'uplot', 'esbuild')}
+head = open(d + '/vendor/uPlot.iife.min.js').read(200)
+sys.exit(0 if have == want and '(v%s)' % want['uplot'] in head else 1)
+PYEOF
+then pass ui_vendor_matches_lock; else fail ui_vendor_matches_lock; fi
+
 phantom "$TMP/sphere.nii.gz" 24
 t0=$(date +%s)
 $PY "$(dirname "$0")/browser.py" "$URL" "$TA" "$TB" "$TMP/sphere.nii.gz" "$OUT"
