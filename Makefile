@@ -82,6 +82,11 @@ $(B)/%.o: %.cc
 	@echo "CXX $<"
 	@$(CXX) $(CPPFLAGS_ALL) $(CXXFLAGS_ALL) -c $< -o $@
 
+# The dashboard's files are embedded into this object (api/ui.c, .incbin).
+UI_FILES := $(wildcard api/ui/*.html api/ui/*.js api/ui/*.css api/ui/*.svg api/ui/vendor/*.js \
+              api/ui/vendor/*.css)
+$(B)/api/ui.o: $(UI_FILES)
+
 $(B)/libvoxtet.a: $(CORE_OBJ)
 	@rm -f $@
 	ar rcs $@ $^
@@ -180,7 +185,7 @@ fuzz: deps
 
 # ---- install ----
 #   make install [PREFIX=/usr/local] [DESTDIR=] [SYSCONFDIR=/etc] [INSTALL_MODE=release]
-# Binaries in PREFIX/bin, the schema in PREFIX/share/voxtet/migrations (where
+# Binaries in PREFIX/bin (voxtetd carries the dashboard's files), the schema in PREFIX/share/voxtet/migrations (where
 # voxtetd looks beside its binary), the README in PREFIX/share/doc/voxtet,
 # the systemd unit in PREFIX/lib/systemd/system (@PREFIX@ filled in), and
 # SYSCONFDIR/voxtet/voxtetd.env unless one exists (configuration is kept).
