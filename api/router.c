@@ -48,7 +48,7 @@ static const struct api_route routes[] = {
     {"GET", "/healthz", api_health_live, API_BODY_NONE, false, NULL},
     {"GET", "/readyz", api_health_ready, API_BODY_NONE, false, NULL},
     {"GET", "/metrics", api_health_metrics, API_BODY_NONE, false, NULL},
-    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true, NULL},
+    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true, "series"},
     {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true, "limit cursor"},
     {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true, NULL},
     {"DELETE", "/v1/volumes/{}", api_volumes_delete, API_BODY_NONE, true, NULL},
