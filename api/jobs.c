@@ -3,8 +3,10 @@
  * Creation validates everything a client can get wrong before anything is
  * stored: the JSON shape (unknown keys refused, every field's type), each
  * parameter through the core's descriptor table and vt_params_validate(),
- * the outputs, the volume's ownership, and the size: the volume is read
- * and vt_adapt_estimate() must fit --max-job-memory-mb and --max-voxels,
+ * the outputs, the volume's ownership, and the size: vt_estimate_job() on
+ * the volume's cached Hessian spectrum (spectra.h; the voxels are not
+ * read, so creation costs milliseconds) must fit --max-job-memory-mb and
+ * --max-voxels,
  * otherwise 422 with the estimate and the limit, so that a job that could
  * not finish is never started.  The parameters are stored as applied:
  * defaults and the automatic sizes (vt_params_resolve) filled in.
@@ -22,6 +24,7 @@
 #include "adapt.h"
 #include "http.h"
 #include "paramjson.h"
+#include "spectra.h"
 #include "volume.h"
 
 static const char *const output_formats[] = {"vtu", "msh", "mesh"};
@@ -214,13 +217,21 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL, "params.%s", ve.msg);
         return false;
     }
+    if (q->params.target_tets > 0 && json_object_get(json_object_get(body, "params"), "telm")) {
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "params.telm, params.target_tets: name one of them: "
+                                "target_tets sets the TELM (every stage's) itself");
+        return false;
+    }
     q->outputs = json_object_get(body, "outputs");
     if (q->outputs && !parse_outputs(r, q->outputs, rc))
         return false;
     return true;
 }
 
-/* Reads the volume, fills the automatic sizes and checks the limits. */
+/* Fills the automatic sizes (and the TELM of a target_tets job) and
+ * checks the limits, from the volume's cached Hessian spectrum: the voxels
+ * are not read. */
 static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
                        struct vt_params *p, double *peak, enum MHD_Result *rc)
 {
@@ -235,24 +246,27 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
             (long long)c->max_voxels);
         return false;
     }
-    char path[1200];
-    srv_files_volume_path(r->deps->files, vr->id, vr->gz, path, sizeof path);
-    struct vt_volume *vol = NULL;
-    struct vt_volume_read_opts ro = {.t_index = 0, .max_voxels = c->max_voxels};
-    struct vt_error ve;
-    vt_error_clear(&ve);
-    if (vt_volume_read(&vol, path, &ro, &ve) != VT_OK) {
-        srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "volume_reread_failed", "%s",
-                 ve.msg);
+    struct vt_spectrum *sp = NULL;
+    struct srv_error se;
+    if (srv_spectra_load(r->deps->files, vr->id, vr->gz, p->hessian_rings, c->max_voxels,
+                         &sp, &se) != SRV_OK) {
+        srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "spectrum_failed", "%s", se.msg);
         *rc = api_problem(r, 500, NULL,
                           "the stored volume could not be read; request id %s", r->id);
         return false;
     }
+    struct vt_volume hdr;
+    vt_spectrum_grid(sp, &hdr);
+    const struct vt_volume *vol = &hdr;
+    struct vt_error ve;
+    vt_error_clear(&ve);
     const struct vt_params asked = *p; /* 0 sizes: automatic */
+    vt_estimate_solve(sp, p);
     vt_params_resolve(p, vol);
     struct vt_estimate est;
     memset(&est, 0, sizeof est);
-    enum vt_status st = vt_adapt_estimate(vol, p, &est, &ve);
+    enum vt_status st = vt_estimate_job(sp, p, &est, &ve);
+    vt_spectrum_destroy(sp);
     /* The initial mesh, as the estimate counts it: when it is the largest
      * mesh of the run, it drives the memory, not telm. */
     double hi[3];
@@ -261,7 +275,6 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
                            ? 6.0 * (vol->nx - 1) * (vol->ny - 1) * (double)(vol->nz - 1)
                            : 6.0 * ceil(hi[0] / p->coarse_mm) *
                                  ceil(hi[1] / p->coarse_mm) * ceil(hi[2] / p->coarse_mm);
-    vt_volume_destroy(vol);
     if (st != VT_OK) {
         /* A size the client never set was derived from the volume: say so,
          * and what to change, instead of blaming a parameter. */
@@ -286,6 +299,18 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
                                 ve.msg[0] ? ve.msg : vt_status_message(st));
         return false;
     }
+    if (p->target_tets > 0 && fabs(est.expected_tets / p->target_tets - 1) > 0.05) {
+        /* TELM moves the count only between the hmin and hmax clamps */
+        *rc = api_problem_typed(
+            r, 422, "target-unreachable",
+            json_pack("{s{sf sf}}", "estimate", "expected_tets", est.expected_tets, "telm",
+                      est.telm),
+            "target_tets %d is out of reach on this volume: the nearest count is about "
+            "%.0f tetrahedra (TELM %.3g, hmin %g mm, hmax %g mm); change target_tets, "
+            "or hmin (more tets) or hmax (fewer)",
+            p->target_tets, est.expected_tets, est.telm, p->hmin_mm, p->hmax_mm);
+        return false;
+    }
     double limit = (double)c->max_job_memory_mb * 1024.0 * 1024.0;
     if (!(est.peak_bytes <= limit)) {
         bool initial = grid_tets >= 1.5 * est.expected_tets;
@@ -297,6 +322,10 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
             snprintf(advice, sizeof advice,
                      "the initial grid drives it: raise coarse_spacing (now %.3g mm)",
                      p->coarse_mm);
+        else if (p->target_tets > 0)
+            snprintf(advice, sizeof advice,
+                     "the adapted mesh drives it: lower target_tets (now %d)",
+                     p->target_tets);
         else
             snprintf(advice, sizeof advice,
                      "the adapted mesh drives it: raise telm or hmin, or lower stretch");

@@ -43,6 +43,7 @@ static const struct problem by_slug[] = {
     {400, "ambiguous-request", "Ambiguous or malformed request framing"},
     {422, "invalid-volume", "Not a valid NIfTI volume"},
     {422, "job-too-large", "Job exceeds a configured limit"},
+    {422, "target-unreachable", "No TELM gives the target tet count"},
     {422, "idempotency-key-reused", "Idempotency-Key reused with another request"},
     {422, "volume-too-large", "Volume exceeds a configured limit"},
     {422, "invalid-archive", "Not a usable zip or tar archive"},

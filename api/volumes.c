@@ -24,6 +24,7 @@
 #include <unistd.h>
 
 #include "http.h"
+#include "spectra.h"
 #include "volume.h"
 
 bool api_volumes_upload_begin(struct api_req *r, enum MHD_Result *rc)
@@ -280,6 +281,7 @@ static bool meshable(struct api_req *r, const struct vt_volume *v, enum MHD_Resu
 enum MHD_Result api_volumes_create(struct api_req *r)
 {
     struct srv_error err;
+    enum srv_status st;
     if (r->up_too_large)
         return api_problem(r, 413, NULL,
                            "the upload is larger than this server's limit of %lld MiB",
@@ -337,6 +339,12 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     struct srv_volume_rec v;
     memset(&v, 0, sizeof v);
     api_new_uuid(v.id);
+    /* the Hessian spectra, once: what every job's estimate follows from */
+    if ((st = srv_spectra_store(r->deps->files, v.id, vol, &err)) != SRV_OK) {
+        vt_volume_destroy(vol);
+        srv_files_remove_volume(r->deps->files, v.id);
+        return api_problem_srv(r, st, &err, "computing the volume's Hessian spectrum");
+    }
     v.tenant = r->tenant;
     v.dims[0] = vol->nx;
     v.dims[1] = vol->ny;
@@ -353,12 +361,14 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     srv_hex(digest, 32, v.sha256);
     char final[1200];
     srv_files_volume_path(r->deps->files, v.id, gz, final, sizeof final);
-    enum srv_status st = srv_files_commit(r->up_path, final, &err);
-    if (st != SRV_OK)
+    st = srv_files_commit(r->up_path, final, &err);
+    if (st != SRV_OK) {
+        srv_files_remove_volume(r->deps->files, v.id);
         return api_problem_srv(r, st, &err, "storing the volume");
+    }
     r->up_path[0] = '\0'; /* renamed: nothing left to clean up */
     if ((st = srv_jobstore_volume_insert(r->deps->store, &v, &err)) != SRV_OK) {
-        unlink(final);
+        srv_files_remove_volume(r->deps->files, v.id);
         return api_problem_srv(r, st, &err, "recording the volume");
     }
     srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "volume_created",

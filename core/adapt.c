@@ -38,6 +38,8 @@
  * the loop has stalled and stops before global_max. */
 #define VT_STALL 0.01
 #define VT_STALL_NV 0.01
+/* A target_tets count this far off (relative) gets one correcting stage. */
+#define VT_TARGET_SLACK 0.05
 
 /* Every edge (vt_mesh_edges() order) with its integrated length. */
 struct vt_edge_lengths {
@@ -53,6 +55,7 @@ struct run {
     struct timespec t0;
     int stage, nstages, iter;
     double progress;
+    double telm, predicted; /* of the stage running, and the job's count (0: none) */
     /* The edges and integrated lengths of the last full measurement, still
      * those of the mesh while no operation has been applied since
      * (edges_ops): the pass that follows a report takes them as they are,
@@ -236,6 +239,8 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     u->st.stage = u->stage;
     u->st.nstages = u->nstages;
     u->st.iteration = u->iter;
+    u->st.telm = u->telm;
+    u->st.predicted_tets = u->predicted;
     u->st.phase = ph;
     u->st.progress = u->progress;
     if (u->hooks && u->hooks->progress)
@@ -672,6 +677,7 @@ static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nsta
     u->edges = (struct vt_edge_lengths){0};
     u->edges_ops = -1;
     u->bulk_phase = false;
+    u->telm = u->predicted = 0;
     u->hooks = hooks;
     u->nstages = nstages;
     clock_gettime(CLOCK_MONOTONIC, &u->t0);
@@ -718,40 +724,119 @@ static enum vt_status fail_message(enum vt_status rc, struct vt_error *err)
     return rc;
 }
 
+/* The spectrum of vol for p's Hessian fit: the hook's when it matches,
+ * else computed (*owned then receives it). */
+static enum vt_status job_spectrum(const struct vt_volume *vol, const struct vt_params *p,
+                                   const struct vt_adapt_hooks *hooks,
+                                   const struct vt_spectrum **sp, struct vt_spectrum **owned)
+{
+    const struct vt_spectrum *h = hooks ? hooks->spectrum : NULL;
+    if (h && h->rings == p->hessian_rings && h->nx == vol->nx && h->ny == vol->ny &&
+        h->nz == vol->nz) {
+        *sp = h;
+        return VT_OK;
+    }
+    enum vt_status rc = vt_spectrum_create(owned, vol, p->hessian_rings, p->threads);
+    *sp = *owned;
+    return rc;
+}
+
+/* The job's parameters: p_in validated and resolved, its TELM solved
+ * first when it names target_tets (*predicted: the count the spectrum
+ * predicts for the result, 0 without a target). */
+static enum vt_status job_params(const struct vt_volume *vol, const struct vt_params *p_in,
+                                 const struct vt_spectrum *sp, struct vt_params *p,
+                                 double *predicted, struct vt_error *err)
+{
+    struct vt_params q = *p_in;
+    *predicted = 0;
+    if (sp)
+        vt_estimate_solve(sp, &q);
+    enum vt_status rc = vt_params_for_volume(vol, &q, p, err);
+    if (rc == VT_OK && sp)
+        *predicted = vt_estimate_tets(sp, p);
+    return rc;
+}
+
+/* The background of stage s of p on mesh m: the image field, or the
+ * Hessian fitted on m for a later stage with metric_source "mesh". */
+static enum vt_status stage_background(struct vt_mesh *m, const struct vt_volume *vol,
+                                       const struct vt_params *p, int s,
+                                       struct vt_metric_field **field,
+                                       struct vt_background *bg,
+                                       const struct vt_metric_field **use,
+                                       struct vt_error *err)
+{
+    enum vt_status rc;
+    struct vt_metric_params mp = vt_params_metric(p, s);
+    vt_metric_field_destroy(*field);
+    *field = NULL;
+    vt_background_cleanup(bg);
+    if (s > 0 && p->metric_source == VT_METRIC_SOURCE_MESH) {
+        if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK ||
+            (rc = vt_background_fit_mesh(m, vol, &mp, bg, err)) != VT_OK)
+            return rc;
+        *use = bg->field;
+        return VT_OK;
+    }
+    if ((rc = vt_background_stage_field(vol, p, s, field, err)) != VT_OK)
+        return rc;
+    *use = *field;
+    return VT_OK;
+}
+
 enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
                             const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
                             struct vt_stats *final, struct vt_error *err)
 {
     struct vt_params p;
-    enum vt_status rc = vt_params_for_volume(vol, p_in, &p, err);
+    enum vt_status rc = vt_params_validate(p_in, err);
     if (rc != VT_OK)
         return rc;
+    const struct vt_spectrum *sp = NULL;
+    struct vt_spectrum *own_sp = NULL;
+    if (p_in->target_tets > 0 &&
+        (rc = job_spectrum(vol, p_in, hooks, &sp, &own_sp)) != VT_OK)
+        return fail_message(rc, err);
+    double predicted;
+    if ((rc = job_params(vol, p_in, sp, &p, &predicted, err)) != VT_OK) {
+        vt_spectrum_destroy(own_sp);
+        return rc;
+    }
     struct run u;
     run_init(&u, hooks, vt_params_stage_count(&p));
+    u.predicted = predicted;
     struct vt_mesh *m = NULL;
     struct vt_metric_field *field = NULL;
     struct vt_background bg = {0};
+    const struct vt_metric_field *use;
     if ((rc = initial_mesh(vol, &p, &m)) != VT_OK) {
         vt_error_set(err, rc, "initial mesh: %s", vt_status_message(rc));
         goto fail;
     }
     for (u.stage = 0; u.stage < u.nstages; u.stage++) {
-        struct vt_metric_params mp = vt_params_metric(&p, u.stage);
-        vt_metric_field_destroy(field);
-        field = NULL;
-        vt_background_cleanup(&bg);
-        const struct vt_metric_field *use;
-        if (u.stage > 0 && p.metric_source == VT_METRIC_SOURCE_MESH) {
-            if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK ||
-                (rc = vt_background_fit_mesh(m, vol, &mp, &bg, err)) != VT_OK)
-                goto fail;
-            use = bg.field;
-        } else {
-            if ((rc = vt_background_stage_field(vol, &p, u.stage, &field, err)) != VT_OK)
-                goto fail;
-            use = field;
-        }
-        if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
+        u.telm = vt_params_stage_telm(&p, u.stage);
+        if ((rc = stage_background(m, vol, &p, u.stage, &field, &bg, &use, err)) != VT_OK ||
+            (rc = stage(&u, m, use, vol, &p)) != VT_OK)
+            goto fail;
+    }
+    /* A count off the target by more than VT_TARGET_SLACK: the measured
+     * ratio of count to prediction corrects the solve once, and one more
+     * stage adapts the mesh to the corrected metric (the last stage's
+     * kind again). */
+    int64_t n = p_in->target_tets;
+    if (sp && predicted > 0 && fabs((double)u.st.nt - (double)n) > VT_TARGET_SLACK * n) {
+        struct vt_params q = *p_in;
+        double want = (double)n * predicted / (double)u.st.nt;
+        q.target_tets = (int)fmin(fmax(want, 1.0), 1e9);
+        double ignored;
+        if ((rc = job_params(vol, &q, sp, &p, &ignored, err)) != VT_OK)
+            goto fail;
+        int last = vt_params_stage_count(&p) - 1;
+        u.stage = u.nstages++;
+        u.telm = vt_params_stage_telm(&p, last);
+        if ((rc = stage_background(m, vol, &p, last, &field, &bg, &use, err)) != VT_OK ||
+            (rc = stage(&u, m, use, vol, &p)) != VT_OK)
             goto fail;
     }
     if ((rc = finish(&u, m, err)) != VT_OK)
@@ -762,6 +847,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     drop_edges(&u);
     vt_metric_field_destroy(field);
     vt_background_cleanup(&bg);
+    vt_spectrum_destroy(own_sp);
     *out = m;
     return VT_OK;
 fail:
@@ -769,6 +855,7 @@ fail:
     drop_edges(&u);
     vt_metric_field_destroy(field);
     vt_background_cleanup(&bg);
+    vt_spectrum_destroy(own_sp);
     vt_mesh_destroy(m);
     return fail_message(rc, err);
 }

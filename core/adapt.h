@@ -28,9 +28,15 @@ struct vt_adapt_hooks {
     vt_progress_fn progress;
     void *user;
     atomic_int *cancel; /* when non-NULL and set, the run stops with VT_ECANCELLED */
+    /* when non-NULL, the volume's Hessian spectrum (used for target_tets
+     * when its rings match the job's; computed otherwise) */
+    const struct vt_spectrum *spectrum;
 };
 
-/* Runs the whole job: metric field, initial mesh, every stage.  On success
+/* Runs the whole job: metric field, initial mesh, every stage; for a job
+ * naming target_tets, the TELM solved on the volume's spectrum first
+ * (vt_estimate_solve) and, when the count misses the target by more than
+ * 5%, one more stage at the TELM corrected by the measured ratio.  On success
  * *out receives a compacted mesh whose vertices carry intensity and metric
  * sampled from the background, and *final (if not NULL) the last stats.
  * p is validated and resolved first (VT_EPARAM on a bad value). */

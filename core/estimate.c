@@ -1,62 +1,106 @@
-/* The up-front estimate of a job (see estimate.h): the metric volume of
- * every stage's field and the memory of the largest mesh of the run.
+/* The up-front estimate of a job (see estimate.h): the predicted tet count
+ * from the metric complexity of the last stage, the memory of the largest
+ * mesh of the run, and the TELM solve of a target tet count.
  */
 #include "estimate.h"
 
 #include <math.h>
 #include <stddef.h>
 
-#include "background.h"
-#include "metric.h"
 #include "remesh.h"
 #include "slabs.h"
 
-/* Adapted meshes hold more tets than a perfect unit mesh: measured on the
- * paper's sphere (TELM 2 to 20), 1.6 to 1.8 times the metric-volume count. */
-#define VT_TETS_PER_UNIT 2.0
+/* Volume of the unit regular tet: a unit mesh has C / UNIT_TET tets. */
+#define UNIT_TET (M_SQRT2 / 12.0)
+/* Vertices of an adapted mesh per tet (measured: 5.3 to 5.8). */
+#define TETS_PER_VERTEX 5.5
 
-enum vt_status vt_adapt_estimate(const struct vt_volume *vol,
-                                 const struct vt_params *p_in, struct vt_estimate *out,
-                                 struct vt_error *err)
+double vt_estimate_tets(const struct vt_spectrum *sp, const struct vt_params *p)
 {
+    struct vt_metric_params mp = vt_params_metric(p, vt_params_stage_count(p) - 1);
+    double k = p->iso ? VT_TETS_PER_UNIT_ISO : VT_TETS_PER_UNIT_ANISO;
+    return k * vt_spectrum_complexity(sp, &mp) / UNIT_TET;
+}
+
+/* p_user with every stage's TELM multiplied by f, resolved on hdr. */
+static void scaled(const struct vt_params *p_user, const struct vt_volume *hdr, double f,
+                   struct vt_params *out)
+{
+    *out = *p_user;
+    out->telm *= f;
+    for (int s = 0; s < out->nstages; s++)
+        out->stages[s] *= f;
+    vt_params_resolve(out, hdr);
+}
+
+void vt_estimate_solve(const struct vt_spectrum *sp, struct vt_params *p)
+{
+    if (p->target_tets <= 0)
+        return;
+    struct vt_volume hdr;
+    vt_spectrum_grid(sp, &hdr);
+    /* the factor applies to the TELM of the last stage (the count's) */
+    double t_last = vt_params_stage_telm(p, vt_params_stage_count(p) - 1);
+    double lo = log(0.2 / t_last), hi = log(1000.0 / t_last);
+    /* every stage stays within the validator's (0, 1000] */
+    for (int s = 0; s < p->nstages; s++)
+        hi = fmin(hi, log(1000.0 / p->stages[s]));
+    struct vt_params q;
+    /* count(f) falls with f: find f with count(f) = target */
+    for (int it = 0; it < 60 && hi - lo > 1e-4; it++) {
+        double mid = 0.5 * (lo + hi);
+        scaled(p, &hdr, exp(mid), &q);
+        if (vt_estimate_tets(sp, &q) > p->target_tets)
+            lo = mid;
+        else
+            hi = mid;
+    }
+    double f = exp(0.5 * (lo + hi));
+    p->telm *= f;
+    for (int s = 0; s < p->nstages; s++)
+        p->stages[s] *= f;
+}
+
+enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_params *p_in,
+                               struct vt_estimate *out, struct vt_error *err)
+{
+    struct vt_volume hdr;
+    vt_spectrum_grid(sp, &hdr);
     struct vt_params p;
-    enum vt_status rc = vt_params_for_volume(vol, p_in, &p, err);
+    enum vt_status rc = vt_params_for_volume(&hdr, p_in, &p, err);
     if (rc != VT_OK)
         return rc;
-    double nvox = (double)vol->nx * vol->ny * vol->nz;
+    if (p.target_tets > 0) {
+        p = *p_in;
+        vt_estimate_solve(sp, &p);
+        vt_params_resolve(&p, &hdr);
+    }
+    double nvox = (double)hdr.nx * hdr.ny * hdr.nz;
     double hi[3];
-    vt_volume_box(vol, hi);
-    /* A unit mesh has one tet per sqrt(2)/12 of metric volume, the integral
-     * of sqrt(det M): a sum over the voxels of each stage's field (the
-     * finest stage decides). */
-    double unit = M_SQRT2 / 12.0,
-           vvox = vol->spacing_mm[0] * vol->spacing_mm[1] * vol->spacing_mm[2];
-    double metric_tets = 0;
-    for (int s = 0; s < vt_params_stage_count(&p); s++) {
-        struct vt_metric_field *f = NULL;
-        if ((rc = vt_background_stage_field(vol, &p, s, &f, err)) != VT_OK)
-            return rc;
-        double sum = 0;
-        for (size_t i = 0; i < (size_t)nvox; i++) {
-            const float *m = &f->m[6 * i];
-            double mm[6] = {m[0], m[1], m[2], m[3], m[4], m[5]};
-            sum += sqrt(fmax(vt_sym3_det(mm), 0.0));
-        }
-        vt_metric_field_destroy(f);
-        metric_tets = fmax(metric_tets, sum * vvox / unit);
+    vt_volume_box(&hdr, hi);
+    int last = vt_params_stage_count(&p) - 1;
+    struct vt_metric_params mp = vt_params_metric(&p, last);
+    out->telm = mp.telm;
+    out->complexity = vt_spectrum_complexity(sp, &mp);
+    double expected = vt_estimate_tets(sp, &p);
+    /* an earlier, finer stage may be the largest mesh of the run */
+    double largest = expected;
+    for (int s = 0; s < last; s++) {
+        struct vt_metric_params ms = vt_params_metric(&p, s);
+        double k = p.iso ? VT_TETS_PER_UNIT_ISO : VT_TETS_PER_UNIT_ANISO;
+        largest = fmax(largest, k * vt_spectrum_complexity(sp, &ms) / UNIT_TET);
     }
     double grid_tets;
     if (p.initial == VT_INITIAL_DUAL)
-        grid_tets = 6.0 * (vol->nx - 1) * (vol->ny - 1) * (double)(vol->nz - 1);
+        grid_tets = 6.0 * (hdr.nx - 1) * (hdr.ny - 1) * (double)(hdr.nz - 1);
     else
         grid_tets = 6.0 * ceil(hi[0] / p.coarse_mm) * ceil(hi[1] / p.coarse_mm) *
                     ceil(hi[2] / p.coarse_mm);
-    double expected = VT_TETS_PER_UNIT * metric_tets;
     out->expected_tets = expected;
-    out->expected_nv = expected / 5.5;
+    out->expected_nv = expected / TETS_PER_VERTEX;
     /* The largest mesh of the run: the initial one, or the adapted one with
      * the refinement overshoot of a phase (half as many again). */
-    double mesh_tets = fmax(grid_tets, 1.5 * expected);
+    double mesh_tets = fmax(grid_tets, 1.5 * largest);
     /* volume 4 B + field 24 B per voxel; per tet: connectivity and
      * adjacency 32 B, the quality and non-conformity caches, swap memo and
      * visit marks 24 B, statistics and edge work arrays ~72 B (measured on
@@ -71,9 +115,24 @@ enum vt_status vt_adapt_estimate(const struct vt_volume *vol,
     double workers = 0;
     if (p.bulk_min > 0 && 1.2 * mesh_tets >= p.bulk_min) {
         int nw = p.threads < VT_SLABS / 2 ? p.threads : VT_SLABS / 2;
-        workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / 5.5);
+        workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / TETS_PER_VERTEX);
     }
-    out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 128.0 + mesh_tets / 5.5 * 90.0 +
-                      lcache + workers;
+    out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 128.0 +
+                      mesh_tets / TETS_PER_VERTEX * 90.0 + lcache + workers;
     return VT_OK;
+}
+
+enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p,
+                                 struct vt_estimate *out, struct vt_error *err)
+{
+    struct vt_params q;
+    enum vt_status rc = vt_params_for_volume(vol, p, &q, err);
+    if (rc != VT_OK)
+        return rc;
+    struct vt_spectrum *sp = NULL;
+    if ((rc = vt_spectrum_create(&sp, vol, q.hessian_rings, q.threads)) != VT_OK)
+        return vt_error_set(err, rc, "Hessian spectrum: %s", vt_status_message(rc));
+    rc = vt_estimate_job(sp, p, out, err);
+    vt_spectrum_destroy(sp);
+    return rc;
 }

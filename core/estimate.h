@@ -1,27 +1,59 @@
 /* The size of a job before it runs (ADAPTATION-NOTES.md, "The target: a
- * unit mesh"): the tet count of a unit mesh of each stage's metric and the
- * peak memory of the run, so a server can refuse a job that will not fit.
- * adapt.h includes this header.
+ * unit mesh"): the tet count of the final mesh, predicted from the metric
+ * complexity of each stage, and the peak memory of the run, so that a
+ * server can refuse a job that will not fit; and the TELM that gives a
+ * wanted tet count (target_tets).  Everything follows from the volume's
+ * Hessian spectrum (spectrum.h), not from the voxels: a few milliseconds
+ * for any volume once the spectrum is known.  adapt.h includes this header.
  */
 #ifndef VT_ESTIMATE_H
 #define VT_ESTIMATE_H
 
 #include "params.h"
+#include "spectrum.h"
 #include "status.h"
 #include "volume.h"
 
+/* Tets of an adapted mesh per tet of a unit mesh of its metric (the
+ * complexity C / (sqrt(2) / 12)): adapted meshes hold more, as their
+ * edges are shorter than 1 on average and the clamped far field is
+ * meshed at the coarse start's spacing.  Measured over TELM on the
+ * sphere and the trunk phantoms (tests/bench/budget.py); the stated error
+ * of the prediction is VT_ESTIMATE_REL_ERROR. */
+#define VT_TETS_PER_UNIT_ANISO 1.6
+#define VT_TETS_PER_UNIT_ISO 0.93
+#define VT_ESTIMATE_REL_ERROR 0.2
+
 /* Up-front estimate of a job's size. */
 struct vt_estimate {
-    double expected_tets; /* metric volume / volume of the unit regular tet */
+    double telm;          /* TELM of the last stage (solved for target_tets) */
+    double complexity;    /* C of the last stage, integral of sqrt(det M) */
+    double expected_tets; /* of the final mesh */
     double expected_nv;
     double peak_bytes; /* volume + metric field + the largest mesh, with margin */
 };
 
-/* Estimates a job without running it: computes the metric field of every
- * stage (the cost of a job's metric step, about a second for 9 million
- * voxels) and integrates sqrt(det M) over the volume: the tet count of a
- * unit mesh, times the measured overshoot of adapted meshes (2), and the
- * peak memory of the largest mesh of the run. */
+/* The tet count the final mesh of p is predicted to have (from the last
+ * stage's metric; p resolved). */
+double vt_estimate_tets(const struct vt_spectrum *sp, const struct vt_params *p);
+
+/* Estimates the job p (validated and resolved against the spectrum's
+ * grid; target_tets solved first, see vt_estimate_solve) without running
+ * it.  VT_EPARAM with a message for a bad parameter. */
+enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_params *p,
+                               struct vt_estimate *out, struct vt_error *err);
+
+/* For p->target_tets > 0: scales the TELM of every stage (telm, or each of
+ * stages, by one factor) so that the predicted final count is
+ * target_tets, by bisection on log TELM over [0.2, 1000] (the count falls
+ * with TELM; the clamps and the stretch limit make it flatten, so the
+ * nearest reachable count is taken when the target is out of reach).  p
+ * must be valid; its automatic sizes are resolved as the solved TELM
+ * leaves them.  Does nothing when target_tets is 0. */
+void vt_estimate_solve(const struct vt_spectrum *sp, struct vt_params *p);
+
+/* Estimates a job on vol by computing its Hessian spectrum first (the
+ * cost of a job's metric step: about a second for 9 million voxels). */
 enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p,
                                  struct vt_estimate *out, struct vt_error *err);
 

@@ -271,6 +271,19 @@ fail:
     return st;
 }
 
+double vt_metric_field_complexity(const struct vt_metric_field *f)
+{
+    const struct vt_volume *vol = f->vol;
+    size_t nv = (size_t)vol->nx * (size_t)vol->ny * (size_t)vol->nz;
+    double sum = 0;
+    for (size_t i = 0; i < nv; i++) {
+        const float *m = &f->m[6 * i];
+        double mm[6] = {m[0], m[1], m[2], m[3], m[4], m[5]};
+        sum += sqrt(fmax(vt_sym3_det(mm), 0.0));
+    }
+    return sum * vol->spacing_mm[0] * vol->spacing_mm[1] * vol->spacing_mm[2];
+}
+
 void vt_metric_field_destroy(struct vt_metric_field *f)
 {
     if (!f)

@@ -52,6 +52,11 @@ enum vt_status vt_metric_field_create(struct vt_metric_field **out,
 
 void vt_metric_field_destroy(struct vt_metric_field *f);
 
+/* The metric complexity of the field: the sum over the voxels of
+ * sqrt(det M) times the voxel volume (the integral a unit mesh's size
+ * follows from).  One pass over the field. */
+double vt_metric_field_complexity(const struct vt_metric_field *f);
+
 /* Metric at image-frame point p (mm), trilinear, clamped to the box.  O(1). */
 void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
                             double m[6]);

@@ -19,6 +19,8 @@ static const char *const source_names[] = {"image", "mesh", NULL};
 
 const struct vt_param_desc VT_PARAMS[] = {
     P("telm", VT_PT_DOUBLE, telm, NULL, "target edge length in the metric, voxels (5)"),
+    P("target_tets", VT_PT_INT, target_tets, NULL,
+      "about this many tetrahedra: TELM (every stage's) solved for it, 0 = use telm"),
     P("stretch", VT_PT_DOUBLE, stretch, NULL, "maximum anisotropy ratio, >= 1 (20)"),
     P("hmin", VT_PT_DOUBLE, hmin_mm, NULL, "smallest edge size in mm, 0 = auto"),
     P("hmax", VT_PT_DOUBLE, hmax_mm, NULL, "largest edge size in mm, 0 = auto"),
@@ -199,6 +201,7 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
             return st;                                                                   \
     } while (0)
     TRY(check_range(err, "telm", p->telm, 0, false, 1000));
+    TRY(check_int(err, "target_tets", p->target_tets, 0, 1000000000));
     TRY(check_range(err, "stretch", p->stretch, 1, true, 1000));
     TRY(check_range(err, "hmin", p->hmin_mm, 0, true, 1e6));
     TRY(check_range(err, "hmax", p->hmax_mm, 0, true, 1e6));

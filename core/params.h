@@ -29,6 +29,7 @@ enum vt_metric_source { VT_METRIC_SOURCE_IMAGE = 0, VT_METRIC_SOURCE_MESH = 1 };
 
 struct vt_params {
     double telm;       /* target edge length in the metric (voxels) */
+    int target_tets;   /* > 0: telm (or every stage) scaled for about this many tets */
     double stretch;    /* max anisotropy ratio, >= 1 */
     double hmin_mm;    /* smallest size, 0 = auto */
     double hmax_mm;    /* largest size, 0 = auto */
@@ -100,7 +101,7 @@ enum vt_status vt_params_set(struct vt_params *p, const char *key, const char *v
                              struct vt_error *err);
 
 /* Checks every rule; VT_EPARAM with "field: rule (got value)" in err.
- * The rules: telm > 0 and <= 1000; stretch >= 1 and <= 1000; hmin_mm >= 0,
+ * The rules: telm > 0 and <= 1000; 0 <= target_tets <= 10^9; stretch >= 1 and <= 1000; hmin_mm >= 0,
  * hmax_mm >= 0, and hmin_mm <= hmax_mm when both are set; coarse_mm >= 0;
  * hessian_rings 1 or 2; initial / metric_source known; 0 <= nstages <=
  * VT_MAX_STAGES with every stage > 0; global_tol > 0; move_tol > 0;

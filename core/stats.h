@@ -48,6 +48,8 @@ struct vt_stats {
     int64_t n_split, n_collapse, n_swap, n_move;
     double elapsed_s;
     int stage, nstages, iteration;
+    double telm;           /* TELM of the stage (solved when the job names target_tets) */
+    double predicted_tets; /* the count predicted for a target_tets job; 0 otherwise */
     enum vt_phase phase;
     double progress; /* in [0,1], never decreases within a run */
 };

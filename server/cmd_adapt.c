@@ -79,7 +79,7 @@ int srv_cmd_adapt(int argc, char **argv)
         goto done;
     }
     struct srv_progress pr = {isatty(2) != 0, quiet};
-    struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL};
+    struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL, NULL};
     struct vt_stats st;
     if (vt_adapt_mesh(m, bg.field, NULL, &p, &hooks, &st, &err) != VT_OK) {
         fprintf(stderr, "voxtet adapt: %s\n", err.msg);

@@ -72,7 +72,7 @@ int srv_cmd_mesh(int argc, char **argv)
     if (!srv_cli_read_volume("mesh", in, series, &ro, &vol))
         return 1;
     struct srv_progress pr = {isatty(2) != 0, quiet};
-    struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL};
+    struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL, NULL};
     struct vt_stats st;
     if (vt_adapt_run(vol, &p, &hooks, &m, &st, &err) != VT_OK) {
         fprintf(stderr, "voxtet mesh: %s\n", err.msg);

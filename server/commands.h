@@ -9,6 +9,7 @@ int srv_cmd_phantom(int argc, char **argv);
 int srv_cmd_metric(int argc, char **argv);
 int srv_cmd_stats(int argc, char **argv);
 int srv_cmd_mesh(int argc, char **argv);
+int srv_cmd_estimate(int argc, char **argv);
 int srv_cmd_adapt(int argc, char **argv);
 int srv_cmd_eval(int argc, char **argv);
 int srv_cmd_preview(int argc, char **argv);

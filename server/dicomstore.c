@@ -20,6 +20,7 @@
 #include <uuid/uuid.h>
 
 #include "sha256.h"
+#include "spectra.h"
 
 enum srv_status srv_dicom_tempdir(const char *data_dir, char *out, size_t cap,
                                   struct srv_error *err)
@@ -196,6 +197,7 @@ enum srv_status srv_dicom_store(struct srv_files *files, struct srv_jobstore *st
                                 struct srv_error *err)
 {
     *no_space = false;
+    rec->id[0] = '\0';
     char tmp[1200], final[1200];
     int fd = -1;
     enum srv_status st = srv_files_temp(files, ".nii.gz", tmp, sizeof tmp, &fd, err);
@@ -229,14 +231,18 @@ enum srv_status srv_dicom_store(struct srv_files *files, struct srv_jobstore *st
         st = srv_error_set(err, SRV_EINVAL, "volume path too long");
         goto fail;
     }
+    if ((st = srv_spectra_store(files, rec->id, vol, err)) != SRV_OK)
+        goto fail;
     if ((st = srv_files_commit(tmp, final, err)) != SRV_OK)
         goto fail;
     if ((st = srv_jobstore_volume_insert(store, rec, err)) != SRV_OK) {
-        unlink(final);
+        srv_files_remove_volume(files, rec->id);
         return st;
     }
     return SRV_OK;
 fail:
     unlink(tmp);
+    if (rec->id[0])
+        srv_files_remove_volume(files, rec->id);
     return st;
 }

@@ -94,6 +94,12 @@ int srv_files_volume_path(const struct srv_files *f, const char *id, bool gz, ch
     return fmt(buf, cap, f->root, "/volumes/", id, gz ? ".nii.gz" : ".nii");
 }
 
+int srv_files_spectrum_path(const struct srv_files *f, const char *id, int rings,
+                            char *buf, size_t cap)
+{
+    return fmt(buf, cap, f->root, "/volumes/", id, rings == 2 ? ".spectrum2" : ".spectrum1");
+}
+
 int srv_files_job_dir(const struct srv_files *f, const char *job_id, char *buf,
                       size_t cap)
 {
@@ -196,6 +202,9 @@ void srv_files_remove_volume(const struct srv_files *f, const char *id)
         unlink(p);
     if (srv_files_volume_path(f, id, true, p, sizeof p) == 0)
         unlink(p);
+    for (int rings = 1; rings <= 2; rings++)
+        if (srv_files_spectrum_path(f, id, rings, p, sizeof p) == 0)
+            unlink(p);
 }
 
 void srv_files_clean_tmp(const struct srv_files *f)

@@ -4,6 +4,7 @@
  *   DIR/voxtetd.db        SQLite job store (+ -wal, -shm)
  *   DIR/tmp/              uploads and outputs being written
  *   DIR/volumes/ID.nii[.gz]
+ *   DIR/volumes/ID.spectrum1, ID.spectrum2   its Hessian spectra (spectra.h)
  *   DIR/jobs/ID/mesh.vtu, mesh.msh, mesh.mesh, mesh.sol, stats.json
  *
  * A file becomes visible under its final name only complete: written under
@@ -32,6 +33,8 @@ void srv_files_close(struct srv_files *f);
 int srv_files_db_path(const struct srv_files *f, char *buf, size_t cap);
 int srv_files_volume_path(const struct srv_files *f, const char *id, bool gz, char *buf,
                           size_t cap);
+int srv_files_spectrum_path(const struct srv_files *f, const char *id, int rings,
+                            char *buf, size_t cap);
 int srv_files_job_dir(const struct srv_files *f, const char *job_id, char *buf,
                       size_t cap);
 int srv_files_job_output(const struct srv_files *f, const char *job_id, const char *name,
@@ -54,7 +57,7 @@ enum srv_status srv_files_make_job_dir(const struct srv_files *f, const char *jo
 /* Removes a job's directory and everything in it; missing is fine. */
 void srv_files_remove_job(const struct srv_files *f, const char *job_id);
 
-/* Removes a stored volume (both spellings); missing is fine. */
+/* Removes a stored volume (both spellings) and its spectra; missing is fine. */
 void srv_files_remove_volume(const struct srv_files *f, const char *id);
 
 /* Empties tmp/ (leftovers of a crash).  Only call with the lock held. */

@@ -45,7 +45,7 @@ static int set_one(const struct vt_param_desc *d, const json_t *v, struct vt_par
             x = json_integer_value(v);
         } else if (json_is_real(v)) {
             double dv = json_real_value(v);
-            if (!(dv >= -1000000.0 && dv <= 1000000.0) || dv != floor(dv)) {
+            if (!(dv >= -1e9 && dv <= 1e9) || dv != floor(dv)) {
                 snprintf(msg, cap, "params.%s: expected an integer, got %g", d->key, dv);
                 return -1;
             }
@@ -53,7 +53,7 @@ static int set_one(const struct vt_param_desc *d, const json_t *v, struct vt_par
         } else {
             break;
         }
-        if (x < -1000000 || x > 1000000) {
+        if (x < -1000000000 || x > 1000000000) {
             snprintf(msg, cap, "params.%s: integer out of range (got %lld)", d->key,
                      (long long)x);
             return -1;
@@ -189,7 +189,7 @@ static json_t *hist(const int64_t *h)
 
 json_t *srv_stats_to_json(const struct vt_stats *st)
 {
-    return json_pack(
+    json_t *j = json_pack(
         "{sI sI sI s{so so so so so so so} s{so so so} s{so so so sI}"
         " s{sI sI sI sI} so si si si ss so}",
         "vertices", (json_int_t)st->nv, "tets", (json_int_t)st->nt, "edges",
@@ -204,4 +204,9 @@ json_t *srv_stats_to_json(const struct vt_stats *st)
         (json_int_t)st->n_move, "elapsed_s", num(st->elapsed_s), "stage", st->stage,
         "nstages", st->nstages, "iteration", st->iteration, "phase",
         vt_phase_name(st->phase), "progress", num(st->progress));
+    if (j && st->telm > 0)
+        json_object_set_new(j, "telm", num(st->telm));
+    if (j && st->predicted_tets > 0)
+        json_object_set_new(j, "predicted_tets", json_integer((json_int_t)llround(st->predicted_tets)));
+    return j;
 }

@@ -15,6 +15,7 @@ static const struct command commands[] = {
     {"metric", srv_cmd_metric,
      "write the dual mesh of a volume with its metric (.mesh/.sol)"},
     {"stats", srv_cmd_stats, "print the statistics of a mesh as JSON"},
+    {"estimate", srv_cmd_estimate, "predict a job's tet count and memory (and TELM for --target-tets)"},
     {"mesh", srv_cmd_mesh, "adapt a mesh to the image metric of a volume"},
     {"convert", srv_cmd_convert, "write a volume (NIfTI, DICOM directory) as NIfTI"},
     {"adapt", srv_cmd_adapt, "adapt a Medit mesh to a given tensor metric (.sol)"},

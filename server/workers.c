@@ -27,6 +27,7 @@
 #include "adapt.h"
 #include "meshio.h"
 #include "paramjson.h"
+#include "spectra.h"
 #include "volume.h"
 
 enum stop_reason { STOP_NONE = 0, STOP_CANCEL, STOP_SHUTDOWN, STOP_LOST };
@@ -347,7 +348,8 @@ static void finish(struct slot *s, const struct srv_job_rec *j, enum srv_job_sta
 
 /* Reads the job's volume and parameters; on failure a client-safe reason. */
 static int prepare(struct srv_workers *w, const struct srv_job_rec *j,
-                   struct vt_volume **vol, struct vt_params *p, char *why, size_t cap)
+                   struct vt_volume **vol, struct vt_params *p, struct vt_spectrum **sp,
+                   char *why, size_t cap)
 {
     struct srv_volume_rec vr;
     if (srv_jobstore_volume_get(w->o.store, j->tenant, j->volume_id, &vr, NULL) !=
@@ -382,6 +384,12 @@ static int prepare(struct srv_workers *w, const struct srv_job_rec *j,
         vt_volume_destroy(*vol);
         *vol = NULL;
     }
+    /* a target_tets job solves its TELM on the cached spectrum (rebuilt
+     * by the adaptation itself when it cannot be read) */
+    if (rc == 0 && p->target_tets > 0 &&
+        srv_spectra_load(w->o.files, vr.id, vr.gz, p->hessian_rings, w->o.max_voxels, sp,
+                         NULL) != SRV_OK)
+        *sp = NULL;
     return rc;
 }
 
@@ -393,14 +401,15 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
     struct vt_volume *vol = NULL;
     struct vt_mesh *mesh = NULL;
     struct vt_params p;
+    struct vt_spectrum *sp = NULL;
     job_event(w, SRV_LOG_INFO, j->id, j->tenant, "job_started",
               json_pack("{si}", "attempt", j->attempts));
-    if (prepare(w, j, &vol, &p, why, sizeof why) != 0) {
+    if (prepare(w, j, &vol, &p, &sp, why, sizeof why) != 0) {
         finish(s, j, SRV_JOB_FAILED, why, t0);
         return;
     }
     struct run_ctx ctx = {.slot = s, .last_ms = 0};
-    struct vt_adapt_hooks hooks = {on_progress, &ctx, &s->cancel};
+    struct vt_adapt_hooks hooks = {on_progress, &ctx, &s->cancel, sp};
     struct vt_stats fin;
     memset(&fin, 0, sizeof fin);
     struct vt_error ve;
@@ -446,6 +455,7 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
         }
     }
     vt_mesh_destroy(mesh);
+    vt_spectrum_destroy(sp);
     vt_volume_destroy(vol);
 }
 

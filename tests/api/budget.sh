@@ -1,0 +1,84 @@
+#!/bin/sh
+# Element budgets over HTTP: a job naming target_tets lands within 10% of
+# its count and reports the TELM it chose and the count it predicted; the
+# Hessian spectra an upload stores are what job creation reads (the voxels
+# are not touched: a job is created even once the volume file is gone), and
+# a volume whose spectra are missing gets them rebuilt once; a target the
+# memory limit refuses is a 422 with the estimate.
+. "$(dirname "$0")/common.inc"
+
+mkdir -p "$TMP/var"
+TA=$(new_token alice)
+start_daemon --workers 1 --max-job-memory-mb 64 || exit 1
+AA="Authorization: Bearer $TA"
+JS="Content-Type: application/json"
+
+phantom "$TMP/s.nii.gz" 40
+req POST /v1/volumes -H "$AA" -H "Content-Type: application/octet-stream" \
+    --data-binary @"$TMP/s.nii.gz"
+VOL=$(jget id)
+check spectra_stored [ -s "$TMP/var/volumes/$VOL.spectrum1" ] && [ -s "$TMP/var/volumes/$VOL.spectrum2" ]
+
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"target_tets\":6000}}"
+check target_job_201 [ "$CODE" = 201 ]
+JOB=$(jget id)
+TELM=$(jget params.telm)
+check target_telm_chosen $PY -c "t = float('$TELM'); assert 2 < t < 20, t"
+wait_status "$JOB" succeeded 600 "$TA"
+check target_job_succeeded [ "$(jget status)" = succeeded ]
+cp "$TMP/body" "$TMP/job.json"
+check target_count_within_10pct $PY - "$TMP/job.json" <<'PYEOF'
+import json, sys
+d = json.load(open(sys.argv[1]))
+s = d['stats']
+print('# target 6000: %d tets, TELM %.4g, predicted %d' % (s['tets'], s['telm'], s['predicted_tets']))
+assert abs(s['tets'] / 6000 - 1) <= 0.10, s['tets']
+assert s['predicted_tets'] == 6000, s
+assert s['telm'] > 0, s
+PYEOF
+req GET "/v1/jobs/$JOB/outputs/stats.json" -H "$AA"
+check target_stats_json [ "$CODE" = 200 ] && [ "$(jget predicted_tets)" = 6000 ]
+
+# creation reads the spectra, not the volume: with the voxels moved away a
+# job is still created (and its worker then fails cleanly, saying so)
+mv "$TMP/var/volumes/$VOL.nii.gz" "$TMP/away.nii.gz"
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":6}}"
+check create_without_voxels [ "$CODE" = 201 ]
+J2=$(jget id)
+wait_status "$J2" failed 120 "$TA"
+check missing_voxels_fail_cleanly [ "$(jget status)" = failed ] && jget error | grep -q "reading the volume"
+mv "$TMP/away.nii.gz" "$TMP/var/volumes/$VOL.nii.gz"
+# missing spectra (a volume of an older version): rebuilt once, then read
+rm -f "$TMP/var/volumes/$VOL.spectrum1"
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":7}}"
+check create_rebuilds_spectrum [ "$CODE" = 201 ] && [ -s "$TMP/var/volumes/$VOL.spectrum1" ]
+# a corrupt one too
+printf 'garbage' >"$TMP/var/volumes/$VOL.spectrum2"
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":7,\"hessian_rings\":2}}"
+check create_replaces_corrupt_spectrum [ "$CODE" = 201 ] && [ "$(wc -c <"$TMP/var/volumes/$VOL.spectrum2")" -gt 100 ]
+
+# a budget the memory limit refuses: 422 with the estimate
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"target_tets\":400000}}"
+check target_too_large_422 [ "$CODE" = 422 ] && is_problem && detail_has "lower target_tets" &&
+    $PY -c "
+import json; d = json.load(open('$TMP/body'))
+assert abs(d['estimate']['expected_tets'] / 4e5 - 1) < 0.02, d"
+# one no TELM reaches (hmin, one voxel, bounds the count): 422 naming the nearest
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"target_tets\":50000000}}"
+check target_unreachable_422 [ "$CODE" = 422 ] && is_problem && detail_has "out of reach" &&
+    $PY -c "
+import json; d = json.load(open('$TMP/body'))
+assert 1e4 < d['estimate']['expected_tets'] < 5e7, d"
+
+# deleting the volume removes its spectra
+for j in $(curl -s -H "$AA" "$URL/v1/jobs?limit=100" | $PY -c "import json,sys; print(' '.join(i['id'] for i in json.load(sys.stdin)['items']))"); do
+    wait_status "$j" any 300 "$TA" >/dev/null
+    curl -s -o /dev/null -X DELETE -H "$AA" "$URL/v1/jobs/$j"
+done
+req DELETE "/v1/volumes/$VOL" -H "$AA"
+check volume_delete_removes_spectra [ "$CODE" = 204 ] && [ ! -e "$TMP/var/volumes/$VOL.spectrum1" ] && [ ! -e "$TMP/var/volumes/$VOL.spectrum2" ]
+
+stop_daemon
+check sigterm_exit_0 [ "$DRC" = 0 ]
+check sanitizers_clean sanitizer_clean
+finish
