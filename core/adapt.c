@@ -741,21 +741,31 @@ static enum vt_status job_spectrum(const struct vt_volume *vol, const struct vt_
     return rc;
 }
 
+/* The count model of a target_tets job: the final count is predicted as
+ * ka * rho * vt_estimate_tets(), where rho is the complexity of the last
+ * stage's actual background over the image's at the same TELM (1 for the
+ * image field; measured on the fit for metric_source "mesh") and ka the
+ * adaptation's own deviation, measured once the last stage has run. */
+struct target {
+    const struct vt_spectrum *sp; /* NULL: no target */
+    int n;
+    double ka, rho;
+};
+
 /* The job's parameters: p_in validated and resolved, its TELM solved
- * first when it names target_tets (*predicted: the count the spectrum
- * predicts for the result, 0 without a target). */
+ * first when it has a target (for the count n / (ka rho) of the spectrum's
+ * prediction). */
 static enum vt_status job_params(const struct vt_volume *vol, const struct vt_params *p_in,
-                                 const struct vt_spectrum *sp, struct vt_params *p,
-                                 double *predicted, struct vt_error *err)
+                                 const struct target *t, struct vt_params *p,
+                                 struct vt_error *err)
 {
     struct vt_params q = *p_in;
-    *predicted = 0;
-    if (sp)
-        vt_estimate_solve(sp, &q);
-    enum vt_status rc = vt_params_for_volume(vol, &q, p, err);
-    if (rc == VT_OK && sp)
-        *predicted = vt_estimate_tets(sp, p);
-    return rc;
+    if (t->sp) {
+        q.target_tets = (int)fmin(fmax(t->n / (t->ka * t->rho), 1.0), 1e9);
+        vt_estimate_solve(t->sp, &q);
+        q.target_tets = p_in->target_tets;
+    }
+    return vt_params_for_volume(vol, &q, p, err);
 }
 
 /* The background of stage s of p on mesh m: the image field, or the
@@ -785,6 +795,32 @@ static enum vt_status stage_background(struct vt_mesh *m, const struct vt_volume
     return VT_OK;
 }
 
+/* The background of stage s; for the last stage of a target_tets job on
+ * a background fitted on the mesh, the fit's complexity against the
+ * image's measures rho, and when that moves the solve by more than 3% the
+ * TELM is solved again and the fit redone at it. */
+static enum vt_status prepare_stage(struct vt_mesh *m, const struct vt_volume *vol,
+                                    const struct vt_params *p_in, struct vt_params *p,
+                                    int s, struct target *t, struct vt_metric_field **field,
+                                    struct vt_background *bg,
+                                    const struct vt_metric_field **use,
+                                    struct vt_error *err)
+{
+    enum vt_status rc = stage_background(m, vol, p, s, field, bg, use, err);
+    bool last = s == vt_params_stage_count(p) - 1;
+    if (rc != VT_OK || !t->sp || !last || *use != bg->field)
+        return rc;
+    struct vt_metric_params mp = vt_params_metric(p, s);
+    double img = vt_spectrum_complexity(t->sp, &mp);
+    double rho = img > 0 ? vt_metric_field_complexity(bg->field) / img : 1.0;
+    if (!(rho > 0) || fabs(rho / t->rho - 1) <= 0.03)
+        return VT_OK;
+    t->rho = rho;
+    if ((rc = job_params(vol, p_in, t, p, err)) != VT_OK)
+        return rc;
+    return stage_background(m, vol, p, s, field, bg, use, err);
+}
+
 enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
                             const struct vt_adapt_hooks *hooks, struct vt_mesh **out,
                             struct vt_stats *final, struct vt_error *err)
@@ -793,19 +829,18 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     enum vt_status rc = vt_params_validate(p_in, err);
     if (rc != VT_OK)
         return rc;
-    const struct vt_spectrum *sp = NULL;
+    struct target t = {.sp = NULL, .n = p_in->target_tets, .ka = 1, .rho = 1};
     struct vt_spectrum *own_sp = NULL;
     if (p_in->target_tets > 0 &&
-        (rc = job_spectrum(vol, p_in, hooks, &sp, &own_sp)) != VT_OK)
+        (rc = job_spectrum(vol, p_in, hooks, &t.sp, &own_sp)) != VT_OK)
         return fail_message(rc, err);
-    double predicted;
-    if ((rc = job_params(vol, p_in, sp, &p, &predicted, err)) != VT_OK) {
+    if ((rc = job_params(vol, p_in, &t, &p, err)) != VT_OK) {
         vt_spectrum_destroy(own_sp);
         return rc;
     }
     struct run u;
     run_init(&u, hooks, vt_params_stage_count(&p));
-    u.predicted = predicted;
+    u.predicted = t.sp ? vt_estimate_tets(t.sp, &p) : 0;
     struct vt_mesh *m = NULL;
     struct vt_metric_field *field = NULL;
     struct vt_background bg = {0};
@@ -815,28 +850,30 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         goto fail;
     }
     for (u.stage = 0; u.stage < u.nstages; u.stage++) {
+        if ((rc = prepare_stage(m, vol, p_in, &p, u.stage, &t, &field, &bg, &use, err)) !=
+            VT_OK)
+            goto fail;
         u.telm = vt_params_stage_telm(&p, u.stage);
-        if ((rc = stage_background(m, vol, &p, u.stage, &field, &bg, &use, err)) != VT_OK ||
-            (rc = stage(&u, m, use, vol, &p)) != VT_OK)
+        if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
             goto fail;
     }
     /* A count off the target by more than VT_TARGET_SLACK: the measured
-     * ratio of count to prediction corrects the solve once, and one more
-     * stage adapts the mesh to the corrected metric (the last stage's
-     * kind again). */
-    int64_t n = p_in->target_tets;
-    if (sp && predicted > 0 && fabs((double)u.st.nt - (double)n) > VT_TARGET_SLACK * n) {
-        struct vt_params q = *p_in;
-        double want = (double)n * predicted / (double)u.st.nt;
-        q.target_tets = (int)fmin(fmax(want, 1.0), 1e9);
-        double ignored;
-        if ((rc = job_params(vol, &q, sp, &p, &ignored, err)) != VT_OK)
+     * ratio of count to the model's prediction corrects the solve once,
+     * and one more stage adapts the mesh to the corrected metric (the last
+     * stage's kind again). */
+    double n = t.n;
+    if (t.sp && fabs((double)u.st.nt - n) > VT_TARGET_SLACK * n) {
+        double model = t.ka * t.rho * vt_estimate_tets(t.sp, &p);
+        if (model > 0)
+            t.ka *= (double)u.st.nt / model;
+        if ((rc = job_params(vol, p_in, &t, &p, err)) != VT_OK)
             goto fail;
         int last = vt_params_stage_count(&p) - 1;
         u.stage = u.nstages++;
+        if ((rc = prepare_stage(m, vol, p_in, &p, last, &t, &field, &bg, &use, err)) != VT_OK)
+            goto fail;
         u.telm = vt_params_stage_telm(&p, last);
-        if ((rc = stage_background(m, vol, &p, last, &field, &bg, &use, err)) != VT_OK ||
-            (rc = stage(&u, m, use, vol, &p)) != VT_OK)
+        if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
             goto fail;
     }
     if ((rc = finish(&u, m, err)) != VT_OK)

@@ -29,11 +29,13 @@ const struct vt_param_desc VT_PARAMS[] = {
     P("coarse_spacing", VT_PT_DOUBLE, coarse_mm, NULL,
       "grid spacing of the coarse initial mesh in mm, 0 = auto"),
     P("hessian_rings", VT_PT_INT, hessian_rings, NULL,
-      "rings of the quadratic fit, 1 or 2"),
+      "rings of the quadratic fit, 1 or 2 (2)"),
     P("stages", VT_PT_STAGES, nstages, NULL,
       "list of TELM values, each stage from the last"),
     P("metric_source", VT_PT_ENUM, metric_source, source_names,
       "metric of later stages: image (background) or mesh (fit on the mesh)"),
+    P("first_stage", VT_PT_DOUBLE, first_stage, NULL,
+      "without stages: a first stage at this fraction of telm, then telm; 0 = one stage"),
     P("global_tol", VT_PT_DOUBLE, global_tol, NULL, "global loop: std of lengths (0.12)"),
     P("global_max", VT_PT_INT, global_max, NULL, "global loop: max iterations (12)"),
     P("move_tol", VT_PT_DOUBLE, move_tol, NULL, "moves: mean metric displacement (0.1)"),
@@ -69,7 +71,7 @@ void vt_params_default(struct vt_params *p)
     p->telm = 5.0;
     p->stretch = 20.0;
     p->initial = VT_INITIAL_COARSE;
-    p->hessian_rings = 1;
+    p->hessian_rings = 2;
     p->metric_source = VT_METRIC_SOURCE_IMAGE;
     p->global_tol = 0.12;
     p->global_max = 12;
@@ -214,6 +216,7 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
     TRY(check_int(err, "initial", p->initial, 0, 1));
     TRY(check_int(err, "metric_source", p->metric_source, 0, 1));
     TRY(check_int(err, "stages", p->nstages, 0, VT_MAX_STAGES));
+    TRY(check_range(err, "first_stage", p->first_stage, 0, true, 1));
     for (int s = 0; s < p->nstages; s++)
         if (!(isfinite(p->stages[s]) && p->stages[s] > 0 && p->stages[s] <= 1000))
             return vt_error_set(err, VT_EPARAM,
@@ -248,32 +251,37 @@ void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol)
     vt_volume_box(vol, hi);
     double smin = fmin(vol->spacing_mm[0], fmin(vol->spacing_mm[1], vol->spacing_mm[2]));
     double ext = fmax(hi[0], fmax(hi[1], hi[2]));
-    /* hmin: one voxel, the finest detail the image holds.  hmax: a sixth of
-     * the box, growing with telm beyond 12 so that coarse targets also get
-     * a coarse far field (calibrated on the paper's sphere, Figure 6). */
+    /* hmin: one voxel, the finest detail the image holds.  hmax: half the
+     * box, growing with telm beyond 36 so that coarse targets also get a
+     * coarse far field; the coarse start a sixth of the box (measured at
+     * equal counts on the sphere and the trunk phantoms: the elements a
+     * finer far field holds are better spent at the boundaries,
+     * tests/bench/budget.py). */
     double telm = p->nstages > 0 ? p->stages[0] : p->telm;
     for (int s = 1; s < p->nstages; s++)
         telm = fmax(telm, p->stages[s]);
     if (p->hmin_mm <= 0)
         p->hmin_mm = smin;
     if (p->hmax_mm <= 0)
-        p->hmax_mm = fmax(ext * fmax(1.0 / 6.0, telm / 72.0), p->hmin_mm);
+        p->hmax_mm = fmax(ext * fmax(0.5, telm / 72.0), p->hmin_mm);
     if (p->hmin_mm > p->hmax_mm)
         p->hmin_mm = p->hmax_mm;
     if (p->coarse_mm <= 0)
-        p->coarse_mm = p->hmax_mm;
+        p->coarse_mm = fmin(p->hmax_mm, fmax(ext / 6.0, p->hmin_mm));
     if (p->iso)
         p->stretch = 1.0;
 }
 
 int vt_params_stage_count(const struct vt_params *p)
 {
-    return p->nstages > 0 ? p->nstages : 1;
+    return p->nstages > 0 ? p->nstages : p->first_stage > 0 ? 2 : 1;
 }
 
 double vt_params_stage_telm(const struct vt_params *p, int s)
 {
-    return p->nstages > 0 ? p->stages[s] : p->telm;
+    if (p->nstages > 0)
+        return p->stages[s];
+    return p->first_stage > 0 && s == 0 ? p->first_stage * p->telm : p->telm;
 }
 
 struct vt_metric_params vt_params_metric(const struct vt_params *p, int s)

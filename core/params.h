@@ -9,8 +9,9 @@
  *
  * Sizes hmin_mm / hmax_mm / coarse_mm may be 0, meaning "automatic from the
  * volume": vt_params_resolve() fills them in (hmin = the smallest voxel
- * spacing, hmax = box_extent_max * max(1/6, telm/72) with the largest stage
- * telm, coarse = hmax) and reports the values applied.
+ * spacing, hmax = box_extent_max * max(1/2, telm/72) with the largest stage
+ * telm, coarse = min(hmax, box_extent_max / 6)) and reports the values
+ * applied.
  */
 #ifndef VT_PARAMS_H
 #define VT_PARAMS_H
@@ -40,6 +41,8 @@ struct vt_params {
     int nstages;       /* 0: one stage at telm; else stages[0..nstages) */
     double stages[VT_MAX_STAGES];
     int metric_source; /* enum vt_metric_source, for stages after the first */
+    double first_stage; /* nstages 0: a first stage at first_stage * telm, then telm;
+                           0 = one stage */
 
     /* Table I */
     double global_tol; /* stop when std of edge lengths < global_tol */
@@ -88,7 +91,8 @@ struct vt_param_desc {
 extern const struct vt_param_desc VT_PARAMS[];
 extern const size_t VT_NPARAMS;
 
-/* Table I defaults, telm 5, everything automatic that can be. */
+/* Table I defaults, telm 5, the two-ring Hessian fit, everything
+ * automatic that can be. */
 void vt_params_default(struct vt_params *p);
 
 /* Looks up a descriptor by key; NULL if unknown. */
@@ -103,7 +107,7 @@ enum vt_status vt_params_set(struct vt_params *p, const char *key, const char *v
 /* Checks every rule; VT_EPARAM with "field: rule (got value)" in err.
  * The rules: telm > 0 and <= 1000; 0 <= target_tets <= 10^9; stretch >= 1 and <= 1000; hmin_mm >= 0,
  * hmax_mm >= 0, and hmin_mm <= hmax_mm when both are set; coarse_mm >= 0;
- * hessian_rings 1 or 2; initial / metric_source known; 0 <= nstages <=
+ * hessian_rings 1 or 2; initial / metric_source known; 0 <= first_stage <= 1; 0 <= nstages <=
  * VT_MAX_STAGES with every stage > 0; global_tol > 0; move_tol > 0;
  * swap_k >= 0; 0 < coarsen_len < 1 < refine_len <= 10; every cap
  * >= 0 and <= 1000; bulk_min >= 0; 0 < relaxation <= 2; 1 <= threads <= 256. */
@@ -123,7 +127,8 @@ void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol);
  * collapses that make one of 1.3 to 1.4 left the short edges in place). */
 double vt_params_split_len(const struct vt_params *p);
 
-/* Stage count and the TELM of stage s (telm itself when nstages == 0). */
+/* Stage count and the TELM of stage s: stages[s]; without stages, telm,
+ * after a first stage at first_stage * telm when first_stage > 0. */
 int vt_params_stage_count(const struct vt_params *p);
 double vt_params_stage_telm(const struct vt_params *p, int s);
 

@@ -12,6 +12,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "eigen.h"
 #include "hessian.h"
@@ -359,11 +360,18 @@ enum vt_status vt_spectrum_write(const struct vt_spectrum *s, const char *path,
                                  struct vt_error *err)
 {
     char tmp[4096];
-    if (snprintf(tmp, sizeof tmp, "%s.tmp", path) >= (int)sizeof tmp)
+    if (snprintf(tmp, sizeof tmp, "%s.XXXXXX", path) >= (int)sizeof tmp)
         return vt_error_set(err, VT_EINVAL, "%s: path too long", path);
-    FILE *f = fopen(tmp, "wb");
-    if (!f)
+    /* a name of its own: writers on a shared directory never interleave */
+    int fd = mkstemp(tmp);
+    FILE *f = fd >= 0 ? fdopen(fd, "wb") : NULL;
+    if (!f) {
+        if (fd >= 0) {
+            close(fd);
+            remove(tmp);
+        }
         return vt_error_set(err, VT_EIO, "%s: cannot create", tmp);
+    }
     struct file_head h = {.rings = s->rings, .nx = s->nx, .ny = s->ny, .nz = s->nz,
                           .floor = s->floor, .ncells = s->ncells};
     memcpy(h.magic, MAGIC, sizeof MAGIC);

@@ -70,7 +70,8 @@ void vt_spectrum_grid(const struct vt_spectrum *s, struct vt_volume *hdr);
 
 /* Writes / reads the histogram as a small binary file (native byte order,
  * with a magic and a version: a cache next to the volume, rebuilt when it
- * does not read).  Writing goes to path + ".tmp", then renames.
+ * does not read).  Writing goes to a fresh temporary name beside path,
+ * then renames.
  * VT_EIO, VT_EFORMAT (with the reason in err), VT_ENOMEM. */
 enum vt_status vt_spectrum_write(const struct vt_spectrum *s, const char *path,
                                  struct vt_error *err);

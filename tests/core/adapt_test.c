@@ -26,6 +26,18 @@ static struct vt_volume *sphere(int n)
     return vol;
 }
 
+/* The paper's Table I settings, which the engine's tests below are about:
+ * the one-ring Hessian fit and a far field of a sixth of the box (the
+ * defaults now fit two rings and allow half the box). */
+static void table1_params(struct vt_params *p, const struct vt_volume *vol)
+{
+    vt_params_default(p);
+    p->hessian_rings = 1;
+    double hi[3];
+    vt_volume_box(vol, hi);
+    p->hmax_mm = fmax(hi[0], fmax(hi[1], hi[2])) / 6.0;
+}
+
 struct progress_log {
     int calls, bad_order, stages_seen;
     double last;
@@ -64,7 +76,7 @@ static void test_sphere_40(void **state)
     (void)state;
     struct vt_volume *vol = sphere(40);
     struct vt_params p;
-    vt_params_default(&p);
+    table1_params(&p, vol);
     struct progress_log pl = {0};
     struct vt_adapt_hooks hooks = {on_progress, &pl, NULL, NULL};
     struct vt_mesh *m = NULL;
@@ -123,7 +135,7 @@ static void test_iso_finds_the_band(void **state)
     (void)state;
     struct vt_volume *vol = sphere(30);
     struct vt_params p;
-    vt_params_default(&p);
+    table1_params(&p, vol);
     struct vt_mesh *aniso = NULL, *iso = NULL;
     struct vt_stats sa, si;
     assert_int_equal(vt_adapt_run(vol, &p, NULL, &aniso, &sa, NULL), VT_OK);
@@ -186,7 +198,7 @@ static void test_bulk_collapse(void **state)
     struct vt_mesh *m[3] = {NULL}, *seq = NULL;
     struct vt_stats st[3], ss;
     for (int k = 0; k < 3; k++) {
-        vt_params_default(&p);
+        table1_params(&p, vol);
         p.initial = VT_INITIAL_DUAL;
         p.bulk_min = 1000;
         p.threads = k + 1;

@@ -1,0 +1,359 @@
+"""Element budgets (issue 17): target_tets against its targets, as tables.
+
+    budget.py BUILD OUT [--quick] [--runs N] [--only counts,cost,create,recipes]
+
+- counts: for N in {5k, 10k, 30k, 50k, 200k}, `voxtet mesh --target-tets N`
+  with no other parameter on the 100^3 sphere, the trunk phantom and the
+  noisy trunk (sigma 30, 3% of the brightest tissue), anisotropic and
+  isotropic: the final count, its ratio to N (target: within 10%), the
+  TELM chosen, the stages run (2 when the correcting stage ran), the time.
+- cost: a target_tets job against a telm job at the TELM the first one
+  ended with (the same count): median wall times of RUNS runs and their
+  ratio (target: at most 1.5).
+- create: the real voxtetd on 127.0.0.1 with the 352x352x70 trunk volume
+  uploaded; POST /v1/jobs latency over 40 creations each of a telm job, a
+  target_tets job and a three-stage job (median, p99, max; target: 20 ms),
+  against the full computation (`voxtet estimate --field`), and the upload
+  time the spectra add.
+- recipes: the recipes the paper and the README describe, at equal counts
+  (each through target_tets): on the sphere the volume of the tets fully
+  inside over the dual mesh's 3.97 (target: 97% at 10,000 by default, 97%
+  at 7,000 as the stretch); on the trunk phantoms the mean over the six
+  structures of |1 - volume ratio| and of the symmetric Hausdorff distance
+  over the structure's diagonal (smaller is better for both).
+
+Nothing is adjusted; a missed target prints MISSED.  With --quick: small
+phantoms and budgets, one run each (the smoke run of make test).
+"""
+import http.client
+import json
+import os
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+args = [a for a in sys.argv[1:] if not a.startswith("--")]
+BUILD, OUT = args[0], args[1]
+QUICK = "--quick" in sys.argv
+RUNS = int(sys.argv[sys.argv.index("--runs") + 1]) if "--runs" in sys.argv else (1 if QUICK else 3)
+ONLY = (sys.argv[sys.argv.index("--only") + 1].split(",") if "--only" in sys.argv
+        else ["counts", "cost", "create", "recipes"])
+VOXTET = os.path.join(BUILD, "voxtet")
+VOXTETD = os.path.join(BUILD, "voxtetd")
+WORK = os.path.join(OUT, "work", "budget")
+os.makedirs(WORK, exist_ok=True)
+T0 = time.time()
+
+if QUICK:
+    SPHERE_N, TRUNK_DIMS, TRUNK_SPACING = 40, "88,88,18", "4,4,12"
+    BUDGETS = [2000, 5000]
+    COST_CASES = [("sphere", False, 3000)]
+    CREATE_N = 5
+    RECIPE_SPHERE = [3000]
+    RECIPE_TRUNK = [3000]
+else:
+    SPHERE_N, TRUNK_DIMS, TRUNK_SPACING = 100, "352,352,70", "1,1,3"
+    BUDGETS = [5000, 10000, 30000, 50000, 200000]
+    COST_CASES = [("sphere", False, 10000), ("trunk", False, 30000), ("trunk", True, 30000)]
+    CREATE_N = 40
+    RECIPE_SPHERE = [7000, 10000]
+    RECIPE_TRUNK = [30000]
+NOISE = 30
+SPHERE = "1.5,1.5,1.5,1"
+DUAL_INSIDE = 3.97
+LABELS = [1, 2, 3, 4, 5, 6]
+SAMPLES = 2000 if QUICK else 5000
+
+# The recipes compared: the previous defaults, the README's and the
+# paper's (fitted on the mesh after a finer first stage), and their parts.
+# Sizes in mm are given relative to the largest box extent E (the sphere's
+# 1.5 mm hmax and 0.5 mm coarse spacing are E/2 and E/6).
+RECIPES = [
+    ("defaults", []),
+    ("previous defaults (rings 1, hmax E/6)", ["--hessian-rings", "1", "--hmax-rel", 1 / 6]),
+    ("rings 1", ["--hessian-rings", "1"]),
+    ("hmax E/6", ["--hmax-rel", 1 / 6]),
+    ("coarse E/12", ["--coarse-rel", 1 / 12]),
+    ("stretch 40", ["--stretch", "40"]),
+    ("staged 0.8 on mesh", ["--stage-ratio", 0.8, "--metric-source", "mesh"]),
+    ("paper: staged 2,5.3 on mesh", ["--stage-ratio", 2 / 5.3, "--metric-source", "mesh"]),
+]
+
+
+def log(msg):
+    print("[budget %6.1fs] %s" % (time.time() - T0, msg), file=sys.stderr, flush=True)
+
+
+def run(cmd, timeout=None):
+    t = time.perf_counter()
+    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                       timeout=timeout)
+    if p.returncode != 0:
+        raise RuntimeError("%s failed (%d): %s" % (" ".join(cmd), p.returncode, p.stderr[-2000:]))
+    return p.stdout, time.perf_counter() - t
+
+
+def phantoms():
+    sph = os.path.join(WORK, "sphere%d.nii.gz" % SPHERE_N)
+    if not os.path.exists(sph):
+        run([VOXTET, "phantom", "sphere", "-o", sph, "--n", str(SPHERE_N)])
+    tr = os.path.join(WORK, "trunk.nii.gz")
+    lab = os.path.join(WORK, "trunk_labels.nii.gz")
+    if not os.path.exists(tr):
+        run([VOXTET, "phantom", "trunk", "-o", tr, "--dims", TRUNK_DIMS, "--spacing",
+             TRUNK_SPACING, "--labels", lab])
+    trn = os.path.join(WORK, "trunk_noisy.nii.gz")
+    if not os.path.exists(trn):
+        run([VOXTET, "phantom", "trunk", "-o", trn, "--dims", TRUNK_DIMS, "--spacing",
+             TRUNK_SPACING, "--noise", str(NOISE)])
+    return {"sphere": sph, "trunk": tr, "noisy trunk": trn}, lab
+
+
+def extent(vol):
+    if "sphere" in vol:
+        return 3.0
+    d = [int(x) for x in TRUNK_DIMS.split(",")]
+    s = [float(x) for x in TRUNK_SPACING.split(",")]
+    return max((n - 1) * h for n, h in zip(d, s))
+
+
+def recipe_args(vol, spec):
+    """The recipe's options for vol (relative sizes made absolute)."""
+    out, i = [], 0
+    while i < len(spec):
+        k, v = spec[i], spec[i + 1] if i + 1 < len(spec) else None
+        if k == "--hmax-rel":
+            out += ["--hmax", "%.6g" % (v * extent(vol))]
+        elif k == "--coarse-rel":
+            out += ["--coarse-spacing", "%.6g" % (v * extent(vol))]
+        elif k == "--stage-ratio":
+            out += ["--stages", "%.6g,1" % v]
+        else:
+            out += [k, v]
+        i += 2
+    return [str(x) for x in out]
+
+
+cache = {}
+
+
+def mesh(vol, n, extra=(), telm=None):
+    key = (vol, n, tuple(extra), telm)
+    if key in cache:
+        return cache[key]
+    name = "m%d" % len(cache)
+    path = os.path.join(WORK, name + ".vtu")
+    cmd = [VOXTET, "mesh", vol, "-o", path, "--json", "--quiet"] + list(extra)
+    cmd += ["--telm", "%.6g" % telm] if telm else ["--target-tets", str(n)]
+    log(" ".join(cmd[2:]))
+    so, wall = run(cmd)
+    st = json.loads(so)
+    cache[key] = (st, wall, path)
+    return cache[key]
+
+
+def table(head, rows):
+    s = "| " + " | ".join(head) + " |\n|" + "|".join("---" for _ in head) + "|\n"
+    for r in rows:
+        s += "| " + " | ".join(str(v) for v in r) + " |\n"
+    return s
+
+
+report = []
+
+
+def section(title, text):
+    report.append("## %s\n\n%s\n" % (title, text))
+    print("== %s\n%s" % (title, text), flush=True)
+
+
+VOLS, LAB = phantoms()
+
+# ------------------------------------------------------------------ counts
+if "counts" in ONLY:
+    rows, missed = [], 0
+    for vname, vol in VOLS.items():
+        for iso in (False, True):
+            for n in BUDGETS:
+                st, wall, _ = mesh(vol, n, ["--iso"] if iso else [])
+                r = st["tets"] / n
+                ok = abs(r - 1) <= 0.10
+                missed += not ok
+                rows.append([vname, "iso" if iso else "aniso", n, st["tets"], "%.3f" % r,
+                             "ok" if ok else "MISSED", "%.3f" % st["telm"],
+                             st.get("predicted_tets", "-"), st["nstages"], "%.1f" % wall])
+    section("Counts: target_tets alone",
+            table(["volume", "mode", "target", "tets", "ratio", "within 10%", "TELM",
+                   "predicted", "stages", "wall s"], rows) +
+            "\n%d of %d runs within 10%% of their target.  `stages` 2: the count of the "
+            "first stage missed by more than 5%% and one correcting stage ran.\n"
+            % (len(rows) - missed, len(rows)))
+
+# ------------------------------------------------------------------ cost
+if "cost" in ONLY:
+    rows = []
+    for vname, iso, n in COST_CASES:
+        vol = VOLS[vname]
+        extra = ["--iso"] if iso else []
+        tt, tl, counts = [], [], []
+        telm = None
+        for k in range(RUNS):
+            cache.clear()
+            st, wall, _ = mesh(vol, n, extra)
+            telm = st["telm"]
+            tt.append(wall)
+            st2, wall2, _ = mesh(vol, n, extra, telm=telm)
+            tl.append(wall2)
+            counts = (st["tets"], st2["tets"], st["nstages"])
+        ratio = statistics.median(tt) / statistics.median(tl)
+        rows.append([vname, "iso" if iso else "aniso", n, counts[0], counts[2],
+                     "%.2f" % statistics.median(tt), "%.3f" % telm, counts[1],
+                     "%.2f" % statistics.median(tl), "%.2f" % ratio,
+                     "ok" if ratio <= 1.5 else "MISSED"])
+    section("Cost: a target_tets job against the telm job of the same count",
+            table(["volume", "mode", "target", "tets", "stages", "wall s", "TELM", "telm job tets",
+                   "telm job wall s", "ratio", "<= 1.5"], rows) +
+            "\nMedians of %d runs each; the telm job runs at the TELM the target_tets job "
+            "ended with.\n" % RUNS)
+
+
+# ------------------------------------------------------------------ create
+def free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+def pct(v, q):
+    v = sorted(v)
+    return v[min(len(v) - 1, int(round(q * (len(v) - 1))))]
+
+
+if "create" in ONLY:
+    d = tempfile.mkdtemp(prefix="voxtet-budget-")
+    try:
+        tok = subprocess.run([VOXTETD, "token", "create", "--name", "bench", "--data-dir", d],
+                             stdout=subprocess.PIPE, text=True, check=True).stdout.strip()
+        port = free_port()
+        dlog = open(os.path.join(d, "daemon.log"), "w")
+        daemon = subprocess.Popen([VOXTETD, "--listen", "127.0.0.1:%d" % port, "--data-dir", d,
+                                   "--workers", "1"], stdout=dlog, stderr=dlog)
+        try:
+            for _ in range(100):
+                try:
+                    c = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+                    c.request("GET", "/healthz")
+                    if c.getresponse().status == 200:
+                        break
+                except OSError:
+                    time.sleep(0.1)
+            hdr = {"Authorization": "Bearer " + tok}
+            body = open(VOLS["trunk"], "rb").read()
+            c = http.client.HTTPConnection("127.0.0.1", port, timeout=600)
+            t = time.perf_counter()
+            c.request("POST", "/v1/volumes", body, dict(hdr, **{"Content-Type": "application/octet-stream"}))
+            r = c.getresponse()
+            up = json.loads(r.read())
+            t_up = time.perf_counter() - t
+            vid = up["id"]
+            kinds = [("telm", lambda i: {"telm": 4 + 0.01 * i}),
+                     ("target_tets", lambda i: {"target_tets": 20000 + 10 * i}),
+                     ("stages 3,5,8", lambda i: {"stages": [3, 5, 8 + 0.01 * i]})]
+            rows, jobs = [], []
+            for kname, mk in kinds:
+                lat = []
+                for i in range(CREATE_N):
+                    b = json.dumps({"volume_id": vid, "params": mk(i)})
+                    t = time.perf_counter()
+                    c.request("POST", "/v1/jobs", b, dict(hdr, **{"Content-Type": "application/json"}))
+                    r = c.getresponse()
+                    doc = json.loads(r.read())
+                    lat.append(1000 * (time.perf_counter() - t))
+                    if r.status != 201:
+                        raise RuntimeError("POST /v1/jobs: %d %s" % (r.status, doc))
+                    jobs.append(doc["id"])
+                p99 = pct(lat, 0.99)
+                rows.append([kname, CREATE_N, "%.2f" % statistics.median(lat), "%.2f" % p99,
+                             "%.2f" % max(lat), "ok" if p99 <= 20 else "MISSED"])
+            for j in jobs:
+                c.request("POST", "/v1/jobs/%s/cancel" % j, b"{}",
+                          dict(hdr, **{"Content-Type": "application/json"}))
+                c.getresponse().read()
+        finally:
+            daemon.terminate()
+            daemon.wait(60)
+        so, t_field = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--field"])
+        est = json.loads(so)
+        so, _ = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--hessian-rings", "2"])
+        est2 = json.loads(so)
+        section("Job creation: POST /v1/jobs on the %s trunk" % TRUNK_DIMS.replace(",", "x"),
+                table(["job", "creations", "median ms", "p99 ms", "max ms", "p99 <= 20 ms"], rows) +
+                "\nThe estimate, the size limits and the target_tets solve read the volume's "
+                "cached Hessian spectrum (%d cells); the upload (%.2f s in all) computes the "
+                "spectra once: %.2f s for the one-ring fit and %.2f s for the two-ring fit on one "
+                "thread.  The full computation the spectrum stands in for (`voxtet estimate "
+                "--field`: the volume read, the spectrum and the metric field) takes %.2f s; "
+                "complexity from the spectrum %.6g, from the field %.6g (%+.2e).\n"
+                % (est["spectrum_cells"], t_up, est["spectrum_s"], est2["spectrum_s"], t_field,
+                   est["complexity"], est["field_complexity"],
+                   est["complexity"] / est["field_complexity"] - 1))
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+# ------------------------------------------------------------------ recipes
+def evaluate(path, ref):
+    so, _ = run([VOXTET, "eval", path] + ref + ["--samples", str(SAMPLES), "--json"])
+    return json.loads(so)
+
+
+def trunk_scores(path):
+    dev, hs = [], []
+    for L in LABELS:
+        d = evaluate(path, ["--mask", LAB, "--label", str(L)])
+        dev.append(abs(1 - d["inside"]["ratio"]))
+        h = d.get("hausdorff")
+        hs.append(h["symmetric"]["mean_ratio"] if h else 1.0)
+    return statistics.mean(dev), statistics.mean(hs)
+
+
+if "recipes" in ONLY:
+    rows = []
+    for n in RECIPE_SPHERE:
+        for rname, spec in RECIPES:
+            st, wall, path = mesh(VOLS["sphere"], n, recipe_args(VOLS["sphere"], spec))
+            ins = evaluate(path, ["--sphere", SPHERE])["inside"]["volume"] / DUAL_INSIDE
+            rows.append(["sphere", n, rname, st["tets"], "%.2f%%" % (100 * ins), "-", "-",
+                         "%.1f" % wall])
+    for vname in ("trunk", "noisy trunk"):
+        for n in RECIPE_TRUNK:
+            for rname, spec in RECIPES:
+                st, wall, path = mesh(VOLS[vname], n, recipe_args(VOLS[vname], spec))
+                dev, h = trunk_scores(path)
+                rows.append([vname, n, rname, st["tets"], "-", "%.4f" % dev, "%.4f" % h,
+                             "%.1f" % wall])
+    best = [r for r in rows if r[0] == "sphere" and r[2] == "defaults"]
+    notes = "".join(
+        "\nDefaults at %d: %s of 3.97 (target 97%%%s): %s." %
+        (r[1], r[4], ", the stretch" if r[1] < 10000 else "",
+         "ok" if float(r[4].rstrip("%")) >= 97 else "MISSED") for r in best)
+    section("Recipes at equal counts",
+            table(["volume", "target", "recipe", "tets", "inside / 3.97", "mean |1 - vol ratio|",
+                   "mean H / diag", "wall s"], rows) +
+            "\nEach recipe changes the defaults in one respect (the paper's stage "
+            "recipe: a first stage at 2/5.3 of the last TELM, the metric of the last "
+            "stage fitted on its mesh); E is the largest box extent.  Sphere: the volume "
+            "of the tets with four vertices inside over the dual mesh's.  Trunk: over the "
+            "six structures, tets fully inside against the label volume, and the symmetric "
+            "Hausdorff distance over the structure's diagonal (%d samples a side).\n%s\n"
+            % (SAMPLES, notes))
+
+with open(os.path.join(OUT, "budget.md"), "w") as f:
+    f.write("# Element budgets\n\n" + "\n".join(report))
+log("done: %s" % os.path.join(OUT, "budget.md"))
