@@ -19,7 +19,7 @@ MODE ?= debug
 B := build/$(MODE)
 
 CC ?= cc
-PKGS := libmicrohttpd jansson sqlite3 uuid zlib cairo
+PKGS := libmicrohttpd jansson sqlite3 libpq uuid zlib cairo
 PKG_CFLAGS = $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
 PKG_LIBS = $(shell pkg-config --libs $(PKGS) 2>/dev/null)
 

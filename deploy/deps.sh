@@ -2,7 +2,8 @@
 # Checks the Debian packages voxtet builds and tests with; installs the
 # missing ones when run as root, otherwise prints the exact command.
 PKGS="build-essential pkg-config libmicrohttpd-dev libjansson-dev libsqlite3-dev
-uuid-dev libnifti2-dev zlib1g-dev libcairo2-dev libcmocka-dev curl sqlite3
+uuid-dev libnifti2-dev zlib1g-dev libcairo2-dev libcmocka-dev curl sqlite3 libpq-dev
+postgresql-15
 python3 python3-meshio python3-numpy gmsh gnuplot-nox"
 missing=""
 for p in $PKGS; do

@@ -1,30 +1,52 @@
-/* SQLite implementation of the job store; see jobstore.h.
+/* The job store's backend-neutral logic; see jobstore.h.  The backends
+ * (store_sqlite.c, store_pg.c, contract in jobstore_db.h) hold only their
+ * SQL texts and connection handling; everything that decides anything is
+ * here, once: the state machine, fencing by attempt number, idempotency,
+ * paging, tenant scoping, retries.
  *
- * One connection, serialised by a mutex: the store's statements are short
- * (point lookups and single-row updates on indexed columns), so a single
- * writer costs nothing measurable at this service's request rates and rules
- * out SQLITE_BUSY between our own threads.  busy_timeout still covers other
- * processes (an operator's sqlite3 shell, `voxtetd token create`).
+ * Every call runs through in_tx(): take a connection from the pool, BEGIN
+ * (SQLite: BEGIN IMMEDIATE, so a read-then-write transaction never fails
+ * half-way on a lock upgrade) for writes, run the body, COMMIT, or ROLLBACK
+ * on any failure; a conflict with a concurrent transaction (PostgreSQL
+ * serialization failure, deadlock, a unique key raced by another node)
+ * runs the whole body again, and so does a connection found dead before
+ * anything was sent (the database restarted).  A body writes its results
+ * into its own context only; the public function copies them out on
+ * success, so a retried or failed body leaks nothing and reports nothing.
  *
- * Every write runs inside BEGIN IMMEDIATE ... COMMIT, taking the write lock
- * up front so a read-then-write transaction can never fail half-way with
- * a lock upgrade error.  Every statement is prepared, bound and finalized
- * on every path (the `fail:` blocks below); no value is ever formatted into
- * SQL text.
+ * The pool holds backend->pool_size connections (SQLite: one, serialised,
+ * which rules out SQLITE_BUSY between our own threads; PostgreSQL: a few,
+ * each used by one thread at a time, reconnected when found broken).
  */
 #include "jobstore.h"
 
 #include <dirent.h>
 #include <pthread.h>
-#include <sqlite3.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
+#include "jobstore_db.h"
+
+#define POOL_MAX 16
+#define TX_TRIES 4
+
 struct srv_jobstore {
-    sqlite3 *db;
+    const struct srv_db_backend *be;
+    char *target;
     pthread_mutex_t mu;
+    pthread_cond_t freed;
+    int nconn;
+    struct srv_db *conn[POOL_MAX];
+    bool busy[POOL_MAX];
+    int version, applied;
+    pthread_mutex_t lmu; /* the listening connection */
+    struct srv_db *listener;
+    /* Where the backend keeps no node table (one process per store): this
+     * process's own record, under mu. */
+    struct srv_node_rec self;
+    bool have_self;
 };
 
 static const char *const state_names[] = {"queued", "running", "succeeded", "failed",
@@ -37,7 +59,7 @@ const char *srv_job_state_name(enum srv_job_state s)
 
 int srv_job_state_parse(const char *name)
 {
-    for (int i = 0; i < SRV_JOB_NSTATES; i++)
+    for (int i = 0; name && i < SRV_JOB_NSTATES; i++)
         if (strcmp(name, state_names[i]) == 0)
             return i;
     return -1;
@@ -50,80 +72,155 @@ int64_t srv_now_ms(void)
     return (int64_t)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
 }
 
-/* ---- small helpers ---- */
+/* ---- pool and the transaction helper ---- */
 
-static enum srv_status db_fail(struct srv_jobstore *s, struct srv_error *err,
-                               const char *what)
+static enum srv_status pool_get(struct srv_jobstore *s, int *slot, struct srv_error *err)
 {
-    return srv_error_set(err, SRV_EDB, "%s: %s", what, sqlite3_errmsg(s->db));
-}
-
-static enum srv_status exec(struct srv_jobstore *s, const char *sql,
-                            struct srv_error *err)
-{
-    char *msg = NULL;
-    if (sqlite3_exec(s->db, sql, NULL, NULL, &msg) != SQLITE_OK) {
-        enum srv_status st =
-            srv_error_set(err, SRV_EDB, "%s", msg ? msg : "sqlite error");
-        sqlite3_free(msg);
-        return st;
+    pthread_mutex_lock(&s->mu);
+    int i;
+    for (;;) {
+        for (i = 0; i < s->nconn && s->busy[i]; i++)
+            ;
+        if (i < s->nconn)
+            break;
+        pthread_cond_wait(&s->freed, &s->mu);
     }
+    s->busy[i] = true;
+    pthread_mutex_unlock(&s->mu);
+    if (!s->conn[i]) {
+        enum srv_status rc = s->be->connect(&s->conn[i], s->target, err);
+        if (rc != SRV_OK) {
+            s->conn[i] = NULL;
+            pthread_mutex_lock(&s->mu);
+            s->busy[i] = false;
+            pthread_cond_signal(&s->freed);
+            pthread_mutex_unlock(&s->mu);
+            return rc;
+        }
+    }
+    *slot = i;
     return SRV_OK;
 }
 
-static enum srv_status prep(struct srv_jobstore *s, const char *sql, sqlite3_stmt **st,
-                            struct srv_error *err)
+static void pool_put(struct srv_jobstore *s, int slot)
 {
-    if (sqlite3_prepare_v2(s->db, sql, -1, st, NULL) != SQLITE_OK) {
-        *st = NULL;
-        return db_fail(s, err, "prepare");
+    if (s->conn[slot] && s->be->broken(s->conn[slot])) {
+        s->be->disconnect(s->conn[slot]);
+        s->conn[slot] = NULL;
     }
-    return SRV_OK;
+    pthread_mutex_lock(&s->mu);
+    s->busy[slot] = false;
+    pthread_cond_signal(&s->freed);
+    pthread_mutex_unlock(&s->mu);
 }
 
-static enum srv_status begin(struct srv_jobstore *s, struct srv_error *err)
+struct tx {
+    struct srv_jobstore *s;
+    struct srv_db *c;
+    bool sent; /* a statement reached the database */
+};
+
+typedef enum srv_status (*tx_body)(struct tx *t, void *ctx, struct srv_error *err);
+
+enum tx_mode { TX_READ, TX_WRITE };
+
+static enum srv_status in_tx(struct srv_jobstore *s, enum tx_mode mode, tx_body body,
+                             void *ctx, struct srv_error *err)
 {
-    return exec(s, "BEGIN IMMEDIATE", err);
+    const struct srv_db_backend *be = s->be;
+    for (int attempt = 1;; attempt++) {
+        int slot;
+        enum srv_status rc = pool_get(s, &slot, err);
+        if (rc != SRV_OK)
+            return rc;
+        struct tx t = {s, s->conn[slot], false};
+        if (mode == TX_WRITE && (rc = be->begin(t.c, true, err)) == SRV_OK)
+            t.sent = true;
+        if (rc == SRV_OK)
+            rc = body(&t, ctx, err);
+        if (rc == SRV_OK && mode == TX_WRITE)
+            rc = be->commit(t.c, err);
+        if (rc != SRV_OK && mode == TX_WRITE)
+            be->rollback(t.c);
+        /* A dead connection is safe to retry only if no write can have
+         * reached the database: reads always, writes when BEGIN failed. */
+        bool lost = rc == SRV_EDB && be->broken(t.c) && (mode == TX_READ || !t.sent);
+        bool again = attempt < TX_TRIES && rc == SRV_EDB && (lost || be->retryable(t.c));
+        pool_put(s, slot);
+        if (!again)
+            return rc;
+    }
 }
 
-static enum srv_status commit(struct srv_jobstore *s, struct srv_error *err)
+static enum srv_status q_run(struct tx *t, enum srv_sql id, const struct srv_arg *a,
+                             int na, struct srv_dbq **q, struct srv_error *err)
 {
-    return exec(s, "COMMIT", err);
+    if (!t->s->be->sql[id])
+        return srv_error_set(err, SRV_EINVAL, "statement %d not in the %s backend", id,
+                             t->s->be->name);
+    return t->s->be->query(t->c, id, a, na, q, err);
 }
 
-static void rollback(struct srv_jobstore *s)
+/* Runs a statement to its end; *changes (may be NULL) receives the rows
+ * it changed. */
+static enum srv_status q_exec(struct tx *t, enum srv_sql id, const struct srv_arg *a,
+                              int na, int64_t *changes, struct srv_error *err)
 {
-    if (!sqlite3_get_autocommit(s->db))
-        sqlite3_exec(s->db, "ROLLBACK", NULL, NULL, NULL);
+    struct srv_dbq *q = NULL;
+    enum srv_status rc = q_run(t, id, a, na, &q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while ((r = t->s->be->next(q, err)) > 0)
+        ;
+    if (r < 0)
+        rc = SRV_EDB;
+    else if (changes)
+        *changes = t->s->be->changes(q);
+    t->s->be->done(q);
+    return rc;
 }
 
-static void bind_text(sqlite3_stmt *st, int i, const char *v)
+/* Runs a statement and reads its first row into *q (left open: the caller
+ * reads the columns and calls q_done); *found false when it has none (q is
+ * then closed). */
+static enum srv_status q_first(struct tx *t, enum srv_sql id, const struct srv_arg *a,
+                               int na, struct srv_dbq **q, bool *found,
+                               struct srv_error *err)
 {
-    if (v)
-        sqlite3_bind_text(st, i, v, -1, SQLITE_TRANSIENT);
-    else
-        sqlite3_bind_null(st, i);
+    enum srv_status rc = q_run(t, id, a, na, q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = t->s->be->next(*q, err);
+    *found = r > 0;
+    if (r <= 0) {
+        t->s->be->done(*q);
+        *q = NULL;
+    }
+    return r < 0 ? SRV_EDB : SRV_OK;
 }
 
-static char *col_strdup(sqlite3_stmt *st, int i)
+#define ARGS(...)                                                                        \
+    (const struct srv_arg[]){__VA_ARGS__},                                               \
+        (int)(sizeof((const struct srv_arg[]){__VA_ARGS__}) / sizeof(struct srv_arg))
+#define I(v) srv_arg_int(v)
+#define D(v) srv_arg_dbl(v)
+#define T(v) srv_arg_text(v)
+
+static char *col_strdup(const struct tx *t, struct srv_dbq *q, int i)
 {
-    const unsigned char *t = sqlite3_column_text(st, i);
-    return t ? strdup((const char *)t) : NULL;
+    const char *v = t->s->be->col_text(q, i);
+    return v ? strdup(v) : NULL;
 }
 
-static void col_copy(sqlite3_stmt *st, int i, char *dst, size_t cap)
+static void col_copy(const struct tx *t, struct srv_dbq *q, int i, char *dst, size_t cap)
 {
-    const unsigned char *t = sqlite3_column_text(st, i);
-    snprintf(dst, cap, "%s", t ? (const char *)t : "");
+    const char *v = t->s->be->col_text(q, i);
+    snprintf(dst, cap, "%s", v ? v : "");
 }
 
-/* One step of a statement expected to finish (DML); SRV_EDB otherwise. */
-static enum srv_status step_done(struct srv_jobstore *s, sqlite3_stmt *st,
-                                 struct srv_error *err)
-{
-    int rc = sqlite3_step(st);
-    return rc == SQLITE_DONE ? SRV_OK : db_fail(s, err, "step");
-}
+#define CI(q, i) t->s->be->col_int(q, i)
+#define CD(q, i) t->s->be->col_dbl(q, i)
 
 /* ---- open and migrations ---- */
 
@@ -153,30 +250,12 @@ static char *read_text(const char *path)
     return buf;
 }
 
-static enum srv_status apply_migration(struct srv_jobstore *s, const char *path,
-                                       int version, struct srv_error *err)
+/* Applies dir's NNN_*.sql above the current version, in order, on c, with
+ * the backend's migration lock held. */
+static enum srv_status migrate_files(struct srv_jobstore *s, struct srv_db *c,
+                                     const char *dir, struct srv_error *err)
 {
-    char *sql = read_text(path);
-    if (!sql)
-        return srv_error_set(err, SRV_EIO, "cannot read migration %s", path);
-    char pragma[64];
-    snprintf(pragma, sizeof pragma, "PRAGMA user_version = %d", version);
-    struct srv_error e2 = {SRV_OK, ""};
-    enum srv_status st = begin(s, &e2);
-    if (st == SRV_OK && (st = exec(s, sql, &e2)) == SRV_OK &&
-        (st = exec(s, pragma, &e2)) == SRV_OK)
-        st = commit(s, &e2);
-    if (st != SRV_OK) {
-        rollback(s);
-        srv_error_set(err, st, "migration %.200s: %.300s", path, e2.msg);
-    }
-    free(sql);
-    return st;
-}
-
-static enum srv_status migrate(struct srv_jobstore *s, const char *dir,
-                               struct srv_error *err)
-{
+    const struct srv_db_backend *be = s->be;
     DIR *d = opendir(dir);
     if (!d)
         return srv_error_set(err, SRV_EIO, "cannot open migrations directory %s", dir);
@@ -191,9 +270,9 @@ static enum srv_status migrate(struct srv_jobstore *s, const char *dir,
     }
     closedir(d);
     qsort(names, n, sizeof names[0], cmp_names);
-    enum srv_status st = SRV_OK;
-    int have = srv_jobstore_version(s), last = 0;
-    for (size_t i = 0; i < n; i++) {
+    int have = 0, last = 0;
+    enum srv_status st = be->version(c, &have, err);
+    for (size_t i = 0; st == SRV_OK && i < n; i++) {
         if (!names[i]) {
             st = srv_error_set(err, SRV_ENOMEM, "out of memory");
             break;
@@ -207,39 +286,74 @@ static enum srv_status migrate(struct srv_jobstore *s, const char *dir,
         last = v;
         if (v <= have)
             continue;
-        char path[1200];
+        char path[1600];
         snprintf(path, sizeof path, "%s/%s", dir, names[i]);
-        if ((st = apply_migration(s, path, v, err)) != SRV_OK)
+        char *sql = read_text(path);
+        if (!sql) {
+            st = srv_error_set(err, SRV_EIO, "cannot read migration %s", path);
             break;
+        }
+        struct srv_error e2 = {SRV_OK, ""};
+        if ((st = be->apply(c, sql, v, names[i], &e2)) != SRV_OK)
+            srv_error_set(err, st, "migration %.200s: %.300s", path, e2.msg);
+        else
+            s->applied++;
+        free(sql);
     }
     if (st == SRV_OK && have > last)
         st = srv_error_set(err, SRV_EDB,
                            "database schema version %d is newer than the migrations (%d)",
                            have, last);
+    if (st == SRV_OK)
+        s->version = have > last ? have : last;
     for (size_t i = 0; i < n; i++)
         free(names[i]);
     return st;
 }
 
-enum srv_status srv_jobstore_open(struct srv_jobstore **out, const char *db_path,
+static enum srv_status migrate(struct srv_jobstore *s, const char *dir,
+                               struct srv_error *err)
+{
+    char sub[1200];
+    snprintf(sub, sizeof sub, "%s%s%s", dir, s->be->migrations_subdir[0] ? "/" : "",
+             s->be->migrations_subdir);
+    int slot;
+    enum srv_status st = pool_get(s, &slot, err);
+    if (st != SRV_OK)
+        return st;
+    struct srv_db *c = s->conn[slot];
+    if ((st = s->be->migrate_lock(c, true, err)) == SRV_OK) {
+        st = migrate_files(s, c, sub, err);
+        enum srv_status su = s->be->migrate_lock(c, false, st == SRV_OK ? err : NULL);
+        if (st == SRV_OK)
+            st = su;
+    }
+    pool_put(s, slot);
+    return st;
+}
+
+bool srv_jobstore_is_url(const char *target)
+{
+    return strncmp(target, "postgresql://", 13) == 0 ||
+           strncmp(target, "postgres://", 11) == 0;
+}
+
+enum srv_status srv_jobstore_open(struct srv_jobstore **out, const char *target,
                                   const char *migrations_dir, struct srv_error *err)
 {
-    enum srv_status st;
     struct srv_jobstore *s = calloc(1, sizeof *s);
     if (!s)
         return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    s->be = srv_jobstore_is_url(target) ? &srv_db_pg : &srv_db_sqlite;
     pthread_mutex_init(&s->mu, NULL);
-    int flags = SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX;
-    if (sqlite3_open_v2(db_path, &s->db, flags, NULL) != SQLITE_OK) {
-        st = srv_error_set(err, SRV_EDB, "open %s: %s", db_path,
-                           s->db ? sqlite3_errmsg(s->db) : "out of memory");
+    pthread_mutex_init(&s->lmu, NULL);
+    pthread_cond_init(&s->freed, NULL);
+    s->nconn = s->be->pool_size < POOL_MAX ? s->be->pool_size : POOL_MAX;
+    enum srv_status st;
+    if (!(s->target = strdup(target))) {
+        st = srv_error_set(err, SRV_ENOMEM, "out of memory");
         goto fail;
     }
-    sqlite3_busy_timeout(s->db, 5000);
-    if ((st = exec(s, "PRAGMA journal_mode = WAL", err)) != SRV_OK ||
-        (st = exec(s, "PRAGMA synchronous = FULL", err)) != SRV_OK ||
-        (st = exec(s, "PRAGMA foreign_keys = ON", err)) != SRV_OK)
-        goto fail;
     if ((st = migrate(s, migrations_dir, err)) != SRV_OK)
         goto fail;
     *out = s;
@@ -253,190 +367,289 @@ void srv_jobstore_close(struct srv_jobstore *s)
 {
     if (!s)
         return;
-    sqlite3_close(s->db);
+    for (int i = 0; i < s->nconn; i++)
+        if (s->conn[i])
+            s->be->disconnect(s->conn[i]);
+    if (s->listener)
+        s->be->disconnect(s->listener);
+    pthread_cond_destroy(&s->freed);
+    pthread_mutex_destroy(&s->lmu);
     pthread_mutex_destroy(&s->mu);
+    free(s->target);
     free(s);
 }
 
 int srv_jobstore_version(struct srv_jobstore *s)
 {
-    sqlite3_stmt *st;
-    int v = -1;
-    if (sqlite3_prepare_v2(s->db, "PRAGMA user_version", -1, &st, NULL) != SQLITE_OK)
-        return -1;
-    if (sqlite3_step(st) == SQLITE_ROW)
-        v = sqlite3_column_int(st, 0);
-    sqlite3_finalize(st);
-    return v;
+    return s->version;
+}
+
+int srv_jobstore_migrations_applied(struct srv_jobstore *s)
+{
+    return s->applied;
+}
+
+const char *srv_jobstore_backend(const struct srv_jobstore *s)
+{
+    return s->be->name;
+}
+
+bool srv_jobstore_shared(const struct srv_jobstore *s)
+{
+    return s->be->shared;
+}
+
+static enum srv_status ping_body(struct tx *t, void *ctx, struct srv_error *err)
+{
+    (void)ctx;
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc = q_first(t, SRV_SQL_PING, NULL, 0, &q, &found, err);
+    if (rc == SRV_OK && !found)
+        rc = srv_error_set(err, SRV_EDB, "ping returned no row");
+    if (found)
+        t->s->be->done(q);
+    return rc;
 }
 
 enum srv_status srv_jobstore_ping(struct srv_jobstore *s, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = prep(s, "SELECT count(*) FROM tokens", &st, err);
-    if (rc == SRV_OK && sqlite3_step(st) != SQLITE_ROW)
-        rc = db_fail(s, err, "ping");
-    sqlite3_finalize(st);
-    pthread_mutex_unlock(&s->mu);
-    return rc;
+    return in_tx(s, TX_READ, ping_body, NULL, err);
+}
+
+int srv_jobstore_wait(struct srv_jobstore *s, int timeout_ms)
+{
+    if (!s->be->wait)
+        return -1;
+    pthread_mutex_lock(&s->lmu);
+    int r = -1;
+    if (s->listener && s->be->broken(s->listener)) {
+        s->be->disconnect(s->listener);
+        s->listener = NULL;
+    }
+    if (s->listener || s->be->connect(&s->listener, s->target, NULL) == SRV_OK)
+        r = s->be->wait(s->listener, timeout_ms);
+    else
+        s->listener = NULL;
+    pthread_mutex_unlock(&s->lmu);
+    return r;
 }
 
 /* ---- tokens ---- */
+
+struct tok_ctx {
+    const char *name, *hash;
+    int64_t now, id, n;
+    bool admin;
+};
+
+static enum srv_status token_add_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc = q_first(t, SRV_SQL_TOKEN_ADD, ARGS(T(c->name), T(c->hash), I(c->now)),
+                                 &q, &found, err);
+    if (rc != SRV_OK)
+        return rc;
+    if (!found)
+        return srv_error_set(err, SRV_EDB, "token insert returned no id");
+    c->id = CI(q, 0);
+    t->s->be->done(q);
+    return SRV_OK;
+}
 
 enum srv_status srv_jobstore_token_add(struct srv_jobstore *s, const char *name,
                                        const char *hash_hex, int64_t now_ms,
                                        int64_t *tenant, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = begin(s, err);
-    if (rc != SRV_OK)
-        goto fail;
-    if ((rc = prep(s, "INSERT INTO tokens(name, hash, created_ms) VALUES (?, ?, ?)", &st,
-                   err)) != SRV_OK)
-        goto fail;
-    bind_text(st, 1, name);
-    bind_text(st, 2, hash_hex);
-    sqlite3_bind_int64(st, 3, now_ms);
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    *tenant = sqlite3_last_insert_rowid(s->db);
-    rc = commit(s, err);
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    pthread_mutex_unlock(&s->mu);
+    struct tok_ctx c = {.name = name, .hash = hash_hex, .now = now_ms};
+    enum srv_status rc = in_tx(s, TX_WRITE, token_add_body, &c, err);
+    if (rc == SRV_OK)
+        *tenant = c.id;
     return rc;
+}
+
+static enum srv_status token_find_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc = q_first(t, SRV_SQL_TOKEN_FIND, ARGS(T(c->hash)), &q, &found, err);
+    if (rc != SRV_OK)
+        return rc;
+    if (!found)
+        return srv_error_set(err, SRV_ENOTFOUND, "unknown token");
+    c->id = CI(q, 0);
+    t->s->be->done(q);
+    return SRV_OK;
 }
 
 enum srv_status srv_jobstore_token_find(struct srv_jobstore *s, const char *hash_hex,
                                         int64_t *tenant, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = prep(s, "SELECT id FROM tokens WHERE hash = ?", &st, err);
-    if (rc == SRV_OK) {
-        bind_text(st, 1, hash_hex);
-        int r = sqlite3_step(st);
-        if (r == SQLITE_ROW)
-            *tenant = sqlite3_column_int64(st, 0);
-        else if (r == SQLITE_DONE)
-            rc = srv_error_set(err, SRV_ENOTFOUND, "unknown token");
-        else
-            rc = db_fail(s, err, "token lookup");
+    struct tok_ctx c = {.hash = hash_hex};
+    enum srv_status rc = in_tx(s, TX_READ, token_find_body, &c, err);
+    if (rc == SRV_OK)
+        *tenant = c.id;
+    return rc;
+}
+
+static enum srv_status token_count_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc = q_first(t, SRV_SQL_TOKEN_COUNT, ARGS(T(c->name)), &q, &found, err);
+    if (rc == SRV_OK && !found)
+        rc = srv_error_set(err, SRV_EDB, "token count returned no row");
+    if (found) {
+        c->n = CI(q, 0);
+        t->s->be->done(q);
     }
-    sqlite3_finalize(st);
-    pthread_mutex_unlock(&s->mu);
     return rc;
 }
 
 enum srv_status srv_jobstore_token_count(struct srv_jobstore *s, const char *name,
                                          int64_t *n, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc =
-        prep(s, "SELECT count(*) FROM tokens WHERE ?1 IS NULL OR name = ?1", &st, err);
-    if (rc == SRV_OK) {
-        bind_text(st, 1, name);
-        if (sqlite3_step(st) == SQLITE_ROW)
-            *n = sqlite3_column_int64(st, 0);
-        else
-            rc = db_fail(s, err, "token count");
-    }
-    sqlite3_finalize(st);
-    pthread_mutex_unlock(&s->mu);
+    struct tok_ctx c = {.name = name};
+    enum srv_status rc = in_tx(s, TX_READ, token_count_body, &c, err);
+    if (rc == SRV_OK)
+        *n = c.n;
     return rc;
+}
+
+static enum srv_status token_admin_get_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc = q_first(t, SRV_SQL_TOKEN_ADMIN_GET, ARGS(I(c->id)), &q, &found, err);
+    if (rc != SRV_OK)
+        return rc;
+    if (!found)
+        return srv_error_set(err, SRV_ENOTFOUND, "unknown token");
+    c->admin = CI(q, 0) != 0;
+    t->s->be->done(q);
+    return SRV_OK;
+}
+
+enum srv_status srv_jobstore_token_admin(struct srv_jobstore *s, int64_t tenant,
+                                         bool *admin, struct srv_error *err)
+{
+    struct tok_ctx c = {.id = tenant};
+    enum srv_status rc = in_tx(s, TX_READ, token_admin_get_body, &c, err);
+    if (rc == SRV_OK)
+        *admin = c.admin;
+    return rc;
+}
+
+static enum srv_status token_admin_set_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    int64_t n = 0;
+    enum srv_status rc =
+        q_exec(t, SRV_SQL_TOKEN_ADMIN_SET, ARGS(I(c->id), I(c->admin)), &n, err);
+    if (rc == SRV_OK && n == 0)
+        rc = srv_error_set(err, SRV_ENOTFOUND, "unknown token");
+    return rc;
+}
+
+enum srv_status srv_jobstore_token_set_admin(struct srv_jobstore *s, int64_t tenant,
+                                             bool admin, struct srv_error *err)
+{
+    struct tok_ctx c = {.id = tenant, .admin = admin};
+    return in_tx(s, TX_WRITE, token_admin_set_body, &c, err);
 }
 
 /* ---- volumes ---- */
 
-#define VOL_COLS                                                                         \
-    "id, seq, tenant, nx, ny, nz, dx, dy, dz, datatype, nifti_version, bytes, sha256, "  \
-    "gz, "                                                                               \
-    "created_ms"
-
-static void read_volume(sqlite3_stmt *st, struct srv_volume_rec *v)
+static void read_volume(const struct tx *t, struct srv_dbq *q, struct srv_volume_rec *v)
 {
     memset(v, 0, sizeof *v);
-    col_copy(st, 0, v->id, sizeof v->id);
-    v->seq = sqlite3_column_int64(st, 1);
-    v->tenant = sqlite3_column_int64(st, 2);
+    col_copy(t, q, 0, v->id, sizeof v->id);
+    v->seq = CI(q, 1);
+    v->tenant = CI(q, 2);
     for (int d = 0; d < 3; d++) {
-        v->dims[d] = sqlite3_column_int(st, 3 + d);
-        v->spacing_mm[d] = sqlite3_column_double(st, 6 + d);
+        v->dims[d] = (int)CI(q, 3 + d);
+        v->spacing_mm[d] = CD(q, 6 + d);
     }
-    v->datatype = sqlite3_column_int(st, 9);
-    v->nifti_version = sqlite3_column_int(st, 10);
-    v->bytes = sqlite3_column_int64(st, 11);
-    col_copy(st, 12, v->sha256, sizeof v->sha256);
-    v->gz = sqlite3_column_int(st, 13) != 0;
-    v->created_ms = sqlite3_column_int64(st, 14);
+    v->datatype = (int)CI(q, 9);
+    v->nifti_version = (int)CI(q, 10);
+    v->bytes = CI(q, 11);
+    col_copy(t, q, 12, v->sha256, sizeof v->sha256);
+    v->gz = CI(q, 13) != 0;
+    v->created_ms = CI(q, 14);
+}
+
+static enum srv_status volume_insert_body(struct tx *t, void *p, struct srv_error *err)
+{
+    const struct srv_volume_rec *v = p;
+    return q_exec(t, SRV_SQL_VOL_INSERT,
+                  ARGS(T(v->id), I(v->tenant), I(v->dims[0]), I(v->dims[1]),
+                       I(v->dims[2]), D(v->spacing_mm[0]), D(v->spacing_mm[1]),
+                       D(v->spacing_mm[2]), I(v->datatype), I(v->nifti_version),
+                       I(v->bytes), T(v->sha256), I(v->gz), I(v->created_ms)),
+                  NULL, err);
 }
 
 enum srv_status srv_jobstore_volume_insert(struct srv_jobstore *s,
                                            const struct srv_volume_rec *v,
                                            struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = begin(s, err);
+    return in_tx(s, TX_WRITE, volume_insert_body, (void *)v, err);
+}
+
+struct vol_ctx {
+    int64_t tenant, before;
+    const char *id;
+    int limit;
+    struct srv_volume_rec one, *a;
+    size_t n;
+};
+
+static enum srv_status volume_get_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct vol_ctx *c = p;
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc =
+        q_first(t, SRV_SQL_VOL_GET, ARGS(T(c->id), I(c->tenant)), &q, &found, err);
     if (rc != SRV_OK)
-        goto fail;
-    rc = prep(s,
-              "INSERT INTO volumes(id, tenant, nx, ny, nz, dx, dy, dz, datatype, "
-              "nifti_version, bytes, sha256, gz, created_ms) "
-              "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-              &st, err);
-    if (rc != SRV_OK)
-        goto fail;
-    bind_text(st, 1, v->id);
-    sqlite3_bind_int64(st, 2, v->tenant);
-    for (int d = 0; d < 3; d++) {
-        sqlite3_bind_int(st, 3 + d, v->dims[d]);
-        sqlite3_bind_double(st, 6 + d, v->spacing_mm[d]);
-    }
-    sqlite3_bind_int(st, 9, v->datatype);
-    sqlite3_bind_int(st, 10, v->nifti_version);
-    sqlite3_bind_int64(st, 11, v->bytes);
-    bind_text(st, 12, v->sha256);
-    sqlite3_bind_int(st, 13, v->gz);
-    sqlite3_bind_int64(st, 14, v->created_ms);
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    rc = commit(s, err);
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    pthread_mutex_unlock(&s->mu);
-    return rc;
+        return rc;
+    if (!found)
+        return srv_error_set(err, SRV_ENOTFOUND, "no volume %s", c->id);
+    read_volume(t, q, &c->one);
+    t->s->be->done(q);
+    return SRV_OK;
 }
 
 enum srv_status srv_jobstore_volume_get(struct srv_jobstore *s, int64_t tenant,
                                         const char *id, struct srv_volume_rec *out,
                                         struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc =
-        prep(s, "SELECT " VOL_COLS " FROM volumes WHERE id = ? AND tenant = ?", &st, err);
-    if (rc == SRV_OK) {
-        bind_text(st, 1, id);
-        sqlite3_bind_int64(st, 2, tenant);
-        int r = sqlite3_step(st);
-        if (r == SQLITE_ROW)
-            read_volume(st, out);
-        else if (r == SQLITE_DONE)
-            rc = srv_error_set(err, SRV_ENOTFOUND, "no volume %s", id);
-        else
-            rc = db_fail(s, err, "volume get");
-    }
-    sqlite3_finalize(st);
-    pthread_mutex_unlock(&s->mu);
+    struct vol_ctx c = {.tenant = tenant, .id = id};
+    enum srv_status rc = in_tx(s, TX_READ, volume_get_body, &c, err);
+    if (rc == SRV_OK)
+        *out = c.one;
     return rc;
+}
+
+static enum srv_status volume_list_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct vol_ctx *c = p;
+    struct srv_dbq *q = NULL;
+    c->n = 0;
+    enum srv_status rc = q_run(
+        t, SRV_SQL_VOL_LIST, ARGS(I(c->tenant), I(c->before), I(c->limit)), &q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while ((r = t->s->be->next(q, err)) > 0 && c->n < (size_t)c->limit)
+        read_volume(t, q, &c->a[c->n++]);
+    t->s->be->done(q);
+    return r < 0 ? SRV_EDB : SRV_OK;
 }
 
 enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant,
@@ -444,98 +657,52 @@ enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant,
                                          struct srv_volume_rec **out, size_t *n,
                                          struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    struct srv_volume_rec *a = NULL;
-    size_t k = 0;
-    if (limit < 1)
-        limit = 1;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = prep(s,
-                              "SELECT " VOL_COLS " FROM volumes WHERE tenant = ? AND "
-                              "(? <= 0 OR seq < ?) ORDER BY seq DESC LIMIT ?",
-                              &st, err);
-    if (rc != SRV_OK)
-        goto fail;
-    sqlite3_bind_int64(st, 1, tenant);
-    sqlite3_bind_int64(st, 2, before);
-    sqlite3_bind_int64(st, 3, before);
-    sqlite3_bind_int(st, 4, limit);
-    a = calloc((size_t)limit, sizeof *a);
-    if (!a) {
-        rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
-        goto fail;
-    }
-    int r;
-    while ((r = sqlite3_step(st)) == SQLITE_ROW && k < (size_t)limit)
-        read_volume(st, &a[k++]);
-    if (r != SQLITE_DONE && r != SQLITE_ROW)
-        rc = db_fail(s, err, "volume list");
-fail:
-    sqlite3_finalize(st);
-    pthread_mutex_unlock(&s->mu);
+    struct vol_ctx c = {.tenant = tenant, .before = before, .limit = limit < 1 ? 1 : limit};
+    if (!(c.a = calloc((size_t)c.limit, sizeof *c.a)))
+        return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    enum srv_status rc = in_tx(s, TX_READ, volume_list_body, &c, err);
     if (rc != SRV_OK) {
-        free(a);
+        free(c.a);
         return rc;
     }
-    *out = a;
-    *n = k;
+    *out = c.a;
+    *n = c.n;
+    return SRV_OK;
+}
+
+static enum srv_status volume_delete_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct vol_ctx *c = p;
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc =
+        q_first(t, SRV_SQL_VOL_ACTIVE_JOBS, ARGS(T(c->id), I(c->tenant)), &q, &found, err);
+    if (rc != SRV_OK)
+        return rc;
+    if (!found)
+        return srv_error_set(err, SRV_EDB, "volume use: no row");
+    int64_t active = CI(q, 0), n = 0;
+    t->s->be->done(q);
+    if ((rc = q_exec(t, SRV_SQL_VOL_DELETE, ARGS(T(c->id), I(c->tenant)), &n, err)) !=
+        SRV_OK)
+        return rc;
+    if (n == 0)
+        return srv_error_set(err, SRV_ENOTFOUND, "no volume %s", c->id);
+    if (active > 0)
+        return srv_error_set(err, SRV_ECONFLICT,
+                             "volume is used by %lld queued or running job(s)",
+                             (long long)active);
     return SRV_OK;
 }
 
 enum srv_status srv_jobstore_volume_delete(struct srv_jobstore *s, int64_t tenant,
                                            const char *id, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = begin(s, err);
-    if (rc != SRV_OK)
-        goto fail;
-    if ((rc = prep(s,
-                   "SELECT count(*) FROM jobs WHERE volume_id = ? AND tenant = ? AND "
-                   "state IN ('queued', 'running')",
-                   &st, err)) != SRV_OK)
-        goto fail;
-    bind_text(st, 1, id);
-    sqlite3_bind_int64(st, 2, tenant);
-    if (sqlite3_step(st) != SQLITE_ROW) {
-        rc = db_fail(s, err, "volume use");
-        goto fail;
-    }
-    int64_t active = sqlite3_column_int64(st, 0);
-    sqlite3_finalize(st);
-    st = NULL;
-    if ((rc = prep(s, "DELETE FROM volumes WHERE id = ? AND tenant = ?", &st, err)) !=
-        SRV_OK)
-        goto fail;
-    bind_text(st, 1, id);
-    sqlite3_bind_int64(st, 2, tenant);
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    if (sqlite3_changes(s->db) == 0) {
-        rc = srv_error_set(err, SRV_ENOTFOUND, "no volume %s", id);
-        goto fail;
-    }
-    if (active > 0) {
-        rc = srv_error_set(err, SRV_ECONFLICT,
-                           "volume is used by %lld queued or running job(s)",
-                           (long long)active);
-        goto fail;
-    }
-    rc = commit(s, err);
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    pthread_mutex_unlock(&s->mu);
-    return rc;
+    struct vol_ctx c = {.tenant = tenant, .id = id};
+    return in_tx(s, TX_WRITE, volume_delete_body, &c, err);
 }
 
 /* ---- jobs ---- */
-
-#define JOB_COLS                                                                         \
-    "id, seq, tenant, volume_id, state, params, outputs, estimate_bytes, created_ms, "   \
-    "started_ms, finished_ms, lease_until_ms, attempts, cancel_requested, error, "       \
-    "progress, stage, nstages, iteration, phase, stats"
 
 void srv_job_rec_cleanup(struct srv_job_rec *j)
 {
@@ -557,32 +724,32 @@ void srv_job_rec_array_free(struct srv_job_rec *a, size_t n)
     free(a);
 }
 
-static enum srv_status read_job(sqlite3_stmt *st, struct srv_job_rec *j)
+static enum srv_status read_job(const struct tx *t, struct srv_dbq *q,
+                                struct srv_job_rec *j)
 {
     memset(j, 0, sizeof *j);
-    col_copy(st, 0, j->id, sizeof j->id);
-    j->seq = sqlite3_column_int64(st, 1);
-    j->tenant = sqlite3_column_int64(st, 2);
-    col_copy(st, 3, j->volume_id, sizeof j->volume_id);
-    const unsigned char *state = sqlite3_column_text(st, 4);
-    int sv = state ? srv_job_state_parse((const char *)state) : -1;
+    col_copy(t, q, 0, j->id, sizeof j->id);
+    j->seq = CI(q, 1);
+    j->tenant = CI(q, 2);
+    col_copy(t, q, 3, j->volume_id, sizeof j->volume_id);
+    int sv = srv_job_state_parse(t->s->be->col_text(q, 4));
     j->state = sv < 0 ? SRV_JOB_FAILED : (enum srv_job_state)sv;
-    j->params = col_strdup(st, 5);
-    j->outputs = col_strdup(st, 6);
-    j->estimate_bytes = sqlite3_column_double(st, 7);
-    j->created_ms = sqlite3_column_int64(st, 8);
-    j->started_ms = sqlite3_column_int64(st, 9);
-    j->finished_ms = sqlite3_column_int64(st, 10);
-    j->lease_until_ms = sqlite3_column_int64(st, 11);
-    j->attempts = sqlite3_column_int(st, 12);
-    j->cancel_requested = sqlite3_column_int(st, 13) != 0;
-    j->error = col_strdup(st, 14);
-    j->progress = sqlite3_column_double(st, 15);
-    j->stage = sqlite3_column_int(st, 16);
-    j->nstages = sqlite3_column_int(st, 17);
-    j->iteration = sqlite3_column_int(st, 18);
-    col_copy(st, 19, j->phase, sizeof j->phase);
-    j->stats = col_strdup(st, 20);
+    j->params = col_strdup(t, q, 5);
+    j->outputs = col_strdup(t, q, 6);
+    j->estimate_bytes = CD(q, 7);
+    j->created_ms = CI(q, 8);
+    j->started_ms = CI(q, 9);
+    j->finished_ms = CI(q, 10);
+    j->lease_until_ms = CI(q, 11);
+    j->attempts = (int)CI(q, 12);
+    j->cancel_requested = CI(q, 13) != 0;
+    j->error = col_strdup(t, q, 14);
+    j->progress = CD(q, 15);
+    j->stage = (int)CI(q, 16);
+    j->nstages = (int)CI(q, 17);
+    j->iteration = (int)CI(q, 18);
+    col_copy(t, q, 19, j->phase, sizeof j->phase);
+    j->stats = col_strdup(t, q, 20);
     if (!j->params || !j->outputs) {
         srv_job_rec_cleanup(j);
         return SRV_ENOMEM;
@@ -590,74 +757,99 @@ static enum srv_status read_job(sqlite3_stmt *st, struct srv_job_rec *j)
     return SRV_OK;
 }
 
-/* Loads one job by id (and tenant when >= 0); caller holds the mutex. */
-static enum srv_status load_job(struct srv_jobstore *s, int64_t tenant, const char *id,
+/* Loads one job by id (and tenant when >= 0) into *out. */
+static enum srv_status load_job(struct tx *t, int64_t tenant, const char *id,
                                 struct srv_job_rec *out, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    enum srv_status rc =
-        prep(s, "SELECT " JOB_COLS " FROM jobs WHERE id = ? AND (? < 0 OR tenant = ?)",
-             &st, err);
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc = q_first(t, SRV_SQL_JOB_GET, ARGS(T(id), I(tenant)), &q, &found, err);
     if (rc != SRV_OK)
         return rc;
-    bind_text(st, 1, id);
-    sqlite3_bind_int64(st, 2, tenant);
-    sqlite3_bind_int64(st, 3, tenant);
-    int r = sqlite3_step(st);
-    if (r == SQLITE_ROW)
-        rc = read_job(st, out) == SRV_OK
-                 ? SRV_OK
-                 : srv_error_set(err, SRV_ENOMEM, "out of memory");
-    else if (r == SQLITE_DONE)
-        rc = srv_error_set(err, SRV_ENOTFOUND, "no job %s", id);
-    else
-        rc = db_fail(s, err, "job get");
-    sqlite3_finalize(st);
+    if (!found)
+        return srv_error_set(err, SRV_ENOTFOUND, "no job %s", id);
+    rc = read_job(t, q, out) == SRV_OK ? SRV_OK
+                                       : srv_error_set(err, SRV_ENOMEM, "out of memory");
+    t->s->be->done(q);
     return rc;
 }
 
-/* Finds the job id of (tenant, idem_key) and its request hash; caller holds
- * the mutex.  *found false when none. */
-static enum srv_status find_idem(struct srv_jobstore *s, int64_t tenant, const char *key,
-                                 char id[37], char hash[65], bool *found,
-                                 struct srv_error *err)
+static enum srv_status job_state_of(struct tx *t, int64_t tenant, const char *id,
+                                    enum srv_job_state *state, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
+    struct srv_dbq *q;
+    bool found;
     enum srv_status rc =
-        prep(s, "SELECT id, request_hash FROM jobs WHERE tenant = ? AND idem_key = ?",
-             &st, err);
+        q_first(t, SRV_SQL_JOB_STATE, ARGS(T(id), I(tenant)), &q, &found, err);
     if (rc != SRV_OK)
         return rc;
-    sqlite3_bind_int64(st, 1, tenant);
-    bind_text(st, 2, key);
-    int r = sqlite3_step(st);
-    *found = r == SQLITE_ROW;
-    if (r == SQLITE_ROW) {
-        col_copy(st, 0, id, 37);
-        col_copy(st, 1, hash, 65);
-    } else if (r != SQLITE_DONE) {
-        rc = db_fail(s, err, "idempotency lookup");
+    if (!found)
+        return srv_error_set(err, SRV_ENOTFOUND, "no job %s", id);
+    int v = srv_job_state_parse(t->s->be->col_text(q, 0));
+    *state = v < 0 ? SRV_JOB_FAILED : (enum srv_job_state)v;
+    t->s->be->done(q);
+    return SRV_OK;
+}
+
+/* Wakes the idle workers of every node sharing the store (a no-op where
+ * the backend has no notification). */
+static enum srv_status notify(struct tx *t, struct srv_error *err)
+{
+    return t->s->be->sql[SRV_SQL_NOTIFY] ? q_exec(t, SRV_SQL_NOTIFY, NULL, 0, NULL, err)
+                                         : SRV_OK;
+}
+
+struct job_ctx {
+    const struct srv_job_new *n;
+    int64_t tenant, now, lease, before, lease_until;
+    const char *id;
+    int attempt, state, limit;
+    struct srv_job_rec one, *a;
+    size_t k;
+    bool existed, found, cancel;
+    enum srv_job_state st;
+    char **rows;
+    size_t cap;
+};
+
+static enum srv_status job_create_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct job_ctx *c = p;
+    const struct srv_job_new *n = c->n;
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc;
+    srv_job_rec_cleanup(&c->one);
+    c->existed = false;
+    if (n->idem_key) {
+        if ((rc = q_first(t, SRV_SQL_JOB_IDEM, ARGS(I(n->tenant), T(n->idem_key)), &q,
+                          &found, err)) != SRV_OK)
+            return rc;
+        if (found) {
+            char id[37], hash[65];
+            col_copy(t, q, 0, id, sizeof id);
+            col_copy(t, q, 1, hash, sizeof hash);
+            t->s->be->done(q);
+            if (!n->request_hash || strcmp(hash, n->request_hash) != 0)
+                return srv_error_set(err, SRV_EIDEMPOTENCY,
+                                     "Idempotency-Key was used for a different request");
+            c->existed = true;
+            return load_job(t, n->tenant, id, &c->one, err);
+        }
     }
-    sqlite3_finalize(st);
-    return rc;
-}
-
-static enum srv_status volume_owned(struct srv_jobstore *s, int64_t tenant,
-                                    const char *id, struct srv_error *err)
-{
-    sqlite3_stmt *st = NULL;
-    enum srv_status rc =
-        prep(s, "SELECT 1 FROM volumes WHERE id = ? AND tenant = ?", &st, err);
-    if (rc != SRV_OK)
+    if ((rc = q_first(t, SRV_SQL_VOL_OWNED, ARGS(T(n->volume_id), I(n->tenant)), &q, &found,
+                      err)) != SRV_OK)
         return rc;
-    bind_text(st, 1, id);
-    sqlite3_bind_int64(st, 2, tenant);
-    int r = sqlite3_step(st);
-    if (r == SQLITE_DONE)
-        rc = srv_error_set(err, SRV_ENOTFOUND, "no volume %s", id);
-    else if (r != SQLITE_ROW)
-        rc = db_fail(s, err, "volume lookup");
-    sqlite3_finalize(st);
+    if (!found)
+        return srv_error_set(err, SRV_ENOTFOUND, "no volume %s", n->volume_id);
+    t->s->be->done(q);
+    rc = q_exec(t, SRV_SQL_JOB_INSERT,
+                ARGS(T(n->id), I(n->tenant), T(n->volume_id), T(n->params), T(n->outputs),
+                     T(n->idem_key), T(n->request_hash), D(n->estimate_bytes),
+                     I(n->now_ms)),
+                NULL, err);
+    if (rc == SRV_OK && (rc = notify(t, err)) == SRV_OK)
+        rc = load_job(t, n->tenant, n->id, &c->one, err);
     return rc;
 }
 
@@ -666,142 +858,90 @@ enum srv_status srv_jobstore_job_create(struct srv_jobstore *s,
                                         struct srv_job_rec *out, bool *existed,
                                         struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
+    struct job_ctx c = {.n = n};
     *existed = false;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = begin(s, err);
-    if (rc != SRV_OK)
-        goto fail;
-    if (n->idem_key) {
-        char id[37], hash[65];
-        bool found;
-        if ((rc = find_idem(s, n->tenant, n->idem_key, id, hash, &found, err)) != SRV_OK)
-            goto fail;
-        if (found) {
-            if (!n->request_hash || strcmp(hash, n->request_hash) != 0) {
-                rc = srv_error_set(err, SRV_EIDEMPOTENCY,
-                                   "Idempotency-Key was used for a different request");
-                goto fail;
-            }
-            if ((rc = load_job(s, n->tenant, id, out, err)) != SRV_OK)
-                goto fail;
-            *existed = true;
-            rc = commit(s, err);
-            goto fail;
-        }
+    enum srv_status rc = in_tx(s, TX_WRITE, job_create_body, &c, err);
+    if (rc != SRV_OK) {
+        srv_job_rec_cleanup(&c.one);
+        return rc;
     }
-    if ((rc = volume_owned(s, n->tenant, n->volume_id, err)) != SRV_OK)
-        goto fail;
-    rc = prep(s,
-              "INSERT INTO jobs(id, tenant, volume_id, state, params, outputs, idem_key, "
-              "request_hash, estimate_bytes, created_ms) "
-              "VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
-              &st, err);
-    if (rc != SRV_OK)
-        goto fail;
-    bind_text(st, 1, n->id);
-    sqlite3_bind_int64(st, 2, n->tenant);
-    bind_text(st, 3, n->volume_id);
-    bind_text(st, 4, n->params);
-    bind_text(st, 5, n->outputs);
-    bind_text(st, 6, n->idem_key);
-    bind_text(st, 7, n->request_hash);
-    sqlite3_bind_double(st, 8, n->estimate_bytes);
-    sqlite3_bind_int64(st, 9, n->now_ms);
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    if ((rc = load_job(s, n->tenant, n->id, out, err)) != SRV_OK)
-        goto fail;
-    if ((rc = commit(s, err)) != SRV_OK)
-        srv_job_rec_cleanup(out);
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    pthread_mutex_unlock(&s->mu);
-    return rc;
+    *out = c.one;
+    *existed = c.existed;
+    return SRV_OK;
+}
+
+static enum srv_status job_get_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct job_ctx *c = p;
+    return load_job(t, c->tenant, c->id, &c->one, err);
 }
 
 enum srv_status srv_jobstore_job_get(struct srv_jobstore *s, int64_t tenant,
                                      const char *id, struct srv_job_rec *out,
                                      struct srv_error *err)
 {
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = load_job(s, tenant, id, out, err);
-    pthread_mutex_unlock(&s->mu);
+    struct job_ctx c = {.tenant = tenant, .id = id};
+    enum srv_status rc = in_tx(s, TX_READ, job_get_body, &c, err);
+    if (rc == SRV_OK)
+        *out = c.one;
     return rc;
+}
+
+static enum srv_status job_list_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct job_ctx *c = p;
+    struct srv_dbq *q = NULL;
+    const char *state =
+        c->state >= 0 ? srv_job_state_name((enum srv_job_state)c->state) : NULL;
+    for (size_t i = 0; i < c->k; i++)
+        srv_job_rec_cleanup(&c->a[i]);
+    c->k = 0;
+    enum srv_status rc = q_run(t, SRV_SQL_JOB_LIST,
+                               ARGS(I(c->tenant), T(state), I(c->before), I(c->limit)), &q,
+                               err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0 && c->k < (size_t)c->limit) {
+        if (read_job(t, q, &c->a[c->k]) != SRV_OK)
+            rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
+        else
+            c->k++;
+    }
+    t->s->be->done(q);
+    return rc == SRV_OK && r < 0 ? SRV_EDB : rc;
 }
 
 enum srv_status srv_jobstore_job_list(struct srv_jobstore *s, int64_t tenant, int state,
                                       int limit, int64_t before, struct srv_job_rec **out,
                                       size_t *n, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    struct srv_job_rec *a = NULL;
-    size_t k = 0;
-    if (limit < 1)
-        limit = 1;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = prep(s,
-                              "SELECT " JOB_COLS " FROM jobs WHERE tenant = ? AND "
-                              "(?2 IS NULL OR state = ?2) AND (?3 <= 0 OR seq < ?3) "
-                              "ORDER BY seq DESC LIMIT ?4",
-                              &st, err);
-    if (rc != SRV_OK)
-        goto fail;
-    sqlite3_bind_int64(st, 1, tenant);
-    bind_text(st, 2, state >= 0 ? srv_job_state_name((enum srv_job_state)state) : NULL);
-    sqlite3_bind_int64(st, 3, before);
-    sqlite3_bind_int(st, 4, limit);
-    a = calloc((size_t)limit, sizeof *a);
-    if (!a) {
-        rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
-        goto fail;
-    }
-    int r;
-    while ((r = sqlite3_step(st)) == SQLITE_ROW && k < (size_t)limit) {
-        if (read_job(st, &a[k]) != SRV_OK) {
-            rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
-            goto fail;
-        }
-        k++;
-    }
-    if (r != SQLITE_DONE && r != SQLITE_ROW)
-        rc = db_fail(s, err, "job list");
-fail:
-    sqlite3_finalize(st);
-    pthread_mutex_unlock(&s->mu);
+    struct job_ctx c = {
+        .tenant = tenant, .state = state, .before = before, .limit = limit < 1 ? 1 : limit};
+    if (!(c.a = calloc((size_t)c.limit, sizeof *c.a)))
+        return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    enum srv_status rc = in_tx(s, TX_READ, job_list_body, &c, err);
     if (rc != SRV_OK) {
-        srv_job_rec_array_free(a, k);
+        srv_job_rec_array_free(c.a, c.k);
         return rc;
     }
-    *out = a;
-    *n = k;
+    *out = c.a;
+    *n = c.k;
     return SRV_OK;
 }
 
-static enum srv_status job_state_of(struct srv_jobstore *s, int64_t tenant,
-                                    const char *id, enum srv_job_state *state,
-                                    struct srv_error *err)
+static enum srv_status job_cancel_body(struct tx *t, void *p, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    enum srv_status rc = prep(
-        s, "SELECT state FROM jobs WHERE id = ? AND (? < 0 OR tenant = ?)", &st, err);
+    struct job_ctx *c = p;
+    enum srv_status rc = job_state_of(t, c->tenant, c->id, &c->st, err);
     if (rc != SRV_OK)
         return rc;
-    bind_text(st, 1, id);
-    sqlite3_bind_int64(st, 2, tenant);
-    sqlite3_bind_int64(st, 3, tenant);
-    int r = sqlite3_step(st);
-    if (r == SQLITE_ROW) {
-        int v = srv_job_state_parse((const char *)sqlite3_column_text(st, 0));
-        *state = v < 0 ? SRV_JOB_FAILED : (enum srv_job_state)v;
-    } else if (r == SQLITE_DONE) {
-        rc = srv_error_set(err, SRV_ENOTFOUND, "no job %s", id);
-    } else {
-        rc = db_fail(s, err, "job state");
+    if (c->st == SRV_JOB_QUEUED) {
+        rc = q_exec(t, SRV_SQL_JOB_CANCEL_QUEUED, ARGS(I(c->now), T(c->id)), NULL, err);
+        c->st = SRV_JOB_CANCELLED;
+    } else if (c->st == SRV_JOB_RUNNING) {
+        rc = q_exec(t, SRV_SQL_JOB_CANCEL_RUNNING, ARGS(T(c->id)), NULL, err);
     }
-    sqlite3_finalize(st);
     return rc;
 }
 
@@ -809,66 +949,28 @@ enum srv_status srv_jobstore_job_cancel(struct srv_jobstore *s, int64_t tenant,
                                         const char *id, int64_t now_ms,
                                         enum srv_job_state *state, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = begin(s, err);
-    if (rc != SRV_OK)
-        goto fail;
-    if ((rc = job_state_of(s, tenant, id, state, err)) != SRV_OK)
-        goto fail;
-    if (*state == SRV_JOB_QUEUED) {
-        rc = prep(s,
-                  "UPDATE jobs SET state = 'cancelled', finished_ms = ?, "
-                  "cancel_requested = 1 WHERE id = ?",
-                  &st, err);
-        if (rc != SRV_OK)
-            goto fail;
-        sqlite3_bind_int64(st, 1, now_ms);
-        bind_text(st, 2, id);
-        *state = SRV_JOB_CANCELLED;
-    } else if (*state == SRV_JOB_RUNNING) {
-        if ((rc = prep(s, "UPDATE jobs SET cancel_requested = 1 WHERE id = ?", &st,
-                       err)) != SRV_OK)
-            goto fail;
-        bind_text(st, 1, id);
-    }
-    if (st && (rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    rc = commit(s, err);
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    pthread_mutex_unlock(&s->mu);
+    struct job_ctx c = {.tenant = tenant, .id = id, .now = now_ms};
+    enum srv_status rc = in_tx(s, TX_WRITE, job_cancel_body, &c, err);
+    if (rc == SRV_OK)
+        *state = c.st;
+    return rc;
+}
+
+static enum srv_status job_delete_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct job_ctx *c = p;
+    int64_t n = 0;
+    enum srv_status rc = q_exec(t, SRV_SQL_JOB_DELETE, ARGS(T(c->id), I(c->tenant)), &n, err);
+    if (rc == SRV_OK && n == 0)
+        rc = srv_error_set(err, SRV_ENOTFOUND, "no job %s", c->id);
     return rc;
 }
 
 enum srv_status srv_jobstore_job_delete(struct srv_jobstore *s, int64_t tenant,
                                         const char *id, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = begin(s, err);
-    if (rc != SRV_OK)
-        goto fail;
-    if ((rc = prep(s, "DELETE FROM jobs WHERE id = ? AND tenant = ?", &st, err)) !=
-        SRV_OK)
-        goto fail;
-    bind_text(st, 1, id);
-    sqlite3_bind_int64(st, 2, tenant);
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    if (sqlite3_changes(s->db) == 0) {
-        rc = srv_error_set(err, SRV_ENOTFOUND, "no job %s", id);
-        goto fail;
-    }
-    rc = commit(s, err);
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    pthread_mutex_unlock(&s->mu);
-    return rc;
+    struct job_ctx c = {.tenant = tenant, .id = id};
+    return in_tx(s, TX_WRITE, job_delete_body, &c, err);
 }
 
 void srv_strings_free(char **a, size_t n)
@@ -880,288 +982,212 @@ void srv_strings_free(char **a, size_t n)
     free(a);
 }
 
+static enum srv_status progress_list_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct job_ctx *c = p;
+    enum srv_job_state state;
+    srv_strings_free(c->rows, c->k);
+    c->rows = NULL;
+    c->k = c->cap = 0;
+    enum srv_status rc = job_state_of(t, c->tenant, c->id, &state, err);
+    struct srv_dbq *q = NULL;
+    if (rc != SRV_OK || (rc = q_run(t, SRV_SQL_PROGRESS_LIST, ARGS(T(c->id)), &q, err)) !=
+                            SRV_OK)
+        return rc;
+    int r = 0;
+    while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
+        if (c->k == c->cap) {
+            size_t nc = c->cap ? 2 * c->cap : 16;
+            char **na = realloc(c->rows, nc * sizeof *na);
+            if (!na) {
+                rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
+                break;
+            }
+            c->rows = na;
+            c->cap = nc;
+        }
+        if (!(c->rows[c->k] = col_strdup(t, q, 0)))
+            rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
+        else
+            c->k++;
+    }
+    t->s->be->done(q);
+    return rc == SRV_OK && r < 0 ? SRV_EDB : rc;
+}
+
 enum srv_status srv_jobstore_progress_list(struct srv_jobstore *s, int64_t tenant,
                                            const char *id, char ***rows, size_t *n,
                                            struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    char **a = NULL;
-    size_t k = 0, cap = 0;
-    enum srv_job_state state;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = job_state_of(s, tenant, id, &state, err);
-    if (rc != SRV_OK)
-        goto fail;
-    rc = prep(s,
-              "SELECT p.stats FROM progress p JOIN jobs j ON j.id = p.job_id "
-              "WHERE p.job_id = ? AND p.attempt = j.attempts ORDER BY p.n",
-              &st, err);
-    if (rc != SRV_OK)
-        goto fail;
-    bind_text(st, 1, id);
-    int r;
-    while ((r = sqlite3_step(st)) == SQLITE_ROW) {
-        if (k == cap) {
-            size_t nc = cap ? 2 * cap : 16;
-            char **na = realloc(a, nc * sizeof *na);
-            if (!na) {
-                rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
-                goto fail;
-            }
-            a = na;
-            cap = nc;
-        }
-        if (!(a[k] = col_strdup(st, 0))) {
-            rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
-            goto fail;
-        }
-        k++;
-    }
-    if (r != SQLITE_DONE)
-        rc = db_fail(s, err, "progress list");
-fail:
-    sqlite3_finalize(st);
-    pthread_mutex_unlock(&s->mu);
+    struct job_ctx c = {.tenant = tenant, .id = id};
+    /* One snapshot for the state check and the rows (PostgreSQL: REPEATABLE
+     * READ is not needed; a read-only transaction is enough). */
+    enum srv_status rc = in_tx(s, TX_READ, progress_list_body, &c, err);
     if (rc != SRV_OK) {
-        srv_strings_free(a, k);
+        srv_strings_free(c.rows, c.k);
         return rc;
     }
-    *rows = a;
-    *n = k;
+    *rows = c.rows;
+    *n = c.k;
     return SRV_OK;
+}
+
+struct counts_ctx {
+    int64_t c[SRV_JOB_NSTATES];
+};
+
+static enum srv_status counts_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct counts_ctx *c = p;
+    struct srv_dbq *q = NULL;
+    memset(c->c, 0, sizeof c->c);
+    enum srv_status rc = q_run(t, SRV_SQL_COUNTS, NULL, 0, &q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while ((r = t->s->be->next(q, err)) > 0) {
+        int v = srv_job_state_parse(t->s->be->col_text(q, 0));
+        if (v >= 0)
+            c->c[v] = CI(q, 1);
+    }
+    t->s->be->done(q);
+    return r < 0 ? SRV_EDB : SRV_OK;
 }
 
 enum srv_status srv_jobstore_counts(struct srv_jobstore *s,
                                     int64_t counts[SRV_JOB_NSTATES],
                                     struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
+    struct counts_ctx c;
+    enum srv_status rc = in_tx(s, TX_READ, counts_body, &c, err);
     for (int i = 0; i < SRV_JOB_NSTATES; i++)
-        counts[i] = 0;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc =
-        prep(s, "SELECT state, count(*) FROM jobs GROUP BY state", &st, err);
-    if (rc == SRV_OK) {
-        int r;
-        while ((r = sqlite3_step(st)) == SQLITE_ROW) {
-            int v = srv_job_state_parse((const char *)sqlite3_column_text(st, 0));
-            if (v >= 0)
-                counts[v] = sqlite3_column_int64(st, 1);
-        }
-        if (r != SQLITE_DONE)
-            rc = db_fail(s, err, "counts");
-    }
-    sqlite3_finalize(st);
-    pthread_mutex_unlock(&s->mu);
+        counts[i] = rc == SRV_OK ? c.c[i] : 0;
     return rc;
 }
 
 /* ---- worker side ---- */
 
+static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct job_ctx *c = p;
+    struct srv_dbq *q;
+    char id[37];
+    srv_job_rec_cleanup(&c->one);
+    c->found = false;
+    /* One statement picks the oldest queued job no other transaction holds
+     * and makes it ours: no two nodes ever claim the same row. */
+    enum srv_status rc = q_first(t, SRV_SQL_CLAIM, ARGS(I(c->now + c->lease), I(c->now)), &q,
+                                 &c->found, err);
+    if (rc != SRV_OK || !c->found)
+        return rc;
+    col_copy(t, q, 0, id, sizeof id);
+    t->s->be->done(q);
+    if ((rc = q_exec(t, SRV_SQL_PROGRESS_DROP_OLD, ARGS(T(id)), NULL, err)) != SRV_OK)
+        return rc;
+    return load_job(t, -1, id, &c->one, err);
+}
+
 enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms,
                                    int64_t lease_ms, struct srv_job_rec *out, bool *found,
                                    struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    char id[37];
+    struct job_ctx c = {.now = now_ms, .lease = lease_ms};
     *found = false;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = begin(s, err);
-    if (rc != SRV_OK)
-        goto fail;
-    rc = prep(s, "SELECT id FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1", &st,
-              err);
-    if (rc != SRV_OK)
-        goto fail;
-    int r = sqlite3_step(st);
-    if (r == SQLITE_DONE) {
-        rc = commit(s, err);
-        goto fail;
+    enum srv_status rc = in_tx(s, TX_WRITE, claim_body, &c, err);
+    if (rc != SRV_OK) {
+        srv_job_rec_cleanup(&c.one);
+        return rc;
     }
-    if (r != SQLITE_ROW) {
-        rc = db_fail(s, err, "claim select");
-        goto fail;
-    }
-    col_copy(st, 0, id, sizeof id);
-    sqlite3_finalize(st);
-    st = NULL;
-    rc = prep(s,
-              "UPDATE jobs SET state = 'running', attempts = attempts + 1, "
-              "lease_until_ms = ?, started_ms = COALESCE(started_ms, ?), error = NULL "
-              "WHERE id = ? AND state = 'queued'",
-              &st, err);
-    if (rc != SRV_OK)
-        goto fail;
-    sqlite3_bind_int64(st, 1, now_ms + lease_ms);
-    sqlite3_bind_int64(st, 2, now_ms);
-    bind_text(st, 3, id);
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    sqlite3_finalize(st);
-    st = NULL;
-    rc = prep(s,
-              "DELETE FROM progress WHERE job_id = ?1 AND attempt < "
-              "(SELECT attempts FROM jobs WHERE id = ?1)",
-              &st, err);
-    if (rc != SRV_OK)
-        goto fail;
-    bind_text(st, 1, id);
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    if ((rc = load_job(s, -1, id, out, err)) != SRV_OK)
-        goto fail;
-    if ((rc = commit(s, err)) != SRV_OK) {
-        srv_job_rec_cleanup(out);
-        goto fail;
-    }
-    *found = true;
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    pthread_mutex_unlock(&s->mu);
-    return rc;
+    if (c.found)
+        *out = c.one;
+    *found = c.found;
+    return SRV_OK;
 }
 
-/* Runs one guarded UPDATE (parameters bound by bind()); SRV_ESTALE when no
- * row matched.  Caller holds the mutex, not a transaction. */
-typedef void (*binder)(sqlite3_stmt *st, const void *ctx);
-
-static enum srv_status guarded_update(struct srv_jobstore *s, const char *sql,
-                                      binder bind, const void *ctx, struct srv_error *err)
+static enum srv_status stale(struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    enum srv_status rc = begin(s, err);
+    return srv_error_set(err, SRV_ESTALE, "attempt no longer owns the job");
+}
+
+static enum srv_status heartbeat_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct job_ctx *c = p;
+    struct srv_dbq *q;
+    bool found;
+    enum srv_status rc = q_first(t, SRV_SQL_HEARTBEAT,
+                                 ARGS(I(c->lease_until), T(c->id), I(c->attempt)), &q,
+                                 &found, err);
     if (rc != SRV_OK)
         return rc;
-    if ((rc = prep(s, sql, &st, err)) != SRV_OK)
-        goto fail;
-    bind(st, ctx);
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    if (sqlite3_changes(s->db) == 0) {
-        rc = srv_error_set(err, SRV_ESTALE, "attempt no longer owns the job");
-        goto fail;
-    }
-    rc = commit(s, err);
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    return rc;
-}
-
-struct hb_ctx {
-    const char *id;
-    int attempt;
-    int64_t lease_until;
-};
-
-static void bind_hb(sqlite3_stmt *st, const void *p)
-{
-    const struct hb_ctx *c = p;
-    sqlite3_bind_int64(st, 1, c->lease_until);
-    bind_text(st, 2, c->id);
-    sqlite3_bind_int(st, 3, c->attempt);
+    if (!found)
+        return stale(err);
+    c->cancel = CI(q, 0) != 0;
+    t->s->be->done(q);
+    return SRV_OK;
 }
 
 enum srv_status srv_jobstore_heartbeat(struct srv_jobstore *s, const char *id,
                                        int attempt, int64_t lease_until_ms, bool *cancel,
                                        struct srv_error *err)
 {
-    struct hb_ctx c = {id, attempt, lease_until_ms};
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc =
-        guarded_update(s,
-                       "UPDATE jobs SET lease_until_ms = ? WHERE id = ? AND "
-                       "attempts = ? AND state = 'running'",
-                       bind_hb, &c, err);
-    if (rc == SRV_OK && (rc = prep(s, "SELECT cancel_requested FROM jobs WHERE id = ?",
-                                   &st, err)) == SRV_OK) {
-        bind_text(st, 1, id);
-        if (sqlite3_step(st) == SQLITE_ROW)
-            *cancel = sqlite3_column_int(st, 0) != 0;
-        else
-            rc = db_fail(s, err, "heartbeat");
-    }
-    sqlite3_finalize(st);
-    pthread_mutex_unlock(&s->mu);
+    struct job_ctx c = {.id = id, .attempt = attempt, .lease_until = lease_until_ms};
+    enum srv_status rc = in_tx(s, TX_WRITE, heartbeat_body, &c, err);
+    if (rc == SRV_OK)
+        *cancel = c.cancel;
     return rc;
+}
+
+struct prog_ctx {
+    const char *id;
+    int attempt;
+    const struct srv_progress *p;
+};
+
+static enum srv_status progress_add_body(struct tx *t, void *ctx, struct srv_error *err)
+{
+    const struct prog_ctx *c = ctx;
+    const struct srv_progress *p = c->p;
+    int64_t n = 0;
+    enum srv_status rc =
+        q_exec(t, SRV_SQL_PROGRESS_UPDATE,
+               ARGS(D(p->progress), I(p->stage), I(p->nstages), I(p->iteration),
+                    T(p->phase), T(p->stats), T(c->id), I(c->attempt)),
+               &n, err);
+    if (rc != SRV_OK)
+        return rc;
+    if (n == 0)
+        return stale(err);
+    return q_exec(t, SRV_SQL_PROGRESS_INSERT,
+                  ARGS(T(c->id), I(c->attempt), I(p->now_ms), T(p->stats ? p->stats : "{}")),
+                  NULL, err);
 }
 
 enum srv_status srv_jobstore_progress_add(struct srv_jobstore *s, const char *id,
                                           int attempt, const struct srv_progress *p,
                                           struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = begin(s, err);
-    if (rc != SRV_OK)
-        goto fail;
-    rc = prep(s,
-              "UPDATE jobs SET progress = max(progress, ?), stage = ?, nstages = ?, "
-              "iteration = ?, phase = ?, stats = ? "
-              "WHERE id = ? AND attempts = ? AND state = 'running'",
-              &st, err);
-    if (rc != SRV_OK)
-        goto fail;
-    sqlite3_bind_double(st, 1, p->progress);
-    sqlite3_bind_int(st, 2, p->stage);
-    sqlite3_bind_int(st, 3, p->nstages);
-    sqlite3_bind_int(st, 4, p->iteration);
-    bind_text(st, 5, p->phase);
-    bind_text(st, 6, p->stats);
-    bind_text(st, 7, id);
-    sqlite3_bind_int(st, 8, attempt);
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    if (sqlite3_changes(s->db) == 0) {
-        rc = srv_error_set(err, SRV_ESTALE, "attempt no longer owns the job");
-        goto fail;
-    }
-    sqlite3_finalize(st);
-    st = NULL;
-    rc = prep(
-        s,
-        "INSERT INTO progress(job_id, attempt, n, created_ms, stats) VALUES (?1, ?2, "
-        "(SELECT count(*) FROM progress WHERE job_id = ?1 AND attempt = ?2), ?3, ?4)",
-        &st, err);
-    if (rc != SRV_OK)
-        goto fail;
-    bind_text(st, 1, id);
-    sqlite3_bind_int(st, 2, attempt);
-    sqlite3_bind_int64(st, 3, p->now_ms);
-    bind_text(st, 4, p->stats ? p->stats : "{}");
-    if ((rc = step_done(s, st, err)) != SRV_OK)
-        goto fail;
-    rc = commit(s, err);
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    pthread_mutex_unlock(&s->mu);
-    return rc;
+    struct prog_ctx c = {id, attempt, p};
+    return in_tx(s, TX_WRITE, progress_add_body, &c, err);
 }
 
-struct fin_ctx {
-    const char *id;
-    int attempt;
-    const char *state;
-    const char *error;
-    int64_t now;
-    double progress_floor;
+/* One guarded UPDATE: SRV_ESTALE when the attempt no longer matches. */
+struct guard_ctx {
+    enum srv_sql sql;
+    const struct srv_arg *a;
+    int na;
+    bool wake; /* the job goes back to the queue: wake the idle workers */
 };
 
-static void bind_fin(sqlite3_stmt *st, const void *p)
+static enum srv_status guarded_body(struct tx *t, void *p, struct srv_error *err)
 {
-    const struct fin_ctx *c = p;
-    bind_text(st, 1, c->state);
-    bind_text(st, 2, c->error);
-    sqlite3_bind_int64(st, 3, c->now);
-    sqlite3_bind_double(st, 4, c->progress_floor);
-    bind_text(st, 5, c->id);
-    sqlite3_bind_int(st, 6, c->attempt);
+    const struct guard_ctx *c = p;
+    int64_t n = 0;
+    enum srv_status rc = q_exec(t, c->sql, c->a, c->na, &n, err);
+    if (rc == SRV_OK && n == 0)
+        rc = stale(err);
+    if (rc == SRV_OK && c->wake)
+        rc = notify(t, err);
+    return rc;
 }
 
 enum srv_status srv_jobstore_finish(struct srv_jobstore *s, const char *id, int attempt,
@@ -1171,37 +1197,45 @@ enum srv_status srv_jobstore_finish(struct srv_jobstore *s, const char *id, int 
     if (!srv_job_state_final(state))
         return srv_error_set(err, SRV_EINVAL, "finish: %s is not a final state",
                              srv_job_state_name(state));
-    struct fin_ctx c = {id,    attempt, srv_job_state_name(state),
-                        error, now_ms,  state == SRV_JOB_SUCCEEDED ? 1.0 : 0.0};
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = guarded_update(
-        s,
-        "UPDATE jobs SET state = ?, error = ?, finished_ms = ?, lease_until_ms = NULL, "
-        "progress = max(progress, ?) WHERE id = ? AND attempts = ? AND state = 'running'",
-        bind_fin, &c, err);
-    pthread_mutex_unlock(&s->mu);
-    return rc;
-}
-
-static void bind_rel(sqlite3_stmt *st, const void *p)
-{
-    const struct hb_ctx *c = p;
-    bind_text(st, 1, c->id);
-    sqlite3_bind_int(st, 2, c->attempt);
+    struct guard_ctx c = {
+        SRV_SQL_FINISH,
+        ARGS(T(srv_job_state_name(state)), T(error), I(now_ms),
+             D(state == SRV_JOB_SUCCEEDED ? 1.0 : 0.0), T(id), I(attempt)),
+        false};
+    return in_tx(s, TX_WRITE, guarded_body, &c, err);
 }
 
 enum srv_status srv_jobstore_release(struct srv_jobstore *s, const char *id, int attempt,
                                      struct srv_error *err)
 {
-    struct hb_ctx c = {id, attempt, 0};
-    pthread_mutex_lock(&s->mu);
+    struct guard_ctx c = {SRV_SQL_RELEASE, ARGS(T(id), I(attempt)), true};
+    return in_tx(s, TX_WRITE, guarded_body, &c, err);
+}
+
+struct reclaim_ctx {
+    int64_t now;
+    bool all;
+    int max_attempts;
+    int64_t nq, nf;
+};
+
+static enum srv_status reclaim_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct reclaim_ctx *c = p;
+    char reason[128];
+    snprintf(reason, sizeof reason,
+             "abandoned: the worker was lost %d times (limit of attempts reached)",
+             c->max_attempts);
+    /* A job whose cancellation was requested is not worth resuming. */
     enum srv_status rc =
-        guarded_update(s,
-                       "UPDATE jobs SET state = 'queued', lease_until_ms = "
-                       "NULL WHERE id = ? AND attempts = ? AND state = "
-                       "'running'",
-                       bind_rel, &c, err);
-    pthread_mutex_unlock(&s->mu);
+        q_exec(t, SRV_SQL_RECLAIM_CANCEL, ARGS(I(c->now), I(c->all)), NULL, err);
+    if (rc == SRV_OK)
+        rc = q_exec(t, SRV_SQL_RECLAIM_FAIL,
+                    ARGS(I(c->now), I(c->all), I(c->max_attempts), T(reason)), &c->nf, err);
+    if (rc == SRV_OK)
+        rc = q_exec(t, SRV_SQL_RECLAIM_REQUEUE, ARGS(I(c->now), I(c->all)), &c->nq, err);
+    if (rc == SRV_OK && c->nq > 0)
+        rc = notify(t, err);
     return rc;
 }
 
@@ -1209,55 +1243,133 @@ enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms,
                                      bool all_running, int max_attempts, int *requeued,
                                      int *failed, struct srv_error *err)
 {
-    sqlite3_stmt *st = NULL;
-    int nq = 0, nf = 0;
-    char reason[128];
-    snprintf(reason, sizeof reason,
-             "abandoned: the worker was lost %d times (limit of attempts reached)",
-             max_attempts);
-    pthread_mutex_lock(&s->mu);
-    enum srv_status rc = begin(s, err);
-    if (rc != SRV_OK)
-        goto fail;
-    /* A job whose cancellation was requested is not worth resuming. */
-    static const char *const sql[3] = {
-        "UPDATE jobs SET state = 'cancelled', finished_ms = ?1, lease_until_ms = NULL "
-        "WHERE state = 'running' AND cancel_requested = 1 AND (?2 OR lease_until_ms < "
-        "?1)",
-        "UPDATE jobs SET state = 'failed', finished_ms = ?1, lease_until_ms = NULL, "
-        "error = ?4 WHERE state = 'running' AND (?2 OR lease_until_ms < ?1) "
-        "AND attempts >= ?3",
-        "UPDATE jobs SET state = 'queued', lease_until_ms = NULL "
-        "WHERE state = 'running' AND (?2 OR lease_until_ms < ?1)"};
-    for (int i = 0; i < 3; i++) {
-        if ((rc = prep(s, sql[i], &st, err)) != SRV_OK)
-            goto fail;
-        sqlite3_bind_int64(st, 1, now_ms);
-        sqlite3_bind_int(st, 2, all_running);
-        if (i == 1) {
-            sqlite3_bind_int(st, 3, max_attempts);
-            bind_text(st, 4, reason);
-        }
-        if ((rc = step_done(s, st, err)) != SRV_OK)
-            goto fail;
-        if (i == 1)
-            nf = sqlite3_changes(s->db);
-        if (i == 2)
-            nq = sqlite3_changes(s->db);
-        sqlite3_finalize(st);
-        st = NULL;
-    }
-    rc = commit(s, err);
-fail:
-    sqlite3_finalize(st);
-    if (rc != SRV_OK)
-        rollback(s);
-    pthread_mutex_unlock(&s->mu);
+    struct reclaim_ctx c = {now_ms, all_running, max_attempts, 0, 0};
+    enum srv_status rc = in_tx(s, TX_WRITE, reclaim_body, &c, err);
     if (rc == SRV_OK) {
         if (requeued)
-            *requeued = nq;
+            *requeued = (int)c.nq;
         if (failed)
-            *failed = nf;
+            *failed = (int)c.nf;
     }
     return rc;
+}
+
+/* ---- nodes ---- */
+
+static enum srv_status node_upsert_body(struct tx *t, void *p, struct srv_error *err)
+{
+    const struct srv_node_rec *n = p;
+    return q_exec(t, SRV_SQL_NODE_UPSERT,
+                  ARGS(T(n->id), T(n->host), I(n->pid), T(n->listen), I(n->started_ms),
+                       I(n->last_seen_ms), I(n->running)),
+                  NULL, err);
+}
+
+enum srv_status srv_jobstore_node_register(struct srv_jobstore *s,
+                                           const struct srv_node_rec *n,
+                                           struct srv_error *err)
+{
+    if (!s->be->sql[SRV_SQL_NODE_UPSERT]) {
+        pthread_mutex_lock(&s->mu);
+        s->self = *n;
+        s->have_self = true;
+        pthread_mutex_unlock(&s->mu);
+        return SRV_OK;
+    }
+    return in_tx(s, TX_WRITE, node_upsert_body, (void *)n, err);
+}
+
+struct node_ctx {
+    const char *id;
+    int64_t now;
+    int running;
+    struct srv_node_rec *a;
+    size_t n, cap;
+};
+
+static enum srv_status node_seen_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct node_ctx *c = p;
+    int64_t n = 0;
+    enum srv_status rc =
+        q_exec(t, SRV_SQL_NODE_SEEN, ARGS(T(c->id), I(c->now), I(c->running)), &n, err);
+    if (rc == SRV_OK && n == 0)
+        rc = srv_error_set(err, SRV_ENOTFOUND, "node %s is not registered", c->id);
+    return rc;
+}
+
+enum srv_status srv_jobstore_node_seen(struct srv_jobstore *s, const char *id,
+                                       int64_t now_ms, int running, struct srv_error *err)
+{
+    if (!s->be->sql[SRV_SQL_NODE_SEEN]) {
+        pthread_mutex_lock(&s->mu);
+        if (s->have_self && strcmp(s->self.id, id) == 0) {
+            s->self.last_seen_ms = now_ms;
+            s->self.running = running;
+        }
+        pthread_mutex_unlock(&s->mu);
+        return SRV_OK;
+    }
+    struct node_ctx c = {.id = id, .now = now_ms, .running = running};
+    return in_tx(s, TX_WRITE, node_seen_body, &c, err);
+}
+
+static enum srv_status node_list_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct node_ctx *c = p;
+    struct srv_dbq *q = NULL;
+    c->n = 0;
+    enum srv_status rc = q_run(t, SRV_SQL_NODE_LIST, NULL, 0, &q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
+        if (c->n == c->cap) {
+            size_t nc = c->cap ? 2 * c->cap : 8;
+            struct srv_node_rec *na = realloc(c->a, nc * sizeof *na);
+            if (!na) {
+                rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
+                break;
+            }
+            c->a = na;
+            c->cap = nc;
+        }
+        struct srv_node_rec *n = &c->a[c->n++];
+        memset(n, 0, sizeof *n);
+        col_copy(t, q, 0, n->id, sizeof n->id);
+        col_copy(t, q, 1, n->host, sizeof n->host);
+        n->pid = (int)CI(q, 2);
+        col_copy(t, q, 3, n->listen, sizeof n->listen);
+        n->started_ms = CI(q, 4);
+        n->last_seen_ms = CI(q, 5);
+        n->running = (int)CI(q, 6);
+    }
+    t->s->be->done(q);
+    return rc == SRV_OK && r < 0 ? SRV_EDB : rc;
+}
+
+enum srv_status srv_jobstore_node_list(struct srv_jobstore *s, struct srv_node_rec **out,
+                                       size_t *n, struct srv_error *err)
+{
+    struct node_ctx c = {0};
+    enum srv_status rc = SRV_OK;
+    if (!s->be->sql[SRV_SQL_NODE_LIST]) {
+        pthread_mutex_lock(&s->mu);
+        if (s->have_self && (c.a = malloc(sizeof *c.a))) {
+            c.a[0] = s->self;
+            c.n = 1;
+        } else if (s->have_self) {
+            rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
+        }
+        pthread_mutex_unlock(&s->mu);
+    } else {
+        rc = in_tx(s, TX_READ, node_list_body, &c, err);
+    }
+    if (rc != SRV_OK) {
+        free(c.a);
+        return rc;
+    }
+    *out = c.a;
+    *n = c.n;
+    return SRV_OK;
 }

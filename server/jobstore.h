@@ -1,10 +1,21 @@
-/* The job store: tokens, volumes, jobs and their progress history.
+/* The job store: tokens, volumes, jobs and their progress history, and the
+ * nodes that share them.
  *
  * This header is the only thing the API layer and the workers know about
- * persistence; jobstore.c implements it on one SQLite file (WAL,
- * synchronous=FULL so a commit is on disk before the client hears 201,
- * busy_timeout, BEGIN IMMEDIATE for every write).  A PostgreSQL backend
- * for several machines would be another implementation of these functions.
+ * persistence.  jobstore.c implements it once, backend-neutral (state
+ * machine, fencing, idempotency, paging, tenant scoping, the transaction
+ * helper); two backends hold only their SQL and connection handling
+ * (contract in jobstore_db.h):
+ *   - store_sqlite.c: one SQLite file in the data directory (WAL,
+ *     synchronous=FULL so a commit is on disk before the client hears 201,
+ *     BEGIN IMMEDIATE for every write); one daemon per data directory.
+ *     The default.
+ *   - store_pg.c: one PostgreSQL database (libpq) shared by any number of
+ *     voxtetd nodes that also share the data directory: claims with
+ *     FOR UPDATE SKIP LOCKED, LISTEN/NOTIFY to wake idle workers,
+ *     migrations under an advisory lock, a registry of nodes.
+ * srv_jobstore_open picks the backend from its target: a postgresql:// or
+ * postgres:// URL, else a SQLite file path.
  *
  * Jobs move queued -> running -> succeeded | failed | cancelled, and
  * running -> queued when a lease is reclaimed or a draining worker hands a
@@ -19,7 +30,8 @@
  * Worker-side calls are not tenant-scoped.
  *
  * Thread safety: one srv_jobstore may be used from any number of threads;
- * calls are serialised internally.  Times are milliseconds since the epoch.
+ * calls run on a small pool of connections (SQLite: one, serialised).
+ * Times are milliseconds since the epoch.
  */
 #ifndef SRV_JOBSTORE_H
 #define SRV_JOBSTORE_H
@@ -49,19 +61,38 @@ static inline bool srv_job_state_final(enum srv_job_state s)
 
 struct srv_jobstore;
 
-/* Opens (creating if needed) the database at db_path and applies every
- * migrations_dir/NNN_*.sql whose NNN exceeds PRAGMA user_version, in order,
- * each in one transaction that also sets user_version = NNN.  A database
- * newer than the migrations is refused (SRV_EDB). */
-enum srv_status srv_jobstore_open(struct srv_jobstore **out, const char *db_path,
+/* True when target names a PostgreSQL database (postgresql:// or
+ * postgres://). */
+bool srv_jobstore_is_url(const char *target);
+
+/* Opens the store at target (a SQLite file, created if needed, or a
+ * PostgreSQL URL) and applies every migration whose NNN exceeds the
+ * schema version, in order, each in one transaction that also records it:
+ * SQLite migrations_dir/NNN_*.sql with PRAGMA user_version; PostgreSQL
+ * migrations_dir/postgresql/NNN_*.sql with a row in voxtet_schema, the
+ * whole run under an advisory lock so nodes starting at once apply each
+ * file once.  A database newer than the migrations is refused (SRV_EDB). */
+enum srv_status srv_jobstore_open(struct srv_jobstore **out, const char *target,
                                   const char *migrations_dir, struct srv_error *err);
 void srv_jobstore_close(struct srv_jobstore *s);
 
-/* Schema version (PRAGMA user_version). */
+/* Schema version after open, and how many migrations this open applied. */
 int srv_jobstore_version(struct srv_jobstore *s);
+int srv_jobstore_migrations_applied(struct srv_jobstore *s);
+
+/* "sqlite" or "postgresql"; shared: several processes use the store. */
+const char *srv_jobstore_backend(const struct srv_jobstore *s);
+bool srv_jobstore_shared(const struct srv_jobstore *s);
 
 /* A trivial query: is the database usable? */
 enum srv_status srv_jobstore_ping(struct srv_jobstore *s, struct srv_error *err);
+
+/* Waits up to timeout_ms for a job to become claimable anywhere (another
+ * node queued or released one): 1 when woken, 0 on timeout, -1 when the
+ * backend cannot tell (SQLite: the API wakes its own workers) or the
+ * database is unreachable.  One caller at a time is enough (it wakes the
+ * local pool); concurrent callers are serialised. */
+int srv_jobstore_wait(struct srv_jobstore *s, int timeout_ms);
 
 /* ---- tokens ---- */
 
@@ -75,6 +106,12 @@ enum srv_status srv_jobstore_token_find(struct srv_jobstore *s, const char *hash
 /* Number of tokens whose name is `name` (NULL: all). */
 enum srv_status srv_jobstore_token_count(struct srv_jobstore *s, const char *name,
                                          int64_t *n, struct srv_error *err);
+/* The admin flag of a tenant's token (reads the cluster's state, e.g.
+ * GET /v1/nodes); SRV_ENOTFOUND for an unknown tenant. */
+enum srv_status srv_jobstore_token_admin(struct srv_jobstore *s, int64_t tenant,
+                                         bool *admin, struct srv_error *err);
+enum srv_status srv_jobstore_token_set_admin(struct srv_jobstore *s, int64_t tenant,
+                                             bool admin, struct srv_error *err);
 
 /* ---- volumes ---- */
 
@@ -190,7 +227,8 @@ enum srv_status srv_jobstore_counts(struct srv_jobstore *s,
 
 /* ---- worker side ---- */
 
-/* Claims the oldest queued job in one transaction: state running,
+/* Claims the oldest queued job that no concurrent claimer holds, in one
+ * statement and one transaction: state running,
  * attempts + 1, lease until now + lease_ms, started set on first claim,
  * progress rows of earlier attempts dropped.  *found = false when the
  * queue is empty (SRV_OK). */
@@ -229,13 +267,37 @@ enum srv_status srv_jobstore_release(struct srv_jobstore *s, const char *id, int
                                      struct srv_error *err);
 
 /* Running jobs whose lease ended before now_ms (all running jobs when
- * all_running, which is right at start-up because the data-directory lock
- * proves no other process holds one) go back to queued, or to failed with
+ * all_running, which is right at start-up of a non-shared store because
+ * the data-directory lock proves no other process holds one; never on a
+ * shared store) go back to queued, or to failed with
  * a reason once they have used max_attempts attempts.  Counts in *requeued
  * and *failed (either may be NULL). */
 enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms,
                                      bool all_running, int max_attempts, int *requeued,
                                      int *failed, struct srv_error *err);
+
+/* ---- nodes ---- */
+
+struct srv_node_rec {
+    char id[64];      /* unique per process run */
+    char host[256];   /* gethostname() */
+    int pid;
+    char listen[128]; /* HOST:PORT it serves */
+    int64_t started_ms, last_seen_ms;
+    int running; /* jobs running there at last_seen_ms */
+};
+
+/* Registers (or re-registers) a node; a non-shared store keeps just this
+ * process's record in memory. */
+enum srv_status srv_jobstore_node_register(struct srv_jobstore *s,
+                                           const struct srv_node_rec *n,
+                                           struct srv_error *err);
+/* Renews last_seen_ms and the running count (the worker heartbeat). */
+enum srv_status srv_jobstore_node_seen(struct srv_jobstore *s, const char *id,
+                                       int64_t now_ms, int running, struct srv_error *err);
+/* Every registered node, oldest first; *out malloc'ed (free()). */
+enum srv_status srv_jobstore_node_list(struct srv_jobstore *s, struct srv_node_rec **out,
+                                       size_t *n, struct srv_error *err);
 
 /* Milliseconds since the epoch. */
 int64_t srv_now_ms(void);

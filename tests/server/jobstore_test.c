@@ -94,11 +94,11 @@ static void test_migrations(void **state)
 {
     struct fx *f = *state;
     struct srv_error err;
-    assert_int_equal(srv_jobstore_version(f->s), 1);
+    assert_int_equal(srv_jobstore_version(f->s), 2);
     /* Reopening applies nothing and keeps the data. */
     struct srv_jobstore *s2;
     assert_int_equal(srv_jobstore_open(&s2, f->db, migrations(), &err), SRV_OK);
-    assert_int_equal(srv_jobstore_version(s2), 1);
+    assert_int_equal(srv_jobstore_version(s2), 2);
     int64_t n = 0;
     assert_int_equal(srv_jobstore_token_count(s2, NULL, &n, &err), SRV_OK);
     assert_int_equal(n, 2);
@@ -121,7 +121,7 @@ static void test_migrations(void **state)
     assert_int_equal(sqlite3_step(st), SQLITE_ROW);
     assert_string_equal((const char *)sqlite3_column_text(st, 0), "wal");
     sqlite3_finalize(st);
-    sqlite3_exec(db, "PRAGMA user_version = 1", NULL, NULL, NULL);
+    sqlite3_exec(db, "PRAGMA user_version = 2", NULL, NULL, NULL);
     sqlite3_close(db);
 }
 

@@ -1,0 +1,444 @@
+/* The job store's PostgreSQL backend (libpq): its SQL and its connections;
+ * the logic is in jobstore.c (contract: jobstore_db.h).
+ *
+ * Many voxtetd processes share one database, so this backend is where the
+ * queue patterns of the PostgreSQL job queues live:
+ *   - the claim is one UPDATE whose target row comes from
+ *     SELECT ... ORDER BY seq LIMIT 1 FOR UPDATE SKIP LOCKED: concurrent
+ *     claimers never wait on each other and never get the same row;
+ *   - every worker write is guarded by (id, attempts, state = 'running'),
+ *     the attempt number acting as the fencing token;
+ *   - a job becoming claimable sends NOTIFY voxtet_jobs inside its
+ *     transaction (delivered at commit); idle nodes LISTEN on a connection
+ *     of their own and wake at once, with the poll as the fallback;
+ *   - migrations run under pg_advisory_lock, so nodes starting together
+ *     apply each file once, and each file is one transaction together with
+ *     its row in voxtet_schema.
+ * Each connection prepares a statement the first time it runs it.  Values
+ * travel as text (float8 prints its shortest exact form, so doubles round
+ * trip).  Transactions are READ COMMITTED: every guarded UPDATE re-checks
+ * its WHERE clause on the latest row version, which is what fencing needs.
+ */
+#include <libpq-fe.h>
+#include <poll.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "jobstore_db.h"
+
+/* The key of the migration advisory lock: "vxtt" in ASCII. */
+#define MIGRATE_LOCK_KEY 0x76787474
+
+struct srv_dbq {
+    struct srv_db *c;
+    PGresult *res;
+    int row, nrows;
+    int64_t changes;
+};
+
+struct srv_db {
+    PGconn *pg;
+    bool prepared[SRV_SQL_N];
+    bool listening;
+    char sqlstate[6]; /* of the last failure */
+    struct srv_dbq q;
+};
+
+#define VOL_COLS                                                                         \
+    "id, seq, tenant, nx, ny, nz, dx, dy, dz, datatype, nifti_version, bytes, sha256, "  \
+    "gz, created_ms"
+#define JOB_COLS                                                                         \
+    "id, seq, tenant, volume_id, state, params, outputs, estimate_bytes, created_ms, "   \
+    "started_ms, finished_ms, lease_until_ms, attempts, cancel_requested, error, "       \
+    "progress, stage, nstages, iteration, phase, stats"
+#define RUNNING_EXPIRED "state = 'running' AND ($2 <> 0 OR lease_until_ms < $1)"
+
+static const char *const sql[SRV_SQL_N] = {
+    [SRV_SQL_PING] = "SELECT 1",
+    [SRV_SQL_TOKEN_ADD] =
+        "INSERT INTO tokens(name, hash, created_ms) VALUES ($1, $2, $3) RETURNING id",
+    [SRV_SQL_TOKEN_FIND] = "SELECT id FROM tokens WHERE hash = $1",
+    [SRV_SQL_TOKEN_COUNT] = "SELECT count(*) FROM tokens WHERE $1::text IS NULL OR "
+                            "name = $1",
+    [SRV_SQL_TOKEN_ADMIN_GET] = "SELECT admin FROM tokens WHERE id = $1",
+    [SRV_SQL_TOKEN_ADMIN_SET] = "UPDATE tokens SET admin = $2 WHERE id = $1",
+    [SRV_SQL_VOL_INSERT] =
+        "INSERT INTO volumes(id, tenant, nx, ny, nz, dx, dy, dz, datatype, "
+        "nifti_version, bytes, sha256, gz, created_ms) "
+        "VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14)",
+    [SRV_SQL_VOL_GET] = "SELECT " VOL_COLS " FROM volumes WHERE id = $1 AND tenant = $2",
+    [SRV_SQL_VOL_LIST] = "SELECT " VOL_COLS " FROM volumes WHERE tenant = $1 AND "
+                         "($2 <= 0 OR seq < $2) ORDER BY seq DESC LIMIT $3",
+    [SRV_SQL_VOL_ACTIVE_JOBS] = "SELECT count(*) FROM jobs WHERE volume_id = $1 AND "
+                                "tenant = $2 AND state IN ('queued', 'running')",
+    [SRV_SQL_VOL_DELETE] = "DELETE FROM volumes WHERE id = $1 AND tenant = $2",
+    [SRV_SQL_VOL_OWNED] = "SELECT 1 FROM volumes WHERE id = $1 AND tenant = $2",
+    [SRV_SQL_JOB_GET] =
+        "SELECT " JOB_COLS " FROM jobs WHERE id = $1 AND ($2 < 0 OR tenant = $2)",
+    [SRV_SQL_JOB_IDEM] = "SELECT id, request_hash FROM jobs WHERE tenant = $1 AND "
+                         "idem_key = $2",
+    [SRV_SQL_JOB_INSERT] =
+        "INSERT INTO jobs(id, tenant, volume_id, state, params, outputs, idem_key, "
+        "request_hash, estimate_bytes, created_ms) "
+        "VALUES ($1, $2, $3, 'queued', $4, $5, $6, $7, $8, $9)",
+    [SRV_SQL_JOB_LIST] = "SELECT " JOB_COLS " FROM jobs WHERE tenant = $1 AND "
+                         "($2::text IS NULL OR state = $2) AND ($3 <= 0 OR seq < $3) "
+                         "ORDER BY seq DESC LIMIT $4",
+    [SRV_SQL_JOB_STATE] =
+        "SELECT state FROM jobs WHERE id = $1 AND ($2 < 0 OR tenant = $2)",
+    [SRV_SQL_JOB_CANCEL_QUEUED] = "UPDATE jobs SET state = 'cancelled', finished_ms = $1, "
+                                  "cancel_requested = 1 WHERE id = $2",
+    [SRV_SQL_JOB_CANCEL_RUNNING] = "UPDATE jobs SET cancel_requested = 1 WHERE id = $1",
+    [SRV_SQL_JOB_DELETE] = "DELETE FROM jobs WHERE id = $1 AND tenant = $2",
+    [SRV_SQL_PROGRESS_LIST] =
+        "SELECT p.stats FROM progress p JOIN jobs j ON j.id = p.job_id "
+        "WHERE p.job_id = $1 AND p.attempt = j.attempts ORDER BY p.n",
+    [SRV_SQL_COUNTS] = "SELECT state, count(*) FROM jobs GROUP BY state",
+    [SRV_SQL_CLAIM] =
+        "UPDATE jobs SET state = 'running', attempts = attempts + 1, "
+        "lease_until_ms = $1, started_ms = COALESCE(started_ms, $2), error = NULL "
+        "WHERE seq = (SELECT seq FROM jobs WHERE state = 'queued' ORDER BY seq "
+        "LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING id",
+    [SRV_SQL_PROGRESS_DROP_OLD] = "DELETE FROM progress WHERE job_id = $1 AND attempt < "
+                                  "(SELECT attempts FROM jobs WHERE id = $1)",
+    [SRV_SQL_HEARTBEAT] = "UPDATE jobs SET lease_until_ms = $1 WHERE id = $2 AND "
+                          "attempts = $3 AND state = 'running' RETURNING cancel_requested",
+    [SRV_SQL_PROGRESS_UPDATE] =
+        "UPDATE jobs SET progress = GREATEST(progress, $1), stage = $2, nstages = $3, "
+        "iteration = $4, phase = $5, stats = $6 "
+        "WHERE id = $7 AND attempts = $8 AND state = 'running'",
+    [SRV_SQL_PROGRESS_INSERT] =
+        "INSERT INTO progress(job_id, attempt, n, created_ms, stats) VALUES ($1, $2, "
+        "(SELECT count(*) FROM progress WHERE job_id = $1 AND attempt = $2), $3, $4)",
+    [SRV_SQL_FINISH] = "UPDATE jobs SET state = $1, error = $2, finished_ms = $3, "
+                       "lease_until_ms = NULL, progress = GREATEST(progress, $4) "
+                       "WHERE id = $5 AND attempts = $6 AND state = 'running'",
+    [SRV_SQL_RELEASE] = "UPDATE jobs SET state = 'queued', lease_until_ms = NULL "
+                        "WHERE id = $1 AND attempts = $2 AND state = 'running'",
+    [SRV_SQL_RECLAIM_CANCEL] = "UPDATE jobs SET state = 'cancelled', finished_ms = $1, "
+                               "lease_until_ms = NULL WHERE cancel_requested = 1 "
+                               "AND " RUNNING_EXPIRED,
+    [SRV_SQL_RECLAIM_FAIL] = "UPDATE jobs SET state = 'failed', finished_ms = $1, "
+                             "lease_until_ms = NULL, error = $4 WHERE " RUNNING_EXPIRED
+                             " AND attempts >= $3",
+    [SRV_SQL_RECLAIM_REQUEUE] =
+        "UPDATE jobs SET state = 'queued', lease_until_ms = NULL WHERE " RUNNING_EXPIRED,
+    [SRV_SQL_NOTIFY] = "SELECT pg_notify('voxtet_jobs', '')",
+    [SRV_SQL_NODE_UPSERT] =
+        "INSERT INTO nodes(id, host, pid, listen, started_ms, last_seen_ms, running) "
+        "VALUES ($1, $2, $3, $4, $5, $6, $7) ON CONFLICT (id) DO UPDATE SET "
+        "host = EXCLUDED.host, pid = EXCLUDED.pid, listen = EXCLUDED.listen, "
+        "started_ms = EXCLUDED.started_ms, last_seen_ms = EXCLUDED.last_seen_ms, "
+        "running = EXCLUDED.running",
+    [SRV_SQL_NODE_SEEN] = "UPDATE nodes SET last_seen_ms = $2, running = $3 WHERE id = $1",
+    [SRV_SQL_NODE_LIST] = "SELECT id, host, pid, listen, started_ms, last_seen_ms, running "
+                          "FROM nodes ORDER BY started_ms, id",
+};
+
+/* Records a failure of res (may be NULL) and its SQLSTATE. */
+static enum srv_status fail(struct srv_db *c, const PGresult *res, struct srv_error *err,
+                            const char *what)
+{
+    const char *state = res ? PQresultErrorField(res, PG_DIAG_SQLSTATE) : NULL;
+    snprintf(c->sqlstate, sizeof c->sqlstate, "%s", state ? state : "");
+    const char *msg = res ? PQresultErrorMessage(res) : "";
+    if (!msg || !*msg)
+        msg = PQerrorMessage(c->pg);
+    char clean[400];
+    snprintf(clean, sizeof clean, "%s", msg ? msg : "");
+    clean[strcspn(clean, "\n")] = '\0';
+    return srv_error_set(err, SRV_EDB, "%s: %s", what, clean);
+}
+
+/* Runs a command without parameters (BEGIN, a migration file...). */
+static enum srv_status exec(struct srv_db *c, const char *text, struct srv_error *err)
+{
+    PGresult *res = PQexec(c->pg, text);
+    ExecStatusType s = PQresultStatus(res);
+    enum srv_status st = s == PGRES_COMMAND_OK || s == PGRES_TUPLES_OK
+                             ? SRV_OK
+                             : fail(c, res, err, "postgresql");
+    PQclear(res);
+    return st;
+}
+
+static void db_disconnect(struct srv_db *c)
+{
+    if (!c)
+        return;
+    PQclear(c->q.res);
+    PQfinish(c->pg);
+    free(c);
+}
+
+static enum srv_status db_connect(struct srv_db **out, const char *url,
+                                  struct srv_error *err)
+{
+    struct srv_db *c = calloc(1, sizeof *c);
+    if (!c)
+        return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    c->q.c = c;
+    /* A dead server must not hang a request for the kernel's TCP timeout. */
+    const char *keys[] = {"dbname", "connect_timeout", "application_name", NULL};
+    const char *vals[] = {url, "3", "voxtetd", NULL};
+    c->pg = PQconnectdbParams(keys, vals, 1);
+    if (!c->pg || PQstatus(c->pg) != CONNECTION_OK) {
+        char msg[300];
+        snprintf(msg, sizeof msg, "%s", c->pg ? PQerrorMessage(c->pg) : "out of memory");
+        msg[strcspn(msg, "\n")] = '\0';
+        db_disconnect(c);
+        return srv_error_set(err, SRV_EDB, "connect to PostgreSQL: %s", msg);
+    }
+    enum srv_status st = exec(c, "SET client_min_messages = warning", err);
+    if (st != SRV_OK) {
+        db_disconnect(c);
+        return st;
+    }
+    *out = c;
+    return SRV_OK;
+}
+
+static bool db_broken(struct srv_db *c)
+{
+    return PQstatus(c->pg) != CONNECTION_OK;
+}
+
+static enum srv_status db_migrate_lock(struct srv_db *c, bool lock, struct srv_error *err)
+{
+    char text[96];
+    snprintf(text, sizeof text, "SELECT pg_advisory_%s(%d)", lock ? "lock" : "unlock",
+             MIGRATE_LOCK_KEY);
+    enum srv_status st = exec(c, text, err);
+    if (st == SRV_OK && lock)
+        st = exec(c,
+                  "CREATE TABLE IF NOT EXISTS voxtet_schema (version INTEGER PRIMARY KEY, "
+                  "name TEXT NOT NULL, applied_at TIMESTAMPTZ NOT NULL DEFAULT now())",
+                  err);
+    return st;
+}
+
+static enum srv_status db_version(struct srv_db *c, int *v, struct srv_error *err)
+{
+    PGresult *res = PQexec(c->pg, "SELECT COALESCE(max(version), 0) FROM voxtet_schema");
+    enum srv_status st = SRV_OK;
+    if (PQresultStatus(res) == PGRES_TUPLES_OK && PQntuples(res) == 1)
+        *v = atoi(PQgetvalue(res, 0, 0));
+    else
+        st = fail(c, res, err, "schema version");
+    PQclear(res);
+    return st;
+}
+
+static void db_rollback(struct srv_db *c)
+{
+    if (PQtransactionStatus(c->pg) != PQTRANS_IDLE) {
+        PGresult *res = PQexec(c->pg, "ROLLBACK");
+        PQclear(res);
+    }
+}
+
+static enum srv_status db_apply(struct srv_db *c, const char *text, int version,
+                                const char *name, struct srv_error *err)
+{
+    char v[16];
+    snprintf(v, sizeof v, "%d", version);
+    const char *params[2] = {v, name};
+    enum srv_status st = exec(c, "BEGIN", err);
+    if (st == SRV_OK)
+        st = exec(c, text, err);
+    if (st == SRV_OK) {
+        PGresult *res = PQexecParams(
+            c->pg, "INSERT INTO voxtet_schema(version, name) VALUES ($1::int, $2)", 2,
+            NULL, params, NULL, NULL, 0);
+        if (PQresultStatus(res) != PGRES_COMMAND_OK)
+            st = fail(c, res, err, "schema version");
+        PQclear(res);
+    }
+    if (st == SRV_OK)
+        st = exec(c, "COMMIT", err);
+    if (st != SRV_OK)
+        db_rollback(c);
+    return st;
+}
+
+static enum srv_status db_begin(struct srv_db *c, bool write, struct srv_error *err)
+{
+    c->sqlstate[0] = '\0';
+    return exec(c, write ? "BEGIN" : "BEGIN READ ONLY", err);
+}
+
+static enum srv_status db_commit(struct srv_db *c, struct srv_error *err)
+{
+    return exec(c, "COMMIT", err);
+}
+
+static bool db_retryable(struct srv_db *c)
+{
+    /* serialization_failure, deadlock_detected, unique_violation (an
+     * Idempotency-Key raced by another node: the retry finds its job). */
+    return strcmp(c->sqlstate, "40001") == 0 || strcmp(c->sqlstate, "40P01") == 0 ||
+           strcmp(c->sqlstate, "23505") == 0;
+}
+
+static Oid arg_oid(enum srv_arg_type t)
+{
+    /* pg_type OIDs of int8, float8, text; SQL NULL binds as text. */
+    return t == SRV_ARG_INT ? 20 : t == SRV_ARG_DBL ? 701 : 25;
+}
+
+#define MAX_ARGS 16
+
+static enum srv_status db_query(struct srv_db *c, enum srv_sql id, const struct srv_arg *a,
+                                int na, struct srv_dbq **out, struct srv_error *err)
+{
+    char name[16], buf[MAX_ARGS][32];
+    const char *vals[MAX_ARGS];
+    Oid types[MAX_ARGS];
+    if (na > MAX_ARGS)
+        return srv_error_set(err, SRV_EINVAL, "statement %d: too many arguments", id);
+    snprintf(name, sizeof name, "vt%d", (int)id);
+    for (int i = 0; i < na; i++) {
+        types[i] = arg_oid(a[i].t);
+        switch (a[i].t) {
+        case SRV_ARG_INT:
+            snprintf(buf[i], sizeof buf[i], "%lld", (long long)a[i].i);
+            vals[i] = buf[i];
+            break;
+        case SRV_ARG_DBL:
+            snprintf(buf[i], sizeof buf[i], "%.17g", a[i].d);
+            vals[i] = buf[i];
+            break;
+        case SRV_ARG_TEXT:
+            vals[i] = a[i].s;
+            break;
+        default:
+            vals[i] = NULL;
+        }
+    }
+    c->sqlstate[0] = '\0';
+    if (!c->prepared[id]) {
+        PGresult *res = PQprepare(c->pg, name, sql[id], na, types);
+        enum srv_status st =
+            PQresultStatus(res) == PGRES_COMMAND_OK ? SRV_OK : fail(c, res, err, "prepare");
+        PQclear(res);
+        if (st != SRV_OK)
+            return st;
+        c->prepared[id] = true;
+    }
+    PGresult *res = PQexecPrepared(c->pg, name, na, vals, NULL, NULL, 0);
+    ExecStatusType s = PQresultStatus(res);
+    if (s != PGRES_TUPLES_OK && s != PGRES_COMMAND_OK) {
+        enum srv_status st = fail(c, res, err, "query");
+        PQclear(res);
+        return st;
+    }
+    struct srv_dbq *q = &c->q;
+    PQclear(q->res);
+    q->res = res;
+    q->row = -1;
+    q->nrows = PQntuples(res);
+    const char *n = PQcmdTuples(res);
+    q->changes = n && *n ? atoll(n) : 0;
+    *out = q;
+    return SRV_OK;
+}
+
+static int db_next(struct srv_dbq *q, struct srv_error *err)
+{
+    (void)err;
+    if (q->row + 1 >= q->nrows)
+        return 0;
+    q->row++;
+    return 1;
+}
+
+static bool db_is_null(struct srv_dbq *q, int col)
+{
+    return PQgetisnull(q->res, q->row, col) != 0;
+}
+
+static int64_t db_col_int(struct srv_dbq *q, int col)
+{
+    return db_is_null(q, col) ? 0 : strtoll(PQgetvalue(q->res, q->row, col), NULL, 10);
+}
+
+static double db_col_dbl(struct srv_dbq *q, int col)
+{
+    return db_is_null(q, col) ? 0 : strtod(PQgetvalue(q->res, q->row, col), NULL);
+}
+
+static const char *db_col_text(struct srv_dbq *q, int col)
+{
+    return db_is_null(q, col) ? NULL : PQgetvalue(q->res, q->row, col);
+}
+
+static int64_t db_changes(struct srv_dbq *q)
+{
+    return q->changes;
+}
+
+static void db_done(struct srv_dbq *q)
+{
+    if (!q)
+        return;
+    PQclear(q->res);
+    q->res = NULL;
+}
+
+static int db_wait(struct srv_db *c, int timeout_ms)
+{
+    if (!c->listening) {
+        if (exec(c, "LISTEN voxtet_jobs", NULL) != SRV_OK)
+            return -1;
+        c->listening = true;
+    }
+    int got = 0;
+    PGnotify *n;
+    for (int round = 0; round < 2 && !got; round++) {
+        if (PQconsumeInput(c->pg) == 0)
+            return -1;
+        while ((n = PQnotifies(c->pg)) != NULL) {
+            got = 1;
+            PQfreemem(n);
+        }
+        if (got || round == 1)
+            break;
+        struct pollfd p = {.fd = PQsocket(c->pg), .events = POLLIN};
+        if (p.fd < 0)
+            return -1;
+        int r = poll(&p, 1, timeout_ms);
+        if (r < 0)
+            return -1;
+        if (r == 0)
+            return 0;
+    }
+    return got;
+}
+
+const struct srv_db_backend srv_db_pg = {
+    .name = "postgresql",
+    .shared = true,
+    .pool_size = 6,
+    .sql = sql,
+    .connect = db_connect,
+    .disconnect = db_disconnect,
+    .broken = db_broken,
+    .migrations_subdir = "postgresql",
+    .migrate_lock = db_migrate_lock,
+    .version = db_version,
+    .apply = db_apply,
+    .begin = db_begin,
+    .commit = db_commit,
+    .rollback = db_rollback,
+    .retryable = db_retryable,
+    .query = db_query,
+    .next = db_next,
+    .is_null = db_is_null,
+    .col_int = db_col_int,
+    .col_dbl = db_col_dbl,
+    .col_text = db_col_text,
+    .changes = db_changes,
+    .done = db_done,
+    .wait = db_wait,
+};
