@@ -1,7 +1,14 @@
-/* Job store tests on a real SQLite file in a fresh temporary directory:
- * migrations, tenants, idempotency, and the worker protocol (claim order,
- * leases, attempt guards, reclaim with bounded attempts, progress history).
- * Times are passed explicitly, so every lease decision is deterministic. */
+/* Job store tests, one suite run on both backends: a real SQLite file in a
+ * fresh temporary directory, then a real PostgreSQL 15 server that the test
+ * starts itself (tests/pg/pgtmp.sh: initdb and pg_ctl in a temporary
+ * directory, as an unprivileged user, on a free loopback port) with an
+ * empty schema per test.  Migrations, tenants, idempotency, and the worker
+ * protocol (claim order, leases, attempt guards, reclaim with bounded
+ * attempts, progress history); on PostgreSQL also concurrent claimers
+ * (SKIP LOCKED: every job claimed once) and concurrent first opens
+ * (migrations applied once).  Times are passed explicitly, so every lease
+ * decision is deterministic.  The PostgreSQL half is skipped, saying so,
+ * only when the server binaries are absent. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -9,6 +16,8 @@
 
 #include <cmocka.h>
 
+#include <libpq-fe.h>
+#include <pthread.h>
 #include <sqlite3.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -17,9 +26,12 @@
 
 #include "jobstore.h"
 
+/* The PostgreSQL URL of the half being run; NULL: SQLite. */
+static const char *pg_url;
+
 struct fx {
     char dir[256];
-    char db[300];
+    char db[300]; /* the store's target: a file or pg_url */
     struct srv_jobstore *s;
     int64_t t1, t2; /* two tenants */
 };
@@ -30,12 +42,41 @@ static const char *migrations(void)
     return d ? d : "migrations";
 }
 
+/* Runs SQL on the test database (PostgreSQL half only). */
+static void pg_exec(const char *sql)
+{
+    PGconn *c = PQconnectdb(pg_url);
+    assert_int_equal(PQstatus(c), CONNECTION_OK);
+    PGresult *r = PQexec(c, sql);
+    if (PQresultStatus(r) != PGRES_COMMAND_OK && PQresultStatus(r) != PGRES_TUPLES_OK)
+        fail_msg("%s: %s", sql, PQerrorMessage(c));
+    PQclear(r);
+    PQfinish(c);
+}
+
+static long pg_count(const char *sql)
+{
+    PGconn *c = PQconnectdb(pg_url);
+    assert_int_equal(PQstatus(c), CONNECTION_OK);
+    PGresult *r = PQexec(c, sql);
+    assert_int_equal(PQresultStatus(r), PGRES_TUPLES_OK);
+    long v = atol(PQgetvalue(r, 0, 0));
+    PQclear(r);
+    PQfinish(c);
+    return v;
+}
+
 static int setup(void **state)
 {
     struct fx *f = calloc(1, sizeof *f);
     strcpy(f->dir, "/tmp/vt-jobstore-XXXXXX");
     assert_non_null(mkdtemp(f->dir));
-    snprintf(f->db, sizeof f->db, "%s/t.db", f->dir);
+    if (pg_url) {
+        pg_exec("SET client_min_messages = warning; DROP SCHEMA public CASCADE; CREATE SCHEMA public");
+        snprintf(f->db, sizeof f->db, "%s", pg_url);
+    } else {
+        snprintf(f->db, sizeof f->db, "%s/t.db", f->dir);
+    }
     struct srv_error err;
     assert_int_equal(srv_jobstore_open(&f->s, f->db, migrations(), &err), SRV_OK);
     assert_int_equal(srv_jobstore_token_add(f->s, "alice", "h1", 1, &f->t1, &err),
@@ -106,6 +147,15 @@ static void test_migrations(void **state)
     assert_int_equal(n, 1);
     srv_jobstore_close(s2);
     /* A schema from the future is refused rather than guessed at. */
+    if (pg_url) {
+        pg_exec("INSERT INTO voxtet_schema(version, name) VALUES (99, '099_future.sql')");
+        assert_int_equal(srv_jobstore_open(&s2, f->db, migrations(), &err), SRV_EDB);
+        assert_non_null(strstr(err.msg, "newer"));
+        pg_exec("DELETE FROM voxtet_schema WHERE version = 99");
+        /* One row per migration file, each applied once. */
+        assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), 2);
+        return;
+    }
     sqlite3 *db;
     assert_int_equal(sqlite3_open(f->db, &db), SQLITE_OK);
     assert_int_equal(sqlite3_exec(db, "PRAGMA user_version = 99", NULL, NULL, NULL),
@@ -405,18 +455,205 @@ static void test_release(void **state)
     srv_job_rec_cleanup(&j);
 }
 
+/* ---- concurrency (PostgreSQL half) ---- */
+
+#define NCLAIMERS 4
+#define NJOBS 60
+
+struct claimer {
+    struct srv_jobstore *s;
+    int got[NJOBS];
+    int n;
+    int errors;
+};
+
+static void *claim_loop(void *arg)
+{
+    struct claimer *c = arg;
+    for (;;) {
+        struct srv_job_rec j;
+        bool found = false;
+        if (srv_jobstore_claim(c->s, 1000, 60000, &j, &found, NULL) != SRV_OK) {
+            c->errors++;
+            continue;
+        }
+        if (!found)
+            break;
+        c->got[c->n++] = atoi(j.id + 1);
+        srv_job_rec_cleanup(&j);
+    }
+    return NULL;
+}
+
+/* Four stores (as four nodes) claim 60 jobs at once: each job exactly once,
+ * and the claims themselves never fail (SKIP LOCKED: no waiting, no
+ * conflict to retry). */
+static void test_concurrent_claims(void **state)
+{
+    struct fx *f = *state;
+    assert_non_null(pg_url);
+    add_volume(f, f->t1, "v1");
+    char id[16];
+    for (int i = 0; i < NJOBS; i++) {
+        snprintf(id, sizeof id, "j%d", i);
+        add_job(f, f->t1, id, "v1", NULL, NULL, false);
+    }
+    struct claimer c[NCLAIMERS];
+    pthread_t th[NCLAIMERS];
+    memset(c, 0, sizeof c);
+    for (int k = 0; k < NCLAIMERS; k++) {
+        assert_int_equal(srv_jobstore_open(&c[k].s, f->db, migrations(), NULL), SRV_OK);
+        assert_int_equal(pthread_create(&th[k], NULL, claim_loop, &c[k]), 0);
+    }
+    int seen[NJOBS] = {0}, total = 0;
+    for (int k = 0; k < NCLAIMERS; k++) {
+        pthread_join(th[k], NULL);
+        assert_int_equal(c[k].errors, 0);
+        for (int i = 0; i < c[k].n; i++)
+            seen[c[k].got[i]]++;
+        total += c[k].n;
+        srv_jobstore_close(c[k].s);
+    }
+    assert_int_equal(total, NJOBS);
+    for (int i = 0; i < NJOBS; i++)
+        assert_int_equal(seen[i], 1);
+    int64_t counts[SRV_JOB_NSTATES];
+    assert_int_equal(srv_jobstore_counts(f->s, counts, NULL), SRV_OK);
+    assert_int_equal(counts[SRV_JOB_RUNNING], NJOBS);
+}
+
+struct opener {
+    pthread_barrier_t *go;
+    struct srv_jobstore *s;
+    enum srv_status rc;
+};
+
+static void *open_one(void *arg)
+{
+    struct opener *o = arg;
+    pthread_barrier_wait(o->go);
+    o->rc = srv_jobstore_open(&o->s, pg_url, migrations(), NULL);
+    return NULL;
+}
+
+/* Four first opens at the same moment on an empty database: all succeed,
+ * every migration applied exactly once in total (the advisory lock). */
+static void test_concurrent_migrations(void **state)
+{
+    (void)state;
+    assert_non_null(pg_url);
+    pg_exec("SET client_min_messages = warning; DROP SCHEMA public CASCADE; CREATE SCHEMA public");
+    pthread_barrier_t go;
+    pthread_barrier_init(&go, NULL, NCLAIMERS);
+    struct opener o[NCLAIMERS];
+    pthread_t th[NCLAIMERS];
+    for (int k = 0; k < NCLAIMERS; k++) {
+        o[k] = (struct opener){&go, NULL, SRV_EDB};
+        assert_int_equal(pthread_create(&th[k], NULL, open_one, &o[k]), 0);
+    }
+    int applied = 0;
+    for (int k = 0; k < NCLAIMERS; k++) {
+        pthread_join(th[k], NULL);
+        assert_int_equal(o[k].rc, SRV_OK);
+        assert_int_equal(srv_jobstore_version(o[k].s), 2);
+        applied += srv_jobstore_migrations_applied(o[k].s);
+        srv_jobstore_close(o[k].s);
+    }
+    pthread_barrier_destroy(&go);
+    assert_int_equal(applied, 2);
+    assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), 2);
+}
+
+/* Nodes register and are listed (PostgreSQL); SQLite lists only itself. */
+static void test_nodes(void **state)
+{
+    struct fx *f = *state;
+    struct srv_node_rec a = {.id = "node-a", .host = "h1", .pid = 10, .listen = "l:1",
+                             .started_ms = 100, .last_seen_ms = 100};
+    struct srv_node_rec b = a;
+    strcpy(b.id, "node-b");
+    b.started_ms = b.last_seen_ms = 200;
+    assert_int_equal(srv_jobstore_node_register(f->s, &a, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_node_register(f->s, &b, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_node_seen(f->s, "node-b", 300, 2, NULL), SRV_OK);
+    struct srv_node_rec *l = NULL;
+    size_t n = 0;
+    assert_int_equal(srv_jobstore_node_list(f->s, &l, &n, NULL), SRV_OK);
+    if (pg_url) {
+        assert_int_equal(n, 2);
+        assert_string_equal(l[0].id, "node-a");
+        assert_string_equal(l[1].id, "node-b");
+        assert_int_equal(l[1].last_seen_ms, 300);
+        assert_int_equal(l[1].running, 2);
+        assert_int_equal(srv_jobstore_node_seen(f->s, "nope", 300, 0, NULL),
+                         SRV_ENOTFOUND);
+    } else {
+        assert_int_equal(n, 1);
+        assert_string_equal(l[0].id, "node-b");
+        assert_int_equal(l[0].last_seen_ms, 300);
+    }
+    free(l);
+    /* The admin flag of tokens. */
+    bool admin = true;
+    assert_int_equal(srv_jobstore_token_admin(f->s, f->t1, &admin, NULL), SRV_OK);
+    assert_false(admin);
+    assert_int_equal(srv_jobstore_token_set_admin(f->s, f->t1, true, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_token_admin(f->s, f->t1, &admin, NULL), SRV_OK);
+    assert_true(admin);
+    assert_int_equal(srv_jobstore_token_admin(f->s, f->t2, &admin, NULL), SRV_OK);
+    assert_false(admin);
+    assert_int_equal(srv_jobstore_token_set_admin(f->s, 9999, true, NULL), SRV_ENOTFOUND);
+}
+
+#define COMMON_TESTS                                                                     \
+    cmocka_unit_test_setup_teardown(test_migrations, setup, teardown),                   \
+        cmocka_unit_test_setup_teardown(test_tokens, setup, teardown),                   \
+        cmocka_unit_test_setup_teardown(test_volumes_tenants_paging, setup, teardown),   \
+        cmocka_unit_test_setup_teardown(test_idempotency, setup, teardown),              \
+        cmocka_unit_test_setup_teardown(test_claim_order_and_lease, setup, teardown),    \
+        cmocka_unit_test_setup_teardown(test_attempt_guard, setup, teardown),            \
+        cmocka_unit_test_setup_teardown(test_reclaim_bounded, setup, teardown),          \
+        cmocka_unit_test_setup_teardown(test_cancel_and_delete, setup, teardown),        \
+        cmocka_unit_test_setup_teardown(test_release, setup, teardown),                  \
+        cmocka_unit_test_setup_teardown(test_nodes, setup, teardown)
+
 int main(void)
 {
-    const struct CMUnitTest tests[] = {
-        cmocka_unit_test_setup_teardown(test_migrations, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_tokens, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_volumes_tenants_paging, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_idempotency, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_claim_order_and_lease, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_attempt_guard, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_reclaim_bounded, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_cancel_and_delete, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_release, setup, teardown),
+    const struct CMUnitTest sqlite_tests[] = {COMMON_TESTS};
+    const struct CMUnitTest pg_tests[] = {
+        COMMON_TESTS,
+        cmocka_unit_test_setup_teardown(test_concurrent_claims, setup, teardown),
+        cmocka_unit_test(test_concurrent_migrations),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    int rc = cmocka_run_group_tests_name("jobstore_sqlite", sqlite_tests, NULL, NULL);
+    const char *tool = getenv("VOXTET_PGTMP");
+    char cmd[600], url[300] = "", dir[64] = "/tmp/vt-jobstore-pg-XXXXXX";
+    if (!tool)
+        tool = "tests/pg/pgtmp.sh";
+    snprintf(cmd, sizeof cmd, "sh %s available", tool);
+    if (system(cmd) != 0) {
+        printf("SKIP jobstore_postgresql: the PostgreSQL 15 server binaries "
+               "(/usr/lib/postgresql/15/bin) are not installed; deploy/deps.sh "
+               "installs postgresql-15\n");
+        return rc;
+    }
+    if (!mkdtemp(dir))
+        return 1;
+    snprintf(cmd, sizeof cmd, "sh %s start %s/pg", tool, dir);
+    FILE *p = popen(cmd, "r");
+    bool started = p && fgets(url, sizeof url, p) && strncmp(url, "postgresql://", 13) == 0;
+    if (p)
+        pclose(p);
+    url[strcspn(url, "\n")] = '\0';
+    if (!started) {
+        fprintf(stderr, "jobstore_postgresql: could not start a PostgreSQL server\n");
+        rc = 1;
+    } else {
+        pg_url = url;
+        rc |= cmocka_run_group_tests_name("jobstore_postgresql", pg_tests, NULL, NULL);
+    }
+    snprintf(cmd, sizeof cmd, "sh %s stop %s/pg; rm -rf %s", tool, dir, dir);
+    if (system(cmd) != 0)
+        rc = 1;
+    return rc;
 }
