@@ -28,7 +28,7 @@ enum MHD_Result api_health_metrics(struct api_req *r)
 {
     int64_t counts[SRV_JOB_NSTATES];
     struct srv_error err;
-    char head[2048];
+    char head[8192];
     size_t n = 0;
     if (srv_jobstore_counts(r->deps->store, counts, &err) != SRV_OK)
         return api_problem_srv(r, SRV_EDB, &err, "metrics");
@@ -49,6 +49,29 @@ enum MHD_Result api_health_metrics(struct api_req *r)
                           (long long)counts[SRV_JOB_QUEUED],
                           srv_workers_running(r->deps->workers),
                           atomic_load(&r->deps->draining) ? 1 : 0);
+    /* The cluster as the store sees it: every registered node, and whether
+     * its heartbeat is recent (three leases). */
+    struct srv_node_rec *nodes = NULL;
+    size_t nn = 0;
+    if (srv_jobstore_node_list(r->deps->store, &nodes, &nn, &err) != SRV_OK)
+        return api_problem_srv(r, SRV_EDB, &err, "metrics");
+    int64_t now = srv_now_ms(), alive = 0;
+    for (size_t i = 0; i < nn; i++)
+        alive += now - nodes[i].last_seen_ms <= 3 * (int64_t)r->deps->cfg->lease_s * 1000;
+    n += (size_t)snprintf(head + n, sizeof head - n,
+                          "# HELP voxtet_nodes_alive Nodes with a recent heartbeat.\n"
+                          "# TYPE voxtet_nodes_alive gauge\nvoxtet_nodes_alive %lld\n"
+                          "# HELP voxtet_node_running Jobs running per node (last "
+                          "heartbeat).\n# TYPE voxtet_node_running gauge\n",
+                          (long long)alive);
+    for (size_t i = 0; i < nn && n < sizeof head - 400; i++)
+        n += (size_t)snprintf(head + n, sizeof head - n,
+                              "voxtet_node_running{node=\"%s\",host=\"%.64s\",self=\"%d\"} "
+                              "%d\n",
+                              nodes[i].id, nodes[i].host,
+                              r->deps->node_id && strcmp(nodes[i].id, r->deps->node_id) == 0,
+                              nodes[i].running);
+    free(nodes);
     char *text = srv_metrics_render(r->deps->metrics, head);
     if (!text)
         return api_problem(r, 500, NULL, "out of memory");

@@ -23,6 +23,7 @@ struct problem {
 static const struct problem by_status[] = {
     {400, "bad-request", "Bad request"},
     {401, "unauthorized", "Missing or invalid bearer token"},
+    {403, "forbidden", "Forbidden"},
     {404, "not-found", "Not found"},
     {405, "method-not-allowed", "Method not allowed"},
     {409, "conflict", "Conflict with the current state"},

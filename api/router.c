@@ -56,6 +56,7 @@ static const struct api_route routes[] = {
     {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true},
     {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true},
     {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true},
+    {"GET", "/v1/nodes", api_nodes_list, API_BODY_NONE, true},
 };
 #define NROUTES (sizeof routes / sizeof routes[0])
 

@@ -30,6 +30,10 @@ struct opt {
 static const struct opt opts[] = {
     O("--listen", "VOXTET_LISTEN", OPT_STR, listen, 0, 0, "HOST:PORT to bind (IPv4)"),
     O("--data-dir", "VOXTET_DATA_DIR", OPT_STR, data_dir, 0, 0, "data directory"),
+    O("--store", "VOXTET_STORE", OPT_STR, store, 0, 0,
+      "job store: sqlite or postgresql://USER@HOST:PORT/DB"),
+    O("--node-id", "VOXTET_NODE_ID", OPT_STR, node_id, 0, 0,
+      "this node's id in a shared store (default: a fresh UUID)"),
     O("--workers", "VOXTET_WORKERS", OPT_INT, workers, 1, 256, "worker threads"),
     O("--max-upload-mb", "VOXTET_MAX_UPLOAD_MB", OPT_I64, max_upload_mb, 1, 1 << 20,
       "largest upload, MiB"),
@@ -62,6 +66,7 @@ void srv_config_default(struct srv_config *c)
     memset(c, 0, sizeof *c);
     strcpy(c->listen, "127.0.0.1:8080");
     strcpy(c->data_dir, "./var");
+    strcpy(c->store, "sqlite");
     long n = sysconf(_SC_NPROCESSORS_ONLN);
     c->workers = n > 0 && n <= 256 ? (int)n : 1;
     c->max_upload_mb = 512;
@@ -144,13 +149,19 @@ enum srv_status srv_config_load(struct srv_config *c, int argc, char **argv, int
     }
     if ((c->tls_cert[0] != 0) != (c->tls_key[0] != 0))
         return srv_error_set(err, SRV_EUSAGE, "--tls-cert and --tls-key go together");
+    if (strcmp(c->store, "sqlite") != 0 && strncmp(c->store, "postgresql://", 13) != 0 &&
+        strncmp(c->store, "postgres://", 11) != 0)
+        return srv_error_set(err, SRV_EUSAGE,
+                             "--store: 'sqlite' or a postgresql:// URL, not '%.200s'",
+                             c->store);
     return parse_listen(c, err);
 }
 
 void srv_config_usage(FILE *f)
 {
     fprintf(f, "usage: voxtetd [OPTIONS]\n"
-               "       voxtetd token create --name NAME [--data-dir DIR]\n\noptions "
+               "       voxtetd token create --name NAME [--admin] [--data-dir DIR] "
+               "[--store S]\n\noptions "
                "(each also as an environment variable):\n");
     for (size_t i = 0; i < sizeof opts / sizeof opts[0]; i++)
         fprintf(f, "  %-20s %-26s %s\n", opts[i].flag, opts[i].env, opts[i].doc);

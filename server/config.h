@@ -4,6 +4,9 @@
  *   flag                  env                      default
  *   --listen HOST:PORT    VOXTET_LISTEN            127.0.0.1:8080
  *   --data-dir DIR        VOXTET_DATA_DIR          ./var
+ *   --store S             VOXTET_STORE             sqlite (DIR/voxtetd.db), or
+ *                                                  postgresql://USER@HOST:PORT/DB
+ *   --node-id ID          VOXTET_NODE_ID           a fresh UUID per start
  *   --workers N           VOXTET_WORKERS           number of cores
  *   --max-upload-mb M     VOXTET_MAX_UPLOAD_MB     512
  *   --max-voxels V        VOXTET_MAX_VOXELS        134217728 (512^3)
@@ -35,6 +38,8 @@ struct srv_config {
     char listen_host[64];
     int listen_port;
     char data_dir[1024];
+    char store[1024];  /* "sqlite" or a PostgreSQL URL */
+    char node_id[64];  /* empty: generated at start */
     int workers;
     int64_t max_upload_mb;
     int64_t max_voxels;

@@ -1,7 +1,11 @@
 /* voxtetd: the job server.
  *
  * Wires the pieces together and owns their lifetimes: configuration, log,
- * data directory (exclusive lock), job store, metrics, worker pool, HTTP.
+ * data directory, job store, metrics, worker pool, HTTP.  With the SQLite
+ * store the daemon holds the data directory's exclusive lock (one daemon
+ * per directory); with --store postgresql://... any number of nodes share
+ * the database and the data directory, each under its own node id,
+ * registered in the store.
  * Signals are blocked in every thread and taken synchronously here with
  * sigwait(), so no handler runs in async-signal context.  On SIGTERM or
  * SIGINT: /readyz turns 503, the listening socket is closed, workers get
@@ -16,6 +20,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
+#include <uuid/uuid.h>
 
 #include "api.h"
 #include "config.h"
@@ -32,17 +38,23 @@ static int fail_msg(const char *what, const struct srv_error *err)
     return 1;
 }
 
-/* Opens the store of cfg without taking the daemon's lock: SQLite's own
- * locking serialises this short write with a running daemon. */
+/* Opens the data directory and the store of cfg.  lock: take the data
+ * directory's exclusive lock, which only a SQLite store needs (the token
+ * command does not: SQLite's own locking serialises its short write with a
+ * running daemon). */
 static int open_store(struct srv_config *cfg, struct srv_files **files,
                       struct srv_jobstore **store, bool lock)
 {
     struct srv_error err;
     srv_error_clear(&err);
     char db[1200];
-    if (srv_files_open(files, cfg->data_dir, lock, &err) != SRV_OK)
+    bool shared = srv_jobstore_is_url(cfg->store);
+    if (srv_files_open(files, cfg->data_dir, lock && !shared, &err) != SRV_OK)
         return fail_msg("data directory", &err);
-    srv_files_db_path(*files, db, sizeof db);
+    if (shared)
+        snprintf(db, sizeof db, "%s", cfg->store);
+    else
+        srv_files_db_path(*files, db, sizeof db);
     if (srv_config_find_migrations(cfg, &err) != SRV_OK ||
         srv_jobstore_open(store, db, cfg->migrations_dir, &err) != SRV_OK) {
         srv_files_close(*files);
@@ -55,11 +67,15 @@ static int open_store(struct srv_config *cfg, struct srv_files **files,
 static int cmd_token(int argc, char **argv)
 {
     const char *name = NULL;
+    bool admin = false;
     struct srv_config cfg;
     srv_config_default(&cfg);
     const char *dd = getenv("VOXTET_DATA_DIR");
     if (dd && *dd)
         snprintf(cfg.data_dir, sizeof cfg.data_dir, "%s", dd);
+    const char *sv = getenv("VOXTET_STORE");
+    if (sv && *sv)
+        snprintf(cfg.store, sizeof cfg.store, "%s", sv);
     if (argc < 3 || strcmp(argv[2], "create") != 0)
         goto usage;
     for (int i = 3; i < argc; i++) {
@@ -67,6 +83,10 @@ static int cmd_token(int argc, char **argv)
             name = argv[++i];
         else if (strcmp(argv[i], "--data-dir") == 0 && i + 1 < argc)
             snprintf(cfg.data_dir, sizeof cfg.data_dir, "%s", argv[++i]);
+        else if (strcmp(argv[i], "--store") == 0 && i + 1 < argc)
+            snprintf(cfg.store, sizeof cfg.store, "%s", argv[++i]);
+        else if (strcmp(argv[i], "--admin") == 0)
+            admin = true;
         else if (strcmp(argv[i], "--migrations-dir") == 0 && i + 1 < argc)
             snprintf(cfg.migrations_dir, sizeof cfg.migrations_dir, "%s", argv[++i]);
         else
@@ -87,7 +107,8 @@ static int cmd_token(int argc, char **argv)
     if (rc == 0) {
         srv_token_hash(token, hash);
         if (srv_jobstore_token_add(store, name, hash, srv_now_ms(), &tenant, &err) !=
-            SRV_OK)
+                SRV_OK ||
+            (admin && srv_jobstore_token_set_admin(store, tenant, true, &err) != SRV_OK))
             rc = fail_msg("token", &err);
     }
     if (rc == 0)
@@ -96,7 +117,8 @@ static int cmd_token(int argc, char **argv)
     srv_files_close(files);
     return rc;
 usage:
-    fprintf(stderr, "usage: voxtetd token create --name NAME [--data-dir DIR]\n");
+    fprintf(stderr, "usage: voxtetd token create --name NAME [--admin] [--data-dir DIR] "
+                    "[--store S]\n");
     return 2;
 }
 
@@ -109,7 +131,28 @@ struct daemon {
     struct srv_workers *workers;
     struct api_server *http;
     struct api_deps deps;
+    struct srv_node_rec node;
 };
+
+/* This process's node record: --node-id or a fresh UUID, the host name,
+ * the listen address. */
+static void node_init(struct daemon *d)
+{
+    struct srv_node_rec *n = &d->node;
+    memset(n, 0, sizeof *n);
+    if (d->cfg.node_id[0]) {
+        snprintf(n->id, sizeof n->id, "%s", d->cfg.node_id);
+    } else {
+        uuid_t u;
+        uuid_generate_random(u);
+        uuid_unparse_lower(u, n->id);
+    }
+    if (gethostname(n->host, sizeof n->host - 1) != 0)
+        strcpy(n->host, "unknown");
+    n->pid = (int)getpid();
+    snprintf(n->listen, sizeof n->listen, "%s", d->cfg.listen);
+    n->started_ms = n->last_seen_ms = srv_now_ms();
+}
 
 static void daemon_free(struct daemon *d)
 {
@@ -127,14 +170,21 @@ static int daemon_start(struct daemon *d)
     srv_error_clear(&err);
     if (open_store(&d->cfg, &d->files, &d->store, true) != 0)
         return 1;
-    srv_files_clean_tmp(d->files);
+    bool shared = srv_jobstore_shared(d->store);
+    /* Other nodes' uploads and outputs in flight live in a shared tmp/. */
+    if (!shared)
+        srv_files_clean_tmp(d->files);
     if (srv_metrics_create(&d->metrics) != SRV_OK)
         return 1;
-    /* We hold the data-directory lock, so no other process runs any job:
-     * every job still marked running was abandoned by a crash. */
+    node_init(d);
+    if (srv_jobstore_node_register(d->store, &d->node, &err) != SRV_OK)
+        return fail_msg("node registration", &err);
+    /* Alone on the data directory (its lock), no other process runs any
+     * job: every job still marked running was abandoned by a crash.  On a
+     * shared store only expired leases are anyone's to take. */
     int rq = 0, fl = 0;
-    if (srv_jobstore_reclaim(d->store, srv_now_ms(), true, d->cfg.max_attempts, &rq, &fl,
-                             &err) != SRV_OK)
+    if (srv_jobstore_reclaim(d->store, srv_now_ms(), !shared, d->cfg.max_attempts, &rq,
+                             &fl, &err) != SRV_OK)
         return fail_msg("reclaim", &err);
     srv_metrics_reclaims(d->metrics, rq + fl);
     if (rq + fl)
@@ -148,6 +198,7 @@ static int daemon_start(struct daemon *d)
                                   .lease_ms = (int64_t)d->cfg.lease_s * 1000,
                                   .max_attempts = d->cfg.max_attempts,
                                   .max_voxels = d->cfg.max_voxels,
+                                  .node_id = d->node.id,
                                   .progress_interval_ms = 100};
     if (srv_workers_start(&d->workers, &wo, &err) != SRV_OK)
         return fail_msg("workers", &err);
@@ -156,15 +207,19 @@ static int daemon_start(struct daemon *d)
                                 .files = d->files,
                                 .workers = d->workers,
                                 .metrics = d->metrics,
-                                .log = d->log};
+                                .log = d->log,
+                                .node_id = d->node.id};
     atomic_init(&d->deps.draining, 0);
     if (api_server_start(&d->http, &d->deps, &err) != SRV_OK)
         return fail_msg("http", &err);
     srv_log_event(d->log, SRV_LOG_INFO, NULL, "listening",
-                  json_pack("{ss ss si si ss}", "listen", d->cfg.listen, "scheme",
+                  json_pack("{ss ss si si si ss ss ss}", "listen", d->cfg.listen, "scheme",
                             d->cfg.tls_cert[0] ? "https" : "http", "workers",
                             d->cfg.workers, "schema_version",
-                            srv_jobstore_version(d->store), "data_dir", d->cfg.data_dir));
+                            srv_jobstore_version(d->store), "migrations_applied",
+                            srv_jobstore_migrations_applied(d->store), "data_dir",
+                            d->cfg.data_dir, "store", srv_jobstore_backend(d->store),
+                            "node", d->node.id));
     return 0;
 }
 

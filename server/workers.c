@@ -34,6 +34,7 @@ struct slot {
     bool active;
     char job_id[37];
     int attempt;
+    _Atomic int64_t lease_until_ms; /* as last renewed in the store */
     atomic_int cancel;
     atomic_int reason;
 };
@@ -46,8 +47,9 @@ struct srv_workers {
     pthread_cond_t hb_wake; /* heartbeat: stopping */
     bool stopping, joined;
     int nthreads_started;
-    bool hb_started;
-    pthread_t hb_thread;
+    bool hb_started, listen_started;
+    pthread_t hb_thread, listen_thread;
+    bool store_down; /* the last claim failed: logged once, until one succeeds */
     struct slot *slots;
 };
 
@@ -284,6 +286,19 @@ static void finish(struct slot *s, const struct srv_job_rec *j, enum srv_job_sta
     struct srv_error err;
     enum srv_status st = srv_jobstore_finish(w->o.store, j->id, j->attempts, state, error,
                                              srv_now_ms(), &err);
+    /* The database is unreachable: the outputs are on disk under their final
+     * names, so keep trying to commit them for as long as the lease (kept
+     * alive by the heartbeat whenever the database answers) says the job is
+     * ours.  Past it, another node may run the job again; its outputs then
+     * replace these, file by file, and only its commit is visible. */
+    if (st == SRV_EDB)
+        srv_logf(w->o.log, SRV_LOG_WARN, j->id, "job_finish_retrying", "%s", err.msg);
+    while (st == SRV_EDB && srv_now_ms() < atomic_load(&s->lease_until_ms)) {
+        struct timespec ts = {0, 200 * 1000000};
+        nanosleep(&ts, NULL);
+        st = srv_jobstore_finish(w->o.store, j->id, j->attempts, state, error, srv_now_ms(),
+                                 &err);
+    }
     if (st == SRV_OK) {
         srv_metrics_job_duration(w->o.metrics, srv_job_state_name(state), mono_s() - t0);
         json_t *f = json_pack("{ss si sf}", "status", srv_job_state_name(state),
@@ -439,20 +454,32 @@ static void *worker_main(void *arg)
         /* Claim and publish under the pool mutex, so drain never misses a job
          * that was claimed just as it set `stopping`. */
         pthread_mutex_lock(&w->mu);
-        if (!w->stopping && srv_jobstore_claim(w->o.store, srv_now_ms(), w->o.lease_ms,
-                                               &j, &found, &err) != SRV_OK) {
-            srv_logf(w->o.log, SRV_LOG_ERROR, NULL, "claim_failed", "%s", err.msg);
+        enum srv_status cst = SRV_OK;
+        if (!w->stopping && (cst = srv_jobstore_claim(w->o.store, srv_now_ms(),
+                                                      w->o.lease_ms, &j, &found, &err)) !=
+                                SRV_OK) {
+            /* The store is unreachable: no claims until it answers again. */
+            if (!w->store_down)
+                srv_logf(w->o.log, SRV_LOG_ERROR, NULL, "claim_failed", "%s", err.msg);
+            w->store_down = true;
             found = false;
+        } else if (!w->stopping && w->store_down) {
+            srv_logf(w->o.log, SRV_LOG_INFO, NULL, "claim_resumed",
+                     "the job store answers again");
+            w->store_down = false;
         }
         if (found) {
             s->active = true;
             snprintf(s->job_id, sizeof s->job_id, "%s", j.id);
             s->attempt = j.attempts;
+            atomic_store(&s->lease_until_ms, j.lease_until_ms);
             atomic_store(&s->cancel, 0);
             atomic_store(&s->reason, STOP_NONE);
         } else if (!w->stopping) {
+            /* Woken by the API of this process or by the store's listener
+             * (another node queued a job); the timeout is the fallback. */
             struct timespec ts;
-            abs_deadline(&ts, 500);
+            abs_deadline(&ts, cst == SRV_OK ? 500 : 1000);
             pthread_cond_timedwait(&w->wake, &w->mu, &ts);
         }
         pthread_mutex_unlock(&w->mu);
@@ -487,9 +514,11 @@ static void *heartbeat_main(void *arg)
                 continue;
             bool cancel = false;
             struct srv_error err;
-            enum srv_status st =
-                srv_jobstore_heartbeat(w->o.store, s->job_id, s->attempt,
-                                       srv_now_ms() + w->o.lease_ms, &cancel, &err);
+            int64_t until = srv_now_ms() + w->o.lease_ms;
+            enum srv_status st = srv_jobstore_heartbeat(w->o.store, s->job_id, s->attempt,
+                                                        until, &cancel, &err);
+            if (st == SRV_OK)
+                atomic_store(&s->lease_until_ms, until);
             if (st == SRV_ESTALE) {
                 atomic_store(&s->reason, STOP_LOST);
                 atomic_store(&s->cancel, 1);
@@ -499,6 +528,13 @@ static void *heartbeat_main(void *arg)
             }
         }
         int64_t now = srv_now_ms();
+        if (w->o.node_id) {
+            int running = 0;
+            for (int i = 0; i < w->o.nworkers; i++)
+                running += w->slots[i].active;
+            (void)srv_jobstore_node_seen(w->o.store, w->o.node_id, now, running, NULL);
+        }
+        /* Any live node takes back the jobs of a node that died. */
         if (now - last_reclaim >= w->o.lease_ms) {
             int rq = 0, fl = 0;
             if (srv_jobstore_reclaim(w->o.store, now, false, w->o.max_attempts, &rq, &fl,
@@ -513,6 +549,30 @@ static void *heartbeat_main(void *arg)
         }
     }
     pthread_mutex_unlock(&w->mu);
+    return NULL;
+}
+
+/* On a shared store: waits for the store's notifications (a job queued or
+ * handed back on any node) and wakes an idle worker at once. */
+static void *listen_main(void *arg)
+{
+    struct srv_workers *w = arg;
+    for (;;) {
+        pthread_mutex_lock(&w->mu);
+        bool stop = w->stopping;
+        pthread_mutex_unlock(&w->mu);
+        if (stop)
+            break;
+        int r = srv_jobstore_wait(w->o.store, 200);
+        if (r > 0) {
+            pthread_mutex_lock(&w->mu);
+            pthread_cond_broadcast(&w->wake);
+            pthread_mutex_unlock(&w->mu);
+        } else if (r < 0) {
+            struct timespec ts = {0, 200 * 1000000};
+            nanosleep(&ts, NULL);
+        }
+    }
     return NULL;
 }
 
@@ -540,6 +600,7 @@ enum srv_status srv_workers_start(struct srv_workers **out,
         w->slots[i].w = w;
         atomic_init(&w->slots[i].cancel, 0);
         atomic_init(&w->slots[i].reason, STOP_NONE);
+        atomic_init(&w->slots[i].lease_until_ms, 0);
     }
     for (int i = 0; i < w->o.nworkers; i++) {
         if (pthread_create(&w->slots[i].thread, NULL, worker_main, &w->slots[i]) != 0) {
@@ -553,6 +614,13 @@ enum srv_status srv_workers_start(struct srv_workers **out,
         return srv_error_set(err, SRV_ENOMEM, "cannot start the heartbeat thread");
     }
     w->hb_started = true;
+    if (srv_jobstore_shared(w->o.store)) {
+        if (pthread_create(&w->listen_thread, NULL, listen_main, w) != 0) {
+            srv_workers_destroy(w);
+            return srv_error_set(err, SRV_ENOMEM, "cannot start the listener thread");
+        }
+        w->listen_started = true;
+    }
     *out = w;
     return SRV_OK;
 }
@@ -628,6 +696,9 @@ void srv_workers_drain(struct srv_workers *w, int64_t grace_ms)
     pthread_mutex_unlock(&w->mu);
     for (int i = 0; i < w->nthreads_started; i++)
         pthread_join(w->slots[i].thread, NULL);
+    if (w->listen_started)
+        pthread_join(w->listen_thread, NULL);
+    w->listen_started = false;
     pthread_mutex_lock(&w->mu);
     w->joined = true;
     pthread_cond_broadcast(&w->hb_wake);

@@ -41,6 +41,7 @@ struct srv_workers_opts {
     int max_attempts;             /* for the periodic reclaim of expired leases */
     int64_t max_voxels;           /* passed to the volume reader (0: no limit) */
     int64_t progress_interval_ms; /* minimum spacing of stored progress rows */
+    const char *node_id;          /* renewed in the store's node registry; may be NULL */
 };
 
 struct srv_workers;
