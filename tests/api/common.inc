@@ -15,7 +15,7 @@ export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0}
 cleanup() {
     [ -n "$DPID" ] && kill -9 "$DPID" 2>/dev/null
     [ -n "$EXTRA_PIDS" ] && kill -9 $EXTRA_PIDS 2>/dev/null
-    rm -rf "$TMP"
+    [ -n "$KEEP_TMP" ] || rm -rf "$TMP"
 }
 trap cleanup EXIT
 trap 'exit 1' INT TERM

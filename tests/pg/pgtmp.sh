@@ -4,6 +4,7 @@
 #                        the database "voxtet"; prints its postgresql:// URL
 #   pgtmp.sh stop DIR    stops it (fast shutdown) and removes its files
 #   pgtmp.sh restart DIR stops and starts it again on the same port
+#   pgtmp.sh down DIR / up DIR   the two halves of restart
 #   pgtmp.sh available   exit 0 when the server binaries are installed
 # The server runs as an unprivileged user: initdb refuses root, so as root
 # it runs as `nobody`, in a directory of its own under /tmp (DIR, often
@@ -49,16 +50,17 @@ stop)
         >/dev/null 2>&1 || true
     rm -rf "$home" "$dir/home"
     ;;
-restart)
+restart | down | up)
     dir=$(cat "$dir/home")
     port=$(cat "$dir/port")
-    as_user "$PGBIN/pg_ctl" -D "$dir/data" -m fast -w stop >/dev/null
+    [ "$cmd" = up ] || as_user "$PGBIN/pg_ctl" -D "$dir/data" -m fast -w stop >/dev/null
+    [ "$cmd" = down ] && exit 0
     as_user "$PGBIN/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 60 \
         -o "-h 127.0.0.1 -p $port -k $dir -c fsync=off -c max_connections=200" \
         start >/dev/null
     ;;
 *)
-    echo "usage: pgtmp.sh start|stop|restart DIR | available" >&2
+    echo "usage: pgtmp.sh start|stop|restart|down|up DIR | available" >&2
     exit 2
     ;;
 esac
