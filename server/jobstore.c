@@ -122,7 +122,13 @@ struct tx {
 
 typedef enum srv_status (*tx_body)(struct tx *t, void *ctx, struct srv_error *err);
 
-enum tx_mode { TX_READ, TX_WRITE };
+/* TX_LAZY: a write whose loss in a database crash is harmless, committed
+ * without waiting for the disk (a heartbeat: the lease is then shorter; a
+ * progress row: the next one replaces it).  Claims, finishes and every
+ * client-visible write are TX_WRITE. */
+/* TX_ONE: a durable write of exactly one statement (autocommit where the
+ * backend allows it). */
+enum tx_mode { TX_READ, TX_WRITE, TX_LAZY, TX_ONE };
 
 static enum srv_status in_tx(struct srv_jobstore *s, enum tx_mode mode, tx_body body,
                              void *ctx, struct srv_error *err)
@@ -134,17 +140,20 @@ static enum srv_status in_tx(struct srv_jobstore *s, enum tx_mode mode, tx_body 
         if (rc != SRV_OK)
             return rc;
         struct tx t = {s, s->conn[slot], false};
-        if (mode == TX_WRITE && (rc = be->begin(t.c, true, err)) == SRV_OK)
+        bool write = mode != TX_READ && !(mode == TX_ONE && be->autocommit_single);
+        if (write && (rc = be->begin(t.c, true, mode != TX_LAZY, err)) == SRV_OK)
             t.sent = true;
+        if (!write && mode != TX_READ)
+            t.sent = true; /* the statement itself may have reached the database */
         if (rc == SRV_OK)
             rc = body(&t, ctx, err);
-        if (rc == SRV_OK && mode == TX_WRITE)
+        if (rc == SRV_OK && write)
             rc = be->commit(t.c, err);
-        if (rc != SRV_OK && mode == TX_WRITE)
+        if (rc != SRV_OK && write)
             be->rollback(t.c);
         /* A dead connection is safe to retry only if no write can have
          * reached the database: reads always, writes when BEGIN failed. */
-        bool lost = rc == SRV_EDB && be->broken(t.c) && (mode == TX_READ || !t.sent);
+        bool lost = rc == SRV_EDB && be->broken(t.c) && !t.sent;
         bool again = attempt < TX_TRIES && rc == SRV_EDB && (lost || be->retryable(t.c));
         pool_put(s, slot);
         if (!again)
@@ -403,7 +412,7 @@ static enum srv_status ping_body(struct tx *t, void *ctx, struct srv_error *err)
 {
     (void)ctx;
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc = q_first(t, SRV_SQL_PING, NULL, 0, &q, &found, err);
     if (rc == SRV_OK && !found)
         rc = srv_error_set(err, SRV_EDB, "ping returned no row");
@@ -447,7 +456,7 @@ static enum srv_status token_add_body(struct tx *t, void *p, struct srv_error *e
 {
     struct tok_ctx *c = p;
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc = q_first(t, SRV_SQL_TOKEN_ADD, ARGS(T(c->name), T(c->hash), I(c->now)),
                                  &q, &found, err);
     if (rc != SRV_OK)
@@ -474,7 +483,7 @@ static enum srv_status token_find_body(struct tx *t, void *p, struct srv_error *
 {
     struct tok_ctx *c = p;
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc = q_first(t, SRV_SQL_TOKEN_FIND, ARGS(T(c->hash)), &q, &found, err);
     if (rc != SRV_OK)
         return rc;
@@ -499,7 +508,7 @@ static enum srv_status token_count_body(struct tx *t, void *p, struct srv_error 
 {
     struct tok_ctx *c = p;
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc = q_first(t, SRV_SQL_TOKEN_COUNT, ARGS(T(c->name)), &q, &found, err);
     if (rc == SRV_OK && !found)
         rc = srv_error_set(err, SRV_EDB, "token count returned no row");
@@ -524,7 +533,7 @@ static enum srv_status token_admin_get_body(struct tx *t, void *p, struct srv_er
 {
     struct tok_ctx *c = p;
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc = q_first(t, SRV_SQL_TOKEN_ADMIN_GET, ARGS(I(c->id)), &q, &found, err);
     if (rc != SRV_OK)
         return rc;
@@ -613,7 +622,7 @@ static enum srv_status volume_get_body(struct tx *t, void *p, struct srv_error *
 {
     struct vol_ctx *c = p;
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc =
         q_first(t, SRV_SQL_VOL_GET, ARGS(T(c->id), I(c->tenant)), &q, &found, err);
     if (rc != SRV_OK)
@@ -674,7 +683,7 @@ static enum srv_status volume_delete_body(struct tx *t, void *p, struct srv_erro
 {
     struct vol_ctx *c = p;
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc =
         q_first(t, SRV_SQL_VOL_ACTIVE_JOBS, ARGS(T(c->id), I(c->tenant)), &q, &found, err);
     if (rc != SRV_OK)
@@ -762,7 +771,7 @@ static enum srv_status load_job(struct tx *t, int64_t tenant, const char *id,
                                 struct srv_job_rec *out, struct srv_error *err)
 {
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc = q_first(t, SRV_SQL_JOB_GET, ARGS(T(id), I(tenant)), &q, &found, err);
     if (rc != SRV_OK)
         return rc;
@@ -778,7 +787,7 @@ static enum srv_status job_state_of(struct tx *t, int64_t tenant, const char *id
                                     enum srv_job_state *state, struct srv_error *err)
 {
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc =
         q_first(t, SRV_SQL_JOB_STATE, ARGS(T(id), I(tenant)), &q, &found, err);
     if (rc != SRV_OK)
@@ -817,7 +826,7 @@ static enum srv_status job_create_body(struct tx *t, void *p, struct srv_error *
     struct job_ctx *c = p;
     const struct srv_job_new *n = c->n;
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc;
     srv_job_rec_cleanup(&c->one);
     c->existed = false;
@@ -1071,7 +1080,6 @@ static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct job_ctx *c = p;
     struct srv_dbq *q;
-    char id[37];
     srv_job_rec_cleanup(&c->one);
     c->found = false;
     /* One statement picks the oldest queued job no other transaction holds
@@ -1080,11 +1088,12 @@ static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
                                  &c->found, err);
     if (rc != SRV_OK || !c->found)
         return rc;
-    col_copy(t, q, 0, id, sizeof id);
+    rc = read_job(t, q, &c->one) == SRV_OK ? SRV_OK
+                                          : srv_error_set(err, SRV_ENOMEM, "out of memory");
     t->s->be->done(q);
-    if ((rc = q_exec(t, SRV_SQL_PROGRESS_DROP_OLD, ARGS(T(id)), NULL, err)) != SRV_OK)
-        return rc;
-    return load_job(t, -1, id, &c->one, err);
+    if (rc == SRV_OK && t->s->be->sql[SRV_SQL_PROGRESS_DROP_OLD])
+        rc = q_exec(t, SRV_SQL_PROGRESS_DROP_OLD, ARGS(T(c->one.id)), NULL, err);
+    return rc;
 }
 
 enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms,
@@ -1093,7 +1102,8 @@ enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms,
 {
     struct job_ctx c = {.now = now_ms, .lease = lease_ms};
     *found = false;
-    enum srv_status rc = in_tx(s, TX_WRITE, claim_body, &c, err);
+    enum tx_mode mode = s->be->sql[SRV_SQL_PROGRESS_DROP_OLD] ? TX_WRITE : TX_ONE;
+    enum srv_status rc = in_tx(s, mode, claim_body, &c, err);
     if (rc != SRV_OK) {
         srv_job_rec_cleanup(&c.one);
         return rc;
@@ -1113,7 +1123,7 @@ static enum srv_status heartbeat_body(struct tx *t, void *p, struct srv_error *e
 {
     struct job_ctx *c = p;
     struct srv_dbq *q;
-    bool found;
+    bool found = false;
     enum srv_status rc = q_first(t, SRV_SQL_HEARTBEAT,
                                  ARGS(I(c->lease_until), T(c->id), I(c->attempt)), &q,
                                  &found, err);
@@ -1131,7 +1141,7 @@ enum srv_status srv_jobstore_heartbeat(struct srv_jobstore *s, const char *id,
                                        struct srv_error *err)
 {
     struct job_ctx c = {.id = id, .attempt = attempt, .lease_until = lease_until_ms};
-    enum srv_status rc = in_tx(s, TX_WRITE, heartbeat_body, &c, err);
+    enum srv_status rc = in_tx(s, TX_LAZY, heartbeat_body, &c, err);
     if (rc == SRV_OK)
         *cancel = c.cancel;
     return rc;
@@ -1167,7 +1177,7 @@ enum srv_status srv_jobstore_progress_add(struct srv_jobstore *s, const char *id
                                           struct srv_error *err)
 {
     struct prog_ctx c = {id, attempt, p};
-    return in_tx(s, TX_WRITE, progress_add_body, &c, err);
+    return in_tx(s, TX_LAZY, progress_add_body, &c, err);
 }
 
 /* One guarded UPDATE: SRV_ESTALE when the attempt no longer matches. */
@@ -1202,7 +1212,7 @@ enum srv_status srv_jobstore_finish(struct srv_jobstore *s, const char *id, int 
         ARGS(T(srv_job_state_name(state)), T(error), I(now_ms),
              D(state == SRV_JOB_SUCCEEDED ? 1.0 : 0.0), T(id), I(attempt)),
         false};
-    return in_tx(s, TX_WRITE, guarded_body, &c, err);
+    return in_tx(s, TX_ONE, guarded_body, &c, err);
 }
 
 enum srv_status srv_jobstore_release(struct srv_jobstore *s, const char *id, int attempt,
@@ -1311,7 +1321,7 @@ enum srv_status srv_jobstore_node_seen(struct srv_jobstore *s, const char *id,
         return SRV_OK;
     }
     struct node_ctx c = {.id = id, .now = now_ms, .running = running};
-    return in_tx(s, TX_WRITE, node_seen_body, &c, err);
+    return in_tx(s, TX_LAZY, node_seen_body, &c, err);
 }
 
 static enum srv_status node_list_body(struct tx *t, void *p, struct srv_error *err)

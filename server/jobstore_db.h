@@ -46,8 +46,8 @@
     X(JOB_DELETE)          /* id, tenant */                                              \
     X(PROGRESS_LIST)       /* id -> stats */                                             \
     X(COUNTS)              /* -> state, count */                                         \
-    X(CLAIM)               /* lease_until, now -> id (one statement, fair order) */      \
-    X(PROGRESS_DROP_OLD)   /* id */                                                      \
+    X(CLAIM)               /* lease_until, now -> JOB_COLS (one statement, FIFO) */      \
+    X(PROGRESS_DROP_OLD)   /* id (NULL: CLAIM drops them itself) */                      \
     X(HEARTBEAT)           /* lease_until, id, attempt -> cancel_requested */            \
     X(PROGRESS_UPDATE)     /* progress, stage, nstages, iteration, phase, stats, id, a */ \
     X(PROGRESS_INSERT)     /* id, attempt, now, stats */                                 \
@@ -98,6 +98,10 @@ struct srv_db_backend {
     const char *name; /* "sqlite", "postgresql" */
     bool shared;      /* many processes share the store (no data-dir lock) */
     int pool_size;    /* connections worth opening per process */
+    /* A single statement is atomic and durable on its own (PostgreSQL
+     * autocommit): one-statement writes skip BEGIN/COMMIT, two round trips
+     * fewer.  SQLite keeps BEGIN IMMEDIATE for every write. */
+    bool autocommit_single;
     const char *const *sql; /* [SRV_SQL_N] */
 
     enum srv_status (*connect)(struct srv_db **out, const char *target,
@@ -117,8 +121,12 @@ struct srv_db_backend {
     enum srv_status (*apply)(struct srv_db *c, const char *sql, int version,
                              const char *name, struct srv_error *err);
 
-    /* write: take the write lock up front (SQLite BEGIN IMMEDIATE). */
-    enum srv_status (*begin)(struct srv_db *c, bool write, struct srv_error *err);
+    /* write: take the write lock up front (SQLite BEGIN IMMEDIATE).
+     * durable false: the commit may return before it is on disk (PostgreSQL
+     * synchronous_commit off; a crash loses at most the last few such
+     * commits, never corrupts); for writes whose loss is harmless. */
+    enum srv_status (*begin)(struct srv_db *c, bool write, bool durable,
+                             struct srv_error *err);
     enum srv_status (*commit)(struct srv_db *c, struct srv_error *err);
     void (*rollback)(struct srv_db *c);
     /* True when the last failure was a conflict with a concurrent

@@ -95,13 +95,16 @@ static const char *const sql[SRV_SQL_N] = {
         "SELECT p.stats FROM progress p JOIN jobs j ON j.id = p.job_id "
         "WHERE p.job_id = $1 AND p.attempt = j.attempts ORDER BY p.n",
     [SRV_SQL_COUNTS] = "SELECT state, count(*) FROM jobs GROUP BY state",
+    /* One statement: take the oldest queued row nobody holds, make it ours,
+     * drop the progress rows of earlier attempts, return it. */
     [SRV_SQL_CLAIM] =
-        "UPDATE jobs SET state = 'running', attempts = attempts + 1, "
+        "WITH c AS (UPDATE jobs SET state = 'running', attempts = attempts + 1, "
         "lease_until_ms = $1, started_ms = COALESCE(started_ms, $2), error = NULL "
         "WHERE seq = (SELECT seq FROM jobs WHERE state = 'queued' ORDER BY seq "
-        "LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING id",
-    [SRV_SQL_PROGRESS_DROP_OLD] = "DELETE FROM progress WHERE job_id = $1 AND attempt < "
-                                  "(SELECT attempts FROM jobs WHERE id = $1)",
+        "LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING *), "
+        "d AS (DELETE FROM progress p USING c WHERE p.job_id = c.id AND "
+        "p.attempt < c.attempts) SELECT " JOB_COLS " FROM c",
+    [SRV_SQL_PROGRESS_DROP_OLD] = NULL,
     [SRV_SQL_HEARTBEAT] = "UPDATE jobs SET lease_until_ms = $1 WHERE id = $2 AND "
                           "attempts = $3 AND state = 'running' RETURNING cancel_requested",
     [SRV_SQL_PROGRESS_UPDATE] =
@@ -262,10 +265,13 @@ static enum srv_status db_apply(struct srv_db *c, const char *text, int version,
     return st;
 }
 
-static enum srv_status db_begin(struct srv_db *c, bool write, struct srv_error *err)
+static enum srv_status db_begin(struct srv_db *c, bool write, bool durable,
+                                struct srv_error *err)
 {
     c->sqlstate[0] = '\0';
-    return exec(c, write ? "BEGIN" : "BEGIN READ ONLY", err);
+    if (!write)
+        return exec(c, "BEGIN READ ONLY", err);
+    return exec(c, durable ? "BEGIN" : "BEGIN; SET LOCAL synchronous_commit = off", err);
 }
 
 static enum srv_status db_commit(struct srv_db *c, struct srv_error *err)
@@ -420,6 +426,7 @@ const struct srv_db_backend srv_db_pg = {
     .name = "postgresql",
     .shared = true,
     .pool_size = 6,
+    .autocommit_single = true,
     .sql = sql,
     .connect = db_connect,
     .disconnect = db_disconnect,

@@ -83,7 +83,7 @@ static const char *const sql[SRV_SQL_N] = {
         "UPDATE jobs SET state = 'running', attempts = attempts + 1, "
         "lease_until_ms = ?1, started_ms = COALESCE(started_ms, ?2), error = NULL "
         "WHERE seq = (SELECT seq FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1) "
-        "RETURNING id",
+        "RETURNING " JOB_COLS,
     [SRV_SQL_PROGRESS_DROP_OLD] = "DELETE FROM progress WHERE job_id = ?1 AND attempt < "
                                   "(SELECT attempts FROM jobs WHERE id = ?1)",
     [SRV_SQL_HEARTBEAT] = "UPDATE jobs SET lease_until_ms = ? WHERE id = ? AND "
@@ -210,8 +210,10 @@ static enum srv_status db_apply(struct srv_db *c, const char *text, int version,
     return st;
 }
 
-static enum srv_status db_begin(struct srv_db *c, bool write, struct srv_error *err)
+static enum srv_status db_begin(struct srv_db *c, bool write, bool durable,
+                                struct srv_error *err)
 {
+    (void)durable; /* one file, one writer: every commit is synchronous=FULL */
     return exec(c, write ? "BEGIN IMMEDIATE" : "BEGIN", err);
 }
 
@@ -312,6 +314,7 @@ const struct srv_db_backend srv_db_sqlite = {
     .name = "sqlite",
     .shared = false,
     .pool_size = 1,
+    .autocommit_single = false,
     .sql = sql,
     .connect = db_connect,
     .disconnect = db_disconnect,

@@ -12,6 +12,8 @@
 # Trust authentication on loopback only; the socket lives in that home.
 set -e
 PGBIN=${PGBIN:-/usr/lib/postgresql/15/bin}
+# Tests run with fsync off (nothing to keep); benchmarks set PG_FSYNC=on.
+FSYNC=${PG_FSYNC:-off}
 cmd=$1
 dir=$2
 as_user() {
@@ -36,7 +38,7 @@ start)
     port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
     echo "$port" >"$dir/port"
     as_user "$PGBIN/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 60 \
-        -o "-h 127.0.0.1 -p $port -k $dir -c fsync=off -c max_connections=200" \
+        -o "-h 127.0.0.1 -p $port -k $dir -c fsync=$FSYNC -c max_connections=200" \
         start >/dev/null
     as_user "$PGBIN/psql" -h 127.0.0.1 -p "$port" -U voxtet -d postgres -q \
         -c "CREATE DATABASE voxtet" >/dev/null
@@ -56,7 +58,7 @@ restart | down | up)
     [ "$cmd" = up ] || as_user "$PGBIN/pg_ctl" -D "$dir/data" -m fast -w stop >/dev/null
     [ "$cmd" = down ] && exit 0
     as_user "$PGBIN/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 60 \
-        -o "-h 127.0.0.1 -p $port -k $dir -c fsync=off -c max_connections=200" \
+        -o "-h 127.0.0.1 -p $port -k $dir -c fsync=$FSYNC -c max_connections=200" \
         start >/dev/null
     ;;
 *)
