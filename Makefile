@@ -4,7 +4,8 @@
 #   make test       install missing Debian packages (as root), build, run every test
 #   make run        build and start voxtetd on loopback with an embedded data dir
 #   make release    optimised build for benchmarks (MODE=release)
-#   make bench      benchmarks (release build), tables on stdout
+#   make bench      benchmarks (release build), tables on stdout (the paper's
+#                   experiments, then the PostgreSQL cluster: tests/bench/cluster.sh)
 #   make tsan       thread-sanitizer build of the tests
 #   make format / format-check
 #
@@ -105,6 +106,7 @@ bench: deps
 	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd \
 	  $(patsubst tests/bench/%.c,build/release/tests/bench/%,$(BENCH_SRC))
 	@sh tests/bench/run.sh build/release
+	@sh tests/bench/cluster.sh build/release
 
 run: deps
 	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd
