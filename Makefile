@@ -176,12 +176,14 @@ INSTALL_MODE ?= release
 install:
 	@$(MAKE) --no-print-directory MODE=$(INSTALL_MODE) \
 	  build/$(INSTALL_MODE)/voxtet build/$(INSTALL_MODE)/voxtetd
-	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/voxtet/migrations \
+	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/voxtet/migrations/postgresql \
 	  $(DESTDIR)$(PREFIX)/share/doc/voxtet $(DESTDIR)$(PREFIX)/lib/systemd/system \
 	  $(DESTDIR)$(SYSCONFDIR)/voxtet
 	install -m 0755 build/$(INSTALL_MODE)/voxtet build/$(INSTALL_MODE)/voxtetd \
 	  $(DESTDIR)$(PREFIX)/bin/
 	install -m 0644 migrations/*.sql $(DESTDIR)$(PREFIX)/share/voxtet/migrations/
+	install -m 0644 migrations/postgresql/*.sql \
+	  $(DESTDIR)$(PREFIX)/share/voxtet/migrations/postgresql/
 	install -m 0644 README.md $(DESTDIR)$(PREFIX)/share/doc/voxtet/
 	sed 's|@PREFIX@|$(PREFIX)|g' deploy/voxtetd.service \
 	  >$(DESTDIR)$(PREFIX)/lib/systemd/system/voxtetd.service

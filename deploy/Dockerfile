@@ -8,7 +8,9 @@
 # installs them under /out (`make install`); the second holds only the
 # runtime libraries, curl for the health check, and /out.  The server runs
 # as the unprivileged user voxtet; its data (SQLite store, volumes,
-# outputs) lives in the volume /var/lib/voxtet.  Configuration is by
+# outputs) lives in the volume /var/lib/voxtet; with VOXTET_STORE set to a
+# postgresql:// URL the jobs live in PostgreSQL and several containers share
+# the volume (deploy/compose.yaml).  Configuration is by
 # environment variables, one per command-line flag (deploy/voxtetd.env
 # documents them all): `docker run -e VOXTET_WORKERS=4 ...`.
 # deploy/docker-steps.sh runs the same steps in a plain shell, and
@@ -17,7 +19,7 @@
 FROM debian:12 AS build
 RUN apt-get update && apt-get install -y --no-install-recommends \
         build-essential pkg-config libmicrohttpd-dev libjansson-dev libsqlite3-dev \
-        uuid-dev libnifti2-dev zlib1g-dev libcairo2-dev \
+        uuid-dev libnifti2-dev zlib1g-dev libcairo2-dev libpq-dev \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY Makefile README.md ./
@@ -31,7 +33,7 @@ RUN make release && make install PREFIX=/usr/local DESTDIR=/out INSTALL_MODE=rel
 FROM debian:12
 RUN apt-get update && apt-get install -y --no-install-recommends \
         libmicrohttpd12 libjansson4 libsqlite3-0 libuuid1 libnifti2-2 libznz3 zlib1g \
-        libcairo2 curl ca-certificates \
+        libcairo2 libpq5 curl ca-certificates \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --home-dir /var/lib/voxtet --shell /usr/sbin/nologin voxtet \
     && install -d -o voxtet -g voxtet -m 0700 /var/lib/voxtet
