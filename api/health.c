@@ -65,12 +65,13 @@ enum MHD_Result api_health_metrics(struct api_req *r)
                           "heartbeat).\n# TYPE voxtet_node_running gauge\n",
                           (long long)alive);
     for (size_t i = 0; i < nn && n < sizeof head - 400; i++)
-        n += (size_t)snprintf(head + n, sizeof head - n,
-                              "voxtet_node_running{node=\"%s\",host=\"%.64s\",self=\"%d\"} "
-                              "%d\n",
-                              nodes[i].id, nodes[i].host,
-                              r->deps->node_id && strcmp(nodes[i].id, r->deps->node_id) == 0,
-                              nodes[i].running);
+        n += (size_t)snprintf(
+            head + n, sizeof head - n,
+            "voxtet_node_running{node=\"%s\",host=\"%.64s\",self=\"%d\"} "
+            "%d\n",
+            nodes[i].id, nodes[i].host,
+            r->deps->node_id && strcmp(nodes[i].id, r->deps->node_id) == 0,
+            nodes[i].running);
     free(nodes);
     char *text = srv_metrics_render(r->deps->metrics, head);
     if (!text)

@@ -19,7 +19,8 @@ enum MHD_Result api_nodes_list(struct api_req *r)
 {
     struct srv_error err;
     bool admin = false;
-    enum srv_status st = srv_jobstore_token_admin(r->deps->store, r->tenant, &admin, &err);
+    enum srv_status st =
+        srv_jobstore_token_admin(r->deps->store, r->tenant, &admin, &err);
     if (st != SRV_OK)
         return api_problem_srv(r, st, &err, "nodes");
     if (!admin)
@@ -32,15 +33,15 @@ enum MHD_Result api_nodes_list(struct api_req *r)
     json_t *items = json_array();
     for (size_t i = 0; items && i < n; i++)
         json_array_append_new(
-            items, json_pack("{ss ss si ss so so si sb sb}", "id", a[i].id, "host",
-                             a[i].host, "pid", a[i].pid, "listen", a[i].listen, "started",
-                             api_time(a[i].started_ms), "last_seen",
-                             api_time(a[i].last_seen_ms), "running", a[i].running, "alive",
-                             node_alive(r, &a[i], now), "self",
-                             r->deps->node_id && strcmp(a[i].id, r->deps->node_id) == 0));
+            items,
+            json_pack("{ss ss si ss so so si sb sb}", "id", a[i].id, "host", a[i].host,
+                      "pid", a[i].pid, "listen", a[i].listen, "started",
+                      api_time(a[i].started_ms), "last_seen", api_time(a[i].last_seen_ms),
+                      "running", a[i].running, "alive", node_alive(r, &a[i], now), "self",
+                      r->deps->node_id && strcmp(a[i].id, r->deps->node_id) == 0));
     free(a);
-    json_t *body = items ? json_pack("{ss so}", "store", srv_jobstore_backend(r->deps->store),
-                                     "nodes", items)
+    json_t *body = items ? json_pack("{ss so}", "store",
+                                     srv_jobstore_backend(r->deps->store), "nodes", items)
                          : NULL;
     if (!body)
         return api_problem(r, 500, NULL, "out of memory");

@@ -38,8 +38,8 @@ struct srv_config {
     char listen_host[64];
     int listen_port;
     char data_dir[1024];
-    char store[1024];  /* "sqlite" or a PostgreSQL URL */
-    char node_id[64];  /* empty: generated at start */
+    char store[1024]; /* "sqlite" or a PostgreSQL URL */
+    char node_id[64]; /* empty: generated at start */
     int workers;
     int64_t max_upload_mb;
     int64_t max_voxels;

@@ -457,8 +457,8 @@ static enum srv_status token_add_body(struct tx *t, void *p, struct srv_error *e
     struct tok_ctx *c = p;
     struct srv_dbq *q;
     bool found = false;
-    enum srv_status rc = q_first(t, SRV_SQL_TOKEN_ADD, ARGS(T(c->name), T(c->hash), I(c->now)),
-                                 &q, &found, err);
+    enum srv_status rc = q_first(
+        t, SRV_SQL_TOKEN_ADD, ARGS(T(c->name), T(c->hash), I(c->now)), &q, &found, err);
     if (rc != SRV_OK)
         return rc;
     if (!found)
@@ -484,7 +484,8 @@ static enum srv_status token_find_body(struct tx *t, void *p, struct srv_error *
     struct tok_ctx *c = p;
     struct srv_dbq *q;
     bool found = false;
-    enum srv_status rc = q_first(t, SRV_SQL_TOKEN_FIND, ARGS(T(c->hash)), &q, &found, err);
+    enum srv_status rc =
+        q_first(t, SRV_SQL_TOKEN_FIND, ARGS(T(c->hash)), &q, &found, err);
     if (rc != SRV_OK)
         return rc;
     if (!found)
@@ -509,7 +510,8 @@ static enum srv_status token_count_body(struct tx *t, void *p, struct srv_error 
     struct tok_ctx *c = p;
     struct srv_dbq *q;
     bool found = false;
-    enum srv_status rc = q_first(t, SRV_SQL_TOKEN_COUNT, ARGS(T(c->name)), &q, &found, err);
+    enum srv_status rc =
+        q_first(t, SRV_SQL_TOKEN_COUNT, ARGS(T(c->name)), &q, &found, err);
     if (rc == SRV_OK && !found)
         rc = srv_error_set(err, SRV_EDB, "token count returned no row");
     if (found) {
@@ -534,7 +536,8 @@ static enum srv_status token_admin_get_body(struct tx *t, void *p, struct srv_er
     struct tok_ctx *c = p;
     struct srv_dbq *q;
     bool found = false;
-    enum srv_status rc = q_first(t, SRV_SQL_TOKEN_ADMIN_GET, ARGS(I(c->id)), &q, &found, err);
+    enum srv_status rc =
+        q_first(t, SRV_SQL_TOKEN_ADMIN_GET, ARGS(I(c->id)), &q, &found, err);
     if (rc != SRV_OK)
         return rc;
     if (!found)
@@ -650,8 +653,8 @@ static enum srv_status volume_list_body(struct tx *t, void *p, struct srv_error 
     struct vol_ctx *c = p;
     struct srv_dbq *q = NULL;
     c->n = 0;
-    enum srv_status rc = q_run(
-        t, SRV_SQL_VOL_LIST, ARGS(I(c->tenant), I(c->before), I(c->limit)), &q, err);
+    enum srv_status rc = q_run(t, SRV_SQL_VOL_LIST,
+                               ARGS(I(c->tenant), I(c->before), I(c->limit)), &q, err);
     if (rc != SRV_OK)
         return rc;
     int r = 0;
@@ -666,7 +669,8 @@ enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant,
                                          struct srv_volume_rec **out, size_t *n,
                                          struct srv_error *err)
 {
-    struct vol_ctx c = {.tenant = tenant, .before = before, .limit = limit < 1 ? 1 : limit};
+    struct vol_ctx c = {
+        .tenant = tenant, .before = before, .limit = limit < 1 ? 1 : limit};
     if (!(c.a = calloc((size_t)c.limit, sizeof *c.a)))
         return srv_error_set(err, SRV_ENOMEM, "out of memory");
     enum srv_status rc = in_tx(s, TX_READ, volume_list_body, &c, err);
@@ -684,8 +688,8 @@ static enum srv_status volume_delete_body(struct tx *t, void *p, struct srv_erro
     struct vol_ctx *c = p;
     struct srv_dbq *q;
     bool found = false;
-    enum srv_status rc =
-        q_first(t, SRV_SQL_VOL_ACTIVE_JOBS, ARGS(T(c->id), I(c->tenant)), &q, &found, err);
+    enum srv_status rc = q_first(t, SRV_SQL_VOL_ACTIVE_JOBS, ARGS(T(c->id), I(c->tenant)),
+                                 &q, &found, err);
     if (rc != SRV_OK)
         return rc;
     if (!found)
@@ -772,7 +776,8 @@ static enum srv_status load_job(struct tx *t, int64_t tenant, const char *id,
 {
     struct srv_dbq *q;
     bool found = false;
-    enum srv_status rc = q_first(t, SRV_SQL_JOB_GET, ARGS(T(id), I(tenant)), &q, &found, err);
+    enum srv_status rc =
+        q_first(t, SRV_SQL_JOB_GET, ARGS(T(id), I(tenant)), &q, &found, err);
     if (rc != SRV_OK)
         return rc;
     if (!found)
@@ -846,8 +851,8 @@ static enum srv_status job_create_body(struct tx *t, void *p, struct srv_error *
             return load_job(t, n->tenant, id, &c->one, err);
         }
     }
-    if ((rc = q_first(t, SRV_SQL_VOL_OWNED, ARGS(T(n->volume_id), I(n->tenant)), &q, &found,
-                      err)) != SRV_OK)
+    if ((rc = q_first(t, SRV_SQL_VOL_OWNED, ARGS(T(n->volume_id), I(n->tenant)), &q,
+                      &found, err)) != SRV_OK)
         return rc;
     if (!found)
         return srv_error_set(err, SRV_ENOTFOUND, "no volume %s", n->volume_id);
@@ -905,9 +910,9 @@ static enum srv_status job_list_body(struct tx *t, void *p, struct srv_error *er
     for (size_t i = 0; i < c->k; i++)
         srv_job_rec_cleanup(&c->a[i]);
     c->k = 0;
-    enum srv_status rc = q_run(t, SRV_SQL_JOB_LIST,
-                               ARGS(I(c->tenant), T(state), I(c->before), I(c->limit)), &q,
-                               err);
+    enum srv_status rc =
+        q_run(t, SRV_SQL_JOB_LIST,
+              ARGS(I(c->tenant), T(state), I(c->before), I(c->limit)), &q, err);
     if (rc != SRV_OK)
         return rc;
     int r = 0;
@@ -925,8 +930,10 @@ enum srv_status srv_jobstore_job_list(struct srv_jobstore *s, int64_t tenant, in
                                       int limit, int64_t before, struct srv_job_rec **out,
                                       size_t *n, struct srv_error *err)
 {
-    struct job_ctx c = {
-        .tenant = tenant, .state = state, .before = before, .limit = limit < 1 ? 1 : limit};
+    struct job_ctx c = {.tenant = tenant,
+                        .state = state,
+                        .before = before,
+                        .limit = limit < 1 ? 1 : limit};
     if (!(c.a = calloc((size_t)c.limit, sizeof *c.a)))
         return srv_error_set(err, SRV_ENOMEM, "out of memory");
     enum srv_status rc = in_tx(s, TX_READ, job_list_body, &c, err);
@@ -969,7 +976,8 @@ static enum srv_status job_delete_body(struct tx *t, void *p, struct srv_error *
 {
     struct job_ctx *c = p;
     int64_t n = 0;
-    enum srv_status rc = q_exec(t, SRV_SQL_JOB_DELETE, ARGS(T(c->id), I(c->tenant)), &n, err);
+    enum srv_status rc =
+        q_exec(t, SRV_SQL_JOB_DELETE, ARGS(T(c->id), I(c->tenant)), &n, err);
     if (rc == SRV_OK && n == 0)
         rc = srv_error_set(err, SRV_ENOTFOUND, "no job %s", c->id);
     return rc;
@@ -1000,8 +1008,8 @@ static enum srv_status progress_list_body(struct tx *t, void *p, struct srv_erro
     c->k = c->cap = 0;
     enum srv_status rc = job_state_of(t, c->tenant, c->id, &state, err);
     struct srv_dbq *q = NULL;
-    if (rc != SRV_OK || (rc = q_run(t, SRV_SQL_PROGRESS_LIST, ARGS(T(c->id)), &q, err)) !=
-                            SRV_OK)
+    if (rc != SRV_OK ||
+        (rc = q_run(t, SRV_SQL_PROGRESS_LIST, ARGS(T(c->id)), &q, err)) != SRV_OK)
         return rc;
     int r = 0;
     while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
@@ -1084,12 +1092,13 @@ static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
     c->found = false;
     /* One statement picks the oldest queued job no other transaction holds
      * and makes it ours: no two nodes ever claim the same row. */
-    enum srv_status rc = q_first(t, SRV_SQL_CLAIM, ARGS(I(c->now + c->lease), I(c->now)), &q,
-                                 &c->found, err);
+    enum srv_status rc = q_first(t, SRV_SQL_CLAIM, ARGS(I(c->now + c->lease), I(c->now)),
+                                 &q, &c->found, err);
     if (rc != SRV_OK || !c->found)
         return rc;
-    rc = read_job(t, q, &c->one) == SRV_OK ? SRV_OK
-                                          : srv_error_set(err, SRV_ENOMEM, "out of memory");
+    rc = read_job(t, q, &c->one) == SRV_OK
+             ? SRV_OK
+             : srv_error_set(err, SRV_ENOMEM, "out of memory");
     t->s->be->done(q);
     if (rc == SRV_OK && t->s->be->sql[SRV_SQL_PROGRESS_DROP_OLD])
         rc = q_exec(t, SRV_SQL_PROGRESS_DROP_OLD, ARGS(T(c->one.id)), NULL, err);
@@ -1124,9 +1133,9 @@ static enum srv_status heartbeat_body(struct tx *t, void *p, struct srv_error *e
     struct job_ctx *c = p;
     struct srv_dbq *q;
     bool found = false;
-    enum srv_status rc = q_first(t, SRV_SQL_HEARTBEAT,
-                                 ARGS(I(c->lease_until), T(c->id), I(c->attempt)), &q,
-                                 &found, err);
+    enum srv_status rc =
+        q_first(t, SRV_SQL_HEARTBEAT, ARGS(I(c->lease_until), T(c->id), I(c->attempt)),
+                &q, &found, err);
     if (rc != SRV_OK)
         return rc;
     if (!found)
@@ -1167,9 +1176,10 @@ static enum srv_status progress_add_body(struct tx *t, void *ctx, struct srv_err
         return rc;
     if (n == 0)
         return stale(err);
-    return q_exec(t, SRV_SQL_PROGRESS_INSERT,
-                  ARGS(T(c->id), I(c->attempt), I(p->now_ms), T(p->stats ? p->stats : "{}")),
-                  NULL, err);
+    return q_exec(
+        t, SRV_SQL_PROGRESS_INSERT,
+        ARGS(T(c->id), I(c->attempt), I(p->now_ms), T(p->stats ? p->stats : "{}")), NULL,
+        err);
 }
 
 enum srv_status srv_jobstore_progress_add(struct srv_jobstore *s, const char *id,
@@ -1207,11 +1217,11 @@ enum srv_status srv_jobstore_finish(struct srv_jobstore *s, const char *id, int 
     if (!srv_job_state_final(state))
         return srv_error_set(err, SRV_EINVAL, "finish: %s is not a final state",
                              srv_job_state_name(state));
-    struct guard_ctx c = {
-        SRV_SQL_FINISH,
-        ARGS(T(srv_job_state_name(state)), T(error), I(now_ms),
-             D(state == SRV_JOB_SUCCEEDED ? 1.0 : 0.0), T(id), I(attempt)),
-        false};
+    struct guard_ctx c = {SRV_SQL_FINISH,
+                          ARGS(T(srv_job_state_name(state)), T(error), I(now_ms),
+                               D(state == SRV_JOB_SUCCEEDED ? 1.0 : 0.0), T(id),
+                               I(attempt)),
+                          false};
     return in_tx(s, TX_ONE, guarded_body, &c, err);
 }
 
@@ -1241,7 +1251,8 @@ static enum srv_status reclaim_body(struct tx *t, void *p, struct srv_error *err
         q_exec(t, SRV_SQL_RECLAIM_CANCEL, ARGS(I(c->now), I(c->all)), NULL, err);
     if (rc == SRV_OK)
         rc = q_exec(t, SRV_SQL_RECLAIM_FAIL,
-                    ARGS(I(c->now), I(c->all), I(c->max_attempts), T(reason)), &c->nf, err);
+                    ARGS(I(c->now), I(c->all), I(c->max_attempts), T(reason)), &c->nf,
+                    err);
     if (rc == SRV_OK)
         rc = q_exec(t, SRV_SQL_RECLAIM_REQUEUE, ARGS(I(c->now), I(c->all)), &c->nq, err);
     if (rc == SRV_OK && c->nq > 0)

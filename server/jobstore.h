@@ -279,8 +279,8 @@ enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms,
 /* ---- nodes ---- */
 
 struct srv_node_rec {
-    char id[64];      /* unique per process run */
-    char host[256];   /* gethostname() */
+    char id[64];    /* unique per process run */
+    char host[256]; /* gethostname() */
     int pid;
     char listen[128]; /* HOST:PORT it serves */
     int64_t started_ms, last_seen_ms;
@@ -294,7 +294,8 @@ enum srv_status srv_jobstore_node_register(struct srv_jobstore *s,
                                            struct srv_error *err);
 /* Renews last_seen_ms and the running count (the worker heartbeat). */
 enum srv_status srv_jobstore_node_seen(struct srv_jobstore *s, const char *id,
-                                       int64_t now_ms, int running, struct srv_error *err);
+                                       int64_t now_ms, int running,
+                                       struct srv_error *err);
 /* Every registered node, oldest first; *out malloc'ed (free()). */
 enum srv_status srv_jobstore_node_list(struct srv_jobstore *s, struct srv_node_rec **out,
                                        size_t *n, struct srv_error *err);

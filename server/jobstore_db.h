@@ -24,42 +24,42 @@
 /* Every statement the store runs.  Each row of the result, its columns and
  * the arguments' order are the same in every backend. */
 #define SRV_SQL_LIST                                                                     \
-    X(PING)                /* -> one row */                                              \
-    X(TOKEN_ADD)           /* name, hash, created -> id */                               \
-    X(TOKEN_FIND)          /* hash -> id */                                              \
-    X(TOKEN_COUNT)         /* name or NULL -> count */                                   \
-    X(TOKEN_ADMIN_GET)     /* id -> admin */                                             \
-    X(TOKEN_ADMIN_SET)     /* id, admin */                                               \
-    X(VOL_INSERT)          /* id, tenant, nx..dz, datatype, version, bytes, sha, gz, t */ \
-    X(VOL_GET)             /* id, tenant -> VOL_COLS */                                  \
-    X(VOL_LIST)            /* tenant, before, limit -> VOL_COLS */                       \
-    X(VOL_ACTIVE_JOBS)     /* id, tenant -> count */                                     \
-    X(VOL_DELETE)          /* id, tenant */                                              \
-    X(VOL_OWNED)           /* id, tenant -> 1 */                                         \
-    X(JOB_GET)             /* id, tenant (< 0: any) -> JOB_COLS */                       \
-    X(JOB_IDEM)            /* tenant, key -> id, request_hash */                         \
-    X(JOB_INSERT)          /* id, tenant, volume, params, outputs, key, hash, est, t */  \
-    X(JOB_LIST)            /* tenant, state or NULL, before, limit -> JOB_COLS */        \
-    X(JOB_STATE)           /* id, tenant (< 0: any) -> state */                          \
-    X(JOB_CANCEL_QUEUED)   /* now, id */                                                 \
-    X(JOB_CANCEL_RUNNING)  /* id */                                                      \
-    X(JOB_DELETE)          /* id, tenant */                                              \
-    X(PROGRESS_LIST)       /* id -> stats */                                             \
-    X(COUNTS)              /* -> state, count */                                         \
-    X(CLAIM)               /* lease_until, now -> JOB_COLS (one statement, FIFO) */      \
-    X(PROGRESS_DROP_OLD)   /* id (NULL: CLAIM drops them itself) */                      \
-    X(HEARTBEAT)           /* lease_until, id, attempt -> cancel_requested */            \
-    X(PROGRESS_UPDATE)     /* progress, stage, nstages, iteration, phase, stats, id, a */ \
-    X(PROGRESS_INSERT)     /* id, attempt, now, stats */                                 \
-    X(FINISH)              /* state, error, now, progress floor, id, attempt */          \
-    X(RELEASE)             /* id, attempt */                                             \
-    X(RECLAIM_CANCEL)      /* now, all_running */                                        \
-    X(RECLAIM_FAIL)        /* now, all_running, max_attempts, reason */                  \
-    X(RECLAIM_REQUEUE)     /* now, all_running */                                        \
-    X(NOTIFY)              /* wakes idle workers of every node (NULL: none) */           \
-    X(NODE_UPSERT)         /* id, host, pid, listen, started, now, running */            \
-    X(NODE_SEEN)           /* id, now, running */                                        \
-    X(NODE_LIST)           /* -> id, host, pid, listen, started, last_seen, running */
+    X(PING)               /* -> one row */                                               \
+    X(TOKEN_ADD)          /* name, hash, created -> id */                                \
+    X(TOKEN_FIND)         /* hash -> id */                                               \
+    X(TOKEN_COUNT)        /* name or NULL -> count */                                    \
+    X(TOKEN_ADMIN_GET)    /* id -> admin */                                              \
+    X(TOKEN_ADMIN_SET)    /* id, admin */                                                \
+    X(VOL_INSERT)         /* id, tenant, nx..dz, datatype, version, bytes, sha, gz, t */ \
+    X(VOL_GET)            /* id, tenant -> VOL_COLS */                                   \
+    X(VOL_LIST)           /* tenant, before, limit -> VOL_COLS */                        \
+    X(VOL_ACTIVE_JOBS)    /* id, tenant -> count */                                      \
+    X(VOL_DELETE)         /* id, tenant */                                               \
+    X(VOL_OWNED)          /* id, tenant -> 1 */                                          \
+    X(JOB_GET)            /* id, tenant (< 0: any) -> JOB_COLS */                        \
+    X(JOB_IDEM)           /* tenant, key -> id, request_hash */                          \
+    X(JOB_INSERT)         /* id, tenant, volume, params, outputs, key, hash, est, t */   \
+    X(JOB_LIST)           /* tenant, state or NULL, before, limit -> JOB_COLS */         \
+    X(JOB_STATE)          /* id, tenant (< 0: any) -> state */                           \
+    X(JOB_CANCEL_QUEUED)  /* now, id */                                                  \
+    X(JOB_CANCEL_RUNNING) /* id */                                                       \
+    X(JOB_DELETE)         /* id, tenant */                                               \
+    X(PROGRESS_LIST)      /* id -> stats */                                              \
+    X(COUNTS)             /* -> state, count */                                          \
+    X(CLAIM)              /* lease_until, now -> JOB_COLS (one statement, FIFO) */       \
+    X(PROGRESS_DROP_OLD)  /* id (NULL: CLAIM drops them itself) */                       \
+    X(HEARTBEAT)          /* lease_until, id, attempt -> cancel_requested */             \
+    X(PROGRESS_UPDATE)    /* progress, stage, nstages, iteration, phase, stats, id, a */ \
+    X(PROGRESS_INSERT)    /* id, attempt, now, stats */                                  \
+    X(FINISH)             /* state, error, now, progress floor, id, attempt */           \
+    X(RELEASE)            /* id, attempt */                                              \
+    X(RECLAIM_CANCEL)     /* now, all_running */                                         \
+    X(RECLAIM_FAIL)       /* now, all_running, max_attempts, reason */                   \
+    X(RECLAIM_REQUEUE)    /* now, all_running */                                         \
+    X(NOTIFY)             /* wakes idle workers of every node (NULL: none) */            \
+    X(NODE_UPSERT)        /* id, host, pid, listen, started, now, running */             \
+    X(NODE_SEEN)          /* id, now, running */                                         \
+    X(NODE_LIST)          /* -> id, host, pid, listen, started, last_seen, running */
 
 enum srv_sql {
 #define X(name) SRV_SQL_##name,

@@ -87,8 +87,9 @@ static const char *const sql[SRV_SQL_N] = {
                          "ORDER BY seq DESC LIMIT $4",
     [SRV_SQL_JOB_STATE] =
         "SELECT state FROM jobs WHERE id = $1 AND ($2 < 0 OR tenant = $2)",
-    [SRV_SQL_JOB_CANCEL_QUEUED] = "UPDATE jobs SET state = 'cancelled', finished_ms = $1, "
-                                  "cancel_requested = 1 WHERE id = $2",
+    [SRV_SQL_JOB_CANCEL_QUEUED] =
+        "UPDATE jobs SET state = 'cancelled', finished_ms = $1, "
+        "cancel_requested = 1 WHERE id = $2",
     [SRV_SQL_JOB_CANCEL_RUNNING] = "UPDATE jobs SET cancel_requested = 1 WHERE id = $1",
     [SRV_SQL_JOB_DELETE] = "DELETE FROM jobs WHERE id = $1 AND tenant = $2",
     [SRV_SQL_PROGRESS_LIST] =
@@ -105,8 +106,9 @@ static const char *const sql[SRV_SQL_N] = {
         "d AS (DELETE FROM progress p USING c WHERE p.job_id = c.id AND "
         "p.attempt < c.attempts) SELECT " JOB_COLS " FROM c",
     [SRV_SQL_PROGRESS_DROP_OLD] = NULL,
-    [SRV_SQL_HEARTBEAT] = "UPDATE jobs SET lease_until_ms = $1 WHERE id = $2 AND "
-                          "attempts = $3 AND state = 'running' RETURNING cancel_requested",
+    [SRV_SQL_HEARTBEAT] =
+        "UPDATE jobs SET lease_until_ms = $1 WHERE id = $2 AND "
+        "attempts = $3 AND state = 'running' RETURNING cancel_requested",
     [SRV_SQL_PROGRESS_UPDATE] =
         "UPDATE jobs SET progress = GREATEST(progress, $1), stage = $2, nstages = $3, "
         "iteration = $4, phase = $5, stats = $6 "
@@ -122,9 +124,9 @@ static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_RECLAIM_CANCEL] = "UPDATE jobs SET state = 'cancelled', finished_ms = $1, "
                                "lease_until_ms = NULL WHERE cancel_requested = 1 "
                                "AND " RUNNING_EXPIRED,
-    [SRV_SQL_RECLAIM_FAIL] = "UPDATE jobs SET state = 'failed', finished_ms = $1, "
-                             "lease_until_ms = NULL, error = $4 WHERE " RUNNING_EXPIRED
-                             " AND attempts >= $3",
+    [SRV_SQL_RECLAIM_FAIL] =
+        "UPDATE jobs SET state = 'failed', finished_ms = $1, "
+        "lease_until_ms = NULL, error = $4 WHERE " RUNNING_EXPIRED " AND attempts >= $3",
     [SRV_SQL_RECLAIM_REQUEUE] =
         "UPDATE jobs SET state = 'queued', lease_until_ms = NULL WHERE " RUNNING_EXPIRED,
     [SRV_SQL_NOTIFY] = "SELECT pg_notify('voxtet_jobs', '')",
@@ -134,9 +136,11 @@ static const char *const sql[SRV_SQL_N] = {
         "host = EXCLUDED.host, pid = EXCLUDED.pid, listen = EXCLUDED.listen, "
         "started_ms = EXCLUDED.started_ms, last_seen_ms = EXCLUDED.last_seen_ms, "
         "running = EXCLUDED.running",
-    [SRV_SQL_NODE_SEEN] = "UPDATE nodes SET last_seen_ms = $2, running = $3 WHERE id = $1",
-    [SRV_SQL_NODE_LIST] = "SELECT id, host, pid, listen, started_ms, last_seen_ms, running "
-                          "FROM nodes ORDER BY started_ms, id",
+    [SRV_SQL_NODE_SEEN] =
+        "UPDATE nodes SET last_seen_ms = $2, running = $3 WHERE id = $1",
+    [SRV_SQL_NODE_LIST] =
+        "SELECT id, host, pid, listen, started_ms, last_seen_ms, running "
+        "FROM nodes ORDER BY started_ms, id",
 };
 
 /* Records a failure of res (may be NULL) and its SQLSTATE. */
@@ -214,10 +218,11 @@ static enum srv_status db_migrate_lock(struct srv_db *c, bool lock, struct srv_e
              MIGRATE_LOCK_KEY);
     enum srv_status st = exec(c, text, err);
     if (st == SRV_OK && lock)
-        st = exec(c,
-                  "CREATE TABLE IF NOT EXISTS voxtet_schema (version INTEGER PRIMARY KEY, "
-                  "name TEXT NOT NULL, applied_at TIMESTAMPTZ NOT NULL DEFAULT now())",
-                  err);
+        st =
+            exec(c,
+                 "CREATE TABLE IF NOT EXISTS voxtet_schema (version INTEGER PRIMARY KEY, "
+                 "name TEXT NOT NULL, applied_at TIMESTAMPTZ NOT NULL DEFAULT now())",
+                 err);
     return st;
 }
 
@@ -295,8 +300,9 @@ static Oid arg_oid(enum srv_arg_type t)
 
 #define MAX_ARGS 16
 
-static enum srv_status db_query(struct srv_db *c, enum srv_sql id, const struct srv_arg *a,
-                                int na, struct srv_dbq **out, struct srv_error *err)
+static enum srv_status db_query(struct srv_db *c, enum srv_sql id,
+                                const struct srv_arg *a, int na, struct srv_dbq **out,
+                                struct srv_error *err)
 {
     char name[16], buf[MAX_ARGS][32];
     const char *vals[MAX_ARGS];
@@ -325,8 +331,9 @@ static enum srv_status db_query(struct srv_db *c, enum srv_sql id, const struct 
     c->sqlstate[0] = '\0';
     if (!c->prepared[id]) {
         PGresult *res = PQprepare(c->pg, name, sql[id], na, types);
-        enum srv_status st =
-            PQresultStatus(res) == PGRES_COMMAND_OK ? SRV_OK : fail(c, res, err, "prepare");
+        enum srv_status st = PQresultStatus(res) == PGRES_COMMAND_OK
+                                 ? SRV_OK
+                                 : fail(c, res, err, "prepare");
         PQclear(res);
         if (st != SRV_OK)
             return st;

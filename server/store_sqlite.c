@@ -103,9 +103,9 @@ static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_RECLAIM_CANCEL] = "UPDATE jobs SET state = 'cancelled', finished_ms = ?1, "
                                "lease_until_ms = NULL WHERE cancel_requested = 1 "
                                "AND " RUNNING_EXPIRED,
-    [SRV_SQL_RECLAIM_FAIL] = "UPDATE jobs SET state = 'failed', finished_ms = ?1, "
-                             "lease_until_ms = NULL, error = ?4 WHERE " RUNNING_EXPIRED
-                             " AND attempts >= ?3",
+    [SRV_SQL_RECLAIM_FAIL] =
+        "UPDATE jobs SET state = 'failed', finished_ms = ?1, "
+        "lease_until_ms = NULL, error = ?4 WHERE " RUNNING_EXPIRED " AND attempts >= ?3",
     [SRV_SQL_RECLAIM_REQUEUE] =
         "UPDATE jobs SET state = 'queued', lease_until_ms = NULL WHERE " RUNNING_EXPIRED,
 };
@@ -119,7 +119,8 @@ static enum srv_status exec(struct srv_db *c, const char *text, struct srv_error
 {
     char *msg = NULL;
     if (sqlite3_exec(c->db, text, NULL, NULL, &msg) != SQLITE_OK) {
-        enum srv_status st = srv_error_set(err, SRV_EDB, "%s", msg ? msg : "sqlite error");
+        enum srv_status st =
+            srv_error_set(err, SRV_EDB, "%s", msg ? msg : "sqlite error");
         sqlite3_free(msg);
         return st;
     }
@@ -228,12 +229,13 @@ static bool db_retryable(struct srv_db *c)
     return false;
 }
 
-static enum srv_status db_query(struct srv_db *c, enum srv_sql id, const struct srv_arg *a,
-                                int na, struct srv_dbq **out, struct srv_error *err)
+static enum srv_status db_query(struct srv_db *c, enum srv_sql id,
+                                const struct srv_arg *a, int na, struct srv_dbq **out,
+                                struct srv_error *err)
 {
     struct srv_dbq *q = &c->q[id];
-    if (!q->st && sqlite3_prepare_v3(c->db, sql[id], -1, SQLITE_PREPARE_PERSISTENT, &q->st,
-                                     NULL) != SQLITE_OK) {
+    if (!q->st && sqlite3_prepare_v3(c->db, sql[id], -1, SQLITE_PREPARE_PERSISTENT,
+                                     &q->st, NULL) != SQLITE_OK) {
         q->st = NULL;
         return fail(c, err, "prepare");
     }

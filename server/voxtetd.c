@@ -212,14 +212,13 @@ static int daemon_start(struct daemon *d)
     atomic_init(&d->deps.draining, 0);
     if (api_server_start(&d->http, &d->deps, &err) != SRV_OK)
         return fail_msg("http", &err);
-    srv_log_event(d->log, SRV_LOG_INFO, NULL, "listening",
-                  json_pack("{ss ss si si si ss ss ss}", "listen", d->cfg.listen, "scheme",
-                            d->cfg.tls_cert[0] ? "https" : "http", "workers",
-                            d->cfg.workers, "schema_version",
-                            srv_jobstore_version(d->store), "migrations_applied",
-                            srv_jobstore_migrations_applied(d->store), "data_dir",
-                            d->cfg.data_dir, "store", srv_jobstore_backend(d->store),
-                            "node", d->node.id));
+    srv_log_event(
+        d->log, SRV_LOG_INFO, NULL, "listening",
+        json_pack("{ss ss si si si ss ss ss}", "listen", d->cfg.listen, "scheme",
+                  d->cfg.tls_cert[0] ? "https" : "http", "workers", d->cfg.workers,
+                  "schema_version", srv_jobstore_version(d->store), "migrations_applied",
+                  srv_jobstore_migrations_applied(d->store), "data_dir", d->cfg.data_dir,
+                  "store", srv_jobstore_backend(d->store), "node", d->node.id));
     return 0;
 }
 

@@ -296,8 +296,8 @@ static void finish(struct slot *s, const struct srv_job_rec *j, enum srv_job_sta
     while (st == SRV_EDB && srv_now_ms() < atomic_load(&s->lease_until_ms)) {
         struct timespec ts = {0, 200 * 1000000};
         nanosleep(&ts, NULL);
-        st = srv_jobstore_finish(w->o.store, j->id, j->attempts, state, error, srv_now_ms(),
-                                 &err);
+        st = srv_jobstore_finish(w->o.store, j->id, j->attempts, state, error,
+                                 srv_now_ms(), &err);
     }
     if (st == SRV_OK) {
         srv_metrics_job_duration(w->o.metrics, srv_job_state_name(state), mono_s() - t0);
@@ -455,9 +455,9 @@ static void *worker_main(void *arg)
          * that was claimed just as it set `stopping`. */
         pthread_mutex_lock(&w->mu);
         enum srv_status cst = SRV_OK;
-        if (!w->stopping && (cst = srv_jobstore_claim(w->o.store, srv_now_ms(),
-                                                      w->o.lease_ms, &j, &found, &err)) !=
-                                SRV_OK) {
+        if (!w->stopping &&
+            (cst = srv_jobstore_claim(w->o.store, srv_now_ms(), w->o.lease_ms, &j, &found,
+                                      &err)) != SRV_OK) {
             /* The store is unreachable: no claims until it answers again. */
             if (!w->store_down)
                 srv_logf(w->o.log, SRV_LOG_ERROR, NULL, "claim_failed", "%s", err.msg);

@@ -68,9 +68,13 @@ static void *drain(void *arg)
         double t1 = mono_ms();
         if (!found)
             break;
-        struct srv_progress p = {.progress = 0.5, .stage = 0, .nstages = 1,
-                                 .iteration = 1, .phase = "smooth",
-                                 .stats = "{\"nv\":4913}", .now_ms = now};
+        struct srv_progress p = {.progress = 0.5,
+                                 .stage = 0,
+                                 .nstages = 1,
+                                 .iteration = 1,
+                                 .phase = "smooth",
+                                 .stats = "{\"nv\":4913}",
+                                 .now_ms = now};
         if (srv_jobstore_heartbeat(w->s, j.id, j.attempts, now + 30000, &cancel, NULL) !=
                 SRV_OK ||
             srv_jobstore_progress_add(w->s, j.id, j.attempts, &p, NULL) != SRV_OK ||
@@ -99,9 +103,13 @@ static int reset(const char *store, const char *mig, int njobs, int round)
     int64_t tenant;
     char hash[65];
     snprintf(hash, sizeof hash, "bench-%lld", (long long)srv_now_ms());
-    struct srv_volume_rec v = {.dims = {16, 16, 16}, .spacing_mm = {1, 1, 1},
-                               .datatype = 16, .nifti_version = 1, .bytes = 16384,
-                               .gz = true, .created_ms = 1};
+    struct srv_volume_rec v = {.dims = {16, 16, 16},
+                               .spacing_mm = {1, 1, 1},
+                               .datatype = 16,
+                               .nifti_version = 1,
+                               .bytes = 16384,
+                               .gz = true,
+                               .created_ms = 1};
     snprintf(v.id, sizeof v.id, "%08u-0000-4000-8000-%012u", (unsigned)round % 100000000u,
              (unsigned)(srv_now_ms() % 1000000000));
     strcpy(v.sha256, "00");
@@ -115,8 +123,11 @@ static int reset(const char *store, const char *mig, int njobs, int round)
         char id[48];
         snprintf(id, sizeof id, "%08u-0000-4000-9000-%012d", (unsigned)round % 100000000u,
                  i % 1000000);
-        struct srv_job_new n = {.id = id, .tenant = tenant, .volume_id = v.id,
-                                .params = "{\"telm\":5}", .outputs = "[\"vtu\"]",
+        struct srv_job_new n = {.id = id,
+                                .tenant = tenant,
+                                .volume_id = v.id,
+                                .params = "{\"telm\":5}",
+                                .outputs = "[\"vtu\"]",
                                 .now_ms = srv_now_ms()};
         struct srv_job_rec j;
         bool existed;
@@ -155,9 +166,12 @@ int main(int argc, char **argv)
             if (srv_jobstore_open(&s[k], store, mig, NULL) != SRV_OK)
                 return 1;
         for (int i = 0; i < nw; i++) {
-            w[i] = (struct worker){s[i / WORKERS], calloc((size_t)njobs, sizeof(double)),
-                                   calloc((size_t)njobs, sizeof(double)), 0,
-                                   (size_t)njobs, 0};
+            w[i] = (struct worker){s[i / WORKERS],
+                                   calloc((size_t)njobs, sizeof(double)),
+                                   calloc((size_t)njobs, sizeof(double)),
+                                   0,
+                                   (size_t)njobs,
+                                   0};
         }
         double t0 = mono_ms();
         for (int i = 0; i < nw; i++)
@@ -185,8 +199,8 @@ int main(int argc, char **argv)
         double avg = total ? sum / (double)total : 0;
         bool ok = total == (size_t)njobs && errors == 0 && avg < 20.0;
         fails += !ok;
-        printf("%-6d %-8d %6zu %8.2f %8.1f %9.2f %9.2f %12.2f %12.2f %7s\n", nodes, WORKERS,
-               total, secs, (double)total / secs, pct(claim, total, 50),
+        printf("%-6d %-8d %6zu %8.2f %8.1f %9.2f %9.2f %12.2f %12.2f %7s\n", nodes,
+               WORKERS, total, secs, (double)total / secs, pct(claim, total, 50),
                pct(claim, total, 99), avg, pct(job, total, 99), ok ? "<20ms" : "MISS");
         if (errors)
             printf("# %d store errors\n", errors);

@@ -72,7 +72,8 @@ static int setup(void **state)
     strcpy(f->dir, "/tmp/vt-jobstore-XXXXXX");
     assert_non_null(mkdtemp(f->dir));
     if (pg_url) {
-        pg_exec("SET client_min_messages = warning; DROP SCHEMA public CASCADE; CREATE SCHEMA public");
+        pg_exec("SET client_min_messages = warning; DROP SCHEMA public CASCADE; CREATE "
+                "SCHEMA public");
         snprintf(f->db, sizeof f->db, "%s", pg_url);
     } else {
         snprintf(f->db, sizeof f->db, "%s/t.db", f->dir);
@@ -542,7 +543,8 @@ static void test_concurrent_migrations(void **state)
 {
     (void)state;
     assert_non_null(pg_url);
-    pg_exec("SET client_min_messages = warning; DROP SCHEMA public CASCADE; CREATE SCHEMA public");
+    pg_exec("SET client_min_messages = warning; DROP SCHEMA public CASCADE; CREATE "
+            "SCHEMA public");
     pthread_barrier_t go;
     pthread_barrier_init(&go, NULL, NCLAIMERS);
     struct opener o[NCLAIMERS];
@@ -568,8 +570,12 @@ static void test_concurrent_migrations(void **state)
 static void test_nodes(void **state)
 {
     struct fx *f = *state;
-    struct srv_node_rec a = {.id = "node-a", .host = "h1", .pid = 10, .listen = "l:1",
-                             .started_ms = 100, .last_seen_ms = 100};
+    struct srv_node_rec a = {.id = "node-a",
+                             .host = "h1",
+                             .pid = 10,
+                             .listen = "l:1",
+                             .started_ms = 100,
+                             .last_seen_ms = 100};
     struct srv_node_rec b = a;
     strcpy(b.id, "node-b");
     b.started_ms = b.last_seen_ms = 200;
@@ -641,7 +647,8 @@ int main(void)
         return 1;
     snprintf(cmd, sizeof cmd, "sh %s start %s/pg", tool, dir);
     FILE *p = popen(cmd, "r");
-    bool started = p && fgets(url, sizeof url, p) && strncmp(url, "postgresql://", 13) == 0;
+    bool started =
+        p && fgets(url, sizeof url, p) && strncmp(url, "postgresql://", 13) == 0;
     if (p)
         pclose(p);
     url[strcspn(url, "\n")] = '\0';
