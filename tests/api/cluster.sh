@@ -11,7 +11,7 @@
 #     downloadable from every node, byte-identical; GET /v1/nodes (admin
 #     only) and /metrics show the three nodes;
 #   - kill -9 of a node while it runs jobs: the other nodes reclaim them
-#     after the (2 s) lease and all succeed; the killed attempt's late
+#     after the (3 s) lease and all succeed; the killed attempt's late
 #     writes (its heartbeat, progress and finish statements, replayed on the
 #     database) change nothing;
 #   - PostgreSQL stopped while jobs run: /readyz answers 503, nothing is
@@ -43,7 +43,7 @@ start_node() {
     _n=$1
     shift
     _p=$(free_port)
-    "$VD" --listen "127.0.0.1:$_p" --data-dir "$TMP/var" --store "$PG" --lease-seconds 2 \
+    "$VD" --listen "127.0.0.1:$_p" --data-dir "$TMP/var" --store "$PG" --lease-seconds 3 \
         --workers 2 --node-id "$_n" "$@" >>"$TMP/$_n.log" 2>&1 &
     eval "${_n}_PID=$!"
     eval "${_n}_URL=http://127.0.0.1:$_p"
