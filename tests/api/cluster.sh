@@ -197,7 +197,7 @@ req GET /metrics
 check metrics_nodes grep -q '^voxtet_nodes_alive 3$' "$TMP/body"
 
 # kill -9 of a node while it runs jobs.  Node nb is restarted with slow
-# output writing (1.5 s per file) so its jobs are still running when killed.
+# output writing (3 s per file) so its jobs are still running when killed.
 kill -TERM "$nb_PID"
 wait "$nb_PID" 2>/dev/null
 VOXTET_FAULT=slow-outputs=3000 start_node nb
