@@ -1037,8 +1037,8 @@ enum srv_status srv_jobstore_progress_list(struct srv_jobstore *s, int64_t tenan
                                            struct srv_error *err)
 {
     struct job_ctx c = {.tenant = tenant, .id = id};
-    /* One snapshot for the state check and the rows (PostgreSQL: REPEATABLE
-     * READ is not needed; a read-only transaction is enough). */
+    /* The state check only scopes the tenant; the rows come from one
+     * statement, so a claim between the two shows the new attempt's rows. */
     enum srv_status rc = in_tx(s, TX_READ, progress_list_body, &c, err);
     if (rc != SRV_OK) {
         srv_strings_free(c.rows, c.k);

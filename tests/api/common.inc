@@ -1,7 +1,8 @@
 # Shared helpers of the API tests (sourced, not run: no .sh suffix).
 # Each test starts the real voxtetd from $VOXTET_BUILD on 127.0.0.1 with a
 # free port and a temporary data directory, drives it with curl, prints
-# "PASS name" / "FAIL name: why", and always kills the daemon on exit.
+# "PASS name" / "FAIL name: why", and always kills the daemon on exit
+# (KEEP_TMP=1 keeps the temporary directory and its logs for a look).
 
 B=${VOXTET_BUILD:-build/debug}
 VD="$B/voxtetd"
