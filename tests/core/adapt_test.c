@@ -216,7 +216,7 @@ static void test_bulk_collapse(void **state)
 }
 
 /* Bulk swap and move sweeps (in slabs on the threads) on the 30^3 dual
- * grid, with no split and no collapse: swaps and moves only, so their
+ * grid, with no split, no collapse and no shape phase: swaps and moves only, so their
  * slabs are what differs from the sequential sweeps.  A valid mesh, the
  * same on 1, 2 and 3 threads with the same swaps and moves, and not the
  * sequential sweeps' mesh.  The order differs (here about half of the
@@ -235,6 +235,7 @@ static void test_bulk_smoothing(void **state)
         p.initial = VT_INITIAL_DUAL;
         p.global_max = 1;
         p.refine_max = p.coarsen_max = 0;
+        p.shape_rounds = 0; /* its collapses too */
         p.bulk_min = k < 3 ? 1000 : 0;
         p.threads = k < 3 ? k + 1 : 2;
         struct vt_mesh **out = k < 3 ? &m[k] : &seq;
