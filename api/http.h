@@ -16,6 +16,7 @@
 #include <stdint.h>
 
 #include "api.h"
+#include "guard.h"
 #include "sha256.h"
 
 #define API_MAX_JSON_BODY (1024 * 1024)
@@ -30,20 +31,29 @@ struct api_route {
     const char *pattern; /* "/v1/jobs/{}/outputs/{}": {} is one path segment */
     api_handler handler;
     enum api_body body;
-    bool auth; /* needs a bearer token */
+    bool auth;         /* needs a bearer token */
+    const char *query; /* accepted query parameters, space-separated; NULL: none */
 };
 
 struct api_req {
     struct api_deps *deps;
     struct MHD_Connection *conn;
-    char id[24]; /* request id, also sent as X-Request-Id */
+    char id[72];       /* request id: the client's X-Request-Id when usable, else ours;
+                          sent back as X-Request-Id */
+    char trace_id[33]; /* W3C traceparent's trace id, or "" */
     char method[12];
     const struct api_route *route;
-    char arg[2][64]; /* the {} segments of the path */
+    char arg[2][64]; /* the {} segments of the path (a UUID in lowercase) */
+    char cursor[37]; /* ?cursor= in lowercase (api_paging) */
     int64_t tenant;  /* token's tenant when route->auth */
     double t0;
     int status; /* reply status, 0 before the reply */
     bool replied;
+    bool started;            /* the access handler has seen this request */
+    bool close;              /* answer with "Connection: close" (framing in doubt) */
+    char *raw_uri;           /* the request target as sent (before unescaping), or NULL */
+    struct api_guard *guard; /* the server's connection guard, or NULL */
+    struct api_guard_conn *gc; /* the connection's deadline record, or NULL */
     /* JSON body */
     char *body;
     size_t body_len, body_cap;
@@ -61,7 +71,11 @@ struct api_req {
     bool up_no_space;  /* ... because the disk is full: 507 */
     bool up_too_large; /* over up_limit: the rest is discarded, 413 at the end */
     bool up_bad_magic; /* first bytes are not NIfTI or gzip: discarded, 422 */
+    int up_archive;    /* 0: NIfTI; API_ARCHIVE_ZIP or _TAR: a DICOM series */
 };
+
+#define API_ARCHIVE_ZIP 1
+#define API_ARCHIVE_TAR 2
 
 /* Header value of the request or NULL. */
 const char *api_header(struct api_req *r, const char *name);
@@ -99,14 +113,29 @@ int api_status_for_srv(enum srv_status st);
 json_t *api_time(int64_t ms);    /* RFC 3339 UTC string, null for 0 */
 bool api_is_uuid(const char *s); /* canonical lowercase 8-4-4-4-12 */
 void api_new_uuid(char out[37]);
+/* A UUID in any letter case (RFC 9562 compares them case-insensitively)
+ * is rewritten in place in the canonical lowercase form; true if s is one. */
+bool api_uuid_normalize(char *s);
 /* Strong ETag of a byte string: a quoted SHA-256 prefix into out[40]. */
 void api_etag(const char *data, size_t n, char out[40]);
 /* true when an If-None-Match header value matches etag. */
 bool api_etag_match(const char *if_none_match, const char *etag);
-/* Parses limit (1..100, default def) and cursor (a positive integer, or
- * absent); on a bad value replies 400 and returns false. */
-bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor,
+/* Parses limit (1..100, default def) and cursor (absent: NULL).  A cursor
+ * is opaque to clients: the id of the last item of the previous page, so
+ * it says nothing about other tokens' rows and is only found among the
+ * caller's own; the handler resolves it.  On a bad value replies 400 and
+ * returns false. */
+bool api_paging(struct api_req *r, int def, int *limit, const char **cursor,
                 enum MHD_Result *rc);
+
+/* The JSON document of a stored volume (api/volumes.c). */
+json_t *api_volume_doc(const struct srv_volume_rec *v);
+
+/* DICOM uploads (api/dicom.c): the archive kind of a Content-Type (0 when
+ * it is not application/zip or application/x-tar), and the handler that
+ * turns the uploaded archive into a volume. */
+int api_dicom_archive_kind(const char *content_type);
+enum MHD_Result api_dicom_create(struct api_req *r);
 
 /* Handlers. */
 enum MHD_Result api_volumes_create(struct api_req *r);

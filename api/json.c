@@ -37,6 +37,20 @@ bool api_is_uuid(const char *s)
     return true;
 }
 
+bool api_uuid_normalize(char *s)
+{
+    if (!s || strlen(s) != 36)
+        return false;
+    char low[37];
+    for (int i = 0; i < 36; i++)
+        low[i] = (s[i] >= 'A' && s[i] <= 'F') ? (char)(s[i] - 'A' + 'a') : s[i];
+    low[36] = '\0';
+    if (!api_is_uuid(low))
+        return false;
+    memcpy(s, low, 37);
+    return true;
+}
+
 void api_new_uuid(char out[37])
 {
     uuid_t u;
@@ -72,12 +86,12 @@ bool api_etag_match(const char *inm, const char *etag)
     return false;
 }
 
-bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor,
+bool api_paging(struct api_req *r, int def, int *limit, const char **cursor,
                 enum MHD_Result *rc)
 {
     const char *l = api_query(r, "limit"), *c = api_query(r, "cursor");
     *limit = def;
-    *cursor = 0;
+    *cursor = NULL;
     if (l) {
         char *end;
         long v = strtol(l, &end, 10);
@@ -89,14 +103,13 @@ bool api_paging(struct api_req *r, int def, int *limit, int64_t *cursor,
         *limit = (int)v;
     }
     if (c) {
-        char *end;
-        long long v = strtoll(c, &end, 10);
-        if (*c == '\0' || *end || v < 1) {
+        snprintf(r->cursor, sizeof r->cursor, "%s", c);
+        if (strlen(c) != 36 || !api_uuid_normalize(r->cursor)) {
             *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                     "cursor: not a cursor returned by this list");
             return false;
         }
-        *cursor = v;
+        *cursor = r->cursor;
     }
     return true;
 }

@@ -30,8 +30,10 @@ static const struct problem by_status[] = {
     {413, "payload-too-large", "Request body too large"},
     {415, "unsupported-media-type", "Unsupported media type"},
     {416, "range-not-satisfiable", "Range not satisfiable"},
+    {417, "expectation-failed", "Expectation failed"},
     {422, "unprocessable", "Unprocessable request"},
     {500, "internal", "Internal server error"},
+    {501, "not-implemented", "Not implemented"},
     {503, "unavailable", "Service unavailable"},
     {507, "insufficient-storage", "Insufficient storage"},
 };
@@ -39,10 +41,14 @@ static const struct problem by_status[] = {
 static const struct problem by_slug[] = {
     {400, "malformed-json", "Malformed JSON"},
     {400, "invalid-parameter", "Invalid parameter"},
+    {400, "ambiguous-request", "Ambiguous or malformed request framing"},
     {422, "invalid-volume", "Not a valid NIfTI volume"},
     {422, "job-too-large", "Job exceeds a configured limit"},
     {422, "idempotency-key-reused", "Idempotency-Key reused with another request"},
     {422, "volume-too-large", "Volume exceeds a configured limit"},
+    {422, "invalid-archive", "Not a usable zip or tar archive"},
+    {422, "invalid-dicom-series", "Not a usable DICOM series"},
+    {422, "several-series", "Several DICOM series: choose one"},
 };
 
 static const struct problem *lookup(int status, const char *slug)

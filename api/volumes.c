@@ -17,6 +17,7 @@
  * reach the client.
  */
 #include <errno.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -29,11 +30,13 @@ bool api_volumes_upload_begin(struct api_req *r, enum MHD_Result *rc)
 {
     const struct srv_config *c = r->deps->cfg;
     const char *ct = api_header(r, "Content-Type");
-    if (!ct || strncmp(ct, "application/octet-stream", 24) != 0 ||
-        (ct[24] != '\0' && ct[24] != ';')) {
+    r->up_archive = api_dicom_archive_kind(ct);
+    if (!r->up_archive && (!ct || strncmp(ct, "application/octet-stream", 24) != 0 ||
+                           (ct[24] != '\0' && ct[24] != ';'))) {
         *rc = api_problem(r, 415, NULL,
                           "upload the NIfTI file (.nii or .nii.gz) as the raw body with "
-                          "Content-Type: application/octet-stream");
+                          "Content-Type: application/octet-stream, or a DICOM series "
+                          "as application/zip or application/x-tar");
         return false;
     }
     r->up_limit = c->max_upload_mb * 1024 * 1024;
@@ -127,11 +130,11 @@ void api_volumes_upload_data(struct api_req *r, const char *data, size_t n)
         drop_file(r);
         return;
     }
-    int64_t cap = (int64_t)sizeof r->up_head;
+    int64_t cap = r->up_archive ? 0 : (int64_t)sizeof r->up_head;
     for (size_t i = 0; i < n && r->up_bytes + (int64_t)i < cap; i++)
         r->up_head[r->up_bytes + (int64_t)i] = (unsigned char)data[i];
     int64_t have = r->up_bytes + (int64_t)n;
-    if (r->up_bytes < 4 && have >= 4 && !head_ok(r->up_head)) {
+    if (!r->up_archive && r->up_bytes < 4 && have >= 4 && !head_ok(r->up_head)) {
         r->up_bad_magic = true;
         drop_file(r);
         return;
@@ -214,6 +217,11 @@ static json_t *volume_doc(const struct srv_volume_rec *v)
                      api_time(v->created_ms), "self", self);
 }
 
+json_t *api_volume_doc(const struct srv_volume_rec *v)
+{
+    return volume_doc(v);
+}
+
 static enum MHD_Result reject_read(struct api_req *r, enum vt_status st,
                                    struct vt_error *ve)
 {
@@ -221,12 +229,52 @@ static enum MHD_Result reject_read(struct api_req *r, enum vt_status st,
     snprintf(msg, sizeof msg, "%s", ve->msg[0] ? ve->msg : vt_status_message(st));
     redact(msg, sizeof msg, r->up_path, "the upload");
     redact(msg, sizeof msg, r->deps->cfg->data_dir, "");
+    /* The reader's advice names its own options; over HTTP one 3D volume
+     * is uploaded (the offline tool takes --volume-index). */
+    char *adv = strstr(msg, " (allow_4d with t_index selects one volume)");
+    if (adv)
+        snprintf(adv, sizeof msg - (size_t)(adv - msg),
+                 "; upload one 3D volume (extract it first, e.g. 'fslroi IN OUT T 1'; "
+                 "'voxtet mesh --volume-index T' meshes one offline)");
     if (st == VT_ETOOLARGE)
         return api_problem_typed(r, 422, "volume-too-large", NULL, "%s", msg);
     if (st == VT_ENOMEM)
         return api_problem(r, 503, NULL, "not enough memory to validate the volume now");
     return api_problem_typed(r, 422, "invalid-volume", NULL,
                              "not a valid NIfTI volume: %s", msg);
+}
+
+/* What a job would refuse later, refused at upload: a volume thinner than
+ * 2 voxels in some direction, and a voxel-to-scanner transform that is
+ * singular (the meshes are written in scanner coordinates).  false after
+ * replying 422. */
+static bool meshable(struct api_req *r, const struct vt_volume *v, enum MHD_Result *rc)
+{
+    const int n[3] = {v->nx, v->ny, v->nz};
+    for (int d = 0; d < 3; d++)
+        if (n[d] < 2) {
+            *rc =
+                api_problem_typed(r, 422, "invalid-volume", NULL,
+                                  "not a meshable volume: dim[%d] = %d: a volume must be "
+                                  "at least 2 voxels in every direction",
+                                  d + 1, n[d]);
+            return false;
+        }
+    const double(*a)[4] = v->affine;
+    double det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) -
+                 a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0]) +
+                 a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
+    /* Relative to the voxel volume, so that micrometre voxels still pass. */
+    double scale = v->spacing_mm[0] * v->spacing_mm[1] * v->spacing_mm[2];
+    if (!isfinite(det) || !(fabs(det) > 1e-9 * scale)) {
+        *rc = api_problem_typed(r, 422, "invalid-volume", NULL,
+                                "not a meshable volume: the voxel-to-scanner transform "
+                                "(sform, else qform) is singular (det %g); fix srow_x, "
+                                "srow_y, srow_z or set sform_code 0",
+                                det);
+        return false;
+    }
+    return true;
 }
 
 enum MHD_Result api_volumes_create(struct api_req *r)
@@ -244,6 +292,8 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     if (r->up_failed)
         return api_problem(r, 500, NULL, "the upload could not be stored; request id %s",
                            r->id);
+    if (r->up_archive)
+        return api_dicom_create(r);
     if (r->up_bad_magic)
         return api_problem_typed(
             r, 422, "invalid-volume", NULL,
@@ -279,6 +329,11 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     enum vt_status vst = vt_volume_read(&vol, r->up_path, &ro, &ve);
     if (vst != VT_OK)
         return reject_read(r, vst, &ve);
+    enum MHD_Result rc;
+    if (!meshable(r, vol, &rc)) {
+        vt_volume_destroy(vol);
+        return rc;
+    }
     struct srv_volume_rec v;
     memset(&v, 0, sizeof v);
     api_new_uuid(v.id);
@@ -331,13 +386,26 @@ enum MHD_Result api_volumes_get(struct api_req *r)
 enum MHD_Result api_volumes_list(struct api_req *r)
 {
     int limit;
-    int64_t cursor;
+    int64_t cursor = 0;
     enum MHD_Result rc;
-    if (!api_paging(r, 20, &limit, &cursor, &rc))
+    const char *after = NULL;
+    if (!api_paging(r, 20, &limit, &after, &rc))
         return rc;
     struct srv_volume_rec *a = NULL;
     size_t n = 0;
     struct srv_error err;
+    if (after) {
+        struct srv_volume_rec cv;
+        enum srv_status cst =
+            srv_jobstore_volume_get(r->deps->store, r->tenant, after, &cv, &err);
+        if (cst == SRV_ENOTFOUND)
+            return api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                     "cursor: not a cursor returned by this list (or its "
+                                     "volume was deleted since: start again without it)");
+        if (cst != SRV_OK)
+            return api_problem_srv(r, cst, &err, "listing volumes");
+        cursor = cv.seq;
+    }
     enum srv_status st =
         srv_jobstore_volume_list(r->deps->store, r->tenant, limit, cursor, &a, &n, &err);
     if (st != SRV_OK)
@@ -347,10 +415,8 @@ enum MHD_Result api_volumes_list(struct api_req *r)
         json_array_append_new(items, volume_doc(&a[i]));
     json_t *next = json_null();
     if (n == (size_t)limit) {
-        char c[32];
-        snprintf(c, sizeof c, "%lld", (long long)a[n - 1].seq);
         json_decref(next);
-        next = json_string(c);
+        next = json_string(a[n - 1].id);
     }
     free(a);
     return api_reply_json(

@@ -58,6 +58,33 @@ static const struct opt opts[] = {
       "require a token for /metrics (0 or 1)"),
     O("--migrations-dir", "VOXTET_MIGRATIONS_DIR", OPT_STR, migrations_dir, 0, 0,
       "schema migrations (default: found beside the binary)"),
+    O("--max-connections", "VOXTET_MAX_CONNECTIONS", OPT_INT, max_connections, 1, 60000,
+      "open connections, all clients together"),
+    O("--max-connections-per-client", "VOXTET_MAX_CONNECTIONS_PER_CLIENT", OPT_INT,
+      max_connections_per_client, 1, 60000, "open connections per client address"),
+    O("--head-timeout-seconds", "VOXTET_HEAD_TIMEOUT_SECONDS", OPT_INT, head_timeout_s, 1,
+      3600, "a request head (line and headers) must be complete within S s"),
+    O("--min-body-rate", "VOXTET_MIN_BODY_RATE", OPT_I64, min_body_rate, 0,
+      INT64_C(1) << 40, "slowest request body, bytes/s over each head timeout (0: any)"),
+    O("--idle-timeout-seconds", "VOXTET_IDLE_TIMEOUT_SECONDS", OPT_INT, idle_timeout_s, 1,
+      86400, "close a connection with no traffic for S s"),
+    O("--log-lines-per-client", "VOXTET_LOG_LINES_PER_CLIENT", OPT_INT,
+      log_lines_per_client, 0, 1000000,
+      "log lines per minute about one client's refused requests (0: no cap)"),
+    O("--dicom-descriptions", "VOXTET_DICOM_DESCRIPTIONS", OPT_BOOL, dicom_descriptions,
+      0, 1, "echo DICOM SeriesDescription in answers (0 or 1)"),
+    O("--dicom-listen", "VOXTET_DICOM_LISTEN", OPT_STR, dicom_listen, 0, 0,
+      "HOST:PORT of the DICOM C-STORE receiver (IPv4)"),
+    O("--dicom-aet", "VOXTET_DICOM_AET", OPT_STR, dicom_aet, 0, 0,
+      "the receiver's AE title"),
+    O("--dicom-ae-config", "VOXTET_DICOM_AE_CONFIG", OPT_STR, dicom_ae_config, 0, 0,
+      "JSON: calling AE titles -> token, parameter set"),
+    O("--dicom-idle-seconds", "VOXTET_DICOM_IDLE_SECONDS", OPT_INT, dicom_idle_s, 1,
+      86400, "a series is complete after this long without an image"),
+    O("--dicom-max-assoc", "VOXTET_DICOM_MAX_ASSOC", OPT_INT, dicom_max_assoc, 1, 64,
+      "DICOM associations at once"),
+    O("--dicom-assoc-seconds", "VOXTET_DICOM_ASSOC_SECONDS", OPT_INT, dicom_assoc_s, 1,
+      3600, "DICOM network timeout of an association"),
 };
 #undef O
 
@@ -77,6 +104,16 @@ void srv_config_default(struct srv_config *c)
     c->max_attempts = 3;
     c->grace_s = 10;
     c->http_threads = 4;
+    c->max_connections = 256;
+    c->max_connections_per_client = 16;
+    c->head_timeout_s = 10;
+    c->min_body_rate = 1024;
+    c->idle_timeout_s = 120;
+    c->log_lines_per_client = 60;
+    strcpy(c->dicom_aet, "VOXTET");
+    c->dicom_idle_s = 10;
+    c->dicom_max_assoc = 4;
+    c->dicom_assoc_s = 60;
 }
 
 static enum srv_status set_value(struct srv_config *c, const struct opt *o,
@@ -161,7 +198,9 @@ void srv_config_usage(FILE *f)
 {
     fprintf(f, "usage: voxtetd [OPTIONS]\n"
                "       voxtetd token create --name NAME [--admin] [--data-dir DIR] "
-               "[--store S]\n\noptions "
+               "[--store S]\n"
+               "       voxtetd token list | revoke ID|NAME | rotate NAME "
+               "[--grace-seconds S]\n\noptions "
                "(each also as an environment variable):\n");
     for (size_t i = 0; i < sizeof opts / sizeof opts[0]; i++)
         fprintf(f, "  %-20s %-26s %s\n", opts[i].flag, opts[i].env, opts[i].doc);

@@ -231,6 +231,22 @@ static void col_copy(const struct tx *t, struct srv_dbq *q, int i, char *dst, si
 #define CI(q, i) t->s->be->col_int(q, i)
 #define CD(q, i) t->s->be->col_dbl(q, i)
 
+/* Room for one more row of a growing array *a (n used of *cap, elements
+ * of `size` bytes). */
+static enum srv_status grow(void **a, size_t *cap, size_t n, size_t size,
+                            struct srv_error *err)
+{
+    if (n < *cap)
+        return SRV_OK;
+    size_t nc = *cap ? 2 * *cap : 16;
+    void *na = realloc(*a, nc * size);
+    if (!na)
+        return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    *a = na;
+    *cap = nc;
+    return SRV_OK;
+}
+
 /* ---- open and migrations ---- */
 
 static int cmp_names(const void *a, const void *b)
@@ -447,8 +463,9 @@ int srv_jobstore_wait(struct srv_jobstore *s, int timeout_ms)
 /* ---- tokens ---- */
 
 struct tok_ctx {
-    const char *name, *hash;
+    const char *name, *hash; /* name: or the decimal id (revoke) */
     int64_t now, id, n;
+    int64_t last_used, until; /* auth; rotate: the old secrets' deadline */
     bool admin;
 };
 
@@ -573,6 +590,178 @@ enum srv_status srv_jobstore_token_set_admin(struct srv_jobstore *s, int64_t ten
 {
     struct tok_ctx c = {.id = tenant, .admin = admin};
     return in_tx(s, TX_WRITE, token_admin_set_body, &c, err);
+}
+
+/* ---- token lifecycle (migrations/002_tokens.sql) ---- */
+
+/* last_used_ms is written at the first use, then at most this often. */
+#define TOKEN_TOUCH_MS 60000
+
+static enum srv_status token_auth_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    struct srv_dbq *q;
+    bool found = false;
+    enum srv_status rc =
+        q_first(t, SRV_SQL_TOKEN_AUTH, ARGS(T(c->hash), I(c->now)), &q, &found, err);
+    if (rc != SRV_OK)
+        return rc;
+    if (!found)
+        return srv_error_set(err, SRV_ENOTFOUND, "unknown token");
+    c->id = CI(q, 0);
+    c->last_used = CI(q, 1);
+    t->s->be->done(q);
+    return SRV_OK;
+}
+
+static enum srv_status token_touch_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    return q_exec(t, SRV_SQL_TOKEN_TOUCH, ARGS(I(c->now), I(c->id)), NULL, err);
+}
+
+enum srv_status srv_jobstore_token_auth(struct srv_jobstore *s, const char *hash_hex,
+                                        int64_t now_ms, int64_t *tenant,
+                                        struct srv_error *err)
+{
+    struct tok_ctx c = {.hash = hash_hex, .now = now_ms};
+    enum srv_status rc = in_tx(s, TX_READ, token_auth_body, &c, err);
+    if (rc != SRV_OK)
+        return rc;
+    /* Best effort: a busy database must not refuse the request. */
+    if (c.last_used == 0 || now_ms - c.last_used >= TOKEN_TOUCH_MS)
+        (void)in_tx(s, TX_ONE, token_touch_body, &c, NULL);
+    *tenant = c.id;
+    return SRV_OK;
+}
+
+struct tok_list_ctx {
+    int64_t now;
+    struct srv_token_rec *a;
+    size_t n, cap;
+};
+
+static enum srv_status token_list_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_list_ctx *c = p;
+    struct srv_dbq *q = NULL;
+    c->n = 0;
+    enum srv_status rc = q_run(t, SRV_SQL_TOKEN_LIST, ARGS(I(c->now)), &q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
+        if ((rc = grow((void **)&c->a, &c->cap, c->n, sizeof *c->a, err)) != SRV_OK)
+            break;
+        struct srv_token_rec *k = &c->a[c->n++];
+        memset(k, 0, sizeof *k);
+        k->id = CI(q, 0);
+        col_copy(t, q, 1, k->name, sizeof k->name);
+        k->created_ms = CI(q, 2);
+        k->last_used_ms = CI(q, 3);
+        k->revoked_ms = CI(q, 4);
+        col_copy(t, q, 5, k->fingerprint, sizeof k->fingerprint);
+        k->old_secrets = (int)CI(q, 6);
+    }
+    t->s->be->done(q);
+    return rc == SRV_OK && r < 0 ? SRV_EDB : rc;
+}
+
+enum srv_status srv_jobstore_token_list(struct srv_jobstore *s, int64_t now_ms,
+                                        struct srv_token_rec **out, size_t *n,
+                                        struct srv_error *err)
+{
+    struct tok_list_ctx c = {.now = now_ms};
+    enum srv_status rc = in_tx(s, TX_READ, token_list_body, &c, err);
+    if (rc != SRV_OK) {
+        free(c.a);
+        return rc;
+    }
+    *out = c.a;
+    *n = c.n;
+    return SRV_OK;
+}
+
+static bool all_digits(const char *t)
+{
+    if (!*t)
+        return false;
+    for (; *t; t++)
+        if (*t < '0' || *t > '9')
+            return false;
+    return true;
+}
+
+/* The live token numbered (by_id) or named c->name, into c->id. */
+static enum srv_status live_token(struct tx *t, struct tok_ctx *c, bool by_id,
+                                  struct srv_error *err)
+{
+    struct srv_dbq *q;
+    bool found = false;
+    enum srv_status rc =
+        by_id ? q_first(t, SRV_SQL_TOKEN_LIVE_ID, ARGS(I(strtoll(c->name, NULL, 10))), &q,
+                        &found, err)
+              : q_first(t, SRV_SQL_TOKEN_LIVE_NAME, ARGS(T(c->name)), &q, &found, err);
+    if (rc != SRV_OK)
+        return rc;
+    if (!found)
+        return srv_error_set(err, SRV_ENOTFOUND, "no live token %s", c->name);
+    c->id = CI(q, 0);
+    t->s->be->done(q);
+    return SRV_OK;
+}
+
+static enum srv_status token_revoke_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    /* A name made of digits is looked up as a name when no id matches. */
+    enum srv_status rc = SRV_ENOTFOUND;
+    if (all_digits(c->name))
+        rc = live_token(t, c, true, err);
+    if (rc == SRV_ENOTFOUND)
+        rc = live_token(t, c, false, err);
+    if (rc != SRV_OK)
+        return rc;
+    return q_exec(t, SRV_SQL_TOKEN_REVOKE, ARGS(I(c->now), I(c->id)), NULL, err);
+}
+
+enum srv_status srv_jobstore_token_revoke(struct srv_jobstore *s, const char *which,
+                                          int64_t now_ms, int64_t *id,
+                                          struct srv_error *err)
+{
+    struct tok_ctx c = {.name = which, .now = now_ms};
+    enum srv_status rc = in_tx(s, TX_WRITE, token_revoke_body, &c, err);
+    if (rc == SRV_OK)
+        *id = c.id;
+    return rc;
+}
+
+static enum srv_status token_rotate_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    enum srv_status rc = live_token(t, c, false, err);
+    if (rc != SRV_OK)
+        return rc;
+    /* The current secret and any still in a grace period end at the new
+     * deadline at the latest. */
+    if ((rc = q_exec(t, SRV_SQL_TOKEN_EXPIRE, ARGS(I(c->until), I(c->id)), NULL, err)) !=
+        SRV_OK)
+        return rc;
+    return q_exec(t, SRV_SQL_TOKEN_SECRET_ADD, ARGS(T(c->hash), I(c->id), I(c->now)),
+                  NULL, err);
+}
+
+enum srv_status srv_jobstore_token_rotate(struct srv_jobstore *s, const char *name,
+                                          const char *hash_hex, int64_t now_ms,
+                                          int64_t grace_ms, int64_t *id,
+                                          struct srv_error *err)
+{
+    struct tok_ctx c = {
+        .name = name, .hash = hash_hex, .now = now_ms, .until = now_ms + grace_ms};
+    enum srv_status rc = in_tx(s, TX_WRITE, token_rotate_body, &c, err);
+    if (rc == SRV_OK)
+        *id = c.id;
+    return rc;
 }
 
 /* ---- volumes ---- */
@@ -1013,16 +1202,8 @@ static enum srv_status progress_list_body(struct tx *t, void *p, struct srv_erro
         return rc;
     int r = 0;
     while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
-        if (c->k == c->cap) {
-            size_t nc = c->cap ? 2 * c->cap : 16;
-            char **na = realloc(c->rows, nc * sizeof *na);
-            if (!na) {
-                rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
-                break;
-            }
-            c->rows = na;
-            c->cap = nc;
-        }
+        if ((rc = grow((void **)&c->rows, &c->cap, c->k, sizeof *c->rows, err)) != SRV_OK)
+            break;
         if (!(c->rows[c->k] = col_strdup(t, q, 0)))
             rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
         else
@@ -1345,16 +1526,8 @@ static enum srv_status node_list_body(struct tx *t, void *p, struct srv_error *e
         return rc;
     int r = 0;
     while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
-        if (c->n == c->cap) {
-            size_t nc = c->cap ? 2 * c->cap : 8;
-            struct srv_node_rec *na = realloc(c->a, nc * sizeof *na);
-            if (!na) {
-                rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
-                break;
-            }
-            c->a = na;
-            c->cap = nc;
-        }
+        if ((rc = grow((void **)&c->a, &c->cap, c->n, sizeof *c->a, err)) != SRV_OK)
+            break;
         struct srv_node_rec *n = &c->a[c->n++];
         memset(n, 0, sizeof *n);
         col_copy(t, q, 0, n->id, sizeof n->id);

@@ -30,6 +30,14 @@
     X(TOKEN_COUNT)        /* name or NULL -> count */                                    \
     X(TOKEN_ADMIN_GET)    /* id -> admin */                                              \
     X(TOKEN_ADMIN_SET)    /* id, admin */                                                \
+    X(TOKEN_AUTH)         /* hash, now -> id, last_used (valid secret, live token) */    \
+    X(TOKEN_TOUCH)        /* now, id */                                                  \
+    X(TOKEN_LIST)         /* now -> id, name, created, last_used, revoked, fp, old */    \
+    X(TOKEN_LIVE_ID)      /* id -> id (not revoked) */                                   \
+    X(TOKEN_LIVE_NAME)    /* name -> id (not revoked) */                                 \
+    X(TOKEN_REVOKE)       /* now, id */                                                  \
+    X(TOKEN_EXPIRE)       /* until, id: its secrets valid past until end then */         \
+    X(TOKEN_SECRET_ADD)   /* hash, id, now: the new current secret */                    \
     X(VOL_INSERT)         /* id, tenant, nx..dz, datatype, version, bytes, sha, gz, t */ \
     X(VOL_GET)            /* id, tenant -> VOL_COLS */                                   \
     X(VOL_LIST)           /* tenant, before, limit -> VOL_COLS */                        \

@@ -47,6 +47,29 @@ static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_TOKEN_COUNT] = "SELECT count(*) FROM tokens WHERE ?1 IS NULL OR name = ?1",
     [SRV_SQL_TOKEN_ADMIN_GET] = "SELECT admin FROM tokens WHERE id = ?",
     [SRV_SQL_TOKEN_ADMIN_SET] = "UPDATE tokens SET admin = ?2 WHERE id = ?1",
+    [SRV_SQL_TOKEN_AUTH] =
+        "SELECT t.id, coalesce(t.last_used_ms, 0) FROM token_secrets k "
+        "JOIN tokens t ON t.id = k.token_id WHERE k.hash = ?1 AND t.revoked_ms IS NULL "
+        "AND (k.expires_ms IS NULL OR k.expires_ms > ?2)",
+    [SRV_SQL_TOKEN_TOUCH] = "UPDATE tokens SET last_used_ms = ?1 WHERE id = ?2",
+    /* The current secret's fingerprint; the rotated secrets still valid. */
+    [SRV_SQL_TOKEN_LIST] =
+        "SELECT t.id, t.name, t.created_ms, coalesce(t.last_used_ms, 0), "
+        "coalesce(t.revoked_ms, 0), "
+        "(SELECT substr(k.hash, 1, 8) FROM token_secrets k WHERE k.token_id = t.id "
+        "AND k.expires_ms IS NULL ORDER BY k.created_ms DESC LIMIT 1), "
+        "(SELECT count(*) FROM token_secrets k WHERE k.token_id = t.id "
+        "AND k.expires_ms > ?1) FROM tokens t ORDER BY t.id",
+    [SRV_SQL_TOKEN_LIVE_ID] =
+        "SELECT id FROM tokens WHERE revoked_ms IS NULL AND id = ?1",
+    [SRV_SQL_TOKEN_LIVE_NAME] =
+        "SELECT id FROM tokens WHERE revoked_ms IS NULL AND name = ?1",
+    [SRV_SQL_TOKEN_REVOKE] = "UPDATE tokens SET revoked_ms = ?1 WHERE id = ?2",
+    [SRV_SQL_TOKEN_EXPIRE] =
+        "UPDATE token_secrets SET expires_ms = ?1 WHERE token_id = ?2 "
+        "AND (expires_ms IS NULL OR expires_ms > ?1)",
+    [SRV_SQL_TOKEN_SECRET_ADD] =
+        "INSERT INTO token_secrets(hash, token_id, created_ms) VALUES (?1, ?2, ?3)",
     [SRV_SQL_VOL_INSERT] =
         "INSERT INTO volumes(id, tenant, nx, ny, nz, dx, dy, dz, datatype, "
         "nifti_version, bytes, sha256, gz, created_ms) "

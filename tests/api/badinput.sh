@@ -54,6 +54,11 @@ w('pixdim.nii', hdr(pix=(1, -2, 1)) + one * 64)
 w('voxoff.nii', hdr(vox=100000.0) + one * 64)
 w('magic.nii', hdr(magic=b'abc\0') + one * 64)
 w('4d.nii', hdr(nt=2) + one * 128)
+w('thin.nii', hdr(dims=(4, 4, 1)) + one * 16)
+w('hugepix.nii', hdr(pix=(3e7, 3e7, 3e7)) + one * 64)
+sf = bytearray(hdr())
+struct.pack_into('<h', sf, 254, 1)  # sform_code 1, srow_x/y/z left all zero
+w('sform.nii', bytes(sf) + one * 64)
 w('badgz.nii.gz', b'\x1f\x8b\x08\x00' + b'\xff' * 200)
 z = gzip.compress(hdr() + struct.pack('<64f', *range(64)))
 w('truncgz.nii.gz', z[:len(z) // 2])
@@ -79,6 +84,42 @@ expect output_name 404 "no output of that name" "an output name other than mesh.
 req GET /v1/jobs/00000000-0000-4000-8000-000000000000/outputs/..%2f..%2fvoxtetd.db -H "$AA" --path-as-is
 expect traversal 404 "no route" "\`../\` or \`..%2f\` in a path (decoded, they are extra segments)"
 
+# ---- request framing (raw bytes; curl would not send these) ----
+# rawreq BYTES: sends the printf-style BYTES on one connection; sets CODE,
+# $TMP/body and $TMP/hdr from the first answer, as req does.
+rawreq() {
+    CODE=$(printf "$1" | PYTHONPATH="$(dirname "$0")" $PY -c '
+import sys
+from rawhttp import exchange, responses
+raw, _ = exchange(int(sys.argv[1]), sys.stdin.buffer.read())
+rs = responses(raw)
+st, hdr, body = rs[0] if rs else (0, {}, b"")
+open(sys.argv[2], "wb").write(body)
+open(sys.argv[3], "w").write("".join("%s: %s\r\n" % kv for kv in hdr.items()))
+print(st)' "$PORT" "$TMP/body" "$TMP/hdr")
+}
+RA="Authorization: Bearer $TA\r\n"
+rawreq "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n$RA$JS\r\nContent-Length: 2\r\nContent-Length: 40\r\n\r\n{}"
+expect two_content_lengths 400 "Content-Length once" "two \`Content-Length\` headers (the connection is closed)"
+rawreq "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n$RA$JS\r\nContent-Length: 0\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n"
+expect length_and_chunked 400 "not both" "\`Content-Length\` together with \`Transfer-Encoding\` (closed)"
+rawreq "POST /v1/jobs HTTP/1.1\r\nHost: t\r\n$RA$JS\r\nTransfer-Encoding: gzip, chunked\r\n\r\n"
+expect transfer_coding 501 "only 'chunked'" "a transfer coding other than \`chunked\` (closed)"
+rawreq "GET /healthz HTTP/1.1\r\n\r\n"
+expect no_host 400 "needs a Host header" "an HTTP/1.1 request without \`Host\`"
+rawreq "GET /healthz HTTP/1.1\r\nHost: a\r\nHost: b\r\n\r\n"
+expect two_hosts 400 "Host header once" "two \`Host\` headers"
+rawreq "GET /v1/jobs HTTP/1.1\r\nHost: t\r\n$RA$RA\r\n"
+expect two_authorizations 400 "Authorization header once" "two \`Authorization\` headers"
+rawreq "GET /healthz HTTP/1.1\r\nHost: t\r\nExpect: foo\r\n\r\n"
+expect expect_unknown 417 "100-continue" "an \`Expect\` other than \`100-continue\`"
+rawreq "GET /metrics%%00.html HTTP/1.1\r\nHost: t\r\n\r\n"
+expect target_nul 400 "encoded NUL (%00)" "\`%00\` (or another encoded control byte) in the path or query"
+req GET "/v1/jobs?volume_id=x" -H "$AA"
+expect query_unknown 400 "volume_id: unknown query parameter" "a query parameter the route does not take"
+req GET "/v1/jobs?limit=1&limit=2" -H "$AA"
+expect query_repeated 400 "given more than once" "a query parameter given twice"
+
 # ---- uploads ----
 phantom "$TMP/s.nii.gz" 10
 req POST /v1/volumes -H "$AA" -H "Content-Type: text/plain" --data-binary @"$TMP/s.nii.gz"
@@ -101,7 +142,9 @@ for row in "dim0:dim[2] = 0:a dimension of 0" \
     "pixdim:pixdim:a non-positive or non-finite voxel size" \
     "voxoff:vox_offset:\`vox_offset\` beyond the end of the file" \
     "magic:magic:a wrong magic string" \
-    "4d:4D:a 4D (time series) volume"; do
+    "4d:upload one 3D volume:a 4D (time series) volume" \
+    "thin:at least 2 voxels:a volume one voxel thick (it could not be meshed)" \
+    "sform:is singular:a singular voxel-to-scanner transform (meshes are written in scanner coordinates)"; do
     name=${row%%:*}
     rest=${row#*:}
     text=${rest%%:*}
@@ -141,6 +184,12 @@ job -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":-1}}"
 expect job_param_range 400 "params.telm: must be > 0" "a parameter out of its range"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"initial\":\"fine\"}}"
 expect job_param_enum 400 "params.initial" "an enumerated parameter with an unknown name"
+job -d "{\"volume_id\":\"$VOL\",\"params\":{\"global_max\":2.5}}"
+expect job_param_fraction 400 "expected an integer" "an integer parameter with a fraction (\`2.0\` is taken as 2)"
+req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/hugepix.nii"
+HUGE=$(jget id)
+job -d "{\"volume_id\":\"$HUGE\"}"
+expect job_auto_size 400 "the automatic hmin (one voxel) derived from this volume" "a volume whose spacing puts an automatic size out of range (the detail says it was derived, not set)"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"hmin\":3,\"hmax\":1}}"
 expect job_param_rule 400 "hmin: must be <= hmax" "parameters that contradict each other"
 job -d "{\"volume_id\":\"$VOL\",\"params\":[1]}"
@@ -152,7 +201,9 @@ expect job_output_twice 400 "listed twice" "an output format listed twice"
 job -d "{\"volume_id\":\"$VOL\",\"outputs\":[]}"
 expect job_outputs_empty 400 "non-empty array" "an empty \`outputs\`"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"hmax\":0.004,\"hmin\":0.001}}"
-expect job_too_large 422 "" "a job whose memory estimate exceeds \`--max-job-memory-mb\` (\`estimate\` and \`limit\` members)"
+expect job_too_large 422 "the adapted mesh drives it: raise telm" "a job whose memory estimate exceeds \`--max-job-memory-mb\` (\`estimate\` and \`limit\` members)"
+job -d "{\"volume_id\":\"$VOL\",\"params\":{\"coarse_spacing\":1e-6}}"
+expect job_too_large_initial 422 "raise coarse_spacing" "the same, when the initial grid is the largest mesh (the advice names what drives the estimate)"
 job -H "Idempotency-Key: $(printf 'k%.0s' $(seq 1 201))" -d "{\"volume_id\":\"$VOL\"}"
 expect idem_key_bad 400 "Idempotency-Key" "an \`Idempotency-Key\` over 200 characters or not visible ASCII"
 job -H "Idempotency-Key: once" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":5},\"outputs\":[\"vtu\"]}"
@@ -167,6 +218,8 @@ req GET "/v1/jobs?limit=1000" -H "$AA"
 expect list_limit 400 "limit: must be an integer from 1 to 100" "\`?limit=\` outside 1..100"
 req GET "/v1/jobs?cursor=zz" -H "$AA"
 expect list_cursor 400 "cursor: not a cursor" "a \`?cursor=\` not returned by the list"
+req GET "/v1/jobs?cursor=00000000-0000-4000-8000-000000000000" -H "$AA"
+expect list_cursor_foreign 400 "cursor: not a cursor" "a cursor of another token's list, or of an item deleted since"
 
 # ---- states and outputs ----
 req DELETE "/v1/volumes/$VOL" -H "$AA"

@@ -36,6 +36,9 @@ struct fx {
     int64_t t1, t2; /* two tenants */
 };
 
+/* The number of migration files, the same in both backends' trees. */
+#define SCHEMA_VERSION 3
+
 static const char *migrations(void)
 {
     const char *d = getenv("VOXTET_MIGRATIONS_DIR");
@@ -136,11 +139,11 @@ static void test_migrations(void **state)
 {
     struct fx *f = *state;
     struct srv_error err;
-    assert_int_equal(srv_jobstore_version(f->s), 2);
+    assert_int_equal(srv_jobstore_version(f->s), SCHEMA_VERSION);
     /* Reopening applies nothing and keeps the data. */
     struct srv_jobstore *s2;
     assert_int_equal(srv_jobstore_open(&s2, f->db, migrations(), &err), SRV_OK);
-    assert_int_equal(srv_jobstore_version(s2), 2);
+    assert_int_equal(srv_jobstore_version(s2), SCHEMA_VERSION);
     int64_t n = 0;
     assert_int_equal(srv_jobstore_token_count(s2, NULL, &n, &err), SRV_OK);
     assert_int_equal(n, 2);
@@ -154,7 +157,7 @@ static void test_migrations(void **state)
         assert_non_null(strstr(err.msg, "newer"));
         pg_exec("DELETE FROM voxtet_schema WHERE version = 99");
         /* One row per migration file, each applied once. */
-        assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), 2);
+        assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_VERSION);
         return;
     }
     sqlite3 *db;
@@ -172,7 +175,9 @@ static void test_migrations(void **state)
     assert_int_equal(sqlite3_step(st), SQLITE_ROW);
     assert_string_equal((const char *)sqlite3_column_text(st, 0), "wal");
     sqlite3_finalize(st);
-    sqlite3_exec(db, "PRAGMA user_version = 2", NULL, NULL, NULL);
+    char back[64];
+    snprintf(back, sizeof back, "PRAGMA user_version = %d", SCHEMA_VERSION);
+    sqlite3_exec(db, back, NULL, NULL, NULL);
     sqlite3_close(db);
 }
 
@@ -185,6 +190,124 @@ static void test_tokens(void **state)
     assert_int_equal(srv_jobstore_token_find(f->s, "nope", &t, NULL), SRV_ENOTFOUND);
     /* Hashes are unique: the same hash cannot become a second tenant. */
     assert_int_equal(srv_jobstore_token_add(f->s, "eve", "h1", 1, &t, NULL), SRV_EDB);
+}
+
+static void expect_auth(struct fx *f, const char *hash, int64_t now, int64_t tenant)
+{
+    int64_t t = -1;
+    if (tenant < 0) {
+        assert_int_equal(srv_jobstore_token_auth(f->s, hash, now, &t, NULL),
+                         SRV_ENOTFOUND);
+        return;
+    }
+    assert_int_equal(srv_jobstore_token_auth(f->s, hash, now, &t, NULL), SRV_OK);
+    assert_int_equal(t, tenant);
+}
+
+/* Row i of the token list as of now. */
+static struct srv_token_rec token_row(struct fx *f, int64_t now, size_t i, size_t count)
+{
+    struct srv_token_rec *a = NULL, r;
+    size_t n = 0;
+    assert_int_equal(srv_jobstore_token_list(f->s, now, &a, &n, NULL), SRV_OK);
+    assert_int_equal(n, count);
+    assert_true(i < n);
+    r = a[i];
+    free(a);
+    return r;
+}
+
+/* Authentication, last use, rotation with a grace period, revocation by
+ * id or name, one live token per name (migrations/002_tokens.sql). */
+static void test_token_lifecycle(void **state)
+{
+    struct fx *f = *state;
+    int64_t t = 0;
+    expect_auth(f, "h1", 1000, f->t1);
+    expect_auth(f, "nope", 1000, -1);
+    struct srv_token_rec r = token_row(f, 1000, 0, 2);
+    assert_int_equal(r.id, f->t1);
+    assert_string_equal(r.name, "alice");
+    assert_string_equal(r.fingerprint, "h1");
+    assert_int_equal(r.created_ms, 1);
+    assert_int_equal(r.last_used_ms, 1000);
+    assert_int_equal(r.revoked_ms, 0);
+    assert_int_equal(r.old_secrets, 0);
+    assert_int_equal(token_row(f, 1000, 1, 2).last_used_ms, 0); /* bob: never */
+    /* The last use is written at most once a minute. */
+    expect_auth(f, "h1", 60999, f->t1);
+    assert_int_equal(token_row(f, 60999, 0, 2).last_used_ms, 1000);
+    expect_auth(f, "h1", 61000, f->t1);
+    assert_int_equal(token_row(f, 61000, 0, 2).last_used_ms, 61000);
+
+    /* Rotation: the new secret at once, the old one for the grace period. */
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "alice", "abcdef0123456789", 100000,
+                                               5000, &t, NULL),
+                     SRV_OK);
+    assert_int_equal(t, f->t1);
+    r = token_row(f, 100000, 0, 2);
+    assert_string_equal(r.fingerprint, "abcdef01");
+    assert_int_equal(r.old_secrets, 1);
+    expect_auth(f, "abcdef0123456789", 100000, f->t1);
+    expect_auth(f, "h1", 104999, f->t1);
+    expect_auth(f, "h1", 105000, -1);
+    assert_int_equal(token_row(f, 105000, 0, 2).old_secrets, 0);
+    /* No grace: the old secret is refused at once. */
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "alice", "x2", 200000, 0, &t, NULL),
+                     SRV_OK);
+    expect_auth(f, "abcdef0123456789", 200000, -1);
+    expect_auth(f, "x2", 200000, f->t1);
+    /* A later rotation shortens, never extends, an earlier grace period. */
+    assert_int_equal(
+        srv_jobstore_token_rotate(f->s, "alice", "x3", 300000, 1000000, &t, NULL),
+        SRV_OK);
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "alice", "x4", 300001, 10, &t, NULL),
+                     SRV_OK);
+    expect_auth(f, "x2", 300010, f->t1);
+    expect_auth(f, "x3", 300010, f->t1);
+    expect_auth(f, "x2", 300011, -1);
+    expect_auth(f, "x3", 300011, -1);
+    expect_auth(f, "h1", 300000, -1); /* expired long ago: not revived */
+    expect_auth(f, "x4", 300011, f->t1);
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "carol", "x5", 1, 0, &t, NULL),
+                     SRV_ENOTFOUND);
+
+    /* Revocation: by name (digits tried as an id first), then by id. */
+    int64_t t42 = 0;
+    assert_int_equal(srv_jobstore_token_add(f->s, "42", "h42", 400000, &t42, NULL),
+                     SRV_OK);
+    expect_auth(f, "h42", 400000, t42);
+    assert_int_equal(srv_jobstore_token_revoke(f->s, "42", 400001, &t, NULL), SRV_OK);
+    assert_int_equal(t, t42);
+    expect_auth(f, "h42", 400001, -1);
+    char id[32];
+    snprintf(id, sizeof id, "%lld", (long long)f->t2);
+    assert_int_equal(srv_jobstore_token_revoke(f->s, id, 400002, &t, NULL), SRV_OK);
+    assert_int_equal(t, f->t2);
+    expect_auth(f, "h2", 400002, -1);
+    assert_int_equal(srv_jobstore_token_revoke(f->s, "bob", 400003, &t, NULL),
+                     SRV_ENOTFOUND);
+    assert_int_equal(srv_jobstore_token_revoke(f->s, id, 400003, &t, NULL),
+                     SRV_ENOTFOUND);
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "bob", "x6", 400003, 0, &t, NULL),
+                     SRV_ENOTFOUND);
+    r = token_row(f, 400003, 1, 3);
+    assert_string_equal(r.name, "bob");
+    assert_int_equal(r.revoked_ms, 400002);
+    assert_int_equal(token_row(f, 400003, 2, 3).revoked_ms, 400001);
+    assert_int_equal(token_row(f, 400003, 0, 3).revoked_ms, 0);
+    /* token_find keeps answering for the first secret, whatever happened. */
+    assert_int_equal(srv_jobstore_token_find(f->s, "h2", &t, NULL), SRV_OK);
+    assert_int_equal(t, f->t2);
+
+    /* A name belongs to one live token: a revoked one frees it. */
+    int64_t bob2 = 0;
+    assert_int_equal(srv_jobstore_token_add(f->s, "bob", "h2b", 500000, &bob2, NULL),
+                     SRV_OK);
+    assert_true(bob2 != f->t2);
+    expect_auth(f, "h2b", 500000, bob2);
+    assert_int_equal(srv_jobstore_token_add(f->s, "alice", "h1b", 500000, &t, NULL),
+                     SRV_EDB);
 }
 
 static void test_volumes_tenants_paging(void **state)
@@ -557,13 +680,13 @@ static void test_concurrent_migrations(void **state)
     for (int k = 0; k < NCLAIMERS; k++) {
         pthread_join(th[k], NULL);
         assert_int_equal(o[k].rc, SRV_OK);
-        assert_int_equal(srv_jobstore_version(o[k].s), 2);
+        assert_int_equal(srv_jobstore_version(o[k].s), SCHEMA_VERSION);
         applied += srv_jobstore_migrations_applied(o[k].s);
         srv_jobstore_close(o[k].s);
     }
     pthread_barrier_destroy(&go);
-    assert_int_equal(applied, 2);
-    assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), 2);
+    assert_int_equal(applied, SCHEMA_VERSION);
+    assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_VERSION);
 }
 
 /* Nodes register and are listed (PostgreSQL); SQLite lists only itself. */
@@ -614,6 +737,7 @@ static void test_nodes(void **state)
 #define COMMON_TESTS                                                                     \
     cmocka_unit_test_setup_teardown(test_migrations, setup, teardown),                   \
         cmocka_unit_test_setup_teardown(test_tokens, setup, teardown),                   \
+        cmocka_unit_test_setup_teardown(test_token_lifecycle, setup, teardown),          \
         cmocka_unit_test_setup_teardown(test_volumes_tenants_paging, setup, teardown),   \
         cmocka_unit_test_setup_teardown(test_idempotency, setup, teardown),              \
         cmocka_unit_test_setup_teardown(test_claim_order_and_lease, setup, teardown),    \

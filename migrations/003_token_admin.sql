@@ -1,4 +1,4 @@
--- voxtetd job store, version 2: administrator tokens.
+-- voxtetd job store, version 3: administrator tokens.
 -- An admin token may read the cluster's state (GET /v1/nodes); it is
 -- still an ordinary tenant for volumes and jobs.
 
