@@ -165,7 +165,7 @@ for l in sys.stdin:
     if l.startswith("{"):
         d = json.loads(l)
         if d.get("event") == "job_finished" and d.get("status") == "succeeded":
-            n[d.get("req")] += 1
+            n[d.get("job")] += 1
 sys.exit(0 if all(n[j] == 1 for j in ids) else 1)' "$1"
 }
 
@@ -223,9 +223,9 @@ for l in open(sys.argv[1]):
         continue
     d = json.loads(l)
     if d.get("event") == "job_started":
-        started[d["req"]] = d["attempt"]
+        started[d["job"]] = d["attempt"]
     elif d.get("event") in ("job_finished", "job_released"):
-        done.add(d["req"])
+        done.add(d["job"])
 print(" ".join("%s:%d" % (j, a) for j, a in started.items() if j not in done))' "$TMP/nb.log")
 check killed_while_running [ -n "$LOST" ]
 URLS="$na_URL $nc_URL"
@@ -249,6 +249,7 @@ for la in $LOST; do
     fi
     [ "$(psql_q "SELECT attempts > $a FROM jobs WHERE id = '$j'")" = t ] || late_ok=0
 done
+[ -n "$LOST" ] || late_ok=0 # nothing replayed proves nothing
 check late_writes_refused [ "$late_ok" = 1 ]
 if cl outputs "$TA" "$URLS" "$TMP/ids2"; then pass outputs_after_kill; else fail outputs_after_kill; fi
 
