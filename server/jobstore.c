@@ -22,6 +22,7 @@
 
 #include <dirent.h>
 #include <pthread.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -207,6 +208,39 @@ static enum srv_status q_first(struct tx *t, enum srv_sql id, const struct srv_a
         *q = NULL;
     }
     return r < 0 ? SRV_EDB : SRV_OK;
+}
+
+/* Runs a statement that must return a row, left open in *q (the caller
+ * reads it and calls done); without one: `missing`, with the message fmt. */
+__attribute__((format(printf, 8, 9))) static enum srv_status
+q_one(struct tx *t, enum srv_sql id, const struct srv_arg *a, int na, struct srv_dbq **q,
+      struct srv_error *err, enum srv_status missing, const char *fmt, ...)
+{
+    bool found = false;
+    enum srv_status rc = q_first(t, id, a, na, q, &found, err);
+    if (rc != SRV_OK || found)
+        return rc;
+    char why[200];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(why, sizeof why, fmt, ap);
+    va_end(ap);
+    return srv_error_set(err, missing, "%s", why);
+}
+
+/* q_one for a statement whose answer is its first column (an id, a count,
+ * a flag). */
+static enum srv_status q_int(struct tx *t, enum srv_sql id, const struct srv_arg *a,
+                             int na, int64_t *v, enum srv_status missing, const char *why,
+                             struct srv_error *err)
+{
+    struct srv_dbq *q;
+    enum srv_status rc = q_one(t, id, a, na, &q, err, missing, "%s", why);
+    if (rc != SRV_OK)
+        return rc;
+    *v = t->s->be->col_int(q, 0);
+    t->s->be->done(q);
+    return SRV_OK;
 }
 
 #define ARGS(...)                                                                        \
@@ -427,14 +461,8 @@ bool srv_jobstore_shared(const struct srv_jobstore *s)
 static enum srv_status ping_body(struct tx *t, void *ctx, struct srv_error *err)
 {
     (void)ctx;
-    struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc = q_first(t, SRV_SQL_PING, NULL, 0, &q, &found, err);
-    if (rc == SRV_OK && !found)
-        rc = srv_error_set(err, SRV_EDB, "ping returned no row");
-    if (found)
-        t->s->be->done(q);
-    return rc;
+    int64_t v;
+    return q_int(t, SRV_SQL_PING, NULL, 0, &v, SRV_EDB, "ping returned no row", err);
 }
 
 enum srv_status srv_jobstore_ping(struct srv_jobstore *s, struct srv_error *err)
@@ -472,17 +500,8 @@ struct tok_ctx {
 static enum srv_status token_add_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct tok_ctx *c = p;
-    struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc = q_first(
-        t, SRV_SQL_TOKEN_ADD, ARGS(T(c->name), T(c->hash), I(c->now)), &q, &found, err);
-    if (rc != SRV_OK)
-        return rc;
-    if (!found)
-        return srv_error_set(err, SRV_EDB, "token insert returned no id");
-    c->id = CI(q, 0);
-    t->s->be->done(q);
-    return SRV_OK;
+    return q_int(t, SRV_SQL_TOKEN_ADD, ARGS(T(c->name), T(c->hash), I(c->now)), &c->id,
+                 SRV_EDB, "token insert returned no id", err);
 }
 
 enum srv_status srv_jobstore_token_add(struct srv_jobstore *s, const char *name,
@@ -499,17 +518,8 @@ enum srv_status srv_jobstore_token_add(struct srv_jobstore *s, const char *name,
 static enum srv_status token_find_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct tok_ctx *c = p;
-    struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc =
-        q_first(t, SRV_SQL_TOKEN_FIND, ARGS(T(c->hash)), &q, &found, err);
-    if (rc != SRV_OK)
-        return rc;
-    if (!found)
-        return srv_error_set(err, SRV_ENOTFOUND, "unknown token");
-    c->id = CI(q, 0);
-    t->s->be->done(q);
-    return SRV_OK;
+    return q_int(t, SRV_SQL_TOKEN_FIND, ARGS(T(c->hash)), &c->id, SRV_ENOTFOUND,
+                 "unknown token", err);
 }
 
 enum srv_status srv_jobstore_token_find(struct srv_jobstore *s, const char *hash_hex,
@@ -525,17 +535,8 @@ enum srv_status srv_jobstore_token_find(struct srv_jobstore *s, const char *hash
 static enum srv_status token_count_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct tok_ctx *c = p;
-    struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc =
-        q_first(t, SRV_SQL_TOKEN_COUNT, ARGS(T(c->name)), &q, &found, err);
-    if (rc == SRV_OK && !found)
-        rc = srv_error_set(err, SRV_EDB, "token count returned no row");
-    if (found) {
-        c->n = CI(q, 0);
-        t->s->be->done(q);
-    }
-    return rc;
+    return q_int(t, SRV_SQL_TOKEN_COUNT, ARGS(T(c->name)), &c->n, SRV_EDB,
+                 "token count returned no row", err);
 }
 
 enum srv_status srv_jobstore_token_count(struct srv_jobstore *s, const char *name,
@@ -551,17 +552,11 @@ enum srv_status srv_jobstore_token_count(struct srv_jobstore *s, const char *nam
 static enum srv_status token_admin_get_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct tok_ctx *c = p;
-    struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc =
-        q_first(t, SRV_SQL_TOKEN_ADMIN_GET, ARGS(I(c->id)), &q, &found, err);
-    if (rc != SRV_OK)
-        return rc;
-    if (!found)
-        return srv_error_set(err, SRV_ENOTFOUND, "unknown token");
-    c->admin = CI(q, 0) != 0;
-    t->s->be->done(q);
-    return SRV_OK;
+    int64_t v = 0;
+    enum srv_status rc = q_int(t, SRV_SQL_TOKEN_ADMIN_GET, ARGS(I(c->id)), &v,
+                               SRV_ENOTFOUND, "unknown token", err);
+    c->admin = v != 0;
+    return rc;
 }
 
 enum srv_status srv_jobstore_token_admin(struct srv_jobstore *s, int64_t tenant,
@@ -601,13 +596,10 @@ static enum srv_status token_auth_body(struct tx *t, void *p, struct srv_error *
 {
     struct tok_ctx *c = p;
     struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc =
-        q_first(t, SRV_SQL_TOKEN_AUTH, ARGS(T(c->hash), I(c->now)), &q, &found, err);
+    enum srv_status rc = q_one(t, SRV_SQL_TOKEN_AUTH, ARGS(T(c->hash), I(c->now)), &q,
+                               err, SRV_ENOTFOUND, "unknown token");
     if (rc != SRV_OK)
         return rc;
-    if (!found)
-        return srv_error_set(err, SRV_ENOTFOUND, "unknown token");
     c->id = CI(q, 0);
     c->last_used = CI(q, 1);
     t->s->be->done(q);
@@ -696,19 +688,14 @@ static bool all_digits(const char *t)
 static enum srv_status live_token(struct tx *t, struct tok_ctx *c, bool by_id,
                                   struct srv_error *err)
 {
-    struct srv_dbq *q;
-    bool found = false;
     enum srv_status rc =
-        by_id ? q_first(t, SRV_SQL_TOKEN_LIVE_ID, ARGS(I(strtoll(c->name, NULL, 10))), &q,
-                        &found, err)
-              : q_first(t, SRV_SQL_TOKEN_LIVE_NAME, ARGS(T(c->name)), &q, &found, err);
-    if (rc != SRV_OK)
-        return rc;
-    if (!found)
-        return srv_error_set(err, SRV_ENOTFOUND, "no live token %s", c->name);
-    c->id = CI(q, 0);
-    t->s->be->done(q);
-    return SRV_OK;
+        by_id ? q_int(t, SRV_SQL_TOKEN_LIVE_ID, ARGS(I(strtoll(c->name, NULL, 10))),
+                      &c->id, SRV_ENOTFOUND, "", err)
+              : q_int(t, SRV_SQL_TOKEN_LIVE_NAME, ARGS(T(c->name)), &c->id, SRV_ENOTFOUND,
+                      "", err);
+    if (rc == SRV_ENOTFOUND)
+        srv_error_set(err, rc, "no live token %s", c->name);
+    return rc;
 }
 
 static enum srv_status token_revoke_body(struct tx *t, void *p, struct srv_error *err)
@@ -814,13 +801,10 @@ static enum srv_status volume_get_body(struct tx *t, void *p, struct srv_error *
 {
     struct vol_ctx *c = p;
     struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc =
-        q_first(t, SRV_SQL_VOL_GET, ARGS(T(c->id), I(c->tenant)), &q, &found, err);
+    enum srv_status rc = q_one(t, SRV_SQL_VOL_GET, ARGS(T(c->id), I(c->tenant)), &q, err,
+                               SRV_ENOTFOUND, "no volume %s", c->id);
     if (rc != SRV_OK)
         return rc;
-    if (!found)
-        return srv_error_set(err, SRV_ENOTFOUND, "no volume %s", c->id);
     read_volume(t, q, &c->one);
     t->s->be->done(q);
     return SRV_OK;
@@ -875,16 +859,11 @@ enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant,
 static enum srv_status volume_delete_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct vol_ctx *c = p;
-    struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc = q_first(t, SRV_SQL_VOL_ACTIVE_JOBS, ARGS(T(c->id), I(c->tenant)),
-                                 &q, &found, err);
+    int64_t active = 0, n = 0;
+    enum srv_status rc = q_int(t, SRV_SQL_VOL_ACTIVE_JOBS, ARGS(T(c->id), I(c->tenant)),
+                               &active, SRV_EDB, "volume use: no row", err);
     if (rc != SRV_OK)
         return rc;
-    if (!found)
-        return srv_error_set(err, SRV_EDB, "volume use: no row");
-    int64_t active = CI(q, 0), n = 0;
-    t->s->be->done(q);
     if ((rc = q_exec(t, SRV_SQL_VOL_DELETE, ARGS(T(c->id), I(c->tenant)), &n, err)) !=
         SRV_OK)
         return rc;
@@ -964,13 +943,10 @@ static enum srv_status load_job(struct tx *t, int64_t tenant, const char *id,
                                 struct srv_job_rec *out, struct srv_error *err)
 {
     struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc =
-        q_first(t, SRV_SQL_JOB_GET, ARGS(T(id), I(tenant)), &q, &found, err);
+    enum srv_status rc = q_one(t, SRV_SQL_JOB_GET, ARGS(T(id), I(tenant)), &q, err,
+                               SRV_ENOTFOUND, "no job %s", id);
     if (rc != SRV_OK)
         return rc;
-    if (!found)
-        return srv_error_set(err, SRV_ENOTFOUND, "no job %s", id);
     rc = read_job(t, q, out) == SRV_OK ? SRV_OK
                                        : srv_error_set(err, SRV_ENOMEM, "out of memory");
     t->s->be->done(q);
@@ -981,13 +957,10 @@ static enum srv_status job_state_of(struct tx *t, int64_t tenant, const char *id
                                     enum srv_job_state *state, struct srv_error *err)
 {
     struct srv_dbq *q;
-    bool found = false;
-    enum srv_status rc =
-        q_first(t, SRV_SQL_JOB_STATE, ARGS(T(id), I(tenant)), &q, &found, err);
+    enum srv_status rc = q_one(t, SRV_SQL_JOB_STATE, ARGS(T(id), I(tenant)), &q, err,
+                               SRV_ENOTFOUND, "no job %s", id);
     if (rc != SRV_OK)
         return rc;
-    if (!found)
-        return srv_error_set(err, SRV_ENOTFOUND, "no job %s", id);
     int v = srv_job_state_parse(t->s->be->col_text(q, 0));
     *state = v < 0 ? SRV_JOB_FAILED : (enum srv_job_state)v;
     t->s->be->done(q);
@@ -1304,23 +1277,22 @@ enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms,
     return SRV_OK;
 }
 
+#define STALE_MSG "attempt no longer owns the job"
+
 static enum srv_status stale(struct srv_error *err)
 {
-    return srv_error_set(err, SRV_ESTALE, "attempt no longer owns the job");
+    return srv_error_set(err, SRV_ESTALE, STALE_MSG);
 }
 
 static enum srv_status heartbeat_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct job_ctx *c = p;
     struct srv_dbq *q;
-    bool found = false;
     enum srv_status rc =
-        q_first(t, SRV_SQL_HEARTBEAT, ARGS(I(c->lease_until), T(c->id), I(c->attempt)),
-                &q, &found, err);
+        q_one(t, SRV_SQL_HEARTBEAT, ARGS(I(c->lease_until), T(c->id), I(c->attempt)), &q,
+              err, SRV_ESTALE, STALE_MSG);
     if (rc != SRV_OK)
         return rc;
-    if (!found)
-        return stale(err);
     c->cancel = CI(q, 0) != 0;
     t->s->be->done(q);
     return SRV_OK;

@@ -466,6 +466,15 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
 
 /* ---- threads ---- */
 
+/* Every thread of the pool runs until destroy sets stopping. */
+static bool stopping(struct srv_workers *w)
+{
+    pthread_mutex_lock(&w->mu);
+    bool stop = w->stopping;
+    pthread_mutex_unlock(&w->mu);
+    return stop;
+}
+
 /* Jobs are batch work and HTTP is interactive: on a machine with as many
  * busy workers as cores, equal priorities make status polls queue behind
  * the adaptation (p99 87 ms at 3,600 requests/s from 64 clients on 2
@@ -483,12 +492,7 @@ static void *worker_main(void *arg)
     int cur = getpriority(PRIO_PROCESS, (id_t)syscall(SYS_gettid));
     if (errno == 0 && cur < WORKER_NICE)
         (void)setpriority(PRIO_PROCESS, (id_t)syscall(SYS_gettid), WORKER_NICE);
-    for (;;) {
-        pthread_mutex_lock(&w->mu);
-        bool stop = w->stopping;
-        pthread_mutex_unlock(&w->mu);
-        if (stop)
-            break;
+    while (!stopping(w)) {
         struct srv_job_rec j;
         bool found = false;
         struct srv_error err;
@@ -599,12 +603,7 @@ static void *heartbeat_main(void *arg)
 static void *listen_main(void *arg)
 {
     struct srv_workers *w = arg;
-    for (;;) {
-        pthread_mutex_lock(&w->mu);
-        bool stop = w->stopping;
-        pthread_mutex_unlock(&w->mu);
-        if (stop)
-            break;
+    while (!stopping(w)) {
         int r = srv_jobstore_wait(w->o.store, 200);
         if (r > 0) {
             pthread_mutex_lock(&w->mu);

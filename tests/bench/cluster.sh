@@ -119,32 +119,14 @@ running() {
 }
 i=0
 until [ "$(running)" -ge 6 ] || [ $i -ge 150 ]; do sleep 0.1; i=$((i + 1)); done
-cat >"$T/poll.lua" <<'LUA'
-local paths = {}
-for line in io.lines(os.getenv("POLL_PATHS")) do paths[#paths + 1] = line end
-local token = os.getenv("POLL_TOKEN")
-local n = 0
-request = function()
-    n = n + 1
-    return wrk.format("GET", paths[(n % #paths) + 1], {["Authorization"] = "Bearer " .. token})
-end
-done = function(summary, latency, requests)
-    local e = summary.errors
-    io.write(string.format('{"requests": %d, "seconds": %.3f, "p50_ms": %.3f, ' ..
-        '"p99_ms": %.3f, "max_ms": %.3f, "errors": %d}\n',
-        summary.requests, summary.duration / 1e6, latency:percentile(50) / 1000,
-        latency:percentile(99) / 1000, latency.max / 1000,
-        e.connect + e.read + e.write + e.status + e.timeout))
-end
-LUA
 sed 's|^|/v1/jobs/|' "$T/jobs" >"$T/paths"
-export POLL_TOKEN="$TOKEN" POLL_PATHS="$T/paths"
+export LOAD_TOKEN="$TOKEN" LOAD_PATHS="$T/paths"
 busy_before=$(running)
 n=0
 WPIDS=""
 for u in $URLS; do
     n=$((n + 1))
-    wrk -t 1 -c "$CONN" -d "${SECS}s" --timeout 5s -s "$T/poll.lua" "$u" >"$T/wrk.$n" 2>&1 &
+    wrk -t 1 -c "$CONN" -d "${SECS}s" --timeout 5s -s "$here/paths.lua" "$u" >"$T/wrk.$n" 2>&1 &
     WPIDS="$WPIDS $!"
 done
 wait $WPIDS
@@ -156,7 +138,8 @@ rows = [json.loads(l) for l in sys.stdin if l.startswith("{")]
 print("%-6s %9s %9s %8s %8s %8s %7s" % ("node", "requests", "req/s", "p50_ms", "p99_ms", "max_ms", "errors"))
 tot = 0
 for i, r in enumerate(rows):
-    rps = r["requests"] / r["seconds"]
+    rps = r["rps"]
+    r["errors"] = r["socket_errors"] + r["non_2xx"] + r["timeouts"]
     tot += rps
     print("%-6d %9d %9.1f %8.2f %8.2f %8.2f %7d" % (i + 1, r["requests"], rps, r["p50_ms"],
           r["p99_ms"], r["max_ms"], r["errors"]))

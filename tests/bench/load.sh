@@ -76,28 +76,8 @@ stop() {
 }
 jfield() { $PY -c "import json,sys; print(json.load(open('$1'))$2)"; }
 
-# wrk script: paths from $T/paths (one per line), round robin; done() prints
-# one JSON line with the figures.
-cat >"$T/load.lua" <<'LUA'
-local paths = {}
-for line in io.lines(os.getenv("LOAD_PATHS")) do paths[#paths + 1] = line end
-local token = os.getenv("LOAD_TOKEN")
-local n = 0
-request = function()
-    n = n + 1
-    return wrk.format("GET", paths[(n % #paths) + 1], {["Authorization"] = "Bearer " .. token})
-end
-done = function(summary, latency, requests)
-    local e = summary.errors
-    io.write(string.format(
-        '{"requests": %d, "seconds": %.3f, "rps": %.1f, "p50_ms": %.3f, "p90_ms": %.3f, ' ..
-        '"p99_ms": %.3f, "max_ms": %.3f, "socket_errors": %d, "non_2xx": %d, "timeouts": %d}\n',
-        summary.requests, summary.duration / 1e6, summary.requests / (summary.duration / 1e6),
-        latency:percentile(50) / 1000, latency:percentile(90) / 1000,
-        latency:percentile(99) / 1000, latency.max / 1000,
-        e.connect + e.read + e.write, e.status, e.timeout))
-end
-LUA
+# wrk script: tests/bench/paths.lua (paths from $T/paths, round robin).
+LUA_SCRIPT="$(dirname "$0")/paths.lua"
 
 # ---- 1. load while two jobs adapt ----
 mkdir -p "$T/var"
@@ -128,7 +108,7 @@ for rc in $RUNS; do
     head -n 2 "$T/jobs" | sed 's|^|/v1/jobs/|' >"$T/paths"
     [ $run = mixed ] && echo "/v1/jobs?limit=20" >>"$T/paths"
     before=$(running)
-    wrk -t 2 -c "$c" -d "${SECS}s" --timeout 5s -s "$T/load.lua" "$URL" >"$T/wrk.$run" 2>&1
+    wrk -t 2 -c "$c" -d "${SECS}s" --timeout 5s -s "$LUA_SCRIPT" "$URL" >"$T/wrk.$run" 2>&1
     after=$(running)
     tail -n 1 "$T/wrk.$run" >"$T/$run.json"
     $PY - "$T/$run.json" "$run x$c" "$before/$after" <<'PYEOF'
@@ -177,7 +157,7 @@ done
 printf '%s\n' "/v1/jobs/$DJOB" "/v1/jobs?limit=20" "/v1/jobs/$DJOB/progress" "/v1/volumes/$DVOL" \
     "/v1/jobs/$DJOB/outputs/mesh.vtu" "/v1/jobs/$DJOB/outputs/stats.json" "/v1/nothing" \
     "/v1/jobs/00000000-0000-4000-8000-000000000000" "/metrics" >"$T/paths"
-LOAD_TOKEN="$DTOKEN" wrk -t 2 -c 16 -d "${LSAN_SECS}s" --timeout 5s -s "$T/load.lua" "$URL" >"$T/wrk.lsan" 2>&1
+LOAD_TOKEN="$DTOKEN" wrk -t 2 -c 16 -d "${LSAN_SECS}s" --timeout 5s -s "$LUA_SCRIPT" "$URL" >"$T/wrk.lsan" 2>&1
 stop
 lreq=$(tail -n 1 "$T/wrk.lsan" | $PY -c "import json,sys; print(json.load(sys.stdin)['requests'])" 2>/dev/null)
 if [ -z "$LSAN" ]; then
@@ -190,7 +170,7 @@ fi
 
 # ---- 3. RSS over a longer release soak ----
 start "$B/voxtetd" "$T/dvar" --workers 1
-LOAD_TOKEN="$DTOKEN" wrk -t 2 -c 32 -d "${SOAK}s" --timeout 5s -s "$T/load.lua" "$URL" >"$T/wrk.soak" 2>&1 &
+LOAD_TOKEN="$DTOKEN" wrk -t 2 -c 32 -d "${SOAK}s" --timeout 5s -s "$LUA_SCRIPT" "$URL" >"$T/wrk.soak" 2>&1 &
 WPID=$!
 : >"$T/rss"
 s=0
