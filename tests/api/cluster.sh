@@ -10,6 +10,8 @@
 #     once (attempt 1, one job_finished line in all the logs), its output is
 #     downloadable from every node, byte-identical; GET /v1/nodes (admin
 #     only) and /metrics show the three nodes;
+#   - a token made, rotated and revoked with the CLI on the database is
+#     accepted, then refused, by every node at once;
 #   - kill -9 of a node while it runs jobs: the other nodes reclaim them
 #     after the (3 s) lease and all succeed; the killed attempt's late
 #     writes (its heartbeat, progress and finish statements, replayed on the
@@ -195,6 +197,25 @@ req GET /v1/nodes -H "$AA"
 check nodes_need_admin [ "$CODE" = 403 ]
 req GET /metrics
 check metrics_nodes grep -q '^voxtet_nodes_alive 3$' "$TMP/body"
+
+# The token lifecycle on the shared store: a rotation or a revocation made
+# with the CLI holds on every node at once (no node caches a token).
+TB=$("$VD" token create --name bob --store "$PG" --data-dir "$TMP/var")
+URL=$nc_URL
+req GET /v1/jobs -H "Authorization: Bearer $TB"
+check token_on_any_node [ "$CODE" = 200 ]
+TB2=$("$VD" token rotate bob --grace-seconds 0 --store "$PG" --data-dir "$TMP/var" 2>/dev/null)
+URL=$na_URL
+req GET /v1/jobs -H "Authorization: Bearer $TB"
+c_old=$CODE
+req GET /v1/jobs -H "Authorization: Bearer $TB2"
+check token_rotated_on_every_node [ "${TB2:+new}:$c_old:$CODE" = new:401:200 ]
+"$VD" token revoke bob --store "$PG" --data-dir "$TMP/var" >/dev/null
+URL=$nb_URL
+req GET /v1/jobs -H "Authorization: Bearer $TB2"
+check token_revoked_on_every_node [ "$CODE" = 401 ]
+"$VD" token list --store "$PG" --data-dir "$TMP/var" >"$TMP/tokens"
+check token_list_shared grep -q "bob .* 20[0-9][0-9]-.*Z  *revoked" "$TMP/tokens"
 
 # kill -9 of a node while it runs jobs.  Node nb is restarted with slow
 # output writing (3 s per file) so its jobs are still running when killed.
