@@ -76,10 +76,13 @@ static const char *const sql[SRV_SQL_N] = {
         "AND k.expires_ms IS NULL ORDER BY k.created_ms DESC LIMIT 1), "
         "(SELECT count(*) FROM token_secrets k WHERE k.token_id = t.id "
         "AND k.expires_ms > $1) FROM tokens t ORDER BY t.id",
+    /* Revocation and rotation lock the live token's row: concurrent ones
+     * (other nodes, operators) run one after the other and re-read it, so a
+     * token keeps one current secret and is revoked once. */
     [SRV_SQL_TOKEN_LIVE_ID] =
-        "SELECT id FROM tokens WHERE revoked_ms IS NULL AND id = $1",
+        "SELECT id FROM tokens WHERE revoked_ms IS NULL AND id = $1 FOR UPDATE",
     [SRV_SQL_TOKEN_LIVE_NAME] =
-        "SELECT id FROM tokens WHERE revoked_ms IS NULL AND name = $1",
+        "SELECT id FROM tokens WHERE revoked_ms IS NULL AND name = $1 FOR UPDATE",
     [SRV_SQL_TOKEN_REVOKE] = "UPDATE tokens SET revoked_ms = $1 WHERE id = $2",
     [SRV_SQL_TOKEN_EXPIRE] =
         "UPDATE token_secrets SET expires_ms = $1 WHERE token_id = $2 "

@@ -4,8 +4,9 @@
  * directory, as an unprivileged user, on a free loopback port) with an
  * empty schema per test.  Migrations, tenants, idempotency, and the worker
  * protocol (claim order, leases, attempt guards, reclaim with bounded
- * attempts, progress history); on PostgreSQL also concurrent claimers
- * (SKIP LOCKED: every job claimed once) and concurrent first opens
+ * attempts, progress history), the token lifecycle; on PostgreSQL also
+ * concurrent claimers (SKIP LOCKED: every job claimed once), concurrent
+ * rotations of one token (one current secret) and concurrent first opens
  * (migrations applied once).  Times are passed explicitly, so every lease
  * decision is deterministic.  The PostgreSQL half is skipped, saying so,
  * only when the server binaries are absent. */
@@ -646,6 +647,68 @@ static void test_concurrent_claims(void **state)
     assert_int_equal(counts[SRV_JOB_RUNNING], NJOBS);
 }
 
+#define NROUNDS 10
+
+struct rotator {
+    pthread_barrier_t *go;
+    struct srv_jobstore *s;
+    int k, round, errors;
+};
+
+static void *rotate_one(void *arg)
+{
+    struct rotator *r = arg;
+    char hash[32];
+    int64_t id;
+    snprintf(hash, sizeof hash, "r%d-%d", r->k, r->round);
+    pthread_barrier_wait(r->go);
+    if (srv_jobstore_token_rotate(r->s, "alice", hash, 1000 + r->round, 0, &id, NULL) !=
+        SRV_OK)
+        r->errors++;
+    return NULL;
+}
+
+/* Four stores (as four nodes) rotate one token at the same moment, ten
+ * times: every rotation succeeds and after each round the token has
+ * exactly one current secret (the rotation locks the live token's row, so
+ * the rotations of a round run one after the other). */
+static void test_concurrent_rotations(void **state)
+{
+    struct fx *f = *state;
+    assert_non_null(pg_url);
+    pthread_barrier_t go;
+    pthread_barrier_init(&go, NULL, NCLAIMERS);
+    struct rotator r[NCLAIMERS];
+    pthread_t th[NCLAIMERS];
+    for (int k = 0; k < NCLAIMERS; k++) {
+        r[k] = (struct rotator){&go, NULL, k, 0, 0};
+        assert_int_equal(srv_jobstore_open(&r[k].s, f->db, migrations(), NULL), SRV_OK);
+    }
+    char current[160];
+    snprintf(current, sizeof current,
+             "SELECT count(*) FROM token_secrets WHERE token_id = %lld AND expires_ms IS "
+             "NULL",
+             (long long)f->t1);
+    for (int round = 0; round < NROUNDS; round++) {
+        for (int k = 0; k < NCLAIMERS; k++) {
+            r[k].round = round;
+            assert_int_equal(pthread_create(&th[k], NULL, rotate_one, &r[k]), 0);
+        }
+        for (int k = 0; k < NCLAIMERS; k++) {
+            pthread_join(th[k], NULL);
+            assert_int_equal(r[k].errors, 0);
+        }
+        assert_int_equal(pg_count(current), 1);
+    }
+    for (int k = 0; k < NCLAIMERS; k++)
+        srv_jobstore_close(r[k].s);
+    pthread_barrier_destroy(&go);
+    char all[160];
+    snprintf(all, sizeof all, "SELECT count(*) FROM token_secrets WHERE token_id = %lld",
+             (long long)f->t1);
+    assert_int_equal(pg_count(all), 1 + NCLAIMERS * NROUNDS);
+}
+
 struct opener {
     pthread_barrier_t *go;
     struct srv_jobstore *s;
@@ -753,6 +816,7 @@ int main(void)
     const struct CMUnitTest pg_tests[] = {
         COMMON_TESTS,
         cmocka_unit_test_setup_teardown(test_concurrent_claims, setup, teardown),
+        cmocka_unit_test_setup_teardown(test_concurrent_rotations, setup, teardown),
         cmocka_unit_test(test_concurrent_migrations),
     };
     int rc = cmocka_run_group_tests_name("jobstore_sqlite", sqlite_tests, NULL, NULL);
