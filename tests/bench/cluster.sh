@@ -4,7 +4,7 @@
 #
 #   sh tests/bench/cluster.sh [BUILD=build/release]
 #
-#  1. queue: tests/bench/queue_bench drains 2,000 tiny jobs (a 16^3 volume)
+#  1. queue: tests/bench/queue_bench drains QUEUE_JOBS (2,000) tiny jobs (a 16^3 volume)
 #     with 1, 2 and 4 nodes of 2 workers: jobs/s, claim latency p50/p99,
 #     queue overhead per job (claim + heartbeat + progress + finish; target
 #     < 20 ms).  The same with the SQLite store (1 node) for comparison.
@@ -17,6 +17,7 @@
 #     >= 2,000) and p99 (target < 50 ms).
 # Prints tables and "cluster: PASS|MISS ..." lines; never fails on time.
 B=${1:-build/release}
+NJOBS=${QUEUE_JOBS:-2000}
 SECS=${POLL_SECONDS:-10}
 CONN=${POLL_CONNECTIONS:-16}
 PY=/usr/bin/python3
@@ -36,10 +37,10 @@ if ! command -v wrk >/dev/null && [ "$(id -u)" = 0 ]; then
 fi
 PG=$(PG_FSYNC=on sh "$PGTMP" start "$T/pg") || { echo "cluster: PostgreSQL did not start"; exit 1; }
 
-echo "== queue: 2,000 jobs, PostgreSQL (fsync on)"
-"$B/tests/bench/queue_bench" "$PG" migrations 2000 1 2 4
-echo "== queue: 2,000 jobs, SQLite (synchronous=FULL), one node"
-"$B/tests/bench/queue_bench" "$T/queue.db" migrations 2000 1 | tail -n 1
+echo "== queue: $NJOBS jobs, PostgreSQL (fsync on)"
+"$B/tests/bench/queue_bench" "$PG" migrations "$NJOBS" 1 2 4
+echo "== queue: $NJOBS jobs, SQLite (synchronous=FULL), one node"
+"$B/tests/bench/queue_bench" "$T/queue.db" migrations "$NJOBS" 1 | tail -n 1
 
 free_port() { $PY -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 mkdir -p "$T/var"
@@ -59,7 +60,7 @@ for u in $URLS; do
         sleep 0.1
     done
 done
-TOKEN=$("$B/voxtetd" token create --name bench --store "$PG" --data-dir "$T/var")
+TOKEN=$("$B/voxtetd" token create --name poll --store "$PG" --data-dir "$T/var")
 "$B/voxtet" phantom sphere -o "$T/s16.nii.gz" --n 16 >/dev/null
 "$B/voxtet" phantom sphere -o "$T/s48.nii.gz" --n 48 >/dev/null
 

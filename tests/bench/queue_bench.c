@@ -114,7 +114,9 @@ static int reset(const char *store, const char *mig, int njobs, int round)
              (unsigned)(srv_now_ms() % 1000000000));
     strcpy(v.sha256, "00");
     int rc = 0;
-    if (srv_jobstore_token_add(s, "bench", hash, 1, &tenant, &err) != SRV_OK)
+    char name[32]; /* a live token's name is unique: one token per round */
+    snprintf(name, sizeof name, "bench-%d", round);
+    if (srv_jobstore_token_add(s, name, hash, 1, &tenant, &err) != SRV_OK)
         rc = -1;
     v.tenant = tenant;
     if (rc == 0 && srv_jobstore_volume_insert(s, &v, &err) != SRV_OK)
