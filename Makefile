@@ -4,7 +4,8 @@
 #   make test       install missing Debian packages (as root), build, run every test
 #   make run        build and start voxtetd on loopback with an embedded data dir
 #   make release    optimised build for benchmarks (MODE=release)
-#   make bench      benchmarks (release build), tables on stdout
+#   make bench      benchmarks (release build), tables on stdout (the paper's
+#                   experiments, then the PostgreSQL cluster: tests/bench/cluster.sh)
 #   make tsan       thread-sanitizer build of the tests
 #   make format / format-check
 #
@@ -21,7 +22,7 @@ B := build/$(MODE)
 
 CC ?= cc
 CXX ?= c++
-PKGS := libmicrohttpd jansson sqlite3 uuid zlib cairo
+PKGS := libmicrohttpd jansson sqlite3 libpq uuid zlib cairo
 PKG_CFLAGS = $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
 PKG_LIBS = $(shell pkg-config --libs $(PKGS) 2>/dev/null)
 
@@ -124,6 +125,7 @@ bench: deps
 	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd \
 	  $(patsubst tests/bench/%.c,build/release/tests/bench/%,$(BENCH_SRC))
 	@sh tests/bench/run.sh build/release
+	@sh tests/bench/cluster.sh build/release
 
 run: deps
 	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd
@@ -196,12 +198,14 @@ INSTALL_MODE ?= release
 install:
 	@$(MAKE) --no-print-directory MODE=$(INSTALL_MODE) \
 	  build/$(INSTALL_MODE)/voxtet build/$(INSTALL_MODE)/voxtetd
-	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/voxtet/migrations \
+	install -d $(DESTDIR)$(PREFIX)/bin $(DESTDIR)$(PREFIX)/share/voxtet/migrations/postgresql \
 	  $(DESTDIR)$(PREFIX)/share/doc/voxtet $(DESTDIR)$(PREFIX)/lib/systemd/system \
 	  $(DESTDIR)$(SYSCONFDIR)/voxtet
 	install -m 0755 build/$(INSTALL_MODE)/voxtet build/$(INSTALL_MODE)/voxtetd \
 	  $(DESTDIR)$(PREFIX)/bin/
 	install -m 0644 migrations/*.sql $(DESTDIR)$(PREFIX)/share/voxtet/migrations/
+	install -m 0644 migrations/postgresql/*.sql \
+	  $(DESTDIR)$(PREFIX)/share/voxtet/migrations/postgresql/
 	install -m 0644 README.md $(DESTDIR)$(PREFIX)/share/doc/voxtet/
 	sed 's|@PREFIX@|$(PREFIX)|g' deploy/voxtetd.service \
 	  >$(DESTDIR)$(PREFIX)/lib/systemd/system/voxtetd.service

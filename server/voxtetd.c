@@ -1,7 +1,11 @@
 /* voxtetd: the job server.
  *
  * Wires the pieces together and owns their lifetimes: configuration, log,
- * data directory (exclusive lock), job store, metrics, worker pool, HTTP.
+ * data directory, job store, metrics, worker pool, HTTP.  With the SQLite
+ * store the daemon holds the data directory's exclusive lock (one daemon
+ * per directory); with --store postgresql://... any number of nodes share
+ * the database and the data directory, each under its own node id,
+ * registered in the store.
  * Signals are blocked in every thread and taken synchronously here with
  * sigwait(), so no handler runs in async-signal context.  On SIGTERM or
  * SIGINT: /readyz turns 503 and new jobs get 503 with Retry-After while
@@ -24,6 +28,8 @@
 #include <string.h>
 #include <sys/stat.h>
 #include <time.h>
+#include <unistd.h>
+#include <uuid/uuid.h>
 
 #include "api.h"
 #include "config.h"
@@ -41,17 +47,23 @@ static int fail_msg(const char *what, const struct srv_error *err)
     return 1;
 }
 
-/* Opens the store of cfg without taking the daemon's lock: SQLite's own
- * locking serialises this short write with a running daemon. */
+/* Opens the data directory and the store of cfg.  lock: take the data
+ * directory's exclusive lock, which only a SQLite store needs (the token
+ * command does not: SQLite's own locking serialises its short write with a
+ * running daemon). */
 static int open_store(struct srv_config *cfg, struct srv_files **files,
                       struct srv_jobstore **store, bool lock)
 {
     struct srv_error err;
     srv_error_clear(&err);
     char db[1200];
-    if (srv_files_open(files, cfg->data_dir, lock, &err) != SRV_OK)
+    bool shared = srv_jobstore_is_url(cfg->store);
+    if (srv_files_open(files, cfg->data_dir, lock && !shared, &err) != SRV_OK)
         return fail_msg("data directory", &err);
-    srv_files_db_path(*files, db, sizeof db);
+    if (shared)
+        snprintf(db, sizeof db, "%s", cfg->store);
+    else
+        srv_files_db_path(*files, db, sizeof db);
     if (srv_config_find_migrations(cfg, &err) != SRV_OK ||
         srv_jobstore_open(store, db, cfg->migrations_dir, &err) != SRV_OK) {
         srv_files_close(*files);
@@ -117,7 +129,7 @@ static bool name_taken(struct srv_jobstore *store, const char *name)
 
 /* create and rotate: a new secret, printed once. */
 static int token_new_secret(struct srv_jobstore *store, const char *name, bool rotate,
-                            int64_t grace_s)
+                            bool admin, int64_t grace_s)
 {
     char token[SRV_TOKEN_LEN + 1], hash[65];
     struct srv_error err;
@@ -136,6 +148,8 @@ static int token_new_secret(struct srv_jobstore *store, const char *name, bool r
         rotate ? srv_jobstore_token_rotate(store, name, hash, srv_now_ms(),
                                            grace_s * 1000, &tenant, &err)
                : srv_jobstore_token_add(store, name, hash, srv_now_ms(), &tenant, &err);
+    if (st == SRV_OK && admin)
+        st = srv_jobstore_token_set_admin(store, tenant, true, &err);
     if (st == SRV_ENOTFOUND) {
         fprintf(stderr, "voxtetd: token: no active token named '%s'\n", name);
         return 1;
@@ -154,12 +168,16 @@ static int cmd_token(int argc, char **argv)
 {
     const char *name = NULL, *verb = argc >= 3 ? argv[2] : "";
     const char *which = NULL;
+    bool admin = false;
     long long grace_s = 86400;
     struct srv_config cfg;
     srv_config_default(&cfg);
     const char *dd = getenv("VOXTET_DATA_DIR");
     if (dd && *dd)
         snprintf(cfg.data_dir, sizeof cfg.data_dir, "%s", dd);
+    const char *sv = getenv("VOXTET_STORE");
+    if (sv && *sv)
+        snprintf(cfg.store, sizeof cfg.store, "%s", sv);
     bool create = strcmp(verb, "create") == 0, list = strcmp(verb, "list") == 0;
     bool revoke = strcmp(verb, "revoke") == 0, rotate = strcmp(verb, "rotate") == 0;
     if (!create && !list && !revoke && !rotate)
@@ -174,6 +192,10 @@ static int cmd_token(int argc, char **argv)
                 goto usage;
         } else if (strcmp(argv[i], "--data-dir") == 0 && i + 1 < argc)
             snprintf(cfg.data_dir, sizeof cfg.data_dir, "%s", argv[++i]);
+        else if (strcmp(argv[i], "--store") == 0 && i + 1 < argc)
+            snprintf(cfg.store, sizeof cfg.store, "%s", argv[++i]);
+        else if (strcmp(argv[i], "--admin") == 0 && create)
+            admin = true;
         else if (strcmp(argv[i], "--migrations-dir") == 0 && i + 1 < argc)
             snprintf(cfg.migrations_dir, sizeof cfg.migrations_dir, "%s", argv[++i]);
         else if ((revoke || rotate) && !which && argv[i][0] != '-')
@@ -209,17 +231,18 @@ static int cmd_token(int argc, char **argv)
             printf("revoked token %lld\n", (long long)id);
         }
     } else {
-        rc = token_new_secret(store, name, rotate, grace_s);
+        rc = token_new_secret(store, name, rotate, admin, grace_s);
     }
     srv_jobstore_close(store);
     srv_files_close(files);
     return rc;
 usage:
-    fprintf(stderr, "usage: voxtetd token create --name NAME [--data-dir DIR]\n"
-                    "       voxtetd token list [--data-dir DIR]\n"
-                    "       voxtetd token revoke ID|NAME [--data-dir DIR]\n"
+    fprintf(stderr, "usage: voxtetd token create --name NAME [--admin] [--data-dir DIR] "
+                    "[--store S]\n"
+                    "       voxtetd token list [--data-dir DIR] [--store S]\n"
+                    "       voxtetd token revoke ID|NAME [--data-dir DIR] [--store S]\n"
                     "       voxtetd token rotate NAME [--grace-seconds S] [--data-dir "
-                    "DIR]\n");
+                    "DIR] [--store S]\n");
     return 2;
 }
 
@@ -232,8 +255,29 @@ struct daemon {
     struct srv_workers *workers;
     struct api_server *http;
     struct api_deps deps;
+    struct srv_node_rec node;
     struct srv_dicom_recv *dicom; /* NULL without --dicom-listen */
 };
+
+/* This process's node record: --node-id or a fresh UUID, the host name,
+ * the listen address. */
+static void node_init(struct daemon *d)
+{
+    struct srv_node_rec *n = &d->node;
+    memset(n, 0, sizeof *n);
+    if (d->cfg.node_id[0]) {
+        snprintf(n->id, sizeof n->id, "%s", d->cfg.node_id);
+    } else {
+        uuid_t u;
+        uuid_generate_random(u);
+        uuid_unparse_lower(u, n->id);
+    }
+    if (gethostname(n->host, sizeof n->host - 1) != 0)
+        strcpy(n->host, "unknown");
+    n->pid = (int)getpid();
+    snprintf(n->listen, sizeof n->listen, "%s", d->cfg.listen);
+    n->started_ms = n->last_seen_ms = srv_now_ms();
+}
 
 static void daemon_free(struct daemon *d)
 {
@@ -255,14 +299,21 @@ static int daemon_start(struct daemon *d)
         return fail_msg("http", &err);
     if (open_store(&d->cfg, &d->files, &d->store, true) != 0)
         return 1;
-    srv_files_clean_tmp(d->files);
+    bool shared = srv_jobstore_shared(d->store);
+    /* Other nodes' uploads and outputs in flight live in a shared tmp/. */
+    if (!shared)
+        srv_files_clean_tmp(d->files);
     if (srv_metrics_create(&d->metrics) != SRV_OK)
         return 1;
-    /* We hold the data-directory lock, so no other process runs any job:
-     * every job still marked running was abandoned by a crash. */
+    node_init(d);
+    if (srv_jobstore_node_register(d->store, &d->node, &err) != SRV_OK)
+        return fail_msg("node registration", &err);
+    /* Alone on the data directory (its lock), no other process runs any
+     * job: every job still marked running was abandoned by a crash.  On a
+     * shared store only expired leases are anyone's to take. */
     int rq = 0, fl = 0;
-    if (srv_jobstore_reclaim(d->store, srv_now_ms(), true, d->cfg.max_attempts, &rq, &fl,
-                             &err) != SRV_OK)
+    if (srv_jobstore_reclaim(d->store, srv_now_ms(), !shared, d->cfg.max_attempts, &rq,
+                             &fl, &err) != SRV_OK)
         return fail_msg("reclaim", &err);
     srv_metrics_reclaims(d->metrics, rq + fl);
     if (rq + fl)
@@ -276,6 +327,7 @@ static int daemon_start(struct daemon *d)
                                   .lease_ms = (int64_t)d->cfg.lease_s * 1000,
                                   .max_attempts = d->cfg.max_attempts,
                                   .max_voxels = d->cfg.max_voxels,
+                                  .node_id = d->node.id,
                                   .progress_interval_ms = 100};
     if (srv_workers_start(&d->workers, &wo, &err) != SRV_OK)
         return fail_msg("workers", &err);
@@ -284,7 +336,8 @@ static int daemon_start(struct daemon *d)
                                 .files = d->files,
                                 .workers = d->workers,
                                 .metrics = d->metrics,
-                                .log = d->log};
+                                .log = d->log,
+                                .node_id = d->node.id};
     atomic_init(&d->deps.draining, 0);
     if (api_server_start(&d->http, &d->deps, &err) != SRV_OK)
         return fail_msg("http", &err);
@@ -297,11 +350,13 @@ static int daemon_start(struct daemon *d)
         if (srv_dicom_recv_start(&d->dicom, &dd, &err) != SRV_OK)
             return fail_msg("dicom", &err);
     }
-    srv_log_event(d->log, SRV_LOG_INFO, NULL, "listening",
-                  json_pack("{ss ss si si ss}", "listen", d->cfg.listen, "scheme",
-                            d->cfg.tls_cert[0] ? "https" : "http", "workers",
-                            d->cfg.workers, "schema_version",
-                            srv_jobstore_version(d->store), "data_dir", d->cfg.data_dir));
+    srv_log_event(
+        d->log, SRV_LOG_INFO, NULL, "listening",
+        json_pack("{ss ss si si si ss ss ss}", "listen", d->cfg.listen, "scheme",
+                  d->cfg.tls_cert[0] ? "https" : "http", "workers", d->cfg.workers,
+                  "schema_version", srv_jobstore_version(d->store), "migrations_applied",
+                  srv_jobstore_migrations_applied(d->store), "data_dir", d->cfg.data_dir,
+                  "store", srv_jobstore_backend(d->store), "node", d->node.id));
     return 0;
 }
 

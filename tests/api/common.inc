@@ -1,7 +1,8 @@
 # Shared helpers of the API tests (sourced, not run: no .sh suffix).
 # Each test starts the real voxtetd from $VOXTET_BUILD on 127.0.0.1 with a
 # free port and a temporary data directory, drives it with curl, prints
-# "PASS name" / "FAIL name: why", and always kills the daemon on exit.
+# "PASS name" / "FAIL name: why", and always kills the daemon on exit
+# (KEEP_TMP=1 keeps the temporary directory and its logs for a look).
 
 B=${VOXTET_BUILD:-build/debug}
 VD="$B/voxtetd"
@@ -15,7 +16,7 @@ export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=0}
 cleanup() {
     [ -n "$DPID" ] && kill -9 "$DPID" 2>/dev/null
     [ -n "$EXTRA_PIDS" ] && kill -9 $EXTRA_PIDS 2>/dev/null
-    rm -rf "$TMP"
+    [ -n "$KEEP_TMP" ] || rm -rf "$TMP"
 }
 trap cleanup EXIT
 trap 'exit 1' INT TERM

@@ -1,7 +1,15 @@
-/* Job store tests on a real SQLite file in a fresh temporary directory:
- * migrations, tenants, idempotency, and the worker protocol (claim order,
- * leases, attempt guards, reclaim with bounded attempts, progress history).
- * Times are passed explicitly, so every lease decision is deterministic. */
+/* Job store tests, one suite run on both backends: a real SQLite file in a
+ * fresh temporary directory, then a real PostgreSQL 15 server that the test
+ * starts itself (tests/pg/pgtmp.sh: initdb and pg_ctl in a temporary
+ * directory, as an unprivileged user, on a free loopback port) with an
+ * empty schema per test.  Migrations, tenants, idempotency, and the worker
+ * protocol (claim order, leases, attempt guards, reclaim with bounded
+ * attempts, progress history), the token lifecycle; on PostgreSQL also
+ * concurrent claimers (SKIP LOCKED: every job claimed once), concurrent
+ * rotations of one token (one current secret) and concurrent first opens
+ * (migrations applied once).  Times are passed explicitly, so every lease
+ * decision is deterministic.  The PostgreSQL half is skipped, saying so,
+ * only when the server binaries are absent. */
 #include <setjmp.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -9,6 +17,8 @@
 
 #include <cmocka.h>
 
+#include <libpq-fe.h>
+#include <pthread.h>
 #include <sqlite3.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -17,12 +27,18 @@
 
 #include "jobstore.h"
 
+/* The PostgreSQL URL of the half being run; NULL: SQLite. */
+static const char *pg_url;
+
 struct fx {
     char dir[256];
-    char db[300];
+    char db[300]; /* the store's target: a file or pg_url */
     struct srv_jobstore *s;
     int64_t t1, t2; /* two tenants */
 };
+
+/* The number of migration files, the same in both backends' trees. */
+#define SCHEMA_VERSION 3
 
 static const char *migrations(void)
 {
@@ -30,12 +46,42 @@ static const char *migrations(void)
     return d ? d : "migrations";
 }
 
+/* Runs SQL on the test database (PostgreSQL half only). */
+static void pg_exec(const char *sql)
+{
+    PGconn *c = PQconnectdb(pg_url);
+    assert_int_equal(PQstatus(c), CONNECTION_OK);
+    PGresult *r = PQexec(c, sql);
+    if (PQresultStatus(r) != PGRES_COMMAND_OK && PQresultStatus(r) != PGRES_TUPLES_OK)
+        fail_msg("%s: %s", sql, PQerrorMessage(c));
+    PQclear(r);
+    PQfinish(c);
+}
+
+static long pg_count(const char *sql)
+{
+    PGconn *c = PQconnectdb(pg_url);
+    assert_int_equal(PQstatus(c), CONNECTION_OK);
+    PGresult *r = PQexec(c, sql);
+    assert_int_equal(PQresultStatus(r), PGRES_TUPLES_OK);
+    long v = atol(PQgetvalue(r, 0, 0));
+    PQclear(r);
+    PQfinish(c);
+    return v;
+}
+
 static int setup(void **state)
 {
     struct fx *f = calloc(1, sizeof *f);
     strcpy(f->dir, "/tmp/vt-jobstore-XXXXXX");
     assert_non_null(mkdtemp(f->dir));
-    snprintf(f->db, sizeof f->db, "%s/t.db", f->dir);
+    if (pg_url) {
+        pg_exec("SET client_min_messages = warning; DROP SCHEMA public CASCADE; CREATE "
+                "SCHEMA public");
+        snprintf(f->db, sizeof f->db, "%s", pg_url);
+    } else {
+        snprintf(f->db, sizeof f->db, "%s/t.db", f->dir);
+    }
     struct srv_error err;
     assert_int_equal(srv_jobstore_open(&f->s, f->db, migrations(), &err), SRV_OK);
     assert_int_equal(srv_jobstore_token_add(f->s, "alice", "h1", 1, &f->t1, &err),
@@ -94,11 +140,11 @@ static void test_migrations(void **state)
 {
     struct fx *f = *state;
     struct srv_error err;
-    assert_int_equal(srv_jobstore_version(f->s), 2);
+    assert_int_equal(srv_jobstore_version(f->s), SCHEMA_VERSION);
     /* Reopening applies nothing and keeps the data. */
     struct srv_jobstore *s2;
     assert_int_equal(srv_jobstore_open(&s2, f->db, migrations(), &err), SRV_OK);
-    assert_int_equal(srv_jobstore_version(s2), 2);
+    assert_int_equal(srv_jobstore_version(s2), SCHEMA_VERSION);
     int64_t n = 0;
     assert_int_equal(srv_jobstore_token_count(s2, NULL, &n, &err), SRV_OK);
     assert_int_equal(n, 2);
@@ -106,6 +152,15 @@ static void test_migrations(void **state)
     assert_int_equal(n, 1);
     srv_jobstore_close(s2);
     /* A schema from the future is refused rather than guessed at. */
+    if (pg_url) {
+        pg_exec("INSERT INTO voxtet_schema(version, name) VALUES (99, '099_future.sql')");
+        assert_int_equal(srv_jobstore_open(&s2, f->db, migrations(), &err), SRV_EDB);
+        assert_non_null(strstr(err.msg, "newer"));
+        pg_exec("DELETE FROM voxtet_schema WHERE version = 99");
+        /* One row per migration file, each applied once. */
+        assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_VERSION);
+        return;
+    }
     sqlite3 *db;
     assert_int_equal(sqlite3_open(f->db, &db), SQLITE_OK);
     assert_int_equal(sqlite3_exec(db, "PRAGMA user_version = 99", NULL, NULL, NULL),
@@ -121,7 +176,9 @@ static void test_migrations(void **state)
     assert_int_equal(sqlite3_step(st), SQLITE_ROW);
     assert_string_equal((const char *)sqlite3_column_text(st, 0), "wal");
     sqlite3_finalize(st);
-    sqlite3_exec(db, "PRAGMA user_version = 2", NULL, NULL, NULL);
+    char back[64];
+    snprintf(back, sizeof back, "PRAGMA user_version = %d", SCHEMA_VERSION);
+    sqlite3_exec(db, back, NULL, NULL, NULL);
     sqlite3_close(db);
 }
 
@@ -134,6 +191,124 @@ static void test_tokens(void **state)
     assert_int_equal(srv_jobstore_token_find(f->s, "nope", &t, NULL), SRV_ENOTFOUND);
     /* Hashes are unique: the same hash cannot become a second tenant. */
     assert_int_equal(srv_jobstore_token_add(f->s, "eve", "h1", 1, &t, NULL), SRV_EDB);
+}
+
+static void expect_auth(struct fx *f, const char *hash, int64_t now, int64_t tenant)
+{
+    int64_t t = -1;
+    if (tenant < 0) {
+        assert_int_equal(srv_jobstore_token_auth(f->s, hash, now, &t, NULL),
+                         SRV_ENOTFOUND);
+        return;
+    }
+    assert_int_equal(srv_jobstore_token_auth(f->s, hash, now, &t, NULL), SRV_OK);
+    assert_int_equal(t, tenant);
+}
+
+/* Row i of the token list as of now. */
+static struct srv_token_rec token_row(struct fx *f, int64_t now, size_t i, size_t count)
+{
+    struct srv_token_rec *a = NULL, r;
+    size_t n = 0;
+    assert_int_equal(srv_jobstore_token_list(f->s, now, &a, &n, NULL), SRV_OK);
+    assert_int_equal(n, count);
+    assert_true(i < n);
+    r = a[i];
+    free(a);
+    return r;
+}
+
+/* Authentication, last use, rotation with a grace period, revocation by
+ * id or name, one live token per name (migrations/002_tokens.sql). */
+static void test_token_lifecycle(void **state)
+{
+    struct fx *f = *state;
+    int64_t t = 0;
+    expect_auth(f, "h1", 1000, f->t1);
+    expect_auth(f, "nope", 1000, -1);
+    struct srv_token_rec r = token_row(f, 1000, 0, 2);
+    assert_int_equal(r.id, f->t1);
+    assert_string_equal(r.name, "alice");
+    assert_string_equal(r.fingerprint, "h1");
+    assert_int_equal(r.created_ms, 1);
+    assert_int_equal(r.last_used_ms, 1000);
+    assert_int_equal(r.revoked_ms, 0);
+    assert_int_equal(r.old_secrets, 0);
+    assert_int_equal(token_row(f, 1000, 1, 2).last_used_ms, 0); /* bob: never */
+    /* The last use is written at most once a minute. */
+    expect_auth(f, "h1", 60999, f->t1);
+    assert_int_equal(token_row(f, 60999, 0, 2).last_used_ms, 1000);
+    expect_auth(f, "h1", 61000, f->t1);
+    assert_int_equal(token_row(f, 61000, 0, 2).last_used_ms, 61000);
+
+    /* Rotation: the new secret at once, the old one for the grace period. */
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "alice", "abcdef0123456789", 100000,
+                                               5000, &t, NULL),
+                     SRV_OK);
+    assert_int_equal(t, f->t1);
+    r = token_row(f, 100000, 0, 2);
+    assert_string_equal(r.fingerprint, "abcdef01");
+    assert_int_equal(r.old_secrets, 1);
+    expect_auth(f, "abcdef0123456789", 100000, f->t1);
+    expect_auth(f, "h1", 104999, f->t1);
+    expect_auth(f, "h1", 105000, -1);
+    assert_int_equal(token_row(f, 105000, 0, 2).old_secrets, 0);
+    /* No grace: the old secret is refused at once. */
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "alice", "x2", 200000, 0, &t, NULL),
+                     SRV_OK);
+    expect_auth(f, "abcdef0123456789", 200000, -1);
+    expect_auth(f, "x2", 200000, f->t1);
+    /* A later rotation shortens, never extends, an earlier grace period. */
+    assert_int_equal(
+        srv_jobstore_token_rotate(f->s, "alice", "x3", 300000, 1000000, &t, NULL),
+        SRV_OK);
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "alice", "x4", 300001, 10, &t, NULL),
+                     SRV_OK);
+    expect_auth(f, "x2", 300010, f->t1);
+    expect_auth(f, "x3", 300010, f->t1);
+    expect_auth(f, "x2", 300011, -1);
+    expect_auth(f, "x3", 300011, -1);
+    expect_auth(f, "h1", 300000, -1); /* expired long ago: not revived */
+    expect_auth(f, "x4", 300011, f->t1);
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "carol", "x5", 1, 0, &t, NULL),
+                     SRV_ENOTFOUND);
+
+    /* Revocation: by name (digits tried as an id first), then by id. */
+    int64_t t42 = 0;
+    assert_int_equal(srv_jobstore_token_add(f->s, "42", "h42", 400000, &t42, NULL),
+                     SRV_OK);
+    expect_auth(f, "h42", 400000, t42);
+    assert_int_equal(srv_jobstore_token_revoke(f->s, "42", 400001, &t, NULL), SRV_OK);
+    assert_int_equal(t, t42);
+    expect_auth(f, "h42", 400001, -1);
+    char id[32];
+    snprintf(id, sizeof id, "%lld", (long long)f->t2);
+    assert_int_equal(srv_jobstore_token_revoke(f->s, id, 400002, &t, NULL), SRV_OK);
+    assert_int_equal(t, f->t2);
+    expect_auth(f, "h2", 400002, -1);
+    assert_int_equal(srv_jobstore_token_revoke(f->s, "bob", 400003, &t, NULL),
+                     SRV_ENOTFOUND);
+    assert_int_equal(srv_jobstore_token_revoke(f->s, id, 400003, &t, NULL),
+                     SRV_ENOTFOUND);
+    assert_int_equal(srv_jobstore_token_rotate(f->s, "bob", "x6", 400003, 0, &t, NULL),
+                     SRV_ENOTFOUND);
+    r = token_row(f, 400003, 1, 3);
+    assert_string_equal(r.name, "bob");
+    assert_int_equal(r.revoked_ms, 400002);
+    assert_int_equal(token_row(f, 400003, 2, 3).revoked_ms, 400001);
+    assert_int_equal(token_row(f, 400003, 0, 3).revoked_ms, 0);
+    /* token_find keeps answering for the first secret, whatever happened. */
+    assert_int_equal(srv_jobstore_token_find(f->s, "h2", &t, NULL), SRV_OK);
+    assert_int_equal(t, f->t2);
+
+    /* A name belongs to one live token: a revoked one frees it. */
+    int64_t bob2 = 0;
+    assert_int_equal(srv_jobstore_token_add(f->s, "bob", "h2b", 500000, &bob2, NULL),
+                     SRV_OK);
+    assert_true(bob2 != f->t2);
+    expect_auth(f, "h2b", 500000, bob2);
+    assert_int_equal(srv_jobstore_token_add(f->s, "alice", "h1b", 500000, &t, NULL),
+                     SRV_EDB);
 }
 
 static void test_volumes_tenants_paging(void **state)
@@ -405,18 +580,275 @@ static void test_release(void **state)
     srv_job_rec_cleanup(&j);
 }
 
+/* ---- concurrency (PostgreSQL half) ---- */
+
+#define NCLAIMERS 4
+#define NJOBS 60
+
+struct claimer {
+    struct srv_jobstore *s;
+    int got[NJOBS];
+    int n;
+    int errors;
+};
+
+static void *claim_loop(void *arg)
+{
+    struct claimer *c = arg;
+    for (;;) {
+        struct srv_job_rec j;
+        bool found = false;
+        if (srv_jobstore_claim(c->s, 1000, 60000, &j, &found, NULL) != SRV_OK) {
+            c->errors++;
+            continue;
+        }
+        if (!found)
+            break;
+        c->got[c->n++] = atoi(j.id + 1);
+        srv_job_rec_cleanup(&j);
+    }
+    return NULL;
+}
+
+/* Four stores (as four nodes) claim 60 jobs at once: each job exactly once,
+ * and the claims themselves never fail (SKIP LOCKED: no waiting, no
+ * conflict to retry). */
+static void test_concurrent_claims(void **state)
+{
+    struct fx *f = *state;
+    assert_non_null(pg_url);
+    add_volume(f, f->t1, "v1");
+    char id[16];
+    for (int i = 0; i < NJOBS; i++) {
+        snprintf(id, sizeof id, "j%d", i);
+        add_job(f, f->t1, id, "v1", NULL, NULL, false);
+    }
+    struct claimer c[NCLAIMERS];
+    pthread_t th[NCLAIMERS];
+    memset(c, 0, sizeof c);
+    for (int k = 0; k < NCLAIMERS; k++) {
+        assert_int_equal(srv_jobstore_open(&c[k].s, f->db, migrations(), NULL), SRV_OK);
+        assert_int_equal(pthread_create(&th[k], NULL, claim_loop, &c[k]), 0);
+    }
+    int seen[NJOBS] = {0}, total = 0;
+    for (int k = 0; k < NCLAIMERS; k++) {
+        pthread_join(th[k], NULL);
+        assert_int_equal(c[k].errors, 0);
+        for (int i = 0; i < c[k].n; i++)
+            seen[c[k].got[i]]++;
+        total += c[k].n;
+        srv_jobstore_close(c[k].s);
+    }
+    assert_int_equal(total, NJOBS);
+    for (int i = 0; i < NJOBS; i++)
+        assert_int_equal(seen[i], 1);
+    int64_t counts[SRV_JOB_NSTATES];
+    assert_int_equal(srv_jobstore_counts(f->s, counts, NULL), SRV_OK);
+    assert_int_equal(counts[SRV_JOB_RUNNING], NJOBS);
+}
+
+#define NROUNDS 10
+
+struct rotator {
+    pthread_barrier_t *go;
+    struct srv_jobstore *s;
+    int k, round, errors;
+};
+
+static void *rotate_one(void *arg)
+{
+    struct rotator *r = arg;
+    char hash[32];
+    int64_t id;
+    snprintf(hash, sizeof hash, "r%d-%d", r->k, r->round);
+    pthread_barrier_wait(r->go);
+    if (srv_jobstore_token_rotate(r->s, "alice", hash, 1000 + r->round, 0, &id, NULL) !=
+        SRV_OK)
+        r->errors++;
+    return NULL;
+}
+
+/* Four stores (as four nodes) rotate one token at the same moment, ten
+ * times: every rotation succeeds and after each round the token has
+ * exactly one current secret (the rotation locks the live token's row, so
+ * the rotations of a round run one after the other). */
+static void test_concurrent_rotations(void **state)
+{
+    struct fx *f = *state;
+    assert_non_null(pg_url);
+    pthread_barrier_t go;
+    pthread_barrier_init(&go, NULL, NCLAIMERS);
+    struct rotator r[NCLAIMERS];
+    pthread_t th[NCLAIMERS];
+    for (int k = 0; k < NCLAIMERS; k++) {
+        r[k] = (struct rotator){&go, NULL, k, 0, 0};
+        assert_int_equal(srv_jobstore_open(&r[k].s, f->db, migrations(), NULL), SRV_OK);
+    }
+    char current[160];
+    snprintf(current, sizeof current,
+             "SELECT count(*) FROM token_secrets WHERE token_id = %lld AND expires_ms IS "
+             "NULL",
+             (long long)f->t1);
+    for (int round = 0; round < NROUNDS; round++) {
+        for (int k = 0; k < NCLAIMERS; k++) {
+            r[k].round = round;
+            assert_int_equal(pthread_create(&th[k], NULL, rotate_one, &r[k]), 0);
+        }
+        for (int k = 0; k < NCLAIMERS; k++) {
+            pthread_join(th[k], NULL);
+            assert_int_equal(r[k].errors, 0);
+        }
+        assert_int_equal(pg_count(current), 1);
+    }
+    for (int k = 0; k < NCLAIMERS; k++)
+        srv_jobstore_close(r[k].s);
+    pthread_barrier_destroy(&go);
+    char all[160];
+    snprintf(all, sizeof all, "SELECT count(*) FROM token_secrets WHERE token_id = %lld",
+             (long long)f->t1);
+    assert_int_equal(pg_count(all), 1 + NCLAIMERS * NROUNDS);
+}
+
+struct opener {
+    pthread_barrier_t *go;
+    struct srv_jobstore *s;
+    enum srv_status rc;
+};
+
+static void *open_one(void *arg)
+{
+    struct opener *o = arg;
+    pthread_barrier_wait(o->go);
+    o->rc = srv_jobstore_open(&o->s, pg_url, migrations(), NULL);
+    return NULL;
+}
+
+/* Four first opens at the same moment on an empty database: all succeed,
+ * every migration applied exactly once in total (the advisory lock). */
+static void test_concurrent_migrations(void **state)
+{
+    (void)state;
+    assert_non_null(pg_url);
+    pg_exec("SET client_min_messages = warning; DROP SCHEMA public CASCADE; CREATE "
+            "SCHEMA public");
+    pthread_barrier_t go;
+    pthread_barrier_init(&go, NULL, NCLAIMERS);
+    struct opener o[NCLAIMERS];
+    pthread_t th[NCLAIMERS];
+    for (int k = 0; k < NCLAIMERS; k++) {
+        o[k] = (struct opener){&go, NULL, SRV_EDB};
+        assert_int_equal(pthread_create(&th[k], NULL, open_one, &o[k]), 0);
+    }
+    int applied = 0;
+    for (int k = 0; k < NCLAIMERS; k++) {
+        pthread_join(th[k], NULL);
+        assert_int_equal(o[k].rc, SRV_OK);
+        assert_int_equal(srv_jobstore_version(o[k].s), SCHEMA_VERSION);
+        applied += srv_jobstore_migrations_applied(o[k].s);
+        srv_jobstore_close(o[k].s);
+    }
+    pthread_barrier_destroy(&go);
+    assert_int_equal(applied, SCHEMA_VERSION);
+    assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_VERSION);
+}
+
+/* Nodes register and are listed (PostgreSQL); SQLite lists only itself. */
+static void test_nodes(void **state)
+{
+    struct fx *f = *state;
+    struct srv_node_rec a = {.id = "node-a",
+                             .host = "h1",
+                             .pid = 10,
+                             .listen = "l:1",
+                             .started_ms = 100,
+                             .last_seen_ms = 100};
+    struct srv_node_rec b = a;
+    strcpy(b.id, "node-b");
+    b.started_ms = b.last_seen_ms = 200;
+    assert_int_equal(srv_jobstore_node_register(f->s, &a, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_node_register(f->s, &b, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_node_seen(f->s, "node-b", 300, 2, NULL), SRV_OK);
+    struct srv_node_rec *l = NULL;
+    size_t n = 0;
+    assert_int_equal(srv_jobstore_node_list(f->s, &l, &n, NULL), SRV_OK);
+    if (pg_url) {
+        assert_int_equal(n, 2);
+        assert_string_equal(l[0].id, "node-a");
+        assert_string_equal(l[1].id, "node-b");
+        assert_int_equal(l[1].last_seen_ms, 300);
+        assert_int_equal(l[1].running, 2);
+        assert_int_equal(srv_jobstore_node_seen(f->s, "nope", 300, 0, NULL),
+                         SRV_ENOTFOUND);
+    } else {
+        assert_int_equal(n, 1);
+        assert_string_equal(l[0].id, "node-b");
+        assert_int_equal(l[0].last_seen_ms, 300);
+    }
+    free(l);
+    /* The admin flag of tokens. */
+    bool admin = true;
+    assert_int_equal(srv_jobstore_token_admin(f->s, f->t1, &admin, NULL), SRV_OK);
+    assert_false(admin);
+    assert_int_equal(srv_jobstore_token_set_admin(f->s, f->t1, true, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_token_admin(f->s, f->t1, &admin, NULL), SRV_OK);
+    assert_true(admin);
+    assert_int_equal(srv_jobstore_token_admin(f->s, f->t2, &admin, NULL), SRV_OK);
+    assert_false(admin);
+    assert_int_equal(srv_jobstore_token_set_admin(f->s, 9999, true, NULL), SRV_ENOTFOUND);
+}
+
+#define COMMON_TESTS                                                                     \
+    cmocka_unit_test_setup_teardown(test_migrations, setup, teardown),                   \
+        cmocka_unit_test_setup_teardown(test_tokens, setup, teardown),                   \
+        cmocka_unit_test_setup_teardown(test_token_lifecycle, setup, teardown),          \
+        cmocka_unit_test_setup_teardown(test_volumes_tenants_paging, setup, teardown),   \
+        cmocka_unit_test_setup_teardown(test_idempotency, setup, teardown),              \
+        cmocka_unit_test_setup_teardown(test_claim_order_and_lease, setup, teardown),    \
+        cmocka_unit_test_setup_teardown(test_attempt_guard, setup, teardown),            \
+        cmocka_unit_test_setup_teardown(test_reclaim_bounded, setup, teardown),          \
+        cmocka_unit_test_setup_teardown(test_cancel_and_delete, setup, teardown),        \
+        cmocka_unit_test_setup_teardown(test_release, setup, teardown),                  \
+        cmocka_unit_test_setup_teardown(test_nodes, setup, teardown)
+
 int main(void)
 {
-    const struct CMUnitTest tests[] = {
-        cmocka_unit_test_setup_teardown(test_migrations, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_tokens, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_volumes_tenants_paging, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_idempotency, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_claim_order_and_lease, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_attempt_guard, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_reclaim_bounded, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_cancel_and_delete, setup, teardown),
-        cmocka_unit_test_setup_teardown(test_release, setup, teardown),
+    const struct CMUnitTest sqlite_tests[] = {COMMON_TESTS};
+    const struct CMUnitTest pg_tests[] = {
+        COMMON_TESTS,
+        cmocka_unit_test_setup_teardown(test_concurrent_claims, setup, teardown),
+        cmocka_unit_test_setup_teardown(test_concurrent_rotations, setup, teardown),
+        cmocka_unit_test(test_concurrent_migrations),
     };
-    return cmocka_run_group_tests(tests, NULL, NULL);
+    int rc = cmocka_run_group_tests_name("jobstore_sqlite", sqlite_tests, NULL, NULL);
+    const char *tool = getenv("VOXTET_PGTMP");
+    char cmd[600], url[300] = "", dir[64] = "/tmp/vt-jobstore-pg-XXXXXX";
+    if (!tool)
+        tool = "tests/pg/pgtmp.sh";
+    snprintf(cmd, sizeof cmd, "sh %s available", tool);
+    if (system(cmd) != 0) {
+        printf("SKIP jobstore_postgresql: the PostgreSQL 15 server binaries "
+               "(/usr/lib/postgresql/15/bin) are not installed; deploy/deps.sh "
+               "installs postgresql-15\n");
+        return rc;
+    }
+    if (!mkdtemp(dir))
+        return 1;
+    snprintf(cmd, sizeof cmd, "sh %s start %s/pg", tool, dir);
+    FILE *p = popen(cmd, "r");
+    bool started =
+        p && fgets(url, sizeof url, p) && strncmp(url, "postgresql://", 13) == 0;
+    if (p)
+        pclose(p);
+    url[strcspn(url, "\n")] = '\0';
+    if (!started) {
+        fprintf(stderr, "jobstore_postgresql: could not start a PostgreSQL server\n");
+        rc = 1;
+    } else {
+        pg_url = url;
+        rc |= cmocka_run_group_tests_name("jobstore_postgresql", pg_tests, NULL, NULL);
+    }
+    snprintf(cmd, sizeof cmd, "sh %s stop %s/pg; rm -rf %s", tool, dir, dir);
+    if (system(cmd) != 0)
+        rc = 1;
+    return rc;
 }
