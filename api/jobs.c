@@ -265,7 +265,9 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     vt_params_resolve(p, vol);
     struct vt_estimate est;
     memset(&est, 0, sizeof est);
-    enum vt_status st = vt_estimate_job(sp, p, &est, &ve);
+    struct vt_params solved = *p; /* the estimate of the solved job, not a second solve */
+    solved.target_tets = 0;
+    enum vt_status st = vt_estimate_job(sp, &solved, &est, &ve);
     vt_spectrum_destroy(sp);
     /* The initial mesh, as the estimate counts it: when it is the largest
      * mesh of the run, it drives the memory, not telm. */

@@ -39,7 +39,9 @@
 #define VT_STALL 0.01
 #define VT_STALL_NV 0.01
 /* A target_tets count this far off (relative) gets one correcting stage. */
-#define VT_TARGET_SLACK 0.05
+#define VT_TARGET_SLACK 0.08
+/* At most this many correcting stages. */
+#define VT_TARGET_CORRECTIONS 2
 
 /* Every edge (vt_mesh_edges() order) with its integrated length. */
 struct vt_edge_lengths {
@@ -858,17 +860,38 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
             goto fail;
     }
     /* A count off the target by more than VT_TARGET_SLACK: the measured
-     * ratio of count to the model's prediction corrects the solve once,
-     * and one more stage adapts the mesh to the corrected metric (the last
-     * stage's kind again). */
-    double n = t.n;
-    if (t.sp && fabs((double)u.st.nt - n) > VT_TARGET_SLACK * n) {
-        double model = t.ka * t.rho * vt_estimate_tets(t.sp, &p);
-        if (model > 0)
-            t.ka *= (double)u.st.nt / model;
+     * ratio of count to the model's prediction corrects the solve, and one
+     * more stage adapts the mesh to the corrected metric (the last stage's
+     * kind again).  When the ratio itself moves with TELM (isotropic
+     * meshes of thin boundaries: the bands fill less of their metric
+     * volume as the sizes grow past their thickness) that stage misses
+     * too, and the second correction follows the local power law between
+     * the two counts measured. */
+    double n = t.n, prev_telm = 0, prev_nt = 0;
+    for (int c = 0; c < VT_TARGET_CORRECTIONS && t.sp &&
+                    fabs((double)u.st.nt - n) > VT_TARGET_SLACK * n;
+         c++) {
+        int last = vt_params_stage_count(&p) - 1;
+        double telm = vt_params_stage_telm(&p, last), nt = (double)u.st.nt;
+        if (c == 0) {
+            double model = t.ka * t.rho * vt_estimate_tets(t.sp, &p);
+            if (model > 0)
+                t.ka *= nt / model;
+        } else {
+            double slope = log(prev_nt / nt) / log(telm / prev_telm);
+            slope = isfinite(slope) ? fmin(fmax(slope, 1.0), 6.0) : 3.0;
+            struct vt_params q = p;
+            double f = pow(nt / n, 1.0 / slope);
+            q.telm *= f;
+            for (int k = 0; k < q.nstages; k++)
+                q.stages[k] *= f;
+            double pred = t.rho * vt_estimate_tets(t.sp, &q);
+            if (pred > 0)
+                t.ka = n / pred;
+        }
+        prev_telm = telm, prev_nt = nt;
         if ((rc = job_params(vol, p_in, &t, &p, err)) != VT_OK)
             goto fail;
-        int last = vt_params_stage_count(&p) - 1;
         u.stage = u.nstages++;
         if ((rc = prepare_stage(m, vol, p_in, &p, last, &t, &field, &bg, &use, err)) != VT_OK)
             goto fail;

@@ -45,17 +45,42 @@ void vt_estimate_solve(const struct vt_spectrum *sp, struct vt_params *p)
     /* every stage stays within the validator's (0, 1000] */
     for (int s = 0; s < p->nstages; s++)
         hi = fmin(hi, log(1000.0 / p->stages[s]));
+    /* g(x) = log count(e^x) - log target falls with x; regula falsi with
+     * the Illinois rule on the bracket: log count is close to linear in
+     * log TELM (slope about -3 between the clamps), so a handful of
+     * evaluations of the spectrum reach 1e-4 where plain bisection takes
+     * twenty. */
     struct vt_params q;
-    /* count(f) falls with f: find f with count(f) = target */
-    for (int it = 0; it < 60 && hi - lo > 1e-4; it++) {
-        double mid = 0.5 * (lo + hi);
-        scaled(p, &hdr, exp(mid), &q);
-        if (vt_estimate_tets(sp, &q) > p->target_tets)
-            lo = mid;
-        else
-            hi = mid;
+    double goal = log((double)p->target_tets);
+    scaled(p, &hdr, exp(lo), &q);
+    double glo = log(fmax(vt_estimate_tets(sp, &q), 1e-300)) - goal;
+    scaled(p, &hdr, exp(hi), &q);
+    double ghi = log(fmax(vt_estimate_tets(sp, &q), 1e-300)) - goal;
+    double x = glo <= 0 ? lo : hi; /* out of reach: the nearest end */
+    if (glo > 0 && ghi < 0) {
+        int side = 0;
+        for (int it = 0; it < 60 && hi - lo > 1e-4; it++) {
+            x = (lo * ghi - hi * glo) / (ghi - glo);
+            if (!(x > lo && x < hi))
+                x = 0.5 * (lo + hi);
+            scaled(p, &hdr, exp(x), &q);
+            double g = log(fmax(vt_estimate_tets(sp, &q), 1e-300)) - goal;
+            if (fabs(g) < 1e-5)
+                break;
+            if (g > 0) {
+                lo = x, glo = g;
+                if (side == 1)
+                    ghi *= 0.5;
+                side = 1;
+            } else {
+                hi = x, ghi = g;
+                if (side == -1)
+                    glo *= 0.5;
+                side = -1;
+            }
+        }
     }
-    double f = exp(0.5 * (lo + hi));
+    double f = exp(x);
     p->telm *= f;
     for (int s = 0; s < p->nstages; s++)
         p->stages[s] *= f;

@@ -45,7 +45,7 @@ enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_par
 
 /* For p->target_tets > 0: scales the TELM of every stage (telm, or each of
  * stages, by one factor) so that the predicted final count is
- * target_tets, by bisection on log TELM over [0.2, 1000] (the count falls
+ * target_tets, by regula falsi on log TELM over [0.2, 1000] (the count falls
  * with TELM; the clamps and the stretch limit make it flatten, so the
  * nearest reachable count is taken when the target is out of reach).  p
  * must be valid; its automatic sizes are resolved as the solved TELM

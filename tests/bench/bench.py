@@ -40,8 +40,7 @@ SPHERE_VOL = 4 / 3 * math.pi
 if QUICK:
     SPHERE_N = 30
     FIG6_TELM = [5, 10]
-    ANISO_SWEEP = [5, 10]
-    ISO_SWEEP = [8, 12]
+    BUDGETS = [1000, 3000]
     STAGED_FIRST, STAGED_SWEEP = 5, [10]
     STAGED2_FIRST, STAGED2_SWEEP = 5, [10]
     STAGED2H_SWEEP = [10]
@@ -54,8 +53,8 @@ if QUICK:
 else:
     SPHERE_N = 100
     FIG6_TELM = [2, 5, 10, 20]
-    ANISO_SWEEP = [3, 4, 5, 6, 7, 8, 10, 14, 20]
-    ISO_SWEEP = [4, 5, 6, 7, 8, 10, 14, 20]
+    # Figure 4a at matched counts: aniso and iso through target_tets
+    BUDGETS = [2000, 5000, 7000, 10000, 20000, 50000, 100000, 200000]
     # the paper's way: a TELM 3 mesh first, later stages from it with the
     # metric fitted on its vertices
     STAGED_FIRST, STAGED_SWEEP = 3, [6.5, 7, 8, 10]
@@ -130,14 +129,17 @@ def phantom_trunk():
 mesh_cache = {}
 
 
-def mesh(vol, tag, telm, iso=False, extra=(), timeout=None):
-    """voxtet mesh; returns (stats dict, wall, rss, path).  Cached."""
-    key = (vol, telm, iso, tuple(extra))
+def mesh(vol, tag, telm, iso=False, extra=(), timeout=None, target=None):
+    """voxtet mesh at a TELM, or with target set at that many tets
+    (--target-tets); returns (stats dict, wall, rss, path).  Cached."""
+    key = (vol, telm, iso, tuple(extra), target)
     if key in mesh_cache:
         return mesh_cache[key]
-    name = "%s_telm%g%s%s" % (tag, telm, "_iso" if iso else "", "".join(extra).replace("-", "_"))
+    size = "n%d" % target if target else "telm%g" % telm
+    name = "%s_%s%s%s" % (tag, size, "_iso" if iso else "", "".join(extra).replace("-", "_"))
     out = os.path.join(WORK, name + ".vtu")
-    args = [VOXTET, "mesh", vol, "-o", out, "--telm", str(telm), "--json", "--quiet"]
+    args = [VOXTET, "mesh", vol, "-o", out, "--json", "--quiet"]
+    args += ["--target-tets", str(target)] if target else ["--telm", str(telm)]
     args += ["--iso"] if iso else []
     args += list(extra)
     log("mesh %s" % name)
@@ -268,15 +270,21 @@ FIG4_EXTRA = {
                           "--hessian-rings", "2"),
     "staged2h": lambda t: FIG4_EXTRA["staged2"](t) + ("--hmax", "1.5", "--coarse-spacing", "0.5"),
 }
-for mode, sweep in zip(FIG4_MODES, (ANISO_SWEEP, ISO_SWEEP, STAGED_SWEEP, STAGED2_SWEEP,
+for mode, sweep in zip(FIG4_MODES, (BUDGETS, BUDGETS, STAGED_SWEEP, STAGED2_SWEEP,
                                       STAGED2H_SWEEP)):
     for t in sweep:
         iso = mode == "iso"
-        st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, t, iso, FIG4_EXTRA[mode](t))
-        name = "sphere%d_telm%g%s" % (SPHERE_N, t, "" if mode == "aniso" else "_" + mode)
+        budget = mode in ("aniso", "iso")
+        if budget:
+            st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, None, iso, (), target=t)
+            name = "sphere%d_n%d%s" % (SPHERE_N, t, "" if mode == "aniso" else "_" + mode)
+        else:
+            st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, t, iso, FIG4_EXTRA[mode](t))
+            name = "sphere%d_telm%g_%s" % (SPHERE_N, t, mode)
         d = evaluate(path, ["--sphere", SPHERE], name)
         ins = d["inside"]
-        fig4.append({"mode": mode, "telm": t, "tets": st["tets"],
+        fig4.append({"mode": mode, "telm": round(st.get("telm", t), 3),
+                     "target": t if budget else None, "tets": st["tets"],
                      "vertices": st["vertices"], "inside_volume": ins["volume"],
                      "inside_over_dual": ins["volume"] / DUAL_IN,
                      "inside_over_paper_dual": ins["volume"] / PAPER_DUAL_INSIDE,
@@ -308,14 +316,16 @@ def fewest_at(share):
 section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element count",
         "Dual mesh (%d^3, Kuhn split): %.4f inside the sphere (the paper: %.2f; "
         "exact sphere %.4f).\n\n" % (SPHERE_N, DUAL_IN, PAPER_DUAL_INSIDE, SPHERE_VOL) +
-        table(["mode", "TELM", "tets", "inside vol", "/ dual", "/ 3.97", "/ sphere",
+        table(["mode", "target", "TELM", "tets", "inside vol", "/ dual", "/ 3.97", "/ sphere",
                "H r->m mean/diag", "H r->m max/diag", "H sym mean/diag", "H sym max/diag",
                "wall s"],
-              [[r["mode"], r["telm"], r["tets"], r["inside_volume"], r["inside_over_dual"],
+              [[r["mode"], r["target"] or "-", r["telm"], r["tets"], r["inside_volume"],
+                r["inside_over_dual"],
                 r["inside_over_paper_dual"], r["inside_over_sphere"], r["r2m_mean_ratio"],
                 r["r2m_max_ratio"], r["sym_mean_ratio"], r["sym_max_ratio"], r["wall_s"]]
                for r in fig4]) +
-        "\nModes: aniso and iso from a coarse start at one TELM; staged: stages %g,TELM "
+        "\nModes: aniso and iso: the defaults with `target_tets` alone (the count "
+        "asked is `target`; TELM the one solved); staged: stages %g,TELM "
         "with `metric_source: mesh` (the paper's way: later meshes derived from a "
         "finer one, the metric fitted on its vertices); staged2: stages %g,TELM, the "
         "same with `hessian_rings: 2`; staged2h: staged2 with `hmax: 1.5` and "
@@ -361,123 +371,16 @@ LABELS = [1, 2, 3, 4, 5, 6]
 NAMES = {1: "skin", 2: "fat", 3: "muscle", 4: "organ", 5: "left breast", 6: "right breast"}
 
 
-history = {}  # (iso, knob) -> [(x, tets)] of every trunk run, shared by the targets
-HMAX_TELM = 3.0  # TELM of the hmax search
-
-
-def propose(points, target, p0, fmax, lo, hi):
-    """Next knob value for target tets, counts decreasing with the knob:
-    log-log interpolation between the closest bracketing runs, else a step
-    from the closest run with counts ~ x^-p0, by at most a factor fmax."""
-    above = [q for q in points if q[1] >= target]
-    below = [q for q in points if q[1] < target]
-    if above and below:
-        xa, na = max(above)
-        xb, nb = min(below)
-        if na == nb or xa == xb or xa > xb:
-            return math.sqrt(xa * xb)
-        t = math.log(na / target) / math.log(na / nb)
-        return math.exp(math.log(xa) + t * (math.log(xb) - math.log(xa)))
-    x, n = min(points, key=lambda q: abs(math.log(q[1] / target)))
-    f = min(max((n / target) ** (1 / p0), 1 / fmax), fmax)
-    return min(max(x * f, lo), hi)
-
-
-def close(n, target, tol=1.25):
-    return abs(math.log(n / target)) <= math.log(tol)
-
-
-def telm_insensitive(iso):
-    """Two TELM runs a factor 1.5 apart whose counts differ by under 30%:
-    the size is at hmax nearly everywhere and only hmax moves the count."""
-    pts = history.get((iso, "telm"), [])
-    return any(max(a[0], b[0]) >= 1.5 * min(a[0], b[0]) and
-               max(a[1], b[1]) < 1.3 * min(a[1], b[1]) for a in pts for b in pts)
-
-
-all_runs = {False: [], True: []}  # every trunk run of each mode (cached, free to reuse)
-
-
-def search(iso, target):
-    """TELM (then hmax) giving about target tets; returns the run of this
-    mode closest to the target, among this search's and earlier ones."""
-    tries = []
-
-    def run(telm, hmax=None):
-        """Tets of the run, or None when it was killed (too fine to finish)."""
-        if time.time() - T_TRUNK > TRUNK_BUDGET_S and all_runs[iso]:
-            raise Budget("trunk budget")
-        telm = round(telm, 3)
-        extra = ("--hmax", "%.3g" % hmax) if hmax else ()
-        try:
-            st, wall, rss, path = mesh(img, "trunk", telm, iso, extra, TRUNK_RUN_TIMEOUT_S)
-        except Timeout as e:
-            log("trunk run killed after %d s: %s" % (TRUNK_RUN_TIMEOUT_S, e))
-            return None
-        tries.append((telm, extra, st, wall, rss, path))
-        all_runs[iso].append(tries[-1])
-        key = (iso, "hmax") if hmax else (iso, "telm")
-        pt = (float(extra[1]) if hmax else telm, st["tets"])
-        if pt not in history.setdefault(key, []):
-            history[key].append(pt)
-        return st["tets"]
-
-    try:
-        search_steps(iso, run, target)
-    except Budget as e:
-        log("trunk search %s %d stopped: %s" % ("iso" if iso else "aniso", target, e))
-    if not all_runs[iso]:
-        raise RuntimeError("no trunk mesh within the time limits")
-    return min(all_runs[iso], key=lambda r: abs(math.log(r[2]["tets"] / target)))
-
-
-def search_steps(iso, run, target):
-    if QUICK:
-        run(10.0)
-        return
-    # TELM first (hmax automatic), counts about TELM^-2.5; the isotropic
-    # mode needs about twice the TELM for the same count.  A run killed for
-    # time was far too fine: the next one is 1.6 times coarser.
-    killed = 0.0
-    for _ in range(4):
-        if telm_insensitive(iso):
-            break
-        pts = history.get((iso, "telm"))
-        telm = propose(pts, target, 2.5, 2.0, 1.2, 30) if pts else \
-            min(max((9.0 if iso else 5.0) * (target / 11000) ** (-1 / 2.5), 1.2), 30)
-        if killed:
-            telm = max(telm, 1.6 * killed)
-        n = run(telm)
-        if n is None:
-            killed = max(killed, telm)
-        elif close(n, target):
-            return
-    if not telm_insensitive(iso):
-        return
-    # then hmax from its default (a sixth of the largest extent), TELM fixed
-    ext = [float(x) * float(s) for x, s in zip(TRUNK_DIMS.split(","), TRUNK_SPACING.split(","))]
-    pts = history.setdefault((iso, "hmax"), [])
-    if not pts:
-        tp = history[(iso, "telm")]
-        pts.append((max(ext) / 6, min(tp, key=lambda q: abs(q[0] - HMAX_TELM))[1]))
-    for _ in range(3):
-        h = propose(pts, target, 3.0, 1.6, 1.0, max(ext))
-        n = run(HMAX_TELM, h)
-        if n is not None and close(n, target):
-            return
-
-
-TRUNK_BUDGET_S = 60 if QUICK else 400
-TRUNK_RUN_TIMEOUT_S = 60 if QUICK else 90
-T_TRUNK = time.time()
 trunk_rows, wins, comps = [], {"aniso": 0, "iso": 0, "tie": 0}, 0
+hwins, hcomps, off_count = {"aniso": 0, "iso": 0, "tie": 0}, 0, []
 for target in TRUNK_TARGETS:
     chosen = {}
     for iso in (False, True):
         mode = "iso" if iso else "aniso"
-        log("trunk search %s %d" % (mode, target))
-        telm, extra, st, wall, rss, path = search(iso, target)
-        chosen[mode] = (telm, extra, st, wall, rss, path)
+        st, wall, rss, path = mesh(img, "trunk", None, iso, (), target=target)
+        chosen[mode] = (st["telm"], (), st, wall, rss, path)
+        if abs(st["tets"] / target - 1) > 0.05:
+            off_count.append("%s %d: %d tets" % (mode, target, st["tets"]))
     per = {}
     for mode, (telm, extra, st, wall, rss, path) in chosen.items():
         for L in LABELS:
@@ -508,6 +411,9 @@ for target in TRUNK_TARGETS:
             marks[key] = w
             wins[w] += 1
             comps += 1
+            if key != "ratio":
+                hwins[w] += 1
+                hcomps += 1
             row[key + "_winner"] = w
         trunk_rows.append(row)
 keys = list(trunk_rows[0].keys())
@@ -524,7 +430,7 @@ txt = ""
 for target in TRUNK_TARGETS:
     rs = [r for r in trunk_rows if r["target"] == target]
     r0 = rs[0]
-    txt += ("### about %d elements: anisotropic %d tets (TELM %.3g, hmax %s), isotropic %d "
+    txt += ("### %d elements: anisotropic %d tets (TELM %.3g, hmax %s), isotropic %d "
             "tets (TELM %.3g, hmax %s)\n\n" % (target, r0["aniso_tets"], r0["aniso_telm"],
                                                 r0["aniso_hmax"], r0["iso_tets"], r0["iso_telm"],
                                                 r0["iso_hmax"]))
@@ -540,10 +446,17 @@ txt += ("Comparisons won: anisotropic %d of %d (%.0f%%), isotropic %d (%.0f%%), 
         "over the label's voxel volume; H: symmetric Hausdorff between the boundary of "
         "those tets and the label's voxel surface, divided by the diagonal of the label's "
         "bounding box, %d samples per side; -: no tet lies fully inside the structure (an empty region loses "
-        "the comparison).  Phantom %s voxels at %s mm; when a mode's count could not be "
-        "reached the nearest run is used and its count is printed.\n"
+        "the comparison).  Phantom %s voxels at %s mm; both modes with the defaults and "
+        "`target_tets` alone, the count printed next to each table.\n\n"
+        "Volume-ratio comparisons won by the anisotropic mode: %d of %d (target 90%%: %s); "
+        "Hausdorff comparisons: %d of %d (target: the majority, %s).  Counts off their "
+        "target by more than 5%%: %s.\n"
         % (wins["aniso"], comps, 100 * wins["aniso"] / comps, wins["iso"],
-           100 * wins["iso"] / comps, wins["tie"], TRUNK_SAMPLES, TRUNK_DIMS, TRUNK_SPACING))
+           100 * wins["iso"] / comps, wins["tie"], TRUNK_SAMPLES, TRUNK_DIMS, TRUNK_SPACING,
+           wins["aniso"] - hwins["aniso"], comps - hcomps,
+           "ok" if wins["aniso"] - hwins["aniso"] >= 0.9 * (comps - hcomps) else "MISSED",
+           hwins["aniso"], hcomps, "ok" if 2 * hwins["aniso"] > hcomps else "MISSED",
+           ", ".join(off_count) or "none"))
 section("Tables II-IV analogue: trunk phantom, anisotropic against isotropic", txt)
 
 # ------------------------------------------------------------ mesh timing (issue 3)

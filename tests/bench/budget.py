@@ -50,11 +50,11 @@ T0 = time.time()
 
 if QUICK:
     SPHERE_N, TRUNK_DIMS, TRUNK_SPACING = 40, "88,88,18", "4,4,12"
-    BUDGETS = [2000, 5000]
+    BUDGETS = [3000]
     COST_CASES = [("sphere", False, 3000)]
     CREATE_N = 5
     RECIPE_SPHERE = [3000]
-    RECIPE_TRUNK = [3000]
+    RECIPE_TRUNK = []
 else:
     SPHERE_N, TRUNK_DIMS, TRUNK_SPACING = 100, "352,352,70", "1,1,3"
     BUDGETS = [5000, 10000, 30000, 50000, 200000]
@@ -177,6 +177,8 @@ VOLS, LAB = phantoms()
 if "counts" in ONLY:
     rows, missed = [], 0
     for vname, vol in VOLS.items():
+        if QUICK and vname == "noisy trunk":
+            continue
         for iso in (False, True):
             for n in BUDGETS:
                 st, wall, _ = mesh(vol, n, ["--iso"] if iso else [])
@@ -190,7 +192,7 @@ if "counts" in ONLY:
             table(["volume", "mode", "target", "tets", "ratio", "within 10%", "TELM",
                    "predicted", "stages", "wall s"], rows) +
             "\n%d of %d runs within 10%% of their target.  `stages` 2: the count of the "
-            "first stage missed by more than 5%% and one correcting stage ran.\n"
+            "first stage missed by more than 8%% and one correcting stage ran.\n"
             % (len(rows) - missed, len(rows)))
 
 # ------------------------------------------------------------------ cost
@@ -326,7 +328,7 @@ def trunk_scores(path):
 if "recipes" in ONLY:
     rows = []
     for n in RECIPE_SPHERE:
-        for rname, spec in RECIPES:
+        for rname, spec in RECIPES[:2] if QUICK else RECIPES:
             st, wall, path = mesh(VOLS["sphere"], n, recipe_args(VOLS["sphere"], spec))
             ins = evaluate(path, ["--sphere", SPHERE])["inside"]["volume"] / DUAL_INSIDE
             rows.append(["sphere", n, rname, st["tets"], "%.2f%%" % (100 * ins), "-", "-",
@@ -338,7 +340,7 @@ if "recipes" in ONLY:
                 dev, h = trunk_scores(path)
                 rows.append([vname, n, rname, st["tets"], "-", "%.4f" % dev, "%.4f" % h,
                              "%.1f" % wall])
-    best = [r for r in rows if r[0] == "sphere" and r[2] == "defaults"]
+    best = [r for r in rows if r[0] == "sphere" and r[2] == "defaults" and not QUICK]
     notes = "".join(
         "\nDefaults at %d: %s of 3.97 (target 97%%%s): %s." %
         (r[1], r[4], ", the stretch" if r[1] < 10000 else "",

@@ -7,7 +7,8 @@
 # report, plots, CSV and raw JSON go to DIR (default tests/bench/out).
 # The full run (make bench, release build) takes under 20 minutes on two
 # cores, plus the shape section (shape.py, about 5 minutes; with MMG3D=path
-# to an mmg3d binary, Mmg runs side by side: 15 minutes more); --quick (small phantoms, two TELM values, 2,000 samples) is the
+# to an mmg3d binary, Mmg runs side by side: 15 minutes more) and the budget
+# section (budget.py, about 60 minutes); --quick (small phantoms, two TELM values, 2,000 samples) is the
 # smoke run of tests/cli/bench_quick.sh.  The work lives in bench.py (next
 # to this file) and the plot scripts fig4a.gp / fig4b.gp.  Benchmarks never
 # fail on time; the exit status is non-zero only when a run fails.
@@ -41,5 +42,7 @@ rc=$?
 # (built apart from the project; the recorded figures stand in otherwise).
 /usr/bin/python3 "$here/shape.py" "$B" "$out" $quick ${MMG3D:+--mmg "$MMG3D"} ||
     rc=1
+# Element budgets: target_tets counts, cost, job creation, recipes.
+/usr/bin/python3 "$here/budget.py" "$B" "$out" $quick || rc=1
 rm -rf "$out/work"
 exit $rc

@@ -18,7 +18,7 @@ else
     fail bench_quick_runs "$(tail -n 20 "$T/log")"
     exit 1
 fi
-for f in report.md fig6.csv fig4.csv fig4_staged.csv fig4_staged2.csv fig4_staged2h.csv fig7.csv trunk.csv timing.csv runs.csv bench.json shape.md shape.json; do
+for f in report.md fig6.csv fig4.csv fig4_staged.csv fig4_staged2.csv fig4_staged2h.csv fig7.csv trunk.csv timing.csv runs.csv bench.json shape.md shape.json budget.md; do
     if [ -s "$T/out/$f" ]; then pass "bench_quick_file $f"; else fail "bench_quick_file $f" missing; fi
 done
 cat >"$T/check.py" <<'EOF'
@@ -32,6 +32,9 @@ for ini in ("coarse", "dual"):
     r = sh["sphere"][ini]
     assert r["nt"] > 0 and 0 < r["in_band"] <= 1 and 0 < r["q_min"] <= 1, r
     assert r["nc_median"] <= r["nc_mean"] * 10 and 0 < r["inside"] < 4.2, r
+bud = open(os.path.join(d, "budget.md")).read()
+for s in ("Counts: target_tets alone", "Cost:", "Job creation:", "Recipes at equal counts"):
+    assert "## " + s in bud, "budget section %s missing" % s
 shp = open(os.path.join(d, "shape.md")).read()
 assert "## Shape against the metric" in shp and "| voxtet, dual start |" in shp, "shape.md"
 rows = list(csv.DictReader(open(os.path.join(d, "fig6.csv"))))
