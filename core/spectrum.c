@@ -8,7 +8,6 @@
 #include "spectrum.h"
 
 #include <math.h>
-#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -16,6 +15,7 @@
 
 #include "eigen.h"
 #include "hessian.h"
+#include "parallel.h"
 
 #define BINS_PER_OCTAVE 4
 #define MAX_BIN 255
@@ -174,12 +174,13 @@ static void row(void *ctx, int j, int k, const double *const h[6])
         flush(job);
 }
 
-static void *worker(void *arg)
+/* Slab range c of the jobs (vt_parallel_for, one chunk a job). */
+static void worker(void *ctx, int64_t c, int64_t begin, int64_t end)
 {
-    struct job *job = arg;
+    (void)begin, (void)end;
+    struct job *job = (struct job *)ctx + c;
     job->st = vt_hessian_grid_rows(job->plan, job->vol->data, job->offset, job->scale,
                                    job->k0, job->k1, row, job);
-    return NULL;
 }
 
 static int cell_cmp(const void *a, const void *b)
@@ -269,17 +270,7 @@ enum vt_status vt_spectrum_create(struct vt_spectrum **out, const struct vt_volu
         if (!table_init(&j->t, 1024))
             goto fail;
     }
-    pthread_t tid[MAX_THREADS];
-    bool started[MAX_THREADS] = {false};
-    for (int t = 1; t < nt; t++)
-        started[t] = pthread_create(&tid[t], NULL, worker, &jobs[t]) == 0;
-    worker(&jobs[0]);
-    for (int t = 1; t < nt; t++) {
-        if (started[t])
-            pthread_join(tid[t], NULL);
-        else
-            worker(&jobs[t]);
-    }
+    vt_parallel_for(nt, nt, 1, worker, jobs);
     for (int t = 0; t < nt; t++) {
         if (jobs[t].st != VT_OK) {
             st = jobs[t].st;

@@ -40,6 +40,12 @@ MMG_SPHERE_RECORDED = {"nt": 25900, "in_band": 0.731, "nc_mean": 11.9, "nc_media
                        "q_min": 0.076, "wall": 57.5}
 
 
+# The metric of the comparison: Table I's settings (the one-ring Hessian
+# fit, a far field of a sixth of the box, 0.5 mm), fixed so that the
+# figures stay comparable whatever the defaults (issue 17 moved them).
+METRIC = ["--telm", "5", "--hessian-rings", "1", "--hmax", "0.5"]
+
+
 def timed(args, cwd):
     """Runs args; returns (wall s, peak RSS MiB)."""
     out = subprocess.run(["/usr/bin/time", "-f", "%e %M"] + args, cwd=cwd, check=True,
@@ -49,7 +55,7 @@ def timed(args, cwd):
 
 
 def stats(vt, mesh, vol, cwd):
-    out = subprocess.run([vt, "stats", mesh, "--volume", vol, "--telm", "5"], cwd=cwd,
+    out = subprocess.run([vt, "stats", mesh, "--volume", vol] + METRIC, cwd=cwd,
                          check=True, capture_output=True, text=True)
     s = json.loads(out.stdout)
     return {"nt": s["tets"], "nv": s["vertices"], "in_band": s["edge_length"]["in_band"],
@@ -67,8 +73,8 @@ def sphere_case(vt, work, initial, runs):
     walls, rss = [], []
     mesh = os.path.join(work, "sphere-%s.vtu" % initial)
     for _ in range(runs):
-        w, r = timed([vt, "mesh", "sphere.nii.gz", "-o", mesh, "--telm", "5", "--initial",
-                      initial, "--threads", "2", "--quiet"], work)
+        w, r = timed([vt, "mesh", "sphere.nii.gz", "-o", mesh] + METRIC +
+                     ["--initial", initial, "--threads", "2", "--quiet"], work)
         walls.append(w)
         rss.append(r)
     row = stats(vt, mesh, "sphere.nii.gz", work)
@@ -78,7 +84,7 @@ def sphere_case(vt, work, initial, runs):
 
 
 def mmg_sphere(vt, mmg, work):
-    subprocess.run([vt, "metric", "sphere.nii.gz", "-o", "dual.mesh", "--telm", "5"],
+    subprocess.run([vt, "metric", "sphere.nii.gz", "-o", "dual.mesh"] + METRIC,
                    cwd=work, check=True, stdout=subprocess.DEVNULL)
     w, r = timed([mmg, "-in", "dual.mesh", "-sol", "dual.sol", "-out", "mmg.mesh",
                   "-hgrad", "-1", "-v", "-1"], work)

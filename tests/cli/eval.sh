@@ -24,7 +24,7 @@ trap 'rm -rf "$T"' EXIT INT TERM
 
 if "$VOXTET" phantom sphere -o "$T/s.nii.gz" --n 30 >"$T/out" 2>&1 &&
     "$VOXTET" metric "$T/s.nii.gz" -o "$T/dual.mesh" >>"$T/out" 2>&1 &&
-    "$VOXTET" mesh "$T/s.nii.gz" -o "$T/m.vtu" --telm 5 --quiet >>"$T/out" 2>&1; then
+    "$VOXTET" mesh "$T/s.nii.gz" -o "$T/m.vtu" --target-tets 5500 --quiet >>"$T/out" 2>&1; then
     pass eval_inputs
 else
     fail eval_inputs "$(cat "$T/out")"
