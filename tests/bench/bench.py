@@ -231,284 +231,295 @@ sph = phantom_sphere(SPHERE_N)
 DUAL_IN = dual_inside(SPHERE_N)
 log("dual mesh inside volume %.5f" % DUAL_IN)
 
+# BENCH_SECTIONS=fig4,trunk (say) runs only those sections (timing needs
+# trunk); every section by default.
+SECTIONS = os.environ.get("BENCH_SECTIONS", "fig6,fig4,fig7,trunk,timing,metric").split(",")
+fig6, fig4, fig7, trunk_rows, timing = [], [], [], [], []
+
 # ------------------------------------------------------------ Figure 6
-fig6 = []
-for t in FIG6_TELM:
-    st, wall, rss, _ = mesh(sph, "sphere%d" % SPHERE_N, t)
-    el = st["edge_length"]
-    pv, pt = PAPER_FIG6.get(t, (None, None))
-    fig6.append({"telm": t, "vertices": st["vertices"], "tets": st["tets"],
-                 "len_mean": el["mean"], "len_std": el["std"], "len_min": el["min"],
-                 "len_max": el["max"], "in_band": in_band(el),
-                 "nonconf_mean": st["nonconformity"]["mean"],
-                 "nonconf_max": st["nonconformity"]["max"],
-                 "quality_min": st["quality"]["min"], "wall_s": wall, "rss_mib": rss,
-                 "paper_vertices": pv, "paper_tets": pt,
-                 "vertices_ratio": st["vertices"] / pv if pv else None,
-                 "tets_ratio": st["tets"] / pt if pt else None})
-write_csv("fig6.csv", fig6, list(fig6[0].keys()))
-section("Figure 6: TELM on the %d^3 sphere (anisotropic)" % SPHERE_N,
-        table(["TELM", "vertices", "paper", "ratio", "tets", "paper", "ratio", "len mean",
-               "len std", "len min", "len max", "in band", "nonconf mean", "wall s",
-               "RSS MiB"],
-              [[r["telm"], r["vertices"], r["paper_vertices"], r["vertices_ratio"], r["tets"],
-                r["paper_tets"], r["tets_ratio"], r["len_mean"], r["len_std"], r["len_min"],
-                r["len_max"], r["in_band"], r["nonconf_mean"], r["wall_s"], r["rss_mib"]]
-               for r in fig6]) +
-        "\nEdge lengths are in the metric (target 1); \"in band\" is the share of "
-        "edges in the adaptation's band.  The paper's counts are for its 100^3 "
-        "sphere%s.\n" % ("" if SPHERE_N == 100 else " (this quick run uses %d^3)" % SPHERE_N))
+if "fig6" in SECTIONS:
+    fig6 = []
+    for t in FIG6_TELM:
+        st, wall, rss, _ = mesh(sph, "sphere%d" % SPHERE_N, t)
+        el = st["edge_length"]
+        pv, pt = PAPER_FIG6.get(t, (None, None))
+        fig6.append({"telm": t, "vertices": st["vertices"], "tets": st["tets"],
+                     "len_mean": el["mean"], "len_std": el["std"], "len_min": el["min"],
+                     "len_max": el["max"], "in_band": in_band(el),
+                     "nonconf_mean": st["nonconformity"]["mean"],
+                     "nonconf_max": st["nonconformity"]["max"],
+                     "quality_min": st["quality"]["min"], "wall_s": wall, "rss_mib": rss,
+                     "paper_vertices": pv, "paper_tets": pt,
+                     "vertices_ratio": st["vertices"] / pv if pv else None,
+                     "tets_ratio": st["tets"] / pt if pt else None})
+    write_csv("fig6.csv", fig6, list(fig6[0].keys()))
+    section("Figure 6: TELM on the %d^3 sphere (anisotropic)" % SPHERE_N,
+            table(["TELM", "vertices", "paper", "ratio", "tets", "paper", "ratio", "len mean",
+                   "len std", "len min", "len max", "in band", "nonconf mean", "wall s",
+                   "RSS MiB"],
+                  [[r["telm"], r["vertices"], r["paper_vertices"], r["vertices_ratio"], r["tets"],
+                    r["paper_tets"], r["tets_ratio"], r["len_mean"], r["len_std"], r["len_min"],
+                    r["len_max"], r["in_band"], r["nonconf_mean"], r["wall_s"], r["rss_mib"]]
+                   for r in fig6]) +
+            "\nEdge lengths are in the metric (target 1); \"in band\" is the share of "
+            "edges in the adaptation's band.  The paper's counts are for its 100^3 "
+            "sphere%s.\n" % ("" if SPHERE_N == 100 else " (this quick run uses %d^3)" % SPHERE_N))
 
 # ------------------------------------------------------------ Figure 4
-fig4 = []
-FIG4_MODES = ("aniso", "iso", "staged", "staged2", "staged2h")
-FIG4_EXTRA = {
-    "aniso": lambda t: (),
-    "iso": lambda t: (),
-    "staged": lambda t: ("--stages", "%g,%g" % (STAGED_FIRST, t), "--metric-source", "mesh"),
-    "staged2": lambda t: ("--stages", "%g,%g" % (STAGED2_FIRST, t), "--metric-source", "mesh",
-                          "--hessian-rings", "2"),
-    "staged2h": lambda t: FIG4_EXTRA["staged2"](t) + ("--hmax", "1.5", "--coarse-spacing", "0.5"),
-}
-for mode, sweep in zip(FIG4_MODES, (BUDGETS, BUDGETS, STAGED_SWEEP, STAGED2_SWEEP,
-                                      STAGED2H_SWEEP)):
-    for t in sweep:
-        iso = mode == "iso"
-        budget = mode in ("aniso", "iso")
-        if budget:
-            st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, None, iso, (), target=t)
-            name = "sphere%d_n%d%s" % (SPHERE_N, t, "" if mode == "aniso" else "_" + mode)
-        else:
-            st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, t, iso, FIG4_EXTRA[mode](t))
-            name = "sphere%d_telm%g_%s" % (SPHERE_N, t, mode)
-        d = evaluate(path, ["--sphere", SPHERE], name)
-        ins = d["inside"]
-        fig4.append({"mode": mode, "telm": round(st.get("telm", t), 3),
-                     "target": t if budget else None, "tets": st["tets"],
-                     "vertices": st["vertices"], "inside_volume": ins["volume"],
-                     "inside_over_dual": ins["volume"] / DUAL_IN,
-                     "inside_over_paper_dual": ins["volume"] / PAPER_DUAL_INSIDE,
-                     "inside_over_sphere": ins["ratio"],
-                     "threshold_over_sphere": d["threshold"]["ratio"],
-                     "r2m_mean_ratio": hd(d, "ref_to_mesh", "mean_ratio"),
-                     "r2m_max_ratio": hd(d, "ref_to_mesh", "max_ratio"),
-                     "sym_mean_ratio": hd(d, "symmetric", "mean_ratio"),
-                     "sym_max_ratio": hd(d, "symmetric", "max_ratio"),
-                     "wall_s": wall, "rss_mib": rss})
-fig4.sort(key=lambda r: (r["mode"], r["tets"]))
-write_csv("fig4.csv", fig4, list(fig4[0].keys()))
-for mode in FIG4_MODES:
-    write_csv("fig4_%s.csv" % mode, [r for r in fig4 if r["mode"] == mode], list(fig4[0].keys()))
-def fewest_at(share):
-    """Per mode, the run with the fewest tets holding share of 3.97."""
-    out = []
+if "fig4" in SECTIONS:
+    fig4 = []
+    FIG4_MODES = ("aniso", "iso", "staged", "staged2", "staged2h")
+    FIG4_EXTRA = {
+        "aniso": lambda t: (),
+        "iso": lambda t: (),
+        "staged": lambda t: ("--stages", "%g,%g" % (STAGED_FIRST, t), "--metric-source", "mesh"),
+        "staged2": lambda t: ("--stages", "%g,%g" % (STAGED2_FIRST, t), "--metric-source", "mesh",
+                              "--hessian-rings", "2"),
+        "staged2h": lambda t: FIG4_EXTRA["staged2"](t) + ("--hmax", "1.5", "--coarse-spacing", "0.5"),
+    }
+    for mode, sweep in zip(FIG4_MODES, (BUDGETS, BUDGETS, STAGED_SWEEP, STAGED2_SWEEP,
+                                          STAGED2H_SWEEP)):
+        for t in sweep:
+            iso = mode == "iso"
+            budget = mode in ("aniso", "iso")
+            if budget:
+                st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, None, iso, (), target=t)
+                name = "sphere%d_n%d%s" % (SPHERE_N, t, "" if mode == "aniso" else "_" + mode)
+            else:
+                st, wall, rss, path = mesh(sph, "sphere%d" % SPHERE_N, t, iso, FIG4_EXTRA[mode](t))
+                name = "sphere%d_telm%g_%s" % (SPHERE_N, t, mode)
+            d = evaluate(path, ["--sphere", SPHERE], name)
+            ins = d["inside"]
+            fig4.append({"mode": mode, "telm": round(st.get("telm", t), 3),
+                         "target": t if budget else None, "tets": st["tets"],
+                         "vertices": st["vertices"], "inside_volume": ins["volume"],
+                         "inside_over_dual": ins["volume"] / DUAL_IN,
+                         "inside_over_paper_dual": ins["volume"] / PAPER_DUAL_INSIDE,
+                         "inside_over_sphere": ins["ratio"],
+                         "threshold_over_sphere": d["threshold"]["ratio"],
+                         "r2m_mean_ratio": hd(d, "ref_to_mesh", "mean_ratio"),
+                         "r2m_max_ratio": hd(d, "ref_to_mesh", "max_ratio"),
+                         "sym_mean_ratio": hd(d, "symmetric", "mean_ratio"),
+                         "sym_max_ratio": hd(d, "symmetric", "max_ratio"),
+                         "wall_s": wall, "rss_mib": rss})
+    fig4.sort(key=lambda r: (r["mode"], r["tets"]))
+    write_csv("fig4.csv", fig4, list(fig4[0].keys()))
     for mode in FIG4_MODES:
-        ok = [r for r in fig4 if r["mode"] == mode and r["inside_over_paper_dual"] >= share]
-        if ok:
-            r = min(ok, key=lambda r: r["tets"])
-            out.append("%s %d tets (TELM %g, %.1f%%)" % (mode, r["tets"], r["telm"],
-                                                      100 * r["inside_over_paper_dual"]))
-        else:
-            out.append("%s none" % mode)
-    return ", ".join(out)
+        write_csv("fig4_%s.csv" % mode, [r for r in fig4 if r["mode"] == mode], list(fig4[0].keys()))
+    def fewest_at(share):
+        """Per mode, the run with the fewest tets holding share of 3.97."""
+        out = []
+        for mode in FIG4_MODES:
+            ok = [r for r in fig4 if r["mode"] == mode and r["inside_over_paper_dual"] >= share]
+            if ok:
+                r = min(ok, key=lambda r: r["tets"])
+                out.append("%s %d tets (TELM %g, %.1f%%)" % (mode, r["tets"], r["telm"],
+                                                          100 * r["inside_over_paper_dual"]))
+            else:
+                out.append("%s none" % mode)
+        return ", ".join(out)
 
 
-section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element count",
-        "Dual mesh (%d^3, Kuhn split): %.4f inside the sphere (the paper: %.2f; "
-        "exact sphere %.4f).\n\n" % (SPHERE_N, DUAL_IN, PAPER_DUAL_INSIDE, SPHERE_VOL) +
-        table(["mode", "target", "TELM", "tets", "inside vol", "/ dual", "/ 3.97", "/ sphere",
-               "H r->m mean/diag", "H r->m max/diag", "H sym mean/diag", "H sym max/diag",
-               "wall s"],
-              [[r["mode"], r["target"] or "-", r["telm"], r["tets"], r["inside_volume"],
-                r["inside_over_dual"],
-                r["inside_over_paper_dual"], r["inside_over_sphere"], r["r2m_mean_ratio"],
-                r["r2m_max_ratio"], r["sym_mean_ratio"], r["sym_max_ratio"], r["wall_s"]]
-               for r in fig4]) +
-        "\nModes: aniso and iso: the defaults with `target_tets` alone (the count "
-        "asked is `target`; TELM the one solved); staged: stages %g,TELM "
-        "with `metric_source: mesh` (the paper's way: later meshes derived from a "
-        "finer one, the metric fitted on its vertices); staged2: stages %g,TELM, the "
-        "same with `hessian_rings: 2`; staged2h: staged2 with `hmax: 1.5` and "
-        "`coarse_spacing: 0.5`; TELM is the last stage's.  "
-        "The paper's anchors: 97%% of 3.97 with 10,000 elements (anisotropic, TELM 5); "
-        "the isotropic method needs over 150,000 elements for 95%%.  Hausdorff "
-        "distances are divided by the diagonal of the sphere's bounding box "
-        "(2 sqrt 3); r->m: %d points of a Fibonacci lattice on the sphere to the "
-        "boundary of the tets fully inside it; sym: both directions.\n\n"
-        "Fewest tets holding 97%% of 3.97: %s.\n\n"
-        "![Figure 4a](fig4a.png)\n\n![Figure 4b](fig4b.png)\n"
-        % (STAGED_FIRST, STAGED2_FIRST, SAMPLES, fewest_at(0.97)))
+    section("Figure 4a/4b: inside-sphere volume and Hausdorff against the element count",
+            "Dual mesh (%d^3, Kuhn split): %.4f inside the sphere (the paper: %.2f; "
+            "exact sphere %.4f).\n\n" % (SPHERE_N, DUAL_IN, PAPER_DUAL_INSIDE, SPHERE_VOL) +
+            table(["mode", "target", "TELM", "tets", "inside vol", "/ dual", "/ 3.97", "/ sphere",
+                   "H r->m mean/diag", "H r->m max/diag", "H sym mean/diag", "H sym max/diag",
+                   "wall s"],
+                  [[r["mode"], r["target"] or "-", r["telm"], r["tets"], r["inside_volume"],
+                    r["inside_over_dual"],
+                    r["inside_over_paper_dual"], r["inside_over_sphere"], r["r2m_mean_ratio"],
+                    r["r2m_max_ratio"], r["sym_mean_ratio"], r["sym_max_ratio"], r["wall_s"]]
+                   for r in fig4]) +
+            "\nModes: aniso and iso: the defaults with `target_tets` alone (the count "
+            "asked is `target`; TELM the one solved); staged: stages %g,TELM "
+            "with `metric_source: mesh` (the paper's way: later meshes derived from a "
+            "finer one, the metric fitted on its vertices); staged2: stages %g,TELM, the "
+            "same with `hessian_rings: 2`; staged2h: staged2 with `hmax: 1.5` and "
+            "`coarse_spacing: 0.5`; TELM is the last stage's.  "
+            "The paper's anchors: 97%% of 3.97 with 10,000 elements (anisotropic, TELM 5); "
+            "the isotropic method needs over 150,000 elements for 95%%.  Hausdorff "
+            "distances are divided by the diagonal of the sphere's bounding box "
+            "(2 sqrt 3); r->m: %d points of a Fibonacci lattice on the sphere to the "
+            "boundary of the tets fully inside it; sym: both directions.\n\n"
+            "Fewest tets holding 97%% of 3.97: %s.\n\n"
+            "![Figure 4a](fig4a.png)\n\n![Figure 4b](fig4b.png)\n"
+            % (STAGED_FIRST, STAGED2_FIRST, SAMPLES, fewest_at(0.97)))
 
 # ------------------------------------------------------------ Figure 7
-fig7 = []
-for n in FIG7_N:
-    vol = phantom_sphere(n)
-    st, wall, rss, path = mesh(vol, "sphere%d" % n, 5)
-    d = evaluate(path, ["--sphere", SPHERE], "fig7_sphere%d" % n)
-    fig7.append({"n": n, "vertices": st["vertices"], "tets": st["tets"],
-                 "inside_volume": d["inside"]["volume"],
-                 "inside_over_sphere": d["inside"]["ratio"],
-                 "inside_over_dual100": d["inside"]["volume"] / DUAL_IN,
-                 "r2m_mean_ratio": hd(d, "ref_to_mesh", "mean_ratio"),
-                 "r2m_max_ratio": hd(d, "ref_to_mesh", "max_ratio"),
-                 "sym_max_ratio": hd(d, "symmetric", "max_ratio"),
-                 "len_mean": st["edge_length"]["mean"], "in_band": in_band(st["edge_length"]),
-                 "wall_s": wall, "rss_mib": rss})
-write_csv("fig7.csv", fig7, list(fig7[0].keys()))
-section("Figure 7: initial precision of the metric (sphere resampled), TELM 5",
-        table(["n^3", "vertices", "tets", "inside vol", "/ sphere", "/ dual %d" % SPHERE_N,
-               "H r->m mean/diag", "H r->m max/diag", "H sym max/diag", "len mean",
-               "in band", "wall s", "RSS MiB"],
-              [[r["n"], r["vertices"], r["tets"], r["inside_volume"], r["inside_over_sphere"],
-                r["inside_over_dual100"], r["r2m_mean_ratio"], r["r2m_max_ratio"],
-                r["sym_max_ratio"], r["len_mean"], r["in_band"], r["wall_s"], r["rss_mib"]]
-               for r in fig7]) +
-        "\nTELM is in voxels, so a coarser volume asks for longer edges in mm.\n")
+if "fig7" in SECTIONS:
+    fig7 = []
+    for n in FIG7_N:
+        vol = phantom_sphere(n)
+        st, wall, rss, path = mesh(vol, "sphere%d" % n, 5)
+        d = evaluate(path, ["--sphere", SPHERE], "fig7_sphere%d" % n)
+        fig7.append({"n": n, "vertices": st["vertices"], "tets": st["tets"],
+                     "inside_volume": d["inside"]["volume"],
+                     "inside_over_sphere": d["inside"]["ratio"],
+                     "inside_over_dual100": d["inside"]["volume"] / DUAL_IN,
+                     "r2m_mean_ratio": hd(d, "ref_to_mesh", "mean_ratio"),
+                     "r2m_max_ratio": hd(d, "ref_to_mesh", "max_ratio"),
+                     "sym_max_ratio": hd(d, "symmetric", "max_ratio"),
+                     "len_mean": st["edge_length"]["mean"], "in_band": in_band(st["edge_length"]),
+                     "wall_s": wall, "rss_mib": rss})
+    write_csv("fig7.csv", fig7, list(fig7[0].keys()))
+    section("Figure 7: initial precision of the metric (sphere resampled), TELM 5",
+            table(["n^3", "vertices", "tets", "inside vol", "/ sphere", "/ dual %d" % SPHERE_N,
+                   "H r->m mean/diag", "H r->m max/diag", "H sym max/diag", "len mean",
+                   "in band", "wall s", "RSS MiB"],
+                  [[r["n"], r["vertices"], r["tets"], r["inside_volume"], r["inside_over_sphere"],
+                    r["inside_over_dual100"], r["r2m_mean_ratio"], r["r2m_max_ratio"],
+                    r["sym_max_ratio"], r["len_mean"], r["in_band"], r["wall_s"], r["rss_mib"]]
+                   for r in fig7]) +
+            "\nTELM is in voxels, so a coarser volume asks for longer edges in mm.\n")
 
 # ------------------------------------------------------------ trunk, Tables II-IV
-img, lab = phantom_trunk()
-LABELS = [1, 2, 3, 4, 5, 6]
-NAMES = {1: "skin", 2: "fat", 3: "muscle", 4: "organ", 5: "left breast", 6: "right breast"}
+if "trunk" in SECTIONS:
+    img, lab = phantom_trunk()
+    LABELS = [1, 2, 3, 4, 5, 6]
+    NAMES = {1: "skin", 2: "fat", 3: "muscle", 4: "organ", 5: "left breast", 6: "right breast"}
 
 
-trunk_rows, wins, comps = [], {"aniso": 0, "iso": 0, "tie": 0}, 0
-hwins, hcomps, off_count = {"aniso": 0, "iso": 0, "tie": 0}, 0, []
-for target in TRUNK_TARGETS:
-    chosen = {}
-    for iso in (False, True):
-        mode = "iso" if iso else "aniso"
-        st, wall, rss, path = mesh(img, "trunk", None, iso, (), target=target)
-        chosen[mode] = (st["telm"], (), st, wall, rss, path)
-        if abs(st["tets"] / target - 1) > 0.05:
-            off_count.append("%s %d: %d tets" % (mode, target, st["tets"]))
-    per = {}
-    for mode, (telm, extra, st, wall, rss, path) in chosen.items():
+    trunk_rows, wins, comps = [], {"aniso": 0, "iso": 0, "tie": 0}, 0
+    hwins, hcomps, off_count = {"aniso": 0, "iso": 0, "tie": 0}, 0, []
+    for target in TRUNK_TARGETS:
+        chosen = {}
+        for iso in (False, True):
+            mode = "iso" if iso else "aniso"
+            st, wall, rss, path = mesh(img, "trunk", None, iso, (), target=target)
+            chosen[mode] = (st["telm"], (), st, wall, rss, path)
+            if abs(st["tets"] / target - 1) > 0.05:
+                off_count.append("%s %d: %d tets" % (mode, target, st["tets"]))
+        per = {}
+        for mode, (telm, extra, st, wall, rss, path) in chosen.items():
+            for L in LABELS:
+                name = "trunk%d_%s_label%d" % (target, mode, L)
+                d = evaluate(path, ["--mask", lab, "--label", str(L)], name, TRUNK_SAMPLES)
+                per[(mode, L)] = d
         for L in LABELS:
-            name = "trunk%d_%s_label%d" % (target, mode, L)
-            d = evaluate(path, ["--mask", lab, "--label", str(L)], name, TRUNK_SAMPLES)
-            per[(mode, L)] = d
-    for L in LABELS:
-        row = {"target": target, "label": L, "structure": NAMES[L]}
-        for mode in ("aniso", "iso"):
-            telm, extra, st, wall, rss, path = chosen[mode]
-            d = per[(mode, L)]
-            row[mode + "_telm"] = telm
-            row[mode + "_hmax"] = extra[1] if extra else "auto"
-            row[mode + "_tets"] = st["tets"]
-            row[mode + "_ratio"] = d["inside"]["ratio"]
-            row[mode + "_hmean"] = hd(d, "symmetric", "mean_ratio")
-            row[mode + "_hmax_ratio"] = hd(d, "symmetric", "max_ratio")
-        marks = {}
-        for key, better in (("ratio", lambda a, i: abs(1 - a) < abs(1 - i)),
-                            ("hmean", lambda a, i: a < i), ("hmax_ratio", lambda a, i: a < i)):
-            a, i = row["aniso_" + key], row["iso_" + key]
-            if a is None or i is None:
-                w = "iso" if a is None and i is not None else "aniso" if i is None and a is not None else "tie"
-            elif a == i:
-                w = "tie"
-            else:
-                w = "aniso" if better(a, i) else "iso"
-            marks[key] = w
-            wins[w] += 1
-            comps += 1
-            if key != "ratio":
-                hwins[w] += 1
-                hcomps += 1
-            row[key + "_winner"] = w
-        trunk_rows.append(row)
-keys = list(trunk_rows[0].keys())
-write_csv("trunk.csv", trunk_rows, keys)
+            row = {"target": target, "label": L, "structure": NAMES[L]}
+            for mode in ("aniso", "iso"):
+                telm, extra, st, wall, rss, path = chosen[mode]
+                d = per[(mode, L)]
+                row[mode + "_telm"] = telm
+                row[mode + "_hmax"] = extra[1] if extra else "auto"
+                row[mode + "_tets"] = st["tets"]
+                row[mode + "_ratio"] = d["inside"]["ratio"]
+                row[mode + "_hmean"] = hd(d, "symmetric", "mean_ratio")
+                row[mode + "_hmax_ratio"] = hd(d, "symmetric", "max_ratio")
+            marks = {}
+            for key, better in (("ratio", lambda a, i: abs(1 - a) < abs(1 - i)),
+                                ("hmean", lambda a, i: a < i), ("hmax_ratio", lambda a, i: a < i)):
+                a, i = row["aniso_" + key], row["iso_" + key]
+                if a is None or i is None:
+                    w = "iso" if a is None and i is not None else "aniso" if i is None and a is not None else "tie"
+                elif a == i:
+                    w = "tie"
+                else:
+                    w = "aniso" if better(a, i) else "iso"
+                marks[key] = w
+                wins[w] += 1
+                comps += 1
+                if key != "ratio":
+                    hwins[w] += 1
+                    hcomps += 1
+                row[key + "_winner"] = w
+            trunk_rows.append(row)
+    keys = list(trunk_rows[0].keys())
+    write_csv("trunk.csv", trunk_rows, keys)
 
 
-def cell(row, mode, key, f="%.4g"):
-    v = row[mode + "_" + key]
-    s = fmt(v, f)
-    return "**%s**" % s if row[key + "_winner"] == mode else s
+    def cell(row, mode, key, f="%.4g"):
+        v = row[mode + "_" + key]
+        s = fmt(v, f)
+        return "**%s**" % s if row[key + "_winner"] == mode else s
 
 
-txt = ""
-for target in TRUNK_TARGETS:
-    rs = [r for r in trunk_rows if r["target"] == target]
-    r0 = rs[0]
-    txt += ("### %d elements: anisotropic %d tets (TELM %.3g, hmax %s), isotropic %d "
-            "tets (TELM %.3g, hmax %s)\n\n" % (target, r0["aniso_tets"], r0["aniso_telm"],
-                                                r0["aniso_hmax"], r0["iso_tets"], r0["iso_telm"],
-                                                r0["iso_hmax"]))
-    txt += table(["structure", "vol ratio aniso", "vol ratio iso", "H mean aniso",
-                  "H mean iso", "H max aniso", "H max iso"],
-                 [[r["structure"], cell(r, "aniso", "ratio"), cell(r, "iso", "ratio"),
-                   cell(r, "aniso", "hmean"), cell(r, "iso", "hmean"),
-                   cell(r, "aniso", "hmax_ratio"), cell(r, "iso", "hmax_ratio")] for r in rs])
-    txt += "\n"
-txt += ("Comparisons won: anisotropic %d of %d (%.0f%%), isotropic %d (%.0f%%), ties %d.  "
-        "Bold marks the winner of each comparison (volume ratio: closer to 1; Hausdorff: "
-        "smaller).  Volume ratio: tets with four vertices inside the structure's labels "
-        "over the label's voxel volume; H: symmetric Hausdorff between the boundary of "
-        "those tets and the label's voxel surface, divided by the diagonal of the label's "
-        "bounding box, %d samples per side; -: no tet lies fully inside the structure (an empty region loses "
-        "the comparison).  Phantom %s voxels at %s mm; both modes with the defaults and "
-        "`target_tets` alone, the count printed next to each table.\n\n"
-        "Volume-ratio comparisons won by the anisotropic mode: %d of %d (target 90%%: %s); "
-        "Hausdorff comparisons: %d of %d (target: the majority, %s).  Counts off their "
-        "target by more than 5%%: %s.\n"
-        % (wins["aniso"], comps, 100 * wins["aniso"] / comps, wins["iso"],
-           100 * wins["iso"] / comps, wins["tie"], TRUNK_SAMPLES, TRUNK_DIMS, TRUNK_SPACING,
-           wins["aniso"] - hwins["aniso"], comps - hcomps,
-           "ok" if wins["aniso"] - hwins["aniso"] >= 0.9 * (comps - hcomps) else "MISSED",
-           hwins["aniso"], hcomps, "ok" if 2 * hwins["aniso"] > hcomps else "MISSED",
-           ", ".join(off_count) or "none"))
-section("Tables II-IV analogue: trunk phantom, anisotropic against isotropic", txt)
+    txt = ""
+    for target in TRUNK_TARGETS:
+        rs = [r for r in trunk_rows if r["target"] == target]
+        r0 = rs[0]
+        txt += ("### %d elements: anisotropic %d tets (TELM %.3g, hmax %s), isotropic %d "
+                "tets (TELM %.3g, hmax %s)\n\n" % (target, r0["aniso_tets"], r0["aniso_telm"],
+                                                    r0["aniso_hmax"], r0["iso_tets"], r0["iso_telm"],
+                                                    r0["iso_hmax"]))
+        txt += table(["structure", "vol ratio aniso", "vol ratio iso", "H mean aniso",
+                      "H mean iso", "H max aniso", "H max iso"],
+                     [[r["structure"], cell(r, "aniso", "ratio"), cell(r, "iso", "ratio"),
+                       cell(r, "aniso", "hmean"), cell(r, "iso", "hmean"),
+                       cell(r, "aniso", "hmax_ratio"), cell(r, "iso", "hmax_ratio")] for r in rs])
+        txt += "\n"
+    txt += ("Comparisons won: anisotropic %d of %d (%.0f%%), isotropic %d (%.0f%%), ties %d.  "
+            "Bold marks the winner of each comparison (volume ratio: closer to 1; Hausdorff: "
+            "smaller).  Volume ratio: tets with four vertices inside the structure's labels "
+            "over the label's voxel volume; H: symmetric Hausdorff between the boundary of "
+            "those tets and the label's voxel surface, divided by the diagonal of the label's "
+            "bounding box, %d samples per side; -: no tet lies fully inside the structure (an empty region loses "
+            "the comparison).  Phantom %s voxels at %s mm; both modes with the defaults and "
+            "`target_tets` alone, the count printed next to each table.\n\n"
+            "Volume-ratio comparisons won by the anisotropic mode: %d of %d (target 90%%: %s); "
+            "Hausdorff comparisons: %d of %d (target: the majority, %s).  Counts off their "
+            "target by more than 5%%: %s.\n"
+            % (wins["aniso"], comps, 100 * wins["aniso"] / comps, wins["iso"],
+               100 * wins["iso"] / comps, wins["tie"], TRUNK_SAMPLES, TRUNK_DIMS, TRUNK_SPACING,
+               wins["aniso"] - hwins["aniso"], comps - hcomps,
+               "ok" if wins["aniso"] - hwins["aniso"] >= 0.9 * (comps - hcomps) else "MISSED",
+               hwins["aniso"], hcomps, "ok" if 2 * hwins["aniso"] > hcomps else "MISSED",
+               ", ".join(off_count) or "none"))
+    section("Tables II-IV analogue: trunk phantom, anisotropic against isotropic", txt)
 
 # ------------------------------------------------------------ mesh timing (issue 3)
-timing = []
-big_trunk = max(TRUNK_TARGETS)
-tr_aniso = [r for r in trunk_rows if r["target"] == big_trunk][0]
-# the quick run times the smallest sphere: the dual start is slow under
-# the sanitizers
-tn = min(FIG7_N) if QUICK else SPHERE_N
-tsph = phantom_sphere(tn)
-cases = [("sphere %d^3 TELM 5 coarse" % tn, tsph, 5, ("--initial", "coarse")),
-         ("sphere %d^3 TELM 5 dual" % tn, tsph, 5, ("--initial", "dual"))]
-trunk_extra = ("--hmax", tr_aniso["aniso_hmax"]) if tr_aniso["aniso_hmax"] != "auto" else ()
-trunk_label = "trunk %s TELM %.3g (%d tets target)" % (TRUNK_DIMS, tr_aniso["aniso_telm"], big_trunk)
-cases.append((trunk_label, img, tr_aniso["aniso_telm"], trunk_extra))
-# both cores (the output is the same for any thread count)
-cases.append(("sphere %d^3 TELM 5 coarse, 2 threads" % tn, tsph, 5,
-              ("--initial", "coarse", "--threads", "2")))
-cases.append(("sphere %d^3 TELM 5 dual, 2 threads" % tn, tsph, 5,
-              ("--initial", "dual", "--threads", "2")))
-cases.append((trunk_label + ", 2 threads", img, tr_aniso["aniso_telm"],
-              trunk_extra + ("--threads", "2")))
-for label, vol, telm, extra in cases:
-    walls, rsss, tets = [], [], []
-    for k in range(TIMING_RUNS):
-        out = os.path.join(WORK, "timing.vtu")
-        log("timing %s run %d" % (label, k + 1))
-        so, wall, rss = timed("timing " + label, [VOXTET, "mesh", vol, "-o", out, "--telm",
-                                                  str(telm), "--json", "--quiet"] + list(extra))
-        walls.append(wall)
-        rsss.append(rss)
-        tets.append(json.loads(so)["tets"])
-    timing.append({"case": label, "runs": TIMING_RUNS, "median_wall_s": statistics.median(walls),
-                   "min_wall_s": min(walls), "max_wall_s": max(walls),
-                   "median_rss_mib": statistics.median(rsss), "tets": statistics.median(tets)})
-write_csv("timing.csv", timing, list(timing[0].keys()))
-section("Mesh timing (issue 3): `voxtet mesh`, median of %d runs" % TIMING_RUNS,
-        table(["case", "tets", "median wall s", "min", "max", "median peak RSS MiB"],
-              [[r["case"], r["tets"], r["median_wall_s"], r["min_wall_s"], r["max_wall_s"],
-                r["median_rss_mib"]] for r in timing]))
+if "timing" in SECTIONS:
+    timing = []
+    big_trunk = max(TRUNK_TARGETS)
+    tr_aniso = [r for r in trunk_rows if r["target"] == big_trunk][0]
+    # the quick run times the smallest sphere: the dual start is slow under
+    # the sanitizers
+    tn = min(FIG7_N) if QUICK else SPHERE_N
+    tsph = phantom_sphere(tn)
+    cases = [("sphere %d^3 TELM 5 coarse" % tn, tsph, 5, ("--initial", "coarse")),
+             ("sphere %d^3 TELM 5 dual" % tn, tsph, 5, ("--initial", "dual"))]
+    trunk_extra = ("--hmax", tr_aniso["aniso_hmax"]) if tr_aniso["aniso_hmax"] != "auto" else ()
+    trunk_label = "trunk %s TELM %.3g (%d tets target)" % (TRUNK_DIMS, tr_aniso["aniso_telm"], big_trunk)
+    cases.append((trunk_label, img, tr_aniso["aniso_telm"], trunk_extra))
+    # both cores (the output is the same for any thread count)
+    cases.append(("sphere %d^3 TELM 5 coarse, 2 threads" % tn, tsph, 5,
+                  ("--initial", "coarse", "--threads", "2")))
+    cases.append(("sphere %d^3 TELM 5 dual, 2 threads" % tn, tsph, 5,
+                  ("--initial", "dual", "--threads", "2")))
+    cases.append((trunk_label + ", 2 threads", img, tr_aniso["aniso_telm"],
+                  trunk_extra + ("--threads", "2")))
+    for label, vol, telm, extra in cases:
+        walls, rsss, tets = [], [], []
+        for k in range(TIMING_RUNS):
+            out = os.path.join(WORK, "timing.vtu")
+            log("timing %s run %d" % (label, k + 1))
+            so, wall, rss = timed("timing " + label, [VOXTET, "mesh", vol, "-o", out, "--telm",
+                                                      str(telm), "--json", "--quiet"] + list(extra))
+            walls.append(wall)
+            rsss.append(rss)
+            tets.append(json.loads(so)["tets"])
+        timing.append({"case": label, "runs": TIMING_RUNS, "median_wall_s": statistics.median(walls),
+                       "min_wall_s": min(walls), "max_wall_s": max(walls),
+                       "median_rss_mib": statistics.median(rsss), "tets": statistics.median(tets)})
+    write_csv("timing.csv", timing, list(timing[0].keys()))
+    section("Mesh timing (issue 3): `voxtet mesh`, median of %d runs" % TIMING_RUNS,
+            table(["case", "tets", "median wall s", "min", "max", "median peak RSS MiB"],
+                  [[r["case"], r["tets"], r["median_wall_s"], r["min_wall_s"], r["max_wall_s"],
+                    r["median_rss_mib"]] for r in timing]))
 
 # ------------------------------------------------------------ metric field bench
-mb = os.path.join(BUILD, "tests", "bench", "metric_bench")
-if QUICK:
-    section("Metric field benchmark", "Skipped in --quick (run `make bench`).\n")
-elif os.access(mb, os.X_OK):
-    log("metric_bench")
-    so, wall, rss = timed("metric_bench", [mb])
-    open(os.path.join(OUT, "metric_bench.txt"), "w").write(so)
-    section("Metric field benchmark (tests/bench/metric_bench)", "```\n" + so.rstrip() + "\n```\n")
-else:
-    section("Metric field benchmark", "%s not built.\n" % mb)
+if "metric" in SECTIONS:
+    mb = os.path.join(BUILD, "tests", "bench", "metric_bench")
+    if QUICK:
+        section("Metric field benchmark", "Skipped in --quick (run `make bench`).\n")
+    elif os.access(mb, os.X_OK):
+        log("metric_bench")
+        so, wall, rss = timed("metric_bench", [mb])
+        open(os.path.join(OUT, "metric_bench.txt"), "w").write(so)
+        section("Metric field benchmark (tests/bench/metric_bench)", "```\n" + so.rstrip() + "\n```\n")
+    else:
+        section("Metric field benchmark", "%s not built.\n" % mb)
 
 # ------------------------------------------------------------ plots, runs, report
 plots = []
