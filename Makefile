@@ -20,6 +20,18 @@
 MODE ?= debug
 B := build/$(MODE)
 
+# Provenance (server/version.h): the version of the sources and the build,
+# `git describe` of this checkout; outside one, set BUILD_ID=... or it is
+# "unknown".  build-id is rewritten only when the value changes, so only
+# server/version.o is recompiled after a commit.
+VERSION := 0.1.0
+ifeq ($(origin BUILD_ID),undefined)
+  BUILD_ID := $(shell git describe --always --dirty 2>/dev/null)
+endif
+ifeq ($(strip $(BUILD_ID)),)
+  BUILD_ID := unknown
+endif
+
 CC ?= cc
 CXX ?= c++
 PKGS := libmicrohttpd jansson sqlite3 libpq uuid zlib cairo
@@ -87,6 +99,16 @@ $(B)/%.o: %.cc
 UI_FILES := $(wildcard api/ui/*.html api/ui/*.js api/ui/*.css api/ui/*.svg api/ui/vendor/*.js \
               api/ui/vendor/*.css)
 $(B)/api/ui.o: $(UI_FILES)
+
+$(B)/build-id: FORCE
+	@mkdir -p $(dir $@)
+	@echo '$(BUILD_ID)' | cmp -s - $@ || echo '$(BUILD_ID)' >$@
+$(B)/server/version.o: $(B)/build-id
+$(B)/server/version.o: CPPFLAGS_ALL += -DVOXTET_VERSION='"$(VERSION)"' \
+        -DVOXTET_BUILD='"$(BUILD_ID)"'
+
+.PHONY: FORCE
+FORCE:
 
 $(B)/libvoxtet.a: $(CORE_OBJ)
 	@rm -f $@

@@ -1,11 +1,17 @@
 /* /healthz (alive: no database access, so a slow disk never makes the
  * orchestrator kill a healthy process), /readyz (database reachable and not
- * draining; 503 otherwise) and /metrics (Prometheus text format). */
+ * draining; 503 otherwise), /metrics (Prometheus text format) and
+ * /v1/version (what this daemon is, for provenance). */
+#include <jansson.h>
+#include <microhttpd.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/statvfs.h>
+#include <zlib.h>
 
 #include "http.h"
+#include "version.h"
 
 enum MHD_Result api_health_live(struct api_req *r)
 {
@@ -49,6 +55,19 @@ enum MHD_Result api_health_metrics(struct api_req *r)
                           (long long)counts[SRV_JOB_QUEUED],
                           srv_workers_running(r->deps->workers),
                           atomic_load(&r->deps->draining) ? 1 : 0);
+    /* What an upload or a job's outputs can still use: the blocks an
+     * unprivileged writer may take (f_bavail), as df reports them. */
+    struct statvfs vfs;
+    if (statvfs(r->deps->cfg->data_dir, &vfs) == 0)
+        n += (size_t)snprintf(
+            head + n, sizeof head - n,
+            "# HELP voxtet_data_disk_free_bytes Free bytes on the data directory's file "
+            "system (available to the daemon).\n"
+            "# TYPE voxtet_data_disk_free_bytes gauge\nvoxtet_data_disk_free_bytes %.0f\n"
+            "# HELP voxtet_data_disk_size_bytes Size of the data directory's file system.\n"
+            "# TYPE voxtet_data_disk_size_bytes gauge\nvoxtet_data_disk_size_bytes %.0f\n",
+            (double)vfs.f_bavail * (double)vfs.f_frsize,
+            (double)vfs.f_blocks * (double)vfs.f_frsize);
     /* The cluster as the store sees it: every registered node, and whether
      * its heartbeat is recent (three leases). */
     struct srv_node_rec *nodes = NULL;
@@ -85,4 +104,15 @@ enum MHD_Result api_health_metrics(struct api_req *r)
     MHD_add_response_header(resp, "Content-Type",
                             "text/plain; version=0.0.4; charset=utf-8");
     return api_reply(r, 200, resp);
+}
+
+enum MHD_Result api_version_get(struct api_req *r)
+{
+    return api_reply_json(
+        r, 200,
+        json_pack("{ss ss ss ss si s{ss ss ss}}", "name", "voxtetd", "version",
+                  srv_version(), "build", srv_build(), "api", "v1", "schema_version",
+                  srv_jobstore_version(r->deps->store), "libraries", "libmicrohttpd",
+                  MHD_get_version(), "jansson", JANSSON_VERSION, "zlib", zlibVersion()),
+        NULL, NULL);
 }

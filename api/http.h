@@ -153,6 +153,7 @@ enum MHD_Result api_health_live(struct api_req *r);
 enum MHD_Result api_health_ready(struct api_req *r);
 enum MHD_Result api_health_metrics(struct api_req *r);
 enum MHD_Result api_nodes_list(struct api_req *r);
+enum MHD_Result api_version_get(struct api_req *r);
 
 /* Upload plumbing used by the router for API_BODY_UPLOAD routes
  * (api/volumes.c): called on the first call (headers only) to check the

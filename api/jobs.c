@@ -23,8 +23,10 @@
 
 #include "adapt.h"
 #include "http.h"
+#include "manifest.h"
 #include "paramjson.h"
 #include "spectra.h"
+#include "version.h"
 #include "volume.h"
 
 static const char *const output_formats[] = {"vtu", "msh", "mesh"};
@@ -58,15 +60,54 @@ static json_t *output_links(const struct srv_job_rec *j)
     return links;
 }
 
-static json_t *job_doc(const struct srv_job_rec *j)
+/* Each output file with its size and SHA-256, from the job's manifest
+ * (server/manifest.h); NULL when it has none. */
+static json_t *output_files(const struct srv_job_rec *j, json_t *manifest)
+{
+    if (!manifest || j->state != SRV_JOB_SUCCEEDED)
+        return NULL;
+    json_t *files = json_array();
+    size_t i;
+    json_t *v;
+    json_array_foreach(json_object_get(manifest, "files"), i, v)
+    {
+        const char *name = json_string_value(json_object_get(v, "name"));
+        char url[128];
+        snprintf(url, sizeof url, "/v1/jobs/%s/outputs/%s", j->id, name ? name : "");
+        json_array_append_new(files, json_pack("{ss ss sO sO}", "name", name ? name : "",
+                                               "href", url, "bytes",
+                                               json_object_get(v, "bytes"), "sha256",
+                                               json_object_get(v, "sha256")));
+    }
+    return files;
+}
+
+/* Which build answers, and for a succeeded job which build, attempt and
+ * volume (its SHA-256) made the outputs. */
+static json_t *provenance(json_t *manifest)
+{
+    json_t *p = json_pack("{s{ss ss}}", "served_by", "version", srv_version(), "build",
+                          srv_build());
+    json_t *by = json_object_get(manifest, "voxtetd");
+    if (p && json_is_object(by))
+        json_object_set(p, "outputs_by", by);
+    json_t *vs = json_object_get(manifest, "volume_sha256");
+    if (p && json_is_string(vs))
+        json_object_set(p, "volume_sha256", vs);
+    return p;
+}
+
+static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *files)
 {
     char self[64];
     snprintf(self, sizeof self, "/v1/jobs/%s", j->id);
     json_t *params = json_loads(j->params, 0, NULL);
     json_t *requested = json_loads(j->outputs, 0, NULL);
     json_t *stats = j->stats ? json_loads(j->stats, 0, NULL) : NULL;
-    return json_pack(
-        "{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} ss}", "id",
+    json_t *manifest =
+        j->state == SRV_JOB_SUCCEEDED ? srv_manifest_read(files, j->id) : NULL;
+    json_t *doc = json_pack(
+        "{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} so? so ss}", "id",
         j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
         "progress", j->progress, "stage", j->stage, "nstages", j->nstages, "iteration",
         j->iteration, "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
@@ -74,7 +115,10 @@ static json_t *job_doc(const struct srv_job_rec *j)
         requested, "created", api_time(j->created_ms), "started", api_time(j->started_ms),
         "finished", api_time(j->finished_ms), "attempts", j->attempts, "cancel_requested",
         j->cancel_requested, "error", j->error, "estimate", "peak_bytes",
-        j->estimate_bytes, "self", self);
+        j->estimate_bytes, "output_files", output_files(j, manifest), "provenance",
+        provenance(manifest), "self", self);
+    json_decref(manifest);
+    return doc;
 }
 
 /* Replies 200 with doc (stolen) and its ETag, or 304 when If-None-Match
@@ -105,7 +149,7 @@ static enum MHD_Result reply_tagged(struct api_req *r, json_t *doc)
 static enum MHD_Result reply_job(struct api_req *r, int status,
                                  const struct srv_job_rec *j, const char *location)
 {
-    json_t *doc = job_doc(j);
+    json_t *doc = job_doc(j, r->deps->files);
     char *text = doc ? json_dumps(doc, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
     if (!text) {
         json_decref(doc);
@@ -546,7 +590,7 @@ enum MHD_Result api_jobs_list(struct api_req *r)
         return api_problem_srv(r, st, &err, "listing jobs");
     json_t *items = json_array();
     for (size_t i = 0; items && i < n; i++)
-        json_array_append_new(items, job_doc(&a[i]));
+        json_array_append_new(items, job_doc(&a[i], r->deps->files));
     json_t *next = NULL;
     if (n == (size_t)limit)
         next = json_string(a[n - 1].id);

@@ -608,7 +608,7 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **con_cls,
         route = "unparsed";
         snprintf(r->method, sizeof r->method, "-");
     }
-    srv_metrics_http(s->deps->metrics, method, route, r->status);
+    srv_metrics_http(s->deps->metrics, method, route, r->status, mono_s() - r->t0);
     api_guard_request_done(r->guard, r->gc);
     bool quiet =
         r->status < 400 && r->started && toe == MHD_REQUEST_TERMINATED_COMPLETED_OK;

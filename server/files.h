@@ -6,6 +6,9 @@
  *   DIR/volumes/ID.nii[.gz]
  *   DIR/volumes/ID.spectrum1, ID.spectrum2   its Hessian spectra (spectra.h)
  *   DIR/jobs/ID/mesh.vtu, mesh.msh, mesh.mesh, mesh.sol, stats.json
+ *   DIR/jobs/ID/outputs.json   the outputs' sizes and digests (manifest.h)
+ *   DIR/jobs/ID/NAME.gz        an ASCII output gzip-compressed, made on the
+ *                              first request that accepts it (api/outputs.c)
  *
  * A file becomes visible under its final name only complete: written under
  * tmp/, fsynced, renamed (same file system), and the directory fsynced, so a
@@ -49,6 +52,11 @@ enum srv_status srv_files_temp(const struct srv_files *f, const char *suffix, ch
 /* fsync(tmp), rename(tmp, final), fsync(final's directory). */
 enum srv_status srv_files_commit(const char *tmp, const char *final,
                                  struct srv_error *err);
+
+/* Writes n bytes of data to final the durable way: a temporary file under
+ * tmp/, then srv_files_commit.  Nothing is left behind on failure. */
+enum srv_status srv_files_write(const struct srv_files *f, const char *final,
+                                const void *data, size_t n, struct srv_error *err);
 
 /* Makes DIR/jobs/ID (mode 0700). */
 enum srv_status srv_files_make_job_dir(const struct srv_files *f, const char *job_id,

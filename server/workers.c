@@ -25,9 +25,11 @@
 #include <unistd.h>
 
 #include "adapt.h"
+#include "manifest.h"
 #include "meshio.h"
 #include "paramjson.h"
 #include "spectra.h"
+#include "version.h"
 #include "volume.h"
 
 enum stop_reason { STOP_NONE = 0, STOP_CANCEL, STOP_SHUTDOWN, STOP_LOST };
@@ -201,42 +203,25 @@ static enum srv_status write_text_file(struct srv_workers *w, const char *job_id
                                        const char *name, const char *text,
                                        struct srv_error *err)
 {
-    char tmp[1200], final[1200];
-    int fd;
-    enum srv_status st = srv_files_temp(w->o.files, ".json", tmp, sizeof tmp, &fd, err);
-    if (st != SRV_OK)
-        return st;
-    size_t n = strlen(text), off = 0;
-    while (off < n) {
-        ssize_t k = write(fd, text + off, n - off);
-        if (k < 0 && errno == EINTR)
-            continue;
-        if (k <= 0) {
-            close(fd);
-            unlink(tmp);
-            return srv_error_set(err, SRV_EIO, "write %s: %s", tmp, strerror(errno));
-        }
-        off += (size_t)k;
-    }
-    close(fd);
-    if (srv_files_job_output(w->o.files, job_id, name, final, sizeof final) != 0) {
-        unlink(tmp);
+    char final[1200];
+    if (srv_files_job_output(w->o.files, job_id, name, final, sizeof final) != 0)
         return srv_error_set(err, SRV_EINVAL, "output path too long");
-    }
-    st = srv_files_commit(tmp, final, err);
-    if (st != SRV_OK)
-        unlink(tmp);
-    return st;
+    return srv_files_write(w->o.files, final, text, strlen(text), err);
 }
 
+/* stats.json: the final statistics with what reproduces them: every
+ * parameter as applied, the volume (its SHA-256 as uploaded) and the
+ * daemon's version and build. */
 static char *stats_document(const struct srv_job_rec *j, const struct vt_stats *fin,
-                            const struct vt_params *p, const struct vt_volume *vol)
+                            const struct vt_params *p, const struct vt_volume *vol,
+                            const char *volume_sha256)
 {
-    json_t *doc = json_pack("{ss ss so so s{s[iii] s[fff]}}", "job_id", j->id,
-                            "volume_id", j->volume_id, "stats", srv_stats_to_json(fin),
-                            "params", srv_params_to_json(p), "volume", "dims", vol->nx,
-                            vol->ny, vol->nz, "spacing_mm", vol->spacing_mm[0],
-                            vol->spacing_mm[1], vol->spacing_mm[2]);
+    json_t *doc = json_pack(
+        "{ss ss so so s{s[iii] s[fff] ss} s{ss ss si}}", "job_id", j->id, "volume_id",
+        j->volume_id, "stats", srv_stats_to_json(fin), "params", srv_params_to_json(p),
+        "volume", "dims", vol->nx, vol->ny, vol->nz, "spacing_mm", vol->spacing_mm[0],
+        vol->spacing_mm[1], vol->spacing_mm[2], "sha256", volume_sha256, "voxtetd",
+        "version", srv_version(), "build", srv_build(), "attempt", j->attempts);
     char *text = doc ? json_dumps(doc, JSON_INDENT(2) | JSON_PRESERVE_ORDER) : NULL;
     json_decref(doc);
     return text;
@@ -244,10 +229,14 @@ static char *stats_document(const struct srv_job_rec *j, const struct vt_stats *
 
 /* Writes every requested output and stats.json into DIR/jobs/ID. */
 static enum srv_status write_outputs(struct srv_workers *w, const struct srv_job_rec *j,
-                                     const struct vt_volume *vol,
+                                     const struct vt_volume *vol, const char *vol_sha256,
                                      const struct vt_params *p, const struct vt_mesh *m,
                                      const struct vt_stats *fin, struct srv_error *err)
 {
+    /* every file of the job, for the manifest: 3 formats, mesh.sol, stats.json */
+    char names[5][32];
+    const char *name_ptrs[5];
+    size_t nnames = 0;
     enum srv_status st = srv_files_make_job_dir(w->o.files, j->id, err);
     if (st != SRV_OK)
         return st;
@@ -285,14 +274,25 @@ static enum srv_status write_outputs(struct srv_workers *w, const struct srv_job
             st = srv_error_set(err, SRV_EIO, "writing %s: %s", name, ve.msg);
             goto fail;
         }
+        if (nnames < 4)
+            snprintf(names[nnames++], sizeof names[0], "%s", name);
+        if (nnames < 4 && strcmp(name, "mesh.mesh") == 0)
+            snprintf(names[nnames++], sizeof names[0], "mesh.sol");
     }
-    char *doc = stats_document(j, fin, p, vol);
+    snprintf(names[nnames++], sizeof names[0], "stats.json");
+    for (size_t k = 0; k < nnames; k++)
+        name_ptrs[k] = names[k];
+    char *doc = stats_document(j, fin, p, vol, vol_sha256);
     if (!doc) {
         st = srv_error_set(err, SRV_ENOMEM, "out of memory");
         goto fail;
     }
     st = write_text_file(w, j->id, "stats.json", doc, err);
     free(doc);
+    if (st != SRV_OK)
+        goto fail;
+    st = srv_manifest_write(w->o.files, j->id, name_ptrs, nnames, vol_sha256, j->attempts,
+                            err);
     if (st != SRV_OK)
         goto fail;
     /* The writers renamed into the job directory: make the names durable. */
@@ -364,7 +364,7 @@ static void finish(struct slot *s, const struct srv_job_rec *j, enum srv_job_sta
 /* Reads the job's volume and parameters; on failure a client-safe reason. */
 static int prepare(struct srv_workers *w, const struct srv_job_rec *j,
                    struct vt_volume **vol, struct vt_params *p, struct vt_spectrum **sp,
-                   char *why, size_t cap)
+                   char vol_sha256[65], char *why, size_t cap)
 {
     struct srv_volume_rec vr;
     if (srv_jobstore_volume_get(w->o.store, j->tenant, j->volume_id, &vr, NULL) !=
@@ -372,6 +372,7 @@ static int prepare(struct srv_workers *w, const struct srv_job_rec *j,
         snprintf(why, cap, "the volume of this job no longer exists");
         return -1;
     }
+    memcpy(vol_sha256, vr.sha256, 65);
     char path[1200];
     srv_files_volume_path(w->o.files, vr.id, vr.gz, path, sizeof path);
     struct vt_volume_read_opts ro = {.t_index = 0, .max_voxels = w->o.max_voxels};
@@ -417,9 +418,10 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
     struct vt_mesh *mesh = NULL;
     struct vt_params p;
     struct vt_spectrum *sp = NULL;
+    char vol_sha256[65];
     job_event(w, SRV_LOG_INFO, j->id, j->tenant, "job_started",
               json_pack("{si}", "attempt", j->attempts));
-    if (prepare(w, j, &vol, &p, &sp, why, sizeof why) != 0) {
+    if (prepare(w, j, &vol, &p, &sp, vol_sha256, why, sizeof why) != 0) {
         finish(s, j, SRV_JOB_FAILED, why, t0);
         return;
     }
@@ -454,7 +456,7 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
     } else {
         struct srv_error err;
         srv_error_clear(&err);
-        if (write_outputs(w, j, vol, &p, mesh, &fin, &err) == SRV_OK) {
+        if (write_outputs(w, j, vol, vol_sha256, &p, mesh, &fin, &err) == SRV_OK) {
             finish(s, j, SRV_JOB_SUCCEEDED, NULL, t0);
         } else {
             job_eventf(w, SRV_LOG_ERROR, j->id, j->tenant, "job_outputs_failed", "%s",
@@ -524,6 +526,9 @@ static void *worker_main(void *arg)
             w->store_down = false;
         }
         if (found) {
+            if (j.attempts == 1 && j.started_ms >= j.created_ms)
+                srv_metrics_queue_wait(w->o.metrics,
+                                       (double)(j.started_ms - j.created_ms) / 1000.0);
             s->active = true;
             snprintf(s->job_id, sizeof s->job_id, "%s", j.id);
             s->tenant = j.tenant;
