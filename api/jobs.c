@@ -11,6 +11,13 @@
  * not finish is never started.  The parameters are stored as applied:
  * defaults and the automatic sizes (vt_params_resolve) filled in.
  *
+ * A dry run (?dry_run=true) goes through the same steps, refusals and
+ * estimate, then answers 200 with the parameters as they would be applied,
+ * the estimate and a predicted run time instead of storing anything.  The
+ * time is the median of seconds per tetrahedron (the final statistics'
+ * elapsed_s over tets) of the token's last succeeded jobs on this server,
+ * times the predicted tets; null, with the reason, before there is one.
+ *
  * Idempotency-Key: the key and a SHA-256 of the request as parsed and
  * applied (volume, every parameter's value, outputs; sorted keys, compact)
  * are stored with the job, inside the same transaction as
@@ -273,11 +280,16 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
     return true;
 }
 
+struct size_check {
+    struct vt_estimate est;
+    double initial_tets; /* the initial mesh, as the estimate counts it */
+};
+
 /* Fills the automatic sizes (and the TELM of a target_tets job) and
  * checks the limits, from the volume's cached Hessian spectrum: the voxels
  * are not read. */
 static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
-                       struct vt_params *p, double *peak, enum MHD_Result *rc)
+                       struct vt_params *p, struct size_check *out, enum MHD_Result *rc)
 {
     const struct srv_config *c = r->deps->cfg;
     int64_t nvox = (int64_t)vr->dims[0] * vr->dims[1] * vr->dims[2];
@@ -388,7 +400,8 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
             (long long)c->max_job_memory_mb, advice);
         return false;
     }
-    *peak = est.peak_bytes;
+    out->est = est;
+    out->initial_tets = grid_tets;
     return true;
 }
 
@@ -472,6 +485,87 @@ done:
     return rc;
 }
 
+/* ?dry_run=true|false (1|0); false after a reply. */
+static bool parse_dry_run(struct api_req *r, bool *dry, enum MHD_Result *rc)
+{
+    const char *v = api_query(r, "dry_run");
+    if (!v)
+        return true;
+    if (strcmp(v, "true") == 0 || strcmp(v, "1") == 0) {
+        *dry = true;
+        return true;
+    }
+    if (strcmp(v, "false") == 0 || strcmp(v, "0") == 0)
+        return true;
+    *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                            "dry_run: must be true or false");
+    return false;
+}
+
+/* How many of the token's last succeeded jobs the time prediction reads. */
+#define HISTORY_JOBS 50
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* The median seconds per tet of the token's recent succeeded jobs into
+ * *spt, with the number of jobs it comes from (0: no history). */
+static size_t seconds_per_tet(struct api_req *r, double *spt)
+{
+    struct srv_job_rec *a = NULL;
+    size_t n = 0, k = 0;
+    double v[HISTORY_JOBS];
+    if (srv_jobstore_job_list(r->deps->store, r->tenant, SRV_JOB_SUCCEEDED, HISTORY_JOBS,
+                              0, &a, &n, NULL) != SRV_OK)
+        return 0;
+    for (size_t i = 0; i < n && k < HISTORY_JOBS; i++) {
+        json_t *st = a[i].stats ? json_loads(a[i].stats, 0, NULL) : NULL;
+        double secs = json_number_value(json_object_get(st, "elapsed_s"));
+        double tets = json_number_value(json_object_get(st, "tets"));
+        if (tets > 0 && secs > 0)
+            v[k++] = secs / tets;
+        json_decref(st);
+    }
+    srv_job_rec_array_free(a, n);
+    if (k == 0)
+        return 0;
+    qsort(v, k, sizeof v[0], cmp_double);
+    *spt = k % 2 ? v[k / 2] : 0.5 * (v[k / 2 - 1] + v[k / 2]);
+    return k;
+}
+
+static enum MHD_Result reply_dry_run(struct api_req *r, const struct job_request *q,
+                                     const struct size_check *sc)
+{
+    double spt = 0;
+    size_t nhist = seconds_per_tet(r, &spt);
+    json_t *time = nhist
+                       ? json_pack("{sf sI sf ss}", "seconds", spt * sc->est.expected_tets,
+                                   "from_jobs", (json_int_t)nhist,
+                                   "median_seconds_per_tet", spt, "basis",
+                                   "median seconds per tetrahedron of this token's last "
+                                   "succeeded jobs, times expected_tets; the queue wait "
+                                   "is not included")
+                       : json_pack("{sn sI ss}", "seconds", "from_jobs", (json_int_t)0,
+                                   "basis",
+                                   "unknown: this token has no succeeded job on this "
+                                   "server yet");
+    json_t *outs = q->outputs ? json_incref(q->outputs) : json_pack("[s]", "vtu");
+    double limit = (double)r->deps->cfg->max_job_memory_mb * 1048576.0;
+    return api_reply_json(
+        r, 200,
+        json_pack("{sb ss so so s{sf sf sf sf sf sf so}}", "dry_run", 1, "volume_id",
+                  q->volume_id, "params", srv_params_to_json(&q->params), "outputs", outs,
+                  "estimate", "peak_bytes", sc->est.peak_bytes, "peak_mb",
+                  sc->est.peak_bytes / 1048576.0, "limit_bytes", limit, "expected_tets",
+                  sc->est.expected_tets, "expected_vertices", sc->est.expected_nv,
+                  "initial_tets", sc->initial_tets, "time", time),
+        NULL, NULL);
+}
+
 enum MHD_Result api_jobs_create(struct api_req *r)
 {
     enum MHD_Result rc;
@@ -504,8 +598,10 @@ enum MHD_Result api_jobs_create(struct api_req *r)
     memset(&q, 0, sizeof q);
     struct srv_volume_rec vr;
     struct srv_error err;
-    double peak = 0;
-    if (!parse_request(r, body, &q, &rc))
+    struct size_check sc;
+    memset(&sc, 0, sizeof sc);
+    bool dry = false;
+    if (!parse_dry_run(r, &dry, &rc) || !parse_request(r, body, &q, &rc))
         goto done;
     enum srv_status st =
         srv_jobstore_volume_get(r->deps->store, r->tenant, q.volume_id, &vr, &err);
@@ -517,9 +613,9 @@ enum MHD_Result api_jobs_create(struct api_req *r)
         rc = api_problem_srv(r, st, &err, "volume");
         goto done;
     }
-    if (!check_size(r, &vr, &q.params, &peak, &rc))
+    if (!check_size(r, &vr, &q.params, &sc, &rc))
         goto done;
-    rc = create_stored(r, &q, peak);
+    rc = dry ? reply_dry_run(r, &q, &sc) : create_stored(r, &q, sc.est.peak_bytes);
 done:
     json_decref(body);
     return rc;

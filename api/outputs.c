@@ -6,30 +6,209 @@
  * If-None-Match, and one byte range (206 with Content-Range; 416 when it
  * lies outside the file).  Several ranges are answered with the whole file,
  * which RFC 9110 allows.
+ *
+ * Digests (RFC 9530): Repr-Digest is the SHA-256 of the whole
+ * representation sent (the file, or its gzip form), Content-Digest that of
+ * the bytes of this message, so it is sent with 200 only (a 206 carries a
+ * part).  The file's digest comes from the job's manifest
+ * (server/manifest.h), written when the job finished; a job finished by a
+ * build without manifests gets no digest.
+ *
+ * Compression: the ASCII formats (.msh, .mesh, .sol, stats.json) are sent
+ * gzip-compressed (Content-Encoding: gzip) to a client whose
+ * Accept-Encoding takes gzip, with Vary: Accept-Encoding on both forms.
+ * The compressed file is made once, on the first such request, and kept
+ * in the job's directory (NAME.gz, with its digest in NAME.gz.sha256,
+ * written first), so later requests are served from its descriptor like
+ * the file itself, with ranges and an ETag of their own.  The VTU file is
+ * binary and sent as it is.
  */
+#include <errno.h>
 #include <fcntl.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <sys/stat.h>
 #include <unistd.h>
+#include <zlib.h>
 
 #include "http.h"
+#include "manifest.h"
 #include "parse.h"
 
 struct output_kind {
     const char *name;
     const char *format; /* the entry of "outputs" that produces it, NULL: always */
     const char *content_type;
+    bool ascii; /* text: worth compressing */
 };
 
 static const struct output_kind kinds[] = {
-    {"mesh.vtu", "vtu", "application/octet-stream"},
-    {"mesh.msh", "msh", "text/plain; charset=us-ascii"},
-    {"mesh.mesh", "mesh", "text/plain; charset=us-ascii"},
-    {"mesh.sol", "mesh", "text/plain; charset=us-ascii"},
-    {"stats.json", NULL, "application/json"},
+    {"mesh.vtu", "vtu", "application/octet-stream", false},
+    {"mesh.msh", "msh", "text/plain; charset=us-ascii", true},
+    {"mesh.mesh", "mesh", "text/plain; charset=us-ascii", true},
+    {"mesh.sol", "mesh", "text/plain; charset=us-ascii", true},
+    {"stats.json", NULL, "application/json", true},
 };
+
+/* Whether an Accept-Encoding value (RFC 9110, 12.5.3) takes gzip: listed as
+ * gzip or x-gzip, or covered by "*", with a q-value above 0. */
+static bool accepts_gzip(const char *h)
+{
+    int star = -1, gz = -1; /* -1: not listed, 0: refused, 1: accepted */
+    for (const char *p = h; p && *p;) {
+        while (*p == ' ' || *p == '\t' || *p == ',')
+            p++;
+        size_t n = strcspn(p, ",; \t");
+        const char *e = p + strcspn(p, ",");
+        bool ok = true;
+        const char *q = memchr(p, ';', (size_t)(e - p));
+        if (q) {
+            q++;
+            while (*q == ' ' || *q == '\t')
+                q++;
+            if ((q[0] == 'q' || q[0] == 'Q') && q[1] == '=')
+                ok = strtod(q + 2, NULL) > 0;
+        }
+        if ((n == 4 && strncasecmp(p, "gzip", 4) == 0) ||
+            (n == 6 && strncasecmp(p, "x-gzip", 6) == 0))
+            gz = ok;
+        else if (n == 1 && *p == '*')
+            star = ok;
+        p = e;
+    }
+    return gz == 1 || (gz < 0 && star == 1);
+}
+
+/* "sha-256=:BASE64:" of a 64-digit hex digest into out[64]; false if hex
+ * is not one. */
+static bool digest_field(const char *hex, char out[64])
+{
+    static const char b64[] =
+        "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    unsigned char d[33];
+    if (!hex || strlen(hex) != 64)
+        return false;
+    for (int i = 0; i < 32; i++) {
+        unsigned v;
+        if (sscanf(hex + 2 * i, "%2x", &v) != 1)
+            return false;
+        d[i] = (unsigned char)v;
+    }
+    d[32] = 0;
+    char *o = out + sprintf(out, "sha-256=:");
+    for (int i = 0; i < 33; i += 3) { /* 32 bytes: 10 groups of 3, then 2 */
+        uint32_t v = (uint32_t)d[i] << 16 | (uint32_t)d[i + 1] << 8 |
+                     (i + 2 < 32 ? d[i + 2] : 0);
+        *o++ = b64[v >> 18 & 63];
+        *o++ = b64[v >> 12 & 63];
+        *o++ = i + 1 < 32 ? b64[v >> 6 & 63] : '=';
+        *o++ = i + 2 < 32 ? b64[v & 63] : '=';
+    }
+    sprintf(o, ":");
+    return true;
+}
+
+/* Compresses src into gz (and its digest into gz.sha256, first): the
+ * gzip stream of zlib at level 6 with no name and no time in its header,
+ * so two requests racing make the same bytes. */
+static enum srv_status make_gzip(const struct srv_files *f, const char *src,
+                                 const char *gz, struct srv_error *err)
+{
+    char tmp[1200], side[1300];
+    int in = -1, out = -1;
+    unsigned char *ib = malloc(1 << 16), *ob = malloc(1 << 16);
+    z_stream z;
+    memset(&z, 0, sizeof z);
+    bool zinit = false;
+    struct srv_sha256 sha;
+    srv_sha256_init(&sha);
+    enum srv_status st = SRV_OK;
+    tmp[0] = '\0';
+    if (!ib || !ob) {
+        st = srv_error_set(err, SRV_ENOMEM, "out of memory");
+        goto fail;
+    }
+    if ((in = open(src, O_RDONLY | O_CLOEXEC)) < 0) {
+        st = srv_error_set(err, SRV_EIO, "open %s: %s", src, strerror(errno));
+        goto fail;
+    }
+    if ((st = srv_files_temp(f, ".gz", tmp, sizeof tmp, &out, err)) != SRV_OK)
+        goto fail;
+    if (deflateInit2(&z, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) != Z_OK) {
+        st = srv_error_set(err, SRV_ENOMEM, "deflateInit2 failed");
+        goto fail;
+    }
+    zinit = true;
+    int flush = Z_NO_FLUSH;
+    do {
+        ssize_t k = read(in, ib, 1 << 16);
+        if (k < 0 && errno == EINTR)
+            continue;
+        if (k < 0) {
+            st = srv_error_set(err, SRV_EIO, "read %s: %s", src, strerror(errno));
+            goto fail;
+        }
+        flush = k == 0 ? Z_FINISH : Z_NO_FLUSH;
+        z.next_in = ib;
+        z.avail_in = (uInt)k;
+        do {
+            z.next_out = ob;
+            z.avail_out = 1 << 16;
+            deflate(&z, flush);
+            size_t have = (1 << 16) - z.avail_out, off = 0;
+            srv_sha256_update(&sha, ob, have);
+            while (off < have) {
+                ssize_t w = write(out, ob + off, have - off);
+                if (w < 0 && errno == EINTR)
+                    continue;
+                if (w <= 0) {
+                    st = srv_error_set(err, SRV_EIO, "write %s: %s", tmp,
+                                       w < 0 ? strerror(errno) : "short write");
+                    goto fail;
+                }
+                off += (size_t)w;
+            }
+        } while (z.avail_out == 0);
+    } while (flush != Z_FINISH);
+    uint8_t d[32];
+    char hex[66];
+    srv_sha256_final(&sha, d);
+    srv_hex(d, sizeof d, hex);
+    snprintf(side, sizeof side, "%s.sha256", gz);
+    strcat(hex, "\n");
+    if ((st = srv_files_write(f, side, hex, 65, err)) != SRV_OK)
+        goto fail;
+    close(out);
+    out = -1;
+    if ((st = srv_files_commit(tmp, gz, err)) == SRV_OK)
+        tmp[0] = '\0';
+fail:
+    if (zinit)
+        deflateEnd(&z);
+    if (out >= 0)
+        close(out);
+    if (tmp[0])
+        unlink(tmp);
+    if (in >= 0)
+        close(in);
+    free(ib);
+    free(ob);
+    return st;
+}
+
+/* The digest of the gzip form, from its side file; false when unreadable. */
+static bool gzip_digest(const char *gz, char hex[65])
+{
+    char side[1300];
+    snprintf(side, sizeof side, "%s.sha256", gz);
+    FILE *fp = fopen(side, "r");
+    bool ok = fp && fscanf(fp, "%64s", hex) == 1 && strlen(hex) == 64;
+    if (fp)
+        fclose(fp);
+    return ok;
+}
 
 /* Parses a single "bytes=a-b" / "bytes=a-" / "bytes=-n" range against size.
  * Returns 1 with [*lo, *hi] for a satisfiable range, 0 to serve the whole
@@ -96,8 +275,29 @@ enum MHD_Result api_outputs_get(struct api_req *r)
     if (!requested)
         return api_problem(
             r, 404, NULL, "%s was not among the outputs requested for this job", k->name);
-    char path[1200];
+    char path[1200], hex[65] = "";
     srv_files_job_output(r->deps->files, r->arg[0], k->name, path, sizeof path);
+    json_t *manifest = srv_manifest_read(r->deps->files, r->arg[0]);
+    const char *mhex =
+        json_string_value(json_object_get(srv_manifest_file(manifest, k->name), "sha256"));
+    if (mhex)
+        snprintf(hex, sizeof hex, "%s", mhex);
+    json_decref(manifest);
+    bool gzip = k->ascii && accepts_gzip(api_header(r, "Accept-Encoding"));
+    if (gzip) {
+        char gz[1200];
+        struct stat gs;
+        srv_files_job_output(r->deps->files, r->arg[0], k->name, gz, sizeof gz);
+        strncat(gz, ".gz", sizeof gz - strlen(gz) - 1);
+        if (stat(gz, &gs) != 0) {
+            st = make_gzip(r->deps->files, path, gz, &err);
+            if (st != SRV_OK)
+                return api_problem_srv(r, st, &err, "compressing the output");
+        }
+        if (!gzip_digest(gz, hex))
+            hex[0] = '\0';
+        snprintf(path, sizeof path, "%s", gz);
+    }
     int fd = open(path, O_RDONLY | O_CLOEXEC);
     struct stat sb;
     if (fd < 0 || fstat(fd, &sb) != 0) {
@@ -109,9 +309,10 @@ enum MHD_Result api_outputs_get(struct api_req *r)
     }
     int64_t size = (int64_t)sb.st_size;
     char etag[64];
-    snprintf(etag, sizeof etag, "\"%llx-%llx\"", (unsigned long long)size,
+    snprintf(etag, sizeof etag, "\"%llx-%llx%s\"", (unsigned long long)size,
              (unsigned long long)sb.st_mtim.tv_sec * 1000000000ull +
-                 (unsigned long long)sb.st_mtim.tv_nsec);
+                 (unsigned long long)sb.st_mtim.tv_nsec,
+             gzip ? "-gz" : "");
     struct MHD_Response *resp;
     if (api_etag_match(api_header(r, "If-None-Match"), etag)) {
         close(fd);
@@ -119,6 +320,8 @@ enum MHD_Result api_outputs_get(struct api_req *r)
         if (!resp)
             return MHD_NO;
         MHD_add_response_header(resp, "ETag", etag);
+        if (k->ascii)
+            MHD_add_response_header(resp, "Vary", "Accept-Encoding");
         return api_reply(r, 304, resp);
     }
     int64_t lo = 0, hi = size - 1;
@@ -149,6 +352,16 @@ enum MHD_Result api_outputs_get(struct api_req *r)
     MHD_add_response_header(resp, "Content-Type", k->content_type);
     MHD_add_response_header(resp, "ETag", etag);
     MHD_add_response_header(resp, "Accept-Ranges", "bytes");
+    if (k->ascii)
+        MHD_add_response_header(resp, "Vary", "Accept-Encoding");
+    if (gzip)
+        MHD_add_response_header(resp, "Content-Encoding", "gzip");
+    char digest[64];
+    if (digest_field(hex, digest)) {
+        MHD_add_response_header(resp, "Repr-Digest", digest);
+        if (pr != 1)
+            MHD_add_response_header(resp, "Content-Digest", digest);
+    }
     char disp[64];
     snprintf(disp, sizeof disp, "attachment; filename=\"%s\"", k->name);
     MHD_add_response_header(resp, "Content-Disposition", disp);
