@@ -99,6 +99,8 @@ $(B)/%.o: %.cc
 UI_FILES := $(wildcard api/ui/*.html api/ui/*.js api/ui/*.css api/ui/*.svg api/ui/vendor/*.js \
               api/ui/vendor/*.css)
 $(B)/api/ui.o: $(UI_FILES)
+# ... and the OpenAPI document's bodies into this one (api/openapi.c).
+$(B)/api/openapi.o: api/openapi.json
 
 $(B)/build-id: FORCE
 	@mkdir -p $(dir $@)

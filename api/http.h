@@ -26,6 +26,7 @@ enum api_body { API_BODY_NONE, API_BODY_JSON, API_BODY_UPLOAD };
 struct api_req;
 typedef enum MHD_Result (*api_handler)(struct api_req *r);
 
+/* One route, and what GET /v1/openapi.json says of it (api/openapi.c). */
 struct api_route {
     const char *method;
     const char *pattern; /* "/v1/jobs/{}/outputs/{}": {} is one path segment */
@@ -33,7 +34,18 @@ struct api_route {
     enum api_body body;
     bool auth;         /* needs a bearer token */
     const char *query; /* accepted query parameters, space-separated; NULL: none */
+    const char *op;    /* operationId */
+    const char *summary;
+    /* The statuses the handler answers, space-separated, each "CODE" (a
+     * problem, or no body) or "CODE:BODY", BODY being a schema of
+     * api/openapi.json ("Job", "Job|DryRun": one of them) or media types
+     * ("image/png", "text/plain,application/json").  The router's own
+     * refusals (400, 401, 413, 415, 500) are added by the generator. */
+    const char *replies;
 };
+
+/* The router's table, for the OpenAPI document: *n routes. */
+const struct api_route *api_routes(size_t *n);
 
 struct api_req {
     struct api_deps *deps;
@@ -109,6 +121,13 @@ enum MHD_Result api_problem_srv(struct api_req *r, enum srv_status st,
 /* The HTTP status for a server-layer status. */
 int api_status_for_srv(enum srv_status st);
 
+/* The problem types of api/problem.c, i from 0 until it returns false:
+ * the slug ("invalid-parameter"), its status and title. */
+bool api_problem_type(size_t i, const char **slug, int *status, const char **title);
+
+/* The names of the job outputs (api/outputs.c), i from 0; NULL after the last. */
+const char *api_output_name(size_t i);
+
 /* JSON helpers (api/json.c). */
 json_t *api_time(int64_t ms);    /* RFC 3339 UTC string, null for 0 */
 bool api_is_uuid(const char *s); /* canonical lowercase 8-4-4-4-12 */
@@ -154,6 +173,7 @@ enum MHD_Result api_health_ready(struct api_req *r);
 enum MHD_Result api_health_metrics(struct api_req *r);
 enum MHD_Result api_nodes_list(struct api_req *r);
 enum MHD_Result api_version_get(struct api_req *r);
+enum MHD_Result api_openapi_get(struct api_req *r);
 
 /* Upload plumbing used by the router for API_BODY_UPLOAD routes
  * (api/volumes.c): called on the first call (headers only) to check the

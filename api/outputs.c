@@ -52,6 +52,11 @@ static const struct output_kind kinds[] = {
     {"stats.json", NULL, "application/json", true},
 };
 
+const char *api_output_name(size_t i)
+{
+    return i < sizeof kinds / sizeof kinds[0] ? kinds[i].name : NULL;
+}
+
 /* Whether an Accept-Encoding value (RFC 9110, 12.5.3) takes gzip: listed as
  * gzip or x-gzip, or covered by "*", with a q-value above 0. */
 static bool accepts_gzip(const char *h)

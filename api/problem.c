@@ -52,6 +52,19 @@ static const struct problem by_slug[] = {
     {422, "several-series", "Several DICOM series: choose one"},
 };
 
+bool api_problem_type(size_t i, const char **slug, int *status, const char **title)
+{
+    const size_t ns = sizeof by_status / sizeof by_status[0];
+    const size_t nk = sizeof by_slug / sizeof by_slug[0];
+    const struct problem *p = i < ns ? &by_status[i] : i < ns + nk ? &by_slug[i - ns] : NULL;
+    if (!p)
+        return false;
+    *slug = p->slug;
+    *status = p->status;
+    *title = p->title;
+    return true;
+}
+
 static const struct problem *lookup(int status, const char *slug)
 {
     if (slug)

@@ -44,30 +44,72 @@ struct api_server {
     struct api_guard *guard;
 };
 
+#define OUTPUT_TYPES "application/octet-stream,text/plain,application/json"
+#define UI_TYPES "text/html,text/javascript,text/css,image/svg+xml"
+
 static const struct api_route routes[] = {
-    {"GET", "/healthz", api_health_live, API_BODY_NONE, false, NULL},
-    {"GET", "/readyz", api_health_ready, API_BODY_NONE, false, NULL},
-    {"GET", "/metrics", api_health_metrics, API_BODY_NONE, false, NULL},
-    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true, "series"},
-    {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true, "limit cursor"},
-    {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true, NULL},
-    {"DELETE", "/v1/volumes/{}", api_volumes_delete, API_BODY_NONE, true, NULL},
-    {"POST", "/v1/jobs", api_jobs_create, API_BODY_JSON, true, "dry_run"},
-    {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true, "status limit cursor"},
-    {"GET", "/v1/jobs/{}", api_jobs_get, API_BODY_NONE, true, NULL},
-    {"DELETE", "/v1/jobs/{}", api_jobs_delete, API_BODY_NONE, true, NULL},
-    {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true, NULL},
-    {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true, NULL},
-    {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true, NULL},
-    {"GET", "/v1/nodes", api_nodes_list, API_BODY_NONE, true, NULL},
+    {"GET", "/healthz", api_health_live, API_BODY_NONE, false, NULL, "getHealth",
+     "Liveness: the process answers (the database is not touched)", "200:Health"},
+    {"GET", "/readyz", api_health_ready, API_BODY_NONE, false, NULL, "getReady",
+     "Readiness: the job store answers and the daemon is not draining",
+     "200:Health 503"},
+    {"GET", "/metrics", api_health_metrics, API_BODY_NONE, false, NULL, "getMetrics",
+     "Prometheus metrics, text format 0.0.4 (a token only with --metrics-auth)",
+     "200:text/plain 401"},
+    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true, "series",
+     "createVolume",
+     "Upload a volume: NIfTI-1/2 (.nii, .nii.gz) as the raw body, or one DICOM series "
+     "as a zip or tar",
+     "201:Volume 413 415 422 503 507"},
+    {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true, "limit cursor",
+     "listVolumes", "The token's volumes, newest first", "200:VolumeList"},
+    {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true, NULL, "getVolume",
+     "One volume", "200:Volume 404"},
+    {"DELETE", "/v1/volumes/{}", api_volumes_delete, API_BODY_NONE, true, NULL,
+     "deleteVolume", "Delete a volume no queued or running job uses", "204 404 409"},
+    {"POST", "/v1/jobs", api_jobs_create, API_BODY_JSON, true, "dry_run", "createJob",
+     "Queue a meshing job (201; 200 for a replayed Idempotency-Key), or with "
+     "dry_run=true validate it and answer the estimate without queuing",
+     "201:Job 200:Job|DryRun 404 422 503"},
+    {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true, "status limit cursor",
+     "listJobs", "The token's jobs, newest first (304 while none changed)",
+     "200:JobList 304"},
+    {"GET", "/v1/jobs/{}", api_jobs_get, API_BODY_NONE, true, NULL, "getJob",
+     "One job: status, progress, latest statistics, outputs", "200:Job 304 404"},
+    {"DELETE", "/v1/jobs/{}", api_jobs_delete, API_BODY_NONE, true, NULL, "deleteJob",
+     "Delete a job and its outputs (a running one is stopped)", "204 404"},
+    {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true, NULL,
+     "getJobProgress", "The statistics after every phase of the current attempt",
+     "200:Progress 404"},
+    {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true, NULL,
+     "cancelJob", "Cancel a queued or running job", "202:Job 404 409"},
+    {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true, NULL,
+     "getJobOutput",
+     "Download an output of a succeeded job (Range, ETag, Content-Digest; gzip for "
+     "the ASCII formats)",
+     "200:" OUTPUT_TYPES " 206:" OUTPUT_TYPES " 304 404 409 416"},
+    {"GET", "/v1/nodes", api_nodes_list, API_BODY_NONE, true, NULL, "listNodes",
+     "The voxtetd processes sharing the job store (an admin token only)",
+     "200:NodeList 403"},
     /* the dashboard (api/ui.h) */
-    {"GET", "/", api_ui_index, API_BODY_NONE, false, NULL},
-    {"GET", "/ui/{}", api_ui_asset, API_BODY_NONE, false, NULL},
-    {"GET", "/v1/params", api_params_list, API_BODY_NONE, true, NULL},
-    {"GET", "/v1/version", api_version_get, API_BODY_NONE, true, NULL},
+    {"GET", "/", api_ui_index, API_BODY_NONE, false, NULL, "getDashboard",
+     "The web dashboard's page", "200:text/html 304"},
+    {"GET", "/ui/{}", api_ui_asset, API_BODY_NONE, false, NULL, "getDashboardFile",
+     "A file of the web dashboard", "200:" UI_TYPES " 304 404"},
+    {"GET", "/v1/params", api_params_list, API_BODY_NONE, true, NULL, "listParams",
+     "The job parameters: key, type, default, description", "200:ParamList"},
+    {"GET", "/v1/version", api_version_get, API_BODY_NONE, true, NULL, "getVersion",
+     "The daemon's version and build", "200:Version"},
+    {"GET", "/v1/openapi.json", api_openapi_get, API_BODY_NONE, false, NULL,
+     "getOpenAPI", "This document", "200:application/json 304"},
     {"GET", "/v1/jobs/{}/preview.png", api_preview_png, API_BODY_NONE, true,
-     "axis at colour"},
-    {"GET", "/v1/jobs/{}/surface.bin", api_surface_bin, API_BODY_NONE, true, "clip at"},
+     "axis at colour", "getJobPreview",
+     "A slice of the job's mesh over the image (succeeded jobs)",
+     "200:image/png 304 404 409"},
+    {"GET", "/v1/jobs/{}/surface.bin", api_surface_bin, API_BODY_NONE, true, "clip at",
+     "getJobSurface",
+     "The boundary of the mesh's tets below a plane, as little-endian arrays (api/ui.h)",
+     "200:application/octet-stream 304 404 409"},
 };
 #define NROUTES (sizeof routes / sizeof routes[0])
 
@@ -802,6 +844,12 @@ void api_server_stop(struct api_server *s)
     free(s->tls_cert);
     free(s->tls_key);
     free(s);
+}
+
+const struct api_route *api_routes(size_t *n)
+{
+    *n = NROUTES;
+    return routes;
 }
 
 bool api_route_match(const char *pattern, const char *url, char arg[2][64])
