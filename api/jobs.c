@@ -114,7 +114,7 @@ static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *file
     json_t *manifest =
         j->state == SRV_JOB_SUCCEEDED ? srv_manifest_read(files, j->id) : NULL;
     json_t *doc = json_pack(
-        "{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} so? so ss}", "id",
+        "{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} so* so ss}", "id",
         j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
         "progress", j->progress, "stage", j->stage, "nstages", j->nstages, "iteration",
         j->iteration, "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
