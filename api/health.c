@@ -64,8 +64,10 @@ enum MHD_Result api_health_metrics(struct api_req *r)
             "# HELP voxtet_data_disk_free_bytes Free bytes on the data directory's file "
             "system (available to the daemon).\n"
             "# TYPE voxtet_data_disk_free_bytes gauge\nvoxtet_data_disk_free_bytes %.0f\n"
-            "# HELP voxtet_data_disk_size_bytes Size of the data directory's file system.\n"
-            "# TYPE voxtet_data_disk_size_bytes gauge\nvoxtet_data_disk_size_bytes %.0f\n",
+            "# HELP voxtet_data_disk_size_bytes Size of the data directory's file "
+            "system.\n"
+            "# TYPE voxtet_data_disk_size_bytes gauge\nvoxtet_data_disk_size_bytes "
+            "%.0f\n",
             (double)vfs.f_bavail * (double)vfs.f_frsize,
             (double)vfs.f_blocks * (double)vfs.f_frsize);
     /* The cluster as the store sees it: every registered node, and whether

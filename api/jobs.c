@@ -81,10 +81,10 @@ static json_t *output_files(const struct srv_job_rec *j, json_t *manifest)
         const char *name = json_string_value(json_object_get(v, "name"));
         char url[128];
         snprintf(url, sizeof url, "/v1/jobs/%s/outputs/%s", j->id, name ? name : "");
-        json_array_append_new(files, json_pack("{ss ss sO sO}", "name", name ? name : "",
-                                               "href", url, "bytes",
-                                               json_object_get(v, "bytes"), "sha256",
-                                               json_object_get(v, "sha256")));
+        json_array_append_new(files,
+                              json_pack("{ss ss sO sO}", "name", name ? name : "", "href",
+                                        url, "bytes", json_object_get(v, "bytes"),
+                                        "sha256", json_object_get(v, "sha256")));
     }
     return files;
 }
@@ -114,8 +114,8 @@ static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *file
     json_t *manifest =
         j->state == SRV_JOB_SUCCEEDED ? srv_manifest_read(files, j->id) : NULL;
     json_t *doc = json_pack(
-        "{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} so* so ss}", "id",
-        j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
+        "{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} so* so ss}",
+        "id", j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
         "progress", j->progress, "stage", j->stage, "nstages", j->nstages, "iteration",
         j->iteration, "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
         params ? params : json_object(), "outputs", output_links(j), "requested_outputs",
@@ -542,17 +542,16 @@ static enum MHD_Result reply_dry_run(struct api_req *r, const struct job_request
 {
     double spt = 0;
     size_t nhist = seconds_per_tet(r, &spt);
-    json_t *time = nhist
-                       ? json_pack("{sf sI sf ss}", "seconds", spt * sc->est.expected_tets,
-                                   "from_jobs", (json_int_t)nhist,
-                                   "median_seconds_per_tet", spt, "basis",
-                                   "median seconds per tetrahedron of this token's last "
-                                   "succeeded jobs, times expected_tets; the queue wait "
-                                   "is not included")
-                       : json_pack("{sn sI ss}", "seconds", "from_jobs", (json_int_t)0,
-                                   "basis",
-                                   "unknown: this token has no succeeded job on this "
-                                   "server yet");
+    json_t *time =
+        nhist ? json_pack("{sf sI sf ss}", "seconds", spt * sc->est.expected_tets,
+                          "from_jobs", (json_int_t)nhist, "median_seconds_per_tet", spt,
+                          "basis",
+                          "median seconds per tetrahedron of this token's last "
+                          "succeeded jobs, times expected_tets; the queue wait "
+                          "is not included")
+              : json_pack("{sn sI ss}", "seconds", "from_jobs", (json_int_t)0, "basis",
+                          "unknown: this token has no succeeded job on this "
+                          "server yet");
     json_t *outs = q->outputs ? json_incref(q->outputs) : json_pack("[s]", "vtu");
     double limit = (double)r->deps->cfg->max_job_memory_mb * 1048576.0;
     return api_reply_json(

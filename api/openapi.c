@@ -79,7 +79,8 @@ static void refusal(const struct vt_param_desc *d, char *msg, size_t cap)
     struct vt_error ve;
     vt_error_clear(&ve);
     msg[0] = '\0';
-    if (vt_params_validate(&p, &ve) != VT_OK && strncmp(ve.msg, d->key, strlen(d->key)) == 0)
+    if (vt_params_validate(&p, &ve) != VT_OK &&
+        strncmp(ve.msg, d->key, strlen(d->key)) == 0)
         snprintf(msg, cap, "%s", ve.msg);
 }
 
@@ -180,9 +181,9 @@ static json_t *job_params_schema(void)
     json_t *defaults = srv_params_to_json(&p);
     json_t *props = json_object();
     for (size_t i = 0; i < VT_NPARAMS; i++)
-        json_object_set_new(props, VT_PARAMS[i].key,
-                            param_schema(&VT_PARAMS[i],
-                                         json_object_get(defaults, VT_PARAMS[i].key)));
+        json_object_set_new(
+            props, VT_PARAMS[i].key,
+            param_schema(&VT_PARAMS[i], json_object_get(defaults, VT_PARAMS[i].key)));
     json_decref(defaults);
     return json_pack("{ss sb so ss}", "type", "object", "additionalProperties", 0,
                      "properties", props, "description",
@@ -235,8 +236,9 @@ struct query_doc {
 };
 
 static const struct query_doc query_docs[] = {
-    {"status", "{\"type\":\"string\",\"enum\":[\"queued\",\"running\",\"succeeded\","
-               "\"failed\",\"cancelled\"]}",
+    {"status",
+     "{\"type\":\"string\",\"enum\":[\"queued\",\"running\",\"succeeded\","
+     "\"failed\",\"cancelled\"]}",
      "only the jobs in this state"},
     {"limit", "{\"type\":\"integer\",\"minimum\":1,\"maximum\":100,\"default\":20}",
      "items per page"},
@@ -415,11 +417,10 @@ static json_t *responses(const struct api_route *rt)
         json_t *resp = json_object_get(out, key);
         if (codes[i] >= 400) {
             problem_description(codes[i], desc, sizeof desc);
-            json_object_set_new(
-                out, key,
-                json_pack("{ss s{s{s{ss}}}}", "description", desc, "content",
-                          "application/problem+json", "schema", "$ref",
-                          "#/components/schemas/Problem"));
+            json_object_set_new(out, key,
+                                json_pack("{ss s{s{s{ss}}}}", "description", desc,
+                                          "content", "application/problem+json", "schema",
+                                          "$ref", "#/components/schemas/Problem"));
         } else if (!resp) {
             resp = json_pack("{ss}", "description", status_text(codes[i]));
             if (bodies[i])
@@ -442,9 +443,8 @@ static json_t *request_body(const struct api_route *rt)
     if (rt->body != API_BODY_JSON)
         return NULL;
     if (rt->handler == api_jobs_create)
-        return json_pack("{sb s{s{s{ss}}}}", "required", 1, "content",
-                         "application/json", "schema", "$ref",
-                         "#/components/schemas/JobRequest");
+        return json_pack("{sb s{s{s{ss}}}}", "required", 1, "content", "application/json",
+                         "schema", "$ref", "#/components/schemas/JobRequest");
     return json_pack("{sb ss s{s{s{ss}}}}", "required", 0, "description",
                      "an optional JSON object; its members are not read", "content",
                      "application/json", "schema", "type", "object");
@@ -461,20 +461,20 @@ static json_t *operation(const struct api_route *rt, json_t *path_params)
             json_decref(params);
             return NULL; /* a query parameter nobody documented */
         }
-        json_array_append_new(params, json_pack("{ss ss so ss}", "name", q->name, "in",
-                                                "query", "schema", schema, "description",
-                                                q->description));
+        json_array_append_new(params,
+                              json_pack("{ss ss so ss}", "name", q->name, "in", "query",
+                                        "schema", schema, "description", q->description));
         p += k;
         while (*p == ' ')
             p++;
     }
-    json_t *security =
-        rt->auth ? json_pack("[{s[]}]", "bearer")
-                 : rt->handler == api_health_metrics ? json_pack("[{}{s[]}]", "bearer")
-                                                     : json_array();
-    json_t *op = json_pack("{ss ss so so so}", "operationId", rt->op, "summary",
-                           rt->summary, "security", security, "parameters", params,
-                           "responses", responses(rt));
+    json_t *security = rt->auth ? json_pack("[{s[]}]", "bearer")
+                       : rt->handler == api_health_metrics
+                           ? json_pack("[{}{s[]}]", "bearer")
+                           : json_array();
+    json_t *op =
+        json_pack("{ss ss so so so}", "operationId", rt->op, "summary", rt->summary,
+                  "security", security, "parameters", params, "responses", responses(rt));
     json_t *rb = request_body(rt);
     if (op && rb)
         json_object_set_new(op, "requestBody", rb);

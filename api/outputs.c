@@ -104,8 +104,8 @@ static bool digest_field(const char *hex, char out[64])
     d[32] = 0;
     char *o = out + sprintf(out, "sha-256=:");
     for (int i = 0; i < 33; i += 3) { /* 32 bytes: 10 groups of 3, then 2 */
-        uint32_t v = (uint32_t)d[i] << 16 | (uint32_t)d[i + 1] << 8 |
-                     (i + 2 < 32 ? d[i + 2] : 0);
+        uint32_t v =
+            (uint32_t)d[i] << 16 | (uint32_t)d[i + 1] << 8 | (i + 2 < 32 ? d[i + 2] : 0);
         *o++ = b64[v >> 18 & 63];
         *o++ = b64[v >> 12 & 63];
         *o++ = i + 1 < 32 ? b64[v >> 6 & 63] : '=';
@@ -283,8 +283,8 @@ enum MHD_Result api_outputs_get(struct api_req *r)
     char path[1200], hex[65] = "";
     srv_files_job_output(r->deps->files, r->arg[0], k->name, path, sizeof path);
     json_t *manifest = srv_manifest_read(r->deps->files, r->arg[0]);
-    const char *mhex =
-        json_string_value(json_object_get(srv_manifest_file(manifest, k->name), "sha256"));
+    const char *mhex = json_string_value(
+        json_object_get(srv_manifest_file(manifest, k->name), "sha256"));
     if (mhex)
         snprintf(hex, sizeof hex, "%s", mhex);
     json_decref(manifest);

@@ -56,7 +56,9 @@ bool api_problem_type(size_t i, const char **slug, int *status, const char **tit
 {
     const size_t ns = sizeof by_status / sizeof by_status[0];
     const size_t nk = sizeof by_slug / sizeof by_slug[0];
-    const struct problem *p = i < ns ? &by_status[i] : i < ns + nk ? &by_slug[i - ns] : NULL;
+    const struct problem *p = i < ns        ? &by_status[i]
+                              : i < ns + nk ? &by_slug[i - ns]
+                                            : NULL;
     if (!p)
         return false;
     *slug = p->slug;

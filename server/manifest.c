@@ -18,7 +18,7 @@ enum srv_status srv_file_sha256(const char *path, char hex[65], int64_t *bytes,
     int fd = open(path, O_RDONLY | O_CLOEXEC);
     if (fd < 0)
         return srv_error_set(err, SRV_EIO, "open %s: %s", path, strerror(errno));
-    enum {CHUNK = 1 << 16};
+    enum { CHUNK = 1 << 16 };
     unsigned char *buf = malloc(CHUNK);
     if (!buf) {
         close(fd);

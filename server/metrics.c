@@ -25,8 +25,8 @@ static const double job_le[] = {0.5, 1, 2, 5, 10, 30, 60, 120, 300, 600, 1800, 3
 static const double http_le[] = {0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1,
                                  0.25,  0.5,    1,     2.5,  5,     10};
 /* Queue wait: none on an idle server, hours behind a long batch. */
-static const double wait_le[] = {0.05, 0.1, 0.5, 1, 5, 10, 30, 60, 300, 900, 1800, 3600,
-                                 7200, 14400};
+static const double wait_le[] = {0.05, 0.1, 0.5, 1,    5,    10,   30,
+                                 60,   300, 900, 1800, 3600, 7200, 14400};
 #define NLE(a) (sizeof(a) / sizeof(a)[0])
 static const char *const outcomes[3] = {"succeeded", "failed", "cancelled"};
 
