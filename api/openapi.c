@@ -336,33 +336,45 @@ static const char *status_text(int status)
     return "";
 }
 
+/* The items of a sep-separated list of n bytes, each after prefix, as an
+ * array of strings. */
+static json_t *split_list(const char *list, size_t n, char sep, const char *prefix)
+{
+    json_t *out = json_array();
+    for (const char *p = list; p < list + n;) {
+        const char *e = memchr(p, sep, (size_t)(list + n - p));
+        size_t k = e ? (size_t)(e - p) : (size_t)(list + n - p);
+        char item[128];
+        snprintf(item, sizeof item, "%s%.*s", prefix, (int)k, p);
+        json_array_append_new(out, json_string(item));
+        p += k + 1;
+    }
+    return out;
+}
+
 /* The body of a "CODE:BODY" reply: schemas joined by '|', or media types
  * joined by ','. */
 static json_t *reply_content(const char *body, size_t n)
 {
     json_t *content = json_object();
+    size_t i;
+    json_t *v;
     if (memchr(body, '/', n)) {
-        for (const char *p = body; p < body + n;) {
-            size_t k = strcspn(p, ",");
-            if (p + k > body + n)
-                k = (size_t)(body + n - p);
-            char type[64];
-            snprintf(type, sizeof type, "%.*s", (int)k, p);
-            json_object_set_new(content, type, json_object());
-            p += k + 1;
+        json_t *types = split_list(body, n, ',', "");
+        json_array_foreach(types, i, v)
+        {
+            json_object_set_new(content, json_string_value(v), json_object());
         }
+        json_decref(types);
         return content;
     }
     json_t *refs = json_array();
-    for (const char *p = body; p < body + n;) {
-        size_t k = strcspn(p, "|");
-        if (p + k > body + n)
-            k = (size_t)(body + n - p);
-        char ref[96];
-        snprintf(ref, sizeof ref, "#/components/schemas/%.*s", (int)k, p);
-        json_array_append_new(refs, json_pack("{ss}", "$ref", ref));
-        p += k + 1;
+    json_t *names = split_list(body, n, '|', "#/components/schemas/");
+    json_array_foreach(names, i, v)
+    {
+        json_array_append_new(refs, json_pack("{sO}", "$ref", v));
     }
+    json_decref(names);
     json_t *schema = json_array_size(refs) == 1 ? json_incref(json_array_get(refs, 0))
                                                 : json_pack("{sO}", "oneOf", refs);
     json_decref(refs);

@@ -10,7 +10,6 @@ against the document's own schemas (python3-jsonschema, draft 2020-12,
 which is what OpenAPI 3.1 schemas are); the parameter ranges it states are
 tried just inside and outside on POST /v1/jobs?dry_run=true.
 """
-import http.client
 import json
 import math
 import os
@@ -18,40 +17,21 @@ import re
 import subprocess
 import sys
 import time
-import urllib.parse
 import uuid
 
 import jsonschema
 
+from apicheck import Checks
+from apicheck import request as http_request
+
 URL, TOKEN, VOL, WORK = sys.argv[1:5]
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
-HOST = urllib.parse.urlparse(URL)
-NFAIL = 0
-
-
-def report(name, ok, why=""):
-    global NFAIL
-    if ok:
-        print("PASS " + name)
-    else:
-        NFAIL += 1
-        print("FAIL %s%s" % (name, ": " + why if why else ""))
+CHECKS = Checks()
+report = CHECKS.report
 
 
 def request(method, path, body=None, headers=None, token=True):
-    c = http.client.HTTPConnection(HOST.hostname, HOST.port, timeout=120)
-    h = dict(headers or {})
-    if token:
-        h["Authorization"] = "Bearer " + TOKEN
-    if isinstance(body, (dict, list)):
-        body = json.dumps(body).encode()
-        h["Content-Type"] = "application/json"
-    c.request(method, path, body=body, headers=h)
-    r = c.getresponse()
-    data = r.read()
-    hdrs = {k.lower(): v for k, v in r.getheaders()}
-    c.close()
-    return r.status, hdrs, data
+    return http_request(URL, method, path, body, headers, TOKEN if token else None)
 
 
 # ---- the document, and a real validator's verdict ----
@@ -212,4 +192,4 @@ print("# %d parameters, %d ranged; checked %d bounds on the API" %
       (len(props), len(ranged), sum(b in props[k].get("items", props[k]) for k in props
                                      for b in ("minimum", "exclusiveMinimum", "maximum",
                                                "exclusiveMaximum"))))
-sys.exit(1 if NFAIL else 0)
+sys.exit(1 if CHECKS.failed else 0)

@@ -13,57 +13,35 @@ Repr-Digest against the bytes, gzip against the identity download.
 import base64
 import gzip
 import hashlib
-import http.client
 import json
 import os
 import re
 import subprocess
 import sys
 import time
-import urllib.parse
 
 from prometheus_client.parser import text_string_to_metric_families
+
+from apicheck import Checks
+from apicheck import request as http_request
 
 URL, TOKEN, VOLFILE, DATA, PID = sys.argv[1:6]
 T_BEFORE, T_AFTER = float(sys.argv[6]), float(sys.argv[7])
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
-HOST = urllib.parse.urlparse(URL)
-NFAIL = 0
+CHECKS = Checks()
+report = CHECKS.report
 calls = {}  # (method, route template) -> requests sent
 
 
-def report(name, ok, why=""):
-    global NFAIL
-    if ok:
-        print("PASS " + name)
-    else:
-        NFAIL += 1
-        print("FAIL %s%s" % (name, ": " + why if why else ""))
-
-
 def request(method, path, body=None, headers=None, route=None):
-    c = http.client.HTTPConnection(HOST.hostname, HOST.port, timeout=120)
-    h = {"Authorization": "Bearer " + TOKEN}
-    h.update(headers or {})
-    if isinstance(body, (dict, list)):
-        body = json.dumps(body).encode()
-        h["Content-Type"] = "application/json"
-    c.request(method, path, body=body, headers=h)
-    r = c.getresponse()
-    data = r.read()
-    hdrs = {k.lower(): v for k, v in r.getheaders()}
-    c.close()
+    """A request with the token, counted under its route template."""
     key = (method, route or path.split("?")[0])
     calls[key] = calls.get(key, 0) + 1
-    return r.status, hdrs, data
+    return http_request(URL, method, path, body, headers, TOKEN)
 
 
 def metrics():
-    c = http.client.HTTPConnection(HOST.hostname, HOST.port, timeout=30)
-    c.request("GET", "/metrics")
-    r = c.getresponse()
-    text = r.read().decode()
-    c.close()
+    text = http_request(URL, "GET", "/metrics")[2].decode()
     return {f.name: f for f in text_string_to_metric_families(text)}, text
 
 
@@ -293,4 +271,4 @@ report("metrics_resident_memory", rss > 4 * 2 ** 20 and 0.5 * vm < rss < 2 * vm,
 start = sample(fams, "process_start_time_seconds")
 report("metrics_start_time", T_BEFORE - 1 <= start <= T_AFTER + 1,
        "%s not within [%.2f, %.2f]" % (start, T_BEFORE, T_AFTER))
-sys.exit(1 if NFAIL else 0)
+sys.exit(1 if CHECKS.failed else 0)
