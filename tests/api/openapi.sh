@@ -15,11 +15,7 @@ mkdir -p "$TMP/var"
 TA=$(new_token alice)
 start_daemon --workers 1 || exit 1
 phantom "$TMP/s.nii.gz" 16
-req POST /v1/volumes -H "Authorization: Bearer $TA" -H "Content-Type: application/octet-stream" \
-    --data-binary @"$TMP/s.nii.gz"
-VOL=$(jget id)
-[ "$CODE" = 201 ] && pass volume_uploaded || fail volume_uploaded "code $CODE"
-$PY "$(dirname "$0")/openapi_check.py" "$URL" "$TA" "$VOL" "$TMP" || NFAIL=$((NFAIL + 1))
+$PY "$(dirname "$0")/openapi_check.py" "$URL" "$TA" "$TMP/s.nii.gz" "$TMP" || NFAIL=$((NFAIL + 1))
 stop_daemon
 [ "$DRC" = 0 ] && pass daemon_clean_exit || fail daemon_clean_exit "exit $DRC"
 sanitizer_clean && pass openapi_sanitizer_clean || fail openapi_sanitizer_clean "$(grep -m3 -E 'ERROR|runtime error' "$TMP/daemon.log")"

@@ -1,6 +1,6 @@
 """The checks of tests/api/openapi.sh against a running voxtetd.
 
-    openapi_check.py URL TOKEN VOLUME_ID WORKDIR
+    openapi_check.py URL TOKEN VOLUME_FILE WORKDIR
 
 Prints PASS name / FAIL name: why.  The document is validated by the
 OpenAPI validator vendored in tests/api/openapi/vendor/ (node); its routes
@@ -24,7 +24,7 @@ import jsonschema
 from apicheck import Checks
 from apicheck import request as http_request
 
-URL, TOKEN, VOL, WORK = sys.argv[1:5]
+URL, TOKEN, VOLFILE, WORK = sys.argv[1:5]
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
 CHECKS = Checks()
 report = CHECKS.report
@@ -33,6 +33,11 @@ report = CHECKS.report
 def request(method, path, body=None, headers=None, token=True):
     return http_request(URL, method, path, body, headers, TOKEN if token else None)
 
+
+st, _, data = request("POST", "/v1/volumes", body=open(VOLFILE, "rb").read(),
+                      headers={"Content-Type": "application/octet-stream"})
+report("volume_uploaded", st == 201, "status %d" % st)
+VOL = json.loads(data)["id"]
 
 # ---- the document, and a real validator's verdict ----
 status, hdrs, raw = request("GET", "/v1/openapi.json", token=False)
