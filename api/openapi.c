@@ -545,7 +545,6 @@ static void build(void)
     }
     json_t *info = json_object_get(doc, "info");
     json_object_set_new(info, "version", json_string(srv_version()));
-    json_object_set_new(info, "x-build", json_string(srv_build()));
     json_object_set_new(schemas, "JobParams", job_params_schema());
     json_object_set_new(schemas, "Problem", problem_schema());
     json_object_set_new(doc, "paths", ps);
