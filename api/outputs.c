@@ -115,91 +115,80 @@ static bool digest_field(const char *hex, char out[64])
     return true;
 }
 
-/* Compresses src into gz (and its digest into gz.sha256, first): the
- * gzip stream of zlib at level 6 with no name and no time in its header,
- * so two requests racing make the same bytes. */
-static enum srv_status make_gzip(const struct srv_files *f, const char *src,
-                                 const char *gz, struct srv_error *err)
+#define ZCHUNK (1 << 16)
+
+/* Deflates all of in into out as one gzip stream (zlib level 6, no name
+ * and no time in the header), hashing the bytes written into sha. */
+static enum srv_status deflate_fd(int in, int out, struct srv_sha256 *sha,
+                                  struct srv_error *err)
 {
-    char tmp[1200], side[1300];
-    int in = -1, out = -1;
-    unsigned char *ib = malloc(1 << 16), *ob = malloc(1 << 16);
+    unsigned char *ib = malloc(ZCHUNK), *ob = malloc(ZCHUNK);
     z_stream z;
     memset(&z, 0, sizeof z);
-    bool zinit = false;
-    struct srv_sha256 sha;
-    srv_sha256_init(&sha);
+    if (!ib || !ob ||
+        deflateInit2(&z, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) != Z_OK) {
+        free(ib);
+        free(ob);
+        return srv_error_set(err, SRV_ENOMEM, "out of memory for zlib");
+    }
     enum srv_status st = SRV_OK;
-    tmp[0] = '\0';
-    if (!ib || !ob) {
-        st = srv_error_set(err, SRV_ENOMEM, "out of memory");
-        goto fail;
-    }
-    if ((in = open(src, O_RDONLY | O_CLOEXEC)) < 0) {
-        st = srv_error_set(err, SRV_EIO, "open %s: %s", src, strerror(errno));
-        goto fail;
-    }
-    if ((st = srv_files_temp(f, ".gz", tmp, sizeof tmp, &out, err)) != SRV_OK)
-        goto fail;
-    if (deflateInit2(&z, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) != Z_OK) {
-        st = srv_error_set(err, SRV_ENOMEM, "deflateInit2 failed");
-        goto fail;
-    }
-    zinit = true;
     int flush = Z_NO_FLUSH;
-    do {
-        ssize_t k = read(in, ib, 1 << 16);
+    while (st == SRV_OK && flush != Z_FINISH) {
+        ssize_t k = read(in, ib, ZCHUNK);
         if (k < 0 && errno == EINTR)
             continue;
         if (k < 0) {
-            st = srv_error_set(err, SRV_EIO, "read %s: %s", src, strerror(errno));
-            goto fail;
+            st = srv_error_set(err, SRV_EIO, "read: %s", strerror(errno));
+            break;
         }
         flush = k == 0 ? Z_FINISH : Z_NO_FLUSH;
         z.next_in = ib;
         z.avail_in = (uInt)k;
         do {
             z.next_out = ob;
-            z.avail_out = 1 << 16;
+            z.avail_out = ZCHUNK;
             deflate(&z, flush);
-            size_t have = (1 << 16) - z.avail_out, off = 0;
-            srv_sha256_update(&sha, ob, have);
-            while (off < have) {
-                ssize_t w = write(out, ob + off, have - off);
-                if (w < 0 && errno == EINTR)
-                    continue;
-                if (w <= 0) {
-                    st = srv_error_set(err, SRV_EIO, "write %s: %s", tmp,
-                                       w < 0 ? strerror(errno) : "short write");
-                    goto fail;
-                }
-                off += (size_t)w;
-            }
-        } while (z.avail_out == 0);
-    } while (flush != Z_FINISH);
-    uint8_t d[32];
-    char hex[66];
-    srv_sha256_final(&sha, d);
-    srv_hex(d, sizeof d, hex);
-    snprintf(side, sizeof side, "%s.sha256", gz);
-    strcat(hex, "\n");
-    if ((st = srv_files_write(f, side, hex, 65, err)) != SRV_OK)
-        goto fail;
-    close(out);
-    out = -1;
-    if ((st = srv_files_commit(tmp, gz, err)) == SRV_OK)
-        tmp[0] = '\0';
-fail:
-    if (zinit)
-        deflateEnd(&z);
-    if (out >= 0)
-        close(out);
-    if (tmp[0])
-        unlink(tmp);
-    if (in >= 0)
-        close(in);
+            size_t have = ZCHUNK - z.avail_out;
+            srv_sha256_update(sha, ob, have);
+            st = srv_files_write_all(out, ob, have, err);
+        } while (st == SRV_OK && z.avail_out == 0);
+    }
+    deflateEnd(&z);
     free(ib);
     free(ob);
+    return st;
+}
+
+/* Compresses src into gz, and its digest into gz.sha256 first (so a gz
+ * file always has its digest beside it); two requests racing make the
+ * same bytes. */
+static enum srv_status make_gzip(const struct srv_files *f, const char *src,
+                                 const char *gz, struct srv_error *err)
+{
+    char tmp[1200], side[1300], hex[66];
+    int out = -1, in = open(src, O_RDONLY | O_CLOEXEC);
+    if (in < 0)
+        return srv_error_set(err, SRV_EIO, "open %s: %s", src, strerror(errno));
+    struct srv_sha256 sha;
+    srv_sha256_init(&sha);
+    enum srv_status st = srv_files_temp(f, ".gz", tmp, sizeof tmp, &out, err);
+    if (st == SRV_OK) {
+        st = deflate_fd(in, out, &sha, err);
+        close(out);
+    }
+    close(in);
+    if (st == SRV_OK) {
+        uint8_t d[32];
+        srv_sha256_final(&sha, d);
+        srv_hex(d, sizeof d, hex);
+        strcat(hex, "\n");
+        snprintf(side, sizeof side, "%s.sha256", gz);
+        st = srv_files_write(f, side, hex, 65, err);
+    }
+    if (st == SRV_OK)
+        st = srv_files_commit(tmp, gz, err);
+    if (st != SRV_OK && out >= 0)
+        unlink(tmp);
     return st;
 }
 
@@ -251,6 +240,38 @@ static int parse_range(const char *h, int64_t size, int64_t *lo, int64_t *hi)
     return 1;
 }
 
+/* The file that represents output k of the job: the output itself, or its
+ * gzip form (made on the first request for it), and that file's SHA-256
+ * in hex ("" when unknown).  false after a reply. */
+static bool representation(struct api_req *r, const struct output_kind *k, bool gzip,
+                           char *path, size_t cap, char hex[65], enum MHD_Result *rc)
+{
+    srv_files_job_output(r->deps->files, r->arg[0], k->name, path, cap);
+    json_t *manifest = srv_manifest_read(r->deps->files, r->arg[0]);
+    const char *mhex = json_string_value(
+        json_object_get(srv_manifest_file(manifest, k->name), "sha256"));
+    snprintf(hex, 65, "%s", mhex ? mhex : "");
+    json_decref(manifest);
+    if (!gzip)
+        return true;
+    char gz[1200];
+    struct stat gs;
+    struct srv_error err;
+    if (snprintf(gz, sizeof gz, "%.1190s.gz", path) >= (int)sizeof gz)
+        gz[0] = '\0';
+    if (stat(gz, &gs) != 0) {
+        enum srv_status st = make_gzip(r->deps->files, path, gz, &err);
+        if (st != SRV_OK) {
+            *rc = api_problem_srv(r, st, &err, "compressing the output");
+            return false;
+        }
+    }
+    if (!gzip_digest(gz, hex))
+        hex[0] = '\0';
+    snprintf(path, cap, "%s", gz);
+    return true;
+}
+
 enum MHD_Result api_outputs_get(struct api_req *r)
 {
     const struct output_kind *k = NULL;
@@ -281,28 +302,10 @@ enum MHD_Result api_outputs_get(struct api_req *r)
         return api_problem(
             r, 404, NULL, "%s was not among the outputs requested for this job", k->name);
     char path[1200], hex[65] = "";
-    srv_files_job_output(r->deps->files, r->arg[0], k->name, path, sizeof path);
-    json_t *manifest = srv_manifest_read(r->deps->files, r->arg[0]);
-    const char *mhex = json_string_value(
-        json_object_get(srv_manifest_file(manifest, k->name), "sha256"));
-    if (mhex)
-        snprintf(hex, sizeof hex, "%s", mhex);
-    json_decref(manifest);
     bool gzip = k->ascii && accepts_gzip(api_header(r, "Accept-Encoding"));
-    if (gzip) {
-        char gz[1200];
-        struct stat gs;
-        srv_files_job_output(r->deps->files, r->arg[0], k->name, gz, sizeof gz);
-        strncat(gz, ".gz", sizeof gz - strlen(gz) - 1);
-        if (stat(gz, &gs) != 0) {
-            st = make_gzip(r->deps->files, path, gz, &err);
-            if (st != SRV_OK)
-                return api_problem_srv(r, st, &err, "compressing the output");
-        }
-        if (!gzip_digest(gz, hex))
-            hex[0] = '\0';
-        snprintf(path, sizeof path, "%s", gz);
-    }
+    enum MHD_Result rc;
+    if (!representation(r, k, gzip, path, sizeof path, hex, &rc))
+        return rc;
     int fd = open(path, O_RDONLY | O_CLOEXEC);
     struct stat sb;
     if (fd < 0 || fstat(fd, &sb) != 0) {

@@ -158,6 +158,22 @@ enum srv_status srv_files_commit(const char *tmp, const char *final,
     return fsync_path(slash ? dir : ".", O_RDONLY | O_DIRECTORY, err);
 }
 
+enum srv_status srv_files_write_all(int fd, const void *data, size_t n,
+                                    struct srv_error *err)
+{
+    size_t off = 0;
+    while (off < n) {
+        ssize_t k = write(fd, (const char *)data + off, n - off);
+        if (k < 0 && errno == EINTR)
+            continue;
+        if (k <= 0)
+            return srv_error_set(err, SRV_EIO, "write: %s",
+                                 k < 0 ? strerror(errno) : "short write");
+        off += (size_t)k;
+    }
+    return SRV_OK;
+}
+
 enum srv_status srv_files_write(const struct srv_files *f, const char *final,
                                 const void *data, size_t n, struct srv_error *err)
 {
@@ -166,22 +182,10 @@ enum srv_status srv_files_write(const struct srv_files *f, const char *final,
     enum srv_status st = srv_files_temp(f, ".part", tmp, sizeof tmp, &fd, err);
     if (st != SRV_OK)
         return st;
-    size_t off = 0;
-    while (off < n) {
-        ssize_t k = write(fd, (const char *)data + off, n - off);
-        if (k < 0 && errno == EINTR)
-            continue;
-        if (k <= 0) {
-            st = srv_error_set(err, SRV_EIO, "write %s: %s", tmp,
-                               k < 0 ? strerror(errno) : "short write");
-            close(fd);
-            unlink(tmp);
-            return st;
-        }
-        off += (size_t)k;
-    }
+    st = srv_files_write_all(fd, data, n, err);
     close(fd);
-    st = srv_files_commit(tmp, final, err);
+    if (st == SRV_OK)
+        st = srv_files_commit(tmp, final, err);
     if (st != SRV_OK)
         unlink(tmp);
     return st;

@@ -53,6 +53,11 @@ enum srv_status srv_files_temp(const struct srv_files *f, const char *suffix, ch
 enum srv_status srv_files_commit(const char *tmp, const char *final,
                                  struct srv_error *err);
 
+/* Writes all n bytes to fd (retrying short writes and EINTR); SRV_EIO
+ * with the reason otherwise. */
+enum srv_status srv_files_write_all(int fd, const void *data, size_t n,
+                                    struct srv_error *err);
+
 /* Writes n bytes of data to final the durable way: a temporary file under
  * tmp/, then srv_files_commit.  Nothing is left behind on failure. */
 enum srv_status srv_files_write(const struct srv_files *f, const char *final,
