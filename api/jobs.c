@@ -13,7 +13,9 @@
  *
  * A dry run (?dry_run=true) goes through the same steps, refusals and
  * estimate, then answers 200 with the parameters as they would be applied,
- * the estimate and a predicted run time instead of storing anything.  The
+ * the estimate (with the relative error the core states for its tet
+ * count, VT_ESTIMATE_REL_ERROR) and a predicted run time instead of
+ * storing anything.  The
  * time is the median of seconds per tetrahedron (the final statistics'
  * elapsed_s over tets) of the token's last succeeded jobs on this server,
  * times the predicted tets; null, with the reason, before there is one.
@@ -268,7 +270,8 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL, "params.%s", ve.msg);
         return false;
     }
-    if (q->params.target_tets > 0 && json_object_get(json_object_get(body, "params"), "telm")) {
+    if (q->params.target_tets > 0 &&
+        json_object_get(json_object_get(body, "params"), "telm")) {
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                 "params.telm, params.target_tets: name one of them: "
                                 "target_tets sets the TELM (every stage's) itself");
@@ -361,8 +364,8 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
         /* TELM moves the count only between the hmin and hmax clamps */
         *rc = api_problem_typed(
             r, 422, "target-unreachable",
-            json_pack("{s{sf sf}}", "estimate", "expected_tets", est.expected_tets, "telm",
-                      est.telm),
+            json_pack("{s{sf sf}}", "estimate", "expected_tets", est.expected_tets,
+                      "telm", est.telm),
             "target_tets %d is out of reach on this volume: the nearest count is about "
             "%.0f tetrahedra (TELM %.3g, hmin %g mm, hmax %g mm); change target_tets, "
             "or hmin (more tets) or hmax (fewer)",
@@ -556,12 +559,13 @@ static enum MHD_Result reply_dry_run(struct api_req *r, const struct job_request
     double limit = (double)r->deps->cfg->max_job_memory_mb * 1048576.0;
     return api_reply_json(
         r, 200,
-        json_pack("{sb ss so so s{sf sf sf sf sf sf so}}", "dry_run", 1, "volume_id",
-                  q->volume_id, "params", srv_params_to_json(&q->params), "outputs", outs,
-                  "estimate", "peak_bytes", sc->est.peak_bytes, "peak_mb",
-                  sc->est.peak_bytes / 1048576.0, "limit_bytes", limit, "expected_tets",
-                  sc->est.expected_tets, "expected_vertices", sc->est.expected_nv,
-                  "initial_tets", sc->initial_tets, "time", time),
+        json_pack("{sb ss so so s{sf sf sf sf sf sf sf sf so}}", "dry_run", 1,
+                  "volume_id", q->volume_id, "params", srv_params_to_json(&q->params),
+                  "outputs", outs, "estimate", "peak_bytes", sc->est.peak_bytes,
+                  "peak_mb", sc->est.peak_bytes / 1048576.0, "limit_bytes", limit,
+                  "expected_tets", sc->est.expected_tets, "expected_tets_rel_error",
+                  VT_ESTIMATE_REL_ERROR, "expected_vertices", sc->est.expected_nv, "telm",
+                  sc->est.telm, "initial_tets", sc->initial_tets, "time", time),
         NULL, NULL);
 }
 

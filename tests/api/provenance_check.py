@@ -101,15 +101,14 @@ for _ in range(1800):
 report("job_succeeded", job["status"] == "succeeded", job["status"])
 tets = job["stats"]["tets"]
 ratio = tets / est["expected_tets"]
-# The estimate states no error bound today; when it gives one, the count
-# must lie within it.
-err = est.get("expected_tets_error") or est.get("tets_relative_error")
-if err is not None:
-    report("final_tets_within_stated_error", abs(tets - est["expected_tets"]) <= err * est["expected_tets"],
-           "%d vs %.0f (+-%s)" % (tets, est["expected_tets"], err))
-print("# dry run predicted %.0f tets, %.0f vertices, %.2f MiB; the job made %d tets, %d vertices"
-      " (ratio %.2f); the estimate states no error bound" %
-      (est["expected_tets"], est["expected_vertices"], est["peak_bytes"] / 1048576, tets,
+# The count must lie within the error the estimate states for it.
+err = est.get("expected_tets_rel_error")
+report("final_tets_within_stated_error", err is not None and
+       abs(tets - est["expected_tets"]) <= err * est["expected_tets"],
+       "%d vs %.0f (+-%s)" % (tets, est["expected_tets"], err))
+print("# dry run predicted %.0f tets (+-%s), %.0f vertices, %.2f MiB; the job made %d tets,"
+      " %d vertices (ratio %.3f)" %
+      (est["expected_tets"], err, est["expected_vertices"], est["peak_bytes"] / 1048576, tets,
        job["stats"]["vertices"], ratio))
 spt = job["stats"]["elapsed_s"] / tets
 st, _, data = request("POST", "/v1/jobs?dry_run=true", body=body, route="/v1/jobs")
