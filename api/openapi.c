@@ -255,7 +255,8 @@ static const struct query_doc query_docs[] = {
      "{\"type\":\"string\",\"enum\":[\"plain\",\"quality\",\"nonconformity\"],"
      "\"default\":\"plain\"}",
      "fill of the cut tets"},
-    {"clip", "{\"type\":\"string\",\"enum\":[\"none\",\"x\",\"y\",\"z\"]}",
+    {"clip",
+     "{\"type\":\"string\",\"enum\":[\"none\",\"x\",\"y\",\"z\"],\"default\":\"none\"}",
      "the axis normal to the clip plane; none: the whole box"},
 };
 
