@@ -39,8 +39,10 @@ struct api_route {
     /* The statuses the handler answers, space-separated, each "CODE" (a
      * problem, or no body) or "CODE:BODY", BODY being a schema of
      * api/openapi.json ("Job", "Job|DryRun": one of them) or media types
-     * ("image/png", "text/plain,application/json").  The router's own
-     * refusals (400, 401, 413, 415, 500) are added by the generator. */
+     * ("image/png", "text/plain,application/json"), then the headers it
+     * sends, each after a ';' ("200:Job;ETag", "304;ETag"; "Vary?": not
+     * always).  The router's own refusals (400, 401, 413, 415, 500) and
+     * X-Request-Id are added by the generator. */
     const char *replies;
 };
 

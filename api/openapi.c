@@ -388,58 +388,139 @@ static int cmp_int(const void *a, const void *b)
     return *(const int *)a - *(const int *)b;
 }
 
-/* The responses of a route: its own replies and the router's refusals. */
-static json_t *responses(const struct api_route *rt)
+struct header_doc {
+    const char *name, *description;
+};
+
+static const struct header_doc header_docs[] = {
+    {"X-Request-Id",
+     "the request's id (the client's X-Request-Id when usable): quote it"},
+    {"WWW-Authenticate", "Bearer realm=\"voxtet\""},
+    {"ETag", "strong validator: send it as If-None-Match to get 304 while unchanged"},
+    {"Location", "the path of the resource created (or found again)"},
+    {"Retry-After", "seconds to wait before sending the request again"},
+    {"Content-Digest", "sha-256=:BASE64: of this message's content (RFC 9530)"},
+    {"Repr-Digest", "sha-256=:BASE64: of the whole representation (RFC 9530)"},
+    {"Content-Encoding", "gzip, for an ASCII format when Accept-Encoding takes it"},
+    {"Vary", "Accept-Encoding (the ASCII formats)"},
+    {"Accept-Ranges", "bytes"},
+    {"Content-Range", "bytes FIRST-LAST/SIZE (206), bytes */SIZE (416)"},
+};
+
+/* Adds the headers of a ';'-separated list of n bytes ("ETag;Vary?": a
+ * trailing '?' when not always sent) to headers; false for a name the
+ * table does not document. */
+static bool add_headers(json_t *headers, const char *list, size_t n)
 {
-    int codes[32];
-    const char *bodies[32];
-    size_t blen[32], nc = 0;
-    for (const char *p = rt->replies; p && *p && nc < 32;) {
+    json_t *names = split_list(list, n, ';', "");
+    size_t i;
+    json_t *v;
+    bool ok = true;
+    json_array_foreach(names, i, v)
+    {
+        char name[64];
+        snprintf(name, sizeof name, "%s", json_string_value(v));
+        size_t len = strlen(name);
+        bool optional = len && name[len - 1] == '?';
+        if (optional)
+            name[len - 1] = '\0';
+        const struct header_doc *h = NULL;
+        for (size_t k = 0; k < sizeof header_docs / sizeof header_docs[0]; k++)
+            if (strcmp(header_docs[k].name, name) == 0)
+                h = &header_docs[k];
+        if (!h) {
+            ok = false;
+            continue;
+        }
+        json_object_set_new(headers, name,
+                            json_pack("{ss sb s{ss}}", "description", h->description,
+                                      "required", !optional, "schema", "type", "string"));
+    }
+    json_decref(names);
+    return ok;
+}
+
+/* One entry of a route's replies: "CODE[:BODY][;HEADER...]". */
+struct reply {
+    int code;
+    const char *body, *hdrs;
+    size_t blen, hlen;
+};
+
+static size_t parse_replies(const struct api_route *rt, struct reply *out, size_t cap)
+{
+    size_t nc = 0;
+    for (const char *p = rt->replies; p && *p && nc < cap;) {
         size_t k = strcspn(p, " ");
-        const char *colon = memchr(p, ':', k);
-        codes[nc] = atoi(p);
-        bodies[nc] = colon ? colon + 1 : NULL;
-        blen[nc] = colon ? (size_t)(p + k - colon - 1) : 0;
+        const char *semi = memchr(p, ';', k), *colon = memchr(p, ':', k);
+        const char *bend = semi ? semi : p + k;
+        out[nc] = (struct reply){.code = atoi(p)};
+        if (colon && colon < bend) {
+            out[nc].body = colon + 1;
+            out[nc].blen = (size_t)(bend - colon - 1);
+        }
+        if (semi) {
+            out[nc].hdrs = semi + 1;
+            out[nc].hlen = (size_t)(p + k - semi - 1);
+        }
         nc++;
         p += k;
         while (*p == ' ')
             p++;
     }
+    return nc;
+}
+
+/* The responses of a route: its own replies and the router's refusals,
+ * each with the headers it sends; NULL for a header nobody documented. */
+static json_t *responses(const struct api_route *rt)
+{
+    struct reply rp[32];
+    size_t nc = parse_replies(rt, rp, 27);
     bool json = rt->body == API_BODY_JSON;
     int extra[5] = {400, 500, rt->auth ? 401 : 0, json ? 413 : 0, json ? 415 : 0};
     for (int e = 0; e < 5; e++) {
         bool have = !extra[e];
         for (size_t i = 0; i < nc; i++)
-            have = have || codes[i] == extra[e];
-        if (!have && nc < 32) {
-            codes[nc] = extra[e];
-            bodies[nc] = NULL;
-            blen[nc++] = 0;
-        }
+            have = have || rp[i].code == extra[e];
+        if (!have)
+            rp[nc++] = (struct reply){.code = extra[e]};
     }
     /* sort by status, keeping each status's bodies together */
     int order[32];
     for (size_t i = 0; i < nc; i++)
-        order[i] = codes[i] * 64 + (int)i;
+        order[i] = rp[i].code * 64 + (int)i;
     qsort(order, nc, sizeof order[0], cmp_int);
     json_t *out = json_object();
+    bool ok = true;
     for (size_t oi = 0; oi < nc; oi++) {
-        size_t i = (size_t)(order[oi] % 64);
+        const struct reply *y = &rp[order[oi] % 64];
         char key[8], desc[600];
-        snprintf(key, sizeof key, "%d", codes[i]);
-        json_t *resp = json_object_get(out, key);
-        if (codes[i] >= 400) {
-            problem_description(codes[i], desc, sizeof desc);
-            json_object_set_new(out, key,
-                                json_pack("{ss s{s{s{ss}}}}", "description", desc,
-                                          "content", "application/problem+json", "schema",
-                                          "$ref", "#/components/schemas/Problem"));
-        } else if (!resp) {
-            resp = json_pack("{ss}", "description", status_text(codes[i]));
-            if (bodies[i])
-                json_object_set_new(resp, "content", reply_content(bodies[i], blen[i]));
-            json_object_set_new(out, key, resp);
+        snprintf(key, sizeof key, "%d", y->code);
+        if (json_object_get(out, key))
+            continue;
+        json_t *resp, *headers = json_object();
+        add_headers(headers, "X-Request-Id", 12);
+        if (y->code >= 400) {
+            problem_description(y->code, desc, sizeof desc);
+            resp = json_pack("{ss s{s{s{ss}}}}", "description", desc, "content",
+                             "application/problem+json", "schema", "$ref",
+                             "#/components/schemas/Problem");
+            if (y->code == 401)
+                add_headers(headers, "WWW-Authenticate", 16);
+        } else {
+            resp = json_pack("{ss}", "description", status_text(y->code));
+            if (y->body)
+                json_object_set_new(resp, "content", reply_content(y->body, y->blen));
         }
+        if (y->hdrs)
+            ok = add_headers(headers, y->hdrs, y->hlen) && ok;
+        json_object_set_new(resp, "headers", headers);
+        json_object_set_new(out, key, resp);
+    }
+    if (!ok) {
+        json_decref(out);
+        return NULL;
     }
     return out;
 }

@@ -46,6 +46,9 @@ struct api_server {
 
 #define OUTPUT_TYPES "application/octet-stream,text/plain,application/json"
 #define UI_TYPES "text/html,text/javascript,text/css,image/svg+xml"
+/* The digests only for jobs finished by a build that wrote their manifest;
+ * Content-Digest with 200 only (a 206 carries a part). */
+#define OUTPUT_HEADERS "ETag;Accept-Ranges;Repr-Digest?;Content-Encoding?;Vary?"
 
 static const struct api_route routes[] = {
     {"GET", "/healthz", api_health_live, API_BODY_NONE, false, NULL, "getHealth",
@@ -59,7 +62,7 @@ static const struct api_route routes[] = {
      "createVolume",
      "Upload a volume: NIfTI-1/2 (.nii, .nii.gz) as the raw body, or one DICOM series "
      "as a zip or tar",
-     "201:Volume 413 415 422 503 507"},
+     "201:Volume;Location 413 415 422 503 507"},
     {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true, "limit cursor",
      "listVolumes", "The token's volumes, newest first", "200:VolumeList"},
     {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true, NULL, "getVolume",
@@ -69,46 +72,48 @@ static const struct api_route routes[] = {
     {"POST", "/v1/jobs", api_jobs_create, API_BODY_JSON, true, "dry_run", "createJob",
      "Queue a meshing job (201; 200 for a replayed Idempotency-Key), or with "
      "dry_run=true validate it and answer the estimate without queuing",
-     "201:Job 200:Job|DryRun 404 422 503"},
+     "201:Job;Location;ETag 200:Job|DryRun;Location?;ETag? 404 422 503;Retry-After"},
     {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true, "status limit cursor",
      "listJobs", "The token's jobs, newest first (304 while none changed)",
-     "200:JobList 304"},
+     "200:JobList;ETag 304;ETag"},
     {"GET", "/v1/jobs/{}", api_jobs_get, API_BODY_NONE, true, NULL, "getJob",
-     "One job: status, progress, latest statistics, outputs", "200:Job 304 404"},
+     "One job: status, progress, latest statistics, outputs",
+     "200:Job;ETag 304;ETag 404"},
     {"DELETE", "/v1/jobs/{}", api_jobs_delete, API_BODY_NONE, true, NULL, "deleteJob",
      "Delete a job and its outputs (a running one is stopped)", "204 404"},
     {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true, NULL,
      "getJobProgress", "The statistics after every phase of the current attempt",
      "200:Progress 404"},
     {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true, NULL,
-     "cancelJob", "Cancel a queued or running job", "202:Job 404 409"},
+     "cancelJob", "Cancel a queued or running job", "202:Job;ETag 404 409"},
     {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true, NULL,
      "getJobOutput",
      "Download an output of a succeeded job (Range, ETag, Content-Digest; gzip for "
      "the ASCII formats)",
-     "200:" OUTPUT_TYPES " 206:" OUTPUT_TYPES " 304 404 409 416"},
+     "200:" OUTPUT_TYPES ";Content-Digest?;" OUTPUT_HEADERS " 206:" OUTPUT_TYPES
+     ";Content-Range;" OUTPUT_HEADERS " 304;ETag 404 409 416;Content-Range"},
     {"GET", "/v1/nodes", api_nodes_list, API_BODY_NONE, true, NULL, "listNodes",
      "The voxtetd processes sharing the job store (an admin token only)",
      "200:NodeList 403"},
     /* the dashboard (api/ui.h) */
     {"GET", "/", api_ui_index, API_BODY_NONE, false, NULL, "getDashboard",
-     "The web dashboard's page", "200:text/html 304"},
+     "The web dashboard's page", "200:text/html;ETag 304;ETag"},
     {"GET", "/ui/{}", api_ui_asset, API_BODY_NONE, false, NULL, "getDashboardFile",
-     "A file of the web dashboard", "200:" UI_TYPES " 304 404"},
+     "A file of the web dashboard", "200:" UI_TYPES ";ETag 304;ETag 404"},
     {"GET", "/v1/params", api_params_list, API_BODY_NONE, true, NULL, "listParams",
      "The job parameters: key, type, default, description", "200:ParamList"},
     {"GET", "/v1/version", api_version_get, API_BODY_NONE, true, NULL, "getVersion",
      "The daemon's version and build", "200:Version"},
     {"GET", "/v1/openapi.json", api_openapi_get, API_BODY_NONE, false, NULL, "getOpenAPI",
-     "This document", "200:application/json 304"},
+     "This document", "200:application/json;ETag 304;ETag"},
     {"GET", "/v1/jobs/{}/preview.png", api_preview_png, API_BODY_NONE, true,
      "axis at colour", "getJobPreview",
      "A slice of the job's mesh over the image (succeeded jobs)",
-     "200:image/png 304 404 409"},
+     "200:image/png;ETag 304;ETag 404 409"},
     {"GET", "/v1/jobs/{}/surface.bin", api_surface_bin, API_BODY_NONE, true, "clip at",
      "getJobSurface",
      "The boundary of the mesh's tets below a plane, as little-endian arrays (api/ui.h)",
-     "200:application/octet-stream 304 404 409"},
+     "200:application/octet-stream;ETag 304;ETag 404 409"},
 };
 #define NROUTES (sizeof routes / sizeof routes[0])
 

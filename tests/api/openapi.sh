@@ -4,11 +4,13 @@
 # validator (@seriousme/openapi-schema-validator, vendored in
 # tests/api/openapi/vendor/, run with node); its routes equal the router's
 # table (read from api/router.c) and every operation is routed and answers
-# a status it lists; the bodies the daemon sends (jobs queued and
-# succeeded, lists, dry run, volumes, progress, parameters, version,
-# health, problems) conform to the document's schemas; the parameter
-# defaults are the applied ones and each stated bound is where the API
-# starts refusing (tests/api/openapi_check.py has the checks).
+# a status it lists, with the headers it lists (downloads: whole, in part,
+# compressed, revalidated; and nothing sent that it does not list); the
+# bodies the daemon sends (jobs queued and succeeded, lists, dry run,
+# volumes, progress, parameters, version, health, problems) conform to the
+# document's schemas; the parameter defaults are the applied ones and each
+# stated bound is where the API starts refusing (tests/api/openapi_check.py
+# has the checks).
 . "$(dirname "$0")/common.inc"
 
 mkdir -p "$TMP/var"

@@ -5,7 +5,8 @@
 Prints PASS name / FAIL name: why.  The document is validated by the
 OpenAPI validator vendored in tests/api/openapi/vendor/ (node); its routes
 are compared with the route table read from api/router.c, and every
-operation is sent to the daemon; the bodies the daemon sends are validated
+operation is sent to the daemon (its status and the headers said to be
+always there must be documented and present); the bodies the daemon sends are validated
 against the document's own schemas (python3-jsonschema, draft 2020-12,
 which is what OpenAPI 3.1 schemas are); the parameter ranges it states are
 tried just inside and outside on POST /v1/jobs?dry_run=true.
@@ -76,6 +77,21 @@ report("openapi_routes_equal_router", router == documented and len(router) >= 15
 ids = [op.get("operationId") for _, _, op in ops]
 report("openapi_operation_ids_unique", len(ids) == len(set(ids)) and None not in ids)
 
+def operation(method, path):
+    """The document's operation for a request path, or None."""
+    for m, p, op in ops:
+        if m == method and re.fullmatch(re.sub(r"\{[^}]+\}", "[^/]+", p), path.split("?")[0]):
+            return op
+    return None
+
+
+def missing_headers(method, path, status, hdrs):
+    """The headers the document says this reply always has and it lacks."""
+    op = operation(method, path) or {}
+    want = op.get("responses", {}).get(str(status), {}).get("headers", {})
+    return [h for h, d in want.items() if d.get("required") and h.lower() not in hdrs]
+
+
 # Every operation, sent with made-up ids: the router has it (no "no route"
 # 404, no 405), and the status it answers is one the document lists.
 bad = []
@@ -92,6 +108,9 @@ for m, p, op in ops:
         bad.append("%s %s: not routed (%d)" % (m, real, st))
     elif str(st) not in op.get("responses", {}):
         bad.append("%s %s: %d not documented" % (m, p, st))
+    lack = missing_headers(m, real, st, h)
+    if lack:
+        bad.append("%s %s %d: no %s" % (m, p, st, ", ".join(lack)))
     if op.get("security") == [] and st == 401:
         bad.append("%s %s: documented without a token, answered 401" % (m, p))
 report("openapi_every_operation_routed_and_status_documented", not bad, "; ".join(bad))
@@ -107,27 +126,31 @@ def validator(name):
     return jsonschema.Draft202012Validator(root, format_checker=jsonschema.FormatChecker())
 
 
-def conforms(label, name, data):
+def conforms(label, name, data, reply=None):
+    """data valid against schema name; reply (method, path, status, headers):
+    the headers the document says it always has are there."""
     errs = sorted(validator(name).iter_errors(json.loads(data)), key=lambda e: e.path)
-    report("schema_" + label, not errs,
-           "; ".join("%s: %s" % (list(e.path), e.message[:200]) for e in errs[:3]))
+    why = ["%s: %s" % (list(e.path), e.message[:200]) for e in errs[:3]]
+    if reply:
+        why += ["no header %s" % h for h in missing_headers(*reply)]
+    report("schema_" + label, not why, "; ".join(why))
 
 
 body = {"volume_id": VOL, "params": {"telm": 6}, "outputs": ["vtu", "msh", "mesh"]}
-st, _, data = request("POST", "/v1/jobs?dry_run=true", body=body)
-conforms("dry_run", "DryRun", data)
+st, h, data = request("POST", "/v1/jobs?dry_run=true", body=body)
+conforms("dry_run", "DryRun", data, ("POST", "/v1/jobs", st, h))
 dry = json.loads(data)
-st, _, data = request("POST", "/v1/jobs", body=body)
+st, h, data = request("POST", "/v1/jobs", body=body)
 report("job_created", st == 201, "status %d" % st)
 job = json.loads(data)["id"]
-conforms("job_queued", "Job", data)
+conforms("job_queued", "Job", data, ("POST", "/v1/jobs", st, h))
 for _ in range(1200):
-    st, _, data = request("GET", "/v1/jobs/" + job)
+    st, h, data = request("GET", "/v1/jobs/" + job)
     if json.loads(data)["status"] in ("succeeded", "failed", "cancelled"):
         break
     time.sleep(0.1)
 report("job_succeeded", json.loads(data)["status"] == "succeeded", json.loads(data)["status"])
-conforms("job_succeeded", "Job", data)
+conforms("job_succeeded", "Job", data, ("GET", "/v1/jobs/" + job, st, h))
 for label, name, p in [("job_list", "JobList", "/v1/jobs"),
                        ("progress", "Progress", "/v1/jobs/%s/progress" % job),
                        ("volume", "Volume", "/v1/volumes/" + VOL),
@@ -136,16 +159,45 @@ for label, name, p in [("job_list", "JobList", "/v1/jobs"),
                        ("version", "Version", "/v1/version"),
                        ("healthz", "Health", "/healthz"),
                        ("readyz", "Health", "/readyz")]:
-    conforms(label, name, request("GET", p)[2])
+    st, h, data = request("GET", p)
+    conforms(label, name, data, ("GET", p, st, h))
 for label, m, p, b, tok in [("problem_401", "GET", "/v1/jobs", None, False),
                             ("problem_404", "GET", "/v1/jobs/" + str(uuid.uuid4()), None, True),
                             ("problem_400", "POST", "/v1/jobs", {"volume_id": VOL, "x": 1}, True),
                             ("problem_405", "PUT", "/v1/jobs", None, True),
                             ("problem_409", "POST", "/v1/jobs/%s/cancel" % job, None, True)]:
     st, h, data = request(m, p, body=b, token=tok)
-    conforms(label, "Problem", data)
+    conforms(label, "Problem", data, (m, p, st, h) if st != 405 else None)
     report(label + "_type_listed", json.loads(data)["type"] in
            validator("Problem").schema["components"]["schemas"]["Problem"]["properties"]["type"]["enum"])
+
+# the downloads: each output, whole, in part, compressed, unchanged
+bad = []
+for name in ("mesh.vtu", "mesh.msh", "mesh.mesh", "mesh.sol", "stats.json"):
+    p = "/v1/jobs/%s/outputs/%s" % (job, name)
+    for extra in ({}, {"Range": "bytes=0-9"}, {"Accept-Encoding": "gzip"}):
+        st, h, _ = request("GET", p, headers=extra)
+        lack = missing_headers("GET", p, st, h)
+        if str(st) not in operation("GET", p)["responses"] or lack:
+            bad.append("%s %s: %d lacks %s" % (name, extra, st, lack))
+        st2, h2, _ = request("GET", p, headers=dict(extra, **{"If-None-Match": h.get("etag", "")}))
+        if st2 != 304 or missing_headers("GET", p, st2, h2):
+            bad.append("%s %s: revalidated %d" % (name, extra, st2))
+        for hd, d in operation("GET", p)["responses"][str(st)].get("headers", {}).items():
+            if hd.lower() in h and hd not in ("X-Request-Id",) and not d.get("description"):
+                bad.append("%s: %s undescribed" % (name, hd))
+report("downloads_statuses_and_headers_documented", not bad, "; ".join(bad[:4]))
+undocumented = []
+for name in ("mesh.msh",):
+    p = "/v1/jobs/%s/outputs/%s" % (job, name)
+    for extra in ({}, {"Range": "bytes=0-9"}, {"Accept-Encoding": "gzip"}):
+        st, h, _ = request("GET", p, headers=extra)
+        listed = {k.lower() for k in operation("GET", p)["responses"][str(st)].get("headers", {})}
+        for hd in ("etag", "content-digest", "repr-digest", "content-encoding", "vary",
+                   "content-range", "accept-ranges"):
+            if hd in h and hd not in listed:
+                undocumented.append("%d %s: %s" % (st, extra, hd))
+report("downloads_headers_sent_are_documented", not undocumented, "; ".join(undocumented))
 
 # ---- the job parameters: defaults, and the ranges the validator enforces ----
 props = doc["components"]["schemas"]["JobParams"]["properties"]
