@@ -6,8 +6,8 @@ Prints PASS name / FAIL name: why.  The document is validated by the
 OpenAPI validator vendored in tests/api/openapi/vendor/ (node); its routes
 are compared with the route table read from api/router.c, and every
 operation is sent to the daemon (its status and the headers said to be
-always there must be documented and present); the bodies the daemon sends are validated
-against the document's own schemas (python3-jsonschema, draft 2020-12,
+always there must be documented and present); the bodies the daemon
+sends are validated against the document's own schemas (python3-jsonschema, draft 2020-12,
 which is what OpenAPI 3.1 schemas are); the parameter ranges it states are
 tried just inside and outside on POST /v1/jobs?dry_run=true.
 """
