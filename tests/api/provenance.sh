@@ -17,8 +17,8 @@ TA=$(new_token alice)
 T0=$($PY -c 'import time; print(time.time())')
 start_daemon --workers 1 || exit 1
 T1=$($PY -c 'import time; print(time.time())')
-# 40^3: the size where the estimate is within its stated error (a 20^3
-# sphere at TELM 5 gives 3,347 tets for 4,425 predicted, -24%)
+# The README's phantom (40^3): its job's count is held to the error the
+# estimate states.
 phantom "$TMP/s.nii.gz" 40
 $PY "$(dirname "$0")/provenance_check.py" "$URL" "$TA" "$TMP/s.nii.gz" "$TMP/var" "$DPID" "$T0" "$T1" ||
     NFAIL=$((NFAIL + 1))
