@@ -109,8 +109,10 @@ if [ "$HOW" = tmpfs ]; then
     dd if=/dev/zero of="$FULL/filler" bs=1k count=$((avail - 400)) 2>/dev/null
     echo "# free after the filler: $(df -k --output=avail "$FULL" | tail -n 1 | tr -d ' ') KiB"
 fi
+# TELM 2: outputs of a few MiB, well over what is left (the default mesh of
+# this small sphere fits in 400 KiB with the current defaults).
 req POST /v1/jobs -H "$AF" -H "$JS" \
-    -d "{\"volume_id\":\"$FVOL\",\"outputs\":[\"vtu\",\"msh\",\"mesh\"]}"
+    -d "{\"volume_id\":\"$FVOL\",\"params\":{\"telm\":2},\"outputs\":[\"vtu\",\"msh\",\"mesh\"]}"
 JF=$(jget id)
 wait_status "$JF" failed 60 "$TF"
 if [ "$(jget status)" = failed ] && jget error | grep -q "no space left on the server's data disk"; then
