@@ -178,7 +178,7 @@ enum srv_status srv_files_write(const struct srv_files *f, const char *final,
                                 const void *data, size_t n, struct srv_error *err)
 {
     char tmp[1200];
-    int fd;
+    int fd = -1;
     enum srv_status st = srv_files_temp(f, ".part", tmp, sizeof tmp, &fd, err);
     if (st != SRV_OK)
         return st;
