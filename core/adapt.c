@@ -843,7 +843,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     struct run u;
     run_init(&u, hooks, vt_params_stage_count(&p));
     u.predicted = t.sp ? vt_estimate_tets(t.sp, &p) : 0;
-    struct vt_mesh *m = NULL;
+    struct vt_mesh *m = NULL, *start = NULL;
     struct vt_metric_field *field = NULL;
     struct vt_background bg = {0};
     const struct vt_metric_field *use;
@@ -852,6 +852,10 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         goto fail;
     }
     for (u.stage = 0; u.stage < u.nstages; u.stage++) {
+        /* a target's correction restarts the last stage from its start */
+        if (t.sp && u.stage > 0 && u.stage == u.nstages - 1 &&
+            (rc = vt_mesh_clone(m, &start)) != VT_OK)
+            goto fail;
         if ((rc = prepare_stage(m, vol, p_in, &p, u.stage, &t, &field, &bg, &use, err)) !=
             VT_OK)
             goto fail;
@@ -860,13 +864,17 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
             goto fail;
     }
     /* A count off the target by more than VT_TARGET_SLACK: the measured
-     * ratio of count to the model's prediction corrects the solve, and one
-     * more stage adapts the mesh to the corrected metric (the last stage's
-     * kind again).  When the ratio itself moves with TELM (isotropic
-     * meshes of thin boundaries: the bands fill less of their metric
-     * volume as the sizes grow past their thickness) that stage misses
-     * too, and the second correction follows the local power law between
-     * the two counts measured. */
+     * ratio of count to the model's prediction corrects the solve, and the
+     * last stage runs again at the corrected TELM from the mesh it started
+     * from (the initial mesh of a one-stage run, rebuilt; the previous
+     * stage's mesh, kept).  Adapting the finished mesh once more instead
+     * does not land where a fresh run does (a coarser mesh re-adapted to a
+     * finer metric stays coarser, and a Hessian fitted on the finished
+     * mesh is a poorer fit than the one on the finer stage).  When the
+     * ratio itself moves with TELM (isotropic meshes of thin boundaries:
+     * the bands fill less of their metric volume as the sizes grow past
+     * their thickness) that run misses too, and the second correction
+     * follows the local power law between the two counts measured. */
     double n = t.n, prev_telm = 0, prev_nt = 0;
     for (int c = 0; c < VT_TARGET_CORRECTIONS && t.sp &&
                     fabs((double)u.st.nt - n) > VT_TARGET_SLACK * n;
@@ -893,6 +901,13 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         if ((rc = job_params(vol, p_in, &t, &p, err)) != VT_OK)
             goto fail;
         u.stage = u.nstages++;
+        vt_remesh_cleanup(&u.r);
+        drop_edges(&u);
+        vt_mesh_destroy(m);
+        m = NULL;
+        rc = start ? vt_mesh_clone(start, &m) : initial_mesh(vol, &p, &m);
+        if (rc != VT_OK)
+            goto fail;
         if ((rc = prepare_stage(m, vol, p_in, &p, last, &t, &field, &bg, &use, err)) != VT_OK)
             goto fail;
         u.telm = vt_params_stage_telm(&p, last);
@@ -908,6 +923,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     vt_metric_field_destroy(field);
     vt_background_cleanup(&bg);
     vt_spectrum_destroy(own_sp);
+    vt_mesh_destroy(start);
     *out = m;
     return VT_OK;
 fail:
@@ -916,6 +932,7 @@ fail:
     vt_metric_field_destroy(field);
     vt_background_cleanup(&bg);
     vt_spectrum_destroy(own_sp);
+    vt_mesh_destroy(start);
     vt_mesh_destroy(m);
     return fail_message(rc, err);
 }

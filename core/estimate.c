@@ -109,12 +109,16 @@ enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_par
     out->complexity = vt_spectrum_complexity(sp, &mp);
     double expected = vt_estimate_tets(sp, &p);
     /* an earlier, finer stage may be the largest mesh of the run */
-    double largest = expected;
+    double largest = expected, before_last = 0;
     for (int s = 0; s < last; s++) {
         struct vt_metric_params ms = vt_params_metric(&p, s);
         double k = p.iso ? VT_TETS_PER_UNIT_ISO : VT_TETS_PER_UNIT_ANISO;
-        largest = fmax(largest, k * vt_spectrum_complexity(sp, &ms) / UNIT_TET);
+        before_last = k * vt_spectrum_complexity(sp, &ms) / UNIT_TET;
+        largest = fmax(largest, before_last);
     }
+    /* a target_tets run keeps the mesh its last stage starts from (for a
+     * restart): connectivity and adjacency 32 B per tet, 82 B per vertex */
+    double kept = p.target_tets > 0 ? before_last * (32.0 + 82.0 / TETS_PER_VERTEX) : 0;
     double grid_tets;
     if (p.initial == VT_INITIAL_DUAL)
         grid_tets = 6.0 * (hdr.nx - 1) * (hdr.ny - 1) * (double)(hdr.nz - 1);
@@ -143,7 +147,7 @@ enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_par
         workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / TETS_PER_VERTEX);
     }
     out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 128.0 +
-                      mesh_tets / TETS_PER_VERTEX * 90.0 + lcache + workers;
+                      mesh_tets / TETS_PER_VERTEX * 90.0 + lcache + workers + kept;
     return VT_OK;
 }
 

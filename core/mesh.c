@@ -65,6 +65,30 @@ enum vt_status vt_mesh_create(struct vt_mesh **out, const double box_hi[3], vt_i
     return VT_OK;
 }
 
+enum vt_status vt_mesh_clone(const struct vt_mesh *m, struct vt_mesh **out)
+{
+    struct vt_mesh *c;
+    enum vt_status st = vt_mesh_create(&c, m->box_hi, m->nv, m->nt);
+    if (st != VT_OK)
+        return st;
+    c->nv = m->nv;
+    c->nt = m->nt;
+    c->nt_free = m->nt_free;
+    c->free_head = m->free_head;
+    c->free_tail = m->free_tail;
+    size_t nv = (size_t)m->nv, nt = (size_t)m->nt;
+    memcpy(c->xyz, m->xyz, nv * 3 * sizeof *m->xyz);
+    memcpy(c->met, m->met, nv * 6 * sizeof *m->met);
+    memcpy(c->val, m->val, nv * sizeof *m->val);
+    memcpy(c->vbnd, m->vbnd, nv * sizeof *m->vbnd);
+    memcpy(c->vflag, m->vflag, nv * sizeof *m->vflag);
+    memcpy(c->v2t, m->v2t, nv * sizeof *m->v2t);
+    memcpy(c->tv, m->tv, nt * 4 * sizeof *m->tv);
+    memcpy(c->tadj, m->tadj, nt * 4 * sizeof *m->tadj);
+    *out = c;
+    return VT_OK;
+}
+
 void vt_mesh_destroy(struct vt_mesh *m)
 {
     if (!m)

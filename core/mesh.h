@@ -71,6 +71,8 @@ extern const int VT_FACE[4][3];
 enum vt_status vt_mesh_create(struct vt_mesh **out, const double box_hi[3], vt_idx nv_cap,
                               vt_idx nt_cap);
 void vt_mesh_destroy(struct vt_mesh *m);
+/* A copy of m (free slots and dead vertices included), sized to its use. */
+enum vt_status vt_mesh_clone(const struct vt_mesh *m, struct vt_mesh **out);
 
 /* Number of live vertices / tets. */
 vt_idx vt_mesh_nv_live(const struct vt_mesh *m);

@@ -211,6 +211,45 @@ static void test_check_catches(void **state)
     vt_mesh_destroy(m);
 }
 
+/* A clone is the same mesh, free list and dead vertices included, and
+ * independent of the original. */
+static void test_clone(void **state)
+{
+    (void)state;
+    struct vt_mesh *m = grid(3), *c = NULL;
+    double p[3] = {1.2, 1.3, 1.4};
+    vt_idx v;
+    assert_int_equal(vt_mesh_add_vertex(m, p, NULL, 7.0f, &v), VT_OK);
+    m->vflag[v] |= VT_VDEAD;
+    vt_mesh_free_tet(m, 5);
+    vt_mesh_free_tet(m, 2);
+    assert_int_equal(vt_mesh_clone(m, &c), VT_OK);
+    assert_int_equal(c->nv, m->nv);
+    assert_int_equal(c->nt, m->nt);
+    assert_int_equal(c->nt_free, 2);
+    assert_int_equal(vt_mesh_nt_live(c), vt_mesh_nt_live(m));
+    assert_memory_equal(c->box_hi, m->box_hi, sizeof m->box_hi);
+    assert_memory_equal(c->xyz, m->xyz, 3 * sizeof(double) * (size_t)m->nv);
+    assert_memory_equal(c->met, m->met, 6 * sizeof(double) * (size_t)m->nv);
+    assert_memory_equal(c->val, m->val, sizeof(float) * (size_t)m->nv);
+    assert_memory_equal(c->vflag, m->vflag, (size_t)m->nv);
+    assert_memory_equal(c->vbnd, m->vbnd, (size_t)m->nv);
+    assert_memory_equal(c->v2t, m->v2t, sizeof(vt_idx) * (size_t)m->nv);
+    assert_memory_equal(c->tv, m->tv, 4 * sizeof(vt_idx) * (size_t)m->nt);
+    assert_memory_equal(c->tadj, m->tadj, 4 * sizeof(vt_idx) * (size_t)m->nt);
+    /* both reuse the same free slots, on their own */
+    vt_idx tv[4] = {0, 1, 3, 9}, a, b;
+    assert_int_equal(vt_mesh_add_tet(c, tv, &a), VT_OK);
+    assert_int_equal(c->nt_free, 1);
+    assert_int_equal(m->nt_free, 2);
+    assert_int_equal(vt_mesh_add_tet(m, tv, &b), VT_OK);
+    assert_int_equal(a, b);
+    c->xyz[0] = 99;
+    assert_true(m->xyz[0] != 99);
+    vt_mesh_destroy(c);
+    vt_mesh_destroy(m);
+}
+
 static void test_compact(void **state)
 {
     (void)state;
@@ -353,6 +392,7 @@ int main(void)
         cmocka_unit_test(test_ball_and_shell),
         cmocka_unit_test(test_check_catches),
         cmocka_unit_test(test_compact),
+        cmocka_unit_test(test_clone),
         cmocka_unit_test(test_valid_matches_definition),
         cmocka_unit_test(test_errors),
     };

@@ -2,8 +2,9 @@
  * from it: the complexity agrees with the integral over the full metric
  * field within the stated error on the phantoms (clean and noisy, every
  * metric regime: telm, clamps, stretch, isotropic), the file round trip
- * and its refusals, thread independence, the target_tets solve, and a
- * target_tets run landing within 10% of its count. */
+ * and its refusals, thread independence, the target_tets solve, a
+ * target_tets run landing within 10% of its count, and the correction of
+ * a miss being a fresh run of the last stage. */
 #include <math.h>
 #include <setjmp.h>
 #include <stdarg.h>
@@ -237,6 +238,42 @@ static void test_target_run(void **state)
     }
 }
 
+/* A run that misses its target restarts its last stage at the corrected
+ * TELM: the mesh it hands out is the one a fresh run at that TELM gives,
+ * bit for bit (one stage), not the first mesh adapted once more. */
+static void test_target_restart(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = trunk(10);
+    struct vt_params p;
+    vt_params_default(&p);
+    p.target_tets = 4000;
+    p.first_stage = 0;
+    p.metric_source = VT_METRIC_SOURCE_IMAGE;
+    p.threads = 2;
+    struct vt_mesh *m = NULL, *f = NULL;
+    struct vt_stats st, sf;
+    struct vt_error err = {0};
+    assert_int_equal(vt_adapt_run(vol, &p, NULL, &m, &st, &err), VT_OK);
+    print_message("target 4000: %lld tets at TELM %.4f after %d stages\n", (long long)st.nt,
+                  st.telm, st.nstages);
+    /* the case is chosen so that the first run misses and is corrected */
+    assert_true(st.nstages >= 2);
+    assert_true(fabs((double)st.nt / 4000 - 1) <= 0.10);
+    struct vt_params q = p;
+    q.target_tets = 0;
+    q.telm = st.telm;
+    assert_int_equal(vt_adapt_run(vol, &q, NULL, &f, &sf, &err), VT_OK);
+    assert_int_equal(sf.nstages, 1);
+    assert_int_equal(f->nv, m->nv);
+    assert_int_equal(f->nt, m->nt);
+    assert_memory_equal(f->xyz, m->xyz, 3 * sizeof(double) * (size_t)m->nv);
+    assert_memory_equal(f->tv, m->tv, 4 * sizeof(vt_idx) * (size_t)m->nt);
+    vt_mesh_destroy(f);
+    vt_mesh_destroy(m);
+    vt_volume_destroy(vol);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -246,6 +283,7 @@ int main(void)
         cmocka_unit_test(test_file_round_trip),
         cmocka_unit_test(test_solve),
         cmocka_unit_test(test_target_run),
+        cmocka_unit_test(test_target_restart),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
