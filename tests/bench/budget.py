@@ -1,12 +1,14 @@
 """Element budgets (issue 17): target_tets against its targets, as tables.
 
     budget.py BUILD OUT [--quick] [--runs N] [--only counts,cost,create,recipes]
+              [--volumes sphere,trunk,noisy]   (the recipes' volumes; all three by default)
 
 - counts: for N in {5k, 10k, 30k, 50k, 200k}, `voxtet mesh --target-tets N`
   with no other parameter on the 100^3 sphere, the trunk phantom and the
   noisy trunk (sigma 30, 3% of the brightest tissue), anisotropic and
   isotropic: the final count, its ratio to N (target: within 10%), the
-  TELM chosen, the stages run (2 when the correcting stage ran), the time.
+  TELM chosen, the stages run (one more for each rerun of the last stage
+  that corrected a miss), the time.
 - cost: a target_tets job against a telm job at the TELM the first one
   ended with (the same count): median wall times of RUNS runs and their
   ratio (target: at most 1.5).
@@ -42,6 +44,8 @@ QUICK = "--quick" in sys.argv
 RUNS = int(sys.argv[sys.argv.index("--runs") + 1]) if "--runs" in sys.argv else (1 if QUICK else 3)
 ONLY = (sys.argv[sys.argv.index("--only") + 1].split(",") if "--only" in sys.argv
         else ["counts", "cost", "create", "recipes"])
+RECIPE_VOLUMES = (sys.argv[sys.argv.index("--volumes") + 1].split(",") if "--volumes" in sys.argv
+                  else ["sphere", "trunk", "noisy"])
 VOXTET = os.path.join(BUILD, "voxtet")
 VOXTETD = os.path.join(BUILD, "voxtetd")
 WORK = os.path.join(OUT, "work", "budget")
@@ -79,7 +83,8 @@ RECIPES = [
     ("hmax E/6", ["--hmax-rel", 1 / 6]),
     ("coarse E/12", ["--coarse-rel", 1 / 12]),
     ("stretch 40", ["--stretch", "40"]),
-    ("staged 0.8 on mesh", ["--stage-ratio", 0.8, "--metric-source", "mesh"]),
+    ("first stage 0.45, on mesh", ["--first-stage", 0.45, "--metric-source", "mesh"]),
+    ("first stage 0.7, on mesh", ["--first-stage", 0.7, "--metric-source", "mesh"]),
     ("paper: staged 2,5.3 on mesh", ["--stage-ratio", 2 / 5.3, "--metric-source", "mesh"]),
 ]
 
@@ -191,8 +196,9 @@ if "counts" in ONLY:
     section("Counts: target_tets alone",
             table(["volume", "mode", "target", "tets", "ratio", "within 10%", "TELM",
                    "predicted", "stages", "wall s"], rows) +
-            "\n%d of %d runs within 10%% of their target.  `stages` 2: the count of the "
-            "first stage missed by more than 8%% and one correcting stage ran.\n"
+            "\n%d of %d runs within 10%% of their target.  `stages`: the stages run (one "
+            "here), and one more for each rerun of the last stage from the mesh it started "
+            "from, at the TELM corrected for a count that missed by more than 8%%.\n"
             % (len(rows) - missed, len(rows)))
 
 # ------------------------------------------------------------------ cost
@@ -327,13 +333,13 @@ def trunk_scores(path):
 
 if "recipes" in ONLY:
     rows = []
-    for n in RECIPE_SPHERE:
+    for n in RECIPE_SPHERE if "sphere" in RECIPE_VOLUMES else []:
         for rname, spec in RECIPES[:2] if QUICK else RECIPES:
             st, wall, path = mesh(VOLS["sphere"], n, recipe_args(VOLS["sphere"], spec))
             ins = evaluate(path, ["--sphere", SPHERE])["inside"]["volume"] / DUAL_INSIDE
             rows.append(["sphere", n, rname, st["tets"], "%.2f%%" % (100 * ins), "-", "-",
                          "%.1f" % wall])
-    for vname in ("trunk", "noisy trunk"):
+    for vname in [v for v in ("trunk", "noisy trunk") if v.split()[0] in RECIPE_VOLUMES]:
         for n in RECIPE_TRUNK:
             for rname, spec in RECIPES:
                 st, wall, path = mesh(VOLS[vname], n, recipe_args(VOLS[vname], spec))
