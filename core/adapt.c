@@ -38,10 +38,12 @@
  * the loop has stalled and stops before global_max. */
 #define VT_STALL 0.01
 #define VT_STALL_NV 0.01
-/* A target_tets count this far off (relative) gets one correcting stage. */
+/* A target_tets count this far off (relative) reruns the last stage. */
 #define VT_TARGET_SLACK 0.08
-/* At most this many correcting stages. */
-#define VT_TARGET_CORRECTIONS 2
+/* At most this many reruns of the last stage for a missed count (the
+ * isotropic trunk phantom at 10,000 tets needs three: its count falls
+ * with TELM^-5 to ^-7 where the complexity predicts ^-2.6). */
+#define VT_TARGET_CORRECTIONS 3
 
 /* Every edge (vt_mesh_edges() order) with its integrated length. */
 struct vt_edge_lengths {
@@ -873,8 +875,8 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
      * mesh is a poorer fit than the one on the finer stage).  When the
      * ratio itself moves with TELM (isotropic meshes of thin boundaries:
      * the bands fill less of their metric volume as the sizes grow past
-     * their thickness) that run misses too, and the second correction
-     * follows the local power law between the two counts measured. */
+     * their thickness) that run misses too, and each later correction
+     * follows the local power law between the last two counts measured. */
     double n = t.n, prev_telm = 0, prev_nt = 0;
     for (int c = 0; c < VT_TARGET_CORRECTIONS && t.sp &&
                     fabs((double)u.st.nt - n) > VT_TARGET_SLACK * n;

@@ -37,8 +37,8 @@ struct vt_adapt_hooks {
  * naming target_tets, the TELM solved on the volume's spectrum first
  * (vt_estimate_solve) and, when the count misses the target by more than
  * 8%, the last stage again, from the mesh it started from, at the TELM
- * corrected by the measured ratio (and a second time, from the two counts
- * measured, if that one misses too).  On success
+ * corrected by the measured ratio (and up to twice more, from the last two
+ * counts measured, if that one misses too).  On success
  * *out receives a compacted mesh whose vertices carry intensity and metric
  * sampled from the background, and *final (if not NULL) the last stats.
  * p is validated and resolved first (VT_EPARAM on a bad value). */
