@@ -169,6 +169,8 @@ enum MHD_Result api_dicom_create(struct api_req *r)
                                "the server's data disk is full; the upload was not "
                                "stored (request id %s)",
                                r->id);
+        if (sst == SRV_EQUOTA_BYTES)
+            return api_quota_refuse(r, sst, v.bytes);
         return api_problem_srv(r, sst, &err, "storing the volume");
     }
     srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "volume_created",

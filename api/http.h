@@ -149,6 +149,16 @@ bool api_etag_match(const char *if_none_match, const char *etag);
 bool api_paging(struct api_req *r, int def, int *limit, const char **cursor,
                 enum MHD_Result *rc);
 
+/* Quota refusals (api/quota.c): the problem for a store status
+ * SRV_EQUOTA_QUEUED (429 with Retry-After) or SRV_EQUOTA_BYTES (422), with
+ * the token's usage and limit; `adding` is the size of the volume being
+ * stored (0 for a job). */
+enum MHD_Result api_quota_refuse(struct api_req *r, enum srv_status st, int64_t adding);
+/* The 422 for an upload of `adding` bytes that cannot fit the token's
+ * stored-bytes quota, checked before the body is read; false when it fits
+ * (or no limit applies, or the usage cannot be read: the store decides). */
+bool api_quota_upload_refused(struct api_req *r, int64_t adding, enum MHD_Result *rc);
+
 /* The JSON document of a stored volume (api/volumes.c). */
 json_t *api_volume_doc(const struct srv_volume_rec *v);
 
@@ -176,6 +186,7 @@ enum MHD_Result api_health_metrics(struct api_req *r);
 enum MHD_Result api_nodes_list(struct api_req *r);
 enum MHD_Result api_version_get(struct api_req *r);
 enum MHD_Result api_openapi_get(struct api_req *r);
+enum MHD_Result api_quota_get(struct api_req *r);
 
 /* Upload plumbing used by the router for API_BODY_UPLOAD routes
  * (api/volumes.c): called on the first call (headers only) to check the

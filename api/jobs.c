@@ -24,6 +24,11 @@
  * applied (volume, every parameter's value, outputs; sorted keys, compact)
  * are stored with the job, inside the same transaction as
  * the insert; a replay gets the same job (200), a different body 422.
+ *
+ * "priority" ("low", "normal" by default, "high") orders a job among its
+ * own token's queued jobs; between tokens the claim is fair
+ * (server/jobstore.h).  A token at its queued-jobs quota gets 429 with
+ * Retry-After, at its stored-bytes quota 422 (api/quota.c).
  */
 #include <math.h>
 #include <stdio.h>
@@ -116,8 +121,9 @@ static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *file
     json_t *manifest =
         j->state == SRV_JOB_SUCCEEDED ? srv_manifest_read(files, j->id) : NULL;
     json_t *doc = json_pack(
-        "{ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} so* so ss}",
-        "id", j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
+        "{ss ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} so* so ss}",
+        "id", j->id, "status", srv_job_state_name(j->state), "priority",
+        srv_priority_name(j->priority), "volume_id", j->volume_id,
         "progress", j->progress, "stage", j->stage, "nstages", j->nstages, "iteration",
         j->iteration, "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
         params ? params : json_object(), "outputs", output_links(j), "requested_outputs",
@@ -186,6 +192,7 @@ struct job_request {
     char volume_id_buf[37];
     struct vt_params params;
     json_t *outputs; /* borrowed from the body */
+    int priority;    /* SRV_PRIORITY_* */
 };
 
 static bool parse_outputs(struct api_req *r, json_t *o, enum MHD_Result *rc)
@@ -238,13 +245,22 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
     json_object_foreach(body, key, v)
     {
         if (strcmp(key, "volume_id") != 0 && strcmp(key, "params") != 0 &&
-            strcmp(key, "outputs") != 0) {
+            strcmp(key, "outputs") != 0 && strcmp(key, "priority") != 0) {
             *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                     "%.100s: unknown field (expected volume_id, params, "
-                                    "outputs)",
+                                    "outputs, priority)",
                                     key);
             return false;
         }
+    }
+    json_t *pr = json_object_get(body, "priority");
+    q->priority = SRV_PRIORITY_NORMAL;
+    if (pr && (!json_is_string(pr) ||
+               (q->priority = srv_priority_parse(json_string_value(pr))) < -1)) {
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                "priority: must be \"low\", \"normal\" (the default) or "
+                                "\"high\"");
+        return false;
     }
     json_t *vid = json_object_get(body, "volume_id");
     if (json_is_string(vid))
@@ -433,6 +449,10 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
     json_t *cj = pj && outs ? json_pack("{ss sO sO}", "volume_id", q->volume_id, "params",
                                         pj, "outputs", outs)
                             : NULL;
+    /* (a normal priority is left out: the hashes of requests made before
+     * there were priorities stay the same) */
+    if (cj && q->priority != SRV_PRIORITY_NORMAL)
+        json_object_set_new(cj, "priority", json_string(srv_priority_name(q->priority)));
     char *canon = cj ? json_dumps(cj, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
     json_decref(cj);
     json_decref(pj);
@@ -453,13 +473,18 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
                             .idem_key = key,
                             .request_hash = hash,
                             .estimate_bytes = peak,
-                            .now_ms = srv_now_ms()};
+                            .now_ms = srv_now_ms(),
+                            .priority = q->priority};
     struct srv_job_rec j;
     bool existed = false;
     struct srv_error err;
     enum srv_status st = srv_jobstore_job_create(r->deps->store, &n, &j, &existed, &err);
     if (st == SRV_ENOTFOUND) {
         rc = api_problem(r, 404, NULL, "volume_id: no volume %s", q->volume_id);
+        goto done;
+    }
+    if (st == SRV_EQUOTA_QUEUED || st == SRV_EQUOTA_BYTES) {
+        rc = api_quota_refuse(r, st, 0);
         goto done;
     }
     if (st != SRV_OK) {

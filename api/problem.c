@@ -32,6 +32,7 @@ static const struct problem by_status[] = {
     {416, "range-not-satisfiable", "Range not satisfiable"},
     {417, "expectation-failed", "Expectation failed"},
     {422, "unprocessable", "Unprocessable request"},
+    {429, "too-many-requests", "Too many requests"},
     {500, "internal", "Internal server error"},
     {501, "not-implemented", "Not implemented"},
     {503, "unavailable", "Service unavailable"},
@@ -50,6 +51,8 @@ static const struct problem by_slug[] = {
     {422, "invalid-archive", "Not a usable zip or tar archive"},
     {422, "invalid-dicom-series", "Not a usable DICOM series"},
     {422, "several-series", "Several DICOM series: choose one"},
+    {422, "quota-exceeded", "The token's stored-bytes quota is reached"},
+    {429, "queue-quota-exceeded", "The token's queued-jobs quota is reached"},
 };
 
 bool api_problem_type(size_t i, const char **slug, int *status, const char **title)

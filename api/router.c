@@ -63,6 +63,10 @@ static const struct api_route routes[] = {
      "Upload a volume: NIfTI-1/2 (.nii, .nii.gz) as the raw body, or one DICOM series "
      "as a zip or tar",
      "201:Volume;Location 413 415 422 503 507"},
+    {"GET", "/v1/quota", api_quota_get, API_BODY_NONE, true, NULL, "getQuota",
+     "The token's scheduling share, its quotas (running jobs, queued jobs, stored "
+     "bytes) and what it uses of them",
+     "200:Quota"},
     {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true, "limit cursor",
      "listVolumes", "The token's volumes, newest first", "200:VolumeList"},
     {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true, NULL, "getVolume",
@@ -72,7 +76,8 @@ static const struct api_route routes[] = {
     {"POST", "/v1/jobs", api_jobs_create, API_BODY_JSON, true, "dry_run", "createJob",
      "Queue a meshing job (201; 200 for a replayed Idempotency-Key), or with "
      "dry_run=true validate it and answer the estimate without queuing",
-     "201:Job;Location;ETag 200:Job|DryRun;Location?;ETag? 404 422 503;Retry-After"},
+     "201:Job;Location;ETag 200:Job|DryRun;Location?;ETag? 404 422 429;Retry-After "
+     "503;Retry-After"},
     {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true, "status limit cursor",
      "listJobs", "The token's jobs, newest first (304 while none changed)",
      "200:JobList;ETag 304;ETag"},

@@ -49,6 +49,11 @@ bool api_volumes_upload_begin(struct api_req *r, enum MHD_Result *rc)
                           (long long)c->max_upload_mb);
         return false;
     }
+    /* A NIfTI upload is stored as sent: one that cannot fit the token's
+     * stored-bytes quota is refused before its body is read (the insert
+     * checks again, in its transaction, whatever the length said). */
+    if (cl && !r->up_archive && api_quota_upload_refused(r, strtoll(cl, NULL, 10), rc))
+        return false;
     struct srv_error err;
     if (srv_files_temp(r->deps->files, ".nii", r->up_path, sizeof r->up_path, &r->up_fd,
                        &err) != SRV_OK) {
@@ -369,6 +374,8 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     r->up_path[0] = '\0'; /* renamed: nothing left to clean up */
     if ((st = srv_jobstore_volume_insert(r->deps->store, &v, &err)) != SRV_OK) {
         srv_files_remove_volume(r->deps->files, v.id);
+        if (st == SRV_EQUOTA_BYTES)
+            return api_quota_refuse(r, st, v.bytes);
         return api_problem_srv(r, st, &err, "recording the volume");
     }
     srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "volume_created",

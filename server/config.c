@@ -85,6 +85,12 @@ static const struct opt opts[] = {
       "DICOM associations at once"),
     O("--dicom-assoc-seconds", "VOXTET_DICOM_ASSOC_SECONDS", OPT_INT, dicom_assoc_s, 1,
       3600, "DICOM network timeout of an association"),
+    O("--quota-running", "VOXTET_QUOTA_RUNNING", OPT_I64, quota_running, 0, 1000000,
+      "running jobs per token, unless its own limit says (0: no limit)"),
+    O("--quota-queued", "VOXTET_QUOTA_QUEUED", OPT_I64, quota_queued, 0, 100000000,
+      "queued jobs per token, unless its own limit says (0: no limit)"),
+    O("--quota-bytes", "VOXTET_QUOTA_BYTES", OPT_I64, quota_bytes, 0, INT64_C(1) << 60,
+      "stored bytes (volumes + outputs) per token, unless its own limit says (0: none)"),
 };
 #undef O
 
@@ -200,7 +206,9 @@ void srv_config_usage(FILE *f)
                "       voxtetd token create --name NAME [--admin] [--data-dir DIR] "
                "[--store S]\n"
                "       voxtetd token list | revoke ID|NAME | rotate NAME "
-               "[--grace-seconds S]\n\noptions "
+               "[--grace-seconds S]\n"
+               "       voxtetd token set ID|NAME [--share N] [--max-running N] "
+               "[--max-queued N] [--max-bytes B]\n\noptions "
                "(each also as an environment variable):\n");
     for (size_t i = 0; i < sizeof opts / sizeof opts[0]; i++)
         fprintf(f, "  %-20s %-26s %s\n", opts[i].flag, opts[i].env, opts[i].doc);

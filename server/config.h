@@ -34,6 +34,10 @@
  *   --dicom-idle-seconds S VOXTET_DICOM_IDLE_SECONDS 10 (series complete after S s)
  *   --dicom-max-assoc N   VOXTET_DICOM_MAX_ASSOC   4 (associations at once)
  *   --dicom-assoc-seconds S VOXTET_DICOM_ASSOC_SECONDS 60 (idle network timeout)
+ *   --quota-running N     VOXTET_QUOTA_RUNNING     0 (a token's running jobs; 0: no limit)
+ *   --quota-queued N      VOXTET_QUOTA_QUEUED      0 (a token's queued jobs)
+ *   --quota-bytes B       VOXTET_QUOTA_BYTES       0 (a token's volumes + outputs, bytes)
+ * The quotas are defaults: a token's own (voxtetd token set) replace them.
  *
  * The listen address is numeric IPv4 (loopback by default); a wider bind
  * is an explicit operator choice.
@@ -80,6 +84,7 @@ struct srv_config {
     int dicom_idle_s;
     int dicom_max_assoc;
     int dicom_assoc_s;
+    int64_t quota_running, quota_queued, quota_bytes; /* 0: unlimited */
 };
 
 /* Fills the embedded defaults. */

@@ -21,7 +21,9 @@
     X(SRV_EIDEMPOTENCY, "idempotency key reused with another request")                   \
     X(SRV_ESTALE, "lease lost: a newer attempt owns the job")                            \
     X(SRV_ELOCKED, "data directory is locked by another process")                        \
-    X(SRV_EUSAGE, "usage error")
+    X(SRV_EUSAGE, "usage error")                                                         \
+    X(SRV_EQUOTA_QUEUED, "the token's queued jobs are at its limit")                     \
+    X(SRV_EQUOTA_BYTES, "the token's stored bytes are at its limit")
 
 enum srv_status {
 #define SRV_STATUS_ENUM(code, msg) code,

@@ -48,6 +48,7 @@ struct srv_jobstore {
      * process's own record, under mu. */
     struct srv_node_rec self;
     bool have_self;
+    struct srv_limits def; /* the daemon's default limits (0: unlimited) */
 };
 
 static const char *const state_names[] = {"queued", "running", "succeeded", "failed",
@@ -64,6 +65,23 @@ int srv_job_state_parse(const char *name)
         if (strcmp(name, state_names[i]) == 0)
             return i;
     return -1;
+}
+
+static const char *const priority_names[] = {"low", "normal", "high"};
+
+const char *srv_priority_name(int priority)
+{
+    return priority >= SRV_PRIORITY_LOW && priority <= SRV_PRIORITY_HIGH
+               ? priority_names[priority - SRV_PRIORITY_LOW]
+               : "normal";
+}
+
+int srv_priority_parse(const char *name)
+{
+    for (int i = 0; name && i < 3; i++)
+        if (strcmp(name, priority_names[i]) == 0)
+            return SRV_PRIORITY_LOW + i;
+    return -2;
 }
 
 int64_t srv_now_ms(void)
@@ -751,6 +769,172 @@ enum srv_status srv_jobstore_token_rotate(struct srv_jobstore *s, const char *na
     return rc;
 }
 
+/* ---- scheduling and quotas ---- */
+
+void srv_jobstore_set_default_limits(struct srv_jobstore *s, const struct srv_limits *l)
+{
+    s->def = *l;
+}
+
+/* A stored limit column: NULL is SRV_LIMIT_DEFAULT. */
+static int64_t col_limit(const struct tx *t, struct srv_dbq *q, int i)
+{
+    return t->s->be->is_null(q, i) ? SRV_LIMIT_DEFAULT : CI(q, i);
+}
+
+static struct srv_arg arg_limit(int64_t v)
+{
+    return v == SRV_LIMIT_DEFAULT ? srv_arg_text(NULL) : srv_arg_int(v);
+}
+
+static int64_t in_force(int64_t own, int64_t def)
+{
+    return own == SRV_LIMIT_DEFAULT ? def : own;
+}
+
+static enum srv_status limits_of(struct tx *t, int64_t tenant, struct srv_token_limits *l,
+                                 struct srv_error *err)
+{
+    struct srv_dbq *q;
+    enum srv_status rc = q_one(t, SRV_SQL_TOKEN_LIMITS_GET, ARGS(I(tenant)), &q, err,
+                               SRV_ENOTFOUND, "unknown token %lld", (long long)tenant);
+    if (rc != SRV_OK)
+        return rc;
+    l->share = CI(q, 0);
+    l->own.max_running = col_limit(t, q, 1);
+    l->own.max_queued = col_limit(t, q, 2);
+    l->own.max_bytes = col_limit(t, q, 3);
+    t->s->be->done(q);
+    return SRV_OK;
+}
+
+struct usage_ctx {
+    int64_t tenant;
+    struct srv_usage u;
+};
+
+static enum srv_status usage_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct usage_ctx *c = p;
+    struct srv_usage *u = &c->u;
+    int64_t tenant = c->tenant;
+    const struct srv_limits *d = &t->s->def;
+    struct srv_dbq *q;
+    enum srv_status rc = limits_of(t, tenant, &u->attrs, err);
+    if (rc != SRV_OK || (rc = q_one(t, SRV_SQL_USAGE, ARGS(I(tenant)), &q, err, SRV_EDB,
+                                    "usage: no row")) != SRV_OK)
+        return rc;
+    u->running = CI(q, 0);
+    u->queued = CI(q, 1);
+    u->bytes = CI(q, 2);
+    t->s->be->done(q);
+    u->limit.max_running = in_force(u->attrs.own.max_running, d->max_running);
+    u->limit.max_queued = in_force(u->attrs.own.max_queued, d->max_queued);
+    u->limit.max_bytes = in_force(u->attrs.own.max_bytes, d->max_bytes);
+    return SRV_OK;
+}
+
+enum srv_status srv_jobstore_usage(struct srv_jobstore *s, int64_t tenant,
+                                   struct srv_usage *out, struct srv_error *err)
+{
+    struct usage_ctx c = {.tenant = tenant};
+    enum srv_status rc = in_tx(s, TX_READ, usage_body, &c, err);
+    if (rc == SRV_OK)
+        *out = c.u;
+    return rc;
+}
+
+/* The tenant's max_queued (when job) and max_bytes checks for one more job
+ * or `add` more bytes, inside the creating transaction: with a limit in
+ * force the token's row is locked first, so concurrent creations of the
+ * token are counted one after the other. */
+static enum srv_status quota_check(struct tx *t, int64_t tenant, bool job, int64_t add,
+                                   struct srv_error *err)
+{
+    struct srv_usage u;
+    enum srv_status rc = limits_of(t, tenant, &u.attrs, err);
+    if (rc != SRV_OK)
+        return rc;
+    int64_t mq = job ? in_force(u.attrs.own.max_queued, t->s->def.max_queued) : 0;
+    int64_t mb = in_force(u.attrs.own.max_bytes, t->s->def.max_bytes);
+    if (mq <= 0 && mb <= 0)
+        return SRV_OK;
+    int64_t id = 0;
+    struct srv_dbq *q;
+    if ((rc = q_int(t, SRV_SQL_TOKEN_LOCK, ARGS(I(tenant)), &id, SRV_ENOTFOUND,
+                    "unknown token", err)) != SRV_OK ||
+        (rc = q_one(t, SRV_SQL_USAGE, ARGS(I(tenant)), &q, err, SRV_EDB,
+                    "usage: no row")) != SRV_OK)
+        return rc;
+    int64_t queued = CI(q, 1), bytes = CI(q, 2);
+    t->s->be->done(q);
+    if (mq > 0 && queued >= mq)
+        return srv_error_set(err, SRV_EQUOTA_QUEUED,
+                             "token %lld has %lld queued jobs (limit %lld)",
+                             (long long)tenant, (long long)queued, (long long)mq);
+    /* A volume must fit; a job is refused once the limit is reached (its
+     * outputs' size is not known before it runs). */
+    if (mb > 0 && (job ? bytes >= mb : bytes + add > mb))
+        return srv_error_set(err, SRV_EQUOTA_BYTES,
+                             "token %lld stores %lld bytes, %lld more asked (limit %lld)",
+                             (long long)tenant, (long long)bytes, (long long)add,
+                             (long long)mb);
+    return SRV_OK;
+}
+
+struct limits_ctx {
+    const char *which;
+    const struct srv_token_limits *set;
+    struct srv_token_limits out;
+};
+
+static int64_t keep_or(int64_t set, int64_t have)
+{
+    return set == SRV_LIMIT_KEEP ? have : set;
+}
+
+static enum srv_status token_set_limits_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct limits_ctx *c = p;
+    struct tok_ctx k = {.name = c->which};
+    enum srv_status rc = SRV_ENOTFOUND;
+    if (all_digits(c->which))
+        rc = live_token(t, &k, true, err);
+    if (rc == SRV_ENOTFOUND)
+        rc = live_token(t, &k, false, err);
+    if (rc != SRV_OK || (rc = limits_of(t, k.id, &c->out, err)) != SRV_OK)
+        return rc;
+    struct srv_token_limits *o = &c->out;
+    o->share = keep_or(c->set->share, o->share);
+    o->own.max_running = keep_or(c->set->own.max_running, o->own.max_running);
+    o->own.max_queued = keep_or(c->set->own.max_queued, o->own.max_queued);
+    o->own.max_bytes = keep_or(c->set->own.max_bytes, o->own.max_bytes);
+    return q_exec(t, SRV_SQL_TOKEN_LIMITS_SET,
+                  ARGS(I(k.id), I(o->share), arg_limit(o->own.max_running),
+                       arg_limit(o->own.max_queued), arg_limit(o->own.max_bytes)),
+                  NULL, err);
+}
+
+enum srv_status srv_jobstore_token_set_limits(struct srv_jobstore *s, const char *which,
+                                              const struct srv_token_limits *set,
+                                              struct srv_token_limits *out,
+                                              struct srv_error *err)
+{
+    const int64_t *v[] = {&set->own.max_running, &set->own.max_queued,
+                          &set->own.max_bytes};
+    if (set->share != SRV_LIMIT_KEEP && (set->share < 1 || set->share > 1000000))
+        return srv_error_set(err, SRV_EINVAL, "share: from 1 to 1000000");
+    for (int i = 0; i < 3; i++)
+        if (*v[i] < SRV_LIMIT_KEEP)
+            return srv_error_set(err, SRV_EINVAL, "limit %lld out of range",
+                                 (long long)*v[i]);
+    struct limits_ctx c = {.which = which, .set = set};
+    enum srv_status rc = in_tx(s, TX_WRITE, token_set_limits_body, &c, err);
+    if (rc == SRV_OK && out)
+        *out = c.out;
+    return rc;
+}
+
 /* ---- volumes ---- */
 
 static void read_volume(const struct tx *t, struct srv_dbq *q, struct srv_volume_rec *v)
@@ -774,6 +958,9 @@ static void read_volume(const struct tx *t, struct srv_dbq *q, struct srv_volume
 static enum srv_status volume_insert_body(struct tx *t, void *p, struct srv_error *err)
 {
     const struct srv_volume_rec *v = p;
+    enum srv_status rc = quota_check(t, v->tenant, false, v->bytes, err);
+    if (rc != SRV_OK)
+        return rc;
     return q_exec(t, SRV_SQL_VOL_INSERT,
                   ARGS(T(v->id), I(v->tenant), I(v->dims[0]), I(v->dims[1]),
                        I(v->dims[2]), D(v->spacing_mm[0]), D(v->spacing_mm[1]),
@@ -931,6 +1118,8 @@ static enum srv_status read_job(const struct tx *t, struct srv_dbq *q,
     j->iteration = (int)CI(q, 18);
     col_copy(t, q, 19, j->phase, sizeof j->phase);
     j->stats = col_strdup(t, q, 20);
+    j->priority = (int)CI(q, 21);
+    j->output_bytes = CI(q, 22);
     if (!j->params || !j->outputs) {
         srv_job_rec_cleanup(j);
         return SRV_ENOMEM;
@@ -1019,10 +1208,12 @@ static enum srv_status job_create_body(struct tx *t, void *p, struct srv_error *
     if (!found)
         return srv_error_set(err, SRV_ENOTFOUND, "no volume %s", n->volume_id);
     t->s->be->done(q);
+    if ((rc = quota_check(t, n->tenant, true, 0, err)) != SRV_OK)
+        return rc;
     rc = q_exec(t, SRV_SQL_JOB_INSERT,
                 ARGS(T(n->id), I(n->tenant), T(n->volume_id), T(n->params), T(n->outputs),
                      T(n->idem_key), T(n->request_hash), D(n->estimate_bytes),
-                     I(n->now_ms)),
+                     I(n->now_ms), I(n->priority)),
                 NULL, err);
     if (rc == SRV_OK && (rc = notify(t, err)) == SRV_OK)
         rc = load_job(t, n->tenant, n->id, &c->one, err);
@@ -1244,10 +1435,13 @@ static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
     struct srv_dbq *q;
     srv_job_rec_cleanup(&c->one);
     c->found = false;
-    /* One statement picks the oldest queued job no other transaction holds
-     * and makes it ours: no two nodes ever claim the same row. */
-    enum srv_status rc = q_first(t, SRV_SQL_CLAIM, ARGS(I(c->now + c->lease), I(c->now)),
-                                 &q, &c->found, err);
+    /* One statement picks the next job in the fair order that no other
+     * transaction holds and makes it ours: no two nodes ever claim the
+     * same row. */
+    enum srv_status rc =
+        q_first(t, SRV_SQL_CLAIM,
+                ARGS(I(c->now + c->lease), I(c->now), I(t->s->def.max_running)), &q,
+                &c->found, err);
     if (rc != SRV_OK || !c->found)
         return rc;
     rc = read_job(t, q, &c->one) == SRV_OK
@@ -1374,6 +1568,15 @@ enum srv_status srv_jobstore_finish(struct srv_jobstore *s, const char *id, int 
                           ARGS(T(srv_job_state_name(state)), T(error), I(now_ms),
                                D(state == SRV_JOB_SUCCEEDED ? 1.0 : 0.0), T(id),
                                I(attempt)),
+                          false};
+    return in_tx(s, TX_ONE, guarded_body, &c, err);
+}
+
+enum srv_status srv_jobstore_job_output_bytes(struct srv_jobstore *s, const char *id,
+                                              int attempt, int64_t bytes,
+                                              struct srv_error *err)
+{
+    struct guard_ctx c = {SRV_SQL_JOB_OUTPUT_BYTES, ARGS(I(bytes), T(id), I(attempt)),
                           false};
     return in_tx(s, TX_ONE, guarded_body, &c, err);
 }

@@ -152,6 +152,70 @@ enum srv_status srv_jobstore_token_rotate(struct srv_jobstore *s, const char *na
                                           int64_t grace_ms, int64_t *id,
                                           struct srv_error *err);
 
+/* ---- scheduling and quotas (migrations/006_scheduling.sql) ----
+ *
+ * The claim is fair across tokens: of the tokens with queued jobs and
+ * fewer running jobs than their max_running, the one with the fewest
+ * running jobs per unit of share, ties to the one whose latest job started
+ * longest ago (never: first), then the lowest id; inside it, the highest
+ * priority, then the oldest job.  max_queued and max_bytes are checked by
+ * job creation and volume insertion in their own transaction (the
+ * tenant's row locked where the backend needs it: every creation of a
+ * token with such a limit is checked against the ones before it).  The
+ * running limit is read by the claim statement: exact with SQLite (one
+ * writer); on PostgreSQL claimers running at the same instant on other
+ * connections read the same count, so a token may briefly exceed it by at
+ * most the number of such claimers.  Stored bytes are the token's volumes
+ * plus the outputs of its jobs (recorded when each succeeds). */
+
+/* A limit's value: a count or bytes; 0 unlimited; in a token's own
+ * attributes SRV_LIMIT_DEFAULT follows the daemon's default, and in an
+ * update SRV_LIMIT_KEEP leaves it as it is. */
+#define SRV_LIMIT_DEFAULT (-1)
+#define SRV_LIMIT_KEEP (-2)
+
+struct srv_limits {
+    int64_t max_running, max_queued, max_bytes;
+};
+
+/* A token's scheduling attributes: share (>= 1; SRV_LIMIT_KEEP in an
+ * update) and its own limits (SRV_LIMIT_DEFAULT: the daemon's). */
+struct srv_token_limits {
+    int64_t share;
+    struct srv_limits own;
+};
+
+/* What a token uses against what it may use (the limits in force, the
+ * daemon's defaults applied). */
+struct srv_usage {
+    struct srv_token_limits attrs; /* as stored */
+    struct srv_limits limit;       /* in force; 0 unlimited */
+    int64_t running, queued, bytes;
+};
+
+/* The daemon-wide defaults of the limits (0 unlimited, the initial
+ * value); set once, before the store is shared between threads. */
+void srv_jobstore_set_default_limits(struct srv_jobstore *s, const struct srv_limits *l);
+
+/* Sets the live token `which` (decimal id or name) attributes, each field
+ * SRV_LIMIT_KEEP to leave it; *out (may be NULL) receives them as stored.
+ * SRV_ENOTFOUND when no live token matches, SRV_EINVAL for a value out of
+ * range (share < 1, a limit < -1). */
+enum srv_status srv_jobstore_token_set_limits(struct srv_jobstore *s, const char *which,
+                                              const struct srv_token_limits *set,
+                                              struct srv_token_limits *out,
+                                              struct srv_error *err);
+
+/* The tenant's attributes, limits in force and usage. */
+enum srv_status srv_jobstore_usage(struct srv_jobstore *s, int64_t tenant,
+                                   struct srv_usage *out, struct srv_error *err);
+
+/* Records the size of the outputs of (id, attempt) while it runs (before
+ * it is finished as succeeded).  Guarded: SRV_ESTALE. */
+enum srv_status srv_jobstore_job_output_bytes(struct srv_jobstore *s, const char *id,
+                                              int attempt, int64_t bytes,
+                                              struct srv_error *err);
+
 /* ---- volumes ---- */
 
 struct srv_volume_rec {
@@ -167,6 +231,8 @@ struct srv_volume_rec {
     int64_t created_ms;
 };
 
+/* SRV_EQUOTA_BYTES when the tenant's stored bytes and this volume's would
+ * exceed its max_bytes. */
 enum srv_status srv_jobstore_volume_insert(struct srv_jobstore *s,
                                            const struct srv_volume_rec *v,
                                            struct srv_error *err);
@@ -202,7 +268,17 @@ struct srv_job_rec {
     int stage, nstages, iteration;
     char phase[16];
     char *stats; /* latest statistics JSON or NULL (owned) */
+    int priority; /* SRV_PRIORITY_* */
+    int64_t output_bytes;
 };
+
+/* A job's priority inside its token's queue; 0 is the default. */
+#define SRV_PRIORITY_LOW (-1)
+#define SRV_PRIORITY_NORMAL 0
+#define SRV_PRIORITY_HIGH 1
+/* "low", "normal", "high"; srv_priority_parse returns -2 for another name. */
+const char *srv_priority_name(int priority);
+int srv_priority_parse(const char *name);
 
 /* Frees the owned strings; the struct itself is the caller's. NULL ok. */
 void srv_job_rec_cleanup(struct srv_job_rec *j);
@@ -217,12 +293,15 @@ struct srv_job_new {
     const char *request_hash; /* hash of the canonical request (with idem_key) */
     double estimate_bytes;
     int64_t now_ms;
+    int priority; /* SRV_PRIORITY_*; 0: normal */
 };
 
 /* Creates a queued job in one transaction.  The volume must belong to the
  * tenant (SRV_ENOTFOUND).  With an idempotency key already used by the
  * tenant: same request_hash -> *out is that job and *existed = true; other
- * hash -> SRV_EIDEMPOTENCY. */
+ * hash -> SRV_EIDEMPOTENCY.  Quotas (a replay is never refused):
+ * SRV_EQUOTA_QUEUED when the tenant's queued jobs are at its max_queued,
+ * SRV_EQUOTA_BYTES when its stored bytes are at its max_bytes. */
 enum srv_status srv_jobstore_job_create(struct srv_jobstore *s,
                                         const struct srv_job_new *n,
                                         struct srv_job_rec *out, bool *existed,
@@ -266,7 +345,8 @@ enum srv_status srv_jobstore_counts(struct srv_jobstore *s,
 
 /* ---- worker side ---- */
 
-/* Claims the oldest queued job that no concurrent claimer holds, in one
+/* Claims the next queued job in the fair order above (tokens at their
+ * running limit passed over) that no concurrent claimer holds, in one
  * statement and one transaction: state running,
  * attempts + 1, lease until now + lease_ms, started set on first claim,
  * progress rows of earlier attempts dropped.  *found = false when the

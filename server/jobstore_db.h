@@ -54,7 +54,7 @@
     X(JOB_DELETE)         /* id, tenant */                                               \
     X(PROGRESS_LIST)      /* id -> stats */                                              \
     X(COUNTS)             /* -> state, count */                                          \
-    X(CLAIM)              /* lease_until, now -> JOB_COLS (one statement, FIFO) */       \
+    X(CLAIM)              /* lease_until, now, max_running -> JOB_COLS (one, fair) */    \
     X(PROGRESS_DROP_OLD)  /* id (NULL: CLAIM drops them itself) */                       \
     X(HEARTBEAT)          /* lease_until, id, attempt -> cancel_requested */             \
     X(PROGRESS_UPDATE)    /* progress, stage, nstages, iteration, phase, stats, id, a */ \
@@ -67,7 +67,12 @@
     X(NOTIFY)             /* wakes idle workers of every node (NULL: none) */            \
     X(NODE_UPSERT)        /* id, host, pid, listen, started, now, running */             \
     X(NODE_SEEN)          /* id, now, running */                                         \
-    X(NODE_LIST)          /* -> id, host, pid, listen, started, last_seen, running */
+    X(NODE_LIST)          /* -> id, host, pid, listen, started, last_seen, running */    \
+    X(TOKEN_LIMITS_GET)   /* id -> share, max_running, max_queued, max_bytes (NULL) */   \
+    X(TOKEN_LIMITS_SET)   /* id, share, max_running, max_queued, max_bytes */            \
+    X(TOKEN_LOCK)         /* id -> id; the row locked until the end (quota checks) */    \
+    X(USAGE)              /* tenant -> running, queued, bytes (volumes + outputs) */     \
+    X(JOB_OUTPUT_BYTES)   /* bytes, id, attempt (guarded) */
 
 enum srv_sql {
 #define X(name) SRV_SQL_##name,

@@ -51,8 +51,28 @@ struct srv_db {
 #define JOB_COLS                                                                         \
     "id, seq, tenant, volume_id, state, params, outputs, estimate_bytes, created_ms, "   \
     "started_ms, finished_ms, lease_until_ms, attempts, cancel_requested, error, "       \
-    "progress, stage, nstages, iteration, phase, stats"
+    "progress, stage, nstages, iteration, phase, stats, priority, output_bytes"
 #define RUNNING_EXPIRED "state = 'running' AND ($2 <> 0 OR lease_until_ms < $1)"
+/* The claim's choice (jobstore.h): the tokens with a queued job and room
+ * under their running limit ($3: the daemon's default), sorted fewest
+ * running per share first, then the least recently served, then the id;
+ * each in turn (the lateral join runs a nested loop over them in that
+ * order, and LIMIT stops it at the first row) offers its first job by
+ * priority and age that no other claimer holds.  So a token whose queued
+ * jobs are all being claimed right now yields to the next one instead of
+ * making the claimer wait, and only the taken job is locked.  Each
+ * subquery is one probe of a partial index (jobs_queue, jobs_running,
+ * jobs_started); the tokens are the only scan. */
+#define CLAIM_PICK                                                                       \
+    "SELECT j.seq FROM (SELECT a.id FROM (SELECT k.id, k.share, "                        \
+    "coalesce(k.max_running, $3) AS lim, (SELECT count(*) FROM jobs r WHERE r.tenant = " \
+    "k.id AND r.state = 'running') AS running, coalesce((SELECT s.started_ms FROM jobs " \
+    "s WHERE s.tenant = k.id AND s.started_ms IS NOT NULL ORDER BY s.started_ms DESC "   \
+    "LIMIT 1), 0) AS served FROM tokens k WHERE EXISTS (SELECT 1 FROM jobs q WHERE "     \
+    "q.tenant = k.id AND q.state = 'queued')) a WHERE a.lim = 0 OR a.running < a.lim "   \
+    "ORDER BY a.running::float8 / a.share, a.served, a.id) t CROSS JOIN LATERAL "        \
+    "(SELECT q.seq FROM jobs q WHERE q.tenant = t.id AND q.state = 'queued' ORDER BY "   \
+    "q.priority DESC, q.seq LIMIT 1 FOR UPDATE SKIP LOCKED) j LIMIT 1"
 
 static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_PING] = "SELECT 1",
@@ -106,8 +126,8 @@ static const char *const sql[SRV_SQL_N] = {
                          "idem_key = $2",
     [SRV_SQL_JOB_INSERT] =
         "INSERT INTO jobs(id, tenant, volume_id, state, params, outputs, idem_key, "
-        "request_hash, estimate_bytes, created_ms) "
-        "VALUES ($1, $2, $3, 'queued', $4, $5, $6, $7, $8, $9)",
+        "request_hash, estimate_bytes, created_ms, priority) "
+        "VALUES ($1, $2, $3, 'queued', $4, $5, $6, $7, $8, $9, $10)",
     [SRV_SQL_JOB_LIST] = "SELECT " JOB_COLS " FROM jobs WHERE tenant = $1 AND "
                          "($2::text IS NULL OR state = $2) AND ($3 <= 0 OR seq < $3) "
                          "ORDER BY seq DESC LIMIT $4",
@@ -122,13 +142,13 @@ static const char *const sql[SRV_SQL_N] = {
         "SELECT p.stats FROM progress p JOIN jobs j ON j.id = p.job_id "
         "WHERE p.job_id = $1 AND p.attempt = j.attempts ORDER BY p.n",
     [SRV_SQL_COUNTS] = "SELECT state, count(*) FROM jobs GROUP BY state",
-    /* One statement: take the oldest queued row nobody holds, make it ours,
-     * drop the progress rows of earlier attempts, return it. */
+    /* One statement: take the next queued row in the fair order that
+     * nobody holds, make it ours, drop the progress rows of earlier
+     * attempts, return it. */
     [SRV_SQL_CLAIM] =
         "WITH c AS (UPDATE jobs SET state = 'running', attempts = attempts + 1, "
         "lease_until_ms = $1, started_ms = COALESCE(started_ms, $2), error = NULL "
-        "WHERE seq = (SELECT seq FROM jobs WHERE state = 'queued' ORDER BY seq "
-        "LIMIT 1 FOR UPDATE SKIP LOCKED) RETURNING *), "
+        "WHERE seq = (" CLAIM_PICK ") RETURNING *), "
         "d AS (DELETE FROM progress p USING c WHERE p.job_id = c.id AND "
         "p.attempt < c.attempts) SELECT " JOB_COLS " FROM c",
     [SRV_SQL_PROGRESS_DROP_OLD] = NULL,
@@ -167,6 +187,24 @@ static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_NODE_LIST] =
         "SELECT id, host, pid, listen, started_ms, last_seen_ms, running "
         "FROM nodes ORDER BY started_ms, id",
+    [SRV_SQL_TOKEN_LIMITS_GET] =
+        "SELECT share, max_running, max_queued, max_bytes FROM tokens WHERE id = $1",
+    /* NULL arguments bind as text: the casts accept both. */
+    [SRV_SQL_TOKEN_LIMITS_SET] =
+        "UPDATE tokens SET share = $2::bigint, max_running = $3::bigint, "
+        "max_queued = $4::bigint, max_bytes = $5::bigint WHERE id = $1",
+    /* Creations of one token with a quota run one after the other, each
+     * seeing the jobs and volumes of the ones before (the lock does not
+     * conflict with the key-share locks of concurrent inserts' foreign
+     * keys, nor with readers). */
+    [SRV_SQL_TOKEN_LOCK] = "SELECT id FROM tokens WHERE id = $1 FOR NO KEY UPDATE",
+    [SRV_SQL_USAGE] =
+        "SELECT (SELECT count(*) FROM jobs WHERE tenant = $1 AND state = 'running'), "
+        "(SELECT count(*) FROM jobs WHERE tenant = $1 AND state = 'queued'), "
+        "(SELECT coalesce(sum(bytes), 0) FROM volumes WHERE tenant = $1) + "
+        "(SELECT coalesce(sum(output_bytes), 0) FROM jobs WHERE tenant = $1)",
+    [SRV_SQL_JOB_OUTPUT_BYTES] = "UPDATE jobs SET output_bytes = $1 WHERE id = $2 AND "
+                                 "attempts = $3 AND state = 'running'",
 };
 
 /* Records a failure of res (may be NULL) and its SQLSTATE. */

@@ -36,8 +36,22 @@ struct srv_db {
 #define JOB_COLS                                                                         \
     "id, seq, tenant, volume_id, state, params, outputs, estimate_bytes, created_ms, "   \
     "started_ms, finished_ms, lease_until_ms, attempts, cancel_requested, error, "       \
-    "progress, stage, nstages, iteration, phase, stats"
+    "progress, stage, nstages, iteration, phase, stats, priority, output_bytes"
 #define RUNNING_EXPIRED "state = 'running' AND (?2 OR lease_until_ms < ?1)"
+/* The claim's choice (jobstore.h): the tokens with a queued job and room
+ * under their running limit (?3: the daemon's default), fewest running
+ * per share first, then the least recently served, then the id; the
+ * first job of that token by priority and age.  Each subquery is one
+ * probe of a partial index (jobs_queue, jobs_running, jobs_started). */
+#define CLAIM_PICK                                                                       \
+    "SELECT (SELECT q.seq FROM jobs q WHERE q.tenant = t.id AND q.state = 'queued' "     \
+    "ORDER BY q.priority DESC, q.seq LIMIT 1) FROM (SELECT k.id, k.share, "              \
+    "coalesce(k.max_running, ?3) AS lim, (SELECT count(*) FROM jobs r WHERE r.tenant = " \
+    "k.id AND r.state = 'running') AS running, coalesce((SELECT s.started_ms FROM jobs " \
+    "s WHERE s.tenant = k.id AND s.started_ms IS NOT NULL ORDER BY s.started_ms DESC "   \
+    "LIMIT 1), 0) AS served FROM tokens k WHERE EXISTS (SELECT 1 FROM jobs q WHERE "     \
+    "q.tenant = k.id AND q.state = 'queued')) t WHERE t.lim = 0 OR t.running < t.lim "   \
+    "ORDER BY t.running * 1.0 / t.share, t.served, t.id LIMIT 1"
 
 static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_PING] = "SELECT count(*) FROM tokens",
@@ -87,8 +101,8 @@ static const char *const sql[SRV_SQL_N] = {
                          "idem_key = ?",
     [SRV_SQL_JOB_INSERT] =
         "INSERT INTO jobs(id, tenant, volume_id, state, params, outputs, idem_key, "
-        "request_hash, estimate_bytes, created_ms) "
-        "VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?)",
+        "request_hash, estimate_bytes, created_ms, priority) "
+        "VALUES (?, ?, ?, 'queued', ?, ?, ?, ?, ?, ?, ?)",
     [SRV_SQL_JOB_LIST] = "SELECT " JOB_COLS " FROM jobs WHERE tenant = ?1 AND "
                          "(?2 IS NULL OR state = ?2) AND (?3 <= 0 OR seq < ?3) "
                          "ORDER BY seq DESC LIMIT ?4",
@@ -105,8 +119,7 @@ static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_CLAIM] =
         "UPDATE jobs SET state = 'running', attempts = attempts + 1, "
         "lease_until_ms = ?1, started_ms = COALESCE(started_ms, ?2), error = NULL "
-        "WHERE seq = (SELECT seq FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT 1) "
-        "RETURNING " JOB_COLS,
+        "WHERE seq = (" CLAIM_PICK ") RETURNING " JOB_COLS,
     [SRV_SQL_PROGRESS_DROP_OLD] = "DELETE FROM progress WHERE job_id = ?1 AND attempt < "
                                   "(SELECT attempts FROM jobs WHERE id = ?1)",
     [SRV_SQL_HEARTBEAT] = "UPDATE jobs SET lease_until_ms = ? WHERE id = ? AND "
@@ -131,6 +144,19 @@ static const char *const sql[SRV_SQL_N] = {
         "lease_until_ms = NULL, error = ?4 WHERE " RUNNING_EXPIRED " AND attempts >= ?3",
     [SRV_SQL_RECLAIM_REQUEUE] =
         "UPDATE jobs SET state = 'queued', lease_until_ms = NULL WHERE " RUNNING_EXPIRED,
+    [SRV_SQL_TOKEN_LIMITS_GET] =
+        "SELECT share, max_running, max_queued, max_bytes FROM tokens WHERE id = ?1",
+    [SRV_SQL_TOKEN_LIMITS_SET] = "UPDATE tokens SET share = ?2, max_running = ?3, "
+                                 "max_queued = ?4, max_bytes = ?5 WHERE id = ?1",
+    /* BEGIN IMMEDIATE already holds the only write lock. */
+    [SRV_SQL_TOKEN_LOCK] = "SELECT id FROM tokens WHERE id = ?1",
+    [SRV_SQL_USAGE] =
+        "SELECT (SELECT count(*) FROM jobs WHERE tenant = ?1 AND state = 'running'), "
+        "(SELECT count(*) FROM jobs WHERE tenant = ?1 AND state = 'queued'), "
+        "(SELECT coalesce(sum(bytes), 0) FROM volumes WHERE tenant = ?1) + "
+        "(SELECT coalesce(sum(output_bytes), 0) FROM jobs WHERE tenant = ?1)",
+    [SRV_SQL_JOB_OUTPUT_BYTES] = "UPDATE jobs SET output_bytes = ?1 WHERE id = ?2 AND "
+                                 "attempts = ?3 AND state = 'running'",
 };
 
 static enum srv_status fail(struct srv_db *c, struct srv_error *err, const char *what)

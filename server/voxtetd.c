@@ -21,6 +21,11 @@
  *   voxtetd token rotate NAME [--grace-seconds S]
  *                                         print a new secret; the old one stays valid
  *                                         S seconds (default 86400)
+ *   voxtetd token set ID|NAME [--share N] [--max-running N] [--max-queued N]
+ *                   [--max-bytes B]       the token's scheduling share and quotas
+ *                                         (N or B: a number, 0 unlimited, or
+ *                                         "default": the daemon's --quota-*);
+ *                                         prints them; create takes them too
  */
 #include <signal.h>
 #include <stdio.h>
@@ -127,9 +132,57 @@ static bool name_taken(struct srv_jobstore *store, const char *name)
     return taken;
 }
 
+/* "N" (0..max) or "default" into *v; false when it is neither. */
+static bool parse_limit(const char *s, int64_t max, int64_t *v)
+{
+    if (strcmp(s, "default") == 0) {
+        *v = SRV_LIMIT_DEFAULT;
+        return true;
+    }
+    char *end;
+    long long x = strtoll(s, &end, 10);
+    if (!*s || *end || x < 0 || x > max)
+        return false;
+    *v = x;
+    return true;
+}
+
+static void print_limit(const char *name, int64_t v)
+{
+    if (v == SRV_LIMIT_DEFAULT)
+        printf(" %s=default", name);
+    else if (v == 0)
+        printf(" %s=unlimited", name);
+    else
+        printf(" %s=%lld", name, (long long)v);
+}
+
+/* Applies the scheduling attributes in l (SRV_LIMIT_KEEP: unchanged) to
+ * the token `which` and prints them as stored. */
+static int token_limits(struct srv_jobstore *store, const char *which,
+                        const struct srv_token_limits *l)
+{
+    struct srv_token_limits out;
+    struct srv_error err;
+    enum srv_status st = srv_jobstore_token_set_limits(store, which, l, &out, &err);
+    if (st == SRV_ENOTFOUND) {
+        fprintf(stderr, "voxtetd: token: no active token with id or name '%s'\n", which);
+        return 1;
+    }
+    if (st != SRV_OK)
+        return fail_msg("token set", &err);
+    printf("token %s: share=%lld", which, (long long)out.share);
+    print_limit("max_running", out.own.max_running);
+    print_limit("max_queued", out.own.max_queued);
+    print_limit("max_bytes", out.own.max_bytes);
+    printf("\n");
+    return 0;
+}
+
 /* create and rotate: a new secret, printed once. */
 static int token_new_secret(struct srv_jobstore *store, const char *name, bool rotate,
-                            bool admin, int64_t grace_s)
+                            bool admin, int64_t grace_s,
+                            const struct srv_token_limits *limits, bool set_limits)
 {
     char token[SRV_TOKEN_LEN + 1], hash[65];
     struct srv_error err;
@@ -150,6 +203,11 @@ static int token_new_secret(struct srv_jobstore *store, const char *name, bool r
                : srv_jobstore_token_add(store, name, hash, srv_now_ms(), &tenant, &err);
     if (st == SRV_OK && admin)
         st = srv_jobstore_token_set_admin(store, tenant, true, &err);
+    if (st == SRV_OK && set_limits) {
+        char id[32];
+        snprintf(id, sizeof id, "%lld", (long long)tenant);
+        st = srv_jobstore_token_set_limits(store, id, limits, NULL, &err);
+    }
     if (st == SRV_ENOTFOUND) {
         fprintf(stderr, "voxtetd: token: no active token named '%s'\n", name);
         return 1;
@@ -180,10 +238,27 @@ static int cmd_token(int argc, char **argv)
         snprintf(cfg.store, sizeof cfg.store, "%s", sv);
     bool create = strcmp(verb, "create") == 0, list = strcmp(verb, "list") == 0;
     bool revoke = strcmp(verb, "revoke") == 0, rotate = strcmp(verb, "rotate") == 0;
-    if (!create && !list && !revoke && !rotate)
+    bool set = strcmp(verb, "set") == 0, set_limits = false;
+    struct srv_token_limits limits = {
+        SRV_LIMIT_KEEP, {SRV_LIMIT_KEEP, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}};
+    if (!create && !list && !revoke && !rotate && !set)
         goto usage;
     for (int i = 3; i < argc; i++) {
-        if (strcmp(argv[i], "--name") == 0 && i + 1 < argc && create)
+        int64_t *lim = strcmp(argv[i], "--max-running") == 0  ? &limits.own.max_running
+                       : strcmp(argv[i], "--max-queued") == 0 ? &limits.own.max_queued
+                       : strcmp(argv[i], "--max-bytes") == 0  ? &limits.own.max_bytes
+                                                              : NULL;
+        if ((create || set) && lim && i + 1 < argc) {
+            if (!parse_limit(argv[++i], INT64_C(1) << 60, lim))
+                goto usage;
+            set_limits = true;
+        } else if ((create || set) && strcmp(argv[i], "--share") == 0 && i + 1 < argc) {
+            char *end;
+            limits.share = strtoll(argv[++i], &end, 10);
+            if (*end || limits.share < 1 || limits.share > 1000000)
+                goto usage;
+            set_limits = true;
+        } else if (strcmp(argv[i], "--name") == 0 && i + 1 < argc && create)
             name = argv[++i];
         else if (strcmp(argv[i], "--grace-seconds") == 0 && i + 1 < argc && rotate) {
             char *end;
@@ -198,7 +273,7 @@ static int cmd_token(int argc, char **argv)
             admin = true;
         else if (strcmp(argv[i], "--migrations-dir") == 0 && i + 1 < argc)
             snprintf(cfg.migrations_dir, sizeof cfg.migrations_dir, "%s", argv[++i]);
-        else if ((revoke || rotate) && !which && argv[i][0] != '-')
+        else if ((revoke || rotate || set) && !which && argv[i][0] != '-')
             which = argv[i];
         else
             goto usage;
@@ -207,7 +282,7 @@ static int cmd_token(int argc, char **argv)
         name = which;
     if ((create || rotate) && (!name || !*name || strlen(name) > 100))
         goto usage;
-    if (revoke && (!which || !*which))
+    if ((revoke || set) && (!which || !*which))
         goto usage;
     struct srv_files *files = NULL;
     struct srv_jobstore *store = NULL;
@@ -230,19 +305,26 @@ static int cmd_token(int argc, char **argv)
         } else {
             printf("revoked token %lld\n", (long long)id);
         }
+    } else if (set) {
+        rc = token_limits(store, which, &limits);
     } else {
-        rc = token_new_secret(store, name, rotate, admin, grace_s);
+        rc = token_new_secret(store, name, rotate, admin, grace_s, &limits, set_limits);
     }
     srv_jobstore_close(store);
     srv_files_close(files);
     return rc;
 usage:
     fprintf(stderr, "usage: voxtetd token create --name NAME [--admin] [--data-dir DIR] "
-                    "[--store S]\n"
+                    "[--store S] [LIMITS]\n"
                     "       voxtetd token list [--data-dir DIR] [--store S]\n"
                     "       voxtetd token revoke ID|NAME [--data-dir DIR] [--store S]\n"
                     "       voxtetd token rotate NAME [--grace-seconds S] [--data-dir "
-                    "DIR] [--store S]\n");
+                    "DIR] [--store S]\n"
+                    "       voxtetd token set ID|NAME LIMITS [--data-dir DIR] [--store S]\n"
+                    "LIMITS: [--share N] [--max-running N] [--max-queued N] "
+                    "[--max-bytes B]\n"
+                    "        (a number, 0 unlimited, or 'default': the daemon's "
+                    "--quota-*)\n");
     return 2;
 }
 
@@ -299,6 +381,9 @@ static int daemon_start(struct daemon *d)
         return fail_msg("http", &err);
     if (open_store(&d->cfg, &d->files, &d->store, true) != 0)
         return 1;
+    srv_jobstore_set_default_limits(
+        d->store, &(struct srv_limits){d->cfg.quota_running, d->cfg.quota_queued,
+                                       d->cfg.quota_bytes});
     bool shared = srv_jobstore_shared(d->store);
     /* Other nodes' uploads and outputs in flight live in a shared tmp/. */
     if (!shared)

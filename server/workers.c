@@ -318,6 +318,26 @@ fail:
     return st;
 }
 
+/* The outputs' size from the manifest just written, for the token's
+ * stored-bytes quota.  Best effort: a store that does not answer leaves
+ * the job counted at 0 bytes (the finish that follows has its own retry). */
+static void record_output_bytes(struct srv_workers *w, const struct srv_job_rec *j)
+{
+    json_t *m = srv_manifest_read(w->o.files, j->id);
+    int64_t bytes = 0;
+    size_t i;
+    json_t *v;
+    json_array_foreach(json_object_get(m, "files"), i, v)
+    {
+        bytes += (int64_t)json_integer_value(json_object_get(v, "bytes"));
+    }
+    json_decref(m);
+    struct srv_error err;
+    if (srv_jobstore_job_output_bytes(w->o.store, j->id, j->attempts, bytes, &err) !=
+        SRV_OK)
+        srv_logf(w->o.log, SRV_LOG_WARN, j->id, "job_output_bytes", "%s", err.msg);
+}
+
 static void finish(struct slot *s, const struct srv_job_rec *j, enum srv_job_state state,
                    const char *error, double t0)
 {
@@ -457,6 +477,7 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
         struct srv_error err;
         srv_error_clear(&err);
         if (write_outputs(w, j, vol, vol_sha256, &p, mesh, &fin, &err) == SRV_OK) {
+            record_output_bytes(w, j);
             finish(s, j, SRV_JOB_SUCCEEDED, NULL, t0);
         } else {
             job_eventf(w, SRV_LOG_ERROR, j->id, j->tenant, "job_outputs_failed", "%s",

@@ -4,8 +4,9 @@
  * directory, as an unprivileged user, on a free loopback port) with an
  * empty schema per test.  Migrations, tenants, idempotency, and the worker
  * protocol (claim order, leases, attempt guards, reclaim with bounded
- * attempts, progress history), the token lifecycle; on PostgreSQL also
- * concurrent claimers (SKIP LOCKED: every job claimed once), concurrent
+ * attempts, progress history), the token lifecycle, fair claims across
+ * tenants with priorities and quotas; on PostgreSQL also concurrent
+ * claimers (SKIP LOCKED: every job claimed once, one tenant or two), concurrent
  * rotations of one token (one current secret) and concurrent first opens
  * (migrations applied once).  Times are passed explicitly, so every lease
  * decision is deterministic.  The PostgreSQL half is skipped, saying so,
@@ -37,13 +38,28 @@ struct fx {
     int64_t t1, t2; /* two tenants */
 };
 
-/* The number of migration files, the same in both backends' trees. */
-#define SCHEMA_VERSION 3
+/* The highest migration's number, the same in both backends' trees
+ * (numbers may have gaps: migration_files() counts them). */
+#define SCHEMA_VERSION 6
 
 static const char *migrations(void)
 {
     const char *d = getenv("VOXTET_MIGRATIONS_DIR");
     return d ? d : "migrations";
+}
+
+/* The number of NNN_*.sql files of the SQLite tree (the PostgreSQL tree
+ * has the same numbers). */
+static long migration_files(void)
+{
+    char cmd[400];
+    snprintf(cmd, sizeof cmd, "ls '%s' | grep -c '^[0-9][0-9]*_.*\\.sql$'", migrations());
+    FILE *p = popen(cmd, "r");
+    long n = -1;
+    assert_non_null(p);
+    assert_int_equal(fscanf(p, "%ld", &n), 1);
+    pclose(p);
+    return n;
 }
 
 /* Runs SQL on the test database (PostgreSQL half only). */
@@ -136,6 +152,47 @@ static void add_job(struct fx *f, int64_t tenant, const char *id, const char *vo
     srv_job_rec_cleanup(&j);
 }
 
+/* A job of the given priority; the creation's status is returned. */
+static enum srv_status new_job(struct fx *f, int64_t tenant, const char *id,
+                               const char *vol, int priority, int64_t now)
+{
+    struct srv_job_new n = {.id = id,
+                            .tenant = tenant,
+                            .volume_id = vol,
+                            .params = "{}",
+                            .outputs = "[\"vtu\"]",
+                            .now_ms = now,
+                            .priority = priority};
+    struct srv_job_rec j;
+    bool existed;
+    enum srv_status st = srv_jobstore_job_create(f->s, &n, &j, &existed, NULL);
+    if (st == SRV_OK) {
+        assert_int_equal(j.priority, priority);
+        srv_job_rec_cleanup(&j);
+    }
+    return st;
+}
+
+/* Claims at `now`: the id into out ("" when none). */
+static void claim_id(struct fx *f, int64_t now, char out[37])
+{
+    struct srv_job_rec j;
+    bool found = false;
+    assert_int_equal(srv_jobstore_claim(f->s, now, 60000, &j, &found, NULL), SRV_OK);
+    out[0] = '\0';
+    if (found) {
+        strcpy(out, j.id);
+        assert_int_equal(j.state, SRV_JOB_RUNNING);
+        srv_job_rec_cleanup(&j);
+    }
+}
+
+static void finish_ok(struct fx *f, const char *id, int64_t now)
+{
+    assert_int_equal(srv_jobstore_finish(f->s, id, 1, SRV_JOB_SUCCEEDED, NULL, now, NULL),
+                     SRV_OK);
+}
+
 static void test_migrations(void **state)
 {
     struct fx *f = *state;
@@ -158,7 +215,8 @@ static void test_migrations(void **state)
         assert_non_null(strstr(err.msg, "newer"));
         pg_exec("DELETE FROM voxtet_schema WHERE version = 99");
         /* One row per migration file, each applied once. */
-        assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_VERSION);
+        assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"),
+                         migration_files());
         return;
     }
     sqlite3 *db;
@@ -613,15 +671,18 @@ static void *claim_loop(void *arg)
 /* Four stores (as four nodes) claim 60 jobs at once: each job exactly once,
  * and the claims themselves never fail (SKIP LOCKED: no waiting, no
  * conflict to retry). */
-static void test_concurrent_claims(void **state)
+static void concurrent_claims(struct fx *f, int ntenants)
 {
-    struct fx *f = *state;
     assert_non_null(pg_url);
     add_volume(f, f->t1, "v1");
+    add_volume(f, f->t2, "v2");
     char id[16];
     for (int i = 0; i < NJOBS; i++) {
         snprintf(id, sizeof id, "j%d", i);
-        add_job(f, f->t1, id, "v1", NULL, NULL, false);
+        if (i % ntenants)
+            add_job(f, f->t2, id, "v2", NULL, NULL, false);
+        else
+            add_job(f, f->t1, id, "v1", NULL, NULL, false);
     }
     struct claimer c[NCLAIMERS];
     pthread_t th[NCLAIMERS];
@@ -645,6 +706,18 @@ static void test_concurrent_claims(void **state)
     int64_t counts[SRV_JOB_NSTATES];
     assert_int_equal(srv_jobstore_counts(f->s, counts, NULL), SRV_OK);
     assert_int_equal(counts[SRV_JOB_RUNNING], NJOBS);
+}
+
+static void test_concurrent_claims(void **state)
+{
+    concurrent_claims(*state, 1);
+}
+
+/* The same with the jobs of two tenants: the fair order's lateral pick
+ * skips the rows other claimers hold, token by token. */
+static void test_concurrent_fair_claims(void **state)
+{
+    concurrent_claims(*state, 2);
 }
 
 #define NROUNDS 10
@@ -748,8 +821,8 @@ static void test_concurrent_migrations(void **state)
         srv_jobstore_close(o[k].s);
     }
     pthread_barrier_destroy(&go);
-    assert_int_equal(applied, SCHEMA_VERSION);
-    assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_VERSION);
+    assert_int_equal(applied, migration_files());
+    assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), migration_files());
 }
 
 /* Nodes register and are listed (PostgreSQL); SQLite lists only itself. */
@@ -797,6 +870,232 @@ static void test_nodes(void **state)
     assert_int_equal(srv_jobstore_token_set_admin(f->s, 9999, true, NULL), SRV_ENOTFOUND);
 }
 
+/* One worker (each job finished before the next claim): alice queued 4
+ * jobs before bob queued 2, and the claims alternate between them (fewest
+ * running, then the least recently served) instead of draining alice's
+ * first; with jobs running, the token with fewer running ones goes first,
+ * weighted by share. */
+static void test_fair_claim(void **state)
+{
+    struct fx *f = *state;
+    add_volume(f, f->t1, "va");
+    add_volume(f, f->t2, "vb");
+    const char *a[] = {"a1", "a2", "a3", "a4"}, *b[] = {"b1", "b2"};
+    for (int i = 0; i < 4; i++)
+        assert_int_equal(new_job(f, f->t1, a[i], "va", SRV_PRIORITY_NORMAL, 10 + i),
+                         SRV_OK);
+    for (int i = 0; i < 2; i++)
+        assert_int_equal(new_job(f, f->t2, b[i], "vb", SRV_PRIORITY_NORMAL, 20 + i),
+                         SRV_OK);
+    const char *want[] = {"a1", "b1", "a2", "b2", "a3", "a4"};
+    char got[37];
+    for (int i = 0; i < 6; i++) {
+        claim_id(f, 1000 + i, got);
+        assert_string_equal(got, want[i]);
+        finish_ok(f, got, 1000 + i);
+    }
+    claim_id(f, 2000, got);
+    assert_string_equal(got, "");
+    /* Jobs left running (several workers): the token with fewer running
+     * goes first; with share 3, alice's running jobs weigh a third. */
+    for (int i = 0; i < 4; i++) {
+        char id[16];
+        snprintf(id, sizeof id, "c%d", i);
+        assert_int_equal(new_job(f, f->t1, id, "va", SRV_PRIORITY_NORMAL, 30 + i),
+                         SRV_OK);
+        snprintf(id, sizeof id, "d%d", i);
+        assert_int_equal(new_job(f, f->t2, id, "vb", SRV_PRIORITY_NORMAL, 40 + i),
+                         SRV_OK);
+    }
+    claim_id(f, 3000, got); /* both 0 running; bob's latest start is older */
+    assert_string_equal(got, "d0");
+    claim_id(f, 3001, got); /* alice 0 running, bob 1 */
+    assert_string_equal(got, "c0");
+    claim_id(f, 3002, got); /* 1 and 1; bob served before alice */
+    assert_string_equal(got, "d1");
+    claim_id(f, 3003, got); /* alice 1, bob 2 */
+    assert_string_equal(got, "c1");
+    struct srv_token_limits l = {3, {SRV_LIMIT_KEEP, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}}, out;
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, &out, NULL), SRV_OK);
+    assert_int_equal(out.share, 3);
+    assert_int_equal(out.own.max_running, SRV_LIMIT_DEFAULT);
+    claim_id(f, 3004, got); /* alice 2/3, bob 2/1 */
+    assert_string_equal(got, "c2");
+    claim_id(f, 3005, got); /* alice 3/3 = 1 < bob 2 */
+    assert_string_equal(got, "c3");
+    claim_id(f, 3006, got); /* alice has none left */
+    assert_string_equal(got, "d2");
+}
+
+/* Inside a tenant: high before normal before low, then creation order;
+ * a priority never jumps another tenant's turn. */
+static void test_priority(void **state)
+{
+    struct fx *f = *state;
+    add_volume(f, f->t1, "va");
+    add_volume(f, f->t2, "vb");
+    assert_int_equal(new_job(f, f->t1, "low1", "va", SRV_PRIORITY_LOW, 10), SRV_OK);
+    assert_int_equal(new_job(f, f->t1, "norm1", "va", SRV_PRIORITY_NORMAL, 11), SRV_OK);
+    assert_int_equal(new_job(f, f->t1, "high1", "va", SRV_PRIORITY_HIGH, 12), SRV_OK);
+    assert_int_equal(new_job(f, f->t1, "norm2", "va", SRV_PRIORITY_NORMAL, 13), SRV_OK);
+    assert_int_equal(new_job(f, f->t1, "high2", "va", SRV_PRIORITY_HIGH, 14), SRV_OK);
+    assert_int_equal(new_job(f, f->t2, "blow", "vb", SRV_PRIORITY_LOW, 15), SRV_OK);
+    const char *want[] = {"high1", "blow", "high2", "norm1", "norm2", "low1"};
+    char got[37];
+    for (int i = 0; i < 6; i++) {
+        claim_id(f, 1000 + i, got);
+        assert_string_equal(got, want[i]);
+        finish_ok(f, got, 1000 + i);
+    }
+    struct srv_job_rec j;
+    assert_int_equal(srv_jobstore_job_get(f->s, f->t1, "high1", &j, NULL), SRV_OK);
+    assert_int_equal(j.priority, SRV_PRIORITY_HIGH);
+    srv_job_rec_cleanup(&j);
+    assert_string_equal(srv_priority_name(SRV_PRIORITY_LOW), "low");
+    assert_int_equal(srv_priority_parse("high"), SRV_PRIORITY_HIGH);
+    assert_int_equal(srv_priority_parse("urgent"), -2);
+}
+
+/* A tenant at its running limit is passed over (its jobs wait, the other
+ * tenant's run, and the queue reads as empty while it is the only one);
+ * a finished job makes room.  The daemon's default applies to a token
+ * without its own limit; a token's 0 is unlimited. */
+static void test_running_limit(void **state)
+{
+    struct fx *f = *state;
+    add_volume(f, f->t1, "va");
+    add_volume(f, f->t2, "vb");
+    struct srv_token_limits l = {SRV_LIMIT_KEEP, {1, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}};
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL), SRV_OK);
+    assert_int_equal(new_job(f, f->t1, "a1", "va", 0, 10), SRV_OK);
+    assert_int_equal(new_job(f, f->t1, "a2", "va", 0, 11), SRV_OK);
+    assert_int_equal(new_job(f, f->t2, "b1", "vb", 0, 12), SRV_OK);
+    char got[37];
+    claim_id(f, 1000, got);
+    assert_string_equal(got, "a1");
+    claim_id(f, 1001, got);
+    assert_string_equal(got, "b1");
+    claim_id(f, 1002, got); /* a2 waits: alice runs 1 of 1 */
+    assert_string_equal(got, "");
+    struct srv_usage u;
+    assert_int_equal(srv_jobstore_usage(f->s, f->t1, &u, NULL), SRV_OK);
+    assert_int_equal(u.running, 1);
+    assert_int_equal(u.queued, 1);
+    assert_int_equal(u.limit.max_running, 1);
+    finish_ok(f, "a1", 1003);
+    claim_id(f, 1004, got);
+    assert_string_equal(got, "a2");
+    /* Default 1 for both; bob's own 0 lifts it for bob only. */
+    srv_jobstore_set_default_limits(f->s, &(struct srv_limits){1, 0, 0});
+    l.own.max_running = SRV_LIMIT_DEFAULT;
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL), SRV_OK);
+    l.own.max_running = 0;
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "bob", &l, NULL, NULL), SRV_OK);
+    assert_int_equal(new_job(f, f->t1, "a3", "va", 0, 20), SRV_OK);
+    assert_int_equal(new_job(f, f->t2, "b2", "vb", 0, 21), SRV_OK);
+    assert_int_equal(new_job(f, f->t2, "b3", "vb", 0, 22), SRV_OK);
+    claim_id(f, 1005, got); /* alice at the default 1 (a2 runs) */
+    assert_string_equal(got, "b2");
+    claim_id(f, 1006, got); /* bob 2 running, unlimited */
+    assert_string_equal(got, "b3");
+    claim_id(f, 1007, got);
+    assert_string_equal(got, "");
+    assert_int_equal(srv_jobstore_usage(f->s, f->t2, &u, NULL), SRV_OK);
+    assert_int_equal(u.limit.max_running, 0);
+    assert_int_equal(u.attrs.own.max_running, 0);
+    assert_int_equal(u.running, 3);
+}
+
+/* Queued jobs and stored bytes: refused at the limit inside the creating
+ * transaction (a replayed Idempotency-Key still answers its job); outputs
+ * count with volumes; deleting makes room; bad values and unknown tokens. */
+static void test_quotas(void **state)
+{
+    struct fx *f = *state;
+    add_volume(f, f->t1, "va"); /* 1000 bytes */
+    struct srv_token_limits l = {SRV_LIMIT_KEEP, {SRV_LIMIT_KEEP, 2, 2500}};
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL), SRV_OK);
+    add_job(f, f->t1, "k1", "va", "key1", "h1", false);
+    assert_int_equal(new_job(f, f->t1, "a2", "va", 0, 11), SRV_OK);
+    struct srv_error err;
+    struct srv_job_new n = {.id = "a3",
+                            .tenant = f->t1,
+                            .volume_id = "va",
+                            .params = "{}",
+                            .outputs = "[\"vtu\"]",
+                            .now_ms = 12};
+    struct srv_job_rec j;
+    bool existed;
+    assert_int_equal(srv_jobstore_job_create(f->s, &n, &j, &existed, &err),
+                     SRV_EQUOTA_QUEUED);
+    assert_non_null(strstr(err.msg, "2 queued"));
+    add_job(f, f->t1, "k1", "va", "key1", "h1", true); /* the replay is no new job */
+    /* bob has no limit */
+    add_volume(f, f->t2, "vb");
+    for (int i = 0; i < 3; i++) {
+        char id[16];
+        snprintf(id, sizeof id, "b%d", i);
+        assert_int_equal(new_job(f, f->t2, id, "vb", 0, 20 + i), SRV_OK);
+    }
+    /* Running jobs are not queued: one more fits. */
+    char got[37];
+    claim_id(f, 1000, got);
+    assert_string_equal(got, "k1");
+    assert_int_equal(new_job(f, f->t1, "a3", "va", 0, 13), SRV_OK);
+    /* Bytes: 1000 stored; a second volume of 1000 fits 2500, a third not. */
+    struct srv_volume_rec v = {.tenant = f->t1,
+                               .dims = {2, 2, 2},
+                               .spacing_mm = {1, 1, 1},
+                               .datatype = 16,
+                               .nifti_version = 1,
+                               .bytes = 1000,
+                               .gz = true,
+                               .created_ms = 5};
+    strcpy(v.sha256, "ab");
+    strcpy(v.id, "va2");
+    assert_int_equal(srv_jobstore_volume_insert(f->s, &v, NULL), SRV_OK);
+    strcpy(v.id, "va3");
+    assert_int_equal(srv_jobstore_volume_insert(f->s, &v, &err), SRV_EQUOTA_BYTES);
+    assert_int_equal(srv_jobstore_volume_get(f->s, f->t1, "va3", &v, NULL), SRV_ENOTFOUND);
+    /* Outputs count: k1's 600 bytes reach 2600 >= 2500: no new job. */
+    assert_int_equal(srv_jobstore_job_output_bytes(f->s, "k1", 1, 600, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_job_output_bytes(f->s, "k1", 2, 600, NULL), SRV_ESTALE);
+    finish_ok(f, "k1", 1001);
+    struct srv_usage u;
+    assert_int_equal(srv_jobstore_usage(f->s, f->t1, &u, NULL), SRV_OK);
+    assert_int_equal(u.bytes, 2600);
+    assert_int_equal(u.queued, 2);
+    assert_int_equal(u.limit.max_bytes, 2500);
+    assert_int_equal(u.limit.max_queued, 2);
+    assert_int_equal(srv_jobstore_job_delete(f->s, f->t1, "a2", NULL), SRV_OK);
+    n.id = "a4";
+    assert_int_equal(srv_jobstore_job_create(f->s, &n, &j, &existed, &err),
+                     SRV_EQUOTA_BYTES);
+    /* Deleting the succeeded job frees its outputs' bytes. */
+    assert_int_equal(srv_jobstore_job_delete(f->s, f->t1, "k1", NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_job_create(f->s, &n, &j, &existed, &err), SRV_OK);
+    srv_job_rec_cleanup(&j);
+    assert_int_equal(srv_jobstore_usage(f->s, f->t1, &u, NULL), SRV_OK);
+    assert_int_equal(u.bytes, 2000);
+    /* The daemon's defaults apply to bob, whose own limits are unset. */
+    srv_jobstore_set_default_limits(f->s, &(struct srv_limits){0, 3, 0});
+    assert_int_equal(new_job(f, f->t2, "b9", "vb", 0, 30), SRV_EQUOTA_QUEUED);
+    assert_int_equal(srv_jobstore_usage(f->s, f->t2, &u, NULL), SRV_OK);
+    assert_int_equal(u.limit.max_queued, 3);
+    assert_int_equal(u.attrs.own.max_queued, SRV_LIMIT_DEFAULT);
+    /* Bad values, unknown tokens. */
+    l = (struct srv_token_limits){0, {SRV_LIMIT_KEEP, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}};
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL),
+                     SRV_EINVAL);
+    l = (struct srv_token_limits){SRV_LIMIT_KEEP, {-3, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}};
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL),
+                     SRV_EINVAL);
+    l.own.max_running = 1;
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "nobody", &l, NULL, NULL),
+                     SRV_ENOTFOUND);
+    assert_int_equal(srv_jobstore_usage(f->s, 9999, &u, NULL), SRV_ENOTFOUND);
+}
+
 #define COMMON_TESTS                                                                     \
     cmocka_unit_test_setup_teardown(test_migrations, setup, teardown),                   \
         cmocka_unit_test_setup_teardown(test_tokens, setup, teardown),                   \
@@ -808,7 +1107,11 @@ static void test_nodes(void **state)
         cmocka_unit_test_setup_teardown(test_reclaim_bounded, setup, teardown),          \
         cmocka_unit_test_setup_teardown(test_cancel_and_delete, setup, teardown),        \
         cmocka_unit_test_setup_teardown(test_release, setup, teardown),                  \
-        cmocka_unit_test_setup_teardown(test_nodes, setup, teardown)
+        cmocka_unit_test_setup_teardown(test_nodes, setup, teardown),                    \
+        cmocka_unit_test_setup_teardown(test_fair_claim, setup, teardown),               \
+        cmocka_unit_test_setup_teardown(test_priority, setup, teardown),                 \
+        cmocka_unit_test_setup_teardown(test_running_limit, setup, teardown),            \
+        cmocka_unit_test_setup_teardown(test_quotas, setup, teardown)
 
 int main(void)
 {
@@ -816,6 +1119,7 @@ int main(void)
     const struct CMUnitTest pg_tests[] = {
         COMMON_TESTS,
         cmocka_unit_test_setup_teardown(test_concurrent_claims, setup, teardown),
+        cmocka_unit_test_setup_teardown(test_concurrent_fair_claims, setup, teardown),
         cmocka_unit_test_setup_teardown(test_concurrent_rotations, setup, teardown),
         cmocka_unit_test(test_concurrent_migrations),
     };
