@@ -212,7 +212,8 @@ static json_t *problem_schema(void)
         "type", "integer", "detail", "type", "string", "request_id", "type", "string",
         "description",
         "RFC 9457 problem details. Some problems add members: allow (405), estimate "
-        "and limit (job-too-large), size (416), series (several-series).");
+        "and limit (job-too-large), size (416), series (several-series), quota, used "
+        "and limit, with adding for an upload (quota-exceeded, queue-quota-exceeded).");
 }
 
 /* "Problem: urn:...:a, urn:...:b" for the types a status can carry. */

@@ -170,8 +170,10 @@ job -d '{"volume_id": '
 expect job_malformed_json 400 "malformed JSON at line 1" "malformed JSON (line and column given)"
 job -d '["not", "an", "object"]'
 expect job_not_object 400 "must be a JSON object" "JSON that is not an object"
-job -d "{\"volume_id\":\"$VOL\",\"priority\":1}"
-expect job_unknown_field 400 "priority: unknown field" "an unknown top-level field"
+job -d "{\"volume_id\":\"$VOL\",\"colour\":1}"
+expect job_unknown_field 400 "colour: unknown field" "an unknown top-level field"
+job -d "{\"volume_id\":\"$VOL\",\"priority\":\"urgent\"}"
+expect job_bad_priority 400 "priority: must be" "a \`priority\` other than low, normal, high"
 job -d '{"params":{}}'
 expect job_no_volume 400 "volume_id: required" "no \`volume_id\`"
 job -d '{"volume_id":"00000000-0000-4000-8000-000000000000"}'

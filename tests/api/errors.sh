@@ -123,8 +123,8 @@ req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"co
 if [ "$CODE" = 400 ] && detail_has "coarsen_len"; then pass e400_rule_coarsen; else fail e400_rule_coarsen; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"initial\":\"fine\"}}"
 if [ "$CODE" = 400 ] && detail_has "params.initial" && detail_has "coarse"; then pass e400_enum; else fail e400_enum; fi
-req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"priority\":1}"
-if [ "$CODE" = 400 ] && detail_has "priority"; then pass e400_unknown_field; else fail e400_unknown_field; fi
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"colour\":1}"
+if [ "$CODE" = 400 ] && detail_has "colour: unknown field"; then pass e400_unknown_field; else fail e400_unknown_field; fi
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"outputs\":[\"stl\"]}"
 if [ "$CODE" = 400 ] && detail_has "outputs[0]"; then pass e400_outputs; else fail e400_outputs; fi
 req POST /v1/jobs -H "$AA" -H "Content-Type: text/plain" -d "{\"volume_id\":\"$VOL\"}"

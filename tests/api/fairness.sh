@@ -189,6 +189,7 @@ ok queued_quota_429 '[ -n "$got429" ] && is_problem &&
     [ "$(jget quota)" = queued ] && [ "$(jget used)" = 3 ] && [ "$(jget limit)" = 3 ] &&
     detail_has "3 queued jobs"'
 ok queued_quota_retry_after '[ "$(header Retry-After)" -gt 0 ]'
+echo "# 429: $(jget detail)"
 req POST /v1/jobs -H "$AB" -H "$JS" -H "Idempotency-Key: q0" -d "{\"volume_id\":\"$VB\"}"
 ok queued_quota_replay_answered '[ "$CODE" = 200 ]'
 req GET /v1/quota -H "$AB"
@@ -218,6 +219,7 @@ ok bytes_upload_422 '[ "$CODE" = 422 ] && is_problem &&
     [ "$(jget type)" = urn:voxtet:problem:quota-exceeded ] &&
     [ "$(jget used)" = "$SIZE" ] && [ "$(jget limit)" = $((SIZE + 1)) ] &&
     [ "$(jget adding)" = "$SIZE" ] && detail_has "do not fit"'
+echo "# 422: $(jget detail)"
 req POST /v1/volumes -H "$AZ" -H "$OCT" -H "Transfer-Encoding: chunked" \
     --data-binary @"$TMP/s.nii.gz"
 ok bytes_upload_chunked_422 '[ "$CODE" = 422 ] && [ "$(jget quota)" = stored_bytes ]'
@@ -235,6 +237,7 @@ req POST /v1/jobs -H "$AZ" -H "$JS" -d "{\"volume_id\":\"$VZ\"}"
 ok bytes_job_422 '[ "$CODE" = 422 ] && is_problem &&
     [ "$(jget type)" = urn:voxtet:problem:quota-exceeded ] &&
     [ "$(jget used)" = $((SIZE + OUT)) ] && detail_has "its limit is"'
+echo "# 422: $(jget detail)"
 req DELETE "/v1/jobs/$JZ" -H "$AZ"
 req POST /v1/jobs -H "$AZ" -H "$JS" -d "{\"volume_id\":\"$VZ\"}"
 ok bytes_room_after_delete '[ "$CODE" = 201 ]'

@@ -157,6 +157,7 @@ for label, name, p in [("job_list", "JobList", "/v1/jobs"),
                        ("volume_list", "VolumeList", "/v1/volumes"),
                        ("params", "ParamList", "/v1/params"),
                        ("version", "Version", "/v1/version"),
+                       ("quota", "Quota", "/v1/quota"),
                        ("healthz", "Health", "/healthz"),
                        ("readyz", "Health", "/readyz")]:
     st, h, data = request("GET", p)
