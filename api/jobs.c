@@ -123,9 +123,9 @@ static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *file
     json_t *doc = json_pack(
         "{ss ss ss ss sf si si si ss? so? so so so? so so so si sb ss? s{sf} so* so ss}",
         "id", j->id, "status", srv_job_state_name(j->state), "priority",
-        srv_priority_name(j->priority), "volume_id", j->volume_id,
-        "progress", j->progress, "stage", j->stage, "nstages", j->nstages, "iteration",
-        j->iteration, "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
+        srv_priority_name(j->priority), "volume_id", j->volume_id, "progress",
+        j->progress, "stage", j->stage, "nstages", j->nstages, "iteration", j->iteration,
+        "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
         params ? params : json_object(), "outputs", output_links(j), "requested_outputs",
         requested, "created", api_time(j->created_ms), "started", api_time(j->started_ms),
         "finished", api_time(j->finished_ms), "attempts", j->attempts, "cancel_requested",

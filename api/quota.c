@@ -48,8 +48,9 @@ enum MHD_Result api_quota_get(struct api_req *r)
 static enum MHD_Result refuse_bytes(struct api_req *r, const struct srv_usage *u,
                                     int64_t adding)
 {
-    json_t *ext = json_pack("{ss sI sI}", "quota", "stored_bytes", "used",
-                            (json_int_t)u->bytes, "limit", (json_int_t)u->limit.max_bytes);
+    json_t *ext =
+        json_pack("{ss sI sI}", "quota", "stored_bytes", "used", (json_int_t)u->bytes,
+                  "limit", (json_int_t)u->limit.max_bytes);
     if (ext && adding > 0)
         json_object_set_new(ext, "adding", json_integer(adding));
     if (adding > 0)

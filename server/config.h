@@ -34,7 +34,7 @@
  *   --dicom-idle-seconds S VOXTET_DICOM_IDLE_SECONDS 10 (series complete after S s)
  *   --dicom-max-assoc N   VOXTET_DICOM_MAX_ASSOC   4 (associations at once)
  *   --dicom-assoc-seconds S VOXTET_DICOM_ASSOC_SECONDS 60 (idle network timeout)
- *   --quota-running N     VOXTET_QUOTA_RUNNING     0 (a token's running jobs; 0: no limit)
+ *   --quota-running N     VOXTET_QUOTA_RUNNING     0 (a token's running jobs; 0: none)
  *   --quota-queued N      VOXTET_QUOTA_QUEUED      0 (a token's queued jobs)
  *   --quota-bytes B       VOXTET_QUOTA_BYTES       0 (a token's volumes + outputs, bytes)
  * The quotas are defaults: a token's own (voxtetd token set) replace them.

@@ -1438,10 +1438,9 @@ static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
     /* One statement picks the next job in the fair order that no other
      * transaction holds and makes it ours: no two nodes ever claim the
      * same row. */
-    enum srv_status rc =
-        q_first(t, SRV_SQL_CLAIM,
-                ARGS(I(c->now + c->lease), I(c->now), I(t->s->def.max_running)), &q,
-                &c->found, err);
+    enum srv_status rc = q_first(
+        t, SRV_SQL_CLAIM, ARGS(I(c->now + c->lease), I(c->now), I(t->s->def.max_running)),
+        &q, &c->found, err);
     if (rc != SRV_OK || !c->found)
         return rc;
     rc = read_job(t, q, &c->one) == SRV_OK

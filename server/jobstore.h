@@ -267,7 +267,7 @@ struct srv_job_rec {
     double progress;
     int stage, nstages, iteration;
     char phase[16];
-    char *stats; /* latest statistics JSON or NULL (owned) */
+    char *stats;  /* latest statistics JSON or NULL (owned) */
     int priority; /* SRV_PRIORITY_* */
     int64_t output_bytes;
 };

@@ -53,23 +53,28 @@ struct srv_db {
     "started_ms, finished_ms, lease_until_ms, attempts, cancel_requested, error, "       \
     "progress, stage, nstages, iteration, phase, stats, priority, output_bytes"
 #define RUNNING_EXPIRED "state = 'running' AND ($2 <> 0 OR lease_until_ms < $1)"
-/* The claim's choice (jobstore.h): the tokens with a queued job and room
- * under their running limit ($3: the daemon's default), sorted fewest
- * running per share first, then the least recently served, then the id;
- * each in turn (the lateral join runs a nested loop over them in that
- * order, and LIMIT stops it at the first row) offers its first job by
- * priority and age that no other claimer holds.  So a token whose queued
- * jobs are all being claimed right now yields to the next one instead of
- * making the claimer wait, and only the taken job is locked.  Each
- * subquery is one probe of a partial index (jobs_queue, jobs_running,
- * jobs_started); the tokens are the only scan. */
+/* The claim's choice (jobstore.h): the tokens with room under their
+ * running limit ($3: the daemon's default), sorted fewest running per
+ * share first, then the least recently served, then the id; each in turn
+ * (the lateral join runs a nested loop over them in that order, and LIMIT
+ * stops it at the first row) offers its first queued job by priority and
+ * age that no other claimer holds.  A token with nothing queued, or whose
+ * queued jobs are all being claimed right now, offers none and yields to
+ * the next one instead of making the claimer wait; only the taken job is
+ * locked.  Each subquery is one probe of a partial index (jobs_queue,
+ * jobs_running, jobs_started); the tokens are the only scan (OFFSET 0
+ * keeps the planner from inlining it, which would count the running jobs
+ * twice).  The tokens are not first filtered for a queued job: that probe
+ * of the queue's head, where concurrent claimers are updating rows, cost
+ * more than the empty lateral probes of idle tokens (queue_bench, 8
+ * claimers: 270-280 jobs/s with it, 300-320 without). */
 #define CLAIM_PICK                                                                       \
     "SELECT j.seq FROM (SELECT a.id FROM (SELECT k.id, k.share, "                        \
     "coalesce(k.max_running, $3) AS lim, (SELECT count(*) FROM jobs r WHERE r.tenant = " \
     "k.id AND r.state = 'running') AS running, coalesce((SELECT s.started_ms FROM jobs " \
     "s WHERE s.tenant = k.id AND s.started_ms IS NOT NULL ORDER BY s.started_ms DESC "   \
-    "LIMIT 1), 0) AS served FROM tokens k WHERE EXISTS (SELECT 1 FROM jobs q WHERE "     \
-    "q.tenant = k.id AND q.state = 'queued')) a WHERE a.lim = 0 OR a.running < a.lim "   \
+    "LIMIT 1), 0) AS served FROM tokens k OFFSET 0) a WHERE a.lim = 0 OR a.running < "   \
+    "a.lim "                                                                             \
     "ORDER BY a.running::float8 / a.share, a.served, a.id) t CROSS JOIN LATERAL "        \
     "(SELECT q.seq FROM jobs q WHERE q.tenant = t.id AND q.state = 'queued' ORDER BY "   \
     "q.priority DESC, q.seq LIMIT 1 FOR UPDATE SKIP LOCKED) j LIMIT 1"

@@ -239,8 +239,8 @@ static int cmd_token(int argc, char **argv)
     bool create = strcmp(verb, "create") == 0, list = strcmp(verb, "list") == 0;
     bool revoke = strcmp(verb, "revoke") == 0, rotate = strcmp(verb, "rotate") == 0;
     bool set = strcmp(verb, "set") == 0, set_limits = false;
-    struct srv_token_limits limits = {
-        SRV_LIMIT_KEEP, {SRV_LIMIT_KEEP, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}};
+    struct srv_token_limits limits = {SRV_LIMIT_KEEP,
+                                      {SRV_LIMIT_KEEP, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}};
     if (!create && !list && !revoke && !rotate && !set)
         goto usage;
     for (int i = 3; i < argc; i++) {
@@ -314,17 +314,18 @@ static int cmd_token(int argc, char **argv)
     srv_files_close(files);
     return rc;
 usage:
-    fprintf(stderr, "usage: voxtetd token create --name NAME [--admin] [--data-dir DIR] "
-                    "[--store S] [LIMITS]\n"
-                    "       voxtetd token list [--data-dir DIR] [--store S]\n"
-                    "       voxtetd token revoke ID|NAME [--data-dir DIR] [--store S]\n"
-                    "       voxtetd token rotate NAME [--grace-seconds S] [--data-dir "
-                    "DIR] [--store S]\n"
-                    "       voxtetd token set ID|NAME LIMITS [--data-dir DIR] [--store S]\n"
-                    "LIMITS: [--share N] [--max-running N] [--max-queued N] "
-                    "[--max-bytes B]\n"
-                    "        (a number, 0 unlimited, or 'default': the daemon's "
-                    "--quota-*)\n");
+    fprintf(stderr,
+            "usage: voxtetd token create --name NAME [--admin] [--data-dir DIR] "
+            "[--store S] [LIMITS]\n"
+            "       voxtetd token list [--data-dir DIR] [--store S]\n"
+            "       voxtetd token revoke ID|NAME [--data-dir DIR] [--store S]\n"
+            "       voxtetd token rotate NAME [--grace-seconds S] [--data-dir "
+            "DIR] [--store S]\n"
+            "       voxtetd token set ID|NAME LIMITS [--data-dir DIR] [--store S]\n"
+            "LIMITS: [--share N] [--max-running N] [--max-queued N] "
+            "[--max-bytes B]\n"
+            "        (a number, 0 unlimited, or 'default': the daemon's "
+            "--quota-*)\n");
     return 2;
 }
 
@@ -381,9 +382,9 @@ static int daemon_start(struct daemon *d)
         return fail_msg("http", &err);
     if (open_store(&d->cfg, &d->files, &d->store, true) != 0)
         return 1;
-    srv_jobstore_set_default_limits(
-        d->store, &(struct srv_limits){d->cfg.quota_running, d->cfg.quota_queued,
-                                       d->cfg.quota_bytes});
+    srv_jobstore_set_default_limits(d->store, &(struct srv_limits){d->cfg.quota_running,
+                                                                   d->cfg.quota_queued,
+                                                                   d->cfg.quota_bytes});
     bool shared = srv_jobstore_shared(d->store);
     /* Other nodes' uploads and outputs in flight live in a shared tmp/. */
     if (!shared)

@@ -11,7 +11,9 @@
  * meshing itself is left out: what is measured is what the queue adds to
  * every job.  Prints one table row per node count: jobs/s, claim latency
  * p50/p99, and the queue overhead per job (the four store calls, mean and
- * p99), against the 20 ms target.
+ * p99), against the 20 ms target.  QUEUE_TENANTS=T (default 1) spreads
+ * each round's jobs over T tokens, round-robin, for the cost of the fair
+ * claim's choice between tokens.
  */
 #include <pthread.h>
 #include <stdio.h>
@@ -92,7 +94,9 @@ static void *drain(void *arg)
     return NULL;
 }
 
-static int reset(const char *store, const char *mig, int njobs, int round)
+#define MAX_TENANTS 64
+
+static int reset(const char *store, const char *mig, int njobs, int ntenants, int round)
 {
     struct srv_error err;
     struct srv_jobstore *s;
@@ -100,9 +104,9 @@ static int reset(const char *store, const char *mig, int njobs, int round)
         fprintf(stderr, "queue_bench: %s\n", err.msg);
         return -1;
     }
-    int64_t tenant;
+    int64_t tenant[MAX_TENANTS];
     char hash[65];
-    snprintf(hash, sizeof hash, "bench-%lld", (long long)srv_now_ms());
+    struct srv_volume_rec vols[MAX_TENANTS];
     struct srv_volume_rec v = {.dims = {16, 16, 16},
                                .spacing_mm = {1, 1, 1},
                                .datatype = 16,
@@ -110,24 +114,28 @@ static int reset(const char *store, const char *mig, int njobs, int round)
                                .bytes = 16384,
                                .gz = true,
                                .created_ms = 1};
-    snprintf(v.id, sizeof v.id, "%08u-0000-4000-8000-%012u", (unsigned)round % 100000000u,
-             (unsigned)(srv_now_ms() % 1000000000));
     strcpy(v.sha256, "00");
     int rc = 0;
-    char name[32]; /* a live token's name is unique: one token per round */
-    snprintf(name, sizeof name, "bench-%d", round);
-    if (srv_jobstore_token_add(s, name, hash, 1, &tenant, &err) != SRV_OK)
-        rc = -1;
-    v.tenant = tenant;
-    if (rc == 0 && srv_jobstore_volume_insert(s, &v, &err) != SRV_OK)
-        rc = -1;
+    for (int t = 0; rc == 0 && t < ntenants; t++) {
+        char name[32]; /* a live token's name is unique: tokens per round */
+        snprintf(name, sizeof name, "bench-%d-%d", round, t);
+        snprintf(hash, sizeof hash, "bench-%lld-%d", (long long)srv_now_ms(), t);
+        snprintf(v.id, sizeof v.id, "%08u-0000-4000-8%03d-%012u",
+                 (unsigned)round % 100000000u, t, (unsigned)(srv_now_ms() % 1000000000));
+        if (srv_jobstore_token_add(s, name, hash, 1, &tenant[t], &err) != SRV_OK)
+            rc = -1;
+        v.tenant = tenant[t];
+        if (rc == 0 && srv_jobstore_volume_insert(s, &v, &err) != SRV_OK)
+            rc = -1;
+        vols[t] = v;
+    }
     for (int i = 0; rc == 0 && i < njobs; i++) {
         char id[48];
         snprintf(id, sizeof id, "%08u-0000-4000-9000-%012d", (unsigned)round % 100000000u,
                  i % 1000000);
         struct srv_job_new n = {.id = id,
-                                .tenant = tenant,
-                                .volume_id = v.id,
+                                .tenant = tenant[i % ntenants],
+                                .volume_id = vols[i % ntenants].id,
                                 .params = "{\"telm\":5}",
                                 .outputs = "[\"vtu\"]",
                                 .now_ms = srv_now_ms()};
@@ -152,13 +160,21 @@ int main(int argc, char **argv)
     }
     const char *store = argv[1], *mig = argv[2];
     int njobs = atoi(argv[3]);
+    const char *tv = getenv("QUEUE_TENANTS");
+    int ntenants = tv ? atoi(tv) : 1;
+    if (ntenants < 1 || ntenants > MAX_TENANTS) {
+        fprintf(stderr, "queue_bench: QUEUE_TENANTS from 1 to %d\n", MAX_TENANTS);
+        return 2;
+    }
+    if (ntenants > 1)
+        printf("# %d tokens, the jobs round-robin between them\n", ntenants);
     printf("%-6s %-8s %6s %8s %8s %9s %9s %12s %12s %7s\n", "nodes", "workers", "jobs",
            "seconds", "jobs/s", "claim_p50", "claim_p99", "overhead_avg", "overhead_p99",
            "target");
     int fails = 0;
     for (int a = 4; a < argc; a++) {
         int nodes = atoi(argv[a]);
-        if (nodes < 1 || nodes > MAX_NODES || reset(store, mig, njobs, a) != 0)
+        if (nodes < 1 || nodes > MAX_NODES || reset(store, mig, njobs, ntenants, a) != 0)
             return 1;
         struct srv_jobstore *s[MAX_NODES];
         struct worker w[MAX_NODES * WORKERS];

@@ -915,8 +915,10 @@ static void test_fair_claim(void **state)
     assert_string_equal(got, "d1");
     claim_id(f, 3003, got); /* alice 1, bob 2 */
     assert_string_equal(got, "c1");
-    struct srv_token_limits l = {3, {SRV_LIMIT_KEEP, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}}, out;
-    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, &out, NULL), SRV_OK);
+    struct srv_token_limits l = {3, {SRV_LIMIT_KEEP, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}},
+                            out;
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, &out, NULL),
+                     SRV_OK);
     assert_int_equal(out.share, 3);
     assert_int_equal(out.own.max_running, SRV_LIMIT_DEFAULT);
     claim_id(f, 3004, got); /* alice 2/3, bob 2/1 */
@@ -966,7 +968,8 @@ static void test_running_limit(void **state)
     add_volume(f, f->t1, "va");
     add_volume(f, f->t2, "vb");
     struct srv_token_limits l = {SRV_LIMIT_KEEP, {1, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}};
-    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL),
+                     SRV_OK);
     assert_int_equal(new_job(f, f->t1, "a1", "va", 0, 10), SRV_OK);
     assert_int_equal(new_job(f, f->t1, "a2", "va", 0, 11), SRV_OK);
     assert_int_equal(new_job(f, f->t2, "b1", "vb", 0, 12), SRV_OK);
@@ -988,7 +991,8 @@ static void test_running_limit(void **state)
     /* Default 1 for both; bob's own 0 lifts it for bob only. */
     srv_jobstore_set_default_limits(f->s, &(struct srv_limits){1, 0, 0});
     l.own.max_running = SRV_LIMIT_DEFAULT;
-    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL),
+                     SRV_OK);
     l.own.max_running = 0;
     assert_int_equal(srv_jobstore_token_set_limits(f->s, "bob", &l, NULL, NULL), SRV_OK);
     assert_int_equal(new_job(f, f->t1, "a3", "va", 0, 20), SRV_OK);
@@ -1014,7 +1018,8 @@ static void test_quotas(void **state)
     struct fx *f = *state;
     add_volume(f, f->t1, "va"); /* 1000 bytes */
     struct srv_token_limits l = {SRV_LIMIT_KEEP, {SRV_LIMIT_KEEP, 2, 2500}};
-    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &l, NULL, NULL),
+                     SRV_OK);
     add_job(f, f->t1, "k1", "va", "key1", "h1", false);
     assert_int_equal(new_job(f, f->t1, "a2", "va", 0, 11), SRV_OK);
     struct srv_error err;
@@ -1056,7 +1061,8 @@ static void test_quotas(void **state)
     assert_int_equal(srv_jobstore_volume_insert(f->s, &v, NULL), SRV_OK);
     strcpy(v.id, "va3");
     assert_int_equal(srv_jobstore_volume_insert(f->s, &v, &err), SRV_EQUOTA_BYTES);
-    assert_int_equal(srv_jobstore_volume_get(f->s, f->t1, "va3", &v, NULL), SRV_ENOTFOUND);
+    assert_int_equal(srv_jobstore_volume_get(f->s, f->t1, "va3", &v, NULL),
+                     SRV_ENOTFOUND);
     /* Outputs count: k1's 600 bytes reach 2600 >= 2500: no new job. */
     assert_int_equal(srv_jobstore_job_output_bytes(f->s, "k1", 1, 600, NULL), SRV_OK);
     assert_int_equal(srv_jobstore_job_output_bytes(f->s, "k1", 2, 600, NULL), SRV_ESTALE);
