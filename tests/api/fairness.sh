@@ -170,6 +170,17 @@ ok running_limit_other_token_runs 'grep -q "^run_ok" "$TMP/run.out"'
 req GET /v1/quota -H "Authorization: Bearer $TA"
 ok quota_doc_token_limit '[ "$CODE" = 200 ] && [ "$(jget running.limit)" = 1 ] &&
     [ "$(jget running.from)" = token ] && [ "$(jget running.used)" = 0 ]'
+# Back to the daemon's default, while it runs; bad values are usage errors.
+"$VD" token set alpha --max-running default --share 2 --data-dir "$TMP/var" >"$TMP/set.out"
+req GET /v1/quota -H "Authorization: Bearer $TA"
+ok token_set_default_live 'grep -q "share=2 max_running=default" "$TMP/set.out" &&
+    [ "$(jget running.from)" = server ] && [ "$(jget running.limit)" = null ] &&
+    [ "$(jget share)" = 2 ]'
+"$VD" token set alpha --max-queued -1 --data-dir "$TMP/var" 2>/dev/null
+rc1=$?
+"$VD" token set nobody --max-queued 1 --data-dir "$TMP/var" 2>"$TMP/set.err"
+rc2=$?
+ok token_set_refusals '[ $rc1 = 2 ] && [ $rc2 = 1 ] && grep -q "no active token" "$TMP/set.err"'
 stop_daemon
 
 # ---- queued quota: the daemon's default, 3 ----

@@ -7,7 +7,9 @@
 #  1. queue: tests/bench/queue_bench drains QUEUE_JOBS (2,000) tiny jobs (a 16^3 volume)
 #     with 1, 2 and 4 nodes of 2 workers: jobs/s, claim latency p50/p99,
 #     queue overhead per job (claim + heartbeat + progress + finish; target
-#     < 20 ms).  The same with the SQLite store (1 node) for comparison.
+#     < 20 ms).  The same with the jobs spread over 4 tokens (the fair
+#     claim's choice between tokens, 4 nodes), and with the SQLite store
+#     (1 node) for comparison.
 #  2. wake-up: three idle nodes; 20 jobs submitted one at a time, each
 #     after the previous finished: started - created per job (the LISTEN
 #     wake-up; target < 100 ms).
@@ -39,6 +41,8 @@ PG=$(PG_FSYNC=on sh "$PGTMP" start "$T/pg") || { echo "cluster: PostgreSQL did n
 
 echo "== queue: $NJOBS jobs, PostgreSQL (fsync on)"
 "$B/tests/bench/queue_bench" "$PG" migrations "$NJOBS" 1 2 4
+echo "== queue: $NJOBS jobs over 4 tokens, PostgreSQL, 4 nodes"
+QUEUE_TENANTS=4 "$B/tests/bench/queue_bench" "$PG" migrations "$NJOBS" 4 | tail -n 1
 echo "== queue: $NJOBS jobs, SQLite (synchronous=FULL), one node"
 "$B/tests/bench/queue_bench" "$T/queue.db" migrations "$NJOBS" 1 | tail -n 1
 
