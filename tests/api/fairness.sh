@@ -1,8 +1,10 @@
 #!/bin/sh
 # Fair scheduling, priority and quotas (issue 20, item 3), over HTTP
 # against the real daemon (SQLite store), with tiny phantom volumes and
-# each job held 1 s by VOXTET_FAULT=slow-outputs so the order of starts is
-# decided by the claim, not by how fast a job runs:
+# each output file held 1 s by VOXTET_FAULT=slow-outputs so the order of
+# starts is decided by the claim, not by how fast a job runs (the first job
+# of a check writes three formats: the jobs after it are all queued before
+# it ends, however loaded the machine):
 #   fair      one worker; A queues 20 jobs, then B queues 2: both of B's
 #             jobs start before A's 5th (the jobs' `started` timestamps)
 #   priority  inside one token: high, then normal, then low, each in
@@ -49,10 +51,10 @@ def call(token, method, path, body=None):
     d = r.read()
     c.close()
     return r.status, (json.loads(d) if d else None)
-def submit(token, vol, n, prio=None):
+def submit(token, vol, n, prio=None, outputs=("vtu",)):
     ids = []
     for i in range(n):
-        b = {"volume_id": vol, "outputs": ["vtu"]}
+        b = {"volume_id": vol, "outputs": list(outputs)}
         if prio:
             b["priority"] = prio
         st, d = call(token, "POST", "/v1/jobs", b)
@@ -92,7 +94,10 @@ JOBS_PY="$TMP/jobs.py" $PY - "$PORT" "$TA" "$TB" "$VA" "$VB" >"$TMP/fair.out" 2>
 import os, sys
 exec(open(os.environ["JOBS_PY"]).read())
 ta, tb, va, vb = sys.argv[2:6]
-a = submit(ta, va, 20)
+# A's first job writes three formats (3 s): however slowly the machine
+# takes the submissions, A's and B's are all queued long before A could
+# have started four.
+a = submit(ta, va, 1, outputs=("vtu", "msh", "mesh")) + submit(ta, va, 19)
 b = submit(tb, vb, 2)
 # B's two and A's fifth have started (A's first ones, B's, then the rest).
 docs_b = wait_started(tb, b)
@@ -114,7 +119,7 @@ JOBS_PY="$TMP/jobs.py" $PY - "$PORT" "$TC" "$VC" >"$TMP/prio.out" 2>&1 <<'PYEOF'
 import os, sys
 exec(open(os.environ["JOBS_PY"]).read())
 tc, vc = sys.argv[2:4]
-first = submit(tc, vc, 1)          # takes the worker
+first = submit(tc, vc, 1, outputs=("vtu", "msh", "mesh"))  # the worker's for 3 s
 wait_started(tc, first)
 low = submit(tc, vc, 2, "low")
 norm = submit(tc, vc, 1) + submit(tc, vc, 1, "normal")
@@ -152,7 +157,7 @@ JOBS_PY="$TMP/jobs.py" $PY - "$PORT" "$TA" "$TB" "$VA" "$VB" >"$TMP/run.out" 2>&
 import os, sys
 exec(open(os.environ["JOBS_PY"]).read())
 ta, tb, va, vb = sys.argv[2:6]
-a = submit(ta, va, 3)
+a = submit(ta, va, 1, outputs=("vtu", "msh", "mesh")) + submit(ta, va, 2)
 b = submit(tb, vb, 1)
 db = wait_started(tb, b)[0]
 da = wait_final(ta, a)
