@@ -161,7 +161,10 @@ int api_status_for_srv(enum srv_status st)
     case SRV_ESTALE:
         return 409;
     case SRV_EIDEMPOTENCY:
+    case SRV_EQUOTA_BYTES:
         return 422;
+    case SRV_EQUOTA_QUEUED:
+        return 429;
     case SRV_EINVAL:
     case SRV_EUSAGE:
         return 400;
@@ -175,6 +178,8 @@ int api_status_for_srv(enum srv_status st)
 enum MHD_Result api_problem_srv(struct api_req *r, enum srv_status st,
                                 const struct srv_error *err, const char *what)
 {
+    if (st == SRV_EQUOTA_QUEUED || st == SRV_EQUOTA_BYTES)
+        return api_quota_refuse(r, st, 0);
     int status = api_status_for_srv(st);
     if (status >= 500)
         srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "internal_error", "%s: %s (%s)",
