@@ -164,8 +164,8 @@ enum srv_status srv_jobstore_token_rotate(struct srv_jobstore *s, const char *na
  * token with such a limit is checked against the ones before it).  The
  * running limit is read by the claim statement: exact with SQLite (one
  * writer); on PostgreSQL claimers running at the same instant on other
- * connections read the same count, so a token may briefly exceed it by at
- * most the number of such claimers.  Stored bytes are the token's volumes
+ * connections read the same count, so a token may briefly exceed it by
+ * one less than the number of such claimers.  Stored bytes are the token's volumes
  * plus the outputs of its jobs (recorded when each succeeds). */
 
 /* A limit's value: a count or bytes; 0 unlimited; in a token's own
