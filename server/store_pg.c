@@ -3,8 +3,9 @@
  *
  * Many voxtetd processes share one database, so this backend is where the
  * queue patterns of the PostgreSQL job queues live:
- *   - the claim is one UPDATE whose target row comes from
- *     SELECT ... ORDER BY seq LIMIT 1 FOR UPDATE SKIP LOCKED: concurrent
+ *   - the claim is one UPDATE whose target row comes from the tokens in
+ *     their fair order, each offering its first queued job through
+ *     SELECT ... LIMIT 1 FOR UPDATE SKIP LOCKED (CLAIM_PICK): concurrent
  *     claimers never wait on each other and never get the same row;
  *   - every worker write is guarded by (id, attempts, state = 'running'),
  *     the attempt number acting as the fencing token;

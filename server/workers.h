@@ -1,7 +1,8 @@
 /* The worker pool: N threads that claim queued jobs from the store and run
  * the core's adaptation on them, plus one heartbeat thread.
  *
- * A worker claims the oldest queued job (srv_jobstore_claim: attempt + 1,
+ * A worker claims the next queued job in the fair order between tokens
+ * (srv_jobstore_claim: attempt + 1,
  * lease), reads the volume, runs vt_adapt_run() with a progress hook that
  * stores the statistics after each phase (at most one row per
  * progress_interval_ms, the latest pending row always flushed) and a cancel
