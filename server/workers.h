@@ -2,15 +2,15 @@
  * the core's adaptation on them, plus one heartbeat thread.
  *
  * A worker claims the next queued job in the fair order between tokens
- * (srv_jobstore_claim: attempt + 1,
- * lease), reads the volume, runs vt_adapt_run() with a progress hook that
- * stores the statistics after each phase (at most one row per
- * progress_interval_ms, the latest pending row always flushed) and a cancel
- * flag, writes each requested output through the core writers (temporary
- * name, fsync, rename; then the job directory is fsynced), and only then
- * commits `succeeded`.  Every store write carries the attempt; a write that
- * comes back SRV_ESTALE means another attempt owns the job (or it was
- * deleted) and the worker abandons it without touching anything.
+ * (srv_jobstore_claim: attempt + 1, lease), reads the volume, runs
+ * vt_adapt_run() with a progress hook that stores the statistics after each
+ * phase (at most one row per progress_interval_ms, the latest pending row
+ * always flushed) and a cancel flag, writes each requested output through
+ * the core writers (temporary name, fsync, rename; then the job directory is
+ * fsynced), and only then commits `succeeded`.  Every store write carries
+ * the attempt; a write that comes back SRV_ESTALE means another attempt owns
+ * the job (or it was deleted) and the worker abandons it without touching
+ * anything.
  *
  * The heartbeat thread renews the lease of every running job and polls the
  * store's cancel_requested flag; srv_workers_cancel() sets a running job's
