@@ -34,7 +34,7 @@ endif
 
 CC ?= cc
 CXX ?= c++
-PKGS := libmicrohttpd jansson sqlite3 libpq uuid zlib cairo
+PKGS := libmicrohttpd jansson sqlite3 libpq uuid zlib cairo libcurl
 PKG_CFLAGS = $(shell pkg-config --cflags $(PKGS) 2>/dev/null)
 PKG_LIBS = $(shell pkg-config --libs $(PKGS) 2>/dev/null)
 

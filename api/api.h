@@ -16,6 +16,7 @@
 #include "jobstore.h"
 #include "log.h"
 #include "metrics.h"
+#include "webhook.h"
 #include "workers.h"
 
 struct api_deps {
@@ -26,6 +27,7 @@ struct api_deps {
     struct srv_metrics *metrics;
     struct srv_log *log;
     const char *node_id; /* this process in GET /v1/nodes and /metrics */
+    struct srv_webhooks *webhooks; /* NULL: jobs may not ask for webhooks */
     atomic_int draining; /* set by the caller on SIGTERM: /readyz answers 503 */
 };
 
@@ -41,6 +43,11 @@ enum srv_status api_server_start(struct api_server **out, struct api_deps *deps,
  * SRV_EINVAL for an address that is not numeric IPv4, SRV_EIO when busy. */
 enum srv_status api_server_check_listen(const struct srv_config *c,
                                         struct srv_error *err);
+
+/* The payload of a webhook event (api/webhooks.c), for the senders of
+ * server/webhook.h (srv_webhook_body_fn; ctx unused). */
+char *api_webhook_body(const struct srv_job_rec *j, const struct srv_webhook_event *e,
+                       void *ctx);
 
 /* The bound TCP port (useful with port 0 in cfg->listen). */
 unsigned int api_server_port(const struct api_server *s);

@@ -149,6 +149,18 @@ bool api_etag_match(const char *if_none_match, const char *etag);
 bool api_paging(struct api_req *r, int def, int *limit, const char **cursor,
                 enum MHD_Result *rc);
 
+/* A job's output links, name -> path (api/jobs.c); empty unless it
+ * succeeded. */
+json_t *api_job_output_links(const struct srv_job_rec *j);
+
+/* Webhooks (api/webhooks.c): validates a new job's "notify" member (the
+ * URL borrowed from it, the event bits); false after replying.  And its
+ * canonical form, {"url", "events"} in a fixed order. */
+bool api_notify_parse(struct api_req *r, json_t *notify, const char **url, int *events,
+                      enum MHD_Result *rc);
+json_t *api_notify_doc(const char *url, int events);
+enum MHD_Result api_jobs_deliveries(struct api_req *r);
+
 /* The JSON document of a stored volume (api/volumes.c). */
 json_t *api_volume_doc(const struct srv_volume_rec *v);
 

@@ -40,7 +40,7 @@
 
 static const char *const output_formats[] = {"vtu", "msh", "mesh"};
 
-static json_t *output_links(const struct srv_job_rec *j)
+json_t *api_job_output_links(const struct srv_job_rec *j)
 {
     json_t *links = json_object();
     if (!links || j->state != SRV_JOB_SUCCEEDED)
@@ -120,7 +120,7 @@ static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *file
         "id", j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
         "progress", j->progress, "stage", j->stage, "nstages", j->nstages, "iteration",
         j->iteration, "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
-        params ? params : json_object(), "outputs", output_links(j), "requested_outputs",
+        params ? params : json_object(), "outputs", api_job_output_links(j), "requested_outputs",
         requested, "created", api_time(j->created_ms), "started", api_time(j->started_ms),
         "finished", api_time(j->finished_ms), "attempts", j->attempts, "cancel_requested",
         j->cancel_requested, "error", j->error, "estimate", "peak_bytes",
@@ -186,6 +186,8 @@ struct job_request {
     char volume_id_buf[37];
     struct vt_params params;
     json_t *outputs; /* borrowed from the body */
+    const char *notify_url; /* borrowed from the body; NULL: no webhook */
+    int notify_events;
 };
 
 static bool parse_outputs(struct api_req *r, json_t *o, enum MHD_Result *rc)
@@ -238,10 +240,10 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
     json_object_foreach(body, key, v)
     {
         if (strcmp(key, "volume_id") != 0 && strcmp(key, "params") != 0 &&
-            strcmp(key, "outputs") != 0) {
+            strcmp(key, "outputs") != 0 && strcmp(key, "notify") != 0) {
             *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                     "%.100s: unknown field (expected volume_id, params, "
-                                    "outputs)",
+                                    "outputs, notify)",
                                     key);
             return false;
         }
@@ -279,6 +281,9 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
     }
     q->outputs = json_object_get(body, "outputs");
     if (q->outputs && !parse_outputs(r, q->outputs, rc))
+        return false;
+    json_t *notify = json_object_get(body, "notify");
+    if (notify && !api_notify_parse(r, notify, &q->notify_url, &q->notify_events, rc))
         return false;
     return true;
 }
@@ -433,6 +438,8 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
     json_t *cj = pj && outs ? json_pack("{ss sO sO}", "volume_id", q->volume_id, "params",
                                         pj, "outputs", outs)
                             : NULL;
+    if (cj && q->notify_url)
+        json_object_set_new(cj, "notify", api_notify_doc(q->notify_url, q->notify_events));
     char *canon = cj ? json_dumps(cj, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
     json_decref(cj);
     json_decref(pj);
@@ -453,7 +460,9 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
                             .idem_key = key,
                             .request_hash = hash,
                             .estimate_bytes = peak,
-                            .now_ms = srv_now_ms()};
+                            .now_ms = srv_now_ms(),
+                            .notify_url = q->notify_url,
+                            .notify_events = q->notify_events};
     struct srv_job_rec j;
     bool existed = false;
     struct srv_error err;

@@ -50,6 +50,7 @@ static const struct problem by_slug[] = {
     {422, "invalid-archive", "Not a usable zip or tar archive"},
     {422, "invalid-dicom-series", "Not a usable DICOM series"},
     {422, "several-series", "Several DICOM series: choose one"},
+    {422, "webhook-refused", "Webhook not accepted by this server"},
 };
 
 bool api_problem_type(size_t i, const char **slug, int *status, const char **title)

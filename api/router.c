@@ -92,6 +92,11 @@ static const struct api_route routes[] = {
      "the ASCII formats)",
      "200:" OUTPUT_TYPES ";Content-Digest?;" OUTPUT_HEADERS " 206:" OUTPUT_TYPES
      ";Content-Range;" OUTPUT_HEADERS " 304;ETag 404 409 416;Content-Range"},
+    {"GET", "/v1/jobs/{}/deliveries", api_jobs_deliveries, API_BODY_NONE, true, NULL,
+     "getJobDeliveries",
+     "The job's webhook events and every delivery attempt of each (status, time, next "
+     "attempt)",
+     "200:DeliveryList 404"},
     {"GET", "/v1/nodes", api_nodes_list, API_BODY_NONE, true, NULL, "listNodes",
      "The voxtetd processes sharing the job store (an admin token only)",
      "200:NodeList 403"},

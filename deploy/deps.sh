@@ -6,7 +6,7 @@ uuid-dev libnifti2-dev zlib1g-dev libcairo2-dev libcmocka-dev curl sqlite3 libpq
 postgresql-15
 python3 python3-meshio python3-numpy gmsh gnuplot-nox libdcmtk-dev dcmtk libarchive-dev
 python3-pydicom chromium python3-websocket python3-pil nodejs python3-jsonschema
-python3-prometheus-client"
+python3-prometheus-client libcurl4-openssl-dev"
 missing=""
 for p in $PKGS; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' ||

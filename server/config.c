@@ -85,6 +85,20 @@ static const struct opt opts[] = {
       "DICOM associations at once"),
     O("--dicom-assoc-seconds", "VOXTET_DICOM_ASSOC_SECONDS", OPT_INT, dicom_assoc_s, 1,
       3600, "DICOM network timeout of an association"),
+    O("--webhook-allow", "VOXTET_WEBHOOK_ALLOW", OPT_STR, webhook_allow, 0, 0,
+      "webhook targets: only addresses in these CIDRs, comma-separated (default: any "
+      "but loopback, link-local, unspecified, multicast)"),
+    O("--webhook-allow-loopback", "VOXTET_WEBHOOK_ALLOW_LOOPBACK", OPT_BOOL,
+      webhook_allow_loopback, 0, 1,
+      "let webhooks reach loopback addresses, also over http:// (0 or 1)"),
+    O("--webhook-retry-seconds", "VOXTET_WEBHOOK_RETRY_SECONDS", OPT_INT, webhook_retry_s,
+      0, 30 * 86400, "retry a webhook for this long after its event"),
+    O("--webhook-backoff-ms", "VOXTET_WEBHOOK_BACKOFF_MS", OPT_INT, webhook_backoff_ms, 10,
+      3600000, "first retry delay, doubled each attempt (with jitter)"),
+    O("--webhook-timeout-seconds", "VOXTET_WEBHOOK_TIMEOUT_SECONDS", OPT_INT,
+      webhook_timeout_s, 1, 300, "one webhook request, connect to answer"),
+    O("--webhook-progress-seconds", "VOXTET_WEBHOOK_PROGRESS_SECONDS", OPT_INT,
+      webhook_progress_s, 1, 86400, "at most one progress event per job this often"),
 };
 #undef O
 
@@ -114,6 +128,10 @@ void srv_config_default(struct srv_config *c)
     c->dicom_idle_s = 10;
     c->dicom_max_assoc = 4;
     c->dicom_assoc_s = 60;
+    c->webhook_retry_s = 86400;
+    c->webhook_backoff_ms = 5000;
+    c->webhook_timeout_s = 15;
+    c->webhook_progress_s = 5;
 }
 
 static enum srv_status set_value(struct srv_config *c, const struct opt *o,
@@ -200,7 +218,7 @@ void srv_config_usage(FILE *f)
                "       voxtetd token create --name NAME [--admin] [--data-dir DIR] "
                "[--store S]\n"
                "       voxtetd token list | revoke ID|NAME | rotate NAME "
-               "[--grace-seconds S]\n\noptions "
+               "[--grace-seconds S] | webhook-secret NAME\n\noptions "
                "(each also as an environment variable):\n");
     for (size_t i = 0; i < sizeof opts / sizeof opts[0]; i++)
         fprintf(f, "  %-20s %-26s %s\n", opts[i].flag, opts[i].env, opts[i].doc);

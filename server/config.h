@@ -34,6 +34,12 @@
  *   --dicom-idle-seconds S VOXTET_DICOM_IDLE_SECONDS 10 (series complete after S s)
  *   --dicom-max-assoc N   VOXTET_DICOM_MAX_ASSOC   4 (associations at once)
  *   --dicom-assoc-seconds S VOXTET_DICOM_ASSOC_SECONDS 60 (idle network timeout)
+ *   --webhook-allow CIDRS VOXTET_WEBHOOK_ALLOW     (any address but the refused kinds)
+ *   --webhook-allow-loopback B VOXTET_WEBHOOK_ALLOW_LOOPBACK 0 (loopback refused)
+ *   --webhook-retry-seconds S VOXTET_WEBHOOK_RETRY_SECONDS 86400 (give up after S s)
+ *   --webhook-backoff-ms M VOXTET_WEBHOOK_BACKOFF_MS 5000 (first retry delay)
+ *   --webhook-timeout-seconds S VOXTET_WEBHOOK_TIMEOUT_SECONDS 15 (one request)
+ *   --webhook-progress-seconds S VOXTET_WEBHOOK_PROGRESS_SECONDS 5 (per job)
  *
  * The listen address is numeric IPv4 (loopback by default); a wider bind
  * is an explicit operator choice.
@@ -80,6 +86,12 @@ struct srv_config {
     int dicom_idle_s;
     int dicom_max_assoc;
     int dicom_assoc_s;
+    char webhook_allow[1024]; /* CIDR list; empty: any allowed address */
+    bool webhook_allow_loopback;
+    int webhook_retry_s;
+    int webhook_backoff_ms;
+    int webhook_timeout_s;
+    int webhook_progress_s;
 };
 
 /* Fills the embedded defaults. */

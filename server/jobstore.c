@@ -48,6 +48,7 @@ struct srv_jobstore {
      * process's own record, under mu. */
     struct srv_node_rec self;
     bool have_self;
+    int64_t wh_progress_ms; /* webhook progress events: at most one per (0: none) */
 };
 
 static const char *const state_names[] = {"queued", "running", "succeeded", "failed",
@@ -1024,6 +1025,9 @@ static enum srv_status job_create_body(struct tx *t, void *p, struct srv_error *
                      T(n->idem_key), T(n->request_hash), D(n->estimate_bytes),
                      I(n->now_ms)),
                 NULL, err);
+    if (rc == SRV_OK && n->notify_url)
+        rc = q_exec(t, SRV_SQL_WH_SET,
+                    ARGS(T(n->id), T(n->notify_url), I(n->notify_events)), NULL, err);
     if (rc == SRV_OK && (rc = notify(t, err)) == SRV_OK)
         rc = load_job(t, n->tenant, n->id, &c->one, err);
     return rc;
@@ -1309,6 +1313,20 @@ enum srv_status srv_jobstore_heartbeat(struct srv_jobstore *s, const char *id,
     return rc;
 }
 
+/* A progress event for a job that asked for them, unless one was entered
+ * less than the interval ago; it supersedes the job's pending one. */
+static enum srv_status webhook_progress(struct tx *t, const char *id, int attempt,
+                                        int64_t now, struct srv_error *err)
+{
+    int64_t n = 0;
+    enum srv_status rc =
+        q_exec(t, SRV_SQL_WH_PROGRESS_ADD,
+               ARGS(T(id), I(attempt), I(now), I(t->s->wh_progress_ms)), &n, err);
+    if (rc == SRV_OK && n > 0)
+        rc = q_exec(t, SRV_SQL_WH_SUPERSEDE, ARGS(T(id)), NULL, err);
+    return rc;
+}
+
 struct prog_ctx {
     const char *id;
     int attempt;
@@ -1329,10 +1347,13 @@ static enum srv_status progress_add_body(struct tx *t, void *ctx, struct srv_err
         return rc;
     if (n == 0)
         return stale(err);
-    return q_exec(
+    rc = q_exec(
         t, SRV_SQL_PROGRESS_INSERT,
         ARGS(T(c->id), I(c->attempt), I(p->now_ms), T(p->stats ? p->stats : "{}")), NULL,
         err);
+    if (rc == SRV_OK && t->s->wh_progress_ms > 0)
+        rc = webhook_progress(t, c->id, c->attempt, p->now_ms, err);
+    return rc;
 }
 
 enum srv_status srv_jobstore_progress_add(struct srv_jobstore *s, const char *id,
@@ -1425,6 +1446,270 @@ enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms,
         if (failed)
             *failed = (int)c.nf;
     }
+    return rc;
+}
+
+/* ---- webhooks ---- */
+
+void srv_jobstore_webhook_progress_ms(struct srv_jobstore *s, int64_t interval_ms)
+{
+    s->wh_progress_ms = interval_ms > 0 ? interval_ms : 0;
+}
+
+void srv_webhook_event_cleanup(struct srv_webhook_event *e)
+{
+    if (!e)
+        return;
+    free(e->body);
+    e->body = NULL;
+}
+
+struct wh_ctx {
+    int64_t now, lease_until, tenant;
+    const char *job_id;
+    struct srv_webhook_event ev;
+    bool found;
+    const struct srv_webhook_event *e;
+    const struct srv_webhook_result *r;
+    int64_t changed;
+    char *url, *secret;
+    size_t url_cap, secret_cap;
+    int events;
+    struct srv_webhook_event_rec *a;
+    size_t n, cap;
+};
+
+static enum srv_status wh_claim_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct wh_ctx *c = p;
+    struct srv_dbq *q;
+    srv_webhook_event_cleanup(&c->ev);
+    memset(&c->ev, 0, sizeof c->ev);
+    enum srv_status rc = q_first(t, SRV_SQL_WH_CLAIM, ARGS(I(c->now), I(c->lease_until)),
+                                 &q, &c->found, err);
+    if (rc != SRV_OK || !c->found)
+        return rc;
+    struct srv_webhook_event *e = &c->ev;
+    e->seq = CI(q, 0);
+    col_copy(t, q, 1, e->id, sizeof e->id);
+    col_copy(t, q, 2, e->job_id, sizeof e->job_id);
+    col_copy(t, q, 3, e->type, sizeof e->type);
+    e->job_attempt = (int)CI(q, 4);
+    e->created_ms = CI(q, 5);
+    e->attempt = (int)CI(q, 6);
+    e->body = col_strdup(t, q, 7);
+    bool oom = !t->s->be->is_null(q, 7) && !e->body;
+    t->s->be->done(q);
+    return oom ? srv_error_set(err, SRV_ENOMEM, "out of memory") : SRV_OK;
+}
+
+enum srv_status srv_jobstore_webhook_claim(struct srv_jobstore *s, int64_t now_ms,
+                                           int64_t lease_until_ms,
+                                           struct srv_webhook_event *out, bool *found,
+                                           struct srv_error *err)
+{
+    struct wh_ctx c = {.now = now_ms, .lease_until = lease_until_ms};
+    *found = false;
+    enum srv_status rc = in_tx(s, TX_ONE, wh_claim_body, &c, err);
+    if (rc != SRV_OK) {
+        srv_webhook_event_cleanup(&c.ev);
+        return rc;
+    }
+    if (c.found)
+        *out = c.ev;
+    *found = c.found;
+    return SRV_OK;
+}
+
+static enum srv_status wh_target_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct wh_ctx *c = p;
+    struct srv_dbq *q;
+    enum srv_status rc = q_one(t, SRV_SQL_WH_TARGET, ARGS(T(c->job_id)), &q, err,
+                               SRV_ENOTFOUND, "job %s has no webhook", c->job_id);
+    if (rc != SRV_OK)
+        return rc;
+    col_copy(t, q, 0, c->url, c->url_cap);
+    c->events = (int)CI(q, 1);
+    col_copy(t, q, 2, c->secret, c->secret_cap);
+    t->s->be->done(q);
+    return SRV_OK;
+}
+
+enum srv_status srv_jobstore_webhook_target(struct srv_jobstore *s, const char *job_id,
+                                            char *url, size_t url_cap, int *events,
+                                            char *secret, size_t secret_cap,
+                                            struct srv_error *err)
+{
+    struct wh_ctx c = {.job_id = job_id,
+                       .url = url,
+                       .url_cap = url_cap,
+                       .secret = secret,
+                       .secret_cap = secret_cap};
+    enum srv_status rc = in_tx(s, TX_READ, wh_target_body, &c, err);
+    if (rc == SRV_OK)
+        *events = c.events;
+    return rc;
+}
+
+static enum srv_status wh_record_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct wh_ctx *c = p;
+    const struct srv_webhook_event *e = c->e;
+    const struct srv_webhook_result *r = c->r;
+    /* The attempt happened whoever owns the event now: its row goes in
+     * either way (once: a replayed record changes nothing). */
+    enum srv_status rc = q_exec(t, SRV_SQL_WH_ATTEMPT_ADD,
+                                ARGS(I(e->seq), I(e->attempt), I(r->at_ms),
+                                     I(r->duration_ms), I(r->http_status), T(r->error),
+                                     I(r->state && strcmp(r->state, SRV_WH_PENDING) == 0
+                                           ? r->next_ms
+                                           : 0)),
+                                NULL, err);
+    if (rc != SRV_OK)
+        return rc;
+    return q_exec(t, SRV_SQL_WH_RECORD,
+                  ARGS(T(r->state), I(r->next_ms), T(r->body), I(e->seq), I(e->attempt)),
+                  &c->changed, err);
+}
+
+enum srv_status srv_jobstore_webhook_record(struct srv_jobstore *s,
+                                            const struct srv_webhook_event *e,
+                                            const struct srv_webhook_result *r,
+                                            struct srv_error *err)
+{
+    if (!r->state || (strcmp(r->state, SRV_WH_DELIVERED) != 0 &&
+                      strcmp(r->state, SRV_WH_GAVE_UP) != 0 &&
+                      strcmp(r->state, SRV_WH_PENDING) != 0))
+        return srv_error_set(err, SRV_EINVAL, "webhook record: bad state");
+    struct wh_ctx c = {.e = e, .r = r};
+    enum srv_status rc = in_tx(s, TX_WRITE, wh_record_body, &c, err);
+    if (rc == SRV_OK && c.changed == 0)
+        rc = srv_error_set(err, SRV_ESTALE, "webhook event %s: claimed again since",
+                           e->id);
+    return rc;
+}
+
+void srv_webhook_event_recs_free(struct srv_webhook_event_rec *a, size_t n)
+{
+    if (!a)
+        return;
+    for (size_t i = 0; i < n; i++)
+        free(a[i].attempts);
+    free(a);
+}
+
+/* Appends attempt columns 7.. of the current row to event *v. */
+static enum srv_status wh_add_attempt(const struct tx *t, struct srv_dbq *q,
+                                      struct srv_webhook_event_rec *v,
+                                      struct srv_error *err)
+{
+    size_t cap = v->nattempts; /* grown one by one: a handful per event */
+    void *na = realloc(v->attempts, (cap + 1) * sizeof *v->attempts);
+    if (!na)
+        return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    v->attempts = na;
+    struct srv_webhook_attempt_rec *a = &v->attempts[v->nattempts++];
+    memset(a, 0, sizeof *a);
+    a->n = (int)CI(q, 7);
+    a->at_ms = CI(q, 8);
+    a->duration_ms = CI(q, 9);
+    a->http_status = (int)CI(q, 10);
+    col_copy(t, q, 11, a->error, sizeof a->error);
+    a->next_ms = CI(q, 12);
+    return SRV_OK;
+}
+
+static enum srv_status wh_list_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct wh_ctx *c = p;
+    enum srv_job_state state;
+    srv_webhook_event_recs_free(c->a, c->n);
+    c->a = NULL;
+    c->n = c->cap = 0;
+    enum srv_status rc = job_state_of(t, c->tenant, c->job_id, &state, err);
+    struct srv_dbq *q = NULL;
+    if (rc != SRV_OK ||
+        (rc = q_run(t, SRV_SQL_WH_LIST, ARGS(T(c->job_id)), &q, err)) != SRV_OK)
+        return rc;
+    int r = 0;
+    while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
+        const char *id = t->s->be->col_text(q, 0);
+        if (c->n == 0 || strcmp(c->a[c->n - 1].id, id ? id : "") != 0) {
+            if ((rc = grow((void **)&c->a, &c->cap, c->n, sizeof *c->a, err)) != SRV_OK)
+                break;
+            struct srv_webhook_event_rec *v = &c->a[c->n++];
+            memset(v, 0, sizeof *v);
+            col_copy(t, q, 0, v->id, sizeof v->id);
+            col_copy(t, q, 1, v->type, sizeof v->type);
+            col_copy(t, q, 2, v->state, sizeof v->state);
+            v->job_attempt = (int)CI(q, 3);
+            v->created_ms = CI(q, 4);
+            v->next_ms = CI(q, 5);
+            v->attempts_claimed = (int)CI(q, 6);
+        }
+        if (!t->s->be->is_null(q, 7))
+            rc = wh_add_attempt(t, q, &c->a[c->n - 1], err);
+    }
+    t->s->be->done(q);
+    return rc == SRV_OK && r < 0 ? SRV_EDB : rc;
+}
+
+enum srv_status srv_jobstore_webhook_list(struct srv_jobstore *s, int64_t tenant,
+                                          const char *job_id,
+                                          struct srv_webhook_event_rec **out, size_t *n,
+                                          struct srv_error *err)
+{
+    struct wh_ctx c = {.tenant = tenant, .job_id = job_id};
+    enum srv_status rc = in_tx(s, TX_READ, wh_list_body, &c, err);
+    if (rc != SRV_OK) {
+        srv_webhook_event_recs_free(c.a, c.n);
+        return rc;
+    }
+    *out = c.a;
+    *n = c.n;
+    return SRV_OK;
+}
+
+static enum srv_status wh_secret_get_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct wh_ctx *c = p;
+    struct srv_dbq *q;
+    enum srv_status rc = q_one(t, SRV_SQL_TOKEN_WH_SECRET_GET, ARGS(I(c->tenant)), &q,
+                               err, SRV_ENOTFOUND, "unknown token");
+    if (rc != SRV_OK)
+        return rc;
+    col_copy(t, q, 0, c->secret, c->secret_cap);
+    t->s->be->done(q);
+    return SRV_OK;
+}
+
+enum srv_status srv_jobstore_token_webhook_secret(struct srv_jobstore *s, int64_t tenant,
+                                                  char *secret, size_t cap,
+                                                  struct srv_error *err)
+{
+    struct wh_ctx c = {.tenant = tenant, .secret = secret, .secret_cap = cap};
+    return in_tx(s, TX_READ, wh_secret_get_body, &c, err);
+}
+
+static enum srv_status wh_secret_set_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct tok_ctx *c = p;
+    enum srv_status rc = live_token(t, c, false, err);
+    if (rc != SRV_OK)
+        return rc;
+    return q_exec(t, SRV_SQL_TOKEN_WH_SECRET_SET, ARGS(T(c->hash), I(c->id)), NULL, err);
+}
+
+enum srv_status srv_jobstore_token_set_webhook_secret(struct srv_jobstore *s,
+                                                      const char *name,
+                                                      const char *secret, int64_t *id,
+                                                      struct srv_error *err)
+{
+    struct tok_ctx c = {.name = name, .hash = secret};
+    enum srv_status rc = in_tx(s, TX_WRITE, wh_secret_set_body, &c, err);
+    if (rc == SRV_OK)
+        *id = c.id;
     return rc;
 }
 

@@ -217,6 +217,8 @@ struct srv_job_new {
     const char *request_hash; /* hash of the canonical request (with idem_key) */
     double estimate_bytes;
     int64_t now_ms;
+    const char *notify_url; /* webhook URL or NULL (migrations/004_webhooks.sql) */
+    int notify_events;      /* enum srv_webhook_kind bits */
 };
 
 /* Creates a queued job in one transaction.  The volume must belong to the
@@ -314,6 +316,126 @@ enum srv_status srv_jobstore_release(struct srv_jobstore *s, const char *id, int
 enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms,
                                      bool all_running, int max_attempts, int *requeued,
                                      int *failed, struct srv_error *err);
+
+/* ---- webhooks (migrations/004_webhooks.sql) ----
+ *
+ * A job created with a notify URL (srv_job_new.notify_url) has its events
+ * put in an outbox by the store itself, in the transaction that makes
+ * them happen: a final state (whatever statement set it) and, with
+ * srv_jobstore_webhook_progress_ms set, progress at most once per that
+ * interval per job.  Senders (server/webhook.c) claim due events, send
+ * them outside any transaction, and record each attempt; the claim leases
+ * the event (and on PostgreSQL skips rows other nodes are claiming), and
+ * the record is fenced by the attempt number, as for jobs. */
+
+/* Event kinds as bits of srv_job_new.notify_events, and their names
+ * ("succeeded", "failed", "cancelled", "progress"). */
+enum srv_webhook_kind {
+    SRV_WH_SUCCEEDED = 1,
+    SRV_WH_FAILED = 2,
+    SRV_WH_CANCELLED = 4,
+    SRV_WH_PROGRESS = 8,
+};
+#define SRV_WH_ALL 15
+
+/* States of an event in the outbox. */
+#define SRV_WH_PENDING "pending"
+#define SRV_WH_DELIVERED "delivered"
+#define SRV_WH_GAVE_UP "failed"
+#define SRV_WH_SUPERSEDED "superseded"
+
+/* Progress events of a job are entered at most once per interval_ms
+ * (0, the default: never).  Set before the workers start. */
+void srv_jobstore_webhook_progress_ms(struct srv_jobstore *s, int64_t interval_ms);
+
+/* One event claimed for delivery. */
+struct srv_webhook_event {
+    int64_t seq;
+    char id[64];     /* the webhook-id */
+    char job_id[37];
+    char type[16];   /* succeeded, failed, cancelled, progress */
+    int job_attempt; /* the job's attempt it reports */
+    int64_t created_ms;
+    int attempt;     /* this delivery attempt, 1-based: the fencing token */
+    char *body;      /* the payload fixed by an earlier attempt, or NULL (owned) */
+};
+void srv_webhook_event_cleanup(struct srv_webhook_event *e);
+
+/* Claims the due event (state pending, next attempt <= now_ms, no live
+ * lease) that is due first: its attempt count + 1 and a lease until
+ * lease_until_ms.  *found false when none is due. */
+enum srv_status srv_jobstore_webhook_claim(struct srv_jobstore *s, int64_t now_ms,
+                                           int64_t lease_until_ms,
+                                           struct srv_webhook_event *out, bool *found,
+                                           struct srv_error *err);
+
+/* Where a job's events go: its URL, event bits, and its token's webhook
+ * secret (secret[0] == '\0' when the token has none).  SRV_ENOTFOUND when
+ * the job has no webhook (or is gone). */
+enum srv_status srv_jobstore_webhook_target(struct srv_jobstore *s, const char *job_id,
+                                            char *url, size_t url_cap, int *events,
+                                            char *secret, size_t secret_cap,
+                                            struct srv_error *err);
+
+/* The outcome of one delivery attempt. */
+struct srv_webhook_result {
+    int64_t at_ms, duration_ms;
+    int http_status;     /* 0: no HTTP answer */
+    const char *error;   /* NULL, or why it failed (no answer, refused address...) */
+    int64_t next_ms;     /* the retry's due time; 0: no retry */
+    const char *state;   /* SRV_WH_DELIVERED, SRV_WH_GAVE_UP or SRV_WH_PENDING */
+    const char *body;    /* the payload sent (kept for the later attempts) or NULL */
+};
+
+/* Records attempt e->attempt of event e->seq and the event's new state.
+ * Fenced: when another sender has claimed the event since (this one's
+ * lease ran out), the attempt row is still recorded but the event is left
+ * to the newer claim, and the answer is SRV_ESTALE. */
+enum srv_status srv_jobstore_webhook_record(struct srv_jobstore *s,
+                                            const struct srv_webhook_event *e,
+                                            const struct srv_webhook_result *r,
+                                            struct srv_error *err);
+
+/* One delivery attempt as listed; and one event with its attempts. */
+struct srv_webhook_attempt_rec {
+    int n;
+    int64_t at_ms, duration_ms;
+    int http_status;   /* 0: none */
+    char error[256];   /* "" when none */
+    int64_t next_ms;   /* 0: none */
+};
+struct srv_webhook_event_rec {
+    char id[64];
+    char type[16];
+    char state[16];
+    int job_attempt;
+    int64_t created_ms, next_ms;
+    int attempts_claimed;
+    struct srv_webhook_attempt_rec *attempts; /* owned */
+    size_t nattempts;
+};
+void srv_webhook_event_recs_free(struct srv_webhook_event_rec *a, size_t n);
+
+/* A job's events, oldest first, each with its attempts in order; tenant
+ * scoped as srv_jobstore_job_get (SRV_ENOTFOUND).  *out is freed with
+ * srv_webhook_event_recs_free. */
+enum srv_status srv_jobstore_webhook_list(struct srv_jobstore *s, int64_t tenant,
+                                          const char *job_id,
+                                          struct srv_webhook_event_rec **out, size_t *n,
+                                          struct srv_error *err);
+
+/* The webhook secret of a tenant's token into secret (secret[0] == '\0'
+ * when none); SRV_ENOTFOUND for an unknown tenant. */
+enum srv_status srv_jobstore_token_webhook_secret(struct srv_jobstore *s, int64_t tenant,
+                                                  char *secret, size_t cap,
+                                                  struct srv_error *err);
+
+/* Gives the live token `name` a new webhook secret; *id receives its id.
+ * SRV_ENOTFOUND when no live token has that name. */
+enum srv_status srv_jobstore_token_set_webhook_secret(struct srv_jobstore *s,
+                                                      const char *name,
+                                                      const char *secret, int64_t *id,
+                                                      struct srv_error *err);
 
 /* ---- nodes ---- */
 

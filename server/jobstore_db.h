@@ -64,6 +64,16 @@
     X(RECLAIM_CANCEL)     /* now, all_running */                                         \
     X(RECLAIM_FAIL)       /* now, all_running, max_attempts, reason */                   \
     X(RECLAIM_REQUEUE)    /* now, all_running */                                         \
+    X(WH_SET)             /* job, url, events: the job's webhook */                      \
+    X(WH_TARGET)          /* job -> url, events, token's webhook secret */               \
+    X(WH_PROGRESS_ADD)    /* job, attempt, now, min interval: rate-limited event */      \
+    X(WH_SUPERSEDE)       /* job: its pending progress events but the newest */          \
+    X(WH_CLAIM)           /* now, lease_until -> WH_COLS (one due event) */              \
+    X(WH_RECORD)          /* state, next, body, seq, attempts (guarded) */               \
+    X(WH_ATTEMPT_ADD)     /* seq, n, at, duration, status, error, next */                \
+    X(WH_LIST)            /* job -> event, its attempts (LEFT JOIN) in order */          \
+    X(TOKEN_WH_SECRET_SET) /* secret, id */                                              \
+    X(TOKEN_WH_SECRET_GET) /* id -> secret */                                            \
     X(NOTIFY)             /* wakes idle workers of every node (NULL: none) */            \
     X(NODE_UPSERT)        /* id, host, pid, listen, started, now, running */             \
     X(NODE_SEEN)          /* id, now, running */                                         \

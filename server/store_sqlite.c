@@ -38,6 +38,7 @@ struct srv_db {
     "started_ms, finished_ms, lease_until_ms, attempts, cancel_requested, error, "       \
     "progress, stage, nstages, iteration, phase, stats"
 #define RUNNING_EXPIRED "state = 'running' AND (?2 OR lease_until_ms < ?1)"
+#define WH_COLS "seq, id, job_id, type, job_attempt, created_ms, attempts, body"
 
 static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_PING] = "SELECT count(*) FROM tokens",
@@ -131,6 +132,42 @@ static const char *const sql[SRV_SQL_N] = {
         "lease_until_ms = NULL, error = ?4 WHERE " RUNNING_EXPIRED " AND attempts >= ?3",
     [SRV_SQL_RECLAIM_REQUEUE] =
         "UPDATE jobs SET state = 'queued', lease_until_ms = NULL WHERE " RUNNING_EXPIRED,
+    /* webhooks (migrations/004_webhooks.sql) */
+    [SRV_SQL_WH_SET] = "INSERT INTO job_webhooks(job_id, url, events) VALUES (?1, ?2, ?3)",
+    [SRV_SQL_WH_TARGET] =
+        "SELECT w.url, w.events, t.webhook_secret FROM job_webhooks w "
+        "JOIN jobs j ON j.id = w.job_id JOIN tokens t ON t.id = j.tenant "
+        "WHERE w.job_id = ?1",
+    [SRV_SQL_WH_PROGRESS_ADD] =
+        "INSERT INTO webhook_events(id, job_id, type, job_attempt, created_ms, next_ms) "
+        "SELECT 'msg_' || lower(hex(randomblob(16))), ?1, 'progress', ?2, ?3, ?3 "
+        "FROM job_webhooks w WHERE w.job_id = ?1 AND (w.events & 8) <> 0 AND NOT EXISTS "
+        "(SELECT 1 FROM webhook_events e WHERE e.job_id = ?1 AND e.type = 'progress' "
+        "AND e.created_ms > ?3 - ?4)",
+    [SRV_SQL_WH_SUPERSEDE] =
+        "UPDATE webhook_events SET state = 'superseded' WHERE job_id = ?1 AND "
+        "type = 'progress' AND state = 'pending' AND "
+        "seq < (SELECT max(seq) FROM webhook_events WHERE job_id = ?1)",
+    [SRV_SQL_WH_CLAIM] =
+        "UPDATE webhook_events SET attempts = attempts + 1, lease_until_ms = ?2 "
+        "WHERE seq = (SELECT seq FROM webhook_events WHERE state = 'pending' AND "
+        "next_ms <= ?1 AND (lease_until_ms IS NULL OR lease_until_ms <= ?1) "
+        "ORDER BY next_ms, seq LIMIT 1) RETURNING " WH_COLS,
+    [SRV_SQL_WH_RECORD] =
+        "UPDATE webhook_events SET state = CASE WHEN state = 'superseded' THEN state "
+        "ELSE ?1 END, next_ms = CASE WHEN ?2 > 0 THEN ?2 ELSE next_ms END, lease_until_ms = NULL, "
+        "body = coalesce(body, ?3) WHERE seq = ?4 AND attempts = ?5",
+    [SRV_SQL_WH_ATTEMPT_ADD] =
+        "INSERT INTO webhook_attempts(event_seq, n, at_ms, duration_ms, http_status, "
+        "error, next_ms) VALUES (?1, ?2, ?3, ?4, NULLIF(?5, 0), ?6, NULLIF(?7, 0)) "
+        "ON CONFLICT DO NOTHING",
+    [SRV_SQL_WH_LIST] =
+        "SELECT e.id, e.type, e.state, e.job_attempt, e.created_ms, e.next_ms, "
+        "e.attempts, a.n, a.at_ms, a.duration_ms, a.http_status, a.error, a.next_ms "
+        "FROM webhook_events e LEFT JOIN webhook_attempts a ON a.event_seq = e.seq "
+        "WHERE e.job_id = ?1 ORDER BY e.seq, a.n",
+    [SRV_SQL_TOKEN_WH_SECRET_SET] = "UPDATE tokens SET webhook_secret = ?1 WHERE id = ?2",
+    [SRV_SQL_TOKEN_WH_SECRET_GET] = "SELECT webhook_secret FROM tokens WHERE id = ?1",
 };
 
 static enum srv_status fail(struct srv_db *c, struct srv_error *err, const char *what)

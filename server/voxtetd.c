@@ -21,6 +21,8 @@
  *   voxtetd token rotate NAME [--grace-seconds S]
  *                                         print a new secret; the old one stays valid
  *                                         S seconds (default 86400)
+ *   voxtetd token webhook-secret NAME     print a new webhook signing secret once
+ *                                         (create prints the first on stderr)
  */
 #include <signal.h>
 #include <stdio.h>
@@ -39,6 +41,8 @@
 #include "log.h"
 #include "metrics.h"
 #include "token.h"
+#include "webhook.h"
+#include "whsign.h"
 #include "workers.h"
 
 static int fail_msg(const char *what, const struct srv_error *err)
@@ -157,10 +161,43 @@ static int token_new_secret(struct srv_jobstore *store, const char *name, bool r
     if (st != SRV_OK)
         return fail_msg("token", &err);
     printf("%s\n", token);
+    if (!rotate) {
+        /* stderr: TOKEN=$(voxtetd token create ...) keeps capturing the token alone */
+        char whsec[SRV_WHSEC_LEN + 1];
+        int64_t id = 0;
+        if (srv_whsec_generate(whsec, &err) != SRV_OK ||
+            srv_jobstore_token_set_webhook_secret(store, name, whsec, &id, &err) != SRV_OK)
+            return fail_msg("token webhook secret", &err);
+        fprintf(stderr, "webhook secret: %s\n", whsec);
+    }
     if (rotate)
         fprintf(stderr,
                 "voxtetd: token %s: new secret; the old one is accepted for %lld s\n",
                 name, (long long)grace_s);
+    return 0;
+}
+
+/* webhook-secret: a new signing secret for the live token `name`, printed
+ * once; every delivery from now on is signed with it. */
+static int token_webhook_secret(struct srv_jobstore *store, const char *name)
+{
+    char whsec[SRV_WHSEC_LEN + 1];
+    struct srv_error err;
+    int64_t id = 0;
+    if (srv_whsec_generate(whsec, &err) != SRV_OK)
+        return fail_msg("token webhook-secret", &err);
+    enum srv_status st = srv_jobstore_token_set_webhook_secret(store, name, whsec, &id, &err);
+    if (st == SRV_ENOTFOUND) {
+        fprintf(stderr, "voxtetd: token: no active token named '%s'\n", name);
+        return 1;
+    }
+    if (st != SRV_OK)
+        return fail_msg("token webhook-secret", &err);
+    printf("%s\n", whsec);
+    fprintf(stderr,
+            "voxtetd: token %s: new webhook secret; deliveries are signed with it from "
+            "now on\n",
+            name);
     return 0;
 }
 
@@ -180,7 +217,8 @@ static int cmd_token(int argc, char **argv)
         snprintf(cfg.store, sizeof cfg.store, "%s", sv);
     bool create = strcmp(verb, "create") == 0, list = strcmp(verb, "list") == 0;
     bool revoke = strcmp(verb, "revoke") == 0, rotate = strcmp(verb, "rotate") == 0;
-    if (!create && !list && !revoke && !rotate)
+    bool whsec = strcmp(verb, "webhook-secret") == 0;
+    if (!create && !list && !revoke && !rotate && !whsec)
         goto usage;
     for (int i = 3; i < argc; i++) {
         if (strcmp(argv[i], "--name") == 0 && i + 1 < argc && create)
@@ -198,14 +236,14 @@ static int cmd_token(int argc, char **argv)
             admin = true;
         else if (strcmp(argv[i], "--migrations-dir") == 0 && i + 1 < argc)
             snprintf(cfg.migrations_dir, sizeof cfg.migrations_dir, "%s", argv[++i]);
-        else if ((revoke || rotate) && !which && argv[i][0] != '-')
+        else if ((revoke || rotate || whsec) && !which && argv[i][0] != '-')
             which = argv[i];
         else
             goto usage;
     }
-    if (rotate)
+    if (rotate || whsec)
         name = which;
-    if ((create || rotate) && (!name || !*name || strlen(name) > 100))
+    if ((create || rotate || whsec) && (!name || !*name || strlen(name) > 100))
         goto usage;
     if (revoke && (!which || !*which))
         goto usage;
@@ -230,6 +268,8 @@ static int cmd_token(int argc, char **argv)
         } else {
             printf("revoked token %lld\n", (long long)id);
         }
+    } else if (whsec) {
+        rc = token_webhook_secret(store, name);
     } else {
         rc = token_new_secret(store, name, rotate, admin, grace_s);
     }
@@ -242,7 +282,9 @@ usage:
                     "       voxtetd token list [--data-dir DIR] [--store S]\n"
                     "       voxtetd token revoke ID|NAME [--data-dir DIR] [--store S]\n"
                     "       voxtetd token rotate NAME [--grace-seconds S] [--data-dir "
-                    "DIR] [--store S]\n");
+                    "DIR] [--store S]\n"
+                    "       voxtetd token webhook-secret NAME [--data-dir DIR] [--store "
+                    "S]\n");
     return 2;
 }
 
@@ -257,6 +299,7 @@ struct daemon {
     struct api_deps deps;
     struct srv_node_rec node;
     struct srv_dicom_recv *dicom; /* NULL without --dicom-listen */
+    struct srv_webhooks *webhooks;
 };
 
 /* This process's node record: --node-id or a fresh UUID, the host name,
@@ -284,6 +327,7 @@ static void daemon_free(struct daemon *d)
     srv_dicom_recv_stop(d->dicom);
     api_server_stop(d->http);
     srv_workers_destroy(d->workers);
+    srv_webhooks_destroy(d->webhooks); /* before the store it reads */
     srv_metrics_destroy(d->metrics);
     srv_jobstore_close(d->store);
     srv_files_close(d->files);
@@ -305,6 +349,9 @@ static int daemon_start(struct daemon *d)
         srv_files_clean_tmp(d->files);
     if (srv_metrics_create(&d->metrics) != SRV_OK)
         return 1;
+    if (srv_webhooks_create(&d->webhooks, &d->cfg, &err) != SRV_OK)
+        return fail_msg("webhooks", &err);
+    srv_jobstore_webhook_progress_ms(d->store, (int64_t)d->cfg.webhook_progress_s * 1000);
     node_init(d);
     if (srv_jobstore_node_register(d->store, &d->node, &err) != SRV_OK)
         return fail_msg("node registration", &err);
@@ -331,13 +378,17 @@ static int daemon_start(struct daemon *d)
                                   .progress_interval_ms = 100};
     if (srv_workers_start(&d->workers, &wo, &err) != SRV_OK)
         return fail_msg("workers", &err);
+    if (srv_webhooks_start(d->webhooks, d->store, d->log, api_webhook_body, NULL, &err) !=
+        SRV_OK)
+        return fail_msg("webhooks", &err);
     d->deps = (struct api_deps){.cfg = &d->cfg,
                                 .store = d->store,
                                 .files = d->files,
                                 .workers = d->workers,
                                 .metrics = d->metrics,
                                 .log = d->log,
-                                .node_id = d->node.id};
+                                .node_id = d->node.id,
+                                .webhooks = d->webhooks};
     atomic_init(&d->deps.draining, 0);
     if (api_server_start(&d->http, &d->deps, &err) != SRV_OK)
         return fail_msg("http", &err);
