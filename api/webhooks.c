@@ -97,8 +97,13 @@ bool api_notify_parse(struct api_req *r, json_t *notify, const char **url, int *
         return false;
     }
     char why[300];
-    if (!srv_webhooks_check_url(r->deps->webhooks, json_string_value(u), why,
-                                sizeof why)) {
+    enum srv_webhook_url ck =
+        srv_webhooks_check_url(r->deps->webhooks, json_string_value(u), why, sizeof why);
+    if (ck == SRV_WH_URL_MALFORMED) {
+        *rc = api_problem_typed(r, 400, "invalid-parameter", NULL, "notify.url: %s", why);
+        return false;
+    }
+    if (ck != SRV_WH_URL_OK) {
         *rc = api_problem_typed(r, 422, "webhook-refused", NULL, "notify.url: %s", why);
         return false;
     }

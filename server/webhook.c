@@ -312,12 +312,14 @@ static bool pick_address(const struct srv_webhooks *w, const struct url_parts *p
     return found;
 }
 
-bool srv_webhooks_check_url(const struct srv_webhooks *w, const char *url, char *why,
-                            size_t cap)
+enum srv_webhook_url srv_webhooks_check_url(const struct srv_webhooks *w, const char *url,
+                                            char *why, size_t cap)
 {
     struct url_parts p;
     struct sockaddr_storage ss;
-    return split_url(url, &p, why, cap) && pick_address(w, &p, &ss, why, cap);
+    if (!split_url(url, &p, why, cap))
+        return SRV_WH_URL_MALFORMED;
+    return pick_address(w, &p, &ss, why, cap) ? SRV_WH_URL_OK : SRV_WH_URL_REFUSED;
 }
 
 int64_t srv_webhook_backoff_ms(int64_t base_ms, int attempt, double u)

@@ -74,13 +74,14 @@ void srv_webhooks_wake(struct srv_webhooks *w);
  * recorded) and frees everything; NULL ok. */
 void srv_webhooks_destroy(struct srv_webhooks *w);
 
-/* Whether url may be a job's webhook: absolute http(s) URL of at most
- * 2000 characters, no credentials, a host that resolves to an address the
- * policy allows, http:// only to loopback.  false with a client-safe
- * reason in why (it never names what a name resolved to beyond saying
- * which kind of address it is). */
-bool srv_webhooks_check_url(const struct srv_webhooks *w, const char *url, char *why,
-                            size_t cap);
+/* Whether url may be a job's webhook: an absolute http(s) URL of at most
+ * 2000 characters without credentials (else SRV_WH_URL_MALFORMED), whose
+ * host resolves to an address the policy allows, http:// only to loopback
+ * (else SRV_WH_URL_REFUSED).  why receives a client-safe reason (it never
+ * says what a name resolved to beyond which kind of address it is). */
+enum srv_webhook_url { SRV_WH_URL_OK = 0, SRV_WH_URL_MALFORMED, SRV_WH_URL_REFUSED };
+enum srv_webhook_url srv_webhooks_check_url(const struct srv_webhooks *w, const char *url,
+                                            char *why, size_t cap);
 
 /* The policy for one address; why (may be NULL) receives the reason of a
  * refusal. */
