@@ -148,6 +148,21 @@ import json
 d = json.load(open('$TMP/deliveries_a.json'))
 ids = {json.loads(l)['id'] for l in open('$TMP/recv.log')}
 assert d['items'][0]['event_id'] in ids"
+req GET /v1/openapi.json
+cp "$TMP/body" "$TMP/openapi.json"
+check deliveries_schema $PY - "$TMP/openapi.json" "$TMP/deliveries_a.json" "$VOL" "$R" <<'PYEOF'
+import json, sys
+import jsonschema
+doc = json.load(open(sys.argv[1]))
+def valid(name, data):
+    root = dict(doc, **{'$ref': '#/components/schemas/' + name})
+    jsonschema.Draft202012Validator(root, format_checker=jsonschema.FormatChecker()).validate(data)
+valid('DeliveryList', json.load(open(sys.argv[2])))
+valid('JobRequest', {'volume_id': sys.argv[3], 'notify': {'url': sys.argv[4] + '/ok',
+                                                          'events': ['progress']}})
+op = doc['paths']['/v1/jobs/{job_id}/deliveries']['get']
+assert op['operationId'] == 'getJobDeliveries' and '200' in op['responses'], op
+PYEOF
 req GET "/v1/jobs/$JA/deliveries" -H "$AB"
 check deliveries_other_tenant_404 [ "$CODE" = 404 ]
 req GET "/v1/jobs/00000000-0000-4000-8000-000000000000/deliveries" -H "$AA"
