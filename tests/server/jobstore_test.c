@@ -7,7 +7,11 @@
  * attempts, progress history), the token lifecycle; on PostgreSQL also
  * concurrent claimers (SKIP LOCKED: every job claimed once), concurrent
  * rotations of one token (one current secret) and concurrent first opens
- * (migrations applied once).  Times are passed explicitly, so every lease
+ * (migrations applied once) and concurrent webhook senders (every event
+ * claimed once); the webhook outbox on both (events entered by the final
+ * state's trigger and by rate-limited progress, claim, lease, fenced
+ * record, the attempts listed, tenant scope, deletion with the job).
+ * Times are passed explicitly, so every lease
  * decision is deterministic.  The PostgreSQL half is skipped, saying so,
  * only when the server binaries are absent. */
 #include <setjmp.h>
@@ -38,7 +42,7 @@ struct fx {
 };
 
 /* The number of migration files, the same in both backends' trees. */
-#define SCHEMA_VERSION 3
+#define SCHEMA_VERSION 4
 
 static const char *migrations(void)
 {
@@ -797,6 +801,310 @@ static void test_nodes(void **state)
     assert_int_equal(srv_jobstore_token_set_admin(f->s, 9999, true, NULL), SRV_ENOTFOUND);
 }
 
+/* ---- webhooks (migrations/004_webhooks.sql) ---- */
+
+static void add_job_notify(struct fx *f, const char *id, const char *vol, int events)
+{
+    struct srv_job_new n = {.id = id,
+                            .tenant = f->t1,
+                            .volume_id = vol,
+                            .params = "{}",
+                            .outputs = "[\"vtu\"]",
+                            .now_ms = 10,
+                            .notify_url = "https://receiver.example/hook",
+                            .notify_events = events};
+    struct srv_job_rec j;
+    bool existed;
+    assert_int_equal(srv_jobstore_job_create(f->s, &n, &j, &existed, NULL), SRV_OK);
+    srv_job_rec_cleanup(&j);
+}
+
+/* The job's events as "type:state" joined by spaces. */
+static void events_of(struct fx *f, const char *job, char *out, size_t cap)
+{
+    struct srv_webhook_event_rec *a = NULL;
+    size_t n = 0;
+    assert_int_equal(srv_jobstore_webhook_list(f->s, f->t1, job, &a, &n, NULL), SRV_OK);
+    out[0] = '\0';
+    for (size_t i = 0; i < n; i++)
+        snprintf(out + strlen(out), cap - strlen(out), "%s%s:%s", i ? " " : "", a[i].type,
+                 a[i].state);
+    srv_webhook_event_recs_free(a, n);
+}
+
+static void claim_one(struct fx *f, int64_t now, struct srv_webhook_event *e, bool want)
+{
+    bool found = !want;
+    assert_int_equal(srv_jobstore_webhook_claim(f->s, now, now + 10000, e, &found, NULL),
+                     SRV_OK);
+    assert_int_equal(found, want);
+}
+
+static void test_webhook_secrets_and_targets(void **state)
+{
+    struct fx *f = *state;
+    char sec[128] = "x", url[256];
+    int64_t id = 0;
+    int ev = 0;
+    assert_int_equal(srv_jobstore_token_webhook_secret(f->s, f->t1, sec, sizeof sec, NULL),
+                     SRV_OK);
+    assert_string_equal(sec, ""); /* none until one is set */
+    assert_int_equal(
+        srv_jobstore_token_set_webhook_secret(f->s, "alice", "whsec_a", &id, NULL), SRV_OK);
+    assert_int_equal(id, f->t1);
+    assert_int_equal(srv_jobstore_token_webhook_secret(f->s, f->t1, sec, sizeof sec, NULL),
+                     SRV_OK);
+    assert_string_equal(sec, "whsec_a");
+    assert_int_equal(srv_jobstore_token_webhook_secret(f->s, f->t2, sec, sizeof sec, NULL),
+                     SRV_OK);
+    assert_string_equal(sec, "");
+    assert_int_equal(srv_jobstore_token_webhook_secret(f->s, 9999, sec, sizeof sec, NULL),
+                     SRV_ENOTFOUND);
+    assert_int_equal(
+        srv_jobstore_token_set_webhook_secret(f->s, "nobody", "whsec_b", &id, NULL),
+        SRV_ENOTFOUND);
+    add_volume(f, f->t1, "v1");
+    add_job_notify(f, "jw", "v1", SRV_WH_SUCCEEDED | SRV_WH_PROGRESS);
+    add_job(f, f->t1, "jn", "v1", NULL, NULL, false);
+    assert_int_equal(srv_jobstore_webhook_target(f->s, "jw", url, sizeof url, &ev, sec,
+                                                 sizeof sec, NULL),
+                     SRV_OK);
+    assert_string_equal(url, "https://receiver.example/hook");
+    assert_int_equal(ev, SRV_WH_SUCCEEDED | SRV_WH_PROGRESS);
+    assert_string_equal(sec, "whsec_a");
+    assert_int_equal(srv_jobstore_webhook_target(f->s, "jn", url, sizeof url, &ev, sec,
+                                                 sizeof sec, NULL),
+                     SRV_ENOTFOUND);
+}
+
+/* The outbox through one event's life: progress rate-limited and
+ * superseded, the final state's event from the trigger, claim and lease,
+ * a retry, a lease that runs out, fenced records, the attempts listed. */
+static void test_webhook_outbox(void **state)
+{
+    struct fx *f = *state;
+    char ev[512];
+    struct srv_webhook_event e, late;
+    srv_jobstore_webhook_progress_ms(f->s, 1000);
+    add_volume(f, f->t1, "v1");
+    add_job_notify(f, "jw", "v1", SRV_WH_SUCCEEDED | SRV_WH_PROGRESS);
+    add_job(f, f->t1, "jn", "v1", NULL, NULL, false);
+    claim_one(f, 100, &e, false); /* nothing yet */
+    struct srv_job_rec j;
+    bool found;
+    assert_int_equal(srv_jobstore_claim(f->s, 1000, 60000, &j, &found, NULL), SRV_OK);
+    assert_string_equal(j.id, "jw");
+    srv_job_rec_cleanup(&j);
+    assert_int_equal(srv_jobstore_claim(f->s, 1000, 60000, &j, &found, NULL), SRV_OK);
+    assert_string_equal(j.id, "jn");
+    srv_job_rec_cleanup(&j);
+    int64_t prog_at[] = {2000, 2500, 2999, 3100};
+    for (int i = 0; i < 4; i++) {
+        struct srv_progress p = {.progress = 0.1 * (i + 1), .phase = "refine",
+                                 .stats = "{}", .now_ms = prog_at[i]};
+        assert_int_equal(srv_jobstore_progress_add(f->s, "jw", 1, &p, NULL), SRV_OK);
+        assert_int_equal(srv_jobstore_progress_add(f->s, "jn", 1, &p, NULL), SRV_OK);
+    }
+    /* 2000 and 3100 entered (2500, 2999 within the second); the newer
+     * supersedes the older. */
+    events_of(f, "jw", ev, sizeof ev);
+    assert_string_equal(ev, "progress:superseded progress:pending");
+    events_of(f, "jn", ev, sizeof ev);
+    assert_string_equal(ev, ""); /* no webhook, no events */
+    assert_int_equal(srv_jobstore_finish(f->s, "jw", 1, SRV_JOB_SUCCEEDED, NULL, 4000, NULL),
+                     SRV_OK);
+    assert_int_equal(srv_jobstore_finish(f->s, "jn", 1, SRV_JOB_SUCCEEDED, NULL, 4000, NULL),
+                     SRV_OK);
+    events_of(f, "jw", ev, sizeof ev);
+    assert_string_equal(ev, "progress:superseded progress:superseded succeeded:pending");
+    claim_one(f, 3999, &e, false); /* due at its event's time, 4000 */
+    claim_one(f, 4000, &e, true);
+    assert_string_equal(e.type, "succeeded");
+    assert_string_equal(e.job_id, "jw");
+    assert_int_equal(e.attempt, 1);
+    assert_int_equal(e.job_attempt, 1);
+    assert_int_equal(e.created_ms, 4000);
+    assert_null(e.body);
+    assert_memory_equal(e.id, "msg_", 4);
+    assert_null(strchr(e.id, '.')); /* the signed content is id.timestamp.body */
+    struct srv_webhook_event again;
+    claim_one(f, 4001, &again, false); /* leased */
+    struct srv_webhook_result r = {.at_ms = 4000,
+                                   .duration_ms = 12,
+                                   .http_status = 500,
+                                   .next_ms = 5000,
+                                   .state = SRV_WH_PENDING,
+                                   .body = "{\"b\":1}"};
+    assert_int_equal(srv_jobstore_webhook_record(f->s, &e, &r, NULL), SRV_OK);
+    srv_webhook_event_cleanup(&e);
+    claim_one(f, 4999, &e, false);
+    claim_one(f, 5000, &late, true); /* attempt 2, then its sender is lost */
+    assert_int_equal(late.attempt, 2);
+    assert_string_equal(late.body, "{\"b\":1}"); /* the body of the first attempt */
+    claim_one(f, 5000 + 10000, &e, true); /* the lease ran out: attempt 3 */
+    assert_int_equal(e.attempt, 3);
+    r = (struct srv_webhook_result){.at_ms = 15000,
+                                    .duration_ms = 3,
+                                    .http_status = 200,
+                                    .state = SRV_WH_DELIVERED};
+    assert_int_equal(srv_jobstore_webhook_record(f->s, &e, &r, NULL), SRV_OK);
+    /* The lost sender comes back: its attempt is recorded, the event is not
+     * its to change any more. */
+    r = (struct srv_webhook_result){.at_ms = 5000,
+                                    .duration_ms = 15000,
+                                    .error = "Timeout was reached",
+                                    .next_ms = 20000,
+                                    .state = SRV_WH_PENDING};
+    assert_int_equal(srv_jobstore_webhook_record(f->s, &late, &r, NULL), SRV_ESTALE);
+    r.state = "bogus";
+    assert_int_equal(srv_jobstore_webhook_record(f->s, &late, &r, NULL), SRV_EINVAL);
+    srv_webhook_event_cleanup(&late);
+    srv_webhook_event_cleanup(&e);
+    claim_one(f, 100000, &e, false);
+    struct srv_webhook_event_rec *a = NULL;
+    size_t n = 0;
+    assert_int_equal(srv_jobstore_webhook_list(f->s, f->t1, "jw", &a, &n, NULL), SRV_OK);
+    assert_int_equal(n, 3);
+    const struct srv_webhook_event_rec *s3 = &a[2];
+    assert_string_equal(s3->state, SRV_WH_DELIVERED);
+    assert_int_equal(s3->attempts_claimed, 3);
+    assert_int_equal(s3->nattempts, 3);
+    assert_int_equal(s3->attempts[0].n, 1);
+    assert_int_equal(s3->attempts[0].http_status, 500);
+    assert_int_equal(s3->attempts[0].next_ms, 5000);
+    assert_int_equal(s3->attempts[0].duration_ms, 12);
+    assert_string_equal(s3->attempts[0].error, "");
+    assert_int_equal(s3->attempts[1].n, 2);
+    assert_int_equal(s3->attempts[1].http_status, 0);
+    assert_string_equal(s3->attempts[1].error, "Timeout was reached");
+    assert_int_equal(s3->attempts[2].n, 3);
+    assert_int_equal(s3->attempts[2].http_status, 200);
+    assert_int_equal(s3->attempts[2].next_ms, 0);
+    assert_int_equal(a[0].nattempts, 0); /* superseded before any attempt */
+    srv_webhook_event_recs_free(a, n);
+    /* Tenant scope; and the events go with their job. */
+    assert_int_equal(srv_jobstore_webhook_list(f->s, f->t2, "jw", &a, &n, NULL),
+                     SRV_ENOTFOUND);
+    assert_int_equal(srv_jobstore_job_delete(f->s, f->t1, "jw", NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_webhook_list(f->s, f->t1, "jw", &a, &n, NULL),
+                     SRV_ENOTFOUND);
+    if (pg_url)
+        assert_int_equal(pg_count("SELECT count(*) FROM webhook_events") +
+                             pg_count("SELECT count(*) FROM webhook_attempts"),
+                         0);
+}
+
+/* Every way a job reaches a final state enters its event, when the job
+ * asked for that kind: a cancel while queued, a reclaim that gives up, a
+ * worker's failure; a kind not asked for enters nothing. */
+static void test_webhook_final_states(void **state)
+{
+    struct fx *f = *state;
+    char ev[256];
+    add_volume(f, f->t1, "v1");
+    add_job_notify(f, "jc", "v1", SRV_WH_CANCELLED);
+    add_job_notify(f, "jx", "v1", SRV_WH_FAILED); /* cancelled: not asked for */
+    add_job_notify(f, "jr", "v1", SRV_WH_FAILED);
+    add_job_notify(f, "jf", "v1", SRV_WH_ALL);
+    enum srv_job_state st;
+    assert_int_equal(srv_jobstore_job_cancel(f->s, f->t1, "jc", 500, &st, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_job_cancel(f->s, f->t1, "jx", 500, &st, NULL), SRV_OK);
+    events_of(f, "jc", ev, sizeof ev);
+    assert_string_equal(ev, "cancelled:pending");
+    events_of(f, "jx", ev, sizeof ev);
+    assert_string_equal(ev, "");
+    struct srv_job_rec j;
+    bool found;
+    assert_int_equal(srv_jobstore_claim(f->s, 1000, 1000, &j, &found, NULL), SRV_OK);
+    assert_string_equal(j.id, "jr");
+    srv_job_rec_cleanup(&j);
+    int rq = 0, fl = 0;
+    assert_int_equal(srv_jobstore_reclaim(f->s, 5000, false, 1, &rq, &fl, NULL), SRV_OK);
+    assert_int_equal(fl, 1);
+    events_of(f, "jr", ev, sizeof ev);
+    assert_string_equal(ev, "failed:pending");
+    assert_int_equal(srv_jobstore_claim(f->s, 6000, 1000, &j, &found, NULL), SRV_OK);
+    assert_string_equal(j.id, "jf");
+    srv_job_rec_cleanup(&j);
+    assert_int_equal(
+        srv_jobstore_finish(f->s, "jf", 1, SRV_JOB_FAILED, "bad volume", 7000, NULL),
+        SRV_OK);
+    events_of(f, "jf", ev, sizeof ev);
+    assert_string_equal(ev, "failed:pending");
+    /* Due in the order of their events: the cancel at 500 first. */
+    struct srv_webhook_event e;
+    claim_one(f, 10000, &e, true);
+    assert_string_equal(e.job_id, "jc");
+    assert_int_equal(e.job_attempt, 0);
+    assert_int_equal(e.created_ms, 500);
+    srv_webhook_event_cleanup(&e);
+}
+
+#define NEVENTS 40
+
+struct wh_claimer {
+    struct srv_jobstore *s;
+    int64_t got[NEVENTS];
+    int n, errors;
+};
+
+static void *wh_claim_loop(void *arg)
+{
+    struct wh_claimer *c = arg;
+    while (c->n < NEVENTS) {
+        struct srv_webhook_event e;
+        bool found = false;
+        if (srv_jobstore_webhook_claim(c->s, 100000, 200000, &e, &found, NULL) != SRV_OK) {
+            c->errors++;
+            continue;
+        }
+        if (!found)
+            break;
+        c->got[c->n++] = e.seq;
+        srv_webhook_event_cleanup(&e);
+    }
+    return NULL;
+}
+
+/* Four stores (as four nodes' senders) claim 40 due events at once: each
+ * is claimed exactly once (SKIP LOCKED and the lease), no claim fails. */
+static void test_concurrent_webhook_claims(void **state)
+{
+    struct fx *f = *state;
+    assert_non_null(pg_url);
+    add_volume(f, f->t1, "v1");
+    char id[16];
+    enum srv_job_state st;
+    for (int i = 0; i < NEVENTS; i++) {
+        snprintf(id, sizeof id, "j%d", i);
+        add_job_notify(f, id, "v1", SRV_WH_CANCELLED);
+        assert_int_equal(srv_jobstore_job_cancel(f->s, f->t1, id, 10 + i, &st, NULL),
+                         SRV_OK);
+    }
+    struct wh_claimer c[NCLAIMERS];
+    pthread_t th[NCLAIMERS];
+    memset(c, 0, sizeof c);
+    for (int k = 0; k < NCLAIMERS; k++) {
+        assert_int_equal(srv_jobstore_open(&c[k].s, f->db, migrations(), NULL), SRV_OK);
+        assert_int_equal(pthread_create(&th[k], NULL, wh_claim_loop, &c[k]), 0);
+    }
+    int total = 0;
+    int64_t all[NEVENTS * NCLAIMERS];
+    for (int k = 0; k < NCLAIMERS; k++) {
+        pthread_join(th[k], NULL);
+        assert_int_equal(c[k].errors, 0);
+        for (int i = 0; i < c[k].n; i++)
+            all[total++] = c[k].got[i];
+        srv_jobstore_close(c[k].s);
+    }
+    assert_int_equal(total, NEVENTS);
+    for (int i = 0; i < total; i++)
+        for (int k = i + 1; k < total; k++)
+            assert_true(all[i] != all[k]);
+    assert_int_equal(pg_count("SELECT count(*) FROM webhook_events WHERE attempts = 1"),
+                     NEVENTS);
+}
+
 #define COMMON_TESTS                                                                     \
     cmocka_unit_test_setup_teardown(test_migrations, setup, teardown),                   \
         cmocka_unit_test_setup_teardown(test_tokens, setup, teardown),                   \
@@ -808,7 +1116,10 @@ static void test_nodes(void **state)
         cmocka_unit_test_setup_teardown(test_reclaim_bounded, setup, teardown),          \
         cmocka_unit_test_setup_teardown(test_cancel_and_delete, setup, teardown),        \
         cmocka_unit_test_setup_teardown(test_release, setup, teardown),                  \
-        cmocka_unit_test_setup_teardown(test_nodes, setup, teardown)
+        cmocka_unit_test_setup_teardown(test_nodes, setup, teardown),                    \
+        cmocka_unit_test_setup_teardown(test_webhook_secrets_and_targets, setup, teardown), \
+        cmocka_unit_test_setup_teardown(test_webhook_outbox, setup, teardown),           \
+        cmocka_unit_test_setup_teardown(test_webhook_final_states, setup, teardown)
 
 int main(void)
 {
@@ -817,6 +1128,7 @@ int main(void)
         COMMON_TESTS,
         cmocka_unit_test_setup_teardown(test_concurrent_claims, setup, teardown),
         cmocka_unit_test_setup_teardown(test_concurrent_rotations, setup, teardown),
+        cmocka_unit_test_setup_teardown(test_concurrent_webhook_claims, setup, teardown),
         cmocka_unit_test(test_concurrent_migrations),
     };
     int rc = cmocka_run_group_tests_name("jobstore_sqlite", sqlite_tests, NULL, NULL);
