@@ -20,6 +20,7 @@ FROM debian:12 AS build
 RUN apt-get update && apt-get install -y --no-install-recommends \
         build-essential pkg-config libmicrohttpd-dev libjansson-dev libsqlite3-dev \
         uuid-dev libnifti2-dev zlib1g-dev libcairo2-dev libdcmtk-dev libarchive-dev libpq-dev \
+        libcurl4-openssl-dev \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY Makefile README.md ./
@@ -33,7 +34,7 @@ RUN make release && make install PREFIX=/usr/local DESTDIR=/out INSTALL_MODE=rel
 FROM debian:12
 RUN apt-get update && apt-get install -y --no-install-recommends \
         libmicrohttpd12 libjansson4 libsqlite3-0 libuuid1 libnifti2-2 libznz3 zlib1g \
-        libcairo2 libdcmtk17 libarchive13 libstdc++6 libpq5 curl ca-certificates \
+        libcairo2 libdcmtk17 libarchive13 libstdc++6 libpq5 libcurl4 curl ca-certificates \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --home-dir /var/lib/voxtet --shell /usr/sbin/nologin voxtet \
     && install -d -o voxtet -g voxtet -m 0700 /var/lib/voxtet

@@ -1,9 +1,12 @@
 #!/bin/sh
 # Development server: `make run` calls this as `sh deploy/run-dev.sh build/release`.
 # Creates ./var (data directory) if needed, a development token if none
-# exists (kept in var/dev-token, mode 0600), prints the URL, the token and a
-# curl walk-through, then runs voxtetd on 127.0.0.1:8080 in the foreground
+# exists (kept in var/dev-token, mode 0600) with its webhook signing secret
+# (var/dev-webhook-secret), prints the URL, the token and a curl
+# walk-through, then runs voxtetd on 127.0.0.1:8080 in the foreground
 # (Ctrl-C stops it cleanly; running jobs are resumed at the next start).
+# Webhooks may go to loopback receivers here (--webhook-allow-loopback 1):
+# a development server and its receiver share the machine.
 set -e
 B=${1:-build/release}
 VAR=${VOXTET_DATA_DIR:-./var}
@@ -19,8 +22,19 @@ chmod 700 "$VAR"
 if [ ! -s "$VAR/dev-token" ] || [ ! -f "$VAR/voxtetd.db" ]; then
     old=$(umask)
     umask 077
-    "$B/voxtetd" token create --name dev --data-dir "$VAR" >"$VAR/dev-token.tmp"
+    "$B/voxtetd" token create --name dev --data-dir "$VAR" >"$VAR/dev-token.tmp" \
+        2>"$VAR/dev-token.err"
+    sed -n 's/^webhook secret: //p' "$VAR/dev-token.err" >"$VAR/dev-webhook-secret"
+    rm -f "$VAR/dev-token.err"
     mv "$VAR/dev-token.tmp" "$VAR/dev-token"
+    umask "$old"
+fi
+# A token made before webhooks existed gets its signing secret now.
+if [ ! -s "$VAR/dev-webhook-secret" ]; then
+    old=$(umask)
+    umask 077
+    "$B/voxtetd" token webhook-secret dev --data-dir "$VAR" >"$VAR/dev-webhook-secret" \
+        2>/dev/null || rm -f "$VAR/dev-webhook-secret"
     umask "$old"
 fi
 chmod 600 "$VAR/dev-token"
@@ -30,6 +44,7 @@ cat <<MSG
   voxtetd (development) at $URL
   token:  $TOKEN
           (saved in $VAR/dev-token; make more with: $B/voxtetd token create --name NAME)
+  webhook signing secret: $VAR/dev-webhook-secret (webhooks may go to loopback here)
 
   Dashboard: open $URL/ in a browser and sign in with the token.
 
@@ -50,4 +65,4 @@ cat <<MSG
   (repeat the status line until "succeeded"; open mesh.vtu in ParaView)
 
 MSG
-exec "$B/voxtetd" --listen "$LISTEN" --data-dir "$VAR"
+exec "$B/voxtetd" --listen "$LISTEN" --data-dir "$VAR" --webhook-allow-loopback 1
