@@ -120,12 +120,12 @@ static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *file
         "id", j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
         "progress", j->progress, "stage", j->stage, "nstages", j->nstages, "iteration",
         j->iteration, "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
-        params ? params : json_object(), "outputs", api_job_output_links(j), "requested_outputs",
-        requested, "created", api_time(j->created_ms), "started", api_time(j->started_ms),
-        "finished", api_time(j->finished_ms), "attempts", j->attempts, "cancel_requested",
-        j->cancel_requested, "error", j->error, "estimate", "peak_bytes",
-        j->estimate_bytes, "output_files", output_files(j, manifest), "provenance",
-        provenance(manifest), "self", self);
+        params ? params : json_object(), "outputs", api_job_output_links(j),
+        "requested_outputs", requested, "created", api_time(j->created_ms), "started",
+        api_time(j->started_ms), "finished", api_time(j->finished_ms), "attempts",
+        j->attempts, "cancel_requested", j->cancel_requested, "error", j->error,
+        "estimate", "peak_bytes", j->estimate_bytes, "output_files",
+        output_files(j, manifest), "provenance", provenance(manifest), "self", self);
     json_decref(manifest);
     return doc;
 }
@@ -185,7 +185,7 @@ struct job_request {
     const char *volume_id; /* points to volume_id_buf */
     char volume_id_buf[37];
     struct vt_params params;
-    json_t *outputs; /* borrowed from the body */
+    json_t *outputs;        /* borrowed from the body */
     const char *notify_url; /* borrowed from the body; NULL: no webhook */
     int notify_events;
 };
@@ -439,7 +439,8 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
                                         pj, "outputs", outs)
                             : NULL;
     if (cj && q->notify_url)
-        json_object_set_new(cj, "notify", api_notify_doc(q->notify_url, q->notify_events));
+        json_object_set_new(cj, "notify",
+                            api_notify_doc(q->notify_url, q->notify_events));
     char *canon = cj ? json_dumps(cj, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
     json_decref(cj);
     json_decref(pj);

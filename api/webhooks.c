@@ -116,10 +116,11 @@ bool api_notify_parse(struct api_req *r, json_t *notify, const char **url, int *
         return false;
     }
     if (!secret[0]) {
-        *rc = api_problem_typed(r, 422, "webhook-refused", NULL,
-                                "notify: this token has no webhook signing secret yet; an "
-                                "operator makes one with 'voxtetd token webhook-secret "
-                                "NAME'");
+        *rc =
+            api_problem_typed(r, 422, "webhook-refused", NULL,
+                              "notify: this token has no webhook signing secret yet; an "
+                              "operator makes one with 'voxtetd token webhook-secret "
+                              "NAME'");
         return false;
     }
     *url = json_string_value(u);
@@ -143,11 +144,11 @@ static json_t *stats_summary(const char *stats)
     if (!st)
         return json_null();
     json_t *q = json_object_get(st, "quality");
-    json_t *s = json_pack("{sO? sO? sO? sO? sO?}", "tets", json_object_get(st, "tets"),
-                          "vertices", json_object_get(st, "vertices"), "elapsed_s",
-                          json_object_get(st, "elapsed_s"), "quality_min",
-                          json_object_get(q, "min"), "quality_mean",
-                          json_object_get(q, "mean"));
+    json_t *s =
+        json_pack("{sO? sO? sO? sO? sO?}", "tets", json_object_get(st, "tets"),
+                  "vertices", json_object_get(st, "vertices"), "elapsed_s",
+                  json_object_get(st, "elapsed_s"), "quality_min",
+                  json_object_get(q, "min"), "quality_mean", json_object_get(q, "mean"));
     json_decref(st);
     return s ? s : json_null();
 }
@@ -202,20 +203,20 @@ enum MHD_Result api_jobs_deliveries(struct api_req *r)
         char type[32];
         snprintf(type, sizeof type, "job.%s", a[i].type);
         json_array_append_new(
-            items, json_pack("{ss ss ss si so so so}", "event_id", a[i].id, "type", type,
-                             "status", a[i].state, "job_attempt", a[i].job_attempt,
-                             "created", api_time(a[i].created_ms), "next_attempt",
-                             pending ? api_time(a[i].next_ms) : json_null(), "attempts",
-                             att));
+            items,
+            json_pack("{ss ss ss si so so so}", "event_id", a[i].id, "type", type,
+                      "status", a[i].state, "job_attempt", a[i].job_attempt, "created",
+                      api_time(a[i].created_ms), "next_attempt",
+                      pending ? api_time(a[i].next_ms) : json_null(), "attempts", att));
     }
     srv_webhook_event_recs_free(a, n);
     char url[2048], secret[128];
     int events = 0;
-    json_t *notify = srv_jobstore_webhook_target(r->deps->store, r->arg[0], url,
-                                                 sizeof url, &events, secret,
-                                                 sizeof secret, NULL) == SRV_OK
-                         ? api_notify_doc(url, events)
-                         : json_null();
+    json_t *notify =
+        srv_jobstore_webhook_target(r->deps->store, r->arg[0], url, sizeof url, &events,
+                                    secret, sizeof secret, NULL) == SRV_OK
+            ? api_notify_doc(url, events)
+            : json_null();
     return api_reply_json(r, 200,
                           json_pack("{ss so sI so}", "job_id", r->arg[0], "notify",
                                     notify, "count", (json_int_t)n, "items", items),

@@ -1347,10 +1347,10 @@ static enum srv_status progress_add_body(struct tx *t, void *ctx, struct srv_err
         return rc;
     if (n == 0)
         return stale(err);
-    rc = q_exec(
-        t, SRV_SQL_PROGRESS_INSERT,
-        ARGS(T(c->id), I(c->attempt), I(p->now_ms), T(p->stats ? p->stats : "{}")), NULL,
-        err);
+    rc =
+        q_exec(t, SRV_SQL_PROGRESS_INSERT,
+               ARGS(T(c->id), I(c->attempt), I(p->now_ms), T(p->stats ? p->stats : "{}")),
+               NULL, err);
     if (rc == SRV_OK && t->s->wh_progress_ms > 0)
         rc = webhook_progress(t, c->id, c->attempt, p->now_ms, err);
     return rc;
@@ -1559,13 +1559,12 @@ static enum srv_status wh_record_body(struct tx *t, void *p, struct srv_error *e
     const struct srv_webhook_result *r = c->r;
     /* The attempt happened whoever owns the event now: its row goes in
      * either way (once: a replayed record changes nothing). */
-    enum srv_status rc = q_exec(t, SRV_SQL_WH_ATTEMPT_ADD,
-                                ARGS(I(e->seq), I(e->attempt), I(r->at_ms),
-                                     I(r->duration_ms), I(r->http_status), T(r->error),
-                                     I(r->state && strcmp(r->state, SRV_WH_PENDING) == 0
-                                           ? r->next_ms
-                                           : 0)),
-                                NULL, err);
+    enum srv_status rc = q_exec(
+        t, SRV_SQL_WH_ATTEMPT_ADD,
+        ARGS(I(e->seq), I(e->attempt), I(r->at_ms), I(r->duration_ms), I(r->http_status),
+             T(r->error),
+             I(r->state && strcmp(r->state, SRV_WH_PENDING) == 0 ? r->next_ms : 0)),
+        NULL, err);
     if (rc != SRV_OK)
         return rc;
     return q_exec(t, SRV_SQL_WH_RECORD,
@@ -1578,9 +1577,9 @@ enum srv_status srv_jobstore_webhook_record(struct srv_jobstore *s,
                                             const struct srv_webhook_result *r,
                                             struct srv_error *err)
 {
-    if (!r->state || (strcmp(r->state, SRV_WH_DELIVERED) != 0 &&
-                      strcmp(r->state, SRV_WH_GAVE_UP) != 0 &&
-                      strcmp(r->state, SRV_WH_PENDING) != 0))
+    if (!r->state ||
+        (strcmp(r->state, SRV_WH_DELIVERED) != 0 &&
+         strcmp(r->state, SRV_WH_GAVE_UP) != 0 && strcmp(r->state, SRV_WH_PENDING) != 0))
         return srv_error_set(err, SRV_EINVAL, "webhook record: bad state");
     struct wh_ctx c = {.e = e, .r = r};
     enum srv_status rc = in_tx(s, TX_WRITE, wh_record_body, &c, err);
@@ -1675,8 +1674,8 @@ static enum srv_status wh_secret_get_body(struct tx *t, void *p, struct srv_erro
 {
     struct wh_ctx *c = p;
     struct srv_dbq *q;
-    enum srv_status rc = q_one(t, SRV_SQL_TOKEN_WH_SECRET_GET, ARGS(I(c->tenant)), &q,
-                               err, SRV_ENOTFOUND, "unknown token");
+    enum srv_status rc = q_one(t, SRV_SQL_WH_SECRET_GET, ARGS(I(c->tenant)), &q, err,
+                               SRV_ENOTFOUND, "unknown token");
     if (rc != SRV_OK)
         return rc;
     col_copy(t, q, 0, c->secret, c->secret_cap);
@@ -1698,7 +1697,7 @@ static enum srv_status wh_secret_set_body(struct tx *t, void *p, struct srv_erro
     enum srv_status rc = live_token(t, c, false, err);
     if (rc != SRV_OK)
         return rc;
-    return q_exec(t, SRV_SQL_TOKEN_WH_SECRET_SET, ARGS(T(c->hash), I(c->id)), NULL, err);
+    return q_exec(t, SRV_SQL_WH_SECRET_SET, ARGS(T(c->hash), I(c->id)), NULL, err);
 }
 
 enum srv_status srv_jobstore_token_set_webhook_secret(struct srv_jobstore *s,

@@ -351,13 +351,13 @@ void srv_jobstore_webhook_progress_ms(struct srv_jobstore *s, int64_t interval_m
 /* One event claimed for delivery. */
 struct srv_webhook_event {
     int64_t seq;
-    char id[64];     /* the webhook-id */
+    char id[64]; /* the webhook-id */
     char job_id[37];
     char type[16];   /* succeeded, failed, cancelled, progress */
     int job_attempt; /* the job's attempt it reports */
     int64_t created_ms;
-    int attempt;     /* this delivery attempt, 1-based: the fencing token */
-    char *body;      /* the payload fixed by an earlier attempt, or NULL (owned) */
+    int attempt; /* this delivery attempt, 1-based: the fencing token */
+    char *body;  /* the payload fixed by an earlier attempt, or NULL (owned) */
 };
 void srv_webhook_event_cleanup(struct srv_webhook_event *e);
 
@@ -380,11 +380,11 @@ enum srv_status srv_jobstore_webhook_target(struct srv_jobstore *s, const char *
 /* The outcome of one delivery attempt. */
 struct srv_webhook_result {
     int64_t at_ms, duration_ms;
-    int http_status;     /* 0: no HTTP answer */
-    const char *error;   /* NULL, or why it failed (no answer, refused address...) */
-    int64_t next_ms;     /* the retry's due time; 0: no retry */
-    const char *state;   /* SRV_WH_DELIVERED, SRV_WH_GAVE_UP or SRV_WH_PENDING */
-    const char *body;    /* the payload sent (kept for the later attempts) or NULL */
+    int http_status;   /* 0: no HTTP answer */
+    const char *error; /* NULL, or why it failed (no answer, refused address...) */
+    int64_t next_ms;   /* the retry's due time; 0: no retry */
+    const char *state; /* SRV_WH_DELIVERED, SRV_WH_GAVE_UP or SRV_WH_PENDING */
+    const char *body;  /* the payload sent (kept for the later attempts) or NULL */
 };
 
 /* Records attempt e->attempt of event e->seq and the event's new state.
@@ -400,9 +400,9 @@ enum srv_status srv_jobstore_webhook_record(struct srv_jobstore *s,
 struct srv_webhook_attempt_rec {
     int n;
     int64_t at_ms, duration_ms;
-    int http_status;   /* 0: none */
-    char error[256];   /* "" when none */
-    int64_t next_ms;   /* 0: none */
+    int http_status; /* 0: none */
+    char error[256]; /* "" when none */
+    int64_t next_ms; /* 0: none */
 };
 struct srv_webhook_event_rec {
     char id[64];

@@ -72,8 +72,8 @@
     X(WH_RECORD)          /* state, next, body, seq, attempts (guarded) */               \
     X(WH_ATTEMPT_ADD)     /* seq, n, at, duration, status, error, next */                \
     X(WH_LIST)            /* job -> event, its attempts (LEFT JOIN) in order */          \
-    X(TOKEN_WH_SECRET_SET) /* secret, id */                                              \
-    X(TOKEN_WH_SECRET_GET) /* id -> secret */                                            \
+    X(WH_SECRET_SET)      /* secret, id: the token's webhook secret */                   \
+    X(WH_SECRET_GET)      /* id -> secret */                                             \
     X(NOTIFY)             /* wakes idle workers of every node (NULL: none) */            \
     X(NODE_UPSERT)        /* id, host, pid, listen, started, now, running */             \
     X(NODE_SEEN)          /* id, now, running */                                         \

@@ -133,7 +133,8 @@ static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_RECLAIM_REQUEUE] =
         "UPDATE jobs SET state = 'queued', lease_until_ms = NULL WHERE " RUNNING_EXPIRED,
     /* webhooks (migrations/004_webhooks.sql) */
-    [SRV_SQL_WH_SET] = "INSERT INTO job_webhooks(job_id, url, events) VALUES (?1, ?2, ?3)",
+    [SRV_SQL_WH_SET] =
+        "INSERT INTO job_webhooks(job_id, url, events) VALUES (?1, ?2, ?3)",
     [SRV_SQL_WH_TARGET] =
         "SELECT w.url, w.events, t.webhook_secret FROM job_webhooks w "
         "JOIN jobs j ON j.id = w.job_id JOIN tokens t ON t.id = j.tenant "
@@ -155,7 +156,8 @@ static const char *const sql[SRV_SQL_N] = {
         "ORDER BY next_ms, seq LIMIT 1) RETURNING " WH_COLS,
     [SRV_SQL_WH_RECORD] =
         "UPDATE webhook_events SET state = CASE WHEN state = 'superseded' THEN state "
-        "ELSE ?1 END, next_ms = CASE WHEN ?2 > 0 THEN ?2 ELSE next_ms END, lease_until_ms = NULL, "
+        "ELSE ?1 END, next_ms = CASE WHEN ?2 > 0 THEN ?2 ELSE next_ms END, "
+        "lease_until_ms = NULL, "
         "body = coalesce(body, ?3) WHERE seq = ?4 AND attempts = ?5",
     [SRV_SQL_WH_ATTEMPT_ADD] =
         "INSERT INTO webhook_attempts(event_seq, n, at_ms, duration_ms, http_status, "
@@ -166,8 +168,8 @@ static const char *const sql[SRV_SQL_N] = {
         "e.attempts, a.n, a.at_ms, a.duration_ms, a.http_status, a.error, a.next_ms "
         "FROM webhook_events e LEFT JOIN webhook_attempts a ON a.event_seq = e.seq "
         "WHERE e.job_id = ?1 ORDER BY e.seq, a.n",
-    [SRV_SQL_TOKEN_WH_SECRET_SET] = "UPDATE tokens SET webhook_secret = ?1 WHERE id = ?2",
-    [SRV_SQL_TOKEN_WH_SECRET_GET] = "SELECT webhook_secret FROM tokens WHERE id = ?1",
+    [SRV_SQL_WH_SECRET_SET] = "UPDATE tokens SET webhook_secret = ?1 WHERE id = ?2",
+    [SRV_SQL_WH_SECRET_GET] = "SELECT webhook_secret FROM tokens WHERE id = ?1",
 };
 
 static enum srv_status fail(struct srv_db *c, struct srv_error *err, const char *what)

@@ -166,7 +166,8 @@ static int token_new_secret(struct srv_jobstore *store, const char *name, bool r
         char whsec[SRV_WHSEC_LEN + 1];
         int64_t id = 0;
         if (srv_whsec_generate(whsec, &err) != SRV_OK ||
-            srv_jobstore_token_set_webhook_secret(store, name, whsec, &id, &err) != SRV_OK)
+            srv_jobstore_token_set_webhook_secret(store, name, whsec, &id, &err) !=
+                SRV_OK)
             return fail_msg("token webhook secret", &err);
         fprintf(stderr, "webhook secret: %s\n", whsec);
     }
@@ -186,7 +187,8 @@ static int token_webhook_secret(struct srv_jobstore *store, const char *name)
     int64_t id = 0;
     if (srv_whsec_generate(whsec, &err) != SRV_OK)
         return fail_msg("token webhook-secret", &err);
-    enum srv_status st = srv_jobstore_token_set_webhook_secret(store, name, whsec, &id, &err);
+    enum srv_status st =
+        srv_jobstore_token_set_webhook_secret(store, name, whsec, &id, &err);
     if (st == SRV_ENOTFOUND) {
         fprintf(stderr, "voxtetd: token: no active token named '%s'\n", name);
         return 1;

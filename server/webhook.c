@@ -16,10 +16,10 @@
 #include "version.h"
 #include "whsign.h"
 
-#define SENDERS 2        /* threads per process: one slow receiver blocks one */
-#define POLL_MS 200      /* idle senders look for due events this often */
-#define MAX_ALLOW 32     /* --webhook-allow entries */
-#define MAX_URL 2000     /* longest webhook URL */
+#define SENDERS 2    /* threads per process: one slow receiver blocks one */
+#define POLL_MS 200  /* idle senders look for due events this often */
+#define MAX_ALLOW 32 /* --webhook-allow entries */
+#define MAX_URL 2000 /* longest webhook URL */
 #define BACKOFF_CAP_MS (3600 * 1000)
 
 struct cidr {
@@ -46,7 +46,13 @@ struct srv_webhooks {
 
 /* ---- address policy ---- */
 
-enum addr_kind { ADDR_PUBLIC, ADDR_LOOPBACK, ADDR_LINK_LOCAL, ADDR_UNSPECIFIED, ADDR_OTHER };
+enum addr_kind {
+    ADDR_PUBLIC,
+    ADDR_LOOPBACK,
+    ADDR_LINK_LOCAL,
+    ADDR_UNSPECIFIED,
+    ADDR_OTHER
+};
 
 static const char *const kind_names[] = {"", "a loopback address", "a link-local address",
                                          "an unspecified address",
@@ -132,8 +138,9 @@ bool srv_webhooks_addr_allowed(const struct srv_webhooks *w, const struct sockad
         if (in_cidr(&w->allow[i], family, a))
             return true;
     if (why)
-        snprintf(why, cap, "an address outside the networks this server sends webhooks "
-                           "to (--webhook-allow)");
+        snprintf(why, cap,
+                 "an address outside the networks this server sends webhooks "
+                 "to (--webhook-allow)");
     return false;
 }
 
@@ -222,8 +229,9 @@ static bool split_url(const char *url, struct url_parts *p, char *why, size_t ca
     }
     for (size_t i = 0; i < n; i++)
         if ((unsigned char)url[i] <= 0x20 || (unsigned char)url[i] >= 0x7f) {
-            snprintf(why, cap, "must not contain spaces, control or non-ASCII characters "
-                               "(percent-encode them)");
+            snprintf(why, cap,
+                     "must not contain spaces, control or non-ASCII characters "
+                     "(percent-encode them)");
             return false;
         }
     CURLU *u = curl_url();
@@ -246,8 +254,9 @@ static bool split_url(const char *url, struct url_parts *p, char *why, size_t ca
     }
     if (curl_url_get(u, CURLUPART_USER, &user, 0) == CURLUE_OK ||
         curl_url_get(u, CURLUPART_PASSWORD, &pass, 0) == CURLUE_OK) {
-        snprintf(why, cap, "must not carry credentials (user:password@): the signature "
-                           "authenticates the sender");
+        snprintf(why, cap,
+                 "must not carry credentials (user:password@): the signature "
+                 "authenticates the sender");
         goto done;
     }
     if (curl_url_get(u, CURLUPART_PORT, &port, CURLU_DEFAULT_PORT) != CURLUE_OK ||
@@ -308,7 +317,8 @@ static bool pick_address(const struct srv_webhooks *w, const struct url_parts *p
     }
     freeaddrinfo(res);
     if (!found)
-        snprintf(why, cap, "%.199s", first_why[0] ? first_why : "the host has no address");
+        snprintf(why, cap, "%.199s",
+                 first_why[0] ? first_why : "the host has no address");
     return found;
 }
 
@@ -365,7 +375,8 @@ struct attempt {
     char error[256];
 };
 
-static void set_headers(struct curl_slist **h, const char *id, int64_t ts, const char *sig)
+static void set_headers(struct curl_slist **h, const char *id, int64_t ts,
+                        const char *sig)
 {
     char line[160];
     *h = curl_slist_append(*h, "Content-Type: application/json");
@@ -385,7 +396,8 @@ static void post(const struct srv_webhooks *w, const char *url, const char *id,
     struct sockaddr_storage ss;
     char why[256];
     memset(o, 0, sizeof *o);
-    if (!split_url(url, &p, why, sizeof why) || !pick_address(w, &p, &ss, why, sizeof why)) {
+    if (!split_url(url, &p, why, sizeof why) ||
+        !pick_address(w, &p, &ss, why, sizeof why)) {
         snprintf(o->error, sizeof o->error, "not sent: %.230s", why);
         return;
     }
@@ -509,12 +521,14 @@ static void deliver(struct srv_webhooks *w, const struct srv_webhook_event *e,
     int64_t t0 = srv_now_ms();
     char sig[SRV_WHSIG_LEN + 1];
     if (!secret[0])
-        snprintf(o.error, sizeof o.error,
-                 "not sent: the token has no webhook secret (voxtetd token webhook-secret "
-                 "NAME makes one)");
+        snprintf(
+            o.error, sizeof o.error,
+            "not sent: the token has no webhook secret (voxtetd token webhook-secret "
+            "NAME makes one)");
     else if (srv_whsign(secret, e->id, t0 / 1000, body, strlen(body), sig) != SRV_OK)
-        snprintf(o.error, sizeof o.error, "not sent: the token's webhook secret is "
-                                          "malformed");
+        snprintf(o.error, sizeof o.error,
+                 "not sent: the token's webhook secret is "
+                 "malformed");
     else
         post(w, url, e->id, t0 / 1000, sig, body, &o);
     int64_t t1 = srv_now_ms();
@@ -535,7 +549,8 @@ static void deliver(struct srv_webhooks *w, const struct srv_webhook_event *e,
         json_object_set_new(f, "retry_in_ms", json_integer(r.next_ms - t1));
     if (st != SRV_OK && f)
         json_object_set_new(f, "record", json_string(err.msg));
-    srv_log_event(w->log, strcmp(r.state, SRV_WH_DELIVERED) == 0 ? SRV_LOG_INFO : SRV_LOG_WARN,
+    srv_log_event(w->log,
+                  strcmp(r.state, SRV_WH_DELIVERED) == 0 ? SRV_LOG_INFO : SRV_LOG_WARN,
                   NULL, "webhook_attempt", f);
     if (fresh)
         free(body);

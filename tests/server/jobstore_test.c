@@ -846,17 +846,18 @@ static void test_webhook_secrets_and_targets(void **state)
     char sec[128] = "x", url[256];
     int64_t id = 0;
     int ev = 0;
-    assert_int_equal(srv_jobstore_token_webhook_secret(f->s, f->t1, sec, sizeof sec, NULL),
-                     SRV_OK);
+    assert_int_equal(
+        srv_jobstore_token_webhook_secret(f->s, f->t1, sec, sizeof sec, NULL), SRV_OK);
     assert_string_equal(sec, ""); /* none until one is set */
     assert_int_equal(
-        srv_jobstore_token_set_webhook_secret(f->s, "alice", "whsec_a", &id, NULL), SRV_OK);
+        srv_jobstore_token_set_webhook_secret(f->s, "alice", "whsec_a", &id, NULL),
+        SRV_OK);
     assert_int_equal(id, f->t1);
-    assert_int_equal(srv_jobstore_token_webhook_secret(f->s, f->t1, sec, sizeof sec, NULL),
-                     SRV_OK);
+    assert_int_equal(
+        srv_jobstore_token_webhook_secret(f->s, f->t1, sec, sizeof sec, NULL), SRV_OK);
     assert_string_equal(sec, "whsec_a");
-    assert_int_equal(srv_jobstore_token_webhook_secret(f->s, f->t2, sec, sizeof sec, NULL),
-                     SRV_OK);
+    assert_int_equal(
+        srv_jobstore_token_webhook_secret(f->s, f->t2, sec, sizeof sec, NULL), SRV_OK);
     assert_string_equal(sec, "");
     assert_int_equal(srv_jobstore_token_webhook_secret(f->s, 9999, sec, sizeof sec, NULL),
                      SRV_ENOTFOUND);
@@ -900,8 +901,10 @@ static void test_webhook_outbox(void **state)
     srv_job_rec_cleanup(&j);
     int64_t prog_at[] = {2000, 2500, 2999, 3100};
     for (int i = 0; i < 4; i++) {
-        struct srv_progress p = {.progress = 0.1 * (i + 1), .phase = "refine",
-                                 .stats = "{}", .now_ms = prog_at[i]};
+        struct srv_progress p = {.progress = 0.1 * (i + 1),
+                                 .phase = "refine",
+                                 .stats = "{}",
+                                 .now_ms = prog_at[i]};
         assert_int_equal(srv_jobstore_progress_add(f->s, "jw", 1, &p, NULL), SRV_OK);
         assert_int_equal(srv_jobstore_progress_add(f->s, "jn", 1, &p, NULL), SRV_OK);
     }
@@ -911,10 +914,10 @@ static void test_webhook_outbox(void **state)
     assert_string_equal(ev, "progress:superseded progress:pending");
     events_of(f, "jn", ev, sizeof ev);
     assert_string_equal(ev, ""); /* no webhook, no events */
-    assert_int_equal(srv_jobstore_finish(f->s, "jw", 1, SRV_JOB_SUCCEEDED, NULL, 4000, NULL),
-                     SRV_OK);
-    assert_int_equal(srv_jobstore_finish(f->s, "jn", 1, SRV_JOB_SUCCEEDED, NULL, 4000, NULL),
-                     SRV_OK);
+    assert_int_equal(
+        srv_jobstore_finish(f->s, "jw", 1, SRV_JOB_SUCCEEDED, NULL, 4000, NULL), SRV_OK);
+    assert_int_equal(
+        srv_jobstore_finish(f->s, "jn", 1, SRV_JOB_SUCCEEDED, NULL, 4000, NULL), SRV_OK);
     events_of(f, "jw", ev, sizeof ev);
     assert_string_equal(ev, "progress:superseded progress:superseded succeeded:pending");
     claim_one(f, 3999, &e, false); /* due at its event's time, 4000 */
@@ -941,12 +944,10 @@ static void test_webhook_outbox(void **state)
     claim_one(f, 5000, &late, true); /* attempt 2, then its sender is lost */
     assert_int_equal(late.attempt, 2);
     assert_string_equal(late.body, "{\"b\":1}"); /* the body of the first attempt */
-    claim_one(f, 5000 + 10000, &e, true); /* the lease ran out: attempt 3 */
+    claim_one(f, 5000 + 10000, &e, true);        /* the lease ran out: attempt 3 */
     assert_int_equal(e.attempt, 3);
-    r = (struct srv_webhook_result){.at_ms = 15000,
-                                    .duration_ms = 3,
-                                    .http_status = 200,
-                                    .state = SRV_WH_DELIVERED};
+    r = (struct srv_webhook_result){
+        .at_ms = 15000, .duration_ms = 3, .http_status = 200, .state = SRV_WH_DELIVERED};
     assert_int_equal(srv_jobstore_webhook_record(f->s, &e, &r, NULL), SRV_OK);
     /* The lost sender comes back: its attempt is recorded, the event is not
      * its to change any more. */
@@ -1054,7 +1055,8 @@ static void *wh_claim_loop(void *arg)
     while (c->n < NEVENTS) {
         struct srv_webhook_event e;
         bool found = false;
-        if (srv_jobstore_webhook_claim(c->s, 100000, 200000, &e, &found, NULL) != SRV_OK) {
+        if (srv_jobstore_webhook_claim(c->s, 100000, 200000, &e, &found, NULL) !=
+            SRV_OK) {
             c->errors++;
             continue;
         }
@@ -1117,7 +1119,8 @@ static void test_concurrent_webhook_claims(void **state)
         cmocka_unit_test_setup_teardown(test_cancel_and_delete, setup, teardown),        \
         cmocka_unit_test_setup_teardown(test_release, setup, teardown),                  \
         cmocka_unit_test_setup_teardown(test_nodes, setup, teardown),                    \
-        cmocka_unit_test_setup_teardown(test_webhook_secrets_and_targets, setup, teardown), \
+        cmocka_unit_test_setup_teardown(test_webhook_secrets_and_targets, setup,         \
+                                        teardown),                                       \
         cmocka_unit_test_setup_teardown(test_webhook_outbox, setup, teardown),           \
         cmocka_unit_test_setup_teardown(test_webhook_final_states, setup, teardown)
 

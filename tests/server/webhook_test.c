@@ -35,20 +35,20 @@ static void test_hmac_rfc4231(void **state)
     memset(key, 0x0b, sizeof key);
     srv_hmac_sha256(key, sizeof key, "Hi There", 8, mac);
     hex_of(mac, 32, hex);
-    assert_string_equal(hex,
-                        "b0344c61d8db38535ca8afceaf0bf12b881dc200c9833da726e9376c2e32cff7");
+    assert_string_equal(
+        hex, "b0344c61d8db38535ca8afceaf0bf12b881dc200c9833da726e9376c2e32cff7");
     srv_hmac_sha256("Jefe", 4, "what do ya want for nothing?", 28, mac);
     hex_of(mac, 32, hex);
-    assert_string_equal(hex,
-                        "5bdcc146bf60754e6a042426089575c75a003f089d2739839dec58b964ec3843");
+    assert_string_equal(
+        hex, "5bdcc146bf60754e6a042426089575c75a003f089d2739839dec58b964ec3843");
     /* test case 6: a key longer than the block is hashed first */
     uint8_t big[131];
     memset(big, 0xaa, sizeof big);
     const char *msg = "Test Using Larger Than Block-Size Key - Hash Key First";
     srv_hmac_sha256(big, sizeof big, msg, strlen(msg), mac);
     hex_of(mac, 32, hex);
-    assert_string_equal(hex,
-                        "60e431591ee0b67f0d8a26aacbf5b77f8e0bc6213728c5140546040f0ee37f54");
+    assert_string_equal(
+        hex, "60e431591ee0b67f0d8a26aacbf5b77f8e0bc6213728c5140546040f0ee37f54");
 }
 
 static void test_base64(void **state)
@@ -67,11 +67,11 @@ static void test_base64(void **state)
         assert_int_equal(m, (long)strlen(plain[i]));
         assert_memory_equal(back, plain[i], (size_t)m);
     }
-    assert_int_equal(srv_base64_decode("Zm9", back, sizeof back), -1);     /* length */
-    assert_int_equal(srv_base64_decode("Zm=v", back, sizeof back), -1);    /* '=' inside */
+    assert_int_equal(srv_base64_decode("Zm9", back, sizeof back), -1);  /* length */
+    assert_int_equal(srv_base64_decode("Zm=v", back, sizeof back), -1); /* '=' inside */
     assert_int_equal(srv_base64_decode("Z===", back, sizeof back), -1);
     assert_int_equal(srv_base64_decode("Zm9v!A==", back, sizeof back), -1); /* alphabet */
-    assert_int_equal(srv_base64_decode("Zm9vYmFy", back, 5), -1);          /* room */
+    assert_int_equal(srv_base64_decode("Zm9vYmFy", back, 5), -1);           /* room */
 }
 
 static void test_standard_webhooks_signature(void **state)
@@ -134,13 +134,20 @@ static void test_address_policy(void **state)
     char why[200];
     struct srv_webhooks *w = policy(false, "");
     static const char *const refused[][2] = {
-        {"127.0.0.1", "loopback"},        {"127.255.0.9", "loopback"},
-        {"::1", "loopback"},              {"::ffff:127.0.0.1", "loopback"},
-        {"169.254.169.254", "link-local"}, {"fe80::1", "link-local"},
-        {"::ffff:169.254.0.1", "link-local"}, {"0.0.0.0", "unspecified"},
-        {"0.1.2.3", "unspecified"},       {"::", "unspecified"},
-        {"224.0.0.1", "multicast"},       {"255.255.255.255", "multicast"},
-        {"240.0.0.1", "multicast"},       {"ff02::1", "multicast"},
+        {"127.0.0.1", "loopback"},
+        {"127.255.0.9", "loopback"},
+        {"::1", "loopback"},
+        {"::ffff:127.0.0.1", "loopback"},
+        {"169.254.169.254", "link-local"},
+        {"fe80::1", "link-local"},
+        {"::ffff:169.254.0.1", "link-local"},
+        {"0.0.0.0", "unspecified"},
+        {"0.1.2.3", "unspecified"},
+        {"::", "unspecified"},
+        {"224.0.0.1", "multicast"},
+        {"255.255.255.255", "multicast"},
+        {"240.0.0.1", "multicast"},
+        {"ff02::1", "multicast"},
     };
     for (size_t i = 0; i < sizeof refused / sizeof refused[0]; i++) {
         assert_false(allowed(w, refused[i][0], why, sizeof why));
@@ -197,17 +204,18 @@ static void test_check_url(void **state)
     memset(longer + strlen(longer), 'a', 1990);
     assert_int_equal(srv_webhooks_check_url(w, longer, why, sizeof why),
                      SRV_WH_URL_MALFORMED);
-    assert_int_equal(srv_webhooks_check_url(w, "https://192.0.2.1:8443/hook?k=v", why,
-                                            sizeof why),
-                     SRV_WH_URL_OK);
-    assert_int_equal(srv_webhooks_check_url(w, "https://[2001:db8::5]/hook", why, sizeof why),
-                     SRV_WH_URL_OK);
+    assert_int_equal(
+        srv_webhooks_check_url(w, "https://192.0.2.1:8443/hook?k=v", why, sizeof why),
+        SRV_WH_URL_OK);
+    assert_int_equal(
+        srv_webhooks_check_url(w, "https://[2001:db8::5]/hook", why, sizeof why),
+        SRV_WH_URL_OK);
     assert_int_equal(srv_webhooks_check_url(w, "https://127.0.0.1/x", why, sizeof why),
                      SRV_WH_URL_REFUSED);
     assert_non_null(strstr(why, "loopback"));
-    assert_int_equal(srv_webhooks_check_url(w, "https://[::ffff:169.254.169.254]/", why,
-                                            sizeof why),
-                     SRV_WH_URL_REFUSED);
+    assert_int_equal(
+        srv_webhooks_check_url(w, "https://[::ffff:169.254.169.254]/", why, sizeof why),
+        SRV_WH_URL_REFUSED);
     /* http:// only to loopback, even where the address is allowed */
     assert_int_equal(srv_webhooks_check_url(w, "http://192.0.2.1/x", why, sizeof why),
                      SRV_WH_URL_REFUSED);
@@ -234,7 +242,7 @@ static void test_backoff(void **state)
     assert_int_equal(srv_webhook_backoff_ms(5000, 1000000, 0.999999), 3599999);
     for (int a = 1; a < 30; a++)
         assert_true(srv_webhook_backoff_ms(5000, a + 1, 0) >=
-                    srv_webhook_backoff_ms(5000, a, 0.999999) ||
+                        srv_webhook_backoff_ms(5000, a, 0.999999) ||
                     srv_webhook_backoff_ms(5000, a + 1, 0) == 2700000);
 }
 
