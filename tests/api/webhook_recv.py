@@ -13,7 +13,9 @@ time, timestamp within five minutes.
 
 The first path segment decides the answer: ok -> 200, fail2 -> 500 for the
 first two deliveries of an id then 200, fail1 -> 500 once then 200,
-always500 -> 500, gone -> 410.
+always500 -> 500, gone -> 410, redirect -> 302 to /ok/redirected, slow1 ->
+the first delivery of an id answered after 4 s (past the daemon's timeout)
+then 200.
 """
 import base64
 import hashlib
@@ -59,7 +61,7 @@ class Handler(http.server.BaseHTTPRequestHandler):
         mode = self.path.strip('/').split('/')[0]
         with lock:
             n = seen[wid] = seen.get(wid, 0) + 1
-        status = {'ok': 200, 'gone': 410, 'always500': 500}.get(mode, 200)
+        status = {'ok': 200, 'gone': 410, 'always500': 500, 'redirect': 302}.get(mode, 200)
         if mode == 'fail2' and n <= 2 or mode == 'fail1' and n <= 1:
             status = 500
         rec = {'t': time.time(), 'path': self.path, 'id': wid, 'ts': ts, 'n': n,
@@ -68,7 +70,11 @@ class Handler(http.server.BaseHTTPRequestHandler):
                'body': body.decode('utf-8', 'replace')}
         with lock, open(log_path, 'a') as f:
             f.write(json.dumps(rec) + '\n')
+        if mode == 'slow1' and n == 1:
+            time.sleep(4)
         self.send_response(status)
+        if status == 302:
+            self.send_header('Location', '/ok/redirected')
         self.send_header('Content-Length', '0')
         self.end_headers()
 

@@ -9,7 +9,8 @@
 # with growing spacing under the same webhook-id and body, then delivered,
 # every attempt in GET /v1/jobs/{id}/deliveries (tenant-scoped); progress
 # events no closer together than --webhook-progress-seconds; 410 Gone ends
-# the retries; a daemon restart while a retry waits (the delivery still
+# the retries; a redirect is not followed; an answer slower than
+# --webhook-timeout-seconds is an attempt without one; a daemon restart while a retry waits (the delivery still
 # arrives, under the same id, and is recorded); after a restart without
 # --webhook-allow-loopback the pending retry is refused at send time (the
 # resolved address is checked when sending, not only at creation); a new
@@ -39,7 +40,7 @@ RP=$(cat "$TMP/rport")
 R="http://127.0.0.1:$RP"
 
 FLAGS="--workers 1 --webhook-allow-loopback 1 --webhook-progress-seconds 1"
-start_daemon $FLAGS --webhook-backoff-ms 1000 || exit 1
+start_daemon $FLAGS --webhook-backoff-ms 1000 --webhook-timeout-seconds 2 || exit 1
 AA="Authorization: Bearer $TA"
 AB="Authorization: Bearer $TB"
 JS="Content-Type: application/json"
@@ -229,6 +230,38 @@ import json
 e = json.load(open('$TMP/body'))['items'][0]
 assert e['status'] == 'failed' and len(e['attempts']) == 1, e
 assert e['attempts'][0]['http_status'] == 410 and e['attempts'][0]['next_attempt'] is None, e"
+
+# A redirect is not followed (a failed attempt, retried); an answer slower
+# than --webhook-timeout-seconds 2 is an attempt without one.
+job '{"url":"'$R'/redirect/d","events":["succeeded"]}'
+JD=$JOB
+job '{"url":"'$R'/slow1/t","events":["succeeded"]}'
+JT=$JOB
+wait_status "$JT" succeeded 300 "$TA"
+t=0
+while [ $t -lt 150 ]; do
+    req GET "/v1/jobs/$JT/deliveries" -H "$AA"
+    [ "$(jget items.0.status)" = delivered ] && break
+    sleep 0.1
+    t=$((t + 1))
+done
+check timeout_then_delivered $PY -c "
+import json
+e = json.load(open('$TMP/body'))['items'][0]
+a = e['attempts']
+assert e['status'] == 'delivered' and len(a) == 2, e
+assert a[0]['http_status'] is None and 'imeout' in a[0]['error'], a[0]
+assert 1900 <= a[0]['duration_ms'] < 3900, a[0]
+assert a[1]['http_status'] == 200, a"
+req GET "/v1/jobs/$JD/deliveries" -H "$AA"
+check redirect_not_followed $PY - "$TMP/body" "$TMP/recv.log" <<'PYEOF'
+import json, sys
+e = json.load(open(sys.argv[1]))['items'][0]
+a = e['attempts']
+assert a and a[0]['http_status'] == 302 and a[0]['next_attempt'], e
+assert e['status'] == 'pending', e
+assert not any('redirected' in json.loads(l)['path'] for l in open(sys.argv[2]))
+PYEOF
 stop_daemon
 [ "$DRC" = 0 ] && pass daemon_clean_exit || fail daemon_clean_exit "exit $DRC"
 
