@@ -85,6 +85,7 @@ check notify_refusals_store_nothing [ "$(jget items.0)" = null ]
 # A succeeded event: two 500s, then 200.
 job '{"url":"'$R'/fail2/a","events":["succeeded"]}'
 check notify_job_201 [ "$CODE" = 201 ]
+check notify_in_job_document [ "$(jget notify)" = "{\"url\": \"$R/fail2/a\", \"events\": [\"succeeded\"]}" ]
 JA=$JOB
 wait_status "$JA" succeeded 300 "$TA" && pass job_a_succeeded || fail job_a_succeeded
 # recv_wait JOB TYPE STATUS SECONDS: until the receiver has answered an
