@@ -10,6 +10,10 @@
 #     once (attempt 1, one job_finished line in all the logs), its output is
 #     downloadable from every node, byte-identical; GET /v1/nodes (admin
 #     only) and /metrics show the three nodes;
+#   - 12 jobs with a webhook whose first delivery gets 500, created
+#     round-robin: every event reaches the receiver exactly twice (500,
+#     then 200) whichever node's senders claim it (SKIP LOCKED and a
+#     lease: no attempt sent twice), signed, every attempt recorded;
 #   - a token made, rotated and revoked with the CLI on the database is
 #     accepted, then refused, by every node at once;
 #   - kill -9 of a node while it runs jobs: the other nodes reclaim them
@@ -46,7 +50,8 @@ start_node() {
     shift
     _p=$(free_port)
     "$VD" --listen "127.0.0.1:$_p" --data-dir "$TMP/var" --store "$PG" --lease-seconds 3 \
-        --workers 2 --node-id "$_n" "$@" >>"$TMP/$_n.log" 2>&1 &
+        --workers 2 --node-id "$_n" --webhook-allow-loopback 1 --webhook-backoff-ms 300 \
+        "$@" >>"$TMP/$_n.log" 2>&1 &
     eval "${_n}_PID=$!"
     eval "${_n}_URL=http://127.0.0.1:$_p"
     NODE_PIDS="$NODE_PIDS $!"
@@ -79,7 +84,8 @@ start_node nc
 wait_up "$nc_URL" || { fail third_node_up; exit 1; }
 URLS="$na_URL $nb_URL $nc_URL"
 
-TA=$("$VD" token create --name alice --store "$PG" --data-dir "$TMP/var")
+TA=$("$VD" token create --name alice --store "$PG" --data-dir "$TMP/var" 2>"$TMP/ta.err")
+sed -n 's/^webhook secret: //p' "$TMP/ta.err" >"$TMP/secrets"
 TADM=$("$VD" token create --name ops --admin --store "$PG" --data-dir "$TMP/var")
 AA="Authorization: Bearer $TA"
 phantom "$TMP/s.nii.gz" 16
@@ -179,6 +185,52 @@ check finished_exactly_once finished_once "$TMP/ids1"
 if cl outputs "$TA" "$URLS" "$TMP/ids1"; then pass outputs_from_every_node; else fail outputs_from_every_node; fi
 RAN_ON=$(for n in na nb nc; do grep -q '"event":"job_started"' "$TMP/$n.log" && echo "$n"; done | wc -l)
 echo "# jobs ran on $RAN_ON of 3 nodes"
+
+# Webhooks on the shared store: every node's senders claim from one outbox.
+$PY "$(dirname "$0")/webhook_recv.py" "$TMP/rport" "$TMP/recv.log" "$TMP/secrets" &
+EXTRA_PIDS=$!
+: >"$TMP/recv.log"
+i=0
+while [ ! -s "$TMP/rport" ] && [ $i -lt 100 ]; do sleep 0.1; i=$((i + 1)); done
+HOOK="http://127.0.0.1:$(cat "$TMP/rport")/fail1"
+: >"$TMP/ids_wh"
+i=0
+for u in $URLS $URLS $URLS $URLS; do
+    curl -s -H "$AA" -H "Content-Type: application/json" \
+        -d "{\"volume_id\":\"$VOL\",\"notify\":{\"url\":\"$HOOK/$i\"}}" "$u/v1/jobs" |
+        $PY -c 'import json, sys; print(json.load(sys.stdin)["id"])' >>"$TMP/ids_wh"
+    i=$((i + 1))
+done
+if cl wait "$TA" "$URLS" "$TMP/ids_wh" 240; then pass webhook_jobs_succeeded; else fail webhook_jobs_succeeded; fi
+check webhooks_each_attempt_once $PY - "$TMP/recv.log" "$TMP/ids_wh" <<'PYEOF'
+import collections, json, sys, time
+ids = set(open(sys.argv[2]).read().split())
+end = time.time() + 60
+while True:
+    recs = [r for r in map(json.loads, open(sys.argv[1]))
+            if json.loads(r['body'])['data']['id'] in ids]
+    done = {json.loads(r['body'])['data']['id'] for r in recs if r['status'] == 200}
+    if done == ids or time.time() > end:
+        break
+    time.sleep(0.2)
+time.sleep(1)  # a duplicate would come now
+recs = [r for r in map(json.loads, open(sys.argv[1]))
+        if json.loads(r['body'])['data']['id'] in ids]
+per = collections.defaultdict(list)
+for r in recs:
+    per[r['id']].append(r['status'])
+assert len(per) == len(ids) == 12, (len(per), len(ids))
+assert all(v == [500, 200] for v in per.values()), dict(per)
+assert all(r['verified'] == 0 for r in recs), 'a signature did not verify'
+PYEOF
+SENT_BY=$(for n in na nb nc; do grep -q '"event":"webhook_attempt"' "$TMP/$n.log" && echo "$n"; done | wc -l)
+echo "# webhook attempts sent by $SENT_BY of 3 nodes"
+WJ=$(head -n 1 "$TMP/ids_wh")
+URL=$nc_URL
+req GET "/v1/jobs/$WJ/deliveries" -H "$AA"
+check webhook_deliveries_any_node [ "$(jget items.0.status):$(jget items.0.attempts.1.http_status)" = delivered:200 ]
+IDLIST=$(sed "s/.*/'&'/" "$TMP/ids_wh" | paste -sd, -)
+check webhook_attempts_in_store [ "$(psql_q "SELECT count(*) FROM webhook_attempts a JOIN webhook_events e ON e.seq = a.event_seq WHERE e.job_id IN ($IDLIST)")" = 24 ]
 
 # The cluster view: admin only.
 URL=$nb_URL
@@ -317,7 +369,7 @@ check claims_resumed grep -q '"event":"claim_resumed"' "$TMP/na.log"
 : >"$TMP/ids4"
 cl create "$TA" "$URLS" "$VOL" 2 "$TMP/ids4" || fail create_after_db_back
 if cl wait "$TA" "$URLS" "$TMP/ids4" 120; then pass runs_after_db_back; else fail runs_after_db_back; fi
-check total_succeeded [ "$(psql_q "SELECT count(*) FROM jobs WHERE state = 'succeeded'")" = 48 ]
+check total_succeeded [ "$(psql_q "SELECT count(*) FROM jobs WHERE state = 'succeeded'")" = 60 ] # 48 + 12 with webhooks
 
 for n in na nc; do
     eval "kill -TERM \$${n}_PID; wait \$${n}_PID"
