@@ -509,9 +509,15 @@ static void deliver(struct srv_webhooks *w, const struct srv_webhook_event *e,
     int events = 0;
     struct srv_error err;
     srv_error_clear(&err);
-    if (srv_jobstore_webhook_target(w->store, e->job_id, url, sizeof url, &events, secret,
-                                    sizeof secret, &err) != SRV_OK)
-        return; /* the job was deleted: so were its events */
+    enum srv_status st = srv_jobstore_webhook_target(
+        w->store, e->job_id, url, sizeof url, &events, secret, sizeof secret, &err);
+    if (st != SRV_OK) {
+        /* Gone: the job was deleted, and its events with it.  Otherwise the
+         * lease runs out and the event is claimed again. */
+        if (st != SRV_ENOTFOUND)
+            srv_logf(w->log, SRV_LOG_WARN, NULL, "webhook_target_failed", "%s", err.msg);
+        return;
+    }
     bool fresh = false;
     char *body = event_body(w, e, &fresh);
     if (!body)
@@ -538,7 +544,7 @@ static void deliver(struct srv_webhooks *w, const struct srv_webhook_event *e,
                                    .error = o.error[0] ? o.error : NULL,
                                    .body = fresh ? body : NULL};
     schedule(w, e, &o, t1, seed, &r);
-    enum srv_status st = srv_jobstore_webhook_record(w->store, e, &r, &err);
+    st = srv_jobstore_webhook_record(w->store, e, &r, &err);
     /* The URL may carry the receiver's own secrets in its query: never logged. */
     json_t *f = json_pack("{ss ss ss si si ss}", "event", e->id, "job", e->job_id, "type",
                           e->type, "attempt", e->attempt, "http_status", (int)o.status,
