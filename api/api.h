@@ -26,9 +26,11 @@ struct api_deps {
     struct srv_workers *workers; /* may be NULL: jobs stay queued */
     struct srv_metrics *metrics;
     struct srv_log *log;
-    const char *node_id;           /* this process in GET /v1/nodes and /metrics */
-    struct srv_webhooks *webhooks; /* NULL: jobs may not ask for webhooks */
-    atomic_int draining;           /* set by the caller on SIGTERM: /readyz answers 503 */
+    const char *node_id; /* this process in GET /v1/nodes and /metrics */
+    atomic_int draining; /* set by the caller on SIGTERM: /readyz answers 503 */
+
+    /* NULL: jobs may not ask for webhooks (notify is refused) */
+    struct srv_webhooks *webhooks;
 };
 
 struct api_server;

@@ -40,7 +40,7 @@
 
 static const char *const output_formats[] = {"vtu", "msh", "mesh"};
 
-json_t *api_job_output_links(const struct srv_job_rec *j)
+static json_t *output_links(const struct srv_job_rec *j)
 {
     json_t *links = json_object();
     if (!links || j->state != SRV_JOB_SUCCEEDED)
@@ -67,6 +67,11 @@ json_t *api_job_output_links(const struct srv_job_rec *j)
     snprintf(url, sizeof url, "/v1/jobs/%s/outputs/stats.json", j->id);
     json_object_set_new(links, "stats.json", json_string(url));
     return links;
+}
+
+json_t *api_job_output_links(const struct srv_job_rec *j)
+{
+    return output_links(j);
 }
 
 /* Each output file with its size and SHA-256, from the job's manifest
@@ -120,12 +125,12 @@ static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *file
         "id", j->id, "status", srv_job_state_name(j->state), "volume_id", j->volume_id,
         "progress", j->progress, "stage", j->stage, "nstages", j->nstages, "iteration",
         j->iteration, "phase", j->phase[0] ? j->phase : NULL, "stats", stats, "params",
-        params ? params : json_object(), "outputs", api_job_output_links(j),
-        "requested_outputs", requested, "created", api_time(j->created_ms), "started",
-        api_time(j->started_ms), "finished", api_time(j->finished_ms), "attempts",
-        j->attempts, "cancel_requested", j->cancel_requested, "error", j->error,
-        "estimate", "peak_bytes", j->estimate_bytes, "output_files",
-        output_files(j, manifest), "provenance", provenance(manifest), "self", self);
+        params ? params : json_object(), "outputs", output_links(j), "requested_outputs",
+        requested, "created", api_time(j->created_ms), "started", api_time(j->started_ms),
+        "finished", api_time(j->finished_ms), "attempts", j->attempts, "cancel_requested",
+        j->cancel_requested, "error", j->error, "estimate", "peak_bytes",
+        j->estimate_bytes, "output_files", output_files(j, manifest), "provenance",
+        provenance(manifest), "self", self);
     json_decref(manifest);
     return doc;
 }
