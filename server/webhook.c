@@ -546,9 +546,9 @@ static void deliver(struct srv_webhooks *w, const struct srv_webhook_event *e,
     schedule(w, e, &o, t1, seed, &r);
     st = srv_jobstore_webhook_record(w->store, e, &r, &err);
     /* The URL may carry the receiver's own secrets in its query: never logged. */
-    json_t *f = json_pack("{ss ss ss si si ss}", "event", e->id, "job", e->job_id, "type",
-                          e->type, "attempt", e->attempt, "http_status", (int)o.status,
-                          "outcome", r.state);
+    json_t *f = json_pack("{ss ss ss si si ss}", "webhook_id", e->id, "job", e->job_id,
+                          "type", e->type, "attempt", e->attempt, "http_status",
+                          (int)o.status, "outcome", r.state);
     if (f && r.error)
         json_object_set_new(f, "error", json_string(r.error));
     if (f && r.next_ms)
