@@ -158,6 +158,17 @@ enum MHD_Result api_quota_refuse(struct api_req *r, enum srv_status st, int64_t 
  * stored-bytes quota, checked before the body is read; false when it fits
  * (or no limit applies, or the usage cannot be read: the store decides). */
 bool api_quota_upload_refused(struct api_req *r, int64_t adding, enum MHD_Result *rc);
+/* A job's output links, name -> path (api/jobs.c); empty unless it
+ * succeeded. */
+json_t *api_job_output_links(const struct srv_job_rec *j);
+
+/* Webhooks (api/webhooks.c): validates a new job's "notify" member (the
+ * URL borrowed from it, the event bits); false after replying.  And its
+ * canonical form, {"url", "events"} in a fixed order. */
+bool api_notify_parse(struct api_req *r, json_t *notify, const char **url, int *events,
+                      enum MHD_Result *rc);
+json_t *api_notify_doc(const char *url, int events);
+enum MHD_Result api_jobs_deliveries(struct api_req *r);
 
 /* The JSON document of a stored volume (api/volumes.c). */
 json_t *api_volume_doc(const struct srv_volume_rec *v);

@@ -74,6 +74,11 @@ static json_t *output_links(const struct srv_job_rec *j)
     return links;
 }
 
+json_t *api_job_output_links(const struct srv_job_rec *j)
+{
+    return output_links(j);
+}
+
 /* Each output file with its size and SHA-256, from the job's manifest
  * (server/manifest.h); NULL when it has none. */
 static json_t *output_files(const struct srv_job_rec *j, json_t *manifest)
@@ -165,6 +170,14 @@ static enum MHD_Result reply_job(struct api_req *r, int status,
                                  const struct srv_job_rec *j, const char *location)
 {
     json_t *doc = job_doc(j, r->deps->files);
+    /* The job's webhook, in the answers about one job (a list leaves it to
+     * GET /v1/jobs/{id}/deliveries: one more lookup per item). */
+    char url[2048], secret[128];
+    int events = 0;
+    if (doc &&
+        srv_jobstore_webhook_target(r->deps->store, j->id, url, sizeof url, &events,
+                                    secret, sizeof secret, NULL) == SRV_OK)
+        json_object_set_new(doc, "notify", api_notify_doc(url, events));
     char *text = doc ? json_dumps(doc, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
     if (!text) {
         json_decref(doc);
@@ -191,8 +204,10 @@ struct job_request {
     const char *volume_id; /* points to volume_id_buf */
     char volume_id_buf[37];
     struct vt_params params;
-    json_t *outputs; /* borrowed from the body */
-    int priority;    /* SRV_PRIORITY_* */
+    json_t *outputs;        /* borrowed from the body */
+    int priority;           /* SRV_PRIORITY_* */
+    const char *notify_url; /* borrowed from the body; NULL: no webhook */
+    int notify_events;
 };
 
 static bool parse_outputs(struct api_req *r, json_t *o, enum MHD_Result *rc)
@@ -245,10 +260,11 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
     json_object_foreach(body, key, v)
     {
         if (strcmp(key, "volume_id") != 0 && strcmp(key, "params") != 0 &&
-            strcmp(key, "outputs") != 0 && strcmp(key, "priority") != 0) {
+            strcmp(key, "outputs") != 0 && strcmp(key, "priority") != 0 &&
+            strcmp(key, "notify") != 0) {
             *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                     "%.100s: unknown field (expected volume_id, params, "
-                                    "outputs, priority)",
+                                    "outputs, priority, notify)",
                                     key);
             return false;
         }
@@ -295,6 +311,9 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
     }
     q->outputs = json_object_get(body, "outputs");
     if (q->outputs && !parse_outputs(r, q->outputs, rc))
+        return false;
+    json_t *notify = json_object_get(body, "notify");
+    if (notify && !api_notify_parse(r, notify, &q->notify_url, &q->notify_events, rc))
         return false;
     return true;
 }
@@ -453,6 +472,9 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
      * there were priorities stay the same) */
     if (cj && q->priority != SRV_PRIORITY_NORMAL)
         json_object_set_new(cj, "priority", json_string(srv_priority_name(q->priority)));
+    if (cj && q->notify_url)
+        json_object_set_new(cj, "notify",
+                            api_notify_doc(q->notify_url, q->notify_events));
     char *canon = cj ? json_dumps(cj, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
     json_decref(cj);
     json_decref(pj);
@@ -474,7 +496,9 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
                             .request_hash = hash,
                             .estimate_bytes = peak,
                             .now_ms = srv_now_ms(),
-                            .priority = q->priority};
+                            .priority = q->priority,
+                            .notify_url = q->notify_url,
+                            .notify_events = q->notify_events};
     struct srv_job_rec j;
     bool existed = false;
     struct srv_error err;

@@ -53,6 +53,7 @@ static const struct problem by_slug[] = {
     {422, "several-series", "Several DICOM series: choose one"},
     {422, "quota-exceeded", "The token's stored-bytes quota is reached"},
     {429, "queue-quota-exceeded", "The token's queued-jobs quota is reached"},
+    {422, "webhook-refused", "Webhook not accepted by this server"},
 };
 
 bool api_problem_type(size_t i, const char **slug, int *status, const char **title)

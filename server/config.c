@@ -91,6 +91,20 @@ static const struct opt opts[] = {
       "queued jobs per token, unless its own limit says (0: no limit)"),
     O("--quota-bytes", "VOXTET_QUOTA_BYTES", OPT_I64, quota_bytes, 0, INT64_C(1) << 60,
       "stored bytes (volumes + outputs) per token, unless its own limit says (0: none)"),
+    O("--webhook-allow", "VOXTET_WEBHOOK_ALLOW", OPT_STR, webhook_allow, 0, 0,
+      "webhook targets: only addresses in these CIDRs, comma-separated (default: any "
+      "but loopback, link-local, unspecified, multicast)"),
+    O("--webhook-allow-loopback", "VOXTET_WEBHOOK_ALLOW_LOOPBACK", OPT_BOOL,
+      webhook_allow_loopback, 0, 1,
+      "let webhooks reach loopback addresses, also over http:// (0 or 1)"),
+    O("--webhook-retry-seconds", "VOXTET_WEBHOOK_RETRY_SECONDS", OPT_INT, webhook_retry_s,
+      0, 30 * 86400, "retry a webhook for this long after its event"),
+    O("--webhook-backoff-ms", "VOXTET_WEBHOOK_BACKOFF_MS", OPT_INT, webhook_backoff_ms,
+      10, 3600000, "first retry delay, doubled each attempt (with jitter)"),
+    O("--webhook-timeout-seconds", "VOXTET_WEBHOOK_TIMEOUT_SECONDS", OPT_INT,
+      webhook_timeout_s, 1, 300, "one webhook request, connect to answer"),
+    O("--webhook-progress-seconds", "VOXTET_WEBHOOK_PROGRESS_SECONDS", OPT_INT,
+      webhook_progress_s, 1, 86400, "at most one progress event per job this often"),
 };
 #undef O
 
@@ -120,6 +134,10 @@ void srv_config_default(struct srv_config *c)
     c->dicom_idle_s = 10;
     c->dicom_max_assoc = 4;
     c->dicom_assoc_s = 60;
+    c->webhook_retry_s = 86400;
+    c->webhook_backoff_ms = 5000;
+    c->webhook_timeout_s = 15;
+    c->webhook_progress_s = 5;
 }
 
 static enum srv_status set_value(struct srv_config *c, const struct opt *o,
@@ -206,7 +224,7 @@ void srv_config_usage(FILE *f)
                "       voxtetd token create --name NAME [--admin] [--data-dir DIR] "
                "[--store S]\n"
                "       voxtetd token list | revoke ID|NAME | rotate NAME "
-               "[--grace-seconds S]\n"
+               "[--grace-seconds S] | webhook-secret NAME\n"
                "       voxtetd token set ID|NAME [--share N] [--max-running N] "
                "[--max-queued N] [--max-bytes B]\n\noptions "
                "(each also as an environment variable):\n");

@@ -38,6 +38,12 @@
  *   --quota-queued N      VOXTET_QUOTA_QUEUED      0 (a token's queued jobs)
  *   --quota-bytes B       VOXTET_QUOTA_BYTES       0 (a token's volumes + outputs, bytes)
  * The quotas are defaults: a token's own (voxtetd token set) replace them.
+ *   --webhook-allow CIDRS VOXTET_WEBHOOK_ALLOW     (any address but the refused kinds)
+ *   --webhook-allow-loopback B VOXTET_WEBHOOK_ALLOW_LOOPBACK 0 (loopback refused)
+ *   --webhook-retry-seconds S VOXTET_WEBHOOK_RETRY_SECONDS 86400 (give up after S s)
+ *   --webhook-backoff-ms M VOXTET_WEBHOOK_BACKOFF_MS 5000 (first retry delay)
+ *   --webhook-timeout-seconds S VOXTET_WEBHOOK_TIMEOUT_SECONDS 15 (one request)
+ *   --webhook-progress-seconds S VOXTET_WEBHOOK_PROGRESS_SECONDS 5 (per job)
  *
  * The listen address is numeric IPv4 (loopback by default); a wider bind
  * is an explicit operator choice.
@@ -85,6 +91,14 @@ struct srv_config {
     int dicom_max_assoc;
     int dicom_assoc_s;
     int64_t quota_running, quota_queued, quota_bytes; /* 0: unlimited */
+
+    /* webhooks (server/webhook.h) */
+    char webhook_allow[1024]; /* CIDR list; empty: any allowed address */
+    bool webhook_allow_loopback;
+    int webhook_retry_s;
+    int webhook_backoff_ms;
+    int webhook_timeout_s;
+    int webhook_progress_s;
 };
 
 /* Fills the embedded defaults. */
