@@ -20,6 +20,7 @@
 
 #include "dicom.h"
 #include "dicomstore.h"
+#include "meta.h"
 #include "http.h"
 
 int api_dicom_archive_kind(const char *ct)
@@ -158,12 +159,24 @@ enum MHD_Result api_dicom_create(struct api_req *r)
         return rc;
     }
     struct srv_volume_rec v;
+    memset(&v, 0, sizeof v);
+    const char *x = api_query(r, "external_id");
+    if ((x && !api_meta_external_id(r, "external_id", x, v.external_id, &rc)) ||
+        !api_meta_labels_query(r, v.labels, &rc)) {
+        vt_volume_destroy(vol);
+        vt_dicom_info_cleanup(&info);
+        return rc;
+    }
     bool no_space = false;
     sst = srv_dicom_store(r->deps->files, r->deps->store, vol, r->tenant, &v, &no_space,
                           &err);
     vt_volume_destroy(vol);
+    if (sst == SRV_OK)
+        api_volume_reread(r, &v);
     if (sst != SRV_OK) {
         vt_dicom_info_cleanup(&info);
+        if (sst == SRV_ECONFLICT)
+            return api_meta_taken(r, true, v.external_id);
         if (no_space)
             return api_problem(r, 507, NULL,
                                "the server's data disk is full; the upload was not "

@@ -151,6 +151,9 @@ bool api_paging(struct api_req *r, int def, int *limit, const char **cursor,
 
 /* The JSON document of a stored volume (api/volumes.c). */
 json_t *api_volume_doc(const struct srv_volume_rec *v);
+/* Replaces *v, just recorded, by the store's record (its expires_ms);
+ * leaves it as it is when the read fails. */
+void api_volume_reread(struct api_req *r, struct srv_volume_rec *v);
 
 /* DICOM uploads (api/dicom.c): the archive kind of a Content-Type (0 when
  * it is not application/zip or application/x-tar), and the handler that

@@ -33,6 +33,7 @@
 #include "adapt.h"
 #include "http.h"
 #include "manifest.h"
+#include "meta.h"
 #include "paramjson.h"
 #include "spectra.h"
 #include "version.h"
@@ -127,6 +128,18 @@ static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *file
         j->estimate_bytes, "output_files", output_files(j, manifest), "provenance",
         provenance(manifest), "self", self);
     json_decref(manifest);
+    /* The caller's own id and labels, and when retention deletes the job
+     * (null while it runs or is kept; retain_days says how long after
+     * finishing). */
+    if (doc) {
+        json_object_set_new(doc, "external_id",
+                            j->external_id ? json_string(j->external_id) : json_null());
+        json_object_set_new(doc, "labels", api_meta_labels_doc(j->labels));
+        json_object_set_new(doc, "retain_days",
+                            j->retain_ms > 0 ? json_real(j->retain_ms / 86400000.0)
+                                             : json_null());
+        json_object_set_new(doc, "expires", api_time(j->expires_ms));
+    }
     return doc;
 }
 
@@ -186,6 +199,9 @@ struct job_request {
     char volume_id_buf[37];
     struct vt_params params;
     json_t *outputs; /* borrowed from the body */
+    char external_id[SRV_EXTERNAL_ID_MAX + 1]; /* "": none */
+    char labels[SRV_LABELS_TEXT_MAX];          /* "": none */
+    int64_t retain_ms;                         /* 0: the server's */
 };
 
 static bool parse_outputs(struct api_req *r, json_t *o, enum MHD_Result *rc)
@@ -223,6 +239,27 @@ static bool parse_outputs(struct api_req *r, json_t *o, enum MHD_Result *rc)
     return true;
 }
 
+/* external_id, labels and retain_days of the body (api/meta.h). */
+static bool parse_meta(struct api_req *r, json_t *body, struct job_request *q,
+                       enum MHD_Result *rc)
+{
+    json_t *x = json_object_get(body, "external_id");
+    if (x && !json_is_null(x)) {
+        if (!json_is_string(x)) {
+            *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                    "external_id: expected a string");
+            return false;
+        }
+        if (!api_meta_external_id(r, "external_id", json_string_value(x), q->external_id,
+                                  rc))
+            return false;
+    }
+    if (!api_meta_labels_json(r, json_object_get(body, "labels"), q->labels, rc))
+        return false;
+    x = json_object_get(body, "retain_days");
+    return !x || api_meta_retain_days(r, x, &q->retain_ms, rc);
+}
+
 static bool parse_request(struct api_req *r, json_t *body, struct job_request *q,
                           enum MHD_Result *rc)
 {
@@ -238,10 +275,11 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
     json_object_foreach(body, key, v)
     {
         if (strcmp(key, "volume_id") != 0 && strcmp(key, "params") != 0 &&
-            strcmp(key, "outputs") != 0) {
+            strcmp(key, "outputs") != 0 && strcmp(key, "external_id") != 0 &&
+            strcmp(key, "labels") != 0 && strcmp(key, "retain_days") != 0) {
             *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                     "%.100s: unknown field (expected volume_id, params, "
-                                    "outputs)",
+                                    "outputs, external_id, labels, retain_days)",
                                     key);
             return false;
         }
@@ -280,7 +318,7 @@ static bool parse_request(struct api_req *r, json_t *body, struct job_request *q
     q->outputs = json_object_get(body, "outputs");
     if (q->outputs && !parse_outputs(r, q->outputs, rc))
         return false;
-    return true;
+    return parse_meta(r, body, q, rc);
 }
 
 struct size_check {
@@ -433,6 +471,13 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
     json_t *cj = pj && outs ? json_pack("{ss sO sO}", "volume_id", q->volume_id, "params",
                                         pj, "outputs", outs)
                             : NULL;
+    /* ... and the caller's id, labels and retention, when given. */
+    if (cj && q->external_id[0])
+        json_object_set_new(cj, "external_id", json_string(q->external_id));
+    if (cj && q->labels[0])
+        json_object_set_new(cj, "labels", json_loads(q->labels, 0, NULL));
+    if (cj && q->retain_ms)
+        json_object_set_new(cj, "retain_ms", json_integer((json_int_t)q->retain_ms));
     char *canon = cj ? json_dumps(cj, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
     json_decref(cj);
     json_decref(pj);
@@ -453,13 +498,20 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
                             .idem_key = key,
                             .request_hash = hash,
                             .estimate_bytes = peak,
-                            .now_ms = srv_now_ms()};
+                            .now_ms = srv_now_ms(),
+                            .external_id = q->external_id,
+                            .labels = q->labels,
+                            .retain_ms = q->retain_ms};
     struct srv_job_rec j;
     bool existed = false;
     struct srv_error err;
     enum srv_status st = srv_jobstore_job_create(r->deps->store, &n, &j, &existed, &err);
     if (st == SRV_ENOTFOUND) {
-        rc = api_problem(r, 404, NULL, "volume_id: no volume %s", q->volume_id);
+        rc = api_meta_missing(r, true, q->volume_id, st, &err, "volume_id");
+        goto done;
+    }
+    if (st == SRV_ECONFLICT) {
+        rc = api_meta_taken(r, false, q->external_id);
         goto done;
     }
     if (st != SRV_OK) {
@@ -609,7 +661,7 @@ enum MHD_Result api_jobs_create(struct api_req *r)
     enum srv_status st =
         srv_jobstore_volume_get(r->deps->store, r->tenant, q.volume_id, &vr, &err);
     if (st == SRV_ENOTFOUND) {
-        rc = api_problem(r, 404, NULL, "volume_id: no volume %s", q.volume_id);
+        rc = api_meta_missing(r, true, q.volume_id, st, &err, "volume_id");
         goto done;
     }
     if (st != SRV_OK) {
@@ -636,7 +688,7 @@ static bool load(struct api_req *r, struct srv_job_rec *j, enum MHD_Result *rc)
     enum srv_status st =
         srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], j, &err);
     if (st != SRV_OK) {
-        *rc = api_problem_srv(r, st, &err, "job");
+        *rc = api_meta_missing(r, false, r->arg[0], st, &err, "job");
         return false;
     }
     return true;
@@ -653,6 +705,30 @@ enum MHD_Result api_jobs_get(struct api_req *r)
     return rc;
 }
 
+/* The filters of GET /v1/jobs beyond status and paging; false after a
+ * reply. */
+static bool list_filters(struct api_req *r, struct srv_list_filter *f, char *ext,
+                         char *vol, char *labels, enum MHD_Result *rc)
+{
+    const char *v = api_query(r, "external_id");
+    if (v && !api_meta_external_id(r, "external_id", v, ext, rc))
+        return false;
+    f->external_id = v ? ext : NULL;
+    if ((v = api_query(r, "volume_id")) != NULL) {
+        snprintf(vol, 37, "%s", v);
+        if (strlen(v) != 36 || !api_uuid_normalize(vol)) {
+            *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
+                                    "volume_id: a volume's id (a UUID)");
+            return false;
+        }
+        f->volume_id = vol;
+    }
+    if (!api_meta_labels_query(r, labels, rc))
+        return false;
+    f->labels = labels[0] ? labels : NULL;
+    return true;
+}
+
 enum MHD_Result api_jobs_list(struct api_req *r)
 {
     int limit, state = -1;
@@ -663,6 +739,10 @@ enum MHD_Result api_jobs_list(struct api_req *r)
         return api_problem_typed(r, 400, "invalid-parameter", NULL,
                                  "status: must be queued, running, succeeded, failed or "
                                  "cancelled");
+    struct srv_list_filter f = {.tenant = r->tenant, .state = state};
+    char ext[SRV_EXTERNAL_ID_MAX + 1], vol[37], labels[SRV_LABELS_TEXT_MAX];
+    if (!list_filters(r, &f, ext, vol, labels, &rc))
+        return rc;
     const char *after = NULL;
     if (!api_paging(r, 20, &limit, &after, &rc))
         return rc;
@@ -683,8 +763,9 @@ enum MHD_Result api_jobs_list(struct api_req *r)
         cursor = cj.seq;
         srv_job_rec_cleanup(&cj);
     }
-    enum srv_status st = srv_jobstore_job_list(r->deps->store, r->tenant, state, limit,
-                                               cursor, &a, &n, &err);
+    f.limit = limit;
+    f.before = cursor;
+    enum srv_status st = srv_jobstore_job_find(r->deps->store, &f, &a, &n, &err);
     if (st != SRV_OK)
         return api_problem_srv(r, st, &err, "listing jobs");
     json_t *items = json_array();
@@ -708,7 +789,7 @@ enum MHD_Result api_jobs_progress(struct api_req *r)
     enum srv_status st =
         srv_jobstore_progress_list(r->deps->store, r->tenant, r->arg[0], &rows, &n, &err);
     if (st != SRV_OK)
-        return api_problem_srv(r, st, &err, "job");
+        return api_meta_missing(r, false, r->arg[0], st, &err, "job");
     json_t *items = json_array();
     for (size_t i = 0; items && i < n; i++) {
         json_t *row = json_loads(rows[i], 0, NULL);
@@ -732,7 +813,7 @@ enum MHD_Result api_jobs_cancel(struct api_req *r)
     enum srv_status st = srv_jobstore_job_cancel(r->deps->store, r->tenant, r->arg[0],
                                                  srv_now_ms(), &state, &err);
     if (st != SRV_OK)
-        return api_problem_srv(r, st, &err, "job");
+        return api_meta_missing(r, false, r->arg[0], st, &err, "job");
     if (state == SRV_JOB_SUCCEEDED || state == SRV_JOB_FAILED)
         return api_problem(r, 409, NULL, "the job has already %s; nothing to cancel",
                            state == SRV_JOB_SUCCEEDED ? "succeeded" : "failed");
@@ -756,7 +837,7 @@ enum MHD_Result api_jobs_delete(struct api_req *r)
     enum srv_status st = srv_jobstore_job_cancel(r->deps->store, r->tenant, r->arg[0],
                                                  srv_now_ms(), &state, &err);
     if (st != SRV_OK)
-        return api_problem_srv(r, st, &err, "job");
+        return api_meta_missing(r, false, r->arg[0], st, &err, "job");
     if (state == SRV_JOB_RUNNING)
         srv_workers_cancel(r->deps->workers, r->arg[0]);
     if ((st = srv_jobstore_job_delete(r->deps->store, r->tenant, r->arg[0], &err)) !=

@@ -212,7 +212,8 @@ static json_t *problem_schema(void)
         "type", "integer", "detail", "type", "string", "request_id", "type", "string",
         "description",
         "RFC 9457 problem details. Some problems add members: allow (405), estimate "
-        "and limit (job-too-large), size (416), series (several-series).");
+        "and limit (job-too-large), size (416), series (several-series), existing_id "
+        "and existing (external-id-taken), deleted (410, gone).");
 }
 
 /* "Problem: urn:...:a, urn:...:b" for the types a status can carry. */
@@ -258,6 +259,19 @@ static const struct query_doc query_docs[] = {
     {"clip",
      "{\"type\":\"string\",\"enum\":[\"none\",\"x\",\"y\",\"z\"],\"default\":\"none\"}",
      "the axis normal to the clip plane; none: the whole box"},
+    {"external_id",
+     "{\"type\":\"string\",\"minLength\":1,\"maxLength\":128,"
+     "\"pattern\":\"^[A-Za-z0-9._:-]+$\"}",
+     "the caller's own id: on an upload, the volume's (unique per token, 409 "
+     "external-id-taken otherwise); on a list, only the item that has it"},
+    {"volume_id", "{\"type\":\"string\",\"format\":\"uuid\"}",
+     "only the jobs of this volume"},
+    /* repeatable (label* in the route table): an array, one per label */
+    {"label",
+     "{\"type\":\"array\",\"maxItems\":16,\"items\":{\"type\":\"string\","
+     "\"pattern\":\"^[A-Za-z0-9][A-Za-z0-9._-]{0,62}:\"}}",
+     "KEY:VALUE, repeatable: on an upload, the volume's labels; on a list, only the "
+     "items with every one of them (AND); a key once"},
 };
 
 static const struct query_doc *query_doc(const char *name, size_t n)
@@ -549,15 +563,20 @@ static json_t *operation(const struct api_route *rt, json_t *path_params)
     json_t *params = json_deep_copy(path_params);
     for (const char *p = rt->query; p && *p;) {
         size_t k = strcspn(p, " ");
-        const struct query_doc *q = query_doc(p, k);
+        bool many = k > 1 && p[k - 1] == '*'; /* repeatable */
+        const struct query_doc *q = query_doc(p, many ? k - 1 : k);
         json_t *schema = q ? json_loads(q->schema, 0, NULL) : NULL;
         if (!schema) {
             json_decref(params);
             return NULL; /* a query parameter nobody documented */
         }
-        json_array_append_new(params,
-                              json_pack("{ss ss so ss}", "name", q->name, "in", "query",
-                                        "schema", schema, "description", q->description));
+        json_t *param = json_pack("{ss ss so ss}", "name", q->name, "in", "query",
+                                  "schema", schema, "description", q->description);
+        if (many) {
+            json_object_set_new(param, "style", json_string("form"));
+            json_object_set_new(param, "explode", json_true());
+        }
+        json_array_append_new(params, param);
         p += k;
         while (*p == ' ')
             p++;

@@ -34,6 +34,7 @@
 #include <zlib.h>
 
 #include "http.h"
+#include "meta.h"
 #include "manifest.h"
 #include "parse.h"
 
@@ -290,7 +291,7 @@ enum MHD_Result api_outputs_get(struct api_req *r)
     enum srv_status st =
         srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], &j, &err);
     if (st != SRV_OK)
-        return api_problem_srv(r, st, &err, "job");
+        return api_meta_missing(r, false, r->arg[0], st, &err, "job");
     enum srv_job_state state = j.state;
     bool requested = !k->format || (j.outputs && strstr(j.outputs, k->format));
     srv_job_rec_cleanup(&j);

@@ -30,6 +30,7 @@
 
 #include "adapt.h"
 #include "meshio.h"
+#include "meta.h"
 #include "output.h"
 #include "preview.h"
 #include "ui.h"
@@ -103,7 +104,7 @@ static bool job_mesh(struct api_req *r, struct srv_job_rec *j, char *path, size_
     enum srv_status st =
         srv_jobstore_job_get(r->deps->store, r->tenant, r->arg[0], j, &err);
     if (st != SRV_OK) {
-        *rc = api_problem_srv(r, st, &err, "job");
+        *rc = api_meta_missing(r, false, r->arg[0], st, &err, "job");
         return false;
     }
     if (j->state != SRV_JOB_SUCCEEDED) {

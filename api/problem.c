@@ -27,6 +27,7 @@ static const struct problem by_status[] = {
     {404, "not-found", "Not found"},
     {405, "method-not-allowed", "Method not allowed"},
     {409, "conflict", "Conflict with the current state"},
+    {410, "gone", "Deleted by the retention period"},
     {413, "payload-too-large", "Request body too large"},
     {415, "unsupported-media-type", "Unsupported media type"},
     {416, "range-not-satisfiable", "Range not satisfiable"},
@@ -50,6 +51,7 @@ static const struct problem by_slug[] = {
     {422, "invalid-archive", "Not a usable zip or tar archive"},
     {422, "invalid-dicom-series", "Not a usable DICOM series"},
     {422, "several-series", "Several DICOM series: choose one"},
+    {409, "external-id-taken", "external_id already used by this token"},
 };
 
 bool api_problem_type(size_t i, const char **slug, int *status, const char **title)

@@ -58,40 +58,45 @@ static const struct api_route routes[] = {
     {"GET", "/metrics", api_health_metrics, API_BODY_NONE, false, NULL, "getMetrics",
      "Prometheus metrics, text format 0.0.4 (a token only with --metrics-auth)",
      "200:text/plain 401"},
-    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true, "series",
-     "createVolume",
+    {"POST", "/v1/volumes", api_volumes_create, API_BODY_UPLOAD, true,
+     "series external_id label*", "createVolume",
      "Upload a volume: NIfTI-1/2 (.nii, .nii.gz) as the raw body, or one DICOM series "
-     "as a zip or tar",
-     "201:Volume;Location 413 415 422 503 507"},
-    {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true, "limit cursor",
-     "listVolumes", "The token's volumes, newest first", "200:VolumeList"},
+     "as a zip or tar; the caller's external_id and labels as query parameters",
+     "201:Volume;Location 409 413 415 422 503 507"},
+    {"GET", "/v1/volumes", api_volumes_list, API_BODY_NONE, true,
+     "external_id label* limit cursor", "listVolumes",
+     "The token's volumes, newest first, optionally those with an external_id or "
+     "labels",
+     "200:VolumeList"},
     {"GET", "/v1/volumes/{}", api_volumes_get, API_BODY_NONE, true, NULL, "getVolume",
-     "One volume", "200:Volume 404"},
+     "One volume", "200:Volume 404 410"},
     {"DELETE", "/v1/volumes/{}", api_volumes_delete, API_BODY_NONE, true, NULL,
-     "deleteVolume", "Delete a volume no queued or running job uses", "204 404 409"},
+     "deleteVolume", "Delete a volume no queued or running job uses", "204 404 409 410"},
     {"POST", "/v1/jobs", api_jobs_create, API_BODY_JSON, true, "dry_run", "createJob",
      "Queue a meshing job (201; 200 for a replayed Idempotency-Key), or with "
      "dry_run=true validate it and answer the estimate without queuing",
-     "201:Job;Location;ETag 200:Job|DryRun;Location?;ETag? 404 422 503;Retry-After"},
-    {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true, "status limit cursor",
-     "listJobs", "The token's jobs, newest first (304 while none changed)",
+     "201:Job;Location;ETag 200:Job|DryRun;Location?;ETag? 404 409 410 422 "
+     "503;Retry-After"},
+    {"GET", "/v1/jobs", api_jobs_list, API_BODY_NONE, true,
+     "status external_id volume_id label* limit cursor", "listJobs",
+     "The token's jobs, newest first, optionally filtered (304 while none changed)",
      "200:JobList;ETag 304;ETag"},
     {"GET", "/v1/jobs/{}", api_jobs_get, API_BODY_NONE, true, NULL, "getJob",
      "One job: status, progress, latest statistics, outputs",
-     "200:Job;ETag 304;ETag 404"},
+     "200:Job;ETag 304;ETag 404 410"},
     {"DELETE", "/v1/jobs/{}", api_jobs_delete, API_BODY_NONE, true, NULL, "deleteJob",
-     "Delete a job and its outputs (a running one is stopped)", "204 404"},
+     "Delete a job and its outputs (a running one is stopped)", "204 404 410"},
     {"GET", "/v1/jobs/{}/progress", api_jobs_progress, API_BODY_NONE, true, NULL,
      "getJobProgress", "The statistics after every phase of the current attempt",
-     "200:Progress 404"},
+     "200:Progress 404 410"},
     {"POST", "/v1/jobs/{}/cancel", api_jobs_cancel, API_BODY_JSON, true, NULL,
-     "cancelJob", "Cancel a queued or running job", "202:Job;ETag 404 409"},
+     "cancelJob", "Cancel a queued or running job", "202:Job;ETag 404 409 410"},
     {"GET", "/v1/jobs/{}/outputs/{}", api_outputs_get, API_BODY_NONE, true, NULL,
      "getJobOutput",
      "Download an output of a succeeded job (Range, ETag, Content-Digest; gzip for "
      "the ASCII formats)",
      "200:" OUTPUT_TYPES ";Content-Digest?;" OUTPUT_HEADERS " 206:" OUTPUT_TYPES
-     ";Content-Range;" OUTPUT_HEADERS " 304;ETag 404 409 416;Content-Range"},
+     ";Content-Range;" OUTPUT_HEADERS " 304;ETag 404 409 410 416;Content-Range"},
     {"GET", "/v1/nodes", api_nodes_list, API_BODY_NONE, true, NULL, "listNodes",
      "The voxtetd processes sharing the job store (an admin token only)",
      "200:NodeList 403"},
@@ -109,11 +114,11 @@ static const struct api_route routes[] = {
     {"GET", "/v1/jobs/{}/preview.png", api_preview_png, API_BODY_NONE, true,
      "axis at colour", "getJobPreview",
      "A slice of the job's mesh over the image (succeeded jobs)",
-     "200:image/png;ETag 304;ETag 404 409"},
+     "200:image/png;ETag 304;ETag 404 409 410"},
     {"GET", "/v1/jobs/{}/surface.bin", api_surface_bin, API_BODY_NONE, true, "clip at",
      "getJobSurface",
      "The boundary of the mesh's tets below a plane, as little-endian arrays (api/ui.h)",
-     "200:application/octet-stream;ETag 304;ETag 404 409"},
+     "200:application/octet-stream;ETag 304;ETag 404 409 410"},
 };
 #define NROUTES (sizeof routes / sizeof routes[0])
 
@@ -387,17 +392,19 @@ struct query_scan {
     int nseen;
 };
 
-static bool word_in(const char *list, const char *w)
+/* 0: w is not in the space-separated list; 1: it is; 2: it is, marked
+ * repeatable ("label*"). */
+static int word_in(const char *list, const char *w)
 {
     size_t n = strlen(w);
     for (const char *p = list; p && *p;) {
         const char *e = strchr(p, ' ');
         size_t m = e ? (size_t)(e - p) : strlen(p);
-        if (m == n && strncmp(p, w, n) == 0)
-            return true;
+        if (m >= n && strncmp(p, w, n) == 0 && (m == n || (m == n + 1 && p[n] == '*')))
+            return m == n ? 1 : 2;
         p = e ? e + 1 : NULL;
     }
-    return false;
+    return 0;
 }
 
 static enum MHD_Result scan_query(void *cls, enum MHD_ValueKind kind, const char *key,
@@ -408,10 +415,13 @@ static enum MHD_Result scan_query(void *cls, enum MHD_ValueKind kind, const char
     (void)value;
     if (q->bad[0])
         return MHD_NO;
-    if (!word_in(q->allowed, key) || strlen(key) >= sizeof q->seen[0]) {
+    int how = word_in(q->allowed, key);
+    if (!how || strlen(key) >= sizeof q->seen[0]) {
         snprintf(q->bad, sizeof q->bad, "%.60s", key);
         return MHD_NO;
     }
+    if (how == 2)
+        return MHD_YES; /* repeatable: the handler reads every one */
     for (int i = 0; i < q->nseen; i++)
         if (strcmp(q->seen[i], key) == 0) {
             snprintf(q->bad, sizeof q->bad, "%s", key);

@@ -24,12 +24,28 @@
 #include <unistd.h>
 
 #include "http.h"
+#include "meta.h"
 #include "spectra.h"
 #include "volume.h"
+
+/* ?external_id= and the label=KEY:VALUE of an upload into v; false after
+ * a 400.  Checked on the request head already, so a bad one never makes
+ * the client send the body in vain, and again for the record. */
+static bool upload_meta(struct api_req *r, struct srv_volume_rec *v, enum MHD_Result *rc)
+{
+    const char *x = api_query(r, "external_id");
+    if (x && !api_meta_external_id(r, "external_id", x, v->external_id, rc))
+        return false;
+    return api_meta_labels_query(r, v->labels, rc);
+}
 
 bool api_volumes_upload_begin(struct api_req *r, enum MHD_Result *rc)
 {
     const struct srv_config *c = r->deps->cfg;
+    struct srv_volume_rec meta;
+    memset(&meta, 0, sizeof meta);
+    if (!upload_meta(r, &meta, rc))
+        return false;
     const char *ct = api_header(r, "Content-Type");
     r->up_archive = api_dicom_archive_kind(ct);
     if (!r->up_archive && (!ct || strncmp(ct, "application/octet-stream", 24) != 0 ||
@@ -209,18 +225,34 @@ static json_t *volume_doc(const struct srv_volume_rec *v)
 {
     char self[64];
     snprintf(self, sizeof self, "/v1/volumes/%s", v->id);
-    return json_pack("{ss s[iii] s[fff] si ss si sI ss ss so ss}", "id", v->id, "dims",
-                     v->dims[0], v->dims[1], v->dims[2], "spacing_mm", v->spacing_mm[0],
-                     v->spacing_mm[1], v->spacing_mm[2], "datatype", v->datatype,
-                     "datatype_name", datatype_name(v->datatype), "nifti_version",
-                     v->nifti_version, "bytes", (json_int_t)v->bytes, "sha256", v->sha256,
-                     "encoding", v->gz ? "gzip" : "identity", "created",
-                     api_time(v->created_ms), "self", self);
+    json_t *doc = json_pack(
+        "{ss s[iii] s[fff] si ss si sI ss ss so ss}", "id", v->id, "dims", v->dims[0],
+        v->dims[1], v->dims[2], "spacing_mm", v->spacing_mm[0], v->spacing_mm[1],
+        v->spacing_mm[2], "datatype", v->datatype, "datatype_name",
+        datatype_name(v->datatype), "nifti_version", v->nifti_version, "bytes",
+        (json_int_t)v->bytes, "sha256", v->sha256, "encoding", v->gz ? "gzip" : "identity",
+        "created", api_time(v->created_ms), "self", self);
+    /* The caller's id and labels; expires: deleted once no queued or
+     * running job uses it after then (null: kept). */
+    if (doc) {
+        json_object_set_new(doc, "external_id",
+                            v->external_id[0] ? json_string(v->external_id) : json_null());
+        json_object_set_new(doc, "labels", api_meta_labels_doc(v->labels));
+        json_object_set_new(doc, "expires", api_time(v->expires_ms));
+    }
+    return doc;
 }
 
 json_t *api_volume_doc(const struct srv_volume_rec *v)
 {
     return volume_doc(v);
+}
+
+void api_volume_reread(struct api_req *r, struct srv_volume_rec *v)
+{
+    struct srv_volume_rec back;
+    if (srv_jobstore_volume_get(r->deps->store, r->tenant, v->id, &back, NULL) == SRV_OK)
+        *v = back;
 }
 
 static enum MHD_Result reject_read(struct api_req *r, enum vt_status st,
@@ -338,6 +370,10 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     }
     struct srv_volume_rec v;
     memset(&v, 0, sizeof v);
+    if (!upload_meta(r, &v, &rc)) {
+        vt_volume_destroy(vol);
+        return rc;
+    }
     api_new_uuid(v.id);
     /* the Hessian spectra, once: what every job's estimate follows from */
     if ((st = srv_spectra_store(r->deps->files, v.id, vol, &err)) != SRV_OK) {
@@ -369,8 +405,11 @@ enum MHD_Result api_volumes_create(struct api_req *r)
     r->up_path[0] = '\0'; /* renamed: nothing left to clean up */
     if ((st = srv_jobstore_volume_insert(r->deps->store, &v, &err)) != SRV_OK) {
         srv_files_remove_volume(r->deps->files, v.id);
+        if (st == SRV_ECONFLICT)
+            return api_meta_taken(r, true, v.external_id);
         return api_problem_srv(r, st, &err, "recording the volume");
     }
+    api_volume_reread(r, &v);
     srv_log_event(r->deps->log, SRV_LOG_INFO, r->id, "volume_created",
                   json_pack("{ss sI s[iii]}", "volume_id", v.id, "bytes",
                             (json_int_t)v.bytes, "dims", v.dims[0], v.dims[1],
@@ -389,7 +428,7 @@ enum MHD_Result api_volumes_get(struct api_req *r)
     enum srv_status st =
         srv_jobstore_volume_get(r->deps->store, r->tenant, r->arg[0], &v, &err);
     if (st != SRV_OK)
-        return api_problem_srv(r, st, &err, "volume");
+        return api_meta_missing(r, true, r->arg[0], st, &err, "volume");
     return api_reply_json(r, 200, volume_doc(&v), NULL, NULL);
 }
 
@@ -398,6 +437,15 @@ enum MHD_Result api_volumes_list(struct api_req *r)
     int limit;
     int64_t cursor = 0;
     enum MHD_Result rc;
+    struct srv_list_filter f = {.tenant = r->tenant, .state = -1};
+    char ext[SRV_EXTERNAL_ID_MAX + 1], labels[SRV_LABELS_TEXT_MAX];
+    const char *x = api_query(r, "external_id");
+    if (x && !api_meta_external_id(r, "external_id", x, ext, &rc))
+        return rc;
+    f.external_id = x ? ext : NULL;
+    if (!api_meta_labels_query(r, labels, &rc))
+        return rc;
+    f.labels = labels[0] ? labels : NULL;
     const char *after = NULL;
     if (!api_paging(r, 20, &limit, &after, &rc))
         return rc;
@@ -416,8 +464,9 @@ enum MHD_Result api_volumes_list(struct api_req *r)
             return api_problem_srv(r, cst, &err, "listing volumes");
         cursor = cv.seq;
     }
-    enum srv_status st =
-        srv_jobstore_volume_list(r->deps->store, r->tenant, limit, cursor, &a, &n, &err);
+    f.limit = limit;
+    f.before = cursor;
+    enum srv_status st = srv_jobstore_volume_find(r->deps->store, &f, &a, &n, &err);
     if (st != SRV_OK)
         return api_problem_srv(r, st, &err, "listing volumes");
     json_t *items = json_array();
@@ -446,7 +495,7 @@ enum MHD_Result api_volumes_delete(struct api_req *r)
             "the volume is used by a queued or running job; cancel or delete "
             "that job first");
     if (st != SRV_OK)
-        return api_problem_srv(r, st, &err, "volume");
+        return api_meta_missing(r, true, r->arg[0], st, &err, "volume");
     srv_files_remove_volume(r->deps->files, r->arg[0]);
     return api_reply_empty(r, 204);
 }

@@ -9,7 +9,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-enum opt_kind { OPT_STR, OPT_INT, OPT_I64, OPT_BOOL };
+enum opt_kind { OPT_STR, OPT_INT, OPT_I64, OPT_BOOL, OPT_DBL };
 
 struct opt {
     const char *flag;
@@ -85,6 +85,10 @@ static const struct opt opts[] = {
       "DICOM associations at once"),
     O("--dicom-assoc-seconds", "VOXTET_DICOM_ASSOC_SECONDS", OPT_INT, dicom_assoc_s, 1,
       3600, "DICOM network timeout of an association"),
+    O("--retain-days", "VOXTET_RETAIN_DAYS", OPT_DBL, retain_days, 0, 36500,
+      "delete finished jobs' outputs and unused volumes after D days (0: never)"),
+    O("--sweep-seconds", "VOXTET_SWEEP_SECONDS", OPT_INT, sweep_s, 1, 86400,
+      "how often the retention sweeper runs"),
 };
 #undef O
 
@@ -114,6 +118,7 @@ void srv_config_default(struct srv_config *c)
     c->dicom_idle_s = 10;
     c->dicom_max_assoc = 4;
     c->dicom_assoc_s = 60;
+    c->sweep_s = 60;
 }
 
 static enum srv_status set_value(struct srv_config *c, const struct opt *o,
@@ -128,6 +133,15 @@ static enum srv_status set_value(struct srv_config *c, const struct opt *o,
     }
     errno = 0;
     char *end;
+    if (o->kind == OPT_DBL) {
+        /* a decimal number (2 seconds are 0.0000231 days) */
+        double d = strtod(v, &end);
+        if (errno || end == v || *end || !(d >= (double)o->lo && d <= (double)o->hi))
+            return srv_error_set(err, SRV_EUSAGE, "%s: expected a number from %lld to %lld",
+                                 name, (long long)o->lo, (long long)o->hi);
+        *(double *)(void *)p = d;
+        return SRV_OK;
+    }
     long long x = strtoll(v, &end, 10);
     if (errno || end == v || *end || x < o->lo || x > o->hi)
         return srv_error_set(err, SRV_EUSAGE, "%s: expected an integer from %lld to %lld",

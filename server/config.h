@@ -34,6 +34,8 @@
  *   --dicom-idle-seconds S VOXTET_DICOM_IDLE_SECONDS 10 (series complete after S s)
  *   --dicom-max-assoc N   VOXTET_DICOM_MAX_ASSOC   4 (associations at once)
  *   --dicom-assoc-seconds S VOXTET_DICOM_ASSOC_SECONDS 60 (idle network timeout)
+ *   --retain-days D       VOXTET_RETAIN_DAYS       0 (kept forever); fractions allowed
+ *   --sweep-seconds S     VOXTET_SWEEP_SECONDS     60 (the retention sweeper's period)
  *
  * The listen address is numeric IPv4 (loopback by default); a wider bind
  * is an explicit operator choice.
@@ -80,6 +82,8 @@ struct srv_config {
     int dicom_idle_s;
     int dicom_max_assoc;
     int dicom_assoc_s;
+    double retain_days; /* new volumes and jobs deleted this long after; 0: kept */
+    int sweep_s;
 };
 
 /* Fills the embedded defaults. */

@@ -336,6 +336,7 @@ static void assemble(struct srv_dicom_recv *r, const struct pending *p)
         return;
     }
     struct srv_volume_rec v;
+    memset(&v, 0, sizeof v);
     struct srv_error err;
     bool no_space = false;
     enum srv_status st =

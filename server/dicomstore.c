@@ -212,7 +212,11 @@ enum srv_status srv_dicom_store(struct srv_files *files, struct srv_jobstore *st
         st = srv_error_set(err, SRV_EIO, "writing the series as NIfTI: %s", ve.msg);
         goto fail;
     }
+    /* The caller's external_id and labels are kept; the rest is filled. */
+    struct srv_volume_rec meta = *rec;
     memset(rec, 0, sizeof *rec);
+    memcpy(rec->external_id, meta.external_id, sizeof rec->external_id);
+    memcpy(rec->labels, meta.labels, sizeof rec->labels);
     uuid_t u;
     uuid_generate_random(u);
     uuid_unparse_lower(u, rec->id);

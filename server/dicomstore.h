@@ -45,9 +45,10 @@ enum srv_status srv_dicom_extract(const char *path, bool zip, const char *dir,
                                   struct srv_error *err);
 
 /* Writes vol as a new volume of tenant: a temporary .nii.gz, committed to
- * DIR/volumes/ID.nii.gz, recorded in the store.  rec receives the record
- * (a fresh id; bytes and sha256 of the stored file).  SRV_EIO (with
- * *no_space for a full disk), SRV_EDB. */
+ * DIR/volumes/ID.nii.gz, recorded in the store.  rec brings the
+ * caller's external_id and labels (both "" for none) and receives the
+ * record (a fresh id; bytes and sha256 of the stored file).  SRV_EIO (with
+ * *no_space for a full disk), SRV_EDB, SRV_ECONFLICT (external_id taken). */
 enum srv_status srv_dicom_store(struct srv_files *files, struct srv_jobstore *store,
                                 const struct vt_volume *vol, int64_t tenant,
                                 struct srv_volume_rec *rec, bool *no_space,

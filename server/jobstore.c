@@ -48,6 +48,7 @@ struct srv_jobstore {
      * process's own record, under mu. */
     struct srv_node_rec self;
     bool have_self;
+    int64_t retain_ms; /* of new volumes and jobs; 0: kept (set before use) */
 };
 
 static const char *const state_names[] = {"queued", "running", "succeeded", "failed",
@@ -769,17 +770,62 @@ static void read_volume(const struct tx *t, struct srv_dbq *q, struct srv_volume
     col_copy(t, q, 12, v->sha256, sizeof v->sha256);
     v->gz = CI(q, 13) != 0;
     v->created_ms = CI(q, 14);
+    col_copy(t, q, 15, v->external_id, sizeof v->external_id);
+    col_copy(t, q, 16, v->labels, sizeof v->labels);
+    v->expires_ms = CI(q, 17);
+}
+
+/* Binds text that may be empty as SQL NULL, a time that may be 0 too. */
+static struct srv_arg text_or_null(const char *v)
+{
+    return srv_arg_text(v && *v ? v : NULL);
+}
+
+static struct srv_arg ms_or_null(int64_t v)
+{
+    return v > 0 ? srv_arg_int(v) : srv_arg_text(NULL);
+}
+
+/* SRV_ECONFLICT when the tenant has a row (statement by) with external_id. */
+static enum srv_status external_free(struct tx *t, enum srv_sql by, int64_t tenant,
+                                     const char *external_id, const char *what,
+                                     struct srv_error *err)
+{
+    if (!external_id || !*external_id)
+        return SRV_OK;
+    struct srv_dbq *q;
+    bool found = false;
+    enum srv_status rc =
+        q_first(t, by, ARGS(I(tenant), T(external_id)), &q, &found, err);
+    if (rc != SRV_OK || !found)
+        return rc;
+    char id[37];
+    col_copy(t, q, 0, id, sizeof id);
+    t->s->be->done(q);
+    return srv_error_set(err, SRV_ECONFLICT, "external_id is taken by %s %s", what, id);
 }
 
 static enum srv_status volume_insert_body(struct tx *t, void *p, struct srv_error *err)
 {
     const struct srv_volume_rec *v = p;
-    return q_exec(t, SRV_SQL_VOL_INSERT,
-                  ARGS(T(v->id), I(v->tenant), I(v->dims[0]), I(v->dims[1]),
-                       I(v->dims[2]), D(v->spacing_mm[0]), D(v->spacing_mm[1]),
-                       D(v->spacing_mm[2]), I(v->datatype), I(v->nifti_version),
-                       I(v->bytes), T(v->sha256), I(v->gz), I(v->created_ms)),
-                  NULL, err);
+    int64_t expires = v->expires_ms;
+    if (expires <= 0 && t->s->retain_ms > 0)
+        expires = v->created_ms + t->s->retain_ms;
+    enum srv_status rc = external_free(t, SRV_SQL_VOL_BY_EXTERNAL, v->tenant,
+                                       v->external_id, "volume", err);
+    if (rc == SRV_OK)
+        rc = q_exec(t, SRV_SQL_VOL_INSERT,
+                    ARGS(T(v->id), I(v->tenant), I(v->dims[0]), I(v->dims[1]),
+                         I(v->dims[2]), D(v->spacing_mm[0]), D(v->spacing_mm[1]),
+                         D(v->spacing_mm[2]), I(v->datatype), I(v->nifti_version),
+                         I(v->bytes), T(v->sha256), I(v->gz), I(v->created_ms)),
+                    NULL, err);
+    if (rc == SRV_OK && (v->external_id[0] || v->labels[0] || expires > 0))
+        rc = q_exec(t, SRV_SQL_VOL_META,
+                    ARGS(T(v->id), text_or_null(v->external_id), text_or_null(v->labels),
+                         ms_or_null(expires)),
+                    NULL, err);
+    return rc;
 }
 
 enum srv_status srv_jobstore_volume_insert(struct srv_jobstore *s,
@@ -856,6 +902,52 @@ enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant,
     return SRV_OK;
 }
 
+struct vol_find_ctx {
+    const struct srv_list_filter *f;
+    struct srv_volume_rec *a;
+    size_t n;
+};
+
+static enum srv_status volume_find_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct vol_find_ctx *c = p;
+    const struct srv_list_filter *f = c->f;
+    struct srv_dbq *q = NULL;
+    c->n = 0;
+    enum srv_status rc =
+        q_run(t, SRV_SQL_VOL_FIND,
+              ARGS(I(f->tenant), I(f->before), I(f->limit), text_or_null(f->external_id),
+                   text_or_null(f->labels)),
+              &q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while ((r = t->s->be->next(q, err)) > 0 && c->n < (size_t)f->limit)
+        read_volume(t, q, &c->a[c->n++]);
+    t->s->be->done(q);
+    return r < 0 ? SRV_EDB : SRV_OK;
+}
+
+enum srv_status srv_jobstore_volume_find(struct srv_jobstore *s,
+                                         const struct srv_list_filter *f,
+                                         struct srv_volume_rec **out, size_t *n,
+                                         struct srv_error *err)
+{
+    struct srv_list_filter g = *f;
+    g.limit = f->limit < 1 ? 1 : f->limit;
+    struct vol_find_ctx c = {.f = &g};
+    if (!(c.a = calloc((size_t)g.limit, sizeof *c.a)))
+        return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    enum srv_status rc = in_tx(s, TX_READ, volume_find_body, &c, err);
+    if (rc != SRV_OK) {
+        free(c.a);
+        return rc;
+    }
+    *out = c.a;
+    *n = c.n;
+    return SRV_OK;
+}
+
 static enum srv_status volume_delete_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct vol_ctx *c = p;
@@ -893,7 +985,10 @@ void srv_job_rec_cleanup(struct srv_job_rec *j)
     free(j->outputs);
     free(j->error);
     free(j->stats);
+    free(j->external_id);
+    free(j->labels);
     j->params = j->outputs = j->error = j->stats = NULL;
+    j->external_id = j->labels = NULL;
 }
 
 void srv_job_rec_array_free(struct srv_job_rec *a, size_t n)
@@ -931,6 +1026,11 @@ static enum srv_status read_job(const struct tx *t, struct srv_dbq *q,
     j->iteration = (int)CI(q, 18);
     col_copy(t, q, 19, j->phase, sizeof j->phase);
     j->stats = col_strdup(t, q, 20);
+    j->external_id = col_strdup(t, q, 21);
+    j->labels = col_strdup(t, q, 22);
+    j->retain_ms = CI(q, 23);
+    if (j->retain_ms > 0 && j->finished_ms > 0 && srv_job_state_final(j->state))
+        j->expires_ms = j->finished_ms + j->retain_ms;
     if (!j->params || !j->outputs) {
         srv_job_rec_cleanup(j);
         return SRV_ENOMEM;
@@ -1019,11 +1119,21 @@ static enum srv_status job_create_body(struct tx *t, void *p, struct srv_error *
     if (!found)
         return srv_error_set(err, SRV_ENOTFOUND, "no volume %s", n->volume_id);
     t->s->be->done(q);
+    if ((rc = external_free(t, SRV_SQL_JOB_BY_EXTERNAL, n->tenant, n->external_id, "job",
+                            err)) != SRV_OK)
+        return rc;
+    int64_t retain = n->retain_ms == 0 ? t->s->retain_ms : n->retain_ms;
     rc = q_exec(t, SRV_SQL_JOB_INSERT,
                 ARGS(T(n->id), I(n->tenant), T(n->volume_id), T(n->params), T(n->outputs),
                      T(n->idem_key), T(n->request_hash), D(n->estimate_bytes),
                      I(n->now_ms)),
                 NULL, err);
+    if (rc == SRV_OK && ((n->external_id && *n->external_id) ||
+                         (n->labels && *n->labels) || retain > 0))
+        rc = q_exec(t, SRV_SQL_JOB_META,
+                    ARGS(T(n->id), text_or_null(n->external_id), text_or_null(n->labels),
+                         ms_or_null(retain)),
+                    NULL, err);
     if (rc == SRV_OK && (rc = notify(t, err)) == SRV_OK)
         rc = load_job(t, n->tenant, n->id, &c->one, err);
     return rc;
@@ -1099,6 +1209,61 @@ enum srv_status srv_jobstore_job_list(struct srv_jobstore *s, int64_t tenant, in
     if (!(c.a = calloc((size_t)c.limit, sizeof *c.a)))
         return srv_error_set(err, SRV_ENOMEM, "out of memory");
     enum srv_status rc = in_tx(s, TX_READ, job_list_body, &c, err);
+    if (rc != SRV_OK) {
+        srv_job_rec_array_free(c.a, c.k);
+        return rc;
+    }
+    *out = c.a;
+    *n = c.k;
+    return SRV_OK;
+}
+
+struct job_find_ctx {
+    const struct srv_list_filter *f;
+    struct srv_job_rec *a;
+    size_t k;
+};
+
+static enum srv_status job_find_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct job_find_ctx *c = p;
+    const struct srv_list_filter *f = c->f;
+    struct srv_dbq *q = NULL;
+    const char *state =
+        f->state >= 0 ? srv_job_state_name((enum srv_job_state)f->state) : NULL;
+    for (size_t i = 0; i < c->k; i++)
+        srv_job_rec_cleanup(&c->a[i]);
+    c->k = 0;
+    enum srv_status rc =
+        q_run(t, SRV_SQL_JOB_FIND,
+              ARGS(I(f->tenant), T(state), I(f->before), I(f->limit),
+                   text_or_null(f->external_id), text_or_null(f->volume_id),
+                   text_or_null(f->labels)),
+              &q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0 && c->k < (size_t)f->limit) {
+        if (read_job(t, q, &c->a[c->k]) != SRV_OK)
+            rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
+        else
+            c->k++;
+    }
+    t->s->be->done(q);
+    return rc == SRV_OK && r < 0 ? SRV_EDB : rc;
+}
+
+enum srv_status srv_jobstore_job_find(struct srv_jobstore *s,
+                                      const struct srv_list_filter *f,
+                                      struct srv_job_rec **out, size_t *n,
+                                      struct srv_error *err)
+{
+    struct srv_list_filter g = *f;
+    g.limit = f->limit < 1 ? 1 : f->limit;
+    struct job_find_ctx c = {.f = &g};
+    if (!(c.a = calloc((size_t)g.limit, sizeof *c.a)))
+        return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    enum srv_status rc = in_tx(s, TX_READ, job_find_body, &c, err);
     if (rc != SRV_OK) {
         srv_job_rec_array_free(c.a, c.k);
         return rc;
@@ -1425,6 +1590,173 @@ enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms,
         if (failed)
             *failed = (int)c.nf;
     }
+    return rc;
+}
+
+/* ---- retention ---- */
+
+void srv_jobstore_set_retention(struct srv_jobstore *s, int64_t retain_ms)
+{
+    s->retain_ms = retain_ms > 0 ? retain_ms : 0;
+}
+
+struct sweep_ctx {
+    int64_t now;
+    int limit;
+    int64_t nj, nv;
+    struct srv_expired_rec *a; /* candidates, then the pending list */
+    size_t n, cap;
+};
+
+/* The first two columns (id, tenant) of every row of a candidate query. */
+static enum srv_status sweep_candidates(struct tx *t, struct sweep_ctx *c,
+                                        enum srv_sql id, bool volume,
+                                        struct srv_error *err)
+{
+    struct srv_dbq *q = NULL;
+    c->n = 0;
+    enum srv_status rc = q_run(t, id, ARGS(I(c->now), I(c->limit)), &q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
+        if ((rc = grow((void **)&c->a, &c->cap, c->n, sizeof *c->a, err)) != SRV_OK)
+            break;
+        struct srv_expired_rec *e = &c->a[c->n++];
+        memset(e, 0, sizeof *e);
+        col_copy(t, q, 0, e->id, sizeof e->id);
+        e->tenant = CI(q, 1);
+        e->volume = volume;
+        e->deleted_ms = c->now;
+    }
+    t->s->be->done(q);
+    return rc == SRV_OK && r < 0 ? SRV_EDB : rc;
+}
+
+/* Deletes each candidate its statement still finds expired (the row may
+ * have changed since it was listed) and records it as expired. */
+static enum srv_status sweep_delete(struct tx *t, struct sweep_ctx *c, enum srv_sql del,
+                                    int64_t *count, struct srv_error *err)
+{
+    enum srv_status rc = SRV_OK;
+    for (size_t i = 0; rc == SRV_OK && i < c->n; i++) {
+        const struct srv_expired_rec *e = &c->a[i];
+        int64_t n = 0;
+        rc = q_exec(t, del, ARGS(T(e->id), I(c->now)), &n, err);
+        if (rc == SRV_OK && n == 1) {
+            rc = q_exec(t, SRV_SQL_EXPIRED_INSERT,
+                        ARGS(T(e->id), T(e->volume ? "volume" : "job"), I(e->tenant),
+                             I(c->now)),
+                        NULL, err);
+            (*count)++;
+        }
+    }
+    return rc;
+}
+
+static enum srv_status sweep_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct sweep_ctx *c = p;
+    c->nj = c->nv = 0;
+    /* Jobs first: a volume whose last jobs expire now can go in the same
+     * sweep. */
+    enum srv_status rc = sweep_candidates(t, c, SRV_SQL_SWEEP_JOBS, false, err);
+    if (rc == SRV_OK)
+        rc = sweep_delete(t, c, SRV_SQL_SWEEP_JOB_DELETE, &c->nj, err);
+    if (rc == SRV_OK)
+        rc = sweep_candidates(t, c, SRV_SQL_SWEEP_VOLUMES, true, err);
+    if (rc == SRV_OK)
+        rc = sweep_delete(t, c, SRV_SQL_SWEEP_VOL_DELETE, &c->nv, err);
+    return rc;
+}
+
+enum srv_status srv_jobstore_sweep(struct srv_jobstore *s, int64_t now_ms, int limit,
+                                   int *jobs, int *volumes, struct srv_error *err)
+{
+    struct sweep_ctx c = {.now = now_ms, .limit = limit < 1 ? 1 : limit};
+    enum srv_status rc = in_tx(s, TX_WRITE, sweep_body, &c, err);
+    free(c.a);
+    if (rc == SRV_OK) {
+        *jobs = (int)c.nj;
+        *volumes = (int)c.nv;
+    }
+    return rc;
+}
+
+static enum srv_status expired_pending_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct sweep_ctx *c = p;
+    struct srv_dbq *q = NULL;
+    c->n = 0;
+    enum srv_status rc = q_run(t, SRV_SQL_EXPIRED_PENDING, ARGS(I(c->limit)), &q, err);
+    if (rc != SRV_OK)
+        return rc;
+    int r = 0;
+    while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
+        if ((rc = grow((void **)&c->a, &c->cap, c->n, sizeof *c->a, err)) != SRV_OK)
+            break;
+        struct srv_expired_rec *e = &c->a[c->n++];
+        memset(e, 0, sizeof *e);
+        col_copy(t, q, 0, e->id, sizeof e->id);
+        const char *kind = t->s->be->col_text(q, 1);
+        e->volume = kind && strcmp(kind, "volume") == 0;
+        e->tenant = CI(q, 2);
+        e->deleted_ms = CI(q, 3);
+    }
+    t->s->be->done(q);
+    return rc == SRV_OK && r < 0 ? SRV_EDB : rc;
+}
+
+enum srv_status srv_jobstore_expired_pending(struct srv_jobstore *s, int limit,
+                                             struct srv_expired_rec **out, size_t *n,
+                                             struct srv_error *err)
+{
+    struct sweep_ctx c = {.limit = limit < 1 ? 1 : limit};
+    enum srv_status rc = in_tx(s, TX_READ, expired_pending_body, &c, err);
+    if (rc != SRV_OK) {
+        free(c.a);
+        return rc;
+    }
+    *out = c.a;
+    *n = c.n;
+    return SRV_OK;
+}
+
+struct expired_ctx {
+    const char *id;
+    int64_t tenant, now, deleted;
+    bool volume;
+};
+
+static enum srv_status expired_done_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct expired_ctx *c = p;
+    return q_exec(t, SRV_SQL_EXPIRED_DONE, ARGS(T(c->id), I(c->now)), NULL, err);
+}
+
+enum srv_status srv_jobstore_expired_done(struct srv_jobstore *s, const char *id,
+                                          int64_t now_ms, struct srv_error *err)
+{
+    struct expired_ctx c = {.id = id, .now = now_ms};
+    return in_tx(s, TX_ONE, expired_done_body, &c, err);
+}
+
+static enum srv_status expired_get_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct expired_ctx *c = p;
+    return q_int(t, SRV_SQL_EXPIRED_GET,
+                 ARGS(T(c->id), I(c->tenant), T(c->volume ? "volume" : "job")),
+                 &c->deleted, SRV_ENOTFOUND, "never expired", err);
+}
+
+enum srv_status srv_jobstore_expired_get(struct srv_jobstore *s, int64_t tenant,
+                                         const char *id, bool volume,
+                                         int64_t *deleted_ms, struct srv_error *err)
+{
+    struct expired_ctx c = {.id = id, .tenant = tenant, .volume = volume};
+    enum srv_status rc = in_tx(s, TX_READ, expired_get_body, &c, err);
+    if (rc == SRV_OK)
+        *deleted_ms = c.deleted;
     return rc;
 }
 

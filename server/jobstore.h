@@ -152,6 +152,33 @@ enum srv_status srv_jobstore_token_rotate(struct srv_jobstore *s, const char *na
                                           int64_t grace_ms, int64_t *id,
                                           struct srv_error *err);
 
+/* ---- the caller's own ids and labels ---- */
+
+/* Bounds of what the store keeps (migrations/005_ids_retention.sql); the
+ * API validates against them (api/meta.c).  external_id is unique per
+ * tenant among its volumes, and among its jobs; labels are a JSON object
+ * of strings, kept as compact text ("" in a record: none). */
+#define SRV_EXTERNAL_ID_MAX 128
+#define SRV_LABELS_MAX 16
+#define SRV_LABEL_KEY_MAX 63
+#define SRV_LABEL_VALUE_MAX 128 /* bytes of UTF-8 */
+/* The stored text of the largest label set, escaped as JSON, with room
+ * for the separators a database may print back. */
+#define SRV_LABELS_TEXT_MAX                                                              \
+    (SRV_LABELS_MAX * (SRV_LABEL_KEY_MAX + 2 * SRV_LABEL_VALUE_MAX + 8) + 8)
+
+/* What a listing keeps (the jobs' or the volumes' own page); NULL or < 0
+ * fields do not filter. */
+struct srv_list_filter {
+    int64_t tenant;
+    int state; /* jobs only; < 0: any */
+    int limit;
+    int64_t before;          /* seq; <= 0: from the newest */
+    const char *external_id; /* exact */
+    const char *volume_id;   /* jobs only */
+    const char *labels;      /* JSON object: rows having every one of its labels */
+};
+
 /* ---- volumes ---- */
 
 struct srv_volume_rec {
@@ -165,8 +192,14 @@ struct srv_volume_rec {
     char sha256[65];
     bool gz;
     int64_t created_ms;
+    char external_id[SRV_EXTERNAL_ID_MAX + 1]; /* "" : none */
+    char labels[SRV_LABELS_TEXT_MAX];          /* JSON object text, "": none */
+    int64_t expires_ms; /* retention: deleted once unused after this; 0: kept */
 };
 
+/* Records a volume; its expires_ms is created_ms plus the store's
+ * retention (srv_jobstore_set_retention) unless v sets one.  An
+ * external_id another volume of the tenant has: SRV_ECONFLICT. */
 enum srv_status srv_jobstore_volume_insert(struct srv_jobstore *s,
                                            const struct srv_volume_rec *v,
                                            struct srv_error *err);
@@ -177,6 +210,11 @@ enum srv_status srv_jobstore_volume_get(struct srv_jobstore *s, int64_t tenant,
  * newest).  *out is malloc'ed (free()), *n its length. */
 enum srv_status srv_jobstore_volume_list(struct srv_jobstore *s, int64_t tenant,
                                          int limit, int64_t before,
+                                         struct srv_volume_rec **out, size_t *n,
+                                         struct srv_error *err);
+/* As volume_list, with the filter's external_id and labels. */
+enum srv_status srv_jobstore_volume_find(struct srv_jobstore *s,
+                                         const struct srv_list_filter *f,
                                          struct srv_volume_rec **out, size_t *n,
                                          struct srv_error *err);
 /* Deletes the row; SRV_ECONFLICT while a queued or running job uses it. */
@@ -202,6 +240,10 @@ struct srv_job_rec {
     int stage, nstages, iteration;
     char phase[16];
     char *stats; /* latest statistics JSON or NULL (owned) */
+    char *external_id; /* or NULL (owned) */
+    char *labels;      /* JSON object text or NULL (owned) */
+    int64_t retain_ms; /* kept this long after finishing; 0: kept */
+    int64_t expires_ms; /* finished + retain_ms once finished; else 0 */
 };
 
 /* Frees the owned strings; the struct itself is the caller's. NULL ok. */
@@ -217,12 +259,16 @@ struct srv_job_new {
     const char *request_hash; /* hash of the canonical request (with idem_key) */
     double estimate_bytes;
     int64_t now_ms;
+    const char *external_id; /* or NULL; unique per tenant among its jobs */
+    const char *labels;      /* JSON object text or NULL */
+    int64_t retain_ms;       /* 0: the store's retention; < 0: kept */
 };
 
 /* Creates a queued job in one transaction.  The volume must belong to the
  * tenant (SRV_ENOTFOUND).  With an idempotency key already used by the
  * tenant: same request_hash -> *out is that job and *existed = true; other
- * hash -> SRV_EIDEMPOTENCY. */
+ * hash -> SRV_EIDEMPOTENCY.  An external_id another job of the tenant has:
+ * SRV_ECONFLICT (srv_jobstore_job_find names that job). */
 enum srv_status srv_jobstore_job_create(struct srv_jobstore *s,
                                         const struct srv_job_new *n,
                                         struct srv_job_rec *out, bool *existed,
@@ -239,6 +285,11 @@ enum srv_status srv_jobstore_job_list(struct srv_jobstore *s, int64_t tenant, in
                                       int limit, int64_t before, struct srv_job_rec **out,
                                       size_t *n, struct srv_error *err);
 void srv_job_rec_array_free(struct srv_job_rec *a, size_t n);
+/* As job_list, with every filter of f. */
+enum srv_status srv_jobstore_job_find(struct srv_jobstore *s,
+                                      const struct srv_list_filter *f,
+                                      struct srv_job_rec **out, size_t *n,
+                                      struct srv_error *err);
 
 /* Cancels: queued -> cancelled at once; running -> cancel_requested (the
  * worker stops and records cancelled); final states unchanged.  *state
@@ -314,6 +365,44 @@ enum srv_status srv_jobstore_release(struct srv_jobstore *s, const char *id, int
 enum srv_status srv_jobstore_reclaim(struct srv_jobstore *s, int64_t now_ms,
                                      bool all_running, int max_attempts, int *requeued,
                                      int *failed, struct srv_error *err);
+
+/* ---- retention ---- */
+
+/* The retention of new volumes and of new jobs that name none (0: kept
+ * forever); set once after open, before the store is shared by threads. */
+void srv_jobstore_set_retention(struct srv_jobstore *s, int64_t retain_ms);
+
+/* One sweep, in one transaction: up to limit finished jobs whose
+ * finished + retain_ms has passed, and up to limit volumes past expires_ms
+ * that no queued or running job uses, are deleted and recorded as expired
+ * (id, tenant, kind, deletion time) with their files still to remove.  On
+ * a shared store concurrent sweepers take disjoint rows (SKIP LOCKED), and
+ * a job being created holds its volume's row, so a volume is never swept
+ * from under a new job.  Counts in *jobs and *volumes. */
+enum srv_status srv_jobstore_sweep(struct srv_jobstore *s, int64_t now_ms, int limit,
+                                   int *jobs, int *volumes, struct srv_error *err);
+
+struct srv_expired_rec {
+    char id[37];
+    bool volume; /* else a job */
+    int64_t tenant;
+    int64_t deleted_ms;
+};
+
+/* Expired rows whose files are still to be removed, oldest first, at most
+ * limit; *out malloc'ed (free()).  Removing the files is idempotent, so
+ * two nodes may both do it; srv_jobstore_expired_done records it. */
+enum srv_status srv_jobstore_expired_pending(struct srv_jobstore *s, int limit,
+                                             struct srv_expired_rec **out, size_t *n,
+                                             struct srv_error *err);
+enum srv_status srv_jobstore_expired_done(struct srv_jobstore *s, const char *id,
+                                          int64_t now_ms, struct srv_error *err);
+
+/* When the tenant's job (volume: true, its volume) `id` was deleted by
+ * retention: *deleted_ms, or SRV_ENOTFOUND when it never was. */
+enum srv_status srv_jobstore_expired_get(struct srv_jobstore *s, int64_t tenant,
+                                         const char *id, bool volume,
+                                         int64_t *deleted_ms, struct srv_error *err);
 
 /* ---- nodes ---- */
 

@@ -43,7 +43,10 @@
     X(VOL_LIST)           /* tenant, before, limit -> VOL_COLS */                        \
     X(VOL_ACTIVE_JOBS)    /* id, tenant -> count */                                      \
     X(VOL_DELETE)         /* id, tenant */                                               \
-    X(VOL_OWNED)          /* id, tenant -> 1 */                                          \
+    X(VOL_OWNED)          /* id, tenant -> 1 (PostgreSQL: holds the row FOR SHARE) */    \
+    X(VOL_META)           /* id, external_id, labels, expires */                         \
+    X(VOL_BY_EXTERNAL)    /* tenant, external_id -> id */                                \
+    X(VOL_FIND)           /* tenant, before, limit, external_id, labels -> VOL_COLS */   \
     X(JOB_GET)            /* id, tenant (< 0: any) -> JOB_COLS */                        \
     X(JOB_IDEM)           /* tenant, key -> id, request_hash */                          \
     X(JOB_INSERT)         /* id, tenant, volume, params, outputs, key, hash, est, t */   \
@@ -52,6 +55,17 @@
     X(JOB_CANCEL_QUEUED)  /* now, id */                                                  \
     X(JOB_CANCEL_RUNNING) /* id */                                                       \
     X(JOB_DELETE)         /* id, tenant */                                               \
+    X(JOB_META)           /* id, external_id, labels, retain_ms */                       \
+    X(JOB_BY_EXTERNAL)    /* tenant, external_id -> id */                                \
+    X(JOB_FIND)           /* tenant, state, before, limit, ext, vol, labels -> COLS */ \
+    X(SWEEP_JOBS)         /* now, limit -> id, tenant (finished, retention passed) */    \
+    X(SWEEP_JOB_DELETE)   /* id, now (re-checks) */                                      \
+    X(SWEEP_VOLUMES)      /* now, limit -> id, tenant (expired, unused) */            \
+    X(SWEEP_VOL_DELETE)   /* id, now (re-checks) */                                      \
+    X(EXPIRED_INSERT)     /* id, kind, tenant, now */                                    \
+    X(EXPIRED_PENDING)    /* limit -> id, kind, tenant, deleted (files not removed) */   \
+    X(EXPIRED_DONE)       /* id, now */                                                  \
+    X(EXPIRED_GET)        /* id, tenant, kind -> deleted */                              \
     X(PROGRESS_LIST)      /* id -> stats */                                              \
     X(COUNTS)             /* -> state, count */                                          \
     X(CLAIM)              /* lease_until, now -> JOB_COLS (one statement, FIFO) */       \

@@ -47,12 +47,19 @@ struct srv_db {
 
 #define VOL_COLS                                                                         \
     "id, seq, tenant, nx, ny, nz, dx, dy, dz, datatype, nifti_version, bytes, sha256, "  \
-    "gz, created_ms"
+    "gz, created_ms, external_id, labels, expires_ms"
 #define JOB_COLS                                                                         \
     "id, seq, tenant, volume_id, state, params, outputs, estimate_bytes, created_ms, "   \
     "started_ms, finished_ms, lease_until_ms, attempts, cancel_requested, error, "       \
-    "progress, stage, nstages, iteration, phase, stats"
+    "progress, stage, nstages, iteration, phase, stats, external_id, labels, retain_ms"
 #define RUNNING_EXPIRED "state = 'running' AND ($2 <> 0 OR lease_until_ms < $1)"
+/* The row has every label of the JSON object at argument a (jsonb
+ * containment; the GIN index of migration 005 serves it). */
+#define LABELS_MATCH(a) "(" a "::text IS NULL OR labels::jsonb @> " a "::jsonb)"
+#define FINAL_STATE "state IN ('succeeded', 'failed', 'cancelled')"
+#define NOT_IN_USE                                                                       \
+    "NOT EXISTS (SELECT 1 FROM jobs j WHERE j.volume_id = volumes.id AND "              \
+    "j.state IN ('queued', 'running'))"
 
 static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_PING] = "SELECT 1",
@@ -99,7 +106,18 @@ static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_VOL_ACTIVE_JOBS] = "SELECT count(*) FROM jobs WHERE volume_id = $1 AND "
                                 "tenant = $2 AND state IN ('queued', 'running')",
     [SRV_SQL_VOL_DELETE] = "DELETE FROM volumes WHERE id = $1 AND tenant = $2",
-    [SRV_SQL_VOL_OWNED] = "SELECT 1 FROM volumes WHERE id = $1 AND tenant = $2",
+    /* Held until the job is in: a sweeper (SWEEP_VOLUMES, FOR UPDATE SKIP
+     * LOCKED) passes this volume by, and one that holds it first makes
+     * this wait, then find no row. */
+    [SRV_SQL_VOL_OWNED] = "SELECT 1 FROM volumes WHERE id = $1 AND tenant = $2 FOR SHARE",
+    [SRV_SQL_VOL_META] =
+        "UPDATE volumes SET external_id = $2, labels = $3, expires_ms = $4::bigint "
+        "WHERE id = $1",
+    [SRV_SQL_VOL_BY_EXTERNAL] =
+        "SELECT id FROM volumes WHERE tenant = $1 AND external_id = $2",
+    [SRV_SQL_VOL_FIND] = "SELECT " VOL_COLS " FROM volumes WHERE tenant = $1 AND "
+                         "($2 <= 0 OR seq < $2) AND ($4::text IS NULL OR external_id = $4) "
+                         "AND " LABELS_MATCH("$5") " ORDER BY seq DESC LIMIT $3",
     [SRV_SQL_JOB_GET] =
         "SELECT " JOB_COLS " FROM jobs WHERE id = $1 AND ($2 < 0 OR tenant = $2)",
     [SRV_SQL_JOB_IDEM] = "SELECT id, request_hash FROM jobs WHERE tenant = $1 AND "
@@ -118,6 +136,36 @@ static const char *const sql[SRV_SQL_N] = {
         "cancel_requested = 1 WHERE id = $2",
     [SRV_SQL_JOB_CANCEL_RUNNING] = "UPDATE jobs SET cancel_requested = 1 WHERE id = $1",
     [SRV_SQL_JOB_DELETE] = "DELETE FROM jobs WHERE id = $1 AND tenant = $2",
+    [SRV_SQL_JOB_META] =
+        "UPDATE jobs SET external_id = $2, labels = $3, retain_ms = $4::bigint "
+        "WHERE id = $1",
+    [SRV_SQL_JOB_BY_EXTERNAL] = "SELECT id FROM jobs WHERE tenant = $1 AND external_id = $2",
+    [SRV_SQL_JOB_FIND] =
+        "SELECT " JOB_COLS " FROM jobs WHERE tenant = $1 AND ($2::text IS NULL OR "
+        "state = $2) AND ($3 <= 0 OR seq < $3) AND ($5::text IS NULL OR external_id = $5) "
+        "AND ($6::text IS NULL OR volume_id = $6) AND " LABELS_MATCH("$7")
+        " ORDER BY seq DESC LIMIT $4",
+    /* Several nodes sweep: each takes rows no other holds. */
+    [SRV_SQL_SWEEP_JOBS] = "SELECT id, tenant FROM jobs WHERE " FINAL_STATE
+                           " AND retain_ms IS NOT NULL AND finished_ms + retain_ms <= $1 "
+                           "ORDER BY finished_ms + retain_ms LIMIT $2 FOR UPDATE SKIP LOCKED",
+    [SRV_SQL_SWEEP_JOB_DELETE] = "DELETE FROM jobs WHERE id = $1 AND " FINAL_STATE
+                                 " AND finished_ms + retain_ms <= $2",
+    [SRV_SQL_SWEEP_VOLUMES] =
+        "SELECT id, tenant FROM volumes WHERE expires_ms <= $1 AND " NOT_IN_USE
+        " ORDER BY expires_ms LIMIT $2 FOR UPDATE OF volumes SKIP LOCKED",
+    /* A new statement, so it sees every job committed while the row was
+     * being locked. */
+    [SRV_SQL_SWEEP_VOL_DELETE] =
+        "DELETE FROM volumes WHERE id = $1 AND expires_ms <= $2 AND " NOT_IN_USE,
+    [SRV_SQL_EXPIRED_INSERT] =
+        "INSERT INTO expired(id, kind, tenant, deleted_ms) VALUES ($1, $2, $3, $4)",
+    [SRV_SQL_EXPIRED_PENDING] =
+        "SELECT id, kind, tenant, deleted_ms FROM expired WHERE files_removed_ms IS NULL "
+        "ORDER BY deleted_ms LIMIT $1",
+    [SRV_SQL_EXPIRED_DONE] = "UPDATE expired SET files_removed_ms = $2 WHERE id = $1",
+    [SRV_SQL_EXPIRED_GET] =
+        "SELECT deleted_ms FROM expired WHERE id = $1 AND tenant = $2 AND kind = $3",
     [SRV_SQL_PROGRESS_LIST] =
         "SELECT p.stats FROM progress p JOIN jobs j ON j.id = p.job_id "
         "WHERE p.job_id = $1 AND p.attempt = j.attempts ORDER BY p.n",

@@ -38,6 +38,7 @@
 #include "jobstore.h"
 #include "log.h"
 #include "metrics.h"
+#include "sweeper.h"
 #include "token.h"
 #include "workers.h"
 
@@ -257,6 +258,7 @@ struct daemon {
     struct api_deps deps;
     struct srv_node_rec node;
     struct srv_dicom_recv *dicom; /* NULL without --dicom-listen */
+    struct srv_sweeper *sweeper;
 };
 
 /* This process's node record: --node-id or a fresh UUID, the host name,
@@ -282,6 +284,7 @@ static void node_init(struct daemon *d)
 static void daemon_free(struct daemon *d)
 {
     srv_dicom_recv_stop(d->dicom);
+    srv_sweeper_stop(d->sweeper);
     api_server_stop(d->http);
     srv_workers_destroy(d->workers);
     srv_metrics_destroy(d->metrics);
@@ -300,6 +303,7 @@ static int daemon_start(struct daemon *d)
     if (open_store(&d->cfg, &d->files, &d->store, true) != 0)
         return 1;
     bool shared = srv_jobstore_shared(d->store);
+    srv_jobstore_set_retention(d->store, (int64_t)(d->cfg.retain_days * 86400000.0));
     /* Other nodes' uploads and outputs in flight live in a shared tmp/. */
     if (!shared)
         srv_files_clean_tmp(d->files);
@@ -331,6 +335,12 @@ static int daemon_start(struct daemon *d)
                                   .progress_interval_ms = 100};
     if (srv_workers_start(&d->workers, &wo, &err) != SRV_OK)
         return fail_msg("workers", &err);
+    struct srv_sweeper_opts so = {.store = d->store,
+                                  .files = d->files,
+                                  .log = d->log,
+                                  .period_ms = (int64_t)d->cfg.sweep_s * 1000};
+    if (srv_sweeper_start(&d->sweeper, &so, &err) != SRV_OK)
+        return fail_msg("retention sweeper", &err);
     d->deps = (struct api_deps){.cfg = &d->cfg,
                                 .store = d->store,
                                 .files = d->files,
@@ -352,11 +362,12 @@ static int daemon_start(struct daemon *d)
     }
     srv_log_event(
         d->log, SRV_LOG_INFO, NULL, "listening",
-        json_pack("{ss ss si si si ss ss ss}", "listen", d->cfg.listen, "scheme",
+        json_pack("{ss ss si si si ss ss ss sf}", "listen", d->cfg.listen, "scheme",
                   d->cfg.tls_cert[0] ? "https" : "http", "workers", d->cfg.workers,
                   "schema_version", srv_jobstore_version(d->store), "migrations_applied",
                   srv_jobstore_migrations_applied(d->store), "data_dir", d->cfg.data_dir,
-                  "store", srv_jobstore_backend(d->store), "node", d->node.id));
+                  "store", srv_jobstore_backend(d->store), "node", d->node.id,
+                  "retain_days", d->cfg.retain_days));
     return 0;
 }
 
@@ -408,6 +419,8 @@ int main(int argc, char **argv)
                             d.cfg.grace_s));
     srv_dicom_recv_stop(d.dicom); /* pending series become volumes (and jobs) */
     d.dicom = NULL;
+    srv_sweeper_stop(d.sweeper);
+    d.sweeper = NULL;
     srv_workers_drain(d.workers, (int64_t)d.cfg.grace_s * 1000);
     api_server_quiesce(d.http);
     api_server_stop(d.http);

@@ -66,8 +66,8 @@ req GET "/v1/volumes?cursor=$VA" -H "$AB"
 check list_volume_cursor_other_token_refused [ "$CODE" = 400 ]
 
 # ---- 13: unknown and repeated query parameters ----
-req GET "/v1/jobs?volume_id=$VA" -H "$AA"
-ok query_unknown_named '[ "$CODE" = 400 ] && is_problem && detail_has "volume_id: unknown query parameter"' 
+req GET "/v1/jobs?owner=$VA" -H "$AA"
+ok query_unknown_named '[ "$CODE" = 400 ] && is_problem && detail_has "owner: unknown query parameter"' 
 req GET "/v1/volumes?status=queued" -H "$AA"
 ok query_unknown_on_volumes '[ "$CODE" = 400 ] && detail_has "status: unknown query parameter"' 
 req GET "/v1/jobs/$(echo $AJ | cut -d' ' -f1)?fields=id" -H "$AA"

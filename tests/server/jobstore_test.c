@@ -37,8 +37,11 @@ struct fx {
     int64_t t1, t2; /* two tenants */
 };
 
-/* The number of migration files, the same in both backends' trees. */
-#define SCHEMA_VERSION 3
+/* The schema version (the highest migration's number) and the number of
+ * migration files, the same in both backends' trees (numbers may have
+ * gaps). */
+#define SCHEMA_VERSION 5
+#define SCHEMA_FILES 4
 
 static const char *migrations(void)
 {
@@ -158,7 +161,7 @@ static void test_migrations(void **state)
         assert_non_null(strstr(err.msg, "newer"));
         pg_exec("DELETE FROM voxtet_schema WHERE version = 99");
         /* One row per migration file, each applied once. */
-        assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_VERSION);
+        assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_FILES);
         return;
     }
     sqlite3 *db;
@@ -748,11 +751,334 @@ static void test_concurrent_migrations(void **state)
         srv_jobstore_close(o[k].s);
     }
     pthread_barrier_destroy(&go);
-    assert_int_equal(applied, SCHEMA_VERSION);
-    assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_VERSION);
+    assert_int_equal(applied, SCHEMA_FILES);
+    assert_int_equal(pg_count("SELECT count(*) FROM voxtet_schema"), SCHEMA_FILES);
 }
 
 /* Nodes register and are listed (PostgreSQL); SQLite lists only itself. */
+/* A volume v of tenant with the caller's external_id and labels ("" for
+ * none); SRV_OK or what the insert says. */
+static enum srv_status add_volume_meta(struct fx *f, int64_t tenant, const char *id,
+                                       const char *ext, const char *labels,
+                                       int64_t created)
+{
+    struct srv_volume_rec v = {.tenant = tenant,
+                               .dims = {8, 8, 8},
+                               .spacing_mm = {1, 1, 1},
+                               .datatype = 16,
+                               .nifti_version = 1,
+                               .bytes = 10,
+                               .created_ms = created};
+    snprintf(v.id, sizeof v.id, "%s", id);
+    strcpy(v.sha256, "cd");
+    snprintf(v.external_id, sizeof v.external_id, "%s", ext);
+    snprintf(v.labels, sizeof v.labels, "%s", labels);
+    struct srv_error err = {SRV_OK, ""};
+    enum srv_status st = srv_jobstore_volume_insert(f->s, &v, &err);
+    if (st != SRV_OK && st != SRV_ECONFLICT)
+        print_error("volume insert: %s\n", err.msg);
+    return st;
+}
+
+static enum srv_status add_job_meta(struct fx *f, int64_t tenant, const char *id,
+                                    const char *vol, const char *ext, const char *labels,
+                                    int64_t retain_ms)
+{
+    struct srv_job_new n = {.id = id,
+                            .tenant = tenant,
+                            .volume_id = vol,
+                            .params = "{}",
+                            .outputs = "[\"vtu\"]",
+                            .now_ms = 10,
+                            .external_id = ext,
+                            .labels = labels,
+                            .retain_ms = retain_ms};
+    struct srv_job_rec j;
+    bool existed;
+    enum srv_status st = srv_jobstore_job_create(f->s, &n, &j, &existed, NULL);
+    if (st == SRV_OK)
+        srv_job_rec_cleanup(&j);
+    return st;
+}
+
+/* The ids a job filter finds, newest first, space-separated. */
+static void find_jobs(struct fx *f, const struct srv_list_filter *flt, char *out,
+                      size_t cap)
+{
+    struct srv_job_rec *a = NULL;
+    size_t n = 0;
+    assert_int_equal(srv_jobstore_job_find(f->s, flt, &a, &n, NULL), SRV_OK);
+    out[0] = '\0';
+    for (size_t i = 0; i < n; i++)
+        snprintf(out + strlen(out), cap - strlen(out), "%s%s", i ? " " : "", a[i].id);
+    srv_job_rec_array_free(a, n);
+}
+
+static void find_volumes(struct fx *f, const struct srv_list_filter *flt, char *out,
+                         size_t cap)
+{
+    struct srv_volume_rec *a = NULL;
+    size_t n = 0;
+    assert_int_equal(srv_jobstore_volume_find(f->s, flt, &a, &n, NULL), SRV_OK);
+    out[0] = '\0';
+    for (size_t i = 0; i < n; i++)
+        snprintf(out + strlen(out), cap - strlen(out), "%s%s", i ? " " : "", a[i].id);
+    free(a);
+}
+
+static void test_external_ids_and_labels(void **state)
+{
+    struct fx *f = *state;
+    char got[256];
+    /* external_id: unique per tenant and per kind, free in another tenant */
+    assert_int_equal(add_volume_meta(f, f->t1, "v1", "ACC-1", "{\"site\":\"a\"}", 5),
+                     SRV_OK);
+    assert_int_equal(add_volume_meta(f, f->t1, "v2", "ACC-1", "", 6), SRV_ECONFLICT);
+    assert_int_equal(add_volume_meta(f, f->t2, "v2", "ACC-1", "", 6), SRV_OK);
+    assert_int_equal(add_volume_meta(f, f->t1, "v3", "", "{\"site\":\"b\"}", 7), SRV_OK);
+    struct srv_volume_rec v;
+    assert_int_equal(srv_jobstore_volume_get(f->s, f->t1, "v1", &v, NULL), SRV_OK);
+    assert_string_equal(v.external_id, "ACC-1");
+    assert_string_equal(v.labels, "{\"site\":\"a\"}");
+    assert_int_equal(v.expires_ms, 0); /* no retention set: kept */
+    assert_int_equal(srv_jobstore_volume_get(f->s, f->t1, "v3", &v, NULL), SRV_OK);
+    assert_string_equal(v.external_id, "");
+    struct srv_list_filter vf = {.tenant = f->t1, .state = -1, .limit = 10};
+    find_volumes(f, &vf, got, sizeof got);
+    assert_string_equal(got, "v3 v1");
+    vf.external_id = "ACC-1";
+    find_volumes(f, &vf, got, sizeof got);
+    assert_string_equal(got, "v1");
+    vf.external_id = NULL;
+    vf.labels = "{\"site\":\"b\"}";
+    find_volumes(f, &vf, got, sizeof got);
+    assert_string_equal(got, "v3");
+    vf.tenant = f->t2; /* another tenant's labels are not seen */
+    find_volumes(f, &vf, got, sizeof got);
+    assert_string_equal(got, "");
+
+    /* jobs: external_id conflicts (the volume's id does not count), filters */
+    const char *l1 = "{\"a\":\"1\",\"b\":\"x:y z\"}", *l2 = "{\"a\":\"1\"}";
+    assert_int_equal(add_job_meta(f, f->t1, "j1", "v1", "ACC-1", l1, 0), SRV_OK);
+    assert_int_equal(add_job_meta(f, f->t1, "j2", "v1", "ACC-1", NULL, 0), SRV_ECONFLICT);
+    assert_int_equal(add_job_meta(f, f->t1, "j2", "v3", "ACC-2", l2, 0), SRV_OK);
+    assert_int_equal(add_job_meta(f, f->t1, "j3", "v1", NULL, NULL, 0), SRV_OK);
+    assert_int_equal(add_job_meta(f, f->t2, "j4", "v2", "ACC-1", l1, 0), SRV_OK);
+    struct srv_job_rec j;
+    assert_int_equal(srv_jobstore_job_get(f->s, f->t1, "j1", &j, NULL), SRV_OK);
+    assert_string_equal(j.external_id, "ACC-1");
+    assert_non_null(strstr(j.labels, "\"x:y z\""));
+    assert_int_equal(j.expires_ms, 0);
+    srv_job_rec_cleanup(&j);
+    assert_int_equal(srv_jobstore_job_get(f->s, f->t1, "j3", &j, NULL), SRV_OK);
+    assert_null(j.external_id);
+    assert_null(j.labels);
+    srv_job_rec_cleanup(&j);
+    struct srv_list_filter jf = {.tenant = f->t1, .state = -1, .limit = 10};
+    find_jobs(f, &jf, got, sizeof got);
+    assert_string_equal(got, "j3 j2 j1");
+    jf.labels = l2; /* a:1, which j1 and j2 have */
+    find_jobs(f, &jf, got, sizeof got);
+    assert_string_equal(got, "j2 j1");
+    jf.labels = "{\"a\":\"1\",\"b\":\"x:y z\"}"; /* both labels: AND */
+    find_jobs(f, &jf, got, sizeof got);
+    assert_string_equal(got, "j1");
+    jf.labels = "{\"a\":\"2\"}";
+    find_jobs(f, &jf, got, sizeof got);
+    assert_string_equal(got, "");
+    jf.labels = NULL;
+    jf.volume_id = "v1";
+    find_jobs(f, &jf, got, sizeof got);
+    assert_string_equal(got, "j3 j1");
+    jf.external_id = "ACC-1"; /* and volume_id */
+    find_jobs(f, &jf, got, sizeof got);
+    assert_string_equal(got, "j1");
+    jf.volume_id = NULL;
+    jf.external_id = NULL;
+    jf.state = SRV_JOB_QUEUED;
+    jf.limit = 1; /* paging with a filter: the next page starts below the last seq */
+    jf.labels = l2;
+    find_jobs(f, &jf, got, sizeof got);
+    assert_string_equal(got, "j2");
+    assert_int_equal(srv_jobstore_job_get(f->s, f->t1, "j2", &j, NULL), SRV_OK);
+    jf.before = j.seq;
+    srv_job_rec_cleanup(&j);
+    find_jobs(f, &jf, got, sizeof got);
+    assert_string_equal(got, "j1");
+    jf.state = SRV_JOB_SUCCEEDED;
+    find_jobs(f, &jf, got, sizeof got);
+    assert_string_equal(got, "");
+}
+
+/* Claims the oldest queued job and finishes it at t as succeeded. */
+static void run_one(struct fx *f, const char *want, int64_t t)
+{
+    struct srv_job_rec j;
+    bool found = false;
+    assert_int_equal(srv_jobstore_claim(f->s, t, 60000, &j, &found, NULL), SRV_OK);
+    assert_true(found);
+    assert_string_equal(j.id, want);
+    assert_int_equal(
+        srv_jobstore_finish(f->s, j.id, j.attempts, SRV_JOB_SUCCEEDED, NULL, t, NULL),
+        SRV_OK);
+    srv_job_rec_cleanup(&j);
+}
+
+static void test_retention_sweep(void **state)
+{
+    struct fx *f = *state;
+    int nj = -1, nv = -1;
+    srv_jobstore_set_retention(f->s, 1000);
+    assert_int_equal(add_volume_meta(f, f->t1, "v1", "", "", 100), SRV_OK);
+    assert_int_equal(add_volume_meta(f, f->t1, "v2", "", "", 100), SRV_OK);
+    struct srv_volume_rec v;
+    assert_int_equal(srv_jobstore_volume_get(f->s, f->t1, "v1", &v, NULL), SRV_OK);
+    assert_int_equal(v.expires_ms, 1100);
+    /* j1: the store's retention; j2: its own (5 s); j3: kept for ever (< 0) */
+    assert_int_equal(add_job_meta(f, f->t1, "j1", "v1", NULL, NULL, 0), SRV_OK);
+    assert_int_equal(add_job_meta(f, f->t1, "j2", "v1", NULL, NULL, 5000), SRV_OK);
+    assert_int_equal(add_job_meta(f, f->t1, "j3", "v2", NULL, NULL, -1), SRV_OK);
+    struct srv_job_rec j;
+    assert_int_equal(srv_jobstore_job_get(f->s, f->t1, "j1", &j, NULL), SRV_OK);
+    assert_int_equal(j.retain_ms, 1000);
+    assert_int_equal(j.expires_ms, 0); /* not finished: no date yet */
+    srv_job_rec_cleanup(&j);
+    run_one(f, "j1", 2000);
+    assert_int_equal(srv_jobstore_job_get(f->s, f->t1, "j1", &j, NULL), SRV_OK);
+    assert_int_equal(j.expires_ms, 3000);
+    srv_job_rec_cleanup(&j);
+    /* t = 2500: nothing expired but the volumes, which queued jobs use */
+    assert_int_equal(srv_jobstore_sweep(f->s, 2500, 10, &nj, &nv, NULL), SRV_OK);
+    assert_int_equal(nj + nv, 0);
+    /* t = 3000: j1 goes; v1 stays (j2 is queued on it), v2 too (j3) */
+    assert_int_equal(srv_jobstore_sweep(f->s, 3000, 10, &nj, &nv, NULL), SRV_OK);
+    assert_int_equal(nj, 1);
+    assert_int_equal(nv, 0);
+    assert_int_equal(srv_jobstore_job_get(f->s, f->t1, "j1", &j, NULL), SRV_ENOTFOUND);
+    int64_t when = 0;
+    assert_int_equal(srv_jobstore_expired_get(f->s, f->t1, "j1", false, &when, NULL),
+                     SRV_OK);
+    assert_int_equal(when, 3000);
+    assert_int_equal(srv_jobstore_expired_get(f->s, f->t2, "j1", false, &when, NULL),
+                     SRV_ENOTFOUND); /* tenants stay apart */
+    assert_int_equal(srv_jobstore_expired_get(f->s, f->t1, "j1", true, &when, NULL),
+                     SRV_ENOTFOUND); /* a job is not a volume */
+    assert_int_equal(srv_jobstore_expired_get(f->s, f->t1, "j2", false, &when, NULL),
+                     SRV_ENOTFOUND);
+    /* j2 runs (v1 still in use), then finishes: v1 unused, swept at once;
+     * j2 itself 5 s after finishing */
+    struct srv_job_rec r;
+    bool found = false;
+    assert_int_equal(srv_jobstore_claim(f->s, 4000, 60000, &r, &found, NULL), SRV_OK);
+    assert_string_equal(r.id, "j2");
+    assert_int_equal(srv_jobstore_sweep(f->s, 4100, 10, &nj, &nv, NULL), SRV_OK);
+    assert_int_equal(nj + nv, 0);
+    assert_int_equal(srv_jobstore_finish(f->s, "j2", r.attempts, SRV_JOB_SUCCEEDED, NULL,
+                                         4200, NULL),
+                     SRV_OK);
+    srv_job_rec_cleanup(&r);
+    assert_int_equal(srv_jobstore_sweep(f->s, 4300, 10, &nj, &nv, NULL), SRV_OK);
+    assert_int_equal(nj, 0);
+    assert_int_equal(nv, 1);
+    assert_int_equal(srv_jobstore_volume_get(f->s, f->t1, "v1", &v, NULL), SRV_ENOTFOUND);
+    assert_int_equal(srv_jobstore_expired_get(f->s, f->t1, "v1", true, &when, NULL),
+                     SRV_OK);
+    assert_int_equal(when, 4300);
+    assert_int_equal(srv_jobstore_sweep(f->s, 9199, 10, &nj, &nv, NULL), SRV_OK);
+    assert_int_equal(nj, 0);
+    assert_int_equal(srv_jobstore_sweep(f->s, 9200, 10, &nj, &nv, NULL), SRV_OK);
+    assert_int_equal(nj, 1);
+    /* j3 is kept: finished, swept far in the future, still there */
+    run_one(f, "j3", 10000);
+    assert_int_equal(srv_jobstore_sweep(f->s, INT64_C(1) << 50, 10, &nj, &nv, NULL),
+                     SRV_OK);
+    assert_int_equal(nj, 0);
+    assert_int_equal(nv, 1); /* v2, unused now */
+    assert_int_equal(srv_jobstore_job_get(f->s, f->t1, "j3", &j, NULL), SRV_OK);
+    assert_int_equal(j.expires_ms, 0);
+    srv_job_rec_cleanup(&j);
+    /* the files to remove: j1, v1, j2, v2 in deletion order, each until done */
+    struct srv_expired_rec *a = NULL;
+    size_t n = 0;
+    assert_int_equal(srv_jobstore_expired_pending(f->s, 10, &a, &n, NULL), SRV_OK);
+    assert_int_equal(n, 4);
+    assert_string_equal(a[0].id, "j1");
+    assert_false(a[0].volume);
+    assert_string_equal(a[1].id, "v1");
+    assert_true(a[1].volume);
+    assert_int_equal(a[1].tenant, f->t1);
+    free(a);
+    assert_int_equal(srv_jobstore_expired_done(f->s, "j1", 20000, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_expired_done(f->s, "j1", 20001, NULL), SRV_OK);
+    assert_int_equal(srv_jobstore_expired_pending(f->s, 2, &a, &n, NULL), SRV_OK);
+    assert_int_equal(n, 2);
+    assert_string_equal(a[0].id, "v1");
+    free(a);
+    /* a deleted job's external_id is free again */
+    assert_int_equal(add_volume_meta(f, f->t1, "v9", "", "", 100000), SRV_OK);
+    assert_int_equal(add_job_meta(f, f->t1, "j9", "v9", "GONE-1", NULL, 10), SRV_OK);
+    run_one(f, "j9", 100000);
+    assert_int_equal(srv_jobstore_sweep(f->s, 100010, 10, &nj, &nv, NULL), SRV_OK);
+    assert_int_equal(nj, 1);
+    assert_int_equal(add_job_meta(f, f->t1, "j10", "v9", "GONE-1", NULL, 0), SRV_OK);
+}
+
+#define NSWEEPERS 4
+#define NEXPIRED 60
+
+struct sweeper_arg {
+    struct srv_jobstore *s;
+    int jobs, volumes, errors;
+};
+
+static void *sweep_loop(void *p)
+{
+    struct sweeper_arg *c = p;
+    for (int round = 0; round < 40; round++) {
+        int nj = 0, nv = 0;
+        if (srv_jobstore_sweep(c->s, 1000000, 7, &nj, &nv, NULL) != SRV_OK)
+            c->errors++;
+        c->jobs += nj;
+        c->volumes += nv;
+    }
+    return NULL;
+}
+
+/* Several nodes sweeping at once: every expired row deleted and recorded
+ * once. */
+static void test_concurrent_sweeps(void **state)
+{
+    struct fx *f = *state;
+    assert_non_null(pg_url);
+    srv_jobstore_set_retention(f->s, 10);
+    char id[16];
+    for (int i = 0; i < NEXPIRED; i++) {
+        snprintf(id, sizeof id, "v%d", i);
+        assert_int_equal(add_volume_meta(f, f->t1, id, "", "", 100), SRV_OK);
+    }
+    assert_int_equal(add_job_meta(f, f->t1, "j0", "v0", NULL, NULL, 0), SRV_OK);
+    run_one(f, "j0", 200);
+    struct sweeper_arg c[NSWEEPERS];
+    pthread_t th[NSWEEPERS];
+    memset(c, 0, sizeof c);
+    for (int k = 0; k < NSWEEPERS; k++) {
+        assert_int_equal(srv_jobstore_open(&c[k].s, f->db, migrations(), NULL), SRV_OK);
+        assert_int_equal(pthread_create(&th[k], NULL, sweep_loop, &c[k]), 0);
+    }
+    int jobs = 0, volumes = 0;
+    for (int k = 0; k < NSWEEPERS; k++) {
+        pthread_join(th[k], NULL);
+        assert_int_equal(c[k].errors, 0);
+        jobs += c[k].jobs;
+        volumes += c[k].volumes;
+        srv_jobstore_close(c[k].s);
+    }
+    assert_int_equal(jobs, 1);
+    assert_int_equal(volumes, NEXPIRED);
+    assert_int_equal(pg_count("SELECT count(*) FROM expired"), NEXPIRED + 1);
+    assert_int_equal(pg_count("SELECT count(*) FROM volumes"), 0);
+}
+
 static void test_nodes(void **state)
 {
     struct fx *f = *state;
@@ -808,7 +1134,9 @@ static void test_nodes(void **state)
         cmocka_unit_test_setup_teardown(test_reclaim_bounded, setup, teardown),          \
         cmocka_unit_test_setup_teardown(test_cancel_and_delete, setup, teardown),        \
         cmocka_unit_test_setup_teardown(test_release, setup, teardown),                  \
-        cmocka_unit_test_setup_teardown(test_nodes, setup, teardown)
+        cmocka_unit_test_setup_teardown(test_nodes, setup, teardown),                   \
+        cmocka_unit_test_setup_teardown(test_external_ids_and_labels, setup, teardown), \
+        cmocka_unit_test_setup_teardown(test_retention_sweep, setup, teardown)
 
 int main(void)
 {
@@ -818,6 +1146,7 @@ int main(void)
         cmocka_unit_test_setup_teardown(test_concurrent_claims, setup, teardown),
         cmocka_unit_test_setup_teardown(test_concurrent_rotations, setup, teardown),
         cmocka_unit_test(test_concurrent_migrations),
+        cmocka_unit_test_setup_teardown(test_concurrent_sweeps, setup, teardown),
     };
     int rc = cmocka_run_group_tests_name("jobstore_sqlite", sqlite_tests, NULL, NULL);
     const char *tool = getenv("VOXTET_PGTMP");
