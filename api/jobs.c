@@ -507,7 +507,8 @@ static enum MHD_Result create_stored(struct api_req *r, struct job_request *q,
     struct srv_error err;
     enum srv_status st = srv_jobstore_job_create(r->deps->store, &n, &j, &existed, &err);
     if (st == SRV_ENOTFOUND) {
-        rc = api_meta_missing(r, true, q->volume_id, st, &err, "volume_id");
+        if (!api_meta_gone(r, true, q->volume_id, "volume_id", &rc))
+            rc = api_problem(r, 404, NULL, "volume_id: no volume %s", q->volume_id);
         goto done;
     }
     if (st == SRV_ECONFLICT) {
@@ -661,7 +662,8 @@ enum MHD_Result api_jobs_create(struct api_req *r)
     enum srv_status st =
         srv_jobstore_volume_get(r->deps->store, r->tenant, q.volume_id, &vr, &err);
     if (st == SRV_ENOTFOUND) {
-        rc = api_meta_missing(r, true, q.volume_id, st, &err, "volume_id");
+        if (!api_meta_gone(r, true, q.volume_id, "volume_id", &rc))
+            rc = api_problem(r, 404, NULL, "volume_id: no volume %s", q.volume_id);
         goto done;
     }
     if (st != SRV_OK) {

@@ -214,22 +214,30 @@ bool api_meta_retain_days(struct api_req *r, json_t *v, int64_t *ms, enum MHD_Re
     return true;
 }
 
+bool api_meta_gone(struct api_req *r, bool volume, const char *id, const char *what,
+                   enum MHD_Result *rc)
+{
+    int64_t deleted = 0;
+    if (!api_is_uuid(id) || srv_jobstore_expired_get(r->deps->store, r->tenant, id, volume,
+                                                     &deleted, NULL) != SRV_OK)
+        return false;
+    json_t *when = api_time(deleted);
+    char date[40];
+    snprintf(date, sizeof date, "%s", json_string_value(when));
+    *rc = api_problem_typed(r, 410, NULL, json_pack("{so}", "deleted", when),
+                            "%s: deleted on %s by the server's retention period%s", what,
+                            date, volume ? "" : " (with its outputs)");
+    return true;
+}
+
 enum MHD_Result api_meta_missing(struct api_req *r, bool volume, const char *id,
                                  enum srv_status st, const struct srv_error *err,
                                  const char *what)
 {
-    int64_t deleted = 0;
-    if (st != SRV_ENOTFOUND || !api_is_uuid(id) ||
-        srv_jobstore_expired_get(r->deps->store, r->tenant, id, volume, &deleted, NULL) !=
-            SRV_OK)
-        return api_problem_srv(r, st, err, what);
-    json_t *when = api_time(deleted);
-    char date[40];
-    snprintf(date, sizeof date, "%s", json_string_value(when));
-    return api_problem_typed(
-        r, 410, NULL, json_pack("{so}", "deleted", when),
-        "%s: deleted on %s by the server's retention period%s", what, date,
-        volume ? "" : " (with its outputs)");
+    enum MHD_Result rc;
+    if (st == SRV_ENOTFOUND && api_meta_gone(r, volume, id, what, &rc))
+        return rc;
+    return api_problem_srv(r, st, err, what);
 }
 
 enum MHD_Result api_meta_taken(struct api_req *r, bool volume, const char *external_id)

@@ -54,6 +54,11 @@ json_t *api_meta_labels_doc(const char *text);
  * most 36500) as milliseconds; false after a 400. */
 bool api_meta_retain_days(struct api_req *r, json_t *v, int64_t *ms, enum MHD_Result *rc);
 
+/* When retention deleted the tenant's `id` (a volume, or a job): replies
+ * 410 Gone with the date (member `deleted`) and returns true. */
+bool api_meta_gone(struct api_req *r, bool volume, const char *id, const char *what,
+                   enum MHD_Result *rc);
+
 /* The reply for a store lookup of the tenant's `id` that failed with st:
  * 410 Gone with the deletion date when retention deleted it, otherwise
  * what api_problem_srv says (404 ...). */

@@ -446,10 +446,17 @@ static bool check_query(struct api_req *r, enum MHD_Result *rc)
     if (q.twice)
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                 "%s: given more than once", q.bad);
-    else if (r->route->query)
+    else if (r->route->query) {
+        char takes[160]; /* the list without the repeatable marks */
+        size_t k = 0;
+        for (const char *p = r->route->query; *p && k + 1 < sizeof takes; p++)
+            if (*p != '*')
+                takes[k++] = *p;
+        takes[k] = '\0';
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                 "%s: unknown query parameter (this list takes %s)", q.bad,
-                                r->route->query);
+                                takes);
+    }
     else
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                 "%s: unknown query parameter (this route takes none)",
