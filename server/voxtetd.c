@@ -22,6 +22,7 @@
  *                                         print a new secret; the old one stays valid
  *                                         S seconds (default 86400)
  */
+#include <math.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -303,7 +304,8 @@ static int daemon_start(struct daemon *d)
     if (open_store(&d->cfg, &d->files, &d->store, true) != 0)
         return 1;
     bool shared = srv_jobstore_shared(d->store);
-    srv_jobstore_set_retention(d->store, (int64_t)(d->cfg.retain_days * 86400000.0));
+    /* rounded up, as a job's retain_days (api/meta.c): never shorter */
+    srv_jobstore_set_retention(d->store, (int64_t)ceil(d->cfg.retain_days * 86400000.0));
     /* Other nodes' uploads and outputs in flight live in a shared tmp/. */
     if (!shared)
         srv_files_clean_tmp(d->files);
