@@ -347,6 +347,9 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     struct srv_error se;
     if (srv_spectra_load(r->deps->files, vr->id, vr->gz, p->hessian_rings, c->max_voxels,
                          &sp, &se) != SRV_OK) {
+        /* swept by retention since it was looked up: 410, not a failure */
+        if (api_meta_gone(r, true, vr->id, "volume_id", rc))
+            return false;
         srv_logf(r->deps->log, SRV_LOG_ERROR, r->id, "spectrum_failed", "%s", se.msg);
         *rc = api_problem(r, 500, NULL,
                           "the stored volume could not be read; request id %s", r->id);

@@ -44,7 +44,8 @@ static const char *key_problem(const char *k, size_t n)
     if (n < 1 || n > SRV_LABEL_KEY_MAX)
         return "a key has 1 to 63 characters";
     unsigned char c0 = (unsigned char)k[0];
-    if (!((c0 >= 'A' && c0 <= 'Z') || (c0 >= 'a' && c0 <= 'z') || (c0 >= '0' && c0 <= '9')))
+    if (!((c0 >= 'A' && c0 <= 'Z') || (c0 >= 'a' && c0 <= 'z') ||
+          (c0 >= '0' && c0 <= '9')))
         return "a key starts with a letter or digit";
     for (size_t i = 0; i < n; i++)
         if (!id_char((unsigned char)k[i]) || k[i] == ':')
@@ -154,9 +155,10 @@ static enum MHD_Result scan_label(void *cls, enum MHD_ValueKind kind, const char
     memcpy(k, value, kn);
     k[kn] = '\0';
     if (json_object_get(s->obj, k)) {
-        snprintf(s->why, sizeof s->why,
-                 "label: the key %s is given twice (a volume or job has one value per key)",
-                 k);
+        snprintf(
+            s->why, sizeof s->why,
+            "label: the key %s is given twice (a volume or job has one value per key)",
+            k);
         return MHD_NO;
     }
     json_t *js = json_string(colon + 1); /* NULL when not valid UTF-8 */
@@ -218,8 +220,8 @@ bool api_meta_gone(struct api_req *r, bool volume, const char *id, const char *w
                    enum MHD_Result *rc)
 {
     int64_t deleted = 0;
-    if (!api_is_uuid(id) || srv_jobstore_expired_get(r->deps->store, r->tenant, id, volume,
-                                                     &deleted, NULL) != SRV_OK)
+    if (!api_is_uuid(id) || srv_jobstore_expired_get(r->deps->store, r->tenant, id,
+                                                     volume, &deleted, NULL) != SRV_OK)
         return false;
     json_t *when = api_time(deleted);
     char date[40];

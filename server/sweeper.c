@@ -84,8 +84,7 @@ static void *run(void *arg)
 }
 
 enum srv_status srv_sweeper_start(struct srv_sweeper **out,
-                                  const struct srv_sweeper_opts *o,
-                                  struct srv_error *err)
+                                  const struct srv_sweeper_opts *o, struct srv_error *err)
 {
     struct srv_sweeper *s = calloc(1, sizeof *s);
     if (!s)
