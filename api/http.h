@@ -33,7 +33,8 @@ struct api_route {
     api_handler handler;
     enum api_body body;
     bool auth;         /* needs a bearer token */
-    const char *query; /* accepted query parameters, space-separated; NULL: none */
+    const char *query; /* accepted query parameters, space-separated, each at most
+                          once unless marked repeatable ("label*"); NULL: none */
     const char *op;    /* operationId */
     const char *summary;
     /* The statuses the handler answers, space-separated, each "CODE" (a

@@ -20,8 +20,14 @@
  * elapsed_s over tets) of the token's last succeeded jobs on this server,
  * times the predicted tets; null, with the reason, before there is one.
  *
+ * The caller's external_id and labels, and a job's own retain_days, are
+ * validated by api/meta.c; the list filters on them (external_id,
+ * volume_id, repeatable label, with status and the paging).  A job deleted
+ * by the retention period answers 410 with the date (api_meta_missing).
+ *
  * Idempotency-Key: the key and a SHA-256 of the request as parsed and
- * applied (volume, every parameter's value, outputs; sorted keys, compact)
+ * applied (volume, every parameter's value, outputs, and external_id,
+ * labels and retention when given; sorted keys, compact)
  * are stored with the job, inside the same transaction as
  * the insert; a replay gets the same job (200), a different body 422.
  */

@@ -11,6 +11,12 @@
  * detail.  Only
  * a valid volume is renamed into DIR/volumes and recorded.
  *
+ * An upload takes the caller's ?external_id= and ?label=KEY:VALUE
+ * (repeatable) as query parameters, since its body is the file; they are
+ * checked on the request head, before any byte of the body is stored.  The
+ * list filters on the same two.  A volume deleted by the retention period
+ * answers 410 with the date.
+ *
  * Privacy: the NIfTI text fields (descrip, aux_file, intent_name) are never
  * read into a reply or a log line; the reader's messages name header
  * fields and numbers only, and any path in them is replaced before they

@@ -29,6 +29,13 @@
  * another tenant is SRV_ENOTFOUND, indistinguishable from a missing one.
  * Worker-side calls are not tenant-scoped.
  *
+ * Volumes and jobs carry the client's external_id (unique per tenant and
+ * kind) and labels, which the listings filter on; and a retention: a
+ * volume's expires_ms, a job's retain_ms after it finished.  The sweep
+ * deletes what has passed it and keeps an `expired` row (id, tenant, kind,
+ * date) so that the API can tell "deleted by retention" (410) from "never
+ * existed" (404); files are removed after the rows, idempotently.
+ *
  * Thread safety: one srv_jobstore may be used from any number of threads;
  * calls run on a small pool of connections (SQLite: one, serialised).
  * Times are milliseconds since the epoch.
