@@ -248,12 +248,6 @@ req GET "/v1/jobs?cursor=zz" -H "$AA"
 expect list_cursor 400 "cursor: not a cursor" "a \`?cursor=\` not returned by the list"
 req GET "/v1/jobs?cursor=00000000-0000-4000-8000-000000000000" -H "$AA"
 expect list_cursor_foreign 400 "cursor: not a cursor" "a cursor of another token's list, or of an item deleted since"
-req GET "/v1/jobs?volume_id=x" -H "$AA"
-expect list_volume_id 400 "volume_id: a volume's id" "a \`?volume_id=\` that is not a UUID"
-req GET "/v1/jobs?label=site:a&label=site:b" -H "$AA"
-expect list_label_twice 400 "the key site is given twice" "one label key twice in \`?label=\` (a volume or job has one value per key; different keys are ANDed)"
-req GET "/v1/volumes?label=s*te:a" -H "$AA"
-expect list_label_key 400 "a key is made of A-Z a-z 0-9 . _ -" "a \`?label=\` key with another character"
 
 # ---- states and outputs ----
 req DELETE "/v1/volumes/$VOL" -H "$AA"
@@ -270,6 +264,14 @@ if [ "$CODE" = 416 ] && [ -n "$(header Content-Range)" ]; then :; else CODE="$CO
 expect range_outside 416 "the range lies outside the file" "a \`Range\` starting past the end (\`Content-Range: bytes */SIZE\`)"
 req POST "/v1/jobs/$JOB/cancel" -H "$AA"
 expect cancel_finished 409 "nothing to cancel" "cancelling a job that has finished"
+# ---- list filters (after the states: that job must still be running
+# when its volume is deleted) ----
+req GET "/v1/jobs?volume_id=x" -H "$AA"
+expect list_volume_id 400 "volume_id: a volume's id" "a \`?volume_id=\` that is not a UUID"
+req GET "/v1/jobs?label=site:a&label=site:b" -H "$AA"
+expect list_label_twice 400 "the key site is given twice" "one label key twice in \`?label=\` (a volume or job has one value per key; different keys are ANDed)"
+req GET "/v1/volumes?label=s*te:a" -H "$AA"
+expect list_label_key 400 "a key is made of A-Z a-z 0-9 . _ -" "a \`?label=\` key with another character"
 req GET /healthz
 check bad_input_daemon_alive [ "$CODE" = 200 ]
 stop_daemon
