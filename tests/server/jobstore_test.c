@@ -908,6 +908,18 @@ static void test_external_ids_and_labels(void **state)
     jf.state = SRV_JOB_SUCCEEDED;
     find_jobs(f, &jf, got, sizeof got);
     assert_string_equal(got, "");
+    /* a key with dots, a value with quotes, a backslash and UTF-8 */
+    const char *odd = "{\"study.arm\":\"a\\\"b\\\\ \u00e9\"}";
+    assert_int_equal(add_job_meta(f, f->t1, "j5", "v3", NULL, odd, 0), SRV_OK);
+    struct srv_list_filter of = {.tenant = f->t1, .state = -1, .limit = 10, .labels = odd};
+    find_jobs(f, &of, got, sizeof got);
+    assert_string_equal(got, "j5");
+    of.labels = "{\"study.arm\":\"a\\\"b\"}";
+    find_jobs(f, &of, got, sizeof got);
+    assert_string_equal(got, "");
+    of.labels = "{\"study\":\"a\"}"; /* not a path into the value */
+    find_jobs(f, &of, got, sizeof got);
+    assert_string_equal(got, "");
 }
 
 /* Claims the oldest queued job and finishes it at t as succeeded. */
