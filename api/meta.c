@@ -38,7 +38,7 @@ bool api_meta_external_id(struct api_req *r, const char *where, const char *v, c
     return true;
 }
 
-/* 0 when key is a label key; else what is wrong with it. */
+/* NULL when k (n bytes) is a label key; else what is wrong with it. */
 static const char *key_problem(const char *k, size_t n)
 {
     if (n < 1 || n > SRV_LABEL_KEY_MAX)
@@ -53,7 +53,7 @@ static const char *key_problem(const char *k, size_t n)
     return NULL;
 }
 
-/* 0 when v (n bytes, valid UTF-8) is a label value; else the rule. */
+/* NULL when v (n bytes, valid UTF-8) is a label value; else the rule. */
 static const char *value_problem(const char *v, size_t n)
 {
     if (n > SRV_LABEL_VALUE_MAX)
