@@ -1,8 +1,9 @@
 #!/bin/sh
 # The caller's own ids and labels (issue 20, item 2), against the real
 # daemon with curl:
-#   - an upload's ?external_id= and ?label=KEY:VALUE (repeatable), a job's
-#     external_id and labels, shown in their documents;
+#   - an upload's ?external_id= and ?label=KEY:VALUE (repeatable; a NIfTI
+#     file or a zipped DICOM series), a job's external_id and labels, shown
+#     in their documents;
 #   - external_id unique per token (409 external-id-taken naming the first,
 #     with existing_id and existing), free for another token and between a
 #     volume and a job; an Idempotency-Key replay is not a conflict;
@@ -70,6 +71,23 @@ req GET "/v1/volumes?label=site:$SITE" -H "$AB"
 ok volume_filter_token_scoped '[ "$(ids)" = "$VB" ]'
 req GET "/v1/volumes?limit=2" -H "$AA"
 ok volume_list_all '[ "$(ids)" = "$V3 $V2" ] && [ "$(jget next_cursor)" = "$V2" ]'
+
+# a DICOM series takes them the same way (tests/cli/dicom_make.py)
+"$VT" phantom sphere -o "$TMP/d.nii.gz" --n 12 >/dev/null 2>&1 &&
+    $PY "$(dirname "$0")/../cli/dicom_make.py" "$TMP/d.nii.gz" "$TMP/dcm" axial &&
+    (cd "$TMP/dcm/dcm" && $PY -c 'import os, sys, zipfile
+with zipfile.ZipFile(sys.argv[1], "w") as z:
+    for f in sorted(os.listdir(".")):
+        z.write(f)' "$TMP/series.zip") || fail dicom_series_made
+dcm() { req POST "/v1/volumes$1" -H "$AA" -H "Content-Type: application/zip" --data-binary @"$TMP/series.zip"; }
+dcm "?external_id=DCM-$EXT_V&label=site:$SITE"
+VD1=$(jget id)
+ok dicom_volume_meta '[ "$CODE" = 201 ] && [ "$(jget source)" = dicom ] &&
+    [ "$(jget external_id)" = "DCM-$EXT_V" ] && [ "$(jget labels.site)" = "$SITE" ]'
+dcm "?external_id=DCM-$EXT_V"
+ok dicom_external_id_taken '[ "$CODE" = 409 ] && [ "$(jget existing_id)" = "$VD1" ]'
+req DELETE "/v1/volumes/$VD1" -H "$AA"
+check dicom_volume_deleted [ "$CODE" = 204 ]
 
 # ---- jobs ----
 job() { req POST /v1/jobs -H "$1" -H "$JS" -d "$2"; }
