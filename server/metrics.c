@@ -67,6 +67,7 @@ struct srv_metrics {
     struct hist job[3];
     struct hist wait;
     uint64_t reclaims;
+    uint64_t retained_jobs, retained_volumes; /* deleted by retention */
     double start_time_s; /* process start, seconds since the epoch */
 };
 
@@ -184,6 +185,16 @@ void srv_metrics_queue_wait(struct srv_metrics *m, double seconds)
         return;
     pthread_mutex_lock(&m->mu);
     hist_add(&m->wait, wait_le, NLE(wait_le), seconds < 0 ? 0 : seconds);
+    pthread_mutex_unlock(&m->mu);
+}
+
+void srv_metrics_retention(struct srv_metrics *m, int jobs, int volumes)
+{
+    if (!m || (jobs <= 0 && volumes <= 0))
+        return;
+    pthread_mutex_lock(&m->mu);
+    m->retained_jobs += (uint64_t)(jobs > 0 ? jobs : 0);
+    m->retained_volumes += (uint64_t)(volumes > 0 ? volumes : 0);
     pthread_mutex_unlock(&m->mu);
 }
 
@@ -331,6 +342,13 @@ char *srv_metrics_render(struct srv_metrics *m, const char *extra)
         "# HELP voxtet_lease_reclaims_total Jobs taken back from lost workers.\n"
         "# TYPE voxtet_lease_reclaims_total counter\nvoxtet_lease_reclaims_total %llu\n",
         (unsigned long long)m->reclaims);
+    add(&b,
+        "# HELP voxtet_retention_deleted_total Jobs and volumes this process deleted "
+        "when their retention period had passed.\n"
+        "# TYPE voxtet_retention_deleted_total counter\n"
+        "voxtet_retention_deleted_total{kind=\"job\"} %llu\n"
+        "voxtet_retention_deleted_total{kind=\"volume\"} %llu\n",
+        (unsigned long long)m->retained_jobs, (unsigned long long)m->retained_volumes);
     pthread_mutex_unlock(&m->mu);
     if (b.oom) {
         free(b.s);

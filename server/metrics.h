@@ -30,6 +30,8 @@ void srv_metrics_job_duration(struct srv_metrics *m, const char *outcome, double
 /* A job's first claim: the seconds from its creation to that claim. */
 void srv_metrics_queue_wait(struct srv_metrics *m, double seconds);
 void srv_metrics_reclaims(struct srv_metrics *m, int n);
+/* Jobs and volumes the retention sweeper deleted (server/sweeper.h). */
+void srv_metrics_retention(struct srv_metrics *m, int jobs, int volumes);
 
 /* Appends the metrics text to a malloc'ed string (caller frees); NULL when
  * out of memory.  `extra` (may be NULL) is prepended verbatim. */

@@ -28,6 +28,7 @@ enum srv_status srv_sweeper_round(const struct srv_sweeper_opts *o, int64_t now_
         nj = nv = 0;
         st = srv_jobstore_sweep(o->store, now_ms, BATCH, &nj, &nv, err);
         nd += nj + nv;
+        srv_metrics_retention(o->metrics, nj, nv);
     } while (st == SRV_OK && (nj == BATCH || nv == BATCH));
     /* Files of this round's rows and of any round a crash cut short. */
     for (bool more = st == SRV_OK; more;) {

@@ -24,11 +24,13 @@
 #include "files.h"
 #include "jobstore.h"
 #include "log.h"
+#include "metrics.h"
 
 struct srv_sweeper_opts {
     struct srv_jobstore *store; /* borrowed: outlive the sweeper */
     struct srv_files *files;
-    struct srv_log *log; /* may be NULL */
+    struct srv_log *log;         /* may be NULL */
+    struct srv_metrics *metrics; /* may be NULL */
     int64_t period_ms;   /* between rounds (the first runs at once) */
 };
 

@@ -340,6 +340,7 @@ static int daemon_start(struct daemon *d)
     struct srv_sweeper_opts so = {.store = d->store,
                                   .files = d->files,
                                   .log = d->log,
+                                  .metrics = d->metrics,
                                   .period_ms = (int64_t)d->cfg.sweep_s * 1000};
     if (srv_sweeper_start(&d->sweeper, &so, &err) != SRV_OK)
         return fail_msg("retention sweeper", &err);

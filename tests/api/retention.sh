@@ -12,6 +12,7 @@
 #     every download, the progress, cancel and delete answer 410 with the
 #     date, the job directory is gone, the lists leave it out; a job that
 #     names a deleted volume gets 410 too;
+#   - /metrics counts the deletions (voxtet_retention_deleted_total);
 #   - the deletions survive a restart (the expired rows are in the store).
 # VOXTET_FAULT=slow-outputs makes each job take a few seconds, so two of
 # them are still queued when their volume's retention has passed.
@@ -129,6 +130,9 @@ ok volume_swept_once_unused '[ "$CODE" = 410 ] && ! ls "$TMP/var/volumes/$VK".* 
 req GET "/v1/jobs/00000000-0000-4000-8000-000000000000" -H "$AA"
 check never_existed_still_404 [ "$CODE" = 404 ]
 check sweeps_logged grep -q '"event":"retention_swept"' "$TMP/daemon.log"
+req GET /metrics
+ok metrics_count_deletions 'grep -q "^voxtet_retention_deleted_total{kind=\"job\"} 2$" "$TMP/body" &&
+    grep -q "^voxtet_retention_deleted_total{kind=\"volume\"} 2$" "$TMP/body"'
 
 # ---- a restart keeps the answers ----
 stop_daemon
