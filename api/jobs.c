@@ -245,7 +245,8 @@ static bool parse_outputs(struct api_req *r, json_t *o, enum MHD_Result *rc)
     return true;
 }
 
-/* external_id, labels and retain_days of the body (api/meta.h). */
+/* external_id, labels and retain_days of the body (api/meta.h); null is
+ * the same as leaving one out. */
 static bool parse_meta(struct api_req *r, json_t *body, struct job_request *q,
                        enum MHD_Result *rc)
 {
@@ -263,7 +264,7 @@ static bool parse_meta(struct api_req *r, json_t *body, struct job_request *q,
     if (!api_meta_labels_json(r, json_object_get(body, "labels"), q->labels, rc))
         return false;
     x = json_object_get(body, "retain_days");
-    return !x || api_meta_retain_days(r, x, &q->retain_ms, rc);
+    return !x || json_is_null(x) || api_meta_retain_days(r, x, &q->retain_ms, rc);
 }
 
 static bool parse_request(struct api_req *r, json_t *body, struct job_request *q,

@@ -91,7 +91,7 @@ bool api_meta_labels_json(struct api_req *r, json_t *labels, char *out,
                           enum MHD_Result *rc)
 {
     out[0] = '\0';
-    if (!labels)
+    if (!labels || json_is_null(labels))
         return true;
     if (!json_is_object(labels)) {
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,

@@ -37,8 +37,9 @@
 bool api_meta_external_id(struct api_req *r, const char *where, const char *v, char *out,
                           enum MHD_Result *rc);
 
-/* Validates the JSON object of a job's "labels" into out (SRV_LABELS_TEXT_MAX
- * bytes): compact text with sorted keys, "" for none; false after a 400. */
+/* Validates the JSON object of a job's "labels" (NULL or null: none) into
+ * out (SRV_LABELS_TEXT_MAX bytes): compact text with sorted keys, "" for
+ * none; false after a 400. */
 bool api_meta_labels_json(struct api_req *r, json_t *labels, char *out,
                           enum MHD_Result *rc);
 

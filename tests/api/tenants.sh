@@ -117,6 +117,9 @@ req POST /v1/jobs -H "$AA" -H "$JS" -H "Idempotency-Key: t-1" \
 ok job_replay_other_labels_refused '[ "$CODE" = 422 ] && is_problem'
 job "$AA" "{\"volume_id\":\"$V3\",\"labels\":{\"site\":\"$SITE\"}}"
 J4=$(jget id)
+job "$AA" "{\"volume_id\":\"$V3\",\"external_id\":null,\"labels\":null,\"retain_days\":null}"
+ok job_nulls_mean_none '[ "$CODE" = 201 ] && [ "$(jget external_id)" = null ] && [ "$(jget labels)" = "{}" ] &&
+    [ "$(jget retain_days)" = null ]'
 job "$AA" "{\"volume_id\":\"$V1\",\"external_id\":\"bad value $EXT_J\"}"
 ok job_bad_external_id_refused '[ "$CODE" = 400 ] && is_problem && ! grep -q "$EXT_J" "$TMP/body"'
 
@@ -145,7 +148,7 @@ P2=$(ids)
 C2=$(jget next_cursor)
 req GET "/v1/jobs?label=site:$SITE&limit=1&cursor=$C2" -H "$AA"
 ok job_filter_paging '[ "$P1 $P2" = "$J4 $J1" ] && [ "$(ids)" = "" ] && [ "$(jget next_cursor)" = null ]'
-# one worker, first in first out: once J4 (the last) has succeeded, all have
+# one worker, first in first out: once J4 has succeeded, every job before it has
 wait_status "$J4" succeeded 120 "$TA"
 req GET "/v1/jobs?label=site:$SITE&status=succeeded" -H "$AA"
 ok job_filter_with_status '[ "$(ids)" = "$J4 $J1" ]'
