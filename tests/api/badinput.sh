@@ -236,6 +236,12 @@ job -H "Idempotency-Key: $(printf 'k%.0s' $(seq 1 201))" -d "{\"volume_id\":\"$V
 expect idem_key_bad 400 "Idempotency-Key" "an \`Idempotency-Key\` over 200 characters or not visible ASCII"
 job -H "Idempotency-Key: once" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":5},\"outputs\":[\"vtu\"]}"
 JOB=$(jget id)
+# Its volume deleted at once, while the job is certainly queued or running
+# (its slow output takes 2 s); the answer is checked under "states" below.
+req DELETE "/v1/volumes/$VOL" -H "$AA"
+INUSE=$CODE
+cp "$TMP/body" "$TMP/inuse.body"
+cp "$TMP/hdr" "$TMP/inuse.hdr"
 job -H "Idempotency-Key: once" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":6}}"
 expect idem_key_reused 422 "already used with a different request body" "an \`Idempotency-Key\` reused with another body"
 
@@ -250,7 +256,9 @@ req GET "/v1/jobs?cursor=00000000-0000-4000-8000-000000000000" -H "$AA"
 expect list_cursor_foreign 400 "cursor: not a cursor" "a cursor of another token's list, or of an item deleted since"
 
 # ---- states and outputs ----
-req DELETE "/v1/volumes/$VOL" -H "$AA"
+CODE=$INUSE
+cp "$TMP/inuse.body" "$TMP/body"
+cp "$TMP/inuse.hdr" "$TMP/hdr"
 expect volume_in_use 409 "" "deleting a volume a queued or running job uses"
 req GET "/v1/jobs/$JOB/outputs/mesh.vtu" -H "$AA"
 if [ "$CODE" = 409 ]; then
@@ -264,8 +272,7 @@ if [ "$CODE" = 416 ] && [ -n "$(header Content-Range)" ]; then :; else CODE="$CO
 expect range_outside 416 "the range lies outside the file" "a \`Range\` starting past the end (\`Content-Range: bytes */SIZE\`)"
 req POST "/v1/jobs/$JOB/cancel" -H "$AA"
 expect cancel_finished 409 "nothing to cancel" "cancelling a job that has finished"
-# ---- list filters (after the states: that job must still be running
-# when its volume is deleted) ----
+# ---- list filters ----
 req GET "/v1/jobs?volume_id=x" -H "$AA"
 expect list_volume_id 400 "volume_id: a volume's id" "a \`?volume_id=\` that is not a UUID"
 req GET "/v1/jobs?label=site:a&label=site:b" -H "$AA"
