@@ -27,6 +27,7 @@ static const struct problem by_status[] = {
     {404, "not-found", "Not found"},
     {405, "method-not-allowed", "Method not allowed"},
     {409, "conflict", "Conflict with the current state"},
+    {410, "gone", "Deleted by the retention period"},
     {413, "payload-too-large", "Request body too large"},
     {415, "unsupported-media-type", "Unsupported media type"},
     {416, "range-not-satisfiable", "Range not satisfiable"},
@@ -51,6 +52,7 @@ static const struct problem by_slug[] = {
     {422, "invalid-dicom-series", "Not a usable DICOM series"},
     {422, "several-series", "Several DICOM series: choose one"},
     {422, "webhook-refused", "Webhook not accepted by this server"},
+    {409, "external-id-taken", "external_id already used by this token"},
 };
 
 bool api_problem_type(size_t i, const char **slug, int *status, const char **title)

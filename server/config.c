@@ -9,7 +9,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-enum opt_kind { OPT_STR, OPT_INT, OPT_I64, OPT_BOOL };
+enum opt_kind { OPT_STR, OPT_INT, OPT_I64, OPT_BOOL, OPT_DBL };
 
 struct opt {
     const char *flag;
@@ -99,6 +99,10 @@ static const struct opt opts[] = {
       webhook_timeout_s, 1, 300, "one webhook request, connect to answer"),
     O("--webhook-progress-seconds", "VOXTET_WEBHOOK_PROGRESS_SECONDS", OPT_INT,
       webhook_progress_s, 1, 86400, "at most one progress event per job this often"),
+    O("--retain-days", "VOXTET_RETAIN_DAYS", OPT_DBL, retain_days, 0, 36500,
+      "delete finished jobs' outputs and unused volumes after D days (0: never)"),
+    O("--sweep-seconds", "VOXTET_SWEEP_SECONDS", OPT_INT, sweep_s, 1, 86400,
+      "how often the retention sweeper runs"),
 };
 #undef O
 
@@ -132,6 +136,7 @@ void srv_config_default(struct srv_config *c)
     c->webhook_backoff_ms = 5000;
     c->webhook_timeout_s = 15;
     c->webhook_progress_s = 5;
+    c->sweep_s = 60;
 }
 
 static enum srv_status set_value(struct srv_config *c, const struct opt *o,
@@ -146,6 +151,15 @@ static enum srv_status set_value(struct srv_config *c, const struct opt *o,
     }
     errno = 0;
     char *end;
+    if (o->kind == OPT_DBL) {
+        /* a decimal number (2 seconds are 0.0000231 days) */
+        double d = strtod(v, &end);
+        if (errno || end == v || *end || !(d >= (double)o->lo && d <= (double)o->hi))
+            return srv_error_set(err, SRV_EUSAGE, "%s: expected a number from %lld to %lld",
+                                 name, (long long)o->lo, (long long)o->hi);
+        *(double *)(void *)p = d;
+        return SRV_OK;
+    }
     long long x = strtoll(v, &end, 10);
     if (errno || end == v || *end || x < o->lo || x > o->hi)
         return srv_error_set(err, SRV_EUSAGE, "%s: expected an integer from %lld to %lld",
