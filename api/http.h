@@ -33,7 +33,8 @@ struct api_route {
     api_handler handler;
     enum api_body body;
     bool auth;         /* needs a bearer token */
-    const char *query; /* accepted query parameters, space-separated; NULL: none */
+    const char *query; /* accepted query parameters, space-separated, each at most
+                          once unless marked repeatable ("label*"); NULL: none */
     const char *op;    /* operationId */
     const char *summary;
     /* The statuses the handler answers, space-separated, each "CODE" (a
@@ -172,6 +173,9 @@ enum MHD_Result api_jobs_deliveries(struct api_req *r);
 
 /* The JSON document of a stored volume (api/volumes.c). */
 json_t *api_volume_doc(const struct srv_volume_rec *v);
+/* Replaces *v, just recorded, by the store's record (its expires_ms);
+ * leaves it as it is when the read fails. */
+void api_volume_reread(struct api_req *r, struct srv_volume_rec *v);
 
 /* DICOM uploads (api/dicom.c): the archive kind of a Content-Type (0 when
  * it is not application/zip or application/x-tar), and the handler that

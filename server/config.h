@@ -44,6 +44,8 @@
  *   --webhook-backoff-ms M VOXTET_WEBHOOK_BACKOFF_MS 5000 (first retry delay)
  *   --webhook-timeout-seconds S VOXTET_WEBHOOK_TIMEOUT_SECONDS 15 (one request)
  *   --webhook-progress-seconds S VOXTET_WEBHOOK_PROGRESS_SECONDS 5 (per job)
+ *   --retain-days D       VOXTET_RETAIN_DAYS       0 (kept forever); fractions allowed
+ *   --sweep-seconds S     VOXTET_SWEEP_SECONDS     60 (the retention sweeper's period)
  *
  * The listen address is numeric IPv4 (loopback by default); a wider bind
  * is an explicit operator choice.
@@ -99,6 +101,8 @@ struct srv_config {
     int webhook_backoff_ms;
     int webhook_timeout_s;
     int webhook_progress_s;
+    double retain_days; /* new volumes and jobs deleted this long after; 0: kept */
+    int sweep_s;
 };
 
 /* Fills the embedded defaults. */

@@ -29,6 +29,7 @@
  *   voxtetd token webhook-secret NAME     print a new webhook signing secret once
  *                                         (create prints the first on stderr)
  */
+#include <math.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -45,6 +46,7 @@
 #include "jobstore.h"
 #include "log.h"
 #include "metrics.h"
+#include "sweeper.h"
 #include "token.h"
 #include "webhook.h"
 #include "whsign.h"
@@ -385,6 +387,7 @@ struct daemon {
     struct srv_node_rec node;
     struct srv_dicom_recv *dicom; /* NULL without --dicom-listen */
     struct srv_webhooks *webhooks;
+    struct srv_sweeper *sweeper;
 };
 
 /* This process's node record: --node-id or a fresh UUID, the host name,
@@ -410,6 +413,7 @@ static void node_init(struct daemon *d)
 static void daemon_free(struct daemon *d)
 {
     srv_dicom_recv_stop(d->dicom);
+    srv_sweeper_stop(d->sweeper);
     api_server_stop(d->http);
     srv_workers_destroy(d->workers);
     srv_webhooks_destroy(d->webhooks); /* before the store it reads */
@@ -432,6 +436,8 @@ static int daemon_start(struct daemon *d)
                                                                    d->cfg.quota_queued,
                                                                    d->cfg.quota_bytes});
     bool shared = srv_jobstore_shared(d->store);
+    /* rounded up, as a job's retain_days (api/meta.c): never shorter */
+    srv_jobstore_set_retention(d->store, (int64_t)ceil(d->cfg.retain_days * 86400000.0));
     /* Other nodes' uploads and outputs in flight live in a shared tmp/. */
     if (!shared)
         srv_files_clean_tmp(d->files);
@@ -469,6 +475,13 @@ static int daemon_start(struct daemon *d)
     if (srv_webhooks_start(d->webhooks, d->store, d->log, api_webhook_body, NULL, &err) !=
         SRV_OK)
         return fail_msg("webhooks", &err);
+    struct srv_sweeper_opts so = {.store = d->store,
+                                  .files = d->files,
+                                  .log = d->log,
+                                  .metrics = d->metrics,
+                                  .period_ms = (int64_t)d->cfg.sweep_s * 1000};
+    if (srv_sweeper_start(&d->sweeper, &so, &err) != SRV_OK)
+        return fail_msg("retention sweeper", &err);
     d->deps = (struct api_deps){.cfg = &d->cfg,
                                 .store = d->store,
                                 .files = d->files,
@@ -491,11 +504,12 @@ static int daemon_start(struct daemon *d)
     }
     srv_log_event(
         d->log, SRV_LOG_INFO, NULL, "listening",
-        json_pack("{ss ss si si si ss ss ss}", "listen", d->cfg.listen, "scheme",
+        json_pack("{ss ss si si si ss ss ss sf}", "listen", d->cfg.listen, "scheme",
                   d->cfg.tls_cert[0] ? "https" : "http", "workers", d->cfg.workers,
                   "schema_version", srv_jobstore_version(d->store), "migrations_applied",
                   srv_jobstore_migrations_applied(d->store), "data_dir", d->cfg.data_dir,
-                  "store", srv_jobstore_backend(d->store), "node", d->node.id));
+                  "store", srv_jobstore_backend(d->store), "node", d->node.id,
+                  "retain_days", d->cfg.retain_days));
     return 0;
 }
 
@@ -547,6 +561,8 @@ int main(int argc, char **argv)
                             d.cfg.grace_s));
     srv_dicom_recv_stop(d.dicom); /* pending series become volumes (and jobs) */
     d.dicom = NULL;
+    srv_sweeper_stop(d.sweeper);
+    d.sweeper = NULL;
     srv_workers_drain(d.workers, (int64_t)d.cfg.grace_s * 1000);
     api_server_quiesce(d.http);
     api_server_stop(d.http);

@@ -115,8 +115,8 @@ rawreq "GET /healthz HTTP/1.1\r\nHost: t\r\nExpect: foo\r\n\r\n"
 expect expect_unknown 417 "100-continue" "an \`Expect\` other than \`100-continue\`"
 rawreq "GET /metrics%%00.html HTTP/1.1\r\nHost: t\r\n\r\n"
 expect target_nul 400 "encoded NUL (%00)" "\`%00\` (or another encoded control byte) in the path or query"
-req GET "/v1/jobs?volume_id=x" -H "$AA"
-expect query_unknown 400 "volume_id: unknown query parameter" "a query parameter the route does not take"
+req GET "/v1/jobs?owner=x" -H "$AA"
+expect query_unknown 400 "owner: unknown query parameter" "a query parameter the route does not take"
 req GET "/v1/jobs?limit=1&limit=2" -H "$AA"
 expect query_repeated 400 "given more than once" "a query parameter given twice"
 
@@ -152,6 +152,10 @@ for row in "dim0:dim[2] = 0:a dimension of 0" \
     req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/$name.nii"
     expect "upload_$name" 422 "$text" "$what"
 done
+req POST "/v1/volumes?external_id=a%20b" -H "$AA" -H "$OCT" --data-binary @"$TMP/s.nii.gz"
+expect upload_external_id 400 "external_id: 1 to 128 characters of A-Z a-z 0-9 . _ - :" "an upload's \`?external_id=\` with a character outside A-Z a-z 0-9 . _ - : or over 128 (refused before the body is read)"
+req POST "/v1/volumes?label=site" -H "$AA" -H "$OCT" --data-binary @"$TMP/s.nii.gz"
+expect upload_label 400 "label: expected KEY:VALUE" "an upload's \`?label=\` without \`KEY:VALUE\`"
 req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/badgz.nii.gz"
 expect upload_bad_gzip 422 "gzip" "a gzip stream that does not inflate"
 req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/truncgz.nii.gz"
@@ -214,10 +218,32 @@ job -d "{\"volume_id\":\"$VOL\",\"params\":{\"target_tets\":8000}}"
 expect job_target_too_large 422 "lower target_tets (now 8000)" "a \`target_tets\` whose mesh exceeds \`--max-job-memory-mb\` (with the estimate)"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"target_tets\":50000000}}"
 expect job_target_unreachable 422 "is out of reach on this volume" "a \`target_tets\` no TELM reaches between the hmin and hmax clamps (with the nearest count)"
+job -d "{\"volume_id\":\"$VOL\",\"external_id\":\"$(printf 'x%.0s' $(seq 1 129))\"}"
+expect job_external_id 400 "external_id: 1 to 128 characters" "an \`external_id\` over 128 characters or with one outside A-Z a-z 0-9 . _ - :"
+job -d "{\"volume_id\":\"$VOL\",\"external_id\":\"taken-1\"}"
+job -d "{\"volume_id\":\"$VOL\",\"external_id\":\"taken-1\"}"
+if [ "$(jget existing)" = "/v1/jobs/$(jget existing_id)" ]; then :; else CODE="$CODE(no existing member)"; fi
+expect job_external_id_taken 409 "of this token already has it" "an \`external_id\` another job of the token has (\`existing_id\` and \`existing\` name it; volumes likewise)"
+job -d "{\"volume_id\":\"$VOL\",\"labels\":[\"a\"]}"
+expect job_labels_type 400 "labels: expected an object of strings" "\`labels\` that is not an object"
+job -d "{\"volume_id\":\"$VOL\",\"labels\":{\"-site\":\"a\"}}"
+expect job_label_key 400 "a key starts with a letter or digit" "a label key not of 1 to 63 of A-Z a-z 0-9 . _ - (starting with a letter or digit)"
+job -d "{\"volume_id\":\"$VOL\",\"labels\":{\"site\":\"$(printf 'v%.0s' $(seq 1 129))\"}}"
+expect job_label_value 400 "labels.site: a value has at most 128 bytes" "a label value over 128 bytes or with a control character"
+job -d "{\"volume_id\":\"$VOL\",\"labels\":{$(seq 1 17 | sed 's/.*/"k&":"v"/' | paste -sd,)}}"
+expect job_labels_many 400 "at most 16 labels" "more than 16 labels"
+job -d "{\"volume_id\":\"$VOL\",\"retain_days\":0}"
+expect job_retain_days 400 "retain_days: a number of days > 0 and <= 36500" "a \`retain_days\` that is not a number in (0, 36500]"
 job -H "Idempotency-Key: $(printf 'k%.0s' $(seq 1 201))" -d "{\"volume_id\":\"$VOL\"}"
 expect idem_key_bad 400 "Idempotency-Key" "an \`Idempotency-Key\` over 200 characters or not visible ASCII"
 job -H "Idempotency-Key: once" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":5},\"outputs\":[\"vtu\"]}"
 JOB=$(jget id)
+# Its volume deleted at once, while the job is certainly queued or running
+# (its slow output takes 2 s); the answer is checked under "states" below.
+req DELETE "/v1/volumes/$VOL" -H "$AA"
+INUSE=$CODE
+cp "$TMP/body" "$TMP/inuse.body"
+cp "$TMP/hdr" "$TMP/inuse.hdr"
 job -H "Idempotency-Key: once" -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":6}}"
 expect idem_key_reused 422 "already used with a different request body" "an \`Idempotency-Key\` reused with another body"
 
@@ -232,7 +258,9 @@ req GET "/v1/jobs?cursor=00000000-0000-4000-8000-000000000000" -H "$AA"
 expect list_cursor_foreign 400 "cursor: not a cursor" "a cursor of another token's list, or of an item deleted since"
 
 # ---- states and outputs ----
-req DELETE "/v1/volumes/$VOL" -H "$AA"
+CODE=$INUSE
+cp "$TMP/inuse.body" "$TMP/body"
+cp "$TMP/inuse.hdr" "$TMP/hdr"
 expect volume_in_use 409 "" "deleting a volume a queued or running job uses"
 req GET "/v1/jobs/$JOB/outputs/mesh.vtu" -H "$AA"
 if [ "$CODE" = 409 ]; then
@@ -246,6 +274,13 @@ if [ "$CODE" = 416 ] && [ -n "$(header Content-Range)" ]; then :; else CODE="$CO
 expect range_outside 416 "the range lies outside the file" "a \`Range\` starting past the end (\`Content-Range: bytes */SIZE\`)"
 req POST "/v1/jobs/$JOB/cancel" -H "$AA"
 expect cancel_finished 409 "nothing to cancel" "cancelling a job that has finished"
+# ---- list filters ----
+req GET "/v1/jobs?volume_id=x" -H "$AA"
+expect list_volume_id 400 "volume_id: a volume's id" "a \`?volume_id=\` that is not a UUID"
+req GET "/v1/jobs?label=site:a&label=site:b" -H "$AA"
+expect list_label_twice 400 "the key site is given twice" "one label key twice in \`?label=\` (a volume or job has one value per key; different keys are ANDed)"
+req GET "/v1/volumes?label=s*te:a" -H "$AA"
+expect list_label_key 400 "a key is made of A-Z a-z 0-9 . _ -" "a \`?label=\` key with another character"
 req GET /healthz
 check bad_input_daemon_alive [ "$CODE" = 200 ]
 stop_daemon
