@@ -32,6 +32,8 @@
 
 #define POOL_MAX 16
 #define TX_TRIES 4
+/* Times a claim rolled back at a running limit tries again. */
+#define CLAIM_TRIES 3
 
 struct srv_jobstore {
     const struct srv_db_backend *be;
@@ -1271,7 +1273,7 @@ struct job_ctx {
     int attempt, state, limit;
     struct srv_job_rec one, *a;
     size_t k;
-    bool existed, found, cancel;
+    bool existed, found, cancel, over;
     enum srv_job_state st;
     char **rows;
     size_t cap;
@@ -1617,6 +1619,19 @@ static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
     t->s->be->done(q);
     if (rc == SRV_OK && t->s->be->sql[SRV_SQL_PROGRESS_DROP_OLD])
         rc = q_exec(t, SRV_SQL_PROGRESS_DROP_OLD, ARGS(T(c->one.id)), NULL, err);
+    if (rc != SRV_OK || !t->s->be->sql[SRV_SQL_CLAIM_SERIALIZE])
+        return rc;
+    /* Where claims run side by side, the running limit is checked again
+     * under the tenant's lock (store_pg.c); over it, the claim rolls back. */
+    int64_t lim = t->s->def.max_running, over = 0;
+    rc = q_exec(t, SRV_SQL_CLAIM_SERIALIZE, ARGS(I(c->one.tenant), I(lim)), NULL, err);
+    if (rc == SRV_OK)
+        rc = q_int(t, SRV_SQL_CLAIM_OVER, ARGS(I(c->one.tenant), I(c->one.seq), I(lim)),
+                   &over, SRV_EDB, "the claimed job's token is gone", err);
+    if (rc == SRV_OK && over) {
+        c->over = true;
+        rc = srv_error_set(err, SRV_ECONFLICT, "the token is at its running limit");
+    }
     return rc;
 }
 
@@ -1626,8 +1641,25 @@ enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms,
 {
     struct job_ctx c = {.now = now_ms, .lease = lease_ms};
     *found = false;
-    enum tx_mode mode = s->be->sql[SRV_SQL_PROGRESS_DROP_OLD] ? TX_WRITE : TX_ONE;
-    enum srv_status rc = in_tx(s, mode, claim_body, &c, err);
+    enum tx_mode mode =
+        s->be->sql[SRV_SQL_PROGRESS_DROP_OLD] || s->be->sql[SRV_SQL_CLAIM_SERIALIZE]
+            ? TX_WRITE
+            : TX_ONE;
+    enum srv_status rc;
+    /* A claim rolled back at a running limit tries again: the claim that
+     * beat it has committed, so the fair order passes that tenant by now. */
+    for (int tries = 0;; tries++) {
+        c.over = false;
+        rc = in_tx(s, mode, claim_body, &c, err);
+        if (!c.over || tries == CLAIM_TRIES)
+            break;
+        srv_error_clear(err);
+    }
+    if (c.over) {
+        srv_job_rec_cleanup(&c.one);
+        srv_error_clear(err);
+        return SRV_OK;
+    }
     if (rc != SRV_OK) {
         srv_job_rec_cleanup(&c.one);
         return rc;

@@ -70,6 +70,8 @@
     X(COUNTS)             /* -> state, count */                                          \
     X(CLAIM)              /* lease_until, now, max_running -> JOB_COLS (one, fair) */    \
     X(PROGRESS_DROP_OLD)  /* id (NULL: CLAIM drops them itself) */                       \
+    X(CLAIM_SERIALIZE)    /* tenant, max_running (NULL: claims are serial) */           \
+    X(CLAIM_OVER)         /* tenant, seq, max_running -> 1 when over its running limit */ \
     X(HEARTBEAT)          /* lease_until, id, attempt -> cancel_requested */             \
     X(PROGRESS_UPDATE)    /* progress, stage, nstages, iteration, phase, stats, id, a */ \
     X(PROGRESS_INSERT)    /* id, attempt, now, stats */                                  \

@@ -28,6 +28,9 @@
 
 #include "jobstore_db.h"
 
+/* The class of the per-tenant claim locks (the two-key advisory lock
+ * space, apart from the migration lock's single key): "vc" in ASCII. */
+#define CLAIM_LOCK_CLASS "30307"
 /* The key of the migration advisory lock: "vxtt" in ASCII. */
 #define MIGRATE_LOCK_KEY 0x76787474
 
@@ -208,6 +211,19 @@ static const char *const sql[SRV_SQL_N] = {
         "d AS (DELETE FROM progress p USING c WHERE p.job_id = c.id AND "
         "p.attempt < c.attempts) SELECT " JOB_COLS " FROM c",
     [SRV_SQL_PROGRESS_DROP_OLD] = NULL,
+    /* Two claims that start together both count the tenant's running jobs
+     * without the other's (neither has committed), and both may take one:
+     * the limit would be overshot.  So a claim of a limited tenant's job
+     * then takes the tenant's lock (held to its commit) and counts again in
+     * a new snapshot, which holds the claims committed before it; over the
+     * limit, it rolls back.  Unlimited tenants take no lock. */
+    [SRV_SQL_CLAIM_SERIALIZE] =
+        "SELECT pg_advisory_xact_lock(" CLAIM_LOCK_CLASS ", (k.id % 2147483647)::int) "
+        "FROM tokens k WHERE k.id = $1 AND coalesce(k.max_running, $2) > 0",
+    [SRV_SQL_CLAIM_OVER] =
+        "SELECT CASE WHEN coalesce(k.max_running, $3) > 0 AND (SELECT count(*) FROM jobs r "
+        "WHERE r.tenant = k.id AND r.state = 'running' AND r.seq <> $2) >= "
+        "coalesce(k.max_running, $3) THEN 1 ELSE 0 END FROM tokens k WHERE k.id = $1",
     [SRV_SQL_HEARTBEAT] =
         "UPDATE jobs SET lease_until_ms = $1 WHERE id = $2 AND "
         "attempts = $3 AND state = 'running' RETURNING cancel_requested",

@@ -167,6 +167,9 @@ static const char *const sql[SRV_SQL_N] = {
         "WHERE seq = (" CLAIM_PICK ") RETURNING " JOB_COLS,
     [SRV_SQL_PROGRESS_DROP_OLD] = "DELETE FROM progress WHERE job_id = ?1 AND attempt < "
                                   "(SELECT attempts FROM jobs WHERE id = ?1)",
+    /* One writer at a time: a claim always sees the others' running jobs. */
+    [SRV_SQL_CLAIM_SERIALIZE] = NULL,
+    [SRV_SQL_CLAIM_OVER] = NULL,
     [SRV_SQL_HEARTBEAT] = "UPDATE jobs SET lease_until_ms = ? WHERE id = ? AND "
                           "attempts = ? AND state = 'running' RETURNING cancel_requested",
     [SRV_SQL_PROGRESS_UPDATE] =

@@ -724,6 +724,76 @@ static void test_concurrent_fair_claims(void **state)
     concurrent_claims(*state, 2);
 }
 
+struct limited {
+    pthread_barrier_t *go;
+    struct srv_jobstore *s;
+    bool found;
+    int errors;
+    char id[40];
+};
+
+static void *claim_once(void *arg)
+{
+    struct limited *l = arg;
+    struct srv_job_rec j;
+    l->found = false;
+    pthread_barrier_wait(l->go);
+    if (srv_jobstore_claim(l->s, 1000, 60000, &j, &l->found, NULL) != SRV_OK)
+        l->errors++;
+    else if (l->found) {
+        snprintf(l->id, sizeof l->id, "%s", j.id);
+        srv_job_rec_cleanup(&j);
+    }
+    return NULL;
+}
+
+/* Four stores (as four nodes) claim at the same moment, round after round,
+ * for a token that may run 2 jobs and has 16 queued: each round exactly 2
+ * claims succeed, however the claims interleave (two claims that start
+ * together must not both take the last place). */
+static void test_concurrent_running_limit(void **state)
+{
+    struct fx *f = *state;
+    add_volume(f, f->t1, "va");
+    struct srv_token_limits lim = {SRV_LIMIT_KEEP, {2, SRV_LIMIT_KEEP, SRV_LIMIT_KEEP}};
+    assert_int_equal(srv_jobstore_token_set_limits(f->s, "alice", &lim, NULL, NULL),
+                     SRV_OK);
+    char id[16];
+    for (int i = 0; i < 16; i++) {
+        snprintf(id, sizeof id, "j%d", i);
+        assert_int_equal(new_job(f, f->t1, id, "va", SRV_PRIORITY_NORMAL, 10 + i), SRV_OK);
+    }
+    pthread_barrier_t go;
+    pthread_barrier_init(&go, NULL, NCLAIMERS);
+    struct limited l[NCLAIMERS];
+    memset(l, 0, sizeof l);
+    for (int k = 0; k < NCLAIMERS; k++) {
+        l[k].go = &go;
+        assert_int_equal(srv_jobstore_open(&l[k].s, f->db, migrations(), NULL), SRV_OK);
+    }
+    for (int round = 0; round < 8; round++) {
+        pthread_t th[NCLAIMERS];
+        for (int k = 0; k < NCLAIMERS; k++)
+            assert_int_equal(pthread_create(&th[k], NULL, claim_once, &l[k]), 0);
+        int got = 0;
+        for (int k = 0; k < NCLAIMERS; k++) {
+            pthread_join(th[k], NULL);
+            assert_int_equal(l[k].errors, 0);
+            got += l[k].found;
+        }
+        assert_int_equal(got, 2);
+        struct srv_usage u;
+        assert_int_equal(srv_jobstore_usage(f->s, f->t1, &u, NULL), SRV_OK);
+        assert_int_equal(u.running, 2);
+        for (int k = 0; k < NCLAIMERS; k++)
+            if (l[k].found)
+                finish_ok(f, l[k].id, 2000 + round);
+    }
+    for (int k = 0; k < NCLAIMERS; k++)
+        srv_jobstore_close(l[k].s);
+    pthread_barrier_destroy(&go);
+}
+
 #define NROUNDS 10
 
 struct rotator {
@@ -1777,6 +1847,7 @@ int main(void)
         COMMON_TESTS,
         cmocka_unit_test_setup_teardown(test_concurrent_claims, setup, teardown),
         cmocka_unit_test_setup_teardown(test_concurrent_fair_claims, setup, teardown),
+        cmocka_unit_test_setup_teardown(test_concurrent_running_limit, setup, teardown),
         cmocka_unit_test_setup_teardown(test_concurrent_rotations, setup, teardown),
         cmocka_unit_test_setup_teardown(test_concurrent_webhook_claims, setup, teardown),
         cmocka_unit_test(test_concurrent_migrations),
