@@ -138,21 +138,26 @@ $(B)/tests/bench/%: $(B)/tests/bench/%.o $(B)/libvoxsrv.a $(B)/libvoxtet.a
 deps:
 	@sh deploy/deps.sh
 
+# The builds the targets below start use every core unless make was given
+# its own -j.
+JOBS ?= $(shell nproc 2>/dev/null || echo 1)
+PAR = $(if $(filter -j%,$(MAKEFLAGS)),,-j$(JOBS))
+
 test: deps
-	@$(MAKE) --no-print-directory all MODE=debug
+	@$(MAKE) --no-print-directory $(PAR) all MODE=debug
 	@sh tests/run.sh build/debug
 
 release:
 	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd
 
 bench: deps
-	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd \
+	@$(MAKE) --no-print-directory $(PAR) MODE=release build/release/voxtet build/release/voxtetd \
 	  $(patsubst tests/bench/%.c,build/release/tests/bench/%,$(BENCH_SRC))
 	@sh tests/bench/run.sh build/release
 	@sh tests/bench/cluster.sh build/release
 
 run: deps
-	@$(MAKE) --no-print-directory MODE=release build/release/voxtet build/release/voxtetd
+	@$(MAKE) --no-print-directory $(PAR) MODE=release build/release/voxtet build/release/voxtetd
 	@sh deploy/run-dev.sh build/release
 
 tsan:

@@ -48,6 +48,8 @@ up_ok() {
 }
 up_ok "$na_URL" && up_ok "$nb_URL" || { fail nodes_up; exit 1; }
 phantom "$TMP/s.nii.gz" 10
+# The job goes in right after its volume: the volume's two seconds run
+# from its upload, and seven more uploads can take longer on a busy machine.
 VOLS=""
 for i in 1 2 3 4 5 6 7 8; do
     URL=$na_URL
@@ -55,13 +57,15 @@ for i in 1 2 3 4 5 6 7 8; do
     req POST /v1/volumes -H "$AA" -H "Content-Type: application/octet-stream" \
         --data-binary @"$TMP/s.nii.gz"
     VOLS="$VOLS $(jget id)"
+    if [ $i = 1 ]; then
+        V1=$(jget id)
+        URL=$nb_URL
+        req POST /v1/jobs -H "$AA" -H "Content-Type: application/json" \
+            -d "{\"volume_id\":\"$V1\",\"params\":{\"telm\":8}}"
+        JOB=$(jget id)
+        check job_created [ "$CODE" = 201 ]
+    fi
 done
-V1=${VOLS# }
-V1=${V1%% *}
-URL=$nb_URL
-req POST /v1/jobs -H "$AA" -H "Content-Type: application/json" -d "{\"volume_id\":\"$V1\",\"params\":{\"telm\":8}}"
-JOB=$(jget id)
-check job_created [ "$CODE" = 201 ]
 
 # every volume and the job gone, on both nodes (generous: a loaded machine)
 gone_everywhere() {
