@@ -14,12 +14,23 @@
 #include "output.h"
 #include "paramjson.h"
 
+/* A given metric is judged by the conformity of the mesh to it alone (the
+ * UGAWG benchmark, tests/bench/ugawg.py): collapsing the edges under 0.77
+ * rather than Table I's 0.7 leaves a mesh with a mean length near 1 where
+ * 0.7 leaves one of 0.91-0.97, so 20-28% fewer tets with more of them in
+ * band, a better worst quality and a lower non-conformity on all three
+ * cases (README, "A given metric").  An image's mesh keeps 0.7: at a given
+ * TELM it is judged by its fit of the image, which the denser mesh wins. */
+#define SRV_ADAPT_COARSEN_LEN 0.77
+
 static void usage(FILE *f)
 {
     fprintf(
         f, "usage: voxtet adapt IN.mesh --sol IN.sol -o OUT.{mesh,vtu,msh} [--grid N]\n"
            "         [--json] [--quiet] [loop parameters]\n"
-           "  --grid N   points of the background grid along the longest side (128)\n\n");
+           "  --grid N   points of the background grid along the longest side (128)\n"
+           "  (here --coarsen-len defaults to %g, not the image meshing's 0.7)\n\n",
+        SRV_ADAPT_COARSEN_LEN);
     srv_cli_param_help(f);
 }
 
@@ -30,6 +41,7 @@ int srv_cmd_adapt(int argc, char **argv)
     int grid = 128;
     struct vt_params p;
     srv_cli_params_default(&p);
+    p.coarsen_len = SRV_ADAPT_COARSEN_LEN;
     for (int i = 1; i < argc; i++) {
         int r = srv_cli_param(&p, argc, argv, &i);
         if (r < 0)
