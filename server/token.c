@@ -9,16 +9,24 @@
 
 #include "sha256.h"
 
-enum srv_status srv_token_generate(char out[SRV_TOKEN_LEN + 1], struct srv_error *err)
+enum srv_status srv_random_bytes(void *out, size_t n, struct srv_error *err)
 {
-    unsigned char raw[32];
     FILE *f = fopen("/dev/urandom", "rb");
     if (!f)
         return srv_error_set(err, SRV_EIO, "/dev/urandom: %s", strerror(errno));
-    size_t n = fread(raw, 1, sizeof raw, f);
+    size_t got = fread(out, 1, n, f);
     fclose(f);
-    if (n != sizeof raw)
+    if (got != n)
         return srv_error_set(err, SRV_EIO, "/dev/urandom: short read");
+    return SRV_OK;
+}
+
+enum srv_status srv_token_generate(char out[SRV_TOKEN_LEN + 1], struct srv_error *err)
+{
+    unsigned char raw[32];
+    enum srv_status rc = srv_random_bytes(raw, sizeof raw, err);
+    if (rc != SRV_OK)
+        return rc;
     memcpy(out, "vtk_", 4);
     srv_hex(raw, sizeof raw, out + 4);
     return SRV_OK;

@@ -17,6 +17,9 @@
  * system's random source cannot be read. */
 enum srv_status srv_token_generate(char out[SRV_TOKEN_LEN + 1], struct srv_error *err);
 
+/* n bytes from the kernel's random source (/dev/urandom) into out. */
+enum srv_status srv_random_bytes(void *out, size_t n, struct srv_error *err);
+
 /* Stored form of a token: its SHA-256 as hex. */
 void srv_token_hash(const char *token, char out[65]);
 

@@ -1,12 +1,12 @@
 /* Standard Webhooks signing; see whsign.h. */
 #include "whsign.h"
 
-#include <errno.h>
 #include <inttypes.h>
 #include <stdio.h>
 #include <string.h>
 
 #include "sha256.h"
+#include "token.h"
 
 /* HMAC (RFC 2104) as a stream: init with the key, update, final. */
 struct hmac {
@@ -114,13 +114,9 @@ long srv_base64_decode(const char *text, uint8_t *out, size_t cap)
 enum srv_status srv_whsec_generate(char out[SRV_WHSEC_LEN + 1], struct srv_error *err)
 {
     uint8_t raw[32];
-    FILE *f = fopen("/dev/urandom", "rb");
-    if (!f)
-        return srv_error_set(err, SRV_EIO, "/dev/urandom: %s", strerror(errno));
-    size_t n = fread(raw, 1, sizeof raw, f);
-    fclose(f);
-    if (n != sizeof raw)
-        return srv_error_set(err, SRV_EIO, "/dev/urandom: short read");
+    enum srv_status rc = srv_random_bytes(raw, sizeof raw, err);
+    if (rc != SRV_OK)
+        return rc;
     memcpy(out, "whsec_", 6);
     srv_base64_encode(raw, sizeof raw, out + 6);
     return SRV_OK;
