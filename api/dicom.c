@@ -20,8 +20,8 @@
 
 #include "dicom.h"
 #include "dicomstore.h"
-#include "meta.h"
 #include "http.h"
+#include "meta.h"
 
 int api_dicom_archive_kind(const char *ct)
 {

@@ -34,8 +34,8 @@
 #include <zlib.h>
 
 #include "http.h"
-#include "meta.h"
 #include "manifest.h"
+#include "meta.h"
 #include "parse.h"
 
 struct output_kind {

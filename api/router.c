@@ -465,8 +465,7 @@ static bool check_query(struct api_req *r, enum MHD_Result *rc)
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                 "%s: unknown query parameter (this list takes %s)", q.bad,
                                 takes);
-    }
-    else
+    } else
         *rc = api_problem_typed(r, 400, "invalid-parameter", NULL,
                                 "%s: unknown query parameter (this route takes none)",
                                 q.bad);

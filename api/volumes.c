@@ -241,13 +241,14 @@ static json_t *volume_doc(const struct srv_volume_rec *v)
         v->dims[1], v->dims[2], "spacing_mm", v->spacing_mm[0], v->spacing_mm[1],
         v->spacing_mm[2], "datatype", v->datatype, "datatype_name",
         datatype_name(v->datatype), "nifti_version", v->nifti_version, "bytes",
-        (json_int_t)v->bytes, "sha256", v->sha256, "encoding", v->gz ? "gzip" : "identity",
-        "created", api_time(v->created_ms), "self", self);
+        (json_int_t)v->bytes, "sha256", v->sha256, "encoding",
+        v->gz ? "gzip" : "identity", "created", api_time(v->created_ms), "self", self);
     /* The caller's id and labels; expires: deleted once no queued or
      * running job uses it after then (null: kept). */
     if (doc) {
         json_object_set_new(doc, "external_id",
-                            v->external_id[0] ? json_string(v->external_id) : json_null());
+                            v->external_id[0] ? json_string(v->external_id)
+                                              : json_null());
         json_object_set_new(doc, "labels", api_meta_labels_doc(v->labels));
         json_object_set_new(doc, "expires", api_time(v->expires_ms));
     }

@@ -27,8 +27,8 @@
 
 /* What the phase does. */
 struct vt_optimise_opts {
-    double q_bad;   /* tets under this metric quality are worked on */
-    int rounds;     /* most rounds of swaps, smoothing and collapses */
+    double q_bad;       /* tets under this metric quality are worked on */
+    int rounds;         /* most rounds of swaps, smoothing and collapses */
     atomic_int *cancel; /* when non-NULL and set, stop with VT_ECANCELLED */
 };
 

@@ -40,7 +40,7 @@ struct vt_params {
     int hessian_rings; /* 1 or 2 */
     int nstages;       /* 0: one stage at telm; else stages[0..nstages) */
     double stages[VT_MAX_STAGES];
-    int metric_source; /* enum vt_metric_source, for stages after the first */
+    int metric_source;  /* enum vt_metric_source, for stages after the first */
     double first_stage; /* nstages 0: a first stage at first_stage * telm, then telm;
                            0 = one stage */
 
@@ -105,11 +105,11 @@ enum vt_status vt_params_set(struct vt_params *p, const char *key, const char *v
                              struct vt_error *err);
 
 /* Checks every rule; VT_EPARAM with "field: rule (got value)" in err.
- * The rules: telm > 0 and <= 1000; 0 <= target_tets <= 10^9; stretch >= 1 and <= 1000; hmin_mm >= 0,
- * hmax_mm >= 0, and hmin_mm <= hmax_mm when both are set; coarse_mm >= 0;
- * hessian_rings 1 or 2; initial / metric_source known; 0 <= first_stage <= 1; 0 <= nstages <=
- * VT_MAX_STAGES with every stage > 0; global_tol > 0; move_tol > 0;
- * swap_k >= 0; 0 < coarsen_len < 1 < refine_len <= 10; every cap
+ * The rules: telm > 0 and <= 1000; 0 <= target_tets <= 10^9; stretch >= 1 and <= 1000;
+ * hmin_mm >= 0, hmax_mm >= 0, and hmin_mm <= hmax_mm when both are set; coarse_mm >= 0;
+ * hessian_rings 1 or 2; initial / metric_source known; 0 <= first_stage <= 1; 0 <=
+ * nstages <= VT_MAX_STAGES with every stage > 0; global_tol > 0; move_tol > 0; swap_k >=
+ * 0; 0 < coarsen_len < 1 < refine_len <= 10; every cap
  * >= 0 and <= 1000; bulk_min >= 0; 0 < relaxation <= 2; 1 <= threads <= 256. */
 enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *err);
 

@@ -305,7 +305,8 @@ void vt_spectrum_destroy(struct vt_spectrum *s)
     free(s);
 }
 
-double vt_spectrum_complexity(const struct vt_spectrum *s, const struct vt_metric_params *mp)
+double vt_spectrum_complexity(const struct vt_spectrum *s,
+                              const struct vt_metric_params *mp)
 {
     /* the arithmetic of metric.c's metric_from_spectrum on the cell means */
     double k = VT_METRIC_SCALE / (mp->telm * mp->telm);
@@ -363,13 +364,17 @@ enum vt_status vt_spectrum_write(const struct vt_spectrum *s, const char *path,
         }
         return vt_error_set(err, VT_EIO, "%s: cannot create", tmp);
     }
-    struct file_head h = {.rings = s->rings, .nx = s->nx, .ny = s->ny, .nz = s->nz,
-                          .floor = s->floor, .ncells = s->ncells};
+    struct file_head h = {.rings = s->rings,
+                          .nx = s->nx,
+                          .ny = s->ny,
+                          .nz = s->nz,
+                          .floor = s->floor,
+                          .ncells = s->ncells};
     memcpy(h.magic, MAGIC, sizeof MAGIC);
     memcpy(h.spacing_mm, s->spacing_mm, sizeof h.spacing_mm);
     bool ok = fwrite(&h, sizeof h, 1, f) == 1 &&
-              (s->ncells == 0 ||
-               fwrite(s->cells, sizeof *s->cells, (size_t)s->ncells, f) == (size_t)s->ncells);
+              (s->ncells == 0 || fwrite(s->cells, sizeof *s->cells, (size_t)s->ncells,
+                                        f) == (size_t)s->ncells);
     ok = fclose(f) == 0 && ok;
     if (!ok || rename(tmp, path) != 0) {
         remove(tmp);

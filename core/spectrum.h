@@ -44,10 +44,10 @@ struct vt_spectrum_cell {
 };
 
 struct vt_spectrum {
-    int rings;             /* of the Hessian fit */
-    int nx, ny, nz;        /* the volume's grid */
-    double spacing_mm[3];  /* and spacing, so the job's automatic sizes follow */
-    double floor;          /* magnitudes at most this are counted as 0 */
+    int rings;            /* of the Hessian fit */
+    int nx, ny, nz;       /* the volume's grid */
+    double spacing_mm[3]; /* and spacing, so the job's automatic sizes follow */
+    double floor;         /* magnitudes at most this are counted as 0 */
     int64_t ncells;
     struct vt_spectrum_cell *cells; /* sorted by key */
 };
@@ -62,7 +62,8 @@ void vt_spectrum_destroy(struct vt_spectrum *s);
 
 /* C = integral of sqrt(det M) over the voxels (one voxel volume each) for
  * the metric parameters mp; a unit mesh has C / (sqrt(2) / 12) tets. */
-double vt_spectrum_complexity(const struct vt_spectrum *s, const struct vt_metric_params *mp);
+double vt_spectrum_complexity(const struct vt_spectrum *s,
+                              const struct vt_metric_params *mp);
 
 /* A volume header with the histogram's grid and spacing and no data, for
  * the parameter rules that need only the box (vt_params_resolve). */

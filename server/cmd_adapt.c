@@ -25,12 +25,12 @@
 
 static void usage(FILE *f)
 {
-    fprintf(
-        f, "usage: voxtet adapt IN.mesh --sol IN.sol -o OUT.{mesh,vtu,msh} [--grid N]\n"
-           "         [--json] [--quiet] [loop parameters]\n"
-           "  --grid N   points of the background grid along the longest side (128)\n"
-           "  (here --coarsen-len defaults to %g, not the image meshing's 0.7)\n\n",
-        SRV_ADAPT_COARSEN_LEN);
+    fprintf(f,
+            "usage: voxtet adapt IN.mesh --sol IN.sol -o OUT.{mesh,vtu,msh} [--grid N]\n"
+            "         [--json] [--quiet] [loop parameters]\n"
+            "  --grid N   points of the background grid along the longest side (128)\n"
+            "  (here --coarsen-len defaults to %g, not the image meshing's 0.7)\n\n",
+            SRV_ADAPT_COARSEN_LEN);
     srv_cli_param_help(f);
 }
 

@@ -16,11 +16,12 @@
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: voxtet estimate IN.nii[.gz]|DICOM_DIR/ [--series UID] [--field]\n"
-               "         [job parameters, as voxtet mesh takes them]\n\n"
-               "Prints JSON: the last stage's TELM, the metric complexity, the predicted\n"
-               "tets and vertices, the peak memory in MiB, and the seconds the spectrum\n"
-               "and the estimate took.\n\n");
+    fprintf(f,
+            "usage: voxtet estimate IN.nii[.gz]|DICOM_DIR/ [--series UID] [--field]\n"
+            "         [job parameters, as voxtet mesh takes them]\n\n"
+            "Prints JSON: the last stage's TELM, the metric complexity, the predicted\n"
+            "tets and vertices, the peak memory in MiB, and the seconds the spectrum\n"
+            "and the estimate took.\n\n");
     srv_cli_param_help(f);
 }
 
@@ -85,12 +86,12 @@ int srv_cmd_estimate(int argc, char **argv)
         goto done;
     }
     double t_estimate = seconds_since(&t0);
-    json_t *j = json_pack("{sf sf sI sI sf sI sf sf}", "telm", est.telm, "complexity",
-                          est.complexity, "expected_tets", (json_int_t)(est.expected_tets + 0.5),
-                          "expected_vertices", (json_int_t)(est.expected_nv + 0.5),
-                          "peak_mb", est.peak_bytes / 1048576.0, "spectrum_cells",
-                          (json_int_t)sp->ncells, "spectrum_s", t_spectrum, "estimate_s",
-                          t_estimate);
+    json_t *j =
+        json_pack("{sf sf sI sI sf sI sf sf}", "telm", est.telm, "complexity",
+                  est.complexity, "expected_tets", (json_int_t)(est.expected_tets + 0.5),
+                  "expected_vertices", (json_int_t)(est.expected_nv + 0.5), "peak_mb",
+                  est.peak_bytes / 1048576.0, "spectrum_cells", (json_int_t)sp->ncells,
+                  "spectrum_s", t_spectrum, "estimate_s", t_estimate);
     if (j && field) {
         /* the field of the last stage at the TELM the estimate chose */
         struct vt_params q = p;
@@ -110,7 +111,8 @@ int srv_cmd_estimate(int argc, char **argv)
             json_decref(j);
             goto done;
         }
-        json_object_set_new(j, "field_complexity", json_real(vt_metric_field_complexity(f)));
+        json_object_set_new(j, "field_complexity",
+                            json_real(vt_metric_field_complexity(f)));
     }
     srv_print_json(j);
     rc = 0;

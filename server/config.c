@@ -161,8 +161,9 @@ static enum srv_status set_value(struct srv_config *c, const struct opt *o,
         /* a decimal number (2 seconds are 0.0000231 days) */
         double d = strtod(v, &end);
         if (errno || end == v || *end || !(d >= (double)o->lo && d <= (double)o->hi))
-            return srv_error_set(err, SRV_EUSAGE, "%s: expected a number from %lld to %lld",
-                                 name, (long long)o->lo, (long long)o->hi);
+            return srv_error_set(err, SRV_EUSAGE,
+                                 "%s: expected a number from %lld to %lld", name,
+                                 (long long)o->lo, (long long)o->hi);
         *(double *)(void *)p = d;
         return SRV_OK;
     }

@@ -85,8 +85,8 @@ struct srv_config {
     int64_t min_body_rate; /* bytes per second */
     int idle_timeout_s;
     int log_lines_per_client;
-    bool dicom_descriptions;   /* echo SeriesDescription (it may hold names) */
-    char dicom_listen[128];    /* empty: no C-STORE receiver */
+    bool dicom_descriptions; /* echo SeriesDescription (it may hold names) */
+    char dicom_listen[128];  /* empty: no C-STORE receiver */
     char dicom_aet[17];
     char dicom_ae_config[1024];
     int dicom_idle_s;

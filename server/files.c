@@ -97,7 +97,8 @@ int srv_files_volume_path(const struct srv_files *f, const char *id, bool gz, ch
 int srv_files_spectrum_path(const struct srv_files *f, const char *id, int rings,
                             char *buf, size_t cap)
 {
-    return fmt(buf, cap, f->root, "/volumes/", id, rings == 2 ? ".spectrum2" : ".spectrum1");
+    return fmt(buf, cap, f->root, "/volumes/", id,
+               rings == 2 ? ".spectrum2" : ".spectrum1");
 }
 
 int srv_files_job_dir(const struct srv_files *f, const char *job_id, char *buf,

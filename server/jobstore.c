@@ -50,9 +50,9 @@ struct srv_jobstore {
      * process's own record, under mu. */
     struct srv_node_rec self;
     bool have_self;
-    struct srv_limits def; /* the daemon's default limits (0: unlimited) */
+    struct srv_limits def;  /* the daemon's default limits (0: unlimited) */
     int64_t wh_progress_ms; /* webhook progress events: at most one per (0: none) */
-    int64_t retain_ms; /* of new volumes and jobs; 0: kept (set before use) */
+    int64_t retain_ms;      /* of new volumes and jobs; 0: kept (set before use) */
 };
 
 static const char *const state_names[] = {"queued", "running", "succeeded", "failed",
@@ -982,8 +982,7 @@ static enum srv_status external_free(struct tx *t, enum srv_sql by, int64_t tena
         return SRV_OK;
     struct srv_dbq *q;
     bool found = false;
-    enum srv_status rc =
-        q_first(t, by, ARGS(I(tenant), T(external_id)), &q, &found, err);
+    enum srv_status rc = q_first(t, by, ARGS(I(tenant), T(external_id)), &q, &found, err);
     if (rc != SRV_OK || !found)
         return rc;
     char id[37];
@@ -1324,8 +1323,8 @@ static enum srv_status job_create_body(struct tx *t, void *p, struct srv_error *
     if (rc == SRV_OK && n->notify_url)
         rc = q_exec(t, SRV_SQL_WH_SET,
                     ARGS(T(n->id), T(n->notify_url), I(n->notify_events)), NULL, err);
-    if (rc == SRV_OK && ((n->external_id && *n->external_id) ||
-                         (n->labels && *n->labels) || retain > 0))
+    if (rc == SRV_OK &&
+        ((n->external_id && *n->external_id) || (n->labels && *n->labels) || retain > 0))
         rc = q_exec(t, SRV_SQL_JOB_META,
                     ARGS(T(n->id), text_or_null(n->external_id), text_or_null(n->labels),
                          ms_or_null(retain)),
@@ -1430,12 +1429,11 @@ static enum srv_status job_find_body(struct tx *t, void *p, struct srv_error *er
     for (size_t i = 0; i < c->k; i++)
         srv_job_rec_cleanup(&c->a[i]);
     c->k = 0;
-    enum srv_status rc =
-        q_run(t, SRV_SQL_JOB_FIND,
-              ARGS(I(f->tenant), T(state), I(f->before), I(f->limit),
-                   text_or_null(f->external_id), text_or_null(f->volume_id),
-                   text_or_null(f->labels)),
-              &q, err);
+    enum srv_status rc = q_run(t, SRV_SQL_JOB_FIND,
+                               ARGS(I(f->tenant), T(state), I(f->before), I(f->limit),
+                                    text_or_null(f->external_id),
+                                    text_or_null(f->volume_id), text_or_null(f->labels)),
+                               &q, err);
     if (rc != SRV_OK)
         return rc;
     int r = 0;
@@ -2161,10 +2159,10 @@ static enum srv_status sweep_delete(struct tx *t, struct sweep_ctx *c, enum srv_
         int64_t n = 0;
         rc = q_exec(t, del, ARGS(T(e->id), I(c->now)), &n, err);
         if (rc == SRV_OK && n == 1) {
-            rc = q_exec(t, SRV_SQL_EXPIRED_INSERT,
-                        ARGS(T(e->id), T(e->volume ? "volume" : "job"), I(e->tenant),
-                             I(c->now)),
-                        NULL, err);
+            rc = q_exec(
+                t, SRV_SQL_EXPIRED_INSERT,
+                ARGS(T(e->id), T(e->volume ? "volume" : "job"), I(e->tenant), I(c->now)),
+                NULL, err);
             (*count)++;
         }
     }
@@ -2267,8 +2265,8 @@ static enum srv_status expired_get_body(struct tx *t, void *p, struct srv_error 
 }
 
 enum srv_status srv_jobstore_expired_get(struct srv_jobstore *s, int64_t tenant,
-                                         const char *id, bool volume,
-                                         int64_t *deleted_ms, struct srv_error *err)
+                                         const char *id, bool volume, int64_t *deleted_ms,
+                                         struct srv_error *err)
 {
     struct expired_ctx c = {.id = id, .tenant = tenant, .volume = volume};
     enum srv_status rc = in_tx(s, TX_READ, expired_get_body, &c, err);

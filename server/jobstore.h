@@ -342,9 +342,9 @@ struct srv_job_new {
     const char *request_hash; /* hash of the canonical request (with idem_key) */
     double estimate_bytes;
     int64_t now_ms;
-    int priority;           /* SRV_PRIORITY_*; 0: normal */
-    const char *notify_url; /* webhook URL or NULL (migrations/004_webhooks.sql) */
-    int notify_events;      /* enum srv_webhook_kind bits */
+    int priority;            /* SRV_PRIORITY_*; 0: normal */
+    const char *notify_url;  /* webhook URL or NULL (migrations/004_webhooks.sql) */
+    int notify_events;       /* enum srv_webhook_kind bits */
     const char *external_id; /* or NULL; unique per tenant among its jobs */
     const char *labels;      /* JSON object text or NULL */
     int64_t retain_ms;       /* 0: the store's retention; < 0: kept */
@@ -610,8 +610,8 @@ enum srv_status srv_jobstore_expired_done(struct srv_jobstore *s, const char *id
 /* When the tenant's job (volume: true, its volume) `id` was deleted by
  * retention: *deleted_ms, or SRV_ENOTFOUND when it never was. */
 enum srv_status srv_jobstore_expired_get(struct srv_jobstore *s, int64_t tenant,
-                                         const char *id, bool volume,
-                                         int64_t *deleted_ms, struct srv_error *err);
+                                         const char *id, bool volume, int64_t *deleted_ms,
+                                         struct srv_error *err);
 
 /* ---- nodes ---- */
 

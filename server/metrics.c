@@ -68,7 +68,7 @@ struct srv_metrics {
     struct hist wait;
     uint64_t reclaims;
     uint64_t retained_jobs, retained_volumes; /* deleted by retention */
-    double start_time_s; /* process start, seconds since the epoch */
+    double start_time_s;                      /* process start, seconds since the epoch */
 };
 
 /* The process's start from /proc (field 22 of /proc/self/stat, clock ticks

@@ -207,6 +207,7 @@ json_t *srv_stats_to_json(const struct vt_stats *st)
     if (j && st->telm > 0)
         json_object_set_new(j, "telm", num(st->telm));
     if (j && st->predicted_tets > 0)
-        json_object_set_new(j, "predicted_tets", json_integer((json_int_t)llround(st->predicted_tets)));
+        json_object_set_new(j, "predicted_tets",
+                            json_integer((json_int_t)llround(st->predicted_tets)));
     return j;
 }

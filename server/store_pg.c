@@ -55,7 +55,8 @@ struct srv_db {
 #define JOB_COLS                                                                         \
     "id, seq, tenant, volume_id, state, params, outputs, estimate_bytes, created_ms, "   \
     "started_ms, finished_ms, lease_until_ms, attempts, cancel_requested, error, "       \
-    "progress, stage, nstages, iteration, phase, stats, external_id, labels, retain_ms, " \
+    "progress, stage, nstages, iteration, phase, stats, external_id, labels, "           \
+    "retain_ms, "                                                                        \
     "priority, output_bytes"
 #define RUNNING_EXPIRED "state = 'running' AND ($2 <> 0 OR lease_until_ms < $1)"
 /* The claim's choice (jobstore.h): the tokens with room under their
@@ -89,7 +90,7 @@ struct srv_db {
 #define LABELS_MATCH(a) "(" a "::text IS NULL OR labels::jsonb @> " a "::jsonb)"
 #define FINAL_STATE "state IN ('succeeded', 'failed', 'cancelled')"
 #define NOT_IN_USE                                                                       \
-    "NOT EXISTS (SELECT 1 FROM jobs j WHERE j.volume_id = volumes.id AND "              \
+    "NOT EXISTS (SELECT 1 FROM jobs j WHERE j.volume_id = volumes.id AND "               \
     "j.state IN ('queued', 'running'))"
 
 static const char *const sql[SRV_SQL_N] = {
@@ -146,9 +147,10 @@ static const char *const sql[SRV_SQL_N] = {
         "WHERE id = $1",
     [SRV_SQL_VOL_BY_EXTERNAL] =
         "SELECT id FROM volumes WHERE tenant = $1 AND external_id = $2",
-    [SRV_SQL_VOL_FIND] = "SELECT " VOL_COLS " FROM volumes WHERE tenant = $1 AND "
-                         "($2 <= 0 OR seq < $2) AND ($4::text IS NULL OR external_id = $4) "
-                         "AND " LABELS_MATCH("$5") " ORDER BY seq DESC LIMIT $3",
+    [SRV_SQL_VOL_FIND] =
+        "SELECT " VOL_COLS " FROM volumes WHERE tenant = $1 AND "
+        "($2 <= 0 OR seq < $2) AND ($4::text IS NULL OR external_id = $4) "
+        "AND " LABELS_MATCH("$5") " ORDER BY seq DESC LIMIT $3",
     [SRV_SQL_JOB_GET] =
         "SELECT " JOB_COLS " FROM jobs WHERE id = $1 AND ($2 < 0 OR tenant = $2)",
     [SRV_SQL_JOB_IDEM] = "SELECT id, request_hash FROM jobs WHERE tenant = $1 AND "
@@ -170,16 +172,19 @@ static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_JOB_META] =
         "UPDATE jobs SET external_id = $2, labels = $3, retain_ms = $4::bigint "
         "WHERE id = $1",
-    [SRV_SQL_JOB_BY_EXTERNAL] = "SELECT id FROM jobs WHERE tenant = $1 AND external_id = $2",
+    [SRV_SQL_JOB_BY_EXTERNAL] =
+        "SELECT id FROM jobs WHERE tenant = $1 AND external_id = $2",
     [SRV_SQL_JOB_FIND] =
         "SELECT " JOB_COLS " FROM jobs WHERE tenant = $1 AND ($2::text IS NULL OR "
-        "state = $2) AND ($3 <= 0 OR seq < $3) AND ($5::text IS NULL OR external_id = $5) "
-        "AND ($6::text IS NULL OR volume_id = $6) AND " LABELS_MATCH("$7")
-        " ORDER BY seq DESC LIMIT $4",
+        "state = $2) AND ($3 <= 0 OR seq < $3) AND ($5::text IS NULL OR external_id = "
+        "$5) "
+        "AND ($6::text IS NULL OR volume_id = $6) AND " LABELS_MATCH(
+            "$7") " ORDER BY seq DESC LIMIT $4",
     /* Several nodes sweep: each takes rows no other holds. */
-    [SRV_SQL_SWEEP_JOBS] = "SELECT id, tenant FROM jobs WHERE " FINAL_STATE
-                           " AND retain_ms IS NOT NULL AND finished_ms + retain_ms <= $1 "
-                           "ORDER BY finished_ms + retain_ms LIMIT $2 FOR UPDATE SKIP LOCKED",
+    [SRV_SQL_SWEEP_JOBS] =
+        "SELECT id, tenant FROM jobs WHERE " FINAL_STATE
+        " AND retain_ms IS NOT NULL AND finished_ms + retain_ms <= $1 "
+        "ORDER BY finished_ms + retain_ms LIMIT $2 FOR UPDATE SKIP LOCKED",
     [SRV_SQL_SWEEP_JOB_DELETE] = "DELETE FROM jobs WHERE id = $1 AND " FINAL_STATE
                                  " AND finished_ms + retain_ms <= $2",
     [SRV_SQL_SWEEP_VOLUMES] =
@@ -221,7 +226,8 @@ static const char *const sql[SRV_SQL_N] = {
         "SELECT pg_advisory_xact_lock(" CLAIM_LOCK_CLASS ", (k.id % 2147483647)::int) "
         "FROM tokens k WHERE k.id = $1 AND coalesce(k.max_running, $2) > 0",
     [SRV_SQL_CLAIM_OVER] =
-        "SELECT CASE WHEN coalesce(k.max_running, $3) > 0 AND (SELECT count(*) FROM jobs r "
+        "SELECT CASE WHEN coalesce(k.max_running, $3) > 0 AND (SELECT count(*) FROM jobs "
+        "r "
         "WHERE r.tenant = k.id AND r.state = 'running' AND r.seq <> $2) >= "
         "coalesce(k.max_running, $3) THEN 1 ELSE 0 END FROM tokens k WHERE k.id = $1",
     [SRV_SQL_HEARTBEAT] =

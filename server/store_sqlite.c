@@ -36,7 +36,8 @@ struct srv_db {
 #define JOB_COLS                                                                         \
     "id, seq, tenant, volume_id, state, params, outputs, estimate_bytes, created_ms, "   \
     "started_ms, finished_ms, lease_until_ms, attempts, cancel_requested, error, "       \
-    "progress, stage, nstages, iteration, phase, stats, external_id, labels, retain_ms, " \
+    "progress, stage, nstages, iteration, phase, stats, external_id, labels, "           \
+    "retain_ms, "                                                                        \
     "priority, output_bytes"
 #define RUNNING_EXPIRED "state = 'running' AND (?2 OR lease_until_ms < ?1)"
 /* The claim's choice (jobstore.h): the tokens with a queued job and room
@@ -62,7 +63,7 @@ struct srv_db {
     ".labels, '{}'), '$.\"' || f.key || '\"') IS NOT f.value)"
 #define FINAL_STATE "state IN ('succeeded', 'failed', 'cancelled')"
 #define NOT_IN_USE                                                                       \
-    "NOT EXISTS (SELECT 1 FROM jobs j WHERE j.volume_id = volumes.id AND "              \
+    "NOT EXISTS (SELECT 1 FROM jobs j WHERE j.volume_id = volumes.id AND "               \
     "j.state IN ('queued', 'running'))"
 
 static const char *const sql[SRV_SQL_N] = {
@@ -111,10 +112,11 @@ static const char *const sql[SRV_SQL_N] = {
         "UPDATE volumes SET external_id = ?2, labels = ?3, expires_ms = ?4 WHERE id = ?1",
     [SRV_SQL_VOL_BY_EXTERNAL] =
         "SELECT id FROM volumes WHERE tenant = ?1 AND external_id = ?2",
-    [SRV_SQL_VOL_FIND] = "SELECT " VOL_COLS " FROM volumes WHERE tenant = ?1 AND "
-                         "(?2 <= 0 OR seq < ?2) AND (?4 IS NULL OR external_id = ?4) "
-                         "AND (?5 IS NULL OR " LABELS_MATCH("volumes", "?5") ") "
-                         "ORDER BY seq DESC LIMIT ?3",
+    [SRV_SQL_VOL_FIND] =
+        "SELECT " VOL_COLS " FROM volumes WHERE tenant = ?1 AND "
+        "(?2 <= 0 OR seq < ?2) AND (?4 IS NULL OR external_id = ?4) "
+        "AND (?5 IS NULL OR " LABELS_MATCH("volumes", "?5") ") "
+                                                            "ORDER BY seq DESC LIMIT ?3",
     [SRV_SQL_JOB_GET] =
         "SELECT " JOB_COLS " FROM jobs WHERE id = ?1 AND (?2 < 0 OR tenant = ?2)",
     [SRV_SQL_JOB_IDEM] = "SELECT id, request_hash FROM jobs WHERE tenant = ? AND "
@@ -134,19 +136,21 @@ static const char *const sql[SRV_SQL_N] = {
     [SRV_SQL_JOB_DELETE] = "DELETE FROM jobs WHERE id = ? AND tenant = ?",
     [SRV_SQL_JOB_META] =
         "UPDATE jobs SET external_id = ?2, labels = ?3, retain_ms = ?4 WHERE id = ?1",
-    [SRV_SQL_JOB_BY_EXTERNAL] = "SELECT id FROM jobs WHERE tenant = ?1 AND external_id = ?2",
+    [SRV_SQL_JOB_BY_EXTERNAL] =
+        "SELECT id FROM jobs WHERE tenant = ?1 AND external_id = ?2",
     [SRV_SQL_JOB_FIND] =
         "SELECT " JOB_COLS " FROM jobs WHERE tenant = ?1 AND (?2 IS NULL OR state = ?2) "
         "AND (?3 <= 0 OR seq < ?3) AND (?5 IS NULL OR external_id = ?5) "
-        "AND (?6 IS NULL OR volume_id = ?6) AND (?7 IS NULL OR " LABELS_MATCH("jobs", "?7")
-        ") ORDER BY seq DESC LIMIT ?4",
+        "AND (?6 IS NULL OR volume_id = ?6) AND (?7 IS NULL OR " LABELS_MATCH(
+            "jobs", "?7") ") ORDER BY seq DESC LIMIT ?4",
     [SRV_SQL_SWEEP_JOBS] = "SELECT id, tenant FROM jobs WHERE " FINAL_STATE
                            " AND retain_ms IS NOT NULL AND finished_ms + retain_ms <= ?1 "
                            "ORDER BY finished_ms + retain_ms LIMIT ?2",
     [SRV_SQL_SWEEP_JOB_DELETE] = "DELETE FROM jobs WHERE id = ?1 AND " FINAL_STATE
                                  " AND finished_ms + retain_ms <= ?2",
-    [SRV_SQL_SWEEP_VOLUMES] = "SELECT id, tenant FROM volumes WHERE expires_ms <= ?1 AND "
-                              NOT_IN_USE " ORDER BY expires_ms LIMIT ?2",
+    [SRV_SQL_SWEEP_VOLUMES] =
+        "SELECT id, tenant FROM volumes WHERE expires_ms <= ?1 AND " NOT_IN_USE
+        " ORDER BY expires_ms LIMIT ?2",
     [SRV_SQL_SWEEP_VOL_DELETE] =
         "DELETE FROM volumes WHERE id = ?1 AND expires_ms <= ?2 AND " NOT_IN_USE,
     [SRV_SQL_EXPIRED_INSERT] =

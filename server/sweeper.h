@@ -31,7 +31,7 @@ struct srv_sweeper_opts {
     struct srv_files *files;
     struct srv_log *log;         /* may be NULL */
     struct srv_metrics *metrics; /* may be NULL */
-    int64_t period_ms;   /* between rounds (the first runs at once) */
+    int64_t period_ms;           /* between rounds (the first runs at once) */
 };
 
 struct srv_sweeper;

@@ -502,14 +502,14 @@ static int daemon_start(struct daemon *d)
         if (srv_dicom_recv_start(&d->dicom, &dd, &err) != SRV_OK)
             return fail_msg("dicom", &err);
     }
-    srv_log_event(
-        d->log, SRV_LOG_INFO, NULL, "listening",
-        json_pack("{ss ss si si si ss ss ss sf}", "listen", d->cfg.listen, "scheme",
-                  d->cfg.tls_cert[0] ? "https" : "http", "workers", d->cfg.workers,
-                  "schema_version", srv_jobstore_version(d->store), "migrations_applied",
-                  srv_jobstore_migrations_applied(d->store), "data_dir", d->cfg.data_dir,
-                  "store", srv_jobstore_backend(d->store), "node", d->node.id,
-                  "retain_days", d->cfg.retain_days));
+    srv_log_event(d->log, SRV_LOG_INFO, NULL, "listening",
+                  json_pack("{ss ss si si si ss ss ss sf}", "listen", d->cfg.listen,
+                            "scheme", d->cfg.tls_cert[0] ? "https" : "http", "workers",
+                            d->cfg.workers, "schema_version",
+                            srv_jobstore_version(d->store), "migrations_applied",
+                            srv_jobstore_migrations_applied(d->store), "data_dir",
+                            d->cfg.data_dir, "store", srv_jobstore_backend(d->store),
+                            "node", d->node.id, "retain_days", d->cfg.retain_days));
     return 0;
 }
 

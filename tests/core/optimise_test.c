@@ -152,7 +152,8 @@ static void test_smooth_raises_known_worst(void **state)
     vt_idx *ball = NULL;
     int cap = 0, n = vt_mesh_ball(b.m, v, &ball, &cap);
     for (int i = 0; i < n; i++)
-        assert_true(vt_remesh_tet_q(&b.r, ball[i]) == vt_remesh_tet_quality(b.m, ball[i]));
+        assert_true(vt_remesh_tet_q(&b.r, ball[i]) ==
+                    vt_remesh_tet_quality(b.m, ball[i]));
     free(ball);
     /* a face vertex stays in its face, a box-edge vertex on its edge */
     vt_idx f = vid(1, 2, 0), e = vid(2, 0, 0);
@@ -181,7 +182,8 @@ static void jitter(struct box *b, double amp)
         if (b->m->vbnd[v] == 0)
             for (int d = 0; d < 3; d++) {
                 s = s * 6364136223846793005ull + 1442695040888963407ull;
-                b->m->xyz[3 * v + d] += amp * ((double)(s >> 11) / 9007199254740992.0 - 0.5);
+                b->m->xyz[3 * v + d] +=
+                    amp * ((double)(s >> 11) / 9007199254740992.0 - 0.5);
             }
     for (vt_idx v = 0; v < b->m->nv; v++)
         vt_remesh_sample_vertex(&b->r, v);
@@ -266,7 +268,8 @@ static void test_edge_removal_of_wide_shells(void **state)
     int removed = 0;
     for (vt_idx t = 0; t < b.m->nt; t++)
         for (int e = 0; e < 6 && vt_mesh_tet_live(b.m, t); e++)
-            removed += removal_checked(&b, b.m->tv[4 * t + E[e][0]], b.m->tv[4 * t + E[e][1]]) > 0;
+            removed += removal_checked(&b, b.m->tv[4 * t + E[e][0]],
+                                       b.m->tv[4 * t + E[e][1]]) > 0;
     assert_true(removed >= 1);
     box_teardown(&b);
 }

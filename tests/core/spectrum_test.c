@@ -58,8 +58,9 @@ static void check_against_field(const struct vt_volume *vol, int rings)
     const struct {
         double telm, stretch, hmax_f;
         bool iso;
-    } cases[] = {{2, 20, 1.0 / 6, false}, {5, 20, 1.0 / 6, false}, {12, 20, 1.0 / 6, false},
-                 {5, 4, 1.0 / 6, false},  {5, 20, 1.0 / 30, false}, {5, 1, 1.0 / 6, true},
+    } cases[] = {{2, 20, 1.0 / 6, false},  {5, 20, 1.0 / 6, false},
+                 {12, 20, 1.0 / 6, false}, {5, 4, 1.0 / 6, false},
+                 {5, 20, 1.0 / 30, false}, {5, 1, 1.0 / 6, true},
                  {9, 1, 1.0 / 2, true}};
     for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
         struct vt_params p;
@@ -142,7 +143,8 @@ static void test_file_round_trip(void **state)
     assert_int_equal(t->nx, 30);
     assert_int_equal(t->ncells, s->ncells);
     assert_memory_equal(t->cells, s->cells, (size_t)s->ncells * sizeof *s->cells);
-    struct vt_metric_params mp = {.telm = 5, .hmin_mm = 0.1, .hmax_mm = 0.5, .stretch = 20};
+    struct vt_metric_params mp = {
+        .telm = 5, .hmin_mm = 0.1, .hmax_mm = 0.5, .stretch = 20};
     assert_true(vt_spectrum_complexity(s, &mp) == vt_spectrum_complexity(t, &mp));
     vt_spectrum_destroy(t);
     t = NULL;
@@ -227,7 +229,8 @@ static void test_target_run(void **state)
         struct vt_error err = {0};
         assert_int_equal(vt_adapt_run(vols[v], &p, NULL, &m, &st, &err), VT_OK);
         print_message("target %d: %lld tets (TELM %.3f, predicted %.0f, %d stages)\n",
-                      targets[v], (long long)st.nt, st.telm, st.predicted_tets, st.nstages);
+                      targets[v], (long long)st.nt, st.telm, st.predicted_tets,
+                      st.nstages);
         assert_true(fabs((double)st.nt / targets[v] - 1) <= 0.10);
         assert_true(st.telm > 0 && st.predicted_tets > 0);
         assert_int_equal(vt_mesh_check(m, NULL), VT_OK);
@@ -255,8 +258,8 @@ static void test_target_restart(void **state)
     struct vt_stats st, sf;
     struct vt_error err = {0};
     assert_int_equal(vt_adapt_run(vol, &p, NULL, &m, &st, &err), VT_OK);
-    print_message("target 4000: %lld tets at TELM %.4f after %d stages\n", (long long)st.nt,
-                  st.telm, st.nstages);
+    print_message("target 4000: %lld tets at TELM %.4f after %d stages\n",
+                  (long long)st.nt, st.telm, st.nstages);
     /* the case is chosen so that the first run misses and is corrected */
     assert_true(st.nstages >= 2);
     assert_true(fabs((double)st.nt / 4000 - 1) <= 0.10);

@@ -194,8 +194,7 @@ int main(void)
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_volume), cmocka_unit_test(test_medit),
         cmocka_unit_test(test_params), cmocka_unit_test(test_http),
-        cmocka_unit_test(test_conn),
-        cmocka_unit_test(test_dicom),
+        cmocka_unit_test(test_conn),   cmocka_unit_test(test_dicom),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

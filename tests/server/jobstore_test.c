@@ -761,7 +761,8 @@ static void test_concurrent_running_limit(void **state)
     char id[16];
     for (int i = 0; i < 16; i++) {
         snprintf(id, sizeof id, "j%d", i);
-        assert_int_equal(new_job(f, f->t1, id, "va", SRV_PRIORITY_NORMAL, 10 + i), SRV_OK);
+        assert_int_equal(new_job(f, f->t1, id, "va", SRV_PRIORITY_NORMAL, 10 + i),
+                         SRV_OK);
     }
     pthread_barrier_t go;
     pthread_barrier_init(&go, NULL, NCLAIMERS);
@@ -1055,7 +1056,8 @@ static void test_external_ids_and_labels(void **state)
     /* a key with dots, a value with quotes, a backslash and UTF-8 */
     const char *odd = "{\"study.arm\":\"a\\\"b\\\\ \u00e9\"}";
     assert_int_equal(add_job_meta(f, f->t1, "j5", "v3", NULL, odd, 0), SRV_OK);
-    struct srv_list_filter of = {.tenant = f->t1, .state = -1, .limit = 10, .labels = odd};
+    struct srv_list_filter of = {
+        .tenant = f->t1, .state = -1, .limit = 10, .labels = odd};
     find_jobs(f, &of, got, sizeof got);
     assert_string_equal(got, "j5");
     of.labels = "{\"study.arm\":\"a\\\"b\"}";
@@ -1129,9 +1131,9 @@ static void test_retention_sweep(void **state)
     assert_string_equal(r.id, "j2");
     assert_int_equal(srv_jobstore_sweep(f->s, 4100, 10, &nj, &nv, NULL), SRV_OK);
     assert_int_equal(nj + nv, 0);
-    assert_int_equal(srv_jobstore_finish(f->s, "j2", r.attempts, SRV_JOB_SUCCEEDED, NULL,
-                                         4200, NULL),
-                     SRV_OK);
+    assert_int_equal(
+        srv_jobstore_finish(f->s, "j2", r.attempts, SRV_JOB_SUCCEEDED, NULL, 4200, NULL),
+        SRV_OK);
     srv_job_rec_cleanup(&r);
     assert_int_equal(srv_jobstore_sweep(f->s, 4300, 10, &nj, &nv, NULL), SRV_OK);
     assert_int_equal(nj, 0);
