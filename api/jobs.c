@@ -193,9 +193,13 @@ static enum MHD_Result reply_job(struct api_req *r, int status,
      * GET /v1/jobs/{id}/deliveries: one more lookup per item). */
     char url[2048], secret[128];
     int events = 0;
-    if (doc &&
-        srv_jobstore_webhook_target(r->deps->store, j->id, url, sizeof url, &events,
-                                    secret, sizeof secret, NULL) == SRV_OK)
+    if (doc && j->notify_read) {
+        if (j->notify_url)
+            json_object_set_new(doc, "notify",
+                                api_notify_doc(j->notify_url, j->notify_events));
+    } else if (doc && srv_jobstore_webhook_target(r->deps->store, j->id, url, sizeof url,
+                                                  &events, secret, sizeof secret,
+                                                  NULL) == SRV_OK)
         json_object_set_new(doc, "notify", api_notify_doc(url, events));
     char *text = doc ? json_dumps(doc, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
     if (!text) {

@@ -1175,8 +1175,9 @@ void srv_job_rec_cleanup(struct srv_job_rec *j)
     free(j->stats);
     free(j->external_id);
     free(j->labels);
+    free(j->notify_url);
     j->params = j->outputs = j->error = j->stats = NULL;
-    j->external_id = j->labels = NULL;
+    j->external_id = j->labels = j->notify_url = NULL;
 }
 
 void srv_job_rec_array_free(struct srv_job_rec *a, size_t n)
@@ -1187,6 +1188,9 @@ void srv_job_rec_array_free(struct srv_job_rec *a, size_t n)
         srv_job_rec_cleanup(&a[i]);
     free(a);
 }
+
+/* The columns of JOB_COLS (store_*.c) that read_job reads. */
+#define JOB_NCOLS 26
 
 static enum srv_status read_job(const struct tx *t, struct srv_dbq *q,
                                 struct srv_job_rec *j)
@@ -1239,6 +1243,16 @@ static enum srv_status load_job(struct tx *t, int64_t tenant, const char *id,
         return rc;
     rc = read_job(t, q, out) == SRV_OK ? SRV_OK
                                        : srv_error_set(err, SRV_ENOMEM, "out of memory");
+    if (rc == SRV_OK) {
+        /* the webhook's columns follow JOB_COLS (store_*.c, JOB_GET) */
+        const char *url = t->s->be->col_text(q, JOB_NCOLS);
+        out->notify_read = true;
+        out->notify_events = (int)CI(q, JOB_NCOLS + 1);
+        if (url && !(out->notify_url = strdup(url))) {
+            srv_job_rec_cleanup(out);
+            rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
+        }
+    }
     t->s->be->done(q);
     return rc;
 }

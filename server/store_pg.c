@@ -58,6 +58,11 @@ struct srv_db {
     "progress, stage, nstages, iteration, phase, stats, external_id, labels, "           \
     "retain_ms, "                                                                        \
     "priority, output_bytes"
+/* The job's webhook beside its columns (JOB_GET): a status poll then needs
+ * no second lookup. */
+#define JOB_WEBHOOK                                                                      \
+    "(SELECT w.url FROM job_webhooks w WHERE w.job_id = jobs.id), "                      \
+    "(SELECT w.events FROM job_webhooks w WHERE w.job_id = jobs.id)"
 #define RUNNING_EXPIRED "state = 'running' AND ($2 <> 0 OR lease_until_ms < $1)"
 /* The claim's choice (jobstore.h): the tokens with room under their
  * running limit ($3: the daemon's default), sorted fewest running per
@@ -151,8 +156,8 @@ static const char *const sql[SRV_SQL_N] = {
         "SELECT " VOL_COLS " FROM volumes WHERE tenant = $1 AND "
         "($2 <= 0 OR seq < $2) AND ($4::text IS NULL OR external_id = $4) "
         "AND " LABELS_MATCH("$5") " ORDER BY seq DESC LIMIT $3",
-    [SRV_SQL_JOB_GET] =
-        "SELECT " JOB_COLS " FROM jobs WHERE id = $1 AND ($2 < 0 OR tenant = $2)",
+    [SRV_SQL_JOB_GET] = "SELECT " JOB_COLS ", " JOB_WEBHOOK
+                        " FROM jobs WHERE id = $1 AND ($2 < 0 OR tenant = $2)",
     [SRV_SQL_JOB_IDEM] = "SELECT id, request_hash FROM jobs WHERE tenant = $1 AND "
                          "idem_key = $2",
     [SRV_SQL_JOB_INSERT] =

@@ -87,6 +87,17 @@ job '{"url":"'$R'/fail2/a","events":["succeeded"]}'
 check notify_job_201 [ "$CODE" = 201 ]
 check notify_in_job_document [ "$(jget notify)" = "{\"url\": \"$R/fail2/a\", \"events\": [\"succeeded\"]}" ]
 JA=$JOB
+req GET "/v1/jobs/$JA" -H "$AA"
+check notify_in_job_get [ "$(jget notify)" = "{\"url\": \"$R/fail2/a\", \"events\": [\"succeeded\"]}" ]
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{}}"
+JN=$(jget id)
+req GET "/v1/jobs/$JN" -H "$AA"
+if [ "$CODE" = 200 ] && [ "$(jget notify)" = null ] && ! grep -q '"notify"' "$TMP/body"; then
+    pass no_notify_in_plain_job
+else
+    fail no_notify_in_plain_job
+fi
+req DELETE "/v1/jobs/$JN" -H "$AA"
 wait_status "$JA" succeeded 300 "$TA" && pass job_a_succeeded || fail job_a_succeeded
 # recv_wait JOB TYPE STATUS SECONDS: until the receiver has answered an
 # event TYPE of JOB with STATUS.
