@@ -38,8 +38,11 @@
  * the loop has stalled and stops before global_max. */
 #define VT_STALL 0.01
 #define VT_STALL_NV 0.01
-/* A target_tets count this far off (relative) reruns the last stage. */
-#define VT_TARGET_SLACK 0.08
+/* A target_tets count this far off (relative) reruns the last stage: the
+ * paper's comparisons are at 10k, 30k and 50k tets each within 5% (the
+ * anisotropic trunk at 10,000 gave 10,626 with 8%; 10,196 with 5%, after
+ * one rerun). */
+#define VT_TARGET_SLACK 0.05
 /* At most this many reruns of the last stage for a missed count (the
  * isotropic trunk phantom at 10,000 tets needs three: its count falls
  * with TELM^-5 to ^-7 where the complexity predicts ^-2.6). */
@@ -732,7 +735,8 @@ static enum vt_status fail_message(enum vt_status rc, struct vt_error *err)
  * else computed (*owned then receives it). */
 static enum vt_status job_spectrum(const struct vt_volume *vol, const struct vt_params *p,
                                    const struct vt_adapt_hooks *hooks,
-                                   const struct vt_spectrum **sp, struct vt_spectrum **owned)
+                                   const struct vt_spectrum **sp,
+                                   struct vt_spectrum **owned)
 {
     const struct vt_spectrum *h = hooks ? hooks->spectrum : NULL;
     if (h && h->rings == p->hessian_rings && h->nx == vol->nx && h->ny == vol->ny &&
@@ -759,9 +763,9 @@ struct target {
 /* The job's parameters: p_in validated and resolved, its TELM solved
  * first when it has a target (for the count n / (ka rho) of the spectrum's
  * prediction). */
-static enum vt_status job_params(const struct vt_volume *vol, const struct vt_params *p_in,
-                                 const struct target *t, struct vt_params *p,
-                                 struct vt_error *err)
+static enum vt_status job_params(const struct vt_volume *vol,
+                                 const struct vt_params *p_in, const struct target *t,
+                                 struct vt_params *p, struct vt_error *err)
 {
     struct vt_params q = *p_in;
     if (t->sp) {
@@ -803,12 +807,11 @@ static enum vt_status stage_background(struct vt_mesh *m, const struct vt_volume
  * a background fitted on the mesh, the fit's complexity against the
  * image's measures rho, and when that moves the solve by more than 3% the
  * TELM is solved again and the fit redone at it. */
-static enum vt_status prepare_stage(struct vt_mesh *m, const struct vt_volume *vol,
-                                    const struct vt_params *p_in, struct vt_params *p,
-                                    int s, struct target *t, struct vt_metric_field **field,
-                                    struct vt_background *bg,
-                                    const struct vt_metric_field **use,
-                                    struct vt_error *err)
+static enum vt_status
+prepare_stage(struct vt_mesh *m, const struct vt_volume *vol,
+              const struct vt_params *p_in, struct vt_params *p, int s, struct target *t,
+              struct vt_metric_field **field, struct vt_background *bg,
+              const struct vt_metric_field **use, struct vt_error *err)
 {
     enum vt_status rc = stage_background(m, vol, p, s, field, bg, use, err);
     bool last = s == vt_params_stage_count(p) - 1;
@@ -910,7 +913,8 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         rc = start ? vt_mesh_clone(start, &m) : initial_mesh(vol, &p, &m);
         if (rc != VT_OK)
             goto fail;
-        if ((rc = prepare_stage(m, vol, p_in, &p, last, &t, &field, &bg, &use, err)) != VT_OK)
+        if ((rc = prepare_stage(m, vol, p_in, &p, last, &t, &field, &bg, &use, err)) !=
+            VT_OK)
             goto fail;
         u.telm = vt_params_stage_telm(&p, last);
         if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
