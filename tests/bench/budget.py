@@ -198,7 +198,7 @@ if "counts" in ONLY:
                    "predicted", "stages", "wall s"], rows) +
             "\n%d of %d runs within 10%% of their target.  `stages`: the stages run (one "
             "here), and one more for each rerun of the last stage from the mesh it started "
-            "from, at the TELM corrected for a count that missed by more than 8%%.\n"
+            "from, at the TELM corrected for a count that missed by more than 5%%.\n"
             % (len(rows) - missed, len(rows)))
 
 # ------------------------------------------------------------------ cost
