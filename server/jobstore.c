@@ -1628,13 +1628,16 @@ static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
     rc = read_job(t, q, &c->one) == SRV_OK
              ? SRV_OK
              : srv_error_set(err, SRV_ENOMEM, "out of memory");
+    bool serial = !t->s->be->sql[SRV_SQL_CLAIM_SERIALIZE];
+    int64_t token_limit = serial ? 0 : CI(q, JOB_NCOLS);
     t->s->be->done(q);
     if (rc == SRV_OK && t->s->be->sql[SRV_SQL_PROGRESS_DROP_OLD])
         rc = q_exec(t, SRV_SQL_PROGRESS_DROP_OLD, ARGS(T(c->one.id)), NULL, err);
-    if (rc != SRV_OK || !t->s->be->sql[SRV_SQL_CLAIM_SERIALIZE])
+    if (rc != SRV_OK || serial || token_limit <= 0)
         return rc;
-    /* Where claims run side by side, the running limit is checked again
-     * under the tenant's lock (store_pg.c); over it, the claim rolls back. */
+    /* Where claims run side by side, a limited token's running jobs are
+     * counted again under its lock (store_pg.c); over the limit, the claim
+     * rolls back. */
     int64_t lim = t->s->def.max_running, over = 0;
     rc = q_exec(t, SRV_SQL_CLAIM_SERIALIZE, ARGS(I(c->one.tenant), I(lim)), NULL, err);
     if (rc == SRV_OK)

@@ -68,37 +68,37 @@
     X(EXPIRED_GET)        /* id, tenant, kind -> deleted */                              \
     X(PROGRESS_LIST)      /* id -> stats */                                              \
     X(COUNTS)             /* -> state, count */                                          \
-    X(CLAIM)              /* lease_until, now, max_running -> JOB_COLS (one, fair) */    \
-    X(PROGRESS_DROP_OLD)  /* id (NULL: CLAIM drops them itself) */                       \
-    X(CLAIM_SERIALIZE)    /* tenant, max_running (NULL: claims are serial) */            \
-    X(CLAIM_OVER)       /* tenant, seq, max_running -> 1 when over its running limit */  \
-    X(HEARTBEAT)        /* lease_until, id, attempt -> cancel_requested */               \
-    X(PROGRESS_UPDATE)  /* progress, stage, nstages, iteration, phase, stats, id, a */   \
-    X(PROGRESS_INSERT)  /* id, attempt, now, stats */                                    \
-    X(FINISH)           /* state, error, now, progress floor, id, attempt */             \
-    X(RELEASE)          /* id, attempt */                                                \
-    X(RECLAIM_CANCEL)   /* now, all_running */                                           \
-    X(RECLAIM_FAIL)     /* now, all_running, max_attempts, reason */                     \
-    X(RECLAIM_REQUEUE)  /* now, all_running */                                           \
-    X(WH_SET)           /* job, url, events: the job's webhook */                        \
-    X(WH_TARGET)        /* job -> url, events, token's webhook secret */                 \
-    X(WH_PROGRESS_ADD)  /* job, attempt, now, min interval: rate-limited event */        \
-    X(WH_SUPERSEDE)     /* job: its pending progress events but the newest */            \
-    X(WH_CLAIM)         /* now, lease_until -> WH_COLS (one due event) */                \
-    X(WH_RECORD)        /* state, next, body, seq, attempts (guarded) */                 \
-    X(WH_ATTEMPT_ADD)   /* seq, n, at, duration, status, error, next */                  \
-    X(WH_LIST)          /* job -> event, its attempts (LEFT JOIN) in order */            \
-    X(WH_SECRET_SET)    /* secret, id: the token's webhook secret */                     \
-    X(WH_SECRET_GET)    /* id -> secret */                                               \
-    X(NOTIFY)           /* wakes idle workers of every node (NULL: none) */              \
-    X(NODE_UPSERT)      /* id, host, pid, listen, started, now, running */               \
-    X(NODE_SEEN)        /* id, now, running */                                           \
-    X(NODE_LIST)        /* -> id, host, pid, listen, started, last_seen, running */      \
-    X(TOKEN_LIMITS_GET) /* id -> share, max_running, max_queued, max_bytes (NULL) */     \
-    X(TOKEN_LIMITS_SET) /* id, share, max_running, max_queued, max_bytes */              \
-    X(TOKEN_LOCK)       /* id -> id; the row locked until the end (quota checks) */      \
-    X(USAGE)            /* tenant -> running, queued, bytes (volumes + outputs) */       \
-    X(JOB_OUTPUT_BYTES) /* bytes, id, attempt (guarded) */
+    X(CLAIM) /* lease_until, now, max_running -> JOB_COLS, [limit] (one, fair) */        \
+    X(PROGRESS_DROP_OLD) /* id (NULL: CLAIM drops them itself) */                        \
+    X(CLAIM_SERIALIZE)   /* tenant, max_running (NULL: serial claims) */                 \
+    X(CLAIM_OVER)        /* tenant, seq, max_running -> 1 when over its running limit */ \
+    X(HEARTBEAT)         /* lease_until, id, attempt -> cancel_requested */              \
+    X(PROGRESS_UPDATE)   /* progress, stage, nstages, iteration, phase, stats, id, a */  \
+    X(PROGRESS_INSERT)   /* id, attempt, now, stats */                                   \
+    X(FINISH)            /* state, error, now, progress floor, id, attempt */            \
+    X(RELEASE)           /* id, attempt */                                               \
+    X(RECLAIM_CANCEL)    /* now, all_running */                                          \
+    X(RECLAIM_FAIL)      /* now, all_running, max_attempts, reason */                    \
+    X(RECLAIM_REQUEUE)   /* now, all_running */                                          \
+    X(WH_SET)            /* job, url, events: the job's webhook */                       \
+    X(WH_TARGET)         /* job -> url, events, token's webhook secret */                \
+    X(WH_PROGRESS_ADD)   /* job, attempt, now, min interval: rate-limited event */       \
+    X(WH_SUPERSEDE)      /* job: its pending progress events but the newest */           \
+    X(WH_CLAIM)          /* now, lease_until -> WH_COLS (one due event) */               \
+    X(WH_RECORD)         /* state, next, body, seq, attempts (guarded) */                \
+    X(WH_ATTEMPT_ADD)    /* seq, n, at, duration, status, error, next */                 \
+    X(WH_LIST)           /* job -> event, its attempts (LEFT JOIN) in order */           \
+    X(WH_SECRET_SET)     /* secret, id: the token's webhook secret */                    \
+    X(WH_SECRET_GET)     /* id -> secret */                                              \
+    X(NOTIFY)            /* wakes idle workers of every node (NULL: none) */             \
+    X(NODE_UPSERT)       /* id, host, pid, listen, started, now, running */              \
+    X(NODE_SEEN)         /* id, now, running */                                          \
+    X(NODE_LIST)         /* -> id, host, pid, listen, started, last_seen, running */     \
+    X(TOKEN_LIMITS_GET)  /* id -> share, max_running, max_queued, max_bytes (NULL) */    \
+    X(TOKEN_LIMITS_SET)  /* id, share, max_running, max_queued, max_bytes */             \
+    X(TOKEN_LOCK)        /* id -> id; the row locked until the end (quota checks) */     \
+    X(USAGE)             /* tenant -> running, queued, bytes (volumes + outputs) */      \
+    X(JOB_OUTPUT_BYTES)  /* bytes, id, attempt (guarded) */
 
 enum srv_sql {
 #define X(name) SRV_SQL_##name,

@@ -219,14 +219,17 @@ static const char *const sql[SRV_SQL_N] = {
         "lease_until_ms = $1, started_ms = COALESCE(started_ms, $2), error = NULL "
         "WHERE seq = (" CLAIM_PICK ") RETURNING *), "
         "d AS (DELETE FROM progress p USING c WHERE p.job_id = c.id AND "
-        "p.attempt < c.attempts) SELECT " JOB_COLS " FROM c",
+        "p.attempt < c.attempts) SELECT " JOB_COLS
+        ", (SELECT coalesce(k.max_running, $3) "
+        "FROM tokens k WHERE k.id = c.tenant) FROM c",
     [SRV_SQL_PROGRESS_DROP_OLD] = NULL,
     /* Two claims that start together both count the tenant's running jobs
      * without the other's (neither has committed), and both may take one:
      * the limit would be overshot.  So a claim of a limited tenant's job
      * then takes the tenant's lock (held to its commit) and counts again in
      * a new snapshot, which holds the claims committed before it; over the
-     * limit, it rolls back.  Unlimited tenants take no lock. */
+     * limit, it rolls back.  The claim returns the token's limit after its
+     * job's columns: unlimited tenants skip both statements. */
     [SRV_SQL_CLAIM_SERIALIZE] =
         "SELECT pg_advisory_xact_lock(" CLAIM_LOCK_CLASS ", (k.id % 2147483647)::int) "
         "FROM tokens k WHERE k.id = $1 AND coalesce(k.max_running, $2) > 0",
