@@ -189,18 +189,12 @@ static enum MHD_Result reply_job(struct api_req *r, int status,
                                  const struct srv_job_rec *j, const char *location)
 {
     json_t *doc = job_doc(j, r->deps->files);
-    /* The job's webhook, in the answers about one job (a list leaves it to
+    /* The job's webhook, in the answers about one job, which are read by
+     * srv_jobstore_job_get or _create (a list leaves it to
      * GET /v1/jobs/{id}/deliveries: one more lookup per item). */
-    char url[2048], secret[128];
-    int events = 0;
-    if (doc && j->notify_read) {
-        if (j->notify_url)
-            json_object_set_new(doc, "notify",
-                                api_notify_doc(j->notify_url, j->notify_events));
-    } else if (doc && srv_jobstore_webhook_target(r->deps->store, j->id, url, sizeof url,
-                                                  &events, secret, sizeof secret,
-                                                  NULL) == SRV_OK)
-        json_object_set_new(doc, "notify", api_notify_doc(url, events));
+    if (doc && j->notify_url)
+        json_object_set_new(doc, "notify",
+                            api_notify_doc(j->notify_url, j->notify_events));
     char *text = doc ? json_dumps(doc, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
     if (!text) {
         json_decref(doc);

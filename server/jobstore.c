@@ -1246,7 +1246,6 @@ static enum srv_status load_job(struct tx *t, int64_t tenant, const char *id,
     if (rc == SRV_OK) {
         /* the webhook's columns follow JOB_COLS (store_*.c, JOB_GET) */
         const char *url = t->s->be->col_text(q, JOB_NCOLS);
-        out->notify_read = true;
         out->notify_events = (int)CI(q, JOB_NCOLS + 1);
         if (url && !(out->notify_url = strdup(url))) {
             srv_job_rec_cleanup(out);
@@ -1534,17 +1533,26 @@ void srv_strings_free(char **a, size_t n)
     free(a);
 }
 
+/* Runs statement `id` on a job's rows (its only argument the job id),
+ * after the job's state lookup has scoped it to the tenant. */
+static enum srv_status job_rows(struct tx *t, int64_t tenant, const char *job_id,
+                                enum srv_sql id, struct srv_dbq **q,
+                                struct srv_error *err)
+{
+    enum srv_job_state state;
+    enum srv_status rc = job_state_of(t, tenant, job_id, &state, err);
+    return rc != SRV_OK ? rc : q_run(t, id, ARGS(T(job_id)), q, err);
+}
+
 static enum srv_status progress_list_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct job_ctx *c = p;
-    enum srv_job_state state;
     srv_strings_free(c->rows, c->k);
     c->rows = NULL;
     c->k = c->cap = 0;
-    enum srv_status rc = job_state_of(t, c->tenant, c->id, &state, err);
     struct srv_dbq *q = NULL;
-    if (rc != SRV_OK ||
-        (rc = q_run(t, SRV_SQL_PROGRESS_LIST, ARGS(T(c->id)), &q, err)) != SRV_OK)
+    enum srv_status rc = job_rows(t, c->tenant, c->id, SRV_SQL_PROGRESS_LIST, &q, err);
+    if (rc != SRV_OK)
         return rc;
     int r = 0;
     while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {
@@ -1638,11 +1646,12 @@ static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
     /* Where claims run side by side, a limited token's running jobs are
      * counted again under its lock (store_pg.c); over the limit, the claim
      * rolls back. */
-    int64_t lim = t->s->def.max_running, over = 0;
-    rc = q_exec(t, SRV_SQL_CLAIM_SERIALIZE, ARGS(I(c->one.tenant), I(lim)), NULL, err);
+    int64_t over = 0;
+    rc = q_exec(t, SRV_SQL_CLAIM_SERIALIZE, ARGS(I(c->one.tenant)), NULL, err);
     if (rc == SRV_OK)
-        rc = q_int(t, SRV_SQL_CLAIM_OVER, ARGS(I(c->one.tenant), I(c->one.seq), I(lim)),
-                   &over, SRV_EDB, "the claimed job's token is gone", err);
+        rc = q_int(t, SRV_SQL_CLAIM_OVER,
+                   ARGS(I(c->one.tenant), I(c->one.seq), I(token_limit)), &over, SRV_EDB,
+                   "no running count", err);
     if (rc == SRV_OK && over) {
         c->over = true;
         rc = srv_error_set(err, SRV_ECONFLICT, "the token is at its running limit");
@@ -2035,14 +2044,12 @@ static enum srv_status wh_add_attempt(const struct tx *t, struct srv_dbq *q,
 static enum srv_status wh_list_body(struct tx *t, void *p, struct srv_error *err)
 {
     struct wh_ctx *c = p;
-    enum srv_job_state state;
     srv_webhook_event_recs_free(c->a, c->n);
     c->a = NULL;
     c->n = c->cap = 0;
-    enum srv_status rc = job_state_of(t, c->tenant, c->job_id, &state, err);
     struct srv_dbq *q = NULL;
-    if (rc != SRV_OK ||
-        (rc = q_run(t, SRV_SQL_WH_LIST, ARGS(T(c->job_id)), &q, err)) != SRV_OK)
+    enum srv_status rc = job_rows(t, c->tenant, c->job_id, SRV_SQL_WH_LIST, &q, err);
+    if (rc != SRV_OK)
         return rc;
     int r = 0;
     while (rc == SRV_OK && (r = t->s->be->next(q, err)) > 0) {

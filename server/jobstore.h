@@ -319,10 +319,9 @@ struct srv_job_rec {
     int64_t expires_ms; /* finished + retain_ms once finished; else 0 */
     int priority;       /* SRV_PRIORITY_* */
     int64_t output_bytes;
-    /* The job's webhook, read with the job by srv_jobstore_job_get and
-     * srv_jobstore_job_create (notify_read; notify_url NULL: none); other
-     * reads leave notify_read false (srv_jobstore_webhook_target). */
-    bool notify_read;
+    /* The job's webhook (NULL: none), read with the job by
+     * srv_jobstore_job_get and srv_jobstore_job_create; the lists and the
+     * worker's claim leave it NULL (srv_jobstore_webhook_target). */
     char *notify_url; /* (owned) */
     int notify_events;
 };

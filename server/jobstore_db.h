@@ -70,8 +70,8 @@
     X(COUNTS)             /* -> state, count */                                          \
     X(CLAIM) /* lease_until, now, max_running -> JOB_COLS, [limit] (one, fair) */        \
     X(PROGRESS_DROP_OLD) /* id (NULL: CLAIM drops them itself) */                        \
-    X(CLAIM_SERIALIZE)   /* tenant, max_running (NULL: serial claims) */                 \
-    X(CLAIM_OVER)        /* tenant, seq, max_running -> 1 when over its running limit */ \
+    X(CLAIM_SERIALIZE)   /* tenant: its lock (NULL: serial claims) */                    \
+    X(CLAIM_OVER)        /* tenant, seq, limit -> 1 when its others running reach it */  \
     X(HEARTBEAT)         /* lease_until, id, attempt -> cancel_requested */              \
     X(PROGRESS_UPDATE)   /* progress, stage, nstages, iteration, phase, stats, id, a */  \
     X(PROGRESS_INSERT)   /* id, attempt, now, stats */                                   \

@@ -231,13 +231,9 @@ static const char *const sql[SRV_SQL_N] = {
      * limit, it rolls back.  The claim returns the token's limit after its
      * job's columns: unlimited tenants skip both statements. */
     [SRV_SQL_CLAIM_SERIALIZE] =
-        "SELECT pg_advisory_xact_lock(" CLAIM_LOCK_CLASS ", (k.id % 2147483647)::int) "
-        "FROM tokens k WHERE k.id = $1 AND coalesce(k.max_running, $2) > 0",
-    [SRV_SQL_CLAIM_OVER] =
-        "SELECT CASE WHEN coalesce(k.max_running, $3) > 0 AND (SELECT count(*) FROM jobs "
-        "r "
-        "WHERE r.tenant = k.id AND r.state = 'running' AND r.seq <> $2) >= "
-        "coalesce(k.max_running, $3) THEN 1 ELSE 0 END FROM tokens k WHERE k.id = $1",
+        "SELECT pg_advisory_xact_lock(" CLAIM_LOCK_CLASS ", ($1::bigint % 2147483647)::int)",
+    [SRV_SQL_CLAIM_OVER] = "SELECT CASE WHEN count(*) >= $3 THEN 1 ELSE 0 END FROM jobs "
+                           "WHERE tenant = $1 AND state = 'running' AND seq <> $2",
     [SRV_SQL_HEARTBEAT] =
         "UPDATE jobs SET lease_until_ms = $1 WHERE id = $2 AND "
         "attempts = $3 AND state = 'running' RETURNING cancel_requested",
