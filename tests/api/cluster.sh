@@ -25,46 +25,9 @@
 # Skipped (SKIP line, no failure) only when the PostgreSQL binaries are
 # absent; deploy/deps.sh installs them.
 . "$(dirname "$0")/common.inc"
-
-PGTMP="$(dirname "$0")/../pg/pgtmp.sh"
-if ! sh "$PGTMP" available; then
-    echo "SKIP cluster: PostgreSQL 15 server binaries not installed (deploy/deps.sh installs postgresql-15)"
-    exit 0
-fi
-NODE_PIDS=""
-cluster_cleanup() {
-    [ -n "$NODE_PIDS" ] && kill -9 $NODE_PIDS 2>/dev/null
-    sh "$PGTMP" stop "$TMP/pg"
-    cleanup
-}
-trap cluster_cleanup EXIT
-
-PG=$(sh "$PGTMP" start "$TMP/pg") || { fail pg_start; exit 1; }
-mkdir -p "$TMP/var"
-psql_q() { psql "$PG" -Atq -c "$1"; }
-
-# start_node NAME [FLAGS...]: a node on a free port, log $TMP/NAME.log;
-# sets NAME_URL and NAME_PID (without waiting for it to be up).
-start_node() {
-    _n=$1
-    shift
-    _p=$(free_port)
-    "$VD" --listen "127.0.0.1:$_p" --data-dir "$TMP/var" --store "$PG" --lease-seconds 3 \
-        --workers 2 --node-id "$_n" --webhook-allow-loopback 1 --webhook-backoff-ms 300 \
-        "$@" >>"$TMP/$_n.log" 2>&1 &
-    eval "${_n}_PID=$!"
-    eval "${_n}_URL=http://127.0.0.1:$_p"
-    NODE_PIDS="$NODE_PIDS $!"
-}
-wait_up() {
-    _i=0
-    while [ $_i -lt 150 ]; do
-        curl -s -o /dev/null "$1/healthz" && return 0
-        sleep 0.1
-        _i=$((_i + 1))
-    done
-    return 1
-}
+. "$(dirname "$0")/pgcluster.inc"
+pg_cluster cluster
+NODE_FLAGS="--lease-seconds 3 --workers 2 --webhook-allow-loopback 1 --webhook-backoff-ms 300"
 
 # Two nodes at the same moment on the empty database.
 start_node na

@@ -9,44 +9,14 @@
 # data directory.  Skipped (SKIP line) only when the PostgreSQL binaries are
 # absent.
 . "$(dirname "$0")/common.inc"
-
-PGTMP="$(dirname "$0")/../pg/pgtmp.sh"
-if ! sh "$PGTMP" available; then
-    echo "SKIP retention_cluster: PostgreSQL 15 server binaries not installed"
-    exit 0
-fi
-NODE_PIDS=""
-cluster_cleanup() {
-    [ -n "$NODE_PIDS" ] && kill -9 $NODE_PIDS 2>/dev/null
-    sh "$PGTMP" stop "$TMP/pg"
-    cleanup
-}
-trap cluster_cleanup EXIT
-PG=$(sh "$PGTMP" start "$TMP/pg") || { fail pg_start; exit 1; }
-mkdir -p "$TMP/var"
-psql_q() { psql "$PG" -Atq -c "$1"; }
+. "$(dirname "$0")/pgcluster.inc"
+pg_cluster retention_cluster
+NODE_FLAGS="--workers 1 --retain-days 0.0000231 --sweep-seconds 1"
 TA=$("$VD" token create --name alice --store "$PG" --data-dir "$TMP/var")
 AA="Authorization: Bearer $TA"
-start_node() {
-    _p=$(free_port)
-    "$VD" --listen "127.0.0.1:$_p" --data-dir "$TMP/var" --store "$PG" --workers 1 \
-        --node-id "$1" --retain-days 0.0000231 --sweep-seconds 1 >>"$TMP/$1.log" 2>&1 &
-    NODE_PIDS="$NODE_PIDS $!"
-    eval "${1}_URL=http://127.0.0.1:$_p"
-    eval "${1}_PID=$!"
-}
 start_node na
 start_node nb
-up_ok() {
-    _i=0
-    while [ $_i -lt 150 ]; do
-        curl -s -o /dev/null "$1/healthz" && return 0
-        sleep 0.1
-        _i=$((_i + 1))
-    done
-    return 1
-}
-up_ok "$na_URL" && up_ok "$nb_URL" || { fail nodes_up; exit 1; }
+wait_up "$na_URL" && wait_up "$nb_URL" || { fail nodes_up; exit 1; }
 phantom "$TMP/s.nii.gz" 10
 # The job goes in right after its volume: the volume's two seconds run
 # from its upload, and seven more uploads can take longer on a busy machine.
