@@ -105,6 +105,9 @@ static const struct opt opts[] = {
       webhook_timeout_s, 1, 300, "one webhook request, connect to answer"),
     O("--webhook-progress-seconds", "VOXTET_WEBHOOK_PROGRESS_SECONDS", OPT_INT,
       webhook_progress_s, 1, 86400, "at most one progress event per job this often"),
+    O("--progress-interval-ms", "VOXTET_PROGRESS_INTERVAL_MS", OPT_INT,
+      progress_interval_ms, 0, 60000,
+      "store a running job's progress at most this often (its last always)"),
     O("--retain-days", "VOXTET_RETAIN_DAYS", OPT_DBL, retain_days, 0, 36500,
       "delete finished jobs' outputs and unused volumes after D days (0: never)"),
     O("--sweep-seconds", "VOXTET_SWEEP_SECONDS", OPT_INT, sweep_s, 1, 86400,
@@ -142,6 +145,7 @@ void srv_config_default(struct srv_config *c)
     c->webhook_backoff_ms = 5000;
     c->webhook_timeout_s = 15;
     c->webhook_progress_s = 5;
+    c->progress_interval_ms = 100;
     c->sweep_s = 60;
 }
 

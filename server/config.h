@@ -101,7 +101,8 @@ struct srv_config {
     int webhook_backoff_ms;
     int webhook_timeout_s;
     int webhook_progress_s;
-    double retain_days; /* new volumes and jobs deleted this long after; 0: kept */
+    int progress_interval_ms; /* a job's progress rows at most this often */
+    double retain_days;       /* new volumes and jobs deleted this long after; 0: kept */
     int sweep_s;
 };
 

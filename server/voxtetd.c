@@ -469,7 +469,7 @@ static int daemon_start(struct daemon *d)
                                   .max_attempts = d->cfg.max_attempts,
                                   .max_voxels = d->cfg.max_voxels,
                                   .node_id = d->node.id,
-                                  .progress_interval_ms = 100};
+                                  .progress_interval_ms = d->cfg.progress_interval_ms};
     if (srv_workers_start(&d->workers, &wo, &err) != SRV_OK)
         return fail_msg("workers", &err);
     if (srv_webhooks_start(d->webhooks, d->store, d->log, api_webhook_body, NULL, &err) !=

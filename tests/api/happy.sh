@@ -8,7 +8,9 @@
 
 mkdir -p "$TMP/var"
 TA=$(new_token alice)
-start_daemon --workers 2 || exit 1
+# Every progress report stored: the history below does not depend on how
+# fast the job runs.
+start_daemon --workers 2 --progress-interval-ms 0 || exit 1
 AA="Authorization: Bearer $TA"
 JS="Content-Type: application/json"
 
