@@ -230,8 +230,8 @@ static const char *const sql[SRV_SQL_N] = {
      * a new snapshot, which holds the claims committed before it; over the
      * limit, it rolls back.  The claim returns the token's limit after its
      * job's columns: unlimited tenants skip both statements. */
-    [SRV_SQL_CLAIM_SERIALIZE] =
-        "SELECT pg_advisory_xact_lock(" CLAIM_LOCK_CLASS ", ($1::bigint % 2147483647)::int)",
+    [SRV_SQL_CLAIM_SERIALIZE] = "SELECT pg_advisory_xact_lock(" CLAIM_LOCK_CLASS
+                                ", ($1::bigint % 2147483647)::int)",
     [SRV_SQL_CLAIM_OVER] = "SELECT CASE WHEN count(*) >= $3 THEN 1 ELSE 0 END FROM jobs "
                            "WHERE tenant = $1 AND state = 'running' AND seq <> $2",
     [SRV_SQL_HEARTBEAT] =
