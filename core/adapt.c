@@ -792,7 +792,7 @@ static enum vt_status stage_background(struct vt_mesh *m, const struct vt_volume
     vt_background_cleanup(bg);
     if (s > 0 && p->metric_source == VT_METRIC_SOURCE_MESH) {
         if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK ||
-            (rc = vt_background_fit_mesh(m, vol, &mp, bg, err)) != VT_OK)
+            (rc = vt_background_fit_mesh(m, vol, &mp, p->threads, bg, err)) != VT_OK)
             return rc;
         *use = bg->field;
         return VT_OK;

@@ -10,8 +10,11 @@
  * that contains each grid point (component-wise with barycentric weights,
  * which keeps it SPD), and sampled trilinearly from then on.
  *
- * Point location buckets the tets by the grid points their bounding boxes
- * cover, so the cost is linear in the number of grid points and tets.
+ * Point location walks each tet's grid rows, only the stretch of each row
+ * where its barycentric coordinates can all be non-negative, so a thin tet
+ * costs the points near it and not those of its bounding box.  The planes
+ * of the grid are filled in chunks on the threads; a point goes to the
+ * first tet that contains it, so the grid is the same for any count.
  */
 #include "background.h"
 
@@ -19,23 +22,157 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "bigmem.h"
 #include "hessian.h"
+#include "parallel.h"
 
-/* Barycentric coordinates of x in tet (p0..p3); false when degenerate. */
-static bool barycentric(const double *p0, const double *p1, const double *p2,
-                        const double *p3, const double *x, double w[4])
+/* The map from a point to its barycentric coordinates in one tet:
+ * w1..w3 = inv (x - p0) with inv the inverse of the matrix whose columns
+ * are p1 - p0, p2 - p0, p3 - p0, and w0 = 1 - w1 - w2 - w3. */
+struct bary {
+    const double *p0;
+    double inv[3][3];
+};
+
+/* False when the tet is degenerate. */
+static bool bary_init(struct bary *b, const double *p[4])
 {
-    double v = vt_tet_volume_pts(p0, p1, p2, p3);
-    if (!(fabs(v) > 0))
+    double e[3][3];
+    for (int c = 0; c < 3; c++)
+        for (int d = 0; d < 3; d++)
+            e[d][c] = p[c + 1][d] - p[0][d];
+    double c00 = e[1][1] * e[2][2] - e[1][2] * e[2][1],
+           c01 = e[1][2] * e[2][0] - e[1][0] * e[2][2],
+           c02 = e[1][0] * e[2][1] - e[1][1] * e[2][0];
+    double det = e[0][0] * c00 + e[0][1] * c01 + e[0][2] * c02;
+    if (!(fabs(det) > 0))
         return false;
-    w[0] = vt_tet_volume_pts(x, p1, p2, p3) / v;
-    w[1] = vt_tet_volume_pts(p0, x, p2, p3) / v;
-    w[2] = vt_tet_volume_pts(p0, p1, x, p3) / v;
-    w[3] = 1.0 - w[0] - w[1] - w[2];
+    double r = 1.0 / det;
+    b->p0 = p[0];
+    b->inv[0][0] = c00 * r;
+    b->inv[1][0] = c01 * r;
+    b->inv[2][0] = c02 * r;
+    b->inv[0][1] = (e[0][2] * e[2][1] - e[0][1] * e[2][2]) * r;
+    b->inv[1][1] = (e[0][0] * e[2][2] - e[0][2] * e[2][0]) * r;
+    b->inv[2][1] = (e[0][1] * e[2][0] - e[0][0] * e[2][1]) * r;
+    b->inv[0][2] = (e[0][1] * e[1][2] - e[0][2] * e[1][1]) * r;
+    b->inv[1][2] = (e[0][2] * e[1][0] - e[0][0] * e[1][2]) * r;
+    b->inv[2][2] = (e[0][0] * e[1][1] - e[0][1] * e[1][0]) * r;
     return true;
 }
 
-enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max,
+static void bary_at(const struct bary *b, const double x[3], double w[4])
+{
+    double d[3] = {x[0] - b->p0[0], x[1] - b->p0[1], x[2] - b->p0[2]};
+    for (int q = 0; q < 3; q++)
+        w[q + 1] = b->inv[q][0] * d[0] + b->inv[q][1] * d[1] + b->inv[q][2] * d[2];
+    w[0] = 1.0 - w[1] - w[2] - w[3];
+}
+
+/* A grid point belongs to the first tet (in index order) whose
+ * barycentric coordinates of it are all at least -BARY_TOL. */
+#define BARY_TOL 1e-9
+
+/* The i-range [*lo, *hi] of row (j, k) that can hold points of the tet:
+ * the coordinates are affine in i, so each bounds i on one side.  The
+ * bounds take -1e-6 for -BARY_TOL, far more than the rounding of either
+ * computation, and every point in the range is then tested exactly. */
+static void row_range(const struct bary *b, double sx, double y, double z, int *lo,
+                      int *hi)
+{
+    double x0[3] = {0, y, z}, w[4], g[4] = {0, 0, 0, 0};
+    bary_at(b, x0, w);
+    for (int q = 0; q < 3; q++)
+        g[q + 1] = b->inv[q][0] * sx;
+    g[0] = -(g[1] + g[2] + g[3]);
+    double a = *lo, c = *hi;
+    for (int q = 0; q < 4 && a <= c; q++) {
+        /* w[q] + g[q] i >= -tol */
+        double slack = -1e-6 - w[q];
+        if (g[q] > 0)
+            a = fmax(a, ceil(slack / g[q]));
+        else if (g[q] < 0)
+            c = fmin(c, floor(slack / g[q]));
+        else if (slack > 0)
+            c = a - 1;
+    }
+    *lo = (int)a;
+    *hi = (int)fmax(c, a - 1);
+}
+
+struct resample {
+    const struct vt_mesh *m;
+    const int *n;
+    const double *sp;
+    float *met, *val;
+    uint8_t *hit;
+};
+
+enum { PLANES_PER_CHUNK = 2 };
+
+/* Fills the grid points of planes [kb, ke): every tet in index order
+ * takes the points of those planes it contains that no earlier tet took,
+ * so the result is that of one pass over the whole grid. */
+static void resample_planes(void *vctx, int64_t c, int64_t kb, int64_t ke)
+{
+    (void)c;
+    const struct resample *x = vctx;
+    const struct vt_mesh *m = x->m;
+    const int *n = x->n;
+    const double *sp = x->sp;
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        const vt_idx *tv = &m->tv[4 * t];
+        const double *p[4];
+        int lo[3], hi[3];
+        for (int k = 0; k < 4; k++)
+            p[k] = &m->xyz[3 * tv[k]];
+        for (int d = 0; d < 3; d++) {
+            double a = fmin(fmin(p[0][d], p[1][d]), fmin(p[2][d], p[3][d]));
+            double b = fmax(fmax(p[0][d], p[1][d]), fmax(p[2][d], p[3][d]));
+            lo[d] = (int)fmax(0, floor(a / sp[d] - 1e-9));
+            hi[d] = (int)fmin(n[d] - 1, ceil(b / sp[d] + 1e-9));
+        }
+        if (lo[2] < kb)
+            lo[2] = (int)kb;
+        if (hi[2] > ke - 1)
+            hi[2] = (int)ke - 1;
+        struct bary b;
+        if (lo[2] > hi[2] || !bary_init(&b, p))
+            continue;
+        for (int k = lo[2]; k <= hi[2]; k++)
+            for (int j = lo[1]; j <= hi[1]; j++) {
+                int i0 = lo[0], i1 = hi[0];
+                row_range(&b, sp[0], j * sp[1], k * sp[2], &i0, &i1);
+                for (int i = i0; i <= i1; i++) {
+                    size_t g = (size_t)i + (size_t)n[0] * ((size_t)j + (size_t)n[1] * k);
+                    if (x->hit[g])
+                        continue;
+                    double xp[3] = {i * sp[0], j * sp[1], k * sp[2]}, w[4];
+                    bary_at(&b, xp, w);
+                    if (w[0] < -BARY_TOL || w[1] < -BARY_TOL || w[2] < -BARY_TOL ||
+                        w[3] < -BARY_TOL)
+                        continue;
+                    for (int q = 0; q < 4; q++)
+                        w[q] = fmax(w[q], 0.0);
+                    for (int cc = 0; cc < 6; cc++) {
+                        double s = 0;
+                        for (int q = 0; q < 4; q++)
+                            s += w[q] * m->met[6 * tv[q] + cc];
+                        x->met[6 * g + cc] = (float)s;
+                    }
+                    double vs = 0;
+                    for (int q = 0; q < 4; q++)
+                        vs += w[q] * m->val[tv[q]];
+                    x->val[g] = (float)vs;
+                    x->hit[g] = 1;
+                }
+            }
+    }
+}
+
+enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max, int threads,
                                        struct vt_background *out, struct vt_error *err)
 {
     memset(out, 0, sizeof *out);
@@ -55,7 +192,7 @@ enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max,
                             n[1], n[2]);
     size_t np = (size_t)n[0] * n[1] * n[2];
     out->field = calloc(1, sizeof *out->field);
-    float *met = out->field ? malloc(6 * np * sizeof *met) : NULL;
+    float *met = out->field ? vt_big_alloc(6 * np * sizeof *met) : NULL;
     uint8_t *hit = calloc(np, 1);
     if (!out->field || !met || !hit) {
         free(met);
@@ -65,44 +202,8 @@ enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max,
     }
     out->field->vol = out->vol;
     out->field->m = met;
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (!vt_mesh_tet_live(m, t))
-            continue;
-        const vt_idx *tv = &m->tv[4 * t];
-        const double *p[4];
-        int lo[3], hi[3];
-        for (int k = 0; k < 4; k++)
-            p[k] = &m->xyz[3 * tv[k]];
-        for (int d = 0; d < 3; d++) {
-            double a = fmin(fmin(p[0][d], p[1][d]), fmin(p[2][d], p[3][d]));
-            double b = fmax(fmax(p[0][d], p[1][d]), fmax(p[2][d], p[3][d]));
-            lo[d] = (int)fmax(0, floor(a / sp[d] - 1e-9));
-            hi[d] = (int)fmin(n[d] - 1, ceil(b / sp[d] + 1e-9));
-        }
-        for (int k = lo[2]; k <= hi[2]; k++)
-            for (int j = lo[1]; j <= hi[1]; j++)
-                for (int i = lo[0]; i <= hi[0]; i++) {
-                    size_t g = (size_t)i + (size_t)n[0] * ((size_t)j + (size_t)n[1] * k);
-                    if (hit[g])
-                        continue;
-                    double x[3] = {i * sp[0], j * sp[1], k * sp[2]}, w[4];
-                    if (!barycentric(p[0], p[1], p[2], p[3], x, w))
-                        continue;
-                    if (w[0] < -1e-9 || w[1] < -1e-9 || w[2] < -1e-9 || w[3] < -1e-9)
-                        continue;
-                    for (int c = 0; c < 6; c++) {
-                        double s = 0;
-                        for (int q = 0; q < 4; q++)
-                            s += fmax(w[q], 0.0) * m->met[6 * tv[q] + c];
-                        met[6 * g + c] = (float)s;
-                    }
-                    double vs = 0;
-                    for (int q = 0; q < 4; q++)
-                        vs += fmax(w[q], 0.0) * m->val[tv[q]];
-                    out->vol->data[g] = (float)vs;
-                    hit[g] = 1;
-                }
-    }
+    struct resample x = {m, n, sp, met, out->vol->data, hit};
+    vt_parallel_for(threads, n[2], PLANES_PER_CHUNK, resample_planes, &x);
     size_t missing = 0;
     for (size_t g = 0; g < np; g++)
         missing += !hit[g];
@@ -217,7 +318,7 @@ static bool vertex_hessian(const struct vt_mesh *m, const struct vt_volume *vol,
 }
 
 enum vt_status vt_background_fit_mesh(struct vt_mesh *m, const struct vt_volume *vol,
-                                      const struct vt_metric_params *mp,
+                                      const struct vt_metric_params *mp, int threads,
                                       struct vt_background *bg, struct vt_error *err)
 {
     struct vadj g = {0};
@@ -240,5 +341,5 @@ enum vt_status vt_background_fit_mesh(struct vt_mesh *m, const struct vt_volume 
     free(mark);
     int n_max = vol->nx > vol->ny ? vol->nx : vol->ny;
     n_max = n_max > vol->nz ? n_max : vol->nz;
-    return vt_background_from_mesh(m, n_max, bg, err);
+    return vt_background_from_mesh(m, n_max, threads, bg, err);
 }

@@ -17,9 +17,10 @@ struct vt_background {
 };
 
 /* Resamples the vertex metrics (and intensities) of m onto a grid of at
- * most n_max points along the longest box side, covering m's box.  Fails
+ * most n_max points along the longest box side, covering m's box, on
+ * `threads` threads (the grid does not depend on their number).  Fails
  * with VT_EINVALIDMESH when the tets do not cover the box. */
-enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max,
+enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max, int threads,
                                        struct vt_background *out, struct vt_error *err);
 
 /* Frees what vt_background_from_mesh made; NULL and zeroed structs accepted. */
@@ -38,7 +39,7 @@ enum vt_status vt_background_stage_field(const struct vt_volume *vol,
  * the volume's.  Vertices where no quadratic can be fitted get the
  * coarsest metric, 1/hmax^2 I. */
 enum vt_status vt_background_fit_mesh(struct vt_mesh *m, const struct vt_volume *vol,
-                                      const struct vt_metric_params *mp,
+                                      const struct vt_metric_params *mp, int threads,
                                       struct vt_background *bg, struct vt_error *err);
 
 #endif

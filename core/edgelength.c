@@ -6,6 +6,11 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* Most relative difference of the point lengths at the two ends of a
+ * stride that is measured as one piece: for a length varying linearly by
+ * 25% along it, the geometric mean is 0.4% short of the exact integral. */
+#define VT_WALK_TOL 0.25
+
 static size_t cell_index(const struct vt_length_accel *a, int i, int j, int k)
 {
     return (size_t)i + (size_t)a->c[0] * ((size_t)j + (size_t)a->c[1] * (size_t)k);
@@ -96,6 +101,7 @@ enum vt_status vt_length_accel_init(struct vt_length_accel *a,
         a->h[d] = v->spacing_mm[d];
     }
     a->step = fmin(a->h[0], fmin(a->h[1], a->h[2]));
+    a->stride = f->walk_cells > 1 ? f->walk_cells : 1;
     size_t nc = (size_t)a->c[0] * a->c[1] * a->c[2];
     a->dist = malloc(nc);
     if (!a->dist)
@@ -167,6 +173,21 @@ static double piece(struct walk *w, double dt_step, double *t0)
     double x0[3], m0[6];
     memcpy(x0, w->x, sizeof x0);
     memcpy(m0, w->m, sizeof m0);
+    if (a->stride > 1 && w->t + dt_step < 1.0) {
+        double t1 = fmin(w->t + a->stride * dt_step, 1.0), x1[3], m1[6], e1[3];
+        for (int d = 0; d < 3; d++) {
+            x1[d] = w->p[d] + t1 * w->e[d];
+            e1[d] = x1[d] - x0[d];
+        }
+        vt_metric_field_sample(a->f, x1, m1);
+        double la = vt_metric_dot(m0, e1), lb = vt_metric_dot(m1, e1),
+               tol = (1 + VT_WALK_TOL) * (1 + VT_WALK_TOL);
+        if (la > 0 && lb > 0 && fmax(la, lb) <= tol * fmin(la, lb)) {
+            at(w, t1);
+            memcpy(w->m, m1, sizeof m1);
+            return vt_metric_length_endpoints(m0, m1, x0, x1);
+        }
+    }
     at(w, fmin(w->t + dt_step, 1.0));
     vt_metric_field_sample(a->f, w->x, w->m);
     return vt_metric_length_endpoints(m0, w->m, x0, w->x);

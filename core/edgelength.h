@@ -14,6 +14,12 @@
  * per-voxel integration (vt_metric_length_field) to its discretisation
  * error, not to rounding.
  *
+ * A field that allows it (walk_cells > 1: a metric resampled from a mesh's
+ * vertices, smooth at the scale of the grid) is sampled up to walk_cells
+ * cells apart: a stride is kept when the point lengths at its two ends
+ * differ by at most VT_WALK_TOL, where the geometric mean that measures a
+ * piece is accurate; otherwise the piece is measured one cell long.
+ *
  * Build once per field (O(cells), two raster passes); queries are
  * read-only and may run on several threads.
  */
@@ -30,6 +36,7 @@ struct vt_length_accel {
     int c[3];      /* cells per axis: n - 1 (at least 1) */
     double h[3];   /* spacing */
     double step;   /* sampling step where the metric varies: min spacing */
+    int stride;    /* steps of a stride where the metric is smooth (>= 1) */
     uint8_t *dist; /* per cell: distance to the nearest non-constant cell */
 };
 

@@ -36,6 +36,10 @@ struct vt_metric_params {
 struct vt_metric_field {
     const struct vt_volume *vol; /* borrowed; outlives the field */
     float *m;                    /* 6 per voxel, same indexing as vol->data */
+    /* Integrated lengths (edgelength.h) may step this many cells at once
+     * where the metric is smooth along the edge; 0 or 1: every cell.  An
+     * image field keeps 1, so a band one voxel thin is never stepped over. */
+    int walk_cells;
 };
 
 /* Metric tensor from a Hessian (both xx xy xz yy yz zz) per the rules above.

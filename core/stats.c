@@ -31,6 +31,7 @@ struct len_ctx {
     const struct vt_mesh *m;
     const struct vt_length_accel *acc;
     const vt_idx *pairs;
+    const uint32_t *order; /* edges in the order they are integrated, or NULL */
     double *len;
 };
 
@@ -38,16 +39,92 @@ static void len_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
 {
     struct len_ctx *x = vctx;
     (void)c;
-    for (int64_t i = b; i < e; i++)
+    for (int64_t k = b; k < e; k++) {
+        int64_t i = x->order ? x->order[k] : k;
         x->len[i] = vt_length_accel_length(x->acc, &x->m->xyz[3 * x->pairs[2 * i]],
                                            &x->m->xyz[3 * x->pairs[2 * i + 1]], NULL);
+    }
+}
+
+/* Below this many edges the field's working set stays in the caches. */
+#define LEN_SORT_MIN 8192
+
+/* Bits 0, 3, 6, ... of the result are those of v (its low 10 bits). */
+static uint32_t spread3(uint32_t v)
+{
+    v &= 0x3ff;
+    v = (v | (v << 16)) & 0x030000ff;
+    v = (v | (v << 8)) & 0x0300f00f;
+    v = (v | (v << 4)) & 0x030c30c3;
+    v = (v | (v << 2)) & 0x09249249;
+    return v;
+}
+
+/* The edges of pairs by the Morton code of the field cell of their
+ * midpoints (ties in edge order): integrated in that order, nearby edges
+ * read nearby grid nodes, which the caches then hold.  The field of a
+ * 128^3 grid is 50 MB, and in edge order nearly every sample missed them.
+ * Only the order changes, not any length.  NULL when out of memory. */
+static uint32_t *spatial_order(const struct vt_mesh *m, const struct vt_length_accel *acc,
+                               const vt_idx *pairs, int64_t ne)
+{
+    int shift[3];
+    for (int d = 0; d < 3; d++) {
+        shift[d] = 0;
+        while ((acc->c[d] >> shift[d]) > 1024)
+            shift[d]++;
+    }
+    uint32_t *key = vt_big_malloc(2 * (size_t)ne * sizeof *key),
+             *ord = vt_big_malloc(2 * (size_t)ne * sizeof *ord);
+    if (!key || !ord) {
+        free(key);
+        free(ord);
+        return NULL;
+    }
+    for (int64_t i = 0; i < ne; i++) {
+        const double *a = &m->xyz[3 * pairs[2 * i]], *b = &m->xyz[3 * pairs[2 * i + 1]];
+        uint32_t code = 0;
+        for (int d = 0; d < 3; d++) {
+            double u = 0.5 * (a[d] + b[d]) / acc->h[d];
+            int ci = u > 0 ? (int)fmin(u, acc->c[d] - 1) : 0;
+            code |= spread3((uint32_t)(ci >> shift[d])) << d;
+        }
+        key[i] = code;
+        ord[i] = (uint32_t)i;
+    }
+    /* LSD radix sort, three digits of 10 bits (stable) */
+    uint32_t *k0 = key, *o0 = ord, *k1 = key + ne, *o1 = ord + ne;
+    for (int pass = 0; pass < 3; pass++) {
+        int64_t count[1025] = {0};
+        int sh = 10 * pass;
+        for (int64_t i = 0; i < ne; i++)
+            count[((k0[i] >> sh) & 0x3ff) + 1]++;
+        for (int q = 0; q < 1024; q++)
+            count[q + 1] += count[q];
+        for (int64_t i = 0; i < ne; i++) {
+            int64_t at = count[(k0[i] >> sh) & 0x3ff]++;
+            k1[at] = k0[i];
+            o1[at] = o0[i];
+        }
+        uint32_t *t = k0;
+        k0 = k1, k1 = t;
+        t = o0, o0 = o1, o1 = t;
+    }
+    /* after three passes the sorted order is in the upper halves */
+    memmove(ord, o0, (size_t)ne * sizeof *ord);
+    free(key);
+    return ord;
 }
 
 enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_accel *acc,
                                const vt_idx *pairs, int64_t ne, int nthreads, double *len)
 {
-    struct len_ctx x = {m, acc, pairs, len};
-    return vt_parallel_for(nthreads, ne, CHUNK, len_chunk, &x);
+    uint32_t *order =
+        ne >= LEN_SORT_MIN && ne <= UINT32_MAX ? spatial_order(m, acc, pairs, ne) : NULL;
+    struct len_ctx x = {m, acc, pairs, order, len};
+    enum vt_status rc = vt_parallel_for(nthreads, ne, CHUNK, len_chunk, &x);
+    free(order);
+    return rc;
 }
 
 /* The sums of one chunk of tets or of edges, reduced in chunk order: s,

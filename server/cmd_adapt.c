@@ -22,15 +22,24 @@
  * cases (README, "A given metric").  An image's mesh keeps 0.7: at a given
  * TELM it is judged by its fit of the image, which the denser mesh wins. */
 #define SRV_ADAPT_COARSEN_LEN 0.77
+/* The background is the P1 interpolant of the vertex metrics resampled on
+ * the grid, smooth at the grid's scale: lengths are integrated with
+ * strides of up to two cells where the point lengths at a stride's ends
+ * agree within 25% (edgelength.h).  On the UGAWG cases that is 15-20% less
+ * time with the same conformity (README, "A given metric"). */
+#define SRV_ADAPT_WALK_CELLS 2
 
 static void usage(FILE *f)
 {
-    fprintf(f,
-            "usage: voxtet adapt IN.mesh --sol IN.sol -o OUT.{mesh,vtu,msh} [--grid N]\n"
-            "         [--json] [--quiet] [loop parameters]\n"
-            "  --grid N   points of the background grid along the longest side (128)\n"
-            "  (here --coarsen-len defaults to %g, not the image meshing's 0.7)\n\n",
-            SRV_ADAPT_COARSEN_LEN);
+    fprintf(
+        f,
+        "usage: voxtet adapt IN.mesh --sol IN.sol -o OUT.{mesh,vtu,msh} [--grid N]\n"
+        "         [--json] [--quiet] [loop parameters]\n"
+        "  --grid N   points of the background grid along the longest side (128)\n"
+        "  --walk-cells N  lengths integrated in strides of up to N grid cells where\n"
+        "             the metric is smooth along the edge, 1 = every cell (%d)\n"
+        "  (here --coarsen-len defaults to %g, not the image meshing's 0.7)\n\n",
+        SRV_ADAPT_WALK_CELLS, SRV_ADAPT_COARSEN_LEN);
     srv_cli_param_help(f);
 }
 
@@ -38,7 +47,7 @@ int srv_cmd_adapt(int argc, char **argv)
 {
     const char *in = NULL, *sol = NULL, *out = NULL;
     bool json = false, quiet = false;
-    int grid = 128;
+    int grid = 128, walk_cells = SRV_ADAPT_WALK_CELLS;
     struct vt_params p;
     srv_cli_params_default(&p);
     p.coarsen_len = SRV_ADAPT_COARSEN_LEN;
@@ -55,6 +64,13 @@ int srv_cmd_adapt(int argc, char **argv)
         } else if (!strcmp(argv[i], "--grid") && i + 1 < argc) {
             if (!srv_parse_int(argv[++i], &grid) || grid < 2 || grid > 1024) {
                 fprintf(stderr, "voxtet adapt: --grid needs an integer from 2 to 1024\n");
+                return 2;
+            }
+        } else if (!strcmp(argv[i], "--walk-cells") && i + 1 < argc) {
+            if (!srv_parse_int(argv[++i], &walk_cells) || walk_cells < 1 ||
+                walk_cells > 8) {
+                fprintf(stderr,
+                        "voxtet adapt: --walk-cells needs an integer from 1 to 8\n");
                 return 2;
             }
         } else if (!strcmp(argv[i], "--json")) {
@@ -86,10 +102,11 @@ int srv_cmd_adapt(int argc, char **argv)
         fprintf(stderr, "voxtet adapt: %s\n", err.msg);
         return 1;
     }
-    if (vt_background_from_mesh(m, grid, &bg, &err) != VT_OK) {
+    if (vt_background_from_mesh(m, grid, p.threads, &bg, &err) != VT_OK) {
         fprintf(stderr, "voxtet adapt: %s\n", err.msg);
         goto done;
     }
+    bg.field->walk_cells = walk_cells;
     struct srv_progress pr = {isatty(2) != 0, quiet};
     struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL, NULL};
     struct vt_stats st;

@@ -77,7 +77,7 @@ int srv_cmd_stats(int argc, char **argv)
         }
         for (vt_idx v = 0; v < m->nv; v++)
             vt_metric_field_sample(field, &m->xyz[3 * v], &m->met[6 * v]);
-    } else if (vt_background_from_mesh(m, grid, &bg, &err) != VT_OK) {
+    } else if (vt_background_from_mesh(m, grid, p.threads, &bg, &err) != VT_OK) {
         fprintf(stderr, "voxtet stats: %s\n", err.msg);
         goto done;
     }

@@ -483,7 +483,8 @@ static void test_analytic_shock(void **state)
     double sp[3] = {1.0 / (n - 1), 1.0 / (n - 1), 1.0 / (n - 1)};
     struct vt_volume *vol = NULL;
     assert_int_equal(vt_volume_create(&vol, n, n, n, sp), VT_OK);
-    struct vt_metric_field f = {vol, malloc(6 * sizeof(float) * (size_t)n * n * n)};
+    struct vt_metric_field f = {.vol = vol,
+                                .m = malloc(6 * sizeof(float) * (size_t)n * n * n)};
     assert_non_null(f.m);
     for (int k = 0; k < n; k++)
         for (int j = 0; j < n; j++)

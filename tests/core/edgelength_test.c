@@ -1,6 +1,7 @@
 /* Integrated lengths with constant regions skipped (core/edgelength.c): the
  * distance map against a brute-force chessboard distance, and lengths
- * against the plain per-voxel integration of vt_metric_length_field().
+ * against the plain per-voxel integration of vt_metric_length_field(), and
+ * the strides of a field that allows them.
  */
 #include <math.h>
 #include <setjmp.h>
@@ -181,12 +182,85 @@ static void test_random_segments(void **state)
     free(s.f.m);
 }
 
+/* A 41 x 3 x 3 field of spacing 1 holding (1 + x) I: the point length
+ * grows as sqrt(1 + x), steeply near x = 0 and slowly far from it. */
+static void ramp_field_init(struct spot_field *s)
+{
+    const int n[3] = {41, 3, 3};
+    const double sp[3] = {1, 1, 1};
+    spot_field_init(s, n, sp, 0, 0);
+    for (int k = 0; k < 3; k++)
+        for (int j = 0; j < 3; j++)
+            for (int i = 0; i < 41; i++) {
+                float *m = &s->f.m[6 * ((size_t)i + 41 * (j + 3 * (size_t)k))];
+                m[0] = m[3] = m[5] = (float)(1 + i);
+            }
+}
+
+/* Strides (walk_cells 2): where the point lengths at a stride's ends
+ * differ by more than 25% the walk measures cell by cell, bit for bit the
+ * walk without strides; where they differ less one piece spans two cells,
+ * as accurate as the rule of that piece says; either way the length does
+ * not depend on the order of the ends. */
+static void test_strides(void **state)
+{
+    (void)state;
+    struct spot_field s;
+    ramp_field_init(&s);
+    struct vt_length_accel a1, a2;
+    assert_int_equal(vt_length_accel_init(&a1, &s.f), VT_OK);
+    s.f.walk_cells = 2;
+    assert_int_equal(vt_length_accel_init(&a2, &s.f), VT_OK);
+    assert_int_equal(a1.stride, 1);
+    assert_int_equal(a2.stride, 2);
+    /* x from 0 to 2: sqrt(3) over two cells, so no stride */
+    double p[3] = {0, 1, 1}, q[3] = {2, 1, 1};
+    assert_true(vt_length_accel_length(&a2, p, q, NULL) ==
+                vt_length_accel_length(&a1, p, q, NULL));
+    /* x from 30 to 38: 4 strides of ratio under 1.04 instead of 8 cells */
+    double r[3] = {30, 1, 1}, w[3] = {38, 1, 1}, th = -1, thr = -1;
+    double l1 = vt_length_accel_length(&a1, r, w, NULL),
+           l2 = vt_length_accel_length(&a2, r, w, &th);
+    double exact = 2.0 / 3.0 * (pow(39.0, 1.5) - pow(31.0, 1.5));
+    print_message("cells %.9f strides %.9f exact %.9f\n", l1, l2, exact);
+    /* the geometric mean of a stride over which the length grows by x
+     * (linearly) is short by about x^2 / 12 of it: 1.3e-4 at x = 0.04 */
+    assert_true(l2 != l1);
+    assert_true(fabs(l2 - exact) < 2e-4 * exact);
+    assert_true(fabs(l1 - exact) < 1e-4 * exact);
+    assert_true(vt_length_accel_length(&a2, w, r, &thr) == l2);
+    assert_true(fabs(th + thr - 1.0) < 1e-15);
+    /* random segments: the same length either way, and near the cell walk */
+    srand(5);
+    double worst = 0;
+    for (int k = 0; k < 2000; k++) {
+        double u[3], v[3];
+        for (int d = 0; d < 3; d++) {
+            u[d] = (d == 0 ? 40.0 : 2.0) * rand() / RAND_MAX;
+            v[d] = (d == 0 ? 40.0 : 2.0) * rand() / RAND_MAX;
+        }
+        double lu = vt_length_accel_length(&a2, u, v, NULL);
+        assert_true(vt_length_accel_length(&a2, v, u, NULL) == lu);
+        double lc = vt_length_accel_length(&a1, u, v, NULL);
+        if (lc > 0)
+            worst = fmax(worst, fabs(lu - lc) / lc);
+    }
+    /* a stride kept has ends within 25%: short of its integral by at most
+     * 0.25^2 / 12 = 0.52% for a linear growth; the cell walk, less */
+    print_message("worst relative difference to the cell walk %.2e\n", worst);
+    assert_true(worst < 6e-3);
+    vt_length_accel_cleanup(&a1);
+    vt_length_accel_cleanup(&a2);
+    free(s.f.m);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_distance_map),
         cmocka_unit_test(test_band_crossing),
         cmocka_unit_test(test_random_segments),
+        cmocka_unit_test(test_strides),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }

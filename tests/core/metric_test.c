@@ -319,7 +319,7 @@ static void test_field_sample(void **state)
             for (int i = 0; i < 4; i++)
                 for (int q = 0; q < 6; q++)
                     m[6 * (i + 4 * (j + 3 * k)) + q] = (float)(1 + q + i + 2 * j + 4 * k);
-    struct vt_metric_field f = {&vol, m};
+    struct vt_metric_field f = {.vol = &vol, .m = m};
     /* At p: i = x, j = y/2, k = 2z. */
     double p[3] = {1.25, 3.0, 0.2}, out[6];
     vt_metric_field_sample(&f, p, out);
@@ -462,7 +462,7 @@ static void test_length_field_long(void **state)
     float mv[6] = {2, 0.5f, 0, 1, 0, 3};
     for (int v = 0; v < 400 * 4; v++)
         memcpy(&m[6 * v], mv, sizeof mv);
-    struct vt_metric_field f = {&vol, m};
+    struct vt_metric_field f = {.vol = &vol, .m = m};
     double md[6] = {2, 0.5, 0, 1, 0, 3};
     double a[3] = {1, 0.2, 0.9}, b[3] = {190, 0.7, 0.1}, e[3], t = -1;
     for (int d = 0; d < 3; d++)
