@@ -93,6 +93,43 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct rule ru,
         return false;
     if (g.nshared == 0)
         return false;
+    /* Edges b-c created by the collapse: c a neighbour of a but not of b.
+     * The neighbours of b are marked first (edges b-c to them exist
+     * already), then each c is taken once.  They are checked before the
+     * qualities, which is the same verdict for less work: most refusals
+     * after the walk are for a long edge, found at its first integration
+     * when the longest edge in b's metric goes first. */
+    double split_len = vt_params_split_len(r->p);
+    int nb = vt_remesh_ball(r, b);
+    if (nb <= 0 || vt_remesh_vmark_begin(r) != VT_OK)
+        return false;
+    for (int i = 0; i < nb; i++)
+        for (int k = 0; k < 4; k++)
+            vt_remesh_vmark(r, m->tv[4 * r->scratch.ball[i] + k]);
+    vt_idx cs[4 * VT_CAVITY_MAX];
+    double est[4 * VT_CAVITY_MAX];
+    int nc = 0;
+    for (int i = 0; i < pl->nnew; i++)
+        for (int k = 0; k < 4; k++) {
+            vt_idx c = pl->newtv[4 * i + k];
+            if (vt_remesh_vmark(r, c))
+                continue;
+            double d[3];
+            for (int q = 0; q < 3; q++)
+                d[q] = m->xyz[3 * c + q] - m->xyz[3 * b + q];
+            /* insertion by decreasing estimate (a few dozen at most) */
+            double x = vt_metric_dot(&m->met[6 * b], d);
+            int j = nc++;
+            for (; j > 0 && est[j - 1] < x; j--) {
+                est[j] = est[j - 1];
+                cs[j] = cs[j - 1];
+            }
+            est[j] = x;
+            cs[j] = c;
+        }
+    for (int i = 0; i < nc; i++)
+        if (vt_remesh_length(r, b, cs[i]) > split_len)
+            return false;
     double qnew = INFINITY;
     for (int i = 0; i < pl->nnew; i++) {
         const vt_idx *q = &pl->newtv[4 * i];
@@ -108,24 +145,6 @@ static bool plan(struct vt_remesh *r, vt_idx a, vt_idx b, struct rule ru,
         if (ru.strict ? !(qnew > qold + VT_COLLAPSE_GAIN) : qnew < qold)
             return false;
     }
-    /* Edges b-c created by the collapse: c a neighbour of a but not of b.
-     * The neighbours of b are marked first (edges b-c to them exist
-     * already), then each c is checked once. */
-    double split_len = vt_params_split_len(r->p);
-    int nb = vt_remesh_ball(r, b);
-    if (nb <= 0 || vt_remesh_vmark_begin(r) != VT_OK)
-        return false;
-    for (int i = 0; i < nb; i++)
-        for (int k = 0; k < 4; k++)
-            vt_remesh_vmark(r, m->tv[4 * r->scratch.ball[i] + k]);
-    for (int i = 0; i < pl->nnew; i++)
-        for (int k = 0; k < 4; k++) {
-            vt_idx c = pl->newtv[4 * i + k];
-            if (vt_remesh_vmark(r, c))
-                continue;
-            if (vt_remesh_length(r, b, c) > split_len)
-                return false;
-        }
     pl->qmin = qnew;
     return true;
 }
