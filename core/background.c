@@ -10,9 +10,10 @@
  * that contains each grid point (component-wise with barycentric weights,
  * which keeps it SPD), and sampled trilinearly from then on.
  *
- * Point location walks each tet's grid rows, only the stretch of each row
- * where its barycentric coordinates can all be non-negative, so a thin tet
- * costs the points near it and not those of its bounding box.  The planes
+ * Point location walks, in each grid plane a tet crosses, the rows near its
+ * cross-section, and of each row only the stretch where its barycentric
+ * coordinates can all be non-negative, so a thin tet costs the points near
+ * it and not those of its bounding box.  The planes
  * of the grid are filled in chunks on the threads; a point goes to the
  * first tet that contains it, so the grid is the same for any count.
  */
@@ -100,40 +101,85 @@ static void row_range(const struct bary *b, double sx, double y, double z, int *
     *hi = (int)fmax(c, a - 1);
 }
 
+/* The grid points [lo, hi] per axis that tet t's bounding box covers. */
+static void tet_box(const struct vt_mesh *m, vt_idx t, const int *n, const double *sp,
+                    int lo[3], int hi[3])
+{
+    const vt_idx *tv = &m->tv[4 * t];
+    for (int d = 0; d < 3; d++) {
+        double a = m->xyz[3 * tv[0] + d], b = a;
+        for (int k = 1; k < 4; k++) {
+            double x = m->xyz[3 * tv[k] + d];
+            a = x < a ? x : a;
+            b = x > b ? x : b;
+        }
+        lo[d] = (int)fmax(0, floor(a / sp[d] - 1e-9));
+        hi[d] = (int)fmin(n[d] - 1, ceil(b / sp[d] + 1e-9));
+    }
+}
+
+/* Narrows the rows [*lo, *hi] of plane z to those near the tet's cross
+ * section (the y range of where its edges meet the plane, one row wider
+ * on either side: the points beyond are farther than a row from the tet,
+ * never within BARY_TOL).  A thin tet across the grid's diagonal covers a
+ * box of hundreds of rows and meets a few.  Left as it is when no edge
+ * meets the plane (one at the box's tolerance only). */
+static void plane_rows(const double *p[4], double z, double sy, int *lo, int *hi)
+{
+    static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
+    double y0 = INFINITY, y1 = -INFINITY;
+    for (int k = 0; k < 4; k++)
+        if (p[k][2] == z) {
+            y0 = fmin(y0, p[k][1]);
+            y1 = fmax(y1, p[k][1]);
+        }
+    for (int e = 0; e < 6; e++) {
+        const double *a = p[E[e][0]], *b = p[E[e][1]];
+        double za = a[2] - z, zb = b[2] - z;
+        if ((za < 0 && zb > 0) || (za > 0 && zb < 0)) {
+            double y = a[1] + za / (za - zb) * (b[1] - a[1]);
+            y0 = fmin(y0, y);
+            y1 = fmax(y1, y);
+        }
+    }
+    if (!(y0 <= y1))
+        return;
+    int j0 = (int)floor(y0 / sy) - 1, j1 = (int)ceil(y1 / sy) + 1;
+    *lo = j0 > *lo ? j0 : *lo;
+    *hi = j1 < *hi ? j1 : *hi;
+}
+
+enum { PLANES_PER_CHUNK = 2 };
+
 struct resample {
     const struct vt_mesh *m;
     const int *n;
     const double *sp;
     float *met, *val;
     uint8_t *hit;
+    /* per chunk of planes, the live tets whose boxes reach it, in index
+     * order: tets[start[c] .. start[c + 1]) */
+    const int64_t *start;
+    const vt_idx *tets;
 };
 
-enum { PLANES_PER_CHUNK = 2 };
-
-/* Fills the grid points of planes [kb, ke): every tet in index order
- * takes the points of those planes it contains that no earlier tet took,
- * so the result is that of one pass over the whole grid. */
+/* Fills the grid points of planes [kb, ke) (chunk c): every tet in index
+ * order takes the points of those planes it contains that no earlier tet
+ * took, so the result is that of one pass over the whole grid. */
 static void resample_planes(void *vctx, int64_t c, int64_t kb, int64_t ke)
 {
-    (void)c;
     const struct resample *x = vctx;
     const struct vt_mesh *m = x->m;
     const int *n = x->n;
     const double *sp = x->sp;
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (!vt_mesh_tet_live(m, t))
-            continue;
+    for (int64_t q0 = x->start[c]; q0 < x->start[c + 1]; q0++) {
+        vt_idx t = x->tets[q0];
         const vt_idx *tv = &m->tv[4 * t];
         const double *p[4];
         int lo[3], hi[3];
         for (int k = 0; k < 4; k++)
             p[k] = &m->xyz[3 * tv[k]];
-        for (int d = 0; d < 3; d++) {
-            double a = fmin(fmin(p[0][d], p[1][d]), fmin(p[2][d], p[3][d]));
-            double b = fmax(fmax(p[0][d], p[1][d]), fmax(p[2][d], p[3][d]));
-            lo[d] = (int)fmax(0, floor(a / sp[d] - 1e-9));
-            hi[d] = (int)fmin(n[d] - 1, ceil(b / sp[d] + 1e-9));
-        }
+        tet_box(m, t, n, sp, lo, hi);
         if (lo[2] < kb)
             lo[2] = (int)kb;
         if (hi[2] > ke - 1)
@@ -141,8 +187,10 @@ static void resample_planes(void *vctx, int64_t c, int64_t kb, int64_t ke)
         struct bary b;
         if (lo[2] > hi[2] || !bary_init(&b, p))
             continue;
-        for (int k = lo[2]; k <= hi[2]; k++)
-            for (int j = lo[1]; j <= hi[1]; j++) {
+        for (int k = lo[2]; k <= hi[2]; k++) {
+            int j0 = lo[1], j1 = hi[1];
+            plane_rows(p, k * sp[2], sp[1], &j0, &j1);
+            for (int j = j0; j <= j1; j++) {
                 int i0 = lo[0], i1 = hi[0];
                 row_range(&b, sp[0], j * sp[1], k * sp[2], &i0, &i1);
                 for (int i = i0; i <= i1; i++) {
@@ -169,6 +217,7 @@ static void resample_planes(void *vctx, int64_t c, int64_t kb, int64_t ke)
                     x->hit[g] = 1;
                 }
             }
+        }
     }
 }
 
@@ -202,8 +251,42 @@ enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max, int t
     }
     out->field->vol = out->vol;
     out->field->m = met;
-    struct resample x = {m, n, sp, met, out->vol->data, hit};
+    /* the tets of each chunk of planes, counted then filled in index order */
+    int64_t nch = vt_parallel_nchunks(n[2], PLANES_PER_CHUNK);
+    int64_t *start = calloc((size_t)nch + 2, sizeof *start), total = 0;
+    vt_idx *tets = NULL;
+    if (start) {
+        for (vt_idx t = 0; t < m->nt; t++) {
+            if (!vt_mesh_tet_live(m, t))
+                continue;
+            int lo[3], hi[3];
+            tet_box(m, t, n, sp, lo, hi);
+            for (int c = lo[2] / PLANES_PER_CHUNK; c <= hi[2] / PLANES_PER_CHUNK; c++)
+                start[c + 2]++;
+        }
+        for (int64_t c = 0; c < nch; c++)
+            start[c + 2] += start[c + 1];
+        total = start[nch + 1];
+        tets = vt_big_malloc(((size_t)total + 1) * sizeof *tets);
+    }
+    if (!start || !tets) {
+        free(start);
+        free(hit);
+        vt_background_cleanup(out);
+        return vt_error_set(err, VT_ENOMEM, "background: out of memory");
+    }
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        int lo[3], hi[3];
+        tet_box(m, t, n, sp, lo, hi);
+        for (int c = lo[2] / PLANES_PER_CHUNK; c <= hi[2] / PLANES_PER_CHUNK; c++)
+            tets[start[c + 1]++] = t;
+    }
+    struct resample x = {m, n, sp, met, out->vol->data, hit, start, tets};
     vt_parallel_for(threads, n[2], PLANES_PER_CHUNK, resample_planes, &x);
+    free(start);
+    free(tets);
     size_t missing = 0;
     for (size_t g = 0; g < np; g++)
         missing += !hit[g];
