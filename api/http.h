@@ -61,6 +61,11 @@ struct api_req {
     char arg[2][64]; /* the {} segments of the path (a UUID in lowercase) */
     char cursor[37]; /* ?cursor= in lowercase (api_paging) */
     int64_t tenant;  /* token's tenant when route->auth */
+    /* GET /v1/jobs/{id}: the job, read with the token in one statement
+     * (job_read; job_st SRV_OK with *job, or SRV_ENOTFOUND) */
+    bool job_read;
+    enum srv_status job_st;
+    struct srv_job_rec *job;
     double t0;
     int status; /* reply status, 0 before the reply */
     bool replied;

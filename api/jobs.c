@@ -758,6 +758,13 @@ enum MHD_Result api_jobs_get(struct api_req *r)
 {
     struct srv_job_rec j;
     enum MHD_Result rc;
+    if (r->job_read && r->job)
+        return reply_job(r, 200, r->job, NULL); /* read with the token (router.c) */
+    if (r->job_read) {
+        struct srv_error err;
+        srv_error_set(&err, r->job_st, "no job %s", r->arg[0]);
+        return api_meta_missing(r, false, r->arg[0], r->job_st, &err, "job");
+    }
     if (!load(r, &j, &rc))
         return rc;
     rc = reply_job(r, 200, &j, NULL);

@@ -244,6 +244,41 @@ static bool authenticate(struct api_req *r, enum MHD_Result *rc)
     return true;
 }
 
+/* authenticate() for a status poll (GET /v1/jobs/{id}): the token and
+ * the job in one statement, the job kept for api_jobs_get.  A poll is the
+ * request a client repeats most, and on a shared database each statement
+ * is a round trip. */
+static bool authenticate_job(struct api_req *r, enum MHD_Result *rc)
+{
+    char token[256], hash[65];
+    if (srv_token_from_header(api_header(r, "Authorization"), token, sizeof token) != 0)
+        return authenticate(r, rc); /* its 401 */
+    srv_token_hash(token, hash);
+    struct srv_error err;
+    struct srv_job_rec j;
+    bool token_ok = false;
+    enum srv_status st = srv_jobstore_job_get_auth(
+        r->deps->store, hash, srv_now_ms(), r->arg[0], &token_ok, &r->tenant, &j, &err);
+    if (!token_ok && st == SRV_ENOTFOUND) {
+        *rc = api_problem(r, 401, NULL, "the bearer token is not known to this server");
+        return false;
+    }
+    if (st != SRV_OK && st != SRV_ENOTFOUND) {
+        *rc = api_problem_srv(r, st, &err, token_ok ? "job" : "authentication");
+        return false;
+    }
+    if (st == SRV_OK && !(r->job = malloc(sizeof *r->job))) {
+        srv_job_rec_cleanup(&j);
+        *rc = api_problem(r, 500, NULL, "out of memory");
+        return false;
+    }
+    if (st == SRV_OK)
+        *r->job = j;
+    r->job_read = true;
+    r->job_st = st;
+    return true;
+}
+
 /* Media type of the request without parameters, compared case-insensitively. */
 static bool content_type_is(struct api_req *r, const char *want)
 {
@@ -505,7 +540,8 @@ static bool begin(struct api_req *r, const char *url, enum MHD_Result *rc)
     }
     bool need_auth = r->route->auth || (r->route->handler == api_health_metrics &&
                                         r->deps->cfg->metrics_auth);
-    if (need_auth && !authenticate(r, rc))
+    bool poll = r->route->handler == api_jobs_get && api_is_uuid(r->arg[0]);
+    if (need_auth && !(poll ? authenticate_job(r, rc) : authenticate(r, rc)))
         return false;
     if (!check_query(r, rc))
         return false;
@@ -703,6 +739,10 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **con_cls,
                       "http", f);
     }
     api_volumes_upload_cleanup(r);
+    if (r->job) {
+        srv_job_rec_cleanup(r->job);
+        free(r->job);
+    }
     free(r->raw_uri);
     free(r->body);
     free(r);

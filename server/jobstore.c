@@ -634,6 +634,14 @@ static enum srv_status token_touch_body(struct tx *t, void *p, struct srv_error 
     return q_exec(t, SRV_SQL_TOKEN_TOUCH, ARGS(I(c->now), I(c->id)), NULL, err);
 }
 
+/* Records the use of token c->id when its last is older than a minute;
+ * best effort: a busy database must not refuse the request. */
+static void token_touch(struct srv_jobstore *s, struct tok_ctx *c)
+{
+    if (c->last_used == 0 || c->now - c->last_used >= TOKEN_TOUCH_MS)
+        (void)in_tx(s, TX_ONE, token_touch_body, c, NULL);
+}
+
 enum srv_status srv_jobstore_token_auth(struct srv_jobstore *s, const char *hash_hex,
                                         int64_t now_ms, int64_t *tenant,
                                         struct srv_error *err)
@@ -642,9 +650,7 @@ enum srv_status srv_jobstore_token_auth(struct srv_jobstore *s, const char *hash
     enum srv_status rc = in_tx(s, TX_READ, token_auth_body, &c, err);
     if (rc != SRV_OK)
         return rc;
-    /* Best effort: a busy database must not refuse the request. */
-    if (c.last_used == 0 || now_ms - c.last_used >= TOKEN_TOUCH_MS)
-        (void)in_tx(s, TX_ONE, token_touch_body, &c, NULL);
+    token_touch(s, &c);
     *tenant = c.id;
     return SRV_OK;
 }
@@ -1232,6 +1238,22 @@ static enum srv_status read_job(const struct tx *t, struct srv_dbq *q,
     return SRV_OK;
 }
 
+/* A job and its webhook (JOB_GET's columns, store_*.c: the webhook's
+ * follow JOB_COLS). */
+static enum srv_status read_job_webhook(const struct tx *t, struct srv_dbq *q,
+                                        struct srv_job_rec *out, struct srv_error *err)
+{
+    if (read_job(t, q, out) != SRV_OK)
+        return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    const char *url = t->s->be->col_text(q, JOB_NCOLS);
+    out->notify_events = (int)CI(q, JOB_NCOLS + 1);
+    if (url && !(out->notify_url = strdup(url))) {
+        srv_job_rec_cleanup(out);
+        return srv_error_set(err, SRV_ENOMEM, "out of memory");
+    }
+    return SRV_OK;
+}
+
 /* Loads one job by id (and tenant when >= 0) into *out. */
 static enum srv_status load_job(struct tx *t, int64_t tenant, const char *id,
                                 struct srv_job_rec *out, struct srv_error *err)
@@ -1241,17 +1263,7 @@ static enum srv_status load_job(struct tx *t, int64_t tenant, const char *id,
                                SRV_ENOTFOUND, "no job %s", id);
     if (rc != SRV_OK)
         return rc;
-    rc = read_job(t, q, out) == SRV_OK ? SRV_OK
-                                       : srv_error_set(err, SRV_ENOMEM, "out of memory");
-    if (rc == SRV_OK) {
-        /* the webhook's columns follow JOB_COLS (store_*.c, JOB_GET) */
-        const char *url = t->s->be->col_text(q, JOB_NCOLS);
-        out->notify_events = (int)CI(q, JOB_NCOLS + 1);
-        if (url && !(out->notify_url = strdup(url))) {
-            srv_job_rec_cleanup(out);
-            rc = srv_error_set(err, SRV_ENOMEM, "out of memory");
-        }
-    }
+    rc = read_job_webhook(t, q, out, err);
     t->s->be->done(q);
     return rc;
 }
@@ -1376,6 +1388,49 @@ enum srv_status srv_jobstore_job_get(struct srv_jobstore *s, int64_t tenant,
 {
     struct job_ctx c = {.tenant = tenant, .id = id};
     enum srv_status rc = in_tx(s, TX_READ, job_get_body, &c, err);
+    if (rc == SRV_OK)
+        *out = c.one;
+    return rc;
+}
+
+struct job_auth_ctx {
+    struct tok_ctx tok;
+    const char *id;
+    bool token_ok;
+    struct srv_job_rec one;
+};
+
+static enum srv_status job_get_auth_body(struct tx *t, void *p, struct srv_error *err)
+{
+    struct job_auth_ctx *c = p;
+    struct srv_dbq *q;
+    c->token_ok = false;
+    enum srv_status rc =
+        q_one(t, SRV_SQL_JOB_GET_AUTH, ARGS(T(c->tok.hash), I(c->tok.now), T(c->id)), &q,
+              err, SRV_ENOTFOUND, "unknown token");
+    if (rc != SRV_OK)
+        return rc;
+    c->token_ok = true;
+    c->tok.id = CI(q, JOB_NCOLS + 2);
+    c->tok.last_used = CI(q, JOB_NCOLS + 3);
+    rc = t->s->be->is_null(q, 0) ? srv_error_set(err, SRV_ENOTFOUND, "no job %s", c->id)
+                                 : read_job_webhook(t, q, &c->one, err);
+    t->s->be->done(q);
+    return rc;
+}
+
+enum srv_status srv_jobstore_job_get_auth(struct srv_jobstore *s, const char *hash_hex,
+                                          int64_t now_ms, const char *id, bool *token_ok,
+                                          int64_t *tenant, struct srv_job_rec *out,
+                                          struct srv_error *err)
+{
+    struct job_auth_ctx c = {.tok = {.hash = hash_hex, .now = now_ms}, .id = id};
+    enum srv_status rc = in_tx(s, TX_READ, job_get_auth_body, &c, err);
+    *token_ok = c.token_ok;
+    if (!c.token_ok)
+        return rc;
+    token_touch(s, &c.tok);
+    *tenant = c.tok.id;
     if (rc == SRV_OK)
         *out = c.one;
     return rc;

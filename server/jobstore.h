@@ -373,6 +373,15 @@ enum srv_status srv_jobstore_job_get(struct srv_jobstore *s, int64_t tenant,
                                      const char *id, struct srv_job_rec *out,
                                      struct srv_error *err);
 
+/* srv_jobstore_token_auth and srv_jobstore_job_get (for the token's
+ * tenant) in one statement, for status polls.  *token_ok says whether the
+ * token is valid (else SRV_ENOTFOUND, and *tenant and *out are left);
+ * then *tenant is its tenant, and SRV_ENOTFOUND means no such job. */
+enum srv_status srv_jobstore_job_get_auth(struct srv_jobstore *s, const char *hash_hex,
+                                          int64_t now_ms, const char *id, bool *token_ok,
+                                          int64_t *tenant, struct srv_job_rec *out,
+                                          struct srv_error *err);
+
 /* Newest first; state < 0: any; paging as for volumes.  *out is an array of
  * *n records, freed with srv_job_rec_array_free. */
 enum srv_status srv_jobstore_job_list(struct srv_jobstore *s, int64_t tenant, int state,

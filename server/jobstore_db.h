@@ -48,6 +48,7 @@
     X(VOL_BY_EXTERNAL)    /* tenant, external_id -> id */                                \
     X(VOL_FIND)           /* tenant, before, limit, external_id, labels -> VOL_COLS */   \
     X(JOB_GET)            /* id, tenant (< 0: any) -> JOB_COLS */                        \
+    X(JOB_GET_AUTH)       /* hash, now, id -> JOB_COLS, webhook, token id, last used */  \
     X(JOB_IDEM)           /* tenant, key -> id, request_hash */                          \
     X(JOB_INSERT)         /* id, tenant, volume, params, outputs, key, hash, est, t */   \
     X(JOB_LIST)           /* tenant, state or NULL, before, limit -> JOB_COLS */         \

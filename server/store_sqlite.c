@@ -124,6 +124,14 @@ static const char *const sql[SRV_SQL_N] = {
                                                             "ORDER BY seq DESC LIMIT ?3",
     [SRV_SQL_JOB_GET] = "SELECT " JOB_COLS ", " JOB_WEBHOOK
                         " FROM jobs WHERE id = ?1 AND (?2 < 0 OR tenant = ?2)",
+    /* TOKEN_AUTH and JOB_GET in one: no row for an unknown token, a row
+     * of NULL job columns for a job the token does not see */
+    [SRV_SQL_JOB_GET_AUTH] =
+        "WITH tok AS (SELECT t.id AS tid, coalesce(t.last_used_ms, 0) AS tlu "
+        "FROM token_secrets k JOIN tokens t ON t.id = k.token_id WHERE k.hash = ?1 "
+        "AND t.revoked_ms IS NULL AND (k.expires_ms IS NULL OR k.expires_ms > ?2)) "
+        "SELECT " JOB_COLS ", " JOB_WEBHOOK ", tok.tid, tok.tlu FROM tok "
+        "LEFT JOIN jobs ON jobs.id = ?3 AND jobs.tenant = tok.tid",
     [SRV_SQL_JOB_IDEM] = "SELECT id, request_hash FROM jobs WHERE tenant = ? AND "
                          "idem_key = ?",
     [SRV_SQL_JOB_INSERT] =

@@ -34,6 +34,27 @@ phantom "$TMP/s.nii.gz" 8
 req POST /v1/volumes -H "Authorization: Bearer $TA" -H "Content-Type: application/octet-stream" \
     --data-binary @"$TMP/s.nii.gz"
 VOL=$(jget id)
+
+# ---- a status poll reads the token and the job in one statement: the
+# same answers as the two reads (401, 404 across tenants, last use) ----
+req POST /v1/jobs -H "Authorization: Bearer $TA" -H "Content-Type: application/json" \
+    -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":4}}"
+JOB=$(jget id)
+req GET "/v1/jobs/$JOB" -H "Authorization: Bearer $TA"
+ok poll_own_job '[ "$CODE" = 200 ] && [ "$(jget id)" = "$JOB" ] && [ "$(jget volume_id)" = "$VOL" ]'
+req GET "/v1/jobs/$JOB" -H "Authorization: Bearer $TB"
+ok poll_other_tenant_404 '[ "$CODE" = 404 ] && is_problem'
+req GET "/v1/jobs/$JOB" -H "Authorization: Bearer vtk_not_a_token"
+ok poll_unknown_token_401 '[ "$CODE" = 401 ] && is_problem && detail_has "not known"'
+req GET "/v1/jobs/$JOB"
+ok poll_no_token_401 '[ "$CODE" = 401 ] && is_problem && detail_has "Authorization: Bearer"'
+req GET /v1/jobs/0b7e4c52-1111-4a2b-9c3d-5e6f7a8b9c0d -H "Authorization: Bearer $TA"
+ok poll_missing_job_404 '[ "$CODE" = 404 ] && is_problem'
+req GET /v1/jobs/not-a-uuid -H "Authorization: Bearer $TA"
+ok poll_bad_id_404 '[ "$CODE" = 404 ] && is_problem'
+tok list >"$TMP/listp"
+ok poll_records_last_use 'grep "bob" "$TMP/listp" | grep -q "Z  *20[0-9][0-9]-.*Z  *active"'
+
 TA2=$(tok rotate alice --grace-seconds 4 2>/dev/null)
 ok token_rotate_prints_new '[ -n "$TA2" ] && [ "$TA2" != "$TA" ]'
 req GET "/v1/volumes/$VOL" -H "Authorization: Bearer $TA2"
@@ -57,6 +78,8 @@ ok token_rotate_unknown '[ $? -ne 0 ]'
 tok revoke alice >/dev/null
 req GET /v1/volumes -H "Authorization: Bearer $TA3"
 ok token_revoke_by_name '[ "$CODE" = 401 ] && is_problem && detail_has "not known"'
+req GET "/v1/jobs/$JOB" -H "Authorization: Bearer $TA3"
+ok poll_revoked_401 '[ "$CODE" = 401 ] && is_problem && detail_has "not known"'
 BID=$(sed -n 's/^\([0-9][0-9]*\) *bob .*/\1/p' "$TMP/list0")
 tok revoke "$BID" >/dev/null
 req GET /v1/volumes -H "Authorization: Bearer $TB"

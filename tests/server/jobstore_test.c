@@ -1590,6 +1590,72 @@ static void test_webhook_secrets_and_targets(void **state)
                      SRV_ENOTFOUND);
 }
 
+/* The status poll's read (srv_jobstore_job_get_auth): the token and the
+ * job in one statement give what the token check and the job read give
+ * apart, and an unknown or revoked token reads nothing. */
+static void test_job_get_auth(void **state)
+{
+    struct fx *f = *state;
+    add_volume(f, f->t1, "v1");
+    add_job_notify(f, "jw", "v1", SRV_WH_SUCCEEDED | SRV_WH_PROGRESS);
+    add_job(f, f->t1, "jn", "v1", NULL, NULL, false);
+    struct srv_job_rec a, b;
+    bool ok = false;
+    int64_t tenant = -7;
+    const char *ids[] = {"jw", "jn"};
+    for (int i = 0; i < 2; i++) {
+        assert_int_equal(
+            srv_jobstore_job_get_auth(f->s, "h1", 100, ids[i], &ok, &tenant, &a, NULL),
+            SRV_OK);
+        assert_true(ok);
+        assert_int_equal(tenant, f->t1);
+        assert_int_equal(srv_jobstore_job_get(f->s, f->t1, ids[i], &b, NULL), SRV_OK);
+        assert_string_equal(a.id, b.id);
+        assert_int_equal(a.tenant, b.tenant);
+        assert_string_equal(a.volume_id, b.volume_id);
+        assert_int_equal(a.state, b.state);
+        assert_string_equal(a.params, b.params);
+        assert_string_equal(a.outputs, b.outputs);
+        assert_int_equal(a.created_ms, b.created_ms);
+        assert_int_equal(a.notify_events, b.notify_events);
+        if (i == 0) {
+            assert_non_null(a.notify_url);
+            assert_string_equal(a.notify_url, b.notify_url);
+        } else {
+            assert_null(a.notify_url);
+            assert_null(b.notify_url);
+        }
+        srv_job_rec_cleanup(&a);
+        srv_job_rec_cleanup(&b);
+    }
+    /* another tenant's job: the token is good, the job is not its */
+    tenant = -7;
+    assert_int_equal(
+        srv_jobstore_job_get_auth(f->s, "h2", 100, "jw", &ok, &tenant, &a, NULL),
+        SRV_ENOTFOUND);
+    assert_true(ok);
+    assert_int_equal(tenant, f->t2);
+    assert_int_equal(
+        srv_jobstore_job_get_auth(f->s, "h1", 100, "nothing", &ok, &tenant, &a, NULL),
+        SRV_ENOTFOUND);
+    assert_true(ok);
+    assert_int_equal(tenant, f->t1);
+    /* an unknown token */
+    tenant = -7;
+    assert_int_equal(
+        srv_jobstore_job_get_auth(f->s, "h9", 100, "jw", &ok, &tenant, &a, NULL),
+        SRV_ENOTFOUND);
+    assert_false(ok);
+    assert_int_equal(tenant, -7);
+    /* a revoked one */
+    int64_t id;
+    assert_int_equal(srv_jobstore_token_revoke(f->s, "alice", 200, &id, NULL), SRV_OK);
+    assert_int_equal(
+        srv_jobstore_job_get_auth(f->s, "h1", 300, "jw", &ok, &tenant, &a, NULL),
+        SRV_ENOTFOUND);
+    assert_false(ok);
+}
+
 /* The outbox through one event's life: progress rate-limited and
  * superseded, the final state's event from the trigger, claim and lease,
  * a retry, a lease that runs out, fenced records, the attempts listed. */
@@ -1838,6 +1904,7 @@ static void test_concurrent_webhook_claims(void **state)
         cmocka_unit_test_setup_teardown(test_webhook_secrets_and_targets, setup,         \
                                         teardown),                                       \
         cmocka_unit_test_setup_teardown(test_webhook_outbox, setup, teardown),           \
+        cmocka_unit_test_setup_teardown(test_job_get_auth, setup, teardown),             \
         cmocka_unit_test_setup_teardown(test_webhook_final_states, setup, teardown),     \
         cmocka_unit_test_setup_teardown(test_external_ids_and_labels, setup, teardown),  \
         cmocka_unit_test_setup_teardown(test_retention_sweep, setup, teardown)
