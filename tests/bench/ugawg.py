@@ -237,27 +237,35 @@ TARGETS = {
 
 
 def run_all(build, out, mmg, passes, runs, threads, data):
+    """Each case RUNS times for each remesher, alternating (voxtet, Mmg,
+    voxtet, ...), so that a drift of the machine's speed hits both alike;
+    the time ratio is taken pair by pair."""
     os.makedirs(out, exist_ok=True)
     rows = []
     for case in CASES:
         start = os.path.join(data, "cube-linear-00.mesh")
         row = {"case": case}
-        for name, adapter in (("voxtet", voxtet_adapter(build, threads)),
-                              ("mmg", mmg_adapter(mmg) if mmg else None)):
-            if adapter is None:
-                continue
-            times, last = [], None
-            for r in range(runs):
+        adapters = [("voxtet", voxtet_adapter(build, threads))]
+        if mmg:
+            adapters.append(("mmg", mmg_adapter(mmg)))
+        times = {name: [] for name, _ in adapters}
+        for r in range(runs):
+            for name, adapter in adapters:
                 work = os.path.join(out, "work", "%s-%s-%d" % (case, name, r))
                 os.makedirs(work, exist_ok=True)
                 final, secs = adapt_loop(case, start, work, passes, adapter)
-                times.append(secs)
+                times[name].append(secs)
                 pts, tets = read_medit(final)
-                last = evaluate(case, pts, tets)
-            last["seconds"] = statistics.median(times)
-            last["seconds_all"] = times
-            row[name] = last
-            print("[ugawg] %s %s: %s" % (case, name, json.dumps(last)), file=sys.stderr,
+                row[name] = evaluate(case, pts, tets)
+        for name, _ in adapters:
+            row[name]["seconds"] = statistics.median(times[name])
+            row[name]["seconds_all"] = times[name]
+        if mmg:
+            pairs = [a / b for a, b in zip(times["voxtet"], times["mmg"])]
+            row["voxtet"]["ratio_pairs"] = pairs
+            row["voxtet"]["ratio"] = statistics.median(pairs)
+        for name, _ in adapters:
+            print("[ugawg] %s %s: %s" % (case, name, json.dumps(row[name])), file=sys.stderr,
                   flush=True)
         rows.append(row)
     with open(os.path.join(out, "ugawg.json"), "w") as f:
@@ -275,19 +283,21 @@ def report(rows, mmg_given, threads, passes):
         src = "Mmg 5.8 (measured)" if row.get("mmg") else "Mmg 5.8 (recorded)"
         v = row["voxtet"]
         tb, tn, tq, tnc = TARGETS[case]
+        ratio = v.get("ratio", v["seconds"] / m["seconds"])
         ok = [v["in_band"] >= tb, v["nt"] <= tn, v["q_min"] >= tq, v["nc_mean"] <= tnc,
-              v["seconds"] <= 0.5 * m["seconds"]]
+              ratio <= 0.5]
         marks = ", ".join("%s %s" % (w, "met" if o else "MISSED") for w, o in
                           zip(("band", "tets", "q", "nc", "time"), ok))
         for name, r in (("voxtet", v), (src, m)):
             lines.append("| %s | %s | %d | %.1f%% | %.3f | %.2f | %s | %.2f | %s | %s |" % (
                 case, name, r["nt"], 100 * r["in_band"], r["q_min"], r["nc_mean"],
                 "%.2f" % r["nc_median"] if "nc_median" in r else "-", r["seconds"],
-                "%.2f" % (r["seconds"] / m["seconds"]) if r is v else "1",
+                "%.2f" % ratio if r is v else "1",
                 marks if r is v else "-"))
     lines.append("")
     lines.append("%d passes from shared/data/ugawg/cube-linear-00.mesh, voxtet on %d "
-                 "threads; Mmg: mmg3d -hgrad -1%s." % (
+                 "threads; Mmg: mmg3d -hgrad -1%s; time / Mmg's: the median of the "
+                 "ratios of runs made in turn." % (
                      passes, threads, "" if mmg_given else
                      " (figures recorded on this machine class; pass --mmg to measure)"))
     return "\n".join(lines)
