@@ -151,6 +151,25 @@ static void plane_rows(const double *p[4], double z, double sy, int *lo, int *hi
 
 enum { PLANES_PER_CHUNK = 2 };
 
+/* The live tets whose boxes reach each chunk of planes: with tets NULL,
+ * counted into start[c + 2]; else each appended to tets at start[c + 1]
+ * (which advances), in index order. */
+static void chunk_tets(const struct vt_mesh *m, const int *n, const double *sp,
+                       int64_t *start, vt_idx *tets)
+{
+    for (vt_idx t = 0; t < m->nt; t++) {
+        if (!vt_mesh_tet_live(m, t))
+            continue;
+        int lo[3], hi[3];
+        tet_box(m, t, n, sp, lo, hi);
+        for (int c = lo[2] / PLANES_PER_CHUNK; c <= hi[2] / PLANES_PER_CHUNK; c++)
+            if (tets)
+                tets[start[c + 1]++] = t;
+            else
+                start[c + 2]++;
+    }
+}
+
 struct resample {
     const struct vt_mesh *m;
     const int *n;
@@ -256,14 +275,7 @@ enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max, int t
     int64_t *start = calloc((size_t)nch + 2, sizeof *start), total = 0;
     vt_idx *tets = NULL;
     if (start) {
-        for (vt_idx t = 0; t < m->nt; t++) {
-            if (!vt_mesh_tet_live(m, t))
-                continue;
-            int lo[3], hi[3];
-            tet_box(m, t, n, sp, lo, hi);
-            for (int c = lo[2] / PLANES_PER_CHUNK; c <= hi[2] / PLANES_PER_CHUNK; c++)
-                start[c + 2]++;
-        }
+        chunk_tets(m, n, sp, start, NULL);
         for (int64_t c = 0; c < nch; c++)
             start[c + 2] += start[c + 1];
         total = start[nch + 1];
@@ -275,14 +287,7 @@ enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max, int t
         vt_background_cleanup(out);
         return vt_error_set(err, VT_ENOMEM, "background: out of memory");
     }
-    for (vt_idx t = 0; t < m->nt; t++) {
-        if (!vt_mesh_tet_live(m, t))
-            continue;
-        int lo[3], hi[3];
-        tet_box(m, t, n, sp, lo, hi);
-        for (int c = lo[2] / PLANES_PER_CHUNK; c <= hi[2] / PLANES_PER_CHUNK; c++)
-            tets[start[c + 1]++] = t;
-    }
+    chunk_tets(m, n, sp, start, tets);
     struct resample x = {m, n, sp, met, out->vol->data, hit, start, tets};
     vt_parallel_for(threads, n[2], PLANES_PER_CHUNK, resample_planes, &x);
     free(start);
