@@ -60,13 +60,41 @@ static uint32_t spread3(uint32_t v)
     return v;
 }
 
+struct key_ctx {
+    const struct vt_mesh *m;
+    const struct vt_length_accel *acc;
+    const vt_idx *pairs;
+    const int *shift;
+    uint32_t *key, *ord;
+};
+
+/* The Morton codes of edges [b, e), and the identity order. */
+static void key_chunk(void *vctx, int64_t c, int64_t b, int64_t e)
+{
+    const struct key_ctx *x = vctx;
+    (void)c;
+    for (int64_t i = b; i < e; i++) {
+        const double *p = &x->m->xyz[3 * x->pairs[2 * i]],
+                     *q = &x->m->xyz[3 * x->pairs[2 * i + 1]];
+        uint32_t code = 0;
+        for (int d = 0; d < 3; d++) {
+            double u = 0.5 * (p[d] + q[d]) / x->acc->h[d];
+            int ci = u > 0 ? (int)fmin(u, x->acc->c[d] - 1) : 0;
+            code |= spread3((uint32_t)(ci >> x->shift[d])) << d;
+        }
+        x->key[i] = code;
+        x->ord[i] = (uint32_t)i;
+    }
+}
+
 /* The edges of pairs by the Morton code of the field cell of their
  * midpoints (ties in edge order): integrated in that order, nearby edges
  * read nearby grid nodes, which the caches then hold.  The field of a
  * 128^3 grid is 50 MB, and in edge order nearly every sample missed them.
- * Only the order changes, not any length.  NULL when out of memory. */
+ * Only the order changes, not any length.  The codes are computed on
+ * nthreads threads.  NULL when out of memory. */
 static uint32_t *spatial_order(const struct vt_mesh *m, const struct vt_length_accel *acc,
-                               const vt_idx *pairs, int64_t ne)
+                               const vt_idx *pairs, int64_t ne, int nthreads)
 {
     int shift[3];
     for (int d = 0; d < 3; d++) {
@@ -81,17 +109,8 @@ static uint32_t *spatial_order(const struct vt_mesh *m, const struct vt_length_a
         free(ord);
         return NULL;
     }
-    for (int64_t i = 0; i < ne; i++) {
-        const double *a = &m->xyz[3 * pairs[2 * i]], *b = &m->xyz[3 * pairs[2 * i + 1]];
-        uint32_t code = 0;
-        for (int d = 0; d < 3; d++) {
-            double u = 0.5 * (a[d] + b[d]) / acc->h[d];
-            int ci = u > 0 ? (int)fmin(u, acc->c[d] - 1) : 0;
-            code |= spread3((uint32_t)(ci >> shift[d])) << d;
-        }
-        key[i] = code;
-        ord[i] = (uint32_t)i;
-    }
+    struct key_ctx x = {m, acc, pairs, shift, key, ord};
+    vt_parallel_for(nthreads, ne, LEN_CHUNK, key_chunk, &x);
     /* LSD radix sort, three digits of 10 bits (stable) */
     uint32_t *k0 = key, *o0 = ord, *k1 = key + ne, *o1 = ord + ne;
     for (int pass = 0; pass < 3; pass++) {
@@ -119,8 +138,9 @@ static uint32_t *spatial_order(const struct vt_mesh *m, const struct vt_length_a
 enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_accel *acc,
                                const vt_idx *pairs, int64_t ne, int nthreads, double *len)
 {
-    uint32_t *order =
-        ne >= LEN_SORT_MIN && ne <= UINT32_MAX ? spatial_order(m, acc, pairs, ne) : NULL;
+    uint32_t *order = ne >= LEN_SORT_MIN && ne <= UINT32_MAX
+                          ? spatial_order(m, acc, pairs, ne, nthreads)
+                          : NULL;
     struct len_ctx x = {m, acc, pairs, order, len};
     enum vt_status rc = vt_parallel_for(nthreads, ne, CHUNK, len_chunk, &x);
     free(order);
