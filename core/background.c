@@ -13,9 +13,9 @@
  * Point location walks, in each grid plane a tet crosses, the rows near its
  * cross-section, and of each row only the stretch where its barycentric
  * coordinates can all be non-negative, so a thin tet costs the points near
- * it and not those of its bounding box.  The planes
- * of the grid are filled in chunks on the threads; a point goes to the
- * first tet that contains it, so the grid is the same for any count.
+ * it and not those of its bounding box.  The planes of the grid are filled
+ * in chunks on the threads; a point goes to the first tet that contains
+ * it, so the grid is the same for any count.
  */
 #include "background.h"
 

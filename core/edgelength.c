@@ -185,7 +185,7 @@ static double piece(struct walk *w, double dt_step, double *t0)
         if (la > 0 && lb > 0 && fmax(la, lb) <= tol * fmin(la, lb)) {
             at(w, t1);
             memcpy(w->m, m1, sizeof m1);
-            return vt_metric_length_endpoints(m0, m1, x0, x1);
+            return vt_metric_length_geometric(sqrt(la), sqrt(lb));
         }
     }
     at(w, fmin(w->t + dt_step, 1.0));

@@ -349,8 +349,7 @@ void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
     }
 }
 
-/* (la - lb) / ln(la / lb) without cancellation; 0 when either is 0. */
-static double geometric_mean_length(double la, double lb)
+double vt_metric_length_geometric(double la, double lb)
 {
     if (la == lb)
         return la;
@@ -370,7 +369,7 @@ double vt_metric_length_endpoints(const double ma[6], const double mb[6],
                                   const double a[3], const double b[3])
 {
     double e[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
-    return geometric_mean_length(point_length(ma, e), point_length(mb, e));
+    return vt_metric_length_geometric(point_length(ma, e), point_length(mb, e));
 }
 
 enum { LEN_BUF = 256, MAX_SUBSEG = 1 << 22 };
@@ -393,7 +392,7 @@ static double sum_subsegments(const struct vt_metric_field *f, const double a[3]
     double total = 0, prev = sample_length(f, a, e, 0, k);
     for (int q = 1; q <= k; q++) {
         double cur = sample_length(f, a, e, q, k);
-        double l = geometric_mean_length(prev, cur);
+        double l = vt_metric_length_geometric(prev, cur);
         if (seg)
             seg[q - 1] = l;
         total += l;
@@ -415,7 +414,7 @@ static double half_parameter(const struct vt_metric_field *f, const double a[3],
             l = seg[q - 1];
         } else {
             double cur = sample_length(f, a, e, q, k);
-            l = geometric_mean_length(prev, cur);
+            l = vt_metric_length_geometric(prev, cur);
             prev = cur;
         }
         if (cum + l >= half || q == k) {

@@ -76,6 +76,9 @@ static inline double vt_metric_dot(const double m[6], const double e[3])
  * form for a geometric variation, (la - lb) / ln(la / lb), la == lb -> la. */
 double vt_metric_length_endpoints(const double ma[6], const double mb[6],
                                   const double a[3], const double b[3]);
+/* The same from the two point lengths la = sqrt(e^T Ma e) and lb, without
+ * cancellation; 0 when either is 0. */
+double vt_metric_length_geometric(double la, double lb);
 
 /* Metric length of segment ab integrated against the background field
  * (paper Eq. 8): the closed form on sub-segments of about one voxel, the
