@@ -220,9 +220,10 @@ enum MHD_Result api_reply_empty(struct api_req *r, int status)
     return api_reply(r, status, resp);
 }
 
-static bool authenticate(struct api_req *r, enum MHD_Result *rc)
+/* The hash of the request's bearer token; false after the 401. */
+static bool bearer_hash(struct api_req *r, char hash[65], enum MHD_Result *rc)
 {
-    char token[256], hash[65];
+    char token[256];
     if (srv_token_from_header(api_header(r, "Authorization"), token, sizeof token) != 0) {
         *rc = api_problem(r, 401, NULL,
                           "send the header 'Authorization: Bearer TOKEN' "
@@ -230,11 +231,24 @@ static bool authenticate(struct api_req *r, enum MHD_Result *rc)
         return false;
     }
     srv_token_hash(token, hash);
+    return true;
+}
+
+static enum MHD_Result unknown_token(struct api_req *r)
+{
+    return api_problem(r, 401, NULL, "the bearer token is not known to this server");
+}
+
+static bool authenticate(struct api_req *r, enum MHD_Result *rc)
+{
+    char hash[65];
+    if (!bearer_hash(r, hash, rc))
+        return false;
     struct srv_error err;
     enum srv_status st =
         srv_jobstore_token_auth(r->deps->store, hash, srv_now_ms(), &r->tenant, &err);
     if (st == SRV_ENOTFOUND) {
-        *rc = api_problem(r, 401, NULL, "the bearer token is not known to this server");
+        *rc = unknown_token(r);
         return false;
     }
     if (st != SRV_OK) {
@@ -250,17 +264,16 @@ static bool authenticate(struct api_req *r, enum MHD_Result *rc)
  * is a round trip. */
 static bool authenticate_job(struct api_req *r, enum MHD_Result *rc)
 {
-    char token[256], hash[65];
-    if (srv_token_from_header(api_header(r, "Authorization"), token, sizeof token) != 0)
-        return authenticate(r, rc); /* its 401 */
-    srv_token_hash(token, hash);
+    char hash[65];
+    if (!bearer_hash(r, hash, rc))
+        return false;
     struct srv_error err;
     struct srv_job_rec j;
     bool token_ok = false;
     enum srv_status st = srv_jobstore_job_get_auth(
         r->deps->store, hash, srv_now_ms(), r->arg[0], &token_ok, &r->tenant, &j, &err);
     if (!token_ok && st == SRV_ENOTFOUND) {
-        *rc = api_problem(r, 401, NULL, "the bearer token is not known to this server");
+        *rc = unknown_token(r);
         return false;
     }
     if (st != SRV_OK && st != SRV_ENOTFOUND) {
