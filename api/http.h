@@ -107,6 +107,11 @@ enum MHD_Result api_reply(struct api_req *r, int status, struct MHD_Response *re
 /* JSON reply; body is stolen.  etag and location may be NULL. */
 enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body,
                                const char *etag, const char *location);
+/* The same with an ETag over the reply's own bytes, and for a 200 a 304
+ * without body when If-None-Match names it (one serialisation, so a
+ * poller's answer costs one dump of the document). */
+enum MHD_Result api_reply_json_tagged(struct api_req *r, int status, json_t *body,
+                                      const char *location);
 /* 204 No Content. */
 enum MHD_Result api_reply_empty(struct api_req *r, int status);
 

@@ -160,30 +160,6 @@ static json_t *job_doc(const struct srv_job_rec *j, const struct srv_files *file
     return doc;
 }
 
-/* Replies 200 with doc (stolen) and its ETag, or 304 when If-None-Match
- * matches: a poller gets an empty answer until something changed. */
-static enum MHD_Result reply_tagged(struct api_req *r, json_t *doc)
-{
-    char *text = doc ? json_dumps(doc, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
-    if (!text) {
-        json_decref(doc);
-        return api_problem(r, 500, NULL, "out of memory building the reply");
-    }
-    char etag[40];
-    api_etag(text, strlen(text), etag);
-    free(text);
-    if (api_etag_match(api_header(r, "If-None-Match"), etag)) {
-        json_decref(doc);
-        struct MHD_Response *resp =
-            MHD_create_response_from_buffer(0, NULL, MHD_RESPMEM_PERSISTENT);
-        if (!resp)
-            return MHD_NO;
-        MHD_add_response_header(resp, "ETag", etag);
-        return api_reply(r, 304, resp);
-    }
-    return api_reply_json(r, 200, doc, etag, NULL);
-}
-
 /* Replies with the job document and its ETag (304 when it matches). */
 static enum MHD_Result reply_job(struct api_req *r, int status,
                                  const struct srv_job_rec *j, const char *location)
@@ -195,24 +171,7 @@ static enum MHD_Result reply_job(struct api_req *r, int status,
     if (doc && j->notify_url)
         json_object_set_new(doc, "notify",
                             api_notify_doc(j->notify_url, j->notify_events));
-    char *text = doc ? json_dumps(doc, JSON_COMPACT | JSON_SORT_KEYS) : NULL;
-    if (!text) {
-        json_decref(doc);
-        return api_problem(r, 500, NULL, "out of memory building the reply");
-    }
-    char etag[40];
-    api_etag(text, strlen(text), etag);
-    free(text);
-    if (status == 200 && api_etag_match(api_header(r, "If-None-Match"), etag)) {
-        json_decref(doc);
-        struct MHD_Response *resp =
-            MHD_create_response_from_buffer(0, NULL, MHD_RESPMEM_PERSISTENT);
-        if (!resp)
-            return MHD_NO;
-        MHD_add_response_header(resp, "ETag", etag);
-        return api_reply(r, 304, resp);
-    }
-    return api_reply_json(r, status, doc, etag, location);
+    return api_reply_json_tagged(r, status, doc, location);
 }
 
 /* ---- creation ---- */
@@ -842,8 +801,10 @@ enum MHD_Result api_jobs_list(struct api_req *r)
     if (n == (size_t)limit)
         next = json_string(a[n - 1].id);
     srv_job_rec_array_free(a, n);
-    return reply_tagged(r, json_pack("{so so}", "items", items, "next_cursor",
-                                     next ? next : json_null()));
+    return api_reply_json_tagged(
+        r, 200,
+        json_pack("{so so}", "items", items, "next_cursor", next ? next : json_null()),
+        NULL);
 }
 
 enum MHD_Result api_jobs_progress(struct api_req *r)

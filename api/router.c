@@ -187,17 +187,25 @@ enum MHD_Result api_reply(struct api_req *r, int status, struct MHD_Response *re
     return rc;
 }
 
-enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body,
-                               const char *etag, const char *location)
+/* The reply text of body (stolen): indented, in insertion order, ending
+ * with a newline (the buffer is sized n + 1); NULL when out of memory. */
+static char *json_reply_text(json_t *body, size_t *n)
 {
     char *text = body ? json_dumps(body, JSON_INDENT(2) | JSON_PRESERVE_ORDER) : NULL;
     json_decref(body);
     if (!text)
-        return api_problem(r, 500, NULL, "out of memory building the reply");
-    size_t n = strlen(text);
-    text[n] = '\n'; /* replaces the NUL: the buffer is sized n + 1 */
+        return NULL;
+    *n = strlen(text);
+    text[*n] = '\n'; /* replaces the NUL */
+    *n += 1;
+    return text;
+}
+
+static enum MHD_Result reply_json_text(struct api_req *r, int status, char *text,
+                                       size_t n, const char *etag, const char *location)
+{
     struct MHD_Response *resp =
-        MHD_create_response_from_buffer(n + 1, text, MHD_RESPMEM_MUST_FREE);
+        MHD_create_response_from_buffer(n, text, MHD_RESPMEM_MUST_FREE);
     if (!resp) {
         free(text);
         return MHD_NO;
@@ -209,6 +217,37 @@ enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body,
     if (location)
         MHD_add_response_header(resp, "Location", location);
     return api_reply(r, status, resp);
+}
+
+enum MHD_Result api_reply_json(struct api_req *r, int status, json_t *body,
+                               const char *etag, const char *location)
+{
+    size_t n = 0;
+    char *text = json_reply_text(body, &n);
+    if (!text)
+        return api_problem(r, 500, NULL, "out of memory building the reply");
+    return reply_json_text(r, status, text, n, etag, location);
+}
+
+enum MHD_Result api_reply_json_tagged(struct api_req *r, int status, json_t *body,
+                                      const char *location)
+{
+    size_t n = 0;
+    char *text = json_reply_text(body, &n);
+    if (!text)
+        return api_problem(r, 500, NULL, "out of memory building the reply");
+    char etag[40];
+    api_etag(text, n, etag);
+    if (status == 200 && api_etag_match(api_header(r, "If-None-Match"), etag)) {
+        free(text);
+        struct MHD_Response *resp =
+            MHD_create_response_from_buffer(0, NULL, MHD_RESPMEM_PERSISTENT);
+        if (!resp)
+            return MHD_NO;
+        MHD_add_response_header(resp, "ETag", etag);
+        return api_reply(r, 304, resp);
+    }
+    return reply_json_text(r, status, text, n, etag, location);
 }
 
 enum MHD_Result api_reply_empty(struct api_req *r, int status)
