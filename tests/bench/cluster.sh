@@ -15,13 +15,21 @@
 #     wake-up; target < 100 ms).
 #  3. polling: three nodes, two workers each kept busy (48^3 jobs), one wrk
 #     per node polling running jobs' status for POLL_SECONDS (10) with
-#     POLL_CONNECTIONS (16) clients each: requests/s in total (target
-#     >= 2,000) and p99 (target < 50 ms).
+#     POLL_CONNECTIONS (16) clients each, twice:
+#       paced: each client waits POLL_PACE_MS (12) after an answer before its
+#         next request, so the load offered is set (at most 3 x 16 / 12 ms,
+#         4,000 req/s) and the latency is the service's: requests/s in total
+#         (target >= 2,000) and p99 (target < 50 ms);
+#       flood: no pause, the saturation throughput; its latency is the
+#         clients' own queue (48 connections / throughput), shown, no target.
+#     The nodes allow 64 connections per client address (--max-connections-
+#     per-client): the bench's 48 clients all come from 127.0.0.1.
 # Prints tables and "cluster: PASS|MISS ..." lines; never fails on time.
 B=${1:-build/release}
 NJOBS=${QUEUE_JOBS:-2000}
 SECS=${POLL_SECONDS:-10}
 CONN=${POLL_CONNECTIONS:-16}
+PACE=${POLL_PACE_MS:-12}
 PY=/usr/bin/python3
 here=$(dirname "$0")
 PGTMP="$here/../pg/pgtmp.sh"
@@ -52,7 +60,7 @@ URLS=""
 for n in 1 2 3; do
     p=$(free_port)
     "$B/voxtetd" --listen "127.0.0.1:$p" --data-dir "$T/var" --store "$PG" --workers 2 \
-        --log-level warn --node-id "bench-$n" >>"$T/node$n.log" 2>&1 &
+        --max-connections-per-client 64 --log-level warn --node-id "bench-$n" >>"$T/node$n.log" 2>&1 &
     PIDS="$PIDS $!"
     URLS="$URLS http://127.0.0.1:$p"
 done
@@ -114,7 +122,7 @@ VOL=$($PY -c "import json; print(json.load(open('$T/vol.json'))['id'])")
 : >"$T/jobs"
 for i in 1 2 3 4 5 6 7 8 9 10 11 12; do
     curl -s -o "$T/job.json" -H "Authorization: Bearer $TOKEN" -H 'Content-Type: application/json' \
-        -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":2.5,\"threads\":1},\"outputs\":[\"vtu\"]}" \
+        -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":1.5,\"threads\":1},\"outputs\":[\"vtu\"]}" \
         "$U1/v1/jobs"
     $PY -c "import json; print(json.load(open('$T/job.json'))['id'])" >>"$T/jobs"
 done
@@ -126,19 +134,23 @@ i=0
 until [ "$(running)" -ge 6 ] || [ $i -ge 150 ]; do sleep 0.1; i=$((i + 1)); done
 sed 's|^|/v1/jobs/|' "$T/jobs" >"$T/paths"
 export LOAD_TOKEN="$TOKEN" LOAD_PATHS="$T/paths"
-busy_before=$(running)
-n=0
-WPIDS=""
-for u in $URLS; do
-    n=$((n + 1))
-    wrk -t 1 -c "$CONN" -d "${SECS}s" --timeout 5s -s "$here/paths.lua" "$u" >"$T/wrk.$n" 2>&1 &
-    WPIDS="$WPIDS $!"
-done
-wait $WPIDS
-busy_after=$(running)
-echo "== polling: 3 nodes x $CONN clients, ${SECS} s, $busy_before/$busy_after jobs running (before/after)"
-for n in 1 2 3; do tail -n 1 "$T/wrk.$n"; done | $PY -c '
+# poll MODE PACE_MS: one wrk per node for SECS seconds, then the table.
+poll() {
+    busy_before=$(running)
+    n=0
+    WPIDS=""
+    for u in $URLS; do
+        n=$((n + 1))
+        LOAD_DELAY_MS=$2 wrk -t 1 -c "$CONN" -d "${SECS}s" --timeout 5s -s "$here/paths.lua" \
+            "$u" >"$T/wrk.$n" 2>&1 &
+        WPIDS="$WPIDS $!"
+    done
+    wait $WPIDS
+    busy_after=$(running)
+    echo "== polling, $1: 3 nodes x $CONN clients, ${SECS} s, $busy_before/$busy_after jobs running (before/after)"
+    for n in 1 2 3; do tail -n 1 "$T/wrk.$n"; done | $PY -c '
 import json, sys
+mode = sys.argv[1]
 rows = [json.loads(l) for l in sys.stdin if l.startswith("{")]
 print("%-6s %9s %9s %8s %8s %8s %7s" % ("node", "requests", "req/s", "p50_ms", "p99_ms", "max_ms", "errors"))
 tot = 0
@@ -152,7 +164,18 @@ p99 = max(r["p99_ms"] for r in rows) if rows else 0
 errs = sum(r["errors"] for r in rows)
 print("%-6s %9d %9.1f %8s %8.2f %8s %7d" % ("total", sum(r["requests"] for r in rows), tot, "",
       p99, "", errs))
-ok = len(rows) == 3 and tot >= 2000 and p99 < 50 and errs == 0
-print("cluster: %s polling %.0f req/s, worst p99 %.1f ms (target >= 2000 req/s, p99 < 50 ms)"
-      % ("PASS" if ok else "MISS", tot, p99))'
+for i, r in enumerate(rows):
+    if r["errors"]:
+        print("node %d errors: connect %d, read %d, write %d, non-2xx %d, timeouts %d"
+              % (i + 1, r["connect"], r["read"], r["write"], r["non_2xx"], r["timeouts"]))
+if mode == "paced":
+    ok = len(rows) == 3 and tot >= 2000 and p99 < 50 and errs == 0
+    print("cluster: %s polling %.0f req/s, worst p99 %.1f ms (target >= 2000 req/s, p99 < 50 ms)"
+          % ("PASS" if ok else "MISS", tot, p99))
+else:
+    print("cluster: flood %.0f req/s, worst p99 %.1f ms, %d errors (saturation, no target)"
+          % (tot, p99, errs))' "$1"
+}
+poll paced "$PACE"
+poll flood 0
 exit 0

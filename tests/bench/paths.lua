@@ -13,9 +13,16 @@ done = function(summary, latency, requests)
     local e = summary.errors
     io.write(string.format(
         '{"requests": %d, "seconds": %.3f, "rps": %.1f, "p50_ms": %.3f, "p90_ms": %.3f, ' ..
-        '"p99_ms": %.3f, "max_ms": %.3f, "socket_errors": %d, "non_2xx": %d, "timeouts": %d}\n',
+        '"p99_ms": %.3f, "max_ms": %.3f, "socket_errors": %d, "connect": %d, "read": %d, ' ..
+        '"write": %d, "non_2xx": %d, "timeouts": %d}\n',
         summary.requests, summary.duration / 1e6, summary.requests / (summary.duration / 1e6),
         latency:percentile(50) / 1000, latency:percentile(90) / 1000,
         latency:percentile(99) / 1000, latency.max / 1000,
-        e.connect + e.read + e.write, e.status, e.timeout))
+        e.connect + e.read + e.write, e.connect, e.read, e.write, e.status, e.timeout))
+end
+-- $LOAD_DELAY_MS > 0 paces each connection: it waits that long after each
+-- answer before its next request (a fixed offered rate instead of a flood).
+local pace = tonumber(os.getenv("LOAD_DELAY_MS") or "0")
+if pace > 0 then
+    delay = function() return pace end
 end

@@ -172,9 +172,12 @@ int main(int argc, char **argv)
            "seconds", "jobs/s", "claim_p50", "claim_p99", "overhead_avg", "overhead_p99",
            "target");
     int fails = 0;
+    /* Rounds are numbered per run, so a second run on the same database
+     * (cluster.sh runs three) names new tokens and new job ids. */
+    int run = (int)(srv_now_ms() / 1000 % 1000000);
     for (int a = 4; a < argc; a++) {
         int nodes = atoi(argv[a]);
-        if (nodes < 1 || nodes > MAX_NODES || reset(store, mig, njobs, ntenants, a) != 0)
+        if (nodes < 1 || nodes > MAX_NODES || reset(store, mig, njobs, ntenants, run * 10 + a) != 0)
             return 1;
         struct srv_jobstore *s[MAX_NODES];
         struct worker w[MAX_NODES * WORKERS];
