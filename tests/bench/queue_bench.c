@@ -177,7 +177,8 @@ int main(int argc, char **argv)
     int run = (int)(srv_now_ms() / 1000 % 1000000);
     for (int a = 4; a < argc; a++) {
         int nodes = atoi(argv[a]);
-        if (nodes < 1 || nodes > MAX_NODES || reset(store, mig, njobs, ntenants, run * 10 + a) != 0)
+        if (nodes < 1 || nodes > MAX_NODES ||
+            reset(store, mig, njobs, ntenants, run * 10 + a) != 0)
             return 1;
         struct srv_jobstore *s[MAX_NODES];
         struct worker w[MAX_NODES * WORKERS];
