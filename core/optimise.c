@@ -223,12 +223,14 @@ enum vt_status vt_optimise_run(struct vt_remesh *r, const struct vt_optimise_opt
 {
     struct list l = {0};
     enum vt_status rc = VT_OK;
+    r->shape_band = true;
     for (int k = 0; k < o->rounds && rc == VT_OK; k++) {
         int64_t changed;
         rc = round_once(r, o, &l, &changed);
         if (changed == 0)
             break;
     }
+    r->shape_band = false;
     free(l.b);
     free(l.v);
     return rc;

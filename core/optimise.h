@@ -16,6 +16,15 @@
  * Every operator only ever raises the worst quality of what it rewrites,
  * keeps every tet valid and every vertex on its box planes, and runs in
  * one fixed order: the result is the same for any thread count.
+ *
+ * The worst tet is not bought with the fit of the lengths: while the phase
+ * runs (r->shape_band), a swap may leave neither fewer edges in the band
+ * [1/sqrt2, sqrt2] nor more outside it (edge removal: ab against the
+ * ring's new diagonals; 2-3: the new edge in band), and a smoothing move
+ * may not lower the count of v's edges in the band.  Without it, on the
+ * 100^3 sphere from the dual grid (TELM 5), the phase took the share in
+ * band from 79.1% to 75.9%; with it, to 82.9% (worst quality 0.224 ->
+ * 0.238 instead of 0.400).
  */
 #ifndef VT_OPTIMISE_H
 #define VT_OPTIMISE_H

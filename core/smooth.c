@@ -32,6 +32,11 @@
 #define VT_SMOOTH_HALVINGS 8
 /* Largest trial step, in target sizes of the vertex's own metric. */
 #define VT_SMOOTH_REACH 0.25
+/* The band of the statistics: a move that takes an edge of v out of it
+ * and brings none in is refused (the worst tet is not bought with the
+ * fit of the lengths). */
+#define VT_SMOOTH_BAND_LO 0.70710678118654752
+#define VT_SMOOTH_BAND_HI 1.41421356237309505
 /* Smallest improvement of the minimum that counts. */
 #define VT_SMOOTH_GAIN 1e-6
 
@@ -134,6 +139,32 @@ static double ball_min(const struct vt_mesh *m, const vt_idx *ball, int n, doubl
     return qmin;
 }
 
+/* How many edges from v to the other vertices of its ball are in the band
+ * [1/sqrt2, sqrt2] of the statistics (each edge counted once). */
+static int ball_in_band(struct vt_remesh *r, vt_idx v, int n)
+{
+    const struct vt_mesh *m = r->m;
+    vt_idx seen[3 * VT_CAVITY_MAX];
+    int ns = 0, in = 0;
+    for (int i = 0; i < n; i++) {
+        const vt_idx *tv = &m->tv[4 * r->scratch.ball[i]];
+        for (int k = 0; k < 4; k++) {
+            vt_idx w = tv[k];
+            bool dup = w == v;
+            for (int j = 0; j < ns && !dup; j++)
+                dup = seen[j] == w;
+            if (dup || ns == 3 * VT_CAVITY_MAX)
+                continue;
+            seen[ns++] = w;
+            /* measured, not cached: v is at its trial point */
+            double len =
+                vt_length_accel_length(&r->acc, &m->xyz[3 * v], &m->xyz[3 * w], NULL);
+            in += len >= VT_SMOOTH_BAND_LO && len <= VT_SMOOTH_BAND_HI;
+        }
+    }
+    return in;
+}
+
 bool vt_op_smooth(struct vt_remesh *r, vt_idx v)
 {
     struct vt_mesh *m = r->m;
@@ -152,6 +183,7 @@ bool vt_op_smooth(struct vt_remesh *r, vt_idx v)
     for (int i = 0; i < n; i++)
         qstart = fmin(qstart, qs[i] = vt_remesh_tet_q(r, r->scratch.ball[i]));
     double qcur = qstart;
+    int band0 = r->shape_band ? ball_in_band(r, v, n) : 0;
     uint8_t fixed = m->vbnd[v];
     double tol = vt_mesh_plane_tol(m);
     for (int step = 0; step < VT_SMOOTH_STEPS; step++) {
@@ -203,7 +235,8 @@ bool vt_op_smooth(struct vt_remesh *r, vt_idx v)
             break;
         }
     }
-    if (!(qcur > qstart + VT_SMOOTH_GAIN)) {
+    if (!(qcur > qstart + VT_SMOOTH_GAIN) ||
+        (r->shape_band && ball_in_band(r, v, n) < band0)) {
         memcpy(xv, x0, sizeof x0);
         memcpy(mv, m0, sizeof m0);
         m->val[v] = val0;

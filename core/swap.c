@@ -12,7 +12,8 @@
  * Face swap 2-3: two tets sharing face xyz become three around the edge
  * joining their apexes, when that edge pierces the face.
  *
- * Both are applied only when the worst quality strictly improves.
+ * Both are applied only when the worst quality strictly improves, and in
+ * the shape phase only when they keep the fit of the lengths (optimise.h).
  */
 #include "remesh.h"
 
@@ -122,6 +123,32 @@ static int emit(const struct ring_dp *dp, const vt_idx *ring, vt_idx a, vt_idx b
     return emit(dp, ring, a, b, l, j, out, n);
 }
 
+/* Whether a metric length is in the band [1/sqrt2, sqrt2] of the
+ * statistics. */
+static bool in_band(double len)
+{
+    return len >= 0.70710678118654752 && len <= 1.41421356237309505;
+}
+
+/* The in-band and out-of-band counts of the ring diagonals the
+ * triangulation i..j creates (the root side too when open: the closing
+ * side in the box face is new). */
+static void diagonal_band(struct vt_remesh *r, const struct ring_dp *dp,
+                          const vt_idx *ring, int i, int j, bool root_new, int *in,
+                          int *out)
+{
+    if (j - i < 2)
+        return;
+    if (root_new) {
+        double len = vt_remesh_length(r, ring[i], ring[j]);
+        *in += in_band(len);
+        *out += !in_band(len);
+    }
+    int l = dp->pick[i][j];
+    diagonal_band(r, dp, ring, i, l, true, in, out);
+    diagonal_band(r, dp, ring, l, j, true, in, out);
+}
+
 bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b)
 {
     struct vt_mesh *m = r->m;
@@ -172,6 +199,15 @@ bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b)
     solve_ring(m, ring, a, b, qold + VT_SWAP_GAIN, &dp);
     if (!(dp.best[0][k - 1] > qold + VT_SWAP_GAIN))
         return false;
+    if (r->shape_band) {
+        /* ab goes, the diagonals come: neither fewer edges in the band nor
+         * more outside it */
+        bool ab_in = in_band(vt_remesh_length(r, a, b));
+        int in = 0, out = 0;
+        diagonal_band(r, &dp, ring, 0, k - 1, open, &in, &out);
+        if (in < (int)ab_in || out > (int)!ab_in)
+            return false;
+    }
     struct vt_cavity_plan *pl = &r->scratch.plan[0];
     pl->nold = n;
     memcpy(pl->old, s, (size_t)n * sizeof *s);
@@ -209,6 +245,9 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
             return false;
         pl->q[i] = qi;
     }
+    /* the new edge de must be in the band in the shape phase */
+    if (r->shape_band && !in_band(vt_remesh_length(r, d, e)))
+        return false;
     pl->nold = 2;
     pl->old[0] = t;
     pl->old[1] = u;

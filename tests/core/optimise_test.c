@@ -1,7 +1,8 @@
 /* Tests of the shape operators (optimise.h): an edge removal over a shell
  * of six that must raise the worst quality, a smoothing that must raise a
  * known worst quality, collapses for shape that must be refused when they
- * do not pay, and slivers that the phase must remove.  Small grids of the
+ * do not pay, slivers that the phase must remove, and the phase's rule
+ * that keeps the edges in the band.  Small grids of the
  * box [0,3]^3 under a constant metric; vt_mesh_check() and the volume after
  * every operation. */
 #include <math.h>
@@ -339,6 +340,75 @@ static void test_phase_honours_cancel(void **state)
     box_teardown(&b);
 }
 
+/* The mesh's edges in and out of the band [1/sqrt2, sqrt2], their lengths
+ * integrated afresh. */
+static void band_counts(struct box *b, int *in, int *out)
+{
+    vt_idx *pairs;
+    int64_t ne;
+    assert_int_equal(vt_mesh_edges(b->m, &pairs, &ne), VT_OK);
+    *in = *out = 0;
+    for (int64_t i = 0; i < ne; i++) {
+        double len = vt_length_accel_length(&b->r.acc, &b->m->xyz[3 * pairs[2 * i]],
+                                            &b->m->xyz[3 * pairs[2 * i + 1]], NULL);
+        if (len >= 0.70710678118654752 && len <= 1.41421356237309505)
+            (*in)++;
+        else
+            (*out)++;
+    }
+    free(pairs);
+}
+
+/* Every swap and every smoothing move of every tet and vertex of a
+ * jittered grid whose lengths straddle the band, on two twins: without
+ * the shape phase's band rule some accepted operations lose edges from
+ * the band (or add edges outside it), which is what the rule is for; with
+ * it (r.shape_band) none does, and operations still happen. */
+static void test_shape_band_rule(void **state)
+{
+    (void)state;
+    static const double M[6] = {0.81, 0, 0, 0.81, 0, 0.81}; /* edges 0.9, 1.27, 1.56 */
+    int worse[2][2] = {{0, 0}, {0, 0}}, done[2][2] = {{0, 0}, {0, 0}};
+    for (int rule = 0; rule < 2; rule++) {
+        struct box b;
+        box_setup(&b, M);
+        jitter(&b, 0.4);
+        b.r.shape_band = rule;
+        for (vt_idx t = 0; t < b.m->nt; t++) {
+            if (!vt_mesh_tet_live(b.m, t))
+                continue;
+            int in0, out0, in1, out1;
+            band_counts(&b, &in0, &out0);
+            if (!vt_op_swap_tet(&b.r, t))
+                continue;
+            assert_valid(b.m);
+            band_counts(&b, &in1, &out1);
+            done[rule][0]++;
+            worse[rule][0] += in1 < in0 || out1 > out0;
+        }
+        for (vt_idx v = 0; v < b.m->nv; v++) {
+            if (b.m->vbnd[v] != 0)
+                continue;
+            int in0, out0, in1, out1;
+            band_counts(&b, &in0, &out0);
+            if (!vt_op_smooth(&b.r, v))
+                continue;
+            assert_valid(b.m);
+            band_counts(&b, &in1, &out1);
+            done[rule][1]++;
+            worse[rule][1] += in1 < in0;
+        }
+        box_teardown(&b);
+    }
+    print_message("swaps %d (%d worse) -> %d (%d); moves %d (%d worse) -> %d (%d)\n",
+                  done[0][0], worse[0][0], done[1][0], worse[1][0], done[0][1],
+                  worse[0][1], done[1][1], worse[1][1]);
+    assert_true(worse[0][0] > 0 && worse[0][1] > 0);
+    assert_int_equal(worse[1][0], 0);
+    assert_int_equal(worse[1][1], 0);
+    assert_true(done[1][0] > 0 && done[1][1] > 0);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -347,6 +417,7 @@ int main(void)
         cmocka_unit_test(test_collapse_improve_refuses),
         cmocka_unit_test(test_phase_removes_slivers),
         cmocka_unit_test(test_phase_honours_cancel),
+        cmocka_unit_test(test_shape_band_rule),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
