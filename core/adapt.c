@@ -38,6 +38,9 @@
  * the loop has stalled and stops before global_max. */
 #define VT_STALL 0.01
 #define VT_STALL_NV 0.01
+/* Below this fraction of coarsen_len for the mean edge length, the first
+ * smoothing of a stage moves no vertex (run_stage). */
+#define VT_TOO_FINE 0.5
 /* A target_tets count this far off (relative) reruns the last stage: the
  * paper's comparisons are at 10k, 30k and 50k tets each within 5% (the
  * anisotropic trunk at 10,000 gave 10,626 with 8%; 10,196 with 5%, after
@@ -598,7 +601,15 @@ static enum vt_status run_stage(struct run *u)
     double prev_std = INFINITY;
     int64_t prev_nv = 0;
     for (u->iter = 0; u->iter < p->global_max; u->iter++) {
-        TRY(swaps_and_moves(u, true));
+        /* A mesh whose edges are on average shorter than half the collapse
+         * length (a dual-grid start: 0.1 against 0.35 on the 100^3 sphere
+         * at TELM 5) loses nearly every vertex in its first coarsening.
+         * Its first smoothing swaps, which shapes what the collapses
+         * merge, but moves no vertex: on that sphere the moves took a fifth
+         * of the run, and keeping them left the worst quality at 0.238
+         * instead of 0.208 for the same share in band (82.9%, 82.4%). */
+        bool too_fine = u->iter == 0 && u->st.len_mean < VT_TOO_FINE * p->coarsen_len;
+        TRY(too_fine ? swap_sweeps(u) : swaps_and_moves(u, true));
         TRY(report(u, VT_PHASE_SMOOTH));
         for (int i = 0; i < p->refine_max; i++) {
             int64_t k;
