@@ -140,8 +140,10 @@ static double ball_min(const struct vt_mesh *m, const vt_idx *ball, int n, doubl
 }
 
 /* How many edges from v to the other vertices of its ball are in the band
- * [1/sqrt2, sqrt2] of the statistics (each edge counted once). */
-static int ball_in_band(struct vt_remesh *r, vt_idx v, int n)
+ * [1/sqrt2, sqrt2] of the statistics (each edge counted once): from the
+ * length cache when v is where the cache measured it (cached), else
+ * integrated afresh. */
+static int ball_in_band(struct vt_remesh *r, vt_idx v, int n, bool cached)
 {
     const struct vt_mesh *m = r->m;
     vt_idx seen[3 * VT_CAVITY_MAX];
@@ -156,13 +158,25 @@ static int ball_in_band(struct vt_remesh *r, vt_idx v, int n)
             if (dup || ns == 3 * VT_CAVITY_MAX)
                 continue;
             seen[ns++] = w;
-            /* measured, not cached: v is at its trial point */
-            double len =
-                vt_length_accel_length(&r->acc, &m->xyz[3 * v], &m->xyz[3 * w], NULL);
+            double len = cached ? vt_remesh_length(r, v, w)
+                                : vt_length_accel_length(&r->acc, &m->xyz[3 * v],
+                                                         &m->xyz[3 * w], NULL);
             in += len >= VT_SMOOTH_BAND_LO && len <= VT_SMOOTH_BAND_HI;
         }
     }
     return in;
+}
+
+/* Whether v, moved from x0 to where it is, has fewer edges in the band
+ * than it had (only asked of a move the quality accepts). */
+static bool band_lost(struct vt_remesh *r, vt_idx v, int n, const double x0[3])
+{
+    double *xv = &r->m->xyz[3 * v], xn[3];
+    memcpy(xn, xv, sizeof xn);
+    memcpy(xv, x0, sizeof xn); /* where the cache measured v's edges */
+    int before = ball_in_band(r, v, n, true);
+    memcpy(xv, xn, sizeof xn);
+    return ball_in_band(r, v, n, false) < before;
 }
 
 bool vt_op_smooth(struct vt_remesh *r, vt_idx v)
@@ -183,7 +197,6 @@ bool vt_op_smooth(struct vt_remesh *r, vt_idx v)
     for (int i = 0; i < n; i++)
         qstart = fmin(qstart, qs[i] = vt_remesh_tet_q(r, r->scratch.ball[i]));
     double qcur = qstart;
-    int band0 = r->shape_band ? ball_in_band(r, v, n) : 0;
     uint8_t fixed = m->vbnd[v];
     double tol = vt_mesh_plane_tol(m);
     for (int step = 0; step < VT_SMOOTH_STEPS; step++) {
@@ -235,8 +248,7 @@ bool vt_op_smooth(struct vt_remesh *r, vt_idx v)
             break;
         }
     }
-    if (!(qcur > qstart + VT_SMOOTH_GAIN) ||
-        (r->shape_band && ball_in_band(r, v, n) < band0)) {
+    if (!(qcur > qstart + VT_SMOOTH_GAIN) || (r->shape_band && band_lost(r, v, n, x0))) {
         memcpy(xv, x0, sizeof x0);
         memcpy(mv, m0, sizeof m0);
         m->val[v] = val0;
