@@ -6,9 +6,6 @@
 #include <math.h>
 #include <stdlib.h>
 
-/* The lower end of the band [1/sqrt2, sqrt2] the statistics count. */
-#define VT_BAND_LO 0.70710678118654752
-
 /* Look at the cancel flag every this many operations (as the driver does:
  * a few milliseconds of work at most between looks). */
 #define VT_OPTIMISE_CANCEL_EVERY 512

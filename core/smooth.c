@@ -32,11 +32,6 @@
 #define VT_SMOOTH_HALVINGS 8
 /* Largest trial step, in target sizes of the vertex's own metric. */
 #define VT_SMOOTH_REACH 0.25
-/* The band of the statistics: a move that takes an edge of v out of it
- * and brings none in is refused (the worst tet is not bought with the
- * fit of the lengths). */
-#define VT_SMOOTH_BAND_LO 0.70710678118654752
-#define VT_SMOOTH_BAND_HI 1.41421356237309505
 /* Smallest improvement of the minimum that counts. */
 #define VT_SMOOTH_GAIN 1e-6
 
@@ -161,7 +156,7 @@ static int ball_in_band(struct vt_remesh *r, vt_idx v, int n, bool cached)
             double len = cached ? vt_remesh_length(r, v, w)
                                 : vt_length_accel_length(&r->acc, &m->xyz[3 * v],
                                                          &m->xyz[3 * w], NULL);
-            in += len >= VT_SMOOTH_BAND_LO && len <= VT_SMOOTH_BAND_HI;
+            in += vt_metric_in_band(len);
         }
     }
     return in;

@@ -258,7 +258,7 @@ static void len_sums(void *vctx, int64_t c, int64_t b, int64_t e)
         pt->s2 += l * l;
         pt->min = fmin(pt->min, l);
         pt->max = fmax(pt->max, l);
-        pt->inband += l >= M_SQRT1_2 && l <= M_SQRT2;
+        pt->inband += vt_metric_in_band(l);
         pt->hist[bin(l, LEN_HIST_MAX)]++;
     }
 }

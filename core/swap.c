@@ -123,13 +123,6 @@ static int emit(const struct ring_dp *dp, const vt_idx *ring, vt_idx a, vt_idx b
     return emit(dp, ring, a, b, l, j, out, n);
 }
 
-/* Whether a metric length is in the band [1/sqrt2, sqrt2] of the
- * statistics. */
-static bool in_band(double len)
-{
-    return len >= 0.70710678118654752 && len <= 1.41421356237309505;
-}
-
 /* The in-band and out-of-band counts of the ring diagonals the
  * triangulation i..j creates (the root side too when open: the closing
  * side in the box face is new). */
@@ -141,8 +134,8 @@ static void diagonal_band(struct vt_remesh *r, const struct ring_dp *dp,
         return;
     if (root_new) {
         double len = vt_remesh_length(r, ring[i], ring[j]);
-        *in += in_band(len);
-        *out += !in_band(len);
+        *in += vt_metric_in_band(len);
+        *out += !vt_metric_in_band(len);
     }
     int l = dp->pick[i][j];
     diagonal_band(r, dp, ring, i, l, true, in, out);
@@ -202,7 +195,7 @@ bool vt_op_edge_swap(struct vt_remesh *r, vt_idx t0, vt_idx a, vt_idx b)
     if (r->shape_band) {
         /* ab goes, the diagonals come: neither fewer edges in the band nor
          * more outside it */
-        bool ab_in = in_band(vt_remesh_length(r, a, b));
+        bool ab_in = vt_metric_in_band(vt_remesh_length(r, a, b));
         int in = 0, out = 0;
         diagonal_band(r, &dp, ring, 0, k - 1, open, &in, &out);
         if (in < (int)ab_in || out > (int)!ab_in)
@@ -246,7 +239,7 @@ bool vt_op_face_swap(struct vt_remesh *r, vt_idx t, int f)
         pl->q[i] = qi;
     }
     /* the new edge de must be in the band in the shape phase */
-    if (r->shape_band && !in_band(vt_remesh_length(r, d, e)))
+    if (r->shape_band && !vt_metric_in_band(vt_remesh_length(r, d, e)))
         return false;
     pl->nold = 2;
     pl->old[0] = t;

@@ -359,6 +359,18 @@ static void band_counts(struct box *b, int *in, int *out)
     free(pairs);
 }
 
+/* Counts an operation just done on b: one more in *done, and in *worse
+ * when the mesh has fewer edges in the band than the in0 before it (or,
+ * with outside, more out of it than out0). */
+static void tally(struct box *b, int in0, int out0, bool outside, int *done, int *worse)
+{
+    int in1, out1;
+    assert_valid(b->m);
+    band_counts(b, &in1, &out1);
+    (*done)++;
+    *worse += in1 < in0 || (outside && out1 > out0);
+}
+
 /* Every swap and every smoothing move of every tet and vertex of a
  * jittered grid whose lengths straddle the band, on two twins: without
  * the shape phase's band rule some accepted operations lose edges from
@@ -377,26 +389,18 @@ static void test_shape_band_rule(void **state)
         for (vt_idx t = 0; t < b.m->nt; t++) {
             if (!vt_mesh_tet_live(b.m, t))
                 continue;
-            int in0, out0, in1, out1;
+            int in0, out0;
             band_counts(&b, &in0, &out0);
-            if (!vt_op_swap_tet(&b.r, t))
-                continue;
-            assert_valid(b.m);
-            band_counts(&b, &in1, &out1);
-            done[rule][0]++;
-            worse[rule][0] += in1 < in0 || out1 > out0;
+            if (vt_op_swap_tet(&b.r, t))
+                tally(&b, in0, out0, true, &done[rule][0], &worse[rule][0]);
         }
         for (vt_idx v = 0; v < b.m->nv; v++) {
             if (b.m->vbnd[v] != 0)
                 continue;
-            int in0, out0, in1, out1;
+            int in0, out0;
             band_counts(&b, &in0, &out0);
-            if (!vt_op_smooth(&b.r, v))
-                continue;
-            assert_valid(b.m);
-            band_counts(&b, &in1, &out1);
-            done[rule][1]++;
-            worse[rule][1] += in1 < in0;
+            if (vt_op_smooth(&b.r, v))
+                tally(&b, in0, out0, false, &done[rule][1], &worse[rule][1]);
         }
         box_teardown(&b);
     }
