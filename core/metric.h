@@ -65,7 +65,6 @@ double vt_metric_field_complexity(const struct vt_metric_field *f);
 void vt_metric_field_sample(const struct vt_metric_field *f, const double p[3],
                             double m[6]);
 
-/* e^T M e.  Inline: every quality, length and move evaluates it. */
 /* The band [1/sqrt2, sqrt2] of metric lengths that the statistics count
  * ("in band"; the shape phase keeps it, optimise.h). */
 #define VT_BAND_LO 0.70710678118654752
@@ -75,6 +74,7 @@ static inline bool vt_metric_in_band(double len)
     return len >= VT_BAND_LO && len <= VT_BAND_HI;
 }
 
+/* e^T M e.  Inline: every quality, length and move evaluates it. */
 static inline double vt_metric_dot(const double m[6], const double e[3])
 {
     return m[0] * e[0] * e[0] + m[3] * e[1] * e[1] + m[5] * e[2] * e[2] +

@@ -133,8 +133,8 @@ struct vt_remesh {
     vt_idx *created;
     int64_t ncreated, created_cap;
 
-    /* Set by the shape phase (vt_optimise_run): its swaps, moves and
-     * collapses keep the fit of the lengths (see optimise.h). */
+    /* Set by the shape phase (vt_optimise_run): its swaps and smoothing
+     * moves keep the fit of the lengths (see optimise.h). */
     bool shape_band;
 
     /* counters over the whole run */
