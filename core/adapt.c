@@ -65,6 +65,7 @@ struct run {
     struct timespec t0;
     int stage, nstages, iter;
     double progress;
+    double reported_s;      /* elapsed seconds at the last report made */
     double telm, predicted; /* of the stage running, and the job's count (0: none) */
     /* The edges and integrated lengths of the last full measurement, still
      * those of the mesh while no operation has been applied since
@@ -223,10 +224,22 @@ static enum vt_status current_edges(struct run *u)
     return measure_edges(u);
 }
 
-/* Computes the statistics and reports them; VT_ECANCELLED when asked to stop. */
-static enum vt_status report(struct run *u, enum vt_phase ph)
+/* Whether an optional report (vt_adapt_hooks.report_every_s) is due. */
+static bool report_due(const struct run *u)
+{
+    const struct vt_adapt_hooks *h = u->hooks;
+    return h && h->progress &&
+           (h->report_every_s <= 0 ||
+            now_since(&u->t0) - u->reported_s >= h->report_every_s);
+}
+
+/* Computes the statistics and reports them; VT_ECANCELLED when asked to
+ * stop.  An optional report that is not due only checks for the stop. */
+static enum vt_status report_if(struct run *u, enum vt_phase ph, bool optional)
 {
     struct vt_remesh *r = &u->r;
+    if (optional && !report_due(u))
+        return cancelled(u) ? VT_ECANCELLED : VT_OK;
     enum vt_status rc = current_edges(u);
     if (rc == VT_OK)
         rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->cache.tq,
@@ -245,7 +258,7 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     u->st.n_collapse = r->n_collapse;
     u->st.n_swap = r->n_swap;
     u->st.n_move = r->n_move;
-    u->st.elapsed_s = now_since(&u->t0);
+    u->st.elapsed_s = u->reported_s = now_since(&u->t0);
     u->st.stage = u->stage;
     u->st.nstages = u->nstages;
     u->st.iteration = u->iter;
@@ -256,6 +269,11 @@ static enum vt_status report(struct run *u, enum vt_phase ph)
     if (u->hooks && u->hooks->progress)
         u->hooks->progress(&u->st, u->hooks->user);
     return cancelled(u) ? VT_ECANCELLED : VT_OK;
+}
+
+static enum vt_status report(struct run *u, enum vt_phase ph)
+{
+    return report_if(u, ph, false);
 }
 
 /* Swaps the candidates c[0..nc) (tets below thr, sorted worst first), on
@@ -610,7 +628,7 @@ static enum vt_status run_stage(struct run *u)
          * instead of 0.208 for the same share in band (82.9%, 82.4%). */
         bool too_fine = u->iter == 0 && u->st.len_mean < VT_TOO_FINE * p->coarsen_len;
         TRY(too_fine ? swap_sweeps(u) : swaps_and_moves(u, true));
-        TRY(report(u, VT_PHASE_SMOOTH));
+        TRY(report_if(u, VT_PHASE_SMOOTH, true));
         for (int i = 0; i < p->refine_max; i++) {
             int64_t k;
             TRY(refine_pass(u, &k));
@@ -619,7 +637,7 @@ static enum vt_status run_stage(struct run *u)
                 break;
             TRY(swaps_and_moves(u, false));
         }
-        TRY(report(u, VT_PHASE_REFINE));
+        TRY(report_if(u, VT_PHASE_REFINE, true));
         for (int i = 0; i < p->coarsen_max; i++) {
             int64_t k;
             TRY(coarsen_pass(u, i == 0, &k));
@@ -691,7 +709,7 @@ static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nsta
     memset(&u->r, 0, VT_REMESH_CLEARED);
     u->st = (struct vt_stats){0};
     u->stage = u->iter = 0;
-    u->progress = 0;
+    u->progress = u->reported_s = 0;
     u->edges = (struct vt_edge_lengths){0};
     u->edges_ops = -1;
     u->bulk_phase = false;

@@ -108,7 +108,9 @@ int srv_cmd_adapt(int argc, char **argv)
     }
     bg.field->walk_cells = walk_cells;
     struct srv_progress pr = {isatty(2) != 0, quiet};
-    struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL, NULL};
+    /* quiet: no hook, so the loop makes only the reports it reads itself */
+    struct vt_adapt_hooks hooks = {.progress = quiet ? NULL : srv_progress_print,
+                                   .user = &pr};
     struct vt_stats st;
     if (vt_adapt_mesh(m, bg.field, NULL, &p, &hooks, &st, &err) != VT_OK) {
         fprintf(stderr, "voxtet adapt: %s\n", err.msg);

@@ -72,7 +72,9 @@ int srv_cmd_mesh(int argc, char **argv)
     if (!srv_cli_read_volume("mesh", in, series, &ro, &vol))
         return 1;
     struct srv_progress pr = {isatty(2) != 0, quiet};
-    struct vt_adapt_hooks hooks = {srv_progress_print, &pr, NULL, NULL};
+    /* quiet: no hook, so the loop makes only the reports it reads itself */
+    struct vt_adapt_hooks hooks = {.progress = quiet ? NULL : srv_progress_print,
+                                   .user = &pr};
     struct vt_stats st;
     if (vt_adapt_run(vol, &p, &hooks, &m, &st, &err) != VT_OK) {
         fprintf(stderr, "voxtet mesh: %s\n", err.msg);
