@@ -444,6 +444,42 @@ static enum vt_status swaps_and_moves(struct run *u, bool all)
     return VT_OK;
 }
 
+/* The edges with an end touched in the current pass, sorted: from the
+ * balls of the touched vertices while they are few, else by filtering
+ * every edge (the same list either way). */
+static enum vt_status touched_edges(struct vt_remesh *r, vt_idx **pairs, int64_t *ne)
+{
+    struct vt_mesh *m = r->m;
+    int64_t n = 0;
+    for (vt_idx v = 0; v < m->nv; v++)
+        n += !(m->vflag[v] & VT_VDEAD) && vt_remesh_touched(r, v);
+    if (4 * n <= (int64_t)m->nv) {
+        vt_idx *verts = malloc(((size_t)n + 1) * sizeof *verts);
+        if (!verts)
+            return VT_ENOMEM;
+        n = 0;
+        for (vt_idx v = 0; v < m->nv; v++)
+            if (!(m->vflag[v] & VT_VDEAD) && vt_remesh_touched(r, v))
+                verts[n++] = v;
+        enum vt_status rc = vt_mesh_edges_around(m, verts, n, r->p->threads, pairs, ne);
+        free(verts);
+        return rc;
+    }
+    enum vt_status rc = vt_mesh_edges_threads(m, r->p->threads, pairs, ne);
+    if (rc != VT_OK)
+        return rc;
+    int64_t k = 0;
+    for (int64_t i = 0; i < *ne; i++)
+        if (vt_remesh_touched(r, (*pairs)[2 * i]) ||
+            vt_remesh_touched(r, (*pairs)[2 * i + 1])) {
+            (*pairs)[2 * k] = (*pairs)[2 * i];
+            (*pairs)[2 * k + 1] = (*pairs)[2 * i + 1];
+            k++;
+        }
+    *ne = k;
+    return VT_OK;
+}
+
 /* Edges whose integrated length is beyond the threshold (above it when
  * longer, else below), sorted for processing.  With touched_only, only the
  * edges with an end touched in the current pass are measured: a later
@@ -468,17 +504,8 @@ static enum vt_status collect_edges(struct run *u, bool longer, double thr,
         len = u->edges.len;
         ne = u->edges.ne;
     } else {
-        if ((rc = vt_mesh_edges_threads(r->m, r->p->threads, &own_pairs, &ne)) != VT_OK)
+        if ((rc = touched_edges(r, &own_pairs, &ne)) != VT_OK)
             return rc;
-        int64_t k = 0;
-        for (int64_t i = 0; i < ne; i++)
-            if (vt_remesh_touched(r, own_pairs[2 * i]) ||
-                vt_remesh_touched(r, own_pairs[2 * i + 1])) {
-                own_pairs[2 * k] = own_pairs[2 * i];
-                own_pairs[2 * k + 1] = own_pairs[2 * i + 1];
-                k++;
-            }
-        ne = k;
         if (!(own_len = vt_big_malloc(((size_t)ne + 1) * sizeof *own_len))) {
             rc = VT_ENOMEM;
             goto done;

@@ -9,6 +9,7 @@
 #include "mesh.h"
 
 #include <math.h>
+#include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -994,4 +995,139 @@ done:
 enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_t *ne_out)
 {
     return vt_mesh_edges_threads(m, 1, pairs_out, ne_out);
+}
+
+/* vt_mesh_edges_around() in steps: each vertex of the set lists the
+ * distinct other ends of the edges of its ball that it owns (those whose
+ * other end is outside the set, or inside it and larger, so that each
+ * edge has one owner), counted in a first pass and written in a second;
+ * then the pairs are bucketed under their smaller end and each bucket
+ * sorted. */
+struct around_job {
+    const struct vt_mesh *m;
+    const vt_idx *verts;
+    const uint8_t *in; /* nv marks of the set */
+    int64_t *cnt;      /* per vertex of the set: owned edges, then their place */
+    vt_idx *other;     /* the owned edges' other ends, in set order */
+    atomic_int failed;
+    bool fill;
+};
+
+static void around_chunk(void *ctx, int64_t c, int64_t begin, int64_t end)
+{
+    struct around_job *x = ctx;
+    const struct vt_mesh *m = x->m;
+    (void)c;
+    vt_idx *ball = NULL, *nb = NULL;
+    int cap = 0, ncap = 0;
+    for (int64_t i = begin; i < end; i++) {
+        vt_idx v = x->verts[i];
+        int nt = vt_mesh_ball(m, v, &ball, &cap), n = 0;
+        if (nt < 0) {
+            atomic_store(&x->failed, 1);
+            break;
+        }
+        for (int k = 0; k < nt; k++)
+            for (int q = 0; q < 4; q++) {
+                vt_idx w = m->tv[4 * ball[k] + q];
+                if (w == v || (x->in[w] && w < v))
+                    continue;
+                bool seen = false;
+                for (int j = 0; j < n && !seen; j++)
+                    seen = nb[j] == w;
+                if (!seen && (n = push(&nb, &ncap, n, w)) < 0) {
+                    atomic_store(&x->failed, 1);
+                    goto out;
+                }
+            }
+        if (x->fill)
+            memcpy(x->other + x->cnt[i], nb, (size_t)n * sizeof *nb);
+        else
+            x->cnt[i] = n;
+    }
+out:
+    free(ball);
+    free(nb);
+}
+
+enum vt_status vt_mesh_edges_around(const struct vt_mesh *m, const vt_idx *verts,
+                                    int64_t n, int nthreads, vt_idx **pairs_out,
+                                    int64_t *ne_out)
+{
+    enum { CHUNK = 1024 };
+    struct around_job x = {.m = m, .verts = verts};
+    atomic_init(&x.failed, 0);
+    uint8_t *in = calloc((size_t)m->nv + 1, 1);
+    int64_t *start = calloc((size_t)m->nv + 2, sizeof *start);
+    vt_idx *pairs = NULL, *b = NULL;
+    x.in = in;
+    x.cnt = malloc(((size_t)n + 1) * sizeof *x.cnt);
+    enum vt_status rc = VT_ENOMEM;
+    if (!in || !start || !x.cnt)
+        goto done;
+    for (int64_t i = 0; i < n; i++)
+        in[verts[i]] = 1;
+    if ((rc = vt_parallel_for(nthreads, n, CHUNK, around_chunk, &x)) != VT_OK)
+        goto done;
+    rc = VT_ENOMEM;
+    if (atomic_load(&x.failed))
+        goto done;
+    int64_t ne = 0;
+    for (int64_t i = 0; i < n; i++) {
+        int64_t k = x.cnt[i];
+        x.cnt[i] = ne;
+        ne += k;
+    }
+    x.other = malloc(((size_t)ne + 1) * sizeof *x.other);
+    b = malloc(((size_t)ne + 1) * sizeof *b);
+    pairs = vt_big_malloc(((size_t)2 * ne + 2) * sizeof *pairs);
+    if (!x.other || !b || !pairs)
+        goto done;
+    x.fill = true;
+    if ((rc = vt_parallel_for(nthreads, n, CHUNK, around_chunk, &x)) != VT_OK)
+        goto done;
+    rc = VT_ENOMEM;
+    if (atomic_load(&x.failed))
+        goto done;
+    /* bucket each pair under its smaller end: start[a + 2] counts, then
+     * start[a + 1] is the next place of bucket a */
+    for (int64_t i = 0; i < n; i++)
+        for (int64_t k = x.cnt[i], e = i + 1 < n ? x.cnt[i + 1] : ne; k < e; k++) {
+            vt_idx v = verts[i], w = x.other[k];
+            start[(v < w ? v : w) + 2]++;
+        }
+    for (vt_idx v = 0; v < m->nv; v++)
+        start[v + 2] += start[v + 1];
+    for (int64_t i = 0; i < n; i++)
+        for (int64_t k = x.cnt[i], e = i + 1 < n ? x.cnt[i + 1] : ne; k < e; k++) {
+            vt_idx v = verts[i], w = x.other[k], a = v < w ? v : w;
+            b[start[a + 1]++] = v < w ? w : v;
+        }
+    /* start[a] .. start[a + 1] is bucket a now; each is short */
+    for (vt_idx a = 0; a < m->nv; a++) {
+        int64_t lo = start[a], hi = start[a + 1];
+        for (int64_t i = lo + 1; i < hi; i++) {
+            vt_idx y = b[i];
+            int64_t j = i;
+            for (; j > lo && b[j - 1] > y; j--)
+                b[j] = b[j - 1];
+            b[j] = y;
+        }
+        for (int64_t i = lo; i < hi; i++) {
+            pairs[2 * i] = a;
+            pairs[2 * i + 1] = b[i];
+        }
+    }
+    *pairs_out = pairs;
+    *ne_out = ne;
+    pairs = NULL;
+    rc = VT_OK;
+done:
+    free(in);
+    free(start);
+    free(x.cnt);
+    free(x.other);
+    free(b);
+    free(pairs);
+    return rc;
 }

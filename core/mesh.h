@@ -177,5 +177,12 @@ enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs, int64_t *n
 /* The same, on up to nthreads threads (the same result for any count). */
 enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
                                      vt_idx **pairs, int64_t *ne);
+/* The edges of the live tets with an end in verts[0..n) (distinct live
+ * vertices), as vt_mesh_edges() orders them: its list filtered to those
+ * edges, found from the balls of verts alone (on up to nthreads threads,
+ * the same result for any count). */
+enum vt_status vt_mesh_edges_around(const struct vt_mesh *m, const vt_idx *verts,
+                                    int64_t n, int nthreads, vt_idx **pairs_out,
+                                    int64_t *ne_out);
 
 #endif

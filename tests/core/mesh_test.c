@@ -369,6 +369,58 @@ static void test_valid_matches_definition(void **state)
     assert_true(near_invalid > 10000);
 }
 
+/* vt_mesh_edges_around() must give exactly the edges of vt_mesh_edges()
+ * with an end in the set, in the same order, on any thread count: for
+ * sets from empty to every vertex, drawn at random. */
+static void test_edges_around(void **state)
+{
+    (void)state;
+    struct vt_mesh *m = grid(7);
+    vt_idx *all = NULL;
+    int64_t ne_all = 0;
+    assert_int_equal(vt_mesh_edges(m, &all, &ne_all), VT_OK);
+    vt_idx *verts = malloc((size_t)m->nv * sizeof *verts),
+           *want = malloc((size_t)2 * ne_all * sizeof *want);
+    uint8_t *in = malloc((size_t)m->nv);
+    assert_non_null(verts);
+    assert_non_null(want);
+    assert_non_null(in);
+    uint64_t seed = 7;
+    const double share[] = {0, 0.003, 0.05, 0.3, 0.7, 1};
+    for (size_t s = 0; s < sizeof share / sizeof *share; s++) {
+        int64_t n = 0;
+        for (vt_idx v = 0; v < m->nv; v++) {
+            in[v] = uniform(&seed) < share[s];
+            if (in[v])
+                verts[n++] = v;
+        }
+        int64_t nw = 0;
+        for (int64_t i = 0; i < ne_all; i++)
+            if (in[all[2 * i]] || in[all[2 * i + 1]]) {
+                want[2 * nw] = all[2 * i];
+                want[2 * nw + 1] = all[2 * i + 1];
+                nw++;
+            }
+        for (int threads = 1; threads <= 3; threads++) {
+            vt_idx *got = NULL;
+            int64_t ng = -1;
+            assert_int_equal(vt_mesh_edges_around(m, verts, n, threads, &got, &ng),
+                             VT_OK);
+            assert_int_equal(ng, nw);
+            if (nw)
+                assert_memory_equal(got, want, (size_t)2 * nw * sizeof *got);
+            free(got);
+        }
+        if (share[s] == 1)
+            assert_int_equal(nw, ne_all);
+    }
+    free(in);
+    free(want);
+    free(verts);
+    free(all);
+    vt_mesh_destroy(m);
+}
+
 static void test_errors(void **state)
 {
     (void)state;
@@ -394,6 +446,7 @@ int main(void)
         cmocka_unit_test(test_compact),
         cmocka_unit_test(test_clone),
         cmocka_unit_test(test_valid_matches_definition),
+        cmocka_unit_test(test_edges_around),
         cmocka_unit_test(test_errors),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
