@@ -118,12 +118,16 @@ static void tet_box(const struct vt_mesh *m, vt_idx t, const int *n, const doubl
     }
 }
 
-/* Narrows the rows [*lo, *hi] of plane z to those near the tet's cross
- * section (the y range of where its edges meet the plane, one row wider
- * on either side: the points beyond are farther than a row from the tet,
- * never within BARY_TOL).  A thin tet across the grid's diagonal covers a
- * box of hundreds of rows and meets a few.  Left as it is when no edge
- * meets the plane (one at the box's tolerance only). */
+/* Narrows the rows [*lo, *hi] of plane z to those that meet the tet's
+ * cross section (the y range of where its edges meet the plane, widened by
+ * ROW_SLACK of a row on either side: a point beyond is that far from the
+ * tet, at least ROW_SLACK / (n - 1) of the box, which moves a barycentric
+ * coordinate of any tet in the box by more than BARY_TOL).  A thin tet
+ * across the grid's diagonal covers a box of hundreds of rows and meets a
+ * few.  Left as it is when no edge meets the plane (one at the box's
+ * tolerance only). */
+#define ROW_SLACK 1e-3
+
 static void plane_rows(const double *p[4], double z, double sy, int *lo, int *hi)
 {
     static const int E[6][2] = {{0, 1}, {0, 2}, {0, 3}, {1, 2}, {1, 3}, {2, 3}};
@@ -144,7 +148,7 @@ static void plane_rows(const double *p[4], double z, double sy, int *lo, int *hi
     }
     if (!(y0 <= y1))
         return;
-    int j0 = (int)floor(y0 / sy) - 1, j1 = (int)ceil(y1 / sy) + 1;
+    int j0 = (int)floor(y0 / sy - ROW_SLACK), j1 = (int)ceil(y1 / sy + ROW_SLACK);
     *lo = j0 > *lo ? j0 : *lo;
     *hi = j1 < *hi ? j1 : *hi;
 }
