@@ -234,18 +234,27 @@ static bool report_due(const struct run *u)
 }
 
 /* Computes the statistics and reports them; VT_ECANCELLED when asked to
- * stop.  An optional report that is not due only checks for the stop. */
+ * stop.  An optional report that is not due only checks for the stop; a
+ * report the loop needs but the hook is not due (or absent) for computes
+ * the counts and lengths, which are all the loop reads, and is not handed
+ * to the hook. */
 static enum vt_status report_if(struct run *u, enum vt_phase ph, bool optional)
 {
     struct vt_remesh *r = &u->r;
-    if (optional && !report_due(u))
+    bool due = ph == VT_PHASE_DONE || report_due(u);
+    if (optional && !due)
         return cancelled(u) ? VT_ECANCELLED : VT_OK;
     enum vt_status rc = current_edges(u);
-    if (rc == VT_OK)
+    if (rc == VT_OK && due)
         rc = vt_stats_from_lengths(r->m, u->edges.len, u->edges.ne, r->cache.tq,
                                    r->cache.tnc, r->p->threads, &u->st);
+    else if (rc == VT_OK)
+        rc =
+            vt_stats_lengths_only(r->m, u->edges.len, u->edges.ne, r->p->threads, &u->st);
     if (rc != VT_OK)
         return rc;
+    if (!due)
+        return cancelled(u) ? VT_ECANCELLED : VT_OK;
     int gmax = r->p->global_max > 0 ? r->p->global_max : 1;
     double within = (u->iter * 3.0 + (ph == VT_PHASE_SMOOTH    ? 1
                                       : ph == VT_PHASE_REFINE  ? 2

@@ -327,24 +327,13 @@ enum vt_status vt_stats_compute(const struct vt_mesh *m, const struct vt_metric_
     return rc;
 }
 
-enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
-                                     int64_t ne, const double *tq, double *tnc,
-                                     int nthreads, struct vt_stats *st)
+enum vt_status vt_stats_lengths_only(const struct vt_mesh *m, const double *len,
+                                     int64_t ne, int nthreads, struct vt_stats *st)
 {
-    enum vt_status rc = VT_OK;
-    int64_t ntc = vt_parallel_nchunks(m->nt, CHUNK),
-            nec = vt_parallel_nchunks(ne, LEN_CHUNK);
-    double *q = vt_big_malloc(((size_t)m->nt + 1) * sizeof *q);
-    double *nc = vt_big_malloc(((size_t)m->nt + 1) * sizeof *nc);
-    struct part *tp = malloc(((size_t)ntc + 1) * sizeof *tp);
+    int64_t nec = vt_parallel_nchunks(ne, LEN_CHUNK);
     struct part *ep = malloc(((size_t)nec + 1) * sizeof *ep);
-    int64_t *off = malloc(((size_t)ntc + 1) * sizeof *off);
-    if (!q || !nc || !tp || !ep || !off) {
-        rc = VT_ENOMEM;
-        goto fail;
-    }
-    struct tet_ctx x = {m, tq, tnc, q, nc, tp, NULL, off};
-    vt_parallel_for(nthreads, m->nt, CHUNK, tet_chunk, &x);
+    if (!ep)
+        return VT_ENOMEM;
     struct len_sum_ctx lx = {len, ep};
     vt_parallel_for(nthreads, ne, LEN_CHUNK, len_sums, &lx);
     st->nv = vt_mesh_nv_live(m);
@@ -368,7 +357,28 @@ enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
     st->len_max = lmax;
     st->len_in_band = ne ? (double)inband / ne : 0;
     st->len_hist_max = LEN_HIST_MAX;
+    free(ep);
+    return VT_OK;
+}
 
+enum vt_status vt_stats_from_lengths(const struct vt_mesh *m, const double *len,
+                                     int64_t ne, const double *tq, double *tnc,
+                                     int nthreads, struct vt_stats *st)
+{
+    enum vt_status rc = vt_stats_lengths_only(m, len, ne, nthreads, st);
+    if (rc != VT_OK)
+        return rc;
+    int64_t ntc = vt_parallel_nchunks(m->nt, CHUNK);
+    double *q = vt_big_malloc(((size_t)m->nt + 1) * sizeof *q);
+    double *nc = vt_big_malloc(((size_t)m->nt + 1) * sizeof *nc);
+    struct part *tp = malloc(((size_t)ntc + 1) * sizeof *tp);
+    int64_t *off = malloc(((size_t)ntc + 1) * sizeof *off);
+    if (!q || !nc || !tp || !off) {
+        rc = VT_ENOMEM;
+        goto fail;
+    }
+    struct tet_ctx x = {m, tq, tnc, q, nc, tp, NULL, off};
+    vt_parallel_for(nthreads, m->nt, CHUNK, tet_chunk, &x);
     double qs = 0, qmin = INFINITY, ncs = 0, ncmax = 0;
     int64_t nlive = 0, nfin = 0;
     memset(st->q_hist, 0, sizeof st->q_hist);
@@ -397,7 +407,6 @@ fail:
     free(q);
     free(nc);
     free(tp);
-    free(ep);
     free(off);
     return rc;
 }

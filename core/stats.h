@@ -69,6 +69,11 @@ enum vt_status vt_edge_lengths(const struct vt_mesh *m, const struct vt_length_a
                                const vt_idx *pairs, int64_t ne, int nthreads,
                                double *len);
 
+/* The counts (nv, nt, n_edges) and the length statistics of st only (the
+ * others left as they are), from the integrated lengths of m's ne edges. */
+enum vt_status vt_stats_lengths_only(const struct vt_mesh *m, const double *len,
+                                     int64_t ne, int nthreads, struct vt_stats *st);
+
 /* The statistics of m given the integrated lengths of its ne edges and, if
  * not NULL, the qualities of its tets and their non-conformities (per
  * slot, vt_remesh's caches tq and tnc: a negative tnc entry is measured
