@@ -65,7 +65,6 @@ struct run {
     struct timespec t0;
     int stage, nstages, iter;
     double progress;
-    double reported_s;      /* elapsed seconds at the last report made */
     double telm, predicted; /* of the stage running, and the job's count (0: none) */
     /* The edges and integrated lengths of the last full measurement, still
      * those of the mesh while no operation has been applied since
@@ -224,24 +223,22 @@ static enum vt_status current_edges(struct run *u)
     return measure_edges(u);
 }
 
-/* Whether an optional report (vt_adapt_hooks.report_every_s) is due. */
-static bool report_due(const struct run *u)
+/* Whether a report has a reader: without a progress hook, the reports
+ * only the hook reads (the smoothing and refinement phases') are not made,
+ * and the others compute only the counts and lengths the loop reads. */
+static bool report_read(const struct run *u)
 {
-    const struct vt_adapt_hooks *h = u->hooks;
-    return h && h->progress &&
-           (h->report_every_s <= 0 ||
-            now_since(&u->t0) - u->reported_s >= h->report_every_s);
+    return u->hooks && u->hooks->progress;
 }
 
 /* Computes the statistics and reports them; VT_ECANCELLED when asked to
- * stop.  An optional report that is not due only checks for the stop; a
- * report the loop needs but the hook is not due (or absent) for computes
- * the counts and lengths, which are all the loop reads, and is not handed
- * to the hook. */
+ * stop.  Without a reader (report_read), an optional report only checks
+ * for the stop, and the others compute the counts and lengths alone (all
+ * the loop reads; the end, VT_PHASE_DONE, computes everything). */
 static enum vt_status report_if(struct run *u, enum vt_phase ph, bool optional)
 {
     struct vt_remesh *r = &u->r;
-    bool due = ph == VT_PHASE_DONE || report_due(u);
+    bool due = ph == VT_PHASE_DONE || report_read(u);
     if (optional && !due)
         return cancelled(u) ? VT_ECANCELLED : VT_OK;
     enum vt_status rc = current_edges(u);
@@ -267,7 +264,7 @@ static enum vt_status report_if(struct run *u, enum vt_phase ph, bool optional)
     u->st.n_collapse = r->n_collapse;
     u->st.n_swap = r->n_swap;
     u->st.n_move = r->n_move;
-    u->st.elapsed_s = u->reported_s = now_since(&u->t0);
+    u->st.elapsed_s = now_since(&u->t0);
     u->st.stage = u->stage;
     u->st.nstages = u->nstages;
     u->st.iteration = u->iter;
@@ -745,7 +742,7 @@ static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nsta
     memset(&u->r, 0, VT_REMESH_CLEARED);
     u->st = (struct vt_stats){0};
     u->stage = u->iter = 0;
-    u->progress = u->reported_s = 0;
+    u->progress = 0;
     u->edges = (struct vt_edge_lengths){0};
     u->edges_ops = -1;
     u->bulk_phase = false;

@@ -31,12 +31,6 @@ struct vt_adapt_hooks {
     /* when non-NULL, the volume's Hessian spectrum (used for target_tets
      * when its rings match the job's; computed otherwise) */
     const struct vt_spectrum *spectrum;
-    /* The smooth and refine reports inside the loop, which only the hook
-     * reads, are made at most this often (seconds; 0: every one) and not
-     * at all without a hook.  The others (init, coarsen, a stage's end,
-     * done) are always made: the loop reads their statistics.  The mesh
-     * is the same either way. */
-    double report_every_s;
 };
 
 /* Runs the whole job: metric field, initial mesh, every stage; for a job

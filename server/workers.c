@@ -446,13 +446,7 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
         return;
     }
     struct run_ctx ctx = {.slot = s, .last_ms = 0};
-    /* reports only as often as a row may be stored */
-    struct vt_adapt_hooks hooks = {.progress = on_progress,
-                                   .user = &ctx,
-                                   .cancel = &s->cancel,
-                                   .spectrum = sp,
-                                   .report_every_s =
-                                       (double)w->o.progress_interval_ms / 1000.0};
+    struct vt_adapt_hooks hooks = {on_progress, &ctx, &s->cancel, sp};
     struct vt_stats fin;
     memset(&fin, 0, sizeof fin);
     struct vt_error ve;
