@@ -78,7 +78,7 @@ static void test_sphere_40(void **state)
     struct vt_params p;
     table1_params(&p, vol);
     struct progress_log pl = {0};
-    struct vt_adapt_hooks hooks = {.progress = on_progress, .user = &pl};
+    struct vt_adapt_hooks hooks = {on_progress, &pl, NULL, NULL};
     struct vt_mesh *m = NULL;
     struct vt_stats st;
     struct vt_error err = {0};
@@ -287,8 +287,7 @@ static void test_cancel(void **state)
     atomic_int cancel;
     atomic_init(&cancel, 0);
     struct progress_log pl = {.cancel_after = 2, .cancel = &cancel};
-    struct vt_adapt_hooks hooks = {
-        .progress = on_progress, .user = &pl, .cancel = &cancel};
+    struct vt_adapt_hooks hooks = {on_progress, &pl, &cancel, NULL};
     struct vt_mesh *m = NULL;
     struct vt_error err = {0};
     assert_int_equal(vt_adapt_run(vol, &p, &hooks, &m, NULL, &err), VT_ECANCELLED);
@@ -308,7 +307,7 @@ static void test_stages_and_dual(void **state)
     struct vt_error err = {0};
     assert_int_equal(vt_params_set(&p, "stages", "4,8", &err), VT_OK);
     struct progress_log pl = {0};
-    struct vt_adapt_hooks hooks = {.progress = on_progress, .user = &pl};
+    struct vt_adapt_hooks hooks = {on_progress, &pl, NULL, NULL};
     struct vt_mesh *m = NULL;
     struct vt_stats st;
     assert_int_equal(vt_adapt_run(vol, &p, &hooks, &m, &st, &err), VT_OK);
@@ -507,7 +506,7 @@ static void test_analytic_shock(void **state)
     struct vt_stats st;
     struct vt_error err = {0};
     struct fresh_check fc = {m, &f, 0, 0};
-    struct vt_adapt_hooks hooks = {.progress = check_fresh, .user = &fc};
+    struct vt_adapt_hooks hooks = {check_fresh, &fc, NULL, NULL};
     assert_int_equal(vt_adapt_mesh(m, &f, NULL, &p, &hooks, &st, &err), VT_OK);
     if (vt_mesh_check(m, &err) != VT_OK)
         fail_msg("%s", err.msg);
