@@ -937,6 +937,29 @@ static void edges_write(void *ctx, int64_t c, int64_t begin, int64_t end)
     }
 }
 
+/* The buckets filled (x->start, x->other over x->m's vertices): each
+ * sorted and deduplicated, then written out as the pairs (a malloc'ed
+ * array of 2 * *ne ids; x->out is the scratch of nv + 1 counts). */
+static enum vt_status edges_finish(struct edges_job *x, int nthreads, vt_idx **pairs_out,
+                                   int64_t *ne_out)
+{
+    int64_t nv = x->m->nv;
+    vt_parallel_for(nthreads, nv, 65536, edges_dedup, x);
+    int64_t ne = 0;
+    for (int64_t v = 0; v < nv; v++) {
+        int64_t c = x->out[v];
+        x->out[v] = ne;
+        ne += c;
+    }
+    x->out[nv] = ne;
+    if (!(x->pairs = vt_big_malloc(((size_t)2 * ne + 2) * sizeof *x->pairs)))
+        return VT_ENOMEM;
+    vt_parallel_for(nthreads, nv, 65536, edges_write, x);
+    *pairs_out = x->pairs;
+    *ne_out = ne;
+    return VT_OK;
+}
+
 enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
                                      vt_idx **pairs_out, int64_t *ne_out)
 {
@@ -969,20 +992,7 @@ enum vt_status vt_mesh_edges_threads(const struct vt_mesh *m, int nthreads,
     x.start[nv] = total;
     x.fill = true;
     vt_parallel_for(ns, m->nt, slice, edges_scan, &x);
-    vt_parallel_for(nthreads, nv, 65536, edges_dedup, &x);
-    int64_t ne = 0;
-    for (int64_t v = 0; v < nv; v++) {
-        int64_t c = x.out[v];
-        x.out[v] = ne;
-        ne += c;
-    }
-    x.out[nv] = ne;
-    if (!(x.pairs = vt_big_malloc(((size_t)2 * ne + 2) * sizeof *x.pairs)))
-        goto done;
-    vt_parallel_for(nthreads, nv, 65536, edges_write, &x);
-    *pairs_out = x.pairs;
-    *ne_out = ne;
-    rc = VT_OK;
+    rc = edges_finish(&x, nthreads, pairs_out, ne_out);
 done:
     for (int s = 0; s < ns; s++)
         free(cnt[s]);
@@ -1001,8 +1011,8 @@ enum vt_status vt_mesh_edges(const struct vt_mesh *m, vt_idx **pairs_out, int64_
  * distinct other ends of the edges of its ball that it owns (those whose
  * other end is outside the set, or inside it and larger, so that each
  * edge has one owner), counted in a first pass and written in a second;
- * then the pairs are bucketed under their smaller end and each bucket
- * sorted. */
+ * then the pairs go into the buckets of vt_mesh_edges_threads() under
+ * their smaller end. */
 struct around_job {
     const struct vt_mesh *m;
     const vt_idx *verts;
@@ -1059,11 +1069,12 @@ enum vt_status vt_mesh_edges_around(const struct vt_mesh *m, const vt_idx *verts
     atomic_init(&x.failed, 0);
     uint8_t *in = calloc((size_t)m->nv + 1, 1);
     int64_t *start = calloc((size_t)m->nv + 2, sizeof *start);
-    vt_idx *pairs = NULL, *b = NULL;
+    int64_t *out = malloc(((size_t)m->nv + 1) * sizeof *out);
+    vt_idx *b = NULL;
     x.in = in;
     x.cnt = malloc(((size_t)n + 1) * sizeof *x.cnt);
     enum vt_status rc = VT_ENOMEM;
-    if (!in || !start || !x.cnt)
+    if (!in || !start || !out || !x.cnt)
         goto done;
     for (int64_t i = 0; i < n; i++)
         in[verts[i]] = 1;
@@ -1080,8 +1091,7 @@ enum vt_status vt_mesh_edges_around(const struct vt_mesh *m, const vt_idx *verts
     }
     x.other = malloc(((size_t)ne + 1) * sizeof *x.other);
     b = malloc(((size_t)ne + 1) * sizeof *b);
-    pairs = vt_big_malloc(((size_t)2 * ne + 2) * sizeof *pairs);
-    if (!x.other || !b || !pairs)
+    if (!x.other || !b)
         goto done;
     x.fill = true;
     if ((rc = vt_parallel_for(nthreads, n, CHUNK, around_chunk, &x)) != VT_OK)
@@ -1089,8 +1099,9 @@ enum vt_status vt_mesh_edges_around(const struct vt_mesh *m, const vt_idx *verts
     rc = VT_ENOMEM;
     if (atomic_load(&x.failed))
         goto done;
-    /* bucket each pair under its smaller end: start[a + 2] counts, then
-     * start[a + 1] is the next place of bucket a */
+    /* each pair into the bucket of its smaller end (start[a + 2] counts,
+     * then start[a + 1] is the next place of bucket a), then sorted and
+     * written as vt_mesh_edges() does */
     for (int64_t i = 0; i < n; i++)
         for (int64_t k = x.cnt[i], e = i + 1 < n ? x.cnt[i + 1] : ne; k < e; k++) {
             vt_idx v = verts[i], w = x.other[k];
@@ -1103,31 +1114,14 @@ enum vt_status vt_mesh_edges_around(const struct vt_mesh *m, const vt_idx *verts
             vt_idx v = verts[i], w = x.other[k], a = v < w ? v : w;
             b[start[a + 1]++] = v < w ? w : v;
         }
-    /* start[a] .. start[a + 1] is bucket a now; each is short */
-    for (vt_idx a = 0; a < m->nv; a++) {
-        int64_t lo = start[a], hi = start[a + 1];
-        for (int64_t i = lo + 1; i < hi; i++) {
-            vt_idx y = b[i];
-            int64_t j = i;
-            for (; j > lo && b[j - 1] > y; j--)
-                b[j] = b[j - 1];
-            b[j] = y;
-        }
-        for (int64_t i = lo; i < hi; i++) {
-            pairs[2 * i] = a;
-            pairs[2 * i + 1] = b[i];
-        }
-    }
-    *pairs_out = pairs;
-    *ne_out = ne;
-    pairs = NULL;
-    rc = VT_OK;
+    struct edges_job ej = {.m = m, .start = start, .other = b, .out = out};
+    rc = edges_finish(&ej, nthreads, pairs_out, ne_out);
 done:
     free(in);
     free(start);
+    free(out);
     free(x.cnt);
     free(x.other);
     free(b);
-    free(pairs);
     return rc;
 }
