@@ -50,6 +50,23 @@
  * isotropic trunk phantom at 10,000 tets needs three: its count falls
  * with TELM^-5 to ^-7 where the complexity predicts ^-2.6). */
 #define VT_TARGET_CORRECTIONS 3
+/* An anisotropic attempt at a target that a correction can still follow
+ * stops as soon as a global iteration leaves its count within
+ * VT_EARLY_STEADY of the previous one (or the loop ends) and the count
+ * cannot land within VT_TARGET_SLACK whatever the shape phase does: it
+ * keeps between VT_EARLY_SHAPE_LO and all of the loop's tets.  From
+ * iteration 3 or 4 on the loop's count stays within 2-4% of its last.
+ * Measured at 10k and 30k tets on the sphere, the trunk phantom and the
+ * noisy trunk, the shape phase kept 93.4-99.8% of the tets anisotropic,
+ * so VT_EARLY_SHAPE_MID of the loop's count, taken as the final count of
+ * an attempt stopped early, is within 3.5% of it.  Isotropic, it kept
+ * 66-99% (the trunk's thin bands 66-89%, the sphere 92-95%, the noisy
+ * trunk 99%): a projection that loose misled the corrections (the
+ * isotropic trunk at 10,000 ended at 11,574), so isotropic attempts run
+ * to their end. */
+#define VT_EARLY_STEADY 0.03
+#define VT_EARLY_SHAPE_LO 0.9
+#define VT_EARLY_SHAPE_MID 0.966
 
 /* Every edge (vt_mesh_edges() order) with its integrated length. */
 struct vt_edge_lengths {
@@ -75,7 +92,26 @@ struct run {
     /* Set while a coarsening phase whose first pass was a bulk one runs
      * (all its passes and sweeps are bulk ones). */
     bool bulk_phase;
+    /* The count an attempt at a target aims at, while a correction can
+     * still follow it (0: none), and for an attempt stopped early as a
+     * certain miss (VT_EARLY_STEADY), the final count projected. */
+    double early_n, early_count;
 };
+
+/* Whether an attempt at a target can stop (VT_EARLY_STEADY): its count
+ * is steady (or the loop done) and every final count the shape phase can
+ * leave misses the target; early_count then receives the one projected. */
+static bool early_miss(struct run *u, int64_t prev_nt, bool loop_done)
+{
+    double nt = (double)u->st.nt, n = u->early_n, lo = VT_EARLY_SHAPE_LO;
+    bool steady = u->iter >= 1 && fabs(nt - (double)prev_nt) <= VT_EARLY_STEADY * nt;
+    if (!(n > 0) || u->r.p->iso || !(steady || loop_done))
+        return false;
+    if (nt * lo <= (1 + VT_TARGET_SLACK) * n && nt >= (1 - VT_TARGET_SLACK) * n)
+        return false;
+    u->early_count = nt * VT_EARLY_SHAPE_MID;
+    return true;
+}
 
 /* Whether a pass over n items (candidate edges, or the vertices of the
  * mesh for swap and move sweeps) runs in slabs. */
@@ -650,7 +686,8 @@ static enum vt_status run_stage(struct run *u)
     const struct vt_params *p = u->r.p;
     enum vt_status rc;
     double prev_std = INFINITY;
-    int64_t prev_nv = 0;
+    int64_t prev_nv = 0, prev_nt = 0;
+    u->early_count = 0;
     for (u->iter = 0; u->iter < p->global_max; u->iter++) {
         /* A mesh whose edges are on average shorter than half the collapse
          * length (a dual-grid start: 0.1 against 0.35 on the 100^3 sphere
@@ -685,11 +722,15 @@ static enum vt_status run_stage(struct run *u)
          * the vertex count moved by less than VT_STALL_NV of itself (splits
          * and collapses only trade places near the thresholds). */
         bool steady = fabs((double)(u->st.nv - prev_nv)) < VT_STALL_NV * (double)u->st.nv;
-        if (u->st.len_std < p->global_tol ||
-            (steady && prev_std - u->st.len_std < VT_STALL * prev_std))
+        bool done = u->st.len_std < p->global_tol ||
+                    (steady && prev_std - u->st.len_std < VT_STALL * prev_std);
+        if (early_miss(u, prev_nt, done || u->iter == p->global_max - 1))
+            return VT_OK;
+        if (done)
             break;
         prev_std = u->st.len_std;
         prev_nv = u->st.nv;
+        prev_nt = u->st.nt;
     }
     /* A last smoothing phase, so that the mesh handed out is the smoothed
      * one and not the raw result of the last collapses, then the shape
@@ -747,6 +788,7 @@ static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nsta
     u->edges_ops = -1;
     u->bulk_phase = false;
     u->telm = u->predicted = 0;
+    u->early_n = u->early_count = 0;
     u->hooks = hooks;
     u->nstages = nstages;
     clock_gettime(CLOCK_MONOTONIC, &u->t0);
@@ -927,6 +969,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
             VT_OK)
             goto fail;
         u.telm = vt_params_stage_telm(&p, u.stage);
+        u.early_n = t.sp && u.stage == u.nstages - 1 ? t.n : 0;
         if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
             goto fail;
     }
@@ -941,13 +984,17 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
      * ratio itself moves with TELM (isotropic meshes of thin boundaries:
      * the bands fill less of their metric volume as the sizes grow past
      * their thickness) that run misses too, and each later correction
-     * follows the local power law between the last two counts measured. */
+     * follows the local power law between the last two counts measured.
+     * An attempt that a correction can follow stops as soon as its count
+     * is a certain miss (early_miss), with the count it projects. */
     double n = t.n, prev_telm = 0, prev_nt = 0;
-    for (int c = 0; c < VT_TARGET_CORRECTIONS && t.sp &&
-                    fabs((double)u.st.nt - n) > VT_TARGET_SLACK * n;
+    for (int c = 0;
+         c < VT_TARGET_CORRECTIONS && t.sp &&
+         (u.early_count > 0 || fabs((double)u.st.nt - n) > VT_TARGET_SLACK * n);
          c++) {
         int last = vt_params_stage_count(&p) - 1;
-        double telm = vt_params_stage_telm(&p, last), nt = (double)u.st.nt;
+        double telm = vt_params_stage_telm(&p, last),
+               nt = u.early_count > 0 ? u.early_count : (double)u.st.nt;
         if (c == 0) {
             double model = t.ka * t.rho * vt_estimate_tets(t.sp, &p);
             if (model > 0)
@@ -979,6 +1026,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
             VT_OK)
             goto fail;
         u.telm = vt_params_stage_telm(&p, last);
+        u.early_n = c + 1 < VT_TARGET_CORRECTIONS ? n : 0;
         if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
             goto fail;
     }

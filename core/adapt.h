@@ -36,9 +36,11 @@ struct vt_adapt_hooks {
 /* Runs the whole job: metric field, initial mesh, every stage; for a job
  * naming target_tets, the TELM solved on the volume's spectrum first
  * (vt_estimate_solve) and, when the count misses the target by more than
- * 8%, the last stage again, from the mesh it started from, at the TELM
+ * 5%, the last stage again, from the mesh it started from, at the TELM
  * corrected by the measured ratio (and up to twice more, from the last two
- * counts measured, if that one misses too).  On success
+ * counts measured, if that one misses too).  An anisotropic attempt that
+ * a correction can follow stops as soon as its count is steady and a
+ * certain miss, before its shape phase.  On success
  * *out receives a compacted mesh whose vertices carry intensity and metric
  * sampled from the background, and *final (if not NULL) the last stats.
  * p is validated and resolved first (VT_EPARAM on a bad value). */

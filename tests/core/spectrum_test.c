@@ -277,6 +277,60 @@ static void test_target_restart(void **state)
     vt_volume_destroy(vol);
 }
 
+/* The phases reported, in order, and the stage of each INIT. */
+struct phases {
+    enum vt_phase ph[4096];
+    int n;
+};
+
+static void record_phase(const struct vt_stats *st, void *user)
+{
+    struct phases *r = user;
+    if (r->n < (int)(sizeof r->ph / sizeof r->ph[0]))
+        r->ph[r->n++] = st->phase;
+}
+
+/* An anisotropic attempt that certainly misses its target stops once its
+ * count is steady, before its shape phase: the next attempt's start comes
+ * straight after a coarsening report, where an attempt run to its end
+ * reports its last smoothing first.  The count still lands, and the last
+ * attempt runs to its end. */
+static void test_target_early_stop(void **state)
+{
+    (void)state;
+    struct vt_volume *vol = trunk(10);
+    struct vt_params p;
+    vt_params_default(&p);
+    p.target_tets = 4000;
+    p.first_stage = 0;
+    p.metric_source = VT_METRIC_SOURCE_IMAGE;
+    p.threads = 2;
+    struct phases *r = calloc(1, sizeof *r);
+    assert_non_null(r);
+    struct vt_adapt_hooks hooks = {record_phase, r, NULL, NULL};
+    struct vt_mesh *m = NULL;
+    struct vt_stats st;
+    struct vt_error err = {0};
+    assert_int_equal(vt_adapt_run(vol, &p, &hooks, &m, &st, &err), VT_OK);
+    int inits = 0, cut = 0;
+    for (int i = 1; i < r->n; i++)
+        if (r->ph[i] == VT_PHASE_INIT) {
+            inits++;
+            cut += r->ph[i - 1] == VT_PHASE_COARSEN;
+        }
+    print_message("target 4000: %lld tets, %d attempts, %d stopped early\n",
+                  (long long)st.nt, inits + 1, cut);
+    assert_true(r->n < (int)(sizeof r->ph / sizeof r->ph[0]));
+    assert_true(inits >= 1 && cut >= 1);
+    assert_int_equal(r->ph[r->n - 1], VT_PHASE_DONE);
+    assert_int_equal(r->ph[r->n - 2], VT_PHASE_SMOOTH);
+    assert_true(fabs((double)st.nt / 4000 - 1) <= 0.10);
+    assert_int_equal(vt_mesh_check(m, NULL), VT_OK);
+    vt_mesh_destroy(m);
+    free(r);
+    vt_volume_destroy(vol);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -287,6 +341,7 @@ int main(void)
         cmocka_unit_test(test_solve),
         cmocka_unit_test(test_target_run),
         cmocka_unit_test(test_target_restart),
+        cmocka_unit_test(test_target_early_stop),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);
 }
