@@ -223,7 +223,8 @@ enum vt_status vt_mesh_build_adjacency(struct vt_mesh *m, struct vt_error *err)
     enum vt_status st = VT_OK;
     size_t nf = 4 * (size_t)m->nt;
     vt_idx *start = calloc((size_t)m->nv + 1, sizeof *start);
-    vt_idx *slot = malloc((nf > 0 ? nf : 1) * sizeof *slot);
+    vt_idx *slot = malloc((nf > 0 ? nf : 1) * sizeof *slot), key_cap = 0;
+    uint64_t *key = NULL;
     if (!start || !slot) {
         st = vt_error_set(err, VT_ENOMEM, "adjacency: out of memory for %zu faces", nf);
         goto fail;
@@ -251,23 +252,41 @@ enum vt_status vt_mesh_build_adjacency(struct vt_mesh *m, struct vt_error *err)
             slot[start[k[0]]++] = 4 * t + f;
         }
     }
-    /* start[v] now marks the end of bucket v; bucket v begins at start[v-1]. */
+    /* start[v] now marks the end of bucket v; bucket v begins at start[v-1].
+     * The faces of a bucket share their smallest vertex; the other two of
+     * each are keyed once into key (one 64-bit word a face), then matched
+     * pairwise. */
     for (vt_idx v = 0; v < m->nv; v++) {
         vt_idx lo = v > 0 ? start[v - 1] : 0, hi = start[v];
+        if (hi - lo > key_cap) {
+            size_t cap = 2 * (size_t)(hi - lo);
+            uint64_t *p = realloc(key, cap * sizeof *p);
+            if (!p) {
+                st = vt_error_set(err, VT_ENOMEM, "adjacency: out of memory");
+                goto fail;
+            }
+            key = p;
+            key_cap = (vt_idx)cap;
+        }
         for (vt_idx i = lo; i < hi; i++) {
-            vt_idx tf = slot[i], ki[3];
+            vt_idx k[3];
+            face_key(m, slot[i] / 4, slot[i] % 4, k);
+            key[i - lo] = (uint64_t)(uint32_t)k[1] << 32 | (uint32_t)k[2];
+        }
+        for (vt_idx i = lo; i < hi; i++) {
+            vt_idx tf = slot[i];
             if (m->tadj[tf] != VT_NONE)
                 continue;
-            face_key(m, tf / 4, tf % 4, ki);
             for (vt_idx j = i + 1; j < hi; j++) {
-                vt_idx tg = slot[j], kj[3];
-                face_key(m, tg / 4, tg % 4, kj);
-                if (kj[1] != ki[1] || kj[2] != ki[2])
+                if (key[j - lo] != key[i - lo])
                     continue;
+                vt_idx tg = slot[j];
                 if (m->tadj[tf] != VT_NONE || m->tadj[tg] != VT_NONE) {
+                    vt_idx k[3];
+                    face_key(m, tf / 4, tf % 4, k);
                     st = vt_error_set(err, VT_EINVALIDMESH,
                                       "face (%d %d %d) is shared by more than two tets",
-                                      ki[0], ki[1], ki[2]);
+                                      k[0], k[1], k[2]);
                     goto fail;
                 }
                 m->tadj[tf] = tg;
@@ -278,6 +297,7 @@ enum vt_status vt_mesh_build_adjacency(struct vt_mesh *m, struct vt_error *err)
 fail:
     free(start);
     free(slot);
+    free(key);
     return st;
 }
 
