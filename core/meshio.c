@@ -28,6 +28,12 @@ enum vt_status vt_meshio_write(const char *path, const struct vt_mesh *m,
                         ext);
 }
 
+bool vt_meshio_writes_cell_data(const char *path)
+{
+    const char *ext = vt_meshio_extension(path);
+    return !strcasecmp(ext, "vtu") || !strcasecmp(ext, "msh");
+}
+
 enum vt_status vt_meshio_read(const char *path, struct vt_mesh **out, double shift[3],
                               struct vt_error *err)
 {

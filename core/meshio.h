@@ -93,6 +93,10 @@ enum vt_status vt_meshio_write(const char *path, const struct vt_mesh *m,
                                const double xf[3][4], const double *quality,
                                const double *nonconf, struct vt_error *err);
 
+/* Whether the format vt_meshio_write() picks for path stores the per-tet
+ * quality and non-conformity (.vtu and .msh do; Medit .mesh does not). */
+bool vt_meshio_writes_cell_data(const char *path);
+
 /* Dispatches on the extension: .mesh (with the .sol beside it when that
  * file exists), .msh, .vtu. */
 enum vt_status vt_meshio_read(const char *path, struct vt_mesh **out, double shift[3],

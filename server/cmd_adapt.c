@@ -118,15 +118,18 @@ int srv_cmd_adapt(int argc, char **argv)
     }
     /* back to the input's frame: the reader moved the box to the origin */
     double xf[3][4] = {{1, 0, 0, shift[0]}, {0, 1, 0, shift[1]}, {0, 0, 1, shift[2]}};
-    double *q = calloc((size_t)m->nt + 1, sizeof *q),
-           *nc = calloc((size_t)m->nt + 1, sizeof *nc);
-    if (!q || !nc) {
-        fprintf(stderr, "voxtet adapt: out of memory\n");
-        free(q);
-        free(nc);
-        goto done;
+    double *q = NULL, *nc = NULL;
+    if (vt_meshio_writes_cell_data(out)) {
+        q = calloc((size_t)m->nt + 1, sizeof *q);
+        nc = calloc((size_t)m->nt + 1, sizeof *nc);
+        if (!q || !nc) {
+            fprintf(stderr, "voxtet adapt: out of memory\n");
+            free(q);
+            free(nc);
+            goto done;
+        }
+        vt_mesh_cell_measures(m, q, nc);
     }
-    vt_mesh_cell_measures(m, q, nc);
     enum vt_status ws = vt_meshio_write(out, m, (const double(*)[4])xf, q, nc, &err);
     free(q);
     free(nc);

@@ -392,6 +392,36 @@ static void test_write_refuses(void **state)
     assert_int_equal(count_entries(f->dir, "d."), 0);
 }
 
+/* The formats that store the per-tet quality are those that say so: each
+ * is written with the arrays, and the array's name is in the file exactly
+ * when vt_meshio_writes_cell_data() holds. */
+static void test_cell_data_formats(void **state)
+{
+    struct fix *f = *state;
+    struct vt_error err = {0};
+    const char *name[4] = {"c.vtu", "c.msh", "c.mesh", "C.MSH"};
+    const bool stores[4] = {true, true, false, true};
+    for (int k = 0; k < 4; k++) {
+        char p[256];
+        path_in(f, name[k], p, sizeof p);
+        assert_int_equal(vt_meshio_writes_cell_data(p), stores[k]);
+        assert_int_equal(vt_meshio_write(p, f->m, NULL, f->quality, f->nonconf, &err),
+                         VT_OK);
+        FILE *in = fopen(p, "rb");
+        assert_non_null(in);
+        static char buf[1 << 20];
+        size_t n = fread(buf, 1, sizeof buf - 1, in);
+        fclose(in);
+        buf[n] = '\0';
+        bool found = false;
+        for (size_t i = 0; i + 7 <= n && !found; i++)
+            found = !memcmp(buf + i, "quality", 7);
+        assert_int_equal(found, stores[k]);
+    }
+    assert_false(vt_meshio_writes_cell_data("x.stl"));
+    assert_false(vt_meshio_writes_cell_data("noextension"));
+}
+
 static void test_write_failures_clean(void **state)
 {
     struct fix *f = *state;
@@ -813,6 +843,7 @@ int main(void)
         cmocka_unit_test_setup_teardown(test_vtu_roundtrip, setup, teardown),
         cmocka_unit_test_setup_teardown(test_transform, setup, teardown),
         cmocka_unit_test_setup_teardown(test_write_refuses, setup, teardown),
+        cmocka_unit_test_setup_teardown(test_cell_data_formats, setup, teardown),
         cmocka_unit_test_setup_teardown(test_write_failures_clean, setup, teardown),
         cmocka_unit_test_setup_teardown(test_overwrite, setup, teardown),
         cmocka_unit_test_setup_teardown(test_medit_lenient, setup, teardown),
