@@ -1,6 +1,6 @@
 """Element budgets (issue 17): target_tets against its targets, as tables.
 
-    budget.py BUILD OUT [--quick] [--runs N] [--only counts,cost,create,recipes]
+    budget.py BUILD OUT [--quick] [--runs N] [--only counts,cost,jobcost,create,recipes]
               [--volumes sphere,trunk,noisy]   (the recipes' volumes; all three by default)
 
 - counts: for N in {5k, 10k, 30k, 50k, 200k}, `voxtet mesh --target-tets N`
@@ -12,6 +12,9 @@
 - cost: a target_tets job against a telm job at the TELM the first one
   ended with (the same count): median wall times of RUNS runs and their
   ratio (target: at most 1.5).
+- jobcost: the same pairs as jobs on the real voxtetd on 127.0.0.1 (one
+  worker): each job's run from its `started` to its `finished`, the
+  spectrum having been computed once at upload as the server does.
 - create: the real voxtetd on 127.0.0.1 with the 352x352x70 trunk volume
   uploaded; POST /v1/jobs latency over 40 creations each of a telm job, a
   target_tets job and a three-stage job (median, p99, max; target: 20 ms),
@@ -27,6 +30,7 @@
 Nothing is adjusted; a missed target prints MISSED.  With --quick: small
 phantoms and budgets, one run each (the smoke run of make test).
 """
+import datetime
 import http.client
 import json
 import os
@@ -43,7 +47,7 @@ BUILD, OUT = args[0], args[1]
 QUICK = "--quick" in sys.argv
 RUNS = int(sys.argv[sys.argv.index("--runs") + 1]) if "--runs" in sys.argv else (1 if QUICK else 3)
 ONLY = (sys.argv[sys.argv.index("--only") + 1].split(",") if "--only" in sys.argv
-        else ["counts", "cost", "create", "recipes"])
+        else ["counts", "cost", "jobcost", "create", "recipes"])
 RECIPE_VOLUMES = (sys.argv[sys.argv.index("--volumes") + 1].split(",") if "--volumes" in sys.argv
                   else ["sphere", "trunk", "noisy"])
 VOXTET = os.path.join(BUILD, "voxtet")
@@ -243,33 +247,45 @@ def pct(v, q):
     return v[min(len(v) - 1, int(round(q * (len(v) - 1))))]
 
 
+def start_daemon(d):
+    """The real voxtetd on 127.0.0.1 with one worker and data directory d:
+    (process, port, auth headers), once /healthz answers."""
+    tok = subprocess.run([VOXTETD, "token", "create", "--name", "bench", "--data-dir", d],
+                         stdout=subprocess.PIPE, text=True, check=True).stdout.strip()
+    port = free_port()
+    dlog = open(os.path.join(d, "daemon.log"), "w")
+    daemon = subprocess.Popen([VOXTETD, "--listen", "127.0.0.1:%d" % port, "--data-dir", d,
+                               "--workers", "1"], stdout=dlog, stderr=dlog)
+    for _ in range(100):
+        try:
+            c = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+            c.request("GET", "/healthz")
+            if c.getresponse().status == 200:
+                break
+        except OSError:
+            time.sleep(0.1)
+    return daemon, port, {"Authorization": "Bearer " + tok}
+
+
+def upload(c, hdr, path):
+    """POST /v1/volumes: (volume id, seconds)."""
+    t = time.perf_counter()
+    c.request("POST", "/v1/volumes", open(path, "rb").read(),
+              dict(hdr, **{"Content-Type": "application/octet-stream"}))
+    r = c.getresponse()
+    up = json.loads(r.read())
+    if r.status not in (200, 201):
+        raise RuntimeError("POST /v1/volumes: %d %s" % (r.status, up))
+    return up["id"], time.perf_counter() - t
+
+
 if "create" in ONLY:
     d = tempfile.mkdtemp(prefix="voxtet-budget-")
     try:
-        tok = subprocess.run([VOXTETD, "token", "create", "--name", "bench", "--data-dir", d],
-                             stdout=subprocess.PIPE, text=True, check=True).stdout.strip()
-        port = free_port()
-        dlog = open(os.path.join(d, "daemon.log"), "w")
-        daemon = subprocess.Popen([VOXTETD, "--listen", "127.0.0.1:%d" % port, "--data-dir", d,
-                                   "--workers", "1"], stdout=dlog, stderr=dlog)
+        daemon, port, hdr = start_daemon(d)
         try:
-            for _ in range(100):
-                try:
-                    c = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
-                    c.request("GET", "/healthz")
-                    if c.getresponse().status == 200:
-                        break
-                except OSError:
-                    time.sleep(0.1)
-            hdr = {"Authorization": "Bearer " + tok}
-            body = open(VOLS["trunk"], "rb").read()
             c = http.client.HTTPConnection("127.0.0.1", port, timeout=600)
-            t = time.perf_counter()
-            c.request("POST", "/v1/volumes", body, dict(hdr, **{"Content-Type": "application/octet-stream"}))
-            r = c.getresponse()
-            up = json.loads(r.read())
-            t_up = time.perf_counter() - t
-            vid = up["id"]
+            vid, t_up = upload(c, hdr, VOLS["trunk"])
             kinds = [("telm", lambda i: {"telm": 4 + 0.01 * i}),
                      ("target_tets", lambda i: {"target_tets": 20000 + 10 * i}),
                      ("stages 3,5,8", lambda i: {"stages": [3, 5, 8 + 0.01 * i]})]
@@ -311,6 +327,71 @@ if "create" in ONLY:
                 % (est["spectrum_cells"], t_up, est["spectrum_s"], est2["spectrum_s"], t_field,
                    est["complexity"], est["field_complexity"],
                    est["complexity"] / est["field_complexity"] - 1))
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+# ------------------------------------------------------------------ job cost
+def rfc3339(s):
+    return datetime.datetime.strptime(s, "%Y-%m-%dT%H:%M:%S.%fZ").replace(
+        tzinfo=datetime.timezone.utc).timestamp()
+
+
+def run_job(c, hdr, vid, params):
+    """A job run to its end on the daemon: (its document, finished - started in s)."""
+    c.request("POST", "/v1/jobs", json.dumps({"volume_id": vid, "params": params}),
+              dict(hdr, **{"Content-Type": "application/json"}))
+    r = c.getresponse()
+    doc = json.loads(r.read())
+    if r.status != 201:
+        raise RuntimeError("POST /v1/jobs: %d %s" % (r.status, doc))
+    while doc["status"] in ("queued", "running"):
+        time.sleep(0.2)
+        c.request("GET", "/v1/jobs/" + doc["id"], headers=hdr)
+        doc = json.loads(c.getresponse().read())
+    if doc["status"] != "succeeded":
+        raise RuntimeError("job %s: %s %s" % (doc["id"], doc["status"], doc.get("error")))
+    return doc, rfc3339(doc["finished"]) - rfc3339(doc["started"])
+
+
+if "jobcost" in ONLY:
+    d = tempfile.mkdtemp(prefix="voxtet-budget-")
+    try:
+        daemon, port, hdr = start_daemon(d)
+        try:
+            c = http.client.HTTPConnection("127.0.0.1", port, timeout=600)
+            vids, rows = {}, []
+            for vname, iso, n in COST_CASES:
+                if vname not in vids:
+                    vids[vname] = upload(c, hdr, VOLS[vname])[0]
+                extra = {"iso": True} if iso else {}
+                tt, tl = [], []
+                for k in range(RUNS):
+                    log("job %s %s target_tets %d" % (vname, "iso" if iso else "aniso", n))
+                    doc, secs = run_job(c, hdr, vids[vname], dict(extra, target_tets=n))
+                    st = doc["stats"]
+                    tt.append(secs)
+                    doc2, secs2 = run_job(c, hdr, vids[vname], dict(extra, telm=st["telm"]))
+                    tl.append(secs2)
+                    counts = (st["tets"], st["nstages"], st["telm"], doc2["stats"]["tets"])
+                ratio = statistics.median(tt) / statistics.median(tl)
+                rows.append([vname, "iso" if iso else "aniso", n, counts[0], counts[1],
+                             "%.2f" % statistics.median(tt), "%.3f" % counts[2], counts[3],
+                             "%.2f" % statistics.median(tl), "%.2f" % ratio,
+                             "ok" if ratio <= 1.5 else "MISSED"])
+        finally:
+            daemon.terminate()
+            daemon.wait(60)
+        section("Cost of jobs: a target_tets job against the telm job of the same count, on "
+                "the daemon",
+                table(["volume", "mode", "target", "tets", "stages", "run s", "TELM",
+                       "telm job tets", "telm job run s", "ratio", "<= 1.5"], rows) +
+                "\nThe real voxtetd on 127.0.0.1, one worker; a job's run is its `finished` "
+                "less its `started`: the volume read, the metric, the adaptation and the "
+                "outputs, with the Hessian spectrum computed once at upload (the CLI's cost "
+                "table above computes it in each target_tets run).  Medians of %d runs each; "
+                "the telm job runs at the TELM the target_tets job ended with, in full.\n"
+                % RUNS)
     finally:
         shutil.rmtree(d, ignore_errors=True)
 
