@@ -33,7 +33,8 @@ for ini in ("coarse", "dual"):
     assert r["nt"] > 0 and 0 < r["in_band"] <= 1 and 0 < r["q_min"] <= 1, r
     assert r["nc_median"] <= r["nc_mean"] * 10 and 0 < r["inside"] < 4.2, r
 bud = open(os.path.join(d, "budget.md")).read()
-for s in ("Counts: target_tets alone", "Cost:", "Job creation:", "Recipes at equal counts"):
+for s in ("Counts: target_tets alone", "Cost:", "Cost of jobs:", "Job creation:",
+          "Recipes at equal counts"):
     assert "## " + s in bud, "budget section %s missing" % s
 shp = open(os.path.join(d, "shape.md")).read()
 assert "## Shape against the metric" in shp and "| voxtet, dual start |" in shp, "shape.md"
