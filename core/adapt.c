@@ -50,6 +50,12 @@
  * isotropic trunk phantom at 10,000 tets needs three: its count falls
  * with TELM^-5 to ^-7 where the complexity predicts ^-2.6). */
 #define VT_TARGET_CORRECTIONS 3
+/* The first correction moves the TELM by at most this factor either way.
+ * It follows the model's slope, which is far too shallow where the count
+ * model is far off (the isotropic trunk phantom: 8,686 tets where 30,000
+ * were predicted, then 93,449 after the full step); the later ones follow
+ * the slope measured between the last two attempts. */
+#define VT_TARGET_FIRST_STEP 1.25
 /* An anisotropic attempt at a target that a correction can still follow
  * stops as soon as a global iteration leaves its count within
  * VT_EARLY_STEADY of the previous one (or the loop ends) and the count
@@ -864,6 +870,19 @@ struct target {
     double ka, rho;
 };
 
+/* Sets the count model so that the solve for n lands at f times p's TELM
+ * (every stage's). */
+static void aim(struct target *t, const struct vt_params *p, double f, double n)
+{
+    struct vt_params q = *p;
+    q.telm *= f;
+    for (int k = 0; k < q.nstages; k++)
+        q.stages[k] *= f;
+    double pred = t->rho * vt_estimate_tets(t->sp, &q);
+    if (pred > 0)
+        t->ka = n / pred;
+}
+
 /* The job's parameters: p_in validated and resolved, its TELM solved
  * first when it has a target (for the count n / (ka rho) of the spectrum's
  * prediction). */
@@ -999,17 +1018,18 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
             double model = t.ka * t.rho * vt_estimate_tets(t.sp, &p);
             if (model > 0)
                 t.ka *= nt / model;
+            /* the model's step, bounded (VT_TARGET_FIRST_STEP) */
+            struct vt_params q;
+            if ((rc = job_params(vol, p_in, &t, &q, err)) != VT_OK)
+                goto fail;
+            double f = vt_params_stage_telm(&q, last) / telm;
+            if (f > VT_TARGET_FIRST_STEP || f < 1 / VT_TARGET_FIRST_STEP)
+                aim(&t, &p, fmin(fmax(f, 1 / VT_TARGET_FIRST_STEP), VT_TARGET_FIRST_STEP),
+                    n);
         } else {
             double slope = log(prev_nt / nt) / log(telm / prev_telm);
             slope = isfinite(slope) ? fmin(fmax(slope, 1.0), 6.0) : 3.0;
-            struct vt_params q = p;
-            double f = pow(nt / n, 1.0 / slope);
-            q.telm *= f;
-            for (int k = 0; k < q.nstages; k++)
-                q.stages[k] *= f;
-            double pred = t.rho * vt_estimate_tets(t.sp, &q);
-            if (pred > 0)
-                t.ka = n / pred;
+            aim(&t, &p, pow(nt / n, 1.0 / slope), n);
         }
         prev_telm = telm, prev_nt = nt;
         if ((rc = job_params(vol, p_in, &t, &p, err)) != VT_OK)
