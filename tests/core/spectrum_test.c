@@ -241,6 +241,17 @@ static void test_target_run(void **state)
     }
 }
 
+/* A one-stage job on trunk(10) at 4,000 tets, whose first attempt misses
+ * (anisotropic: 4,188 tets after one correction). */
+static void missed_target_params(struct vt_params *p)
+{
+    vt_params_default(p);
+    p->target_tets = 4000;
+    p->first_stage = 0;
+    p->metric_source = VT_METRIC_SOURCE_IMAGE;
+    p->threads = 2;
+}
+
 /* A run that misses its target restarts its last stage at the corrected
  * TELM: the mesh it hands out is the one a fresh run at that TELM gives,
  * bit for bit (one stage), not the first mesh adapted once more. */
@@ -249,11 +260,7 @@ static void test_target_restart(void **state)
     (void)state;
     struct vt_volume *vol = trunk(10);
     struct vt_params p;
-    vt_params_default(&p);
-    p.target_tets = 4000;
-    p.first_stage = 0;
-    p.metric_source = VT_METRIC_SOURCE_IMAGE;
-    p.threads = 2;
+    missed_target_params(&p);
     struct vt_mesh *m = NULL, *f = NULL;
     struct vt_stats st, sf;
     struct vt_error err = {0};
@@ -300,11 +307,7 @@ static void test_target_early_stop(void **state)
     (void)state;
     struct vt_volume *vol = trunk(10);
     struct vt_params p;
-    vt_params_default(&p);
-    p.target_tets = 4000;
-    p.first_stage = 0;
-    p.metric_source = VT_METRIC_SOURCE_IMAGE;
-    p.threads = 2;
+    missed_target_params(&p);
     struct phases *r = calloc(1, sizeof *r);
     assert_non_null(r);
     struct vt_adapt_hooks hooks = {record_phase, r, NULL, NULL};
