@@ -30,6 +30,7 @@
 Nothing is adjusted; a missed target prints MISSED.  With --quick: small
 phantoms and budgets, one run each (the smoke run of make test).
 """
+import contextlib
 import datetime
 import http.client
 import json
@@ -247,24 +248,35 @@ def pct(v, q):
     return v[min(len(v) - 1, int(round(q * (len(v) - 1))))]
 
 
-def start_daemon(d):
-    """The real voxtetd on 127.0.0.1 with one worker and data directory d:
-    (process, port, auth headers), once /healthz answers."""
-    tok = subprocess.run([VOXTETD, "token", "create", "--name", "bench", "--data-dir", d],
-                         stdout=subprocess.PIPE, text=True, check=True).stdout.strip()
-    port = free_port()
-    dlog = open(os.path.join(d, "daemon.log"), "w")
-    daemon = subprocess.Popen([VOXTETD, "--listen", "127.0.0.1:%d" % port, "--data-dir", d,
-                               "--workers", "1"], stdout=dlog, stderr=dlog)
-    for _ in range(100):
+@contextlib.contextmanager
+def daemon_session():
+    """The real voxtetd on 127.0.0.1 with one worker and a data directory of
+    its own: (connection, auth headers) once /healthz answers; the daemon
+    stopped and its directory removed after."""
+    d = tempfile.mkdtemp(prefix="voxtet-budget-")
+    try:
+        tok = subprocess.run([VOXTETD, "token", "create", "--name", "bench", "--data-dir", d],
+                             stdout=subprocess.PIPE, text=True, check=True).stdout.strip()
+        port = free_port()
+        dlog = open(os.path.join(d, "daemon.log"), "w")
+        daemon = subprocess.Popen([VOXTETD, "--listen", "127.0.0.1:%d" % port, "--data-dir", d,
+                                   "--workers", "1"], stdout=dlog, stderr=dlog)
         try:
-            c = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
-            c.request("GET", "/healthz")
-            if c.getresponse().status == 200:
-                break
-        except OSError:
-            time.sleep(0.1)
-    return daemon, port, {"Authorization": "Bearer " + tok}
+            for _ in range(100):
+                try:
+                    c = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+                    c.request("GET", "/healthz")
+                    if c.getresponse().status == 200:
+                        break
+                except OSError:
+                    time.sleep(0.1)
+            yield (http.client.HTTPConnection("127.0.0.1", port, timeout=600),
+                   {"Authorization": "Bearer " + tok})
+        finally:
+            daemon.terminate()
+            daemon.wait(60)
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
 
 
 def upload(c, hdr, path):
@@ -280,55 +292,46 @@ def upload(c, hdr, path):
 
 
 if "create" in ONLY:
-    d = tempfile.mkdtemp(prefix="voxtet-budget-")
-    try:
-        daemon, port, hdr = start_daemon(d)
-        try:
-            c = http.client.HTTPConnection("127.0.0.1", port, timeout=600)
-            vid, t_up = upload(c, hdr, VOLS["trunk"])
-            kinds = [("telm", lambda i: {"telm": 4 + 0.01 * i}),
-                     ("target_tets", lambda i: {"target_tets": 20000 + 10 * i}),
-                     ("stages 3,5,8", lambda i: {"stages": [3, 5, 8 + 0.01 * i]})]
-            rows, jobs = [], []
-            for kname, mk in kinds:
-                lat = []
-                for i in range(CREATE_N):
-                    b = json.dumps({"volume_id": vid, "params": mk(i)})
-                    t = time.perf_counter()
-                    c.request("POST", "/v1/jobs", b, dict(hdr, **{"Content-Type": "application/json"}))
-                    r = c.getresponse()
-                    doc = json.loads(r.read())
-                    lat.append(1000 * (time.perf_counter() - t))
-                    if r.status != 201:
-                        raise RuntimeError("POST /v1/jobs: %d %s" % (r.status, doc))
-                    jobs.append(doc["id"])
-                p99 = pct(lat, 0.99)
-                rows.append([kname, CREATE_N, "%.2f" % statistics.median(lat), "%.2f" % p99,
-                             "%.2f" % max(lat), "ok" if p99 <= 20 else "MISSED"])
-            for j in jobs:
-                c.request("POST", "/v1/jobs/%s/cancel" % j, b"{}",
-                          dict(hdr, **{"Content-Type": "application/json"}))
-                c.getresponse().read()
-        finally:
-            daemon.terminate()
-            daemon.wait(60)
-        so, t_field = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--field"])
-        est = json.loads(so)
-        so, _ = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--hessian-rings", "2"])
-        est2 = json.loads(so)
-        section("Job creation: POST /v1/jobs on the %s trunk" % TRUNK_DIMS.replace(",", "x"),
-                table(["job", "creations", "median ms", "p99 ms", "max ms", "p99 <= 20 ms"], rows) +
-                "\nThe estimate, the size limits and the target_tets solve read the volume's "
-                "cached Hessian spectrum (%d cells); the upload (%.2f s in all) computes the "
-                "spectra once: %.2f s for the one-ring fit and %.2f s for the two-ring fit on one "
-                "thread.  The full computation the spectrum stands in for (`voxtet estimate "
-                "--field`: the volume read, the spectrum and the metric field) takes %.2f s; "
-                "complexity from the spectrum %.6g, from the field %.6g (%+.2e).\n"
-                % (est["spectrum_cells"], t_up, est["spectrum_s"], est2["spectrum_s"], t_field,
-                   est["complexity"], est["field_complexity"],
-                   est["complexity"] / est["field_complexity"] - 1))
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
+    with daemon_session() as (c, hdr):
+        vid, t_up = upload(c, hdr, VOLS["trunk"])
+        kinds = [("telm", lambda i: {"telm": 4 + 0.01 * i}),
+                 ("target_tets", lambda i: {"target_tets": 20000 + 10 * i}),
+                 ("stages 3,5,8", lambda i: {"stages": [3, 5, 8 + 0.01 * i]})]
+        rows, jobs = [], []
+        for kname, mk in kinds:
+            lat = []
+            for i in range(CREATE_N):
+                b = json.dumps({"volume_id": vid, "params": mk(i)})
+                t = time.perf_counter()
+                c.request("POST", "/v1/jobs", b, dict(hdr, **{"Content-Type": "application/json"}))
+                r = c.getresponse()
+                doc = json.loads(r.read())
+                lat.append(1000 * (time.perf_counter() - t))
+                if r.status != 201:
+                    raise RuntimeError("POST /v1/jobs: %d %s" % (r.status, doc))
+                jobs.append(doc["id"])
+            p99 = pct(lat, 0.99)
+            rows.append([kname, CREATE_N, "%.2f" % statistics.median(lat), "%.2f" % p99,
+                         "%.2f" % max(lat), "ok" if p99 <= 20 else "MISSED"])
+        for j in jobs:
+            c.request("POST", "/v1/jobs/%s/cancel" % j, b"{}",
+                      dict(hdr, **{"Content-Type": "application/json"}))
+            c.getresponse().read()
+    so, t_field = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--field"])
+    est = json.loads(so)
+    so, _ = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--hessian-rings", "2"])
+    est2 = json.loads(so)
+    section("Job creation: POST /v1/jobs on the %s trunk" % TRUNK_DIMS.replace(",", "x"),
+            table(["job", "creations", "median ms", "p99 ms", "max ms", "p99 <= 20 ms"], rows) +
+            "\nThe estimate, the size limits and the target_tets solve read the volume's "
+            "cached Hessian spectrum (%d cells); the upload (%.2f s in all) computes the "
+            "spectra once: %.2f s for the one-ring fit and %.2f s for the two-ring fit on one "
+            "thread.  The full computation the spectrum stands in for (`voxtet estimate "
+            "--field`: the volume read, the spectrum and the metric field) takes %.2f s; "
+            "complexity from the spectrum %.6g, from the field %.6g (%+.2e).\n"
+            % (est["spectrum_cells"], t_up, est["spectrum_s"], est2["spectrum_s"], t_field,
+               est["complexity"], est["field_complexity"],
+               est["complexity"] / est["field_complexity"] - 1))
 
 
 # ------------------------------------------------------------------ job cost
@@ -355,45 +358,36 @@ def run_job(c, hdr, vid, params):
 
 
 if "jobcost" in ONLY:
-    d = tempfile.mkdtemp(prefix="voxtet-budget-")
-    try:
-        daemon, port, hdr = start_daemon(d)
-        try:
-            c = http.client.HTTPConnection("127.0.0.1", port, timeout=600)
-            vids, rows = {}, []
-            for vname, iso, n in COST_CASES:
-                if vname not in vids:
-                    vids[vname] = upload(c, hdr, VOLS[vname])[0]
-                extra = {"iso": True} if iso else {}
-                tt, tl = [], []
-                for k in range(RUNS):
-                    log("job %s %s target_tets %d" % (vname, "iso" if iso else "aniso", n))
-                    doc, secs = run_job(c, hdr, vids[vname], dict(extra, target_tets=n))
-                    st = doc["stats"]
-                    tt.append(secs)
-                    doc2, secs2 = run_job(c, hdr, vids[vname], dict(extra, telm=st["telm"]))
-                    tl.append(secs2)
-                    counts = (st["tets"], st["nstages"], st["telm"], doc2["stats"]["tets"])
-                ratio = statistics.median(tt) / statistics.median(tl)
-                rows.append([vname, "iso" if iso else "aniso", n, counts[0], counts[1],
-                             "%.2f" % statistics.median(tt), "%.3f" % counts[2], counts[3],
-                             "%.2f" % statistics.median(tl), "%.2f" % ratio,
-                             "ok" if ratio <= 1.5 else "MISSED"])
-        finally:
-            daemon.terminate()
-            daemon.wait(60)
-        section("Cost of jobs: a target_tets job against the telm job of the same count, on "
-                "the daemon",
-                table(["volume", "mode", "target", "tets", "stages", "run s", "TELM",
-                       "telm job tets", "telm job run s", "ratio", "<= 1.5"], rows) +
-                "\nThe real voxtetd on 127.0.0.1, one worker; a job's run is its `finished` "
-                "less its `started`: the volume read, the metric, the adaptation and the "
-                "outputs, with the Hessian spectrum computed once at upload (the CLI's cost "
-                "table above computes it in each target_tets run).  Medians of %d runs each; "
-                "the telm job runs at the TELM the target_tets job ended with, in full.\n"
-                % RUNS)
-    finally:
-        shutil.rmtree(d, ignore_errors=True)
+    with daemon_session() as (c, hdr):
+        vids, rows = {}, []
+        for vname, iso, n in COST_CASES:
+            if vname not in vids:
+                vids[vname] = upload(c, hdr, VOLS[vname])[0]
+            extra = {"iso": True} if iso else {}
+            tt, tl = [], []
+            for k in range(RUNS):
+                log("job %s %s target_tets %d" % (vname, "iso" if iso else "aniso", n))
+                doc, secs = run_job(c, hdr, vids[vname], dict(extra, target_tets=n))
+                st = doc["stats"]
+                tt.append(secs)
+                doc2, secs2 = run_job(c, hdr, vids[vname], dict(extra, telm=st["telm"]))
+                tl.append(secs2)
+                counts = (st["tets"], st["nstages"], st["telm"], doc2["stats"]["tets"])
+            ratio = statistics.median(tt) / statistics.median(tl)
+            rows.append([vname, "iso" if iso else "aniso", n, counts[0], counts[1],
+                         "%.2f" % statistics.median(tt), "%.3f" % counts[2], counts[3],
+                         "%.2f" % statistics.median(tl), "%.2f" % ratio,
+                         "ok" if ratio <= 1.5 else "MISSED"])
+    section("Cost of jobs: a target_tets job against the telm job of the same count, on "
+            "the daemon",
+            table(["volume", "mode", "target", "tets", "stages", "run s", "TELM",
+                   "telm job tets", "telm job run s", "ratio", "<= 1.5"], rows) +
+            "\nThe real voxtetd on 127.0.0.1, one worker; a job's run is its `finished` "
+            "less its `started`: the volume read, the metric, the adaptation and the "
+            "outputs, with the Hessian spectrum computed once at upload (the CLI's cost "
+            "table above computes it in each target_tets run).  Medians of %d runs each; "
+            "the telm job runs at the TELM the target_tets job ended with, in full.\n"
+            % RUNS)
 
 
 # ------------------------------------------------------------------ recipes
