@@ -14,6 +14,10 @@
 #define UNIT_TET (M_SQRT2 / 12.0)
 /* Vertices of an adapted mesh per tet (measured: 5.3 to 5.8). */
 #define TETS_PER_VERTEX 5.5
+/* The TELM solve stops once its bracket or its log count is this close
+ * (in log TELM and log count), or after VT_SOLVE_ITERS evaluations. */
+#define VT_SOLVE_TOL 1e-12
+#define VT_SOLVE_ITERS 100
 
 double vt_estimate_tets(const struct vt_spectrum *sp, const struct vt_params *p)
 {
@@ -48,8 +52,14 @@ void vt_estimate_solve(const struct vt_spectrum *sp, struct vt_params *p)
     /* g(x) = log count(e^x) - log target falls with x; regula falsi with
      * the Illinois rule on the bracket: log count is close to linear in
      * log TELM (slope about -3 between the clamps), so a handful of
-     * evaluations of the spectrum reach 1e-4 where plain bisection takes
-     * twenty. */
+     * evaluations of the spectrum reach the root where plain bisection
+     * takes fifty.  The root is pinned to VT_SOLVE_TOL, far below any
+     * count's meaning, so that the TELM does not depend on the path: a
+     * job stored with its solved TELM and the automatic sizes resolved
+     * (the server's) is solved again by its worker from another start
+     * and another bracket, and a TELM off by 1e-6 of itself was enough
+     * for another mesh (the isotropic trunk at 30,000: 27,999 tets in
+     * four runs against 31,414 in three from the same parameters). */
     struct vt_params q;
     double goal = log((double)p->target_tets);
     scaled(p, &hdr, exp(lo), &q);
@@ -59,13 +69,13 @@ void vt_estimate_solve(const struct vt_spectrum *sp, struct vt_params *p)
     double x = glo <= 0 ? lo : hi; /* out of reach: the nearest end */
     if (glo > 0 && ghi < 0) {
         int side = 0;
-        for (int it = 0; it < 60 && hi - lo > 1e-4; it++) {
+        for (int it = 0; it < VT_SOLVE_ITERS && hi - lo > VT_SOLVE_TOL; it++) {
             x = (lo * ghi - hi * glo) / (ghi - glo);
             if (!(x > lo && x < hi))
                 x = 0.5 * (lo + hi);
             scaled(p, &hdr, exp(x), &q);
             double g = log(fmax(vt_estimate_tets(sp, &q), 1e-300)) - goal;
-            if (fabs(g) < 1e-5)
+            if (fabs(g) < VT_SOLVE_TOL)
                 break;
             if (g > 0) {
                 lo = x, glo = g;

@@ -194,6 +194,28 @@ static void test_solve(void **state)
         assert_int_equal(vt_estimate_job(s, &q, &e2, NULL), VT_OK);
         assert_true(fabs(e2.expected_tets / e.expected_tets - 1) < 1e-9);
     }
+    /* The TELM does not depend on where the solve starts: the server
+     * stores a job with its solved TELM and its automatic sizes resolved,
+     * and its worker solves again from those (a TELM off by 1e-6 of
+     * itself gave another mesh). */
+    struct vt_volume hdr;
+    vt_spectrum_grid(s, &hdr);
+    for (int iso = 0; iso < 2; iso++)
+        for (int i = 0; i < 3; i++) {
+            struct vt_params a;
+            vt_params_default(&a);
+            a.iso = iso;
+            a.target_tets = targets[i];
+            struct vt_params b = a, c = a;
+            vt_estimate_solve(s, &a);
+            b = a;
+            vt_params_resolve(&b, &hdr); /* as stored: hmax, hmin, coarse set */
+            vt_estimate_solve(s, &b);
+            c.telm = 3 * a.telm;
+            vt_estimate_solve(s, &c);
+            assert_true(fabs(b.telm / a.telm - 1) < 1e-10);
+            assert_true(fabs(c.telm / a.telm - 1) < 1e-10);
+        }
     /* stages keep their ratios */
     struct vt_params p;
     vt_params_default(&p);
