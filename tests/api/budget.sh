@@ -1,6 +1,7 @@
 #!/bin/sh
 # Element budgets over HTTP: a job naming target_tets lands within 10% of
-# its count and reports the TELM it chose and the count it predicted; the
+# its count and reports the TELM it chose and the count it predicted, and
+# its mesh is the CLI's for the same parameters, bit for bit; the
 # Hessian spectra an upload stores are what job creation reads (the voxels
 # are not touched: a job is created even once the volume file is gone), and
 # a volume whose spectra are missing gets them rebuilt once; a target the
@@ -38,6 +39,30 @@ assert s['telm'] > 0, s
 PYEOF
 req GET "/v1/jobs/$JOB/outputs/stats.json" -H "$AA"
 check target_stats_json [ "$CODE" = 200 ] && [ "$(jget predicted_tets)" = 6000 ]
+# the same parameters give the same mesh over HTTP as in the CLI, bit for
+# bit: the worker solves the TELM again from the job as stored (its TELM
+# and its automatic sizes resolved) and must land where the CLI's solve
+# from the defaults does (on the 352x352x70 trunk, isotropic at 30,000, a
+# solve 1e-6 off gave 27,999 tets against 31,414; spectrum_test holds the
+# solve itself to its start)
+same_mesh() { # NAME VOLUME-ID VOLUME-FILE PARAMS CLI-FLAGS...
+    _n=$1 _v=$2 _f=$3 _p=$4
+    shift 4
+    req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$_v\",\"params\":$_p}"
+    _j=$(jget id)
+    wait_status "$_j" succeeded 600 "$TA"
+    req GET "/v1/jobs/$_j/outputs/mesh.vtu" -H "$AA"
+    cp "$TMP/body" "$TMP/job.vtu"
+    "$VT" mesh "$_f" -o "$TMP/cli.vtu" --quiet "$@"
+    check "$_n" [ "$CODE" = 200 ] && cmp -s "$TMP/job.vtu" "$TMP/cli.vtu"
+}
+"$VT" phantom trunk -o "$TMP/t.nii.gz" --dims 88,88,18 --spacing 4,4,12 >/dev/null
+req POST /v1/volumes -H "$AA" -H "Content-Type: application/octet-stream" \
+    --data-binary @"$TMP/t.nii.gz"
+TVOL=$(jget id)
+same_mesh target_job_is_cli_mesh "$VOL" "$TMP/s.nii.gz" '{"target_tets":6000}' --target-tets 6000
+same_mesh iso_target_job_is_cli_mesh "$TVOL" "$TMP/t.nii.gz" '{"target_tets":4000,"iso":true}' \
+    --target-tets 4000 --iso
 
 # creation reads the spectra, not the volume: with the voxels moved away a
 # job is still created (and its worker then fails cleanly, saying so)
