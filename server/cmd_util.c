@@ -156,7 +156,9 @@ void srv_print_json(json_t *j)
         fprintf(stderr, "voxtet: cannot build the JSON output\n");
         return;
     }
-    json_dumpf(j, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(10));
+    /* every digit of a double, so that a value reported (the TELM a
+     * target chose) given back as a parameter is the same number */
+    json_dumpf(j, stdout, JSON_INDENT(2) | JSON_REAL_PRECISION(17));
     fputc('\n', stdout);
     json_decref(j);
 }

@@ -158,7 +158,7 @@ def mesh(vol, n, extra=(), telm=None):
     name = "m%d" % len(cache)
     path = os.path.join(WORK, name + ".vtu")
     cmd = [VOXTET, "mesh", vol, "-o", path, "--json", "--quiet"] + list(extra)
-    cmd += ["--telm", "%.6g" % telm] if telm else ["--target-tets", str(n)]
+    cmd += ["--telm", repr(float(telm))] if telm else ["--target-tets", str(n)]
     log(" ".join(cmd[2:]))
     so, wall = run(cmd)
     st = json.loads(so)

@@ -159,6 +159,19 @@ assert "SolAtVertices" in sol
 PYEOF
 then pass adapt_output_valid; else fail adapt_output_valid; fi
 
+# the TELM a target_tets run reports reproduces its mesh, bit for bit (the
+# JSON carries it in full; the run's last stage starts afresh at it)
+if "$VOXTET" mesh "$T/s.nii.gz" -o "$T/tt.vtu" --target-tets 1500 --iso --json --quiet \
+    >"$T/tt.json" 2>"$T/err" &&
+    TT=$("$PY" -c "import json,sys; print(repr(json.load(open(sys.argv[1]))['telm']))" \
+        "$T/tt.json") &&
+    "$VOXTET" mesh "$T/s.nii.gz" -o "$T/tl.vtu" --telm "$TT" --iso --quiet 2>>"$T/err" &&
+    cmp -s "$T/tt.vtu" "$T/tl.vtu"; then
+    pass target_telm_reproduces_mesh
+else
+    fail target_telm_reproduces_mesh "$(cat "$T/err")"
+fi
+
 # the shared UGAWG cube-linear start, when the shared data is beside the checkout
 U=../shared/data/ugawg/cube-linear-00.mesh
 if [ -f "$U" ]; then
