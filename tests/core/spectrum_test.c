@@ -206,12 +206,12 @@ static void test_solve(void **state)
             vt_params_default(&a);
             a.iso = iso;
             a.target_tets = targets[i];
-            struct vt_params b = a, c = a;
+            struct vt_params c = a;
             vt_estimate_solve(s, &a);
-            b = a;
+            struct vt_params b = a;
             vt_params_resolve(&b, &hdr); /* as stored: hmax, hmin, coarse set */
             vt_estimate_solve(s, &b);
-            c.telm = 3 * a.telm;
+            c.telm = 3 * a.telm; /* another start */
             vt_estimate_solve(s, &c);
             assert_true(fabs(b.telm / a.telm - 1) < 1e-10);
             assert_true(fabs(c.telm / a.telm - 1) < 1e-10);
