@@ -875,9 +875,7 @@ struct target {
 static void aim(struct target *t, const struct vt_params *p, double f, double n)
 {
     struct vt_params q = *p;
-    q.telm *= f;
-    for (int k = 0; k < q.nstages; k++)
-        q.stages[k] *= f;
+    vt_params_scale_telm(&q, f);
     double pred = t->rho * vt_estimate_tets(t->sp, &q);
     if (pred > 0)
         t->ka = n / pred;

@@ -31,9 +31,7 @@ static void scaled(const struct vt_params *p_user, const struct vt_volume *hdr, 
                    struct vt_params *out)
 {
     *out = *p_user;
-    out->telm *= f;
-    for (int s = 0; s < out->nstages; s++)
-        out->stages[s] *= f;
+    vt_params_scale_telm(out, f);
     vt_params_resolve(out, hdr);
 }
 
@@ -90,10 +88,7 @@ void vt_estimate_solve(const struct vt_spectrum *sp, struct vt_params *p)
             }
         }
     }
-    double f = exp(x);
-    p->telm *= f;
-    for (int s = 0; s < p->nstages; s++)
-        p->stages[s] *= f;
+    vt_params_scale_telm(p, exp(x));
 }
 
 enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_params *p_in,

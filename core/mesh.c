@@ -223,8 +223,9 @@ enum vt_status vt_mesh_build_adjacency(struct vt_mesh *m, struct vt_error *err)
     enum vt_status st = VT_OK;
     size_t nf = 4 * (size_t)m->nt;
     vt_idx *start = calloc((size_t)m->nv + 1, sizeof *start);
-    vt_idx *slot = malloc((nf > 0 ? nf : 1) * sizeof *slot), key_cap = 0;
-    uint64_t *key = NULL;
+    vt_idx *slot = malloc((nf > 0 ? nf : 1) * sizeof *slot);
+    uint64_t *key = NULL; /* a bucket's face keys, key_cap of them */
+    vt_idx key_cap = 0;
     if (!start || !slot) {
         st = vt_error_set(err, VT_ENOMEM, "adjacency: out of memory for %zu faces", nf);
         goto fail;

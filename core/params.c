@@ -284,6 +284,13 @@ double vt_params_stage_telm(const struct vt_params *p, int s)
     return p->first_stage > 0 && s == 0 ? p->first_stage * p->telm : p->telm;
 }
 
+void vt_params_scale_telm(struct vt_params *p, double f)
+{
+    p->telm *= f;
+    for (int s = 0; s < p->nstages; s++)
+        p->stages[s] *= f;
+}
+
 struct vt_metric_params vt_params_metric(const struct vt_params *p, int s)
 {
     return (struct vt_metric_params){.telm = vt_params_stage_telm(p, s),

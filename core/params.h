@@ -132,6 +132,9 @@ double vt_params_split_len(const struct vt_params *p);
 int vt_params_stage_count(const struct vt_params *p);
 double vt_params_stage_telm(const struct vt_params *p, int s);
 
+/* Multiplies the TELM of every stage (telm and stages[]) by f. */
+void vt_params_scale_telm(struct vt_params *p, double f);
+
 /* The metric parameters of stage s (the stage's TELM, hmin, hmax and
  * stretch of p), for the metric field of that stage. */
 struct vt_metric_params vt_params_metric(const struct vt_params *p, int s);
