@@ -207,29 +207,35 @@ if "counts" in ONLY:
             % (len(rows) - missed, len(rows)))
 
 # ------------------------------------------------------------------ cost
+def cost_row(vname, iso, n, tt, tl, target_st, telm_tets):
+    """A row of the cost tables: the target_tets runs' times tt against the
+    telm runs' tl (medians), with the target run's statistics."""
+    ratio = statistics.median(tt) / statistics.median(tl)
+    return [vname, "iso" if iso else "aniso", n, target_st["tets"], target_st["nstages"],
+            "%.2f" % statistics.median(tt), "%.3f" % target_st["telm"], telm_tets,
+            "%.2f" % statistics.median(tl), "%.2f" % ratio, "ok" if ratio <= 1.5 else "MISSED"]
+
+
+def cost_head(time):
+    return ["volume", "mode", "target", "tets", "stages", time, "TELM", "telm job tets",
+            "telm job " + time, "ratio", "<= 1.5"]
+
+
 if "cost" in ONLY:
     rows = []
     for vname, iso, n in COST_CASES:
         vol = VOLS[vname]
         extra = ["--iso"] if iso else []
-        tt, tl, counts = [], [], []
-        telm = None
+        tt, tl = [], []
         for k in range(RUNS):
             cache.clear()
             st, wall, _ = mesh(vol, n, extra)
-            telm = st["telm"]
             tt.append(wall)
-            st2, wall2, _ = mesh(vol, n, extra, telm=telm)
+            st2, wall2, _ = mesh(vol, n, extra, telm=st["telm"])
             tl.append(wall2)
-            counts = (st["tets"], st2["tets"], st["nstages"])
-        ratio = statistics.median(tt) / statistics.median(tl)
-        rows.append([vname, "iso" if iso else "aniso", n, counts[0], counts[2],
-                     "%.2f" % statistics.median(tt), "%.3f" % telm, counts[1],
-                     "%.2f" % statistics.median(tl), "%.2f" % ratio,
-                     "ok" if ratio <= 1.5 else "MISSED"])
+        rows.append(cost_row(vname, iso, n, tt, tl, st, st2["tets"]))
     section("Cost: a target_tets job against the telm job of the same count",
-            table(["volume", "mode", "target", "tets", "stages", "wall s", "TELM", "telm job tets",
-                   "telm job wall s", "ratio", "<= 1.5"], rows) +
+            table(cost_head("wall s"), rows) +
             "\nMedians of %d runs each; the telm job runs at the TELM the target_tets job "
             "ended with.\n" % RUNS)
 
@@ -279,6 +285,17 @@ def daemon_session():
         shutil.rmtree(d, ignore_errors=True)
 
 
+def post_job(c, hdr, vid, params):
+    """POST /v1/jobs: the job's document (201 expected)."""
+    c.request("POST", "/v1/jobs", json.dumps({"volume_id": vid, "params": params}),
+              dict(hdr, **{"Content-Type": "application/json"}))
+    r = c.getresponse()
+    doc = json.loads(r.read())
+    if r.status != 201:
+        raise RuntimeError("POST /v1/jobs: %d %s" % (r.status, doc))
+    return doc
+
+
 def upload(c, hdr, path):
     """POST /v1/volumes: (volume id, seconds)."""
     t = time.perf_counter()
@@ -301,14 +318,9 @@ if "create" in ONLY:
         for kname, mk in kinds:
             lat = []
             for i in range(CREATE_N):
-                b = json.dumps({"volume_id": vid, "params": mk(i)})
                 t = time.perf_counter()
-                c.request("POST", "/v1/jobs", b, dict(hdr, **{"Content-Type": "application/json"}))
-                r = c.getresponse()
-                doc = json.loads(r.read())
+                doc = post_job(c, hdr, vid, mk(i))
                 lat.append(1000 * (time.perf_counter() - t))
-                if r.status != 201:
-                    raise RuntimeError("POST /v1/jobs: %d %s" % (r.status, doc))
                 jobs.append(doc["id"])
             p99 = pct(lat, 0.99)
             rows.append([kname, CREATE_N, "%.2f" % statistics.median(lat), "%.2f" % p99,
@@ -342,12 +354,7 @@ def rfc3339(s):
 
 def run_job(c, hdr, vid, params):
     """A job run to its end on the daemon: (its document, finished - started in s)."""
-    c.request("POST", "/v1/jobs", json.dumps({"volume_id": vid, "params": params}),
-              dict(hdr, **{"Content-Type": "application/json"}))
-    r = c.getresponse()
-    doc = json.loads(r.read())
-    if r.status != 201:
-        raise RuntimeError("POST /v1/jobs: %d %s" % (r.status, doc))
+    doc = post_job(c, hdr, vid, params)
     while doc["status"] in ("queued", "running"):
         time.sleep(0.2)
         c.request("GET", "/v1/jobs/" + doc["id"], headers=hdr)
@@ -368,20 +375,13 @@ if "jobcost" in ONLY:
             for k in range(RUNS):
                 log("job %s %s target_tets %d" % (vname, "iso" if iso else "aniso", n))
                 doc, secs = run_job(c, hdr, vids[vname], dict(extra, target_tets=n))
-                st = doc["stats"]
                 tt.append(secs)
-                doc2, secs2 = run_job(c, hdr, vids[vname], dict(extra, telm=st["telm"]))
+                doc2, secs2 = run_job(c, hdr, vids[vname], dict(extra, telm=doc["stats"]["telm"]))
                 tl.append(secs2)
-                counts = (st["tets"], st["nstages"], st["telm"], doc2["stats"]["tets"])
-            ratio = statistics.median(tt) / statistics.median(tl)
-            rows.append([vname, "iso" if iso else "aniso", n, counts[0], counts[1],
-                         "%.2f" % statistics.median(tt), "%.3f" % counts[2], counts[3],
-                         "%.2f" % statistics.median(tl), "%.2f" % ratio,
-                         "ok" if ratio <= 1.5 else "MISSED"])
+            rows.append(cost_row(vname, iso, n, tt, tl, doc["stats"], doc2["stats"]["tets"]))
     section("Cost of jobs: a target_tets job against the telm job of the same count, on "
             "the daemon",
-            table(["volume", "mode", "target", "tets", "stages", "run s", "TELM",
-                   "telm job tets", "telm job run s", "ratio", "<= 1.5"], rows) +
+            table(cost_head("run s"), rows) +
             "\nThe real voxtetd on 127.0.0.1, one worker; a job's run is its `finished` "
             "less its `started`: the volume read, the metric, the adaptation and the "
             "outputs, with the Hessian spectrum computed once at upload (the CLI's cost "
