@@ -74,31 +74,58 @@ static void bary_at(const struct bary *b, const double x[3], double w[4])
  * barycentric coordinates of it are all at least -BARY_TOL. */
 #define BARY_TOL 1e-9
 
-/* The i-range [*lo, *hi] of row (j, k) that can hold points of the tet:
- * the coordinates are affine in i, so each bounds i on one side.  The
- * bounds take -1e-6 for -BARY_TOL, far more than the rounding of either
- * computation, and every point in the range is then tested exactly. */
-static void row_range(const struct bary *b, double sx, double y, double z, int *lo,
-                      int *hi)
+/* ceil and floor of x within [lo - 1, hi + 1]: where x lies beyond, the
+ * bound it gives leaves the range [lo, hi] as it is or empty either way,
+ * so the clamp changes no range, and the clamped value converts to an
+ * integer exactly (no library call on the path of every row). */
+static double ceil_in(double x, double lo, double hi)
 {
-    double x0[3] = {0, y, z}, w[4], g[4] = {0, 0, 0, 0};
+    x = x < lo - 1 ? lo - 1 : x > hi + 1 ? hi + 1 : x;
+    double t = (double)(long)x;
+    return t < x ? t + 1 : t;
+}
+
+static double floor_in(double x, double lo, double hi)
+{
+    x = x < lo - 1 ? lo - 1 : x > hi + 1 ? hi + 1 : x;
+    double t = (double)(long)x;
+    return t > x ? t - 1 : t;
+}
+
+/* The i-range [*lo, *hi] of row (j, k) that can hold points of the tet
+ * (empty when *lo > *hi): the coordinates are affine in i with slopes g
+ * (rowslope()), so each bounds i on one side.  The bounds take -1e-6 for
+ * -BARY_TOL, far more than the rounding of either computation, and every
+ * point in the range is then tested exactly. */
+static void row_range(const struct bary *b, const double g[4], double y, double z,
+                      int *lo, int *hi)
+{
+    double x0[3] = {0, y, z}, w[4];
     bary_at(b, x0, w);
-    for (int q = 0; q < 3; q++)
-        g[q + 1] = b->inv[q][0] * sx;
-    g[0] = -(g[1] + g[2] + g[3]);
-    double a = *lo, c = *hi;
+    double lo0 = *lo, hi0 = *hi, a = lo0, c = hi0;
     for (int q = 0; q < 4 && a <= c; q++) {
         /* w[q] + g[q] i >= -tol */
         double slack = -1e-6 - w[q];
-        if (g[q] > 0)
-            a = fmax(a, ceil(slack / g[q]));
-        else if (g[q] < 0)
-            c = fmin(c, floor(slack / g[q]));
-        else if (slack > 0)
+        if (g[q] > 0) {
+            double x = ceil_in(slack / g[q], lo0, hi0);
+            a = x > a ? x : a;
+        } else if (g[q] < 0) {
+            double x = floor_in(slack / g[q], lo0, hi0);
+            c = x < c ? x : c;
+        } else if (slack > 0) {
             c = a - 1;
+        }
     }
     *lo = (int)a;
-    *hi = (int)fmax(c, a - 1);
+    *hi = a <= c ? (int)c : (int)a - 1;
+}
+
+/* The slopes in i of a tet's barycentric coordinates along a row. */
+static void rowslope(const struct bary *b, double sx, double g[4])
+{
+    for (int q = 0; q < 3; q++)
+        g[q + 1] = b->inv[q][0] * sx;
+    g[0] = -(g[1] + g[2] + g[3]);
 }
 
 /* The grid points [lo, hi] per axis that tet t's bounding box covers. */
@@ -193,8 +220,10 @@ static void resample_planes(void *vctx, int64_t c, int64_t kb, int64_t ke)
 {
     const struct resample *x = vctx;
     const struct vt_mesh *m = x->m;
-    const int *n = x->n;
-    const double *sp = x->sp;
+    const int n0 = x->n[0], n1 = x->n[1];
+    const double sx = x->sp[0], sy = x->sp[1], sz = x->sp[2];
+    float *gmet = x->met, *gval = x->val;
+    uint8_t *hit = x->hit;
     for (int64_t q0 = x->start[c]; q0 < x->start[c + 1]; q0++) {
         vt_idx t = x->tets[q0];
         const vt_idx *tv = &m->tv[4 * t];
@@ -202,7 +231,7 @@ static void resample_planes(void *vctx, int64_t c, int64_t kb, int64_t ke)
         int lo[3], hi[3];
         for (int k = 0; k < 4; k++)
             p[k] = &m->xyz[3 * tv[k]];
-        tet_box(m, t, n, sp, lo, hi);
+        tet_box(m, t, x->n, x->sp, lo, hi);
         if (lo[2] < kb)
             lo[2] = (int)kb;
         if (hi[2] > ke - 1)
@@ -210,34 +239,44 @@ static void resample_planes(void *vctx, int64_t c, int64_t kb, int64_t ke)
         struct bary b;
         if (lo[2] > hi[2] || !bary_init(&b, p))
             continue;
+        /* The tet's data in locals: the byte stores into hit may alias
+         * anything, and would make every point load the mesh again. */
+        double g[4], met[4][6], val[4];
+        rowslope(&b, sx, g);
+        for (int q = 0; q < 4; q++) {
+            for (int cc = 0; cc < 6; cc++)
+                met[q][cc] = m->met[6 * tv[q] + cc];
+            val[q] = m->val[tv[q]];
+        }
         for (int k = lo[2]; k <= hi[2]; k++) {
             int j0 = lo[1], j1 = hi[1];
-            plane_rows(p, k * sp[2], sp[1], &j0, &j1);
+            plane_rows(p, k * sz, sy, &j0, &j1);
             for (int j = j0; j <= j1; j++) {
                 int i0 = lo[0], i1 = hi[0];
-                row_range(&b, sp[0], j * sp[1], k * sp[2], &i0, &i1);
+                row_range(&b, g, j * sy, k * sz, &i0, &i1);
+                size_t row = (size_t)n0 * ((size_t)j + (size_t)n1 * k);
                 for (int i = i0; i <= i1; i++) {
-                    size_t g = (size_t)i + (size_t)n[0] * ((size_t)j + (size_t)n[1] * k);
-                    if (x->hit[g])
+                    size_t gi = (size_t)i + row;
+                    if (hit[gi])
                         continue;
-                    double xp[3] = {i * sp[0], j * sp[1], k * sp[2]}, w[4];
+                    double xp[3] = {i * sx, j * sy, k * sz}, w[4];
                     bary_at(&b, xp, w);
                     if (w[0] < -BARY_TOL || w[1] < -BARY_TOL || w[2] < -BARY_TOL ||
                         w[3] < -BARY_TOL)
                         continue;
                     for (int q = 0; q < 4; q++)
-                        w[q] = fmax(w[q], 0.0);
+                        w[q] = w[q] > 0.0 ? w[q] : 0.0;
                     for (int cc = 0; cc < 6; cc++) {
                         double s = 0;
                         for (int q = 0; q < 4; q++)
-                            s += w[q] * m->met[6 * tv[q] + cc];
-                        x->met[6 * g + cc] = (float)s;
+                            s += w[q] * met[q][cc];
+                        gmet[6 * gi + cc] = (float)s;
                     }
                     double vs = 0;
                     for (int q = 0; q < 4; q++)
-                        vs += w[q] * m->val[tv[q]];
-                    x->val[g] = (float)vs;
-                    x->hit[g] = 1;
+                        vs += w[q] * val[q];
+                    gval[gi] = (float)vs;
+                    hit[gi] = 1;
                 }
             }
         }

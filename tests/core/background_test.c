@@ -2,7 +2,8 @@
  * background of `voxtet adapt`): a metric and an intensity linear in x
  * are reproduced at every grid point (each point lies in some tet, where
  * linear interpolation is exact), on a jittered grid mesh with many thin
- * tets; the grid is byte for byte the same on 1, 2 and 3 threads; a mesh
+ * tets, and on one whose first columns are needles and plates thinner
+ * than a grid cell; the grid is byte for byte the same on 1, 2 and 3 threads; a mesh
  * that does not fill its box is refused with the count of points missed.
  */
 #include <math.h>
@@ -81,6 +82,52 @@ static void test_linear_exact(void **state)
     vt_mesh_destroy(m);
 }
 
+/* A 6 x 6 x 4 Kuhn grid of the unit cube with x taken to x^6 and z to
+ * z^3 (the vertex metric linear in the new positions): the first columns
+ * of tets are needles and plates far thinner than a grid cell, crossing
+ * many grid planes and rows that hold none of their points, the cases
+ * where the row bounds of the resampling work hardest. */
+static void test_needles_exact(void **state)
+{
+    (void)state;
+    const double hi[3] = {1, 1, 1};
+    const int n[3] = {6, 6, 4};
+    struct vt_mesh *m = NULL;
+    assert_int_equal(vt_mesh_grid(&m, hi, n), VT_OK);
+    for (vt_idx v = 0; v < m->nv; v++) {
+        double *x = &m->xyz[3 * v];
+        x[0] = pow(x[0], 6);
+        x[2] = pow(x[2], 3);
+        linear_metric(x, &m->met[6 * v], &m->val[v]);
+    }
+    for (vt_idx t = 0; t < m->nt; t++) {
+        const vt_idx *tv = &m->tv[4 * t];
+        assert_true(vt_mesh_tet_valid_pts(&m->xyz[3 * tv[0]], &m->xyz[3 * tv[1]],
+                                          &m->xyz[3 * tv[2]], &m->xyz[3 * tv[3]]));
+    }
+    struct vt_background bg;
+    assert_int_equal(vt_background_from_mesh(m, 97, 2, &bg, NULL), VT_OK);
+    const struct vt_volume *vol = bg.vol;
+    double worst = 0;
+    for (int k = 0; k < vol->nz; k++)
+        for (int j = 0; j < vol->ny; j++)
+            for (int i = 0; i < vol->nx; i++) {
+                double x[3] = {i * vol->spacing_mm[0], j * vol->spacing_mm[1],
+                               k * vol->spacing_mm[2]},
+                       want[6];
+                float wv;
+                linear_metric(x, want, &wv);
+                size_t g = (size_t)i + (size_t)vol->nx * (j + (size_t)vol->ny * k);
+                for (int c = 0; c < 6; c++)
+                    worst = fmax(worst, fabs(bg.field->m[6 * g + c] - want[c]));
+                worst = fmax(worst, fabs(vol->data[g] - wv));
+            }
+    print_message("worst difference %.2e\n", worst);
+    assert_true(worst < 1e-5);
+    vt_background_cleanup(&bg);
+    vt_mesh_destroy(m);
+}
+
 static void test_threads_same_grid(void **state)
 {
     (void)state;
@@ -125,6 +172,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_linear_exact),
+        cmocka_unit_test(test_needles_exact),
         cmocka_unit_test(test_threads_same_grid),
         cmocka_unit_test(test_hole_refused),
     };
