@@ -5,6 +5,7 @@ result judged by one evaluator against the analytic metric.
     ugawg.py metric CASE IN.mesh OUT.sol      # the helper: metric at the vertices
     ugawg.py eval CASE IN.mesh                # measures of one mesh, as JSON
     ugawg.py run BUILD OUT [--mmg MMG3D] [--passes 5] [--runs 3] [--threads 2]
+                 [--cases linear,polar-1,polar-2]
 
 The metrics are those of the Unstructured Grid Adaptation Working Group
 (Ibanez et al., AIAA 2017; NASA refine's definitions), on the unit cube with
@@ -236,13 +237,13 @@ TARGETS = {
 }
 
 
-def run_all(build, out, mmg, passes, runs, threads, data):
+def run_all(build, out, mmg, passes, runs, threads, data, cases=CASES):
     """Each case RUNS times for each remesher, alternating (voxtet, Mmg,
     voxtet, ...), so that a drift of the machine's speed hits both alike;
     the time ratio is taken pair by pair."""
     os.makedirs(out, exist_ok=True)
     rows = []
-    for case in CASES:
+    for case in cases:
         start = os.path.join(data, "cube-linear-00.mesh")
         row = {"case": case}
         adapters = [("voxtet", voxtet_adapter(build, threads))]
@@ -314,6 +315,7 @@ def main(argv):
     if len(argv) >= 3 and argv[0] == "run":
         build, out = argv[1], argv[2]
         opts = {"--mmg": None, "--passes": "5", "--runs": "3", "--threads": "2",
+                "--cases": ",".join(CASES),
                 "--data": os.path.join(os.path.dirname(os.path.abspath(__file__)), "..",
                                        "..", "..", "shared", "data", "ugawg")}
         rest = argv[3:]
@@ -324,8 +326,14 @@ def main(argv):
             else:
                 print("ugawg.py: unknown option %s" % rest[0], file=sys.stderr)
                 return 2
+        cases = opts["--cases"].split(",")
+        unknown = [c for c in cases if c not in CASES]
+        if unknown:
+            print("ugawg.py: unknown case %s (cases: %s)" % (unknown[0], ", ".join(CASES)),
+                  file=sys.stderr)
+            return 2
         rows = run_all(build, out, opts["--mmg"], int(opts["--passes"]),
-                       int(opts["--runs"]), int(opts["--threads"]), opts["--data"])
+                       int(opts["--runs"]), int(opts["--threads"]), opts["--data"], cases)
         text = report(rows, opts["--mmg"] is not None, int(opts["--threads"]),
                       int(opts["--passes"]))
         with open(os.path.join(out, "ugawg.md"), "w") as f:
