@@ -54,14 +54,11 @@ static struct vt_mesh *jittered_box(void)
     return m;
 }
 
-static void test_linear_exact(void **state)
+/* The largest difference, over every grid point, between the resampled
+ * metric and intensity and the linear ones at that point. */
+static double worst_linear_error(const struct vt_background *bg)
 {
-    (void)state;
-    struct vt_mesh *m = jittered_box();
-    struct vt_background bg;
-    assert_int_equal(vt_background_from_mesh(m, 41, 2, &bg, NULL), VT_OK);
-    const struct vt_volume *vol = bg.vol;
-    assert_int_equal(vol->nx, 41);
+    const struct vt_volume *vol = bg->vol;
     double worst = 0;
     for (int k = 0; k < vol->nz; k++)
         for (int j = 0; j < vol->ny; j++)
@@ -73,10 +70,21 @@ static void test_linear_exact(void **state)
                 linear_metric(x, want, &wv);
                 size_t g = (size_t)i + (size_t)vol->nx * (j + (size_t)vol->ny * k);
                 for (int c = 0; c < 6; c++)
-                    worst = fmax(worst, fabs(bg.field->m[6 * g + c] - want[c]));
+                    worst = fmax(worst, fabs(bg->field->m[6 * g + c] - want[c]));
                 worst = fmax(worst, fabs(vol->data[g] - wv));
             }
     print_message("worst difference %.2e\n", worst);
+    return worst;
+}
+
+static void test_linear_exact(void **state)
+{
+    (void)state;
+    struct vt_mesh *m = jittered_box();
+    struct vt_background bg;
+    assert_int_equal(vt_background_from_mesh(m, 41, 2, &bg, NULL), VT_OK);
+    assert_int_equal(bg.vol->nx, 41);
+    double worst = worst_linear_error(&bg);
     assert_true(worst < 1e-5); /* float storage of values up to 5 */
     vt_background_cleanup(&bg);
     vt_mesh_destroy(m);
@@ -107,22 +115,7 @@ static void test_needles_exact(void **state)
     }
     struct vt_background bg;
     assert_int_equal(vt_background_from_mesh(m, 97, 2, &bg, NULL), VT_OK);
-    const struct vt_volume *vol = bg.vol;
-    double worst = 0;
-    for (int k = 0; k < vol->nz; k++)
-        for (int j = 0; j < vol->ny; j++)
-            for (int i = 0; i < vol->nx; i++) {
-                double x[3] = {i * vol->spacing_mm[0], j * vol->spacing_mm[1],
-                               k * vol->spacing_mm[2]},
-                       want[6];
-                float wv;
-                linear_metric(x, want, &wv);
-                size_t g = (size_t)i + (size_t)vol->nx * (j + (size_t)vol->ny * k);
-                for (int c = 0; c < 6; c++)
-                    worst = fmax(worst, fabs(bg.field->m[6 * g + c] - want[c]));
-                worst = fmax(worst, fabs(vol->data[g] - wv));
-            }
-    print_message("worst difference %.2e\n", worst);
+    double worst = worst_linear_error(&bg);
     assert_true(worst < 1e-5);
     vt_background_cleanup(&bg);
     vt_mesh_destroy(m);
