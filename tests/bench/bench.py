@@ -5,9 +5,9 @@ binaries on the phantoms, writes the raw numbers (CSV, JSON), the plots
 Every run goes through /usr/bin/time -f '%e %M' (wall seconds, peak RSS
 in KiB).  The report prints the measured numbers next to the paper's and
 their ratios; nothing is adjusted.  The element counts of the trunk
-comparison are reached by a small search on TELM (and, when TELM alone
-cannot reach a count, on hmax), and the counts actually obtained are the
-ones reported.
+comparison come from `target_tets` and, where it lands more than 5% off,
+from a few runs at TELMs found by a secant (matched_mesh); the counts
+actually obtained are the ones reported.
 
 Usage: bench.py BUILD OUT [--quick]
 """
@@ -374,6 +374,39 @@ if "fig7" in SECTIONS:
             "\nTELM is in voxels, so a coarser volume asks for longer edges in mm.\n")
 
 # ------------------------------------------------------------ trunk, Tables II-IV
+# The comparison is at matched counts: `target_tets` first (it promises 10%),
+# then, while the nearest mesh is more than MATCH_TOL off, up to MATCH_TRIES
+# runs with `--telm`, each at the TELM that a secant of log count against log
+# TELM through the two tries nearest the target gives (its slope bounded to
+# [-8, -1.5]; -3, a count going as TELM^-3, while there is one try).  The try
+# nearest the target is compared, whatever its count, and that count is
+# printed.
+MATCH_TOL, MATCH_TRIES = 0.05, 4
+
+
+def matched_mesh(img, target, iso):
+    """(stats, wall, rss, path) of the trunk mesh nearest target tets, and the
+    number of TELM runs it took after target_tets."""
+    st, wall, rss, path = mesh(img, "trunk", None, iso, (), target=target)
+    tries = [(st["telm"], st["tets"], (st, wall, rss, path))]
+
+    def off(tr):
+        return abs(math.log(tr[1] / target))
+
+    for k in range(MATCH_TRIES):
+        near = sorted(tries, key=off)
+        if abs(near[0][1] / target - 1) <= MATCH_TOL:
+            break
+        slope = -3.0
+        if len(near) > 1 and near[0][0] != near[1][0] and near[0][1] != near[1][1]:
+            slope = math.log(near[0][1] / near[1][1]) / math.log(near[0][0] / near[1][0])
+            slope = -3.0 if slope >= 0 else min(max(slope, -8.0), -1.5)
+        telm = near[0][0] * math.exp(math.log(target / near[0][1]) / slope)
+        r = mesh(img, "trunk_match%d" % (k + 1), telm, iso)
+        tries.append((telm, r[0]["tets"], r))
+    return min(tries, key=off)[2], len(tries) - 1
+
+
 if "trunk" in SECTIONS:
     img, lab = phantom_trunk()
     LABELS = [1, 2, 3, 4, 5, 6]
@@ -382,11 +415,13 @@ if "trunk" in SECTIONS:
 
     trunk_rows, wins, comps = [], {"aniso": 0, "iso": 0, "tie": 0}, 0
     hwins, hcomps, off_count = {"aniso": 0, "iso": 0, "tie": 0}, 0, []
+    runs_taken = {}
     for target in TRUNK_TARGETS:
         chosen = {}
         for iso in (False, True):
             mode = "iso" if iso else "aniso"
-            st, wall, rss, path = mesh(img, "trunk", None, iso, (), target=target)
+            (st, wall, rss, path), extra_runs = matched_mesh(img, target, iso)
+            runs_taken[(target, mode)] = extra_runs
             chosen[mode] = (st["telm"], (), st, wall, rss, path)
             if abs(st["tets"] / target - 1) > 0.05:
                 off_count.append("%s %d: %d tets" % (mode, target, st["tets"]))
@@ -404,6 +439,7 @@ if "trunk" in SECTIONS:
                 row[mode + "_telm"] = telm
                 row[mode + "_hmax"] = extra[1] if extra else "auto"
                 row[mode + "_tets"] = st["tets"]
+                row[mode + "_telm_runs"] = runs_taken[(target, mode)]
                 row[mode + "_ratio"] = d["inside"]["ratio"]
                 row[mode + "_hmean"] = hd(d, "symmetric", "mean_ratio")
                 row[mode + "_hmax_ratio"] = hd(d, "symmetric", "max_ratio")
@@ -429,6 +465,11 @@ if "trunk" in SECTIONS:
     write_csv("trunk.csv", trunk_rows, keys)
 
 
+    def found(k):
+        return "target_tets" if k == 0 else "target_tets, then %d TELM run%s" % (
+            k, "" if k == 1 else "s")
+
+
     def cell(row, mode, key, f="%.4g"):
         v = row[mode + "_" + key]
         s = fmt(v, f)
@@ -439,10 +480,11 @@ if "trunk" in SECTIONS:
     for target in TRUNK_TARGETS:
         rs = [r for r in trunk_rows if r["target"] == target]
         r0 = rs[0]
-        txt += ("### %d elements: anisotropic %d tets (TELM %.3g, hmax %s), isotropic %d "
-                "tets (TELM %.3g, hmax %s)\n\n" % (target, r0["aniso_tets"], r0["aniso_telm"],
-                                                    r0["aniso_hmax"], r0["iso_tets"], r0["iso_telm"],
-                                                    r0["iso_hmax"]))
+        txt += ("### %d elements: anisotropic %d tets (TELM %.6g, hmax %s, %s), isotropic %d "
+                "tets (TELM %.6g, hmax %s, %s)\n\n" % (
+                    target, r0["aniso_tets"], r0["aniso_telm"], r0["aniso_hmax"],
+                    found(r0["aniso_telm_runs"]), r0["iso_tets"], r0["iso_telm"],
+                    r0["iso_hmax"], found(r0["iso_telm_runs"])))
         txt += table(["structure", "vol ratio aniso", "vol ratio iso", "H mean aniso",
                       "H mean iso", "H max aniso", "H max iso"],
                      [[r["structure"], cell(r, "aniso", "ratio"), cell(r, "iso", "ratio"),
@@ -455,13 +497,16 @@ if "trunk" in SECTIONS:
             "over the label's voxel volume; H: symmetric Hausdorff between the boundary of "
             "those tets and the label's voxel surface, divided by the diagonal of the label's "
             "bounding box, %d samples per side; -: no tet lies fully inside the structure (an empty region loses "
-            "the comparison).  Phantom %s voxels at %s mm; both modes with the defaults and "
-            "`target_tets` alone, the count printed next to each table.\n\n"
+            "the comparison).  Phantom %s voxels at %s mm; both modes with the defaults, "
+            "at the count of `target_tets` or, where it lands more than 5%% off, of up to "
+            "%d runs at TELMs from a secant (the nearest try is compared), the count "
+            "printed next to each table.\n\n"
             "Volume-ratio comparisons won by the anisotropic mode: %d of %d (target 90%%: %s); "
             "Hausdorff comparisons: %d of %d (target: the majority, %s).  Counts off their "
             "target by more than 5%%: %s.\n"
             % (wins["aniso"], comps, 100 * wins["aniso"] / comps, wins["iso"],
                100 * wins["iso"] / comps, wins["tie"], TRUNK_SAMPLES, TRUNK_DIMS, TRUNK_SPACING,
+               MATCH_TRIES,
                wins["aniso"] - hwins["aniso"], comps - hcomps,
                "ok" if wins["aniso"] - hwins["aniso"] >= 0.9 * (comps - hcomps) else "MISSED",
                hwins["aniso"], hcomps, "ok" if 2 * hwins["aniso"] > hcomps else "MISSED",

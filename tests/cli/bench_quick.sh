@@ -50,6 +50,11 @@ for r in rows:
     assert math.isfinite(float(r["r2m_max_ratio"])), r
 rows = list(csv.DictReader(open(os.path.join(d, "trunk.csv"))))
 assert len(rows) == 6, "one row per structure"
+for r in rows:
+    for mode in ("aniso", "iso"):
+        # the count matching stops within 5% unless its TELM runs ran out
+        k, nt = int(r[mode + "_telm_runs"]), int(r[mode + "_tets"])
+        assert 0 <= k <= 4 and (k == 4 or abs(nt / int(r["target"]) - 1) <= 0.05), r
 b = json.load(open(os.path.join(d, "bench.json")))
 assert 0 < b["dual_inside"] < 4 / 3 * math.pi, "dual inside volume"
 assert not os.path.exists(os.path.join(d, "work")), "scratch meshes left behind"
