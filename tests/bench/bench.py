@@ -423,7 +423,7 @@ if "trunk" in SECTIONS:
             (st, wall, rss, path), extra_runs = matched_mesh(img, target, iso)
             runs_taken[(target, mode)] = extra_runs
             chosen[mode] = (st["telm"], (), st, wall, rss, path)
-            if abs(st["tets"] / target - 1) > 0.05:
+            if abs(st["tets"] / target - 1) > MATCH_TOL:
                 off_count.append("%s %d: %d tets" % (mode, target, st["tets"]))
         per = {}
         for mode, (telm, extra, st, wall, rss, path) in chosen.items():
