@@ -74,22 +74,16 @@ static void bary_at(const struct bary *b, const double x[3], double w[4])
  * barycentric coordinates of it are all at least -BARY_TOL. */
 #define BARY_TOL 1e-9
 
-/* ceil and floor of x within [lo - 1, hi + 1]: where x lies beyond, the
- * bound it gives leaves the range [lo, hi] as it is or empty either way,
- * so the clamp changes no range, and the clamped value converts to an
- * integer exactly (no library call on the path of every row). */
+/* ceil of x within [lo - 1, hi + 1] (floor x = -ceil -x): where x lies
+ * beyond, the bound it gives leaves the range [lo, hi] as it is or empty
+ * either way, so the clamp changes no range, and the clamped value
+ * converts to an integer exactly (no library call on the path of every
+ * row). */
 static double ceil_in(double x, double lo, double hi)
 {
     x = x < lo - 1 ? lo - 1 : x > hi + 1 ? hi + 1 : x;
     double t = (double)(long)x;
     return t < x ? t + 1 : t;
-}
-
-static double floor_in(double x, double lo, double hi)
-{
-    x = x < lo - 1 ? lo - 1 : x > hi + 1 ? hi + 1 : x;
-    double t = (double)(long)x;
-    return t > x ? t - 1 : t;
 }
 
 /* The i-range [*lo, *hi] of row (j, k) that can hold points of the tet
@@ -110,7 +104,7 @@ static void row_range(const struct bary *b, const double g[4], double y, double 
             double x = ceil_in(slack / g[q], lo0, hi0);
             a = x > a ? x : a;
         } else if (g[q] < 0) {
-            double x = floor_in(slack / g[q], lo0, hi0);
+            double x = -ceil_in(-(slack / g[q]), -hi0, -lo0);
             c = x < c ? x : c;
         } else if (slack > 0) {
             c = a - 1;
