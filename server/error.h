@@ -23,7 +23,8 @@
     X(SRV_ELOCKED, "data directory is locked by another process")                        \
     X(SRV_EUSAGE, "usage error")                                                         \
     X(SRV_EQUOTA_QUEUED, "the token's queued jobs are at its limit")                     \
-    X(SRV_EQUOTA_BYTES, "the token's stored bytes are at its limit")
+    X(SRV_EQUOTA_BYTES, "the token's stored bytes are at its limit")                     \
+    X(SRV_ECANCELLED, "stopped before the end")
 
 enum srv_status {
 #define SRV_STATUS_ENUM(code, msg) code,

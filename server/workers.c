@@ -227,11 +227,15 @@ static char *stats_document(const struct srv_job_rec *j, const struct vt_stats *
     return text;
 }
 
-/* Writes every requested output and stats.json into DIR/jobs/ID. */
+/* Writes every requested output and stats.json into DIR/jobs/ID.  The
+ * cancel flag is read before each file: a job stopped while it writes its
+ * outputs (a cancel, or a drain without grace) stops there with
+ * SRV_ECANCELLED, as it would have in the adaptation. */
 static enum srv_status write_outputs(struct srv_workers *w, const struct srv_job_rec *j,
                                      const struct vt_volume *vol, const char *vol_sha256,
                                      const struct vt_params *p, const struct vt_mesh *m,
-                                     const struct vt_stats *fin, struct srv_error *err)
+                                     const struct vt_stats *fin, const atomic_int *cancel,
+                                     struct srv_error *err)
 {
     /* every file of the job, for the manifest: 3 formats, mesh.sol, stats.json */
     char names[5][32];
@@ -266,6 +270,10 @@ static enum srv_status write_outputs(struct srv_workers *w, const struct srv_job
         int slow = fault_ms("slow-outputs");
         if (slow > 0)
             nanosleep(&(struct timespec){slow / 1000, (slow % 1000) * 1000000L}, NULL);
+        if (atomic_load(cancel)) {
+            st = srv_error_set(err, SRV_ECANCELLED, "stopped before writing %s", name);
+            goto fail;
+        }
         if (i > 0 && fault_ms("outputs") >= 0) {
             st = srv_error_set(err, SRV_EIO, "writing %s: injected fault", name);
             goto fail;
@@ -459,12 +467,21 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
             st = vt_adapt_run(vol, &p, &hooks, &mesh, &fin, &ve);
     }
     flush_pending(&ctx);
+    struct srv_error err;
+    srv_error_clear(&err);
+    enum srv_status ws = SRV_OK;
+    if (st == VT_OK && atomic_load(&s->reason) != STOP_LOST) {
+        ws = write_outputs(w, j, vol, vol_sha256, &p, mesh, &fin, &s->cancel, &err);
+        if (ws != SRV_OK)
+            srv_files_remove_job(w->o.files, j->id);
+        if (ws == SRV_ECANCELLED)
+            st = VT_ECANCELLED;
+    }
     int reason = atomic_load(&s->reason);
     if (reason == STOP_LOST) {
         job_eventf(w, SRV_LOG_WARN, j->id, j->tenant, "job_abandoned",
                    "attempt %d lost the job (reclaimed or deleted)", j->attempts);
     } else if (st == VT_ECANCELLED && reason == STOP_SHUTDOWN) {
-        struct srv_error err;
         if (srv_jobstore_release(w->o.store, j->id, j->attempts, &err) == SRV_OK)
             job_eventf(w, SRV_LOG_INFO, j->id, j->tenant, "job_released",
                        "handed back to the queue by a draining worker");
@@ -473,24 +490,19 @@ static void run_job(struct slot *s, const struct srv_job_rec *j)
     } else if (st != VT_OK) {
         snprintf(why, sizeof why, "%s: %s", vt_status_message(st), ve.msg);
         finish(s, j, SRV_JOB_FAILED, why, t0);
+    } else if (ws == SRV_OK) {
+        record_output_bytes(w, j);
+        finish(s, j, SRV_JOB_SUCCEEDED, NULL, t0);
     } else {
-        struct srv_error err;
-        srv_error_clear(&err);
-        if (write_outputs(w, j, vol, vol_sha256, &p, mesh, &fin, &err) == SRV_OK) {
-            record_output_bytes(w, j);
-            finish(s, j, SRV_JOB_SUCCEEDED, NULL, t0);
-        } else {
-            job_eventf(w, SRV_LOG_ERROR, j->id, j->tenant, "job_outputs_failed", "%s",
-                       err.msg);
-            srv_files_remove_job(w->o.files, j->id);
-            /* A full disk is the one cause the operator can act on at once. */
-            finish(s, j, SRV_JOB_FAILED,
-                   strstr(err.msg, strerror(ENOSPC)) || strstr(err.msg, strerror(EFBIG))
-                       ? "the outputs could not be written: no space left on the "
-                         "server's data disk"
-                       : "the outputs could not be written",
-                   t0);
-        }
+        job_eventf(w, SRV_LOG_ERROR, j->id, j->tenant, "job_outputs_failed", "%s",
+                   err.msg);
+        /* A full disk is the one cause the operator can act on at once. */
+        finish(s, j, SRV_JOB_FAILED,
+               strstr(err.msg, strerror(ENOSPC)) || strstr(err.msg, strerror(EFBIG))
+                   ? "the outputs could not be written: no space left on the "
+                     "server's data disk"
+                   : "the outputs could not be written",
+               t0);
     }
     vt_mesh_destroy(mesh);
     vt_spectrum_destroy(sp);

@@ -41,9 +41,11 @@ check crashed_while_running [ "$(db "SELECT state FROM jobs WHERE id = '$JA'")" 
 # Output files wait 1.5 s each (VOXTET_FAULT=slow-outputs): the job
 # stopped without grace below is still running when SIGTERM comes.
 # The 50 clients below all connect from 127.0.0.1, which the per-client
-# connection limit (default 16) would treat as one client.
+# connection limit (default 16) would treat as one client.  Every progress
+# report is stored, so the restarted job's history has each phase however
+# fast the phantom meshes.
 VOXTET_FAULT=slow-outputs=1500 start_daemon --workers 2 --grace-seconds 0 \
-    --max-connections-per-client 100 || exit 1
+    --max-connections-per-client 100 --progress-interval-ms 0 || exit 1
 req GET /metrics
 if grep -q '^voxtet_lease_reclaims_total 1$' "$TMP/body"; then pass reclaim_counted; else fail reclaim_counted; fi
 req GET "/v1/jobs/$JA" -H "$AA"
@@ -105,7 +107,9 @@ assert len(m.points) > 0"; then pass "output_complete_$name"; else fail "output_
 done
 ls "$TMP/var/tmp" | grep -q . && fail no_temporaries_left || pass no_temporaries_left
 
-# SIGTERM without grace: the running job goes back to the queue.
+# SIGTERM without grace: the running job goes back to the queue, whether
+# it is adapting or writing its outputs (the worker reads the cancel flag
+# before each file).
 req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"outputs\":[\"mesh\"]}"
 JC=$(jget id)
 wait_status "$JC" running 30 "$TA"

@@ -182,15 +182,16 @@ req GET "/v1/jobs/00000000-0000-4000-8000-000000000000/deliveries" -H "$AA"
 check deliveries_unknown_job_404 [ "$CODE" = 404 ]
 
 # Progress events: at most one a second (--webhook-progress-seconds 1),
-# each signed, the last before the final event; a larger sphere, so that
-# the job runs for a few seconds.
+# each signed, the last before the final event; a larger sphere at 20,000
+# tets, so that the job runs for a few seconds (6 s in the test build here;
+# 6,000 tets took under one, too short for a second event).
 phantom "$TMP/p.nii.gz" 40
 req POST /v1/volumes -H "$AA" -H "Content-Type: application/octet-stream" \
     --data-binary @"$TMP/p.nii.gz"
 VP=$(jget id)
 VOL0=$VOL
 VOL=$VP
-job '{"url":"'$R'/ok/p","events":["progress","succeeded","failed"]}' '{"target_tets":6000}'
+job '{"url":"'$R'/ok/p","events":["progress","succeeded","failed"]}' '{"target_tets":20000}'
 JP=$JOB
 VOL=$VOL0
 wait_status "$JP" succeeded 300 "$TA" && pass job_p_succeeded || fail job_p_succeeded
