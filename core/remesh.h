@@ -95,6 +95,9 @@ struct vt_remesh_testing {
     /* collapses through the general vt_cavity_apply, to compare
      * vt_cavity_apply_collapse against it */
     bool collapse_general;
+    /* when nonzero (an even number up to VT_SLABS), the slab count of every
+     * slab phase instead of the one the mesh's size gives (slabs.h) */
+    int slabs;
 };
 
 /* Buffers of one operation at a time, per context (a worker has its own). */

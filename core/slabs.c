@@ -47,10 +47,28 @@ static void crew_free(struct crew *cw)
     pthread_mutex_destroy(&cw->lock);
 }
 
-static enum vt_status crew_init(struct crew *cw, const struct vt_remesh *r)
+/* The cut of a phase: how many slabs, how thick. */
+struct cut {
+    int n;
+    double width;
+};
+
+/* VT_SLABS slabs on a mesh of at least VT_SLABS_FINE_NV vertex slots, half
+ * as many below (a count of the mesh, not of the threads: the result is
+ * the same on any thread), unless a test sets the count. */
+static struct cut cut_of(const struct vt_remesh *r)
 {
-    *cw =
-        (struct crew){.nw = r->p->threads < VT_SLABS / 2 ? r->p->threads : VT_SLABS / 2};
+    const struct vt_mesh *m = r->m;
+    int n = r->test.slabs               ? r->test.slabs
+            : m->nv >= VT_SLABS_FINE_NV ? VT_SLABS
+                                        : VT_SLABS / 2;
+    return (struct cut){n, m->box_hi[2] / n};
+}
+
+static enum vt_status crew_init(struct crew *cw, const struct vt_remesh *r,
+                                const struct cut *c)
+{
+    *cw = (struct crew){.nw = r->p->threads < c->n / 2 ? r->p->threads : c->n / 2};
     pthread_mutex_init(&cw->lock, NULL);
     cw->w = calloc((size_t)cw->nw, sizeof *cw->w);
     cw->wm = calloc((size_t)cw->nw, sizeof *cw->wm);
@@ -98,6 +116,7 @@ struct slab_sched {
     pthread_mutex_t lock;
     pthread_cond_t ready;
     bool taken[VT_SLABS], done[VT_SLABS];
+    int n; /* slabs of the cut */
     struct crew *cw;
     void (*run)(void *ctx, struct vt_remesh *w, int s);
     void *ctx;
@@ -105,7 +124,7 @@ struct slab_sched {
 
 static bool slab_ready(const struct slab_sched *sc, int s)
 {
-    return s % 2 == 0 || (sc->done[s - 1] && (s + 1 == VT_SLABS || sc->done[s + 1]));
+    return s % 2 == 0 || (sc->done[s - 1] && (s + 1 == sc->n || sc->done[s + 1]));
 }
 
 /* The next slab for a free worker, or -1 when every one is taken. */
@@ -115,8 +134,8 @@ static int slab_next(struct slab_sched *sc)
     int s = -1;
     for (;;) {
         bool left = false;
-        for (int k = 0; k < VT_SLABS && s < 0; k++) {
-            int c = k < VT_SLABS / 2 ? 2 * k : 2 * (k - VT_SLABS / 2) + 1;
+        for (int k = 0; k < sc->n && s < 0; k++) {
+            int c = k < sc->n / 2 ? 2 * k : 2 * (k - sc->n / 2) + 1;
             if (sc->taken[c])
                 continue;
             left = true;
@@ -149,10 +168,10 @@ static void slab_worker(void *ctx, int64_t chunk, int64_t begin, int64_t end)
 }
 
 /* Runs run(ctx, worker, s) for every slab on the crew, in that order. */
-static void run_slabs(struct crew *cw, void (*run)(void *, struct vt_remesh *, int),
-                      void *ctx)
+static void run_slabs(struct crew *cw, const struct cut *c,
+                      void (*run)(void *, struct vt_remesh *, int), void *ctx)
 {
-    struct slab_sched sc = {.cw = cw, .run = run, .ctx = ctx};
+    struct slab_sched sc = {.n = c->n, .cw = cw, .run = run, .ctx = ctx};
     pthread_mutex_init(&sc.lock, NULL);
     pthread_cond_init(&sc.ready, NULL);
     vt_parallel_for(cw->nw, cw->nw, 1, slab_worker, &sc);
@@ -160,28 +179,28 @@ static void run_slabs(struct crew *cw, void (*run)(void *, struct vt_remesh *, i
     pthread_mutex_destroy(&sc.lock);
 }
 
-static int slab_at(double width, const struct vt_mesh *m, vt_idx v)
+static int slab_at(const struct cut *c, const struct vt_mesh *m, vt_idx v)
 {
-    int s = (int)floor(m->xyz[3 * v + 2] / width);
-    return s < 0 ? 0 : s >= VT_SLABS ? VT_SLABS - 1 : s;
+    int s = (int)floor(m->xyz[3 * v + 2] / c->width);
+    return s < 0 ? 0 : s >= c->n ? c->n - 1 : s;
 }
 
 /* The box slab s writes in: the slab widened by VT_SLAB_MARGIN of its
  * thickness, open at the ends of the stack. */
-static void slab_box(double width, int s, double lo[3], double hi[3])
+static void slab_box(const struct cut *c, int s, double lo[3], double hi[3])
 {
-    double mg = VT_SLAB_MARGIN * width;
+    double mg = VT_SLAB_MARGIN * c->width;
     for (int d = 0; d < 2; d++)
         lo[d] = -INFINITY, hi[d] = INFINITY;
-    lo[2] = s == 0 ? -INFINITY : s * width - mg;
-    hi[2] = s == VT_SLABS - 1 ? INFINITY : (s + 1) * width + mg;
+    lo[2] = s == 0 ? -INFINITY : s * c->width - mg;
+    hi[2] = s == c->n - 1 ? INFINITY : (s + 1) * c->width + mg;
 }
 
 /* Whether vertex v lies in slab s's box. */
-static bool in_slab_box(double width, const struct vt_mesh *m, vt_idx v, int s)
+static bool in_slab_box(const struct cut *c, const struct vt_mesh *m, vt_idx v, int s)
 {
     double lo[3], hi[3];
-    slab_box(width, s, lo, hi);
+    slab_box(c, s, lo, hi);
     return m->xyz[3 * v + 2] >= lo[2] && m->xyz[3 * v + 2] <= hi[2];
 }
 
@@ -218,7 +237,7 @@ struct slabs {
     int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
     int64_t start[VT_SLABS + 1];
     uint8_t *later; /* per candidate: for the sequential rest */
-    double width;
+    struct cut cut;
     uint32_t clock0; /* the clock at the start, every slab's first */
     struct crew cw;
     atomic_bool stop;
@@ -233,7 +252,7 @@ static void slab_run(void *ctx, struct vt_remesh *w, int s)
     struct slabs *sl = ctx;
     const struct vt_mesh *m = w->m;
     double lo[3], hi[3];
-    slab_box(sl->width, s, lo, hi);
+    slab_box(&sl->cut, s, lo, hi);
     w->clock = sl->clock0;
     int64_t done = 0;
     for (int64_t j = sl->start[s]; j < sl->start[s + 1]; j++) {
@@ -266,33 +285,33 @@ enum vt_status vt_slabs_coarsen(struct vt_remesh *r, const atomic_int *cancel,
 {
     struct vt_mesh *m = r->m;
     struct slabs sl = {.cancel = cancel, .c = c, .later = later, .clock0 = r->clock};
-    sl.width = m->box_hi[2] / VT_SLABS;
+    sl.cut = cut_of(r);
     int64_t cnt[VT_SLABS] = {0};
     if (!(sl.idx = vt_big_malloc(((size_t)n + 1) * sizeof *sl.idx)))
         return VT_ENOMEM;
-    if (crew_init(&sl.cw, r) != VT_OK) {
+    if (crew_init(&sl.cw, r, &sl.cut) != VT_OK) {
         free(sl.idx);
         return VT_ENOMEM;
     }
     for (int64_t i = 0; i < n; i++) {
-        int sa = slab_at(sl.width, m, c[i].a);
-        if (in_slab_box(sl.width, m, c[i].b, sa))
+        int sa = slab_at(&sl.cut, m, c[i].a);
+        if (in_slab_box(&sl.cut, m, c[i].b, sa))
             cnt[sa]++;
         else
             later[i] = 1;
     }
     sl.start[0] = 0;
-    for (int s = 0; s < VT_SLABS; s++)
+    for (int s = 0; s < sl.cut.n; s++)
         sl.start[s + 1] = sl.start[s] + cnt[s];
     int64_t fill[VT_SLABS];
     memcpy(fill, sl.start, sizeof fill);
     for (int64_t i = 0; i < n; i++)
         if (!later[i])
-            sl.idx[fill[slab_at(sl.width, m, c[i].a)]++] = i;
+            sl.idx[fill[slab_at(&sl.cut, m, c[i].a)]++] = i;
     atomic_init(&sl.stop, false);
-    run_slabs(&sl.cw, slab_run, &sl);
+    run_slabs(&sl.cw, &sl.cut, slab_run, &sl);
     /* the freed slots, slab by slab; the counters */
-    for (int s = 0; s < VT_SLABS; s++) {
+    for (int s = 0; s < sl.cut.n; s++) {
         slots_back(m, sl.head[s], sl.tail[s], sl.nfree[s]);
         *done += sl.done[s];
         r->n_collapse += sl.done[s];
@@ -349,10 +368,10 @@ enum vt_status vt_slabs_move(struct vt_remesh *r, const atomic_int *cancel,
 {
     const struct vt_mesh *m = r->m;
     struct moves mv = {.cancel = cancel, .clock0 = r->clock};
-    double width = m->box_hi[2] / VT_SLABS;
+    struct cut cut = cut_of(r);
     uint8_t *sv = malloc((size_t)m->nv + 1);
     mv.idx = vt_big_malloc(((size_t)m->nv + 1) * sizeof *mv.idx);
-    if (!sv || !mv.idx || crew_init(&mv.cw, r) != VT_OK) {
+    if (!sv || !mv.idx || crew_init(&mv.cw, r, &cut) != VT_OK) {
         free(sv);
         free(mv.idx);
         return VT_ENOMEM;
@@ -360,14 +379,14 @@ enum vt_status vt_slabs_move(struct vt_remesh *r, const atomic_int *cancel,
     /* inslab: 1 for a vertex of a slab, 2 for one with a tet beyond its
      * slab's box */
     double lo[VT_SLABS], hi[VT_SLABS];
-    for (int s = 0; s < VT_SLABS; s++) {
+    for (int s = 0; s < cut.n; s++) {
         double blo[3], bhi[3];
-        slab_box(width, s, blo, bhi);
+        slab_box(&cut, s, blo, bhi);
         lo[s] = blo[2];
         hi[s] = bhi[2];
     }
     for (vt_idx v = 0; v < m->nv; v++) {
-        sv[v] = (uint8_t)slab_at(width, m, v);
+        sv[v] = (uint8_t)slab_at(&cut, m, v);
         inslab[v] = inslab[v] ? 1 : 2;
     }
     for (vt_idx t = 0; t < m->nt; t++) {
@@ -388,7 +407,7 @@ enum vt_status vt_slabs_move(struct vt_remesh *r, const atomic_int *cancel,
     for (vt_idx v = 0; v < m->nv; v++)
         if (inslab[v] == 1)
             cnt[sv[v]]++;
-    for (int s = 0; s < VT_SLABS; s++)
+    for (int s = 0; s < cut.n; s++)
         mv.start[s + 1] = mv.start[s] + cnt[s];
     int64_t fill[VT_SLABS];
     memcpy(fill, mv.start, sizeof fill);
@@ -400,14 +419,14 @@ enum vt_status vt_slabs_move(struct vt_remesh *r, const atomic_int *cancel,
     }
     free(sv);
     atomic_init(&mv.stop, false);
-    run_slabs(&mv.cw, move_run, &mv);
-    for (int s = 0; s < VT_SLABS; s++) {
+    run_slabs(&mv.cw, &cut, move_run, &mv);
+    for (int s = 0; s < cut.n; s++) {
         *sum += mv.sum[s];
         r->n_move += mv.nmove[s];
         if (mv.clock[s] > r->clock)
             r->clock = mv.clock[s];
     }
-    *n += mv.start[VT_SLABS];
+    *n += mv.start[cut.n];
     crew_free(&mv.cw);
     free(mv.idx);
     return atomic_load(&mv.stop) ? VT_ECANCELLED : VT_OK;
@@ -433,7 +452,8 @@ enum vt_status vt_slabs_move(struct vt_remesh *r, const atomic_int *cancel,
 struct swaps {
     const atomic_int *cancel;
     const struct vt_tet_item *c;
-    double thr, width;
+    double thr;
+    struct cut cut;
     int64_t *idx; /* the candidates of slab s: idx[start[s], start[s + 1]) */
     int64_t start[VT_SLABS + 1];
     uint8_t *later;
@@ -449,10 +469,10 @@ struct swaps {
 };
 
 /* Whether tet t lies in slab s's box. */
-static bool tet_in_slab(const struct vt_mesh *m, double width, vt_idx t, int s)
+static bool tet_in_slab(const struct vt_mesh *m, const struct cut *c, vt_idx t, int s)
 {
     for (int k = 0; k < 4; k++)
-        if (!in_slab_box(width, m, m->tv[4 * t + k], s))
+        if (!in_slab_box(c, m, m->tv[4 * t + k], s))
             return false;
     return true;
 }
@@ -462,13 +482,13 @@ static void swap_run(void *ctx, struct vt_remesh *w, int s)
     struct swaps *sw = ctx;
     struct vt_mesh *m = w->m;
     double lo[3], hi[3];
-    slab_box(sw->width, s, lo, hi);
+    slab_box(&sw->cut, s, lo, hi);
     m->free_head = sw->head[s];
     m->free_tail = sw->tail[s];
     m->nt_free = sw->nfree[s];
     /* an odd slab's changes come after its even neighbours' */
     w->clock = sw->clock0;
-    for (int q = s - 1; s % 2 && q <= s + 1 && q < VT_SLABS; q += 2)
+    for (int q = s - 1; s % 2 && q <= s + 1 && q < sw->cut.n; q += 2)
         if (sw->clock[q] > w->clock)
             w->clock = sw->clock[q];
     w->record_created = true;
@@ -482,7 +502,7 @@ static void swap_run(void *ctx, struct vt_remesh *w, int s)
         vt_idx t = sw->c[i].t;
         if (!vt_mesh_tet_live(m, t) || vt_remesh_tet_q(w, t) >= sw->thr)
             continue;
-        int rc = tet_in_slab(m, sw->width, t, s) ? vt_op_swap_tet_in(w, t, lo, hi) : -1;
+        int rc = tet_in_slab(m, &sw->cut, t, s) ? vt_op_swap_tet_in(w, t, lo, hi) : -1;
         if (rc < 0)
             sw->later[i] = 1;
         else
@@ -511,26 +531,26 @@ enum vt_status vt_slabs_swap(struct vt_remesh *r, const atomic_int *cancel,
 {
     struct vt_mesh *m = r->m;
     struct swaps sw = {.cancel = cancel, .c = c, .thr = thr, .later = later};
-    sw.width = m->box_hi[2] / VT_SLABS;
+    sw.cut = cut_of(r);
     enum vt_status rc = VT_ENOMEM;
     int64_t cnt[VT_SLABS] = {0};
     int8_t *of = malloc((size_t)nc + 1);
     sw.idx = vt_big_malloc(((size_t)nc + 1) * sizeof *sw.idx);
-    if (!of || !sw.idx || crew_init(&sw.cw, r) != VT_OK) {
+    if (!of || !sw.idx || crew_init(&sw.cw, r, &sw.cut) != VT_OK) {
         free(of);
         free(sw.idx);
         return VT_ENOMEM;
     }
-    vt_idx per =
-        m->nt_free / VT_SLABS < VT_SWAP_SLOTS ? m->nt_free / VT_SLABS : VT_SWAP_SLOTS;
-    for (int s = 0; s < VT_SLABS; s++)
+    int ns = sw.cut.n;
+    vt_idx per = m->nt_free / ns < VT_SWAP_SLOTS ? m->nt_free / ns : VT_SWAP_SLOTS;
+    for (int s = 0; s < ns; s++)
         sw.nfree[s] = vt_remesh_take_slots(r, per, &sw.head[s], &sw.tail[s]);
     for (int64_t i = 0; i < nc; i++) {
         vt_idx t = c[i].t;
         of[i] = -1;
         if (vt_mesh_tet_live(m, t)) {
-            int s = slab_at(sw.width, m, m->tv[4 * t]);
-            if (tet_in_slab(m, sw.width, t, s))
+            int s = slab_at(&sw.cut, m, m->tv[4 * t]);
+            if (tet_in_slab(m, &sw.cut, t, s))
                 of[i] = (int8_t)s;
         }
         if (of[i] < 0)
@@ -538,7 +558,7 @@ enum vt_status vt_slabs_swap(struct vt_remesh *r, const atomic_int *cancel,
         else
             cnt[of[i]]++;
     }
-    for (int s = 0; s < VT_SLABS; s++)
+    for (int s = 0; s < ns; s++)
         sw.start[s + 1] = sw.start[s] + cnt[s];
     int64_t fill[VT_SLABS];
     memcpy(fill, sw.start, sizeof fill);
@@ -548,13 +568,13 @@ enum vt_status vt_slabs_swap(struct vt_remesh *r, const atomic_int *cancel,
     free(of);
     atomic_init(&sw.stop, false);
     sw.clock0 = r->clock;
-    run_slabs(&sw.cw, swap_run, &sw);
+    run_slabs(&sw.cw, &sw.cut, swap_run, &sw);
     r->clock = sw.clock0;
-    for (int s = 0; s < VT_SLABS; s++)
+    for (int s = 0; s < ns; s++)
         if (sw.clock[s] > r->clock)
             r->clock = sw.clock[s];
     int64_t ncreated = r->ncreated;
-    for (int s = 0; s < VT_SLABS; s++)
+    for (int s = 0; s < ns; s++)
         ncreated += sw.ncreated[s];
     if (sw.nomem)
         goto out;
@@ -565,7 +585,7 @@ enum vt_status vt_slabs_swap(struct vt_remesh *r, const atomic_int *cancel,
         r->created = p;
         r->created_cap = ncreated;
     }
-    for (int s = 0; s < VT_SLABS; s++) {
+    for (int s = 0; s < ns; s++) {
         slots_back(m, sw.head[s], sw.tail[s], sw.nfree[s]);
         if (sw.ncreated[s] > 0)
             memcpy(r->created + r->ncreated, sw.created[s],
@@ -578,7 +598,7 @@ enum vt_status vt_slabs_swap(struct vt_remesh *r, const atomic_int *cancel,
     }
     rc = atomic_load(&sw.stop) ? VT_ECANCELLED : VT_OK;
 out:
-    for (int s = 0; s < VT_SLABS; s++)
+    for (int s = 0; s < ns; s++)
         free(sw.created[s]);
     crew_free(&sw.cw);
     free(sw.idx);

@@ -19,8 +19,13 @@
 #include "remesh.h"
 #include "status.h"
 
-/* Slabs of the box across z; at most VT_SLABS / 2 workers run at once. */
+/* Slabs of the box across z: VT_SLABS on a mesh of at least
+ * VT_SLABS_FINE_NV vertex slots, half as many on a smaller one (a vertex
+ * moves in a slab only when its ball fits in the slab's box: in the second
+ * pass of the UGAWG polar-2 loop, 10,000 to 33,000 vertices, 58% of the
+ * moves did at 8 slabs, 99% at 4); at most half of them run at once. */
 #define VT_SLABS 8
+#define VT_SLABS_FINE_NV 262144
 
 /* Items between two reads of the cancel flag, in the slabs and in the
  * sequential passes around them. */

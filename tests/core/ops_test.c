@@ -14,6 +14,7 @@
 #include "adapt.h"
 #include "remesh.h"
 #include "remesh_fixture.h"
+#include "slabs.h"
 
 /* Identity plus a strong component along the cube diagonal. */
 static void diagonal(const double x[3], double m[6])
@@ -565,6 +566,53 @@ static void test_swap_memo(void **state)
     teardown_fx(&fx);
 }
 
+/* A move sweep's slab phase at 4 and at 8 slabs, the two cuts a mesh's
+ * size chooses between (slabs.h): on 1, 2 and 3 threads the same mesh, bit
+ * for bit, and a valid one; at 4 slabs, whose boxes are twice as thick,
+ * more of the vertices move in the slabs than at 8. */
+static void test_slab_cuts(void **state)
+{
+    (void)state;
+    int64_t in_slabs[2] = {0, 0};
+    for (int c = 0; c < 2; c++) {
+        double *xyz = NULL;
+        int64_t moved0 = 0;
+        for (int th = 1; th <= 3; th++) {
+            struct fixture fx;
+            setup_with(&fx, varying_aniso, 13);
+            struct vt_mesh *m = fx.m;
+            fx.p.threads = th;
+            fx.r.test.slabs = c == 0 ? VT_SLABS / 2 : VT_SLABS;
+            uint8_t *inslab = malloc((size_t)m->nv + 1);
+            assert_non_null(inslab);
+            for (vt_idx v = 0; v < m->nv; v++)
+                inslab[v] = vt_mesh_vclass(m, v) != VT_CORNER;
+            double sum = 0;
+            int64_t n = 0;
+            assert_int_equal(vt_slabs_move(&fx.r, NULL, inslab, &sum, &n), VT_OK);
+            assert_valid(m);
+            if (th == 1) {
+                in_slabs[c] = n;
+                moved0 = fx.r.n_move;
+                xyz = malloc(3 * sizeof(double) * (size_t)m->nv);
+                assert_non_null(xyz);
+                memcpy(xyz, m->xyz, 3 * sizeof(double) * (size_t)m->nv);
+            } else {
+                assert_int_equal(n, in_slabs[c]);
+                assert_int_equal(fx.r.n_move, moved0);
+                assert_memory_equal(m->xyz, xyz, 3 * sizeof(double) * (size_t)m->nv);
+            }
+            free(inslab);
+            teardown_fx(&fx);
+        }
+        assert_true(moved0 > 100);
+        free(xyz);
+    }
+    print_message("13^3 grid: %lld vertices move in 4 slabs, %lld in 8\n",
+                  (long long)in_slabs[0], (long long)in_slabs[1]);
+    assert_true(in_slabs[0] > in_slabs[1]);
+}
+
 /* A collapse rewrites its cavity through vt_cavity_apply_collapse, which
  * reads the new adjacency off the old one: over random collapses (of
  * interior, face, edge vertices alike) and moves, it must leave exactly
@@ -816,6 +864,7 @@ int main(void)
         cmocka_unit_test(test_move),
         cmocka_unit_test(test_random_operations),
         cmocka_unit_test(test_swap_memo),
+        cmocka_unit_test(test_slab_cuts),
         cmocka_unit_test(test_collapse_rewrite_matches_general),
         cmocka_unit_test(test_collapse_in_box),
         cmocka_unit_test(test_swap_in_box),
