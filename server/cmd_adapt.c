@@ -22,6 +22,18 @@
  * cases (README, "A given metric").  An image's mesh keeps 0.7: at a given
  * TELM it is judged by its fit of the image, which the denser mesh wins. */
 #define SRV_ADAPT_COARSEN_LEN 0.77
+/* For the same reason the shape phase works on the tets under 0.45 rather
+ * than 0.4: the worst tet of a UGAWG mesh is often one of the few between
+ * the two, which the image meshing's phase leaves alone (README, "A given
+ * metric", with the measured worst qualities). */
+#define SRV_ADAPT_SHAPE_QUALITY 0.45
+/* The swap, move and coarsening passes of meshes of 10,000 vertices or
+ * candidates and more run in slabs on the threads (adapt.c): the UGAWG
+ * polar loops take 0.81-0.87 of the time (README, "A given metric").
+ * Image meshing keeps its 1,000,000, which only a dual-grid start
+ * reaches: with 10,000 the isotropic trunk phantom at a target of 5,000
+ * tets ended at 4,071 after its corrections (5,046 with 1,000,000). */
+#define SRV_ADAPT_BULK_MIN 10000
 /* The background is the P1 interpolant of the vertex metrics resampled on
  * the grid, smooth at the grid's scale: lengths are integrated with
  * strides of up to two cells where the point lengths at a stride's ends
@@ -38,8 +50,10 @@ static void usage(FILE *f)
         "  --grid N   points of the background grid along the longest side (128)\n"
         "  --walk-cells N  lengths integrated in strides of up to N grid cells where\n"
         "             the metric is smooth along the edge, 1 = every cell (%d)\n"
-        "  (here --coarsen-len defaults to %g, not the image meshing's 0.7)\n\n",
-        SRV_ADAPT_WALK_CELLS, SRV_ADAPT_COARSEN_LEN);
+        "  (here --coarsen-len defaults to %g, not the image meshing's 0.7,\n"
+        "  --shape-quality to %g, not 0.4, and --bulk-min to %d, not 1000000)\n\n",
+        SRV_ADAPT_WALK_CELLS, SRV_ADAPT_COARSEN_LEN, SRV_ADAPT_SHAPE_QUALITY,
+        SRV_ADAPT_BULK_MIN);
     srv_cli_param_help(f);
 }
 
@@ -51,6 +65,8 @@ int srv_cmd_adapt(int argc, char **argv)
     struct vt_params p;
     srv_cli_params_default(&p);
     p.coarsen_len = SRV_ADAPT_COARSEN_LEN;
+    p.shape_quality = SRV_ADAPT_SHAPE_QUALITY;
+    p.bulk_min = SRV_ADAPT_BULK_MIN;
     for (int i = 1; i < argc; i++) {
         int r = srv_cli_param(&p, argc, argv, &i);
         if (r < 0)
