@@ -1,5 +1,6 @@
 /* The slab phases of bulk passes (see slabs.h): the box is cut across z
- * into VT_SLABS slabs, each with its box, the slab widened by
+ * into VT_SLABS slabs, or half as many on a smaller mesh (cut_of), each
+ * with its box, the slab widened by
  * VT_SLAB_MARGIN of its thickness.  The even slabs run at once, each on a
  * worker of the crew taking its own candidates in the pass's order, then
  * the odd ones; what a slab cannot do inside its box waits for the
@@ -440,8 +441,9 @@ enum vt_status vt_slabs_move(struct vt_remesh *r, const atomic_int *cancel,
  * then the odd ones, as in a bulk coarsening pass: a candidate whose tet
  * has left the box by then, or whose swap would write beyond it or need
  * more slots than the slab was given,
- * gets later[i] = 1 for the sequential rest.  Each slab starts with an
- * eighth of the free slots, at most VT_SWAP_SLOTS, and adds those it
+ * gets later[i] = 1 for the sequential rest.  Each slab starts with its
+ * share of the free slots (an eighth at 8 slabs), at most VT_SWAP_SLOTS,
+ * and adds those it
  * frees (vt_remesh_take_slots; the mesh never grows in the slabs, and the
  * slots are the same on any thread); what is left of them, its created
  * tets and its counters join slab by slab.  An odd slab's clock starts
