@@ -60,6 +60,10 @@ struct vt_params {
     /* Not in Table I: split only edges whose halves the coarsening keeps,
      * L > 2 coarsen_len (see vt_params_split_len) */
     bool split_guard;
+    /* Not in Table I: a split whose new vertex would lie within
+     * coarsen_len of a vertex c of the edge's shell removes the edge
+     * instead, the shell becoming c's fan (vt_op_split) */
+    bool split_fan;
 
     /* Not in Table I: the shape phase that ends every stage (optimise.h):
      * swaps, smoothing and collapses on the tets whose metric quality is

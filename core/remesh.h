@@ -275,7 +275,12 @@ enum vt_status vt_remesh_length_cache_fit(struct vt_remesh *r, int64_t ne);
 /* --- operators; each returns true when it changed the mesh --- */
 
 /* Splits edge ab at the point where its metric length is halved.  The new
- * vertex lies on the box planes common to a and b. */
+ * vertex lies on the box planes common to a and b.  With split_fan, when
+ * that point is within coarsen_len of a vertex c of the shell, the shell
+ * becomes c's fan instead (an edge removal, counted as a swap), if its
+ * tets are valid, keep the collapses' quality floor and create no edge
+ * longer than the split length: what the split and the collapse of its
+ * new vertex into c would leave, in one rewrite. */
 bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b);
 
 /* Collapses edge ab, merging a into b or b into a (the better valid one),

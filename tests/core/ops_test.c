@@ -115,6 +115,58 @@ static void test_split_classes(void **state)
     teardown_fx(&fx);
 }
 
+static int edge_shell(const struct vt_mesh *m, vt_idx a, vt_idx b)
+{
+    vt_idx *shell = NULL;
+    int cap = 0;
+    bool open;
+    int n = vt_mesh_shell(m, a, b, &shell, &cap, &open);
+    free(shell);
+    return n;
+}
+
+/* A split whose midpoint lies within coarsen_len of a ring vertex c is
+ * the fan of c: no new vertex, ab gone, c joined to the far side of the
+ * ring, 2n - 4 tets for the n of the shell.  Without split_fan the same
+ * edge is split. */
+static void test_split_fan(void **state)
+{
+    (void)state;
+    for (int use_fan = 1; use_fan >= 0; use_fan--) {
+        struct fixture fx;
+        setup_with(&fx, identity, 4);
+        struct vt_mesh *m = fx.m;
+        fx.p.split_fan = use_fan;
+        /* the Kuhn diagonal (1,1,1)-(2,2,2), length sqrt 3 > 1.54, ring
+         * (2,1,1) (2,2,1) (1,2,1) (1,2,2) (1,1,2) (2,1,2); (2,1,1) moved to
+         * 0.52 of the midpoint (1.5,1.5,1.5), the others at 0.87 */
+        vt_idx a = vid(4, 1, 1, 1), b = vid(4, 2, 2, 2), c = vid(4, 2, 1, 1);
+        vt_idx far = vid(4, 1, 2, 2);
+        const double to[3] = {1.8, 1.2, 1.2};
+        memcpy(&m->xyz[3 * c], to, sizeof to);
+        resample(&fx, c);
+        assert_valid(m);
+        assert_int_equal(edge_shell(m, a, b), 6);
+        assert_int_equal(edge_shell(m, c, far), 0);
+        vt_idx nv0 = m->nv, nt0 = vt_mesh_nt_live(m);
+        assert_true(vt_op_split(&fx.r, a, b));
+        assert_valid(m);
+        if (use_fan) {
+            assert_int_equal(m->nv, nv0);
+            assert_int_equal(vt_mesh_nt_live(m), nt0 - 6 + 2 * 6 - 4);
+            assert_int_equal(edge_shell(m, a, b), 0);
+            assert_true(edge_shell(m, c, far) > 0);
+            assert_int_equal(fx.r.n_split, 0);
+            assert_int_equal(fx.r.n_swap, 1);
+        } else {
+            assert_int_equal(m->nv, nv0 + 1);
+            assert_int_equal(vt_mesh_nt_live(m), nt0 + 6);
+            assert_int_equal(fx.r.n_split, 1);
+        }
+        teardown_fx(&fx);
+    }
+}
+
 static void test_collapse_rules(void **state)
 {
     (void)state;
@@ -130,7 +182,10 @@ static void test_collapse_rules(void **state)
     assert_memory_equal(before, m->tv, tvbytes);
     free(before);
     /* Split an edge, then collapse the new vertex back: valid (with a metric
-     * in which the restored diagonal is shorter than refine_len). */
+     * in which the restored diagonal is shorter than refine_len; its
+     * midpoint is then within coarsen_len of the ring, so split_fan is off
+     * for the split to make a vertex). */
+    fx.p.split_fan = false;
     const double quarter[6] = {0.25, 0, 0, 0.25, 0, 0.25};
     set_metric(&fx, quarter);
     vt_idx a = vid(4, 1, 1, 1), b = vid(4, 2, 2, 2), w = m->nv;
@@ -857,6 +912,7 @@ int main(void)
 {
     const struct CMUnitTest tests[] = {
         cmocka_unit_test(test_split_classes),
+        cmocka_unit_test(test_split_fan),
         cmocka_unit_test(test_collapse_rules),
         cmocka_unit_test(test_compact_keeps_flags),
         cmocka_unit_test(test_face_swap_and_edge_removal),
