@@ -361,8 +361,7 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     struct vt_error ve;
     vt_error_clear(&ve);
     const struct vt_params asked = *p; /* 0 sizes: automatic */
-    vt_estimate_solve(sp, p);
-    vt_params_resolve(p, vol);
+    vt_estimate_settle(sp, p);
     struct vt_estimate est;
     memset(&est, 0, sizeof est);
     struct vt_params solved = *p; /* the estimate of the solved job, not a second solve */

@@ -91,6 +91,14 @@ void vt_estimate_solve(const struct vt_spectrum *sp, struct vt_params *p)
     vt_params_scale_telm(p, exp(x));
 }
 
+void vt_estimate_settle(const struct vt_spectrum *sp, struct vt_params *p)
+{
+    struct vt_volume hdr;
+    vt_spectrum_grid(sp, &hdr);
+    vt_estimate_solve(sp, p);
+    vt_params_resolve(p, &hdr);
+}
+
 enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_params *p_in,
                                struct vt_estimate *out, struct vt_error *err)
 {

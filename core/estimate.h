@@ -52,6 +52,16 @@ enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_par
  * leaves them.  Does nothing when target_tets is 0. */
 void vt_estimate_solve(const struct vt_spectrum *sp, struct vt_params *p);
 
+/* The job p as the server stores it at creation: its TELM solved for
+ * target_tets (vt_estimate_solve), then the automatic sizes resolved on the
+ * spectrum's grid.  A run with a target solves again from what it is given
+ * (for its corrections too), and the solve lands up to VT_SOLVE_TOL away
+ * from another start, which is another mesh; so `voxtet mesh` settles its
+ * parameters here as well before vt_adapt_run, and a target_tets run in the
+ * CLI and the same job on the server mesh from the same parameters.  p must
+ * be valid. */
+void vt_estimate_settle(const struct vt_spectrum *sp, struct vt_params *p);
+
 /* Estimates a job on vol by computing its Hessian spectrum first (the
  * cost of a job's metric step: about a second for 9 million voxels). */
 enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_params *p,

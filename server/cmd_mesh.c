@@ -6,6 +6,7 @@
 #include "adapt.h"
 #include "cmd_util.h"
 #include "commands.h"
+#include "estimate.h"
 #include "output.h"
 #include "paramjson.h"
 #include "volume.h"
@@ -71,10 +72,21 @@ int srv_cmd_mesh(int argc, char **argv)
     int rc = 1;
     if (!srv_cli_read_volume("mesh", in, series, &ro, &vol))
         return 1;
+    /* A target: the parameters settled as the server stores a job's, so
+     * that the same job meshes the same there (vt_estimate_settle). */
+    struct vt_spectrum *sp = NULL;
+    if (p.target_tets > 0) {
+        enum vt_status vs = vt_spectrum_create(&sp, vol, p.hessian_rings, p.threads);
+        if (vs != VT_OK) {
+            fprintf(stderr, "voxtet mesh: Hessian spectrum: %s\n", vt_status_message(vs));
+            goto done;
+        }
+        vt_estimate_settle(sp, &p);
+    }
     struct srv_progress pr = {isatty(2) != 0, quiet};
     /* quiet: no hook, so the loop makes only the reports it reads itself */
-    struct vt_adapt_hooks hooks = {.progress = quiet ? NULL : srv_progress_print,
-                                   .user = &pr};
+    struct vt_adapt_hooks hooks = {
+        .progress = quiet ? NULL : srv_progress_print, .user = &pr, .spectrum = sp};
     struct vt_stats st;
     if (vt_adapt_run(vol, &p, &hooks, &m, &st, &err) != VT_OK) {
         fprintf(stderr, "voxtet mesh: %s\n", err.msg);
@@ -89,6 +101,7 @@ int srv_cmd_mesh(int argc, char **argv)
     }
     rc = 0;
 done:
+    vt_spectrum_destroy(sp);
     vt_mesh_destroy(m);
     vt_volume_destroy(vol);
     return rc;

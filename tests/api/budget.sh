@@ -41,10 +41,12 @@ req GET "/v1/jobs/$JOB/outputs/stats.json" -H "$AA"
 check target_stats_json [ "$CODE" = 200 ] && [ "$(jget predicted_tets)" = 6000 ]
 # the same parameters give the same mesh over HTTP as in the CLI, bit for
 # bit: the worker solves the TELM again from the job as stored (its TELM
-# and its automatic sizes resolved) and must land where the CLI's solve
-# from the defaults does (on the 352x352x70 trunk, isotropic at 30,000, a
-# solve 1e-6 off gave 27,999 tets against 31,414; spectrum_test holds the
-# solve itself to its start)
+# and its automatic sizes resolved), and the CLI settles its parameters the
+# same way first (vt_estimate_settle), since a solve from another start
+# lands up to 1e-12 away (on the 352x352x70 trunk, isotropic at 30,000, a
+# solve 1e-6 off gave 27,999 tets against 31,414; on this small trunk at
+# 3,000 the CLI's TELM was 1.5e-12 off the job's before the CLI settled,
+# and another mesh)
 same_mesh() { # NAME VOLUME-ID VOLUME-FILE PARAMS CLI-FLAGS...
     _n=$1 _v=$2 _f=$3 _p=$4
     shift 4
@@ -63,6 +65,8 @@ TVOL=$(jget id)
 same_mesh target_job_is_cli_mesh "$VOL" "$TMP/s.nii.gz" '{"target_tets":6000}' --target-tets 6000
 same_mesh iso_target_job_is_cli_mesh "$TVOL" "$TMP/t.nii.gz" '{"target_tets":4000,"iso":true}' \
     --target-tets 4000 --iso
+same_mesh corrected_target_job_is_cli_mesh "$TVOL" "$TMP/t.nii.gz" '{"target_tets":3000}' \
+    --target-tets 3000
 
 # creation reads the spectra, not the volume: with the voxels moved away a
 # job is still created (and its worker then fails cleanly, saying so)
