@@ -2,8 +2,13 @@
  *
  * Threads take contiguous z-slab ranges, as the metric field does, each
  * filling its own open-addressing table of cells; the tables are merged
- * in thread order and the cells sorted by key, so the histogram depends on
- * the thread count only through the rounding of the magnitude sums.
+ * and the cells sorted by key.  A cell sums its magnitudes in fixed point,
+ * in units of 2^-40 of the lower edge of each magnitude's bin (a rounding
+ * of 2^-41 of the value at most), on 128 bits: integer sums do not depend
+ * on their order, so the histogram is the same, bit for bit, for any
+ * thread count (a double sum was not, and a target_tets run solved its
+ * TELM from it: 1e-15 in the complexity moved the TELM by an ulp, which is
+ * another mesh).
  */
 #include "spectrum.h"
 
@@ -23,11 +28,22 @@
 #define MAX_THREADS 256
 #define BATCH 64
 
-static const char MAGIC[8] = {'V', 'T', 'S', 'P', 'E', 'C', '0', '1'};
+static const char MAGIC[8] = {'V', 'T', 'S', 'P', 'E', 'C', '0', '2'};
+/* Fixed-point units per bin edge, and the largest quotient kept. */
+#define FIX_BITS 40
+#define FIX_MAX 0x1p62
+
+/* A cell while it is filled: the sums of the sorted magnitudes in units of
+ * unit_of(bin) as 128-bit integers (hi 2^64 + lo). */
+struct acc_cell {
+    uint32_t key;
+    uint64_t count;
+    uint64_t lo[3], hi[3];
+};
 
 /* Open-addressing table of cells keyed by key + 1 (0 = empty). */
 struct table {
-    struct vt_spectrum_cell *c;
+    struct acc_cell *c;
     uint32_t *tag; /* key + 1, 0 when the slot is free */
     size_t cap, n;
 };
@@ -57,7 +73,7 @@ static void table_free(struct table *t)
     t->c = NULL, t->tag = NULL;
 }
 
-static struct vt_spectrum_cell *table_slot(struct table *t, uint32_t key);
+static struct acc_cell *table_slot(struct table *t, uint32_t key);
 
 static bool table_grow(struct table *t)
 {
@@ -76,14 +92,14 @@ static bool table_grow(struct table *t)
 
 /* The cell of key, a zeroed new one when absent; the table is never more
  * than half full, so a free slot always ends the probe. */
-static struct vt_spectrum_cell *table_slot(struct table *t, uint32_t key)
+static struct acc_cell *table_slot(struct table *t, uint32_t key)
 {
     size_t mask = t->cap - 1, i = hash32(key) & mask;
     while (t->tag[i] && t->tag[i] != key + 1)
         i = (i + 1) & mask;
     if (!t->tag[i]) {
         t->tag[i] = key + 1;
-        t->c[i] = (struct vt_spectrum_cell){.key = key};
+        t->c[i] = (struct acc_cell){.key = key};
         t->n++;
     }
     return &t->c[i];
@@ -104,10 +120,29 @@ static int bin_of(double a, double floor)
     return b < 1 ? 1 : b > MAX_BIN ? MAX_BIN : b;
 }
 
+/* The fixed-point unit of bin b's sums: 2^-FIX_BITS of its lower edge
+ * (of the floor for bin 0, which holds [0, floor]). */
+static double unit_of(int b, double floor)
+{
+    static const double q[BINS_PER_OCTAVE] = {1.0, 1.18920711500272106,
+                                              1.41421356237309505, 1.68179283050742909};
+    if (b == 0)
+        return ldexp(floor, -FIX_BITS);
+    return ldexp(floor * q[(b - 1) % BINS_PER_OCTAVE],
+                 (b - 1) / BINS_PER_OCTAVE - FIX_BITS);
+}
+
+static void acc_add(uint64_t *lo, uint64_t *hi, uint64_t x)
+{
+    *lo += x;
+    *hi += *lo < x;
+}
+
 struct job {
     const struct vt_hessian_plan *plan;
     const struct vt_volume *vol;
     double offset, scale, floor, floor2;
+    const double *per_unit; /* 1 / unit_of each bin */
     int k0, k1;
     struct table t;
     bool oom;
@@ -128,17 +163,20 @@ static void add(struct job *job, const double a[3])
         x = s[1], s[1] = s[2], s[2] = x;
     if (s[0] < s[1])
         x = s[0], s[0] = s[1], s[1] = x;
-    uint32_t key = (uint32_t)bin_of(s[0], job->floor) << 16 |
-                   (uint32_t)bin_of(s[1], job->floor) << 8 |
-                   (uint32_t)bin_of(s[2], job->floor);
+    int b[3];
+    for (int i = 0; i < 3; i++)
+        b[i] = bin_of(s[i], job->floor);
+    uint32_t key = (uint32_t)b[0] << 16 | (uint32_t)b[1] << 8 | (uint32_t)b[2];
     if (2 * (job->t.n + 1) > job->t.cap && !table_grow(&job->t)) {
         job->oom = true;
         return;
     }
-    struct vt_spectrum_cell *c = table_slot(&job->t, key);
+    struct acc_cell *c = table_slot(&job->t, key);
     c->count++;
-    for (int i = 0; i < 3; i++)
-        c->sum[i] += s[i];
+    for (int i = 0; i < 3; i++) {
+        double units = fmin(s[i] * job->per_unit[b[i]], FIX_MAX);
+        acc_add(&c->lo[i], &c->hi[i], (uint64_t)(units + 0.5));
+    }
 }
 
 static void flush(struct job *job)
@@ -202,24 +240,35 @@ static enum vt_status merge(struct vt_spectrum *s, struct job *jobs, int nt)
         for (size_t i = 0; i < jobs[t].t.cap; i++) {
             if (!jobs[t].t.tag[i])
                 continue;
-            const struct vt_spectrum_cell *src = &jobs[t].t.c[i];
+            const struct acc_cell *src = &jobs[t].t.c[i];
             if (2 * (all.n + 1) > all.cap && !table_grow(&all)) {
                 table_free(&all);
                 return VT_ENOMEM;
             }
-            struct vt_spectrum_cell *c = table_slot(&all, src->key);
+            struct acc_cell *c = table_slot(&all, src->key);
             c->count += src->count;
-            for (int q = 0; q < 3; q++)
-                c->sum[q] += src->sum[q];
+            for (int q = 0; q < 3; q++) {
+                acc_add(&c->lo[q], &c->hi[q], src->lo[q]);
+                c->hi[q] += src->hi[q];
+            }
         }
     s->cells = malloc((all.n ? all.n : 1) * sizeof *s->cells);
     if (!s->cells) {
         table_free(&all);
         return VT_ENOMEM;
     }
-    for (size_t i = 0; i < all.cap; i++)
-        if (all.tag[i])
-            s->cells[s->ncells++] = all.c[i];
+    for (size_t i = 0; i < all.cap; i++) {
+        if (!all.tag[i])
+            continue;
+        const struct acc_cell *a = &all.c[i];
+        struct vt_spectrum_cell *c = &s->cells[s->ncells++];
+        *c = (struct vt_spectrum_cell){.key = a->key, .count = a->count};
+        for (int q = 0; q < 3; q++) {
+            int b = (int)(a->key >> (16 - 8 * q) & 0xff);
+            c->sum[q] =
+                (ldexp((double)a->hi[q], 64) + (double)a->lo[q]) * unit_of(b, s->floor);
+        }
+    }
     table_free(&all);
     qsort(s->cells, (size_t)s->ncells, sizeof *s->cells, cell_cmp);
     return VT_OK;
@@ -260,9 +309,12 @@ enum vt_status vt_spectrum_create(struct vt_spectrum **out, const struct vt_volu
     if (!(jobs = calloc((size_t)nt, sizeof *jobs)))
         goto fail;
     double range = (double)vol->vmax - (double)vol->vmin;
+    double per_unit[MAX_BIN + 1];
+    for (int b = 0; b <= MAX_BIN; b++)
+        per_unit[b] = 1.0 / unit_of(b, s->floor);
     for (int t = 0; t < nt; t++) {
         struct job *j = &jobs[t];
-        j->plan = plan, j->vol = vol;
+        j->plan = plan, j->vol = vol, j->per_unit = per_unit;
         j->offset = vol->vmin, j->scale = range > 0 ? 1.0 / range : 0;
         j->floor = s->floor, j->floor2 = s->floor * s->floor;
         j->k0 = (int)((int64_t)vol->nz * t / nt);

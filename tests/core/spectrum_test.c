@@ -106,24 +106,24 @@ static void test_noisy_trunk_matches_field(void **state)
     vt_volume_destroy(noisy);
 }
 
-/* Counts do not depend on the split over threads; sums only by rounding. */
+/* The histogram does not depend on the split over threads, bit for bit:
+ * counts, keys and the fixed-point sums (a target_tets run solves its TELM
+ * from it, and an ulp of TELM is another mesh). */
 static void test_threads(void **state)
 {
     (void)state;
     struct vt_volume *vol = trunk(20);
-    struct vt_spectrum *a = NULL, *b = NULL;
+    struct vt_spectrum *a = NULL;
     assert_int_equal(vt_spectrum_create(&a, vol, 1, 1), VT_OK);
-    assert_int_equal(vt_spectrum_create(&b, vol, 1, 3), VT_OK);
-    assert_int_equal(a->ncells, b->ncells);
-    for (int64_t c = 0; c < a->ncells; c++) {
-        assert_int_equal(a->cells[c].key, b->cells[c].key);
-        assert_int_equal(a->cells[c].count, b->cells[c].count);
-        for (int q = 0; q < 3; q++)
-            assert_true(fabs(a->cells[c].sum[q] - b->cells[c].sum[q]) <=
-                        1e-12 * fabs(a->cells[c].sum[q]));
+    const int threads[] = {2, 3, 5};
+    for (size_t i = 0; i < sizeof threads / sizeof threads[0]; i++) {
+        struct vt_spectrum *b = NULL;
+        assert_int_equal(vt_spectrum_create(&b, vol, 1, threads[i]), VT_OK);
+        assert_int_equal(a->ncells, b->ncells);
+        assert_memory_equal(a->cells, b->cells, (size_t)a->ncells * sizeof *a->cells);
+        vt_spectrum_destroy(b);
     }
     vt_spectrum_destroy(a);
-    vt_spectrum_destroy(b);
     vt_volume_destroy(vol);
 }
 
