@@ -6,7 +6,9 @@
  *     smoothing:   swap sweeps (<= swap_max), then move sweeps (<= move_max,
  *                  until the mean metric displacement < move_tol)
  *     refinement:  repeat (<= refine_max) { split L > refine_len (and, with
- *                  split_guard, L > 2 coarsen_len); swaps; moves }
+ *                  split_guard, L > 2 coarsen_len; with split_fan, a split
+ *                  point within coarsen_len of a shell vertex is that
+ *                  vertex's fan instead); swaps; moves }
  *     coarsening:  repeat (<= coarsen_max) { collapse L < coarsen_len; swaps;
  *                  moves }
  *
