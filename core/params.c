@@ -52,7 +52,7 @@ const struct vt_param_desc VT_PARAMS[] = {
       "split only edges longer than 2 coarsen_len too, so the halves stay (true)"),
     P("split_fan", VT_PT_BOOL, split_fan, NULL,
       "a split whose new vertex would be within coarsen_len of a vertex of the edge's "
-      "shell removes the edge instead, the shell becoming that vertex's fan (true)"),
+      "shell removes the edge instead, the shell becoming that vertex's fan (false)"),
     P("shape_quality", VT_PT_DOUBLE, shape_quality, NULL,
       "shape phase: works on tets of metric quality under this, in [0, 1) (0.4)"),
     P("shape_rounds", VT_PT_INT, shape_rounds, NULL,
@@ -88,7 +88,7 @@ void vt_params_default(struct vt_params *p)
     p->coarsen_max = 10;
     p->relaxation = 1.0;
     p->split_guard = true;
-    p->split_fan = true;
+    p->split_fan = false;
     p->shape_quality = 0.4;
     p->shape_rounds = 6;
     p->bulk_min = 1000000;

@@ -62,7 +62,8 @@ struct vt_params {
     bool split_guard;
     /* Not in Table I: a split whose new vertex would lie within
      * coarsen_len of a vertex c of the edge's shell removes the edge
-     * instead, the shell becoming c's fan (vt_op_split) */
+     * instead, the shell becoming c's fan (vt_op_split); off by default,
+     * on in `voxtet adapt` */
     bool split_fan;
 
     /* Not in Table I: the shape phase that ends every stage (optimise.h):

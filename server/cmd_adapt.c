@@ -40,6 +40,15 @@
  * agree within 25% (edgelength.h).  On the UGAWG cases that is 15-20% less
  * time with the same conformity (README, "A given metric"). */
 #define SRV_ADAPT_WALK_CELLS 2
+/* A split whose point lies within coarsen_len of a vertex of the edge's
+ * shell makes the shell that vertex's fan (vt_op_split): in the UGAWG
+ * polar-2 loop 78% of the vertices of a pass's second refinement were
+ * merged away by the coarsening after it, and the loops take 0.89-0.94 of
+ * the time with the same targets met (README, "A given metric").  Image
+ * meshing leaves it off: there it fitted the small sphere phantoms worse
+ * and made the corrections of a target dearer next to the run they
+ * correct (README, the split rules). */
+#define SRV_ADAPT_SPLIT_FAN true
 
 static void usage(FILE *f)
 {
@@ -51,9 +60,10 @@ static void usage(FILE *f)
         "  --walk-cells N  lengths integrated in strides of up to N grid cells where\n"
         "             the metric is smooth along the edge, 1 = every cell (%d)\n"
         "  (here --coarsen-len defaults to %g, not the image meshing's 0.7,\n"
-        "  --shape-quality to %g, not 0.4, and --bulk-min to %d, not 1000000)\n\n",
+        "  --shape-quality to %g, not 0.4, --bulk-min to %d, not 1000000, and\n"
+        "  --split-fan to %s, not false)\n\n",
         SRV_ADAPT_WALK_CELLS, SRV_ADAPT_COARSEN_LEN, SRV_ADAPT_SHAPE_QUALITY,
-        SRV_ADAPT_BULK_MIN);
+        SRV_ADAPT_BULK_MIN, SRV_ADAPT_SPLIT_FAN ? "true" : "false");
     srv_cli_param_help(f);
 }
 
@@ -67,6 +77,7 @@ int srv_cmd_adapt(int argc, char **argv)
     p.coarsen_len = SRV_ADAPT_COARSEN_LEN;
     p.shape_quality = SRV_ADAPT_SHAPE_QUALITY;
     p.bulk_min = SRV_ADAPT_BULK_MIN;
+    p.split_fan = SRV_ADAPT_SPLIT_FAN;
     for (int i = 1; i < argc; i++) {
         int r = srv_cli_param(&p, argc, argv, &i);
         if (r < 0)

@@ -433,10 +433,10 @@ static void test_params_rules(void **state)
     assert_true(vt_params_split_len(&p) == 1.3);
     assert_int_equal(vt_params_set(&p, "split_guard", "false", &err), VT_OK);
     assert_false(p.split_guard);
-    /* a split near a ring vertex is that vertex's fan by default */
-    assert_true(p.split_fan);
-    assert_int_equal(vt_params_set(&p, "split_fan", "false", &err), VT_OK);
+    /* a split near a ring vertex stays a split unless split_fan asks */
     assert_false(p.split_fan);
+    assert_int_equal(vt_params_set(&p, "split_fan", "true", &err), VT_OK);
+    assert_true(p.split_fan);
 }
 
 /* An analytic planar shock layer (h_z small at z = 1/2, growing linearly
