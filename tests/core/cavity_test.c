@@ -114,16 +114,6 @@ static bool find_23(const struct vt_mesh *m, vt_idx old[2], vt_idx tv[12], vt_id
     return false;
 }
 
-static int shell_size(const struct vt_mesh *m, vt_idx a, vt_idx b)
-{
-    vt_idx *sh = NULL;
-    int cap = 0;
-    bool open;
-    int n = vt_mesh_shell(m, a, b, &sh, &cap, &open);
-    free(sh);
-    return n;
-}
-
 /* Two tets sharing a face become the three around the edge joining their
  * apexes: one more live tet, a new edge with a shell of 3, the box filled
  * exactly, v2t still pointing at live tets holding each vertex, the

@@ -115,16 +115,6 @@ static void test_split_classes(void **state)
     teardown_fx(&fx);
 }
 
-static int edge_shell(const struct vt_mesh *m, vt_idx a, vt_idx b)
-{
-    vt_idx *shell = NULL;
-    int cap = 0;
-    bool open;
-    int n = vt_mesh_shell(m, a, b, &shell, &cap, &open);
-    free(shell);
-    return n;
-}
-
 /* A split whose midpoint lies within coarsen_len of a ring vertex c is
  * the fan of c: no new vertex, ab gone, c joined to the far side of the
  * ring, 2n - 4 tets for the n of the shell.  Without split_fan the same
@@ -146,16 +136,16 @@ static void test_split_fan(void **state)
         memcpy(&m->xyz[3 * c], to, sizeof to);
         resample(&fx, c);
         assert_valid(m);
-        assert_int_equal(edge_shell(m, a, b), 6);
-        assert_int_equal(edge_shell(m, c, far), 0);
+        assert_int_equal(shell_size(m, a, b), 6);
+        assert_int_equal(shell_size(m, c, far), 0);
         vt_idx nv0 = m->nv, nt0 = vt_mesh_nt_live(m);
         assert_true(vt_op_split(&fx.r, a, b));
         assert_valid(m);
         if (use_fan) {
             assert_int_equal(m->nv, nv0);
             assert_int_equal(vt_mesh_nt_live(m), nt0 - 6 + 2 * 6 - 4);
-            assert_int_equal(edge_shell(m, a, b), 0);
-            assert_true(edge_shell(m, c, far) > 0);
+            assert_int_equal(shell_size(m, a, b), 0);
+            assert_true(shell_size(m, c, far) > 0);
             assert_int_equal(fx.r.n_split, 0);
             assert_int_equal(fx.r.n_swap, 1);
         } else {

@@ -84,6 +84,17 @@ static inline void assert_same_topology(const struct vt_mesh *m, const struct vt
     assert_memory_equal(m->vflag, g->vflag, (size_t)m->nv);
 }
 
+/* The tets around edge ab (0: no such edge). */
+static inline int shell_size(const struct vt_mesh *m, vt_idx a, vt_idx b)
+{
+    vt_idx *sh = NULL;
+    int cap = 0;
+    bool open;
+    int n = vt_mesh_shell(m, a, b, &sh, &cap, &open);
+    free(sh);
+    return n;
+}
+
 static inline vt_idx vid(int n, int i, int j, int k)
 {
     return i + n * (j + n * k);
