@@ -48,8 +48,33 @@ static vt_idx nearest_ring_vertex(struct vt_remesh *r, vt_idx a, vt_idx b, int n
     return best;
 }
 
+/* The two halves of each tet of the shell of ab (n tets in
+ * r->scratch.shell) that does not hold x: x for a, then x for b, into
+ * newtv in shell order.  Returns their count, or -1 when one is not
+ * valid. */
+static int halves(const struct vt_remesh *r, vt_idx a, vt_idx b, vt_idx x, int n,
+                  vt_idx *newtv)
+{
+    const struct vt_mesh *m = r->m;
+    int nnew = 0;
+    for (int i = 0; i < n; i++) {
+        const vt_idx *tv = &m->tv[4 * r->scratch.shell[i]];
+        if (tv[0] == x || tv[1] == x || tv[2] == x || tv[3] == x)
+            continue;
+        for (int h = 0; h < 2; h++) {
+            vt_idx *q = &newtv[4 * nnew++];
+            for (int k = 0; k < 4; k++)
+                q[k] = tv[k] == (h ? b : a) ? x : tv[k];
+            if (!vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]],
+                                       &m->xyz[3 * q[2]], &m->xyz[3 * q[3]]))
+                return -1;
+        }
+    }
+    return nnew;
+}
+
 /* The shell of ab (n tets) re-made as the fan of its vertex c: a tet
- * holding c dies, any other becomes two, with c for a and with c for b. */
+ * holding c dies, any other becomes its two halves with c. */
 static bool fan(struct vt_remesh *r, vt_idx a, vt_idx b, vt_idx c, int n)
 {
     struct vt_mesh *m = r->m;
@@ -57,38 +82,26 @@ static bool fan(struct vt_remesh *r, vt_idx a, vt_idx b, vt_idx c, int n)
         return false; /* the merged vertex would leave its box planes */
     struct vt_cavity_plan *pl = &r->scratch.plan[0];
     pl->nold = n;
-    pl->nnew = 0;
     memcpy(pl->old, r->scratch.shell, (size_t)n * sizeof *pl->old);
-    double qold = INFINITY, qnew = INFINITY;
-    vt_idx ring[2 * VT_CAVITY_MAX];
-    int nr = 0;
-    for (int i = 0; i < n; i++) {
-        const vt_idx *tv = &m->tv[4 * pl->old[i]];
-        qold = fmin(qold, vt_remesh_tet_q(r, pl->old[i]));
-        if (tv[0] == c || tv[1] == c || tv[2] == c || tv[3] == c)
-            continue;
-        for (int k = 0; k < 4; k++)
-            if (tv[k] != a && tv[k] != b)
-                ring[nr++] = tv[k];
-        for (int h = 0; h < 2; h++) {
-            vt_idx *q = &pl->newtv[4 * pl->nnew];
-            for (int k = 0; k < 4; k++)
-                q[k] = tv[k] == (h ? b : a) ? c : tv[k];
-            if (!vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]],
-                                       &m->xyz[3 * q[2]], &m->xyz[3 * q[3]]))
-                return false;
-            pl->q[pl->nnew] = vt_remesh_quality(m, q[0], q[1], q[2], q[3]);
-            qnew = fmin(qnew, pl->q[pl->nnew]);
-            pl->nnew++;
-        }
-    }
-    if (pl->nnew == 0 || (qnew < VT_COLLAPSE_QFLOOR && qnew < qold))
+    if ((pl->nnew = halves(r, a, b, c, n, pl->newtv)) <= 0)
         return false;
-    /* the edges c-x to the ring (those that exist already are cached) */
+    double qold = INFINITY, qnew = INFINITY;
+    for (int i = 0; i < n; i++)
+        qold = fmin(qold, vt_remesh_tet_q(r, pl->old[i]));
+    for (int i = 0; i < pl->nnew; i++) {
+        const vt_idx *q = &pl->newtv[4 * i];
+        pl->q[i] = vt_remesh_quality(m, q[0], q[1], q[2], q[3]);
+        qnew = fmin(qnew, pl->q[i]);
+    }
+    if (qnew < VT_COLLAPSE_QFLOOR && qnew < qold)
+        return false;
+    /* the edges from c to the ring (those that exist already are cached) */
     double split_len = vt_params_split_len(r->p);
-    for (int i = 0; i < nr; i++)
-        if (vt_remesh_length(r, c, ring[i]) > split_len)
+    for (int i = 0; i < 4 * pl->nnew; i++) {
+        vt_idx x = pl->newtv[i];
+        if (x != a && x != b && x != c && vt_remesh_length(r, c, x) > split_len)
             return false;
+    }
     if (vt_cavity_apply(r, pl->old, pl->nold, pl->newtv, pl->nnew, pl->q) != VT_OK)
         return false;
     r->n_swap++;
@@ -125,18 +138,9 @@ bool vt_op_split(struct vt_remesh *r, vt_idx a, vt_idx b)
     }
     vt_remesh_sample_vertex(r, w);
     vt_idx newtv[4 * VT_CAVITY_MAX];
-    for (int i = 0; i < n; i++) {
-        const vt_idx *tv = &m->tv[4 * r->scratch.shell[i]];
-        for (int h = 0; h < 2; h++) {
-            vt_idx *q = &newtv[4 * (2 * i + h)];
-            for (int k = 0; k < 4; k++)
-                q[k] = tv[k] == (h ? b : a) ? w : tv[k];
-            if (!vt_mesh_tet_valid_pts(&m->xyz[3 * q[0]], &m->xyz[3 * q[1]],
-                                       &m->xyz[3 * q[2]], &m->xyz[3 * q[3]])) {
-                m->vflag[w] |= VT_VDEAD;
-                return false;
-            }
-        }
+    if (halves(r, a, b, w, n, newtv) != 2 * n) {
+        m->vflag[w] |= VT_VDEAD;
+        return false;
     }
     vt_idx old[VT_CAVITY_MAX];
     memcpy(old, r->scratch.shell, (size_t)n * sizeof *old);
