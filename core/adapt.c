@@ -852,11 +852,12 @@ static enum vt_status job_spectrum(const struct vt_volume *vol, const struct vt_
 {
     const struct vt_spectrum *h = hooks ? hooks->spectrum : NULL;
     if (h && h->rings == p->hessian_rings && h->nx == vol->nx && h->ny == vol->ny &&
-        h->nz == vol->nz) {
+        h->nz == vol->nz && (h->res || !p->iso)) {
         *sp = h;
         return VT_OK;
     }
-    enum vt_status rc = vt_spectrum_create(owned, vol, p->hessian_rings, p->threads);
+    enum vt_status rc =
+        vt_spectrum_create(owned, vol, p->hessian_rings, p->threads, p->iso);
     *sp = *owned;
     return rc;
 }

@@ -19,11 +19,20 @@
 #define VT_SOLVE_TOL 1e-12
 #define VT_SOLVE_ITERS 100
 
+/* The tets of a mesh adapted to stage s of p: from the complexity, or
+ * for an isotropic one from the complexity at the sizes it resolves (the
+ * spectrum must have them: 0 otherwise). */
+static double stage_tets(const struct vt_spectrum *sp, const struct vt_params *p, int s)
+{
+    struct vt_metric_params mp = vt_params_metric(p, s);
+    if (p->iso)
+        return VT_TETS_PER_UNIT_ISO * vt_spectrum_resolved(sp, &mp) / UNIT_TET;
+    return VT_TETS_PER_UNIT_ANISO * vt_spectrum_complexity(sp, &mp) / UNIT_TET;
+}
+
 double vt_estimate_tets(const struct vt_spectrum *sp, const struct vt_params *p)
 {
-    struct vt_metric_params mp = vt_params_metric(p, vt_params_stage_count(p) - 1);
-    double k = p->iso ? VT_TETS_PER_UNIT_ISO : VT_TETS_PER_UNIT_ANISO;
-    return k * vt_spectrum_complexity(sp, &mp) / UNIT_TET;
+    return stage_tets(sp, p, vt_params_stage_count(p) - 1);
 }
 
 /* p_user with every stage's TELM multiplied by f, resolved on hdr. */
@@ -120,13 +129,12 @@ enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_par
     struct vt_metric_params mp = vt_params_metric(&p, last);
     out->telm = mp.telm;
     out->complexity = vt_spectrum_complexity(sp, &mp);
+    out->resolved = p.iso ? vt_spectrum_resolved(sp, &mp) : 0;
     double expected = vt_estimate_tets(sp, &p);
     /* an earlier, finer stage may be the largest mesh of the run */
     double largest = expected, before_last = 0;
     for (int s = 0; s < last; s++) {
-        struct vt_metric_params ms = vt_params_metric(&p, s);
-        double k = p.iso ? VT_TETS_PER_UNIT_ISO : VT_TETS_PER_UNIT_ANISO;
-        before_last = k * vt_spectrum_complexity(sp, &ms) / UNIT_TET;
+        before_last = stage_tets(sp, &p, s);
         largest = fmax(largest, before_last);
     }
     /* a target_tets run keeps the mesh its last stage starts from (for a
@@ -172,7 +180,7 @@ enum vt_status vt_adapt_estimate(const struct vt_volume *vol, const struct vt_pa
     if (rc != VT_OK)
         return rc;
     struct vt_spectrum *sp = NULL;
-    if ((rc = vt_spectrum_create(&sp, vol, q.hessian_rings, q.threads)) != VT_OK)
+    if ((rc = vt_spectrum_create(&sp, vol, q.hessian_rings, q.threads, q.iso)) != VT_OK)
         return vt_error_set(err, rc, "Hessian spectrum: %s", vt_status_message(rc));
     rc = vt_estimate_job(sp, p, out, err);
     vt_spectrum_destroy(sp);

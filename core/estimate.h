@@ -15,19 +15,24 @@
 #include "volume.h"
 
 /* Tets of an adapted mesh per tet of a unit mesh of its metric (the
- * complexity C / (sqrt(2) / 12)): adapted meshes hold more, as their
- * edges are shorter than 1 on average and the clamped far field is
+ * complexity C / (sqrt(2) / 12); isotropic, the complexity at the sizes
+ * the mesh resolves, vt_spectrum_resolved): adapted meshes hold more, as
+ * their edges are shorter than 1 on average and the clamped far field is
  * meshed at the coarse start's spacing.  Measured over TELM on the
  * sphere and the trunk phantoms (tests/bench/budget.py); the stated error
- * of the prediction is VT_ESTIMATE_REL_ERROR. */
+ * of the prediction is VT_ESTIMATE_REL_ERROR.  Isotropic: the median of
+ * 15 runs (sphere, trunk and noisy trunk from 5,000 to 200,000 tets),
+ * which ranged from 0.91 to 1.32 of the prediction, where the complexity
+ * alone (0.93 a unit tet) ranged from 0.25 to 1.31. */
 #define VT_TETS_PER_UNIT_ANISO 1.6
-#define VT_TETS_PER_UNIT_ISO 0.93
+#define VT_TETS_PER_UNIT_ISO 1.63
 #define VT_ESTIMATE_REL_ERROR 0.2
 
 /* Up-front estimate of a job's size. */
 struct vt_estimate {
     double telm;          /* TELM of the last stage (solved for target_tets) */
     double complexity;    /* C of the last stage, integral of sqrt(det M) */
+    double resolved;      /* isotropic: C at the sizes a mesh resolves (else 0) */
     double expected_tets; /* of the final mesh */
     double expected_nv;
     double peak_bytes; /* volume + metric field + the largest mesh, with margin */

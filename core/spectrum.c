@@ -13,6 +13,7 @@
 #include "spectrum.h"
 
 #include <math.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -28,7 +29,7 @@
 #define MAX_THREADS 256
 #define BATCH 64
 
-static const char MAGIC[8] = {'V', 'T', 'S', 'P', 'E', 'C', '0', '2'};
+static const char MAGIC[8] = {'V', 'T', 'S', 'P', 'E', 'C', '0', '3'};
 /* Fixed-point units per bin edge, and the largest quotient kept. */
 #define FIX_BITS 40
 #define FIX_MAX 0x1p62
@@ -141,6 +142,7 @@ static void acc_add(uint64_t *lo, uint64_t *hi, uint64_t x)
 struct job {
     const struct vt_hessian_plan *plan;
     const struct vt_volume *vol;
+    float *g; /* sqrt(largest magnitude) of every voxel, for the sizes (or NULL) */
     double offset, scale, floor, floor2;
     const double *per_unit; /* 1 / unit_of each bin */
     int k0, k1;
@@ -148,6 +150,7 @@ struct job {
     bool oom;
     enum vt_status st;
     int nb;
+    int64_t bidx[BATCH];
     double bh[6 * BATCH];
     struct vt_sym3_spectrum bs[BATCH];
 };
@@ -186,6 +189,9 @@ static void flush(struct job *job)
         const double *w = job->bs[b].w;
         double a[3] = {fabs(w[0]), fabs(w[1]), fabs(w[2])};
         add(job, a);
+        double m = fmax(a[0], fmax(a[1], a[2]));
+        if (job->g)
+            job->g[job->bidx[b]] = m > job->floor ? (float)sqrt(m) : 0.0f;
     }
     job->nb = 0;
 }
@@ -193,8 +199,8 @@ static void flush(struct job *job)
 static void row(void *ctx, int j, int k, const double *const h[6])
 {
     struct job *job = ctx;
-    (void)j, (void)k;
     static const double zero[3] = {0, 0, 0};
+    int64_t base = ((int64_t)k * job->vol->ny + j) * job->vol->nx;
     for (int i = 0; i < job->vol->nx; i++) {
         double hv[6] = {h[0][i], h[1][i], h[2][i], h[3][i], h[4][i], h[5][i]};
         /* every |lambda| <= ||H||_F: under the floor, no decomposition */
@@ -202,8 +208,11 @@ static void row(void *ctx, int j, int k, const double *const h[6])
                     2.0 * (hv[1] * hv[1] + hv[2] * hv[2] + hv[4] * hv[4]);
         if (!(f2 > job->floor2)) {
             add(job, zero);
+            if (job->g)
+                job->g[base + i] = 0.0f;
             continue;
         }
+        job->bidx[job->nb] = base + i;
         memcpy(&job->bh[6 * job->nb], hv, sizeof hv);
         if (++job->nb == BATCH)
             flush(job);
@@ -287,8 +296,291 @@ static void set_grid(struct vt_spectrum *s, const struct vt_volume *vol, int rin
     s->floor = FLOOR_REL / (ext * ext);
 }
 
+/* ---- the sizes an isotropic mesh resolves (spectrum.h) ---- */
+
+#define SCALES_PER_OCTAVE 4
+#define TAU_PER_OCTAVE 2
+#define RES_BITS 6
+#define RES_PER_OCTAVE (1 << RES_BITS)
+/* Size bins from this many octaves under the smallest spacing to this many
+ * over the largest extent (sizes beyond are taken as resolving none). */
+#define RES_BELOW 6
+#define RES_ABOVE 4
+/* The voxel counts are kept in at most this many partial tables, one per
+ * group of rows (integer sums: the same for any thread count). */
+#define RES_GROUPS 16
+
+static double tau_of(int j)
+{
+    return VT_SPECTRUM_TAU0 * exp2((double)j / TAU_PER_OCTAVE);
+}
+
+struct sizes {
+    int n[3];
+    const float *g;
+    float *mean;   /* the box means of g at the scale being taken */
+    float *phi;    /* phi at the previous scale */
+    uint8_t *next; /* the first tau not reached yet */
+    double tau[VT_SPECTRUM_NTAU];
+    int64_t res_base;     /* the float bits of res0, shifted as a bin's */
+    float res_top;        /* sizes at least this resolve none */
+    int r[3];             /* half-widths of the box, voxels */
+    double len, prev_len; /* side of the box and of the previous one, mm */
+    bool last;            /* the box covers the volume: the last scale */
+    int nres;
+    double res0;
+    int64_t rows_per_group;
+    uint64_t *counts; /* RES_GROUPS tables of NTAU * nres */
+    atomic_int oom;   /* a pass could not allocate its scratch */
+};
+
+/* The window [i - r, i + r] of index i clipped to [0, n): lo, hi + 1. */
+static void window(int i, int r, int n, int *lo, int *hi)
+{
+    *lo = i - r < 0 ? 0 : i - r;
+    *hi = i + r + 1 > n ? n : i + r + 1;
+}
+
+/* Rows (j, k) begin..end: the means along x, g into mean. */
+static void pass_x(void *ctx, int64_t c, int64_t begin, int64_t end)
+{
+    (void)c;
+    struct sizes *z = ctx;
+    int n = z->n[0];
+    double *pre = malloc(((size_t)n + 1) * sizeof *pre);
+    if (!pre) {
+        atomic_store(&z->oom, 1);
+        return;
+    }
+    for (int64_t row = begin; row < end; row++) {
+        const float *src = z->g + row * n;
+        float *dst = z->mean + row * n;
+        pre[0] = 0;
+        for (int i = 0; i < n; i++)
+            pre[i + 1] = pre[i] + (double)src[i];
+        for (int i = 0; i < n; i++) {
+            int lo, hi;
+            window(i, z->r[0], n, &lo, &hi);
+            dst[i] = (float)((pre[hi] - pre[lo]) / (double)(hi - lo));
+        }
+    }
+    free(pre);
+}
+
+/* Prefix sums over m rows of nx values, row t at src + t * stride, into
+ * pre ((m + 1) * nx). */
+static void prefix_rows(const float *src, int64_t stride, int m, int nx, double *pre)
+{
+    for (int i = 0; i < nx; i++)
+        pre[i] = 0;
+    for (int t = 0; t < m; t++) {
+        const double *a = pre + (size_t)t * nx;
+        double *b = pre + (size_t)(t + 1) * nx;
+        const float *row = src + t * stride;
+        for (int i = 0; i < nx; i++)
+            b[i] = a[i] + (double)row[i];
+    }
+}
+
+/* Slices k begin..end: the means along y, in place. */
+static void pass_y(void *ctx, int64_t c, int64_t begin, int64_t end)
+{
+    (void)c;
+    struct sizes *z = ctx;
+    int nx = z->n[0], ny = z->n[1];
+    double *pre = malloc(((size_t)ny + 1) * (size_t)nx * sizeof *pre);
+    if (!pre) {
+        atomic_store(&z->oom, 1);
+        return;
+    }
+    for (int64_t k = begin; k < end; k++) {
+        float *slice = z->mean + k * nx * ny;
+        prefix_rows(slice, nx, ny, nx, pre);
+        for (int j = 0; j < ny; j++) {
+            int lo, hi;
+            window(j, z->r[1], ny, &lo, &hi);
+            const double *a = pre + (size_t)lo * nx, *b = pre + (size_t)hi * nx;
+            double w = 1.0 / (double)(hi - lo);
+            float *row = slice + (int64_t)j * nx;
+            for (int i = 0; i < nx; i++)
+                row[i] = (float)((b[i] - a[i]) * w);
+        }
+    }
+    free(pre);
+}
+
+/* The bin of size len: the octave over res0 (a power of two) and the top
+ * RES_BITS bits of the mantissa, read off the float's bits (no logarithm:
+ * VT_SPECTRUM_NTAU of these for every voxel). */
+static int res_bin(const struct sizes *z, double len)
+{
+    float f = (float)len;
+    if (!(f < z->res_top))
+        return z->nres - 1;
+    uint32_t u;
+    memcpy(&u, &f, sizeof u);
+    int64_t b = (int64_t)(u >> (23 - RES_BITS)) - z->res_base;
+    return b < 0 ? 0 : (int)b;
+}
+
+/* Counts the taus voxel x's phi reaches first at this scale: each at the
+ * size interpolated between the previous scale and this one (from 0 at
+ * the first: phi proportional to the side, as where g is constant); at
+ * the last scale, the taus above at the size extrapolated the same way. */
+static void cross(struct sizes *z, uint64_t *counts, int64_t x, double phi)
+{
+    int j = z->next[x];
+    size_t nres = (size_t)z->nres;
+    double prev = z->phi[x];
+    for (; j < VT_SPECTRUM_NTAU && z->tau[j] <= phi; j++) {
+        double f = (z->tau[j] - prev) / (phi - prev);
+        double len = z->prev_len + f * (z->len - z->prev_len);
+        counts[(size_t)j * nres + (size_t)res_bin(z, len)]++;
+    }
+    if (z->last)
+        for (; j < VT_SPECTRUM_NTAU; j++) {
+            double len = phi > 0 ? z->len * z->tau[j] / phi : INFINITY;
+            counts[(size_t)j * nres + (size_t)res_bin(z, len)]++;
+        }
+    z->next[x] = (uint8_t)j;
+    z->phi[x] = (float)phi;
+}
+
+/* Rows j of group c: the means along z, then the crossings of each voxel. */
+static void pass_z(void *ctx, int64_t c, int64_t begin, int64_t end)
+{
+    struct sizes *z = ctx;
+    int nx = z->n[0], ny = z->n[1], nz = z->n[2];
+    int64_t plane = (int64_t)nx * ny;
+    uint64_t *counts = z->counts + (size_t)c * VT_SPECTRUM_NTAU * (size_t)z->nres;
+    double *pre = malloc(((size_t)nz + 1) * (size_t)nx * sizeof *pre);
+    if (!pre) {
+        atomic_store(&z->oom, 1);
+        return;
+    }
+    for (int64_t j = begin; j < end; j++) {
+        prefix_rows(z->mean + j * nx, plane, nz, nx, pre);
+        for (int k = 0; k < nz; k++) {
+            int lo, hi;
+            window(k, z->r[2], nz, &lo, &hi);
+            const double *a = pre + (size_t)lo * nx, *b = pre + (size_t)hi * nx;
+            double w = z->len / (double)(hi - lo);
+            int64_t x0 = k * plane + j * nx;
+            for (int i = 0; i < nx; i++)
+                cross(z, counts, x0 + i, (b[i] - a[i]) * w);
+        }
+    }
+    free(pre);
+}
+
+/* The half-widths of the box of side len (mm); whether it covers the grid. */
+static bool box_of(const struct vt_spectrum *s, double len, int r[3], double *side)
+{
+    const int n[3] = {s->nx, s->ny, s->nz};
+    double vol = 1;
+    bool all = true;
+    for (int d = 0; d < 3; d++) {
+        double h = floor(len / (2 * s->spacing_mm[d]));
+        r[d] = h < n[d] - 1 ? (int)h : n[d] - 1;
+        all = all && r[d] >= n[d] - 1;
+        vol *= (2 * r[d] + 1) * s->spacing_mm[d];
+    }
+    *side = cbrt(vol);
+    return all;
+}
+
+static enum vt_status resolve_sizes(struct vt_spectrum *s, const float *g, int nthreads)
+{
+    int64_t nvox = (int64_t)s->nx * s->ny * s->nz;
+    double smin = fmin(s->spacing_mm[0], fmin(s->spacing_mm[1], s->spacing_mm[2]));
+    double hi =
+        fmax((s->nx - 1) * s->spacing_mm[0],
+             fmax((s->ny - 1) * s->spacing_mm[1], (s->nz - 1) * s->spacing_mm[2]));
+    hi = fmax(hi, smin);
+    struct sizes z = {.n = {s->nx, s->ny, s->nz}, .g = g};
+    z.res0 = exp2(floor(log2(smin)) - RES_BELOW);
+    z.nres = RES_PER_OCTAVE * (int)ceil(log2(hi * exp2(RES_ABOVE) / z.res0)) + 1;
+    z.rows_per_group = (s->ny + RES_GROUPS - 1) / RES_GROUPS;
+    size_t table = (size_t)VT_SPECTRUM_NTAU * (size_t)z.nres;
+    enum vt_status st = VT_ENOMEM;
+    z.mean = malloc((size_t)nvox * sizeof *z.mean);
+    z.phi = calloc((size_t)nvox, sizeof *z.phi);
+    z.next = calloc((size_t)nvox, sizeof *z.next);
+    z.counts = calloc(RES_GROUPS * table, sizeof *z.counts);
+    s->res = calloc(table, sizeof *s->res);
+    if (!z.mean || !z.phi || !z.next || !z.counts || !s->res)
+        goto done;
+    for (int j = 0; j < VT_SPECTRUM_NTAU; j++)
+        z.tau[j] = tau_of(j);
+    float r0 = (float)z.res0;
+    uint32_t u;
+    memcpy(&u, &r0, sizeof u);
+    z.res_base = (int64_t)(u >> (23 - RES_BITS));
+    z.res_top = (float)ldexp(z.res0, (z.nres - 1) / RES_PER_OCTAVE);
+    int prev_r[3] = {-1, -1, -1};
+    for (int k = 0; !z.last; k++) {
+        double side;
+        int r[3];
+        z.last = box_of(s, smin * exp2((double)k / SCALES_PER_OCTAVE), r, &side);
+        if (r[0] == prev_r[0] && r[1] == prev_r[1] && r[2] == prev_r[2] && !z.last)
+            continue;
+        memcpy(z.r, r, sizeof r);
+        memcpy(prev_r, r, sizeof r);
+        z.prev_len = z.len, z.len = side;
+        vt_parallel_for(nthreads, (int64_t)s->ny * s->nz, 64, pass_x, &z);
+        vt_parallel_for(nthreads, s->nz, 1, pass_y, &z);
+        vt_parallel_for(nthreads, s->ny, z.rows_per_group, pass_z, &z);
+        if (atomic_load(&z.oom))
+            goto done;
+    }
+    for (int c = 0; c < RES_GROUPS; c++)
+        for (size_t q = 0; q < table; q++)
+            s->res[q] += z.counts[(size_t)c * table + q];
+    st = VT_OK;
+    s->nres = z.nres;
+    s->res0 = z.res0;
+done:
+    free(z.mean);
+    free(z.phi);
+    free(z.next);
+    free(z.counts);
+    return st;
+}
+
+double vt_spectrum_resolved(const struct vt_spectrum *s,
+                            const struct vt_metric_params *mp)
+{
+    if (!s->res)
+        return 0;
+    double tau = mp->telm / sqrt(VT_METRIC_SCALE);
+    double x = TAU_PER_OCTAVE * log2(tau / VT_SPECTRUM_TAU0);
+    int j = x < 0 ? 0 : x > VT_SPECTRUM_NTAU - 2 ? VT_SPECTRUM_NTAU - 2 : (int)floor(x);
+    double w = fmin(fmax(x - j, 0.0), 1.0);
+    double lo = 1.0 / (mp->hmax_mm * mp->hmax_mm * mp->hmax_mm),
+           hi = 1.0 / (mp->hmin_mm * mp->hmin_mm * mp->hmin_mm);
+    double sum[2] = {0, 0};
+    for (int q = 0; q < 2; q++) {
+        const uint64_t *row = s->res + (size_t)(j + q) * (size_t)s->nres;
+        for (int b = 0; b < s->nres; b++) {
+            if (!row[b])
+                continue;
+            double d = lo;
+            if (b < s->nres - 1) {
+                double len =
+                    ldexp(s->res0 * (1 + (b % RES_PER_OCTAVE + 0.5) / RES_PER_OCTAVE),
+                          b / RES_PER_OCTAVE);
+                d = fmin(fmax(1.0 / (len * len * len), lo), hi);
+            }
+            sum[q] += (double)row[b] * d;
+        }
+    }
+    double v = sum[0] > 0 && sum[1] > 0 ? exp((1 - w) * log(sum[0]) + w * log(sum[1]))
+                                        : (1 - w) * sum[0] + w * sum[1];
+    return v * s->spacing_mm[0] * s->spacing_mm[1] * s->spacing_mm[2];
+}
+
 enum vt_status vt_spectrum_create(struct vt_spectrum **out, const struct vt_volume *vol,
-                                  int rings, int nthreads)
+                                  int rings, int nthreads, bool sizes)
 {
     if (!out || !vol || !vol->data || vol->nx < 1 || vol->ny < 1 || vol->nz < 1 ||
         (rings != 1 && rings != 2) || nthreads < 1)
@@ -296,6 +588,7 @@ enum vt_status vt_spectrum_create(struct vt_spectrum **out, const struct vt_volu
     enum vt_status st = VT_ENOMEM;
     struct vt_hessian_plan *plan = NULL;
     struct job *jobs = NULL;
+    float *g = NULL;
     int nt = nthreads < vol->nz ? nthreads : vol->nz;
     nt = nt < MAX_THREADS ? nt : MAX_THREADS;
     struct vt_spectrum *s = calloc(1, sizeof *s);
@@ -306,7 +599,9 @@ enum vt_status vt_spectrum_create(struct vt_spectrum **out, const struct vt_volu
                                      rings)) != VT_OK)
         goto fail;
     st = VT_ENOMEM;
-    if (!(jobs = calloc((size_t)nt, sizeof *jobs)))
+    size_t nvox = (size_t)vol->nx * (size_t)vol->ny * (size_t)vol->nz;
+    if (!(jobs = calloc((size_t)nt, sizeof *jobs)) ||
+        (sizes && !(g = malloc(nvox * sizeof *g))))
         goto fail;
     double range = (double)vol->vmax - (double)vol->vmin;
     double per_unit[MAX_BIN + 1];
@@ -314,7 +609,7 @@ enum vt_status vt_spectrum_create(struct vt_spectrum **out, const struct vt_volu
         per_unit[b] = 1.0 / unit_of(b, s->floor);
     for (int t = 0; t < nt; t++) {
         struct job *j = &jobs[t];
-        j->plan = plan, j->vol = vol, j->per_unit = per_unit;
+        j->plan = plan, j->vol = vol, j->per_unit = per_unit, j->g = g;
         j->offset = vol->vmin, j->scale = range > 0 ? 1.0 / range : 0;
         j->floor = s->floor, j->floor2 = s->floor * s->floor;
         j->k0 = (int)((int64_t)vol->nz * t / nt);
@@ -331,11 +626,13 @@ enum vt_status vt_spectrum_create(struct vt_spectrum **out, const struct vt_volu
         if (jobs[t].oom)
             goto fail;
     }
-    if ((st = merge(s, jobs, nt)) != VT_OK)
+    if ((st = merge(s, jobs, nt)) != VT_OK ||
+        (sizes && (st = resolve_sizes(s, g, nthreads)) != VT_OK))
         goto fail;
     for (int t = 0; t < nt; t++)
         table_free(&jobs[t].t);
     free(jobs);
+    free(g);
     vt_hessian_plan_destroy(plan);
     *out = s;
     return VT_OK;
@@ -344,6 +641,7 @@ fail:
         for (int t = 0; t < nt; t++)
             table_free(&jobs[t].t);
     free(jobs);
+    free(g);
     vt_hessian_plan_destroy(plan);
     vt_spectrum_destroy(s);
     return st;
@@ -354,6 +652,7 @@ void vt_spectrum_destroy(struct vt_spectrum *s)
     if (!s)
         return;
     free(s->cells);
+    free(s->res);
     free(s);
 }
 
@@ -398,6 +697,8 @@ struct file_head {
     int32_t rings, nx, ny, nz;
     double spacing_mm[3], floor;
     int64_t ncells;
+    int32_t nres, ntau;
+    double res0;
 };
 
 enum vt_status vt_spectrum_write(const struct vt_spectrum *s, const char *path,
@@ -421,12 +722,17 @@ enum vt_status vt_spectrum_write(const struct vt_spectrum *s, const char *path,
                           .ny = s->ny,
                           .nz = s->nz,
                           .floor = s->floor,
-                          .ncells = s->ncells};
+                          .ncells = s->ncells,
+                          .nres = s->res ? s->nres : 0,
+                          .ntau = VT_SPECTRUM_NTAU,
+                          .res0 = s->res0};
     memcpy(h.magic, MAGIC, sizeof MAGIC);
     memcpy(h.spacing_mm, s->spacing_mm, sizeof h.spacing_mm);
+    size_t table = s->res ? (size_t)VT_SPECTRUM_NTAU * (size_t)s->nres : 0;
     bool ok = fwrite(&h, sizeof h, 1, f) == 1 &&
               (s->ncells == 0 || fwrite(s->cells, sizeof *s->cells, (size_t)s->ncells,
-                                        f) == (size_t)s->ncells);
+                                        f) == (size_t)s->ncells) &&
+              (table == 0 || fwrite(s->res, sizeof *s->res, table, f) == table);
     ok = fclose(f) == 0 && ok;
     if (!ok || rename(tmp, path) != 0) {
         remove(tmp);
@@ -450,20 +756,26 @@ enum vt_status vt_spectrum_read(struct vt_spectrum **out, const char *path,
     }
     if ((h.rings != 1 && h.rings != 2) || h.nx < 1 || h.ny < 1 || h.nz < 1 ||
         !(h.floor > 0) || h.ncells < 0 ||
-        (uint64_t)h.ncells > (uint64_t)(MAX_BIN + 1) * (MAX_BIN + 1) * (MAX_BIN + 1)) {
+        (uint64_t)h.ncells > (uint64_t)(MAX_BIN + 1) * (MAX_BIN + 1) * (MAX_BIN + 1) ||
+        h.ntau != VT_SPECTRUM_NTAU || h.nres < 0 || h.nres == 1 || h.nres > 4096 ||
+        (h.nres > 0 && !(h.res0 > 0))) {
         vt_error_set(err, st, "%s: header out of range", path);
         goto fail;
     }
     st = VT_ENOMEM;
+    size_t table = (size_t)VT_SPECTRUM_NTAU * (size_t)h.nres;
     if (!(s = calloc(1, sizeof *s)) ||
-        !(s->cells = malloc((h.ncells ? (size_t)h.ncells : 1) * sizeof *s->cells)))
+        !(s->cells = malloc((h.ncells ? (size_t)h.ncells : 1) * sizeof *s->cells)) ||
+        (table > 0 && !(s->res = malloc(table * sizeof *s->res))))
         goto fail;
+    s->nres = h.nres, s->res0 = h.res0;
     s->rings = h.rings, s->nx = h.nx, s->ny = h.ny, s->nz = h.nz;
     memcpy(s->spacing_mm, h.spacing_mm, sizeof s->spacing_mm);
     s->floor = h.floor;
     s->ncells = h.ncells;
-    if (h.ncells > 0 &&
-        fread(s->cells, sizeof *s->cells, (size_t)h.ncells, f) != (size_t)h.ncells) {
+    if ((h.ncells > 0 &&
+         fread(s->cells, sizeof *s->cells, (size_t)h.ncells, f) != (size_t)h.ncells) ||
+        (table > 0 && fread(s->res, sizeof *s->res, table, f) != table)) {
         st = vt_error_set(err, VT_EFORMAT, "%s: truncated", path);
         goto fail;
     }
@@ -477,6 +789,18 @@ enum vt_status vt_spectrum_read(struct vt_spectrum **out, const char *path,
             st = vt_error_set(err, VT_EFORMAT, "%s: empty cell", path);
             goto fail;
         }
+    /* every voxel resolves one size (or none) at every tau */
+    uint64_t nvox = (uint64_t)h.nx * (uint64_t)h.ny * (uint64_t)h.nz;
+    for (int j = 0; j < VT_SPECTRUM_NTAU && s->res; j++) {
+        uint64_t sum = 0;
+        for (int b = 0; b < s->nres; b++)
+            sum += s->res[(size_t)j * (size_t)s->nres + (size_t)b];
+        if (sum != nvox) {
+            st = vt_error_set(err, VT_EFORMAT,
+                              "%s: resolved sizes do not count the voxels", path);
+            goto fail;
+        }
+    }
     fclose(f);
     *out = s;
     return VT_OK;

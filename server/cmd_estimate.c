@@ -19,9 +19,10 @@ static void usage(FILE *f)
     fprintf(f,
             "usage: voxtet estimate IN.nii[.gz]|DICOM_DIR/ [--series UID] [--field]\n"
             "         [job parameters, as voxtet mesh takes them]\n\n"
-            "Prints JSON: the last stage's TELM, the metric complexity, the predicted\n"
-            "tets and vertices, the peak memory in MiB, and the seconds the spectrum\n"
-            "and the estimate took.\n\n");
+            "Prints JSON: the last stage's TELM, the metric complexity (isotropic: also\n"
+            "the complexity at the sizes a mesh resolves, which the count follows), the\n"
+            "predicted tets and vertices, the peak memory in MiB, and the seconds the\n"
+            "spectrum and the estimate took.\n\n");
     srv_cli_param_help(f);
 }
 
@@ -73,7 +74,7 @@ int srv_cmd_estimate(int argc, char **argv)
         return 1;
     struct timespec t0;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    enum vt_status st = vt_spectrum_create(&sp, vol, p.hessian_rings, p.threads);
+    enum vt_status st = vt_spectrum_create(&sp, vol, p.hessian_rings, p.threads, p.iso);
     if (st != VT_OK) {
         fprintf(stderr, "voxtet estimate: Hessian spectrum: %s\n", vt_status_message(st));
         goto done;
@@ -92,6 +93,8 @@ int srv_cmd_estimate(int argc, char **argv)
                   "expected_vertices", (json_int_t)(est.expected_nv + 0.5), "peak_mb",
                   est.peak_bytes / 1048576.0, "spectrum_cells", (json_int_t)sp->ncells,
                   "spectrum_s", t_spectrum, "estimate_s", t_estimate);
+    if (j && p.iso)
+        json_object_set_new(j, "resolved_complexity", json_real(est.resolved));
     if (j && field) {
         /* the field of the last stage at the TELM the estimate chose */
         struct vt_params q = p;

@@ -76,7 +76,8 @@ int srv_cmd_mesh(int argc, char **argv)
      * that the same job meshes the same there (vt_estimate_settle). */
     struct vt_spectrum *sp = NULL;
     if (p.target_tets > 0) {
-        enum vt_status vs = vt_spectrum_create(&sp, vol, p.hessian_rings, p.threads);
+        enum vt_status vs =
+            vt_spectrum_create(&sp, vol, p.hessian_rings, p.threads, p.iso);
         if (vs != VT_OK) {
             fprintf(stderr, "voxtet mesh: Hessian spectrum: %s\n", vt_status_message(vs));
             goto done;

@@ -17,7 +17,7 @@ static enum srv_status store_one(const struct srv_files *f, const char *id,
     if (srv_files_spectrum_path(f, id, rings, path, sizeof path) != 0)
         return srv_error_set(err, SRV_EINVAL, "spectrum path too long");
     struct vt_spectrum *sp = NULL;
-    enum vt_status vs = vt_spectrum_create(&sp, vol, rings, srv_spectra_threads());
+    enum vt_status vs = vt_spectrum_create(&sp, vol, rings, srv_spectra_threads(), true);
     if (vs != VT_OK)
         return srv_error_set(err, vs == VT_ENOMEM ? SRV_ENOMEM : SRV_EINVAL,
                              "Hessian spectrum: %s", vt_status_message(vs));

@@ -329,20 +329,25 @@ if "create" in ONLY:
             c.request("POST", "/v1/jobs/%s/cancel" % j, b"{}",
                       dict(hdr, **{"Content-Type": "application/json"}))
             c.getresponse().read()
-    so, t_field = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--field"])
+    so, t_field = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--field",
+                       "--hessian-rings", "1"])
     est = json.loads(so)
     so, _ = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--hessian-rings", "2"])
     est2 = json.loads(so)
+    so, _ = run([VOXTET, "estimate", VOLS["trunk"], "--threads", "1", "--hessian-rings", "2",
+                 "--iso"])
+    est3 = json.loads(so)
     section("Job creation: POST /v1/jobs on the %s trunk" % TRUNK_DIMS.replace(",", "x"),
             table(["job", "creations", "median ms", "p99 ms", "max ms", "p99 <= 20 ms"], rows) +
             "\nThe estimate, the size limits and the target_tets solve read the volume's "
             "cached Hessian spectrum (%d cells); the upload (%.2f s in all) computes the "
             "spectra once: %.2f s for the one-ring fit and %.2f s for the two-ring fit on one "
-            "thread.  The full computation the spectrum stands in for (`voxtet estimate "
-            "--field`: the volume read, the spectrum and the metric field) takes %.2f s; "
+            "thread, without the resolved isotropic sizes (%.2f s with them, two-ring).  The "
+            "full computation the spectrum stands in for (`voxtet estimate --field`: the "
+            "volume read, the spectrum and the metric field, one ring) takes %.2f s; "
             "complexity from the spectrum %.6g, from the field %.6g (%+.2e).\n"
-            % (est["spectrum_cells"], t_up, est["spectrum_s"], est2["spectrum_s"], t_field,
-               est["complexity"], est["field_complexity"],
+            % (est["spectrum_cells"], t_up, est["spectrum_s"], est2["spectrum_s"],
+               est3["spectrum_s"], t_field, est["complexity"], est["field_complexity"],
                est["complexity"] / est["field_complexity"] - 1))
 
 

@@ -19,7 +19,9 @@
 
 #include "adapt.h"
 #include "background.h"
+#include "eigen.h"
 #include "estimate.h"
+#include "hessian.h"
 #include "phantom.h"
 #include "spectrum.h"
 
@@ -49,7 +51,7 @@ static struct vt_volume *trunk(double noise)
 static void check_against_field(const struct vt_volume *vol, int rings)
 {
     struct vt_spectrum *s = NULL;
-    assert_int_equal(vt_spectrum_create(&s, vol, rings, 2), VT_OK);
+    assert_int_equal(vt_spectrum_create(&s, vol, rings, 2, true), VT_OK);
     assert_true(s->ncells > 0);
     uint64_t total = 0;
     for (int64_t c = 0; c < s->ncells; c++)
@@ -107,20 +109,24 @@ static void test_noisy_trunk_matches_field(void **state)
 }
 
 /* The histogram does not depend on the split over threads, bit for bit:
- * counts, keys and the fixed-point sums (a target_tets run solves its TELM
- * from it, and an ulp of TELM is another mesh). */
+ * counts, keys and the fixed-point sums, and the resolved sizes (a
+ * target_tets run solves its TELM from them, and an ulp of TELM is another
+ * mesh). */
 static void test_threads(void **state)
 {
     (void)state;
     struct vt_volume *vol = trunk(20);
     struct vt_spectrum *a = NULL;
-    assert_int_equal(vt_spectrum_create(&a, vol, 1, 1), VT_OK);
+    assert_int_equal(vt_spectrum_create(&a, vol, 1, 1, true), VT_OK);
     const int threads[] = {2, 3, 5};
     for (size_t i = 0; i < sizeof threads / sizeof threads[0]; i++) {
         struct vt_spectrum *b = NULL;
-        assert_int_equal(vt_spectrum_create(&b, vol, 1, threads[i]), VT_OK);
+        assert_int_equal(vt_spectrum_create(&b, vol, 1, threads[i], true), VT_OK);
         assert_int_equal(a->ncells, b->ncells);
         assert_memory_equal(a->cells, b->cells, (size_t)a->ncells * sizeof *a->cells);
+        assert_int_equal(a->nres, b->nres);
+        assert_memory_equal(a->res, b->res,
+                            (size_t)VT_SPECTRUM_NTAU * (size_t)a->nres * sizeof *a->res);
         vt_spectrum_destroy(b);
     }
     vt_spectrum_destroy(a);
@@ -132,7 +138,7 @@ static void test_file_round_trip(void **state)
     (void)state;
     struct vt_volume *vol = sphere(30);
     struct vt_spectrum *s = NULL, *t = NULL;
-    assert_int_equal(vt_spectrum_create(&s, vol, 2, 1), VT_OK);
+    assert_int_equal(vt_spectrum_create(&s, vol, 2, 1, true), VT_OK);
     char path[] = "/tmp/vt_spectrum_XXXXXX";
     int fd = mkstemp(path);
     assert_true(fd >= 0);
@@ -146,6 +152,23 @@ static void test_file_round_trip(void **state)
     struct vt_metric_params mp = {
         .telm = 5, .hmin_mm = 0.1, .hmax_mm = 0.5, .stretch = 20};
     assert_true(vt_spectrum_complexity(s, &mp) == vt_spectrum_complexity(t, &mp));
+    assert_int_equal(t->nres, s->nres);
+    assert_memory_equal(t->res, s->res,
+                        (size_t)VT_SPECTRUM_NTAU * (size_t)s->nres * sizeof *s->res);
+    assert_true(vt_spectrum_resolved(s, &mp) > 0);
+    assert_true(vt_spectrum_resolved(s, &mp) == vt_spectrum_resolved(t, &mp));
+    vt_spectrum_destroy(t);
+    t = NULL;
+    /* without the sizes: the histogram alone, and no resolved complexity */
+    struct vt_spectrum *u = NULL;
+    assert_int_equal(vt_spectrum_create(&u, vol, 2, 1, false), VT_OK);
+    assert_null(u->res);
+    assert_memory_equal(u->cells, s->cells, (size_t)s->ncells * sizeof *s->cells);
+    assert_int_equal(vt_spectrum_write(u, path, NULL), VT_OK);
+    vt_spectrum_destroy(u);
+    assert_int_equal(vt_spectrum_read(&t, path, NULL), VT_OK);
+    assert_null(t->res);
+    assert_true(vt_spectrum_resolved(t, &mp) == 0);
     vt_spectrum_destroy(t);
     t = NULL;
     /* truncated: refused with a reason, nothing returned */
@@ -174,7 +197,7 @@ static void test_solve(void **state)
     (void)state;
     struct vt_volume *vol = trunk(0);
     struct vt_spectrum *s = NULL;
-    assert_int_equal(vt_spectrum_create(&s, vol, 1, 2), VT_OK);
+    assert_int_equal(vt_spectrum_create(&s, vol, 1, 2, true), VT_OK);
     const int targets[] = {2000, 8000, 30000};
     double prev = 1e9;
     for (int i = 0; i < 3; i++) {
@@ -356,6 +379,171 @@ static void test_target_early_stop(void **state)
     vt_volume_destroy(vol);
 }
 
+/* ---- the resolved isotropic sizes against their definition ---- */
+
+/* The summed-area table of g = sqrt(largest |eigenvalue|) of vol's
+ * Hessian (0 at or under g_floor), (nx + 1) (ny + 1) (nz + 1) values. */
+static double *g_sat(const struct vt_volume *vol, int rings, double g_floor)
+{
+    int nx = vol->nx, ny = vol->ny, nz = vol->nz;
+    int64_t sy = nx + 1, sz = (int64_t)(nx + 1) * (ny + 1);
+    double *h = malloc((size_t)nx * ny * nz * 6 * sizeof *h);
+    double *sat = calloc((size_t)sz * (nz + 1), sizeof *sat);
+    assert_non_null(h);
+    assert_non_null(sat);
+    assert_int_equal(vt_hessian_volume(vol, rings, h), VT_OK);
+    for (int k = 0; k < nz; k++)
+        for (int j = 0; j < ny; j++)
+            for (int i = 0; i < nx; i++) {
+                struct vt_sym3_spectrum e;
+                vt_sym3_spectrum(&h[6 * (((int64_t)k * ny + j) * nx + i)], &e);
+                double m = fmax(fabs(e.w[0]), fmax(fabs(e.w[1]), fabs(e.w[2])));
+                int64_t at = (i + 1) + (j + 1) * sy + (k + 1) * sz;
+                sat[at] = (m > g_floor ? sqrt(m) : 0) + sat[at - 1] + sat[at - sy] +
+                          sat[at - sz] - sat[at - 1 - sy] - sat[at - 1 - sz] -
+                          sat[at - sy - sz] + sat[at - 1 - sy - sz];
+            }
+    free(h);
+    return sat;
+}
+
+/* The box of voxel at with half-widths r (clipped to the grid): the mean
+ * of g over it, from its summed-area table. */
+static double box_mean(const double *sat, const int n[3], const int at[3], const int r[3])
+{
+    int lo[3], hi[3];
+    for (int d = 0; d < 3; d++) {
+        lo[d] = at[d] - r[d] < 0 ? 0 : at[d] - r[d];
+        hi[d] = at[d] + r[d] + 1 > n[d] ? n[d] : at[d] + r[d] + 1;
+    }
+    int64_t stride[3] = {1, n[0] + 1, (int64_t)(n[0] + 1) * (n[1] + 1)};
+    double sum = 0;
+    for (int c = 0; c < 8; c++) {
+        int64_t idx = 0;
+        int lows = 0;
+        for (int d = 0; d < 3; d++) {
+            bool high = c >> d & 1;
+            idx += (high ? hi[d] : lo[d]) * stride[d];
+            lows += !high;
+        }
+        sum += (lows % 2 ? -1 : 1) * sat[idx];
+    }
+    return sum / ((double)(hi[0] - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]));
+}
+
+/* The size resolved at voxel at, from the definition (spectrum.h) by
+ * brute force: every box (half-widths floor(side / 2 spacing), clipped to
+ * the grid, for sides growing 64 an octave) until phi, its side times the
+ * mean of g, reaches tau; the size is the side interpolated linearly in
+ * phi between that box and the one before (from 0 under the smallest;
+ * beyond the grid's box, g taken constant). */
+static double resolved_len(const double *sat, const struct vt_volume *vol,
+                           const int at[3], double tau)
+{
+    const double *sp = vol->spacing_mm;
+    const int n[3] = {vol->nx, vol->ny, vol->nz};
+    double smin = fmin(sp[0], fmin(sp[1], sp[2]));
+    double prev_side = 0, prev_phi = 0;
+    int prev_r[3] = {-1, -1, -1};
+    for (int q = 0;; q++) {
+        double want = smin * exp2(q / 64.0), box = 1;
+        int r[3];
+        bool all = true;
+        for (int d = 0; d < 3; d++) {
+            int h = (int)floor(want / (2 * sp[d]));
+            r[d] = h < n[d] - 1 ? h : n[d] - 1;
+            all = all && r[d] >= n[d] - 1;
+            box *= (2 * r[d] + 1) * sp[d];
+        }
+        if (!all && memcmp(r, prev_r, sizeof r) == 0)
+            continue; /* the same box */
+        memcpy(prev_r, r, sizeof r);
+        double side = cbrt(box), mean = box_mean(sat, n, at, r), phi = side * mean;
+        if (phi >= tau)
+            return prev_side + (tau - prev_phi) / (phi - prev_phi) * (side - prev_side);
+        if (all)
+            return mean > 0 ? tau / mean : INFINITY;
+        prev_side = side, prev_phi = phi;
+    }
+}
+
+/* The resolved complexity from its definition: the sum over the voxels of
+ * the resolved sizes' densities, clamped to [hmin, hmax]. */
+static double resolved_by_definition(const struct vt_volume *vol, int rings,
+                                     const struct vt_metric_params *mp, double g_floor)
+{
+    double *sat = g_sat(vol, rings, g_floor);
+    double tau = mp->telm / sqrt(VT_METRIC_SCALE), total = 0;
+    double lo = 1 / (mp->hmax_mm * mp->hmax_mm * mp->hmax_mm),
+           hi = 1 / (mp->hmin_mm * mp->hmin_mm * mp->hmin_mm);
+    for (int k = 0; k < vol->nz; k++)
+        for (int j = 0; j < vol->ny; j++)
+            for (int i = 0; i < vol->nx; i++) {
+                double len = resolved_len(sat, vol, (const int[3]){i, j, k}, tau);
+                total += fmin(fmax(1 / (len * len * len), lo), hi);
+            }
+    free(sat);
+    return total * vol->spacing_mm[0] * vol->spacing_mm[1] * vol->spacing_mm[2];
+}
+
+/* The resolved complexity from the spectrum's table against the one from
+ * the definition: on TELMs of the tau grid and between them, clamps on
+ * and off, clean and noisy phantoms; and on a smooth field (a quadratic,
+ * g constant) it is the isotropic complexity itself. */
+static void test_sizes_match_definition(void **state)
+{
+    (void)state;
+    struct vt_volume *vols[2] = {sphere(24), trunk(20)};
+    for (int v = 0; v < 2; v++) {
+        struct vt_spectrum *s = NULL;
+        assert_int_equal(vt_spectrum_create(&s, vols[v], 2, 2, true), VT_OK);
+        double hi[3];
+        vt_volume_box(vols[v], hi);
+        double ext = fmax(hi[0], fmax(hi[1], hi[2]));
+        double smin = fmin(vols[v]->spacing_mm[0],
+                           fmin(vols[v]->spacing_mm[1], vols[v]->spacing_mm[2]));
+        const double telms[] = {2.0, 5.0, 8.0, 12.7};
+        for (size_t i = 0; i < sizeof telms / sizeof telms[0]; i++)
+            for (int clamp = 0; clamp < 2; clamp++) {
+                struct vt_metric_params mp = {.telm = telms[i],
+                                              .hmin_mm = clamp ? 2 * smin : 1e-3 * smin,
+                                              .hmax_mm = clamp ? ext / 6 : 1e3 * ext,
+                                              .stretch = 1};
+                double table = vt_spectrum_resolved(s, &mp);
+                double def = resolved_by_definition(vols[v], 2, &mp, s->floor);
+                double full = vt_spectrum_complexity(s, &mp);
+                print_message("%s telm %g clamps %d: definition %.6g table %.6g (%+.2e), "
+                              "complexity %.6g\n",
+                              v ? "trunk" : "sphere", telms[i], clamp, def, table,
+                              table / def - 1, full);
+                assert_true(def > 0);
+                assert_true(fabs(table / def - 1) <= VT_SPECTRUM_SIZES_REL_ERROR);
+            }
+        vt_spectrum_destroy(s);
+    }
+    vt_volume_destroy(vols[0]);
+    vt_volume_destroy(vols[1]);
+    /* a quadratic: H constant, so g is, and every size is 1 / ell */
+    struct vt_volume *q = NULL;
+    assert_int_equal(vt_volume_create(&q, 20, 20, 20, (const double[3]){1, 1, 1}), VT_OK);
+    for (int k = 0; k < 20; k++)
+        for (int j = 0; j < 20; j++)
+            for (int i = 0; i < 20; i++)
+                q->data[(k * 20 + j) * 20 + i] =
+                    (float)(i * i + 0.5 * j * j + 0.25 * k * k);
+    vt_volume_update_range(q);
+    struct vt_spectrum *s = NULL;
+    assert_int_equal(vt_spectrum_create(&s, q, 2, 2, true), VT_OK);
+    struct vt_metric_params mp = {
+        .telm = 5, .hmin_mm = 1e-3, .hmax_mm = 1e3, .stretch = 1};
+    double table = vt_spectrum_resolved(s, &mp), full = vt_spectrum_complexity(s, &mp);
+    print_message("quadratic: table %.6g complexity %.6g (%+.2e)\n", table, full,
+                  table / full - 1);
+    assert_true(fabs(table / full - 1) <= VT_SPECTRUM_SIZES_REL_ERROR);
+    vt_spectrum_destroy(s);
+    vt_volume_destroy(q);
+}
+
 int main(void)
 {
     const struct CMUnitTest tests[] = {
@@ -363,6 +551,7 @@ int main(void)
         cmocka_unit_test(test_noisy_trunk_matches_field),
         cmocka_unit_test(test_threads),
         cmocka_unit_test(test_file_round_trip),
+        cmocka_unit_test(test_sizes_match_definition),
         cmocka_unit_test(test_solve),
         cmocka_unit_test(test_target_run),
         cmocka_unit_test(test_target_restart),
