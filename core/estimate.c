@@ -119,8 +119,7 @@ enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_par
         return rc;
     if (p.target_tets > 0) {
         p = *p_in;
-        vt_estimate_solve(sp, &p);
-        vt_params_resolve(&p, &hdr);
+        vt_estimate_settle(sp, &p);
     }
     double nvox = (double)hdr.nx * hdr.ny * hdr.nz;
     double hi[3];
