@@ -61,20 +61,25 @@
 /* An anisotropic attempt at a target that a correction can still follow
  * stops as soon as a global iteration leaves its count within
  * VT_EARLY_STEADY of the previous one (or the loop ends) and the count
- * cannot land within VT_TARGET_SLACK whatever the shape phase does: it
- * keeps between VT_EARLY_SHAPE_LO and all of the loop's tets.  From
- * iteration 3 or 4 on the loop's count stays within 2-4% of its last.
- * Measured at 10k and 30k tets on the sphere, the trunk phantom and the
- * noisy trunk, the shape phase kept 93.4-99.8% of the tets anisotropic,
- * so VT_EARLY_SHAPE_MID of the loop's count, taken as the final count of
- * an attempt stopped early, is within 3.5% of it.  Isotropic, it kept
- * 66-99% (the trunk's thin bands 66-89%, the sphere 92-95%, the noisy
- * trunk 99%): a projection that loose misled the corrections (the
- * isotropic trunk at 10,000 ended at 11,574), so isotropic attempts run
- * to their end. */
+ * cannot land within VT_TARGET_SLACK whatever the rest of the run does.
+ * The rest (the remaining iterations and the shape phase) removes tets
+ * where the loop left them badly shaped: the final count over the count at
+ * the first steady iteration is 1 - VT_EARLY_SHAPE_LOSS x the share of
+ * tets under shape_quality there.  Fitted on 20 runs of the sphere, the
+ * trunk phantom and the noisy trunk (2,500 to 95,000 tets) it is within
+ * 2.5% of the final count (rms 1.2%; the shares were 0 to 42%, the
+ * retentions 0.88 to 1.007), where one constant for every volume (0.966)
+ * was up to 8.8% off (rms 3.2%): 3.3% too high on the noisy trunk, whose
+ * shape phase has almost nothing to do, which made its second attempt miss
+ * as well.  A miss is certain when the count projected, widened by
+ * VT_EARLY_SHAPE_BAND either way, stays outside the slack.  Isotropic
+ * attempts run to their end: there the loss per bad tet differs with the
+ * volume (0.24 to 0.34 on the sphere, 0.37 to 0.67 on the trunk, whose thin
+ * bands the shape phase thins out by 15 to 37%), so no projection from the
+ * loop is accurate enough for a correction. */
 #define VT_EARLY_STEADY 0.03
-#define VT_EARLY_SHAPE_LO 0.9
-#define VT_EARLY_SHAPE_MID 0.966
+#define VT_EARLY_SHAPE_LOSS 0.24
+#define VT_EARLY_SHAPE_BAND 0.04
 
 /* Every edge (vt_mesh_edges() order) with its integrated length. */
 struct vt_edge_lengths {
@@ -106,18 +111,35 @@ struct run {
     double early_n, early_count;
 };
 
+/* The share of the live tets of the mesh under the shape phase's
+ * threshold (from the quality cache, on during a stage). */
+static double bad_share(const struct run *u)
+{
+    const struct vt_mesh *m = u->r.m;
+    int64_t live = 0, bad = 0;
+    for (vt_idx t = 0; t < m->nt; t++)
+        if (vt_mesh_tet_live(m, t)) {
+            live++;
+            bad += vt_remesh_tet_q(&u->r, t) < u->r.p->shape_quality;
+        }
+    return live > 0 ? (double)bad / (double)live : 0.0;
+}
+
 /* Whether an attempt at a target can stop (VT_EARLY_STEADY): its count
- * is steady (or the loop done) and every final count the shape phase can
- * leave misses the target; early_count then receives the one projected. */
+ * is steady (or the loop done) and the final count projected from it
+ * misses the target even VT_EARLY_SHAPE_BAND off; early_count then
+ * receives the one projected. */
 static bool early_miss(struct run *u, int64_t prev_nt, bool loop_done)
 {
-    double nt = (double)u->st.nt, n = u->early_n, lo = VT_EARLY_SHAPE_LO;
+    double nt = (double)u->st.nt, n = u->early_n;
     bool steady = u->iter >= 1 && fabs(nt - (double)prev_nt) <= VT_EARLY_STEADY * nt;
     if (!(n > 0) || u->r.p->iso || !(steady || loop_done))
         return false;
-    if (nt * lo <= (1 + VT_TARGET_SLACK) * n && nt >= (1 - VT_TARGET_SLACK) * n)
+    double keep = 1 - VT_EARLY_SHAPE_LOSS * bad_share(u);
+    if (nt * (keep - VT_EARLY_SHAPE_BAND) <= (1 + VT_TARGET_SLACK) * n &&
+        nt * (keep + VT_EARLY_SHAPE_BAND) >= (1 - VT_TARGET_SLACK) * n)
         return false;
-    u->early_count = nt * VT_EARLY_SHAPE_MID;
+    u->early_count = nt * keep;
     return true;
 }
 
