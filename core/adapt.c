@@ -59,27 +59,31 @@
  * the slope measured between the last two attempts. */
 #define VT_TARGET_FIRST_STEP 1.25
 /* An anisotropic attempt at a target that a correction can still follow
- * stops as soon as a global iteration leaves its count within
- * VT_EARLY_STEADY of the previous one (or the loop ends) and the count
- * cannot land within VT_TARGET_SLACK whatever the rest of the run does.
- * The rest (the remaining iterations and the shape phase) removes tets
- * where the loop left them badly shaped: the final count over the count at
- * the first steady iteration is 1 - VT_EARLY_SHAPE_LOSS x the share of
- * tets under shape_quality there.  Fitted on 20 runs of the sphere, the
- * trunk phantom and the noisy trunk (2,500 to 95,000 tets) it is within
- * 2.5% of the final count (rms 1.2%; the shares were 0 to 42%, the
- * retentions 0.88 to 1.007), where one constant for every volume (0.966)
- * was up to 8.8% off (rms 3.2%): 3.3% too high on the noisy trunk, whose
- * shape phase has almost nothing to do, which made its second attempt miss
- * as well.  A miss is certain when the count projected, widened by
- * VT_EARLY_SHAPE_BAND either way, stays outside the slack.  Isotropic
- * attempts run to their end: there the loss per bad tet differs with the
- * volume (0.24 to 0.34 on the sphere, 0.37 to 0.67 on the trunk, whose thin
- * bands the shape phase thins out by 15 to 37%), so no projection from the
- * loop is accurate enough for a correction. */
-#define VT_EARLY_STEADY 0.03
+ * stops as soon as a global iteration from the third on leaves its count
+ * within VT_EARLY_STEADY of the previous one (or the loop ends) and the
+ * count cannot land within VT_TARGET_SLACK whatever the rest of the run
+ * does.  The rest (the remaining iterations and the shape phase) removes
+ * tets where the loop left them badly shaped: the final count over the
+ * count then is 1 - VT_EARLY_SHAPE_LOSS x the share of tets under
+ * shape_quality there.  Measured on 35 runs of the sphere, the trunk
+ * phantom and the noisy trunk at two sizes each (700 to 95,000 tets; shares
+ * of 0 to 44%, the final count 0.90 to 1.02 times the count then), on the
+ * 28 of at least 2,000 tets it is within 3.4% of the final count (rms
+ * 1.4%), where one factor for every volume (0.966) was up to 6.2% off (rms
+ * 3.6%), 3% too high on the noisy trunk, whose shape phase has almost
+ * nothing to do, which made its second attempt miss as well; below 2,000
+ * tets both are up to 7% off.  An iteration that grew the count by 30%
+ * projects as well as a steady one (within 3.4%, against 2.4% at 3%
+ * growth, which comes an iteration later on average).  A miss is certain
+ * when the count projected, widened by VT_EARLY_SHAPE_BAND either way,
+ * stays outside the slack.  Isotropic attempts run to their end: there the
+ * loss per bad tet differs with the volume (0.24 to 0.34 on the sphere,
+ * 0.37 to 0.67 on the trunk, whose thin bands the shape phase thins out by
+ * 15 to 37%), so no projection from the loop is accurate enough for a
+ * correction. */
+#define VT_EARLY_STEADY 0.3
 #define VT_EARLY_SHAPE_LOSS 0.24
-#define VT_EARLY_SHAPE_BAND 0.04
+#define VT_EARLY_SHAPE_BAND 0.05
 
 /* Every edge (vt_mesh_edges() order) with its integrated length. */
 struct vt_edge_lengths {
@@ -132,7 +136,7 @@ static double bad_share(const struct run *u)
 static bool early_miss(struct run *u, int64_t prev_nt, bool loop_done)
 {
     double nt = (double)u->st.nt, n = u->early_n;
-    bool steady = u->iter >= 1 && fabs(nt - (double)prev_nt) <= VT_EARLY_STEADY * nt;
+    bool steady = u->iter >= 2 && fabs(nt - (double)prev_nt) <= VT_EARLY_STEADY * nt;
     if (!(n > 0) || u->r.p->iso || !(steady || loop_done))
         return false;
     double keep = 1 - VT_EARLY_SHAPE_LOSS * bad_share(u);
