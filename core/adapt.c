@@ -72,15 +72,15 @@
  * 1.4%), where one factor for every volume (0.966) was up to 6.2% off (rms
  * 3.6%), 3% too high on the noisy trunk, whose shape phase has almost
  * nothing to do, which made its second attempt miss as well; below 2,000
- * tets both are up to 7% off.  An iteration that grew the count by 30%
- * projects as well as a steady one (within 3.4%, against 2.4% at 3%
- * growth, which comes an iteration later on average).  A miss is certain
- * when the count projected, widened by VT_EARLY_SHAPE_BAND either way,
- * stays outside the slack.  Isotropic attempts run to their end: there the
- * loss per bad tet differs with the volume (0.24 to 0.34 on the sphere,
- * 0.37 to 0.67 on the trunk, whose thin bands the shape phase thins out by
- * 15 to 37%), so no projection from the loop is accurate enough for a
- * correction. */
+ * tets both are up to 7% off.  An iteration that moved the count by 30%
+ * projects nearly as well as a steady one (within 3.4%, against 2.4% for
+ * the first within 3%, which comes an iteration later on average).  A
+ * miss is certain when the count projected, widened by
+ * VT_EARLY_SHAPE_BAND either way, stays outside the slack.  Isotropic
+ * attempts run to their end: there the loss per bad tet differs with the
+ * volume (0.24 to 0.34 on the sphere, 0.37 to 0.67 on the trunk, whose
+ * thin bands the shape phase thins out by 15 to 37%), so no projection
+ * from the loop is accurate enough for a correction. */
 #define VT_EARLY_STEADY 0.3
 #define VT_EARLY_SHAPE_LOSS 0.24
 #define VT_EARLY_SHAPE_BAND 0.05
