@@ -67,7 +67,8 @@ if QUICK:
 else:
     SPHERE_N, TRUNK_DIMS, TRUNK_SPACING = 100, "352,352,70", "1,1,3"
     BUDGETS = [5000, 10000, 30000, 50000, 200000]
-    COST_CASES = [("sphere", False, 10000), ("trunk", False, 30000), ("trunk", True, 30000)]
+    COST_CASES = [("sphere", False, 10000), ("trunk", False, 30000), ("trunk", True, 30000),
+                  ("noisy trunk", False, 30000)]
     CREATE_N = 40
     RECIPE_SPHERE = [7000, 10000]
     RECIPE_TRUNK = [30000]
