@@ -60,7 +60,7 @@
 #define VT_TARGET_FIRST_STEP 1.25
 /* An anisotropic attempt at a target that a correction can still follow
  * stops as soon as a global iteration from the third on leaves its count
- * within VT_EARLY_STEADY of the previous one (or the loop ends) and the
+ * within VT_EARLY_MOVE of the previous one (or the loop ends) and the
  * count cannot land within VT_TARGET_SLACK whatever the rest of the run
  * does.  The rest (the remaining iterations and the shape phase) removes
  * tets where the loop left them badly shaped: the final count over the
@@ -81,7 +81,7 @@
  * volume (0.24 to 0.34 on the sphere, 0.37 to 0.67 on the trunk, whose
  * thin bands the shape phase thins out by 15 to 37%), so no projection
  * from the loop is accurate enough for a correction. */
-#define VT_EARLY_STEADY 0.3
+#define VT_EARLY_MOVE 0.3
 #define VT_EARLY_SHAPE_LOSS 0.24
 #define VT_EARLY_SHAPE_BAND 0.05
 
@@ -111,7 +111,7 @@ struct run {
     bool bulk_phase;
     /* The count an attempt at a target aims at, while a correction can
      * still follow it (0: none), and for an attempt stopped early as a
-     * certain miss (VT_EARLY_STEADY), the final count projected. */
+     * certain miss (early_miss), the final count projected. */
     double early_n, early_count;
 };
 
@@ -129,15 +129,15 @@ static double bad_share(const struct run *u)
     return live > 0 ? (double)bad / (double)live : 0.0;
 }
 
-/* Whether an attempt at a target can stop (VT_EARLY_STEADY): its count
- * is steady (or the loop done) and the final count projected from it
- * misses the target even VT_EARLY_SHAPE_BAND off; early_count then
- * receives the one projected. */
+/* Whether an attempt at a target can stop: from the third iteration on,
+ * its count moved by at most VT_EARLY_MOVE (or the loop is done), and the
+ * final count projected from it misses the target even
+ * VT_EARLY_SHAPE_BAND off; early_count then receives the one projected. */
 static bool early_miss(struct run *u, int64_t prev_nt, bool loop_done)
 {
     double nt = (double)u->st.nt, n = u->early_n;
-    bool steady = u->iter >= 2 && fabs(nt - (double)prev_nt) <= VT_EARLY_STEADY * nt;
-    if (!(n > 0) || u->r.p->iso || !(steady || loop_done))
+    bool settled = u->iter >= 2 && fabs(nt - (double)prev_nt) <= VT_EARLY_MOVE * nt;
+    if (!(n > 0) || u->r.p->iso || !(settled || loop_done))
         return false;
     double keep = 1 - VT_EARLY_SHAPE_LOSS * bad_share(u);
     if (nt * (keep - VT_EARLY_SHAPE_BAND) <= (1 + VT_TARGET_SLACK) * n &&
