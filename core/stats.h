@@ -14,6 +14,7 @@
 #include "edgelength.h"
 #include "mesh.h"
 #include "metric.h"
+#include "params.h"
 #include "status.h"
 
 #define VT_HIST_BINS 20
@@ -48,7 +49,14 @@ struct vt_stats {
     int64_t n_split, n_collapse, n_swap, n_move;
     double elapsed_s;
     int stage, nstages, iteration;
-    double telm;           /* TELM of the stage (solved when the job names target_tets) */
+    double telm; /* TELM of the stage (solved when the job names target_tets) */
+    /* A run of several stages: the TELM each stage ran at, of the stages
+     * run so far (n_stage_telms).  A target's correction reruns the last
+     * stage at another TELM and keeps the earlier ones as they ran, so that
+     * these, given back as `stages`, give the same mesh where telm alone
+     * (with first_stage or the stages scaled from it) does not. */
+    double stage_telms[VT_MAX_STAGES];
+    int n_stage_telms;
     double predicted_tets; /* the count predicted for a target_tets job; 0 otherwise */
     enum vt_phase phase;
     double progress; /* in [0,1], never decreases within a run */

@@ -206,6 +206,12 @@ json_t *srv_stats_to_json(const struct vt_stats *st)
         vt_phase_name(st->phase), "progress", num(st->progress));
     if (j && st->telm > 0)
         json_object_set_new(j, "telm", num(st->telm));
+    if (j && st->n_stage_telms > 1) {
+        json_t *a = json_array();
+        for (int s = 0; a && s < st->n_stage_telms; s++)
+            json_array_append_new(a, num(st->stage_telms[s]));
+        json_object_set_new(j, "stage_telms", a);
+    }
     if (j && st->predicted_tets > 0)
         json_object_set_new(j, "predicted_tets",
                             json_integer((json_int_t)llround(st->predicted_tets)));

@@ -1,7 +1,8 @@
 #!/bin/sh
 # Element budgets over HTTP: a job naming target_tets lands within 10% of
 # its count and reports the TELM it chose and the count it predicted, and
-# its mesh is the CLI's for the same parameters, bit for bit; the
+# its mesh is the CLI's for the same parameters, bit for bit (a staged
+# one's also that of the stage TELMs it reports, given back); the
 # Hessian spectra an upload stores are what job creation reads (the voxels
 # are not touched: a job is created even once the volume file is gone), and
 # a volume whose spectra are missing gets them rebuilt once; a target the
@@ -67,6 +68,29 @@ same_mesh iso_target_job_is_cli_mesh "$TVOL" "$TMP/t.nii.gz" '{"target_tets":400
     --target-tets 4000 --iso
 same_mesh corrected_target_job_is_cli_mesh "$TVOL" "$TMP/t.nii.gz" '{"target_tets":3000}' \
     --target-tets 3000
+# a staged target whose last stage a correction reran: the first stage ran
+# at the first TELM solved, the last at the corrected one, so telm alone
+# does not give the mesh back; the stage_telms reported, given back as
+# stages, do
+req POST /v1/jobs -H "$AA" -H "$JS" -d "{\"volume_id\":\"$VOL\",\"params\":{\"target_tets\":6000,\"first_stage\":0.6,\"metric_source\":\"mesh\"}}"
+SJ=$(jget id)
+wait_status "$SJ" succeeded 600 "$TA"
+cp "$TMP/body" "$TMP/staged.json"
+STAGES=$($PY - "$TMP/staged.json" <<'PYEOF'
+import json, sys
+s = json.load(open(sys.argv[1]))['stats']
+t = s['stage_telms']
+assert len(t) == 2 and t[1] == s['telm'], s
+# corrected: the first stage is not at 0.6 of the final TELM
+assert abs(t[0] / (0.6 * s['telm']) - 1) > 1e-3, s
+print(','.join(repr(x) for x in t))
+PYEOF
+)
+check staged_target_reports_stage_telms [ -n "$STAGES" ]
+req GET "/v1/jobs/$SJ/outputs/mesh.vtu" -H "$AA"
+cp "$TMP/body" "$TMP/staged.vtu"
+"$VT" mesh "$TMP/s.nii.gz" -o "$TMP/stages.vtu" --quiet --stages "$STAGES" --metric-source mesh
+check staged_target_stage_telms_give_its_mesh cmp -s "$TMP/staged.vtu" "$TMP/stages.vtu"
 
 # creation reads the spectra, not the volume: with the voxels moved away a
 # job is still created (and its worker then fails cleanly, saying so)
