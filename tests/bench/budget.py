@@ -2,6 +2,10 @@
 
     budget.py BUILD OUT [--quick] [--runs N] [--only counts,cost,jobcost,create,recipes]
               [--volumes sphere,trunk,noisy]   (the recipes' volumes; all three by default)
+              [--recipes defaults,first-stage-0.6,...]  (the recipes compared, by
+              the start of their names, '-' for a space; all by default)
+              [--cost-recipe first-stage-0.6]  (the CLI cost table with that recipe's
+              options in both runs of each pair)
 
 - counts: for N in {5k, 10k, 30k, 50k, 200k}, `voxtet mesh --target-tets N`
   with no other parameter on the 100^3 sphere, the trunk phantom and the
@@ -12,6 +16,7 @@
 - cost: a target_tets job against a telm job at the TELM the first one
   ended with (the same count): median wall times of RUNS runs and their
   ratio (target: at most 1.5).
+  With --cost-recipe, both runs of a pair take the recipe's options.
 - jobcost: the same pairs as jobs on the real voxtetd on 127.0.0.1 (one
   worker): each job's run from its `started` to its `finished`, the
   spectrum having been computed once at upload as the server does.
@@ -25,7 +30,8 @@
   inside over the dual mesh's 3.97 (target: 97% at 10,000 by default, 97%
   at 7,000 as the stretch); on the trunk phantoms the mean over the six
   structures of |1 - volume ratio| and of the symmetric Hausdorff distance
-  over the structure's diagonal (smaller is better for both).
+  over the structure's diagonal (smaller is better for both), at 10,000,
+  30,000 and 50,000 tets; the wall time of each run next to it.
 
 Nothing is adjusted; a missed target prints MISSED.  With --quick: small
 phantoms and budgets, one run each (the smoke run of make test).
@@ -51,6 +57,10 @@ ONLY = (sys.argv[sys.argv.index("--only") + 1].split(",") if "--only" in sys.arg
         else ["counts", "cost", "jobcost", "create", "recipes"])
 RECIPE_VOLUMES = (sys.argv[sys.argv.index("--volumes") + 1].split(",") if "--volumes" in sys.argv
                   else ["sphere", "trunk", "noisy"])
+RECIPE_PICK = (sys.argv[sys.argv.index("--recipes") + 1].split(",") if "--recipes" in sys.argv
+               else None)
+COST_RECIPE = (sys.argv[sys.argv.index("--cost-recipe") + 1] if "--cost-recipe" in sys.argv
+               else None)
 VOXTET = os.path.join(BUILD, "voxtet")
 VOXTETD = os.path.join(BUILD, "voxtetd")
 WORK = os.path.join(OUT, "work", "budget")
@@ -71,7 +81,7 @@ else:
                   ("noisy trunk", False, 30000)]
     CREATE_N = 40
     RECIPE_SPHERE = [7000, 10000]
-    RECIPE_TRUNK = [30000]
+    RECIPE_TRUNK = [10000, 30000, 50000]
 NOISE = 30
 SPHERE = "1.5,1.5,1.5,1"
 DUAL_INSIDE = 3.97
@@ -90,9 +100,18 @@ RECIPES = [
     ("coarse E/12", ["--coarse-rel", 1 / 12]),
     ("stretch 40", ["--stretch", "40"]),
     ("first stage 0.45, on mesh", ["--first-stage", 0.45, "--metric-source", "mesh"]),
+    ("first stage 0.6, on mesh", ["--first-stage", 0.6, "--metric-source", "mesh"]),
     ("first stage 0.7, on mesh", ["--first-stage", 0.7, "--metric-source", "mesh"]),
     ("paper: staged 2,5.3 on mesh", ["--stage-ratio", 2 / 5.3, "--metric-source", "mesh"]),
 ]
+
+
+
+
+def picked(name):
+    """Whether --recipes names the recipe: a pick is the start of its name,
+    '-' for a space ("defaults", "first-stage-0.6", "paper")."""
+    return RECIPE_PICK is None or any(name.startswith(k.replace("-", " ")) for k in RECIPE_PICK)
 
 
 def log(msg):
@@ -152,6 +171,22 @@ def recipe_args(vol, spec):
 cache = {}
 
 
+def given_back(extra, st):
+    """The options of the telm run that gives the mesh of the target run
+    whose stats are st: its TELM, or for a run of several stages the TELM
+    each stage ran at, as stages (a correction reruns the last stage only)."""
+    if "stage_telms" not in st:
+        return list(extra), st["telm"]
+    out, i = [], 0
+    while i < len(extra):
+        if extra[i] in ("--first-stage", "--stages"):
+            i += 2
+            continue
+        out.append(extra[i])
+        i += 1
+    return out + ["--stages", ",".join(repr(float(t)) for t in st["stage_telms"])], None
+
+
 def mesh(vol, n, extra=(), telm=None):
     key = (vol, n, tuple(extra), telm)
     if key in cache:
@@ -159,7 +194,10 @@ def mesh(vol, n, extra=(), telm=None):
     name = "m%d" % len(cache)
     path = os.path.join(WORK, name + ".vtu")
     cmd = [VOXTET, "mesh", vol, "-o", path, "--json", "--quiet"] + list(extra)
-    cmd += ["--telm", repr(float(telm))] if telm else ["--target-tets", str(n)]
+    if telm:
+        cmd += ["--telm", repr(float(telm))]
+    elif "--stages" not in extra:
+        cmd += ["--target-tets", str(n)]
     log(" ".join(cmd[2:]))
     so, wall = run(cmd)
     st = json.loads(so)
@@ -224,21 +262,28 @@ def cost_head(time):
 
 if "cost" in ONLY:
     rows = []
+    cost_recipe = next((r for r in RECIPES if r[0].startswith(COST_RECIPE.replace("-", " "))),
+                       None) if COST_RECIPE else RECIPES[0]
+    if cost_recipe is None:
+        raise SystemExit("--cost-recipe %s: no such recipe" % COST_RECIPE)
     for vname, iso, n in COST_CASES:
         vol = VOLS[vname]
-        extra = ["--iso"] if iso else []
+        extra = (["--iso"] if iso else []) + recipe_args(vol, cost_recipe[1])
         tt, tl = [], []
         for k in range(RUNS):
             cache.clear()
             st, wall, _ = mesh(vol, n, extra)
             tt.append(wall)
-            st2, wall2, _ = mesh(vol, n, extra, telm=st["telm"])
+            back, telm = given_back(extra, st)
+            st2, wall2, _ = mesh(vol, n, back, telm=telm)
             tl.append(wall2)
         rows.append(cost_row(vname, iso, n, tt, tl, st, st2["tets"]))
-    section("Cost: a target_tets job against the telm job of the same count",
+    section("Cost: a target_tets job against the telm job of the same count" +
+            ("" if cost_recipe is RECIPES[0] else ", recipe: " + cost_recipe[0]),
             table(cost_head("wall s"), rows) +
             "\nMedians of %d runs each; the telm job runs at the TELM the target_tets job "
-            "ended with.\n" % RUNS)
+            "ended with (a staged recipe's: at the TELM each stage ran at, as stages).\n"
+            % RUNS)
 
 
 # ------------------------------------------------------------------ create
@@ -415,14 +460,14 @@ def trunk_scores(path):
 if "recipes" in ONLY:
     rows = []
     for n in RECIPE_SPHERE if "sphere" in RECIPE_VOLUMES else []:
-        for rname, spec in RECIPES[:2] if QUICK else RECIPES:
+        for rname, spec in [r for r in (RECIPES[:2] if QUICK else RECIPES) if picked(r[0])]:
             st, wall, path = mesh(VOLS["sphere"], n, recipe_args(VOLS["sphere"], spec))
             ins = evaluate(path, ["--sphere", SPHERE])["inside"]["volume"] / DUAL_INSIDE
             rows.append(["sphere", n, rname, st["tets"], "%.2f%%" % (100 * ins), "-", "-",
                          "%.1f" % wall])
     for vname in [v for v in ("trunk", "noisy trunk") if v.split()[0] in RECIPE_VOLUMES]:
         for n in RECIPE_TRUNK:
-            for rname, spec in RECIPES:
+            for rname, spec in [r for r in RECIPES if picked(r[0])]:
                 st, wall, path = mesh(VOLS[vname], n, recipe_args(VOLS[vname], spec))
                 dev, h = trunk_scores(path)
                 rows.append([vname, n, rname, st["tets"], "-", "%.4f" % dev, "%.4f" % h,
