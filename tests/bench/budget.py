@@ -106,8 +106,6 @@ RECIPES = [
 ]
 
 
-
-
 def picked(name):
     """Whether --recipes names the recipe: a pick is the start of its name,
     '-' for a space ("defaults", "first-stage-0.6", "paper")."""
