@@ -108,6 +108,21 @@ void vt_estimate_settle(const struct vt_spectrum *sp, struct vt_params *p)
     vt_params_resolve(p, &hdr);
 }
 
+/* The points of the grid vt_background_fit_mesh resamples a fitted metric
+ * on, for a volume of grid hdr and box hi (the same sizing). */
+static double fit_grid_points(const struct vt_volume *hdr, const double hi[3])
+{
+    int n_max = hdr->nx > hdr->ny ? hdr->nx : hdr->ny;
+    n_max = n_max > hdr->nz ? n_max : hdr->nz;
+    double ext = fmax(hi[0], fmax(hi[1], hi[2]));
+    if (!(ext > 0) || n_max < 2)
+        return 0;
+    double h = ext / (n_max - 1), np = 1;
+    for (int d = 0; d < 3; d++)
+        np *= fmax(2.0, ceil(hi[d] / h - 1e-9) + 1.0);
+    return np;
+}
+
 enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_params *p_in,
                                struct vt_estimate *out, struct vt_error *err)
 {
@@ -166,7 +181,18 @@ enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_par
         int nw = p.threads < VT_SLABS / 2 ? p.threads : VT_SLABS / 2;
         workers = nw * (4.0 * mesh_tets + 4.0 * mesh_tets / TETS_PER_VERTEX);
     }
-    out->peak_bytes = nvox * (4.0 + 24.0) + mesh_tets * 128.0 +
+    /* The background: the image field, 24 B a voxel; or, for the later
+     * stages of metric_source "mesh", the fit resampled on a grid of the
+     * volume's largest dimension along the box's longest side, isotropic
+     * (vt_background_fit_mesh), which the image field is freed for: per
+     * point, its intensity 4 B, metric 24 B and a hit mark.  A volume of
+     * thick slices gets more points than voxels there: the 352x352x70 trunk
+     * at 1x1x3 mm gets a 352x352x208 grid, 747 MB (852 MB peak resident,
+     * against 331 MB with the image field only). */
+    double background = nvox * 24.0;
+    if (last > 0 && p.metric_source == VT_METRIC_SOURCE_MESH)
+        background = fmax(background, 29.0 * fit_grid_points(&hdr, hi));
+    out->peak_bytes = nvox * 4.0 + background + mesh_tets * 128.0 +
                       mesh_tets / TETS_PER_VERTEX * 90.0 + lcache + workers + kept;
     return VT_OK;
 }

@@ -366,6 +366,26 @@ static void test_estimate(void **state)
     struct vt_error err = {0};
     assert_int_equal(vt_adapt_estimate(vol, &p, &dual, &err), VT_EPARAM);
     vt_volume_destroy(vol);
+
+    /* A later stage fitted on the mesh resamples the fit on an isotropic
+     * grid of the volume's largest dimension along the longest side: for
+     * 64x64x8 voxels of 1x1x3 mm (a 63x63x21 mm box), 64x64x22 points of 29 B
+     * in place of the image field's 24 B a voxel.  A constant volume keeps
+     * both runs' meshes at the far-field size, so the difference is the
+     * background's. */
+    const double spacing[3] = {1, 1, 3};
+    assert_int_equal(vt_volume_create(&vol, 64, 64, 8, spacing), VT_OK);
+    vt_params_default(&p);
+    struct vt_estimate image, fitted;
+    p.first_stage = 0.6;
+    assert_int_equal(vt_adapt_estimate(vol, &p, &image, NULL), VT_OK);
+    p.metric_source = VT_METRIC_SOURCE_MESH;
+    assert_int_equal(vt_adapt_estimate(vol, &p, &fitted, NULL), VT_OK);
+    double grid = 29.0 * 64 * 64 * 22, field = 24.0 * 64 * 64 * 8;
+    assert_true(fitted.peak_bytes >= grid + 4.0 * 64 * 64 * 8);
+    assert_true(fabs(fitted.peak_bytes - image.peak_bytes - (grid - field)) <
+                1e-6 * grid);
+    vt_volume_destroy(vol);
 }
 
 /* One rule per line: key, bad value, a word the message must hold. */
