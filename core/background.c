@@ -277,20 +277,33 @@ static void resample_planes(void *vctx, int64_t c, int64_t kb, int64_t ke)
     }
 }
 
+enum vt_status vt_background_grid(const double hi[3], int n_max, int n[3], double sp[3])
+{
+    double ext = fmax(hi[0], fmax(hi[1], hi[2]));
+    if (!(ext > 0) || n_max < 2)
+        return VT_EINVAL;
+    double h = ext / (n_max - 1);
+    for (int d = 0; d < 3; d++) {
+        n[d] = (int)fmax(2.0, ceil(hi[d] / h - 1e-9) + 1.0);
+        sp[d] = hi[d] / (n[d] - 1);
+    }
+    return VT_OK;
+}
+
+int vt_background_fit_n_max(const struct vt_volume *vol)
+{
+    int n_max = vol->nx > vol->ny ? vol->nx : vol->ny;
+    return n_max > vol->nz ? n_max : vol->nz;
+}
+
 enum vt_status vt_background_from_mesh(const struct vt_mesh *m, int n_max, int threads,
                                        struct vt_background *out, struct vt_error *err)
 {
     memset(out, 0, sizeof *out);
-    double ext = fmax(m->box_hi[0], fmax(m->box_hi[1], m->box_hi[2]));
-    if (!(ext > 0) || n_max < 2)
-        return vt_error_set(err, VT_EINVAL, "background: empty box or grid size < 2");
-    double h = ext / (n_max - 1);
     int n[3];
     double sp[3];
-    for (int d = 0; d < 3; d++) {
-        n[d] = (int)fmax(2.0, ceil(m->box_hi[d] / h - 1e-9) + 1.0);
-        sp[d] = m->box_hi[d] / (n[d] - 1);
-    }
+    if (vt_background_grid(m->box_hi, n_max, n, sp) != VT_OK)
+        return vt_error_set(err, VT_EINVAL, "background: empty box or grid size < 2");
     enum vt_status st = vt_volume_create(&out->vol, n[0], n[1], n[2], sp);
     if (st != VT_OK)
         return vt_error_set(err, st, "background: cannot allocate a %dx%dx%d grid", n[0],
@@ -464,7 +477,5 @@ enum vt_status vt_background_fit_mesh(struct vt_mesh *m, const struct vt_volume 
     free(g.start);
     free(g.nb);
     free(mark);
-    int n_max = vol->nx > vol->ny ? vol->nx : vol->ny;
-    n_max = n_max > vol->nz ? n_max : vol->nz;
-    return vt_background_from_mesh(m, n_max, threads, bg, err);
+    return vt_background_from_mesh(m, vt_background_fit_n_max(vol), threads, bg, err);
 }

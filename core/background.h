@@ -16,6 +16,15 @@ struct vt_background {
     struct vt_metric_field *field; /* metric on that grid */
 };
 
+/* The grid of at most n_max points along the longest side of a box of
+ * sides hi (mm) that vt_background_from_mesh resamples onto: n points a
+ * side, spacing sp, isotropic but for the rounding of each side.
+ * VT_EINVAL for an empty box or n_max < 2. */
+enum vt_status vt_background_grid(const double hi[3], int n_max, int n[3], double sp[3]);
+
+/* The n_max of vt_background_fit_mesh on vol: its largest dimension. */
+int vt_background_fit_n_max(const struct vt_volume *vol);
+
 /* Resamples the vertex metrics (and intensities) of m onto a grid of at
  * most n_max points along the longest box side, covering m's box, on
  * `threads` threads (the grid does not depend on their number).  Fails

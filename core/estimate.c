@@ -7,6 +7,7 @@
 #include <math.h>
 #include <stddef.h>
 
+#include "background.h"
 #include "remesh.h"
 #include "slabs.h"
 
@@ -109,18 +110,14 @@ void vt_estimate_settle(const struct vt_spectrum *sp, struct vt_params *p)
 }
 
 /* The points of the grid vt_background_fit_mesh resamples a fitted metric
- * on, for a volume of grid hdr and box hi (the same sizing). */
+ * on, for a volume of grid hdr and box hi. */
 static double fit_grid_points(const struct vt_volume *hdr, const double hi[3])
 {
-    int n_max = hdr->nx > hdr->ny ? hdr->nx : hdr->ny;
-    n_max = n_max > hdr->nz ? n_max : hdr->nz;
-    double ext = fmax(hi[0], fmax(hi[1], hi[2]));
-    if (!(ext > 0) || n_max < 2)
+    int n[3];
+    double sp[3];
+    if (vt_background_grid(hi, vt_background_fit_n_max(hdr), n, sp) != VT_OK)
         return 0;
-    double h = ext / (n_max - 1), np = 1;
-    for (int d = 0; d < 3; d++)
-        np *= fmax(2.0, ceil(hi[d] / h - 1e-9) + 1.0);
-    return np;
+    return (double)n[0] * n[1] * n[2];
 }
 
 enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_params *p_in,
