@@ -1298,6 +1298,7 @@ struct job_ctx {
     struct srv_job_rec one, *a;
     size_t k;
     bool existed, found, cancel, over;
+    bool clock; /* a claim: now read inside the transaction (SRV_NOW_IN_TX) */
     enum srv_job_state st;
     char **rows;
     size_t cap;
@@ -1680,6 +1681,8 @@ static enum srv_status claim_body(struct tx *t, void *p, struct srv_error *err)
     struct srv_dbq *q;
     srv_job_rec_cleanup(&c->one);
     c->found = false;
+    if (c->clock)
+        c->now = srv_now_ms();
     /* One statement picks the next job in the fair order that no other
      * transaction holds and makes it ours: no two nodes ever claim the
      * same row. */
@@ -1718,7 +1721,8 @@ enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms,
                                    int64_t lease_ms, struct srv_job_rec *out, bool *found,
                                    struct srv_error *err)
 {
-    struct job_ctx c = {.now = now_ms, .lease = lease_ms};
+    struct job_ctx c = {
+        .now = now_ms, .lease = lease_ms, .clock = now_ms == SRV_NOW_IN_TX};
     *found = false;
     enum tx_mode mode =
         s->be->sql[SRV_SQL_PROGRESS_DROP_OLD] || s->be->sql[SRV_SQL_CLAIM_SERIALIZE]

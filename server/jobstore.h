@@ -420,12 +420,20 @@ enum srv_status srv_jobstore_counts(struct srv_jobstore *s,
 
 /* ---- worker side ---- */
 
+/* now_ms of srv_jobstore_claim: the clock read inside the claim's
+ * transaction, once it holds what it writes under. */
+#define SRV_NOW_IN_TX INT64_MIN
+
 /* Claims the next queued job in the fair order above (tokens at their
  * running limit passed over) that no concurrent claimer holds, in one
  * statement and one transaction: state running,
  * attempts + 1, lease until now + lease_ms, started set on first claim,
  * progress rows of earlier attempts dropped.  *found = false when the
- * queue is empty (SRV_OK). */
+ * queue is empty (SRV_OK).  A worker passes SRV_NOW_IN_TX: a time read
+ * before the call can be older than the finish of a job whose slot the
+ * claim takes, when the claim waited for the finishing transaction's
+ * lock (a job of a token at one running job then started 1 ms before the
+ * one before it finished). */
 enum srv_status srv_jobstore_claim(struct srv_jobstore *s, int64_t now_ms,
                                    int64_t lease_ms, struct srv_job_rec *out, bool *found,
                                    struct srv_error *err);

@@ -546,8 +546,8 @@ static void *worker_main(void *arg)
         pthread_mutex_lock(&w->mu);
         enum srv_status cst = SRV_OK;
         if (!w->stopping &&
-            (cst = srv_jobstore_claim(w->o.store, srv_now_ms(), w->o.lease_ms, &j, &found,
-                                      &err)) != SRV_OK) {
+            (cst = srv_jobstore_claim(w->o.store, SRV_NOW_IN_TX, w->o.lease_ms, &j,
+                                      &found, &err)) != SRV_OK) {
             /* The store is unreachable: no claims until it answers again. */
             if (!w->store_down)
                 srv_logf(w->o.log, SRV_LOG_ERROR, NULL, "claim_failed", "%s", err.msg);

@@ -1373,6 +1373,26 @@ static void test_priority(void **state)
  * tenant's run, and the queue reads as empty while it is the only one);
  * a finished job makes room.  The daemon's default applies to a token
  * without its own limit; a token's 0 is unlimited. */
+/* SRV_NOW_IN_TX: the claim stamps the clock as read inside its
+ * transaction, so a job that waits for a finishing one never starts before
+ * it finished; the lease runs from the same time. */
+static void test_claim_clock_in_tx(void **state)
+{
+    struct fx *f = *state;
+    add_volume(f, f->t1, "va");
+    assert_int_equal(new_job(f, f->t1, "a1", "va", 0, 10), SRV_OK);
+    struct srv_job_rec j;
+    bool found = false;
+    int64_t before = srv_now_ms();
+    assert_int_equal(srv_jobstore_claim(f->s, SRV_NOW_IN_TX, 60000, &j, &found, NULL),
+                     SRV_OK);
+    int64_t after = srv_now_ms();
+    assert_true(found);
+    assert_true(j.started_ms >= before && j.started_ms <= after);
+    assert_int_equal(j.lease_until_ms, j.started_ms + 60000);
+    srv_job_rec_cleanup(&j);
+}
+
 static void test_running_limit(void **state)
 {
     struct fx *f = *state;
@@ -1900,6 +1920,7 @@ static void test_concurrent_webhook_claims(void **state)
         cmocka_unit_test_setup_teardown(test_fair_claim, setup, teardown),               \
         cmocka_unit_test_setup_teardown(test_priority, setup, teardown),                 \
         cmocka_unit_test_setup_teardown(test_running_limit, setup, teardown),            \
+        cmocka_unit_test_setup_teardown(test_claim_clock_in_tx, setup, teardown),        \
         cmocka_unit_test_setup_teardown(test_quotas, setup, teardown),                   \
         cmocka_unit_test_setup_teardown(test_webhook_secrets_and_targets, setup,         \
                                         teardown),                                       \
