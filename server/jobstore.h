@@ -421,7 +421,9 @@ enum srv_status srv_jobstore_counts(struct srv_jobstore *s,
 /* ---- worker side ---- */
 
 /* now_ms of srv_jobstore_claim: the clock read inside the claim's
- * transaction, once it holds what it writes under. */
+ * transaction (on SQLite once it holds the write lock, so after any finish
+ * it sees; on PostgreSQL at its start, before the statement that sees the
+ * finishes committed by then). */
 #define SRV_NOW_IN_TX INT64_MIN
 
 /* Claims the next queued job in the fair order above (tokens at their
