@@ -100,10 +100,6 @@ struct run {
     int stage, nstages, iter;
     double progress;
     double telm, predicted; /* of the stage running, and the job's count (0: none) */
-    /* The TELM each stage of the run ran at, the last one's that of its
-     * last attempt (vt_stats.stage_telms). */
-    double stage_telm[VT_MAX_STAGES];
-    int n_stage_telm;
     /* The edges and integrated lengths of the last full measurement, still
      * those of the mesh while no operation has been applied since
      * (edges_ops): the pass that follows a report takes them as they are,
@@ -343,8 +339,6 @@ static enum vt_status report_if(struct run *u, enum vt_phase ph, bool optional)
     u->st.nstages = u->nstages;
     u->st.iteration = u->iter;
     u->st.telm = u->telm;
-    memcpy(u->st.stage_telms, u->stage_telm, sizeof u->stage_telm);
-    u->st.n_stage_telms = u->n_stage_telm;
     u->st.predicted_tets = u->predicted;
     u->st.phase = ph;
     u->st.progress = u->progress;
@@ -828,7 +822,6 @@ static void run_init(struct run *u, const struct vt_adapt_hooks *hooks, int nsta
     u->edges_ops = -1;
     u->bulk_phase = false;
     u->telm = u->predicted = 0;
-    u->n_stage_telm = 0;
     u->early_n = u->early_count = 0;
     u->hooks = hooks;
     u->nstages = nstages;
@@ -1022,8 +1015,9 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
             VT_OK)
             goto fail;
         u.telm = vt_params_stage_telm(&p, u.stage);
-        u.stage_telm[u.stage] = u.telm;
-        u.n_stage_telm = u.stage + 1;
+        /* the statistics' passes leave these alone (stats.h) */
+        u.st.stage_telms[u.stage] = u.telm;
+        u.st.n_stage_telms = u.stage + 1;
         u.early_n = t.sp && u.stage == u.nstages - 1 ? t.n : 0;
         if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
             goto fail;
@@ -1081,7 +1075,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         if ((rc = prepare_stage(m, vol, p_in, &p, last, &t, &field, &bg, &use, err)) !=
             VT_OK)
             goto fail;
-        u.telm = u.stage_telm[last] = vt_params_stage_telm(&p, last);
+        u.telm = u.st.stage_telms[last] = vt_params_stage_telm(&p, last);
         u.early_n = c + 1 < VT_TARGET_CORRECTIONS ? n : 0;
         if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
             goto fail;
