@@ -1071,8 +1071,12 @@ static void around_chunk(void *ctx, int64_t c, int64_t begin, int64_t end)
                     goto out;
                 }
             }
-        if (x->fill)
-            memcpy(x->other + x->cnt[i], nb, (size_t)n * sizeof *nb);
+        if (x->fill) {
+            /* a vertex whose neighbours are all earlier ones of the set owns
+             * no edge, and nb may still be NULL */
+            if (n > 0)
+                memcpy(x->other + x->cnt[i], nb, (size_t)n * sizeof *nb);
+        }
         else
             x->cnt[i] = n;
     }
