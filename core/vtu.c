@@ -7,7 +7,14 @@
  * from the byte after '_'.  A newline follows the last array, before
  * </AppendedData>, because meshio's reader cuts the data at the last
  * newline.  Offsets are written without padding (meshio matches them as
- * exact strings).
+ * exact strings).  The data holds the arrays in the reverse of the
+ * header's order: meshio's reader (5.3) finds each array by its offset in
+ * data order and rewrites that offset as it goes, so in header order an
+ * array already rewritten could take the offset of the next one and be
+ * found in its place (132 points and 628 tets: the nonconformity's new
+ * offset was 20112, the Points' own, and meshio called the file corrupt).
+ * In reverse order the arrays not yet found all come before the ones
+ * rewritten, and the first match is the right one.
  *
  * Binary values are serialised byte by byte with shifts, least significant
  * first, so the file is LittleEndian on any host without an endianness
@@ -65,7 +72,7 @@ static void enc_f32(struct enc *e, float x)
     enc_le(e, u, 4);
 }
 
-/* Byte counts of the arrays, in file order. */
+/* The arrays, in the header's order; the data holds them in the reverse. */
 enum {
     A_INTENSITY,
     A_METRIC,
@@ -77,6 +84,12 @@ enum {
     A_TYPES,
     A_N
 };
+
+/* Whether array a is written: the cell arrays only when given. */
+static bool present(int a, const double *quality, const double *nonconf)
+{
+    return a == A_QUALITY ? quality != NULL : a == A_NONCONF ? nonconf != NULL : true;
+}
 
 static void array_sizes(const struct vt_mesh *m, const double *quality,
                         const double *nonconf, uint64_t size[A_N], uint64_t off[A_N])
@@ -91,9 +104,9 @@ static void array_sizes(const struct vt_mesh *m, const double *quality,
     size[A_OFFS] = 8 * nt;
     size[A_TYPES] = nt;
     uint64_t o = 0;
-    for (int a = 0; a < A_N; a++) {
+    for (int a = A_N - 1; a >= 0; a--) {
         off[a] = o;
-        if (size[a] || (a != A_QUALITY && a != A_NONCONF))
+        if (present(a, quality, nonconf))
             o += 8 + size[a];
     }
 }
@@ -138,48 +151,66 @@ static void write_header(struct vt_meshio_out *o, const struct vt_mesh *m,
 #undef DA
 }
 
+static void write_array(struct enc *e, int a, const struct vt_mesh *m,
+                        const struct vt_meshio_xf *x, const double *quality,
+                        const double *nonconf, uint64_t size)
+{
+    enc_le(e, size, 8);
+    switch (a) {
+    case A_INTENSITY:
+        for (vt_idx v = 0; v < m->nv; v++)
+            enc_f32(e, m->val[v]);
+        break;
+    case A_METRIC:
+        for (vt_idx v = 0; v < m->nv; v++) {
+            double t[9];
+            vt_meshio_xf_metric(x, &m->met[6 * v], t);
+            for (int k = 0; k < 9; k++)
+                enc_f64(e, t[k]);
+        }
+        break;
+    case A_QUALITY:
+    case A_NONCONF: {
+        const double *c = a == A_QUALITY ? quality : nonconf;
+        for (vt_idx t = 0; t < m->nt; t++)
+            enc_f64(e, c[t]);
+        break;
+    }
+    case A_POINTS:
+        for (vt_idx v = 0; v < m->nv; v++) {
+            double q[3];
+            vt_meshio_xf_point(x, &m->xyz[3 * v], q);
+            for (int d = 0; d < 3; d++)
+                enc_f64(e, q[d]);
+        }
+        break;
+    case A_CONN:
+        for (vt_idx t = 0; t < m->nt; t++) {
+            vt_idx q[4];
+            vt_meshio_xf_tet(x, m, t, q);
+            for (int k = 0; k < 4; k++)
+                enc_le(e, (uint64_t)(int64_t)q[k], 8);
+        }
+        break;
+    case A_OFFS:
+        for (uint64_t t = 1; t <= (uint64_t)m->nt; t++)
+            enc_le(e, 4 * t, 8);
+        break;
+    case A_TYPES:
+        for (vt_idx t = 0; t < m->nt; t++)
+            enc_le(e, 10, 1); /* VTK_TETRA */
+        break;
+    }
+}
+
+/* The arrays in the reverse of the header's order (see the top). */
 static void write_data(struct enc *e, const struct vt_mesh *m,
                        const struct vt_meshio_xf *x, const double *quality,
                        const double *nonconf, const uint64_t size[A_N])
 {
-    enc_le(e, size[A_INTENSITY], 8);
-    for (vt_idx v = 0; v < m->nv; v++)
-        enc_f32(e, m->val[v]);
-    enc_le(e, size[A_METRIC], 8);
-    for (vt_idx v = 0; v < m->nv; v++) {
-        double t[9];
-        vt_meshio_xf_metric(x, &m->met[6 * v], t);
-        for (int k = 0; k < 9; k++)
-            enc_f64(e, t[k]);
-    }
-    const double *cell[2] = {quality, nonconf};
-    for (int c = 0; c < 2; c++) {
-        if (!cell[c])
-            continue;
-        enc_le(e, size[A_QUALITY + c], 8);
-        for (vt_idx t = 0; t < m->nt; t++)
-            enc_f64(e, cell[c][t]);
-    }
-    enc_le(e, size[A_POINTS], 8);
-    for (vt_idx v = 0; v < m->nv; v++) {
-        double q[3];
-        vt_meshio_xf_point(x, &m->xyz[3 * v], q);
-        for (int d = 0; d < 3; d++)
-            enc_f64(e, q[d]);
-    }
-    enc_le(e, size[A_CONN], 8);
-    for (vt_idx t = 0; t < m->nt; t++) {
-        vt_idx q[4];
-        vt_meshio_xf_tet(x, m, t, q);
-        for (int k = 0; k < 4; k++)
-            enc_le(e, (uint64_t)(int64_t)q[k], 8);
-    }
-    enc_le(e, size[A_OFFS], 8);
-    for (uint64_t t = 1; t <= (uint64_t)m->nt; t++)
-        enc_le(e, 4 * t, 8);
-    enc_le(e, size[A_TYPES], 8);
-    for (vt_idx t = 0; t < m->nt; t++)
-        enc_le(e, 10, 1); /* VTK_TETRA */
+    for (int a = A_N - 1; a >= 0; a--)
+        if (present(a, quality, nonconf))
+            write_array(e, a, m, x, quality, nonconf, size[a]);
     enc_flush(e);
 }
 

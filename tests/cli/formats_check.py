@@ -130,6 +130,15 @@ def main(d):
                 mesh.point_data["metric"]).reshape(-1, 3, 3)[tets[:, 0]], e2)
             check(f"{ext}-xf-metric-lengths", close(l1, l0))
 
+    # sizes at which meshio's raw reader mistook one array for another when
+    # the data followed the header's order (core/vtu.c)
+    mesh = meshio.read(os.path.join(d, "collide.vtu"))
+    tets = mesh.cells_dict.get("tetra")
+    check("vtu-offsets-unambiguous", len(mesh.points) == 132 and tets is not None and
+          len(tets) == 628 and np.array_equal(tets[:nt], tets_exp) and
+          np.array_equal(mesh.points[:nv], pts),
+          "%d points" % len(mesh.points))
+
     mesh = meshio.read(os.path.join(d, "mesh.mesh"))
     tets = mesh.cells_dict.get("tetra")
     check("medit-counts", len(mesh.points) == nv and tets is not None and len(tets) == nt)

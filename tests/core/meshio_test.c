@@ -269,12 +269,20 @@ static void test_vtu_roundtrip(void **state)
     long payload = 27 * (4 + 72 + 24) + 48 * (8 + 8 + 32 + 8 + 1) + 8 * 8;
     assert_true(sb.st_size > payload && sb.st_size < payload + 2000);
     assert_int_equal(sb.st_mode & 0777, 0644);
-    /* Little endian whatever the host: the first block count, 27 * 4 = 108
-     * bytes of intensities, then the first intensity 100.0f = 0x42c80000. */
+    /* The data holds the arrays in the reverse of the header's order, so
+     * the types come first (48 bytes of VTK_TETRA, 10) and the intensities
+     * last; little endian whatever the host: the block counts, 48 and
+     * 27 * 4 = 108, and the first intensity 100.0f = 0x42c80000. */
     char *text = read_text(p);
     const unsigned char *u = (const unsigned char *)strstr(text, "   _") + 4;
-    const unsigned char want[12] = {108, 0, 0, 0, 0, 0, 0, 0, 0x00, 0x00, 0xc8, 0x42};
+    const unsigned char want[12] = {48, 0, 0, 0, 0, 0, 0, 0, 10, 10, 10, 10};
     assert_memory_equal(u, want, sizeof want);
+    static const char tail[] = "\n  </AppendedData>\n</VTKFile>\n";
+    assert_memory_equal(text + sb.st_size - (sizeof tail - 1), tail, sizeof tail - 1);
+    const unsigned char *end =
+        (const unsigned char *)text + sb.st_size - (sizeof tail - 1);
+    const unsigned char last[12] = {108, 0, 0, 0, 0, 0, 0, 0, 0x00, 0x00, 0xc8, 0x42};
+    assert_memory_equal(end - 27 * 4 - 8, last, sizeof last);
     free(text);
 }
 
@@ -744,7 +752,8 @@ static void test_vtu_errors(void **state)
     char *text = read_text(p);
     struct stat sb;
     stat(p, &sb);
-    /* a block size that disagrees with the header's counts */
+    /* a block size that disagrees with the header's counts (the first block
+     * holds the types, vtu.c) */
     char *us = strstr(text, "   _") + 4;
     us[0] ^= 1;
     FILE *fp = fopen(p, "wb");
@@ -752,7 +761,7 @@ static void test_vtu_errors(void **state)
     fclose(fp);
     struct vt_mesh *r = NULL;
     assert_int_equal(vt_meshio_read(p, &r, NULL, &err), VT_EFORMAT);
-    assert_non_null(strstr(err.msg, "array 'intensity' has 109 bytes, expected 108"));
+    assert_non_null(strstr(err.msg, "array 'types' has 49 bytes, expected 48"));
     us[0] ^= 1;
     /* an unsupported layout */
     char *hdr = strstr(text, "header_type=\"UInt64\"");
@@ -821,6 +830,29 @@ static void test_export(void **state)
     assert_int_equal(fclose(fp), 0);
     free(tv);
     free(val);
+    /* 132 vertices and 628 tets: with the arrays in the header's order,
+     * meshio's reader took the nonconformity for the Points (vtu.c); the
+     * fixture's grid with isolated vertices and repeated tets added. */
+    struct vt_mesh *c = NULL;
+    assert_int_equal(vt_mesh_clone(m, &c), VT_OK);
+    while (c->nv < 132) {
+        double x[3] = {0.01 * (double)c->nv, 0.5, 0.5};
+        vt_idx id;
+        assert_int_equal(vt_mesh_add_vertex(c, x, NULL, 1.0f, &id), VT_OK);
+    }
+    while (c->nt < 628) {
+        vt_idx id;
+        assert_int_equal(vt_mesh_add_tet(c, &m->tv[4 * (c->nt % m->nt)], &id), VT_OK);
+    }
+    double *cq = malloc((size_t)c->nt * sizeof *cq);
+    assert_non_null(cq);
+    for (vt_idx t = 0; t < c->nt; t++)
+        cq[t] = fixture_quality(t);
+    snprintf(p, sizeof p, "%s/collide.vtu", dir);
+    if (vt_meshio_write(p, c, NULL, cq, cq, &err) != VT_OK)
+        fail_msg("%s", err.msg);
+    free(cq);
+    vt_mesh_destroy(c);
     const char *all[5] = {"mesh.vtu", "mesh.msh", "mesh.mesh", "mesh_xf.vtu",
                           "mesh_xf.msh"};
     for (int k = 0; k < 5; k++) {
