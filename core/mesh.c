@@ -1076,8 +1076,7 @@ static void around_chunk(void *ctx, int64_t c, int64_t begin, int64_t end)
              * no edge, and nb may still be NULL */
             if (n > 0)
                 memcpy(x->other + x->cnt[i], nb, (size_t)n * sizeof *nb);
-        }
-        else
+        } else
             x->cnt[i] = n;
     }
 out:
