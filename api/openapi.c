@@ -136,14 +136,40 @@ static void add_range(const struct vt_param_desc *d, json_t *schema)
         json_object_set_new(schema, "exclusiveMaximum", json_real(hi));
 }
 
+/* Whether x lies in the range add_range put on schema r. */
+static bool in_range(const json_t *r, double x)
+{
+    const json_t *b;
+    if ((b = json_object_get(r, "minimum")) && !(x >= json_number_value(b)))
+        return false;
+    if ((b = json_object_get(r, "exclusiveMinimum")) && !(x > json_number_value(b)))
+        return false;
+    if ((b = json_object_get(r, "maximum")) && !(x <= json_number_value(b)))
+        return false;
+    if ((b = json_object_get(r, "exclusiveMaximum")) && !(x < json_number_value(b)))
+        return false;
+    return true;
+}
+
 static json_t *param_schema(const struct vt_param_desc *d, json_t *def)
 {
     json_t *s = json_object();
     switch (d->type) {
-    case VT_PT_DOUBLE:
+    case VT_PT_DOUBLE: {
+        /* a default outside the range is a special value the validator
+         * takes besides it (first_stage -1: automatic) */
         json_object_set_new(s, "type", json_string("number"));
-        add_range(d, s);
+        json_t *r = json_object();
+        add_range(d, r);
+        if (json_is_number(def) && !in_range(r, json_number_value(def)) &&
+            accepted(d, json_number_value(def), false))
+            json_object_set_new(s, "anyOf",
+                                json_pack("[{sO} o]", "const", def, json_incref(r)));
+        else
+            json_object_update(s, r);
+        json_decref(r);
         break;
+    }
     case VT_PT_INT:
         json_object_set_new(s, "type", json_string("integer"));
         add_range(d, s);

@@ -889,14 +889,13 @@ static enum vt_status job_spectrum(const struct vt_volume *vol, const struct vt_
 }
 
 /* The count model of a target_tets job: the final count is predicted as
- * ka * rho * vt_estimate_tets(), where rho is the complexity of the last
- * stage's actual background over the image's at the same TELM (1 for the
- * image field; measured on the fit for metric_source "mesh") and ka the
- * adaptation's own deviation, measured once the last stage has run. */
+ * ka * vt_estimate_tets(), where ka is the adaptation's own deviation,
+ * measured once the last stage has run (a background fitted on the mesh
+ * holds the image's complexity, stage_background). */
 struct target {
-    const struct vt_spectrum *sp; /* NULL: no target */
-    int n;
-    double ka, rho;
+    const struct vt_spectrum *sp; /* the volume's; NULL when nothing needs it */
+    int n;                        /* 0: no target */
+    double ka;
 };
 
 /* Sets the count model so that the solve for n lands at f times p's TELM
@@ -905,35 +904,47 @@ static void aim(struct target *t, const struct vt_params *p, double f, double n)
 {
     struct vt_params q = *p;
     vt_params_scale_telm(&q, f);
-    double pred = t->rho * vt_estimate_tets(t->sp, &q);
+    double pred = vt_estimate_tets(t->sp, &q);
     if (pred > 0)
         t->ka = n / pred;
 }
 
 /* The job's parameters: p_in validated and resolved, its TELM solved
- * first when it has a target (for the count n / (ka rho) of the spectrum's
+ * first when it has a target (for the count n / ka of the spectrum's
  * prediction). */
 static enum vt_status job_params(const struct vt_volume *vol,
                                  const struct vt_params *p_in, const struct target *t,
                                  struct vt_params *p, struct vt_error *err)
 {
     struct vt_params q = *p_in;
-    if (t->sp) {
-        q.target_tets = (int)fmin(fmax(t->n / (t->ka * t->rho), 1.0), 1e9);
+    if (t->n > 0) {
+        q.target_tets = (int)fmin(fmax(t->n / t->ka, 1.0), 1e9);
         vt_estimate_solve(t->sp, &q);
         q.target_tets = p_in->target_tets;
     }
     return vt_params_for_volume(vol, &q, p, err);
 }
 
+/* A fitted background whose complexity is within this of the image
+ * metric's at the stage's TELM is taken as it is. */
+#define VT_FIT_COMPLEXITY_TOL 0.03
+
 /* The background of stage s of p on mesh m: the image field, or the
- * Hessian fitted on m for a later stage with metric_source "mesh". */
-static enum vt_status stage_background(struct vt_mesh *m, const struct vt_volume *vol,
-                                       const struct vt_params *p, int s,
-                                       struct vt_metric_field **field,
-                                       struct vt_background *bg,
-                                       const struct vt_metric_field **use,
-                                       struct vt_error *err)
+ * Hessian fitted on m for a later stage with metric_source "mesh".  The
+ * fit takes the stage's TELM to the image's density: its complexity C
+ * (the count's measure) is held to the image metric's at that TELM (from
+ * the spectrum sp), so that a TELM means as many tets whichever metric
+ * the stage follows, and the estimate of a job holds for either.  Fitted
+ * on a mesh at 0.6 of the TELM, the fit has 1.0 (noisy trunk) to 2.2
+ * (40^3 sphere) times the image's C, and a telm job's count followed
+ * that.  When the two differ by more than VT_FIT_COMPLEXITY_TOL, the fit
+ * is redone at the TELM that the slope of the image's C in TELM (about
+ * -3 between the clamps) says brings it to the image's. */
+static enum vt_status
+stage_background(struct vt_mesh *m, const struct vt_volume *vol,
+                 const struct vt_params *p, int s, const struct vt_spectrum *sp,
+                 struct vt_metric_field **field, struct vt_background *bg,
+                 const struct vt_metric_field **use, struct vt_error *err)
 {
     enum vt_status rc;
     struct vt_metric_params mp = vt_params_metric(p, s);
@@ -944,6 +955,18 @@ static enum vt_status stage_background(struct vt_mesh *m, const struct vt_volume
         if ((rc = vt_mesh_compact(m, NULL, NULL)) != VT_OK ||
             (rc = vt_background_fit_mesh(m, vol, &mp, p->threads, bg, err)) != VT_OK)
             return rc;
+        double img = sp ? vt_spectrum_complexity(sp, &mp) : 0,
+               fit = vt_metric_field_complexity(bg->field);
+        if (img > 0 && fit > 0 && fabs(fit / img - 1) > VT_FIT_COMPLEXITY_TOL) {
+            struct vt_metric_params q = mp;
+            q.telm *= 1.05;
+            double k = log(vt_spectrum_complexity(sp, &q) / img) / log(1.05);
+            q.telm =
+                mp.telm * pow(fit / img, -1.0 / (isfinite(k) && k < -0.5 ? k : -3.0));
+            vt_background_cleanup(bg);
+            if ((rc = vt_background_fit_mesh(m, vol, &q, p->threads, bg, err)) != VT_OK)
+                return rc;
+        }
         *use = bg->field;
         return VT_OK;
     }
@@ -951,31 +974,6 @@ static enum vt_status stage_background(struct vt_mesh *m, const struct vt_volume
         return rc;
     *use = *field;
     return VT_OK;
-}
-
-/* The background of stage s; for the last stage of a target_tets job on
- * a background fitted on the mesh, the fit's complexity against the
- * image's measures rho, and when that moves the solve by more than 3% the
- * TELM is solved again and the fit redone at it. */
-static enum vt_status
-prepare_stage(struct vt_mesh *m, const struct vt_volume *vol,
-              const struct vt_params *p_in, struct vt_params *p, int s, struct target *t,
-              struct vt_metric_field **field, struct vt_background *bg,
-              const struct vt_metric_field **use, struct vt_error *err)
-{
-    enum vt_status rc = stage_background(m, vol, p, s, field, bg, use, err);
-    bool last = s == vt_params_stage_count(p) - 1;
-    if (rc != VT_OK || !t->sp || !last || *use != bg->field)
-        return rc;
-    struct vt_metric_params mp = vt_params_metric(p, s);
-    double img = vt_spectrum_complexity(t->sp, &mp);
-    double rho = img > 0 ? vt_metric_field_complexity(bg->field) / img : 1.0;
-    if (!(rho > 0) || fabs(rho / t->rho - 1) <= 0.03)
-        return VT_OK;
-    t->rho = rho;
-    if ((rc = job_params(vol, p_in, t, p, err)) != VT_OK)
-        return rc;
-    return stage_background(m, vol, p, s, field, bg, use, err);
 }
 
 enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params *p_in,
@@ -986,9 +984,9 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     enum vt_status rc = vt_params_validate(p_in, err);
     if (rc != VT_OK)
         return rc;
-    struct target t = {.sp = NULL, .n = p_in->target_tets, .ka = 1, .rho = 1};
+    struct target t = {.sp = NULL, .n = p_in->target_tets, .ka = 1};
     struct vt_spectrum *own_sp = NULL;
-    if (p_in->target_tets > 0 &&
+    if ((t.n > 0 || vt_params_fits_mesh(p_in)) &&
         (rc = job_spectrum(vol, p_in, hooks, &t.sp, &own_sp)) != VT_OK)
         return fail_message(rc, err);
     if ((rc = job_params(vol, p_in, &t, &p, err)) != VT_OK) {
@@ -997,7 +995,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     }
     struct run u;
     run_init(&u, hooks, vt_params_stage_count(&p));
-    u.predicted = t.sp ? vt_estimate_tets(t.sp, &p) : 0;
+    u.predicted = t.n > 0 ? vt_estimate_tets(t.sp, &p) : 0;
     struct vt_mesh *m = NULL, *start = NULL;
     struct vt_metric_field *field = NULL;
     struct vt_background bg = {0};
@@ -1008,17 +1006,17 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
     }
     for (u.stage = 0; u.stage < u.nstages; u.stage++) {
         /* a target's correction restarts the last stage from its start */
-        if (t.sp && u.stage > 0 && u.stage == u.nstages - 1 &&
+        if (t.n > 0 && u.stage > 0 && u.stage == u.nstages - 1 &&
             (rc = vt_mesh_clone(m, &start)) != VT_OK)
             goto fail;
-        if ((rc = prepare_stage(m, vol, p_in, &p, u.stage, &t, &field, &bg, &use, err)) !=
+        if ((rc = stage_background(m, vol, &p, u.stage, t.sp, &field, &bg, &use, err)) !=
             VT_OK)
             goto fail;
         u.telm = vt_params_stage_telm(&p, u.stage);
         /* the statistics' passes leave these alone (stats.h) */
         u.st.stage_telms[u.stage] = u.telm;
         u.st.n_stage_telms = u.stage + 1;
-        u.early_n = t.sp && u.stage == u.nstages - 1 ? t.n : 0;
+        u.early_n = t.n > 0 && u.stage == u.nstages - 1 ? t.n : 0;
         if ((rc = stage(&u, m, use, vol, &p)) != VT_OK)
             goto fail;
     }
@@ -1038,14 +1036,14 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
      * is a certain miss (early_miss), with the count it projects. */
     double n = t.n, prev_telm = 0, prev_nt = 0;
     for (int c = 0;
-         c < VT_TARGET_CORRECTIONS && t.sp &&
+         c < VT_TARGET_CORRECTIONS && t.n > 0 &&
          (u.early_count > 0 || fabs((double)u.st.nt - n) > VT_TARGET_SLACK * n);
          c++) {
         int last = vt_params_stage_count(&p) - 1;
         double telm = vt_params_stage_telm(&p, last),
                nt = u.early_count > 0 ? u.early_count : (double)u.st.nt;
         if (c == 0) {
-            double model = t.ka * t.rho * vt_estimate_tets(t.sp, &p);
+            double model = t.ka * vt_estimate_tets(t.sp, &p);
             if (model > 0)
                 t.ka *= nt / model;
             /* the model's step, bounded (VT_TARGET_FIRST_STEP) */
@@ -1072,7 +1070,7 @@ enum vt_status vt_adapt_run(const struct vt_volume *vol, const struct vt_params 
         rc = start ? vt_mesh_clone(start, &m) : initial_mesh(vol, &p, &m);
         if (rc != VT_OK)
             goto fail;
-        if ((rc = prepare_stage(m, vol, p_in, &p, last, &t, &field, &bg, &use, err)) !=
+        if ((rc = stage_background(m, vol, &p, last, t.sp, &field, &bg, &use, err)) !=
             VT_OK)
             goto fail;
         u.telm = u.st.stage_telms[last] = vt_params_stage_telm(&p, last);

@@ -10,7 +10,7 @@
 #include <string.h>
 
 static const char *const initial_names[] = {"coarse", "dual", NULL};
-static const char *const source_names[] = {"image", "mesh", NULL};
+static const char *const source_names[] = {"auto", "image", "mesh", NULL};
 
 #define P(key, type, field, names, doc)                                                  \
     {                                                                                    \
@@ -33,9 +33,11 @@ const struct vt_param_desc VT_PARAMS[] = {
     P("stages", VT_PT_STAGES, nstages, NULL,
       "list of TELM values, each stage from the last"),
     P("metric_source", VT_PT_ENUM, metric_source, source_names,
-      "metric of later stages: image (background) or mesh (fit on the mesh)"),
+      "metric of later stages: image (background), mesh (fit on the mesh), or auto: "
+      "mesh anisotropic, image isotropic (auto)"),
     P("first_stage", VT_PT_DOUBLE, first_stage, NULL,
-      "without stages: a first stage at this fraction of telm, then telm; 0 = one stage"),
+      "without stages: a first stage at this fraction of telm, then telm; 0 = one "
+      "stage, -1 = auto: 0.6 anisotropic, one stage isotropic (-1)"),
     P("global_tol", VT_PT_DOUBLE, global_tol, NULL, "global loop: std of lengths (0.12)"),
     P("global_max", VT_PT_INT, global_max, NULL, "global loop: max iterations (12)"),
     P("move_tol", VT_PT_DOUBLE, move_tol, NULL, "moves: mean metric displacement (0.1)"),
@@ -75,7 +77,8 @@ void vt_params_default(struct vt_params *p)
     p->stretch = 20.0;
     p->initial = VT_INITIAL_COARSE;
     p->hessian_rings = 2;
-    p->metric_source = VT_METRIC_SOURCE_IMAGE;
+    p->metric_source = VT_METRIC_SOURCE_AUTO;
+    p->first_stage = VT_FIRST_STAGE_AUTO;
     p->global_tol = 0.12;
     p->global_max = 12;
     p->move_tol = 0.1;
@@ -218,9 +221,15 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
     TRY(check_range(err, "coarse_spacing", p->coarse_mm, 0, true, 1e6));
     TRY(check_int(err, "hessian_rings", p->hessian_rings, 1, 2));
     TRY(check_int(err, "initial", p->initial, 0, 1));
-    TRY(check_int(err, "metric_source", p->metric_source, 0, 1));
+    TRY(check_int(err, "metric_source", p->metric_source, 0, 2));
     TRY(check_int(err, "stages", p->nstages, 0, VT_MAX_STAGES));
-    TRY(check_range(err, "first_stage", p->first_stage, 0, true, 1));
+    if (p->first_stage != VT_FIRST_STAGE_AUTO &&
+        !(isfinite(p->first_stage) && p->first_stage >= 0 && p->first_stage <= 1))
+        return vt_error_set(
+            err, VT_EPARAM,
+            "first_stage: must be >= 0 and <= 1, or -1 for automatic (got "
+            "%g)",
+            p->first_stage);
     for (int s = 0; s < p->nstages; s++)
         if (!(isfinite(p->stages[s]) && p->stages[s] > 0 && p->stages[s] <= 1000))
             return vt_error_set(err, VT_EPARAM,
@@ -249,6 +258,14 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
     return VT_OK;
 }
 
+/* first_stage with VT_FIRST_STAGE_AUTO resolved. */
+static double first_stage(const struct vt_params *p)
+{
+    if (p->first_stage != VT_FIRST_STAGE_AUTO)
+        return p->first_stage;
+    return p->iso ? 0.0 : VT_FIRST_STAGE_ANISO;
+}
+
 void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol)
 {
     double hi[3];
@@ -274,18 +291,30 @@ void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol)
         p->coarse_mm = fmin(p->hmax_mm, fmax(ext / 6.0, p->hmin_mm));
     if (p->iso)
         p->stretch = 1.0;
+    p->first_stage = first_stage(p);
+    if (p->metric_source == VT_METRIC_SOURCE_AUTO)
+        p->metric_source = p->iso ? VT_METRIC_SOURCE_IMAGE : VT_METRIC_SOURCE_MESH;
+}
+
+bool vt_params_fits_mesh(const struct vt_params *p)
+{
+    int source = p->metric_source;
+    if (source == VT_METRIC_SOURCE_AUTO)
+        source = p->iso ? VT_METRIC_SOURCE_IMAGE : VT_METRIC_SOURCE_MESH;
+    return source == VT_METRIC_SOURCE_MESH && vt_params_stage_count(p) > 1;
 }
 
 int vt_params_stage_count(const struct vt_params *p)
 {
-    return p->nstages > 0 ? p->nstages : p->first_stage > 0 ? 2 : 1;
+    return p->nstages > 0 ? p->nstages : first_stage(p) > 0 ? 2 : 1;
 }
 
 double vt_params_stage_telm(const struct vt_params *p, int s)
 {
     if (p->nstages > 0)
         return p->stages[s];
-    return p->first_stage > 0 && s == 0 ? p->first_stage * p->telm : p->telm;
+    double f = first_stage(p);
+    return f > 0 && s == 0 ? f * p->telm : p->telm;
 }
 
 void vt_params_scale_telm(struct vt_params *p, double f)

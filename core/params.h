@@ -11,7 +11,10 @@
  * volume": vt_params_resolve() fills them in (hmin = the smallest voxel
  * spacing, hmax = box_extent_max * max(1/2, telm/72) with the largest stage
  * telm, coarse = min(hmax, box_extent_max / 6)) and reports the values
- * applied.
+ * applied.  Likewise first_stage and metric_source are automatic by
+ * default: an anisotropic job without stages runs a first stage at 0.6 of
+ * its TELM and fits the metric of the second on that stage's mesh; an
+ * isotropic one runs one stage on the image's metric.
  */
 #ifndef VT_PARAMS_H
 #define VT_PARAMS_H
@@ -26,7 +29,18 @@
 #define VT_MAX_STAGES 8
 
 enum vt_initial { VT_INITIAL_COARSE = 0, VT_INITIAL_DUAL = 1 };
-enum vt_metric_source { VT_METRIC_SOURCE_IMAGE = 0, VT_METRIC_SOURCE_MESH = 1 };
+/* VT_METRIC_SOURCE_AUTO: "mesh" anisotropic, "image" isotropic
+ * (vt_params_resolve). */
+enum vt_metric_source {
+    VT_METRIC_SOURCE_AUTO = 0,
+    VT_METRIC_SOURCE_IMAGE = 1,
+    VT_METRIC_SOURCE_MESH = 2
+};
+/* The first stage an anisotropic job gets when it names neither stages
+ * nor first_stage (first_stage VT_FIRST_STAGE_AUTO); isotropic, one
+ * stage.  Measured at equal counts, tests/bench/budget.py (README). */
+#define VT_FIRST_STAGE_ANISO 0.6
+#define VT_FIRST_STAGE_AUTO (-1.0)
 
 struct vt_params {
     double telm;       /* target edge length in the metric (voxels) */
@@ -42,7 +56,8 @@ struct vt_params {
     double stages[VT_MAX_STAGES];
     int metric_source;  /* enum vt_metric_source, for stages after the first */
     double first_stage; /* nstages 0: a first stage at first_stage * telm, then telm;
-                           0 = one stage */
+                           0 = one stage; VT_FIRST_STAGE_AUTO: VT_FIRST_STAGE_ANISO
+                           anisotropic, 0 isotropic */
 
     /* Table I */
     double global_tol; /* stop when std of edge lengths < global_tol */
@@ -112,13 +127,15 @@ enum vt_status vt_params_set(struct vt_params *p, const char *key, const char *v
 /* Checks every rule; VT_EPARAM with "field: rule (got value)" in err.
  * The rules: telm > 0 and <= 1000; 0 <= target_tets <= 10^9; stretch >= 1 and <= 1000;
  * hmin_mm >= 0, hmax_mm >= 0, and hmin_mm <= hmax_mm when both are set; coarse_mm >= 0;
- * hessian_rings 1 or 2; initial / metric_source known; 0 <= first_stage <= 1; 0 <=
- * nstages <= VT_MAX_STAGES with every stage > 0; global_tol > 0; move_tol > 0; swap_k >=
- * 0; 0 < coarsen_len < 1 < refine_len <= 10; every cap
- * >= 0 and <= 1000; bulk_min >= 0; 0 < relaxation <= 2; 1 <= threads <= 256. */
+ * hessian_rings 1 or 2; initial / metric_source known; first_stage
+ * VT_FIRST_STAGE_AUTO or 0 <= first_stage <= 1; 0 <= nstages <= VT_MAX_STAGES with
+ * every stage > 0; global_tol > 0; move_tol > 0; swap_k >= 0; 0 < coarsen_len < 1 <
+ * refine_len <= 10; every cap >= 0 and <= 1000; bulk_min >= 0; 0 < relaxation <= 2;
+ * 1 <= threads <= 256. */
 enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *err);
 
-/* Fills the automatic sizes from vol (see above); p must be valid. */
+/* Fills the automatic sizes from vol (see above), and the automatic
+ * first_stage and metric_source from iso; p must be valid. */
 void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol);
 
 /* The length above which the refinement splits an edge: refine_len, or
@@ -133,8 +150,11 @@ void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol);
 double vt_params_split_len(const struct vt_params *p);
 
 /* Stage count and the TELM of stage s: stages[s]; without stages, telm,
- * after a first stage at first_stage * telm when first_stage > 0. */
+ * after a first stage at first_stage * telm when first_stage (resolved)
+ * > 0. */
 int vt_params_stage_count(const struct vt_params *p);
+/* Whether a later stage of p takes its metric from a fit on the mesh. */
+bool vt_params_fits_mesh(const struct vt_params *p);
 double vt_params_stage_telm(const struct vt_params *p, int s);
 
 /* Multiplies the TELM of every stage (telm and stages[]) by f. */

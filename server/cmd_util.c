@@ -139,7 +139,7 @@ bool srv_cli_image_field(const char *cmd, const char *path, const char *series,
     if (!srv_cli_read_volume(cmd, path, series, NULL, vol))
         return false;
     vt_params_resolve(p, *vol);
-    struct vt_metric_params mp = vt_params_metric(p, 0);
+    struct vt_metric_params mp = vt_params_metric(p, vt_params_stage_count(p) - 1);
     if (vt_metric_field_create(field, *vol, p->hessian_rings, &mp, p->threads) != VT_OK) {
         fprintf(stderr, "voxtet %s: cannot compute the metric field (out of memory)\n",
                 cmd);

@@ -44,8 +44,8 @@ bool srv_cli_read_volume(const char *cmd, const char *path, const char *series,
                          const struct vt_volume_read_opts *ro, struct vt_volume **vol);
 
 /* Reads the volume at path (srv_cli_read_volume), fills in p's automatic sizes and builds
- * the image metric field of p's first stage.  Prints the reason and returns false on
- * failure (nothing to free then). */
+ * the image metric field of p's last stage (the TELM a run's mesh is adapted to).  Prints
+ * the reason and returns false on failure (nothing to free then). */
 bool srv_cli_image_field(const char *cmd, const char *path, const char *series,
                          struct vt_params *p, struct vt_volume **vol,
                          struct vt_metric_field **field);

@@ -428,9 +428,10 @@ static int prepare(struct srv_workers *w, const struct srv_job_rec *j,
         vt_volume_destroy(*vol);
         *vol = NULL;
     }
-    /* a target_tets job solves its TELM on the cached spectrum (rebuilt
-     * by the adaptation itself when it cannot be read) */
-    if (rc == 0 && p->target_tets > 0 &&
+    /* a target_tets job solves its TELM on the cached spectrum, and a
+     * stage fitted on the mesh takes its density from it (rebuilt by the
+     * adaptation itself when it cannot be read) */
+    if (rc == 0 && (p->target_tets > 0 || vt_params_fits_mesh(p)) &&
         srv_spectra_load(w->o.files, vr.id, vr.gz, p->hessian_rings, w->o.max_voxels, sp,
                          NULL) != SRV_OK)
         *sp = NULL;

@@ -205,16 +205,33 @@ props = doc["components"]["schemas"]["JobParams"]["properties"]
 listed = {p["key"]: p for p in json.loads(request("GET", "/v1/params")[2])["items"]}
 report("params_every_key_documented", set(props) == set(listed),
        str(set(props) ^ set(listed)))
-auto = {"hmin", "hmax", "coarse_spacing"}
+auto = {"hmin", "hmax", "coarse_spacing", "first_stage", "metric_source"}
 plain = json.loads(request("POST", "/v1/jobs?dry_run=true", body={"volume_id": VOL})[2])
 bad = [k for k, s in props.items() if k not in auto and plain["params"].get(k) != s.get("default")]
 report("params_defaults_are_applied_defaults", not bad and len(plain["params"]) == len(props),
        str([(k, props[k].get("default"), plain["params"].get(k)) for k in bad]))
+# the automatic stages: listed as automatic, applied as a first stage at 0.6
+# fitted on the mesh (anisotropic), one stage on the image (isotropic)
+iso = json.loads(request("POST", "/v1/jobs?dry_run=true",
+                         body={"volume_id": VOL, "params": {"iso": True}})[2])
+got = [(props["first_stage"].get("default"), props["metric_source"].get("default")),
+       (plain["params"]["first_stage"], plain["params"]["metric_source"]),
+       (iso["params"]["first_stage"], iso["params"]["metric_source"])]
+report("params_auto_stages_applied", got == [(-1, "auto"), (0.6, "mesh"), (0, "image")],
+       str(got))
 bad = [k for k, s in props.items() if not s.get("description")]
 report("params_described", not bad, str(bad))
+
+
+def ranges(s):
+    """The schema of a parameter's range: itself, or the bounded one of its
+    anyOf (the other entries being special values, each a const)."""
+    return next((a for a in s.get("anyOf", []) if "const" not in a), s)
+
+
 numeric = [k for k, s in props.items() if s.get("type") in ("number", "integer")]
-ranged = [k for k in numeric if any(b in props[k] for b in ("minimum", "exclusiveMinimum"))
-          and any(b in props[k] for b in ("maximum", "exclusiveMaximum"))]
+ranged = [k for k in numeric if any(b in ranges(props[k]) for b in ("minimum", "exclusiveMinimum"))
+          and any(b in ranges(props[k]) for b in ("maximum", "exclusiveMaximum"))]
 report("params_numeric_ranged", set(ranged) == set(numeric), str(set(numeric) - set(ranged)))
 
 
@@ -231,7 +248,12 @@ def dry_run(key, value):
 
 bad = []
 for key, s in props.items():
-    sch = s.get("items", s)
+    # a special value outside the range is taken, the range's ends
+    # probed below
+    for a in s.get("anyOf", []):
+        if "const" in a and dry_run(key, a["const"]) is not None:
+            bad.append("%s=%r refused (const)" % (key, a["const"]))
+    sch = ranges(s.get("items", s))
     integer = sch.get("type") == "integer"
     step = (lambda x, d: x + d) if integer else (lambda x, d: math.nextafter(x, d * math.inf))
     for bound, outward in (("minimum", -1), ("exclusiveMinimum", -1), ("maximum", 1),
@@ -247,7 +269,7 @@ for key, s in props.items():
             bad.append("%s=%r taken (%s %r)" % (key, outside, bound, b))
 report("params_ranges_are_what_the_api_enforces", not bad, "; ".join(bad[:6]))
 print("# %d parameters, %d ranged; checked %d bounds on the API" %
-      (len(props), len(ranged), sum(b in props[k].get("items", props[k]) for k in props
+      (len(props), len(ranged), sum(b in ranges(props[k].get("items", props[k])) for k in props
                                      for b in ("minimum", "exclusiveMinimum", "maximum",
                                                "exclusiveMaximum"))))
 sys.exit(1 if CHECKS.failed else 0)

@@ -66,13 +66,17 @@ else
     fail gmsh_check_msh "$(tail -5 "$T/gmsh.out")"
 fi
 
-# stats of the written mesh against the image metric match the run's own
-"$VOXTET" stats "$T/m.vtu" --volume "$T/s.nii.gz" >"$T/re.json" 2>"$T/err" ||
+# stats of the written mesh against the image metric match the run's own,
+# for a run whose last stage took the image's metric (by default an
+# anisotropic run's second stage takes a metric fitted on the first's mesh)
+"$VOXTET" mesh "$T/s.nii.gz" -o "$T/mi.vtu" --metric-source image --json --quiet \
+    >"$T/stats.image.json" 2>"$T/err" || fail mesh_image_source "$(cat "$T/err")"
+"$VOXTET" stats "$T/mi.vtu" --volume "$T/s.nii.gz" >"$T/re.json" 2>"$T/err" ||
     fail stats_runs "$(cat "$T/err")"
 if "$PY" - "$T" <<'PYEOF'
 import json, sys
 d = sys.argv[1]
-a = json.load(open(f"{d}/stats.vtu.json"))
+a = json.load(open(f"{d}/stats.image.json"))
 b = json.load(open(f"{d}/re.json"))
 assert a["vertices"] == b["vertices"] and a["tets"] == b["tets"]
 for k in ("mean", "in_band", "max"):

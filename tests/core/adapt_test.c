@@ -306,6 +306,7 @@ static void test_stages_and_dual(void **state)
     vt_params_default(&p);
     struct vt_error err = {0};
     assert_int_equal(vt_params_set(&p, "stages", "4,8", &err), VT_OK);
+    p.metric_source = VT_METRIC_SOURCE_IMAGE;
     struct progress_log pl = {0};
     struct vt_adapt_hooks hooks = {on_progress, &pl, NULL, NULL};
     struct vt_mesh *m = NULL;
@@ -332,9 +333,12 @@ static void test_stages_and_dual(void **state)
     assert_true(st.nv > nv_image / 3 && st.nv < nv_image * 3);
     vt_mesh_destroy(m);
 
-    /* from the dual grid (one vertex per voxel): coarsens to a valid mesh */
+    /* from the dual grid (one vertex per voxel), in one stage (the
+     * statistics count the collapses of the last): coarsens to a valid
+     * mesh */
     vt_params_default(&p);
     p.initial = VT_INITIAL_DUAL;
+    p.first_stage = 0;
     assert_int_equal(vt_adapt_run(vol, &p, NULL, &m, &st, &err), VT_OK);
     assert_valid(m);
     assert_true(st.nv < 24 * 24 * 24 / 2);
@@ -378,6 +382,7 @@ static void test_estimate(void **state)
     vt_params_default(&p);
     struct vt_estimate image, fitted;
     p.first_stage = 0.6;
+    p.metric_source = VT_METRIC_SOURCE_IMAGE;
     assert_int_equal(vt_adapt_estimate(vol, &p, &image, NULL), VT_OK);
     p.metric_source = VT_METRIC_SOURCE_MESH;
     assert_int_equal(vt_adapt_estimate(vol, &p, &fitted, NULL), VT_OK);
@@ -406,6 +411,8 @@ static void test_params_rules(void **state)
         {"global_max", "-1", "global_max"},
         {"swap_k", "-1", "swap_k"},
         {"move_tol", "0", "move_tol"},
+        {"first_stage", "1.5", "first_stage"},
+        {"first_stage", "-0.5", "first_stage"},
     };
     for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
         struct vt_params p;
@@ -457,6 +464,39 @@ static void test_params_rules(void **state)
     assert_false(p.split_fan);
     assert_int_equal(vt_params_set(&p, "split_fan", "true", &err), VT_OK);
     assert_true(p.split_fan);
+
+    /* By default an anisotropic job runs a first stage at 0.6 of its TELM
+     * and fits the second stage's metric on its mesh; an isotropic one
+     * runs one stage on the image's metric.  Resolving fills both in, and
+     * leaves what a job names alone. */
+    struct vt_volume *vol = sphere(8);
+    vt_params_default(&p);
+    p.telm = 5;
+    assert_int_equal(vt_params_stage_count(&p), 2);
+    assert_true(vt_params_stage_telm(&p, 0) == 3.0 && vt_params_stage_telm(&p, 1) == 5.0);
+    vt_params_resolve(&p, vol);
+    assert_true(p.first_stage == VT_FIRST_STAGE_ANISO);
+    assert_int_equal(p.metric_source, VT_METRIC_SOURCE_MESH);
+    vt_params_default(&p);
+    p.iso = true;
+    assert_int_equal(vt_params_stage_count(&p), 1);
+    vt_params_resolve(&p, vol);
+    assert_true(p.first_stage == 0);
+    assert_int_equal(p.metric_source, VT_METRIC_SOURCE_IMAGE);
+    vt_params_default(&p);
+    assert_int_equal(vt_params_set(&p, "first_stage", "0", &err), VT_OK);
+    assert_int_equal(vt_params_set(&p, "metric_source", "image", &err), VT_OK);
+    vt_params_resolve(&p, vol);
+    assert_int_equal(vt_params_stage_count(&p), 1);
+    assert_int_equal(p.metric_source, VT_METRIC_SOURCE_IMAGE);
+    vt_params_default(&p);
+    p.iso = true;
+    assert_int_equal(vt_params_set(&p, "metric_source", "mesh", &err), VT_OK);
+    assert_int_equal(vt_params_set(&p, "first_stage", "0.5", &err), VT_OK);
+    vt_params_resolve(&p, vol);
+    assert_int_equal(vt_params_stage_count(&p), 2);
+    assert_int_equal(p.metric_source, VT_METRIC_SOURCE_MESH);
+    vt_volume_destroy(vol);
 }
 
 /* An analytic planar shock layer (h_z small at z = 1/2, growing linearly
