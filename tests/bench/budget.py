@@ -2,9 +2,9 @@
 
     budget.py BUILD OUT [--quick] [--runs N] [--only counts,cost,jobcost,create,recipes]
               [--volumes sphere,trunk,noisy]   (the recipes' volumes; all three by default)
-              [--recipes defaults,first-stage-0.6,...]  (the recipes compared, by
+              [--recipes defaults,one-stage,...]  (the recipes compared, by
               the start of their names, '-' for a space; all by default)
-              [--cost-recipe first-stage-0.6]  (the CLI cost table with that recipe's
+              [--cost-recipe one-stage]  (the CLI cost table with that recipe's
               options in both runs of each pair)
 
 - counts: for N in {5k, 10k, 30k, 50k, 200k}, `voxtet mesh --target-tets N`
@@ -88,27 +88,31 @@ DUAL_INSIDE = 3.97
 LABELS = [1, 2, 3, 4, 5, 6]
 SAMPLES = 2000 if QUICK else 5000
 
-# The recipes compared: the previous defaults, the README's and the
-# paper's (fitted on the mesh after a finer first stage), and their parts.
-# Sizes in mm are given relative to the largest box extent E (the sphere's
-# 1.5 mm hmax and 0.5 mm coarse spacing are E/2 and E/6).
+# The recipes compared: the defaults (a first stage at 0.6 of the TELM,
+# the last stage's metric fitted on its mesh, anisotropic), the one-stage
+# defaults before them, the README's and the paper's recipes, and the
+# defaults changed in one respect each.  Sizes in mm are given relative to
+# the largest box extent E (the sphere's 1.5 mm hmax and 0.5 mm coarse
+# spacing are E/2 and E/6).
 RECIPES = [
     ("defaults", []),
-    ("previous defaults (rings 1, hmax E/6)", ["--hessian-rings", "1", "--hmax-rel", 1 / 6]),
+    ("one stage", ["--first-stage", 0]),
+    ("older defaults: one stage, rings 1, hmax E/6",
+     ["--first-stage", 0, "--hessian-rings", "1", "--hmax-rel", 1 / 6]),
     ("rings 1", ["--hessian-rings", "1"]),
     ("hmax E/6", ["--hmax-rel", 1 / 6]),
     ("coarse E/12", ["--coarse-rel", 1 / 12]),
     ("stretch 40", ["--stretch", "40"]),
-    ("first stage 0.45, on mesh", ["--first-stage", 0.45, "--metric-source", "mesh"]),
-    ("first stage 0.6, on mesh", ["--first-stage", 0.6, "--metric-source", "mesh"]),
-    ("first stage 0.7, on mesh", ["--first-stage", 0.7, "--metric-source", "mesh"]),
+    ("first stage 0.45", ["--first-stage", 0.45]),
+    ("first stage 0.75", ["--first-stage", 0.75]),
+    ("first stage, image metric", ["--metric-source", "image"]),
     ("paper: staged 2,5.3 on mesh", ["--stage-ratio", 2 / 5.3, "--metric-source", "mesh"]),
 ]
 
 
 def picked(name):
     """Whether --recipes names the recipe: a pick is the start of its name,
-    '-' for a space ("defaults", "first-stage-0.6", "paper")."""
+    '-' for a space ("defaults", "one-stage", "paper")."""
     return RECIPE_PICK is None or any(name.startswith(k.replace("-", " ")) for k in RECIPE_PICK)
 
 
@@ -238,9 +242,10 @@ if "counts" in ONLY:
     section("Counts: target_tets alone",
             table(["volume", "mode", "target", "tets", "ratio", "within 10%", "TELM",
                    "predicted", "stages", "wall s"], rows) +
-            "\n%d of %d runs within 10%% of their target.  `stages`: the stages run (one "
-            "here), and one more for each rerun of the last stage from the mesh it started "
-            "from, at the TELM corrected for a count that missed by more than 5%%.\n"
+            "\n%d of %d runs within 10%% of their target.  `stages`: the stages run (two "
+            "anisotropic, a first stage at 0.6 of the TELM and the last, one isotropic), and "
+            "one more for each rerun of the last stage from the mesh it started from, at the "
+            "TELM corrected for a count that missed by more than 5%%.\n"
             % (len(rows) - missed, len(rows)))
 
 # ------------------------------------------------------------------ cost
@@ -425,7 +430,10 @@ if "jobcost" in ONLY:
                 log("job %s %s target_tets %d" % (vname, "iso" if iso else "aniso", n))
                 doc, secs = run_job(c, hdr, vids[vname], dict(extra, target_tets=n))
                 tt.append(secs)
-                doc2, secs2 = run_job(c, hdr, vids[vname], dict(extra, telm=doc["stats"]["telm"]))
+                st = doc["stats"]
+                back = ({"stages": st["stage_telms"]} if "stage_telms" in st
+                        else {"telm": st["telm"]})
+                doc2, secs2 = run_job(c, hdr, vids[vname], dict(extra, **back))
                 tl.append(secs2)
             rows.append(cost_row(vname, iso, n, tt, tl, doc["stats"], doc2["stats"]["tets"]))
     section("Cost of jobs: a target_tets job against the telm job of the same count, on "
@@ -435,7 +443,8 @@ if "jobcost" in ONLY:
             "less its `started`: the volume read, the metric, the adaptation and the "
             "outputs, with the Hessian spectrum computed once at upload (the CLI's cost "
             "table above computes it in each target_tets run).  Medians of %d runs each; "
-            "the telm job runs at the TELM the target_tets job ended with, in full.\n"
+            "the telm job runs at the TELM the target_tets job ended with (a staged job's: "
+            "at the TELM each stage ran at, as stages), in full.\n"
             % RUNS)
 
 
