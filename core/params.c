@@ -225,11 +225,10 @@ enum vt_status vt_params_validate(const struct vt_params *p, struct vt_error *er
     TRY(check_int(err, "stages", p->nstages, 0, VT_MAX_STAGES));
     if (p->first_stage != VT_FIRST_STAGE_AUTO &&
         !(isfinite(p->first_stage) && p->first_stage >= 0 && p->first_stage <= 1))
-        return vt_error_set(
-            err, VT_EPARAM,
-            "first_stage: must be >= 0 and <= 1, or -1 for automatic (got "
-            "%g)",
-            p->first_stage);
+        return vt_error_set(err, VT_EPARAM,
+                            "first_stage: must be >= 0 and <= 1, or -1 for automatic "
+                            "(got %g)",
+                            p->first_stage);
     for (int s = 0; s < p->nstages; s++)
         if (!(isfinite(p->stages[s]) && p->stages[s] > 0 && p->stages[s] <= 1000))
             return vt_error_set(err, VT_EPARAM,
@@ -266,6 +265,14 @@ static double first_stage(const struct vt_params *p)
     return p->iso ? 0.0 : VT_FIRST_STAGE_ANISO;
 }
 
+/* metric_source with VT_METRIC_SOURCE_AUTO resolved. */
+static int metric_source(const struct vt_params *p)
+{
+    if (p->metric_source != VT_METRIC_SOURCE_AUTO)
+        return p->metric_source;
+    return p->iso ? VT_METRIC_SOURCE_IMAGE : VT_METRIC_SOURCE_MESH;
+}
+
 void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol)
 {
     double hi[3];
@@ -292,16 +299,12 @@ void vt_params_resolve(struct vt_params *p, const struct vt_volume *vol)
     if (p->iso)
         p->stretch = 1.0;
     p->first_stage = first_stage(p);
-    if (p->metric_source == VT_METRIC_SOURCE_AUTO)
-        p->metric_source = p->iso ? VT_METRIC_SOURCE_IMAGE : VT_METRIC_SOURCE_MESH;
+    p->metric_source = metric_source(p);
 }
 
 bool vt_params_fits_mesh(const struct vt_params *p)
 {
-    int source = p->metric_source;
-    if (source == VT_METRIC_SOURCE_AUTO)
-        source = p->iso ? VT_METRIC_SOURCE_IMAGE : VT_METRIC_SOURCE_MESH;
-    return source == VT_METRIC_SOURCE_MESH && vt_params_stage_count(p) > 1;
+    return metric_source(p) == VT_METRIC_SOURCE_MESH && vt_params_stage_count(p) > 1;
 }
 
 int vt_params_stage_count(const struct vt_params *p)
