@@ -56,13 +56,14 @@ else:
     # Figure 4a at matched counts: aniso and iso through target_tets
     BUDGETS = [2000, 5000, 7000, 10000, 20000, 50000, 100000, 200000]
     # the paper's way: a TELM 3 mesh first, later stages from it with the
-    # metric fitted on its vertices
-    STAGED_FIRST, STAGED_SWEEP = 3, [6.5, 7, 8, 10]
+    # metric fitted on its vertices (its density held to the image's at
+    # the stage's TELM, so the last TELMs span about 5,000 to 12,000 tets)
+    STAGED_FIRST, STAGED_SWEEP = 3, [3.5, 4, 5, 6.5]
     # the same from a TELM 2 mesh with the two-ring fit: the wider stencil
     # smooths the staircase of the binary sphere out of the fitted metric
-    STAGED2_FIRST, STAGED2_SWEEP = 2, [4, 5, 5.5, 6]
+    STAGED2_FIRST, STAGED2_SWEEP = 2, [3, 3.5, 4, 5]
     # and with a far field up to 1.5 mm (hmax; the coarse start keeps 0.5 mm)
-    STAGED2H_SWEEP = [4.8, 5, 5.2, 5.3, 5.5]
+    STAGED2H_SWEEP = [3.5, 3.8, 4.2, 4.8]
     FIG7_N = [100, 75, 45]
     TRUNK_DIMS, TRUNK_SPACING = "352,352,70", "1,1,3"
     TRUNK_TARGETS = [10000, 30000, 50000]
