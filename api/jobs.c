@@ -367,6 +367,20 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     struct vt_params solved = *p; /* the estimate of the solved job, not a second solve */
     solved.target_tets = 0;
     enum vt_status st = vt_estimate_job(sp, &solved, &est, &ve);
+    /* The same job on the image's metric alone, for the advice when the
+     * grid of a metric fitted on the mesh drives the memory (one stage
+     * without stages, else the later stages on the image). */
+    struct vt_estimate est_image;
+    memset(&est_image, 0, sizeof est_image);
+    bool fits = st == VT_OK && vt_params_fits_mesh(&solved);
+    if (fits) {
+        struct vt_params q = solved;
+        if (q.nstages > 0)
+            q.metric_source = VT_METRIC_SOURCE_IMAGE;
+        else
+            q.first_stage = 0;
+        fits = vt_estimate_job(sp, &q, &est_image, NULL) == VT_OK;
+    }
     vt_spectrum_destroy(sp);
     /* The initial mesh, as the estimate counts it: when it is the largest
      * mesh of the run, it drives the memory, not telm. */
@@ -414,9 +428,21 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     }
     double limit = (double)c->max_job_memory_mb * 1024.0 * 1024.0;
     if (!(est.peak_bytes <= limit)) {
-        bool initial = grid_tets >= 1.5 * est.expected_tets;
-        char advice[160];
-        if (initial && p->initial == VT_INITIAL_DUAL)
+        bool initial = grid_tets >= est.largest_tets;
+        char advice[200];
+        if (fits && est_image.peak_bytes <= limit && p->nstages > 0)
+            snprintf(
+                advice, sizeof advice,
+                "the grid of the metric fitted on the mesh drives it: \"metric_source\": "
+                "\"image\" runs in about %.0f MiB",
+                est_image.peak_bytes / 1048576.0);
+        else if (fits && est_image.peak_bytes <= limit)
+            snprintf(
+                advice, sizeof advice,
+                "the first stage and the grid of the metric fitted on its mesh drive "
+                "it: \"first_stage\": 0 (one stage) runs in about %.0f MiB",
+                est_image.peak_bytes / 1048576.0);
+        else if (initial && p->initial == VT_INITIAL_DUAL)
             snprintf(advice, sizeof advice,
                      "the initial dual grid drives it: use \"initial\": \"coarse\"");
         else if (initial)
@@ -439,8 +465,8 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
                       "max_job_memory_mb", (json_int_t)c->max_job_memory_mb),
             "the job would need about %.0f MiB (its largest mesh about %.3g "
             "tetrahedra); this server allows %lld MiB per job: %s",
-            est.peak_bytes / 1048576.0, fmax(grid_tets, 1.5 * est.expected_tets),
-            (long long)c->max_job_memory_mb, advice);
+            est.peak_bytes / 1048576.0, est.largest_tets, (long long)c->max_job_memory_mb,
+            advice);
         return false;
     }
     out->est = est;

@@ -162,6 +162,7 @@ enum vt_status vt_estimate_job(const struct vt_spectrum *sp, const struct vt_par
     /* The largest mesh of the run: the initial one, or the adapted one with
      * the refinement overshoot of a phase (half as many again). */
     double mesh_tets = fmax(grid_tets, 1.5 * largest);
+    out->largest_tets = mesh_tets;
     /* volume 4 B + field 24 B per voxel; per tet: connectivity and
      * adjacency 32 B, the quality and non-conformity caches, swap memo and
      * visit marks 24 B, statistics and edge work arrays ~72 B (measured on

@@ -35,7 +35,9 @@ struct vt_estimate {
     double resolved;      /* isotropic: C at the sizes a mesh resolves (else 0) */
     double expected_tets; /* of the final mesh */
     double expected_nv;
-    double peak_bytes; /* volume + metric field + the largest mesh, with margin */
+    double largest_tets; /* the largest mesh of the run: the initial one, or an
+                            adapted one (of any stage) with a phase's overshoot */
+    double peak_bytes;   /* volume + metric field + the largest mesh, with margin */
 };
 
 /* The tet count the final mesh of p is predicted to have (from the last

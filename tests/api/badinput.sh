@@ -210,6 +210,15 @@ job -d "{\"volume_id\":\"$VOL\",\"params\":{\"hmax\":0.004,\"hmin\":0.001}}"
 expect job_too_large 422 "the adapted mesh drives it: raise telm" "a job whose memory estimate exceeds \`--max-job-memory-mb\` (\`estimate\` and \`limit\` members)"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"coarse_spacing\":1e-6}}"
 expect job_too_large_initial 422 "raise coarse_spacing" "the same, when the initial grid is the largest mesh (the advice names what drives the estimate)"
+# 48x48x6 voxels of 1x1x10 mm: the metric fitted on the first stage's mesh
+# is resampled on 45x45x48 points, 2.8 MB, where one stage needs 0.65 MiB
+"$VT" phantom trunk -o "$TMP/thick.nii.gz" --dims 48,48,6 --spacing 1,1,10 >/dev/null 2>&1
+req POST /v1/volumes -H "$AA" -H "$OCT" --data-binary @"$TMP/thick.nii.gz"
+THICK=$(jget id)
+job -d "{\"volume_id\":\"$THICK\"}"
+expect job_too_large_fit 422 "\"first_stage\": 0 (one stage) runs in about 1 MiB" "the same, when the default first stage and the grid of its fitted metric drive it (the advice gives the one-stage estimate)"
+job -d "{\"volume_id\":\"$THICK\",\"params\":{\"first_stage\":0}}"
+if [ "$CODE" = 201 ]; then pass bad_job_too_large_fit_one_stage_taken; else fail bad_job_too_large_fit_one_stage_taken "got $CODE: $(head -c 300 "$TMP/body")"; fi
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"telm\":5,\"target_tets\":8000}}"
 expect job_telm_and_target 400 "name one of them" "\`telm\` and \`target_tets\` both named"
 job -d "{\"volume_id\":\"$VOL\",\"params\":{\"target_tets\":-3}}"
