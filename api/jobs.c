@@ -367,12 +367,13 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
     struct vt_params solved = *p; /* the estimate of the solved job, not a second solve */
     solved.target_tets = 0;
     enum vt_status st = vt_estimate_job(sp, &solved, &est, &ve);
-    /* The same job on the image's metric alone, for the advice when the
-     * grid of a metric fitted on the mesh drives the memory (one stage
-     * without stages, else the later stages on the image). */
+    /* For a job over the limit with a metric fitted on the mesh, the same
+     * job on the image's metric alone, for the advice (one stage without
+     * stages, else the later stages on the image). */
+    double limit = (double)c->max_job_memory_mb * 1024.0 * 1024.0;
     struct vt_estimate est_image;
     memset(&est_image, 0, sizeof est_image);
-    bool fits = st == VT_OK && vt_params_fits_mesh(&solved);
+    bool fits = st == VT_OK && !(est.peak_bytes <= limit) && vt_params_fits_mesh(&solved);
     if (fits) {
         struct vt_params q = solved;
         if (q.nstages > 0)
@@ -426,22 +427,17 @@ static bool check_size(struct api_req *r, const struct srv_volume_rec *vr,
             p->target_tets, est.expected_tets, est.telm, p->hmin_mm, p->hmax_mm);
         return false;
     }
-    double limit = (double)c->max_job_memory_mb * 1024.0 * 1024.0;
     if (!(est.peak_bytes <= limit)) {
         bool initial = grid_tets >= est.largest_tets;
         char advice[200];
-        if (fits && est_image.peak_bytes <= limit && p->nstages > 0)
-            snprintf(
-                advice, sizeof advice,
-                "the grid of the metric fitted on the mesh drives it: \"metric_source\": "
-                "\"image\" runs in about %.0f MiB",
-                est_image.peak_bytes / 1048576.0);
-        else if (fits && est_image.peak_bytes <= limit)
-            snprintf(
-                advice, sizeof advice,
-                "the first stage and the grid of the metric fitted on its mesh drive "
-                "it: \"first_stage\": 0 (one stage) runs in about %.0f MiB",
-                est_image.peak_bytes / 1048576.0);
+        if (fits && est_image.peak_bytes <= limit)
+            snprintf(advice, sizeof advice, "%s runs in about %.0f MiB",
+                     p->nstages > 0 ? "the grid of the metric fitted on the mesh drives "
+                                      "it: \"metric_source\": \"image\""
+                                    : "the first stage and the grid of the metric fitted "
+                                      "on its mesh drive it: \"first_stage\": 0 (one "
+                                      "stage)",
+                     est_image.peak_bytes / 1048576.0);
         else if (initial && p->initial == VT_INITIAL_DUAL)
             snprintf(advice, sizeof advice,
                      "the initial dual grid drives it: use \"initial\": \"coarse\"");
